@@ -1,0 +1,38 @@
+# Two commands do all the set-up on a fresh machine: `make demo` and `make test`.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test test-slow lint venv clean bench
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --upgrade pip
+
+# torch 2.13.0 first: a CPU wheel lies on this machine's disk; a bare `torch` would pull a CUDA build.
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/pip install torch==2.13.0
+	$(BIN)/pip install -e '.[dev]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+lint: $(STAMP)
+	$(BIN)/ruff check swq_gym tests agents scripts
+	$(BIN)/mypy
+
+test: $(STAMP) lint
+	MPLBACKEND=Agg $(BIN)/pytest -q
+
+test-slow: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/pytest -q -m slow
+
+demo: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/swq-gym reproduce --example A --strategy S1 --out results
+
+bench: $(STAMP)
+	$(BIN)/swq-gym bench --out results/bench.json
+
+clean:
+	rm -rf $(VENV) results .pytest_cache .mypy_cache

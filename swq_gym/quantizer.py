@@ -1,0 +1,79 @@
+"""The box quantizer (equ_bound, equ_error_bound): pure encode / decode.
+
+The hypercube ``{x : ||x - centre||_inf <= E}`` is cut into ``N^n`` equal boxes, ``N`` (odd) per
+axis. Encoding works on the *offset* ``d = x - centre``; on axis ``j`` the segment index is
+``i_j = floor((d_j + E) / (2E/N))`` in ``0..N-1`` and the transmitted label is
+
+    q = 1 + sum_j i_j N^j            (axis 0 is the least significant digit; q in 1..N^n)
+
+Decoding returns the box centre offset ``delta_j = E (2 i_j + 1 - N) / N``, so
+``||d - delta|| <= E/N`` whenever ``||d|| <= E`` (equ_error_bound). Outside the box a real
+quantizer clips the index to the nearest edge box; :func:`encode` does so and reports it as a
+saturation, it never hides it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._types import FloatArray, IntArray
+from .errors import OptionError
+
+
+def check_levels(N: int) -> int:
+    """Validate the number of levels: an odd integer >= 1 (Sec. Quantizers: N odd)."""
+    if isinstance(N, bool) or int(N) != N:
+        raise OptionError(f"N must be an odd integer, got {N!r}")
+    N = int(N)
+    if N < 1 or N % 2 == 0:
+        raise OptionError(f"N must be an odd integer >= 1 (the paper's quantizer), got N = {N}")
+    return N
+
+
+@dataclass(frozen=True)
+class Encoded:
+    digits: IntArray  # i_j, one per axis, in 0..N-1
+    label: int  # q in 1..N^n
+    saturated: bool  # ||d||_inf > E: the state left the quantizer's range
+
+
+def encode(offset: FloatArray, E: float, N: int) -> Encoded:
+    """Quantize ``offset = x - centre`` with range ``E``; clip and flag outside the box."""
+    d = np.asarray(offset, dtype=np.float64)
+    if not np.isfinite(E) or E <= 0.0:
+        raise OptionError(f"quantizer range E must be a positive finite number, got {E}")
+    saturated = bool(np.max(np.abs(d)) > E) if d.size else False
+    idx = np.floor((d + E) * (N / (2.0 * E))).astype(np.int64)
+    np.clip(idx, 0, N - 1, out=idx)
+    label = 1 + int(sum(int(i) * N**j for j, i in enumerate(idx)))
+    return Encoded(idx, label, saturated)
+
+
+def decode_digits(digits: IntArray, E: float, N: int) -> FloatArray:
+    """Box-centre offset for the digits: ``E (2 i + 1 - N) / N``."""
+    return E * (2.0 * np.asarray(digits, dtype=np.float64) + 1.0 - N) / N
+
+
+def label_to_digits(label: int, N: int, n: int) -> IntArray:
+    """Invert ``q = 1 + sum_j i_j N^j``."""
+    if not 1 <= label <= N**n:
+        raise OptionError(f"quantizer label {label} outside 1..N^n = 1..{N**n}")
+    r = label - 1
+    out = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        out[j] = r % N
+        r //= N
+    return out
+
+
+def decode(label: int, E: float, N: int, n: int) -> FloatArray:
+    """Decode a transmitted label to the box-centre offset from the quantizer centre."""
+    return decode_digits(label_to_digits(label, N, n), E, N)
+
+
+def label_bits(N: int, n: int) -> int:
+    """Bits needed for a label in ``1..N^n``."""
+    return max(1, math.ceil(n * math.log2(N))) if N > 1 else 0

@@ -1,0 +1,60 @@
+"""What encoders and decoders share: the packet, and the per-period facts the loop hands them.
+
+Encoder and decoder are separate objects with separate state. They share nothing but the packet
+(and, in Network i, the ACK). Uniformity of their ranges and centres is measured by the loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._types import FloatArray
+from ..quantizer import label_bits
+
+
+@dataclass(frozen=True)
+class Packet:
+    """What crosses the network at ``t_k``: the quantizer label ``q_k``, the plant mode
+    ``sigma(t_k)`` and strategy extras (S1: the period of the last switch, from which the decoder
+    gets the paper's asynchrony count ``n``; S4-ET: ``n_z`` and ``Flag``)."""
+
+    k: int
+    label: int
+    mode: int
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """What the decoder hands the controller: ``c_k``, the controller mode ``sigma-hat`` and
+    ``delta = c_k - x^{d*}_k`` (the decoded box-centre offset from the decoder's centre)."""
+
+    c: FloatArray
+    mode: int
+    delta: FloatArray
+
+
+@dataclass(frozen=True)
+class PeriodFacts:
+    """The plant over ``[t_k, t_{k+1})`` as the (mode-aware) encoder sees it."""
+
+    k: int
+    mode_start: int  # sigma(t_k)
+    mode_end: int  # sigma(t_{k+1})
+    switch_offsets: tuple[float, ...]  # switches strictly inside the period (seconds after t_k)
+    switched_at_start: bool  # a switch exactly at t_k
+    x_next: FloatArray  # x(t_{k+1}) (the sensor samples it; used by S4-ET's trigger)
+
+
+def packet_bits(N: int, n_x: int, n_modes: int, extra_bits: int) -> int:
+    """Payload bits: the label in 1..N^n, the mode, and the strategy's extras."""
+    mode_bits = max(1, math.ceil(math.log2(n_modes))) if n_modes > 1 else 0
+    return label_bits(N, n_x) + mode_bits + extra_bits
+
+
+def inf_norm(v: FloatArray) -> float:
+    return float(np.max(np.abs(v))) if v.size else 0.0

@@ -1,0 +1,381 @@
+"""Strategy 1: active controller, quantizer centred on the prediction, Network i (ACK).
+
+Encoder: Lemma 1 (lemma1), (equ_Eke) and (equ_xke). Decoder: Lemma 2 (lemma2), (equ_Ekd) and
+(equ_xkd). Corollary 1 (coro1): switches only at sampling instants, Cases 3-6 vanish.
+Cases follow Table ``Table:case`` read row by row (NOTES.md): with ``SY_{t_k}`` the sync flag of
+``[t_{k-1}, t_k)`` and ``ACK_{t_k}`` whether packet ``k`` arrived,
+
+    Case 1: ACK_k = 1, period k synchronous        Case 2: ACK_k = 0, period k synchronous
+    Case 3/4: ACK_k = 1, a switch inside period k  (4: packet k+1 lost)
+    Case 5/6: ACK_k = 0, SY_k = 1, a switch inside period k  (6: packet k+1 delivered)
+    Case 7/8: ACK_k = 0, SY_k = 0 (asynchrony goes on)       (8: packet k+1 delivered)
+
+Interpretation choices (docs/paper-mapping.md):
+* ``gamma1_factor``: Gamma^1_pq = Gamma-hat^1 + Gamma^2 * N/(N-1) as the lemma states
+  (``"lemma"``, default) or * (N-1)/N as its proof derives (``"proof"``).
+* Subscripts of Gamma^1,2,3 in Cases 3-8: ``p`` = plant mode after the switch, ``q`` = controller
+  mode, as in the proof ("sigma(t_{k+1}) = p, sigma-hat(t_{k+1}) = q"); the lemma's
+  ``sigma(t_k)`` would name the pre-switch mode in Cases 3-6.
+* ``decoder_centre``: (equ_xkd) Cases 6/8 print ``calA_{sigma-hat sigma}``; ``"consistent"``
+  (default) uses the encoder's ``calA_{sigma sigma-hat}`` (plant p, controller q) so Lemma 2
+  holds; ``"as-printed"`` uses the swapped subscripts.
+* ``cor_n``: Corollary 1's decoder Case 8 ``(Gamma^3)^n E^d_{k-n}`` with ``n = (t_k - t_s)/tau_s``
+  is one factor short of the encoder; ``"consistent"`` (default) uses ``n = (t_{k+1}-t_s)/tau_s``
+  and ``E^d`` at ``t_s``; ``"as-printed"`` uses the printed index.
+* Cases 7/8 centre ``[I 0] e^{calA_pq n tau_s} [I; I] xhat(ceil-corner t_s)`` is computed by
+  applying ``e^{calA_pq tau_s}`` n times on both sides (the same operations in the same order, so
+  encoder and decoder agree bit for bit); ranges ``(Gamma^3)^n (...)`` likewise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import minimize_scalar
+
+from .._types import FloatArray
+from ..errors import OptionError, ScheduleError
+from ..flows import abar, cal_A, cal_A_hat
+from ..model import SwitchedSystem
+from ..quantizer import check_levels, decode, decode_digits, encode
+from .base import Decoded, Packet, PeriodFacts, inf_norm
+
+GRID_POINTS = 1001  # t-bar grid on the closed interval [0, tau_s]; refined by bounded Brent
+
+
+def _max_over_tbar(fun, tau: float, points: int = GRID_POINTS) -> tuple[float, float]:
+    """max of ``fun(t)`` over ``[0, tau]``: grid of ``points`` then Brent around the 3 best."""
+    grid = np.linspace(0.0, tau, points)
+    vals = np.array([fun(t) for t in grid])
+    best_t, best = float(grid[int(np.argmax(vals))]), float(vals.max())
+    h = tau / (points - 1)
+    for i in np.argsort(vals)[-3:]:
+        lo, hi = max(0.0, grid[i] - h), min(tau, grid[i] + h)
+        res = minimize_scalar(lambda t: -fun(t), bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-12 * tau})
+        if -res.fun > best:
+            best, best_t = float(-res.fun), float(res.x)
+    return best, best_t
+
+
+def _norm(M: FloatArray) -> float:
+    """Induced infinity norm: max absolute row sum (the paper's ||.||)."""
+    return float(np.abs(M).sum(axis=1).max())
+
+
+@dataclass(frozen=True)
+class S1Constants:
+    """Lemma 1's constants. Modes 0-based; ``[p][q]`` = (plant p, controller q).
+
+    * ``Gamma[p] = ||e^{A_p tau_s}||``
+    * ``Gamma1_hat[p][q] = max_tbar ||e^{calA_pq tbar} e^{calA_qq (tau_s - tbar)}||``
+    * ``Gamma2[p][q] = max_tbar ||e^{calA_pq tbar} e^{calA_qq (tau_s - tbar)} - e^{calA-hat_q tau_s}||``
+    * ``Gamma1 = Gamma1_hat + Gamma2 * factor`` (factor N/(N-1) or (N-1)/N)
+    * ``Gamma3[p][q] = ||e^{calA_pq tau_s}||``
+    """
+
+    N: int
+    gamma1_factor: str
+    Gamma: FloatArray
+    Gamma1_hat: FloatArray
+    Gamma2: FloatArray
+    Gamma1: FloatArray
+    Gamma3: FloatArray
+    tbar_argmax: FloatArray  # where Gamma1_hat's max is attained
+    Phi_cal: tuple[tuple[FloatArray, ...], ...] = field(repr=False)  # e^{calA_pq tau_s}
+    Phi_cl: tuple[FloatArray, ...] = field(repr=False)  # e^{Abar_qq tau_s}
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "N": self.N, "gamma1_factor": self.gamma1_factor,
+            "Gamma_p": self.Gamma.tolist(), "Gamma1_hat_pq": self.Gamma1_hat.tolist(),
+            "Gamma2_pq": self.Gamma2.tolist(), "Gamma1_pq": self.Gamma1.tolist(),
+            "Gamma3_pq": self.Gamma3.tolist(), "grid_points": GRID_POINTS,
+        }  # fmt: skip
+
+
+def s1_constants(system: SwitchedSystem, N: int, gamma1_factor: str = "lemma") -> S1Constants:
+    """Compute Lemma 1's Gamma constants from the matrices (lemma1, table5).
+
+    Every ``max over tbar in [0, tau_s)`` is taken on the closed interval ``[0, tau_s]`` (which
+    also covers a switch exactly at a sampling instant) on a grid of ``GRID_POINTS`` points,
+    refined by bounded Brent search (``xatol = 1e-12 tau_s``) around the three best points.
+    """
+    N = check_levels(N)
+    if gamma1_factor not in ("lemma", "proof"):
+        raise OptionError(f"gamma1_factor must be 'lemma' or 'proof', got {gamma1_factor!r}")
+    if N == 1 and gamma1_factor == "lemma":
+        raise OptionError("N = 1 makes Lemma 1's factor N/(N-1) infinite; use N >= 3")
+    tau = system.tau_s
+    m = system.n_modes
+    Gamma = np.array([_norm(expm(mode.A * tau)) for mode in system.modes])
+    G1h = np.zeros((m, m))
+    G2 = np.zeros((m, m))
+    G3 = np.zeros((m, m))
+    targ = np.zeros((m, m))
+    calA = [[cal_A(system, p, q) for q in range(m)] for p in range(m)]
+    for p in range(m):
+        for q in range(m):
+            Aqq, Apq = calA[q][q], calA[p][q]
+            hatq = expm(cal_A_hat(system, q) * tau)
+
+            def M(t: float, Apq: FloatArray = Apq, Aqq: FloatArray = Aqq) -> FloatArray:
+                return expm(Apq * t) @ expm(Aqq * (tau - t))
+
+            G1h[p, q], targ[p, q] = _max_over_tbar(lambda t: _norm(M(t)), tau)
+            G2[p, q], _ = _max_over_tbar(lambda t, h=hatq: _norm(M(t) - h), tau)
+            G3[p, q] = _norm(expm(Apq * tau))
+    factor = N / (N - 1) if gamma1_factor == "lemma" else (N - 1) / N
+    G1 = G1h + G2 * factor
+    Phi_cal = tuple(tuple(expm(calA[p][q] * tau) for q in range(m)) for p in range(m))
+    Phi_cl = tuple(expm(abar(system, q, q) * tau) for q in range(m))
+    for arr in (*[a for row in Phi_cal for a in row], *Phi_cl):
+        arr.setflags(write=False)
+    return S1Constants(N, gamma1_factor, Gamma, G1h, G2, G1, G3, targ, Phi_cal, Phi_cl)
+
+
+def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise OptionError(f"{name} must be one of {allowed}, got {value!r}")
+    return value
+
+
+class S1Encoder:
+    """Lemma 1's encoder: range ``E^e`` (``range``) and centre ``x^{e*}`` (``centre``).
+
+    It knows the plant state and mode at every sampling instant, its own history, and the ACK. It
+    keeps a replica of the controller's predictor (possible because with ACK it knows every
+    ``c_k`` the controller used). ``corollary=True`` applies Corollary 1's laws instead.
+    """
+
+    def __init__(self, system: SwitchedSystem, consts: S1Constants, E0: float,
+                 corollary: bool = False) -> None:
+        self.system, self.c, self.N, self.corollary = system, consts, consts.N, corollary
+        n = system.n_x
+        self.range = float(E0)
+        self.centre = np.zeros(n)  # x^{e*}_0 = 0: Assumption (initial): ||x(0)|| <= E_0
+        self.centre_is_predictor = False  # at k = 0 the centre is the origin, not a prediction
+        self.predictor = np.zeros(n)  # replica of xhat(t_k^-) (controller starts at xhat = 0)
+        self.controller_mode = 0  # what the encoder knows of sigma-hat (ACK-based)
+        self.sync_prev = True  # SY_{t_k}
+        self.aux: FloatArray | None = None  # z-tilde of Cases 7/8 (Lemma 1 proof, equ_pre_error2)
+        self.last_digits: np.ndarray | None = None
+        # x(t_k) - x^{e*}_k. With the centre at the predictor it is e(t_k^-) (equ_lem1_1); in
+        # Cases 7/8 it follows z - z-tilde: x - x-tilde evolves by e^{A_p tau_s} (Lemma 1 proof,
+        # Cases 7-8), which keeps it exact however small E^e is next to ||x||.
+        self.last_offset: FloatArray = np.zeros(system.n_x)
+        self.offset: FloatArray | None = None
+        self.Ad_open = tuple(expm(mode.A * system.tau_s) for mode in system.modes)
+        self.last_delivered = False
+        self.last_case = 0
+        self.premise_ok = True
+        self.last_switch_period = -1
+
+    # --- at t_k ---------------------------------------------------------------------------
+    def encode(self, k: int, x: FloatArray, e: FloatArray, mode: int,
+               last_switch_period: int) -> tuple[Packet, bool]:
+        """Quantize ``x(t_k) - x^{e*}_k`` (equ_bound). With the centre at the predictor the
+        offset is the predictor error ``e(t_k^-)`` (equ_lem1_1), read without cancellation."""
+        if self.centre_is_predictor:
+            offset = e
+        elif self.aux is not None:
+            assert self.offset is not None
+            offset = self.offset
+        else:
+            offset = x - self.centre
+        self.last_offset = offset
+        enc = encode(offset, self.range, self.N)
+        self.last_digits = enc.digits
+        self.last_switch_period = last_switch_period
+        return Packet(k, enc.label, mode, {"last_switch_period": last_switch_period}), \
+            enc.saturated
+
+    def acknowledge(self, delivered: bool, mode: int) -> None:
+        """Network i: the ACK tells the encoder whether the packet arrived; it then knows the
+        controller's reset ``xhat(t_k^+) = c_k`` and mode ``sigma-hat = sigma(t_k)``."""
+        self.last_delivered = delivered
+        if delivered:
+            assert self.last_digits is not None
+            self.predictor = self.centre + decode_offset(self.last_digits, self.range, self.N)
+            self.controller_mode = mode
+
+    # --- after the period -----------------------------------------------------------------
+    def advance(self, facts: PeriodFacts) -> None:
+        """Compute ``E^e_{k+1}`` (equ_Eke) and ``x^{e*}_{k+1}`` (equ_xke) by the period's case."""
+        q = self.controller_mode
+        p_end = facts.mode_end
+        n_inside = len(facts.switch_offsets)
+        sync_next = n_inside == 0 and facts.mode_start == q
+        ack = self.last_delivered
+        if n_inside > 1:
+            self.premise_ok = False  # two switches in one period: outside the lemma's premises
+        xhat_next = self.c.Phi_cl[q] @ self.predictor  # predictor at t_{k+1}^-, mode q
+        E = self.range
+        if self.corollary and n_inside:
+            raise ScheduleError(
+                f"S1-cor (Corollary 1) needs switches at sampling instants; period {facts.k} "
+                f"has a switch {facts.switch_offsets[0]:.6g} s after t_k"
+            )
+        if sync_next:
+            case = 1 if ack else 2
+            g = self.c.Gamma[facts.mode_start]
+            new_E = g / self.N * E if ack else g * E  # Lemma 1 Cases 1-2 (equ_Eke1, equ_Eke2)
+            new_centre, on_pred, self.aux = xhat_next, True, None
+        elif not self.corollary and (ack or self.sync_prev):
+            # Cases 3-6: the first asynchronous period (the switch is inside it, or at t_k with
+            # the packet lost). (equ_Eke3_asy): Gamma^1_pq E + Gamma^2_pq ||x^{e*}_k||.
+            case = 3 if ack else 5
+            new_E = self.c.Gamma1[p_end, q] * E + self.c.Gamma2[p_end, q] * inf_norm(self.centre)
+            new_centre, on_pred, self.aux = xhat_next, True, None
+        else:
+            # Cases 7-8 (Corollary 1: also the first period after a switch at t_k with the
+            # packet lost): E_{k+1} = Gamma^3_pq E_k, centre = [I 0] z-tilde(t_{k+1}).
+            case = 7
+            if ack or (not self.corollary and (n_inside or facts.switched_at_start)) or (
+                    self.corollary and facts.switched_at_start and self.aux is not None):
+                self.premise_ok = False  # a second switch during one asynchronous interval
+            if self.aux is None:  # z-tilde(corner t_s) = [xhat; xhat] at the first async instant
+                self.aux = np.concatenate([self.predictor, self.predictor])
+            self.aux = self.c.Phi_cal[facts.mode_start][q] @ self.aux
+            self.offset = self.Ad_open[facts.mode_start] @ self.last_offset
+            new_E = self.c.Gamma3[facts.mode_start, q] * E
+            new_centre, on_pred = self.aux[: self.system.n_x].copy(), False
+        self.last_case = case
+        self.range = float(new_E)
+        self.centre = new_centre
+        self.centre_is_predictor = on_pred
+        self.predictor = xhat_next
+        self.sync_prev = sync_next
+
+
+def decode_offset(digits: np.ndarray, E: float, N: int) -> FloatArray:
+    """The box-centre offset the decoder will produce for these digits (the encoder's copy)."""
+    return decode_digits(digits, E, N)
+
+
+class S1Decoder:
+    """Lemma 2's decoder: range ``E^d`` (``range``) and centre ``x^{d*}`` (``centre``).
+
+    It knows whether a packet arrived, its content, and its own history. It updates lazily: at
+    ``t_{k+1}`` it learns from packet ``k+1`` (mode and last switch period) which case period
+    ``k`` was, and only then applies the law of that case. When packet ``k+1`` is lost it cannot
+    know whether a switch happened, so it applies the law of the synchronous case it can observe
+    (Case 1 or 2); its range during an attack is not used for decoding, and the Case 6/8 laws
+    rebuild it from history at the next delivery (docs/paper-mapping.md, Cases 4, 5, 7).
+    """
+
+    HISTORY = 4096
+
+    def __init__(self, system: SwitchedSystem, consts: S1Constants, E0: float,
+                 corollary: bool = False, decoder_centre: str = "consistent",
+                 cor_n: str = "consistent") -> None:
+        self.system, self.c, self.N, self.corollary = system, consts, consts.N, corollary
+        self.decoder_centre = _check_choice("decoder_centre", decoder_centre,
+                                            ("consistent", "as-printed"))
+        self.cor_n = _check_choice("cor_n", cor_n, ("consistent", "as-printed"))
+        n = system.n_x
+        self.range = float(E0)
+        self.centre = np.zeros(n)
+        self.centre_is_predictor = False
+        self.predictor = np.zeros(n)  # xhat(t_k^-): the controller's predictor at t_k
+        self.controller_mode = 0
+        self.k = 0
+        self.last_delivery = -1  # index of the last delivered packet
+        self.delivered_prev = False  # ACK_{t_{k-1}} as the decoder sees it
+        # history at each t_j: (E^d_j, x^{d*}_j, xhat(t_j^-))
+        self.hist_range: dict[int, float] = {0: self.range}
+        self.hist_centre: dict[int, FloatArray] = {0: self.centre.copy()}
+        self.hist_pred: dict[int, FloatArray] = {0: self.predictor.copy()}
+        self.last_case = 0
+
+    def _remember(self) -> None:
+        k = self.k
+        self.hist_range[k] = self.range
+        self.hist_centre[k] = self.centre
+        self.hist_pred[k] = self.predictor
+        old = k - self.HISTORY
+        for h in (self.hist_range, self.hist_centre, self.hist_pred):
+            h.pop(old, None)
+
+    def receive(self, k: int, packet: Packet | None) -> Decoded | None:
+        """Advance from ``t_{k-1}`` to ``t_k`` (lazily, knowing whether packet ``k`` arrived),
+        then decode packet ``k`` if it did."""
+        if k != self.k + 1 and not (k == 0 and self.k == 0):
+            raise RuntimeError(f"decoder got packet {k} after {self.k}")
+        if k > 0:
+            self._advance(packet)
+        if packet is None:
+            self.delivered_prev = False
+            return None
+        offset = decode(packet.label, self.range, self.N, self.system.n_x)
+        c = self.centre + offset
+        out = Decoded(c, packet.mode, offset)
+        self.predictor = c  # xhat(t_k^+) = c_k (equ_pre_state)
+        self.controller_mode = packet.mode
+        self.last_delivery = k
+        self.delivered_prev = True
+        return out
+
+    def _advance(self, packet: Packet | None) -> None:
+        k_prev = self.k  # we go from t_{k_prev} to t_{k_prev+1}
+        k = k_prev + 1
+        q = self.controller_mode
+        xhat_next = self.c.Phi_cl[q] @ self.predictor
+        ack = self.delivered_prev
+        E = self.range
+        case = 1 if ack else 2
+        new_E = self.c.Gamma[q] / self.N * E if ack else self.c.Gamma[q] * E
+        new_centre, on_pred = xhat_next, True
+        if packet is not None:
+            p = packet.mode
+            ks = int(packet.extras.get("last_switch_period", -1))
+            # A switch the decoder has not heard of, in some period ks <= k-1 (a switch exactly
+            # at t_k with packet k delivered leaves period k-1 synchronous).
+            if p != q and 0 <= ks <= k_prev:
+                if self.corollary:
+                    new_E, new_centre, on_pred, case = self._cor_case8(k_prev, p, q, ks)
+                elif ks == k_prev:
+                    # Cases 3 and 6 (n = 0): Gamma^1 E^d_k + Gamma^2 ||x^{d*}_k||
+                    case = 3 if ack else 6
+                    new_E = self.c.Gamma1[p, q] * E + self.c.Gamma2[p, q] * inf_norm(self.centre)
+                    new_centre, on_pred = xhat_next, True
+                else:
+                    new_E, new_centre, on_pred, case = self._case8(k_prev, p, q, ks)
+        self.last_case = case
+        self.k = k
+        self.range = float(new_E)
+        self.centre = new_centre
+        self.centre_is_predictor = on_pred
+        self.predictor = xhat_next
+        self._remember()
+
+    def _aux_centre(self, p: int, q: int, start: FloatArray, n: int) -> FloatArray:
+        a, b = (p, q) if self.decoder_centre == "consistent" else (q, p)
+        z = np.concatenate([start, start])
+        for _ in range(n):
+            z = self.c.Phi_cal[a][b] @ z
+        return z[: self.system.n_x].copy()
+
+    def _case8(self, k_prev: int, p: int, q: int, ks: int) -> tuple[float, FloatArray, bool, int]:
+        """Lemma 2 Case 8: ``E^d_{k+1} = Gamma^4(n) E^d_{k-n} + Gamma^5(n) ||x^{d*}_{k-n}||`` with
+        ``t_{k-n}`` the period of the switch and ``n = k - k_s``; centre from (equ_xkd)."""
+        n = k_prev - ks
+        E = self.c.Gamma1[p, q] * self.hist_range[ks] + \
+            self.c.Gamma2[p, q] * inf_norm(self.hist_centre[ks])
+        for _ in range(n):
+            E = self.c.Gamma3[p, q] * E
+        centre = self._aux_centre(p, q, self.hist_pred[ks + 1], n)
+        return E, centre, False, 8
+
+    def _cor_case8(self, k_prev: int, p: int, q: int, ks: int) -> tuple[float, FloatArray, bool,
+                                                                          int]:
+        """Corollary 1, decoder Case 8: ``(Gamma^3)^n E^d`` at the switch, centre from the
+        predictor at ``t_s``. See ``cor_n`` for the index reading."""
+        n = k_prev + 1 - ks if self.cor_n == "consistent" else k_prev - ks
+        E = self.hist_range[ks]
+        for _ in range(n):
+            E = self.c.Gamma3[p, q] * E
+        centre = self._aux_centre(p, q, self.hist_pred[ks], n)
+        return E, centre, False, 8
