@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -149,7 +150,7 @@ def simulate(
     N: int = 3,
     t_end: float = 30.0,
     switching: SwitchingSignal | None = None,
-    dos: DoSSchedule | None = None,
+    dos: DoSSchedule | np.ndarray | None = None,
     x0: Any = None,
     E0: float | None = None,
     divergence_threshold: float = 1e8,
@@ -157,151 +158,250 @@ def simulate(
 ) -> Trace:
     """Run one closed loop and return its :class:`Trace`.
 
-    ``switching`` defaults to no switching, ``dos`` to no attack. ``E0`` (Assumption
-    ``initial``: ``||x(0)|| <= E_0``) defaults to ``||x0||``. Strategy ``options`` are checked:
-    an unknown one is an error. The run stops early (``stop_reason``) if ``||x||`` exceeds
-    ``divergence_threshold`` or a quantity overflows or underflows.
+    ``switching`` defaults to no switching, ``dos`` to no attack (a :class:`DoSSchedule` or a
+    boolean mask of lost packets per sampling instant). ``E0`` (Assumption ``initial``:
+    ``||x(0)|| <= E_0``) defaults to ``||x0||``. Strategy ``options`` are checked: an unknown one
+    is an error. The run stops early (``stop_reason``) if ``||x||`` exceeds
+    ``divergence_threshold`` or the quantizer range overflows or underflows.
     """
     system = resolve(system)
-    N = check_levels(N)
-    spec = strategies.spec(strategy)
-    check_kwargs(f"simulate(strategy={strategy!r})", options, set(spec.options))
     if not (np.isfinite(t_end) and t_end > 0):
         raise OptionError(f"t_end must be a positive number of seconds, got {t_end}")
-    tau = system.tau_s
-    K = int(math.floor(t_end / tau + 1e-9))
-    x0_arr = system.x0 if x0 is None else np.asarray(x0, dtype=np.float64).reshape(-1)
-    if x0_arr.shape != (system.n_x,):
-        raise OptionError(f"x0 has shape {x0_arr.shape}, expected ({system.n_x},)")
-    E0 = float(inf_norm(x0_arr)) if E0 is None else float(E0)
-    if not (np.isfinite(E0) and E0 > 0):
-        raise OptionError(f"E0 must be positive, got {E0}")
-    if E0 < inf_norm(x0_arr):
-        raise OptionError(f"E0 = {E0} < ||x0|| = {inf_norm(x0_arr)} breaks Assumption initial")
+    K = int(math.floor(t_end / system.tau_s + 1e-9))
     switching = switching or SwitchingSignal(0, np.empty(0), np.empty(0, dtype=np.int64))
     if switching.max_mode() >= system.n_modes:
         raise ScheduleError(
             f"switching signal uses mode {switching.max_mode()}, system {system.name} has "
             f"{system.n_modes} modes (0-based)"
         )
-    dos = dos or DoSSchedule()
-    enc, dec, consts = strategies.build(strategy, system, N, E0, **options)
-    return run_loop(system, spec, enc, dec, consts, N, E0, K, switching, dos, x0_arr,
-                    divergence_threshold)
-
-
-def run_loop(system: SwitchedSystem, spec: strategies.StrategySpec, enc: Any, dec: Any,
-             consts: JSONDict, N: int, E0: float, K: int, switching: SwitchingSignal,
-             dos: DoSSchedule, x0: FloatArray, divergence_threshold: float) -> Trace:
-    """The period loop shared by :func:`simulate`, the envs and the benchmarks."""
-    tau, n, nu = system.tau_s, system.n_x, system.n_u
-    flows = Flows(system)
-    mode_at, inside = switching.periods(tau, K)
-    lost = _lost_mask(dos, tau, K + 1)
-    last_sw = _last_switch_period(switching, tau, K + 1)
-    on_grid = np.zeros(K + 2, dtype=bool)  # a switch exactly at t_k
+    schedule = dos if isinstance(dos, DoSSchedule) else None
+    lost = _lost_mask(dos, system.tau_s, K + 1)
+    if schedule is None:
+        schedule = DoSSchedule.from_mask(lost, system.tau_s)
+    loop = ClosedLoop(system, strategy, N, x0=x0, E0=E0,
+                      divergence_threshold=divergence_threshold,
+                      initial_mode=switching.initial_mode, **options)
+    mode_at, inside = switching.periods(system.tau_s, K)
+    on_grid = np.zeros(K + 1, dtype=bool)
     for ts in switching.times:
-        ks = sample_index(float(ts), tau)
-        if ks <= K and abs(ts - ks * tau) <= 1e-9 * tau:
+        ks = sample_index(float(ts), system.tau_s)
+        if ks <= K and abs(ts - ks * system.tau_s) <= 1e-9 * system.tau_s:
             on_grid[ks] = True
-    active = spec.loop == "active"
+    for k in range(K):
+        loop.step(bool(lost[k]), int(mode_at[k]), inside[k], bool(on_grid[k]))
+        if loop.stop_reason:
+            break
+    else:
+        loop.finish(bool(lost[K]), int(mode_at[K]), bool(on_grid[K]))
+    return loop.trace(switching, schedule)
 
-    T = K + 1
-    xs = np.full((T, n), np.nan)
-    dec_c = np.full((T, n), np.nan)
-    us = np.full((T, nu), np.nan)
-    encE = np.full(T, np.nan)
-    decE = np.full(T, np.nan)
-    encC = np.full((T, n), np.nan)
-    decC = np.full((T, n), np.nan)
-    sat = np.zeros(T, dtype=bool)
-    uni = np.zeros(T, dtype=bool)
-    case = np.zeros(T, dtype=np.int64)
-    sig_hat = np.full(T, -1, dtype=np.int64)
-    delivered = ~lost
 
-    x = x0.astype(np.float64).copy()
-    e = x.copy()  # e = x - xhat with xhat(0^-) = 0
-    q = int(mode_at[0])  # the controller starts in the plant's initial mode
-    enc.controller_mode = q
-    dec.controller_mode = q
-    u = np.zeros(nu)
-    stop = ""
-    k_done = K
-    for k in range(K + 1):
-        xs[k] = x
-        p = int(mode_at[k])
-        encE[k], encC[k] = enc.range, enc.centre
-        pkt, saturated = enc.encode(k, x, e, p, int(last_sw[k]))
-        sat[k] = saturated
-        out = dec.receive(k, pkt if delivered[k] else None)
-        decE[k], decC[k] = dec.range, dec.centre
-        uni[k] = bool(enc.range == dec.range and np.array_equal(enc.centre, dec.centre))
+class ClosedLoop:
+    """Plant + encoder + channel + decoder + controller, one sampling period per :meth:`step`.
+
+    The same object serves :func:`simulate`, the envs and the benchmarks. ``step(lost, mode,
+    inside, switch_at_tk)`` runs period ``[t_k, t_{k+1})``: ``lost`` says whether the packet sent
+    at ``t_k`` is jammed, ``mode`` is ``sigma(t_k)``, ``inside`` lists the plant switches inside
+    the period as ``(offset seconds, new mode)`` and ``switch_at_tk`` flags a switch exactly at
+    ``t_k``. After the step, ``x`` is ``x(t_{k+1})`` and the per-instant records of ``t_k`` are
+    in the history arrays.
+    """
+
+    def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
+                 x0: Any = None, E0: float | None = None, divergence_threshold: float = 1e8,
+                 initial_mode: int = 0, capacity: int = 1024, **options: Any) -> None:
+        self.system = system = resolve(system)
+        self.N = check_levels(N)
+        self.spec = strategies.spec(strategy)
+        check_kwargs(f"strategy {strategy!r}", options, set(self.spec.options))
+        x0_arr = system.x0 if x0 is None else np.asarray(x0, dtype=np.float64).reshape(-1)
+        if x0_arr.shape != (system.n_x,):
+            raise OptionError(f"x0 has shape {x0_arr.shape}, expected ({system.n_x},)")
+        if not np.all(np.isfinite(x0_arr)):
+            raise OptionError("x0 has a non-finite entry")
+        E0 = float(inf_norm(x0_arr)) if E0 is None else float(E0)
+        if not (np.isfinite(E0) and E0 > 0):
+            raise OptionError(f"E0 must be a positive number, got {E0}")
+        if E0 < inf_norm(x0_arr):
+            raise OptionError(f"E0 = {E0} < ||x0|| = {inf_norm(x0_arr)} breaks Assumption "
+                              "initial (||x(0)|| <= E_0)")
+        if not 0 <= initial_mode < system.n_modes:
+            raise OptionError(f"initial_mode {initial_mode} outside 0..{system.n_modes - 1}")
+        if not divergence_threshold > 0:
+            raise OptionError(f"divergence_threshold must be > 0, got {divergence_threshold}")
+        self.E0 = E0
+        self.divergence_threshold = float(divergence_threshold)
+        self.options = dict(options)
+        self.flows = flows_for(system)
+        self.active = self.spec.loop == "active"
+        self.enc, self.dec, self.constants = strategies.build(strategy, system, self.N, E0,
+                                                              **options)
+        n, nu = system.n_x, system.n_u
+        self.bits_per_packet = packet_bits(self.N, n, system.n_modes, self.spec.extra_bits)
+        self.x = x0_arr.astype(np.float64).copy()
+        self.e = self.x.copy()  # e = x - xhat with xhat(0^-) = 0
+        self.u = np.zeros(nu)
+        self.q = int(initial_mode)  # the controller starts in the plant's initial mode
+        self.enc.controller_mode = self.q
+        self.dec.controller_mode = self.q
+        self.k = 0
+        self.last_switch_period = -1
+        self.stop_reason = ""
+        self._cap = 0
+        self._grow(max(capacity, 2))
+
+    # ---------------------------------------------------------------- history buffers
+    def _grow(self, cap: int) -> None:
+        n, nu = self.system.n_x, self.system.n_u
+        def ext(a: np.ndarray | None, shape: tuple[int, ...], fill: Any, dtype: Any) -> np.ndarray:
+            new = np.full((cap, *shape), fill, dtype=dtype)
+            if a is not None:
+                new[: a.shape[0]] = a
+            return new
+        g = getattr
+        self.h_x = ext(g(self, "h_x", None), (n,), np.nan, np.float64)
+        self.h_dec = ext(g(self, "h_dec", None), (n,), np.nan, np.float64)
+        self.h_u = ext(g(self, "h_u", None), (nu,), np.nan, np.float64)
+        self.h_encE = ext(g(self, "h_encE", None), (), np.nan, np.float64)
+        self.h_decE = ext(g(self, "h_decE", None), (), np.nan, np.float64)
+        self.h_encC = ext(g(self, "h_encC", None), (n,), np.nan, np.float64)
+        self.h_decC = ext(g(self, "h_decC", None), (n,), np.nan, np.float64)
+        self.h_sat = ext(g(self, "h_sat", None), (), False, bool)
+        self.h_uni = ext(g(self, "h_uni", None), (), False, bool)
+        self.h_case = ext(g(self, "h_case", None), (), 0, np.int64)
+        self.h_sigma = ext(g(self, "h_sigma", None), (), -1, np.int64)
+        self.h_sighat = ext(g(self, "h_sighat", None), (), -1, np.int64)
+        self.h_deliv = ext(g(self, "h_deliv", None), (), False, bool)
+        self._cap = cap
+
+    # ---------------------------------------------------------------- one sampling instant
+    def _instant(self, lost: bool, mode: int, switch_at_tk: bool) -> None:
+        """Encode, transmit, decode and update the controller at ``t_k``."""
+        k = self.k
+        if k >= self._cap:
+            self._grow(2 * self._cap)
+        if switch_at_tk:
+            self.last_switch_period = k
+        enc, dec = self.enc, self.dec
+        self.h_x[k] = self.x
+        self.h_sigma[k] = mode
+        self.h_encE[k] = enc.range
+        encC = enc.centre
+        self.h_encC[k] = encC
+        pkt, saturated = enc.encode(k, self.x, self.e, mode, self.last_switch_period)
+        self.h_sat[k] = saturated
+        delivered = not lost
+        self.h_deliv[k] = delivered
+        out = dec.receive(k, pkt if delivered else None)
+        decC = dec.centre
+        self.h_decE[k] = dec.range
+        self.h_decC[k] = decC
+        self.h_uni[k] = bool(enc.range == dec.range and np.array_equal(encC, decC))
         if out is not None:
-            dec_c[k] = out.c
-            q = out.mode
-            if active:
+            self.h_dec[k] = out.c
+            self.q = out.mode
+            if self.active:
                 # xhat(t_k^+) = c_k, so e(t_k^+) = x - c_k = (x - x^{e*}) + (x^{e*} - x^{d*}) -
                 # delta: exact when the centres agree bit for bit (the uniform case).
-                e = enc.last_offset + (encC[k] - decC[k]) - out.delta
+                self.e = enc.last_offset + (encC - decC) - out.delta
             else:
-                u = system.modes[q].K @ out.c
-        elif not active:
-            u = np.zeros(nu)
-        if spec.ack:
-            enc.acknowledge(bool(delivered[k]), p)
-        sig_hat[k] = q
-        us[k] = u if not active else system.modes[q].K @ (x - e)
-        if k == K:
-            break
-        segs = segments_of(p, inside[k], tau)
-        if active:
-            z = flows.active(segs, q) @ np.concatenate([x, e])
-            x, e = z[:n], z[n:]
+                self.u = self.system.modes[self.q].K @ out.c
+        elif not self.active:
+            self.u = np.zeros(self.system.n_u)
+        if self.spec.ack:
+            enc.acknowledge(delivered, mode)
+        self.h_sighat[k] = self.q
+        self.h_u[k] = self.u if not self.active else \
+            self.system.modes[self.q].K @ (self.x - self.e)
+
+    def step(self, lost: bool, mode: int, inside: Sequence[tuple[float, int]] = (),
+             switch_at_tk: bool = False) -> None:
+        """Run the period ``[t_k, t_{k+1})``; afterwards ``self.k`` is ``k + 1``."""
+        if self.stop_reason:
+            raise RuntimeError(f"the loop has stopped: {self.stop_reason}")
+        self._instant(lost, mode, switch_at_tk)
+        k, n, tau = self.k, self.system.n_x, self.system.tau_s
+        segs = segments_of(mode, list(inside), tau)
+        if self.active:
+            z = self.flows.active(segs, self.q) @ np.concatenate([self.x, self.e])
+            self.x, self.e = z[:n], z[n:]
         else:
-            z = flows.passive(segs) @ np.concatenate([x, u])
-            x = z[:n]
-        facts = PeriodFacts(k, p, int(mode_at[k + 1]), tuple(o for o, _ in inside[k]),
-                            bool(on_grid[k]), x)
-        enc.advance(facts)
-        case[k] = enc.last_case
-        xn = inf_norm(x)
-        if not np.isfinite(xn) or xn > divergence_threshold:
-            stop = f"diverged: ||x(t_{k + 1})|| = {xn:.3g} > {divergence_threshold:g}"
-        elif not np.isfinite(enc.range) or enc.range > 1e300:
-            stop = f"quantizer range overflow at t_{k + 1}: E = {enc.range:.3g}"
-        elif enc.range < 1e-290:
-            stop = f"quantizer range underflow at t_{k + 1} (numerical floor): E = {enc.range:.3g}"
-        if stop:
-            k_done = k + 1
-            xs[k + 1] = x
-            encE[k + 1], encC[k + 1] = enc.range, enc.centre
-            break
-    # Table Table:case: the encoder's case (1, 2, 3, 5, 7) split by ACK_{t_{k+1}} (4, 6, 8).
-    nxt = np.append(delivered[1:], False)
-    case = np.where((case == 3) & ~nxt, 4, case)
-    case = np.where((case == 5) & nxt, 6, case)
-    case = np.where((case == 7) & nxt, 8, case)
-    sl = slice(0, k_done + 1)
-    return Trace(
-        system=system, strategy=spec.name, N=N, E0=E0, t=np.arange(k_done + 1) * tau,
-        x=xs[sl], sigma=mode_at[sl].copy(), sigma_hat=sig_hat[sl], delivered=delivered[sl],
-        decoded=dec_c[sl], u=us[sl], enc_range=encE[sl], dec_range=decE[sl],
-        enc_centre=encC[sl], dec_centre=decC[sl], saturated=sat[sl], uniform=uni[sl],
-        case=case[sl], switching=switching, dos=dos,
-        bits_per_packet=packet_bits(N, n, system.n_modes, spec.extra_bits),
-        premise_ok=bool(getattr(enc, "premise_ok", True)), stop_reason=stop, constants=consts,
-    )  # fmt: skip
+            z = self.flows.passive(segs) @ np.concatenate([self.x, self.u])
+            self.x = z[:n]
+        mode_end = inside[-1][1] if inside else mode
+        facts = PeriodFacts(k, mode, mode_end, tuple(o for o, _ in inside), switch_at_tk,
+                            self.x)
+        self.enc.advance(facts)
+        self.h_case[k] = self.enc.last_case
+        if inside:
+            self.last_switch_period = k
+        self.k = k + 1
+        xn = inf_norm(self.x)
+        E = self.enc.range
+        if not np.isfinite(xn) or xn > self.divergence_threshold:
+            self.stop_reason = (f"diverged: ||x(t_{k + 1})|| = {xn:.3g} > "
+                                f"{self.divergence_threshold:g}")
+        elif not np.isfinite(E) or E > 1e300:
+            self.stop_reason = f"quantizer range overflow at t_{k + 1}: E = {E:.3g}"
+        elif E < 1e-290:
+            self.stop_reason = (f"quantizer range underflow at t_{k + 1} (numerical floor): "
+                                f"E = {E:.3g}")
+        if self.stop_reason:
+            kk = self.k
+            if kk >= self._cap:
+                self._grow(2 * self._cap)
+            self.h_x[kk] = self.x
+            self.h_sigma[kk] = mode_end
+            self.h_encE[kk] = E
+            self.h_encC[kk] = self.enc.centre
+
+    def finish(self, lost: bool, mode: int, switch_at_tk: bool = False) -> None:
+        """Record the last instant ``t_K`` (encode and decode, no flow after it)."""
+        if not self.stop_reason:
+            self._instant(lost, mode, switch_at_tk)
+
+    @property
+    def norm(self) -> float:
+        return inf_norm(self.x)
+
+    def trace(self, switching: SwitchingSignal, dos: DoSSchedule) -> Trace:
+        """The :class:`Trace` of instants ``t_0 .. t_k`` so far."""
+        kk = self.k
+        sl = slice(0, kk + 1)
+        delivered = self.h_deliv[sl].copy()
+        case = self.h_case[sl].copy()
+        # Table Table:case: the encoder's case (1, 2, 3, 5, 7) split by ACK_{t_{k+1}} (4, 6, 8).
+        nxt = np.append(delivered[1:], False)
+        case = np.where((case == 3) & ~nxt, 4, case)
+        case = np.where((case == 5) & nxt, 6, case)
+        case = np.where((case == 7) & nxt, 8, case)
+        return Trace(
+            system=self.system, strategy=self.spec.name, N=self.N, E0=self.E0,
+            t=np.arange(kk + 1) * self.system.tau_s, x=self.h_x[sl].copy(),
+            sigma=self.h_sigma[sl].copy(), sigma_hat=self.h_sighat[sl].copy(),
+            delivered=delivered, decoded=self.h_dec[sl].copy(), u=self.h_u[sl].copy(),
+            enc_range=self.h_encE[sl].copy(), dec_range=self.h_decE[sl].copy(),
+            enc_centre=self.h_encC[sl].copy(), dec_centre=self.h_decC[sl].copy(),
+            saturated=self.h_sat[sl].copy(), uniform=self.h_uni[sl].copy(), case=case,
+            switching=switching, dos=dos, bits_per_packet=self.bits_per_packet,
+            premise_ok=bool(getattr(self.enc, "premise_ok", True)),
+            stop_reason=self.stop_reason, constants=self.constants,
+        )  # fmt: skip
 
 
-def _last_switch_period(switching: SwitchingSignal, tau: float, T: int) -> np.ndarray:
-    """Per instant k: the period index of the latest switch at or before ``t_k`` (-1: none)."""
-    out = np.full(T, -1, dtype=np.int64)
-    for ts in switching.times:
-        ks = sample_index(float(ts), tau)
-        if ks < T:
-            out[ks:] = ks
-    return out
+_FLOWS: dict[int, tuple[SwitchedSystem, Flows]] = {}
+
+
+def flows_for(system: SwitchedSystem) -> Flows:
+    """One :class:`Flows` cache per system object (shared by every loop on that system)."""
+    hit = _FLOWS.get(id(system))
+    if hit is not None and hit[0] is system:
+        return hit[1]
+    if len(_FLOWS) > 64:
+        _FLOWS.clear()
+    f = Flows(system)
+    _FLOWS[id(system)] = (system, f)
+    return f
 
 
 def load_trace(path: str | Path) -> dict[str, Any]:

@@ -45,9 +45,11 @@ def encode(offset: FloatArray, E: float, N: int) -> Encoded:
     d = np.asarray(offset, dtype=np.float64)
     if not np.isfinite(E) or E <= 0.0:
         raise OptionError(f"quantizer range E must be a positive finite number, got {E}")
+    if not np.all(np.isfinite(d)):
+        raise OptionError(f"quantizer input has a non-finite entry: {d}")
     saturated = bool(np.max(np.abs(d)) > E) if d.size else False
-    idx = np.floor((d + E) * (N / (2.0 * E))).astype(np.int64)
-    np.clip(idx, 0, N - 1, out=idx)
+    # clip in floating point first: far outside the box the index would overflow an int
+    idx = np.clip(np.floor((d + E) * (N / (2.0 * E))), 0, N - 1).astype(np.int64)
     label = 1 + int(sum(int(i) * N**j for j, i in enumerate(idx)))
     return Encoded(idx, label, saturated)
 
