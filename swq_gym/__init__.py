@@ -1,1 +1,14 @@
-"""swq-gym."""
+"""swq-gym: DoS attacks on networked switched systems with quantized feedback.
+
+``swq_gym.systems.get("A")`` gives the paper's Example A; ``swq_gym.simulate(...)`` runs a closed
+loop and returns a :class:`~swq_gym.loop.Trace`.
+"""
+
+from __future__ import annotations
+
+from . import systems
+from .loop import ClosedLoop, Trace, simulate
+from .model import SwitchedSystem
+
+__all__ = ["ClosedLoop", "SwitchedSystem", "Trace", "simulate", "systems"]
+__version__ = "0.1.0"

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from . import strategies
+from ._cache import per_system
 from ._types import FloatArray, JSONDict
 from .errors import OptionError, ScheduleError, check_kwargs
 from .flows import Flows, segments_of
@@ -377,7 +378,7 @@ class ClosedLoop:
         case = np.where((case == 7) & nxt, 8, case)
         return Trace(
             system=self.system, strategy=self.spec.name, N=self.N, E0=self.E0,
-            t=np.arange(kk + 1) * self.system.tau_s, x=self.h_x[sl].copy(),
+            t=np.arange(kk + 1, dtype=np.float64) * self.system.tau_s, x=self.h_x[sl].copy(),
             sigma=self.h_sigma[sl].copy(), sigma_hat=self.h_sighat[sl].copy(),
             delivered=delivered, decoded=self.h_dec[sl].copy(), u=self.h_u[sl].copy(),
             enc_range=self.h_encE[sl].copy(), dec_range=self.h_decE[sl].copy(),
@@ -389,19 +390,9 @@ class ClosedLoop:
         )  # fmt: skip
 
 
-_FLOWS: dict[int, tuple[SwitchedSystem, Flows]] = {}
-
-
 def flows_for(system: SwitchedSystem) -> Flows:
     """One :class:`Flows` cache per system object (shared by every loop on that system)."""
-    hit = _FLOWS.get(id(system))
-    if hit is not None and hit[0] is system:
-        return hit[1]
-    if len(_FLOWS) > 64:
-        _FLOWS.clear()
-    f = Flows(system)
-    _FLOWS[id(system)] = (system, f)
-    return f
+    return per_system(system, "flows", lambda: Flows(system))
 
 
 def load_trace(path: str | Path) -> dict[str, Any]:

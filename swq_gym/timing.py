@@ -654,12 +654,12 @@ def random_dos(
             break
         L = float(rng.exponential(mean_length))
         cand_h = np.array([*starts, t])
-        L = _longest_admissible(budget, cand_h, np.array([*lengths, 0.0]), L, t_end, tau_s)
-        if L is None:
+        L_ok = _longest_admissible(budget, cand_h, np.array([*lengths, 0.0]), L, t_end, tau_s)
+        if L_ok is None:
             continue
         starts.append(t)
-        lengths.append(L)
-        t += L
+        lengths.append(L_ok)
+        t += L_ok
     sched = DoSSchedule(np.array(starts), np.array(lengths))
     budget.validate(sched, t_end, tau_s)
     return sched

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from .._cache import per_system
 from ..errors import OptionError, check_kwargs
 from ..model import SwitchedSystem
 
@@ -25,7 +26,8 @@ class StrategySpec:
 def _build_s1(system: SwitchedSystem, N: int, E0: float, corollary: bool, **opts: Any):
     from .s1 import S1Decoder, S1Encoder, s1_constants
 
-    consts = s1_constants(system, N, opts.get("gamma1_factor", "lemma"))
+    factor = opts.get("gamma1_factor", "lemma")
+    consts = per_system(system, ("s1", N, factor), lambda: s1_constants(system, N, factor))
     enc = S1Encoder(system, consts, E0, corollary=corollary)
     dec = S1Decoder(system, consts, E0, corollary=corollary,
                     decoder_centre=opts.get("decoder_centre", "consistent"),

@@ -42,13 +42,15 @@ from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, decode_digits, encode
 from .base import Decoded, Packet, PeriodFacts, inf_norm
 
-GRID_POINTS = 1001  # t-bar grid on the closed interval [0, tau_s]; refined by bounded Brent
+GRID_POINTS = 401  # t-bar grid on the closed interval [0, tau_s]; refined by bounded Brent
 
 
-def _max_over_tbar(fun, tau: float, points: int = GRID_POINTS) -> tuple[float, float]:
-    """max of ``fun(t)`` over ``[0, tau]``: grid of ``points`` then Brent around the 3 best."""
+def _max_over_tbar(fun, tau: float, grid_values: np.ndarray | None = None,
+                   points: int = GRID_POINTS) -> tuple[float, float]:
+    """max of ``fun(t)`` over ``[0, tau]``: a grid of ``points``, then bounded Brent
+    (``xatol = 1e-12 tau``) in the two grid cells around each of the 3 best grid points."""
     grid = np.linspace(0.0, tau, points)
-    vals = np.array([fun(t) for t in grid])
+    vals = np.array([fun(t) for t in grid]) if grid_values is None else grid_values
     best_t, best = float(grid[int(np.argmax(vals))]), float(vals.max())
     h = tau / (points - 1)
     for i in np.argsort(vals)[-3:]:
@@ -124,8 +126,11 @@ def s1_constants(system: SwitchedSystem, N: int, gamma1_factor: str = "lemma") -
             def M(t: float, Apq: FloatArray = Apq, Aqq: FloatArray = Aqq) -> FloatArray:
                 return expm(Apq * t) @ expm(Aqq * (tau - t))
 
-            G1h[p, q], targ[p, q] = _max_over_tbar(lambda t: _norm(M(t)), tau)
-            G2[p, q], _ = _max_over_tbar(lambda t, h=hatq: _norm(M(t) - h), tau)
+            Ms = [M(t) for t in np.linspace(0.0, tau, GRID_POINTS)]
+            G1h[p, q], targ[p, q] = _max_over_tbar(
+                lambda t: _norm(M(t)), tau, np.array([_norm(Mt) for Mt in Ms]))
+            G2[p, q], _ = _max_over_tbar(
+                lambda t, h=hatq: _norm(M(t) - h), tau, np.array([_norm(Mt - hatq) for Mt in Ms]))
             G3[p, q] = _norm(expm(Apq * tau))
     factor = N / (N - 1) if gamma1_factor == "lemma" else (N - 1) / N
     G1 = G1h + G2 * factor

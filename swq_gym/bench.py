@@ -1,0 +1,79 @@
+"""Benchmarks. Figures are ratios against a reference measured in the same process (Gymnasium's
+CartPole-v1), never absolute thresholds in unit tests (the machine is shared and noisy)."""
+
+from __future__ import annotations
+
+import platform
+import time
+from typing import Any
+
+import numpy as np
+
+from . import systems
+from .loop import ClosedLoop
+
+
+def _rate(fn: Any, seconds: float) -> tuple[float, int]:
+    """Calls per second of ``fn()`` (each call returns the number of steps it made)."""
+    steps, t0 = 0, time.perf_counter()
+    while True:
+        steps += fn()
+        dt = time.perf_counter() - t0
+        if dt >= seconds:
+            return steps / dt, steps
+
+
+def cartpole_steps_per_s(seconds: float) -> float:
+    import gymnasium as gym
+
+    env = gym.make("CartPole-v1")
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).integers(0, 2, size=100_000)
+    i = [0]
+
+    def run() -> int:
+        for _ in range(1000):
+            a = int(actions[i[0] % actions.size])
+            i[0] += 1
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+        return 1000
+
+    return _rate(run, seconds)[0]
+
+
+def s1_periods_per_s(seconds: float, system: str = "A") -> float:
+    """Periods per second of the S1 closed loop (ClosedLoop.step), with DoS and switches."""
+    sysm = systems.get(system)
+    rng = np.random.default_rng(0)
+    K = 600
+    lost = rng.random(K) < 0.3
+
+    def run() -> int:
+        loop = ClosedLoop(sysm, "S1", 3)
+        mode = 0
+        for k in range(K):
+            inside: list[tuple[float, int]] = []
+            if k % 118 == 117:  # a switch inside the period every 5.9 s
+                inside = [(0.37 * sysm.tau_s, 1 - mode)]
+            loop.step(bool(lost[k]), mode, inside)
+            if inside:
+                mode = 1 - mode
+            if loop.stop_reason:
+                break
+        return loop.k
+
+    return _rate(run, seconds)[0]
+
+
+def run_core_bench(seconds: float = 3.0) -> dict[str, Any]:
+    cp = cartpole_steps_per_s(seconds)
+    s1 = s1_periods_per_s(seconds)
+    return {
+        "machine": f"{platform.machine()} {platform.processor() or ''} python "
+                   f"{platform.python_version()}",
+        "cartpole_v1_gym_make_steps_per_s": round(cp, 1),
+        "s1_exampleA_closed_loop_periods_per_s": round(s1, 1),
+        "ratio_s1_over_cartpole": round(s1 / cp, 4),
+    }

@@ -1,0 +1,196 @@
+"""Command line: ``swq-gym simulate | reproduce | bench`` (more sub-commands as they land)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import paper, strategies, systems
+from .errors import SwqError
+from .loop import simulate
+from .scenarios import DOS_KINDS, SWITCHING_KINDS, make_budget, make_scenario
+
+
+def _opt_value(s: str) -> Any:
+    for cast in (int, float):
+        try:
+            return cast(s)
+        except ValueError:
+            pass
+    return s
+
+
+def _parse_options(items: list[str] | None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SwqError(f"--option takes KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip()] = _opt_value(v.strip())
+    return out
+
+
+def _add_design_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--N", type=int, default=None, help="quantization levels (odd)")
+    p.add_argument("--tau-d", type=float, default=None, help="dwell time (s)")
+    p.add_argument("--tau-D", dest="tau_D", type=float, default=None,
+                   help="DoS frequency parameter tau_D (Assumption DoSF)")
+    p.add_argument("--T", type=float, default=None, help="DoS duration parameter T (DoSD)")
+    p.add_argument("--n0", type=float, default=paper.N0_DEFAULT, help="DoSF n0")
+    p.add_argument("--kappa", type=float, default=paper.KAPPA_DEFAULT, help="DoSD kappa (s)")
+    p.add_argument("--n-min", dest="n_min", type=int, default=None,
+                   help="shortest DoS sleep in periods (intermittent budget)")
+    p.add_argument("--n-max", dest="n_max", type=int, default=None,
+                   help="longest DoS in periods (intermittent / maximum-length budget)")
+
+
+def _scenario_from_args(args: argparse.Namespace, system: Any, defaults: dict[str, Any]):
+    def get(name: str) -> Any:
+        v = getattr(args, name, None)
+        return defaults.get(name) if v is None else v
+
+    n_min, n_max = get("n_min"), get("n_max")
+    budget = make_budget(tau_D=get("tau_D"), T=get("T"), n0=args.n0, kappa=args.kappa,
+                         n_min=n_min, n_max=n_max if n_min is not None else None,
+                         max_length=n_max if n_min is None else None)
+    return make_scenario(system, args.t_end, args.seed, tau_d=get("tau_d") or 5.9,
+                         switching=args.switching, dos=args.dos if budget or args.dos !=
+                         "random" else "none", budget=budget,
+                         dos_period=args.dos_period, dos_duration=args.dos_duration)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    system = systems.resolve(args.system)
+    key = (system.name, args.strategy)
+    defaults = paper.SETTINGS.get(key, {}) if args.paper_defaults else {}
+    N = args.N if args.N is not None else defaults.get("N", 3)
+    sc = _scenario_from_args(args, system, defaults)
+    tr = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos, E0=args.E0,
+                  **_parse_options(args.option))
+    summary = tr.summary()
+    summary["scenario"] = sc.description
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        tr.save(args.out)
+    if args.plot:
+        from .plotting import save_panels
+
+        save_panels(tr, args.plot, title=f"{args.strategy} on system {system.name}",
+                    note=sc.description)
+    if args.summary:
+        print(json.dumps(summary))
+    else:
+        for k, v in summary.items():
+            print(f"{k:>22}: {v}")
+    return 0
+
+
+def reproduce_panel(example: str, strategy: str, out: Path, seed: int = 0,
+                    t_end: float | None = None) -> dict[str, Any]:
+    """Draw one of the paper's panels with the paper's settings and seeded schedules."""
+    from .plotting import save_panels
+
+    system = systems.get(example)
+    st = paper.settings(example, strategy)
+    t_end = paper.T_END_DEFAULT[example] if t_end is None else t_end
+    budget = make_budget(tau_D=st.get("tau_D"), T=st.get("T"), n_min=st.get("n_min"),
+                         n_max=st.get("n_max") if "n_min" in st else None,
+                         max_length=st.get("n_max") if "n_min" not in st else None)
+    switching = "corollary" if strategy in ("S1-cor", "S4-TT", "S4-ET") else "random"
+    sc = make_scenario(system, t_end, seed, tau_d=st["tau_d"], switching=switching,
+                       dos="random", budget=budget)
+    tr = simulate(system, strategy, st["N"], t_end, sc.switching, sc.dos)
+    stem = f"example{example}_{strategy}"
+    out.mkdir(parents=True, exist_ok=True)
+    settings_txt = ", ".join(f"{k}={v}" for k, v in st.items())
+    note = (f"Paper settings ({settings_txt}; n0={paper.N0_DEFAULT}, kappa={paper.KAPPA_DEFAULT}"
+            f" s, not printed). The paper gives no exact schedules: {sc.description}.")
+    fig = save_panels(tr, out / f"{stem}.png", title=f"Strategy {strategy} in Example {example}",
+                      note=note)
+    tr.save(out / f"{stem}.npz")
+    summary = tr.summary() | {"scenario": sc.description, "settings": st, "figure": str(fig)}
+    (out / f"{stem}.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    s = reproduce_panel(args.example, args.strategy, out, seed=args.seed, t_end=args.t_end)
+    print(f"Example {args.example}, {args.strategy}: final ||x|| = {s['final_norm']:.3g} "
+          f"(from {s['initial_norm']:.3g}), saturations = {s['saturations']}, uniformity "
+          f"violations = {s['uniformity_violations']}, packets lost = {s['packets_lost']}/"
+          f"{s['packets_sent']}")
+    print(f"figure: {s['figure']}")
+    print(f"trace:  {out / Path(s['figure']).stem}.npz, summary: {out / Path(s['figure']).stem}.json")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_core_bench
+
+    res = run_core_bench(seconds=args.seconds)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=2))
+    for k, v in res.items():
+        print(f"{k:>34}: {v}")
+    print(f"written to {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="swq-gym", description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    p = sub.add_parser("simulate", help="run one closed loop")
+    p.add_argument("--system", default="A", help="preset A|B|C or a .json/.toml file")
+    p.add_argument("--strategy", default="S1", choices=strategies.names())
+    _add_design_args(p)
+    p.add_argument("--t-end", dest="t_end", type=float, default=30.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--E0", type=float, default=None, help="initial range (default ||x0||)")
+    p.add_argument("--switching", choices=SWITCHING_KINDS, default="random")
+    p.add_argument("--dos", choices=DOS_KINDS, default="random")
+    p.add_argument("--dos-period", type=float, default=None)
+    p.add_argument("--dos-duration", type=float, default=None)
+    p.add_argument("--no-paper-defaults", dest="paper_defaults", action="store_false",
+                   help="do not fill unset parameters from the paper's settings")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE",
+                   help="strategy option (interpretation choice), e.g. gamma1_factor=proof")
+    p.add_argument("--summary", action="store_true", help="print one JSON object")
+    p.add_argument("--out", help="write the trace to FILE.npz")
+    p.add_argument("--plot", help="draw the paper-style panels to FILE.png")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("reproduce", help="draw the paper's panels with its settings")
+    p.add_argument("--example", default="A", choices=systems.names())
+    p.add_argument("--strategy", default="S1", choices=strategies.names())
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--t-end", dest="t_end", type=float, default=None)
+    p.add_argument("--out", default="results")
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("bench", help="time the closed loop against Gymnasium's CartPole")
+    p.add_argument("--seconds", type=float, default=3.0, help="time budget per measurement")
+    p.add_argument("--out", default="results/bench.json")
+    p.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except SwqError as exc:
+        print(f"swq-gym: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
