@@ -5,11 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from . import paper, strategies, systems
 from .errors import SwqError
