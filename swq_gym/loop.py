@@ -235,8 +235,10 @@ class ClosedLoop:
         self.options = dict(options)
         self.flows = flows_for(system)
         self.active = self.spec.loop == "active"
+        self._observes_modes = False
         self.enc, self.dec, self.constants = strategies.build(strategy, system, self.N, E0,
                                                               **options)
+        self._observes_modes = hasattr(self.dec, "observe_mode")
         n, nu = system.n_x, system.n_u
         self.bits_per_packet = packet_bits(self.N, n, system.n_modes, self.spec.extra_bits)
         self.x = x0_arr.astype(np.float64).copy()
@@ -290,6 +292,8 @@ class ClosedLoop:
         encC = enc.centre
         self.h_encC[k] = encC
         pkt, saturated = enc.encode(k, self.x, self.e, mode, self.last_switch_period)
+        if self._observes_modes:  # S4-ET: the decoder knows the switching signal
+            dec.observe_mode(k, mode, switch_at_tk)
         self.h_sat[k] = saturated
         delivered = not lost
         self.h_deliv[k] = delivered

@@ -108,13 +108,17 @@ def spectral_radius(M: Any) -> float:
 
 def _reading(reading: str) -> str:
     if reading not in READINGS:
-        raise OptionError(f"unknown value {reading!r} for option 'reading'; choose one of {list(READINGS)}")
+        raise OptionError(
+            f"unknown value {reading!r} for option 'reading'; choose one of {list(READINGS)}"
+        )
     return reading
 
 
 def _columns(columns: str) -> str:
     if columns not in COLUMNS:
-        raise OptionError(f"unknown value {columns!r} for option 'columns'; choose one of {list(COLUMNS)}")
+        raise OptionError(
+            f"unknown value {columns!r} for option 'columns'; choose one of {list(COLUMNS)}"
+        )
     return columns
 
 

@@ -35,6 +35,34 @@ def _build_s1(system: SwitchedSystem, N: int, E0: float, corollary: bool, **opts
     return enc, dec, consts.as_dict()
 
 
+def _build_s2(system: SwitchedSystem, N: int, E0: float, **opts: Any):
+    from .s2 import S2Decoder, S2Encoder, s2_constants
+
+    key = ("s2", N, tuple(sorted(opts.items())))
+    consts = per_system(system, key, lambda: s2_constants(system, N, **opts))
+    return S2Encoder(system, consts, E0), S2Decoder(system, consts, E0), consts.as_dict()
+
+
+def _build_s3(system: SwitchedSystem, N: int, E0: float, **opts: Any):
+    from .s3 import S3Decoder, S3Encoder, s3_constants
+
+    key = ("s3", N, tuple(sorted(opts.items())))
+    consts = per_system(system, key, lambda: s3_constants(system, N, **opts))
+    return S3Encoder(system, consts, E0), S3Decoder(system, consts, E0), consts.as_dict()
+
+
+def _build_s4(system: SwitchedSystem, N: int, E0: float, et: bool, **opts: Any):
+    from .s4 import S4ETDecoder, S4ETEncoder, S4TTDecoder, S4TTEncoder, s4_constants
+
+    dec_opt = opts.pop("et_decoder", "replay")
+    key = ("s4", N, tuple(sorted(opts.items())))
+    consts = per_system(system, key, lambda: s4_constants(system, N, **opts))
+    if et:
+        return (S4ETEncoder(system, consts, E0),
+                S4ETDecoder(system, consts, E0, et_decoder=dec_opt), consts.as_dict())
+    return S4TTEncoder(system, consts, E0), S4TTDecoder(system, consts, E0), consts.as_dict()
+
+
 _REGISTRY: dict[str, StrategySpec] = {
     "S1": StrategySpec(
         "S1", "active", True, frozenset({"gamma1_factor", "decoder_centre"}),
@@ -45,6 +73,26 @@ _REGISTRY: dict[str, StrategySpec] = {
         "S1-cor", "active", True, frozenset({"gamma1_factor", "decoder_centre", "cor_n"}),
         lambda s, N, E0, **o: _build_s1(s, N, E0, True, **o),
         "Strategy 1 with switches only at sampling instants (Corollary 1)", 16,
+    ),
+    "S2": StrategySpec(
+        "S2", "active", True,
+        frozenset({"constants", "n_max", "psi_l_min", "lambda4", "lambda5_mode", "reading"}),
+        _build_s2, "active controller + origin-centred quantizer + ACK (Lemma 4, Thm 3)", 16,
+    ),
+    "S3": StrategySpec(
+        "S3", "passive", True, frozenset({"constants", "hat_A_pq", "upsilon3", "upsilon4"}),
+        _build_s3, "passive ZOH controller + origin-centred quantizer + ACK (Lemma 5, Thm 4)", 16,
+    ),
+    "S4-TT": StrategySpec(
+        "S4-TT", "passive", False, frozenset({"constants", "n_min", "n_max", "tau_d"}),
+        lambda s, N, E0, **o: _build_s4(s, N, E0, False, **o),
+        "passive, origin-centred, no ACK, time-triggered zoom-out (Thm thm_time)", 0,
+    ),
+    "S4-ET": StrategySpec(
+        "S4-ET", "passive", False,
+        frozenset({"constants", "n_min", "n_max", "tau_d", "et_decoder"}),
+        lambda s, N, E0, **o: _build_s4(s, N, E0, True, **o),
+        "passive, origin-centred, no ACK, event-triggered zoom-out (Thm thm1_ET)", 16,
     ),
 }
 

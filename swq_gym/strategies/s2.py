@@ -1,0 +1,180 @@
+"""Strategy 2: active controller, origin-centred quantizer, Network i (ACK).
+
+Encoder (equ_Eke_origin) and decoder (equ_Ekd_origin) of Lemma ``lemma4``, constants of Table
+``tab6``. Case 1-a: ACK_{t_{k-1}} = 0 or the previous period held the switch; 1-b otherwise.
+
+Interpretation choices (docs/paper-mapping.md):
+* ``psi_l_min``: Psi-bar_p and Psi-underbar_p are max / min over ``l in [psi_l_min, n_max]``;
+  the lemma prints ``[0, n_max]`` (default 0).
+* ``lambda4``: Lambda^4 uses the undefined ``calA_p``. ``"physical"`` (default) reads
+  ``max ||e^{calA_pq tbar} e^{calA_qq (tau_s - tbar)}||`` (before the switch plant and controller
+  are both in the old mode q; = Strategy 1's Gamma-hat^1); ``"calA_pp"`` reads ``calA_pp``.
+* ``lambda5_mode``: the rho, lambda, B^d, Psi in Lambda^5 are those of the pre-switch mode q
+  (``"pre-switch"``, default) or of the new mode p (``"post-switch"``).
+* ``reading``: Lambda^6 = ||e^{tilde calA_pq tau_s}|| with the derived (default, physically
+  correct e-dynamics) or the as-printed ``tilde calA_pq`` (see analysis/matrices.py).
+* The decoder table lists Case 3 twice (Lambda^4, and with Cases 6, 8 under Lambda^5 (Lambda^6)^n);
+  Case 3 uses Lambda^4, which agrees with the encoder.
+* Cases 3/4 differ by ACK_{t_{k+1}}: post-ACK correction (origin.py).
+* ``n_max``: the longest DoS in periods (Assumption "Maximum DoS attack interval"); an attack
+  longer than that is reported as a premise violation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.linalg import expm
+
+from .._types import FloatArray
+from ..analysis import matrices as mx
+from ..flows import cal_A
+from ..model import SwitchedSystem
+from ..quantizer import check_levels
+from .base import PeriodFacts
+from .decay import Decay, decay_constants
+from .origin import OriginDecoder, OriginEncoder, StepInfo
+from .s1 import _max_over_tbar, _norm
+from .s3 import _choice
+
+
+@dataclass(frozen=True)
+class S2Constants:
+    N: int
+    n_max: int
+    decay: Decay
+    L1: FloatArray
+    L2: FloatArray
+    L3: FloatArray
+    L4: FloatArray
+    L5: FloatArray
+    L6: FloatArray
+    Psi_bar: FloatArray
+    Psi_under: FloatArray
+    options: dict[str, Any]
+
+    def as_dict(self) -> dict[str, Any]:
+        d = self.decay
+        return {
+            "N": self.N, "n_max": self.n_max, "constants": d.source, "options": self.options,
+            "rho": d.rho.tolist(), "lambda": d.lam.tolist(),
+            "Lambda1_p": self.L1.tolist(), "Lambda2_p": self.L2.tolist(),
+            "Lambda3_p": self.L3.tolist(), "Lambda4_pq": self.L4.tolist(),
+            "Lambda5_pq": self.L5.tolist(), "Lambda6_pq": self.L6.tolist(),
+            "Psi_bar_p": self.Psi_bar.tolist(), "Psi_under_p": self.Psi_under.tolist(),
+            "failing_paper_bounds": list(d.failing),
+        }  # fmt: skip
+
+
+def psi(rho: float, lam: float, Bd: float, Gamma: float, N: int, ell: int) -> float:
+    """Psi_p(l) = rho lam^l + sum_{j<l} rho lam^{l-j-1} ||B^d|| ||e^{A tau}||^j / N (lemma4)."""
+    return rho * lam**ell + sum(rho * lam ** (ell - j - 1) * Bd * Gamma**j / N
+                                for j in range(ell))
+
+
+def s2_constants(system: SwitchedSystem, N: int, n_max: int = 18, constants: str = "computed",
+                 psi_l_min: int = 0, lambda4: str = "physical",
+                 lambda5_mode: str = "pre-switch", reading: str = "derived") -> S2Constants:
+    N = check_levels(N)
+    if int(n_max) != n_max or n_max < 1:
+        from ..errors import OptionError
+
+        raise OptionError(f"n_max must be an integer >= 1, got {n_max}")
+    if psi_l_min not in (0, 1):
+        from ..errors import OptionError
+
+        raise OptionError(f"psi_l_min must be 0 or 1, got {psi_l_min}")
+    _choice("lambda4", lambda4, ("physical", "calA_pp"))
+    _choice("lambda5_mode", lambda5_mode, ("pre-switch", "post-switch"))
+    _choice("reading", reading, ("derived", "as-printed"))
+    d = decay_constants(system, constants)
+    d.require("rho", "lam")
+    m, tau = system.n_modes, system.tau_s
+    Bd = np.array([_norm(mx.B_d(system, p)) for p in range(m)])
+    G = np.array([_norm(expm(mode.A * tau)) for mode in system.modes])
+    L1 = d.rho * d.lam + d.rho * Bd / N
+    L2 = d.lam + d.rho * Bd / N
+    ells = range(psi_l_min, int(n_max) + 1)
+    Psi = np.array([[psi(d.rho[p], d.lam[p], Bd[p], G[p], N, ell) for ell in ells]
+                    for p in range(m)])
+    Psi_bar, Psi_under = Psi.max(axis=1), Psi.min(axis=1)
+    L3 = Psi_bar ** (1.0 / n_max)
+    L4 = np.zeros((m, m))
+    L5 = np.zeros((m, m))
+    L6 = np.zeros((m, m))
+    cal = [[cal_A(system, p, q) for q in range(m)] for p in range(m)]
+    for p in range(m):
+        for q in range(m):
+            pre = cal[q][q] if lambda4 == "physical" else cal[p][p]
+            L4[p, q] = _max_over_tbar(
+                lambda t, p=p, q=q, pre=pre: _norm(expm(cal[p][q] * t) @ expm(pre * (tau - t))),
+                tau)[0]
+            r = q if lambda5_mode == "pre-switch" else p
+            factor = max((1.0 - d.lam[r] * Psi_under[r] / Psi_bar[r]) / (d.rho[r] * Bd[r]), 1.0)
+            L5[p, q] = factor * L4[p, q]
+            if p != q:
+                L6[p, q] = _norm(expm(mx.cal_A_tilde(system, p, q, reading) * tau))
+            else:
+                L6[p, q] = L2[p]
+    opts = {"psi_l_min": psi_l_min, "lambda4": lambda4, "lambda5_mode": lambda5_mode,
+            "reading": reading}
+    return S2Constants(N, int(n_max), d, L1, L2, L3, L4, L5, L6, Psi_bar, Psi_under, opts)
+
+
+class S2Encoder(OriginEncoder):
+    """Lemma 4's encoder (equ_Eke_origin)."""
+
+    def __init__(self, system: SwitchedSystem, consts: S2Constants, E0: float) -> None:
+        super().__init__(system, consts.N, E0)
+        self.c = consts
+        self.run = 0  # consecutive lost packets (known through the ACK)
+
+    def acknowledge(self, delivered: bool, mode: int) -> None:
+        super().acknowledge(delivered, mode)
+        self.run = 0 if delivered else self.run + 1
+        if self.run > self.c.n_max:
+            self.premise_ok = False  # Assumption "Maximum DoS attack interval" broken
+
+    def law(self, info: StepInfo) -> tuple[float, float]:
+        c, E, p, q = self.c, self.range, info.p, info.q
+        if info.case == 1:
+            v = (c.L1[p] if info.first_sync else c.L2[p]) * E
+            return v, v
+        if info.case == 2:
+            v = c.L3[p] * E
+            return v, v
+        if info.case == 3:  # Case 3 if packet k+1 arrives, Case 4 if not
+            return c.L4[p, q] * E, c.L5[p, q] * E
+        if info.case == 5:  # Cases 5, 6
+            v = c.L5[p, q] * E
+            return v, v
+        v = c.L6[p, q] * E  # Cases 7, 8
+        return v, v
+
+    def advance(self, facts: PeriodFacts) -> None:
+        super().advance(facts)
+
+
+class S2Decoder(OriginDecoder):
+    """Lemma 4's decoder (equ_Ekd_origin)."""
+
+    def __init__(self, system: SwitchedSystem, consts: S2Constants, E0: float) -> None:
+        super().__init__(system, consts.N, E0)
+        self.c = consts
+
+    def law(self, info: StepInfo) -> float:
+        c, E, p, q = self.c, self.range, info.p, info.q
+        if info.case == 1:
+            return float((c.L1[q] if info.first_sync else c.L2[q]) * E)
+        if info.case == 2:
+            return float(c.L3[q] * E)
+        if info.case == 3:
+            return float(c.L4[p, q] * E)
+        if info.case == 6:
+            return float(c.L5[p, q] * E)
+        v = c.L5[p, q] * self.history[info.k - info.n]  # Case 8: Lambda^5 (Lambda^6)^n E_{k-n}
+        for _ in range(info.n):
+            v = c.L6[p, q] * v
+        return float(v)

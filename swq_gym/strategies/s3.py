@@ -1,0 +1,157 @@
+"""Strategy 3: passive ZOH controller, origin-centred quantizer, Network i (ACK).
+
+Encoder (equ_Eke_zero) and decoder (equ_Ekd_zero) of Lemma ``lemma5``, constants of Table
+``table122``. Case 1-a / 1-b as in Strategy 2 (1-a: the first synchronous attack-free step after a
+loss or a switching period); Case 2-a: the first lost step after a delivery
+(ACK_{t_{k-1}} = 1), 2-b the later ones.
+
+Interpretation choices (docs/paper-mapping.md):
+* ``hat_A_pq``: hat A_pq^d(tbar) is printed as ``e^{A_p tbar + A_q (tau_s - tbar)}``; the ZOH flow
+  is the product ``e^{A_p tbar} e^{A_q (tau_s - tbar)}``. Default ``"derived"`` (product).
+* ``upsilon3``: the table prints ``max ||hat A^d + hat B^d K_q (N-1)/N||``, the proof
+  ``max (||hat A^d|| + ||hat B^d K_q|| (N-1)/N)``; only the latter bounds
+  ``hat A x + hat B K c`` with ``||c|| <= (N-1)E/N``. Default ``"proof"``.
+* ``upsilon4``: the table reuses the active-loop ``tilde A_pq^d``; the proof (equ_clo_asy_2_ori)
+  uses the passive ``hat A_pq^d``. Default ``"proof"``.
+* Cases 3/4 and 5/6 differ by ACK_{t_{k+1}}: post-ACK correction (origin.py).
+* Subscripts ``pq``: p = plant mode after the switch, q = controller mode (as for Strategy 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._types import FloatArray
+from ..analysis import matrices as mx
+from ..errors import OptionError
+from ..model import SwitchedSystem
+from ..quantizer import check_levels
+from .decay import Decay, decay_constants
+from .origin import OriginDecoder, OriginEncoder, StepInfo
+from .s1 import _max_over_tbar, _norm
+
+
+def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise OptionError(f"{name} must be one of {allowed}, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class S3Constants:
+    N: int
+    decay: Decay
+    U1: FloatArray  # Upsilon^1_p
+    U2: FloatArray  # Upsilon^2_p
+    U3: FloatArray  # Upsilon^3_pq
+    U4: FloatArray  # Upsilon^4_pq
+    U_hat: FloatArray  # max(Upsilon^3, Upsilon^4)
+    xi_tilde: FloatArray  # max(xihat_p, 1)
+    lost_first: FloatArray  # xihat_p etahat_p (Case 2-a)
+    switch_lost: FloatArray  # Upsilon-hat_pq xi-tilde_p (Cases 4, 5; decoder Case 8)
+    options: dict[str, Any]
+
+    def as_dict(self) -> dict[str, Any]:
+        d = self.decay
+        return {
+            "N": self.N, "constants": d.source, "options": self.options,
+            "rho_hat": d.rho_hat.tolist(), "lambda_hat": d.lam_hat.tolist(),
+            "xi_hat": d.xi_hat.tolist(), "eta_hat": d.eta_hat.tolist(),
+            "Upsilon1_p": self.U1.tolist(), "Upsilon2_p": self.U2.tolist(),
+            "Upsilon3_pq": self.U3.tolist(), "Upsilon4_pq": self.U4.tolist(),
+            "Upsilon_hat_pq": self.U_hat.tolist(), "xi_tilde_p": self.xi_tilde.tolist(),
+            "failing_paper_bounds": list(d.failing),
+        }  # fmt: skip
+
+
+def s3_constants(system: SwitchedSystem, N: int, constants: str = "computed",
+                 hat_A_pq: str = "derived", upsilon3: str = "proof",
+                 upsilon4: str = "proof") -> S3Constants:
+    """Table ``table122`` from the matrices and the decay constants (``constants`` source)."""
+    N = check_levels(N)
+    _choice("hat_A_pq", hat_A_pq, ("derived", "as-printed"))
+    _choice("upsilon3", upsilon3, ("proof", "table"))
+    _choice("upsilon4", upsilon4, ("proof", "table"))
+    d = decay_constants(system, constants)
+    d.require("rho_hat", "lam_hat", "xi_hat", "eta_hat")
+    m, tau = system.n_modes, system.tau_s
+    BK = np.array([_norm(mx.hat_B_d(system, p) @ system.modes[p].K) for p in range(m)])
+    U1 = d.rho_hat * d.lam_hat + d.rho_hat * BK / N
+    U2 = d.lam_hat + d.rho_hat * BK / N
+    U3 = np.zeros((m, m))
+    U4 = np.zeros((m, m))
+    frac = (N - 1) / N
+    for p in range(m):
+        for q in range(m):
+            Kq = system.modes[q].K
+
+            def a(t: float, p: int = p, q: int = q) -> FloatArray:
+                return mx.hat_A_pq_d(system, p, q, t, hat_A_pq)
+
+            def b(t: float, p: int = p, q: int = q, Kq: FloatArray = Kq) -> FloatArray:
+                return mx.hat_B_pq_d(system, p, q, t) @ Kq
+
+            if upsilon3 == "proof":
+                U3[p, q] = _max_over_tbar(lambda t: _norm(a(t)) + _norm(b(t)) * frac, tau)[0]
+            else:
+                U3[p, q] = _max_over_tbar(lambda t: _norm(a(t) + b(t) * frac), tau)[0]
+            if upsilon4 == "proof":
+                U4[p, q] = _max_over_tbar(lambda t: _norm(a(t)), tau)[0]
+            else:
+                U4[p, q] = _max_over_tbar(
+                    lambda t, p=p, q=q: _norm(mx.tilde_A_pq_d(system, p, q, t)), tau)[0]
+    U_hat = np.maximum(U3, U4)
+    xi_t = np.maximum(d.xi_hat, 1.0)
+    opts = {"hat_A_pq": hat_A_pq, "upsilon3": upsilon3, "upsilon4": upsilon4}
+    return S3Constants(N, d, U1, U2, U3, U4, U_hat, xi_t, d.xi_hat * d.eta_hat,
+                       U_hat * xi_t[:, None], opts)
+
+
+class S3Encoder(OriginEncoder):
+    """Lemma 5's encoder (equ_Eke_zero)."""
+
+    def __init__(self, system: SwitchedSystem, consts: S3Constants, E0: float) -> None:
+        super().__init__(system, consts.N, E0)
+        self.c = consts
+
+    def law(self, info: StepInfo) -> tuple[float, float]:
+        c, E, p, q = self.c, self.range, info.p, info.q
+        if info.case == 1:  # Cases 1-a / 1-b
+            v = (c.U1[p] if info.first_sync else c.U2[p]) * E
+            return v, v
+        if info.case == 2:  # Case 2-a: xihat etahat; Case 2-b: etahat
+            v = (c.lost_first[p] if info.first_lost else c.decay.eta_hat[p]) * E
+            return v, v
+        if info.case == 3:  # Case 3 if packet k+1 arrives, Case 4 if not
+            return c.U3[p, q] * E, c.switch_lost[p, q] * E
+        if info.case == 5:  # Case 6 if packet k+1 arrives, Case 5 if not
+            return c.U4[p, q] * E, c.switch_lost[p, q] * E
+        v = c.decay.eta_hat[p] * E  # Cases 7, 8
+        return v, v
+
+
+class S3Decoder(OriginDecoder):
+    """Lemma 5's decoder (equ_Ekd_zero)."""
+
+    def __init__(self, system: SwitchedSystem, consts: S3Constants, E0: float) -> None:
+        super().__init__(system, consts.N, E0)
+        self.c = consts
+
+    def law(self, info: StepInfo) -> float:
+        c, E, p, q = self.c, self.range, info.p, info.q
+        if info.case == 1:
+            return float((c.U1[q] if info.first_sync else c.U2[q]) * E)
+        if info.case == 2:
+            return float((c.lost_first[q] if info.first_lost else c.decay.eta_hat[q]) * E)
+        if info.case == 3:
+            return float(c.U3[p, q] * E)
+        if info.case == 6:
+            return float(c.U4[p, q] * E)
+        # Case 8: Upsilon-hat_pq xi-tilde_p etahat_p^n E^d_{k-n}, in the encoder's order
+        v = c.switch_lost[p, q] * self.history[info.k - info.n]
+        for _ in range(info.n):
+            v = c.decay.eta_hat[p] * v
+        return float(v)
