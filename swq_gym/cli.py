@@ -68,8 +68,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     defaults = paper.SETTINGS.get(key, {}) if args.paper_defaults else {}
     N = args.N if args.N is not None else defaults.get("N", 3)
     sc = _scenario_from_args(args, system, defaults)
-    tr = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos, E0=args.E0,
-                  **_parse_options(args.option))
+    opts = paper.strategy_options(args.strategy, {**defaults, **{
+        k: getattr(args, k) for k in ("n_min", "n_max", "tau_d") if getattr(args, k) is not None}})
+    opts.update(_parse_options(args.option))
+    tr = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos, E0=args.E0, **opts)
     summary = tr.summary()
     summary["scenario"] = sc.description
     if args.out:
@@ -88,21 +90,32 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _panel_scenario(example: str, strategy: str, seed: int, t_end: float):
+    system = systems.get(example)
+    st = paper.settings(example, strategy)
+    budget = make_budget(tau_D=st.get("tau_D"), T=st.get("T"), n_min=st.get("n_min"),
+                         n_max=st.get("n_max") if "n_min" in st else None,
+                         max_length=st.get("n_max") if "n_min" not in st else None)
+    if example == "B":
+        switching = "periodic"  # on the sampling grid (tau_d = 2 s = 20 periods)
+    elif strategy == "S1-cor":
+        switching = "corollary"
+    else:
+        switching = "random"
+    sc = make_scenario(system, t_end, seed, tau_d=st["tau_d"], switching=switching,
+                       dos="random", budget=budget)
+    return system, st, sc
+
+
 def reproduce_panel(example: str, strategy: str, out: Path, seed: int = 0,
                     t_end: float | None = None) -> dict[str, Any]:
     """Draw one of the paper's panels with the paper's settings and seeded schedules."""
     from .plotting import save_panels
 
-    system = systems.get(example)
-    st = paper.settings(example, strategy)
     t_end = paper.T_END_DEFAULT[example] if t_end is None else t_end
-    budget = make_budget(tau_D=st.get("tau_D"), T=st.get("T"), n_min=st.get("n_min"),
-                         n_max=st.get("n_max") if "n_min" in st else None,
-                         max_length=st.get("n_max") if "n_min" not in st else None)
-    switching = "corollary" if strategy in ("S1-cor", "S4-TT", "S4-ET") else "random"
-    sc = make_scenario(system, t_end, seed, tau_d=st["tau_d"], switching=switching,
-                       dos="random", budget=budget)
-    tr = simulate(system, strategy, st["N"], t_end, sc.switching, sc.dos)
+    system, st, sc = _panel_scenario(example, strategy, seed, t_end)
+    tr = simulate(system, strategy, st["N"], t_end, sc.switching, sc.dos,
+                  **paper.strategy_options(strategy, st))
     stem = f"example{example}_{strategy}"
     out.mkdir(parents=True, exist_ok=True)
     settings_txt = ", ".join(f"{k}={v}" for k, v in st.items())
@@ -116,15 +129,63 @@ def reproduce_panel(example: str, strategy: str, out: Path, seed: int = 0,
     return summary
 
 
+def reproduce_example_b(out: Path, seed: int = 0, t_end: float | None = None) -> dict[str, Any]:
+    """Example B: one switching/DoS pattern, Strategy 3 and both Strategy 4 variants."""
+    from .plotting import save_example_b
+
+    t_end = paper.T_END_DEFAULT["B"] if t_end is None else t_end
+    traces = {}
+    for strategy in ("S3", "S4-TT", "S4-ET"):
+        system, st, sc = _panel_scenario("B", strategy, seed, t_end)
+        traces[strategy] = simulate(system, strategy, st["N"], t_end, sc.switching, sc.dos,
+                                    **paper.strategy_options(strategy, st))
+    out.mkdir(parents=True, exist_ok=True)
+    note = (f"Example B settings (N=3, tau_d=2, n_min=10, n_max=4; tau_s = 0.1 and x0 = [1, -1] "
+            f"are not printed). Seeded schedule: {sc.description}.")
+    fig = save_example_b(traces, out / "exampleB.png", note=note)
+    summary: dict[str, Any] = {"figure": str(fig), "scenario": sc.description}
+    for k, tr in traces.items():
+        tr.save(out / f"exampleB_{k}.npz")
+        summary[k] = tr.summary()
+    (out / "exampleB.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _line(name: str, s: dict[str, Any]) -> str:
+    return (f"{name}: final ||x|| = {s['final_norm']:.3g} (from {s['initial_norm']:.3g}), "
+            f"saturations = {s['saturations']}, uniformity violations = "
+            f"{s['uniformity_violations']}, packets lost = {s['packets_lost']}/{s['packets_sent']}"
+            + (f", stopped: {s['stop_reason']}" if s["stop_reason"] else ""))
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     out = Path(args.out)
+    if args.all:
+        from tqdm import tqdm
+
+        figures = []
+        for example, strats in tqdm(paper.FIGURES, desc="paper figures", unit="figure"):
+            if example == "B":
+                s = reproduce_example_b(out, seed=args.seed)
+                for k in strats:
+                    print(_line(f"Example B, {k}", s[k]))
+            else:
+                s = reproduce_panel(example, strats[0], out, seed=args.seed)
+                print(_line(f"Example {example}, {strats[0]}", s))
+            figures.append(s["figure"])
+        print("figures:\n  " + "\n  ".join(figures))
+        return 0
+    if args.example == "B" and args.strategy in ("S3", "S4-TT", "S4-ET"):
+        s = reproduce_example_b(out, seed=args.seed, t_end=args.t_end)
+        for k in ("S3", "S4-TT", "S4-ET"):
+            print(_line(f"Example B, {k}", s[k]))
+        print(f"figure: {s['figure']}")
+        return 0
     s = reproduce_panel(args.example, args.strategy, out, seed=args.seed, t_end=args.t_end)
-    print(f"Example {args.example}, {args.strategy}: final ||x|| = {s['final_norm']:.3g} "
-          f"(from {s['initial_norm']:.3g}), saturations = {s['saturations']}, uniformity "
-          f"violations = {s['uniformity_violations']}, packets lost = {s['packets_lost']}/"
-          f"{s['packets_sent']}")
+    print(_line(f"Example {args.example}, {args.strategy}", s))
     print(f"figure: {s['figure']}")
-    print(f"trace:  {out / Path(s['figure']).stem}.npz, summary: {out / Path(s['figure']).stem}.json")
+    stem = Path(s["figure"]).stem
+    print(f"trace:  {out / stem}.npz, summary: {out / stem}.json")
     return 0
 
 
@@ -171,6 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--t-end", dest="t_end", type=float, default=None)
     p.add_argument("--out", default="results")
+    p.add_argument("--all", action="store_true", help="every figure of the paper, into --out")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("bench", help="time the closed loop against Gymnasium's CartPole")

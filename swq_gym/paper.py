@@ -43,3 +43,20 @@ def settings(example: str, strategy: str) -> dict[str, Any]:
         have = sorted(f"{e}/{s}" for e, s in SETTINGS)
         raise OptionError(f"the paper has no panel for example {example!r} with strategy "
                           f"{strategy!r}; it has {have}") from None
+
+
+def strategy_options(strategy: str, st: dict[str, Any]) -> dict[str, Any]:
+    """The strategy options a panel's settings imply (S2: n_max; S4: n_min, n_max, tau_d)."""
+    if strategy == "S2" and "n_max" in st:
+        return {"n_max": st["n_max"]}
+    if strategy in ("S4-TT", "S4-ET"):
+        return {k: st[k] for k in ("n_min", "n_max", "tau_d") if k in st}
+    return {}
+
+
+#: The figures of the paper's simulation section: (example, strategies drawn together).
+FIGURES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("A", ("S1",)), ("A", ("S2",)), ("A", ("S3",)),
+    ("B", ("S3", "S4-TT", "S4-ET")),
+    ("C", ("S1",)), ("C", ("S2",)), ("C", ("S3",)),
+)

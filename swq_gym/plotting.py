@@ -53,6 +53,63 @@ def pick_zoom(trace: Trace) -> tuple[float, float] | None:
     return (max(0.0, best[0] - 4 * tau), min(float(trace.t[-1]), best[1] + 6 * tau))
 
 
+def range_panel(ax: Any, trace: Trace) -> None:
+    """E^e and E^d on a log scale (a single E_k for S4-TT, whose two sides run one clock)."""
+    t = trace.t
+    if trace.strategy == "S4-TT":
+        ax.semilogy(t, trace.enc_range, lw=1.6, label=r"$E_k$")
+        ax.set_title(r"quantization parameter $E_k$")
+    else:
+        ax.semilogy(t, trace.enc_range, lw=1.6, label=r"$E_k^e$")
+        ax.semilogy(t, trace.dec_range, lw=1.0, ls="--", label=r"$E_k^d$")
+        ax.set_title(r"quantizer ranges $E_k^e$, $E_k^d$")
+    ax.semilogy(t, trace.norms, lw=0.8, color="0.4", alpha=0.7, label=r"$\|x(t_k)\|$")
+    sat = trace.saturated
+    if np.any(sat):
+        ax.scatter(t[sat], trace.norms[sat], s=10, color="k", marker="x", zorder=5,
+                   label=f"saturation ({int(sat.sum())})")
+    shade_dos(ax, trace, label=False)
+    ax.set_xlabel("t (s)")
+    ax.legend(loc="upper right", fontsize=8)
+
+
+def save_example_b(traces: dict[str, Trace], path: str | Path, note: str = "") -> Path:
+    """Example B as the paper draws it: the switching signal and DoS once, then state and
+    quantization parameters for each strategy."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(traces)
+    fig, axes = _figure(1 + len(names), width=4.2 * (1 + len(names)), height=6.5)
+    plt.close(fig)
+    fig = plt.figure(figsize=(4.2 * (1 + len(names)), 6.5))
+    gs = fig.add_gridspec(2, 1 + len(names))
+    first = traces[names[0]]
+    ax = fig.add_subplot(gs[:, 0])
+    ax.step(first.t, first.sigma + 1, where="post", lw=1.6, label=r"$\sigma$")
+    shade_dos(ax, first)
+    ax.set_yticks(range(1, first.system.n_modes + 1))
+    ax.set_title("switching signal and DoS (Example B)")
+    ax.set_xlabel("t (s)")
+    ax.legend(fontsize=8)
+    for j, name in enumerate(names):
+        tr = traces[name]
+        ax = fig.add_subplot(gs[0, j + 1])
+        for i in range(tr.x.shape[1]):
+            ax.plot(tr.t, tr.x[:, i], lw=1.2, label=f"$x_{i + 1}$")
+        shade_dos(ax, tr, label=False)
+        ax.set_title(f"{name}: state trajectories")
+        ax.legend(fontsize=8)
+        range_panel(fig.add_subplot(gs[1, j + 1]), tr)
+    if note:
+        fig.text(0.5, 0.005, note, ha="center", va="bottom", fontsize=8, style="italic")
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def panels(trace: Trace, title: str = "", note: str = "", zoom: tuple[float, float] | None =
            None, axes: Any = None) -> Any:
     """Draw the three panels of the paper's figures; returns the figure."""
@@ -79,12 +136,7 @@ def panels(trace: Trace, title: str = "", note: str = "", zoom: tuple[float, flo
     ax.set_title("state trajectories")
     ax.legend(loc="upper right", fontsize=8, ncol=2)
     ax = axes[2]
-    ax.semilogy(t, trace.enc_range, lw=1.6, label=r"$E_k^e$")
-    ax.semilogy(t, trace.dec_range, lw=1.0, ls="--", label=r"$E_k^d$")
-    shade_dos(ax, trace, label=False)
-    ax.set_xlabel("t (s)")
-    ax.set_title(r"quantizer ranges $E_k^e$, $E_k^d$")
-    ax.legend(loc="upper right", fontsize=8)
+    range_panel(ax, trace)
     zoom = zoom if zoom is not None else pick_zoom(trace)
     if zoom is not None:
         ins = ax.inset_axes([0.08, 0.08, 0.42, 0.4])
