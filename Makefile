@@ -2,6 +2,9 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+# small matrices: one BLAS thread is faster and immune to a busy machine
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
 STAMP := $(VENV)/.installed
 
 .PHONY: demo test test-slow lint venv clean bench

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -64,7 +66,7 @@ class SwitchedSystem:
     tau_s: float
     x0: FloatArray
     name: str = "custom"
-    paper_constants: JSONDict = field(default_factory=dict)
+    paper_constants: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
     notes: str = ""
 
     @property
@@ -136,7 +138,7 @@ class SwitchedSystem:
             tau_s=tau,
             x0=x0_arr,
             name=name,
-            paper_constants=dict(paper_constants or {}),
+            paper_constants=MappingProxyType(dict(paper_constants or {})),
             notes=notes,
         )
 
@@ -159,7 +161,7 @@ class SwitchedSystem:
             "A": [m.A.tolist() for m in self.modes],
             "B": [m.B.tolist() for m in self.modes],
             "K": [m.K.tolist() for m in self.modes],
-            "paper_constants": self.paper_constants,
+            "paper_constants": dict(self.paper_constants),
             "notes": self.notes,
         }
 

@@ -48,8 +48,9 @@ def encode(offset: FloatArray, E: float, N: int) -> Encoded:
     if not np.all(np.isfinite(d)):
         raise OptionError(f"quantizer input has a non-finite entry: {d}")
     saturated = bool(np.max(np.abs(d)) > E) if d.size else False
-    # clip in floating point first: far outside the box the index would overflow an int
-    idx = np.clip(np.floor((d + E) * (N / (2.0 * E))), 0, N - 1).astype(np.int64)
+    # clip the offset to the box first (a real quantizer's edge boxes): far outside the box the
+    # scaled offset would overflow; the saturation flag above records that it happened
+    idx = np.clip(np.floor((np.clip(d, -E, E) + E) * (N / (2.0 * E))), 0, N - 1).astype(np.int64)
     label = 1 + int(sum(int(i) * N**j for j, i in enumerate(idx)))
     return Encoded(idx, label, saturated)
 

@@ -105,12 +105,19 @@ def names() -> list[str]:
     return sorted(_PRESETS)
 
 
+_BUILT: dict[str, SwitchedSystem] = {}
+
+
 def get(name: str) -> SwitchedSystem:
-    """The paper's example ``"A"``, ``"B"`` or ``"C"`` as a validated :class:`SwitchedSystem`."""
-    try:
-        return _PRESETS[name]()
-    except KeyError:
-        raise OptionError(f"unknown system preset {name!r}; choose one of {names()}") from None
+    """The paper's example ``"A"``, ``"B"`` or ``"C"`` as a validated :class:`SwitchedSystem`.
+
+    The object is frozen and shared (built once), so derived constants are cached per preset.
+    """
+    if name not in _PRESETS:
+        raise OptionError(f"unknown system preset {name!r}; choose one of {names()}")
+    if name not in _BUILT:
+        _BUILT[name] = _PRESETS[name]()
+    return _BUILT[name]
 
 
 def resolve(system: str | SwitchedSystem) -> SwitchedSystem:

@@ -257,22 +257,27 @@ class DoSSchedule:
     def n_attacks(self) -> int:
         return int(self.starts.size)
 
-    def jammed(self, t: float) -> bool:
-        """Whether an instant lies in some ``H_n``."""
-        i = int(np.searchsorted(self.starts, t, side="right")) - 1
+    def jammed(self, t: float, tol: float = 1e-12) -> bool:
+        """Whether an instant lies in some ``H_n`` (``tol`` absorbs rounding of ``k tau_s``)."""
+        i = int(np.searchsorted(self.starts, t + tol, side="right")) - 1
         if i < 0:
             return False
-        return bool(t == self.starts[i] or t < self.starts[i] + self.lengths[i])
+        return bool(abs(t - self.starts[i]) <= tol or t < self.ends[i] - tol)
 
     def lost_mask(self, tau_s: float, n_instants: int) -> np.ndarray:
-        """Boolean per sampling instant ``t_k = k tau_s``, k = 0..n_instants-1: packet lost."""
-        tk = np.arange(n_instants) * tau_s
-        i = np.searchsorted(self.starts, tk, side="right") - 1
-        ok = i >= 0
-        ii = np.clip(i, 0, None)
+        """Boolean per sampling instant ``t_k = k tau_s``, k = 0..n_instants-1: packet lost.
+
+        Instants are compared with a tolerance of ``GRID_TOL * tau_s``, so an interval built as
+        ``[k tau_s, j tau_s)`` blocks exactly ``t_k .. t_{j-1}`` despite rounding.
+        """
         if self.starts.size == 0:
             return np.zeros(n_instants, dtype=bool)
-        return ok & ((tk == self.starts[ii]) | (tk < self.starts[ii] + self.lengths[ii]))
+        tol = GRID_TOL * tau_s
+        tk = np.arange(n_instants) * tau_s
+        i = np.searchsorted(self.starts, tk + tol, side="right") - 1
+        ok = i >= 0
+        ii = np.clip(i, 0, None)
+        return ok & ((np.abs(tk - self.starts[ii]) <= tol) | (tk < self.ends[ii] - tol))
 
     @classmethod
     def from_mask(cls, jam: Sequence[bool] | np.ndarray, tau_s: float) -> DoSSchedule:
@@ -340,8 +345,8 @@ class BudgetReport:
 
 class Budget:
     """Base class. ``check(schedule, t_end, tau_s)`` for whole schedules; ``init_state`` /
-    ``allowed`` / ``advance`` step it one sampling period at a time on batched numpy arrays
-    (period ``k`` jammed means the attack covers ``[t_k, t_{k+1})``)."""
+    ``allowed_with`` / ``advance_with`` step it one sampling period at a time on batched numpy
+    arrays (period ``k`` jammed means the attack covers ``[t_k, t_{k+1})``)."""
 
     def check(self, schedule: DoSSchedule, t_end: float, tau_s: float) -> BudgetReport:
         raise NotImplementedError
@@ -353,11 +358,13 @@ class Budget:
     def init_state(self, batch: int) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
-    def allowed(self, state: dict[str, np.ndarray], jamming: np.ndarray) -> np.ndarray:
+    def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
+                     tau_s: float) -> np.ndarray:
         """Whether jamming the next period keeps the budget, given whether the last was jammed."""
         raise NotImplementedError
 
-    def advance(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray) -> None:
+    def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
+                     tau_s: float) -> None:
         """Update ``state`` in place after a period (jammed where ``jam``)."""
         raise NotImplementedError
 
@@ -405,8 +412,9 @@ class FrequencyDurationBudget(Budget):
             if h >= t_end:
                 break
             refill = (h - t_prev) / self.tau_D
-            if level + refill >= self.n0:  # the bucket filled up at this instant
-                full_since = t_prev + (self.n0 - level) * self.tau_D
+            if level + refill >= self.n0 - self.tol:
+                # the bucket is full at h: the worst window for later starts begins here
+                full_since = h
             level = min(self.n0, level + refill)
             t_prev = h
             if level < 1.0 - self.tol:
@@ -427,8 +435,8 @@ class FrequencyDurationBudget(Budget):
             if h >= t_end:
                 break
             idle = h - t_prev
-            if level + idle / self.T >= self.kappa:
-                full_at = t_prev + (self.kappa - level) * self.T
+            if level + idle / self.T >= self.kappa - self.tol:
+                full_at = h  # full when this attack starts: the worst window begins here
             level = min(self.kappa, level + idle / self.T)
             L_eff = min(L, t_end - h)
             rate = 1.0 - 1.0 / self.T
@@ -586,14 +594,14 @@ class CombinedBudget(Budget):
                      tau_s: float) -> np.ndarray:
         ok = np.ones(jamming.shape, dtype=bool)
         for i, b in enumerate(self.parts):
-            ok &= b.allowed_with(self._sub(state, i), jamming, tau_s)  # type: ignore[attr-defined]
+            ok &= b.allowed_with(self._sub(state, i), jamming, tau_s)
         return ok
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
         for i, b in enumerate(self.parts):
             sub = self._sub(state, i)
-            b.advance_with(sub, jam, jamming, tau_s)  # type: ignore[attr-defined]
+            b.advance_with(sub, jam, jamming, tau_s)
             state.update({f"{i}.{k}": v for k, v in sub.items()})
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
