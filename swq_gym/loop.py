@@ -239,6 +239,8 @@ class ClosedLoop:
         self.enc, self.dec, self.constants = strategies.build(strategy, system, self.N, E0,
                                                               **options)
         self._observes_modes = hasattr(self.dec, "observe_mode")
+        self._n, self._tau = system.n_x, system.tau_s
+        self._z = np.empty(2 * system.n_x if self.active else system.n_x + system.n_u)
         n, nu = system.n_x, system.n_u
         self.bits_per_packet = packet_bits(self.N, n, system.n_modes, self.spec.extra_bits)
         self.x = x0_arr.astype(np.float64).copy()
@@ -301,7 +303,7 @@ class ClosedLoop:
         decC = dec.centre
         self.h_decE[k] = dec.range
         self.h_decC[k] = decC
-        self.h_uni[k] = bool(enc.range == dec.range and np.array_equal(encC, decC))
+        self.h_uni[k] = bool(enc.range == dec.range and (encC == decC).all())
         if out is not None:
             self.h_dec[k] = out.c
             self.q = out.mode
@@ -325,13 +327,17 @@ class ClosedLoop:
         if self.stop_reason:
             raise RuntimeError(f"the loop has stopped: {self.stop_reason}")
         self._instant(lost, mode, switch_at_tk)
-        k, n, tau = self.k, self.system.n_x, self.system.tau_s
+        k, n, tau = self.k, self._n, self._tau
         segs = segments_of(mode, list(inside), tau)
+        zin = self._z
+        zin[:n] = self.x
         if self.active:
-            z = self.flows.active(segs, self.q) @ np.concatenate([self.x, self.e])
+            zin[n:] = self.e
+            z = self.flows.active(segs, self.q) @ zin
             self.x, self.e = z[:n], z[n:]
         else:
-            z = self.flows.passive(segs) @ np.concatenate([self.x, self.u])
+            zin[n:] = self.u
+            z = self.flows.passive(segs) @ zin
             self.x = z[:n]
         mode_end = inside[-1][1] if inside else mode
         facts = PeriodFacts(k, mode, mode_end, tuple(o for o, _ in inside), switch_at_tk,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -40,18 +41,27 @@ class Encoded:
     saturated: bool  # ||d||_inf > E: the state left the quantizer's range
 
 
+@lru_cache(maxsize=64)
+def _powers(N: int, n: int) -> IntArray:
+    p = N ** np.arange(n, dtype=np.int64)
+    p.setflags(write=False)
+    return p
+
+
 def encode(offset: FloatArray, E: float, N: int) -> Encoded:
     """Quantize ``offset = x - centre`` with range ``E``; clip and flag outside the box."""
     d = np.asarray(offset, dtype=np.float64)
-    if not np.isfinite(E) or E <= 0.0:
+    if not (E > 0.0 and E < math.inf):
         raise OptionError(f"quantizer range E must be a positive finite number, got {E}")
-    if not np.all(np.isfinite(d)):
+    dmax = float(np.abs(d).max()) if d.size else 0.0
+    if not dmax < math.inf:  # also catches NaN
         raise OptionError(f"quantizer input has a non-finite entry: {d}")
-    saturated = bool(np.max(np.abs(d)) > E) if d.size else False
+    saturated = dmax > E
     # clip the offset to the box first (a real quantizer's edge boxes): far outside the box the
     # scaled offset would overflow; the saturation flag above records that it happened
-    idx = np.clip(np.floor((np.clip(d, -E, E) + E) * (N / (2.0 * E))), 0, N - 1).astype(np.int64)
-    label = 1 + int(sum(int(i) * N**j for j, i in enumerate(idx)))
+    scaled = (np.minimum(np.maximum(d, -E), E) + E) * (N / (2.0 * E))
+    idx = np.minimum(np.floor(scaled), N - 1).astype(np.int64)
+    label = 1 + int(idx @ _powers(N, d.size))
     return Encoded(idx, label, saturated)
 
 
@@ -64,12 +74,7 @@ def label_to_digits(label: int, N: int, n: int) -> IntArray:
     """Invert ``q = 1 + sum_j i_j N^j``."""
     if not 1 <= label <= N**n:
         raise OptionError(f"quantizer label {label} outside 1..N^n = 1..{N**n}")
-    r = label - 1
-    out = np.empty(n, dtype=np.int64)
-    for j in range(n):
-        out[j] = r % N
-        r //= N
-    return out
+    return ((label - 1) // _powers(N, n)) % N
 
 
 def decode(label: int, E: float, N: int, n: int) -> FloatArray:
