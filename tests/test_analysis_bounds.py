@@ -71,8 +71,9 @@ def test_certify_random_matrices_hold_for_k_up_to_200(M: np.ndarray, margin: flo
     assert b.c >= 1.0 and b.r == r and 1 <= b.K
     assert_bound(M, b.c, b.r, 200)
     # c is the least constant: it is attained at some j < K
-    norms = power_norms(M, b.K)
-    assert np.max(norms[: b.K] / r ** np.arange(b.K)) == pytest.approx(b.c, rel=1e-9)
+    ratios = power_norms(M / r, b.K)  # ||M^j|| / r^j, no overflow
+    assert ratios[b.K] <= 1.0 + 1e-9
+    assert np.max(ratios[: b.K]) == pytest.approx(b.c, rel=1e-9)
 
 
 @settings(max_examples=25, deadline=None)

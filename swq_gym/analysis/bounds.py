@@ -306,8 +306,12 @@ def fit(
         if best is None:
             raise BoundError(f"no certificate even at r = ||M|| = {norm:.6g} (rounding?)")
     lo = rho
-    while hi - lo > rt * hi:
+    for _ in range(200):  # bisection; the cap only matters for (sub)normal-range r
+        if not hi - lo > rt * hi:
+            break
         mid = 0.5 * (lo + hi)
+        if not lo < mid < hi:  # no float strictly between: done
+            break
         got = feasible(mid) if mid > 0.0 else None
         if got is not None:
             hi, best = mid, got
