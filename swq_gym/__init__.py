@@ -12,3 +12,4 @@ from .model import SwitchedSystem
 
 __all__ = ["ClosedLoop", "SwitchedSystem", "Trace", "simulate", "systems"]
 __version__ = "0.1.0"
+from . import envs  # noqa: E402, F401  (registers the Gymnasium ids)

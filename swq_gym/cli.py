@@ -193,11 +193,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_core_bench
 
     res = run_core_bench(seconds=args.seconds)
+    if args.envs:
+        from .bench_envs import run_env_bench
+
+        res = {"core": res, "envs": run_env_bench(args.seconds)}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2))
-    for k, v in res.items():
-        print(f"{k:>34}: {v}")
+    print(json.dumps(res, indent=2))
     print(f"written to {out}")
     return 0
 
@@ -238,6 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="time the closed loop against Gymnasium's CartPole")
     p.add_argument("--seconds", type=float, default=3.0, help="time budget per measurement")
     p.add_argument("--out", default="results/bench.json")
+    p.add_argument("--envs", action="store_true",
+                   help="also time the envs: gym.make step, vector env, SB3 PPO fps")
     p.set_defaults(func=cmd_bench)
     return ap
 

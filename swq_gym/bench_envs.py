@@ -1,0 +1,240 @@
+"""Env benchmarks (issue 5): every figure is a ratio against Gymnasium's CartPole-v1 measured in
+the same process, never an absolute threshold (the machine is shared and noisy).
+
+* scalar: ``gym.make("CartPole-v1")`` steps/s vs ``gym.make("SwqDoS-Strategy1-v0")`` steps/s;
+* vector: CartPole's native vector env (``make_vec(..., vectorization_mode="vector_entry_point")``)
+  env-steps/s vs ours, both at ``num_envs`` (4096 by default);
+* SB3: PPO frames/s with identical settings on both (and MaskablePPO on ours), with one env
+  and with 8 envs (SB3's DummyVecEnv for CartPole, our batched env through the SB3 adapter);
+* a cProfile of the scalar step: the top functions by own time, and the share per layer.
+
+``python -m swq_gym.bench_envs --seconds 3 --out results/bench_envs.json``. BLAS threads
+oversubscribe a shared machine (scipy's ``expm`` in the flows then stalls): run with
+``OMP_NUM_THREADS=1`` for stable figures; the result records the setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import platform
+import pstats
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ENV_ID = "SwqDoS-Strategy1-v0"
+
+
+def _scalar_rate(env_id: str, seconds: float, **kwargs: Any) -> float:
+    import gymnasium as gym
+
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).integers(0, 2, size=65536).tolist()
+    n, t0 = 0, time.perf_counter()
+    while True:
+        for _ in range(500):
+            _, _, term, trunc, _ = env.step(actions[n & 65535])
+            n += 1
+            if term or trunc:
+                env.reset()
+        dt = time.perf_counter() - t0
+        if dt >= seconds:
+            env.close()
+            return n / dt
+
+
+def _vector_rate(env_id: str, num_envs: int, seconds: float, **kwargs: Any) -> dict[str, float]:
+    import gymnasium as gym
+
+    t0 = time.perf_counter()
+    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                        **kwargs)
+    envs.reset(seed=0)
+    setup = time.perf_counter() - t0
+    rng = np.random.default_rng(0)
+    steps, t0 = 0, time.perf_counter()
+    while True:
+        envs.step(rng.integers(0, 2, size=num_envs))
+        steps += 1
+        dt = time.perf_counter() - t0
+        if dt >= seconds and steps >= 2:
+            envs.close()
+            return {"env_steps_per_s": steps * num_envs / dt, "vector_steps": steps,
+                    "setup_s": setup}
+
+
+def _ppo_fps(env_id: str, timesteps: int, maskable: bool = False) -> float:
+    import gymnasium as gym
+    import torch
+
+    torch.set_num_threads(1)
+    algo: Any
+    if maskable:
+        from sb3_contrib import MaskablePPO
+
+        algo = MaskablePPO
+    else:
+        from stable_baselines3 import PPO
+
+        algo = PPO
+    env = gym.make(env_id)
+    model = algo("MlpPolicy", env, n_steps=512, batch_size=64, n_epochs=4, seed=0, verbose=0,
+                 device="cpu")
+    t0 = time.perf_counter()
+    model.learn(timesteps)
+    dt = time.perf_counter() - t0
+    env.close()
+    return timesteps / dt
+
+
+def _ppo_vec_fps(env_id: str, n_envs: int, timesteps: int) -> float:
+    """PPO on ``n_envs`` copies: SB3's DummyVecEnv for CartPole, our batched env (through the
+    :class:`~swq_gym.envs.sb3.SB3VecEnv` adapter) for ours."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    torch.set_num_threads(1)
+    if env_id.startswith("SwqDoS"):
+        from .envs.sb3 import make_sb3_vec_env
+
+        venv: Any = make_sb3_vec_env(env_id, num_envs=n_envs, seed=0)
+    else:
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=0)
+    model = PPO("MlpPolicy", venv, n_steps=512 // n_envs, batch_size=64, n_epochs=4, seed=0,
+                verbose=0, device="cpu")
+    t0 = time.perf_counter()
+    model.learn(timesteps)
+    dt = time.perf_counter() - t0
+    venv.close()
+    return timesteps / dt
+
+
+def _layer(filename: str) -> str:
+    f = filename.replace("\\", "/")
+    for key, name in (("swq_gym/envs/", "swq_gym.envs (env shell)"),
+                      ("swq_gym/loop.py", "swq_gym.loop (ClosedLoop)"),
+                      ("swq_gym/strategies/", "swq_gym.strategies"),
+                      ("swq_gym/quantizer.py", "swq_gym.quantizer"),
+                      ("swq_gym/timing.py", "swq_gym.timing (budgets)"),
+                      ("swq_gym/flows.py", "swq_gym.flows"),
+                      ("gymnasium/", "gymnasium wrappers"),
+                      ("numpy/", "numpy (Python side)"),
+                      ("scipy/", "scipy")):
+        if key in f:
+            return name
+    return "builtins / C" if f.startswith("~") or f.startswith("<") else "other"
+
+
+def profile_step(steps: int = 20000, top: int = 15) -> dict[str, Any]:
+    """cProfile of ``gym.make(ENV_ID)`` stepping with random actions (resets included)."""
+    import gymnasium as gym
+
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    actions = np.random.default_rng(1).integers(0, 2, size=steps).tolist()
+
+    def run() -> None:
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+
+    run()  # warm the flow caches
+    prof = cProfile.Profile()
+    prof.enable()
+    run()
+    prof.disable()
+    st = pstats.Stats(prof)
+    raw: dict[Any, Any] = st.stats  # type: ignore[attr-defined]
+    total = sum(v[2] for v in raw.values())
+    rows = sorted(raw.items(), key=lambda kv: -kv[1][2])[:top]
+    hot = [{"function": f"{Path(fn).name}:{line}({name})" if not fn.startswith("~") else name,
+            "own_pct": round(100 * v[2] / total, 1), "cum_pct": round(100 * v[3] / total, 1),
+            "calls_per_step": round(v[1] / steps, 2)} for (fn, line, name), v in rows]
+    layers: dict[str, float] = {}
+    for (fn, _, _), v in raw.items():
+        layers[_layer(fn)] = layers.get(_layer(fn), 0.0) + v[2]
+    env.close()
+    return {
+        "steps": steps,
+        "profiled_us_per_step": round(1e6 * total / steps, 1),
+        "top_own_time": hot,
+        "own_time_pct_by_layer": {k: round(100 * v / total, 1) for k, v in
+                                  sorted(layers.items(), key=lambda kv: -kv[1])},
+    }
+
+
+def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int = 4096,
+                  profile_steps: int = 20000) -> dict[str, Any]:
+    """All figures of issue 5, in one process. ``num_envs`` is used for both vector envs."""
+    import swq_gym  # noqa: F401  (registers the ids)
+
+    cp = _scalar_rate("CartPole-v1", seconds)
+    ours = _scalar_rate(ENV_ID, seconds)
+    cp_vec = _vector_rate("CartPole-v1", num_envs, seconds)
+    our_vec = _vector_rate(ENV_ID, num_envs, seconds)
+    ppo_cp = _ppo_fps("CartPole-v1", ppo_timesteps)
+    ppo_ours = _ppo_fps(ENV_ID, ppo_timesteps)
+    mppo_ours = _ppo_fps(ENV_ID, ppo_timesteps, maskable=True)
+    vec_cp = _ppo_vec_fps("CartPole-v1", 8, ppo_timesteps)
+    vec_ours = _ppo_vec_fps(ENV_ID, 8, ppo_timesteps)
+    return {
+        "machine": f"{platform.machine()} {platform.processor() or ''} python "
+                   f"{platform.python_version()}, {os.cpu_count()} cpus",
+        "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "unset"),
+        "seconds_per_measurement": seconds,
+        "scalar": {
+            "cartpole_v1_gym_make_steps_per_s": round(cp, 1),
+            "swq_attacker_s1_gym_make_steps_per_s": round(ours, 1),
+            "ratio": round(ours / cp, 4),
+            "target": 0.5,
+        },
+        "vector": {
+            "num_envs": num_envs,
+            "cartpole_vector_entry_point_env_steps_per_s": round(cp_vec["env_steps_per_s"], 1),
+            "swq_attacker_s1_vector_env_steps_per_s": round(our_vec["env_steps_per_s"], 1),
+            "swq_vector_steps_measured": our_vec["vector_steps"],
+            "swq_setup_and_reset_s": round(our_vec["setup_s"], 2),
+            "ratio": round(our_vec["env_steps_per_s"] / cp_vec["env_steps_per_s"], 5),
+            "target": 0.25,
+        },
+        "sb3_ppo": {
+            "settings": {"n_steps": 512, "batch_size": 64, "n_epochs": 4,
+                         "timesteps": ppo_timesteps, "torch_threads": 1},
+            "cartpole_fps": round(ppo_cp, 1),
+            "swq_attacker_s1_fps": round(ppo_ours, 1),
+            "ratio": round(ppo_ours / ppo_cp, 4),
+            "target": 0.9,
+            "swq_attacker_s1_maskable_ppo_fps": round(mppo_ours, 1),
+            "8_envs_cartpole_dummyvecenv_fps": round(vec_cp, 1),
+            "8_envs_swq_sb3vecenv_adapter_fps": round(vec_ours, 1),
+            "8_envs_ratio": round(vec_ours / vec_cp, 4),
+        },
+        "profile": profile_step(profile_steps),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("--seconds", type=float, default=3.0)
+    p.add_argument("--num-envs", type=int, default=4096)
+    p.add_argument("--ppo-timesteps", type=int, default=4096)
+    p.add_argument("--out", default="results/bench_envs.json")
+    args = p.parse_args(argv)
+    res = run_env_bench(args.seconds, args.num_envs, args.ppo_timesteps)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=2))
+    print(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,609 @@
+"""The shell under every env: a batch of :class:`~swq_gym.loop.ClosedLoop` rows.
+
+DESIGN.md: "the scalar env is the batched core with one row". :class:`AttackerCore` and
+:class:`DefenderCore` hold ``B`` closed loops (one per env row; the physics is the core's, never
+copied) and the DoS budget as batched arrays (``Budget.init_state(B)``, ``allowed_with``,
+``advance_with``, ``observe``). The scalar envs use ``B = 1``, the vector envs ``B = num_envs``.
+No gymnasium import here.
+
+Each row steps its own loop in a Python loop anyway, so what a row reports afterwards
+(observation features, reward terms) is computed for that row in Python floats right there: the
+same code for a scalar env and for row ``i`` of a vector env (parity by construction), and no
+tiny-array numpy calls on the scalar path. Only the budget is batched.
+
+Numerical contract: every observation feature is clipped to the finite range of its Box bound
+(constants below; documented in the env cards) and the observation is checked finite; rewards
+are finite by the same clips.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._types import FloatArray
+from ..errors import OptionError
+from ..loop import ClosedLoop
+from ..timing import DoSSchedule, SwitchingSignal
+from .config import LoopConfig
+from .opponents import Opponent
+from .options import OBS_PRESETS, AttackerOptions, DefenderOptions
+from .schedule import ModePlan
+
+#: |log-scaled state feature| <= STATE_LOG_CLIP (sign(x) log1p(|x| / state_scale)).
+STATE_LOG_CLIP = 40.0
+#: log10 of a quantizer range is divided by RANGE_LOG10_SCALE and clipped to +-RANGE_FEATURE_CLIP
+#: (the core keeps 1e-290 < E < 1e300, so the clip only bites on the terminal step).
+RANGE_LOG10_SCALE = 100.0
+RANGE_FEATURE_CLIP = 3.2
+#: Time since the last switch, in units of the dwell time tau_d, is clipped to [0, SINCE_CLIP].
+SINCE_CLIP = 10.0
+#: Norms enter logarithms clipped to [NORM_FLOOR, NORM_CEIL].
+NORM_FLOOR, NORM_CEIL = 1e-300, 1e300
+
+_log1p, _log10, _log, _copysign = math.log1p, math.log10, math.log, math.copysign
+
+
+def log_scaled(x: list[float], scale: float) -> list[float]:
+    """``sign(x) log1p(|x| / scale)`` clipped to ``+-STATE_LOG_CLIP``; NaN counts as huge."""
+    cap, inv = 1e300 * scale, 1.0 / scale
+    out = []
+    for v in x:
+        a = abs(v)
+        if not a <= cap:  # NaN or beyond the cap
+            out.append(_copysign(STATE_LOG_CLIP, v) if a == a else STATE_LOG_CLIP)
+        else:
+            out.append(_copysign(min(_log1p(a * inv), STATE_LOG_CLIP), v))
+    return out
+
+
+def range_feature(E: float) -> float:
+    """``log10(E) / RANGE_LOG10_SCALE`` clipped to ``+-RANGE_FEATURE_CLIP`` (NaN: the top)."""
+    if not E >= NORM_FLOOR:
+        E = NORM_FLOOR if E == E else NORM_CEIL
+    v = _log10(min(E, NORM_CEIL)) / RANGE_LOG10_SCALE
+    return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
+
+
+def log_norm(n: float) -> float:
+    """``log(n)`` with ``n`` clipped to ``[NORM_FLOOR, NORM_CEIL]`` (NaN: the ceiling)."""
+    if not n >= NORM_FLOOR:
+        n = NORM_FLOOR if n == n else NORM_CEIL
+    return _log(min(n, NORM_CEIL))
+
+
+def inf_norm(x: list[float]) -> float:
+    """Infinity norm of a list, NaN mapped to +inf."""
+    m = 0.0
+    for v in x:
+        a = abs(v)
+        if not a <= m:
+            m = a if a == a else math.inf
+    return m
+
+
+def quadratic(x: FloatArray, Q: FloatArray, clip: float) -> float:
+    """``min(x' Q x, clip)``; NaN or huge states give ``clip``."""
+    xc = np.fmin(np.fmax(x, -1e100), 1e100)  # NaN -> -1e100: finite; x'Qx then hits the clip
+    q = float(xc @ Q @ xc)
+    return clip if not q <= clip else q
+
+
+@dataclass(frozen=True)
+class Features:
+    """Names and bounds of an observation vector (fixed at construction)."""
+
+    names: tuple[str, ...]
+    low: np.ndarray
+    high: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+
+class _FeatureBuilder:
+    def __init__(self) -> None:
+        self.names: list[str] = []
+        self.low: list[float] = []
+        self.high: list[float] = []
+
+    def add(self, names: Sequence[str], low: float, high: float) -> None:
+        self.names.extend(names)
+        self.low.extend([low] * len(names))
+        self.high.extend([high] * len(names))
+
+    def done(self) -> Features:
+        return Features(tuple(self.names), np.array(self.low, dtype=np.float32),
+                        np.array(self.high, dtype=np.float32))
+
+
+@dataclass
+class StepOut:
+    """What one batched step produced. Per-row lists (rows not stepped hold zeros / False);
+    ``applied`` and ``blocked`` are (B,) bool arrays."""
+
+    reward: list[float]
+    terms: list[tuple[float, ...]]
+    term_names: tuple[str, ...]
+    terminated: list[bool]
+    blocked: np.ndarray
+    applied: np.ndarray  # attacker: jams applied; defender: switches applied
+
+
+# ---------------------------------------------------------------------------------------------
+class LoopBatch:
+    """``B`` closed loops with a batched DoS budget; rows are reset and stepped independently.
+
+    Per row (Python lists): ``x`` = x(t_k), ``norm`` and ``log_norm`` of it, ``plant`` =
+    sigma(t_k), ``ctrl`` = the controller mode sigma-hat, ``enc_range`` = E^e_k, ``dec_range`` =
+    E^d as last updated (the decoder updates lazily at the next instant), ``saturated`` /
+    ``desync`` / ``delivered`` at the last instant, ``k``, the time of the last switch, the start
+    of the last attack and the delivered flags of the last ``history`` packets. Batched arrays:
+    the budget state and ``jamming`` (the last period was jammed); :meth:`budget_row` reads the
+    remaining budget of a row.
+    """
+
+    features: Features
+    term_names: tuple[str, ...]
+    _obs_fn: Callable[[int], list[float]]
+
+    def __init__(self, cfg: LoopConfig, batch: int, history: int = 8) -> None:
+        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+            raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        B = self.B = int(batch)
+        self.cfg = cfg
+        self.tau_s = cfg.tau_s
+        self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
+        self.history = int(history)
+        self.loops: list[ClosedLoop | None] = [None] * B
+        self.rngs: list[np.random.Generator | None] = [None] * B
+        # budget (batched API)
+        self.budget = cfg.budget
+        b: Any = cfg.budget
+        self._b_allowed: Callable[..., np.ndarray] | None = b.allowed_with if b else None
+        self._b_advance: Callable[..., None] | None = b.advance_with if b else None
+        self.bstate: dict[str, np.ndarray] = b.init_state(B) if b else {}
+        self._binit: dict[str, np.ndarray] = b.init_state(1) if b else {}
+        self.budget_keys: tuple[str, ...] = tuple(b.observe(self._binit)) if b else ()
+        self._bobs: list[np.ndarray] = []
+        self.jamming = np.zeros(B, dtype=bool)
+        self._jamming_before = self.jamming
+        self._allowed: np.ndarray | None = None
+        # per row
+        self.x: list[FloatArray] = [np.zeros(self.n_x)] * B
+        self.norm = [1.0] * B
+        self.log_norm = [0.0] * B
+        self.plant = [0] * B
+        self.ctrl = [0] * B
+        self.enc_range = [1.0] * B
+        self.dec_range = [1.0] * B
+        self.saturated = [False] * B
+        self.desync = [False] * B
+        self.delivered = [True] * B
+        self.k = [0] * B
+        self.last_switch_t = [0.0] * B
+        self.last_attack_k = [-1] * B
+        self.hist: list[deque[float]] = [deque([1.0] * self.history, maxlen=self.history)
+                                         for _ in range(B)]
+        self.stopped = [False] * B
+        self.stop_reason = [""] * B
+
+    # ---------------------------------------------------------------- rows
+    def reset_row(self, i: int, rng: np.random.Generator) -> None:
+        loop = self.cfg.new_loop()
+        self.loops[i] = loop
+        self.rngs[i] = rng
+        x = loop.x
+        self.x[i] = x
+        self.norm[i] = n = inf_norm(x.tolist())
+        self.log_norm[i] = log_norm(n)
+        self.ctrl[i] = loop.q
+        self.enc_range[i] = loop.enc.range
+        self.dec_range[i] = loop.dec.range
+        self.saturated[i] = self.desync[i] = False
+        self.delivered[i] = True
+        self.k[i] = 0
+        self.last_switch_t[i] = 0.0
+        self.last_attack_k[i] = -1
+        self.hist[i].extend([1.0] * self.history)
+        self.stopped[i] = False
+        self.stop_reason[i] = ""
+        self.jamming[i] = False
+        for key, v in self._binit.items():
+            self.bstate[key][i] = v[0]
+        self._allowed = None
+        self._observe_budget()
+
+    def allowed_jam(self) -> np.ndarray:
+        """(B,) bool: jamming the next period keeps the budget (cached until the next step)."""
+        if self._allowed is None:
+            if self._b_allowed is None:
+                self._allowed = np.ones(self.B, dtype=bool)
+            else:
+                self._allowed = np.asarray(
+                    self._b_allowed(self.bstate, self.jamming, self.tau_s), dtype=bool)
+        return self._allowed
+
+    def _apply_budget(self, want: np.ndarray, active: np.ndarray | None) -> tuple[np.ndarray,
+                                                                                  np.ndarray]:
+        """Enforce the budget: ``jam = want & allowed``; a blocked jam is returned, never used.
+
+        Rows outside ``active`` neither jam nor count; the caller resets them right after (their
+        budget rows are re-initialised there).
+        """
+        if active is not None:
+            want = want & active
+        allowed = self.allowed_jam()
+        jam = want & allowed
+        blocked = want ^ jam
+        if self._b_advance is not None:
+            self._b_advance(self.bstate, jam, self.jamming, self.tau_s)
+        self._jamming_before = self.jamming
+        self.jamming = jam
+        self._allowed = None
+        self._observe_budget()
+        return jam, blocked
+
+    def _observe_budget(self) -> None:
+        """Remaining budget (``Budget.observe``, batched), read per row by :meth:`budget_row`."""
+        if self.budget_keys:
+            assert self.budget is not None
+            obs = self.budget.observe(self.bstate)
+            self._bobs = [obs[key] for key in self.budget_keys]
+
+    def budget_row(self, i: int) -> list[float]:
+        """Row ``i``'s remaining budget, each entry clipped to [0, 1]."""
+        return [max(0.0, min(float(v[i]), 1.0)) for v in self._bobs]
+
+    def _record(self, i: int, loop: ClosedLoop, k: int, jam: bool, started: bool) -> float:
+        """Read row ``i``'s loop after it stepped period ``k``; returns log ||x(t_k)||."""
+        x = loop.x
+        self.x[i] = x
+        prev = self.log_norm[i]
+        self.norm[i] = n = inf_norm(x.tolist())
+        self.log_norm[i] = log_norm(n)
+        self.enc_range[i] = loop.enc.range
+        self.dec_range[i] = loop.dec.range
+        self.ctrl[i] = loop.q
+        self.saturated[i] = bool(loop.h_sat[k])
+        self.delivered[i] = delivered = not jam
+        self.desync[i] = delivered and not loop.h_uni[k]
+        self.hist[i].append(0.0 if jam else 1.0)
+        if started:
+            self.last_attack_k[i] = k
+        self.k[i] = k + 1
+        if loop.stop_reason:
+            self.stopped[i] = True
+            self.stop_reason[i] = loop.stop_reason
+        return prev
+
+    def _rows(self, rows: np.ndarray | None) -> tuple[Sequence[int], np.ndarray | None]:
+        idx: Sequence[int] = range(self.B) if rows is None else [int(i) for i in rows]
+        for i in idx:
+            if self.loops[i] is None:
+                raise RuntimeError("call reset() before step()")
+            if self.stopped[i]:
+                raise RuntimeError(f"the episode has terminated ({self.stop_reason[i]}); call "
+                                   "reset() before step()")
+        active = None
+        if rows is not None:
+            active = np.zeros(self.B, dtype=bool)
+            active[list(idx)] = True
+        return idx, active
+
+    # ---------------------------------------------------------------- per-row features
+    def since_switch(self, i: int) -> float:
+        v = (self.k[i] * self.tau_s - self.last_switch_t[i]) / self.cfg.tau_d
+        return max(0.0, min(v, SINCE_CLIP))
+
+    def time_feature(self, i: int) -> float:
+        return min(self.k[i] / self.cfg.horizon, 1.0)
+
+    def since_attack(self, i: int) -> float:
+        if self.last_attack_k[i] < 0:
+            return 1.0
+        v = _log1p(self.k[i] - self.last_attack_k[i]) / _log1p(self.cfg.horizon)
+        return max(0.0, min(v, 1.0))
+
+    def observe(self) -> np.ndarray:
+        """(B, d) float32 observations, checked finite."""
+        row = self._obs_fn
+        if self.B == 1:
+            r = row(0)
+            total = sum(r)  # inf or NaN if any feature is (the clips keep every one finite)
+            if total - total != 0.0:  # pragma: no cover
+                raise FloatingPointError(f"non-finite observation {r}")
+            return np.array([r], dtype=np.float32)
+        out = np.empty((self.B, self.features.size), dtype=np.float32)
+        for i in range(self.B):
+            out[i] = row(i)
+        if not np.isfinite(out).all():  # pragma: no cover - guarded by the clips
+            raise FloatingPointError("non-finite observation")
+        return out
+
+    def obs_row(self, i: int) -> list[float]:
+        """Row ``i``'s observation as Python floats."""
+        return self._obs_fn(i)
+
+    # ---------------------------------------------------------------- traces
+    def dos_schedule(self, i: int) -> DoSSchedule:
+        """The jams applied so far in row ``i`` (from the loop's own record of lost packets)."""
+        loop = self.loops[i]
+        if loop is None:
+            return DoSSchedule()
+        return DoSSchedule.from_mask(~loop.h_deliv[: loop.k], self.tau_s)
+
+    def switching_signal(self, i: int) -> SwitchingSignal:
+        raise NotImplementedError
+
+    def trace(self, i: int) -> Any:
+        loop = self.loops[i]
+        if loop is None:
+            raise RuntimeError("call reset() first")
+        return loop.trace(self.switching_signal(i), self.dos_schedule(i))
+
+
+# ---------------------------------------------------------------------------------------------
+class AttackerFullObs:
+    """``obs="full"``: log-scaled state, plant and controller modes one-hot, scaled log10 of the
+    encoder and decoder ranges, remaining budget, time since the last switch / tau_d, jamming,
+    saturation and desynchronisation at the last instant, normalised time."""
+
+    def __init__(self, core: LoopBatch, state_scale: float) -> None:
+        n, m = core.n_x, core.n_modes
+        fb = _FeatureBuilder()
+        fb.add([f"x{j + 1}" for j in range(n)], -STATE_LOG_CLIP, STATE_LOG_CLIP)
+        fb.add([f"plant_mode{p + 1}" for p in range(m)], 0.0, 1.0)
+        fb.add([f"controller_mode{p + 1}" for p in range(m)], 0.0, 1.0)
+        fb.add(["log10_enc_range", "log10_dec_range"], -RANGE_FEATURE_CLIP, RANGE_FEATURE_CLIP)
+        fb.add([f"budget_{k}" for k in core.budget_keys], 0.0, 1.0)
+        fb.add(["since_switch"], 0.0, SINCE_CLIP)
+        fb.add(["jamming", "saturated", "desync", "time"], 0.0, 1.0)
+        self.features = fb.done()
+        self.core, self.state_scale = core, state_scale
+        self.onehot = [[1.0 if q == p else 0.0 for q in range(m)] for p in range(m)]
+
+    def __call__(self, i: int) -> list[float]:
+        c = self.core
+        return [
+            *log_scaled(c.x[i].tolist(), self.state_scale),
+            *self.onehot[c.plant[i]], *self.onehot[c.ctrl[i]],
+            range_feature(c.enc_range[i]), range_feature(c.dec_range[i]),
+            *c.budget_row(i),
+            c.since_switch(i),
+            1.0 if c.jamming[i] else 0.0, 1.0 if c.saturated[i] else 0.0,
+            1.0 if c.desync[i] else 0.0, c.time_feature(i),
+        ]
+
+
+class AttackerChannelObs:
+    """``obs="channel"`` (an eavesdropper): delivered flags of the last ``history`` packets,
+    time since the last attack start, remaining budget, normalised time."""
+
+    def __init__(self, core: LoopBatch) -> None:
+        H = core.history
+        fb = _FeatureBuilder()
+        fb.add([f"delivered_t-{H - j}" for j in range(H)], 0.0, 1.0)
+        fb.add(["since_attack"], 0.0, 1.0)
+        fb.add([f"budget_{k}" for k in core.budget_keys], 0.0, 1.0)
+        fb.add(["time"], 0.0, 1.0)
+        self.features = fb.done()
+        self.core = core
+
+    def __call__(self, i: int) -> list[float]:
+        c = self.core
+        return [*c.hist[i], c.since_attack(i), *c.budget_row(i), c.time_feature(i)]
+
+
+def attacker_obs(core: LoopBatch, preset: str,
+                 state_scale: float) -> AttackerFullObs | AttackerChannelObs:
+    """The attacker's per-row observation function for ``preset``."""
+    if preset == "full":
+        return AttackerFullObs(core, state_scale)
+    if preset == "channel":
+        return AttackerChannelObs(core)
+    raise OptionError(f"obs must be one of {OBS_PRESETS}, got {preset!r}")
+
+
+class AttackerCore(LoopBatch):
+    """Batch of attacker rows: the plant switches by a seeded law, the agent jams packets."""
+
+    def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions) -> None:
+        super().__init__(cfg, batch, history=opts.channel_history)
+        self.opts = opts
+        self.plans: list[ModePlan | None] = [None] * self.B
+        fn = attacker_obs(self, opts.obs, opts.state_scale)
+        self._obs_fn, self.features = fn, fn.features
+        self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
+
+    def reset_row(self, i: int, rng: np.random.Generator) -> None:
+        super().reset_row(i, rng)
+        cfg, o = self.cfg, self.opts
+        plan = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
+                        cfg.initial_mode, rng, spread=o.switching_spread)
+        self.plans[i] = plan
+        self.plant[i] = plan.mode
+
+    def switching_signal(self, i: int) -> SwitchingSignal:
+        plan = self.plans[i]
+        assert plan is not None
+        return plan.signal(self.k[i])
+
+    def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
+        """Jam where ``actions`` is 1 and the budget allows; step every row (or ``rows``)."""
+        idx, active = self._rows(rows)
+        a = np.asarray(actions)
+        jam, blocked = self._apply_budget(a if a.dtype == np.bool_ else a == 1, active)
+        jl, before = jam.tolist(), self._jamming_before.tolist()
+        o = self.opts
+        growth = o.reward == "growth"
+        sat_b, des_b, jam_c, div_b = (o.saturation_bonus, o.desync_bonus, o.jam_cost,
+                                      o.divergence_bonus)
+        B = self.B
+        reward = [0.0] * B
+        zero = (0.0, 0.0, 0.0, 0.0, 0.0)
+        terms: list[tuple[float, ...]] = [zero] * B
+        terminated = [False] * B
+        for i in idx:
+            loop = self.loops[i]
+            plan = self.plans[i]
+            assert loop is not None and plan is not None
+            k = loop.k
+            mode, inside, grid = plan.current()
+            j = jl[i]
+            loop.step(j, mode, inside, grid)
+            plan.advance()
+            self.plant[i] = plan.mode
+            self.last_switch_t[i] = plan.last_switch_t
+            prev = self._record(i, loop, k, j, j and not before[i])
+            base = self.log_norm[i] - prev if growth else \
+                self.tau_s * quadratic(loop.x, o.Q, o.quadratic_clip)
+            t_sat = sat_b if self.saturated[i] else 0.0
+            t_des = des_b if self.desync[i] else 0.0
+            t_jam = -jam_c if j else 0.0
+            t_div = 0.0
+            if self.stopped[i]:
+                terminated[i] = True
+                r = self.stop_reason[i]
+                if r.startswith("diverged") or "overflow" in r:
+                    t_div = div_b
+            terms[i] = (base, t_sat, t_des, t_jam, t_div)
+            reward[i] = base + t_sat + t_des + t_jam + t_div
+        return StepOut(reward, terms, self.term_names, terminated, blocked, jam)
+
+
+# ---------------------------------------------------------------------------------------------
+class DefenderObs:
+    """The defender's observation (see :class:`~swq_gym.envs.defender.SwqDefenderEnv`)."""
+
+    def __init__(self, core: DefenderCore) -> None:
+        n, m = core.n_x, core.n_modes
+        self.ack = ack = core.cfg.ack
+        fb = _FeatureBuilder()
+        fb.add([f"x{j + 1}" for j in range(n)], -STATE_LOG_CLIP, STATE_LOG_CLIP)
+        fb.add([f"plant_mode{p + 1}" for p in range(m)], 0.0, 1.0)
+        fb.add([f"demanded_mode{p + 1}" for p in range(m)], 0.0, 1.0)
+        if ack:
+            fb.add([f"controller_mode{p + 1}" for p in range(m)], 0.0, 1.0)
+        fb.add(["since_switch"], 0.0, SINCE_CLIP)
+        fb.add(["dwell_ok"] + (["ack"] if ack else []), 0.0, 1.0)
+        fb.add(["log10_enc_range"], -RANGE_FEATURE_CLIP, RANGE_FEATURE_CLIP)
+        fb.add(["time"], 0.0, 1.0)
+        self.features = fb.done()
+        self.core = core
+        self.onehot = [[1.0 if q == p else 0.0 for q in range(m)] for p in range(m)]
+
+    def __call__(self, i: int) -> list[float]:
+        c = self.core
+        out = [*log_scaled(c.x[i].tolist(), c.opts.state_scale),
+               *self.onehot[c.plant[i]], *self.onehot[c.demand[i]]]
+        if self.ack:
+            out.extend(self.onehot[c.ctrl[i]])
+        out.append(c.since_switch(i))
+        out.append(1.0 if c.dwell_ok_row(i) else 0.0)
+        if self.ack:
+            out.append(1.0 if c.delivered[i] else 0.0)
+        out.append(range_feature(c.enc_range[i]))
+        out.append(c.time_feature(i))
+        return out
+
+
+class DefenderCore(LoopBatch):
+    """Batch of defender rows: the agent switches the plant at sampling instants toward the
+    demanded mode; an opponent attacker jams within the budget."""
+
+    def __init__(self, cfg: LoopConfig, batch: int, opts: DefenderOptions,
+                 opponent: Opponent) -> None:
+        super().__init__(cfg, batch)
+        self.opts = opts
+        self.opponent = opponent
+        self.missions: list[ModePlan | None] = [None] * self.B
+        self.demand = [0] * self.B
+        self.switch_times: list[list[float]] = [[] for _ in range(self.B)]
+        self.switch_modes: list[list[int]] = [[] for _ in range(self.B)]
+        fn = DefenderObs(self)
+        self._obs_fn, self.features = fn, fn.features
+        self.term_names = ("state", "lag", "switch", "divergence")
+        self._dwell = cfg.tau_d * (1 - 1e-12)
+
+    def reset_row(self, i: int, rng: np.random.Generator) -> None:
+        super().reset_row(i, rng)
+        cfg, o = self.cfg, self.opts
+        lo, hi = o.mission_gap
+        plan = ModePlan(o.mission, lo, cfg.tau_s, cfg.horizon, cfg.n_modes, cfg.initial_mode,
+                        rng, spread=hi / lo - 1.0)
+        self.missions[i] = plan
+        self.demand[i] = plan.mode
+        self.plant[i] = cfg.initial_mode
+        self.last_switch_t[i] = 0.0 if o.dwell_from_start else -math.inf
+        self.switch_times[i] = []
+        self.switch_modes[i] = []
+
+    def switching_signal(self, i: int) -> SwitchingSignal:
+        return SwitchingSignal(self.cfg.initial_mode, np.asarray(self.switch_times[i]),
+                               np.asarray(self.switch_modes[i], dtype=np.int64))
+
+    def dwell_ok_row(self, i: int) -> bool:
+        return self.k[i] * self.tau_s - self.last_switch_t[i] >= self._dwell
+
+    def since_switch(self, i: int) -> float:
+        if self.last_switch_t[i] == -math.inf:
+            return SINCE_CLIP
+        return super().since_switch(i)
+
+    def switch_allowed(self) -> np.ndarray:
+        """(B,) bool: switching to the demanded mode now keeps the dwell time and changes mode."""
+        return np.array([self.dwell_ok_row(i) and self.demand[i] != self.plant[i]
+                         for i in range(self.B)], dtype=bool)
+
+    def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
+        idx, active = self._rows(rows)
+        want = np.asarray(actions) == 1
+        if active is not None:
+            want &= active
+        allowed = self.switch_allowed()
+        switch = want & allowed
+        blocked = want ^ switch
+        jam, _ = self._apply_budget(np.asarray(self.opponent.act(self, np.asarray(idx)),
+                                               dtype=bool), active)
+        jl, before, sl = jam.tolist(), self._jamming_before.tolist(), switch.tolist()
+        o, tau = self.opts, self.tau_s
+        B = self.B
+        reward = [0.0] * B
+        zero = (0.0, 0.0, 0.0, 0.0)
+        terms: list[tuple[float, ...]] = [zero] * B
+        terminated = [False] * B
+        for i in idx:
+            loop = self.loops[i]
+            plan = self.missions[i]
+            assert loop is not None and plan is not None
+            k = loop.k
+            sw = sl[i]
+            demand_now = self.demand[i]
+            if sw:
+                self.plant[i] = demand_now
+                self.last_switch_t[i] = k * tau
+                self.switch_times[i].append(k * tau)
+                self.switch_modes[i].append(demand_now)
+            mode = self.plant[i]
+            j = jl[i]
+            loop.step(j, mode, (), sw)
+            self._record(i, loop, k, j, j and not before[i])
+            plan.advance()
+            self.demand[i] = plan.mode
+            t_state = -o.state_weight * tau * quadratic(loop.x, o.Q, o.cost_clip)
+            t_lag = -o.lag_weight * tau if mode != demand_now else 0.0
+            t_sw = -o.switch_cost if sw else 0.0
+            t_div = 0.0
+            if self.stopped[i]:
+                terminated[i] = True
+                t_div = -o.divergence_penalty
+            terms[i] = (t_state, t_lag, t_sw, t_div)
+            reward[i] = t_state + t_lag + t_sw + t_div
+        return StepOut(reward, terms, self.term_names, terminated, blocked, switch)

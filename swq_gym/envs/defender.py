@@ -1,0 +1,349 @@
+"""The defender env: switch the plant toward a demanded mode while a DoS attacker jams."""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..errors import OptionError, check_kwargs
+from ..model import SwitchedSystem
+from ..timing import Budget
+from ._pickling import PicklableEnvMixin
+from .attacker import RENDER_MODES, check_action, check_render_mode, row_info
+from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
+from .core import DefenderCore, attacker_obs
+from .opponents import SCRIPTED_ATTACKERS, Opponent
+from .options import OBS_PRESETS, DefenderOptions, defender_options
+from .render import HumanRenderer, trace_rgb
+
+#: Algorithms a trained attacker model may be loaded with (``attacker_algo``).
+MODEL_ALGOS = ("MaskablePPO", "PPO", "A2C", "DQN")
+
+
+class ModelAttacker:
+    """A trained SB3 attacker, loaded from the one ``path`` the user names.
+
+    **Security:** SB3 ``.zip`` files contain pickles; loading one runs code from it. Load only
+    files you trust. The model must have been trained on the attacker env of the same strategy
+    and system with observation preset ``obs`` (checked by shape). It acts deterministically on
+    the attacker's observation at ``t_k`` (before the defender's switch at ``t_k``); the budget
+    is enforced on its actions like on any other attacker's.
+    """
+
+    def __init__(self, path: str | Path, algo: str = "MaskablePPO", obs: str = "channel",
+                 state_scale: float = 1e-3) -> None:
+        if algo not in MODEL_ALGOS:
+            raise OptionError(f"attacker_algo must be one of {MODEL_ALGOS}, got {algo!r}")
+        if obs not in OBS_PRESETS:
+            raise OptionError(f"attacker_obs must be one of {OBS_PRESETS}, got {obs!r}")
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise OptionError(f"attacker model file {str(self.path)!r} does not exist")
+        self.algo, self.obs, self.state_scale = algo, obs, state_scale
+        self._model: Any = None
+        self._features: Any = None
+        self._core_id = -1
+
+    def _load(self) -> Any:
+        algo: Any
+        if self.algo == "MaskablePPO":
+            from sb3_contrib import MaskablePPO
+
+            algo = MaskablePPO
+        else:
+            import stable_baselines3
+
+            algo = getattr(stable_baselines3, self.algo)
+        return algo.load(str(self.path), device="cpu")
+
+    def bind(self, core: DefenderCore) -> None:
+        """Load the model and check its observation space against this core's features."""
+        if self._model is None:
+            self._model = self._load()
+        fn = attacker_obs(core, self.obs, self.state_scale)
+        feats = fn.features
+        shape = getattr(self._model.observation_space, "shape", None)
+        if shape != (feats.size,):
+            raise OptionError(
+                f"attacker model {str(self.path)!r} expects observations of shape {shape}; the "
+                f"{self.obs!r} attacker observation of strategy {core.cfg.strategy} on system "
+                f"{core.cfg.system.name} has shape ({feats.size},)"
+            )
+        self._features, self._core_id = fn, id(core)
+
+    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+        if self._model is None or self._core_id != id(core):
+            self.bind(core)
+        obs = np.array([self._features(i) for i in range(core.B)], dtype=np.float32)
+        if self.algo == "MaskablePPO":
+            allowed = core.allowed_jam()
+            masks = np.stack([np.ones_like(allowed), allowed], axis=1)
+            action, _ = self._model.predict(obs, action_masks=masks, deterministic=True)
+        else:
+            action, _ = self._model.predict(obs, deterministic=True)
+        return np.asarray(action).reshape(-1) == 1
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"path": self.path, "algo": self.algo, "obs": self.obs,
+                "state_scale": self.state_scale, "_model": None, "_features": None,
+                "_core_id": -1}
+
+
+def make_opponent(attacker: str | Path | Opponent, attacker_kwargs: dict[str, Any] | None,
+                  attacker_algo: str, attacker_obs: str) -> Opponent:
+    """A scripted attacker by name (``SCRIPTED_ATTACKERS``), a model path, or an object with
+    ``act(core, rows)``."""
+    kw = dict(attacker_kwargs or {})
+    if isinstance(attacker, str) and attacker in SCRIPTED_ATTACKERS:
+        try:
+            return SCRIPTED_ATTACKERS[attacker](**kw)  # type: ignore[no-any-return]
+        except TypeError as e:
+            raise OptionError(f"attacker {attacker!r}: bad attacker_kwargs {kw}: {e}") from None
+    if isinstance(attacker, (str, Path)):
+        if kw:
+            raise OptionError(f"attacker_kwargs {sorted(kw)} apply to scripted attackers only")
+        if not str(attacker).endswith(".zip") and not Path(attacker).is_file():
+            raise OptionError(f"attacker must be one of {sorted(SCRIPTED_ATTACKERS)} or the path "
+                              f"of a trained SB3 model (.zip), got {str(attacker)!r}")
+        return ModelAttacker(attacker, attacker_algo, attacker_obs)
+    if hasattr(attacker, "act"):
+        return attacker
+    raise OptionError(f"attacker must be a name in {sorted(SCRIPTED_ATTACKERS)}, a model path or "
+                      f"an object with act(core, rows), got {attacker!r}")
+
+
+def defender_setup(
+    strategy: str = "S1",
+    *,
+    system: str | SwitchedSystem | None = None,
+    N: int | None = None,
+    tau_d: float | None = None,
+    t_end: float | None = None,
+    budget: str | Budget | None = "paper",
+    tau_D: float | None = None,
+    T: float | None = None,
+    n0: float | None = None,
+    kappa: float | None = None,
+    n_min: int | None = None,
+    n_max: int | None = None,
+    max_length: int | None = None,
+    mission: Any = "random",
+    mission_gap: Any = None,
+    dwell_from_start: bool = True,
+    attacker: Any = "random",
+    attacker_kwargs: dict[str, Any] | None = None,
+    attacker_algo: str = "MaskablePPO",
+    attacker_obs: str = "channel",
+    state_weight: float = 1.0,
+    lag_weight: float = 1.0,
+    switch_cost: float = 0.0,
+    divergence_penalty: float = 100.0,
+    Q: Any = None,
+    cost_clip: float = 1e4,
+    state_scale: float = 1e-3,
+    x0: Any = None,
+    E0: float | None = None,
+    divergence_threshold: float = DIVERGENCE_THRESHOLD,
+    initial_mode: int = 0,
+    strategy_options: dict[str, Any] | None = None,
+    **unknown: Any,
+) -> tuple[LoopConfig, DefenderOptions, Opponent]:
+    """Resolve and validate the defender env's keyword arguments (see :class:`SwqDefenderEnv`)."""
+    check_kwargs("SwqDefenderEnv", unknown, set(DEFENDER_KWARGS))
+    cfg = resolve_loop_config(
+        strategy, system, N, tau_d, t_end, budget,
+        {"tau_D": tau_D, "T": T, "n0": n0, "kappa": kappa, "n_min": n_min, "n_max": n_max,
+         "max_length": max_length},
+        x0, E0, divergence_threshold, initial_mode, strategy_options)
+    opts = defender_options(cfg, mission, mission_gap, dwell_from_start, state_weight,
+                            lag_weight, switch_cost, divergence_penalty, Q, cost_clip,
+                            state_scale)
+    opponent = make_opponent(attacker, attacker_kwargs, attacker_algo, attacker_obs)
+    return cfg, opts, opponent
+
+
+DEFENDER_KWARGS = frozenset(p for p in inspect.signature(defender_setup).parameters
+                            if p != "unknown") | {"render_mode", "render_path", "verbose_info"}
+
+
+class SwqDefenderEnv(PicklableEnvMixin, gym.Env[np.ndarray, np.int64]):
+    """
+    ## Description
+
+    The plant operator's side of the networked switched system of
+    :class:`~swq_gym.envs.attacker.SwqAttackerEnv`. A mission profile demands a plant mode
+    over time (seeded piecewise-constant demands, or given). At every sampling instant ``t_k``
+    the agent either holds the current mode or switches the plant to the demanded mode (a switch
+    exactly at ``t_k``, ``switch_at_tk=True`` in the core, so Corollary 1 and Strategy 4 hold
+    by construction). Switches must keep the dwell time ``tau_d``. Meanwhile a DoS attacker
+    (scripted, or a trained SB3 model) jams packets within the budget: a switch during an attack
+    leaves the controller in the old mode (asynchrony; in Example A one cross-mode loop is
+    unstable), so switching at the wrong time costs state, and holding costs lag.
+
+    ## Action Space
+
+    ``Discrete(2)``:
+
+    | Num | Action |
+    |-----|--------|
+    | 0   | hold the current plant mode |
+    | 1   | switch the plant to the demanded mode at ``t_k`` |
+
+    :meth:`action_masks` returns ``[True, switch_allowed]``: switching is allowed when the
+    dwell time since the last switch has passed (``t_k - t_s >= tau_d``; ``t = 0`` counts as a
+    switch when ``dwell_from_start``) and the demanded mode differs from the plant's. A masked
+    switch is replaced by "hold" and flagged: ``info["switch_blocked"] = True``.
+
+    ## Observation Space
+
+    ``Box(float32)``, fixed at construction (``env.unwrapped.feature_names``):
+
+    | Index | Observation | Range |
+    |-------|-------------|-------|
+    | 0..n-1 | ``sign(x_j) log1p(abs(x_j) / state_scale)`` at ``t_k`` | [-40, 40] |
+    | next m | plant mode one-hot | {0, 1} |
+    | next m | demanded mode one-hot | {0, 1} |
+    | next m | controller mode one-hot (strategies with ACK only: S1-S3) | {0, 1} |
+    | next 1 | time since the last switch / ``tau_d`` | [0, 10] |
+    | next 1 | dwell time passed (a switch would be allowed by dwell) | {0, 1} |
+    | next 1 | ACK: the last packet arrived (strategies with ACK only) | {0, 1} |
+    | next 1 | ``log10(E^e_k) / 100`` (encoder range) | [-3.2, 3.2] |
+    | last | ``t_k / t_end`` | [0, 1] |
+
+    ## Rewards
+
+    ``-tau_s (state_weight * min(x(t_{k+1})' Q x(t_{k+1}), cost_clip) + lag_weight * lag_k)
+    - switch_cost * switched - divergence_penalty * terminated``, where ``lag_k = 1`` when the
+    plant mode over ``[t_k, t_{k+1})`` differs from the mode demanded at ``t_k``. Terms in
+    ``info["reward_terms"]``.
+
+    ## Starting State
+
+    As the attacker env; the demand starts in ``initial_mode``.
+
+    ## Episode End
+
+    Terminated when the closed loop stops (divergence past ``divergence_threshold``, default
+    1e8, or a quantizer range over/underflow), with ``info["termination_reason"]``; truncated by
+    the registered TimeLimit (``t_end / tau_s`` steps).
+
+    ## Arguments
+
+    The loop and budget arguments of the attacker env (``strategy``, ``system``, ``N``,
+    ``tau_d``, ``t_end``, ``budget``, ``tau_D``, ``T``, ``n0``, ``kappa``, ``n_min``, ``n_max``,
+    ``max_length``, ``x0``, ``E0``, ``divergence_threshold``, ``initial_mode``,
+    ``strategy_options``), and:
+
+    * ``mission``: ``"random"`` (demand changes after gaps uniform in ``mission_gap``,
+      default ``(0.5 tau_d, 2 tau_d)`` seconds, to a random other mode), a ``SwitchingSignal``
+      of demanded modes, or a per-instant integer sequence (held after its end).
+    * ``dwell_from_start`` (True): the first switch also waits ``tau_d``.
+    * ``attacker``: ``"random"`` (default; ``attacker_kwargs`` ``p_start``, ``p_continue``,
+      drawn from the env's ``np_random``), ``"periodic"`` (``period``, ``duration``,
+      ``offset`` in periods), ``"greedy"`` (jam whenever allowed), ``"none"``, or the path of a
+      trained SB3 model (``attacker_algo``: MaskablePPO, PPO, A2C, DQN; ``attacker_obs``: the
+      preset it was trained with). **SB3 zip files contain pickles: load only files you trust.**
+    * ``state_weight``, ``lag_weight``, ``switch_cost``, ``divergence_penalty``, ``Q``,
+      ``cost_clip``, ``state_scale``, ``render_mode``, ``render_path``.
+    * ``verbose_info`` (False): infos hold ``switched``, ``switch_blocked``, ``jammed``,
+      ``reward_terms`` (and ``termination_reason``); True adds the loop's state as in the
+      attacker env, and ``demanded_mode``.
+
+    An unknown keyword is an ``OptionError`` naming it.
+
+    ## Version History
+
+    * v0: initial version (swq-gym 0.1).
+
+    ## Example
+
+    >>> import gymnasium as gym
+    >>> import swq_gym
+    >>> env = gym.make("SwqDoSDefender-Strategy1-v0", attacker="greedy")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs, reward, terminated, truncated, info = env.step(0)
+    >>> sorted(info["reward_terms"])
+    ['divergence', 'lag', 'state', 'switch']
+    """
+
+    metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 4}
+
+    def __init__(self, strategy: str = "S1", render_mode: str | None = None,
+                 render_path: str | None = None, verbose_info: bool = False,
+                 **kwargs: Any) -> None:
+        self.render_mode = check_render_mode(render_mode, RENDER_MODES)
+        self.verbose_info = bool(verbose_info)
+        self.cfg, self.opts, self.opponent = defender_setup(strategy, **kwargs)
+        self._core = DefenderCore(self.cfg, 1, self.opts, self.opponent)
+        if isinstance(self.opponent, ModelAttacker):
+            self.opponent.bind(self._core)
+        f = self._core.features
+        self.feature_names: tuple[str, ...] = f.names
+        self.observation_space = spaces.Box(f.low, f.high, dtype=np.float32)
+        self.action_space = spaces.Discrete(2)
+        self._act = np.zeros(1, dtype=np.int64)
+        self._human = HumanRenderer(render_path) if render_mode == "human" else None
+
+    @property
+    def core(self) -> DefenderCore:
+        return self._core
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if options:
+            raise OptionError(f"reset options are not supported, got {sorted(options)}")
+        self._core.reset_row(0, self.np_random)
+        info = self._info(None)
+        if self.render_mode == "human":
+            self.render()
+        return self._core.observe()[0], info
+
+    def _info(self, out: Any) -> dict[str, Any]:
+        c = self._core
+        info = row_info(c, out, 0, self.verbose_info)
+        if self.verbose_info:
+            info["demanded_mode"] = c.demand[0]
+        if out is not None:
+            info["switched"] = bool(out.applied[0])
+            info["switch_blocked"] = bool(out.blocked[0])
+            info["jammed"] = not c.delivered[0]
+        return info
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self._act[0] = check_action(action)
+        out = self._core.step(self._act)
+        info = self._info(out)
+        if self.render_mode == "human":
+            self.render()
+        return self._core.observe()[0], out.reward[0], out.terminated[0], False, info
+
+    def action_masks(self) -> np.ndarray:
+        """``[True, switch_allowed]`` (dwell time kept and a different mode demanded)."""
+        return np.array([True, bool(self._core.switch_allowed()[0])])
+
+    def trace(self) -> Any:
+        return self._core.trace(0)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode (pass render_mode=... to "
+                            "gym.make)")
+            return None
+        if self._core.loops[0] is None:
+            raise RuntimeError("call reset() before render()")
+        title = f"{self.cfg.strategy} defender on system {self.cfg.system.name}"
+        if self.render_mode == "rgb_array":
+            return trace_rgb(self._core.trace(0), title)
+        assert self._human is not None
+        self._human(self._core.trace(0), title)
+        return None
+
+    def close(self) -> None:
+        if self._human is not None:
+            self._human.close()

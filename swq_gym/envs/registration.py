@@ -1,0 +1,85 @@
+"""Every Gymnasium registration of swq-gym, as data (DESIGN.md style 6).
+
+An id is registered only if its strategy exists in :func:`swq_gym.strategies.names` when this
+module runs (so ids appear as strategies land); :func:`register_envs` may be called again after
+registering more strategies. Each id's ``kwargs`` name the strategy and its paper example; the
+env fills every other parameter from the paper's setting (``swq_gym.paper.SETTINGS``), and any
+keyword given to ``gym.make`` overrides it. ``max_episode_steps = t_end / tau_s`` of that example
+(the TimeLimit); ``vector_entry_point`` gives the batched env for ``gym.make_vec``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+
+from .. import paper, strategies, systems
+from .config import default_system
+
+
+@dataclass(frozen=True)
+class EnvEntry:
+    strategy: str
+    attacker_id: str
+    defender_id: str
+
+
+#: (strategy, attacker id, defender id): the DESIGN.md contract, plus the Corollary 1 pair.
+ENTRIES: tuple[EnvEntry, ...] = (
+    EnvEntry("S1", "SwqDoS-Strategy1-v0", "SwqDoSDefender-Strategy1-v0"),
+    EnvEntry("S1-cor", "SwqDoS-Strategy1Cor-v0", "SwqDoSDefender-Strategy1Cor-v0"),
+    EnvEntry("S2", "SwqDoS-Strategy2-v0", "SwqDoSDefender-Strategy2-v0"),
+    EnvEntry("S3", "SwqDoS-Strategy3-v0", "SwqDoSDefender-Strategy3-v0"),
+    EnvEntry("S4-TT", "SwqDoS-Strategy4TT-v0", "SwqDoSDefender-Strategy4TT-v0"),
+    EnvEntry("S4-ET", "SwqDoS-Strategy4ET-v0", "SwqDoSDefender-Strategy4ET-v0"),
+)
+ATTACKER_ENTRY_POINT = "swq_gym.envs.attacker:SwqAttackerEnv"
+ATTACKER_VECTOR_ENTRY_POINT = "swq_gym.envs.vector:SwqAttackerVectorEnv"
+DEFENDER_ENTRY_POINT = "swq_gym.envs.defender:SwqDefenderEnv"
+DEFENDER_VECTOR_ENTRY_POINT = "swq_gym.envs.vector:SwqDefenderVectorEnv"
+ATTACKER_IDS = {e.strategy: e.attacker_id for e in ENTRIES}
+DEFENDER_IDS = {e.strategy: e.defender_id for e in ENTRIES}
+
+
+def episode_steps(system_name: str) -> int:
+    """``t_end / tau_s`` for a preset (t_end from ``paper.T_END_DEFAULT``)."""
+    tau_s = systems.get(system_name).tau_s
+    return int(math.floor(paper.T_END_DEFAULT[system_name] / tau_s + 1e-9))
+
+
+def register_envs() -> list[str]:
+    """Register the ids of every strategy present now; returns the ids newly registered."""
+    have = set(strategies.names())
+    new: list[str] = []
+    for e in ENTRIES:
+        if e.strategy not in have:
+            continue
+        system = default_system(e.strategy)
+        steps = episode_steps(system)
+        for env_id, entry, vec in (
+            (e.attacker_id, ATTACKER_ENTRY_POINT, ATTACKER_VECTOR_ENTRY_POINT),
+            (e.defender_id, DEFENDER_ENTRY_POINT, DEFENDER_VECTOR_ENTRY_POINT),
+        ):
+            if env_id in gym.registry:
+                continue
+            gym.register(
+                id=env_id,
+                entry_point=entry,
+                vector_entry_point=vec,
+                max_episode_steps=steps,
+                kwargs={"strategy": e.strategy, "system": system},
+                nondeterministic=False,
+            )
+            new.append(env_id)
+    return new
+
+
+def registered_ids() -> list[str]:
+    """Our ids currently in Gymnasium's registry (attacker ids first)."""
+    ids = [e.attacker_id for e in ENTRIES] + [e.defender_id for e in ENTRIES]
+    return [i for i in ids if i in gym.registry]
+
+
+register_envs()

@@ -1,0 +1,137 @@
+"""Per-period mode plans for one episode, drawn from the episode's one generator.
+
+A :class:`ModePlan` turns a switching law of :mod:`swq_gym.timing` (random with dwell, Corollary
+1's grid rule, periodic, none, or a given :class:`~swq_gym.timing.SwitchingSignal`) into what
+:meth:`swq_gym.loop.ClosedLoop.step` needs per period: the mode at ``t_k``, the switches strictly
+inside ``[t_k, t_{k+1})`` as ``(offset, new mode)``, and whether a switch falls exactly on
+``t_k`` - the same reading as :meth:`SwitchingSignal.periods` (tests pin the two together), but
+walked with a cursor, one period at a time, instead of materialised for the whole horizon.
+
+The signal is drawn chunk by chunk, each chunk ``max(horizon, 4 tau_d (1 + spread) / tau_s)``
+periods long. On ``[0, t_end)`` the first chunk is exactly what the timing function gives for
+``[0, t_end)`` (its draws are sequential, so a longer run agrees on the shorter one). Only an env
+stepped past its first chunk (no TimeLimit) draws more; each further chunk starts with one fresh
+dwell from the chunk start, so the dwell time holds across chunks (the gap that straddles a
+boundary is between ``tau_d`` and about ``2 tau_d (1 + spread)``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..timing import (
+    GRID_TOL,
+    SwitchingSignal,
+    corollary1_switching,
+    periodic_switching,
+    random_switching,
+    sample_index,
+)
+
+_NO_SWITCH: list[tuple[float, int]] = []  # shared, never mutated
+
+
+class ModePlan:
+    """sigma(t) of one episode, walked period by period (see the module docstring).
+
+    ``current()`` gives period ``k``'s ``(mode at t_k, switches inside, switch exactly at t_k)``;
+    ``advance()`` moves to ``t_{k+1}``. ``mode`` is sigma(t_k) and ``last_switch_t`` the time of
+    the last switch at or before ``t_k`` (0.0 before the first).
+    """
+
+    def __init__(self, kind: str | SwitchingSignal, tau_d: float, tau_s: float, chunk: int,
+                 n_modes: int, initial_mode: int, rng: np.random.Generator,
+                 spread: float = 0.5) -> None:
+        self.kind = kind
+        self.tau_d, self.tau_s = tau_d, tau_s
+        self.chunk = max(int(chunk), math.ceil(4 * tau_d * (1 + spread) / tau_s - 1e-9))
+        self.n_modes, self.initial_mode, self.spread = n_modes, initial_mode, spread
+        self.rng = rng
+        self.times: list[float] = []
+        self.modes: list[int] = []
+        self._inside: dict[int, list[tuple[float, int]]] = {}
+        self._grid: dict[int, int] = {}
+        self._end = 0  # periods [0, _end) are drawn
+        self._mode_at_end = initial_mode  # sigma at instant _end
+        self.k = 0
+        self.mode = initial_mode
+        self.on_grid = False
+        self.last_switch_t = 0.0
+        self._extend()
+
+    @property
+    def drawn_periods(self) -> int:
+        """Periods of the signal drawn so far (a multiple of ``chunk``)."""
+        return self._end
+
+    def current(self) -> tuple[int, list[tuple[float, int]], bool]:
+        """Period ``k``: ``(sigma(t_k), [(offset, new mode), ...] inside it, switch at t_k)``."""
+        if self.k >= self._end:
+            self._extend()
+        return self.mode, self._inside.get(self.k, _NO_SWITCH), self.on_grid
+
+    def advance(self) -> None:
+        """Move from ``t_k`` to ``t_{k+1}``."""
+        k = self.k
+        if k >= self._end:
+            self._extend()
+        inside = self._inside.pop(k, None)
+        if inside:
+            self.mode = inside[-1][1]
+            self.last_switch_t = k * self.tau_s + inside[-1][0]
+        self.k = k = k + 1
+        g = self._grid.pop(k, None)
+        self.on_grid = g is not None
+        if g is not None:
+            self.mode = g
+            self.last_switch_t = k * self.tau_s
+
+    def _chunk_signal(self, first: bool, cur: int) -> SwitchingSignal:
+        length = self.chunk * self.tau_s
+        kind = self.kind
+        if isinstance(kind, SwitchingSignal):
+            if first:
+                return kind
+            kind = "none"
+        if kind == "random":
+            return random_switching(self.tau_d, length, self.rng, n_modes=self.n_modes,
+                                    initial_mode=cur, spread=self.spread)
+        if kind == "corollary":
+            return corollary1_switching(self.tau_d, length, self.tau_s, n_modes=self.n_modes,
+                                        initial_mode=cur, rng=self.rng)
+        if kind == "periodic":
+            return periodic_switching(self.tau_d, length, n_modes=self.n_modes,
+                                      initial_mode=cur)
+        return SwitchingSignal(cur, np.empty(0), np.empty(0, dtype=np.int64))
+
+    def _extend(self) -> None:
+        k0 = self._end
+        first = k0 == 0
+        # the mode at instant k0 (the grid switch at k0, if any, is already in self.mode)
+        cur = self._mode_at_end
+        sig = self._chunk_signal(first, cur)
+        K, tau = self.chunk, self.tau_s
+        mode = cur
+        for ts, m in zip(sig.times.tolist(), sig.modes.tolist()):
+            ks = sample_index(ts, tau)
+            on = abs(ts - ks * tau) <= GRID_TOL * tau
+            if ks > K or (ks == K and not on):
+                break  # a given signal may run past its chunk: later chunks hold the mode
+            if on:
+                self._grid[k0 + ks] = int(m)
+            else:
+                self._inside.setdefault(k0 + ks, []).append((ts - ks * tau, int(m)))
+            self.times.append(k0 * tau + ts)
+            self.modes.append(int(m))
+            mode = int(m)
+        self._mode_at_end = mode
+        self._end = k0 + K
+
+    def signal(self, k: int) -> SwitchingSignal:
+        """The switches up to instant ``t_k`` (for traces and rendering)."""
+        t = k * self.tau_s * (1 + GRID_TOL) + GRID_TOL * self.tau_s
+        n = int(np.searchsorted(np.asarray(self.times), t, side="right")) if self.times else 0
+        return SwitchingSignal(self.initial_mode, np.asarray(self.times[:n], dtype=np.float64),
+                               np.asarray(self.modes[:n], dtype=np.int64))

@@ -1,0 +1,265 @@
+"""Vector envs: ``num_envs`` rows of the same numpy shell the scalar envs use (one row there).
+
+Each row is a :class:`~swq_gym.loop.ClosedLoop` (the core's physics, not a copy); the DoS budget
+is one set of batched arrays; observations, masks and rewards are computed for all rows at once.
+Autoreset is ``AutoresetMode.NEXT_STEP`` (Gymnasium 1.x's default): the step after a row ends
+resets that row, ignores its action and returns its first observation with reward 0.
+Truncation happens here (``max_episode_steps``, default ``t_end / tau_s``), as the scalar env's
+TimeLimit would. Row ``i`` seeded with ``s_i`` follows exactly the trajectory of a scalar env
+reset with seed ``s_i`` and given the same actions (tests/test_envs.py checks it).
+
+:meth:`step_same_step` is the same step with SAME_STEP autoreset, which the SB3 adapter
+(:mod:`swq_gym.envs.sb3`) uses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..errors import OptionError
+from ._pickling import PicklableEnvMixin
+from .attacker import RENDER_MODES, attacker_setup, check_render_mode
+from .core import AttackerCore, DefenderCore, LoopBatch, StepOut
+from .defender import ModelAttacker, defender_setup
+from .render import trace_rgb
+
+
+class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 4,
+                                "autoreset_mode": AutoresetMode.NEXT_STEP}
+    _core: Any
+
+    def _setup(self, core: LoopBatch, num_envs: int, max_episode_steps: int | None,
+               render_mode: str | None) -> None:
+        self.render_mode = check_render_mode(render_mode, ["rgb_array"])
+        self.num_envs = num_envs
+        feats = core.features
+        self.feature_names: tuple[str, ...] = feats.names
+        self.single_observation_space = spaces.Box(feats.low, feats.high, dtype=np.float32)
+        self.single_action_space = spaces.Discrete(2)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        steps = core.cfg.horizon if max_episode_steps is None else max_episode_steps
+        if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+            raise OptionError(f"max_episode_steps must be a positive integer, got {steps!r}")
+        self.max_episode_steps = int(steps)
+        self._rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._elapsed = np.zeros(num_envs, dtype=np.int64)
+        self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._ready = False
+
+    # ------------------------------------------------------------------ reset
+    def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
+        n = self.num_envs
+        if seed is None:
+            return [None] * n
+        if isinstance(seed, (int, np.integer)):
+            return [int(seed) + i for i in range(n)]
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise OptionError(f"reset got {len(seeds)} seeds for {n} envs")
+        return [None if s is None else int(s) for s in seeds]
+
+    def _reset_row(self, i: int, seed: int | None) -> None:
+        rng = self._rngs[i]
+        if seed is not None or rng is None:
+            rng, _ = seeding.np_random(seed)
+            self._rngs[i] = rng
+        self._core.reset_row(i, rng)
+        self._elapsed[i] = 0
+        self._autoreset[i] = False
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every row (or the rows of ``options["reset_mask"]``); ``seed`` is an int
+        (row ``i`` gets ``seed + i``) or one seed per row."""
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if options:
+            raise OptionError(f"reset options: only 'reset_mask' is supported, got "
+                              f"{sorted(options)}")
+        seeds = self._seeds(seed)
+        if mask is None:
+            rows = np.arange(self.num_envs)
+        else:
+            m = np.asarray(mask, dtype=bool)
+            if m.shape != (self.num_envs,):
+                raise OptionError(f"reset_mask has shape {m.shape}, expected ({self.num_envs},)")
+            if not self._ready and not m.all():
+                raise OptionError("the first reset must reset every row")
+            rows = np.flatnonzero(m)
+        for i in rows:
+            self._reset_row(int(i), seeds[i])
+        self._ready = True
+        return self._core.observe(), {}
+
+    # ------------------------------------------------------------------ step
+    def _actions(self, actions: Any) -> np.ndarray:
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs,):
+            a = a.reshape(-1)
+            if a.shape != (self.num_envs,):
+                raise ValueError(f"actions have shape {np.shape(actions)}, expected "
+                                 f"({self.num_envs},)")
+        if not np.all((a == 0) | (a == 1)):
+            raise ValueError(f"actions must be 0 or 1, got {a[(a != 0) & (a != 1)][:5]}")
+        return a.astype(np.int64)
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                          dict[str, Any]]:
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        a = self._actions(actions)
+        resetting = self._autoreset.copy()
+        if resetting.any():
+            rows = np.flatnonzero(~resetting)
+            out = self._core.step(a, rows) if rows.size else None
+            for i in np.flatnonzero(resetting):
+                self._reset_row(int(i), None)
+            stepped = ~resetting
+        else:
+            out = self._core.step(a)
+            stepped = np.ones(self.num_envs, dtype=bool)
+        self._elapsed[stepped] += 1
+        obs = self._core.observe()
+        if out is None:
+            z = np.zeros(self.num_envs)
+            f = np.zeros(self.num_envs, dtype=bool)
+            return obs, z, f, f.copy(), {}
+        terminated = np.array(out.terminated, dtype=bool) & stepped
+        truncated = (self._elapsed >= self.max_episode_steps) & stepped
+        self._autoreset = terminated | truncated
+        return (obs, np.array(out.reward), terminated, truncated,
+                self._infos(out, stepped, terminated))
+
+    def step_same_step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                    np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step with SAME_STEP autoreset: rows that end are reset at once.
+
+        Returns ``(obs, rewards, terminated, truncated, final_obs, infos)``; ``obs`` holds the
+        first observation of the new episode in rows that ended, ``final_obs`` their last
+        observation (other rows of ``final_obs`` are unspecified).
+        """
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        if self._autoreset.any():  # left over from step(): finish those resets first
+            for i in np.flatnonzero(self._autoreset):
+                self._reset_row(int(i), None)
+        a = self._actions(actions)
+        out = self._core.step(a)
+        self._elapsed += 1
+        obs = self._core.observe()
+        terminated = np.array(out.terminated, dtype=bool)
+        truncated = self._elapsed >= self.max_episode_steps
+        done = terminated | truncated
+        stepped = np.ones(self.num_envs, dtype=bool)
+        infos = self._infos(out, stepped, terminated)
+        final = obs
+        if done.any():
+            final = obs.copy()
+            for i in np.flatnonzero(done):
+                self._reset_row(int(i), None)
+            obs = self._core.observe()
+        return obs, np.array(out.reward), terminated, truncated, final, infos
+
+    def _infos(self, out: StepOut, stepped: np.ndarray, terminated: np.ndarray) -> dict[str, Any]:
+        c = self._core
+        m = stepped.copy()
+        infos: dict[str, Any] = {
+            self._applied_key: out.applied.copy(), f"_{self._applied_key}": m,
+            self._blocked_key: out.blocked.copy(), f"_{self._blocked_key}": m.copy(),
+            "norm": np.array(c.norm), "_norm": m.copy(),
+            "reward_terms": {**{k: np.ascontiguousarray(col) for k, col in
+                                zip(out.term_names, np.array(out.terms).T)},
+                             **{f"_{k}": m.copy() for k in out.term_names}},
+            "_reward_terms": m.copy(),
+        }
+        if terminated.any():
+            reasons = np.array([c.stop_reason[i] if terminated[i] else "" for i in
+                                range(self.num_envs)], dtype=object)
+            infos["termination_reason"] = reasons
+            infos["_termination_reason"] = terminated.copy()
+        return infos
+
+    _applied_key = "jammed"
+    _blocked_key = "budget_violation_blocked"
+
+    def action_masks(self) -> np.ndarray:
+        """(num_envs, 2) bool: ``[True, action 1 allowed]`` per row."""
+        allowed = self._allowed()
+        return np.stack([np.ones_like(allowed), allowed], axis=1)
+
+    def _allowed(self) -> np.ndarray:
+        return self._core.allowed_jam().copy()  # type: ignore[no-any-return]
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One ``rgb_array`` frame per row (keep ``num_envs`` small when rendering)."""
+        if self.render_mode is None:
+            return None
+        return tuple(trace_rgb(self._core.trace(i), f"{self._core.cfg.strategy} row {i}")
+                     for i in range(self.num_envs))
+
+    @property
+    def core(self) -> Any:
+        return self._core
+
+
+class SwqAttackerVectorEnv(_SwqVectorEnv):
+    """``num_envs`` attacker envs (:class:`~swq_gym.envs.attacker.SwqAttackerEnv`) in one
+    batch; the same keyword arguments, plus ``max_episode_steps``. Infos are Gymnasium vector
+    infos (arrays with ``_key`` masks): ``jammed``, ``budget_violation_blocked``, ``norm``,
+    ``reward_terms``, ``termination_reason``. :meth:`action_masks` is ``(num_envs, 2)``.
+
+    >>> import gymnasium as gym, swq_gym
+    >>> envs = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=8,
+    ...                     vectorization_mode="vector_entry_point")
+    >>> obs, info = envs.reset(seed=0)
+    >>> obs.shape
+    (8, 17)
+    """
+
+    def __init__(self, num_envs: int = 1, strategy: str = "S1",
+                 max_episode_steps: int | None = None, render_mode: str | None = None,
+                 **kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
+            raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
+        kwargs.pop("render_path", None)
+        kwargs.pop("verbose_info", None)
+        self.cfg, self.opts = attacker_setup(strategy, **kwargs)
+        self._core = AttackerCore(self.cfg, int(num_envs), self.opts)
+        self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
+
+
+class SwqDefenderVectorEnv(_SwqVectorEnv):
+    """``num_envs`` defender envs (:class:`~swq_gym.envs.defender.SwqDefenderEnv`) in one
+    batch; the same keyword arguments, plus ``max_episode_steps``. Infos: ``switched``,
+    ``switch_blocked``, ``norm``, ``reward_terms``, ``termination_reason``."""
+
+    _applied_key = "switched"
+    _blocked_key = "switch_blocked"
+
+    def __init__(self, num_envs: int = 1, strategy: str = "S1",
+                 max_episode_steps: int | None = None, render_mode: str | None = None,
+                 **kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
+            raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
+        kwargs.pop("render_path", None)
+        kwargs.pop("verbose_info", None)
+        self.cfg, self.opts, self.opponent = defender_setup(strategy, **kwargs)
+        self._core = DefenderCore(self.cfg, int(num_envs), self.opts, self.opponent)
+        if isinstance(self.opponent, ModelAttacker):
+            self.opponent.bind(self._core)
+        self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
+
+    def _allowed(self) -> np.ndarray:
+        return self._core.switch_allowed().copy()  # type: ignore[no-any-return]
+
+
+__all__ = ["RENDER_MODES", "SwqAttackerVectorEnv", "SwqDefenderVectorEnv"]
