@@ -266,7 +266,7 @@ class ClosedLoop:
         g = getattr
         self.h_x = ext(g(self, "h_x", None), (n,), np.nan, np.float64)
         self.h_dec = ext(g(self, "h_dec", None), (n,), np.nan, np.float64)
-        self.h_u = ext(g(self, "h_u", None), (nu,), np.nan, np.float64)
+        self.h_u = ext(g(self, "h_u", None), (max(nu, n),), np.nan, np.float64)
         self.h_encE = ext(g(self, "h_encE", None), (), np.nan, np.float64)
         self.h_decE = ext(g(self, "h_decE", None), (), np.nan, np.float64)
         self.h_encC = ext(g(self, "h_encC", None), (n,), np.nan, np.float64)
@@ -318,8 +318,10 @@ class ClosedLoop:
         if self.spec.ack:
             enc.acknowledge(delivered, mode)
         self.h_sighat[k] = self.q
-        self.h_u[k] = self.u if not self.active else \
-            self.system.modes[self.q].K @ (self.x - self.e)
+        if self.active:  # u(t_k^+) = K_q xhat(t_k^+) is formed in trace(); keep xhat here
+            self.h_u[k, : self._n] = self.x - self.e
+        else:
+            self.h_u[k] = self.u
 
     def step(self, lost: bool, mode: int, inside: Sequence[tuple[float, int]] = (),
              switch_at_tk: bool = False) -> None:
@@ -371,6 +373,17 @@ class ClosedLoop:
         if not self.stop_reason:
             self._instant(lost, mode, switch_at_tk)
 
+    def _inputs(self, sl: slice) -> FloatArray:
+        """Per instant: the held ZOH input (passive) or K_q xhat(t_k^+) (active)."""
+        nu = self.system.n_u
+        if not self.active:
+            return self.h_u[sl, :nu].copy()
+        out = np.full((self.h_u[sl].shape[0], nu), np.nan)
+        for i, (q, xhat) in enumerate(zip(self.h_sighat[sl], self.h_u[sl, : self._n])):
+            if q >= 0 and np.all(np.isfinite(xhat)):
+                out[i] = self.system.modes[int(q)].K @ xhat
+        return out
+
     @property
     def norm(self) -> float:
         return inf_norm(self.x)
@@ -390,7 +403,7 @@ class ClosedLoop:
             system=self.system, strategy=self.spec.name, N=self.N, E0=self.E0,
             t=np.arange(kk + 1, dtype=np.float64) * self.system.tau_s, x=self.h_x[sl].copy(),
             sigma=self.h_sigma[sl].copy(), sigma_hat=self.h_sighat[sl].copy(),
-            delivered=delivered, decoded=self.h_dec[sl].copy(), u=self.h_u[sl].copy(),
+            delivered=delivered, decoded=self.h_dec[sl].copy(), u=self._inputs(sl),
             enc_range=self.h_encE[sl].copy(), dec_range=self.h_decE[sl].copy(),
             enc_centre=self.h_encC[sl].copy(), dec_centre=self.h_decC[sl].copy(),
             saturated=self.h_sat[sl].copy(), uniform=self.h_uni[sl].copy(), case=case,

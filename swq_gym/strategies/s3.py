@@ -31,7 +31,7 @@ from ..model import SwitchedSystem
 from ..quantizer import check_levels
 from .decay import Decay, decay_constants
 from .origin import OriginDecoder, OriginEncoder, StepInfo
-from .s1 import _max_over_tbar, _norm
+from .s1 import GRID_POINTS, _max_over_tbar, _norm
 
 
 def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
@@ -84,6 +84,7 @@ def s3_constants(system: SwitchedSystem, N: int, constants: str = "computed",
     U3 = np.zeros((m, m))
     U4 = np.zeros((m, m))
     frac = (N - 1) / N
+    grid = np.linspace(0.0, tau, GRID_POINTS)
     for p in range(m):
         for q in range(m):
             Kq = system.modes[q].K
@@ -94,12 +95,20 @@ def s3_constants(system: SwitchedSystem, N: int, constants: str = "computed",
             def b(t: float, p: int = p, q: int = q, Kq: FloatArray = Kq) -> FloatArray:
                 return mx.hat_B_pq_d(system, p, q, t) @ Kq
 
+            As = [a(t) for t in grid]  # one evaluation per grid point, shared by U3 and U4
+            Bs = [b(t) for t in grid]
             if upsilon3 == "proof":
-                U3[p, q] = _max_over_tbar(lambda t: _norm(a(t)) + _norm(b(t)) * frac, tau)[0]
+                def f3(t: float) -> float:
+                    return _norm(a(t)) + _norm(b(t)) * frac
+                g3 = np.array([_norm(A) + _norm(B) * frac for A, B in zip(As, Bs)])
             else:
-                U3[p, q] = _max_over_tbar(lambda t: _norm(a(t) + b(t) * frac), tau)[0]
+                def f3(t: float) -> float:
+                    return _norm(a(t) + b(t) * frac)
+                g3 = np.array([_norm(A + B * frac) for A, B in zip(As, Bs)])
+            U3[p, q] = _max_over_tbar(f3, tau, g3)[0]
             if upsilon4 == "proof":
-                U4[p, q] = _max_over_tbar(lambda t: _norm(a(t)), tau)[0]
+                U4[p, q] = _max_over_tbar(lambda t: _norm(a(t)), tau,
+                                          np.array([_norm(A) for A in As]))[0]
             else:
                 U4[p, q] = _max_over_tbar(
                     lambda t, p=p, q=q: _norm(mx.tilde_A_pq_d(system, p, q, t)), tau)[0]
