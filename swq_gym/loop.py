@@ -321,7 +321,7 @@ class ClosedLoop:
         if self.active:  # u(t_k^+) = K_q xhat(t_k^+) is formed in trace(); keep xhat here
             self.h_u[k, : self._n] = self.x - self.e
         else:
-            self.h_u[k] = self.u
+            self.h_u[k, : self.system.n_u] = self.u
 
     def step(self, lost: bool, mode: int, inside: Sequence[tuple[float, int]] = (),
              switch_at_tk: bool = False) -> None:
