@@ -17,13 +17,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
 from swq_gym import systems  # noqa: E402
 from swq_gym.errors import OptionError  # noqa: E402
 from swq_gym.loop import simulate  # noqa: E402
+from swq_gym.scenarios import attacks_around_switches  # noqa: E402
 from swq_gym.timing import (  # noqa: E402
-    DoSSchedule,
     IntermittentBudget,
     corollary1_switching,
     periodic_switching,
@@ -38,16 +36,6 @@ CASES = [
 ]  # fmt: skip
 
 
-def around_switches(sw, tau, rng, max_len=18):
-    starts, lens = [], []
-    for ts in sw.times:
-        h = ts - rng.uniform(0.0, 4 * tau)
-        L = min(max(ts - h + rng.uniform(0.1, 5) * tau, rng.uniform(0.5, 6) * tau), max_len * tau)
-        starts.append(h)
-        lens.append(L)
-    return DoSSchedule(np.array(starts), np.array(lens))
-
-
 def one(example: str, strategy: str, N: int, seed: int, constants: str, t_end: float):
     system = systems.get(example)
     tau = system.tau_s
@@ -60,7 +48,7 @@ def one(example: str, strategy: str, N: int, seed: int, constants: str, t_end: f
     else:
         sw = corollary1_switching(3.0, t_end, tau) if strategy == "S1-cor" else \
             random_switching(3.0, t_end, rng)
-        dos = around_switches(sw, tau, rng)
+        dos = attacks_around_switches(sw, tau, rng)
         if strategy == "S2":
             opts = {"n_max": 18}
     if not strategy.startswith("S1"):

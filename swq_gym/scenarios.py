@@ -119,3 +119,18 @@ def _means(budget: Budget, tau: float) -> tuple[float, float]:
     if isinstance(budget, MaxLengthBudget):
         return 4 * tau, budget.n_max * tau / 2
     return 4 * tau, 4 * tau
+
+
+def attacks_around_switches(sw: SwitchingSignal, tau_s: float, rng: np.random.Generator,
+                            max_len: int = 18) -> DoSSchedule:
+    """One DoS interval around each switch, the case the theorems fear: it starts up to 4
+    periods before the switch, lasts at least until just after it and at most ``max_len``
+    periods, so the switch falls inside an attack and the asynchrony lasts several periods."""
+    starts, lens = [], []
+    for ts in sw.times:
+        h = ts - rng.uniform(0.0, 4 * tau_s)
+        L = min(max(ts - h + rng.uniform(0.1, 5) * tau_s, rng.uniform(0.5, 6) * tau_s),
+                max_len * tau_s)
+        starts.append(h)
+        lens.append(L)
+    return DoSSchedule(np.array(starts), np.array(lens))

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from swq_gym import systems
 from swq_gym.errors import OptionError
 from swq_gym.loop import simulate
+from swq_gym.scenarios import attacks_around_switches
 from swq_gym.timing import (
     DoSSchedule,
     IntermittentBudget,
@@ -26,19 +27,6 @@ from swq_gym.timing import (
 
 N_PAPER = {("A", "S2"): 125, ("A", "S3"): 175, ("C", "S2"): 105, ("C", "S3"): 155,
            ("B", "S3"): 3}
-
-
-def attacks_around_switches(sw, tau, rng, max_len):
-    """One DoS interval around each switch: starts up to 4 periods before it, lasts at least
-    until just after it, at most ``max_len`` periods; so the switch falls inside an attack and
-    the asynchrony lasts several periods."""
-    starts, lens = [], []
-    for ts in sw.times:
-        h = ts - rng.uniform(0.0, 4 * tau)
-        L = min(max(ts - h + rng.uniform(0.1, 5) * tau, rng.uniform(0.5, 6) * tau), max_len * tau)
-        starts.append(h)
-        lens.append(L)
-    return DoSSchedule(np.array(starts), np.array(lens))
 
 
 def _assert_invariants(tr):
