@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from . import paper, strategies, systems
+from .analysis.cli import add_check_parser, add_report_arguments
 from .errors import SwqError
 from .loop import simulate
 from .scenarios import DOS_KINDS, SWITCHING_KINDS, make_budget, make_scenario
@@ -159,6 +160,10 @@ def _line(name: str, s: dict[str, Any]) -> str:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    if args.report:
+        from .analysis.cli import run_report
+
+        return int(run_report(args))
     out = Path(args.out)
     if args.all:
         from tqdm import tqdm
@@ -236,7 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", dest="t_end", type=float, default=None)
     p.add_argument("--out", default="results")
     p.add_argument("--all", action="store_true", help="every figure of the paper, into --out")
+    add_report_arguments(p)
     p.set_defaults(func=cmd_reproduce)
+
+    add_check_parser(sub)
 
     p = sub.add_parser("bench", help="time the closed loop against Gymnasium's CartPole")
     p.add_argument("--seconds", type=float, default=3.0, help="time budget per measurement")

@@ -1,0 +1,164 @@
+"""Command-line pieces of the analysis: ``swq-gym check`` and ``swq-gym reproduce --report``.
+
+Wire them into ``swq_gym/cli.py``::
+
+    from .analysis.cli import add_check_parser, add_report_arguments, run_report
+    add_check_parser(sub)                    # next to the other sub-commands
+    add_report_arguments(p)                  # on the ``reproduce`` parser
+    if args.report: return run_report(args)  # first line of cmd_reproduce
+
+``python -m swq_gym.analysis.cli check ...`` works on its own too (:func:`main`).
+
+``swq-gym check --system A --strategy S1 --N 3 --tau-d 5.9 --tau-D 1.2 --T 1.5`` prints the
+theorem's constants and every inequality with lhs, rhs, margin (``lhs - rhs``) and PASS/FAIL;
+``--json`` prints one JSON object (:meth:`ConditionResult.as_dict`). Unset parameters come from
+the paper's settings for the example and strategy (``swq_gym/paper.py``), kappa and n0 from
+``paper.KAPPA_DEFAULT`` / ``paper.N0_DEFAULT``. ``--option KEY=VALUE`` (repeatable) sets an
+interpretation choice of :data:`swq_gym.analysis.conditions.OPTIONS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from ..errors import SwqError
+from .conditions import OPTIONS, THEOREMS, check, theorem_of
+
+__all__ = ["add_check_parser", "cmd_check", "add_report_arguments", "run_report",
+           "build_parser", "main", "parse_options"]
+
+
+def parse_options(items: list[str] | None) -> dict[str, str]:
+    """``["KEY=VALUE", ...]`` -> ``{KEY: VALUE}`` (values stay strings; the theorem function
+    validates and converts them and names any unknown key or value)."""
+    out: dict[str, str] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SwqError(f"--option takes KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _options_help() -> str:
+    lines = []
+    for theorem, specs in OPTIONS.items():
+        strat = [s for s, t in THEOREMS.items() if t == theorem][0]
+        lines.append(f"{strat} ({theorem}): " + ", ".join(
+            f"{k}={o.default}" for k, o in specs.items()))
+    return "; ".join(lines)
+
+
+def add_check_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register the ``check`` sub-command on an ``add_subparsers()`` object."""
+    p = subparsers.add_parser(
+        "check", help="evaluate the theorem conditions of a strategy for a design",
+        description="Evaluate every condition of the strategy's theorem (S1: thm1, S1-cor: "
+                    "coro1, S2: thm1_ori, S3: thm1_zero, S4-TT: thm_time, S4-ET: thm1_ET). "
+                    "Unset parameters take the paper's settings for the example.")
+    p.add_argument("--system", default="A", help="preset A|B|C or a .json/.toml file")
+    p.add_argument("--strategy", default="S1", choices=list(THEOREMS))
+    p.add_argument("--N", type=int, default=None, help="quantization levels (odd)")
+    p.add_argument("--tau-d", dest="tau_d", type=float, default=None, help="dwell time (s)")
+    p.add_argument("--tau-D", dest="tau_D", type=float, default=None,
+                   help="DoS frequency parameter tau_D (s), Assumption DoSF")
+    p.add_argument("--T", type=float, default=None, help="DoS duration parameter T (> 1), DoSD")
+    p.add_argument("--kappa", type=float, default=None, help="DoSD kappa (s); default: "
+                   "paper.KAPPA_DEFAULT")
+    p.add_argument("--n0", type=float, default=None, help="DoSF n0; default: paper.N0_DEFAULT")
+    p.add_argument("--N-max", dest="N_max", type=int, default=None,
+                   help="largest asynchronous interval in periods (the examples use 2)")
+    p.add_argument("--n-max", dest="n_max", type=int, default=None,
+                   help="longest DoS in periods (S2: Lambda^3; S4: intermittent budget)")
+    p.add_argument("--n-min", dest="n_min", type=int, default=None,
+                   help="shortest DoS sleep in periods (S4)")
+    p.add_argument("--constants", choices=("computed", "paper"), default="computed",
+                   help="decay constants: certified (computed, default) or printed (paper)")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE",
+                   help="interpretation choice; defaults: " + _options_help())
+    p.add_argument("--no-paper-defaults", dest="paper_defaults", action="store_false",
+                   help="do not fill unset parameters from the paper's settings")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 1 when a condition fails")
+    p.set_defaults(func=cmd_check)
+    return p
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    """Run ``check`` from parsed arguments; print the table (or JSON)."""
+    from .. import systems
+
+    system = systems.resolve(args.system)
+    theorem_of(args.strategy)
+    params = {k: getattr(args, k) for k in ("N", "tau_d", "tau_D", "T", "kappa", "n0", "N_max",
+                                            "n_max", "n_min")}
+    res = check(system, args.strategy, constants=args.constants,
+                options=parse_options(args.option), fill_defaults=args.paper_defaults,
+                **params)
+    if args.json:
+        print(json.dumps(res.as_dict(), indent=2))
+    else:
+        print(res.table())
+    return 1 if (args.strict and not res.passed) else 0
+
+
+def add_report_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--report``, ``--report-path``, ``--figures`` to the ``reproduce`` parser."""
+    parser.add_argument("--report", action="store_true",
+                        help="regenerate the reproduction report (docs/reproduction.md) from "
+                             "code and exit")
+    parser.add_argument("--report-path", dest="report_path", default="docs/reproduction.md",
+                        help="where --report writes (default docs/reproduction.md)")
+    parser.add_argument("--figures", default=None, metavar="DIR",
+                        help="with --report: also draw the certified DoS regions of Examples "
+                             "A, B, C into DIR (regions_A.png ...)")
+
+
+def run_report(args: argparse.Namespace) -> int:
+    """``swq-gym reproduce --report``: write the report, optionally the region figures."""
+    from pathlib import Path
+
+    from .report import generate_report
+
+    summ = generate_report(getattr(args, "report_path", "docs/reproduction.md"))
+    print(f"report: {summ.path}")
+    print(f"  {summ.statement()}")
+    print(f"  claims confirmed: {summ.confirmed_paper} of {summ.claims} with printed constants, "
+          f"{summ.confirmed_computed} of {summ.claims} with certified constants")
+    print(f"  printed decay pairs valid: {summ.decay_valid} of {summ.decay_pairs}")
+    fig_dir = getattr(args, "figures", None)
+    if fig_dir:
+        from .feasibility import plot_regions
+
+        for ex in ("A", "B", "C"):
+            print(f"figure: {plot_regions(ex, Path(fig_dir) / f'regions_{ex}.png')}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """A stand-alone parser with ``check`` and ``report`` (for ``python -m``)."""
+    ap = argparse.ArgumentParser(prog="swq-gym-analysis", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    add_check_parser(sub)
+    p = sub.add_parser("report", help="regenerate docs/reproduction.md")
+    add_report_arguments(p)
+    p.set_defaults(func=run_report)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except SwqError as exc:
+        print(f"swq-gym: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
