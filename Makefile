@@ -32,7 +32,7 @@ test-slow: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/pytest -q -m slow
 
 demo: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/swq-gym reproduce --example A --strategy S1 --out results
+	MPLBACKEND=Agg $(BIN)/python -m swq_gym.experiments.demo --out results
 
 bench: $(STAMP)
 	$(BIN)/swq-gym bench --out results/bench.json

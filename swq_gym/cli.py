@@ -1,4 +1,4 @@
-"""Command line: ``swq-gym simulate | reproduce | bench`` (more sub-commands as they land)."""
+"""Command line: ``swq-gym simulate | reproduce | check | train | evaluate | sweep | bench``."""
 
 from __future__ import annotations
 
@@ -245,6 +245,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_reproduce)
 
     add_check_parser(sub)
+
+    from .experiments.cli import add_subcommands
+
+    add_subcommands(sub)
 
     p = sub.add_parser("bench", help="time the closed loop against Gymnasium's CartPole")
     p.add_argument("--seconds", type=float, default=3.0, help="time budget per measurement")

@@ -49,20 +49,32 @@ def _powers(N: int, n: int) -> IntArray:
 
 
 def encode(offset: FloatArray, E: float, N: int) -> Encoded:
-    """Quantize ``offset = x - centre`` with range ``E``; clip and flag outside the box."""
-    d = np.asarray(offset, dtype=np.float64)
+    """Quantize ``offset = x - centre`` with range ``E``; clip and flag outside the box.
+
+    Plain-float arithmetic per axis (state vectors are short; numpy's per-call overhead would
+    dominate), the same operations as the vectorised formula in the module docstring.
+    """
     if not (E > 0.0 and E < math.inf):
         raise OptionError(f"quantizer range E must be a positive finite number, got {E}")
-    dmax = float(np.abs(d).max()) if d.size else 0.0
-    if not dmax < math.inf:  # also catches NaN
-        raise OptionError(f"quantizer input has a non-finite entry: {d}")
-    saturated = dmax > E
-    # clip the offset to the box first (a real quantizer's edge boxes): far outside the box the
-    # scaled offset would overflow; the saturation flag above records that it happened
-    scaled = (np.minimum(np.maximum(d, -E), E) + E) * (N / (2.0 * E))
-    idx = np.minimum(np.floor(scaled), N - 1).astype(np.int64)
-    label = 1 + int(idx @ _powers(N, d.size))
-    return Encoded(idx, label, saturated)
+    vals = offset.tolist() if isinstance(offset, np.ndarray) else [float(v) for v in offset]
+    scale = N / (2.0 * E)
+    digits = []
+    label, power, dmax = 1, 1, 0.0
+    for v in vals:
+        a = abs(v)
+        if not a < math.inf:  # also catches NaN
+            raise OptionError(f"quantizer input has a non-finite entry: {vals}")
+        if a > dmax:
+            dmax = a
+        # clip to the box first (a real quantizer's edge boxes; no overflow far outside)
+        c = E if v > E else (-E if v < -E else v)
+        i = math.floor((c + E) * scale)
+        if i > N - 1:
+            i = N - 1
+        digits.append(i)
+        label += i * power
+        power *= N
+    return Encoded(np.array(digits, dtype=np.int64), label, dmax > E)
 
 
 def decode_digits(digits: IntArray, E: float, N: int) -> FloatArray:

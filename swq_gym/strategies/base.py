@@ -10,8 +10,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from .._types import FloatArray
 from ..quantizer import label_bits
 
@@ -57,4 +55,9 @@ def packet_bits(N: int, n_x: int, n_modes: int, extra_bits: int) -> int:
 
 
 def inf_norm(v: FloatArray) -> float:
-    return float(np.max(np.abs(v))) if v.size else 0.0
+    """max_i |v_i| (the paper's infinity norm); NaN-propagating like numpy."""
+    if not v.size:
+        return 0.0
+    vals = [abs(a) for a in v.tolist()]
+    m = max(vals)
+    return math.nan if any(a != a for a in vals) else m

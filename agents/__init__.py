@@ -1,0 +1,68 @@
+"""Scripted baselines with SB3's ``predict`` interface, so evaluators treat them like models.
+
+>>> import gymnasium as gym, swq_gym, agents
+>>> env = gym.make("SwqDoS-Strategy1-v0")
+>>> att = agents.make_attacker("periodic").bind(env)
+>>> obs, _ = env.reset(seed=0); att.reset(0)
+>>> action, _ = att.predict(obs, action_masks=env.unwrapped.action_masks())
+
+Attackers (``make_attacker``): ``none``, ``periodic``, ``random``, ``switch-aware``,
+``max-duration-first``. Defenders (``make_defender``): ``fixed-dwell``, ``corollary1``,
+``attack-aware``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from .attackers import (
+    MaxDurationFirst,
+    NoAttack,
+    PeriodicAtLimit,
+    RandomWithinBudget,
+    SwitchAware,
+    budget_cycle,
+)
+from .base import ScriptedPolicy
+from .defenders import AttackAwareDeferral, Corollary1Aligned, FixedDwell
+
+ATTACKERS: dict[str, Callable[..., ScriptedPolicy]] = {
+    "none": NoAttack,
+    "periodic": PeriodicAtLimit,
+    "random": RandomWithinBudget,
+    "switch-aware": SwitchAware,
+    "max-duration-first": MaxDurationFirst,
+}
+DEFENDERS: dict[str, Callable[..., ScriptedPolicy]] = {
+    "fixed-dwell": FixedDwell,
+    "corollary1": Corollary1Aligned,
+    "attack-aware": AttackAwareDeferral,
+}
+
+
+def _make(table: dict[str, Callable[..., ScriptedPolicy]], what: str, name: str,
+          kw: dict[str, Any]) -> ScriptedPolicy:
+    if name not in table:
+        raise KeyError(f"unknown {what} {name!r}; choose from {sorted(table)}")
+    try:
+        return table[name](**kw)
+    except TypeError as e:
+        raise TypeError(f"{what} {name!r}: bad keyword arguments {kw}: {e}") from None
+
+
+def make_attacker(name: str, **kw: Any) -> ScriptedPolicy:
+    """A scripted attacker by name (see :data:`ATTACKERS`)."""
+    return _make(ATTACKERS, "attacker", name, kw)
+
+
+def make_defender(name: str, **kw: Any) -> ScriptedPolicy:
+    """A scripted defender by name (see :data:`DEFENDERS`)."""
+    return _make(DEFENDERS, "defender", name, kw)
+
+
+__all__ = [
+    "ATTACKERS", "DEFENDERS", "AttackAwareDeferral", "Corollary1Aligned", "FixedDwell",
+    "MaxDurationFirst", "NoAttack", "PeriodicAtLimit", "RandomWithinBudget", "ScriptedPolicy",
+    "SwitchAware", "budget_cycle", "make_attacker", "make_defender",
+]

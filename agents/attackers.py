@@ -1,0 +1,193 @@
+"""Scripted DoS attackers for the attacker env (``SwqAttackerEnv``; action 1 = jam period k).
+
+Every attacker returns 0 where ``action_masks`` forbids a jam, so what it applies always keeps
+the budget (the env also enforces it). The cycle of :class:`PeriodicAtLimit` is derived from the
+bound env's budget by :func:`budget_cycle`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from swq_gym.timing import (
+    CombinedBudget,
+    FrequencyDurationBudget,
+    IntermittentBudget,
+    MaxLengthBudget,
+)
+
+from .base import ScriptedPolicy
+
+
+def budget_cycle(budget: Any, tau_s: float) -> tuple[int, int, int]:
+    """``(period, duration, offset)`` in sampling periods of the attack "at the budget's limit".
+
+    * DoSF/DoSD (``tau_D``, ``T``): one attack every ``tau_D`` seconds lasting ``tau_D / T``
+      seconds (the budget's average rates: ``1/tau_D`` starts and a ``1/T`` share of the time).
+    * intermittent (``n_min``, ``n_max``): ``n_max`` jammed periods then ``n_min`` sleeping
+      ones, starting after the initial sleep of ``n_min`` periods.
+    * maximum length ``n_max`` alone: ``n_max`` on, ``n_max`` off; with DoSF/DoSD it caps the
+      duration.
+    * no budget: 20 periods, 10 jammed.
+    """
+    parts = budget.parts if isinstance(budget, CombinedBudget) else (budget,)
+    period, duration, offset = 0, 0, 0
+    cap = math.inf
+    for b in parts:
+        if isinstance(b, FrequencyDurationBudget):
+            period = max(period, max(1, round(b.tau_D / tau_s)))
+            duration = max(duration, max(1, math.floor(b.tau_D / b.T / tau_s + 1e-9)))
+        elif isinstance(b, IntermittentBudget):
+            period = max(period, b.n_max + b.n_min)
+            duration = max(duration, b.n_max)
+            cap = min(cap, b.n_max)
+            offset = b.n_min if b.initial_sleep else 0
+        elif isinstance(b, MaxLengthBudget):
+            cap = min(cap, b.n_max)
+    if period == 0:
+        if cap < math.inf:
+            return 2 * int(cap), int(cap), 0
+        return 20, 10, 0
+    duration = int(min(duration, cap, period))
+    return period, duration, offset
+
+
+class NoAttack(ScriptedPolicy):
+    """Never jams (the attack-free reference)."""
+
+    name = "none"
+
+    def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+        return 0
+
+
+class MaxDurationFirst(ScriptedPolicy):
+    """Jams whenever the mask allows: every attack lasts as long as the budget lets it and a new
+    one starts as soon as a token is back (greedy; the strongest attack in duration)."""
+
+    name = "max-duration-first"
+
+    def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+        return 1
+
+
+class PeriodicAtLimit(ScriptedPolicy):
+    """Jams periods ``k`` with ``(k - offset) mod period < duration``; by default the cycle of
+    the bound env's budget (:func:`budget_cycle`). Explicit ``period``, ``duration`` and
+    ``offset`` (in sampling periods) override it. Counts periods itself (``reset`` restarts)."""
+
+    name = "periodic"
+
+    def __init__(self, period: int | None = None, duration: int | None = None,
+                 offset: int | None = None) -> None:
+        super().__init__()
+        for nm, v in (("period", period), ("duration", duration), ("offset", offset)):
+            if v is not None and (int(v) != v or v < 0):
+                raise ValueError(f"periodic attacker: {nm} must be an integer >= 0, got {v}")
+        self._given = (period, duration, offset)
+        self.period, self.duration, self.offset = period or 20, duration or 10, offset or 0
+
+    def bind(self, env: Any) -> PeriodicAtLimit:
+        super().bind(env)
+        p, d, o = budget_cycle(self.budget, self.tau_s)
+        gp, gd, go = self._given
+        self.period = gp if gp is not None else p
+        self.duration = gd if gd is not None else d
+        self.offset = go if go is not None else o
+        if not 0 < self.duration <= self.period:
+            raise ValueError(f"periodic attacker needs 0 < duration <= period, got "
+                             f"period={self.period}, duration={self.duration}")
+        return self
+
+    def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+        k = st["k"] - self.offset
+        return int(k >= 0 and k % self.period < self.duration)
+
+    def __repr__(self) -> str:
+        return f"PeriodicAtLimit(period={self.period}, duration={self.duration}, " \
+               f"offset={self.offset})"
+
+
+class RandomWithinBudget(ScriptedPolicy):
+    """Starts an attack with probability ``p_start`` and goes on with ``p_continue`` each
+    period, within the mask. Row ``i`` draws from ``default_rng([seed, i])`` (``seed`` from
+    :meth:`reset`, else the constructor's), so the same seed gives the same attack."""
+
+    name = "random"
+
+    def __init__(self, p_start: float = 0.15, p_continue: float = 0.85,
+                 seed: int | None = None) -> None:
+        super().__init__()
+        for nm, v in (("p_start", p_start), ("p_continue", p_continue)):
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"random attacker: {nm} must be in [0, 1], got {v}")
+        self.p_start, self.p_continue, self._seed = p_start, p_continue, seed
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(self._seed if seed is None else seed)
+
+    def new_row(self, i: int) -> dict[str, Any]:
+        seq = [self._seed, i] if self._seed is not None else None
+        return {"k": 0, "rng": np.random.default_rng(seq), "jamming": False}
+
+    def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+        p = self.p_continue if st["jamming"] else self.p_start
+        a = int(st["rng"].random() < p) if mask[1] else 0
+        st["jamming"] = a == 1
+        return a
+
+
+class SwitchAware(ScriptedPolicy):
+    """The worst case the theorems fear: keep plant and controller modes apart.
+
+    Reads from the **full** observation (``obs="full"``, by feature name):
+
+    * ``plant_mode*`` and ``controller_mode*`` one-hots: when they differ (asynchrony: the plant
+      switched and the controller has not yet received a packet carrying the new mode), jam, so
+      the controller keeps applying the wrong mode's gain (in Example A one cross-mode loop is
+      unstable);
+    * ``since_switch`` (time since the last switch / ``tau_d``): the dwell time makes the next
+      switch impossible before ``tau_d``; jam the ``lead`` periods before that earliest switch
+      time (the encoder range grows over the attack, so the switch meets a coarse quantizer);
+    * otherwise it does not jam, saving the budget (DoSF/DoSD tokens refill meanwhile).
+
+    It never reads the future switching signal; with random switching (gaps ``tau_d (1 +
+    U[0, spread])``) the exact switch instant is unknown, so the reactive rule does most work.
+    """
+
+    name = "switch-aware"
+
+    def __init__(self, lead: int = 2) -> None:
+        super().__init__()
+        if int(lead) != lead or lead < 0:
+            raise ValueError(f"switch-aware attacker: lead must be an integer >= 0, got {lead}")
+        self.lead = int(lead)
+        self._plant: list[int] = []
+        self._ctrl: list[int] = []
+        self._since = -1
+
+    def bind(self, env: Any) -> SwitchAware:
+        super().bind(env)
+        plant = [i for i, n in enumerate(self.feature_names) if n.startswith("plant_mode")]
+        ctrl = [i for i, n in enumerate(self.feature_names) if n.startswith("controller_mode")]
+        if not plant or len(plant) != len(ctrl):
+            raise ValueError("the switch-aware attacker needs the full observation (obs='full'): "
+                             f"plant and controller modes; got {list(self.feature_names)}")
+        self._plant, self._ctrl = plant, ctrl
+        self._since = self.index("since_switch")
+        return self
+
+    def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+        if not self._plant:
+            raise RuntimeError("call bind(env) before predict (the switch-aware attacker reads "
+                               "the observation by feature name)")
+        p = int(np.argmax(obs[self._plant]))
+        q = int(np.argmax(obs[self._ctrl]))
+        if p != q:
+            return 1
+        since = float(obs[self._since]) * self.tau_d  # seconds since the last switch
+        lead_s = self.lead * self.tau_s
+        return int(self.tau_d - lead_s - 1e-9 <= since < self.tau_d + 1e-9)

@@ -1,0 +1,86 @@
+"""Shared helpers of the experiments: strategy/env-id resolution, the ``agents`` import, JSON."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..envs.registration import ATTACKER_IDS, DEFENDER_IDS
+from ..errors import OptionError
+
+#: Short strategy names accepted on the command line (S1 == "S1", "S4TT" == "S4-TT", ...).
+ALIASES = {"S1COR": "S1-cor", "S4TT": "S4-TT", "S4ET": "S4-ET"}
+
+
+def strategy_name(s: str) -> str:
+    """``"S1"``, ``"s1-cor"``, ``"S4TT"`` or an env id -> the strategy name."""
+    for table in (ATTACKER_IDS, DEFENDER_IDS):
+        for k, v in table.items():
+            if s == v:
+                return k
+    key = s.upper().replace("-", "").replace("_", "")
+    if key in ALIASES:
+        return ALIASES[key]
+    for k in ATTACKER_IDS:
+        if k.upper().replace("-", "") == key:
+            return k
+    raise OptionError(f"unknown strategy {s!r}; choose from {sorted(ATTACKER_IDS)}")
+
+
+def env_id(strategy: str, side: str = "attacker") -> str:
+    st = strategy_name(strategy)
+    table = ATTACKER_IDS if side == "attacker" else DEFENDER_IDS
+    return table[st]
+
+
+def agents_module() -> Any:
+    """Import the top-level ``agents`` package (a sibling of ``swq_gym`` in the source tree).
+
+    ``pyproject.toml`` should list ``agents*`` in ``[tool.setuptools.packages.find] include``;
+    until it does, an editable install does not expose it, so fall back to the source root.
+    """
+    try:
+        import agents
+    except ImportError:
+        root = str(Path(__file__).resolve().parents[2])
+        if root not in sys.path:
+            sys.path.insert(0, root)
+        import agents
+    return agents
+
+
+def jsonable(v: Any) -> Any:
+    """Plain JSON types (NaN/inf -> None)."""
+    if isinstance(v, dict):
+        return {str(k): jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return jsonable(v.tolist())
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+def write_json(path: Path, obj: Any) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(jsonable(obj), indent=2))
+    return path
+
+
+def pickle_warning(path: Path) -> None:
+    print(f"note: loading {path}: SB3 .zip files contain pickles, and loading one can run code "
+          "from it. Only the path you named is loaded; load only files you trust.",
+          file=sys.stderr)

@@ -1,0 +1,115 @@
+"""``swq-gym train | evaluate | sweep``: register with :func:`add_subcommands(subparsers)`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+
+def _kv(items: list[str] | None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .train import duel, train
+
+    if args.side == "duel":
+        res = duel(args.strategy, rounds=args.rounds, timesteps=args.timesteps, seed=args.seed,
+                   run_dir=args.run_dir, env_kwargs=_kv(args.env))
+        print(json.dumps(res["log"], indent=2))
+        return 0
+    res = train(args.side, args.strategy, args.algo, args.timesteps, args.seed, args.n_envs,
+                run_dir=args.run_dir, resume=args.resume, env_kwargs=_kv(args.env),
+                checkpoint_every=args.checkpoint_every, eval_episodes=args.eval_episodes,
+                progress=not args.no_progress)
+    print(json.dumps({k: v for k, v in res.items() if k != "eval"}, indent=2))
+    print(f"run directory: {res['run_dir']}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluate import evaluate, write_eval
+
+    res = evaluate(args.strategy, args.attacker, episodes=args.episodes, seed=args.seed,
+                   env_kwargs=_kv(args.env), stable_fraction=args.stable_fraction,
+                   progress=not args.no_progress, keep_norms=True, side=args.side)
+    name = Path(str(args.attacker)).name.replace(".zip", "")
+    out = Path(args.out or f"results/eval_{res['strategy']}_{name}_s{args.seed}")
+    paths = write_eval(res, out)
+    keys = ("stabilised_fraction", "damage", "final_norm", "peak_norm", "convergence_rate",
+            "saturations", "desyncs", "packets_lost", "bits_sent", "budget_ok_fraction")
+    print(json.dumps({k: res[k] for k in keys}, indent=2))
+    print(f"written: {paths['json']}, {paths['plot']}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import sweep
+
+    res = sweep(args.grid, args.strategies, args.attackers, seeds=args.seeds, size=args.size,
+                workers=args.workers, backend=args.backend, address=args.address,
+                out=args.out, progress=not args.no_progress)
+    print(json.dumps(res["summary"], indent=2))
+    print(f"{res['runs']} runs, {res['periods']} periods in {res['seconds']:.1f} s "
+          f"({res['periods_per_second']:.0f} periods/s); written to {args.out}")
+    return 0
+
+
+def add_subcommands(sub: Any) -> None:
+    """Register ``train``, ``evaluate`` and ``sweep`` on an argparse sub-parsers object."""
+    p = sub.add_parser("train", help="train an attacker or defender (or a duel) with SB3")
+    p.add_argument("side", choices=["attacker", "defender", "duel"])
+    p.add_argument("--strategy", default="S1")
+    p.add_argument("--algo", default="maskable-ppo", choices=["ppo", "maskable-ppo", "dqn"])
+    p.add_argument("--timesteps", type=int, default=10_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-envs", dest="n_envs", type=int, default=4)
+    p.add_argument("--run-dir", dest="run_dir", default=None)
+    p.add_argument("--resume", default=None, metavar="RUN_DIR",
+                   help="continue the run in RUN_DIR from its latest checkpoint or model")
+    p.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=2048)
+    p.add_argument("--eval-episodes", dest="eval_episodes", type=int, default=5)
+    p.add_argument("--rounds", type=int, default=2, help="duel: attacker/defender rounds")
+    p.add_argument("--env", action="append", metavar="KEY=VALUE",
+                   help="env keyword (JSON value), e.g. --env obs=\"channel\"")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="evaluate an attacker against a strategy")
+    p.add_argument("--strategy", default="S1")
+    p.add_argument("--attacker", default="periodic",
+                   help="none|periodic|random|switch-aware|max-duration-first or a RUN_DIR / "
+                        "model .zip (SB3 zips contain pickles: only the path named is loaded)")
+    p.add_argument("--side", default="attacker", choices=["attacker", "defender"])
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--stable-fraction", dest="stable_fraction", type=float, default=0.1,
+                   help="stabilised: ||x(t_K)|| <= this * ||x0||, no saturation")
+    p.add_argument("--env", action="append", metavar="KEY=VALUE")
+    p.add_argument("--out", default=None)
+    p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("sweep", help="measured stability over a (tau_D, T) or (N, tau_d) grid")
+    p.add_argument("--grid", default="tauD-T", choices=["tauD-T", "N-taud"])
+    p.add_argument("--strategies", nargs="+", default=["S1", "S3"])
+    p.add_argument("--attackers", nargs="+", default=["periodic", "random"])
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--size", type=int, default=5)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--backend", default="local", choices=["local", "ray"])
+    p.add_argument("--address", default=None, help="Ray cluster address")
+    p.add_argument("--out", default="results/sweep")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    p.set_defaults(func=cmd_sweep)

@@ -1,0 +1,372 @@
+"""Resilience sweeps: measured stability over a (tau_D, T) or an (N, tau_d) grid.
+
+Each task runs the numpy core directly (:class:`~swq_gym.loop.ClosedLoop`, no gym): one
+strategy, one scripted attacker, one seed, one grid point, over the paper's horizon
+(``paper.T_END_DEFAULT``: 30 s = 600 periods for Example A). The attacker wants to jam by its
+rule and the budget's batched API (``allowed_with`` / ``advance_with``) cuts what it does not
+allow, exactly as in the envs; the applied schedule is checked with ``Budget.check``.
+
+Scripted attackers on the core (the same rules as :mod:`agents`, read from the loop instead of
+an observation): ``none``; ``periodic`` (:func:`agents.budget_cycle`); ``random`` (starts with
+probability 0.15, continues with 0.85; ``default_rng([seed, 1])``); ``switch-aware`` (jams
+while the controller mode differs from the plant's, and the 2 periods before the earliest next
+switch ``t_s + tau_d``); ``max-duration-first`` (jams whenever allowed).
+
+Seeds: seed ``s`` draws the switching signal from ``default_rng([s, 0])`` (the same signal at
+every grid point: common random numbers) and the random attacker from ``default_rng([s, 1])``;
+tasks share nothing, so results are identical for any worker count and backend.
+
+Stability of a run: ``||x(t_K)|| <= 0.1 ||x0||``, no saturation and no early stop (as in
+:mod:`~swq_gym.experiments.evaluate`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import paper
+from ..envs.config import default_system, derived_strategy_options
+from ..errors import OptionError
+from ..loop import ClosedLoop
+from ..scenarios import make_budget
+from ..systems import get as get_system
+from ..timing import DoSSchedule, corollary1_switching, random_switching, sample_index
+from ._common import agents_module, jsonable, strategy_name, write_json
+from .evaluate import STABLE_FRACTION
+
+GRIDS = ("tauD-T", "N-taud")
+CORE_ATTACKERS = ("none", "periodic", "random", "switch-aware", "max-duration-first")
+
+
+# ------------------------------------------------------------------------------ one task
+def _budget_params(strategy: str, st: dict[str, Any], tau_D: float | None,
+                   T: float | None) -> dict[str, Any]:
+    bp: dict[str, Any] = {}
+    if "n_min" in st:
+        bp.update(n_min=st["n_min"], n_max=st["n_max"])
+    else:
+        bp.update(tau_D=tau_D if tau_D is not None else st.get("tau_D"),
+                  T=T if T is not None else st.get("T"))
+        if "n_max" in st:
+            bp["max_length"] = st["n_max"]
+    return bp
+
+
+def run_task(task: dict[str, Any]) -> dict[str, Any]:
+    """One closed-loop run; ``task``: strategy, attacker, seed, and any of N, tau_d, tau_D, T."""
+    strategy, attacker, seed = task["strategy"], task["attacker"], int(task["seed"])
+    sysname = default_system(strategy)
+    system = get_system(sysname)
+    st = paper.settings(sysname, strategy)
+    N = int(task.get("N") or st["N"])
+    tau_d = float(task.get("tau_d") or st["tau_d"])
+    bp = _budget_params(strategy, st, task.get("tau_D"), task.get("T"))
+    budget = make_budget(**bp)
+    opts = derived_strategy_options(strategy, tau_d, bp)
+    tau = system.tau_s
+    t_end = paper.T_END_DEFAULT[sysname]
+    K = int(math.floor(t_end / tau + 1e-9))
+    rng_sw = np.random.default_rng([seed, 0])
+    if strategy in ("S1-cor", "S4-TT", "S4-ET"):
+        sw = corollary1_switching(tau_d, t_end, tau, n_modes=system.n_modes)
+    else:
+        sw = random_switching(tau_d, t_end, rng_sw, n_modes=system.n_modes)
+    mode_at, inside = sw.periods(tau, K)
+    on_grid = np.zeros(K + 1, dtype=bool)
+    for ts in sw.times:
+        ks = sample_index(float(ts), tau)
+        if ks <= K and abs(ts - ks * tau) <= 1e-9 * tau:
+            on_grid[ks] = True
+    loop = ClosedLoop(system, strategy, N, initial_mode=sw.initial_mode, **opts)
+    x0 = loop.norm
+    bstate = budget.init_state(1) if budget is not None else {}
+    jamming = np.zeros(1, dtype=bool)
+    rng_att = np.random.default_rng([seed, 1])
+    period, duration, offset = agents_module().budget_cycle(budget, tau)
+    lost = np.zeros(K + 1, dtype=bool)
+    switch_t = np.asarray(sw.times, dtype=float)
+    lead = 2
+    k_done = 0
+    for k in range(K):
+        mode = int(mode_at[k])
+        if attacker == "none":
+            want = False
+        elif attacker == "periodic":
+            kk = k - offset
+            want = kk >= 0 and kk % period < duration
+        elif attacker == "random":
+            want = bool(rng_att.random() < (0.85 if jamming[0] else 0.15))
+        elif attacker == "switch-aware":
+            if loop.q != mode:
+                want = True
+            else:
+                tk = k * tau
+                j = int(np.searchsorted(switch_t, tk + 1e-9 * tau, side="right"))
+                last = float(switch_t[j - 1]) if j > 0 else 0.0
+                since = tk - last
+                want = tau_d - lead * tau - 1e-9 <= since < tau_d + 1e-9
+        elif attacker == "max-duration-first":
+            want = True
+        else:
+            raise OptionError(f"attacker must be one of {CORE_ATTACKERS}, got {attacker!r}")
+        if budget is not None:
+            allowed = bool(budget.allowed_with(bstate, jamming, tau)[0])
+            jam = bool(want and allowed)
+            ja = np.array([jam])
+            budget.advance_with(bstate, ja, jamming, tau)
+            jamming = ja
+        else:
+            jam = bool(want)
+        lost[k] = jam
+        loop.step(jam, mode, inside[k], bool(on_grid[k]))
+        k_done = k + 1
+        if loop.stop_reason:
+            break
+    final = loop.norm
+    sat = int(np.sum(loop.h_sat[:k_done]))
+    stopped = bool(loop.stop_reason)
+    sched = DoSSchedule.from_mask(lost[:k_done], tau)
+    budget_ok = True if budget is None else bool(budget.check(sched, k_done * tau, tau).ok)
+    stable = bool(final <= STABLE_FRACTION * x0 and sat == 0 and not stopped)
+    return {**task, "N": N, "tau_d": tau_d, "tau_D": bp.get("tau_D"), "T": bp.get("T"),
+            "final_norm": float(final) if math.isfinite(final) else math.inf,
+            "log10_final_over_x0": math.log10(final / x0) if final > 0 and math.isfinite(final)
+            else math.inf,
+            "saturations": sat, "stopped": stopped, "stabilised": stable,
+            "budget_ok": budget_ok, "jams": int(lost.sum()), "periods": k_done}
+
+
+def _run_chunk(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [run_task(t) for t in tasks]
+
+
+# ------------------------------------------------------------------------------ grids
+def grid_axes(grid: str, strategy: str, size: int) -> tuple[str, list[float], str, list[float]]:
+    """``(x_name, xs, y_name, ys)``: tau_D (columns) x T (rows), or tau_d x N."""
+    if grid == "tauD-T":
+        xs = np.geomspace(0.5, 40.0, size)
+        ys = np.geomspace(1.2, 40.0, size)
+        return "tau_D", [float(v) for v in xs], "T", [float(v) for v in ys]
+    if grid == "N-taud":
+        st = paper.settings(default_system(strategy), strategy)
+        Ns = st["N"] * np.geomspace(0.5, 2.0, size)
+        odd = sorted({max(3, int(2 * round((n - 1) / 2) + 1)) for n in Ns})
+        tds = st["tau_d"] * np.geomspace(0.5, 2.0, size)
+        return "tau_d", [float(v) for v in tds], "N", [float(v) for v in odd]
+    raise OptionError(f"grid must be one of {GRIDS}, got {grid!r}")
+
+
+def make_tasks(grid: str, strategies: Sequence[str], attackers: Sequence[str], seeds: int,
+               size: int) -> list[dict[str, Any]]:
+    tasks = []
+    for s in strategies:
+        s = strategy_name(s)
+        if grid == "tauD-T" and s in ("S4-TT", "S4-ET"):
+            raise OptionError(f"{s} has an intermittent budget (n_min, n_max), not (tau_D, T)")
+        xn, xs, yn, ys = grid_axes(grid, s, size)
+        for a in attackers:
+            if a not in CORE_ATTACKERS:
+                raise OptionError(f"attacker must be one of {CORE_ATTACKERS}, got {a!r}")
+            for i, y in enumerate(ys):
+                for j, x in enumerate(xs):
+                    for seed in range(seeds):
+                        tasks.append({"strategy": s, "attacker": a, "seed": seed, "i": i,
+                                      "j": j, xn: x, yn: int(y) if yn == "N" else y})
+    return tasks
+
+
+def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "local",
+              address: str | None = None, progress: bool = False) -> list[dict[str, Any]]:
+    """Run the tasks (in order) locally (``ProcessPoolExecutor``; 1 worker = in-process) or on
+    Ray; the result list is in task order whatever the backend."""
+    chunk = max(1, min(64, len(tasks) // max(4 * workers, 1) or 1))
+    chunks = [tasks[i:i + chunk] for i in range(0, len(tasks), chunk)]
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(tasks), desc="sweep", unit="run", disable=not progress)
+    out: list[dict[str, Any]] = []
+    if backend == "ray":
+        try:
+            import ray
+        except ImportError:
+            raise OptionError("--backend ray needs Ray: pip install 'swq-gym[ray]' (or "
+                              "pip install 'ray[default]')") from None
+        started = not ray.is_initialized()
+        if started:
+            ray.init(address=address, num_cpus=None if address else workers,
+                     include_dashboard=False, log_to_driver=False)
+        remote = ray.remote(_run_chunk)
+        refs = [remote.remote(c) for c in chunks]
+        for r in refs:
+            res = ray.get(r)
+            out.extend(res)
+            bar.update(len(res))
+        if started:
+            ray.shutdown()
+    elif backend == "local":
+        if workers <= 1:
+            for c in chunks:
+                out.extend(_run_chunk(c))
+                bar.update(len(c))
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                for res in ex.map(_run_chunk, chunks):
+                    out.extend(res)
+                    bar.update(len(res))
+    else:
+        raise OptionError(f"backend must be 'local' or 'ray', got {backend!r}")
+    bar.close()
+    return out
+
+
+# ------------------------------------------------------------------------------ tables, plots
+def stability_maps(rows: list[dict[str, Any]], grid: str,
+                   size: int) -> dict[tuple[str, str], np.ndarray]:
+    """``(strategy, attacker) -> (len(ys), len(xs))`` share of seeds stabilised."""
+    acc: dict[tuple[str, str], list[Any]] = {}
+    for r in rows:
+        key = (r["strategy"], r["attacker"])
+        if key not in acc:
+            _, xs, _, ys = grid_axes(grid, r["strategy"], size)
+            acc[key] = [np.zeros((len(ys), len(xs))), np.zeros((len(ys), len(xs)))]
+        acc[key][0][r["i"], r["j"]] += r["stabilised"]
+        acc[key][1][r["i"], r["j"]] += 1
+    return {k: v[0] / np.maximum(v[1], 1) for k, v in acc.items()}
+
+
+def certified_mask(strategy: str, grid: str, xs: list[float], ys: list[float]) -> Any:
+    """The certified region of ``swq_gym.analysis.feasibility`` on the grid (None if that
+    module or function is missing, or the grid is not (tau_D, T))."""
+    if grid != "tauD-T":
+        return None
+    try:
+        from ..analysis.feasibility import certified_region
+    except ImportError:
+        return None
+    st = paper.settings(default_system(strategy), strategy)
+    try:
+        reg = certified_region(default_system(strategy), strategy, N=st["N"],
+                               tau_d=st["tau_d"], tau_D_grid=xs, T_grid=ys)
+    except Exception as e:  # the analysis is another issue; never fail the sweep on it
+        print(f"note: certified region of {strategy} unavailable: {e}")
+        return None
+    return np.asarray(reg.mask, dtype=bool)
+
+
+def summarise(rows: list[dict[str, Any]], grid: str, size: int,
+              certified: dict[str, Any]) -> dict[str, Any]:
+    maps = stability_maps(rows, grid, size)
+    strategies = sorted({k[0] for k in maps})
+    out: dict[str, Any] = {"strategies": {}}
+    for s in strategies:
+        per = {a: float(m.mean()) for (ss, a), m in maps.items() if ss == s}
+        strongest = min(per, key=lambda a: per[a])
+        m = maps[(s, strongest)]
+        tolerated = float((m >= 1.0).mean())  # cells where every seed stabilised
+        broken = []
+        cm = certified.get(s)
+        if cm is not None:
+            for r in rows:
+                if r["strategy"] == s and cm[r["i"], r["j"]] and not r["stabilised"]:
+                    broken.append({k: r[k] for k in ("attacker", "seed", "tau_D", "T", "N",
+                                                     "tau_d", "final_norm", "saturations")})
+        out["strategies"][s] = {
+            "stable_share_by_attacker": per, "strongest_attacker": strongest,
+            "tolerated_share_under_strongest": tolerated,
+            "certified_share": None if cm is None else float(cm.mean()),
+            "certified_but_unstable": broken[:20], "n_certified_but_unstable": len(broken),
+        }
+    tol = {s: out["strategies"][s]["tolerated_share_under_strongest"] for s in strategies}
+    order = sorted(strategies, key=lambda s: -tol[s])
+    out["ordering_by_tolerated_budget"] = order
+    txt = order[0] if order else ""
+    for a, b in zip(order, order[1:]):
+        txt += (" = " if tol[a] == tol[b] else " > ") + b
+    out["ordering_text"] = txt
+    return out
+
+
+def plot_heatmaps(rows: list[dict[str, Any]], grid: str, size: int,
+                  certified: dict[str, Any], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    maps = stability_maps(rows, grid, size)
+    strategies = sorted({k[0] for k in maps})
+    attackers = sorted({k[1] for k in maps})
+    fig, axes = plt.subplots(len(strategies), len(attackers),
+                             figsize=(3.2 * len(attackers), 2.9 * len(strategies)),
+                             squeeze=False)
+    for i, s in enumerate(strategies):
+        xn, xs, yn, ys = grid_axes(grid, s, size)
+        for j, a in enumerate(attackers):
+            ax = axes[i][j]
+            m = maps.get((s, a))
+            if m is None:
+                ax.axis("off")
+                continue
+            im = ax.imshow(m, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
+            ax.set_xticks(range(len(xs)), [f"{v:.3g}" for v in xs], fontsize=6, rotation=45)
+            ax.set_yticks(range(len(ys)), [f"{v:.3g}" for v in ys], fontsize=6)
+            cm = certified.get(s)
+            if cm is not None and cm.any():
+                ax.contour(cm.astype(float), levels=[0.5], colors="k", linewidths=1.5)
+            ax.set_title(f"{s} vs {a}", fontsize=8)
+            ax.set_xlabel(xn, fontsize=7)
+            ax.set_ylabel(yn, fontsize=7)
+    fig.colorbar(im, ax=axes, shrink=0.6, label="share of seeds stabilised")
+    fig.suptitle("measured stability (black contour: certified region, where available)",
+                 fontsize=9)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
+          attackers: Sequence[str] = ("periodic", "random"), seeds: int = 3, size: int = 5,
+          workers: int = 2, backend: str = "local", address: str | None = None,
+          out: str | Path | None = None, progress: bool = False,
+          overlay: bool = True) -> dict[str, Any]:
+    """Run a sweep; with ``out`` write ``sweep.csv``, ``sweep.json`` and ``heatmaps.png``."""
+    if seeds < 1 or size < 1:
+        raise OptionError(f"seeds and size must be >= 1, got {seeds}, {size}")
+    tasks = make_tasks(grid, strategies, attackers, seeds, size)
+    t0 = time.perf_counter()
+    rows = run_tasks(tasks, workers, backend, address, progress)
+    dt = time.perf_counter() - t0
+    certified: dict[str, Any] = {}
+    if overlay:
+        for s in sorted({r["strategy"] for r in rows}):
+            _, xs, _, ys = grid_axes(grid, s, size)
+            certified[s] = certified_mask(s, grid, xs, ys)
+    periods = int(sum(r["periods"] for r in rows))
+    res = {"grid": grid, "strategies": [strategy_name(s) for s in strategies],
+           "attackers": list(attackers), "seeds": seeds, "size": size, "workers": workers,
+           "backend": backend, "runs": len(rows), "periods": periods, "seconds": dt,
+           "periods_per_second": periods / max(dt, 1e-9),
+           "summary": summarise(rows, grid, size, certified), "rows": rows}
+    if out is not None:
+        o = Path(out)
+        o.mkdir(parents=True, exist_ok=True)
+        with (o / "sweep.csv").open("w", newline="") as f:
+            keys = list(rows[0].keys())
+            for r in rows:
+                keys += [k for k in r if k not in keys]
+            w = csv.DictWriter(f, fieldnames=keys)
+            w.writeheader()
+            for r in rows:
+                w.writerow(jsonable(r))
+        write_json(o / "sweep.json", res)
+        res["heatmaps"] = str(plot_heatmaps(rows, grid, size, certified, o / "heatmaps.png"))
+    return res

@@ -1,0 +1,125 @@
+"""Evaluation, training, sweeps and their CLI."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from swq_gym.experiments import METRIC_KEYS, evaluate
+from swq_gym.experiments.cli import add_subcommands
+from swq_gym.experiments.sweep import run_task, sweep
+from swq_gym.experiments.train import latest_checkpoint, train
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser()
+    add_subcommands(ap.add_subparsers(dest="cmd", required=True))
+    return ap
+
+
+def test_evaluate_metrics_and_determinism():
+    r1 = evaluate("S1", "switch-aware", episodes=3, seed=7)
+    for k in METRIC_KEYS:
+        assert k in r1
+    for k in ("median", "q25", "q75", "iqr"):
+        assert k in r1["final_norm"] and k in r1["peak_norm"]
+    assert r1["budget_ok_fraction"] == 1.0
+    r2 = evaluate("S1", "switch-aware", episodes=3, seed=7)
+    assert r1["per_episode"] == r2["per_episode"]
+    r3 = evaluate("S1", "random", episodes=2, seed=7)
+    r4 = evaluate("S1", "random", episodes=2, seed=7)
+    assert r3["per_episode"] == r4["per_episode"]
+
+
+def test_evaluate_defender_side():
+    r = evaluate("S1", "attack-aware", episodes=2, seed=0, side="defender",
+                 env_kwargs={"attacker": "greedy"})
+    assert r["episodes"] == 2 and r["mean_return"] < 0
+
+
+def test_train_resume_and_evaluate_model(tmp_path, capsys):
+    run = tmp_path / "run"
+    res = train("attacker", "S1", "maskable-ppo", 256, 0, n_envs=2, run_dir=run,
+                checkpoint_every=128, eval_episodes=1, progress=False)
+    assert res["num_timesteps"] >= 256
+    for f in ("config.json", "model.zip", "metrics.json"):
+        assert (run / f).is_file()
+    assert latest_checkpoint(run) is not None
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["algo_class"] == "MaskablePPO" and cfg["timesteps"] == 256
+    res2 = train(resume=run, timesteps=128, eval_episodes=1, progress=False)
+    assert res2["num_timesteps"] > res["num_timesteps"]
+    assert len(json.loads((run / "config.json").read_text())["resumed"]) == 1
+    ev = evaluate("S1", str(run), episodes=2, seed=0)
+    assert "pickles" in capsys.readouterr().err
+    assert ev["budget_ok_fraction"] == 1.0
+
+
+def test_train_dqn_defender(tmp_path):
+    res = train("defender", "S1", "dqn", 128, 0, n_envs=1, run_dir=tmp_path / "d",
+                eval_episodes=1, progress=False, env_kwargs={"attacker": "greedy"})
+    assert (tmp_path / "d" / "model.zip").is_file() and res["fps"] > 0
+
+
+def test_sweep_deterministic_across_workers(tmp_path):
+    kw = dict(grid="tauD-T", strategies=["S1"], attackers=["periodic", "switch-aware"],
+              seeds=2, size=2, overlay=False)
+    a = sweep(workers=1, **kw)
+    b = sweep(workers=2, out=tmp_path / "sw", **kw)
+    assert a["rows"] == b["rows"]
+    assert (tmp_path / "sw" / "sweep.csv").is_file()
+    assert (tmp_path / "sw" / "heatmaps.png").is_file()
+    assert all(r["budget_ok"] for r in a["rows"])
+
+
+def test_sweep_n_taud_task():
+    r = run_task({"strategy": "S1", "attacker": "max-duration-first", "seed": 0, "N": 5,
+                  "tau_d": 4.0, "i": 0, "j": 0})
+    assert r["budget_ok"] and r["periods"] > 0
+
+
+def test_cli_evaluate_and_sweep(tmp_path, capsys):
+    ap = _parser()
+    args = ap.parse_args(["evaluate", "--strategy", "S3", "--attacker", "periodic",
+                          "--episodes", "2", "--out", str(tmp_path / "ev"), "--no-progress"])
+    assert args.func(args) == 0
+    assert (tmp_path / "ev" / "metrics.json").is_file()
+    assert (tmp_path / "ev" / "eval.png").is_file()
+    args = ap.parse_args(["sweep", "--grid", "N-taud", "--strategies", "S1", "--attackers",
+                          "periodic", "--seeds", "1", "--size", "2", "--workers", "1",
+                          "--out", str(tmp_path / "sw"), "--no-progress"])
+    assert args.func(args) == 0
+    assert "periods/s" in capsys.readouterr().out
+
+
+def test_cli_train(tmp_path):
+    ap = _parser()
+    args = ap.parse_args(["train", "attacker", "--strategy", "S3", "--algo", "ppo",
+                          "--timesteps", "128", "--n-envs", "2", "--run-dir",
+                          str(tmp_path / "r"), "--eval-episodes", "1", "--no-progress"])
+    assert args.func(args) == 0
+    assert (tmp_path / "r" / "model.zip").is_file()
+
+
+@pytest.mark.ray
+def test_sweep_ray_matches_local():
+    pytest.importorskip("ray")
+    kw = dict(grid="tauD-T", strategies=["S1"], attackers=["periodic"], seeds=1, size=2,
+              overlay=False)
+    assert sweep(workers=2, backend="ray", **kw)["rows"] == sweep(workers=1, **kw)["rows"]
+
+
+def test_ray_missing_is_a_clear_error():
+    try:
+        import ray  # noqa: F401
+
+        pytest.skip("ray is installed")
+    except ImportError:
+        pass
+    from swq_gym.errors import OptionError
+
+    with pytest.raises(OptionError, match="needs Ray"):
+        sweep(grid="tauD-T", strategies=["S1"], attackers=["periodic"], seeds=1, size=1,
+              backend="ray", overlay=False)
