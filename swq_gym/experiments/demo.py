@@ -9,9 +9,32 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .. import paper
+import numpy as np
+
+from .. import paper, systems
 
 SCRIPTED = ("none", "periodic", "random", "switch-aware", "max-duration-first")
+
+
+def _zoom_in_factors() -> str:
+    """The attack-free zoom-in factors of S2 (Lambda^2_p) and S3 (Upsilon^2_p) on Example A at
+    the paper's N, with certified and with printed constants (computed, not quoted)."""
+    from ..strategies.s2 import s2_constants
+    from ..strategies.s3 import s3_constants
+
+    sysA = systems.get("A")
+    parts = []
+    for src in ("computed", "paper"):
+        l2 = s2_constants(sysA, 125, 18, src).L2
+        u2 = s3_constants(sysA, 175, src).U2
+        parts.append(f"{src} constants: Lambda^2 = {np.round(l2, 4).tolist()} (S2, N = 125), "
+                     f"Upsilon^2 = {np.round(u2, 4).tolist()} (S3, N = 175)")
+    return ("the quantizer range shrinks between attacks only if these factors are < 1; "
+            + "; ".join(parts) + ". With certified decay constants the paper's N is too small "
+            "for Example A (the range grows even without attack, and the coarse quantization "
+            "lets the state drift); the printed constants give factors < 1 but are invalid "
+            "bounds (docs/reproduction.md), so the range then misses the state "
+            "(results/invariants.md).")
 
 
 def _paper_point_certified(strategy: str) -> bool | None:
@@ -144,6 +167,7 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
              "The paper claims S1 > S2 > S3. Caveat: with the paper's N and tau_d, S2 and S3 do "
              "not reach 0.1 ||x0|| within 30 s even without attack (see the `none` rows), so "
              "the threshold, not only the DoS, decides their entries.")
+    L.append("   Why: " + _zoom_in_factors())
     broken = [(s, d) for s, d in summ["strategies"].items() if d["n_certified_but_unstable"]]
     paper_cert = {s: _paper_point_certified(s) for s in ("S1", "S2", "S3")}
     L.append(f"3. Certified region on the sweep grid (computed constants): shares "
