@@ -16,8 +16,8 @@ import pytest
 from swq_gym import paper, systems
 from swq_gym.analysis import conditions as cond
 from swq_gym.analysis import feasibility as feas
-from swq_gym.analysis.cli import main as cli_main
 from swq_gym.analysis.conditions import Inequality, check
+from swq_gym.cli import main as cli_main
 from swq_gym.errors import OptionError
 from swq_gym.strategies.s1 import s1_constants
 from swq_gym.strategies.s2 import s2_constants

@@ -1,7 +1,7 @@
 """swq_gym.analysis.report: docs/reproduction.md is generated from code and never goes stale.
 
 The report is regenerated here and compared with the committed copy: if this test fails, run
-``swq-gym reproduce --report`` (or ``python -m swq_gym.analysis.cli report``) and commit the
+``swq-gym reproduce --report`` and commit the
 result. The other tests show that the "reproduces?" column is computed, not written down.
 """
 

@@ -21,14 +21,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from typing import Any
 
 from ..errors import SwqError
 from .conditions import OPTIONS, THEOREMS, check, theorem_of
 
 __all__ = ["add_check_parser", "cmd_check", "add_report_arguments", "run_report",
-           "build_parser", "main", "parse_options"]
+           "parse_options"]
 
 
 def parse_options(items: list[str] | None) -> dict[str, str]:
@@ -137,28 +136,3 @@ def run_report(args: argparse.Namespace) -> int:
         for ex in ("A", "B", "C"):
             print(f"figure: {plot_regions(ex, Path(fig_dir) / f'regions_{ex}.png')}")
     return 0
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """A stand-alone parser with ``check`` and ``report`` (for ``python -m``)."""
-    ap = argparse.ArgumentParser(prog="swq-gym-analysis", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    add_check_parser(sub)
-    p = sub.add_parser("report", help="regenerate docs/reproduction.md")
-    add_report_arguments(p)
-    p.set_defaults(func=run_report)
-    return ap
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args))
-    except SwqError as exc:
-        print(f"swq-gym: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
