@@ -1,13 +1,7 @@
 """Command-line pieces of the analysis: ``swq-gym check`` and ``swq-gym reproduce --report``.
 
-Wire them into ``swq_gym/cli.py``::
-
-    from .analysis.cli import add_check_parser, add_report_arguments, run_report
-    add_check_parser(sub)                    # next to the other sub-commands
-    add_report_arguments(p)                  # on the ``reproduce`` parser
-    if args.report: return run_report(args)  # first line of cmd_reproduce
-
-``python -m swq_gym.analysis.cli check ...`` works on its own too (:func:`main`).
+``swq_gym/cli.py`` registers them (``add_check_parser``, ``add_report_arguments``,
+``run_report``).
 
 ``swq-gym check --system A --strategy S1 --N 3 --tau-d 5.9 --tau-D 1.2 --T 1.5`` prints the
 theorem's constants and every inequality with lhs, rhs, margin (``lhs - rhs``) and PASS/FAIL;
