@@ -7,7 +7,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint venv clean bench
+.PHONY: demo test test-slow test-ray lint venv clean bench
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -30,6 +30,11 @@ test: $(STAMP) lint
 
 test-slow: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/pytest -q -m slow
+
+# the Ray backend of `swq-gym sweep` (optional extra), on a local 2-CPU cluster
+test-ray: $(STAMP)
+	$(BIN)/pip install -e '.[dev,ray]'
+	MPLBACKEND=Agg $(BIN)/pytest -q -m ray
 
 demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m swq_gym.experiments.demo --out results
