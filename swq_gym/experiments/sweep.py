@@ -198,7 +198,7 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
             import ray
         except ImportError:
             raise OptionError("--backend ray needs Ray: pip install 'swq-gym[ray]' (or "
-                              "pip install 'ray[default]')") from None
+                              "pip install ray)") from None
         started = not ray.is_initialized()
         if started:
             ray.init(address=address, num_cpus=None if address else workers,
