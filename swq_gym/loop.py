@@ -303,7 +303,8 @@ class ClosedLoop:
         decC = dec.centre
         self.h_decE[k] = dec.range
         self.h_decC[k] = decC
-        self.h_uni[k] = bool(enc.range == dec.range and (encC == decC).all())
+        # bit-for-bit equality of ranges and centres (Lemma 2's uniformity, measured)
+        self.h_uni[k] = enc.range == dec.range and encC.tobytes() == decC.tobytes()
         if out is not None:
             self.h_dec[k] = out.c
             self.q = out.mode
@@ -330,20 +331,27 @@ class ClosedLoop:
             raise RuntimeError(f"the loop has stopped: {self.stop_reason}")
         self._instant(lost, mode, switch_at_tk)
         k, n, tau = self.k, self._n, self._tau
-        segs = segments_of(mode, list(inside), tau)
         zin = self._z
         zin[:n] = self.x
+        flows = self.flows
         if self.active:
             zin[n:] = self.e
-            z = self.flows.active(segs, self.q) @ zin
+            M = flows.active(segments_of(mode, list(inside), tau), self.q) if inside else \
+                flows.active_period[mode][self.q]  # no switch inside: a table look-up
+            z = M @ zin
             self.x, self.e = z[:n], z[n:]
         else:
             zin[n:] = self.u
-            z = self.flows.passive(segs) @ zin
+            M = flows.passive(segments_of(mode, list(inside), tau)) if inside else \
+                flows.passive_period[mode]
+            z = M @ zin
             self.x = z[:n]
-        mode_end = inside[-1][1] if inside else mode
-        facts = PeriodFacts(k, mode, mode_end, tuple(o for o, _ in inside), switch_at_tk,
-                            self.x)
+        if inside:
+            mode_end = inside[-1][1]
+            offsets = tuple(o for o, _ in inside)
+        else:
+            mode_end, offsets = mode, ()
+        facts = PeriodFacts(k, mode, mode_end, offsets, switch_at_tk, self.x)
         self.enc.advance(facts)
         self.h_case[k] = self.enc.last_case
         if inside:
@@ -351,10 +359,10 @@ class ClosedLoop:
         self.k = k + 1
         xn = inf_norm(self.x)
         E = self.enc.range
-        if not np.isfinite(xn) or xn > self.divergence_threshold:
+        if not xn <= self.divergence_threshold:  # also NaN
             self.stop_reason = (f"diverged: ||x(t_{k + 1})|| = {xn:.3g} > "
                                 f"{self.divergence_threshold:g}")
-        elif not np.isfinite(E) or E > 1e300:
+        elif not E <= 1e300:
             self.stop_reason = f"quantizer range overflow at t_{k + 1}: E = {E:.3g}"
         elif E < 1e-290:
             self.stop_reason = (f"quantizer range underflow at t_{k + 1} (numerical floor): "

@@ -79,14 +79,20 @@ def encode(offset: FloatArray, E: float, N: int) -> Encoded:
 
 def decode_digits(digits: IntArray, E: float, N: int) -> FloatArray:
     """Box-centre offset for the digits: ``E (2 i + 1 - N) / N``."""
-    return E * (2.0 * np.asarray(digits, dtype=np.float64) + 1.0 - N) / N
+    return np.array([E * (2.0 * i + 1.0 - N) / N for i in digits.tolist()]) \
+        if isinstance(digits, np.ndarray) else \
+        E * (2.0 * np.asarray(digits, dtype=np.float64) + 1.0 - N) / N
 
 
 def label_to_digits(label: int, N: int, n: int) -> IntArray:
     """Invert ``q = 1 + sum_j i_j N^j``."""
     if not 1 <= label <= N**n:
         raise OptionError(f"quantizer label {label} outside 1..N^n = 1..{N**n}")
-    return ((label - 1) // _powers(N, n)) % N
+    r, out = label - 1, []
+    for _ in range(n):
+        r, i = divmod(r, N)
+        out.append(i)
+    return np.array(out, dtype=np.int64)
 
 
 def decode(label: int, E: float, N: int, n: int) -> FloatArray:

@@ -36,16 +36,26 @@ class Decoded:
     delta: FloatArray
 
 
-@dataclass(frozen=True)
 class PeriodFacts:
-    """The plant over ``[t_k, t_{k+1})`` as the (mode-aware) encoder sees it."""
+    """The plant over ``[t_k, t_{k+1})`` as the (mode-aware) encoder sees it.
 
-    k: int
-    mode_start: int  # sigma(t_k)
-    mode_end: int  # sigma(t_{k+1})
-    switch_offsets: tuple[float, ...]  # switches strictly inside the period (seconds after t_k)
-    switched_at_start: bool  # a switch exactly at t_k
-    x_next: FloatArray  # x(t_{k+1}) (the sensor samples it; used by S4-ET's trigger)
+    ``mode_start`` = sigma(t_k), ``mode_end`` = sigma(t_{k+1}), ``switch_offsets`` the switches
+    strictly inside the period (seconds after t_k), ``switched_at_start`` a switch exactly at
+    t_k, ``x_next`` = x(t_{k+1}) (the sensor samples it; S4-ET's trigger uses it). A slotted
+    plain class: one is built every period.
+    """
+
+    __slots__ = ("k", "mode_start", "mode_end", "switch_offsets", "switched_at_start", "x_next")
+
+    def __init__(self, k: int, mode_start: int, mode_end: int,
+                 switch_offsets: tuple[float, ...], switched_at_start: bool,
+                 x_next: FloatArray) -> None:
+        self.k = k
+        self.mode_start = mode_start
+        self.mode_end = mode_end
+        self.switch_offsets = switch_offsets
+        self.switched_at_start = switched_at_start
+        self.x_next = x_next
 
 
 def packet_bits(N: int, n_x: int, n_modes: int, extra_bits: int) -> int:
