@@ -140,8 +140,15 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
         best_scripted = max((a for a in ev if a not in ("trained", "none")),
                             key=lambda a: ev[a]["damage"])
         beats = ev["trained"]["damage"] > ev[best_scripted]["damage"]
+
+        def spread(r: dict[str, Any]) -> float:  # IQR of log(||x(t_K)||) across episodes
+            q25, q75 = r["final_norm"]["q25"], r["final_norm"]["q75"]
+            return math.log(q75 / q25) if q25 > 0 and q75 < math.inf else math.inf
+
+        gap = abs(ev["trained"]["damage"] - ev[best_scripted]["damage"])
+        noisy = gap < 0.5 * min(spread(ev["trained"]), spread(ev[best_scripted]))
         finding1.append((s, beats, ev["trained"]["damage"], best_scripted,
-                         ev[best_scripted]["damage"]))
+                         ev[best_scripted]["damage"], noisy))
         L.append(f"![{s}](demo_eval/{s}_trained/eval.png)")
         L.append("")
     L += ["## Sweep (tau_D, T)", "",
@@ -155,13 +162,18 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
                  f"{d['tolerated_share_under_strongest']:.0%}; certified share "
                  f"{d['certified_share']}.")
     L += ["", "## Findings (measured)", ""]
-    for s, beats, dt, bs, db in finding1:
+    for s, beats, dt, bs, db, noisy in finding1:
         L.append(f"1. {s}: the trained attacker's damage {_fmt(dt)} "
                  f"{'exceeds' if beats else 'does not exceed'} the best scripted one "
-                 f"({bs}, {_fmt(db)}).")
+                 f"({bs}, {_fmt(db)})"
+                 + (f"; the gap is under half the episodes' interquartile spread, so {episodes} "
+                    "episodes cannot tell them apart." if noisy else "."))
     any_beat = any(b for _, b, *_ in finding1)
+    any_clear = any(b and not noisy for _, b, _, _, _, noisy in finding1)
+    verdict = ("yes" if any_clear else
+               "by the medians only, not beyond the episode spread" if any_beat else "no")
     L.append(f"   So a trained attacker beats every scripted one for at least one strategy: "
-             f"**{'yes' if any_beat else 'no'}** (at this short training budget).")
+             f"**{verdict}** (at this short training budget).")
     L.append(f"2. Ordering of tolerated budgets under each strategy's strongest attacker "
              f"(share of the grid where every seed stabilised): **{summ['ordering_text']}**. "
              "The paper claims S1 > S2 > S3. Caveat: with the paper's N and tau_d, S2 and S3 do "
