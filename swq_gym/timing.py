@@ -467,18 +467,18 @@ class FrequencyDurationBudget(Budget):
 
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
                      tau_s: float) -> np.ndarray:
-        need_start = ~jamming
-        freq_ok = ~need_start | (state["frequency_tokens"] >= 1.0 - self.tol)
-        dur_after = np.minimum(self.kappa, state["duration_tokens"]) + tau_s / self.T - tau_s
-        return freq_ok & (dur_after >= -self.tol)
+        # continuing an attack needs no frequency token; starting one needs a whole token
+        freq_ok = jamming | (state["frequency_tokens"] >= 1.0 - self.tol)
+        # one more jammed period: the duration bucket (<= kappa) refills by tau_s/T, drains tau_s
+        return freq_ok & (state["duration_tokens"] >= tau_s - tau_s / self.T - self.tol)
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
-        start = jam & ~jamming
-        f = state["frequency_tokens"] - start.astype(np.float64)
-        state["frequency_tokens"] = np.minimum(self.n0, f + tau_s / self.tau_D)
-        d = state["duration_tokens"] + tau_s / self.T - np.where(jam, tau_s, 0.0)
-        state["duration_tokens"] = np.minimum(self.kappa, d)
+        start = jam & ~jamming  # an attack starts at t_k: it spends one frequency token
+        state["frequency_tokens"] = np.minimum(
+            self.n0, state["frequency_tokens"] + (tau_s / self.tau_D - start))
+        state["duration_tokens"] = np.minimum(
+            self.kappa, state["duration_tokens"] + (tau_s / self.T - tau_s * jam))
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {
