@@ -16,7 +16,7 @@ from ._pickling import PicklableEnvMixin
 from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
 from .core import AttackerCore, StepOut
 from .options import AttackerOptions, attacker_options
-from .render import HumanRenderer, trace_rgb
+from .render import HumanRenderer, RenderedEnvMixin
 
 RENDER_MODES = ["rgb_array", "human"]
 
@@ -114,7 +114,7 @@ def row_info(core: Any, out: StepOut | None, i: int, verbose: bool) -> dict[str,
     return info
 
 
-class SwqAttackerEnv(PicklableEnvMixin, gym.Env[np.ndarray, np.int64]):
+class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np.int64]):
     """
     ## Description
 
@@ -244,6 +244,7 @@ class SwqAttackerEnv(PicklableEnvMixin, gym.Env[np.ndarray, np.int64]):
     """
 
     metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 4}
+    _role = "attacker"
 
     def __init__(self, strategy: str = "S1", render_mode: str | None = None,
                  render_path: str | None = None, verbose_info: bool = False,
@@ -288,25 +289,3 @@ class SwqAttackerEnv(PicklableEnvMixin, gym.Env[np.ndarray, np.int64]):
     def action_masks(self) -> np.ndarray:
         """``[True, jam_allowed]``: which actions keep the DoS budget (sb3-contrib convention)."""
         return np.array([True, bool(self._core.allowed_jam()[0])])
-
-    def trace(self) -> Any:
-        """The :class:`~swq_gym.loop.Trace` of the episode so far."""
-        return self._core.trace(0)
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode (pass render_mode=... to "
-                            "gym.make)")
-            return None
-        if self._core.loops[0] is None:
-            raise RuntimeError("call reset() before render()")
-        title = f"{self.cfg.strategy} attacker on system {self.cfg.system.name}"
-        if self.render_mode == "rgb_array":
-            return trace_rgb(self._core.trace(0), title)
-        assert self._human is not None
-        self._human(self._core.trace(0), title)
-        return None
-
-    def close(self) -> None:
-        if self._human is not None:
-            self._human.close()

@@ -19,7 +19,7 @@ from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
 from .core import DefenderCore, attacker_obs
 from .opponents import SCRIPTED_ATTACKERS, Opponent
 from .options import OBS_PRESETS, DefenderOptions, defender_options
-from .render import HumanRenderer, trace_rgb
+from .render import HumanRenderer, RenderedEnvMixin
 
 #: Algorithms a trained attacker model may be loaded with (``attacker_algo``).
 MODEL_ALGOS = ("MaskablePPO", "PPO", "A2C", "DQN")
@@ -171,7 +171,7 @@ DEFENDER_KWARGS = frozenset(p for p in inspect.signature(defender_setup).paramet
                             if p != "unknown") | {"render_mode", "render_path", "verbose_info"}
 
 
-class SwqDefenderEnv(PicklableEnvMixin, gym.Env[np.ndarray, np.int64]):
+class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np.int64]):
     """
     ## Description
 
@@ -272,6 +272,7 @@ class SwqDefenderEnv(PicklableEnvMixin, gym.Env[np.ndarray, np.int64]):
     """
 
     metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 4}
+    _role = "defender"
 
     def __init__(self, strategy: str = "S1", render_mode: str | None = None,
                  render_path: str | None = None, verbose_info: bool = False,
@@ -326,24 +327,3 @@ class SwqDefenderEnv(PicklableEnvMixin, gym.Env[np.ndarray, np.int64]):
     def action_masks(self) -> np.ndarray:
         """``[True, switch_allowed]`` (dwell time kept and a different mode demanded)."""
         return np.array([True, bool(self._core.switch_allowed()[0])])
-
-    def trace(self) -> Any:
-        return self._core.trace(0)
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode (pass render_mode=... to "
-                            "gym.make)")
-            return None
-        if self._core.loops[0] is None:
-            raise RuntimeError("call reset() before render()")
-        title = f"{self.cfg.strategy} defender on system {self.cfg.system.name}"
-        if self.render_mode == "rgb_array":
-            return trace_rgb(self._core.trace(0), title)
-        assert self._human is not None
-        self._human(self._core.trace(0), title)
-        return None
-
-    def close(self) -> None:
-        if self._human is not None:
-            self._human.close()

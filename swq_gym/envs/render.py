@@ -93,3 +93,39 @@ class HumanRenderer:
 
     def __getstate__(self) -> dict[str, Any]:
         return {"path": self.path, "fig": None, "_warned": self._warned}
+
+
+class RenderedEnvMixin:
+    """``trace()``, ``render()`` and ``close()`` shared by the attacker and defender envs: both
+    keep one row of an env core (``self._core``), a ``render_mode`` and, for ``"human"``, a
+    :class:`HumanRenderer`. ``_role`` names the agent in the figure title."""
+
+    _role = "agent"
+    _core: Any
+    cfg: Any
+    render_mode: str | None
+    _human: HumanRenderer | None
+
+    def trace(self) -> Any:
+        """The :class:`~swq_gym.loop.Trace` of the episode so far."""
+        return self._core.trace(0)
+
+    def render(self) -> np.ndarray | None:
+        import gymnasium as gym
+
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode (pass render_mode=... to "
+                            "gym.make)")
+            return None
+        if self._core.loops[0] is None:
+            raise RuntimeError("call reset() before render()")
+        title = f"{self.cfg.strategy} {self._role} on system {self.cfg.system.name}"
+        if self.render_mode == "rgb_array":
+            return trace_rgb(self._core.trace(0), title)
+        assert self._human is not None
+        self._human(self._core.trace(0), title)
+        return None
+
+    def close(self) -> None:
+        if self._human is not None:
+            self._human.close()
