@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import pytest
 
@@ -123,3 +124,18 @@ def test_ray_missing_is_a_clear_error():
     with pytest.raises(OptionError, match="needs Ray"):
         sweep(grid="tauD-T", strategies=["S1"], attackers=["periodic"], seeds=1, size=1,
               backend="ray", overlay=False)
+
+
+def test_duel_alternates_and_logs_exploitability(tmp_path):
+    """Two tiny RARL rounds: each logs the best response's damage, the previous attacker's, and
+    their difference, and leaves the round's models on disk."""
+    from swq_gym.experiments.train import duel
+
+    out = duel("S1", rounds=2, timesteps=256, seed=0, run_dir=tmp_path / "duel",
+               eval_episodes=1, progress=False)
+    assert [e["round"] for e in out["log"]] == [1, 2]
+    for e in out["log"]:
+        assert e["exploitability"] == pytest.approx(
+            e["damage_best_response"] - e["damage_previous_attacker"])
+        assert Path(e["attacker"]).is_file() and Path(e["defender"]).is_file()
+    assert (tmp_path / "duel" / "duel.json").is_file()
