@@ -162,3 +162,21 @@ def test_s3_post_ack_correction_changes_the_range_after_a_lost_switch_period():
     assert tr.enc_range[k + 1] == pytest.approx(c["Upsilon3_pq"][p][q] * E_k, rel=1e-12)
     assert tr.enc_range[k + 2] > c["Upsilon3_pq"][p][q] * E_k * c["eta_hat"][p] * (1 - 1e-12)
     _assert_invariants(tr)
+
+
+def test_finding_no_certified_pair_makes_example_a_s2_s3_contract_at_the_papers_N():
+    """FINDING: for Example A, mode 1, *every* certified decay pair (rho, lambda) leaves the
+    attack-free zoom-in factor Lambda^2 = lambda + rho ||B^d|| / N of Strategy 2 (N = 125) and
+    Upsilon^2 of Strategy 3 (N = 175) above 1, so their ranges grow even without attack; the
+    printed (invalid) pairs give factors below 1. Scanned over rates from the spectral radius to 1."""
+    from swq_gym.analysis import matrices as mx
+    from swq_gym.analysis.bounds import certify
+
+    system = systems.get("A")
+    for M, b, N in [(mx.A_d(system, 0), mx.inf_norm(mx.B_d(system, 0)), 125),
+                    (mx.hat_A_cl(system, 0),
+                     mx.inf_norm(mx.hat_B_d(system, 0) @ system.modes[0].K), 175)]:
+        sr = mx.spectral_radius(M)
+        factors = [r + d.c * b / N for r in np.linspace(sr + 1e-5, 1.0, 60)
+                   if (d := certify(M, r)) is not None]
+        assert factors and min(factors) > 1.0
