@@ -58,9 +58,14 @@ def _scenario_from_args(args: argparse.Namespace, system: Any, defaults: dict[st
                          n_min=n_min, n_max=n_max if n_min is not None else None,
                          max_length=n_max if n_min is None else None)
     return make_scenario(system, args.t_end, args.seed, tau_d=get("tau_d") or 5.9,
-                         switching=args.switching, dos=args.dos if budget or args.dos !=
+                         switching=args.switching or default_switching(args.strategy), dos=args.dos if budget or args.dos !=
                          "random" else "none", budget=budget,
                          dos_period=args.dos_period, dos_duration=args.dos_duration)
+
+
+def default_switching(strategy: str) -> str:
+    """Corollary 1 and Strategy 4 assume switches at sampling instants."""
+    return "corollary" if strategy in ("S1-cor", "S4-TT", "S4-ET") else "random"
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -221,7 +226,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", dest="t_end", type=float, default=30.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--E0", type=float, default=None, help="initial range (default ||x0||)")
-    p.add_argument("--switching", choices=SWITCHING_KINDS, default="random")
+    p.add_argument("--switching", choices=SWITCHING_KINDS, default=None,
+                   help="default: corollary (on the sampling grid) for S1-cor and S4-*, "
+                        "random otherwise")
     p.add_argument("--dos", choices=DOS_KINDS, default="random")
     p.add_argument("--dos-period", type=float, default=None)
     p.add_argument("--dos-duration", type=float, default=None)
