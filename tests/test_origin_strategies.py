@@ -180,3 +180,28 @@ def test_finding_no_certified_pair_makes_example_a_s2_s3_contract_at_the_papers_
         factors = [r + d.c * b / N for r in np.linspace(sr + 1e-5, 1.0, 60)
                    if (d := certify(M, r)) is not None]
         assert factors and min(factors) > 1.0
+
+
+def test_interpretation_defaults_are_pinned():
+    """docs/paper-mapping.md: the defaults of Strategies 2-3 are the proof's / physical readings,
+    and each differs from the alternative reading (so the option matters)."""
+    from swq_gym.strategies.s2 import s2_constants
+    from swq_gym.strategies.s3 import s3_constants
+
+    C = systems.get("C")
+    d3 = s3_constants(C, 155)
+    assert d3.options == {"hat_A_pq": "derived", "upsilon3": "proof", "upsilon4": "proof"}
+    assert not np.allclose(d3.U3, s3_constants(C, 155, upsilon3="table").U3)
+    assert not np.allclose(d3.U4, s3_constants(C, 155, upsilon4="table").U4)
+    # the sum and product readings of hat A_pq^d differ inside the period (for Example C the
+    # max over tbar sits at an end point, where they agree, so Upsilon^4 does not move)
+    from swq_gym.analysis import matrices as mx
+
+    half = C.tau_s / 2
+    assert not np.allclose(mx.hat_A_pq_d(C, 0, 1, half, "derived"),
+                           mx.hat_A_pq_d(C, 0, 1, half, "as-printed"))
+    d2 = s2_constants(C, 105, 18)
+    assert d2.options == {"psi_l_min": 0, "lambda4": "physical", "lambda5_mode": "pre-switch",
+                          "reading": "derived"}
+    assert not np.allclose(d2.L4, s2_constants(C, 105, 18, lambda4="calA_pp").L4)
+    assert not np.allclose(d2.L6, s2_constants(C, 105, 18, reading="as-printed").L6)
