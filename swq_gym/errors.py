@@ -30,3 +30,23 @@ def check_kwargs(where: str, given: dict[str, object], allowed: set[str]) -> Non
         raise OptionError(
             f"{where}: unknown keyword argument(s) {unknown}; allowed: {sorted(allowed)}"
         )
+
+
+def check_choice(name: str, value: object, allowed: tuple[object, ...]) -> object:
+    """Return ``value`` if it is one of ``allowed``; otherwise an :class:`OptionError` naming it."""
+    if value not in allowed:
+        raise OptionError(f"{name} must be one of {allowed}, got {value!r}")
+    return value
+
+
+def check_positive(name: str, value: object, unit: str = "") -> float:
+    """``value`` as a positive finite float, or an :class:`OptionError` naming ``name``."""
+    import math
+
+    try:
+        x = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise OptionError(f"{name} must be a positive number{unit}, got {value!r}") from None
+    if not (math.isfinite(x) and x > 0):
+        raise OptionError(f"{name} must be a positive number{unit}, got {value!r}")
+    return x

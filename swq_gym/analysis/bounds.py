@@ -583,20 +583,13 @@ def family_matrices(system: SwitchedSystem, reading: str = "as-printed") -> list
         )
     m = system.n_modes
     tau = system.tau_s
-    out: list[FamilyMatrix] = []
-    for p in range(m):
-        i = p + 1
-        out.append(
-            FamilyMatrix(
-                "rho_lambda",
-                (p,),
-                f"A_{i}^d",
-                f"rho_{i}",
-                f"lambda_{i}",
-                (f"rho_{i}", f"lambda_{i}"),
-                mx.A_d(system, p),
-            )
-        )
+
+    def per_mode(family: str, symbol: str, c: str, r: str, matrix: Any) -> list[FamilyMatrix]:
+        return [FamilyMatrix(family, (p,), symbol.format(i=p + 1), f"{c}_{p + 1}",
+                             f"{r}_{p + 1}", (f"{c}_{p + 1}", f"{r}_{p + 1}"), matrix(system, p))
+                for p in range(m)]
+
+    out = per_mode("rho_lambda", "A_{i}^d", "rho", "lambda", mx.A_d)
     for p in range(m):
         for q in range(m):
             if p != q:
@@ -612,32 +605,8 @@ def family_matrices(system: SwitchedSystem, reading: str = "as-printed") -> list
                         mx.tilde_A_pq_d(system, p, q, tau, reading),
                     )
                 )
-    for p in range(m):
-        i = p + 1
-        out.append(
-            FamilyMatrix(
-                "rho_hat_lambda_hat",
-                (p,),
-                f"hat A_{i}^cl",
-                f"rho_hat_{i}",
-                f"lambda_hat_{i}",
-                (f"rho_hat_{i}", f"lambda_hat_{i}"),
-                mx.hat_A_cl(system, p),
-            )
-        )
-    for p in range(m):
-        i = p + 1
-        out.append(
-            FamilyMatrix(
-                "xi_hat_eta_hat",
-                (p,),
-                f"hat A_{i}^d",
-                f"xi_hat_{i}",
-                f"eta_hat_{i}",
-                (f"xi_hat_{i}", f"eta_hat_{i}"),
-                mx.hat_A_d(system, p),
-            )
-        )
+    out += per_mode("rho_hat_lambda_hat", "hat A_{i}^cl", "rho_hat", "lambda_hat", mx.hat_A_cl)
+    out += per_mode("xi_hat_eta_hat", "hat A_{i}^d", "xi_hat", "eta_hat", mx.hat_A_d)
     return out
 
 

@@ -49,7 +49,7 @@ from scipy.linalg import expm
 
 from .._cache import per_system
 from .._types import FloatArray, JSONDict
-from ..errors import OptionError
+from ..errors import OptionError, check_positive
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
 from ..strategies.decay import Decay, decay_constants
@@ -269,16 +269,6 @@ def _options(theorem: str, given: Mapping[str, Any] | None) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- validation
-def _pos(name: str, v: Any, unit: str = "") -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise OptionError(f"{name} must be a positive number{unit}, got {v!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise OptionError(f"{name} must be a positive number{unit}, got {v!r}")
-    return x
-
-
 def _nonneg(name: str, v: Any, unit: str = "") -> float:
     try:
         x = float(v)
@@ -776,9 +766,9 @@ def _common(
 ) -> tuple[int, float, float, float]:
     return (
         _levels(N),
-        _pos("tau_d", _need("tau_d", tau_d), " of seconds"),
-        _pos("tau_D", _need("tau_D", tau_D), " of seconds"),
-        _pos("T", _need("T", T)),
+        check_positive("tau_d", _need("tau_d", tau_d), " of seconds"),
+        check_positive("tau_D", _need("tau_D", tau_D), " of seconds"),
+        check_positive("T", _need("T", T)),
     )
 
 
@@ -1445,7 +1435,7 @@ def _s4_common(
     system: SwitchedSystem, N: Any, tau_d: Any, n_min: Any, n_max: Any, constants: Any
 ) -> tuple[int, float, int, int, Decay]:
     N = _levels(N)
-    tau_d = _pos("tau_d", _need("tau_d", tau_d), " of seconds")
+    tau_d = check_positive("tau_d", _need("tau_d", tau_d), " of seconds")
     n_min = _int1("n_min", _need("n_min", n_min))
     n_max = _int1("n_max", _need("n_max", n_max))
     d = resolve_decay(system, constants)

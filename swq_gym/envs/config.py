@@ -16,7 +16,7 @@ import numpy as np
 
 from .. import paper, strategies, systems
 from .._types import FloatArray
-from ..errors import OptionError
+from ..errors import OptionError, check_positive
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
@@ -131,16 +131,6 @@ class LoopConfig:
                           initial_mode=self.initial_mode, **self.strategy_options)
 
 
-def _positive(name: str, v: Any) -> float:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise OptionError(f"{name} must be a positive number, got {v!r}") from None
-    if not (math.isfinite(f) and f > 0):
-        raise OptionError(f"{name} must be a positive number, got {v!r}")
-    return f
-
-
 def finite(name: str, v: Any) -> float:
     try:
         f = float(v)
@@ -180,10 +170,10 @@ def resolve_loop_config(
         )
     d = defaults or {"N": N, "tau_d": tau_d, "budget": {}}
     N_ = check_levels(d["N"] if N is None else N)
-    tau_d_ = _positive("tau_d", d["tau_d"] if tau_d is None else tau_d)
+    tau_d_ = check_positive("tau_d", d["tau_d"] if tau_d is None else tau_d)
     if t_end is None:
         t_end = paper.T_END_DEFAULT.get(sysm.name, 600 * sysm.tau_s)
-    t_end_ = _positive("t_end", t_end)
+    t_end_ = check_positive("t_end", t_end)
     horizon = int(math.floor(t_end_ / sysm.tau_s + 1e-9))
     if horizon < 1:
         raise OptionError(f"t_end = {t_end_} s is shorter than one sampling period "
@@ -230,7 +220,7 @@ def resolve_loop_config(
         system=sysm, strategy=spec.name, N=N_, tau_d=tau_d_, t_end=t_end_, horizon=horizon,
         budget=budget_obj, budget_params=params, x0=x0_arr,
         E0=None if E0 is None else float(E0),
-        divergence_threshold=_positive("divergence_threshold", divergence_threshold),
+        divergence_threshold=check_positive("divergence_threshold", divergence_threshold),
         initial_mode=int(initial_mode),
         strategy_options={**derived_strategy_options(spec.name, tau_d_, params),
                           **dict(strategy_options or {})},

@@ -36,7 +36,7 @@ from scipy.linalg import expm
 from scipy.optimize import minimize_scalar
 
 from .._types import FloatArray
-from ..errors import OptionError, ScheduleError
+from ..errors import OptionError, ScheduleError, check_choice
 from ..flows import abar, cal_A, cal_A_hat
 from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, decode_digits, encode
@@ -139,12 +139,6 @@ def s1_constants(system: SwitchedSystem, N: int, gamma1_factor: str = "lemma") -
     for arr in (*[a for row in Phi_cal for a in row], *Phi_cl):
         arr.setflags(write=False)
     return S1Constants(N, gamma1_factor, Gamma, G1h, G2, G1, G3, targ, Phi_cal, Phi_cl)
-
-
-def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
-    if value not in allowed:
-        raise OptionError(f"{name} must be one of {allowed}, got {value!r}")
-    return value
 
 
 class S1Encoder:
@@ -277,9 +271,9 @@ class S1Decoder:
                  corollary: bool = False, decoder_centre: str = "consistent",
                  cor_n: str = "consistent") -> None:
         self.system, self.c, self.N, self.corollary = system, consts, consts.N, corollary
-        self.decoder_centre = _check_choice("decoder_centre", decoder_centre,
+        self.decoder_centre = check_choice("decoder_centre", decoder_centre,
                                             ("consistent", "as-printed"))
-        self.cor_n = _check_choice("cor_n", cor_n, ("consistent", "as-printed"))
+        self.cor_n = check_choice("cor_n", cor_n, ("consistent", "as-printed"))
         n = system.n_x
         self.range = float(E0)
         self.centre = np.zeros(n)

@@ -30,14 +30,13 @@ from scipy.linalg import expm
 
 from .._types import FloatArray
 from ..analysis import matrices as mx
+from ..errors import OptionError, check_choice
 from ..flows import cal_A
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
-from .base import PeriodFacts
 from .decay import Decay, decay_constants
 from .origin import OriginDecoder, OriginEncoder, StepInfo
 from .s1 import _max_over_tbar, _norm
-from .s3 import _choice
 
 
 @dataclass(frozen=True)
@@ -79,16 +78,12 @@ def s2_constants(system: SwitchedSystem, N: int, n_max: int = 18, constants: str
                  lambda5_mode: str = "pre-switch", reading: str = "derived") -> S2Constants:
     N = check_levels(N)
     if int(n_max) != n_max or n_max < 1:
-        from ..errors import OptionError
-
         raise OptionError(f"n_max must be an integer >= 1, got {n_max}")
     if psi_l_min not in (0, 1):
-        from ..errors import OptionError
-
         raise OptionError(f"psi_l_min must be 0 or 1, got {psi_l_min}")
-    _choice("lambda4", lambda4, ("physical", "calA_pp"))
-    _choice("lambda5_mode", lambda5_mode, ("pre-switch", "post-switch"))
-    _choice("reading", reading, ("derived", "as-printed"))
+    check_choice("lambda4", lambda4, ("physical", "calA_pp"))
+    check_choice("lambda5_mode", lambda5_mode, ("pre-switch", "post-switch"))
+    check_choice("reading", reading, ("derived", "as-printed"))
     d = decay_constants(system, constants)
     d.require("rho", "lam")
     m, tau = system.n_modes, system.tau_s
@@ -152,9 +147,6 @@ class S2Encoder(OriginEncoder):
             return v, v
         v = c.L6[p, q] * E  # Cases 7, 8
         return v, v
-
-    def advance(self, facts: PeriodFacts) -> None:
-        super().advance(facts)
 
 
 class S2Decoder(OriginDecoder):

@@ -26,18 +26,12 @@ import numpy as np
 
 from .._types import FloatArray
 from ..analysis import matrices as mx
-from ..errors import OptionError
+from ..errors import check_choice
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
 from .decay import Decay, decay_constants
 from .origin import OriginDecoder, OriginEncoder, StepInfo
 from .s1 import GRID_POINTS, _max_over_tbar, _norm
-
-
-def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
-    if value not in allowed:
-        raise OptionError(f"{name} must be one of {allowed}, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -72,9 +66,9 @@ def s3_constants(system: SwitchedSystem, N: int, constants: str = "computed",
                  upsilon4: str = "proof") -> S3Constants:
     """Table ``table122`` from the matrices and the decay constants (``constants`` source)."""
     N = check_levels(N)
-    _choice("hat_A_pq", hat_A_pq, ("derived", "as-printed"))
-    _choice("upsilon3", upsilon3, ("proof", "table"))
-    _choice("upsilon4", upsilon4, ("proof", "table"))
+    check_choice("hat_A_pq", hat_A_pq, ("derived", "as-printed"))
+    check_choice("upsilon3", upsilon3, ("proof", "table"))
+    check_choice("upsilon4", upsilon4, ("proof", "table"))
     d = decay_constants(system, constants)
     d.require("rho_hat", "lam_hat", "xi_hat", "eta_hat")
     m, tau = system.n_modes, system.tau_s

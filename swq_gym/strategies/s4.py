@@ -33,13 +33,12 @@ import numpy as np
 
 from .._types import FloatArray
 from ..analysis import matrices as mx
-from ..errors import OptionError
+from ..errors import OptionError, check_choice
 from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, encode
 from .base import Decoded, Packet, PeriodFacts, inf_norm
 from .decay import Decay, decay_constants
 from .s1 import _norm
-from .s3 import _choice
 
 
 @dataclass(frozen=True)
@@ -222,7 +221,7 @@ class S4ETDecoder(_S4Side):
     def __init__(self, system: SwitchedSystem, consts: S4Constants, E0: float,
                  et_decoder: str = "replay") -> None:
         super().__init__(system, consts, E0)
-        self.mode_ = _choice("et_decoder", et_decoder, ("replay", "as-printed"))
+        self.mode_ = check_choice("et_decoder", et_decoder, ("replay", "as-printed"))
         self.switch_steps: set[int] = {0}
         self.last_switch = 0
         self.last_delivery = -1
