@@ -1,0 +1,699 @@
+"""The batched core: ``B`` closed loops of one system, strategy and ``N``, stepped together.
+
+:class:`BatchLoop` runs the same period as :meth:`swq_gym.loop.ClosedLoop.step` (DESIGN.md; the
+order of the operations is the scalar core's, law by law) on numpy arrays whose *last* axis is
+the row (``x`` has shape ``(n, B)``: long contiguous inner loops, which is what makes numpy fast
+here), for the strategies with ACK: S1 and S1-cor (Lemmas 1-2, Corollary 1), S2 (Lemma 4) and
+S3 (Lemma 5). The laws are the strategy modules' (``strategies/s1.py``, ``s2.py``, ``s3.py``,
+``origin.py``); their constants come from the scalar encoder that
+:func:`swq_gym.strategies.build` makes, every case is a boolean mask over rows with the case's
+multiplier selected per row, and Case 7 auxiliaries and Case 8 rebuilds loop over their (few)
+rows' outage lengths with masks.
+
+Encoder and decoder keep separate arrays (``enc_*`` and ``dec_*``) and meet only through what
+the packet carries (digits, mode, last switch period) and the ACK, as in the scalar core, so
+uniformity (``enc_range == dec_range`` and bit-equal centres) is measured, not assumed.
+
+Matrix-vector products (per row, ``M_i @ z_i`` with ``M_i`` picked by the row's modes):
+
+* ``exact=True`` (the default) calls the same BLAS routine as the scalar core's ``M @ z``, so row
+  ``i`` is bit for bit the :class:`ClosedLoop` given the same inputs (tests/test_batch.py checks
+  it for every batched strategy and option).
+* ``exact=False`` contracts the per-period maps of all rows with ``np.einsum("ijb,jb->ib")``:
+  about 2x faster at large ``B``. Rows still never interact (row ``i`` of any batch is bit for
+  bit the batch of one; tested), but the sums may differ from BLAS, hence from the scalar core,
+  in the last bit. (The few rows of Cases 7-8 always use BLAS.)
+
+Rows that have stopped (``stop_reason``: divergence past the threshold, range overflow or
+underflow, or a Case 8 rebuild older than the ``history`` ring) are frozen: later steps leave
+their state unchanged. S4 (no ACK, clocks and triggers) has no batched form; the envs and sweeps
+run it on :class:`ClosedLoop` rows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ._types import FloatArray
+from .errors import OptionError, ScheduleError
+from .flows import segments_of
+from .loop import ClosedLoop
+from .model import SwitchedSystem
+from .systems import resolve
+
+#: Strategies with a batched form.
+BATCHED = ("S1", "S1-cor", "S2", "S3")
+
+Inside = Mapping[int, Sequence[tuple[float, int]]]
+_EMPTY: dict[int, Sequence[tuple[float, int]]] = {}
+
+
+def _inf_norm(v: FloatArray) -> FloatArray:
+    """(B,) ``max_j |v_j|`` of an ``(n, B)`` array, NaN-propagating (as the scalar inf_norm)."""
+    a = np.abs(v)
+    out = a[0].copy()
+    for j in range(1, a.shape[0]):
+        np.maximum(out, a[j], out=out)
+    return out
+
+
+class _Table:
+    """A table of matrices ``T[j]`` (shape (P, r, c)) applied per row: ``out[:, i] = T[idx_i] @
+    z[:, i]``, exactly (BLAS per row) or fast (``einsum`` over the row axis)."""
+
+    def __init__(self, T: FloatArray, exact: bool) -> None:
+        self.T = np.ascontiguousarray(T, dtype=np.float64)  # (P, r, c)
+        self.Tt = np.ascontiguousarray(self.T.transpose(1, 2, 0))  # (r, c, P)
+        self.exact = exact
+
+    def gather(self, idx: np.ndarray) -> FloatArray:
+        """Per-row matrices: (B, r, c) if exact, else (r, c, B)."""
+        return self.T[idx] if self.exact else self.Tt[:, :, idx]
+
+    def put(self, M: FloatArray, i: int, Mi: FloatArray) -> None:
+        if self.exact:
+            M[i] = Mi
+        else:
+            M[:, :, i] = Mi
+
+    def apply(self, M: FloatArray, z: FloatArray) -> FloatArray:
+        """``(r, B)``: every row's ``M_i @ z_i`` (``z`` is (c, B))."""
+        if self.exact:
+            zt = np.ascontiguousarray(z.T)
+            return np.ascontiguousarray(np.matmul(M, zt[:, :, None])[:, :, 0].T)
+        if z.shape[1] > 1:
+            return np.einsum("ijb,jb->ib", M, z)
+        # one row: einsum would reorder its loops (and sum in another order); two copies of
+        # the row take the path of every larger batch
+        return np.einsum("ijb,jb->ib", np.repeat(M, 2, axis=2), np.repeat(z, 2, axis=1))[:, :1]
+
+    def __call__(self, idx: np.ndarray, z: FloatArray) -> FloatArray:
+        return self.apply(self.gather(idx), z)
+
+    def exact_rows(self, idx: np.ndarray, z: FloatArray) -> FloatArray:
+        """As ``__call__`` but always with BLAS per row: for the few rows of Cases 7-8, whose
+        count varies with the other rows, so a row's result never depends on its batch."""
+        zt = np.ascontiguousarray(z.T)
+        return np.ascontiguousarray(np.matmul(self.T[idx], zt[:, :, None])[:, :, 0].T)
+
+
+class BatchLoop:
+    """``B`` closed loops (see the module docstring). State arrays, rows on the last axis:
+
+    ``x`` (n, B) = x(t_k); ``e`` (n, B) predictor error (active) or ``u`` (n_u, B) held input
+    (passive); ``q`` (B,) controller mode; ``k`` (B,); ``enc_range``, ``enc_centre``,
+    ``dec_range``, ``dec_centre``. After :meth:`step` the records of instant ``t_k`` are in
+    ``saturated``, ``uniform``, ``delivered``, ``case`` (the encoder's case 1, 2, 3, 5 or 7) and
+    ``sent_range`` (E^e_k), and ``x`` is x(t_{k+1}).
+    """
+
+    def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
+                 batch: int = 1, x0: Any = None, E0: float | None = None,
+                 divergence_threshold: float = 1e8, initial_mode: Any = 0, exact: bool = True,
+                 history: int = 256, **options: Any) -> None:
+        if strategy not in BATCHED:
+            raise OptionError(f"strategy {strategy!r} has no batched core; batched: {BATCHED} "
+                              "(use swq_gym.loop.ClosedLoop rows)")
+        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+            raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        if isinstance(history, bool) or int(history) != history or history < 2:
+            raise OptionError(f"history must be an integer >= 2, got {history!r}")
+        self.system = system = resolve(system)
+        B = self.B = int(batch)
+        modes0 = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (B,))
+        # one scalar loop validates everything (N, options, x0, E0, modes) and builds the laws'
+        # constants exactly as the scalar core does
+        proto = ClosedLoop(system, strategy, N, x0=x0, E0=E0,
+                           divergence_threshold=divergence_threshold,
+                           initial_mode=int(modes0[0]), capacity=2, **options)
+        if modes0.min() < 0 or modes0.max() >= system.n_modes:
+            raise OptionError(f"initial_mode outside 0..{system.n_modes - 1}: {modes0}")
+        self.strategy, self.spec, self.N = strategy, proto.spec, proto.N
+        self.E0, self.options = proto.E0, dict(options)
+        self.constants = proto.constants
+        self.bits_per_packet = proto.bits_per_packet
+        self.divergence_threshold = proto.divergence_threshold
+        self.active = proto.active
+        self.exact = bool(exact)
+        self.H = int(history)
+        self.kind = "s1" if strategy.startswith("S1") else strategy.lower()
+        self.corollary = strategy == "S1-cor"
+        n, nu, m = system.n_x, system.n_u, system.n_modes
+        self.n, self.nu, self.m, self.tau = n, nu, m, system.tau_s
+        self.x0 = proto.x.copy()
+        self.flows = flows = proto.flows
+        if self.active:  # index p * m + q
+            self.T_flow = _Table(np.array([flows.active_period[p][q] for p in range(m)
+                                           for q in range(m)]), self.exact)
+        else:
+            self.T_flow = _Table(np.array([flows.passive_period[p] for p in range(m)]),
+                                 self.exact)
+            self.T_K = _Table(np.array([mode.K for mode in system.modes]), self.exact)
+        c = self.c = proto.enc.c
+        if self.kind == "s1":
+            self.T_cl = _Table(np.array(c.Phi_cl), self.exact)
+            self.T_cal = _Table(np.array([c.Phi_cal[p][q] for p in range(m) for q in range(m)]),
+                                self.exact)
+            self.T_open = _Table(np.array(proto.enc.Ad_open), self.exact)
+            self.dec_centre_mode = proto.dec.decoder_centre
+            self.cor_n = proto.dec.cor_n
+        else:
+            self._law_tables(proto)
+        self.modes0 = modes0.copy()
+        self._alloc()
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def _alloc(self) -> None:
+        before = set(vars(self))
+        self._alloc_arrays()
+        self._state_names = sorted(a for a in set(vars(self)) - before
+                                   if isinstance(getattr(self, a), np.ndarray))
+
+    def _alloc_arrays(self) -> None:
+        B, n, H = self.B, self.n, self.H
+        z = np.zeros
+        self.x = z((n, B))
+        self.e = z((n, B))
+        self.u = z((self.nu, B))
+        self.q = z(B, dtype=np.int64)
+        self.k = z(B, dtype=np.int64)
+        self.lsp = z(B, dtype=np.int64)  # period of the last switch (loop's last_switch_period)
+        self.stopped = z(B, dtype=bool)
+        self.stop_reason = [""] * B
+        self.premise_ok = z(B, dtype=bool)
+        # encoder
+        self.enc_range = z(B)
+        self.enc_centre = z((n, B))
+        self.enc_q = z(B, dtype=np.int64)
+        self.enc_offset = z((n, B))  # last quantized offset x - x^{e*}
+        # decoder
+        self.dec_range = z(B)
+        self.dec_centre = z((n, B))
+        self.dec_q = z(B, dtype=np.int64)
+        self.hist_range = z((H, B))  # ring: slot k % H holds instant k (Case 8 rebuilds)
+        # records of the last instant
+        self.saturated = z(B, dtype=bool)
+        self.uniform = z(B, dtype=bool)
+        self.delivered = z(B, dtype=bool)
+        self.case = z(B, dtype=np.int64)
+        self.sent_range = z(B)
+        if self.kind == "s1":
+            self.enc_cip = z(B, dtype=bool)  # centre is the predictor
+            self.enc_pred = z((n, B))
+            self.enc_sync_prev = z(B, dtype=bool)
+            self.enc_has_aux = z(B, dtype=bool)
+            self.enc_aux = z((2 * n, B))
+            self.enc_aux_off = z((n, B))
+            self.enc_ack = z(B, dtype=bool)
+            self.dec_pred = z((n, B))
+            self.dec_ack_prev = z(B, dtype=bool)  # delivered_prev
+            self.hist_centre = z((H, n, B))
+            self.hist_pred = z((H, n, B))
+        else:
+            self.enc_ack_now = z(B, dtype=bool)
+            self.enc_ack_prev = z(B, dtype=bool)
+            self.enc_sync_prev = z(B, dtype=bool)
+            self.enc_fresh = z(B, dtype=bool)
+            self.enc_pending = z(B)
+            self.enc_has_pending = z(B, dtype=bool)
+            self.enc_run = z(B, dtype=np.int64)
+            self.dec_ack_now = z(B, dtype=bool)
+            self.dec_ack_prev = z(B, dtype=bool)
+            self.dec_fresh = z(B, dtype=bool)
+
+    def reset(self, rows: Any = None, initial_mode: Any = None) -> None:
+        """Put ``rows`` (a (B,) bool mask or indices; default all) back to ``t_0``, optionally
+        with new initial modes (an int or a (B,) array; only ``rows`` are read)."""
+        r = slice(None) if rows is None else rows
+        if initial_mode is not None:
+            modes = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (self.B,))
+            if modes.min() < 0 or modes.max() >= self.m:
+                raise OptionError(f"initial_mode outside 0..{self.m - 1}")
+            self.modes0[r] = modes[r]
+        x0 = self.x0[:, None]
+        self.x[:, r] = x0
+        self.e[:, r] = x0
+        self.u[:, r] = 0.0
+        self.q[r] = self.modes0[r]
+        self.k[r] = 0
+        self.lsp[r] = -1
+        self.stopped[r] = False
+        for i in (range(self.B) if rows is None else np.arange(self.B)[rows].tolist()):
+            self.stop_reason[i] = ""
+        self.premise_ok[r] = True
+        E0 = self.E0
+        self.enc_range[r] = E0
+        self.enc_centre[:, r] = 0.0
+        self.enc_q[r] = self.modes0[r]
+        self.enc_offset[:, r] = 0.0
+        self.dec_range[r] = E0
+        self.dec_centre[:, r] = 0.0
+        self.dec_q[r] = self.modes0[r]
+        self.hist_range[:, r] = np.nan
+        self.hist_range[0, r] = E0
+        self.saturated[r] = False
+        self.uniform[r] = True
+        self.delivered[r] = True
+        self.case[r] = 0
+        self.sent_range[r] = E0
+        if self.kind == "s1":
+            self.enc_cip[r] = False
+            self.enc_pred[:, r] = 0.0
+            self.enc_sync_prev[r] = True
+            self.enc_has_aux[r] = False
+            self.enc_aux[:, r] = 0.0
+            self.enc_aux_off[:, r] = 0.0
+            self.enc_ack[r] = False
+            self.dec_pred[:, r] = 0.0
+            self.dec_ack_prev[r] = False
+            self.hist_centre[:, :, r] = np.nan
+            self.hist_pred[:, :, r] = np.nan
+            self.hist_centre[0, :, r] = 0.0
+            self.hist_pred[0, :, r] = 0.0
+        else:
+            self.enc_ack_now[r] = True
+            self.enc_ack_prev[r] = True
+            self.enc_sync_prev[r] = True
+            self.enc_fresh[r] = True
+            self.enc_pending[r] = 0.0
+            self.enc_has_pending[r] = False
+            self.enc_run[r] = 0
+            self.dec_ack_now[r] = True
+            self.dec_ack_prev[r] = True
+            self.dec_fresh[r] = True
+
+    @property
+    def norm(self) -> FloatArray:
+        """(B,) ``||x(t_k)||_inf``."""
+        return _inf_norm(self.x)
+
+
+    # ------------------------------------------------------------------ quantizer
+    def _quantize(self, off: FloatArray, E: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        """(equ_bound): digits ``floor((clip(d) + E) N / 2E)`` capped at N-1; saturation flag.
+        The same operations as :func:`swq_gym.quantizer.encode`, per row."""
+        N = self.N
+        scale = N / (2.0 * E)
+        sat = _inf_norm(off) > E
+        c = np.minimum(np.maximum(off, -E), E)
+        digits = np.floor((c + E) * scale)
+        np.minimum(digits, N - 1, out=digits)
+        return digits, sat
+
+    def _decode(self, digits: FloatArray, E: FloatArray) -> FloatArray:
+        """Box-centre offset ``E (2 i + 1 - N) / N`` (:func:`swq_gym.quantizer.decode_digits`)."""
+        N = self.N
+        return E * (2.0 * digits + 1.0 - N) / N
+
+    # ------------------------------------------------------------------ one period
+    def step(self, lost: Any, mode: Any, switch_at: Any = None,
+             inside: Inside | None = None) -> None:
+        """Run period ``[t_k, t_{k+1})`` in every row that has not stopped.
+
+        ``lost`` (B,) bool: packet ``k`` jammed; ``mode`` (B,) int: sigma(t_k); ``switch_at``
+        (B,) bool: a switch exactly at ``t_k``; ``inside``: ``{row: [(offset, new mode), ...]}``
+        for the rows with plant switches strictly inside the period (as in
+        :meth:`ClosedLoop.step`).
+        """
+        B = self.B
+        lost = np.asarray(lost, dtype=bool).reshape(-1)
+        mode = np.asarray(mode, dtype=np.int64).reshape(-1)
+        if lost.shape != (B,) or mode.shape != (B,):
+            raise OptionError(f"lost and mode must have shape ({B},), got {lost.shape} and "
+                              f"{mode.shape}")
+        if mode.min() < 0 or mode.max() >= self.m:
+            raise ScheduleError(f"mode outside 0..{self.m - 1}: "
+                                f"{mode[(mode < 0) | (mode >= self.m)][:5]}")
+        at = np.zeros(B, dtype=bool) if switch_at is None else \
+            np.asarray(switch_at, dtype=bool).reshape(-1)
+        inside = _EMPTY if inside is None else inside
+        if self.corollary and inside:
+            i = next(iter(inside))
+            raise ScheduleError(
+                f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, period "
+                f"{int(self.k[i])} has a switch {inside[i][0][0]:.6g} s after t_k")
+        frozen = np.flatnonzero(self.stopped) if self.stopped.any() else None
+        saved = None
+        if frozen is not None:
+            saved = {a: getattr(self, a)[..., frozen].copy() for a in self._state_names}
+        with np.errstate(all="ignore"):  # frozen rows may hold inf/NaN; they are restored
+            if self.kind == "s1":
+                self._step_s1(lost, mode, at, inside)
+            else:
+                self._step_origin(lost, mode, at, inside)
+            self._check_stop(frozen)
+        if saved is not None:
+            for a, v in saved.items():
+                getattr(self, a)[..., frozen] = v
+
+    @staticmethod
+    def _remember(adv: np.ndarray, slot: np.ndarray, *pairs: tuple[np.ndarray, np.ndarray]) -> None:
+        """Write each value into its ring ``hist[slot_i, ..., i]`` for the rows ``adv``."""
+        if adv.all() and (slot == slot[0]).all():  # the common case: one slot for every row
+            s0 = int(slot[0])
+            for hist, val in pairs:
+                hist[s0] = val
+            return
+        a = np.flatnonzero(adv)
+        for hist, val in pairs:
+            if hist.ndim == 2:
+                hist[slot[a], a] = val[a]
+            else:
+                hist[slot[a], :, a] = val[:, a].T
+
+    def _flow(self, mode: np.ndarray, inside: Inside) -> None:
+        """The plant (and predictor or held input) over the period: the tabulated period map,
+        or the split map of :class:`~swq_gym.flows.Flows` in rows with a switch inside."""
+        T, n, tau = self.T_flow, self.n, self.tau
+        if self.active:
+            M = T.gather(mode * self.m + self.q)
+            for i, ins in inside.items():
+                T.put(M, i, self.flows.active(segments_of(int(mode[i]), list(ins), tau),
+                                              int(self.q[i])))
+            z = T.apply(M, np.concatenate([self.x, self.e]))
+            self.x, self.e = z[:n].copy(), z[n:].copy()
+        else:
+            M = T.gather(mode)
+            for i, ins in inside.items():
+                T.put(M, i, self.flows.passive(segments_of(int(mode[i]), list(ins), tau)))
+            z = T.apply(M, np.concatenate([self.x, self.u]))
+            self.x = z[:n].copy()
+
+    def _inside_arrays(self, mode: np.ndarray, inside: Inside) -> tuple[np.ndarray, np.ndarray]:
+        n_inside = np.zeros(self.B, dtype=np.int64)
+        mode_end = mode
+        if inside:
+            mode_end = mode.copy()
+            for i, ins in inside.items():
+                n_inside[i] = len(ins)
+                if ins:
+                    mode_end[i] = ins[-1][1]
+        return n_inside, mode_end
+
+    # ---------------------------------------------------------------- Strategy 1
+    def _step_s1(self, lost: np.ndarray, mode: np.ndarray, at: np.ndarray,
+                 inside: Inside) -> None:
+        c, N, n, H, m = self.c, self.N, self.n, self.H, self.m
+        k = self.k
+        self.lsp = np.where(at, k, self.lsp)
+        eE, eC = self.enc_range, self.enc_centre
+        self.sent_range = eE.copy()
+        # --- encoder at t_k (S1Encoder.encode)
+        off = np.where(self.enc_cip, self.e,
+                       np.where(self.enc_has_aux, self.enc_aux_off, self.x - eC))
+        self.enc_offset = off
+        digits, sat = self._quantize(off, eE)
+        self.saturated = sat
+        delivered = ~lost
+        self.delivered = delivered
+        # --- decoder (S1Decoder.receive): lazy advance to t_k, then decode
+        adv = k > 0
+        dq = self.dec_q
+        xhat_d = self.T_cl(dq, self.dec_pred)
+        E = self.dec_range
+        g = c.Gamma[dq]
+        new_E = np.where(self.dec_ack_prev, g / N * E, g * E)
+        new_C = xhat_d
+        k_prev = k - 1
+        ks = self.lsp
+        cond = delivered & (mode != dq) & (ks >= 0) & (ks <= k_prev) & adv
+        if cond.any():
+            new_C = new_C.copy()
+            if self.corollary:
+                self._case8(np.flatnonzero(cond), mode, dq, ks, k_prev, new_E, new_C, cor=True)
+            else:
+                c3 = cond & (ks == k_prev)
+                if c3.any():
+                    p3, q3 = mode[c3], dq[c3]
+                    new_E[c3] = c.Gamma1[p3, q3] * E[c3] + \
+                        c.Gamma2[p3, q3] * _inf_norm(self.dec_centre[:, c3])
+                r8 = np.flatnonzero(cond & (ks < k_prev))
+                if r8.size:
+                    self._case8(r8, mode, dq, ks, k_prev, new_E, new_C, cor=False)
+        dE = np.where(adv, new_E, E)
+        dC = np.where(adv, new_C, self.dec_centre)
+        dpred = np.where(adv, xhat_d, self.dec_pred)
+        self._remember(adv, k % H, (self.hist_range, dE), (self.hist_centre, dC),
+                       (self.hist_pred, dpred))
+        d_off = self._decode(digits, dE)
+        self.dec_range, self.dec_centre = dE, dC
+        self.dec_pred = np.where(delivered, dC + d_off, dpred)
+        self.dec_q = np.where(delivered, mode, dq)
+        self.dec_ack_prev = delivered
+        # --- uniformity (bit-for-bit ranges and centres), controller reset
+        self.uniform = (eE == dE) & (eC.view(np.int64) == dC.view(np.int64)).all(axis=0)
+        self.q = np.where(delivered, mode, self.q)
+        self.e = np.where(delivered, off + (eC - dC) - d_off, self.e)
+        # --- ACK (S1Encoder.acknowledge)
+        self.enc_ack = delivered
+        self.enc_pred = np.where(delivered, eC + self._decode(digits, eE), self.enc_pred)
+        self.enc_q = np.where(delivered, mode, self.enc_q)
+        # --- plant and predictor over the period
+        n_inside, mode_end = self._inside_arrays(mode, inside)
+        self._flow(mode, inside)
+        # --- encoder update (S1Encoder.advance): (equ_Eke), (equ_xke)
+        q = self.enc_q
+        sync_next = (n_inside == 0) & (mode == q)
+        ack = self.enc_ack
+        self.premise_ok &= n_inside <= 1
+        xhat_e = self.T_cl(q, self.enc_pred)
+        g = c.Gamma[mode]
+        new_E = np.where(ack, g / N * eE, g * eE)  # Cases 1-2 (equ_Eke1, equ_Eke2)
+        if self.corollary:
+            c35 = np.zeros(self.B, dtype=bool)
+        else:
+            c35 = ~sync_next & (ack | self.enc_sync_prev)
+        c7 = ~sync_next & ~c35
+        case = np.where(sync_next, np.where(ack, 1, 2), np.where(c35, np.where(ack, 3, 5), 7))
+        if c35.any():  # Cases 3-6 (equ_Eke3_asy)
+            pe, qq = mode_end[c35], q[c35]
+            new_E[c35] = c.Gamma1[pe, qq] * eE[c35] + c.Gamma2[pe, qq] * _inf_norm(eC[:, c35])
+        new_C = xhat_e
+        has_aux = np.zeros(self.B, dtype=bool)
+        if c7.any():  # Cases 7-8: Gamma^3 E, centre [I 0] z-tilde
+            r7 = np.flatnonzero(c7)
+            if self.corollary:
+                bad = ack[r7] | (at[r7] & self.enc_has_aux[r7])
+            else:
+                bad = ack[r7] | (n_inside[r7] > 0) | at[r7]
+            self.premise_ok[r7[bad]] = False
+            p7, q7 = mode[r7], q[r7]
+            pred7 = self.enc_pred[:, r7]
+            aux = np.where(self.enc_has_aux[r7], self.enc_aux[:, r7],
+                           np.concatenate([pred7, pred7]))
+            aux = self.T_cal.exact_rows(p7 * m + q7, aux)
+            self.enc_aux[:, r7] = aux
+            self.enc_aux_off[:, r7] = self.T_open.exact_rows(p7, off[:, r7])
+            new_E[r7] = c.Gamma3[p7, q7] * eE[r7]
+            new_C = new_C.copy()
+            new_C[:, r7] = aux[:n]
+            has_aux[r7] = True
+        self.case = case
+        self.enc_range = new_E
+        self.enc_centre = new_C
+        self.enc_cip = ~has_aux
+        self.enc_has_aux = has_aux
+        self.enc_pred = xhat_e
+        self.enc_sync_prev = sync_next
+        if inside:
+            rows = list(inside)
+            self.lsp[rows] = k[rows]
+        self.k = k + 1
+
+    def _case8(self, r8: np.ndarray, mode: np.ndarray, dq: np.ndarray, ks: np.ndarray,
+               k_prev: np.ndarray, new_E: FloatArray, new_C: FloatArray, cor: bool) -> None:
+        """Lemma 2 Case 8 (or Corollary 1's decoder Case 8) for rows ``r8`` from the ring
+        history, as :meth:`S1Decoder._case8` / ``_cor_case8`` (and ``_aux_centre``)."""
+        c, H = self.c, self.H
+        p, q, s, kp = mode[r8], dq[r8], ks[r8], k_prev[r8]
+        if cor:
+            nn = kp + 1 - s if self.cor_n == "consistent" else kp - s
+            start_slot = s
+        else:
+            nn = kp - s
+            start_slot = s + 1
+        for j in np.flatnonzero(kp - s >= H - 1).tolist():
+            self._exhausted(int(r8[j]), int(kp[j] - s[j]))
+        hs = s % H
+        if cor:
+            Ev = self.hist_range[hs, r8].copy()
+        else:
+            Ev = c.Gamma1[p, q] * self.hist_range[hs, r8] + \
+                c.Gamma2[p, q] * _inf_norm(self.hist_centre[hs, :, r8].T)
+        start = self.hist_pred[start_slot % H, :, r8].T
+        z = np.concatenate([start, start])
+        a, b = (p, q) if self.dec_centre_mode == "consistent" else (q, p)
+        idx = a * self.m + b
+        G3 = c.Gamma3[p, q]
+        for j in range(int(nn.max())):
+            more = j < nn
+            Ev = np.where(more, G3 * Ev, Ev)
+            z = np.where(more, self.T_cal.exact_rows(idx, z), z)
+        new_E[r8] = Ev
+        new_C[:, r8] = z[: self.n]
+
+    # ---------------------------------------------------------------- Strategies 2 and 3
+    def _law_tables(self, proto: ClosedLoop) -> None:
+        """Multipliers of the origin strategies' laws, read off the scalar laws themselves
+        (``S2Encoder.law`` / ``S3Encoder.law``, ``S2Decoder.law`` / ``S3Decoder.law``) with
+        ``E = 1``: ``law(E) = multiplier * E`` exactly, so ``table[...] * E`` is the scalar
+        law's value bit for bit. Index ``[case, first_sync, first_lost, p, q]``."""
+        from .strategies.origin import StepInfo
+
+        m = self.m
+        enc, dec = proto.enc, proto.dec
+        enc.range = dec.range = 1.0
+        self.enc_tab = np.ones((2, 9, 2, 2, m, m))  # [delivered / lost, case, fs, fl, p, q]
+        self.dec_tab = np.ones((9, 2, 2, m, m))
+        for fs in (0, 1):
+            for fl in (0, 1):
+                for p in range(m):
+                    for q in range(m):
+                        for case in (1, 2, 3, 5, 7):
+                            d, lo = enc.law(StepInfo(0, case, p, q, bool(fs), bool(fl)))
+                            self.enc_tab[:, case, fs, fl, p, q] = d, lo
+                        for case in (1, 2, 3, 6):
+                            self.dec_tab[case, fs, fl, p, q] = dec.law(
+                                StepInfo(0, case, p, q, bool(fs), bool(fl)))
+
+    def _enc_law(self, case: np.ndarray, fs: np.ndarray, fl: np.ndarray, p: np.ndarray,
+                 q: np.ndarray, E: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``(E if packet k+1 is delivered, E if it is lost)`` of S2Encoder.law / S3Encoder.law
+        ((equ_Eke_origin) / (equ_Eke_zero)), by table."""
+        m = self.m
+        idx = (((case * 2 + fs) * 2 + fl) * m + p) * m + q
+        tab = self.enc_tab.reshape(2, -1)
+        return tab[0][idx] * E, tab[1][idx] * E
+
+    def _dec_law(self, case: np.ndarray, fs: np.ndarray, fl: np.ndarray, p: np.ndarray,
+                 q: np.ndarray, E: FloatArray, nn: np.ndarray, ks: np.ndarray) -> FloatArray:
+        """S2Decoder.law / S3Decoder.law; Case 8 from the ring history."""
+        c, m = self.c, self.m
+        idx = (((case * 2 + fs) * 2 + fl) * m + p) * m + q
+        out = self.dec_tab.reshape(-1)[idx] * E  # Cases 1, 2, 3, 6 by table (equ_Ekd_origin,
+        # equ_Ekd_zero); Case 8 below, from the history
+        r8 = np.flatnonzero(case == 8)
+        if r8.size:
+            p8, q8, n8 = p[r8], q[r8], nn[r8]
+            for j in np.flatnonzero(n8 >= self.H - 1).tolist():
+                self._exhausted(int(r8[j]), int(n8[j]))
+            h = self.hist_range[ks[r8] % self.H, r8]
+            if self.kind == "s2":  # Lambda^5 (Lambda^6)^n E_{k-n}
+                v, mult = c.L5[p8, q8] * h, c.L6[p8, q8]
+            else:  # Upsilon-hat xi-tilde etahat^n E_{k-n}
+                v, mult = c.switch_lost[p8, q8] * h, c.decay.eta_hat[p8]
+            for j in range(int(n8.max())):
+                v = np.where(j < n8, mult * v, v)
+            out[r8] = v
+        return out
+
+    def _step_origin(self, lost: np.ndarray, mode: np.ndarray, at: np.ndarray,
+                     inside: Inside) -> None:
+        k, H = self.k, self.H
+        self.lsp = np.where(at, k, self.lsp)
+        eE = self.enc_range
+        self.sent_range = eE.copy()
+        # --- encoder at t_k: quantize x itself (OriginEncoder.encode)
+        off = self.x
+        self.enc_offset = off
+        digits, sat = self._quantize(off, eE)
+        self.saturated = sat
+        delivered = ~lost
+        self.delivered = delivered
+        # --- decoder (OriginDecoder.receive / _advance)
+        adv = k > 0
+        q = self.dec_q
+        ack = self.dec_ack_now
+        ks = self.lsp
+        k_prev = k - 1
+        cond = delivered & (mode != q) & (ks >= 0) & (ks <= k_prev)
+        p = np.where(cond, mode, q)
+        c3 = cond & (ks == k_prev)
+        case = np.where(c3, np.where(ack, 3, 6), np.where(cond, 8, np.where(ack, 1, 2)))
+        nn = np.where(cond & ~c3, k_prev - ks, 0)
+        first_lost = (case == 2) & (self.dec_ack_prev | (k_prev == 0))
+        E = self.dec_range
+        new_E = self._dec_law(case, self.dec_fresh, first_lost, p, q, E, nn, ks)
+        dE = np.where(adv, new_E, E)
+        self.dec_fresh = np.where(adv, ~ack | (case == 3) | (case == 6) | (case == 8),
+                                  self.dec_fresh)
+        self._remember(adv, k % H, (self.hist_range, dE))
+        self.dec_ack_prev = np.where(adv, self.dec_ack_now, True)
+        self.dec_ack_now = delivered
+        self.dec_range = dE
+        delta = self._decode(digits, dE)
+        self.dec_q = np.where(delivered, mode, q)
+        # --- uniformity; controller
+        self.uniform = eE == dE  # both centres are the origin (x^{e*} = x^{d*} = 0)
+        self.q = np.where(delivered, mode, self.q)
+        if self.active:
+            self.e = np.where(delivered, off + (self.enc_centre - self.dec_centre) - delta,
+                              self.e)
+        else:
+            self.u = np.where(delivered, self.T_K(self.q, delta), 0.0)
+        # --- ACK (OriginEncoder.acknowledge, S2's run counter)
+        eE = np.where(~delivered & self.enc_has_pending, self.enc_pending, eE)
+        self.enc_q = np.where(delivered, mode, self.enc_q)
+        self.enc_ack_prev = self.enc_ack_now
+        self.enc_ack_now = delivered
+        if self.kind == "s2":
+            self.enc_run = np.where(delivered, 0, self.enc_run + 1)
+            self.premise_ok &= self.enc_run <= self.c.n_max
+        # --- plant over the period
+        n_inside, mode_end = self._inside_arrays(mode, inside)
+        self._flow(mode, inside)
+        # --- encoder update (OriginEncoder.classify / advance)
+        q = self.enc_q
+        self.premise_ok &= n_inside <= 1
+        ack = self.enc_ack_now
+        sync_next = (n_inside == 0) & (mode == q)
+        c35 = ~sync_next & (ack | self.enc_sync_prev)
+        c7 = ~sync_next & ~c35
+        self.premise_ok &= ~(c7 & ((n_inside > 0) | at))
+        case = np.where(sync_next, np.where(ack, 1, 2), np.where(c35, np.where(ack, 3, 5), 7))
+        first_lost = (case == 2) & (self.enc_ack_prev | (k == 0))
+        if_del, if_lost = self._enc_law(case, self.enc_fresh, first_lost, mode_end, q, eE)
+        self.enc_sync_prev = sync_next
+        self.enc_fresh = ~ack | (case == 3) | (case == 5) | (case == 7)
+        self.case = case
+        self.enc_range = if_del
+        self.enc_pending = if_lost
+        self.enc_has_pending = if_lost != if_del
+        if inside:
+            rows = list(inside)
+            self.lsp[rows] = k[rows]
+        self.k = k + 1
+
+    # ---------------------------------------------------------------- stop rules
+    def _exhausted(self, i: int, periods: int) -> None:
+        self.stopped[i] = True
+        self.stop_reason[i] = (f"decoder history exhausted at t_{int(self.k[i])}: a Case 8 "
+                               f"rebuild reaches back {periods} periods, the ring holds "
+                               f"{self.H} (BatchLoop(history=...))")
+
+    def _check_stop(self, frozen: np.ndarray | None) -> None:
+        """ClosedLoop.step's rules: divergence, range overflow, range underflow."""
+        xn = _inf_norm(self.x)
+        E = self.enc_range
+        thr = self.divergence_threshold
+        bad = ~(xn <= thr) | ~(E <= 1e300) | (E < 1e-290)
+        if frozen is not None:
+            bad[frozen] = False
+        if not bad.any():
+            return
+        for i in np.flatnonzero(bad).tolist():
+            if self.stop_reason[i]:
+                continue
+            k1 = int(self.k[i])
+            if not xn[i] <= thr:
+                r = f"diverged: ||x(t_{k1})|| = {xn[i]:.3g} > {thr:g}"
+            elif not E[i] <= 1e300:
+                r = f"quantizer range overflow at t_{k1}: E = {E[i]:.3g}"
+            else:
+                r = f"quantizer range underflow at t_{k1} (numerical floor): E = {E[i]:.3g}"
+            self.stop_reason[i] = r
+            self.stopped[i] = True
