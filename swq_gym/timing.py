@@ -13,8 +13,9 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -460,9 +461,9 @@ class FrequencyDurationBudget(Budget):
 
     # per-period batched bucket
     def init_state(self, batch: int) -> dict[str, np.ndarray]:
-        return {
-            "frequency_tokens": np.full(batch, float(self.n0)),
-            "duration_tokens": np.full(batch, float(self.kappa)),
+        return {  # (parameters may be (batch,) arrays: see stack_budgets)
+            "frequency_tokens": np.full(batch, self.n0, dtype=np.float64),
+            "duration_tokens": np.full(batch, self.kappa, dtype=np.float64),
         }
 
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
@@ -482,8 +483,8 @@ class FrequencyDurationBudget(Budget):
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {
-            "frequency_tokens": state["frequency_tokens"] / max(self.n0, 1.0),
-            "duration_tokens": state["duration_tokens"] / max(self.kappa, 1e-12),
+            "frequency_tokens": state["frequency_tokens"] / np.maximum(self.n0, 1.0),
+            "duration_tokens": state["duration_tokens"] / np.maximum(self.kappa, 1e-12),
         }
 
 
@@ -527,7 +528,7 @@ class IntermittentBudget(Budget):
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {
             "run_left": (self.n_max - state["run"]) / self.n_max,
-            "sleep_left": np.maximum(self.n_min - state["sleep"], 0) / max(self.n_min, 1),
+            "sleep_left": np.maximum(self.n_min - state["sleep"], 0) / np.maximum(self.n_min, 1),
         }
 
 
@@ -609,6 +610,62 @@ class CombinedBudget(Budget):
         for i, b in enumerate(self.parts):
             out.update(b.observe(self._sub(state, i)))
         return out
+
+
+class _StackedBudget(Budget):
+    """``B`` budgets of one class stepped as one: each parameter is a (B,) array and the class's
+    own batched methods (``init_state``, ``allowed_with``, ``advance_with``, ``observe``) run
+    on them unchanged (they broadcast). Made by :func:`stack_budgets`; whole-schedule checks
+    stay with the row budgets."""
+
+    def __init__(self, cls: type[Budget], params: dict[str, Any], size: int) -> None:
+        self._cls = cls
+        self._p = type("Params", (), params)()  # attribute access, as the methods expect
+        self.size = size
+
+    def check(self, schedule: DoSSchedule, t_end: float, tau_s: float) -> BudgetReport:
+        raise TypeError("a stacked budget steps rows; check each row's own budget")
+
+    def init_state(self, batch: int) -> dict[str, np.ndarray]:
+        if batch != self.size:
+            raise BudgetViolation(f"stacked budget of {self.size} rows asked for {batch}")
+        return self._cls.init_state(self._p, batch)  # type: ignore[arg-type]
+
+    def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
+                     tau_s: float) -> np.ndarray:
+        return self._cls.allowed_with(self._p, state, jamming, tau_s)  # type: ignore[arg-type]
+
+    def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
+                     tau_s: float) -> None:
+        self._cls.advance_with(self._p, state, jam, jamming, tau_s)  # type: ignore[arg-type]
+
+    def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return self._cls.observe(self._p, state)  # type: ignore[arg-type]
+
+
+def stack_budgets(budgets: Sequence[Budget | None]) -> Budget | None:
+    """One batched budget whose row ``i`` is ``budgets[i]`` (all of one kind; None if all are
+    None). Row ``i`` of ``allowed_with`` / ``advance_with`` then equals what ``budgets[i]``
+    alone gives, bit for bit (the same arithmetic, broadcast)."""
+    if all(b is None for b in budgets):
+        return None
+    first = budgets[0]
+    if first is None or any(type(b) is not type(first) for b in budgets):
+        raise BudgetViolation("stack_budgets needs budgets of one kind in every row, got "
+                              f"{sorted({type(b).__name__ for b in budgets})}")
+    if isinstance(first, CombinedBudget):
+        shapes = {tuple(type(p) for p in b.parts) for b in budgets}  # type: ignore[union-attr]
+        if len(shapes) != 1:
+            raise BudgetViolation("stack_budgets: combined budgets with different parts")
+        return CombinedBudget(tuple(
+            stack_budgets([b.parts[i] for b in budgets])  # type: ignore[union-attr, misc]
+            for i in range(len(first.parts))))
+    params: dict[str, Any] = {}
+    for f in fields(first):  # type: ignore[arg-type]
+        vals = [getattr(b, f.name) for b in budgets]
+        # a parameter shared by every row stays a scalar (flags such as initial_sleep too)
+        params[f.name] = vals[0] if all(v == vals[0] for v in vals) else np.array(vals)
+    return _StackedBudget(type(first), params, len(budgets))
 
 
 def _check_runs(lost: np.ndarray, tau_s: float, n_min: int, n_max: int,

@@ -10,7 +10,7 @@ import pytest
 
 from swq_gym.experiments import METRIC_KEYS, evaluate
 from swq_gym.experiments.cli import add_subcommands
-from swq_gym.experiments.sweep import run_task, sweep
+from swq_gym.experiments.sweep import make_tasks, run_batch, run_task, sweep
 from swq_gym.experiments.train import latest_checkpoint, train
 
 
@@ -139,3 +139,15 @@ def test_duel_alternates_and_logs_exploitability(tmp_path):
             e["damage_best_response"] - e["damage_previous_attacker"])
         assert Path(e["attacker"]).is_file() and Path(e["defender"]).is_file()
     assert (tmp_path / "duel" / "duel.json").is_file()
+
+
+@pytest.mark.parametrize("grid", ["tauD-T", "N-taud"])
+def test_batched_sweep_rows_are_run_task_rows(grid):
+    """The batched sweep (one BatchLoop per strategy, attacker and N) gives exactly the rows of
+    the one-run-per-task reference, for every core attacker."""
+    strategies = ["S1", "S2", "S3"] if grid == "tauD-T" else ["S1-cor", "S3"]
+    tasks = make_tasks(grid, strategies, ["periodic", "random", "switch-aware",
+                                          "max-duration-first", "none"], 2, 2)
+    if grid == "N-taud":
+        tasks = tasks[::3]
+    assert run_batch(tasks) == [run_task(t) for t in tasks]

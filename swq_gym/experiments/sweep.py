@@ -35,14 +35,23 @@ import numpy as np
 from .. import paper
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
+from ..batch import BATCHED, BatchLoop
 from ..loop import ClosedLoop
 from ..scenarios import make_budget
 from ..systems import get as get_system
-from ..timing import DoSSchedule, corollary1_switching, random_switching, sample_index
+from ..timing import (
+    DoSSchedule,
+    corollary1_switching,
+    random_switching,
+    sample_index,
+    stack_budgets,
+)
 from ._common import agents_module, jsonable, strategy_name, write_json
 from .evaluate import STABLE_FRACTION
 
 GRIDS = ("tauD-T", "N-taud")
+#: Rows per batched chunk of a sweep (a chunk is one task of the pool or of Ray).
+BATCH_ROWS = 2048
 CORE_ATTACKERS = ("none", "periodic", "random", "switch-aware", "max-duration-first")
 
 
@@ -144,8 +153,142 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
             "budget_ok": budget_ok, "jams": int(lost.sum()), "periods": k_done}
 
 
+def _group_key(task: dict[str, Any]) -> tuple[Any, ...]:
+    st = paper.settings(default_system(task["strategy"]), task["strategy"])
+    return (task["strategy"], task["attacker"], int(task.get("N") or st["N"]))
+
+
+def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The tasks on the batched core (:class:`~swq_gym.batch.BatchLoop`, ``exact=True``), one
+    batch per (strategy, attacker, N); every row is bit for bit :func:`run_task` of its task
+    (tests/test_experiments.py), only faster. Strategies without a batched form (S4) run
+    :func:`run_task` one by one."""
+    out: list[dict[str, Any] | None] = [None] * len(tasks)
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, t in enumerate(tasks):
+        if t["attacker"] not in CORE_ATTACKERS:
+            raise OptionError(f"attacker must be one of {CORE_ATTACKERS}, got {t['attacker']!r}")
+        groups.setdefault(_group_key(t), []).append(i)
+    for (strategy, _, _), idx in groups.items():
+        sub = [tasks[i] for i in idx]
+        rows = _run_group(sub) if strategy in BATCHED else [run_task(t) for t in sub]
+        for i, r in zip(idx, rows):
+            out[i] = r
+    return out  # type: ignore[return-value]
+
+
+def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One strategy, attacker and N; per-row seeds, budgets (tau_D, T) and dwell times."""
+    strategy, attacker = tasks[0]["strategy"], tasks[0]["attacker"]
+    sysname = default_system(strategy)
+    system = get_system(sysname)
+    st = paper.settings(sysname, strategy)
+    N = int(tasks[0].get("N") or st["N"])
+    tau = system.tau_s
+    t_end = paper.T_END_DEFAULT[sysname]
+    K = int(math.floor(t_end / tau + 1e-9))
+    B = len(tasks)
+    tau_ds = np.array([float(t.get("tau_d") or st["tau_d"]) for t in tasks])
+    bps = [_budget_params(strategy, st, t.get("tau_D"), t.get("T")) for t in tasks]
+    budgets = [make_budget(**bp) for bp in bps]
+    opts = derived_strategy_options(strategy, float(tau_ds[0]), bps[0])
+    for bp, td in zip(bps, tau_ds):
+        if derived_strategy_options(strategy, float(td), bp) != opts:  # pragma: no cover
+            raise OptionError("tasks of one batch need the same strategy options")
+    # per-row switching signals, drawn as run_task draws them
+    MODE = np.zeros((B, K + 1), dtype=np.int64)
+    GRID = np.zeros((B, K + 1), dtype=bool)
+    SINCE = np.zeros((B, K))
+    inside_at: list[dict[int, list[tuple[float, int]]]] = [{} for _ in range(K)]
+    tk = np.arange(K) * tau
+    modes0 = np.zeros(B, dtype=np.int64)
+    for i, t in enumerate(tasks):
+        rng_sw = np.random.default_rng([int(t["seed"]), 0])
+        if strategy in ("S1-cor", "S4-TT", "S4-ET"):
+            sw = corollary1_switching(tau_ds[i], t_end, tau, n_modes=system.n_modes)
+        else:
+            sw = random_switching(tau_ds[i], t_end, rng_sw, n_modes=system.n_modes)
+        modes0[i] = sw.initial_mode
+        mode_at, inside = sw.periods(tau, K)
+        MODE[i] = mode_at
+        for ts in sw.times:
+            ks = sample_index(float(ts), tau)
+            if ks <= K and abs(ts - ks * tau) <= 1e-9 * tau:
+                GRID[i, ks] = True
+        for k, ins in enumerate(inside):
+            if ins:
+                inside_at[k][i] = ins
+        if attacker == "switch-aware":
+            switch_t = np.asarray(sw.times, dtype=float)
+            j = np.searchsorted(switch_t, tk + 1e-9 * tau, side="right")
+            last = np.where(j > 0, switch_t[np.maximum(j - 1, 0)] if switch_t.size else 0.0, 0.0)
+            SINCE[i] = tk - last
+    loop = BatchLoop(system, strategy, N, batch=B, initial_mode=modes0, exact=True, **opts)
+    x0 = float(loop.norm[0])
+    budget = stack_budgets(budgets)
+    bstate = budget.init_state(B) if budget is not None else {}
+    jamming = np.zeros(B, dtype=bool)
+    if attacker == "periodic":
+        cyc = np.array([agents_module().budget_cycle(b, tau) for b in budgets])
+        period, duration, offset = cyc[:, 0], cyc[:, 1], cyc[:, 2]
+    if attacker == "random":
+        U = np.stack([np.random.default_rng([int(t["seed"]), 1]).random(K) for t in tasks])
+    lead = 2
+    lost = np.zeros((B, K + 1), dtype=bool)
+    sat = np.zeros(B, dtype=np.int64)
+    k_done = np.full(B, K, dtype=np.int64)
+    for k in range(K):
+        mode = MODE[:, k]
+        if attacker == "none":
+            want = np.zeros(B, dtype=bool)
+        elif attacker == "periodic":
+            kk = k - offset
+            want = (kk >= 0) & (kk % period < duration)
+        elif attacker == "random":
+            want = U[:, k] < np.where(jamming, 0.85, 0.15)
+        elif attacker == "switch-aware":
+            since = SINCE[:, k]
+            want = (loop.q != mode) | ((tau_ds - lead * tau - 1e-9 <= since) &
+                                       (since < tau_ds + 1e-9))
+        else:  # max-duration-first
+            want = np.ones(B, dtype=bool)
+        if budget is not None:
+            allowed = budget.allowed_with(bstate, jamming, tau)
+            jam = want & allowed
+            budget.advance_with(bstate, jam, jamming, tau)
+            jamming = jam
+        else:
+            jam = want
+        running = ~loop.stopped
+        lost[:, k] = jam & running
+        loop.step(jam, mode, GRID[:, k], inside_at[k])
+        sat += loop.saturated & running
+        k_done[running & loop.stopped] = k + 1
+        if loop.stopped.all():
+            break
+    finals = loop.norm
+    out = []
+    for i, t in enumerate(tasks):
+        final = float(finals[i])
+        kd = int(k_done[i])
+        stopped = bool(loop.stop_reason[i])
+        sched = DoSSchedule.from_mask(lost[i, :kd], tau)
+        b = budgets[i]
+        budget_ok = True if b is None else bool(b.check(sched, kd * tau, tau).ok)
+        stable = bool(final <= STABLE_FRACTION * x0 and sat[i] == 0 and not stopped)
+        bp = bps[i]
+        out.append({**t, "N": N, "tau_d": float(tau_ds[i]), "tau_D": bp.get("tau_D"),
+                    "T": bp.get("T"),
+                    "final_norm": final if math.isfinite(final) else math.inf,
+                    "log10_final_over_x0": math.log10(final / x0)
+                    if final > 0 and math.isfinite(final) else math.inf,
+                    "saturations": int(sat[i]), "stopped": stopped, "stabilised": stable,
+                    "budget_ok": budget_ok, "jams": int(lost[i].sum()), "periods": kd})
+    return out
+
+
 def _run_chunk(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    return [run_task(t) for t in tasks]
+    return run_batch(tasks)
 
 
 # ------------------------------------------------------------------------------ grids
@@ -187,12 +330,18 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
               address: str | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """Run the tasks (in order) locally (``ProcessPoolExecutor``; 1 worker = in-process) or on
     Ray; the result list is in task order whatever the backend."""
-    chunk = max(1, min(64, len(tasks) // max(4 * workers, 1) or 1))
-    chunks = [tasks[i:i + chunk] for i in range(0, len(tasks), chunk)]
+    # chunks of one batch group each (strategy, attacker, N), at most BATCH_ROWS rows, at
+    # least two per worker; every row's result is independent of its chunk
+    order: dict[tuple[Any, ...], list[int]] = {}
+    for i, t in enumerate(tasks):
+        order.setdefault(_group_key(t), []).append(i)
+    size = max(1, min(BATCH_ROWS, -(-len(tasks) // max(2 * workers, 1))))
+    idx_chunks = [idx[j:j + size] for idx in order.values() for j in range(0, len(idx), size)]
+    chunks = [[tasks[i] for i in c] for c in idx_chunks]
     from tqdm import tqdm
 
     bar = tqdm(total=len(tasks), desc="sweep", unit="run", disable=not progress)
-    out: list[dict[str, Any]] = []
+    out: list[dict[str, Any]] = []  # chunk by chunk; put back in task order below
     if backend == "ray":
         try:
             import ray
@@ -224,7 +373,10 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
     else:
         raise OptionError(f"backend must be 'local' or 'ray', got {backend!r}")
     bar.close()
-    return out
+    result: list[dict[str, Any]] = [{}] * len(tasks)
+    for i, r in zip((i for c in idx_chunks for i in c), out):
+        result[i] = r
+    return result
 
 
 # ------------------------------------------------------------------------------ tables, plots
