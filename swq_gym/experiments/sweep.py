@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 
 from .. import paper
+from ..batch import BATCHED, BatchLoop
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
-from ..batch import BATCHED, BatchLoop
 from ..loop import ClosedLoop
 from ..scenarios import make_budget
 from ..systems import get as get_system
