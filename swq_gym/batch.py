@@ -19,10 +19,12 @@ Matrix-vector products (per row, ``M_i @ z_i`` with ``M_i`` picked by the row's 
 * ``exact=True`` (the default) calls the same BLAS routine as the scalar core's ``M @ z``, so row
   ``i`` is bit for bit the :class:`ClosedLoop` given the same inputs (tests/test_batch.py checks
   it for every batched strategy and option).
-* ``exact=False`` contracts the per-period maps of all rows with ``np.einsum("ijb,jb->ib")``:
-  about 2x faster at large ``B``. Rows still never interact (row ``i`` of any batch is bit for
-  bit the batch of one; tested), but the sums may differ from BLAS, hence from the scalar core,
-  in the last bit. (The few rows of Cases 7-8 always use BLAS.)
+* ``exact=False`` makes one BLAS matrix product per group of rows that share a map (a plant
+  and a controller mode): faster at large ``B``, equal to the exact mode up to rounding, and
+  deterministic for given inputs and ``B``; a row's last bits may depend on how many rows share
+  its map. Encoder and decoder still agree bit for bit: the decoder's predictor step reuses the
+  encoder's whenever their inputs agree bit for bit (as they must under uniformity). The few
+  rows of Cases 7-8, and rows with a switch inside the period, use BLAS per row.
 
 Rows that have stopped (``stop_reason``: divergence past the threshold, range overflow or
 underflow, or a Case 8 rebuild older than the ``history`` ring) are frozen: later steps leave
@@ -36,6 +38,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from scipy.linalg import expm
 
 from ._types import FloatArray
 from .errors import OptionError, ScheduleError
@@ -62,40 +65,30 @@ def _inf_norm(v: FloatArray) -> FloatArray:
 
 class _Table:
     """A table of matrices ``T[j]`` (shape (P, r, c)) applied per row: ``out[:, i] = T[idx_i] @
-    z[:, i]``, exactly (BLAS per row) or fast (``einsum`` over the row axis)."""
+    z[:, i]``, exactly (BLAS per row) or fast (one BLAS product per group of rows that share a
+    matrix)."""
 
     def __init__(self, T: FloatArray, exact: bool) -> None:
         self.T = np.ascontiguousarray(T, dtype=np.float64)  # (P, r, c)
-        self.Tt = np.ascontiguousarray(self.T.transpose(1, 2, 0))  # (r, c, P)
         self.exact = exact
 
-    def gather(self, idx: np.ndarray) -> FloatArray:
-        """Per-row matrices: (B, r, c) if exact, else (r, c, B)."""
-        return self.T[idx] if self.exact else self.Tt[:, :, idx]
-
-    def put(self, M: FloatArray, i: int, Mi: FloatArray) -> None:
-        if self.exact:
-            M[i] = Mi
-        else:
-            M[:, :, i] = Mi
-
-    def apply(self, M: FloatArray, z: FloatArray) -> FloatArray:
-        """``(r, B)``: every row's ``M_i @ z_i`` (``z`` is (c, B))."""
-        if self.exact:
-            zt = np.ascontiguousarray(z.T)
-            return np.ascontiguousarray(np.matmul(M, zt[:, :, None])[:, :, 0].T)
-        if z.shape[1] > 1:
-            return np.einsum("ijb,jb->ib", M, z)
-        # one row: einsum would reorder its loops (and sum in another order); two copies of
-        # the row take the path of every larger batch
-        return np.einsum("ijb,jb->ib", np.repeat(M, 2, axis=2), np.repeat(z, 2, axis=1))[:, :1]
-
     def __call__(self, idx: np.ndarray, z: FloatArray) -> FloatArray:
-        return self.apply(self.gather(idx), z)
+        """``(r, B)``: every row's ``T[idx_i] @ z_i`` (``z`` is (c, B))."""
+        if self.exact:
+            return self.exact_rows(idx, z)
+        T = self.T
+        first = int(idx[0])
+        if (idx == first).all():
+            return T[first] @ z
+        out = np.empty((T.shape[1], z.shape[1]))
+        for j in np.unique(idx).tolist():
+            rows = np.flatnonzero(idx == j)
+            out[:, rows] = T[j] @ z[:, rows]
+        return out
 
     def exact_rows(self, idx: np.ndarray, z: FloatArray) -> FloatArray:
-        """As ``__call__`` but always with BLAS per row: for the few rows of Cases 7-8, whose
-        count varies with the other rows, so a row's result never depends on its batch."""
+        """``T[idx_i] @ z_i`` with the scalar core's BLAS call per row (bit for bit ``M @ z``);
+        the fast mode uses it too for the few rows of Cases 7-8."""
         zt = np.ascontiguousarray(z.T)
         return np.ascontiguousarray(np.matmul(self.T[idx], zt[:, :, None])[:, :, 0].T)
 
@@ -145,6 +138,8 @@ class BatchLoop:
         self.n, self.nu, self.m, self.tau = n, nu, m, system.tau_s
         self.x0 = proto.x.copy()
         self.flows = flows = proto.flows
+        self.G_active = np.array(flows._gen_active)  # (m, m, 2n, 2n) generators of [x; e]
+        self.G_passive = np.array(flows._gen_passive)  # (m, n + n_u, n + n_u) of [x; u]
         if self.active:  # index p * m + q
             self.T_flow = _Table(np.array([flows.active_period[p][q] for p in range(m)
                                            for q in range(m)]), self.exact)
@@ -211,6 +206,9 @@ class BatchLoop:
             self.enc_ack = z(B, dtype=bool)
             self.dec_pred = z((n, B))
             self.dec_ack_prev = z(B, dtype=bool)  # delivered_prev
+            self.memo_q = np.full(B, -1, dtype=np.int64)  # the encoder's last predictor step
+            self.memo_in = z((n, B))
+            self.memo_out = z((n, B))
             self.hist_centre = z((H, n, B))
             self.hist_pred = z((H, n, B))
         else:
@@ -229,6 +227,12 @@ class BatchLoop:
         """Put ``rows`` (a (B,) bool mask or indices; default all) back to ``t_0``, optionally
         with new initial modes (an int or a (B,) array; only ``rows`` are read)."""
         r = slice(None) if rows is None else rows
+        seen: set[int] = set()
+        for a in self._state_names:  # steps share arrays between names (e.g. the ACK flags)
+            v = getattr(self, a)
+            if id(v) in seen:
+                setattr(self, a, v.copy())
+            seen.add(id(getattr(self, a)))
         if initial_mode is not None:
             modes = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (self.B,))
             if modes.min() < 0 or modes.max() >= self.m:
@@ -270,6 +274,9 @@ class BatchLoop:
             self.enc_ack[r] = False
             self.dec_pred[:, r] = 0.0
             self.dec_ack_prev[r] = False
+            self.memo_q[r] = -1
+            self.memo_in[:, r] = 0.0
+            self.memo_out[:, r] = 0.0
             self.hist_centre[:, :, r] = np.nan
             self.hist_pred[:, :, r] = np.nan
             self.hist_centre[0, :, r] = 0.0
@@ -365,22 +372,50 @@ class BatchLoop:
             else:
                 hist[slot[a], :, a] = val[:, a].T
 
+    def _split_maps(self, mode: np.ndarray, inside: Inside) -> tuple[list[int], FloatArray]:
+        """The maps of the periods with switches inside, for those rows at once: the products
+        of :meth:`Flows.active` / :meth:`Flows.passive` (``expm`` of each segment's generator,
+        the exact zero block when plant and controller modes agree, segments of zero length
+        skipped), with batched ``expm`` and ``matmul``, which equal the per-matrix calls bit for
+        bit (tests/test_batch.py)."""
+        rows = list(inside)
+        n, tau = self.n, self.tau
+        segs = [segments_of(int(mode[i]), list(inside[i]), tau) for i in rows]
+        S = max(len(sg) for sg in segs)
+        R = len(rows)
+        q = self.q[rows]
+        size = 2 * n if self.active else n + self.nu
+        M = np.broadcast_to(np.eye(size), (R, size, size)).copy()
+        for j in range(S):
+            has = np.array([j < len(sg) and sg[j][1] > 0 for sg in segs])
+            if not has.any():
+                continue
+            p = np.array([sg[j][0] if j < len(sg) else 0 for sg in segs])
+            dt = np.array([sg[j][1] if j < len(sg) else 0.0 for sg in segs])
+            G = self.G_active[p, q] if self.active else self.G_passive[p]
+            E = expm(G * dt[:, None, None])
+            if self.active:
+                E[:, n:, :n] = np.where((p == q)[:, None, None], 0.0, E[:, n:, :n])
+            M = np.where(has[:, None, None], np.matmul(E, M), M)
+        return rows, M
+
     def _flow(self, mode: np.ndarray, inside: Inside) -> None:
         """The plant (and predictor or held input) over the period: the tabulated period map,
-        or the split map of :class:`~swq_gym.flows.Flows` in rows with a switch inside."""
-        T, n, tau = self.T_flow, self.n, self.tau
+        or the split map (:meth:`_split_maps`) in rows with a switch inside."""
+        n = self.n
         if self.active:
-            M = T.gather(mode * self.m + self.q)
-            for i, ins in inside.items():
-                T.put(M, i, self.flows.active(segments_of(int(mode[i]), list(ins), tau),
-                                              int(self.q[i])))
-            z = T.apply(M, np.concatenate([self.x, self.e]))
+            zin = np.concatenate([self.x, self.e])
+            z = self.T_flow(mode * self.m + self.q, zin)
+        else:
+            zin = np.concatenate([self.x, self.u])
+            z = self.T_flow(mode, zin)
+        if inside:
+            rows, M = self._split_maps(mode, inside)
+            zr = np.ascontiguousarray(zin[:, rows].T)
+            z[:, rows] = np.matmul(M, zr[:, :, None])[:, :, 0].T
+        if self.active:
             self.x, self.e = z[:n].copy(), z[n:].copy()
         else:
-            M = T.gather(mode)
-            for i, ins in inside.items():
-                T.put(M, i, self.flows.passive(segments_of(int(mode[i]), list(ins), tau)))
-            z = T.apply(M, np.concatenate([self.x, self.u]))
             self.x = z[:n].copy()
 
     def _inside_arrays(self, mode: np.ndarray, inside: Inside) -> tuple[np.ndarray, np.ndarray]:
@@ -413,7 +448,16 @@ class BatchLoop:
         # --- decoder (S1Decoder.receive): lazy advance to t_k, then decode
         adv = k > 0
         dq = self.dec_q
-        xhat_d = self.T_cl(dq, self.dec_pred)
+        # the decoder's predictor step is the encoder's of the period before whenever their
+        # inputs (mode, predictor) agree bit for bit (uniformity): reuse it, compute the rest
+        same = (dq == self.memo_q) & \
+            (self.dec_pred.view(np.int64) == self.memo_in.view(np.int64)).all(axis=0)
+        if same.all():
+            xhat_d = self.memo_out
+        else:
+            xhat_d = self.memo_out.copy()
+            rows = np.flatnonzero(~same)
+            xhat_d[:, rows] = self.T_cl(dq[rows], self.dec_pred[:, rows])
         E = self.dec_range
         g = c.Gamma[dq]
         new_E = np.where(self.dec_ack_prev, g / N * E, g * E)
@@ -461,6 +505,7 @@ class BatchLoop:
         ack = self.enc_ack
         self.premise_ok &= n_inside <= 1
         xhat_e = self.T_cl(q, self.enc_pred)
+        self.memo_q, self.memo_in, self.memo_out = q.copy(), self.enc_pred, xhat_e
         g = c.Gamma[mode]
         new_E = np.where(ack, g / N * eE, g * eE)  # Cases 1-2 (equ_Eke1, equ_Eke2)
         if self.corollary:
@@ -500,8 +545,8 @@ class BatchLoop:
         self.enc_pred = xhat_e
         self.enc_sync_prev = sync_next
         if inside:
-            rows = list(inside)
-            self.lsp[rows] = k[rows]
+            sw = list(inside)
+            self.lsp[sw] = k[sw]
         self.k = k + 1
 
     def _case8(self, r8: np.ndarray, mode: np.ndarray, dq: np.ndarray, ks: np.ndarray,
@@ -664,8 +709,8 @@ class BatchLoop:
         self.enc_pending = if_lost
         self.enc_has_pending = if_lost != if_del
         if inside:
-            rows = list(inside)
-            self.lsp[rows] = k[rows]
+            sw = list(inside)
+            self.lsp[sw] = k[sw]
         self.k = k + 1
 
     # ---------------------------------------------------------------- stop rules

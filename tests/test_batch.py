@@ -128,27 +128,41 @@ def test_case8_rebuilds_are_exercised_and_exact() -> None:
         assert L.dec.range == bl.dec_range[i]
 
 
-def test_fast_rows_are_independent_and_close() -> None:
-    """``exact=False``: row i of a batch is bit for bit the batch of one; close to BLAS."""
+def test_fast_mode_is_deterministic_close_and_uniform() -> None:
+    """``exact=False``: the same inputs give the same bits; states agree with the exact mode to
+    rounding; encoder and decoder never desynchronise from rounding (uniform wherever the exact
+    mode is)."""
     system = SYS["A"]
-    K, B = 200, 5
+    K, B = 200, 6
     scen = [_scenario(system, "S1", s, K, 1.0) for s in range(B)]
-    big = BatchLoop(system, "S1", 3, batch=B, exact=False)
-    ones = [BatchLoop(system, "S1", 3, batch=1, exact=False) for _ in range(B)]
+    fast = [BatchLoop(system, "S1", 3, batch=B, exact=False) for _ in range(2)]
     exact = BatchLoop(system, "S1", 3, batch=B, exact=True)
     for k in range(K):
         lost = np.array([s[3][k] for s in scen])
         mode = np.array([s[0][k] for s in scen])
         at = np.array([s[2][k] for s in scen])
         ins = {i: s[1][k] for i, s in enumerate(scen) if s[1][k]}
-        big.step(lost, mode, at, ins)
-        exact.step(lost, mode, at, ins)
-        for i, one in enumerate(ones):
-            one.step(lost[i:i + 1], mode[i:i + 1], at[i:i + 1], {0: ins[i]} if i in ins else {})
-    for i, one in enumerate(ones):
-        assert np.array_equal(one.x[:, 0], big.x[:, i])
-        assert one.enc_range[0] == big.enc_range[i]
-    np.testing.assert_allclose(big.x, exact.x, rtol=1e-9, atol=1e-12)
+        for bl in (*fast, exact):
+            bl.step(lost, mode, at, ins)
+        assert np.array_equal(fast[0].uniform, exact.uniform)
+        assert np.array_equal(fast[0].case, exact.case)
+    assert np.array_equal(fast[0].x, fast[1].x)
+    assert np.array_equal(fast[0].enc_range, fast[1].enc_range)
+    np.testing.assert_allclose(fast[0].x, exact.x, rtol=1e-9, atol=1e-12)
+
+
+def test_reset_rows_equal_a_fresh_batch() -> None:
+    """A reset row is exactly a new row (no state survives, whatever arrays the step shared)."""
+    for strategy, N in (("S1", 3), ("S3", 175)):
+        used = BatchLoop(SYS["A"], strategy, N, batch=3)
+        fresh = BatchLoop(SYS["A"], strategy, N, batch=3)
+        rng = np.random.default_rng(0)
+        for _ in range(40):
+            used.step(rng.random(3) < 0.4, np.zeros(3, dtype=np.int64))
+        used.reset(rows=np.array([0, 1, 2]))
+        for name in used._state_names:
+            assert np.array_equal(getattr(used, name), getattr(fresh, name), equal_nan=True), \
+                name
 
 
 def test_stopped_rows_are_frozen_and_reset() -> None:

@@ -459,6 +459,54 @@ def test_vector_matches_scalar_with_terminations() -> None:
             divergence_threshold=1.05)
 
 
+def test_vector_core_choice() -> None:
+    """The attacker vector env runs on the batched core where it can, on scalar rows otherwise;
+    both give the same trajectories as scalar envs (the parity tests above run the batched one)."""
+    def make(sid: str, **kw):
+        return gym.make_vec(sid, num_envs=3, vectorization_mode="vector_entry_point", **kw)
+
+    assert make("SwqDoS-Strategy1-v0").unwrapped.core_kind == "batched"
+    assert make("SwqDoS-Strategy1-v0", core="rows").unwrapped.core_kind == "rows"
+    assert make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.core_kind == "rows"
+    if "S4-TT" in strategies.names():
+        assert make(ATTACKER_IDS["S4-TT"]).unwrapped.core_kind == "rows"
+        with pytest.raises(OptionError, match="no batched core"):
+            make(ATTACKER_IDS["S4-TT"], core="batched")
+    with pytest.raises(OptionError, match="core"):
+        make("SwqDoS-Strategy1-v0", core="gpu")
+    with pytest.raises(OptionError, match="render"):
+        make("SwqDoS-Strategy1-v0", core="batched", render_mode="rgb_array")
+    with pytest.raises(OptionError, match="exact"):
+        make("SwqDoS-Strategy1-v0", exact="yes")
+    a, b = make("SwqDoS-Strategy2-v0"), make("SwqDoS-Strategy2-v0", core="rows")
+    acts = np.random.default_rng(0).integers(0, 2, size=(80, 3))
+    oa, _ = a.reset(seed=9)
+    ob, _ = b.reset(seed=9)
+    assert np.array_equal(oa, ob)
+    for t in range(80):
+        ra, rb = a.step(acts[t]), b.step(acts[t])
+        assert np.array_equal(ra[0], rb[0]) and np.allclose(ra[1], rb[1], rtol=0, atol=1e-12)
+        assert np.array_equal(ra[2], rb[2]) and np.array_equal(ra[3], rb[3])
+
+
+def test_vector_fast_products_stay_close_to_scalar() -> None:
+    """``exact=False``: trajectories equal the scalar envs' to rounding."""
+    n, steps = 3, 120
+    venv = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                        exact=False, max_episode_steps=500)
+    envs = [gym.make("SwqDoS-Strategy1-v0", max_episode_steps=500) for _ in range(n)]
+    acts = np.random.default_rng(2).integers(0, 2, size=(steps, n))
+    vobs, _ = venv.reset(seed=[1, 2, 3])
+    for i, e in enumerate(envs):
+        e.reset(seed=i + 1)
+    for t in range(steps):
+        vobs, vrew, vterm, _, _ = venv.step(acts[t])
+        for i, e in enumerate(envs):
+            obs, rew, term, _, _ = e.step(int(acts[t, i]))
+            np.testing.assert_allclose(obs, vobs[i], rtol=1e-5, atol=1e-6)
+            assert abs(rew - vrew[i]) < 1e-9 and term == vterm[i]
+
+
 def test_vector_env_api() -> None:
     venv = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=6,
                         vectorization_mode="vector_entry_point")

@@ -23,9 +23,11 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..errors import OptionError
+from ..batch import BATCHED
+from ..errors import OptionError, check_choice
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode
+from .batched import BatchedAttackerCore
 from .core import AttackerCore, DefenderCore, LoopBatch, StepOut
 from .defender import ModelAttacker, defender_setup
 from .render import trace_rgb
@@ -67,14 +69,23 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
             raise OptionError(f"reset got {len(seeds)} seeds for {n} envs")
         return [None if s is None else int(s) for s in seeds]
 
-    def _reset_row(self, i: int, seed: int | None) -> None:
-        rng = self._rngs[i]
-        if seed is not None or rng is None:
-            rng, _ = seeding.np_random(seed)
-            self._rngs[i] = rng
-        self._core.reset_row(i, rng)
-        self._elapsed[i] = 0
-        self._autoreset[i] = False
+    def _reset_rows(self, rows: Sequence[int], seeds: Sequence[int | None]) -> None:
+        """Reset ``rows`` (seed ``None``: continue the row's generator), in one core call."""
+        rngs = []
+        for i, seed in zip(rows, seeds):
+            rng = self._rngs[i]
+            if seed is not None or rng is None:
+                rng, _ = seeding.np_random(seed)
+                self._rngs[i] = rng
+            rngs.append(rng)
+        if hasattr(self._core, "reset_rows"):
+            self._core.reset_rows(list(rows), rngs)
+        else:
+            for i, rng in zip(rows, rngs):
+                self._core.reset_row(i, rng)
+        idx = np.asarray(rows, dtype=np.int64)
+        self._elapsed[idx] = 0
+        self._autoreset[idx] = False
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -95,8 +106,7 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
             if not self._ready and not m.all():
                 raise OptionError("the first reset must reset every row")
             rows = np.flatnonzero(m)
-        for i in rows:
-            self._reset_row(int(i), seeds[i])
+        self._reset_rows([int(i) for i in rows], [seeds[i] for i in rows])
         self._ready = True
         return self._core.observe(), {}
 
@@ -121,8 +131,8 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         if resetting.any():
             rows = np.flatnonzero(~resetting)
             out = self._core.step(a, rows) if rows.size else None
-            for i in np.flatnonzero(resetting):
-                self._reset_row(int(i), None)
+            back = np.flatnonzero(resetting).tolist()
+            self._reset_rows(back, [None] * len(back))
             stepped = ~resetting
         else:
             out = self._core.step(a)
@@ -150,8 +160,8 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         if not self._ready:
             raise RuntimeError("call reset() before step()")
         if self._autoreset.any():  # left over from step(): finish those resets first
-            for i in np.flatnonzero(self._autoreset):
-                self._reset_row(int(i), None)
+            back = np.flatnonzero(self._autoreset).tolist()
+            self._reset_rows(back, [None] * len(back))
         a = self._actions(actions)
         out = self._core.step(a)
         self._elapsed += 1
@@ -164,8 +174,8 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         final = obs
         if done.any():
             final = obs.copy()
-            for i in np.flatnonzero(done):
-                self._reset_row(int(i), None)
+            back = np.flatnonzero(done).tolist()
+            self._reset_rows(back, [None] * len(back))
             obs = self._core.observe()
         return obs, np.array(out.reward), terminated, truncated, final, infos
 
@@ -211,9 +221,17 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         return self._core
 
 
+#: Cores of the attacker vector env: "auto" (batched where the strategy has one and no
+#: rendering is asked for), "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerCore`),
+#: "rows" (one scalar closed loop per row, as the scalar env).
+CORES = ("auto", "batched", "rows")
+
+
 class SwqAttackerVectorEnv(_SwqVectorEnv):
     """``num_envs`` attacker envs (:class:`~swq_gym.envs.attacker.SwqAttackerEnv`) in one
-    batch; the same keyword arguments, plus ``max_episode_steps``. Infos are Gymnasium vector
+    batch; the same keyword arguments, plus ``max_episode_steps``, ``core`` (:data:`CORES`) and
+    ``exact`` (the batched core's BLAS-exact products, default True: trajectories bit for bit
+    those of scalar envs; False: faster ``einsum``, equal to rounding). Infos are Gymnasium vector
     infos (arrays with ``_key`` masks): ``jammed``, ``budget_violation_blocked``, ``norm``,
     ``reward_terms``, ``termination_reason``. :meth:`action_masks` is ``(num_envs, 2)``.
 
@@ -227,13 +245,26 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
 
     def __init__(self, num_envs: int = 1, strategy: str = "S1",
                  max_episode_steps: int | None = None, render_mode: str | None = None,
-                 **kwargs: Any) -> None:
+                 core: str = "auto", exact: bool = True, **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
+        check_choice("core", core, CORES)
+        if not isinstance(exact, bool):
+            raise OptionError(f"exact must be True or False, got {exact!r}")
         kwargs.pop("render_path", None)
         kwargs.pop("verbose_info", None)
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
-        self._core = AttackerCore(self.cfg, int(num_envs), self.opts)
+        batched = self.cfg.strategy in BATCHED
+        if core == "batched" and not batched:
+            raise OptionError(f"core='batched': strategy {self.cfg.strategy} has no batched "
+                              f"core (batched: {BATCHED}); use core='rows' or 'auto'")
+        if core == "batched" and render_mode is not None:
+            raise OptionError("core='batched' keeps no per-instant history, so it cannot "
+                              "render; use core='rows' (or 'auto') with render_mode")
+        use_batch = batched and render_mode is None and core != "rows"
+        self.core_kind = "batched" if use_batch else "rows"
+        self._core = BatchedAttackerCore(self.cfg, int(num_envs), self.opts, exact=exact) \
+            if use_batch else AttackerCore(self.cfg, int(num_envs), self.opts)
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
 
 
