@@ -24,7 +24,7 @@ Matrix-vector products (per row, ``M_i @ z_i`` with ``M_i`` picked by the row's 
   deterministic for given inputs and ``B``; a row's last bits may depend on how many rows share
   its map. Encoder and decoder still agree bit for bit: the decoder's predictor step reuses the
   encoder's whenever their inputs agree bit for bit (as they must under uniformity). The few
-  rows of Cases 7-8, and rows with a switch inside the period, use BLAS per row.
+  rows of Cases 7-8 use BLAS per row.
 
 Rows that have stopped (``stop_reason``: divergence past the threshold, range overflow or
 underflow, or a Case 8 rebuild older than the ``history`` ring) are frozen: later steps leave

@@ -49,7 +49,10 @@ def _scalar_rate(env_id: str, seconds: float, **kwargs: Any) -> float:
             return n / dt
 
 
-def _vector_rate(env_id: str, num_envs: int, seconds: float, **kwargs: Any) -> dict[str, float]:
+def _vector_rate(env_id: str, num_envs: int, seconds: float, min_steps: int = 2,
+                 **kwargs: Any) -> dict[str, float]:
+    """Env-steps per second of a vector env over at least ``seconds`` and ``min_steps`` steps
+    (pass more than an episode to include the autoresets)."""
     import gymnasium as gym
 
     t0 = time.perf_counter()
@@ -63,7 +66,7 @@ def _vector_rate(env_id: str, num_envs: int, seconds: float, **kwargs: Any) -> d
         envs.step(rng.integers(0, 2, size=num_envs))
         steps += 1
         dt = time.perf_counter() - t0
-        if dt >= seconds and steps >= 2:
+        if dt >= seconds and steps >= max(2, min_steps):
             envs.close()
             return {"env_steps_per_s": steps * num_envs / dt, "vector_steps": steps,
                     "setup_s": setup}
@@ -179,7 +182,9 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
     cp = _scalar_rate("CartPole-v1", seconds)
     ours = _scalar_rate(ENV_ID, seconds)
     cp_vec = _vector_rate("CartPole-v1", num_envs, seconds)
-    our_vec = _vector_rate(ENV_ID, num_envs, seconds)
+    episode = 650  # > the 600-period horizon of Example A: one episode and its autoreset
+    our_vec = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode)
+    our_vec_fast = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, exact=False)
     ppo_cp = _ppo_fps("CartPole-v1", ppo_timesteps)
     ppo_ours = _ppo_fps(ENV_ID, ppo_timesteps)
     mppo_ours = _ppo_fps(ENV_ID, ppo_timesteps, maskable=True)
@@ -204,6 +209,10 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "swq_setup_and_reset_s": round(our_vec["setup_s"], 2),
             "ratio": round(our_vec["env_steps_per_s"] / cp_vec["env_steps_per_s"], 5),
             "target": 0.25,
+            "core": "batched (swq_gym.batch.BatchLoop), exact=True; one episode + autoreset",
+            "swq_exact_false_env_steps_per_s": round(our_vec_fast["env_steps_per_s"], 1),
+            "ratio_exact_false": round(our_vec_fast["env_steps_per_s"] /
+                                       cp_vec["env_steps_per_s"], 5),
         },
         "sb3_ppo": {
             "settings": {"n_steps": 512, "batch_size": 64, "n_epochs": 4,

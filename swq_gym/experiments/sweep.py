@@ -457,8 +457,8 @@ def plot_heatmaps(rows: list[dict[str, Any]], grid: str, size: int,
     strategies = sorted({k[0] for k in maps})
     attackers = sorted({k[1] for k in maps})
     fig, axes = plt.subplots(len(strategies), len(attackers),
-                             figsize=(3.2 * len(attackers), 2.9 * len(strategies)),
-                             squeeze=False)
+                             figsize=(3.4 * len(attackers) + 1.0, 3.1 * len(strategies) + 0.6),
+                             squeeze=False, layout="constrained")
     for i, s in enumerate(strategies):
         xn, xs, yn, ys = grid_axes(grid, s, size)
         for j, a in enumerate(attackers):
@@ -468,8 +468,9 @@ def plot_heatmaps(rows: list[dict[str, Any]], grid: str, size: int,
                 ax.axis("off")
                 continue
             im = ax.imshow(m, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
-            ax.set_xticks(range(len(xs)), [f"{v:.3g}" for v in xs], fontsize=6, rotation=45)
-            ax.set_yticks(range(len(ys)), [f"{v:.3g}" for v in ys], fontsize=6)
+            sx, sy = max(1, len(xs) // 5), max(1, len(ys) // 5)  # about five labels an axis
+            ax.set_xticks(range(0, len(xs), sx), [f"{v:.3g}" for v in xs[::sx]], fontsize=6)
+            ax.set_yticks(range(0, len(ys), sy), [f"{v:.3g}" for v in ys[::sy]], fontsize=6)
             cm = certified.get(s)
             if cm is not None and cm.any():
                 ax.contour(cm.astype(float), levels=[0.5], colors="k", linewidths=1.5)
