@@ -1,5 +1,5 @@
 """The headline experiment (``make demo``): paper figures, trained vs scripted attackers, a
-small sweep, and ``results/report.md`` with the measured findings."""
+(tau_D, T) sweep, and ``results/report.md`` with the measured findings."""
 
 from __future__ import annotations
 
@@ -91,10 +91,11 @@ def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
                                                   "saturations", "desyncs", "jams",
                                                   "budget_ok_fraction", "per_episode")}
         timing[f"evaluate_{s}"] = time.perf_counter() - t1
-    # (d) a small sweep
+    # (d) a sweep on the batched core (8x8 grid, the attack-free baseline and four attackers)
     t1 = time.perf_counter()
-    sw = sweep("tauD-T", ["S1", "S2", "S3"], ["periodic", "switch-aware", "max-duration-first"],
-               seeds=2, size=4, workers=2, out=out / "demo_sweep")
+    sw = sweep("tauD-T", ["S1", "S2", "S3"],
+               ["none", "periodic", "random", "switch-aware", "max-duration-first"],
+               seeds=3, size=8, workers=2, out=out / "demo_sweep")
     timing["sweep"] = time.perf_counter() - t1
     total = time.perf_counter() - t0
     timing["total"] = total
@@ -177,7 +178,7 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
     L.append(f"2. Ordering of tolerated budgets under each strategy's strongest attacker "
              f"(share of the grid where every seed stabilised): **{summ['ordering_text']}**. "
              "The paper claims S1 > S2 > S3. Caveat: with the paper's N and tau_d, S2 and S3 do "
-             "not reach 0.1 ||x0|| within 30 s even without attack (see the `none` rows), so "
+             "not reach 0.1 ||x0|| within 30 s even without attack (attacker `none` above), so "
              "the threshold, not only the DoS, decides their entries.")
     L.append("   Why: " + _zoom_in_factors())
     broken = [(s, d) for s, d in summ["strategies"].items() if d["n_certified_but_unstable"]]

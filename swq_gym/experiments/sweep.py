@@ -420,7 +420,8 @@ def summarise(rows: list[dict[str, Any]], grid: str, size: int,
     out: dict[str, Any] = {"strategies": {}}
     for s in strategies:
         per = {a: float(m.mean()) for (ss, a), m in maps.items() if ss == s}
-        strongest = min(per, key=lambda a: per[a])
+        attacks = [a for a in per if a != "none"] or list(per)  # "none" is the baseline
+        strongest = min(attacks, key=lambda a: per[a])
         m = maps[(s, strongest)]
         tolerated = float((m >= 1.0).mean())  # cells where every seed stabilised
         broken = []
