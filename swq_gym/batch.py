@@ -24,7 +24,8 @@ Matrix-vector products (per row, ``M_i @ z_i`` with ``M_i`` picked by the row's 
   deterministic for given inputs and ``B``; a row's last bits may depend on how many rows share
   its map. Encoder and decoder still agree bit for bit: the decoder's predictor step reuses the
   encoder's whenever their inputs agree bit for bit (as they must under uniformity). The few
-  rows of Cases 7-8 use BLAS per row.
+  rows of Cases 7-8 use BLAS per row. The split maps of periods with a switch inside come from
+  a batched Padé-13 exponential (``_expm_stack``; scipy's stacked ``expm`` loops in Python).
 
 Rows that have stopped (``stop_reason``: divergence past the threshold, range overflow or
 underflow, or a Case 8 rebuild older than the ``history`` ring) are frozen: later steps leave
@@ -63,6 +64,38 @@ def _inf_norm(v: FloatArray) -> FloatArray:
     return out
 
 
+#: Padé (13, 13) coefficients of exp (Higham 2005, "The scaling and squaring method for the
+#: matrix exponential revisited", Table 10.4; the same as scipy.linalg.expm's degree 13).
+_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+           129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+           40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+_THETA13 = 5.371920351148152  # largest ||A||_1 for degree 13 without scaling (Higham 2005)
+
+
+def _expm_stack(A: FloatArray) -> FloatArray:
+    """``exp(A[i])`` for a stack of small matrices in a few batched numpy calls: Higham's
+    scaling and squaring with the Padé (13, 13) approximant, always degree 13 (so accurate to
+    rounding for every norm; tests compare it with scipy.linalg.expm). For the fast mode only:
+    scipy's stacked ``expm`` loops over the stack in Python, and the exact mode must match the
+    scalar core's scipy calls bit for bit."""
+    b = _PADE13
+    norm1 = np.abs(A).sum(axis=1).max(axis=1)  # induced 1-norms, one per matrix
+    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm1, 1e-300) / _THETA13))).astype(np.int64)
+    X = A / np.ldexp(1.0, s)[:, None, None]
+    eye = np.eye(A.shape[-1])
+    X2 = X @ X
+    X4 = X2 @ X2
+    X6 = X4 @ X2
+    U = X @ (X6 @ (b[13] * X6 + b[11] * X4 + b[9] * X2)
+             + b[7] * X6 + b[5] * X4 + b[3] * X2 + b[1] * eye)
+    V = X6 @ (b[12] * X6 + b[10] * X4 + b[8] * X2) + b[6] * X6 + b[4] * X4 + b[2] * X2 \
+        + b[0] * eye
+    R = np.linalg.solve(V - U, V + U)
+    for j in range(int(s.max()) if s.size else 0):
+        R = np.where((j < s)[:, None, None], R @ R, R)
+    return R
+
+
 class _Table:
     """A table of matrices ``T[j]`` (shape (P, r, c)) applied per row: ``out[:, i] = T[idx_i] @
     z[:, i]``, exactly (BLAS per row) or fast (one BLAS product per group of rows that share a
@@ -81,9 +114,10 @@ class _Table:
         if (idx == first).all():
             return T[first] @ z
         out = np.empty((T.shape[1], z.shape[1]))
-        for j in np.unique(idx).tolist():
+        for j in range(T.shape[0]):  # a handful of maps: one mask each beats np.unique
             rows = np.flatnonzero(idx == j)
-            out[:, rows] = T[j] @ z[:, rows]
+            if rows.size:
+                out[:, rows] = T[j] @ z[:, rows]
         return out
 
     def exact_rows(self, idx: np.ndarray, z: FloatArray) -> FloatArray:
@@ -393,7 +427,8 @@ class BatchLoop:
             p = np.array([sg[j][0] if j < len(sg) else 0 for sg in segs])
             dt = np.array([sg[j][1] if j < len(sg) else 0.0 for sg in segs])
             G = self.G_active[p, q] if self.active else self.G_passive[p]
-            E = expm(G * dt[:, None, None])
+            Gdt = G * dt[:, None, None]
+            E = expm(Gdt) if self.exact else _expm_stack(Gdt)
             if self.active:
                 E[:, n:, :n] = np.where((p == q)[:, None, None], 0.0, E[:, n:, :n])
             M = np.where(has[:, None, None], np.matmul(E, M), M)

@@ -56,20 +56,23 @@ class SwitchingSignal:
             raise ScheduleError(
                 f"switching signal: {times.size} switch times but {modes.size} modes"
             )
-        if times.size and (not np.all(np.isfinite(times)) or times[0] <= 0.0):
+        # checked on Python lists: signals are short, and one is drawn per episode reset
+        tl, ml = times.tolist(), modes.tolist()
+        if tl and (not all(math.isfinite(t) for t in tl) or tl[0] <= 0.0):
             raise ScheduleError("switching signal: switch times must be finite and > 0")
-        if np.any(np.diff(times) <= 0.0):
-            i = int(np.argmax(np.diff(times) <= 0.0))
-            raise ScheduleError(
-                f"switching signal: times must increase strictly; times[{i}] = {times[i]} "
-                f">= times[{i + 1}] = {times[i + 1]}"
-            )
-        prev = np.concatenate([[self.initial_mode], modes[:-1]]) if modes.size else modes
-        if np.any(prev == modes):
-            i = int(np.argmax(prev == modes))
-            raise ScheduleError(f"switching signal: switch {i} at t = {times[i]} keeps mode "
-                                f"{int(modes[i])}")
-        if self.initial_mode < 0 or np.any(modes < 0):
+        for i in range(len(tl) - 1):
+            if not tl[i + 1] > tl[i]:
+                raise ScheduleError(
+                    f"switching signal: times must increase strictly; times[{i}] = {times[i]} "
+                    f">= times[{i + 1}] = {times[i + 1]}"
+                )
+        prev = self.initial_mode
+        for i, mode in enumerate(ml):
+            if mode == prev:
+                raise ScheduleError(f"switching signal: switch {i} at t = {times[i]} keeps "
+                                    f"mode {int(modes[i])}")
+            prev = mode
+        if self.initial_mode < 0 or any(mode < 0 for mode in ml):
             raise ScheduleError("switching signal: modes must be >= 0")
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "modes", modes)

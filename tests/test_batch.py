@@ -205,3 +205,21 @@ def test_errors_name_the_culprit() -> None:
 
 def test_batched_strategies_listed() -> None:
     assert set(BATCHED) == {"S1", "S1-cor", "S2", "S3"}
+
+
+def test_fast_split_exponential_matches_scipy() -> None:
+    """The fast mode's batched Padé-13 exponential (``_expm_stack``) against scipy's expm on the
+    generators the split maps use (every system, offsets over the period, and large norms)."""
+    from scipy.linalg import expm
+
+    from swq_gym.batch import _expm_stack
+
+    rng = np.random.default_rng(0)
+    for name in "ABC":
+        bl = BatchLoop(SYS[name], "S1", 3, batch=1)
+        G = bl.G_active.reshape(-1, *bl.G_active.shape[2:])
+        for scale in (SYS[name].tau_s, 10.0):
+            A = G[rng.integers(0, len(G), 64)] * rng.uniform(0, scale, 64)[:, None, None]
+            ref = expm(A)
+            err = np.abs(_expm_stack(A) - ref).max(axis=(1, 2)) / np.abs(ref).max(axis=(1, 2))
+            assert err.max() < 1e-12, (name, scale, err.max())

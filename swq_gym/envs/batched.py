@@ -157,6 +157,27 @@ class BatchedAttackerCore:
     def stopped(self) -> np.ndarray:
         return self.loop.stopped
 
+    def _store_plans(self, rows: list[int], pas: list[_PlanArrays]) -> None:
+        """Write the plans of ``rows`` into the per-instant tables, all rows in one assignment
+        per table."""
+        w = pas[0].width
+        if any(pa.width != w for pa in pas) or w > self.W:
+            for i, pa in zip(rows, pas):
+                self._store_plan(i, pa)
+            return
+        r = np.asarray(rows)
+        self.widths[r] = w
+        mode = np.stack([pa.mode for pa in pas], axis=1)
+        last = np.stack([pa.last for pa in pas], axis=1)
+        self.MODE[:w, r], self.MODE[w:, r] = mode, mode[-1]
+        self.LAST[:w, r], self.LAST[w:, r] = last, last[-1]
+        self.GRID[:, r] = False
+        self.GRID[:w, r] = np.stack([pa.grid for pa in pas], axis=1)
+        self.HAS_IN[:, r] = False
+        for i, pa in zip(rows, pas):
+            ks = [k for k, ins in pa.inside.items() if ins and k < self.W]
+            self.HAS_IN[ks, i] = True
+
     def _store_plan(self, i: int, pa: _PlanArrays) -> None:
         if pa.width > self.W:
             grow = pa.width - self.W
@@ -181,12 +202,14 @@ class BatchedAttackerCore:
             return
         cfg, o = self.cfg, self.opts
         self.loop.reset(rows=np.asarray(rows))
+        pas = []
         for i, rng in zip(rows, rngs):
             plan = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
                             cfg.initial_mode, rng, spread=o.switching_spread)
             pa = _PlanArrays(plan)
             self.plans[i] = pa
-            self._store_plan(i, pa)
+            pas.append(pa)
+        self._store_plans(list(rows), pas)
         r = np.asarray(rows)
         self.LOST[:, r] = False
         self.ready[r] = True
