@@ -374,8 +374,8 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
         raise OptionError(f"backend must be 'local' or 'ray', got {backend!r}")
     bar.close()
     result: list[dict[str, Any]] = [{}] * len(tasks)
-    for i, r in zip((i for c in idx_chunks for i in c), out):
-        result[i] = r
+    for i, row in zip((i for c in idx_chunks for i in c), out):
+        result[i] = row
     return result
 
 
