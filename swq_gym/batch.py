@@ -113,10 +113,15 @@ class _Table:
         first = int(idx[0])
         if (idx == first).all():
             return T[first] @ z
-        out = np.empty((T.shape[1], z.shape[1]))
+        B = z.shape[1]
+        out = np.empty((T.shape[1], B))
         for j in range(T.shape[0]):  # a handful of maps: one mask each beats np.unique
-            rows = np.flatnonzero(idx == j)
-            if rows.size:
+            mask = idx == j
+            count = int(np.count_nonzero(mask))
+            if count * 8 > B:  # a large group: the product over all rows, then select
+                np.copyto(out, T[j] @ z, where=mask)
+            elif count:
+                rows = np.flatnonzero(mask)
                 out[:, rows] = T[j] @ z[:, rows]
         return out
 

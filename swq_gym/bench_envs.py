@@ -179,14 +179,20 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
     """All figures of issue 5, in one process. ``num_envs`` is used for both vector envs."""
     import swq_gym  # noqa: F401  (registers the ids)
 
-    cp = _scalar_rate("CartPole-v1", seconds)
+    # the reference is measured before and after ours and averaged: this shared machine's speed
+    # drifts within a run, and a ratio against one side alone moved by 30%
+    cp1 = _scalar_rate("CartPole-v1", seconds)
     ours = _scalar_rate(ENV_ID, seconds)
-    cp_vec = _vector_rate("CartPole-v1", num_envs, seconds)
+    cp = 0.5 * (cp1 + _scalar_rate("CartPole-v1", seconds))
+    cpv1 = _vector_rate("CartPole-v1", num_envs, seconds)
     episode = 650  # > the 600-period horizon of Example A: one episode and its autoreset
     our_vec = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode)
     our_vec_fast = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, exact=False)
-    ppo_cp = _ppo_fps("CartPole-v1", ppo_timesteps)
+    cpv2 = _vector_rate("CartPole-v1", num_envs, seconds)
+    cp_vec = {"env_steps_per_s": 0.5 * (cpv1["env_steps_per_s"] + cpv2["env_steps_per_s"])}
+    ppo_cp1 = _ppo_fps("CartPole-v1", ppo_timesteps)
     ppo_ours = _ppo_fps(ENV_ID, ppo_timesteps)
+    ppo_cp = 0.5 * (ppo_cp1 + _ppo_fps("CartPole-v1", ppo_timesteps))
     mppo_ours = _ppo_fps(ENV_ID, ppo_timesteps, maskable=True)
     vec_cp = _ppo_vec_fps("CartPole-v1", 8, ppo_timesteps)
     vec_ours = _ppo_vec_fps(ENV_ID, 8, ppo_timesteps)
@@ -204,6 +210,8 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
         "vector": {
             "num_envs": num_envs,
             "cartpole_vector_entry_point_env_steps_per_s": round(cp_vec["env_steps_per_s"], 1),
+            "cartpole_before_after": [round(cpv1["env_steps_per_s"], 1),
+                                      round(cpv2["env_steps_per_s"], 1)],
             "swq_attacker_s1_vector_env_steps_per_s": round(our_vec["env_steps_per_s"], 1),
             "swq_vector_steps_measured": our_vec["vector_steps"],
             "swq_setup_and_reset_s": round(our_vec["setup_s"], 2),

@@ -323,7 +323,9 @@ class BatchedAttackerCore:
             if why.startswith("diverged") or "overflow" in why:
                 t_div[i] = o.divergence_bonus
         reward = base + t_sat + t_des + t_jam + t_div
-        terms = np.stack([base, t_sat, t_des, t_jam, t_div], axis=1)
+        terms = np.empty((B, 5))
+        for j, col in enumerate((base, t_sat, t_des, t_jam, t_div)):
+            terms[:, j] = col
         off = ~stepped
         if off.any():
             reward[off] = 0.0
