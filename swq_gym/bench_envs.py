@@ -190,9 +190,11 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
     our_vec_fast = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, exact=False)
     cpv2 = _vector_rate("CartPole-v1", num_envs, seconds)
     cp_vec = {"env_steps_per_s": 0.5 * (cpv1["env_steps_per_s"] + cpv2["env_steps_per_s"])}
-    ppo_cp1 = _ppo_fps("CartPole-v1", ppo_timesteps)
-    ppo_ours = _ppo_fps(ENV_ID, ppo_timesteps)
-    ppo_cp = 0.5 * (ppo_cp1 + _ppo_fps("CartPole-v1", ppo_timesteps))
+    # PPO's fps moves by 30% between runs here: alternate three pairs and take medians
+    ppo_pairs = [(_ppo_fps("CartPole-v1", ppo_timesteps), _ppo_fps(ENV_ID, ppo_timesteps))
+                 for _ in range(3)]
+    ppo_cp = float(np.median([c for c, _ in ppo_pairs]))
+    ppo_ours = float(np.median([o for _, o in ppo_pairs]))
     mppo_ours = _ppo_fps(ENV_ID, ppo_timesteps, maskable=True)
     vec_cp = _ppo_vec_fps("CartPole-v1", 8, ppo_timesteps)
     vec_ours = _ppo_vec_fps(ENV_ID, 8, ppo_timesteps)
@@ -228,6 +230,8 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "cartpole_fps": round(ppo_cp, 1),
             "swq_attacker_s1_fps": round(ppo_ours, 1),
             "ratio": round(ppo_ours / ppo_cp, 4),
+            "ratio_is": "median of 3 alternating runs each",
+            "pairwise_ratios": [round(o / c, 3) for c, o in ppo_pairs],
             "target": 0.9,
             "swq_attacker_s1_maskable_ppo_fps": round(mppo_ours, 1),
             "8_envs_cartpole_dummyvecenv_fps": round(vec_cp, 1),

@@ -440,7 +440,10 @@ def _parity(env_id: str, seeds: list[int], steps: int, **kwargs) -> None:
                 ends += pending[i]
                 assert bool(vinfo["reward_terms"]["_" + next(iter(info["reward_terms"]))][i])
             assert np.array_equal(obs, vobs[i]), (t, i)
-            assert rew == vrew[i] and term == vterm[i] and trunc == vtrunc[i], (t, i)
+            # rewards through numpy's vectorised logs / einsum agree to rounding
+            # (swq_gym/envs/batched.py); observations (float32) and episode ends exactly
+            assert abs(rew - vrew[i]) <= 1e-12 * max(1.0, abs(rew)), (t, i, rew, vrew[i])
+            assert term == vterm[i] and trunc == vtrunc[i], (t, i)
     assert ends > 0
 
 
@@ -457,6 +460,29 @@ def test_vector_matches_scalar_with_terminations() -> None:
     name = "S3" if "S3" in strategies.names() else "S1"
     _parity(ATTACKER_IDS[name], [0, 1], 160, max_episode_steps=70, budget="none",
             divergence_threshold=1.05)
+
+
+def test_vector_matches_scalar_channel_quadratic_past_the_first_plan() -> None:
+    """The channel observation and the quadratic reward on the batched core; episodes longer
+    than the drawn switching plan (t_end = 2 s = 40 periods, 100 steps) extend it as the
+    scalar env's ModePlan does."""
+    _parity("SwqDoS-Strategy1-v0", [4, 8], 130, max_episode_steps=100, obs="channel",
+            reward="quadratic", t_end=2.0)
+
+
+def test_batched_vector_env_pickles_mid_episode() -> None:
+    import copy
+
+    venv = gym.make_vec("SwqDoS-Strategy3-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    acts = np.random.default_rng(0).integers(0, 2, size=(30, 4))
+    for a in acts[:10]:
+        venv.step(a)
+    twin = copy.deepcopy(venv.unwrapped)
+    for a in acts[10:]:
+        o1, r1, *_ = venv.step(a)
+        o2, r2, *_ = twin.step(a)
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
 
 
 def test_vector_core_choice() -> None:
