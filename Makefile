@@ -40,7 +40,8 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m swq_gym.experiments.demo --out results
 
 bench: $(STAMP)
-	$(BIN)/swq-gym bench --out results/bench.json
+	$(BIN)/swq-gym bench --envs --out results/bench.json
+	$(BIN)/python scripts/bench_sweep.py --out results/bench_sweep.json
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .mypy_cache

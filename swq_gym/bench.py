@@ -67,13 +67,47 @@ def s1_periods_per_s(seconds: float, system: str = "A") -> float:
     return _rate(run, seconds)[0]
 
 
+def s1_batch_periods_per_s(seconds: float, batch: int = 4096, exact: bool = True,
+                           system: str = "A") -> float:
+    """Row-periods per second of the batched core (:class:`~swq_gym.batch.BatchLoop`, S1) on
+    ``batch`` rows, the same pattern as :func:`s1_periods_per_s` in every row."""
+    from .batch import BatchLoop
+
+    sysm = systems.get(system)
+    rng = np.random.default_rng(0)
+    K = 600
+    lost = rng.random((K, batch)) < 0.3
+
+    def run() -> int:
+        loop = BatchLoop(sysm, "S1", 3, batch=batch, exact=exact)
+        mode = np.zeros(batch, dtype=np.int64)
+        for k in range(K):
+            inside = {i: [(0.37 * sysm.tau_s, 1 - int(mode[0]))] for i in range(batch)} \
+                if k % 118 == 117 else None
+            loop.step(lost[k], mode, None, inside)
+            if inside:
+                mode = 1 - mode
+        return K * batch
+
+    return _rate(run, seconds)[0]
+
+
 def run_core_bench(seconds: float = 3.0) -> dict[str, Any]:
     cp = cartpole_steps_per_s(seconds)
     s1 = s1_periods_per_s(seconds)
+    b_exact = s1_batch_periods_per_s(seconds)
+    b_fast = s1_batch_periods_per_s(seconds, exact=False)
+    cp2 = cartpole_steps_per_s(seconds)  # before and after: the machine's speed drifts
+    ref = 0.5 * (cp + cp2)
     return {
         "machine": f"{platform.machine()} {platform.processor() or ''} python "
                    f"{platform.python_version()}",
-        "cartpole_v1_gym_make_steps_per_s": round(cp, 1),
+        "cartpole_v1_gym_make_steps_per_s": round(ref, 1),
+        "cartpole_before_after": [round(cp, 1), round(cp2, 1)],
         "s1_exampleA_closed_loop_periods_per_s": round(s1, 1),
-        "ratio_s1_over_cartpole": round(s1 / cp, 4),
+        "ratio_s1_over_cartpole": round(s1 / ref, 4),
+        "s1_batch4096_exact_row_periods_per_s": round(b_exact, 1),
+        "ratio_batch_exact_over_cartpole": round(b_exact / ref, 3),
+        "s1_batch4096_fast_row_periods_per_s": round(b_fast, 1),
+        "ratio_batch_fast_over_cartpole": round(b_fast / ref, 3),
     }

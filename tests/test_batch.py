@@ -223,3 +223,11 @@ def test_fast_split_exponential_matches_scipy() -> None:
             ref = expm(A)
             err = np.abs(_expm_stack(A) - ref).max(axis=(1, 2)) / np.abs(ref).max(axis=(1, 2))
             assert err.max() < 1e-12, (name, scale, err.max())
+
+
+def test_bench_batch_rate_runs() -> None:
+    """The benchmark's batched-core rate (a smoke test: speed is never asserted in tests)."""
+    from swq_gym.bench import s1_batch_periods_per_s
+
+    assert s1_batch_periods_per_s(0.0, batch=4) > 0
+    assert s1_batch_periods_per_s(0.0, batch=4, exact=False) > 0
