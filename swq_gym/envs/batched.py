@@ -161,10 +161,11 @@ class BatchedAttackerCore:
         """Write the plans of ``rows`` into the per-instant tables, all rows in one assignment
         per table."""
         w = pas[0].width
-        if any(pa.width != w for pa in pas) or w > self.W:
+        if any(pa.width != w for pa in pas):
             for i, pa in zip(rows, pas):
                 self._store_plan(i, pa)
             return
+        self._grow(w)
         r = np.asarray(rows)
         self.widths[r] = w
         mode = np.stack([pa.mode for pa in pas], axis=1)
@@ -178,15 +179,19 @@ class BatchedAttackerCore:
             ks = [k for k, ins in pa.inside.items() if ins and k < self.W]
             self.HAS_IN[ks, i] = True
 
-    def _store_plan(self, i: int, pa: _PlanArrays) -> None:
-        if pa.width > self.W:
-            grow = pa.width - self.W
+    def _grow(self, width: int) -> None:
+        """Make the per-instant tables at least ``width`` instants long."""
+        if width > self.W:
+            grow = width - self.W
             self.MODE = np.pad(self.MODE, ((0, grow), (0, 0)), mode="edge")
             self.LAST = np.pad(self.LAST, ((0, grow), (0, 0)), mode="edge")
             self.GRID = np.pad(self.GRID, ((0, grow), (0, 0)))
             self.LOST = np.pad(self.LOST, ((0, grow), (0, 0)))
             self.HAS_IN = np.pad(self.HAS_IN, ((0, grow), (0, 0)))
-            self.W = pa.width
+            self.W = width
+
+    def _store_plan(self, i: int, pa: _PlanArrays) -> None:
+        self._grow(pa.width)
         w = self.widths[i] = pa.width
         self.MODE[:w, i], self.MODE[w:, i] = pa.mode, pa.mode[-1]
         self.LAST[:w, i], self.LAST[w:, i] = pa.last, pa.last[-1]
