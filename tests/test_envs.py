@@ -220,6 +220,45 @@ def test_fuzz_divergence_terminates_with_reason_and_finite_values() -> None:
         env.unwrapped.step(0)
 
 
+@pytest.mark.parametrize("exact", [True, False])
+def test_fuzz_batched_vector_env_finite_budget_kept_divergence_reported(exact: bool) -> None:
+    """The batched core under long random and always-jam actions: observations and rewards stay
+    finite, applied jams keep every row's budget, and unbounded jamming (a second env, no
+    budget, low threshold) ends rows with a divergence reason and the bonus in the infos."""
+    n = 6
+    venv = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=n,
+                        vectorization_mode="vector_entry_point", exact=exact)
+    u = venv.unwrapped
+    venv.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for t in range(599):  # one episode: the horizon is 600 periods
+        a = np.ones(n, dtype=np.int64) if t % 200 < 100 else rng.integers(0, 2, size=n)
+        obs, r, term, trunc, info = venv.step(a)
+        assert np.isfinite(obs).all() and np.isfinite(r).all()
+        assert not (info["jammed"] & info["budget_violation_blocked"]).any()
+    for i in range(n):
+        sched = u.core.dos_schedule(i)
+        k = int(u.core.k[i])
+        assert u.cfg.budget.check(sched, k * u.cfg.tau_s, u.cfg.tau_s).ok
+    name = "S3" if "S3" in strategies.names() else "S1"
+    venv = gym.make_vec(ATTACKER_IDS[name], num_envs=n, vectorization_mode="vector_entry_point",
+                        exact=exact, budget="none", divergence_threshold=2.0,
+                        divergence_bonus=5.0)
+    venv.reset(seed=0)
+    ended = np.zeros(n, dtype=bool)
+    for _ in range(600):
+        obs, r, term, trunc, info = venv.step(np.ones(n, dtype=np.int64))
+        assert np.isfinite(obs).all() and np.isfinite(r).all()
+        if term.any():
+            assert all(info["termination_reason"][i].startswith("diverged")
+                       for i in np.flatnonzero(term))
+            assert (info["reward_terms"]["divergence"][term] == 5.0).all()
+        ended |= term
+        if ended.all():
+            break
+    assert ended.all()
+
+
 def test_stepping_past_the_horizon_keeps_the_dwell_time() -> None:
     u = gym.make("SwqDoS-Strategy1-v0", t_end=3.0).unwrapped  # raw env: no TimeLimit
     u.reset(seed=2)
