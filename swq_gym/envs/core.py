@@ -1,9 +1,11 @@
-"""The shell under every env: a batch of :class:`~swq_gym.loop.ClosedLoop` rows.
+"""The shell under the scalar envs, the defender vector env and the ``core="rows"`` attacker
+vector env: a batch of :class:`~swq_gym.loop.ClosedLoop` rows.
 
-DESIGN.md: "the scalar env is the batched core with one row". :class:`AttackerCore` and
-:class:`DefenderCore` hold ``B`` closed loops (one per env row; the physics is the core's, never
-copied) and the DoS budget as batched arrays (``Budget.init_state(B)``, ``allowed_with``,
-``advance_with``, ``observe``). The scalar envs use ``B = 1``, the vector envs ``B = num_envs``.
+:class:`AttackerCore` and :class:`DefenderCore` hold ``B`` closed loops (one per env row; the
+physics is the core's, never copied) and the DoS budget as batched arrays
+(``Budget.init_state(B)``, ``allowed_with``, ``advance_with``, ``observe``). The scalar envs use
+``B = 1``. The attacker vector env for S1-S3 runs on the batched core instead
+(:mod:`swq_gym.envs.batched`, whose rows are these rows bit for bit; tests/test_envs.py).
 No gymnasium import here.
 
 Each row steps its own loop in a Python loop anyway, so what a row reports afterwards
