@@ -350,6 +350,15 @@ class BatchLoop:
         np.minimum(digits, N - 1, out=digits)
         return digits, sat
 
+    def _transmit(self, off: FloatArray, lost: np.ndarray) -> tuple[FloatArray, np.ndarray]:
+        """Quantize ``off`` with E^e_k and send it: records ``sent_range``, ``enc_offset``,
+        ``saturated`` and ``delivered``; returns the digits and the delivered flags."""
+        self.sent_range = self.enc_range.copy()
+        self.enc_offset = off
+        digits, self.saturated = self._quantize(off, self.enc_range)
+        self.delivered = ~lost
+        return digits, self.delivered
+
     def _decode(self, digits: FloatArray, E: FloatArray) -> FloatArray:
         """Box-centre offset ``E (2 i + 1 - N) / N`` (:func:`swq_gym.quantizer.decode_digits`)."""
         N = self.N
@@ -476,15 +485,10 @@ class BatchLoop:
         k = self.k
         self.lsp = np.where(at, k, self.lsp)
         eE, eC = self.enc_range, self.enc_centre
-        self.sent_range = eE.copy()
         # --- encoder at t_k (S1Encoder.encode)
         off = np.where(self.enc_cip, self.e,
                        np.where(self.enc_has_aux, self.enc_aux_off, self.x - eC))
-        self.enc_offset = off
-        digits, sat = self._quantize(off, eE)
-        self.saturated = sat
-        delivered = ~lost
-        self.delivered = delivered
+        digits, delivered = self._transmit(off, lost)
         # --- decoder (S1Decoder.receive): lazy advance to t_k, then decode
         adv = k > 0
         dq = self.dec_q
@@ -681,14 +685,9 @@ class BatchLoop:
         k, H = self.k, self.H
         self.lsp = np.where(at, k, self.lsp)
         eE = self.enc_range
-        self.sent_range = eE.copy()
         # --- encoder at t_k: quantize x itself (OriginEncoder.encode)
         off = self.x
-        self.enc_offset = off
-        digits, sat = self._quantize(off, eE)
-        self.saturated = sat
-        delivered = ~lost
-        self.delivered = delivered
+        digits, delivered = self._transmit(off, lost)
         # --- decoder (OriginDecoder.receive / _advance)
         adv = k > 0
         q = self.dec_q

@@ -28,7 +28,7 @@ from .model import SwitchedSystem
 from .quantizer import check_levels
 from .strategies.base import PeriodFacts, inf_norm, packet_bits
 from .systems import resolve
-from .timing import DoSSchedule, SwitchingSignal, sample_index
+from .timing import DoSSchedule, SwitchingSignal
 
 #: Keys of a saved trace (``Trace.save``); documented in the README.
 TRACE_KEYS = (
@@ -183,11 +183,7 @@ def simulate(
                       divergence_threshold=divergence_threshold,
                       initial_mode=switching.initial_mode, **options)
     mode_at, inside = switching.periods(system.tau_s, K)
-    on_grid = np.zeros(K + 1, dtype=bool)
-    for ts in switching.times:
-        ks = sample_index(float(ts), system.tau_s)
-        if ks <= K and abs(ts - ks * system.tau_s) <= 1e-9 * system.tau_s:
-            on_grid[ks] = True
+    on_grid = switching.on_grid(system.tau_s, K)
     for k in range(K):
         loop.step(bool(lost[k]), int(mode_at[k]), inside[k], bool(on_grid[k]))
         if loop.stop_reason:

@@ -107,6 +107,16 @@ class SwitchingSignal:
                     f"{self.times[i + 1]:.6g} are {gaps[i]:.6g} s apart < tau_d = {tau_d}"
                 )
 
+    def on_grid(self, tau_s: float, n_periods: int) -> np.ndarray:
+        """(n_periods + 1,) bool: a switch falls exactly on instant t_k (within GRID_TOL), the
+        ``switch_at_tk`` flag of :meth:`swq_gym.loop.ClosedLoop.step`."""
+        flags = np.zeros(n_periods + 1, dtype=bool)
+        for ts in self.times.tolist():
+            ks = sample_index(ts, tau_s)
+            if ks <= n_periods and abs(ts - ks * tau_s) <= GRID_TOL * tau_s:
+                flags[ks] = True
+        return flags
+
     def periods(self, tau_s: float, n_periods: int) -> tuple[IntArray, list[list[tuple[float, int]]]]:
         """Per sampling period k: the mode at ``t_k`` and the switches strictly inside it.
 

@@ -17,7 +17,7 @@ from swq_gym import paper, systems
 from swq_gym.batch import BATCHED, BatchLoop
 from swq_gym.errors import OptionError, ScheduleError
 from swq_gym.loop import ClosedLoop
-from swq_gym.timing import corollary1_switching, random_switching, sample_index
+from swq_gym.timing import corollary1_switching, random_switching
 
 SYS = {name: systems.get(name) for name in "ABC"}
 
@@ -31,11 +31,7 @@ def _scenario(system, strategy: str, seed: int, K: int, tau_d: float, p_start: f
     else:
         sw = random_switching(tau_d, K * tau, rng, n_modes=system.n_modes)
     mode_at, inside = sw.periods(tau, K)
-    on_grid = np.zeros(K + 1, dtype=bool)
-    for ts in sw.times:
-        ks = sample_index(float(ts), tau)
-        if ks <= K and abs(ts - ks * tau) <= 1e-9 * tau:
-            on_grid[ks] = True
+    on_grid = sw.on_grid(tau, K)
     lost = np.zeros(K, dtype=bool)
     jam = False
     for k in range(K):
@@ -113,19 +109,22 @@ def test_case8_rebuilds_are_exercised_and_exact() -> None:
     B, K = 6, 200
     loops = [ClosedLoop(system, "S1", 3) for _ in range(B)]
     bl = BatchLoop(system, "S1", 3, batch=B)
+    mode, dec_cases = 0, set()
     for k in range(K):
-        # row i: outage of 5 + i periods every 40 periods, a switch inside the outage
+        # row i: an outage of 5 + i periods every 40 periods, the plant switching inside it
         lost = np.array([(k % 40) < 5 + i for i in range(B)])
-        mode = np.array([(k // 40) % 2] * B)
-        ins = {i: [(0.013, int((k // 40 + 1) % 2))] for i in range(B) if k % 40 == 2}
+        ins = {i: [(0.013, 1 - mode)] for i in range(B)} if k % 40 == 2 else {}
+        modes = np.full(B, mode)
         for i, L in enumerate(loops):
-            L.step(bool(lost[i]), int(mode[i]), ins.get(i, []), False)
-        bl.step(lost, mode, None, ins)
-        if k % 40 == 2:  # the plant switched inside period k: the mode after it holds
-            pass
-    for i, L in enumerate(loops):
-        assert np.array_equal(L.x, bl.x[:, i])
-        assert L.dec.range == bl.dec_range[i]
+            L.step(bool(lost[i]), mode, ins.get(i, []), False)
+            dec_cases.add(L.dec.last_case)
+        bl.step(lost, modes, None, ins)
+        for i, L in enumerate(loops):
+            assert np.array_equal(L.x, bl.x[:, i]) and L.dec.range == bl.dec_range[i], (k, i)
+            assert np.array_equal(L.dec.centre, bl.dec_centre[:, i]), (k, i)
+        if ins:
+            mode = 1 - mode
+    assert 8 in dec_cases
 
 
 def test_fast_mode_is_deterministic_close_and_uniform() -> None:

@@ -37,6 +37,7 @@ from .core import (
     STATE_LOG_CLIP,
     AttackerChannelObs,
     AttackerFullObs,
+    BudgetRows,
     StepOut,
 )
 from .options import AttackerOptions
@@ -98,7 +99,7 @@ class _PlanArrays:
         self.width = W
 
 
-class BatchedAttackerCore:
+class BatchedAttackerCore(BudgetRows):
     """Attacker rows over one :class:`BatchLoop` (see the module docstring); the interface of
     :class:`~swq_gym.envs.core.AttackerCore` that the vector env and its SB3 adapter use."""
 
@@ -115,13 +116,7 @@ class BatchedAttackerCore:
                               divergence_threshold=cfg.divergence_threshold,
                               initial_mode=cfg.initial_mode, exact=exact,
                               **cfg.strategy_options)
-        b: Any = cfg.budget
-        self.budget = b
-        self.bstate: dict[str, np.ndarray] = b.init_state(B) if b else {}
-        self._binit: dict[str, np.ndarray] = b.init_state(1) if b else {}
-        self.budget_keys: tuple[str, ...] = tuple(b.observe(self._binit)) if b else ()
-        self.jamming = np.zeros(B, dtype=bool)
-        self._allowed: np.ndarray | None = None
+        self._init_budget(cfg.budget)
         me: Any = self  # the feature lists read n_x, n_modes, budget_keys, history only
         fn = AttackerFullObs(me, opts.state_scale) if opts.obs == "full" else \
             AttackerChannelObs(me)
@@ -225,23 +220,10 @@ class BatchedAttackerCore:
         self.desync[r] = False
         self.last_attack_k[r] = -1
         self.hist[r] = 1.0
-        self.jamming[r] = False
-        for key, v in self._binit.items():
-            self.bstate[key][r] = v[0]
-        self._allowed = None
+        self._reset_budget(r)
 
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
         self.reset_rows([i], [rng])
-
-    def allowed_jam(self) -> np.ndarray:
-        """(B,) bool: jamming the next period keeps the budget (cached until the next step)."""
-        if self._allowed is None:
-            if self.budget is None:
-                self._allowed = np.ones(self.B, dtype=bool)
-            else:
-                self._allowed = np.asarray(
-                    self.budget.allowed_with(self.bstate, self.jamming, self.tau_s), dtype=bool)
-        return self._allowed
 
     # ---------------------------------------------------------------- step
     def _at(self, A: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -277,15 +259,8 @@ class BatchedAttackerCore:
             raise RuntimeError(f"the episode has terminated ({self.loop.stop_reason[i]}); call "
                                "reset() before step()")
         a = np.asarray(actions)
-        want = (a if a.dtype == np.bool_ else a == 1) & active
-        allowed = self.allowed_jam()
-        jam = want & allowed
-        blocked = want ^ jam
-        before = self.jamming
-        if self.budget is not None:
-            self.budget.advance_with(self.bstate, jam, before, tau)
-        self.jamming = jam
-        self._allowed = None
+        jam, blocked = self._apply_budget(a if a.dtype == np.bool_ else a == 1, active)
+        before = self._jamming_before
         k = self.k
         late = k + 2 > self.widths  # instant k + 1 not drawn yet: past the first chunk
         if late.any():
@@ -339,11 +314,8 @@ class BatchedAttackerCore:
 
     # ---------------------------------------------------------------- observations
     def _budget_rows(self) -> list[FloatArray]:
-        if not self.budget_keys:
-            return []
-        obs = self.budget.observe(self.bstate)
-        return [np.clip(np.asarray(obs[key], dtype=np.float64), 0.0, 1.0)
-                for key in self.budget_keys]
+        """Every row's remaining budget (as :meth:`budget_row`), one array per budget key."""
+        return [np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0) for v in self._bobs]
 
     def _time(self) -> FloatArray:
         return np.minimum(self.k / self.cfg.horizon, 1.0)

@@ -139,35 +139,19 @@ class StepOut:
 
 
 # ---------------------------------------------------------------------------------------------
-class LoopBatch:
-    """``B`` closed loops with a batched DoS budget; rows are reset and stepped independently.
+class BudgetRows:
+    """The DoS budget of ``B`` env rows as batched arrays (``Budget.init_state(B)``,
+    ``allowed_with``, ``advance_with``, ``observe``), shared by the row cores and the batched
+    core: ``bstate``, ``jamming`` (the last period was jammed), :meth:`allowed_jam`,
+    :meth:`_apply_budget` and the remaining budget per row."""
 
-    Per row (Python lists): ``x`` = x(t_k), ``norm`` and ``log_norm`` of it, ``plant`` =
-    sigma(t_k), ``ctrl`` = the controller mode sigma-hat, ``enc_range`` = E^e_k, ``dec_range`` =
-    E^d as last updated (the decoder updates lazily at the next instant), ``saturated`` /
-    ``desync`` / ``delivered`` at the last instant, ``k``, the time of the last switch, the start
-    of the last attack and the delivered flags of the last ``history`` packets. Batched arrays:
-    the budget state and ``jamming`` (the last period was jammed); :meth:`budget_row` reads the
-    remaining budget of a row.
-    """
+    B: int
+    tau_s: float
 
-    features: Features
-    term_names: tuple[str, ...]
-    _obs_fn: Callable[[int], list[float]]
-
-    def __init__(self, cfg: LoopConfig, batch: int, history: int = 8) -> None:
-        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-            raise OptionError(f"batch must be a positive integer, got {batch!r}")
-        B = self.B = int(batch)
-        self.cfg = cfg
-        self.tau_s = cfg.tau_s
-        self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
-        self.history = int(history)
-        self.loops: list[ClosedLoop | None] = [None] * B
-        self.rngs: list[np.random.Generator | None] = [None] * B
-        # budget (batched API)
-        self.budget = cfg.budget
-        b: Any = cfg.budget
+    def _init_budget(self, budget: Any) -> None:
+        B = self.B
+        self.budget = budget
+        b: Any = budget
         self._b_allowed: Callable[..., np.ndarray] | None = b.allowed_with if b else None
         self._b_advance: Callable[..., None] | None = b.advance_with if b else None
         self.bstate: dict[str, np.ndarray] = b.init_state(B) if b else {}
@@ -177,48 +161,12 @@ class LoopBatch:
         self.jamming = np.zeros(B, dtype=bool)
         self._jamming_before = self.jamming
         self._allowed: np.ndarray | None = None
-        # per row
-        self.x: list[FloatArray] = [np.zeros(self.n_x)] * B
-        self.norm = [1.0] * B
-        self.log_norm = [0.0] * B
-        self.plant = [0] * B
-        self.ctrl = [0] * B
-        self.enc_range = [1.0] * B
-        self.dec_range = [1.0] * B
-        self.saturated = [False] * B
-        self.desync = [False] * B
-        self.delivered = [True] * B
-        self.k = [0] * B
-        self.last_switch_t = [0.0] * B
-        self.last_attack_k = [-1] * B
-        self.hist: list[deque[float]] = [deque([1.0] * self.history, maxlen=self.history)
-                                         for _ in range(B)]
-        self.stopped = [False] * B
-        self.stop_reason = [""] * B
 
-    # ---------------------------------------------------------------- rows
-    def reset_row(self, i: int, rng: np.random.Generator) -> None:
-        loop = self.cfg.new_loop()
-        self.loops[i] = loop
-        self.rngs[i] = rng
-        x = loop.x
-        self.x[i] = x
-        self.norm[i] = n = inf_norm(x.tolist())
-        self.log_norm[i] = log_norm(n)
-        self.ctrl[i] = loop.q
-        self.enc_range[i] = loop.enc.range
-        self.dec_range[i] = loop.dec.range
-        self.saturated[i] = self.desync[i] = False
-        self.delivered[i] = True
-        self.k[i] = 0
-        self.last_switch_t[i] = 0.0
-        self.last_attack_k[i] = -1
-        self.hist[i].extend([1.0] * self.history)
-        self.stopped[i] = False
-        self.stop_reason[i] = ""
-        self.jamming[i] = False
+    def _reset_budget(self, rows: Any) -> None:
+        """Rows ``rows`` (an index or indices) start with a full budget and no attack."""
+        self.jamming[rows] = False
         for key, v in self._binit.items():
-            self.bstate[key][i] = v[0]
+            self.bstate[key][rows] = v[0]
         self._allowed = None
         self._observe_budget()
 
@@ -262,6 +210,75 @@ class LoopBatch:
     def budget_row(self, i: int) -> list[float]:
         """Row ``i``'s remaining budget, each entry clipped to [0, 1]."""
         return [max(0.0, min(float(v[i]), 1.0)) for v in self._bobs]
+
+
+class LoopBatch(BudgetRows):
+    """``B`` closed loops with a batched DoS budget; rows are reset and stepped independently.
+
+    Per row (Python lists): ``x`` = x(t_k), ``norm`` and ``log_norm`` of it, ``plant`` =
+    sigma(t_k), ``ctrl`` = the controller mode sigma-hat, ``enc_range`` = E^e_k, ``dec_range`` =
+    E^d as last updated (the decoder updates lazily at the next instant), ``saturated`` /
+    ``desync`` / ``delivered`` at the last instant, ``k``, the time of the last switch, the start
+    of the last attack and the delivered flags of the last ``history`` packets. Batched arrays:
+    the budget state and ``jamming`` (the last period was jammed); :meth:`budget_row` reads the
+    remaining budget of a row.
+    """
+
+    features: Features
+    term_names: tuple[str, ...]
+    _obs_fn: Callable[[int], list[float]]
+
+    def __init__(self, cfg: LoopConfig, batch: int, history: int = 8) -> None:
+        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+            raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        B = self.B = int(batch)
+        self.cfg = cfg
+        self.tau_s = cfg.tau_s
+        self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
+        self.history = int(history)
+        self.loops: list[ClosedLoop | None] = [None] * B
+        self.rngs: list[np.random.Generator | None] = [None] * B
+        self._init_budget(cfg.budget)
+        # per row
+        self.x: list[FloatArray] = [np.zeros(self.n_x)] * B
+        self.norm = [1.0] * B
+        self.log_norm = [0.0] * B
+        self.plant = [0] * B
+        self.ctrl = [0] * B
+        self.enc_range = [1.0] * B
+        self.dec_range = [1.0] * B
+        self.saturated = [False] * B
+        self.desync = [False] * B
+        self.delivered = [True] * B
+        self.k = [0] * B
+        self.last_switch_t = [0.0] * B
+        self.last_attack_k = [-1] * B
+        self.hist: list[deque[float]] = [deque([1.0] * self.history, maxlen=self.history)
+                                         for _ in range(B)]
+        self.stopped = [False] * B
+        self.stop_reason = [""] * B
+
+    # ---------------------------------------------------------------- rows
+    def reset_row(self, i: int, rng: np.random.Generator) -> None:
+        loop = self.cfg.new_loop()
+        self.loops[i] = loop
+        self.rngs[i] = rng
+        x = loop.x
+        self.x[i] = x
+        self.norm[i] = n = inf_norm(x.tolist())
+        self.log_norm[i] = log_norm(n)
+        self.ctrl[i] = loop.q
+        self.enc_range[i] = loop.enc.range
+        self.dec_range[i] = loop.dec.range
+        self.saturated[i] = self.desync[i] = False
+        self.delivered[i] = True
+        self.k[i] = 0
+        self.last_switch_t[i] = 0.0
+        self.last_attack_k[i] = -1
+        self.hist[i].extend([1.0] * self.history)
+        self.stopped[i] = False
+        self.stop_reason[i] = ""
+        self._reset_budget(i)
 
     def _record(self, i: int, loop: ClosedLoop, k: int, jam: bool, started: bool) -> float:
         """Read row ``i``'s loop after it stepped period ``k``; returns log ||x(t_k)||."""

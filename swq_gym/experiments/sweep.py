@@ -43,7 +43,6 @@ from ..timing import (
     DoSSchedule,
     corollary1_switching,
     random_switching,
-    sample_index,
     stack_budgets,
 )
 from ._common import agents_module, jsonable, strategy_name, write_json
@@ -89,11 +88,7 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     else:
         sw = random_switching(tau_d, t_end, rng_sw, n_modes=system.n_modes)
     mode_at, inside = sw.periods(tau, K)
-    on_grid = np.zeros(K + 1, dtype=bool)
-    for ts in sw.times:
-        ks = sample_index(float(ts), tau)
-        if ks <= K and abs(ts - ks * tau) <= 1e-9 * tau:
-            on_grid[ks] = True
+    on_grid = sw.on_grid(tau, K)
     loop = ClosedLoop(system, strategy, N, initial_mode=sw.initial_mode, **opts)
     x0 = loop.norm
     bstate = budget.init_state(1) if budget is not None else {}
@@ -211,10 +206,7 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
         modes0[i] = sw.initial_mode
         mode_at, inside = sw.periods(tau, K)
         MODE[i] = mode_at
-        for ts in sw.times:
-            ks = sample_index(float(ts), tau)
-            if ks <= K and abs(ts - ks * tau) <= 1e-9 * tau:
-                GRID[i, ks] = True
+        GRID[i] = sw.on_grid(tau, K)
         for k, ins in enumerate(inside):
             if ins:
                 inside_at[k][i] = ins
