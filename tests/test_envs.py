@@ -191,12 +191,12 @@ def test_fuzz_budget_never_broken_and_finite(env_id: str, policy: str) -> None:
             assert np.isclose(r, sum(info["reward_terms"].values()))
             if term or trunc:
                 break
-        loop = u.core.loops[0]
-        jammed = ~loop.h_deliv[: loop.k]
+        K = int(u.core.k[0])
+        jammed = u.core.dos_schedule(0).lost_mask(u.cfg.tau_s, K)
         if policy != "random":
             assert jammed.any()
         report = u.cfg.budget.check(_applied_schedule(jammed, u.cfg.tau_s),
-                                    loop.k * u.cfg.tau_s, u.cfg.tau_s)
+                                    K * u.cfg.tau_s, u.cfg.tau_s)
         assert report.ok, report.violations
 
 
@@ -454,11 +454,18 @@ def test_bad_actions_and_order() -> None:
 
 
 # --------------------------------------------------------------------------- vector env
-def _parity(env_id: str, seeds: list[int], steps: int, **kwargs) -> None:
+#: (vector core, scalar core) pairs whose trajectories are bit for bit equal: the fused core
+#: against itself row by row, the batched core against the reference rows
+CORE_PAIRS = [("auto", "auto"), ("batched", "rows")]
+
+
+def _parity(env_id: str, seeds: list[int], steps: int, cores: tuple[str, str] = ("auto", "auto"),
+            **kwargs) -> None:
     n = len(seeds)
-    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
+                        core=cores[0], **kwargs)
     assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
-    envs = [gym.make(env_id, **kwargs) for _ in range(n)]
+    envs = [gym.make(env_id, core=cores[1], **kwargs) for _ in range(n)]
     actions = np.random.default_rng(1).integers(0, 2, size=(steps, n))
     vobs, _ = venv.reset(seed=seeds)
     for i, e in enumerate(envs):
@@ -486,26 +493,48 @@ def _parity(env_id: str, seeds: list[int], steps: int, **kwargs) -> None:
     assert ends > 0
 
 
-def test_vector_matches_scalar_attacker() -> None:
-    _parity("SwqDoS-Strategy1-v0", [3, 5, 7, 11], 140, max_episode_steps=45)
+@pytest.mark.parametrize("cores", CORE_PAIRS)
+def test_vector_matches_scalar_attacker(cores: tuple[str, str]) -> None:
+    _parity("SwqDoS-Strategy1-v0", [3, 5, 7, 11], 140, cores, max_episode_steps=45)
 
 
 def test_vector_matches_scalar_defender() -> None:
-    _parity("SwqDoSDefender-Strategy1-v0", [1, 2, 3], 100, max_episode_steps=40,
-            attacker="random")
+    n = 3
+    venv = gym.make_vec("SwqDoSDefender-Strategy1-v0", num_envs=n, max_episode_steps=40,
+                        vectorization_mode="vector_entry_point", attacker="random")
+    envs = [gym.make("SwqDoSDefender-Strategy1-v0", max_episode_steps=40, attacker="random")
+            for _ in range(n)]
+    actions = np.random.default_rng(1).integers(0, 2, size=(100, n))
+    vobs, _ = venv.reset(seed=[1, 2, 3])
+    pending = [False] * n
+    for i, e in enumerate(envs):
+        assert np.array_equal(e.reset(seed=i + 1)[0], vobs[i])
+    for t in range(100):
+        vobs, vrew, vterm, vtrunc, _ = venv.step(actions[t])
+        for i, e in enumerate(envs):
+            if pending[i]:
+                obs, rew, term, trunc = e.reset()[0], 0.0, False, False
+                pending[i] = False
+            else:
+                obs, rew, term, trunc, _ = e.step(int(actions[t, i]))
+                pending[i] = term or trunc
+            assert np.array_equal(obs, vobs[i]) and rew == vrew[i], (t, i)
+            assert term == vterm[i] and trunc == vtrunc[i]
 
 
-def test_vector_matches_scalar_with_terminations() -> None:
-    name = "S3" if "S3" in strategies.names() else "S1"
+@pytest.mark.parametrize("name", ["S1", "S3"])
+def test_vector_matches_scalar_with_terminations(name: str) -> None:
     _parity(ATTACKER_IDS[name], [0, 1], 160, max_episode_steps=70, budget="none",
             divergence_threshold=1.05)
 
 
-def test_vector_matches_scalar_channel_quadratic_past_the_first_plan() -> None:
-    """The channel observation and the quadratic reward on the batched core; episodes longer
-    than the drawn switching plan (t_end = 2 s = 40 periods, 100 steps) extend it as the
-    scalar env's ModePlan does."""
-    _parity("SwqDoS-Strategy1-v0", [4, 8], 130, max_episode_steps=100, obs="channel",
+@pytest.mark.parametrize("cores", CORE_PAIRS)
+def test_vector_matches_scalar_channel_quadratic_past_the_first_plan(
+        cores: tuple[str, str]) -> None:
+    """The channel observation and the quadratic reward; episodes longer than the drawn
+    switching plan (t_end = 2 s = 40 periods, 100 steps) extend it as the scalar env's ModePlan
+    does."""
+    _parity("SwqDoS-Strategy1-v0", [4, 8], 130, cores, max_episode_steps=100, obs="channel",
             reward="quadratic", t_end=2.0)
 
 
@@ -525,13 +554,27 @@ def test_batched_vector_env_pickles_mid_episode() -> None:
 
 
 def test_vector_core_choice() -> None:
-    """The attacker vector env runs on the batched core where it can, on scalar rows otherwise;
-    both give the same trajectories as scalar envs (the parity tests above run the batched one)."""
+    """The attacker vector env runs on the fused core where it applies (S1, S1-cor), else on the
+    batched core (S2, S3), else on scalar rows; the parity tests above run each against the
+    scalar env."""
     def make(sid: str, **kw):
         return gym.make_vec(sid, num_envs=3, vectorization_mode="vector_entry_point", **kw)
 
-    assert make("SwqDoS-Strategy1-v0").unwrapped.core_kind == "batched"
+    assert make("SwqDoS-Strategy1-v0").unwrapped.core_kind == "fused"
+    assert make("SwqDoS-Strategy2-v0").unwrapped.core_kind == "batched"
+    assert make("SwqDoS-Strategy1-v0", core="batched").unwrapped.core_kind == "batched"
     assert make("SwqDoS-Strategy1-v0", core="rows").unwrapped.core_kind == "rows"
+    assert gym.make("SwqDoS-Strategy1-v0").unwrapped.core_kind == "fused"
+    assert gym.make("SwqDoS-Strategy2-v0").unwrapped.core_kind == "rows"
+    assert gym.make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.core_kind == "rows"
+    with pytest.raises(OptionError, match="core='fused' cannot run strategy S2"):
+        make("SwqDoS-Strategy2-v0", core="fused")
+    with pytest.raises(OptionError, match="core='fused' cannot run budget"):
+        gym.make("SwqDoS-Strategy1-v0", core="fused", budget="given", max_length=3)
+    with pytest.raises(OptionError, match="render"):
+        gym.make("SwqDoS-Strategy1-v0", core="fused", render_mode="rgb_array")
+    with pytest.raises(OptionError, match="core"):
+        gym.make("SwqDoS-Strategy1-v0", core="gpu")
     assert make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.core_kind == "rows"
     if "S4-TT" in strategies.names():
         assert make(ATTACKER_IDS["S4-TT"]).unwrapped.core_kind == "rows"
@@ -558,8 +601,9 @@ def test_vector_fast_products_stay_close_to_scalar() -> None:
     """``exact=False``: trajectories equal the scalar envs' to rounding."""
     n, steps = 3, 120
     venv = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                        exact=False, max_episode_steps=500)
-    envs = [gym.make("SwqDoS-Strategy1-v0", max_episode_steps=500) for _ in range(n)]
+                        core="batched", exact=False, max_episode_steps=500)
+    envs = [gym.make("SwqDoS-Strategy1-v0", max_episode_steps=500, core="rows")
+            for _ in range(n)]
     acts = np.random.default_rng(2).integers(0, 2, size=(steps, n))
     vobs, _ = venv.reset(seed=[1, 2, 3])
     for i, e in enumerate(envs):

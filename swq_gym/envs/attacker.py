@@ -9,12 +9,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..errors import OptionError, check_kwargs
+from ..errors import OptionError, check_choice, check_kwargs
 from ..model import SwitchedSystem
 from ..timing import Budget, SwitchingSignal
 from ._pickling import PicklableEnvMixin
 from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
 from .core import AttackerCore, StepOut
+from .fused import FusedAttackerCore, fused_unsupported
 from .options import AttackerOptions, attacker_options
 from .render import HumanRenderer, RenderedEnvMixin
 
@@ -69,7 +70,7 @@ def attacker_setup(
 
 
 ATTACKER_KWARGS = frozenset(p for p in inspect.signature(attacker_setup).parameters
-                            if p != "unknown") | {"render_mode", "render_path", "verbose_info"}
+                            if p != "unknown") | {"render_mode", "render_path", "verbose_info", "core"}
 
 
 def check_action(action: Any) -> int:
@@ -90,6 +91,28 @@ def check_render_mode(render_mode: str | None, modes: list[str]) -> str | None:
     return render_mode
 
 
+#: Cores of the scalar attacker env: "auto" (fused where it applies, else rows), "fused"
+#: (:class:`~swq_gym.envs.fused.FusedAttackerCore`), "rows" (the reference
+#: :class:`~swq_gym.loop.ClosedLoop`, bit for bit ``swq-gym simulate``).
+SCALAR_CORES = ("auto", "fused", "rows")
+
+
+def choose_fused(cfg: Any, opts: Any, core: str, render_mode: str | None) -> str:
+    """``"fused"`` or the fallback for ``core="auto"``; an error for ``core="fused"`` where it
+    cannot run (S2-S4, budgets other than DoSF/DoSD, rendering)."""
+    why = fused_unsupported(cfg, opts)
+    if core == "fused":
+        if why:
+            raise OptionError(f"core='fused' cannot run {why}; use core='auto'")
+        if render_mode is not None:
+            raise OptionError("core='fused' keeps no per-instant history, so it cannot render; "
+                              "use core='rows' (or 'auto') with render_mode")
+        return "fused"
+    if core == "auto" and not why and render_mode is None:
+        return "fused"
+    return ""
+
+
 def row_info(core: Any, out: StepOut | None, i: int, verbose: bool) -> dict[str, Any]:
     """Info of row ``i`` after a step (or a reset when ``out`` is None), Python-typed.
 
@@ -98,16 +121,18 @@ def row_info(core: Any, out: StepOut | None, i: int, verbose: bool) -> dict[str,
     """
     info: dict[str, Any] = {}
     if out is not None:
-        info["reward_terms"] = dict(zip(out.term_names, out.terms[i]))
+        terms = out.terms[i]
+        info["reward_terms"] = dict(zip(out.term_names, terms.tolist() if
+                                        isinstance(terms, np.ndarray) else terms))
         if out.terminated[i]:
             info["termination_reason"] = core.stop_reason[i]
     if verbose:
-        k = core.k[i]
+        k = int(core.k[i])
         info.update({
-            "k": k, "t": k * core.tau_s, "norm": core.norm[i], "plant_mode": core.plant[i],
-            "controller_mode": core.ctrl[i], "enc_range": core.enc_range[i],
-            "dec_range": core.dec_range[i], "saturated": core.saturated[i],
-            "desync": core.desync[i],
+            "k": k, "t": k * core.tau_s, "norm": float(core.norm[i]),
+            "plant_mode": int(core.plant[i]), "controller_mode": int(core.ctrl[i]),
+            "enc_range": float(core.enc_range[i]), "dec_range": float(core.dec_range[i]),
+            "saturated": bool(core.saturated[i]), "desync": bool(core.desync[i]),
         })
         if core.budget_keys:
             info["budget"] = dict(zip(core.budget_keys, core.budget_row(i)))
@@ -248,11 +273,14 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     def __init__(self, strategy: str = "S1", render_mode: str | None = None,
                  render_path: str | None = None, verbose_info: bool = False,
-                 **kwargs: Any) -> None:
+                 core: str = "auto", **kwargs: Any) -> None:
         self.render_mode = check_render_mode(render_mode, RENDER_MODES)
         self.verbose_info = bool(verbose_info)
+        check_choice("core", core, SCALAR_CORES)
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
-        self._core = AttackerCore(self.cfg, 1, self.opts)
+        self.core_kind = choose_fused(self.cfg, self.opts, core, render_mode) or "rows"
+        self._core: Any = FusedAttackerCore(self.cfg, 1, self.opts) \
+            if self.core_kind == "fused" else AttackerCore(self.cfg, 1, self.opts)
         f = self._core.features
         self.feature_names: tuple[str, ...] = f.names
         self.observation_space = spaces.Box(f.low, f.high, dtype=np.float32)
@@ -261,8 +289,10 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         self._human = HumanRenderer(render_path) if render_mode == "human" else None
 
     @property
-    def core(self) -> AttackerCore:
-        """The one-row numpy shell (its ``loops[0]`` is the :class:`ClosedLoop`)."""
+    def core(self) -> Any:
+        """The one-row core: :class:`~swq_gym.envs.fused.FusedAttackerCore` (``core_kind ==
+        "fused"``) or :class:`~swq_gym.envs.core.AttackerCore` (``"rows"``; its ``loops[0]``
+        is the :class:`ClosedLoop`)."""
         return self._core
 
     def reset(self, *, seed: int | None = None,
@@ -284,7 +314,8 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         info["budget_violation_blocked"] = bool(out.blocked[0])
         if self.render_mode == "human":
             self.render()
-        return self._core.observe()[0], out.reward[0], out.terminated[0], False, info
+        return (self._core.observe()[0], float(out.reward[0]), bool(out.terminated[0]), False,
+                info)
 
     def action_masks(self) -> np.ndarray:
         """``[True, jam_allowed]``: which actions keep the DoS budget (sb3-contrib convention)."""

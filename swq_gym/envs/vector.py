@@ -26,10 +26,11 @@ from gymnasium.vector.utils import batch_space
 from ..batch import BATCHED
 from ..errors import OptionError, check_choice
 from ._pickling import PicklableEnvMixin
-from .attacker import RENDER_MODES, attacker_setup, check_render_mode
+from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
 from .batched import BatchedAttackerCore
-from .core import AttackerCore, DefenderCore, LoopBatch, StepOut
+from .core import AttackerCore, DefenderCore, StepOut
 from .defender import ModelAttacker, defender_setup
+from .fused import FusedAttackerCore
 from .render import trace_rgb
 
 
@@ -38,7 +39,7 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
                                 "autoreset_mode": AutoresetMode.NEXT_STEP}
     _core: Any
 
-    def _setup(self, core: LoopBatch, num_envs: int, max_episode_steps: int | None,
+    def _setup(self, core: Any, num_envs: int, max_episode_steps: int | None,
                render_mode: str | None) -> None:
         self.render_mode = check_render_mode(render_mode, ["rgb_array"])
         self.num_envs = num_envs
@@ -221,10 +222,12 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         return self._core
 
 
-#: Cores of the attacker vector env: "auto" (batched where the strategy has one and no
-#: rendering is asked for), "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerCore`),
-#: "rows" (one scalar closed loop per row, as the scalar env).
-CORES = ("auto", "batched", "rows")
+#: Cores of the attacker vector env: "auto" (without rendering: fused where it applies, else
+#: batched where the strategy has a batched form, else rows), "fused"
+#: (:class:`~swq_gym.envs.fused.FusedAttackerCore`: S1 and S1-cor, the scalar env's default),
+#: "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerCore`: S1-S3), "rows" (one
+#: reference closed loop per row, the scalar env's ``core="rows"``).
+CORES = ("auto", "fused", "batched", "rows")
 
 
 class SwqAttackerVectorEnv(_SwqVectorEnv):
@@ -261,10 +264,16 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         if core == "batched" and render_mode is not None:
             raise OptionError("core='batched' keeps no per-instant history, so it cannot "
                               "render; use core='rows' (or 'auto') with render_mode")
-        use_batch = batched and render_mode is None and core != "rows"
-        self.core_kind = "batched" if use_batch else "rows"
-        self._core = BatchedAttackerCore(self.cfg, int(num_envs), self.opts, exact=exact) \
-            if use_batch else AttackerCore(self.cfg, int(num_envs), self.opts)
+        kind = choose_fused(self.cfg, self.opts, core, render_mode) if core in ("auto", "fused") \
+            else ""
+        if not kind:
+            use_batch = batched and render_mode is None and core != "rows"
+            kind = "batched" if use_batch else "rows"
+        self.core_kind = kind
+        B = int(num_envs)
+        self._core: Any = FusedAttackerCore(self.cfg, B, self.opts) if kind == "fused" else \
+            BatchedAttackerCore(self.cfg, B, self.opts, exact=exact) if kind == "batched" else \
+            AttackerCore(self.cfg, B, self.opts)
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
 
 

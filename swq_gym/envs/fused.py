@@ -1,0 +1,593 @@
+"""The fused attacker core: budget, S1 period, observation and reward of every row in one
+compiled call (numba), for the scalar and the vector attacker env alike.
+
+:class:`FusedAttackerCore` has the interface of :class:`~swq_gym.envs.core.AttackerCore` (and
+of :class:`~swq_gym.envs.batched.BatchedAttackerCore`). Each :meth:`~FusedAttackerCore.step` is
+one call of :func:`attacker_step`, which for every row
+
+1. enforces the DoS budget (the token buckets of
+   :class:`~swq_gym.timing.FrequencyDurationBudget`, Assumptions DoSF/DoSD, or no budget),
+2. runs the period (:func:`swq_gym.kernels.s1_period`: Strategy 1 or S1-cor, Lemmas 1-2),
+3. computes the observation (``obs="full"`` or ``"channel"``, the features of
+   :class:`~swq_gym.envs.core.AttackerFullObs` / ``AttackerChannelObs`` with the same clips)
+   and the reward terms (``growth`` or ``quadratic`` plus the bonuses).
+
+Rows are independent (the same compiled code runs row after row), so row ``i`` of a vector env
+is bit for bit a scalar env with the same seed and actions. Against the reference core (one
+:class:`~swq_gym.loop.ClosedLoop` per row, ``core="rows"``) the trajectories agree to rounding:
+the budget, the jams and every discrete event are the same, states and ranges agree to about
+1e-12 relative (tests/test_fused.py). Where the fused core does not apply (S2-S4, other
+budgets, rendering, traces), the envs use the batched or the row cores.
+
+Switching plans are drawn per row at reset by :class:`~swq_gym.envs.schedule.ModePlan` (the
+same draws as the other cores) and materialised into per-instant tables: ``PI[k, i]`` =
+``[mode, switch at t_k, switches inside, their new modes...]`` and ``PF[k, i]`` = ``[time of
+the last switch at or before t_k, the offsets of the switches inside...]``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from .. import kernels as kn
+from .._types import FloatArray
+from ..errors import OptionError, ScheduleError
+from ..kernels import s1_period
+from ..timing import DoSSchedule, FrequencyDurationBudget, SwitchingSignal
+from .config import LoopConfig
+from .core import (
+    NORM_CEIL,
+    NORM_FLOOR,
+    RANGE_FEATURE_CLIP,
+    RANGE_LOG10_SCALE,
+    SINCE_CLIP,
+    STATE_LOG_CLIP,
+    AttackerChannelObs,
+    AttackerFullObs,
+    StepOut,
+)
+from .options import AttackerOptions
+from .schedule import ModePlan
+
+#: strategies the fused core runs
+FUSED_STRATEGIES = ("S1", "S1-cor")
+
+# env int columns of I, after the period's (kernels.N_INT)
+LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH = range(kn.N_INT, kn.N_INT + 8)
+N_INT = kn.N_INT + 8
+
+# fpar / ipar entries after the period's (kernels.s1_tables: 3 floats, 6 ints)
+(F_TAU, F_TAU_D, F_T, F_N0, F_KAPPA, F_TOL, F_SCALE, F_SAT, F_DES, F_JAM, F_DIV, F_QCLIP,
+ F_HORIZON, F_DWELL, F_LOGH, F_Q) = range(3, 19)
+I_BUDGET, I_OBS, I_REWARD, I_HISTORY, I_J = range(6, 11)
+
+
+def fused_unsupported(cfg: LoopConfig, opts: AttackerOptions) -> str:
+    """Why the fused core cannot run this configuration ("" if it can)."""
+    if cfg.strategy not in FUSED_STRATEGIES:
+        return f"strategy {cfg.strategy} (fused: {FUSED_STRATEGIES})"
+    b = cfg.budget
+    if b is not None and type(b) is not FrequencyDurationBudget:
+        return f"budget {type(b).__name__} (fused: FrequencyDurationBudget or none)"
+    if cfg.system.n_x > 64:
+        return "state dimension above 64"
+    return ""
+
+
+@njit(cache=True, inline="always")
+def _log_scaled(v: float, scale: float) -> float:  # pragma: no cover - compiled
+    """``core.log_scaled`` of one value."""
+    a = abs(v)
+    if not a <= 1e300 * scale:
+        if a != a:
+            return STATE_LOG_CLIP
+        return math.copysign(STATE_LOG_CLIP, v)
+    return math.copysign(min(math.log1p(a * (1.0 / scale)), STATE_LOG_CLIP), v)
+
+
+@njit(cache=True, inline="always")
+def _range_feature(E: float) -> float:  # pragma: no cover
+    """``core.range_feature``."""
+    if not E >= NORM_FLOOR:
+        E = NORM_FLOOR if E == E else NORM_CEIL
+    v = math.log10(min(E, NORM_CEIL)) / RANGE_LOG10_SCALE
+    return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
+
+
+@njit(cache=True, inline="always")
+def _log_norm(x: float) -> float:  # pragma: no cover
+    """``core.log_norm``."""
+    if not x >= NORM_FLOOR:
+        x = NORM_FLOOR if x == x else NORM_CEIL
+    return math.log(min(x, NORM_CEIL))
+
+
+@njit(cache=True, inline="always")
+def _clip01(v: float) -> float:  # pragma: no cover
+    return min(max(v, 0.0), 1.0)
+
+
+@njit(cache=True, inline="always")
+def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: E741
+                 PF: FloatArray, fpar: FloatArray, ipar: np.ndarray,
+                 obs: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
+    jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with``)."""
+    n, m = ipar[0], ipar[1]
+    base = 9 * n + 4
+    tau = fpar[F_TAU]
+    k = I[i, kn.K]
+    fd = ipar[I_BUDGET] == 1
+    if fd:
+        tok_f, tok_d = F[i, base + 2], F[i, base + 3]
+        freq_ok = I[i, JAMMING] == 1 or tok_f >= 1.0 - fpar[F_TOL]
+        allowed = freq_ok and tok_d >= tau - tau / fpar[F_T] - fpar[F_TOL]
+        b1 = _clip01(tok_f / max(fpar[F_N0], 1.0))
+        b2 = _clip01(tok_d / max(fpar[F_KAPPA], 1e-12))
+    else:
+        allowed = True
+        b1 = b2 = 0.0
+    I[i, ALLOWED] = 1 if allowed else 0
+    time = min(k / fpar[F_HORIZON], 1.0)
+    j = 0
+    if ipar[I_OBS] == 0:  # full
+        scale = fpar[F_SCALE]
+        for a in range(n):
+            obs[i, j] = _log_scaled(F[i, a], scale)
+            j += 1
+        kk = min(k, PI.shape[0] - 1)
+        plant = PI[kk, i, 0]
+        q = I[i, kn.Q]
+        for p in range(m):
+            obs[i, j] = 1.0 if plant == p else 0.0
+            j += 1
+        for p in range(m):
+            obs[i, j] = 1.0 if q == p else 0.0
+            j += 1
+        obs[i, j] = _range_feature(F[i, 2 * n])
+        obs[i, j + 1] = _range_feature(F[i, 3 * n + 1])
+        j += 2
+        if fd:
+            obs[i, j] = b1
+            obs[i, j + 1] = b2
+            j += 2
+        since = (k * tau - PF[kk, i, 0]) / fpar[F_DWELL]
+        obs[i, j] = min(max(since, 0.0), SINCE_CLIP)
+        obs[i, j + 1] = float(I[i, JAMMING])
+        obs[i, j + 2] = float(I[i, kn.SAT])
+        obs[i, j + 3] = float(I[i, DESYNC])
+        obs[i, j + 4] = time
+        j += 5
+    else:  # channel
+        hist = ipar[I_HISTORY]
+        for a in range(hist):
+            obs[i, j] = F[i, base + 4 + a]
+            j += 1
+        la = I[i, LAST_ATT]
+        if la < 0:
+            obs[i, j] = 1.0
+        else:
+            obs[i, j] = _clip01(math.log1p(k - la) / fpar[F_LOGH])
+        j += 1
+        if fd:
+            obs[i, j] = b1
+            obs[i, j + 1] = b2
+            j += 2
+        obs[i, j] = time
+        j += 1
+    for a in range(j):
+        if not math.isfinite(obs[i, a]):
+            raise FloatingPointError("non-finite observation")
+
+
+@njit(cache=True)
+def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArray,  # noqa: E741
+                     fpar: FloatArray, ipar: np.ndarray, obs: np.ndarray,
+                     rows: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Observations (and budget masks) of ``rows``."""
+    for i in rows:
+        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+
+
+@njit(cache=True)
+def attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
+                  PF: FloatArray, LOST: np.ndarray, mats: FloatArray, gam: FloatArray,
+                  fpar: FloatArray, ipar: np.ndarray, act: np.ndarray, active: np.ndarray,
+                  outf: FloatArray, obs: np.ndarray) -> int:  # pragma: no cover - compiled
+    """One env step of every row (see the module docstring). Returns 0, or before touching any
+    row: ``i + 1`` if row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an
+    active row has terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
+    B = F.shape[0]
+    n = ipar[0]
+    base = 9 * n + 4
+    J = ipar[I_J]
+    corollary = ipar[3] == 1
+    for i in range(B):
+        if active[i] == 0:
+            continue
+        k = I[i, kn.K]
+        if k + 2 > I[i, WIDTH]:
+            return i + 1
+        if I[i, kn.STOP] != kn.STOP_NONE:
+            return -(i + 1)
+        if corollary and PI[k, i, 2] > 0:
+            return -(B + 1 + i)
+    tau = fpar[F_TAU]
+    fd = ipar[I_BUDGET] == 1
+    hist = ipar[I_HISTORY]
+    growth = ipar[I_REWARD] == 0
+    S = np.empty((kn.N_SCRATCH, 2 * n))
+    for i in range(B):
+        if active[i] == 0:
+            I[i, JAM] = 0
+            I[i, BLOCKED] = 0
+            I[i, TERM] = 0
+            for a in range(6):
+                outf[i, a] = 0.0
+            _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+            continue
+        # --- the budget (FrequencyDurationBudget.allowed_with / advance_with)
+        want = act[i] == 1
+        jamming = I[i, JAMMING] == 1
+        allowed = I[i, ALLOWED] == 1
+        jam = want and allowed
+        I[i, BLOCKED] = 1 if (want and not allowed) else 0
+        I[i, JAM] = 1 if jam else 0
+        if fd:
+            start = 1.0 if (jam and not jamming) else 0.0
+            F[i, base + 2] = min(fpar[F_N0], F[i, base + 2] + (tau / fpar[F_TAU_D] - start))
+            F[i, base + 3] = min(fpar[F_KAPPA],
+                              F[i, base + 3] + (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
+        I[i, JAMMING] = 1 if jam else 0
+        # --- the period
+        k = I[i, kn.K]
+        nins = PI[k, i, 2]
+        s1_period(i, F, I, HIST, jam, PI[k, i, 0], PI[k, i, 1] == 1, nins,
+                  PF[k, i, 1:1 + J], PI[k, i, 3:3 + J], mats, gam, fpar, ipar, S)
+        # --- what the row reports (BatchedAttackerCore.step)
+        xn = kn._inf2(F, i, 0, n)
+        prev = F[i, base + 1]
+        F[i, base] = xn
+        F[i, base + 1] = _log_norm(xn)
+        desync = (not jam) and I[i, kn.UNIFORM] == 0
+        I[i, DESYNC] = 1 if desync else 0
+        for a in range(hist - 1):
+            F[i, base + 4 + a] = F[i, base + 5 + a]
+        if hist > 0:
+            F[i, base + 3 + hist] = 0.0 if jam else 1.0
+        if jam and not jamming:
+            I[i, LAST_ATT] = k
+        if jam:
+            LOST[k, i] = True
+        if growth:
+            t_base = F[i, base + 1] - prev
+        else:
+            qf = 0.0
+            for a in range(n):
+                xa = min(max(F[i, a], -1e100), 1e100) if F[i, a] == F[i, a] else -1e100
+                for b in range(n):
+                    xb = min(max(F[i, b], -1e100), 1e100) if F[i, b] == F[i, b] else -1e100
+                    qf += xa * fpar[F_Q + a * n + b] * xb
+            clip = fpar[F_QCLIP]
+            t_base = tau * (qf if qf <= clip else clip)
+        t_sat = fpar[F_SAT] if I[i, kn.SAT] == 1 else 0.0
+        t_des = fpar[F_DES] if desync else 0.0
+        t_jam = -fpar[F_JAM] if jam else 0.0
+        stop = I[i, kn.STOP]
+        term = stop != kn.STOP_NONE
+        I[i, TERM] = 1 if term else 0
+        t_div = fpar[F_DIV] if stop == kn.STOP_DIVERGED or stop == kn.STOP_OVERFLOW else 0.0
+        outf[i, 0] = t_base + t_sat + t_des + t_jam + t_div
+        outf[i, 1], outf[i, 2], outf[i, 3] = t_base, t_sat, t_des
+        outf[i, 4], outf[i, 5] = t_jam, t_div
+        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+    return 0
+
+
+class FusedAttackerCore:
+    """Attacker rows on the fused kernel (see the module docstring); the interface of
+    :class:`~swq_gym.envs.core.AttackerCore` that the envs and the SB3 adapter use."""
+
+    def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions) -> None:
+        why = fused_unsupported(cfg, opts)
+        if why:
+            raise OptionError(f"core='fused' cannot run {why}; use core='batched' or 'rows'")
+        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+            raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        from ..batch import BatchLoop  # the constants, validated as the batched core builds them
+
+        B = self.B = int(batch)
+        self.cfg, self.opts = cfg, opts
+        self.tau_s = cfg.tau_s
+        self.n_x, self.n_modes = n, _ = cfg.system.n_x, cfg.n_modes
+        self.history = opts.channel_history if opts.obs == "channel" else 0
+        proto = BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=1, x0=cfg.x0, E0=cfg.E0,
+                          divergence_threshold=cfg.divergence_threshold,
+                          initial_mode=cfg.initial_mode, **cfg.strategy_options)
+        self.H = proto.H
+        self.mats, self.gam, fp, ip = kn.s1_tables(proto)
+        b = cfg.budget
+        self.budget = b
+        self.budget_keys: tuple[str, ...] = ("frequency_tokens", "duration_tokens") if b else ()
+        fd: Any = b
+        Q = np.asarray(opts.Q, dtype=np.float64).reshape(n, n) if opts.reward == "quadratic" \
+            else np.zeros((n, n))
+        env_f = [cfg.tau_s, fd.tau_D if b else 1.0, fd.T if b else 2.0, fd.n0 if b else 0.0,
+                 fd.kappa if b else 0.0, fd.tol if b else 0.0, opts.state_scale,
+                 opts.saturation_bonus, opts.desync_bonus, opts.jam_cost, opts.divergence_bonus,
+                 opts.quadratic_clip, float(cfg.horizon), cfg.tau_d, math.log1p(cfg.horizon)]
+        self.fpar = np.concatenate([fp, np.array(env_f, dtype=np.float64), Q.reshape(-1)])
+        self.J = 1
+        self.ipar = np.concatenate([ip, np.array([1 if b else 0, 0 if opts.obs == "full" else 1,
+                                                  0 if opts.reward == "growth" else 1,
+                                                  self.history, self.J], dtype=np.int64)])
+        me: Any = self
+        fn = AttackerFullObs(me, opts.state_scale) if opts.obs == "full" else \
+            AttackerChannelObs(me)
+        self.features = fn.features
+        self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
+        cols = kn.float_columns(n)
+        self._base = cols["end"].start
+        assert self._base == 9 * n + 4
+        nf = self._base + 4 + self.history
+        # the initial row (BatchLoop.reset, BatchedAttackerCore.reset_rows)
+        self.F0 = np.zeros(nf)
+        self.F0[cols["x"]] = proto.x0
+        self.F0[cols["e"]] = proto.x0
+        self.F0[cols["enc_range"]] = proto.E0
+        self.F0[cols["dec_range"]] = proto.E0
+        self.F0[cols["sent_range"]] = proto.E0
+        x0n = float(np.max(np.abs(proto.x0)))
+        self.F0[self._base] = x0n
+        self.F0[self._base + 1] = math.log(min(max(x0n, NORM_FLOOR), NORM_CEIL))
+        if b:
+            self.F0[self._base + 2], self.F0[self._base + 3] = fd.n0, fd.kappa
+        self.F0[self._base + 4:] = 1.0
+        self.I0 = np.zeros(N_INT, dtype=np.int64)
+        self.I0[kn.LSP] = -1
+        self.I0[kn.SYNC_PREV] = self.I0[kn.UNIFORM] = self.I0[kn.DELIVERED] = 1
+        self.I0[kn.PREMISE] = 1
+        self.I0[LAST_ATT] = -1
+        self.I0[kn.Q] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
+        self.H0 = np.full((self.H, 2 * n + 1), np.nan)
+        self.H0[0, 0] = proto.E0
+        self.H0[0, 1:] = 0.0
+        self.F = np.tile(self.F0, (B, 1))
+        self.I = np.tile(self.I0, (B, 1))
+        self.HIST = np.tile(self.H0[:, None, :], (1, B, 1))
+        W = cfg.horizon + 2
+        self.PI = np.zeros((W, B, 3 + self.J), dtype=np.int64)
+        self.PF = np.zeros((W, B, 1 + self.J))
+        self.LOST = np.zeros((W, B), dtype=bool)
+        self.plans: list[ModePlan | None] = [None] * B
+        self.obs = np.zeros((B, self.features.size), dtype=np.float32)
+        self.outf = np.zeros((B, 6))
+        self.stop_reason = [""] * B
+        self._act = np.zeros(B, dtype=np.int64)
+        self._all = np.ones(B, dtype=np.int64)
+        self.ready = np.zeros(B, dtype=bool)
+
+    # ---------------------------------------------------------------- plans
+    def _grow(self, width: int, J: int) -> None:
+        """Make the plan tables at least ``width`` instants long and ``J`` switches wide."""
+        W, B, J0 = self.PI.shape[0], self.B, self.J
+        if width <= W and J <= J0:
+            return
+        W2, J2 = max(W, width), max(J0, J)
+        PI = np.zeros((W2, B, 3 + J2), dtype=np.int64)
+        PF = np.zeros((W2, B, 1 + J2))
+        PI[:W, :, :3 + J0], PF[:W, :, :1 + J0] = self.PI, self.PF
+        PI[W:, :, 0], PF[W:, :, 0] = self.PI[-1, :, 0], self.PF[-1, :, 0]
+        LOST = np.zeros((W2, B), dtype=bool)
+        LOST[:W] = self.LOST
+        self.PI, self.PF, self.LOST, self.J = PI, PF, LOST, J2
+        self.ipar[I_J] = J2
+
+    def _store_plan(self, i: int, plan: ModePlan) -> None:
+        """Materialise row ``i``'s drawn plan (the walk of ModePlan.current / advance)."""
+        tau = plan.tau_s
+        W = plan.drawn_periods + 1
+        J = max([len(v) for v in plan._inside.values()] + [1])
+        self._grow(W, J)
+        Wt = self.PI.shape[0]
+        mode = np.full(Wt, plan.initial_mode, dtype=np.int64)
+        last = np.zeros(Wt)
+        events = [(k + 1, ins[-1][1], k * tau + ins[-1][0], False)
+                  for k, ins in plan._inside.items() if ins]
+        events += [(k, mm, k * tau, True) for k, mm in plan._grid.items() if k >= 1]
+        events.sort(key=lambda e: (e[0], e[3]))  # at one instant: inside first, then grid
+        PI, PF = self.PI, self.PF
+        PI[:, i, 1:] = 0
+        PF[:, i, 1:] = 0.0
+        for j, mm, t, on in events:
+            if j < W:
+                mode[j:] = mm
+                last[j:] = t
+                if on:
+                    PI[j, i, 1] = 1
+        PI[:, i, 0] = mode
+        PF[:, i, 0] = last
+        for k, ins in plan._inside.items():
+            if ins and k < Wt:
+                PI[k, i, 2] = len(ins)
+                for s, (off, mm) in enumerate(ins):
+                    PF[k, i, 1 + s] = off
+                    PI[k, i, 3 + s] = mm
+        self.I[i, WIDTH] = W
+
+    def reset_rows(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
+        """Reset ``rows`` with their generators (the draws of AttackerCore.reset_row)."""
+        if not rows:
+            return
+        cfg, o = self.cfg, self.opts
+        r = np.asarray(rows, dtype=np.int64)
+        self.F[r] = self.F0
+        self.I[r] = self.I0
+        self.HIST[:, r] = self.H0[:, None, :]
+        self.LOST[:, r] = False
+        for i, rng in zip(rows, rngs):
+            plan = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
+                            cfg.initial_mode, rng, spread=o.switching_spread)
+            self.plans[i] = plan
+            self._store_plan(i, plan)
+            self.stop_reason[i] = ""
+        self.ready[r] = True
+        attacker_observe(self.F, self.I, self.PI, self.PF, self.fpar, self.ipar, self.obs, r)
+
+    def reset_row(self, i: int, rng: np.random.Generator) -> None:
+        self.reset_rows([i], [rng])
+
+    def _extend(self, i: int) -> None:
+        """Row ``i`` outgrew its drawn plan: draw the next chunk (ModePlan._extend)."""
+        plan = self.plans[i]
+        assert plan is not None
+        k = int(self.I[i, kn.K])
+        while plan.drawn_periods < k + 1:
+            plan._extend()
+        self._store_plan(i, plan)
+
+    # ---------------------------------------------------------------- step
+    def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
+        """Jam where ``actions`` is 1 and the budget allows; step every row (rows outside
+        ``rows`` neither jam nor step nor report; the env resets them right after)."""
+        if not self.ready.all():
+            raise RuntimeError("call reset() before step()")
+        act = self._act
+        np.copyto(act, actions, casting="unsafe")
+        active = self._all
+        if rows is not None:
+            active = np.zeros(self.B, dtype=np.int64)
+            active[np.asarray(rows, dtype=np.int64)] = 1
+        while True:
+            code = attacker_step(self.F, self.I, self.HIST, self.PI, self.PF, self.LOST,
+                                 self.mats, self.gam, self.fpar, self.ipar, act, active,
+                                 self.outf, self.obs)
+            if code == 0:
+                break
+            if code > 0:
+                late = (self.I[:, kn.K] + 2 > self.I[:, WIDTH]) & (active == 1)
+                for i in np.flatnonzero(late).tolist():
+                    self._extend(i)
+                continue
+            if code >= -self.B:
+                i = -code - 1
+                raise RuntimeError(f"the episode has terminated ({self.stop_reason[i]}); call "
+                                   "reset() before step()")
+            i = -code - self.B - 1
+            k = int(self.I[i, kn.K])
+            raise ScheduleError(
+                f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, period "
+                f"{k} has a switch {self.PF[k, i, 1]:.6g} s after t_k")
+        I = self.I  # noqa: E741
+        term = I[:, TERM]
+        if self.B == 1:
+            if term[0]:
+                self._reason(0)
+        elif term.any():
+            for i in np.flatnonzero(term).tolist():
+                self._reason(i)
+        outf = self.outf
+        return StepOut(outf[:, 0], outf[:, 1:], self.term_names,  # type: ignore[arg-type]
+                       term.astype(bool),  # type: ignore[arg-type]
+                       I[:, BLOCKED].astype(bool), I[:, JAM].astype(bool))
+
+    def _reason(self, i: int) -> None:
+        r = self.I[i]
+        self.stop_reason[i] = kn.stop_message(
+            int(r[kn.STOP]), int(r[kn.STOP_K]), float(self.F[i, 9 * self.n_x + 3]),
+            self.cfg.divergence_threshold, int(r[kn.EXHAUST]), self.H)
+
+    # ---------------------------------------------------------------- views
+    def observe(self) -> np.ndarray:
+        """(B, d) float32 observations (a copy), checked finite in the kernel."""
+        return self.obs.copy()
+
+    def allowed_jam(self) -> np.ndarray:
+        """(B,) bool: jamming the next period keeps the budget."""
+        return self.I[:, ALLOWED] == 1
+
+    @property
+    def stopped(self) -> np.ndarray:
+        return self.I[:, kn.STOP] != kn.STOP_NONE
+
+    @property
+    def x(self) -> FloatArray:
+        """(B, n) x(t_k)."""
+        return self.F[:, : self.n_x].copy()
+
+    @property
+    def norm(self) -> FloatArray:
+        return self.F[:, self._base].copy()
+
+    @property
+    def enc_range(self) -> FloatArray:
+        return self.F[:, 2 * self.n_x].copy()
+
+    @property
+    def dec_range(self) -> FloatArray:
+        return self.F[:, 3 * self.n_x + 1].copy()
+
+    @property
+    def k(self) -> np.ndarray:
+        return self.I[:, kn.K].copy()
+
+    @property
+    def ctrl(self) -> np.ndarray:
+        return self.I[:, kn.Q].copy()
+
+    @property
+    def plant(self) -> np.ndarray:
+        kk = np.minimum(self.I[:, kn.K], self.PI.shape[0] - 1)
+        return self.PI[kk, np.arange(self.B), 0]
+
+    @property
+    def saturated(self) -> np.ndarray:
+        return self.I[:, kn.SAT] == 1
+
+    @property
+    def desync(self) -> np.ndarray:
+        return self.I[:, DESYNC] == 1
+
+    @property
+    def jamming(self) -> np.ndarray:
+        return self.I[:, JAMMING] == 1
+
+    def budget_row(self, i: int) -> list[float]:
+        """Row ``i``'s remaining budget, each entry clipped to [0, 1]."""
+        if not self.budget_keys:
+            return []
+        fd: Any = self.budget
+        f = self.F[i]
+        return [max(0.0, min(float(f[self._base + 2]) / max(fd.n0, 1.0), 1.0)),
+                max(0.0, min(float(f[self._base + 3]) / max(fd.kappa, 1e-12), 1.0))]
+
+    # ---------------------------------------------------------------- traces
+    def dos_schedule(self, i: int) -> DoSSchedule:
+        return DoSSchedule.from_mask(self.LOST[: int(self.I[i, kn.K]), i], self.tau_s)
+
+    def switching_signal(self, i: int) -> SwitchingSignal:
+        plan = self.plans[i]
+        assert plan is not None
+        return plan.signal(int(self.I[i, kn.K]))
+
+    def trace(self, i: int) -> Any:
+        """Row ``i``'s episode so far as a :class:`~swq_gym.loop.Trace`, by replaying its
+        switching plan and its applied jams on the reference core (one
+        :class:`~swq_gym.loop.ClosedLoop`): the fused core keeps no per-instant history, and
+        the replay equals its trajectory to rounding (tests/test_fused.py)."""
+        K = int(self.I[i, kn.K])
+        if not self.ready[i]:
+            raise RuntimeError("call reset() first")
+        loop = self.cfg.new_loop()
+        PI, PF = self.PI, self.PF
+        for k in range(K):
+            nins = int(PI[k, i, 2])
+            inside = [(float(PF[k, i, 1 + s]), int(PI[k, i, 3 + s])) for s in range(nins)]
+            loop.step(bool(self.LOST[k, i]), int(PI[k, i, 0]), inside, bool(PI[k, i, 1]))
+            if loop.stop_reason:
+                break
+        return loop.trace(self.switching_signal(i), self.dos_schedule(i))

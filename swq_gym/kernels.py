@@ -1,0 +1,441 @@
+"""Compiled (numba) form of one Strategy 1 period, row by row: the engine of the fused envs.
+
+:func:`s1_period` is :meth:`swq_gym.batch.BatchLoop._step_s1` for one row, written as scalar
+loops that numba compiles (``cache=True``: compiled once per machine, then loaded from
+``__pycache__``). It implements the same laws in the same order, and cites them:
+
+* the encoder's quantization (equ_bound) of ``x - x^{e*}`` (or of the predictor error ``e`` when
+  the centre is the predictor, or of the open-loop auxiliary offset of Cases 7-8);
+* the decoder's lazy update to ``t_k`` (Lemma 2, (equ_Ekd)): Cases 1-2 ``Gamma E`` or
+  ``Gamma E / N``, Case 3 ``Gamma^1 E + Gamma^2 ||x^{d*}||``, Case 8 rebuilt from the decoder's
+  ring history (``Gamma^3``-powers and ``Phi-tilde`` steps; Corollary 1's variant for S1-cor);
+* the controller reset ``e = x - c_k`` at delivered instants, the ACK (Network i);
+* the plant and predictor over the period: the tabulated period map, or the product of the
+  segment exponentials when the plant switches inside the period (flows.py, with the exact
+  zero block when plant and controller modes agree);
+* the encoder's update (Lemma 1, (equ_Eke), (equ_xke)): Cases 1-2, Cases 3-6
+  (equ_Eke3_asy), Cases 7-8 (``Gamma^3 E``, centre ``[I 0] z-tilde``).
+
+The constants are the scalar core's (``strategies.build``), handed over as tables by
+:func:`s1_tables`. Numerics: the products are plain loops and the exponentials a Padé-13
+scaling and squaring (:func:`expm_pade13`), so a row equals :class:`~swq_gym.loop.ClosedLoop`
+(BLAS products, scipy's ``expm``) to rounding, not bit for bit; every row of a batch runs the
+same code, so a row's result never depends on the batch around it (tests/test_fused.py).
+
+Row state is two 2-D arrays with one row per loop (``F`` float64, ``I`` int64, columns below)
+and the decoder's ring history ``HIST`` (H, B, 2n + 1): ``[E^d, x^{d*}, xhat^d]`` of instant
+``k`` in slot ``k % H`` (slot-major: one instant of every row is one contiguous write).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from ._types import FloatArray
+
+# ---- int columns of I (flags are 0/1)
+Q, K, LSP, ENC_Q, DEC_Q, STOP, CIP, SYNC_PREV, HAS_AUX, ACK, DEC_ACK_PREV, SAT, UNIFORM, \
+    DELIVERED, PREMISE, CASE, STOP_K, EXHAUST = range(18)
+#: int columns used by the period
+N_INT = 18
+#: stop codes in ``I[:, STOP]``
+STOP_NONE, STOP_DIVERGED, STOP_OVERFLOW, STOP_UNDERFLOW, STOP_HISTORY = range(5)
+
+
+def float_columns(n: int) -> dict[str, slice]:
+    """The float columns of ``F`` used by the period, for a state of dimension ``n``."""
+    names = [("x", n), ("e", n), ("enc_range", 1), ("enc_centre", n), ("dec_range", 1),
+             ("dec_centre", n), ("enc_pred", n), ("aux", 2 * n), ("aux_off", n),
+             ("dec_pred", n), ("sent_range", 1), ("stop_value", 1)]
+    out, j = {}, 0
+    for name, w in names:
+        out[name] = slice(j, j + w)
+        j += w
+    out["end"] = slice(j, j)
+    return out
+
+
+#: Padé (13, 13) coefficients (Higham 2005), as in ``batch._expm_stack`` and scipy's expm.
+_B13 = np.array([64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+                 1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
+                 33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0])
+_THETA13 = 5.371920351148152
+
+
+@njit(cache=True)
+def expm_pade13(A: FloatArray) -> FloatArray:  # pragma: no cover - compiled
+    """``exp(A)``: scaling and squaring with the Padé (13, 13) approximant (Higham 2005), the
+    algorithm of ``batch._expm_stack`` for one matrix."""
+    S = A.shape[0]
+    b = _B13
+    norm1 = 0.0
+    for j in range(S):
+        col = 0.0
+        for i in range(S):
+            col += abs(A[i, j])
+        norm1 = max(norm1, col)
+    s = int(max(0.0, np.ceil(np.log2(max(norm1, 1e-300) / _THETA13))))
+    X = A / (2.0 ** s)
+    eye = np.eye(S)
+    X2 = X @ X
+    X4 = X2 @ X2
+    X6 = X4 @ X2
+    U = X @ (X6 @ (b[13] * X6 + b[11] * X4 + b[9] * X2)
+             + b[7] * X6 + b[5] * X4 + b[3] * X2 + b[1] * eye)
+    V = X6 @ (b[12] * X6 + b[10] * X4 + b[8] * X2) + b[6] * X6 + b[4] * X4 + b[2] * X2 \
+        + b[0] * eye
+    R = np.ascontiguousarray(np.linalg.solve(V - U, V + U))
+    for _ in range(s):
+        R = R @ R
+    return R
+
+
+@njit(cache=True, inline="always")
+def _inf(v: FloatArray) -> float:  # pragma: no cover
+    """``max_j |v_j|``, NaN-propagating (as the cores' inf_norm)."""
+    m = abs(v[0])
+    for j in range(1, v.shape[0]):
+        a = abs(v[j])
+        if a > m or a != a:
+            m = a
+        if m != m:
+            return m
+    return m
+
+
+@njit(cache=True, inline="always")
+def _inf2(A: FloatArray, i: int, start: int, n: int) -> float:  # pragma: no cover
+    """``_inf(A[i, start:start + n])`` without a view (views cost reference counting)."""
+    m = abs(A[i, start])
+    for j in range(1, n):
+        a = abs(A[i, start + j])
+        if a > m or a != a:
+            m = a
+        if m != m:
+            return m
+    return m
+
+
+@njit(cache=True, inline="always")
+def _inf3(A: FloatArray, h: int, i: int, start: int, n: int) -> float:  # pragma: no cover
+    """``_inf(A[h, i, start:start + n])`` without a view."""
+    m = abs(A[h, i, start])
+    for j in range(1, n):
+        a = abs(A[h, i, start + j])
+        if a > m or a != a:
+            m = a
+        if m != m:
+            return m
+    return m
+
+
+@njit(cache=True, inline="always")
+def _same(a: float, b: float) -> bool:  # pragma: no cover
+    return a == b or (a != a and b != b)
+
+
+def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
+    """The constants of an S1 / S1-cor :class:`~swq_gym.batch.BatchLoop` as kernel tables:
+    ``mats`` (P, 2n, 2n) zero-padded matrices (``Phi_cl[q]``, ``Phi-tilde[p, q]``,
+    ``Ad_open[p]``, the period maps ``[p, q]``, the generators ``[p, q]``), ``gam`` (4, m, m)
+    (``Gamma`` in ``[0, p, 0]``, ``Gamma^1``, ``Gamma^2``, ``Gamma^3``), ``fpar`` (N, tau_s,
+    divergence threshold) and ``ipar`` (n, m, H, corollary, decoder centre consistent, Corollary
+    1 count consistent)."""
+    n, m = loop.n, loop.m
+    S = 2 * n
+    blocks = [loop.T_cl.T, loop.T_cal.T, loop.T_open.T, loop.T_flow.T,
+              loop.G_active.reshape(m * m, S, S)]
+    P = sum(len(b) for b in blocks)
+    mats = np.zeros((P, S, S))
+    j = 0
+    for blk in blocks:
+        for M in blk:
+            mats[j, : M.shape[0], : M.shape[1]] = M
+            j += 1
+    c = loop.c
+    gam = np.zeros((4, m, m))
+    gam[0, :, 0] = c.Gamma
+    gam[1], gam[2], gam[3] = c.Gamma1, c.Gamma2, c.Gamma3
+    fpar = np.array([float(loop.N), loop.tau, float(loop.divergence_threshold)])
+    ipar = np.array([n, m, loop.H, int(loop.corollary),
+                     int(loop.dec_centre_mode == "consistent"), int(loop.cor_n == "consistent")],
+                    dtype=np.int64)
+    return mats, gam, fpar, ipar
+
+
+@njit(cache=True, inline="always")
+def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool,  # noqa: E741
+              mode: int, at: bool, nins: int, ins_off: FloatArray, ins_mode: np.ndarray,
+              mats: FloatArray, gam: FloatArray, fpar: FloatArray, ipar: np.ndarray,
+              S: FloatArray) -> None:  # pragma: no cover - compiled
+    """Row ``i``: period ``[t_k, t_{k+1})`` with packet ``k`` jammed if ``lost``, plant mode
+    ``mode`` = sigma(t_k), a switch exactly at ``t_k`` if ``at``, and ``nins`` switches strictly
+    inside (offsets ``ins_off[:nins]`` in seconds after ``t_k``, new modes ``ins_mode``).
+    ``S`` is scratch space, (N_SCRATCH, 2n). The order of the operations is
+    ``BatchLoop._step_s1``'s, line by line; nothing is allocated but the split maps."""
+    n, m, H = ipar[0], ipar[1], ipar[2]
+    n2 = 2 * n
+    corollary, dec_consistent, cor_consistent = ipar[3] == 1, ipar[4] == 1, ipar[5] == 1
+    N, tau, thr = fpar[0], fpar[1], fpar[2]
+    # table offsets in mats
+    o_cl, o_cal, o_open = 0, m, m + m * m
+    o_flow = 2 * m + m * m
+    o_gen = o_flow + m * m
+    # float columns (float_columns)
+    cx, ce = 0, n
+    cEe, cCe = 2 * n, 2 * n + 1
+    cEd, cCd = 3 * n + 1, 3 * n + 2
+    cPe, cAux, cAoff, cPd = 4 * n + 2, 5 * n + 2, 7 * n + 2, 8 * n + 2
+    cSent, cStopv = 9 * n + 2, 9 * n + 3
+    k = I[i, K]
+    if at:
+        I[i, LSP] = k
+    eE = F[i, cEe]
+    for j in range(n):
+        S[1, j] = F[i, cCe + j]
+    # --- encoder at t_k (S1Encoder.encode): the offset to quantize
+    if I[i, CIP] == 1:
+        for j in range(n):
+            S[0, j] = F[i, ce + j]
+    elif I[i, HAS_AUX] == 1:
+        for j in range(n):
+            S[0, j] = F[i, cAoff + j]
+    else:
+        for j in range(n):
+            S[0, j] = F[i, cx + j] - S[1, j]
+    # (equ_bound): digits floor((clip(d) + E) N / 2E), capped at N - 1; saturation flag
+    F[i, cSent] = eE
+    scale = N / (2.0 * eE)
+    I[i, SAT] = 1 if _inf2(S, 0, 0, n) > eE else 0
+    for j in range(n):
+        cj = min(max(S[0, j], -eE), eE)
+        S[2, j] = min(np.floor((cj + eE) * scale), N - 1)
+    delivered = not lost
+    I[i, DELIVERED] = 1 if delivered else 0
+    # --- decoder (S1Decoder.receive): lazy advance to t_k (Lemma 2, (equ_Ekd)), then decode
+    E = F[i, cEd]
+    dE = E
+    dq = I[i, DEC_Q]
+    if k > 0:
+        # predictor step xhat^d = Phi_cl[q] xhat^d (kept in xh)
+        for a in range(n):
+            acc = 0.0
+            for b in range(n):
+                acc += mats[o_cl + dq, a, b] * F[i, cPd + b]
+            S[5, a] = acc
+        g = gam[0, dq, 0]
+        dE = g / N * E if I[i, DEC_ACK_PREV] == 1 else g * E  # Cases 1-2
+        for j in range(n):
+            S[8, j] = S[5, j]  # the new decoder centre
+        k_prev = k - 1
+        ks = I[i, LSP]
+        if delivered and mode != dq and ks >= 0 and ks <= k_prev:
+            if (not corollary) and ks == k_prev:  # Case 3
+                dE = gam[1, mode, dq] * E + gam[2, mode, dq] * _inf2(F, i, cCd, n)
+            else:  # Case 8 (Corollary 1's decoder Case 8 for S1-cor), from the ring history
+                p, q = mode, dq
+                if corollary:
+                    nn = k_prev + 1 - ks if cor_consistent else k_prev - ks
+                    start_slot = ks
+                else:
+                    nn = k_prev - ks
+                    start_slot = ks + 1
+                if k_prev - ks >= H - 1:
+                    if I[i, STOP] == STOP_NONE:
+                        I[i, STOP] = STOP_HISTORY
+                        I[i, STOP_K] = k
+                        I[i, EXHAUST] = k_prev - ks
+                hs = ks % H
+                if corollary:
+                    Ev = HIST[hs, i, 0]
+                else:
+                    Ev = gam[1, p, q] * HIST[hs, i, 0] + \
+                        gam[2, p, q] * _inf3(HIST, hs, i, 1, n)
+                for j in range(n):
+                    S[6, j] = HIST[start_slot % H, i, 1 + n + j]
+                    S[6, n + j] = S[6, j]
+                a, b = (p, q) if dec_consistent else (q, p)
+                G3 = gam[3, p, q]
+                ic = o_cal + a * m + b
+                for _ in range(nn):
+                    Ev = G3 * Ev
+                    for u in range(n2):
+                        acc = 0.0
+                        for v in range(n2):
+                            acc += mats[ic, u, v] * S[6, v]
+                        S[7, u] = acc
+                    for u in range(n2):
+                        S[6, u] = S[7, u]
+                dE = Ev
+                for j in range(n):
+                    S[8, j] = S[6, j]
+        slot = k % H
+        HIST[slot, i, 0] = dE
+        for j in range(n):
+            F[i, cCd + j] = S[8, j]  # x^{d*}_k
+            HIST[slot, i, 1 + j] = S[8, j]
+            F[i, cPd + j] = S[5, j]  # the advanced predictor xhat^d
+            HIST[slot, i, 1 + n + j] = S[5, j]
+    for j in range(n):
+        S[3, j] = dE * (2.0 * S[2, j] + 1.0 - N) / N
+        S[4, j] = eE * (2.0 * S[2, j] + 1.0 - N) / N
+    F[i, cEd] = dE
+    # --- uniformity (equal ranges, centres bit for bit with NaN equal to NaN)
+    uni = eE == dE
+    for j in range(n):
+        uni = uni and _same(S[1, j], F[i, cCd + j])
+    I[i, UNIFORM] = 1 if uni else 0
+    if delivered:
+        for j in range(n):
+            F[i, cPd + j] = F[i, cCd + j] + S[3, j]
+        I[i, DEC_Q] = mode
+    I[i, DEC_ACK_PREV] = 1 if delivered else 0
+    # --- controller reset; ACK (S1Encoder.acknowledge)
+    if delivered:
+        I[i, Q] = mode
+        for j in range(n):
+            F[i, ce + j] = S[0, j] + (S[1, j] - F[i, cCd + j]) - S[3, j]
+    ack = delivered
+    I[i, ACK] = 1 if ack else 0
+    if delivered:
+        for j in range(n):
+            F[i, cPe + j] = S[1, j] + S[4, j]
+        I[i, ENC_Q] = mode
+    # --- plant and predictor over the period (flows.py)
+    q = I[i, Q]
+    for j in range(n):
+        S[6, j] = F[i, cx + j]
+        S[6, n + j] = F[i, ce + j]
+    mode_end = mode
+    if nins == 0:  # the tabulated period map
+        ip = o_flow + mode * m + q
+        for u in range(n2):
+            acc = 0.0
+            for v in range(n2):
+                acc += mats[ip, u, v] * S[6, v]
+            S[7, u] = acc
+    else:  # the split map: segment exponentials of the generator [p, q] (Flows.active)
+        t, cur = 0.0, mode
+        Ms = np.eye(n2)
+        for s in range(nins + 1):
+            dt = ins_off[s] - t if s < nins else tau - t
+            if dt > 0:
+                Ex = expm_pade13(np.ascontiguousarray(mats[o_gen + cur * m + q] * dt))
+                if cur == q:
+                    Ex[n:, :n] = 0.0
+                P = np.zeros((n2, n2))
+                for u in range(n2):
+                    for w in range(n2):
+                        e_uw = Ex[u, w]
+                        for v in range(n2):
+                            P[u, v] += e_uw * Ms[w, v]
+                Ms = P
+            if s < nins:
+                t, cur = ins_off[s], ins_mode[s]
+        mode_end = cur
+        for u in range(n2):
+            acc = 0.0
+            for v in range(n2):
+                acc += Ms[u, v] * S[6, v]
+            S[7, u] = acc
+    for j in range(n):
+        F[i, cx + j] = S[7, j]
+        F[i, ce + j] = S[7, n + j]
+    # --- encoder update (S1Encoder.advance): (equ_Eke), (equ_xke)
+    q = I[i, ENC_Q]
+    sync_next = nins == 0 and mode == q
+    if nins > 1:
+        I[i, PREMISE] = 0
+    for a in range(n):
+        acc = 0.0
+        for b in range(n):
+            acc += mats[o_cl + q, a, b] * F[i, cPe + b]
+        S[5, a] = acc  # xhat^e
+    g = gam[0, mode, 0]
+    new_E = g / N * eE if ack else g * eE  # Cases 1-2 (equ_Eke1, equ_Eke2)
+    c35 = (not corollary) and (not sync_next) and (ack or I[i, SYNC_PREV] == 1)
+    c7 = (not sync_next) and (not c35)
+    if sync_next:
+        case = 1 if ack else 2
+    elif c35:
+        case = 3 if ack else 5
+    else:
+        case = 7
+    if c35:  # Cases 3-6 (equ_Eke3_asy)
+        new_E = gam[1, mode_end, q] * eE + gam[2, mode_end, q] * _inf2(S, 1, 0, n)
+    has_aux = False
+    if c7:  # Cases 7-8: Gamma^3 E, centre [I 0] z-tilde
+        if corollary:
+            bad = ack or (at and I[i, HAS_AUX] == 1)
+        else:
+            bad = ack or nins > 0 or at
+        if bad:
+            I[i, PREMISE] = 0
+        if I[i, HAS_AUX] == 1:
+            for u in range(n2):
+                S[6, u] = F[i, cAux + u]
+        else:
+            for j in range(n):
+                S[6, j] = F[i, cPe + j]
+                S[6, n + j] = F[i, cPe + j]
+        ic = o_cal + mode * m + q
+        for u in range(n2):
+            acc = 0.0
+            for v in range(n2):
+                acc += mats[ic, u, v] * S[6, v]
+            F[i, cAux + u] = acc
+        io = o_open + mode
+        for a in range(n):
+            acc = 0.0
+            for b in range(n):
+                acc += mats[io, a, b] * S[0, b]
+            F[i, cAoff + a] = acc
+        new_E = gam[3, mode, q] * eE
+        has_aux = True
+    I[i, CASE] = case
+    F[i, cEe] = new_E
+    for j in range(n):
+        F[i, cCe + j] = F[i, cAux + j] if has_aux else S[5, j]
+        F[i, cPe + j] = S[5, j]
+    I[i, CIP] = 0 if has_aux else 1
+    I[i, HAS_AUX] = 1 if has_aux else 0
+    I[i, SYNC_PREV] = 1 if sync_next else 0
+    if nins > 0:
+        I[i, LSP] = k
+    I[i, K] = k + 1
+    # --- stop rules (ClosedLoop.step): divergence, range overflow, range underflow
+    if I[i, STOP] == STOP_NONE:
+        xn = _inf2(F, i, cx, n)
+        if not xn <= thr:
+            I[i, STOP] = STOP_DIVERGED
+            F[i, cStopv] = xn
+        elif not new_E <= 1e300:
+            I[i, STOP] = STOP_OVERFLOW
+            F[i, cStopv] = new_E
+        elif new_E < 1e-290:
+            I[i, STOP] = STOP_UNDERFLOW
+            F[i, cStopv] = new_E
+        if I[i, STOP] != STOP_NONE:
+            I[i, STOP_K] = k + 1
+
+
+#: rows of the scratch space of :func:`s1_period`
+N_SCRATCH = 9
+
+
+def stop_message(code: int, k1: int, value: float, threshold: float, periods: int,
+                 H: int) -> str:
+    """The stop reason of a row, worded as :class:`~swq_gym.batch.BatchLoop`'s."""
+    if code == STOP_DIVERGED:
+        return f"diverged: ||x(t_{k1})|| = {value:.3g} > {threshold:g}"
+    if code == STOP_OVERFLOW:
+        return f"quantizer range overflow at t_{k1}: E = {value:.3g}"
+    if code == STOP_UNDERFLOW:
+        return f"quantizer range underflow at t_{k1} (numerical floor): E = {value:.3g}"
+    if code == STOP_HISTORY:
+        return (f"decoder history exhausted at t_{k1}: a Case 8 rebuild reaches back "
+                f"{periods} periods, the ring holds {H} (BatchLoop(history=...))")
+    return ""
