@@ -35,6 +35,9 @@ def _scalar_rate(env_id: str, seconds: float, **kwargs: Any) -> float:
 
     env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
+    for _ in range(5):  # warm up (our compiled kernels load from numba's cache on first use)
+        env.step(0)
+    env.reset(seed=0)
     actions = np.random.default_rng(0).integers(0, 2, size=65536).tolist()
     n, t0 = 0, time.perf_counter()
     while True:
@@ -59,6 +62,7 @@ def _vector_rate(env_id: str, num_envs: int, seconds: float, min_steps: int = 2,
     envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
                         **kwargs)
     envs.reset(seed=0)
+    envs.step(np.zeros(num_envs, dtype=np.int64))  # warm up (kernels load on first use)
     setup = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     steps, t0 = 0, time.perf_counter()
@@ -183,11 +187,14 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
     # drifts within a run, and a ratio against one side alone moved by 30%
     cp1 = _scalar_rate("CartPole-v1", seconds)
     ours = _scalar_rate(ENV_ID, seconds)
+    ours_rows = _scalar_rate(ENV_ID, seconds, core="rows")
     cp = 0.5 * (cp1 + _scalar_rate("CartPole-v1", seconds))
     cpv1 = _vector_rate("CartPole-v1", num_envs, seconds)
     episode = 650  # > the 600-period horizon of Example A: one episode and its autoreset
     our_vec = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode)
-    our_vec_fast = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, exact=False)
+    our_vec_batched = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, core="batched")
+    our_vec_fast = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, core="batched",
+                                exact=False)
     cpv2 = _vector_rate("CartPole-v1", num_envs, seconds)
     cp_vec = {"env_steps_per_s": 0.5 * (cpv1["env_steps_per_s"] + cpv2["env_steps_per_s"])}
     # PPO's fps moves by 30% between runs here: alternate three pairs and take medians
@@ -208,6 +215,9 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "swq_attacker_s1_gym_make_steps_per_s": round(ours, 1),
             "ratio": round(ours / cp, 4),
             "target": 0.5,
+            "core": "fused (swq_gym.envs.fused), the default",
+            "swq_core_rows_steps_per_s": round(ours_rows, 1),
+            "ratio_core_rows": round(ours_rows / cp, 4),
         },
         "vector": {
             "num_envs": num_envs,
@@ -219,10 +229,14 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "swq_setup_and_reset_s": round(our_vec["setup_s"], 2),
             "ratio": round(our_vec["env_steps_per_s"] / cp_vec["env_steps_per_s"], 5),
             "target": 0.25,
-            "core": "batched (swq_gym.batch.BatchLoop), exact=True; one episode + autoreset",
-            "swq_exact_false_env_steps_per_s": round(our_vec_fast["env_steps_per_s"], 1),
-            "ratio_exact_false": round(our_vec_fast["env_steps_per_s"] /
-                                       cp_vec["env_steps_per_s"], 5),
+            "core": "fused (swq_gym.envs.fused), the default; one episode + autoreset",
+            "swq_core_batched_env_steps_per_s": round(our_vec_batched["env_steps_per_s"], 1),
+            "ratio_core_batched": round(our_vec_batched["env_steps_per_s"] /
+                                        cp_vec["env_steps_per_s"], 5),
+            "swq_core_batched_exact_false_env_steps_per_s":
+                round(our_vec_fast["env_steps_per_s"], 1),
+            "ratio_core_batched_exact_false": round(our_vec_fast["env_steps_per_s"] /
+                                                    cp_vec["env_steps_per_s"], 5),
         },
         "sb3_ppo": {
             "settings": {"n_steps": 512, "batch_size": 64, "n_epochs": 4,

@@ -179,9 +179,6 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: 
             j += 2
         obs[i, j] = time
         j += 1
-    for a in range(j):
-        if not math.isfinite(obs[i, a]):
-            raise FloatingPointError("non-finite observation")
 
 
 @njit(cache=True)
@@ -193,8 +190,77 @@ def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArra
         _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
 
 
-@njit(cache=True)
-def attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
+@njit(cache=True, inline="always")
+def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
+              PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, mats: FloatArray,
+              gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, act: np.ndarray,
+              outf: FloatArray, obs: np.ndarray, S: FloatArray) -> None:  # pragma: no cover
+    """One active row: budget, period, what it reports, observation."""
+    n = ipar[0]
+    base = 9 * n + 4
+    J = ipar[I_J]
+    tau = fpar[F_TAU]
+    fd = ipar[I_BUDGET] == 1
+    hist = ipar[I_HISTORY]
+    growth = ipar[I_REWARD] == 0
+    # --- the budget (FrequencyDurationBudget.allowed_with / advance_with)
+    want = act[i] == 1
+    jamming = I[i, JAMMING] == 1
+    allowed = I[i, ALLOWED] == 1
+    jam = want and allowed
+    I[i, BLOCKED] = 1 if (want and not allowed) else 0
+    I[i, JAM] = 1 if jam else 0
+    if fd:
+        start = 1.0 if (jam and not jamming) else 0.0
+        F[i, base + 2] = min(fpar[F_N0], F[i, base + 2] + (tau / fpar[F_TAU_D] - start))
+        F[i, base + 3] = min(fpar[F_KAPPA],
+                             F[i, base + 3] + (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
+    I[i, JAMMING] = 1 if jam else 0
+    # --- the period
+    k = I[i, kn.K]
+    nins = PI[k, i, 2]
+    s1_period(i, F, I, HIST, jam, PI[k, i, 0], PI[k, i, 1] == 1, nins,
+              PF[k, i, 1:1 + J], PI[k, i, 3:3 + J], mats, gam, fpar, ipar, S)
+    # --- what the row reports (BatchedAttackerCore.step)
+    xn = kn._inf2(F, i, 0, n)
+    prev = F[i, base + 1]
+    F[i, base] = xn
+    F[i, base + 1] = _log_norm(xn)
+    desync = (not jam) and I[i, kn.UNIFORM] == 0
+    I[i, DESYNC] = 1 if desync else 0
+    for a in range(hist - 1):
+        F[i, base + 4 + a] = F[i, base + 5 + a]
+    if hist > 0:
+        F[i, base + 3 + hist] = 0.0 if jam else 1.0
+    if jam and not jamming:
+        I[i, LAST_ATT] = k
+    if jam:
+        LOST[k, i] = True
+    if growth:
+        t_base = F[i, base + 1] - prev
+    else:
+        qf = 0.0
+        for a in range(n):
+            xa = min(max(F[i, a], -1e100), 1e100) if F[i, a] == F[i, a] else -1e100
+            for b in range(n):
+                xb = min(max(F[i, b], -1e100), 1e100) if F[i, b] == F[i, b] else -1e100
+                qf += xa * fpar[F_Q + a * n + b] * xb
+        clip = fpar[F_QCLIP]
+        t_base = tau * (qf if qf <= clip else clip)
+    t_sat = fpar[F_SAT] if I[i, kn.SAT] == 1 else 0.0
+    t_des = fpar[F_DES] if desync else 0.0
+    t_jam = -fpar[F_JAM] if jam else 0.0
+    stop = I[i, kn.STOP]
+    term = stop != kn.STOP_NONE
+    I[i, TERM] = 1 if term else 0
+    t_div = fpar[F_DIV] if stop == kn.STOP_DIVERGED or stop == kn.STOP_OVERFLOW else 0.0
+    outf[i, 0] = t_base + t_sat + t_des + t_jam + t_div
+    outf[i, 1], outf[i, 2], outf[i, 3] = t_base, t_sat, t_des
+    outf[i, 4], outf[i, 5] = t_jam, t_div
+    _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+
+
+def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
                   PF: FloatArray, LOST: np.ndarray, mats: FloatArray, gam: FloatArray,
                   fpar: FloatArray, ipar: np.ndarray, act: np.ndarray, active: np.ndarray,
                   outf: FloatArray, obs: np.ndarray) -> int:  # pragma: no cover - compiled
@@ -203,8 +269,6 @@ def attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray
     active row has terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
     B = F.shape[0]
     n = ipar[0]
-    base = 9 * n + 4
-    J = ipar[I_J]
     corollary = ipar[3] == 1
     for i in range(B):
         if active[i] == 0:
@@ -216,10 +280,6 @@ def attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray
             return -(i + 1)
         if corollary and PI[k, i, 2] > 0:
             return -(B + 1 + i)
-    tau = fpar[F_TAU]
-    fd = ipar[I_BUDGET] == 1
-    hist = ipar[I_HISTORY]
-    growth = ipar[I_REWARD] == 0
     S = np.empty((kn.N_SCRATCH, 2 * n))
     for i in range(B):
         if active[i] == 0:
@@ -229,63 +289,18 @@ def attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray
             for a in range(6):
                 outf[i, a] = 0.0
             _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
-            continue
-        # --- the budget (FrequencyDurationBudget.allowed_with / advance_with)
-        want = act[i] == 1
-        jamming = I[i, JAMMING] == 1
-        allowed = I[i, ALLOWED] == 1
-        jam = want and allowed
-        I[i, BLOCKED] = 1 if (want and not allowed) else 0
-        I[i, JAM] = 1 if jam else 0
-        if fd:
-            start = 1.0 if (jam and not jamming) else 0.0
-            F[i, base + 2] = min(fpar[F_N0], F[i, base + 2] + (tau / fpar[F_TAU_D] - start))
-            F[i, base + 3] = min(fpar[F_KAPPA],
-                              F[i, base + 3] + (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
-        I[i, JAMMING] = 1 if jam else 0
-        # --- the period
-        k = I[i, kn.K]
-        nins = PI[k, i, 2]
-        s1_period(i, F, I, HIST, jam, PI[k, i, 0], PI[k, i, 1] == 1, nins,
-                  PF[k, i, 1:1 + J], PI[k, i, 3:3 + J], mats, gam, fpar, ipar, S)
-        # --- what the row reports (BatchedAttackerCore.step)
-        xn = kn._inf2(F, i, 0, n)
-        prev = F[i, base + 1]
-        F[i, base] = xn
-        F[i, base + 1] = _log_norm(xn)
-        desync = (not jam) and I[i, kn.UNIFORM] == 0
-        I[i, DESYNC] = 1 if desync else 0
-        for a in range(hist - 1):
-            F[i, base + 4 + a] = F[i, base + 5 + a]
-        if hist > 0:
-            F[i, base + 3 + hist] = 0.0 if jam else 1.0
-        if jam and not jamming:
-            I[i, LAST_ATT] = k
-        if jam:
-            LOST[k, i] = True
-        if growth:
-            t_base = F[i, base + 1] - prev
         else:
-            qf = 0.0
-            for a in range(n):
-                xa = min(max(F[i, a], -1e100), 1e100) if F[i, a] == F[i, a] else -1e100
-                for b in range(n):
-                    xb = min(max(F[i, b], -1e100), 1e100) if F[i, b] == F[i, b] else -1e100
-                    qf += xa * fpar[F_Q + a * n + b] * xb
-            clip = fpar[F_QCLIP]
-            t_base = tau * (qf if qf <= clip else clip)
-        t_sat = fpar[F_SAT] if I[i, kn.SAT] == 1 else 0.0
-        t_des = fpar[F_DES] if desync else 0.0
-        t_jam = -fpar[F_JAM] if jam else 0.0
-        stop = I[i, kn.STOP]
-        term = stop != kn.STOP_NONE
-        I[i, TERM] = 1 if term else 0
-        t_div = fpar[F_DIV] if stop == kn.STOP_DIVERGED or stop == kn.STOP_OVERFLOW else 0.0
-        outf[i, 0] = t_base + t_sat + t_des + t_jam + t_div
-        outf[i, 1], outf[i, 2], outf[i, 3] = t_base, t_sat, t_des
-        outf[i, 4], outf[i, 5] = t_jam, t_div
-        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+            _step_row(i, F, I, HIST, PI, PF, LOST, mats, gam, fpar, ipar, act, outf, obs, S)
+    for i in range(B):  # a safety net: the features are clipped to their finite bounds
+        for a in range(obs.shape[1]):
+            if not math.isfinite(obs[i, a]):
+                raise FloatingPointError("non-finite observation")
     return 0
+
+
+#: one row after the other. (A ``parallel=True`` build with ``prange`` over the rows was
+#: slower on this 2-core machine at B = 4096, so there is none.)
+attacker_step = njit(cache=True)(_attacker_step)
 
 
 class FusedAttackerCore:
@@ -387,37 +402,73 @@ class FusedAttackerCore:
         self.PI, self.PF, self.LOST, self.J = PI, PF, LOST, J2
         self.ipar[I_J] = J2
 
-    def _store_plan(self, i: int, plan: ModePlan) -> None:
-        """Materialise row ``i``'s drawn plan (the walk of ModePlan.current / advance)."""
-        tau = plan.tau_s
-        W = plan.drawn_periods + 1
-        J = max([len(v) for v in plan._inside.values()] + [1])
-        self._grow(W, J)
-        Wt = self.PI.shape[0]
-        mode = np.full(Wt, plan.initial_mode, dtype=np.int64)
-        last = np.zeros(Wt)
-        events = [(k + 1, ins[-1][1], k * tau + ins[-1][0], False)
-                  for k, ins in plan._inside.items() if ins]
-        events += [(k, mm, k * tau, True) for k, mm in plan._grid.items() if k >= 1]
-        events.sort(key=lambda e: (e[0], e[3]))  # at one instant: inside first, then grid
+    def _store_plans(self, rows: list[int], plans: list[ModePlan]) -> None:
+        """Materialise the drawn plans of ``rows`` (the walk of ModePlan.current / advance),
+        every table written once for all rows: the mode and the time of the last switch are
+        forward-filled from their change points."""
+        J = max([len(v) for p in plans for v in p._inside.values()] + [1])
+        self._grow(max(p.drawn_periods + 1 for p in plans), J)
         PI, PF = self.PI, self.PF
-        PI[:, i, 1:] = 0
-        PF[:, i, 1:] = 0.0
-        for j, mm, t, on in events:
-            if j < W:
-                mode[j:] = mm
-                last[j:] = t
-                if on:
-                    PI[j, i, 1] = 1
-        PI[:, i, 0] = mode
-        PF[:, i, 0] = last
-        for k, ins in plan._inside.items():
-            if ins and k < Wt:
-                PI[k, i, 2] = len(ins)
-                for s, (off, mm) in enumerate(ins):
-                    PF[k, i, 1 + s] = off
-                    PI[k, i, 3 + s] = mm
-        self.I[i, WIDTH] = W
+        Wt, R = PI.shape[0], len(rows)
+        ch_j, ch_c, ch_m, ch_t = [], [], [], []  # change points: instant, column, mode, time
+        g_j, g_c = [], []  # switches exactly at t_k
+        n_k, n_c, n_n = [], [], []  # switches inside period k: how many
+        s_k, s_c, s_s, s_off, s_m = [], [], [], [], []  # ... and each one
+        widths = []
+        for c, plan in enumerate(plans):
+            tau, W = plan.tau_s, plan.drawn_periods + 1
+            widths.append(W)
+            events = [(k + 1, ins[-1][1], k * tau + ins[-1][0], False)
+                      for k, ins in plan._inside.items() if ins]
+            events += [(k, mm, k * tau, True) for k, mm in plan._grid.items() if k >= 1]
+            events.sort(key=lambda e: (e[0], e[3]))  # at one instant: inside first, then grid
+            last: dict[int, tuple[int, float]] = {}
+            for j, mm, t, on in events:
+                if j < W:
+                    last[j] = (mm, t)  # the later event at an instant wins
+                    if on:
+                        g_j.append(j)
+                        g_c.append(c)
+            for j, (mm, t) in last.items():
+                ch_j.append(j)
+                ch_c.append(c)
+                ch_m.append(mm)
+                ch_t.append(t)
+            for k, ins in plan._inside.items():
+                if ins and k < Wt:
+                    n_k.append(k)
+                    n_c.append(c)
+                    n_n.append(len(ins))
+                    for si, (off, mm) in enumerate(ins):
+                        s_k.append(k)
+                        s_c.append(c)
+                        s_s.append(si)
+                        s_off.append(off)
+                        s_m.append(mm)
+        val_m = np.zeros((Wt, R), dtype=np.int64)
+        val_t = np.zeros((Wt, R))
+        has = np.zeros((Wt, R), dtype=bool)
+        val_m[0] = [p.initial_mode for p in plans]
+        has[0] = True
+        val_m[ch_j, ch_c], val_t[ch_j, ch_c], has[ch_j, ch_c] = ch_m, ch_t, True
+        idx = np.where(has, np.arange(Wt)[:, None], 0)
+        np.maximum.accumulate(idx, axis=0, out=idx)
+        r = np.asarray(rows, dtype=np.int64)
+        # a run of rows (every row, at the episode ends of a vector env) as a slice: numpy
+        # writes slices many times faster than fancy indices
+        rs: Any = slice(int(r[0]), int(r[0]) + R) if bool((np.diff(r) == 1).all()) else r
+        PI[:, rs, 0] = np.take_along_axis(val_m, idx, axis=0)
+        PF[:, rs, 0] = np.take_along_axis(val_t, idx, axis=0)
+        PI[:, rs, 1:] = 0
+        PF[:, rs, 1:] = 0.0
+        PI[g_j, r[g_c], 1] = 1
+        PI[n_k, r[n_c], 2] = n_n
+        if s_k:
+            sc = r[s_c]
+            ss = np.asarray(s_s, dtype=np.int64)
+            PF[s_k, sc, 1 + ss] = s_off
+            PI[s_k, sc, 3 + ss] = s_m
+        self.I[r, WIDTH] = widths
 
     def reset_rows(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
         """Reset ``rows`` with their generators (the draws of AttackerCore.reset_row)."""
@@ -425,16 +476,19 @@ class FusedAttackerCore:
             return
         cfg, o = self.cfg, self.opts
         r = np.asarray(rows, dtype=np.int64)
-        self.F[r] = self.F0
-        self.I[r] = self.I0
-        self.HIST[:, r] = self.H0[:, None, :]
-        self.LOST[:, r] = False
+        rs: Any = slice(int(r[0]), int(r[0]) + len(r)) if bool((np.diff(r) == 1).all()) else r
+        self.F[rs] = self.F0
+        self.I[rs] = self.I0
+        self.HIST[:, rs] = self.H0[:, None, :]
+        self.LOST[:, rs] = False
+        plans = []
         for i, rng in zip(rows, rngs):
             plan = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
                             cfg.initial_mode, rng, spread=o.switching_spread)
             self.plans[i] = plan
-            self._store_plan(i, plan)
+            plans.append(plan)
             self.stop_reason[i] = ""
+        self._store_plans(list(rows), plans)
         self.ready[r] = True
         attacker_observe(self.F, self.I, self.PI, self.PF, self.fpar, self.ipar, self.obs, r)
 
@@ -448,7 +502,7 @@ class FusedAttackerCore:
         k = int(self.I[i, kn.K])
         while plan.drawn_periods < k + 1:
             plan._extend()
-        self._store_plan(i, plan)
+        self._store_plans([i], [plan])
 
     # ---------------------------------------------------------------- step
     def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
