@@ -244,6 +244,11 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       ``saturation_bonus``, ``desync_bonus``, ``jam_cost``, ``divergence_bonus``.
     * ``x0``, ``E0``, ``divergence_threshold``, ``initial_mode``, ``strategy_options`` (e.g.
       ``{"gamma1_factor": "proof"}``), ``render_mode``, ``render_path``.
+    * ``core``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
+      ``"fused"`` (S1 and S1-cor with the DoSF/DoSD budget or none, no rendering: budget,
+      period, observation and reward in one compiled call, equal to the reference to rounding;
+      :mod:`swq_gym.envs.fused`), ``"rows"`` (the reference :class:`~swq_gym.loop.ClosedLoop`,
+      bit for bit ``swq-gym simulate``). ``env.unwrapped.core_kind`` says which one runs.
     * ``verbose_info`` (False): infos hold ``jammed``, ``budget_violation_blocked``,
       ``reward_terms`` (and ``termination_reason``); True adds ``k``, ``t``, ``norm``, the
       modes, ``enc_range``, ``dec_range``, ``saturated``, ``desync`` and ``budget``. (Lean by

@@ -1,11 +1,13 @@
-"""The shell under the scalar envs, the defender vector env and the ``core="rows"`` attacker
-vector env: a batch of :class:`~swq_gym.loop.ClosedLoop` rows.
+"""The reference shell: a batch of :class:`~swq_gym.loop.ClosedLoop` rows, under the defender
+envs, the S2-S4 scalar attacker envs and every attacker env made with ``core="rows"``.
 
 :class:`AttackerCore` and :class:`DefenderCore` hold ``B`` closed loops (one per env row; the
 physics is the core's, never copied) and the DoS budget as batched arrays
 (``Budget.init_state(B)``, ``allowed_with``, ``advance_with``, ``observe``). The scalar envs use
-``B = 1``. The attacker vector env for S1-S3 runs on the batched core instead
-(:mod:`swq_gym.envs.batched`, whose rows are these rows bit for bit; tests/test_envs.py).
+``B = 1``. By default the S1 / S1-cor attacker envs run on the fused core
+(:mod:`swq_gym.envs.fused`, equal to these rows to rounding; tests/test_fused.py) and the
+S2 / S3 attacker vector envs on the batched core (:mod:`swq_gym.envs.batched`, whose rows are
+these rows bit for bit; tests/test_envs.py).
 No gymnasium import here.
 
 Each row steps its own loop in a Python loop anyway, so what a row reports afterwards

@@ -1,7 +1,9 @@
-"""Vector envs: ``num_envs`` rows of the same numpy shell the scalar envs use (one row there).
+"""Vector envs: ``num_envs`` rows of the cores the scalar envs use (one row there).
 
-Each row is a :class:`~swq_gym.loop.ClosedLoop` (the core's physics, not a copy); the DoS budget
-is one set of batched arrays; observations, masks and rewards are computed for all rows at once.
+The attacker vector env runs on the fused core (S1, S1-cor: :mod:`swq_gym.envs.fused`), the
+batched core (S2, S3: :mod:`swq_gym.envs.batched`) or reference rows (one
+:class:`~swq_gym.loop.ClosedLoop` per row, the defender env too); the DoS budget is one set of
+batched arrays; observations, masks and rewards are computed for all rows at once.
 Autoreset is ``AutoresetMode.NEXT_STEP`` (Gymnasium 1.x's default): the step after a row ends
 resets that row, ignores its action and returns its first observation with reward 0.
 Truncation happens here (``max_episode_steps``, default ``t_end / tau_s``), as the scalar env's
@@ -232,9 +234,11 @@ CORES = ("auto", "fused", "batched", "rows")
 
 class SwqAttackerVectorEnv(_SwqVectorEnv):
     """``num_envs`` attacker envs (:class:`~swq_gym.envs.attacker.SwqAttackerEnv`) in one
-    batch; the same keyword arguments, plus ``max_episode_steps``, ``core`` (:data:`CORES`) and
-    ``exact`` (the batched core's BLAS-exact products, default True: trajectories bit for bit
-    those of scalar envs; False: faster ``einsum``, equal to rounding). Infos are Gymnasium vector
+    batch; the same keyword arguments, plus ``max_episode_steps``, ``core`` (:data:`CORES`; a
+    row of the default, the fused core for S1 and S1-cor, is bit for bit the scalar env with the
+    same seed, whose default core is the same) and ``exact`` (``core="batched"`` only: BLAS-exact
+    products, default True, trajectories bit for bit those of ``core="rows"`` scalar envs; False:
+    grouped products, equal to rounding). Infos are Gymnasium vector
     infos (arrays with ``_key`` masks): ``jammed``, ``budget_violation_blocked``, ``norm``,
     ``reward_terms``, ``termination_reason``. :meth:`action_masks` is ``(num_envs, 2)``.
 
