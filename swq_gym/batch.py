@@ -96,6 +96,35 @@ def _expm_stack(A: FloatArray) -> FloatArray:
     return R
 
 
+def split_maps(G: FloatArray, active: bool, n: int, tau: float, q: np.ndarray,
+               mode: np.ndarray, inside: Sequence[Sequence[tuple[float, int]]],
+               exact: bool) -> FloatArray:
+    """The period maps of ``R`` rows with switches inside their period, at once: the products
+    of :meth:`Flows.active` / :meth:`Flows.passive` (``expm`` of each segment's generator
+    ``G[p, q]`` (active, ``G`` is (m, m, 2n, 2n)) or ``G[p]`` (passive), with the exact zero
+    block when plant and controller modes agree, segments of zero length skipped), with batched
+    ``expm`` and ``matmul``. ``exact``: scipy's ``expm``, equal to the per-matrix calls bit for
+    bit (tests/test_batch.py); otherwise the batched Padé-13 :func:`_expm_stack`."""
+    segs = [segments_of(int(p0), list(ins), tau) for p0, ins in zip(mode, inside)]
+    S = max(len(sg) for sg in segs)
+    R = len(segs)
+    size = G.shape[-1]
+    M = np.broadcast_to(np.eye(size), (R, size, size)).copy()
+    for j in range(S):
+        has = np.array([j < len(sg) and sg[j][1] > 0 for sg in segs])
+        if not has.any():
+            continue
+        p = np.array([sg[j][0] if j < len(sg) else 0 for sg in segs])
+        dt = np.array([sg[j][1] if j < len(sg) else 0.0 for sg in segs])
+        Gj = G[p, q] if active else G[p]
+        Gdt = Gj * dt[:, None, None]
+        E = expm(Gdt) if exact else _expm_stack(Gdt)
+        if active:
+            E[:, n:, :n] = np.where((p == q)[:, None, None], 0.0, E[:, n:, :n])
+        M = np.where(has[:, None, None], np.matmul(E, M), M)
+    return M
+
+
 class _Table:
     """A table of matrices ``T[j]`` (shape (P, r, c)) applied per row: ``out[:, i] = T[idx_i] @
     z[:, i]``, exactly (BLAS per row) or fast (one BLAS product per group of rows that share a
@@ -421,32 +450,11 @@ class BatchLoop:
                 hist[slot[a], :, a] = val[:, a].T
 
     def _split_maps(self, mode: np.ndarray, inside: Inside) -> tuple[list[int], FloatArray]:
-        """The maps of the periods with switches inside, for those rows at once: the products
-        of :meth:`Flows.active` / :meth:`Flows.passive` (``expm`` of each segment's generator,
-        the exact zero block when plant and controller modes agree, segments of zero length
-        skipped), with batched ``expm`` and ``matmul``, which equal the per-matrix calls bit for
-        bit (tests/test_batch.py)."""
+        """The maps of the periods with switches inside (:func:`split_maps`), for those rows."""
         rows = list(inside)
-        n, tau = self.n, self.tau
-        segs = [segments_of(int(mode[i]), list(inside[i]), tau) for i in rows]
-        S = max(len(sg) for sg in segs)
-        R = len(rows)
-        q = self.q[rows]
-        size = 2 * n if self.active else n + self.nu
-        M = np.broadcast_to(np.eye(size), (R, size, size)).copy()
-        for j in range(S):
-            has = np.array([j < len(sg) and sg[j][1] > 0 for sg in segs])
-            if not has.any():
-                continue
-            p = np.array([sg[j][0] if j < len(sg) else 0 for sg in segs])
-            dt = np.array([sg[j][1] if j < len(sg) else 0.0 for sg in segs])
-            G = self.G_active[p, q] if self.active else self.G_passive[p]
-            Gdt = G * dt[:, None, None]
-            E = expm(Gdt) if self.exact else _expm_stack(Gdt)
-            if self.active:
-                E[:, n:, :n] = np.where((p == q)[:, None, None], 0.0, E[:, n:, :n])
-            M = np.where(has[:, None, None], np.matmul(E, M), M)
-        return rows, M
+        G = self.G_active if self.active else self.G_passive
+        return rows, split_maps(G, self.active, self.n, self.tau, self.q[rows], mode[rows],
+                                [inside[i] for i in rows], self.exact)
 
     def _flow(self, mode: np.ndarray, inside: Inside) -> None:
         """The plant (and predictor or held input) over the period: the tabulated period map,

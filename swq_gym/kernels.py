@@ -10,16 +10,15 @@ loops that numba compiles (``cache=True``: compiled once per machine, then loade
   ``Gamma E / N``, Case 3 ``Gamma^1 E + Gamma^2 ||x^{d*}||``, Case 8 rebuilt from the decoder's
   ring history (``Gamma^3``-powers and ``Phi-tilde`` steps; Corollary 1's variant for S1-cor);
 * the controller reset ``e = x - c_k`` at delivered instants, the ACK (Network i);
-* the plant and predictor over the period: the tabulated period map, or the product of the
-  segment exponentials when the plant switches inside the period (flows.py, with the exact
-  zero block when plant and controller modes agree);
+* the plant and predictor over the period: the tabulated period map, or the split map of a
+  period with a switch inside, which the caller makes (:func:`swq_gym.batch.split_maps`);
 * the encoder's update (Lemma 1, (equ_Eke), (equ_xke)): Cases 1-2, Cases 3-6
   (equ_Eke3_asy), Cases 7-8 (``Gamma^3 E``, centre ``[I 0] z-tilde``).
 
 The constants are the scalar core's (``strategies.build``), handed over as tables by
-:func:`s1_tables`. Numerics: the products are plain loops and the exponentials a Padé-13
-scaling and squaring (:func:`expm_pade13`), so a row equals :class:`~swq_gym.loop.ClosedLoop`
-(BLAS products, scipy's ``expm``) to rounding, not bit for bit; every row of a batch runs the
+:func:`s1_tables`. Numerics: the products are plain loops (and the split maps come from a
+batched Padé-13), so a row equals :class:`~swq_gym.loop.ClosedLoop` (BLAS products, scipy's
+``expm``) to rounding, not bit for bit; every row of a batch runs the
 same code, so a row's result never depends on the batch around it (tests/test_fused.py).
 
 Row state is two 2-D arrays with one row per loop (``F`` float64, ``I`` int64, columns below)
@@ -56,41 +55,6 @@ def float_columns(n: int) -> dict[str, slice]:
         j += w
     out["end"] = slice(j, j)
     return out
-
-
-#: Padé (13, 13) coefficients (Higham 2005), as in ``batch._expm_stack`` and scipy's expm.
-_B13 = np.array([64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
-                 1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
-                 33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0])
-_THETA13 = 5.371920351148152
-
-
-@njit(cache=True)
-def expm_pade13(A: FloatArray) -> FloatArray:  # pragma: no cover - compiled
-    """``exp(A)``: scaling and squaring with the Padé (13, 13) approximant (Higham 2005), the
-    algorithm of ``batch._expm_stack`` for one matrix."""
-    S = A.shape[0]
-    b = _B13
-    norm1 = 0.0
-    for j in range(S):
-        col = 0.0
-        for i in range(S):
-            col += abs(A[i, j])
-        norm1 = max(norm1, col)
-    s = int(max(0.0, np.ceil(np.log2(max(norm1, 1e-300) / _THETA13))))
-    X = A / (2.0 ** s)
-    eye = np.eye(S)
-    X2 = X @ X
-    X4 = X2 @ X2
-    X6 = X4 @ X2
-    U = X @ (X6 @ (b[13] * X6 + b[11] * X4 + b[9] * X2)
-             + b[7] * X6 + b[5] * X4 + b[3] * X2 + b[1] * eye)
-    V = X6 @ (b[12] * X6 + b[10] * X4 + b[8] * X2) + b[6] * X6 + b[4] * X4 + b[2] * X2 \
-        + b[0] * eye
-    R = np.ascontiguousarray(np.linalg.solve(V - U, V + U))
-    for _ in range(s):
-        R = R @ R
-    return R
 
 
 @njit(cache=True, inline="always")
@@ -140,14 +104,13 @@ def _same(a: float, b: float) -> bool:  # pragma: no cover
 def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
     """The constants of an S1 / S1-cor :class:`~swq_gym.batch.BatchLoop` as kernel tables:
     ``mats`` (P, 2n, 2n) zero-padded matrices (``Phi_cl[q]``, ``Phi-tilde[p, q]``,
-    ``Ad_open[p]``, the period maps ``[p, q]``, the generators ``[p, q]``), ``gam`` (4, m, m)
+    ``Ad_open[p]``, the period maps ``[p, q]``), ``gam`` (4, m, m)
     (``Gamma`` in ``[0, p, 0]``, ``Gamma^1``, ``Gamma^2``, ``Gamma^3``), ``fpar`` (N, tau_s,
     divergence threshold) and ``ipar`` (n, m, H, corollary, decoder centre consistent, Corollary
     1 count consistent)."""
     n, m = loop.n, loop.m
     S = 2 * n
-    blocks = [loop.T_cl.T, loop.T_cal.T, loop.T_open.T, loop.T_flow.T,
-              loop.G_active.reshape(m * m, S, S)]
+    blocks = [loop.T_cl.T, loop.T_cal.T, loop.T_open.T, loop.T_flow.T]
     P = sum(len(b) for b in blocks)
     mats = np.zeros((P, S, S))
     j = 0
@@ -168,22 +131,22 @@ def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray
 
 @njit(cache=True, inline="always")
 def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool,  # noqa: E741
-              mode: int, at: bool, nins: int, ins_off: FloatArray, ins_mode: np.ndarray,
+              mode: int, at: bool, nins: int, mode_end: int, SPLIT: FloatArray, si: int,
               mats: FloatArray, gam: FloatArray, fpar: FloatArray, ipar: np.ndarray,
               S: FloatArray) -> None:  # pragma: no cover - compiled
     """Row ``i``: period ``[t_k, t_{k+1})`` with packet ``k`` jammed if ``lost``, plant mode
     ``mode`` = sigma(t_k), a switch exactly at ``t_k`` if ``at``, and ``nins`` switches strictly
-    inside (offsets ``ins_off[:nins]`` in seconds after ``t_k``, new modes ``ins_mode``).
+    inside, the last to ``mode_end``, whose period map ``SPLIT[si]`` the caller made
+    (:func:`swq_gym.batch.split_maps`, for the controller mode after this instant's update).
     ``S`` is scratch space, (N_SCRATCH, 2n). The order of the operations is
-    ``BatchLoop._step_s1``'s, line by line; nothing is allocated but the split maps."""
+    ``BatchLoop._step_s1``'s, line by line; nothing is allocated."""
     n, m, H = ipar[0], ipar[1], ipar[2]
     n2 = 2 * n
     corollary, dec_consistent, cor_consistent = ipar[3] == 1, ipar[4] == 1, ipar[5] == 1
-    N, tau, thr = fpar[0], fpar[1], fpar[2]
+    N, thr = fpar[0], fpar[2]
     # table offsets in mats
     o_cl, o_cal, o_open = 0, m, m + m * m
     o_flow = 2 * m + m * m
-    o_gen = o_flow + m * m
     # float columns (float_columns)
     cx, ce = 0, n
     cEe, cCe = 2 * n, 2 * n + 1
@@ -309,7 +272,6 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
     for j in range(n):
         S[6, j] = F[i, cx + j]
         S[6, n + j] = F[i, ce + j]
-    mode_end = mode
     if nins == 0:  # the tabulated period map
         ip = o_flow + mode * m + q
         for u in range(n2):
@@ -317,29 +279,11 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
             for v in range(n2):
                 acc += mats[ip, u, v] * S[6, v]
             S[7, u] = acc
-    else:  # the split map: segment exponentials of the generator [p, q] (Flows.active)
-        t, cur = 0.0, mode
-        Ms = np.eye(n2)
-        for s in range(nins + 1):
-            dt = ins_off[s] - t if s < nins else tau - t
-            if dt > 0:
-                Ex = expm_pade13(np.ascontiguousarray(mats[o_gen + cur * m + q] * dt))
-                if cur == q:
-                    Ex[n:, :n] = 0.0
-                P = np.zeros((n2, n2))
-                for u in range(n2):
-                    for w in range(n2):
-                        e_uw = Ex[u, w]
-                        for v in range(n2):
-                            P[u, v] += e_uw * Ms[w, v]
-                Ms = P
-            if s < nins:
-                t, cur = ins_off[s], ins_mode[s]
-        mode_end = cur
+    else:  # the split map (Flows.active's product of segment exponentials)
         for u in range(n2):
             acc = 0.0
             for v in range(n2):
-                acc += Ms[u, v] * S[6, v]
+                acc += SPLIT[si, u, v] * S[6, v]
             S[7, u] = acc
     for j in range(n):
         F[i, cx + j] = S[7, j]

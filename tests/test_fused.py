@@ -11,7 +11,6 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from scipy.linalg import expm
 
 import swq_gym  # noqa: F401
 from swq_gym import kernels
@@ -109,13 +108,6 @@ def test_trace_replays_the_episode_on_the_reference_core() -> None:
     np.testing.assert_allclose(tr.norms[1:150], norms[:149], rtol=1e-9)  # x(t_150): not yet
     sched = env.unwrapped.core.dos_schedule(0)
     assert np.array_equal(~tr.delivered[:150], sched.lost_mask(tr.system.tau_s, 150))
-
-
-def test_expm_pade13_matches_scipy() -> None:
-    rng = np.random.default_rng(0)
-    for scale in (1e-3, 0.1, 1.0, 30.0):
-        A = rng.normal(size=(8, 8)) * scale
-        np.testing.assert_allclose(kernels.expm_pade13(A), expm(A), rtol=1e-12, atol=1e-12)
 
 
 def test_fused_errors_name_the_culprit() -> None:

@@ -35,6 +35,7 @@ from numba import njit
 
 from .. import kernels as kn
 from .._types import FloatArray
+from ..batch import BatchLoop, split_maps
 from ..errors import OptionError, ScheduleError
 from ..kernels import s1_period
 from ..timing import DoSSchedule, FrequencyDurationBudget, SwitchingSignal
@@ -192,13 +193,13 @@ def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArra
 
 @njit(cache=True, inline="always")
 def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
-              PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, mats: FloatArray,
-              gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, act: np.ndarray,
-              outf: FloatArray, obs: np.ndarray, S: FloatArray) -> None:  # pragma: no cover
+              PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, SPLIT: FloatArray,
+              SIDX: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
+              ipar: np.ndarray, act: np.ndarray, outf: FloatArray, obs: np.ndarray,
+              S: FloatArray) -> None:  # pragma: no cover
     """One active row: budget, period, what it reports, observation."""
     n = ipar[0]
     base = 9 * n + 4
-    J = ipar[I_J]
     tau = fpar[F_TAU]
     fd = ipar[I_BUDGET] == 1
     hist = ipar[I_HISTORY]
@@ -219,8 +220,10 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     # --- the period
     k = I[i, kn.K]
     nins = PI[k, i, 2]
-    s1_period(i, F, I, HIST, jam, PI[k, i, 0], PI[k, i, 1] == 1, nins,
-              PF[k, i, 1:1 + J], PI[k, i, 3:3 + J], mats, gam, fpar, ipar, S)
+    mode = PI[k, i, 0]
+    mode_end = PI[k, i, 2 + nins] if nins > 0 else mode
+    s1_period(i, F, I, HIST, jam, mode, PI[k, i, 1] == 1, nins, mode_end, SPLIT, SIDX[i],
+              mats, gam, fpar, ipar, S)
     # --- what the row reports (BatchedAttackerCore.step)
     xn = kn._inf2(F, i, 0, n)
     prev = F[i, base + 1]
@@ -261,9 +264,10 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
 
 
 def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
-                  PF: FloatArray, LOST: np.ndarray, mats: FloatArray, gam: FloatArray,
-                  fpar: FloatArray, ipar: np.ndarray, act: np.ndarray, active: np.ndarray,
-                  outf: FloatArray, obs: np.ndarray) -> int:  # pragma: no cover - compiled
+                   PF: FloatArray, LOST: np.ndarray, SPLIT: FloatArray, SIDX: np.ndarray,
+                   mats: FloatArray, gam: FloatArray, fpar: FloatArray, ipar: np.ndarray,
+                   act: np.ndarray, active: np.ndarray, outf: FloatArray,
+                   obs: np.ndarray) -> int:  # pragma: no cover - compiled
     """One env step of every row (see the module docstring). Returns 0, or before touching any
     row: ``i + 1`` if row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an
     active row has terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
@@ -290,7 +294,8 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
                 outf[i, a] = 0.0
             _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
         else:
-            _step_row(i, F, I, HIST, PI, PF, LOST, mats, gam, fpar, ipar, act, outf, obs, S)
+            _step_row(i, F, I, HIST, PI, PF, LOST, SPLIT, SIDX, mats, gam, fpar, ipar, act,
+                      outf, obs, S)
     for i in range(B):  # a safety net: the features are clipped to their finite bounds
         for a in range(obs.shape[1]):
             if not math.isfinite(obs[i, a]):
@@ -313,13 +318,12 @@ class FusedAttackerCore:
             raise OptionError(f"core='fused' cannot run {why}; use core='batched' or 'rows'")
         if isinstance(batch, bool) or int(batch) != batch or batch < 1:
             raise OptionError(f"batch must be a positive integer, got {batch!r}")
-        from ..batch import BatchLoop  # the constants, validated as the batched core builds them
-
         B = self.B = int(batch)
         self.cfg, self.opts = cfg, opts
         self.tau_s = cfg.tau_s
         self.n_x, self.n_modes = n, _ = cfg.system.n_x, cfg.n_modes
         self.history = opts.channel_history if opts.obs == "channel" else 0
+        # the constants, validated and built as the batched core does
         proto = BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=1, x0=cfg.x0, E0=cfg.E0,
                           divergence_threshold=cfg.divergence_threshold,
                           initial_mode=cfg.initial_mode, **cfg.strategy_options)
@@ -382,6 +386,10 @@ class FusedAttackerCore:
         self.obs = np.zeros((B, self.features.size), dtype=np.float32)
         self.outf = np.zeros((B, 6))
         self.stop_reason = [""] * B
+        self.G = proto.G_active  # (m, m, 2n, 2n) generators of [x; e] (split maps)
+        self.SIDX = np.zeros(B, dtype=np.int64)
+        self._no_split = np.zeros((1, 2 * n, 2 * n))
+        self._ar = np.arange(B)
         self._act = np.zeros(B, dtype=np.int64)
         self._all = np.ones(B, dtype=np.int64)
         self.ready = np.zeros(B, dtype=bool)
@@ -517,9 +525,10 @@ class FusedAttackerCore:
             active = np.zeros(self.B, dtype=np.int64)
             active[np.asarray(rows, dtype=np.int64)] = 1
         while True:
-            code = attacker_step(self.F, self.I, self.HIST, self.PI, self.PF, self.LOST,
-                                 self.mats, self.gam, self.fpar, self.ipar, act, active,
-                                 self.outf, self.obs)
+            split = self._split_maps(act, active)
+            code = attacker_step(self.F, self.I, self.HIST, self.PI, self.PF, self.LOST, split,
+                                 self.SIDX, self.mats, self.gam, self.fpar, self.ipar, act,
+                                 active, self.outf, self.obs)
             if code == 0:
                 break
             if code > 0:
@@ -548,6 +557,34 @@ class FusedAttackerCore:
         return StepOut(outf[:, 0], outf[:, 1:], self.term_names,  # type: ignore[arg-type]
                        term.astype(bool),  # type: ignore[arg-type]
                        I[:, BLOCKED].astype(bool), I[:, JAM].astype(bool))
+
+    def _split_maps(self, act: np.ndarray, active: np.ndarray) -> FloatArray:
+        """The period maps of the rows that the plant switches inside their period ``k``
+        (:func:`swq_gym.batch.split_maps`, batched Padé-13), for the controller mode they will
+        have after this instant: the packet's mode if it is delivered, else the old one. Their
+        indices go to ``SIDX``."""
+        I, PI = self.I, self.PI  # noqa: E741
+        if self.B == 1:  # the scalar env: Python ints, no array work in the common case
+            k0 = int(I[0, kn.K])
+            if int(PI[k0, 0, 2]) == 0 or not active[0]:
+                return self._no_split
+            rows = np.zeros(1, dtype=np.int64)
+            k = np.array([k0])
+        else:
+            k = I[:, kn.K]
+            nins = PI[k, self._ar, 2]
+            rows = np.flatnonzero((nins > 0) & (active == 1))
+            if rows.size == 0:
+                return self._no_split
+            k = k[rows]
+        jam = (act[rows] == 1) & (I[rows, ALLOWED] == 1)
+        mode = PI[k, rows, 0]
+        q = np.where(jam, I[rows, kn.Q], mode)
+        PF = self.PF
+        inside = [[(float(PF[kk, i, 1 + j]), int(PI[kk, i, 3 + j]))
+                   for j in range(int(PI[kk, i, 2]))] for i, kk in zip(rows.tolist(), k.tolist())]
+        self.SIDX[rows] = np.arange(rows.size)
+        return split_maps(self.G, True, self.n_x, self.tau_s, q, mode, inside, exact=False)
 
     def _reason(self, i: int) -> None:
         r = self.I[i]
