@@ -312,7 +312,19 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         return self._core.observe()[0], info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        self._act[0] = check_action(action) == 1
+        a = check_action(action)
+        if self.core_kind == "fused":  # the fast path: Python scalars, no arrays
+            core = self._core
+            reward, terms, term, blocked, jam = core.step_one(a)
+            info: dict[str, Any] = {"reward_terms": dict(zip(core.term_names, terms))}
+            if term:
+                info["termination_reason"] = core.stop_reason[0]
+            if self.verbose_info:
+                info.update(row_info(core, None, 0, True))
+            info["jammed"] = jam
+            info["budget_violation_blocked"] = blocked
+            return core.obs[0].copy(), reward, term, False, info
+        self._act[0] = a == 1
         out = self._core.step(self._act)
         info = row_info(self._core, out, 0, self.verbose_info)
         info["jammed"] = bool(out.applied[0])

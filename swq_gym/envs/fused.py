@@ -393,6 +393,7 @@ class FusedAttackerCore:
         self._act = np.zeros(B, dtype=np.int64)
         self._all = np.ones(B, dtype=np.int64)
         self.ready = np.zeros(B, dtype=bool)
+        self._ready_all = False
 
     # ---------------------------------------------------------------- plans
     def _grow(self, width: int, J: int) -> None:
@@ -498,6 +499,7 @@ class FusedAttackerCore:
             self.stop_reason[i] = ""
         self._store_plans(list(rows), plans)
         self.ready[r] = True
+        self._ready_all = bool(self.ready.all())
         attacker_observe(self.F, self.I, self.PI, self.PF, self.fpar, self.ipar, self.obs, r)
 
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
@@ -516,7 +518,7 @@ class FusedAttackerCore:
     def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
         """Jam where ``actions`` is 1 and the budget allows; step every row (rows outside
         ``rows`` neither jam nor step nor report; the env resets them right after)."""
-        if not self.ready.all():
+        if not self._ready_all:
             raise RuntimeError("call reset() before step()")
         act = self._act
         np.copyto(act, actions, casting="unsafe")
@@ -524,13 +526,40 @@ class FusedAttackerCore:
         if rows is not None:
             active = np.zeros(self.B, dtype=np.int64)
             active[np.asarray(rows, dtype=np.int64)] = 1
+        self._run(act, active)
+        I = self.I  # noqa: E741
+        term = I[:, TERM]
+        if term.any():
+            for i in np.flatnonzero(term).tolist():
+                self._reason(i)
+        outf = self.outf
+        return StepOut(outf[:, 0].copy(), outf[:, 1:].copy(),  # type: ignore[arg-type]
+                       self.term_names, term.astype(bool),  # type: ignore[arg-type]
+                       I[:, BLOCKED].astype(bool), I[:, JAM].astype(bool))
+
+    def step_one(self, action: int) -> tuple[float, list[float], bool, bool, bool]:
+        """:meth:`step` of a batch of one, in Python scalars (the scalar env's fast path):
+        ``(reward, reward terms, terminated, blocked, jammed)``."""
+        if not self._ready_all:
+            raise RuntimeError("call reset() before step()")
+        self._act[0] = action
+        self._run(self._act, self._all)
+        o = self.outf[0].tolist()
+        term, blocked, jam = self.I[0, TERM:JAM + 1].tolist()
+        if term:
+            self._reason(0)
+        return o[0], o[1:], term == 1, blocked == 1, jam == 1
+
+    def _run(self, act: np.ndarray, active: np.ndarray) -> None:
+        """The compiled step, after drawing the plans of rows that outgrew them; errors for
+        stepping a terminated row or a switch inside a period under S1-cor."""
         while True:
             split = self._split_maps(act, active)
             code = attacker_step(self.F, self.I, self.HIST, self.PI, self.PF, self.LOST, split,
                                  self.SIDX, self.mats, self.gam, self.fpar, self.ipar, act,
                                  active, self.outf, self.obs)
             if code == 0:
-                break
+                return
             if code > 0:
                 late = (self.I[:, kn.K] + 2 > self.I[:, WIDTH]) & (active == 1)
                 for i in np.flatnonzero(late).tolist():
@@ -545,18 +574,6 @@ class FusedAttackerCore:
             raise ScheduleError(
                 f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, period "
                 f"{k} has a switch {self.PF[k, i, 1]:.6g} s after t_k")
-        I = self.I  # noqa: E741
-        term = I[:, TERM]
-        if self.B == 1:
-            if term[0]:
-                self._reason(0)
-        elif term.any():
-            for i in np.flatnonzero(term).tolist():
-                self._reason(i)
-        outf = self.outf
-        return StepOut(outf[:, 0], outf[:, 1:], self.term_names,  # type: ignore[arg-type]
-                       term.astype(bool),  # type: ignore[arg-type]
-                       I[:, BLOCKED].astype(bool), I[:, JAM].astype(bool))
 
     def _split_maps(self, act: np.ndarray, active: np.ndarray) -> FloatArray:
         """The period maps of the rows that the plant switches inside their period ``k``
