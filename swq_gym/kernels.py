@@ -58,37 +58,12 @@ def float_columns(n: int) -> dict[str, slice]:
 
 
 @njit(cache=True, inline="always")
-def _inf(v: FloatArray) -> float:  # pragma: no cover
-    """``max_j |v_j|``, NaN-propagating (as the cores' inf_norm)."""
-    m = abs(v[0])
-    for j in range(1, v.shape[0]):
-        a = abs(v[j])
-        if a > m or a != a:
-            m = a
-        if m != m:
-            return m
-    return m
-
-
-@njit(cache=True, inline="always")
 def _inf2(A: FloatArray, i: int, start: int, n: int) -> float:  # pragma: no cover
-    """``_inf(A[i, start:start + n])`` without a view (views cost reference counting)."""
+    """``max_j |A[i, start + j]|`` over ``j < n``, NaN-propagating (as the cores' inf_norm),
+    without a view (views cost reference counting)."""
     m = abs(A[i, start])
     for j in range(1, n):
         a = abs(A[i, start + j])
-        if a > m or a != a:
-            m = a
-        if m != m:
-            return m
-    return m
-
-
-@njit(cache=True, inline="always")
-def _inf3(A: FloatArray, h: int, i: int, start: int, n: int) -> float:  # pragma: no cover
-    """``_inf(A[h, i, start:start + n])`` without a view."""
-    m = abs(A[h, i, start])
-    for j in range(1, n):
-        a = abs(A[h, i, start + j])
         if a > m or a != a:
             m = a
         if m != m:
@@ -216,7 +191,7 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
                     Ev = HIST[hs, i, 0]
                 else:
                     Ev = gam[1, p, q] * HIST[hs, i, 0] + \
-                        gam[2, p, q] * _inf3(HIST, hs, i, 1, n)
+                        gam[2, p, q] * _inf2(HIST[hs], i, 1, n)
                 for j in range(n):
                     S[6, j] = HIST[start_slot % H, i, 1 + n + j]
                     S[6, n + j] = S[6, j]

@@ -97,10 +97,10 @@ def check_render_mode(render_mode: str | None, modes: list[str]) -> str | None:
 SCALAR_CORES = ("auto", "fused", "rows")
 
 
-def choose_fused(cfg: Any, opts: Any, core: str, render_mode: str | None) -> str:
+def choose_fused(cfg: Any, core: str, render_mode: str | None) -> str:
     """``"fused"`` or the fallback for ``core="auto"``; an error for ``core="fused"`` where it
     cannot run (S2-S4, budgets other than DoSF/DoSD, rendering)."""
-    why = fused_unsupported(cfg, opts)
+    why = fused_unsupported(cfg)
     if core == "fused":
         if why:
             raise OptionError(f"core='fused' cannot run {why}; use core='auto'")
@@ -283,7 +283,7 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         self.verbose_info = bool(verbose_info)
         check_choice("core", core, SCALAR_CORES)
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
-        self.core_kind = choose_fused(self.cfg, self.opts, core, render_mode) or "rows"
+        self.core_kind = choose_fused(self.cfg, core, render_mode) or "rows"
         self._core: Any = FusedAttackerCore(self.cfg, 1, self.opts) \
             if self.core_kind == "fused" else AttackerCore(self.cfg, 1, self.opts)
         f = self._core.features

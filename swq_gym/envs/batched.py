@@ -79,15 +79,12 @@ class _PlanArrays:
         self.build()
 
     def build(self) -> None:
-        plan, tau = self.plan, self.plan.tau_s
+        plan = self.plan
         W = plan.drawn_periods + 1
         mode = np.full(W, plan.initial_mode, dtype=np.int64)
         last = np.zeros(W)
         grid = np.zeros(W, dtype=bool)
-        events = [(k + 1, ins[-1][1], k * tau + ins[-1][0], False)
-                  for k, ins in plan._inside.items() if ins]
-        events += [(k, m, k * tau, True) for k, m in plan._grid.items() if k >= 1]
-        events.sort(key=lambda e: (e[0], e[3]))  # at one instant: inside first, then grid
+        events = plan.switch_events()
         for j, m, t, on in events:
             if j < W:
                 mode[j:] = m

@@ -67,15 +67,13 @@ N_INT = kn.N_INT + 8
 I_BUDGET, I_OBS, I_REWARD, I_HISTORY, I_J = range(6, 11)
 
 
-def fused_unsupported(cfg: LoopConfig, opts: AttackerOptions) -> str:
+def fused_unsupported(cfg: LoopConfig) -> str:
     """Why the fused core cannot run this configuration ("" if it can)."""
     if cfg.strategy not in FUSED_STRATEGIES:
         return f"strategy {cfg.strategy} (fused: {FUSED_STRATEGIES})"
     b = cfg.budget
     if b is not None and type(b) is not FrequencyDurationBudget:
         return f"budget {type(b).__name__} (fused: FrequencyDurationBudget or none)"
-    if cfg.system.n_x > 64:
-        return "state dimension above 64"
     return ""
 
 
@@ -313,7 +311,7 @@ class FusedAttackerCore:
     :class:`~swq_gym.envs.core.AttackerCore` that the envs and the SB3 adapter use."""
 
     def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions) -> None:
-        why = fused_unsupported(cfg, opts)
+        why = fused_unsupported(cfg)
         if why:
             raise OptionError(f"core='fused' cannot run {why}; use core='batched' or 'rows'")
         if isinstance(batch, bool) or int(batch) != batch or batch < 1:
@@ -425,12 +423,9 @@ class FusedAttackerCore:
         s_k, s_c, s_s, s_off, s_m = [], [], [], [], []  # ... and each one
         widths = []
         for c, plan in enumerate(plans):
-            tau, W = plan.tau_s, plan.drawn_periods + 1
+            W = plan.drawn_periods + 1
             widths.append(W)
-            events = [(k + 1, ins[-1][1], k * tau + ins[-1][0], False)
-                      for k, ins in plan._inside.items() if ins]
-            events += [(k, mm, k * tau, True) for k, mm in plan._grid.items() if k >= 1]
-            events.sort(key=lambda e: (e[0], e[3]))  # at one instant: inside first, then grid
+            events = plan.switch_events()
             last: dict[int, tuple[int, float]] = {}
             for j, mm, t, on in events:
                 if j < W:

@@ -129,6 +129,17 @@ class ModePlan:
         self._mode_at_end = mode
         self._end = k0 + K
 
+    def switch_events(self) -> list[tuple[int, int, float, bool]]:
+        """The drawn switches as ``(first instant in the new mode, new mode, switch time, at a
+        sampling instant)``, in the order :meth:`advance` applies them (at one instant: a switch
+        inside the period before it first, then one exactly on the grid)."""
+        tau = self.tau_s
+        events = [(k + 1, ins[-1][1], k * tau + ins[-1][0], False)
+                  for k, ins in self._inside.items() if ins]
+        events += [(k, m, k * tau, True) for k, m in self._grid.items() if k >= 1]
+        events.sort(key=lambda e: (e[0], e[3]))
+        return events
+
     def signal(self, k: int) -> SwitchingSignal:
         """The switches up to instant ``t_k`` (for traces and rendering)."""
         t = k * self.tau_s * (1 + GRID_TOL) + GRID_TOL * self.tau_s

@@ -268,7 +268,7 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         if core == "batched" and render_mode is not None:
             raise OptionError("core='batched' keeps no per-instant history, so it cannot "
                               "render; use core='rows' (or 'auto') with render_mode")
-        kind = choose_fused(self.cfg, self.opts, core, render_mode) if core in ("auto", "fused") \
+        kind = choose_fused(self.cfg, core, render_mode) if core in ("auto", "fused") \
             else ""
         if not kind:
             use_batch = batched and render_mode is None and core != "rows"
