@@ -10,16 +10,19 @@ loops that numba compiles (``cache=True``: compiled once per machine, then loade
   ``Gamma E / N``, Case 3 ``Gamma^1 E + Gamma^2 ||x^{d*}||``, Case 8 rebuilt from the decoder's
   ring history (``Gamma^3``-powers and ``Phi-tilde`` steps; Corollary 1's variant for S1-cor);
 * the controller reset ``e = x - c_k`` at delivered instants, the ACK (Network i);
-* the plant and predictor over the period: the tabulated period map, or the split map of a
-  period with a switch inside, which the caller makes (:func:`swq_gym.batch.split_maps`);
+* the plant and predictor over the period: the tabulated period map, or, for a period with
+  switches inside, the product of the segments' exponentials applied to ``[x; e]``
+  (:meth:`swq_gym.flows.Flows.active`) by :func:`_flow_segment`: a table of ``expm`` at the
+  grid ``j h`` (made by scipy, :func:`flow_tables`) times a short Taylor series for the rest;
 * the encoder's update (Lemma 1, (equ_Eke), (equ_xke)): Cases 1-2, Cases 3-6
   (equ_Eke3_asy), Cases 7-8 (``Gamma^3 E``, centre ``[I 0] z-tilde``).
 
 The constants are the scalar core's (``strategies.build``), handed over as tables by
-:func:`s1_tables`. Numerics: the products are plain loops (and the split maps come from a
-batched Padé-13), so a row equals :class:`~swq_gym.loop.ClosedLoop` (BLAS products, scipy's
-``expm``) to rounding, not bit for bit; every row of a batch runs the
-same code, so a row's result never depends on the batch around it (tests/test_fused.py).
+:func:`s1_tables`. Numerics: the products are plain loops and the split flows a table times a
+Taylor series (relative error below 1e-14 against scipy's ``expm``, tests/test_kernels.py), so
+a row equals :class:`~swq_gym.loop.ClosedLoop` (BLAS products, scipy's ``expm``) to rounding,
+not bit for bit; every row of a batch runs the same code, so a row's result never depends on the
+batch around it (tests/test_fused.py).
 
 Row state is two 2-D arrays with one row per loop (``F`` float64, ``I`` int64, columns below)
 and the decoder's ring history ``HIST`` (H, B, 2n + 1): ``[E^d, x^{d*}, xhat^d]`` of instant
@@ -28,10 +31,12 @@ and the decoder's ring history ``HIST`` (H, B, 2n + 1): ``[E^d, x^{d*}, xhat^d]`
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from numba import njit
+from scipy.linalg import expm
 
 from ._types import FloatArray
 
@@ -57,7 +62,7 @@ def float_columns(n: int) -> dict[str, slice]:
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _inf2(A: FloatArray, i: int, start: int, n: int) -> float:  # pragma: no cover
     """``max_j |A[i, start + j]|`` over ``j < n``, NaN-propagating (as the cores' inf_norm),
     without a view (views cost reference counting)."""
@@ -71,18 +76,116 @@ def _inf2(A: FloatArray, i: int, start: int, n: int) -> float:  # pragma: no cov
     return m
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _same(a: float, b: float) -> bool:  # pragma: no cover
     return a == b or (a != a and b != b)
 
 
-def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
+#: the Taylor remainder allowed per segment, relative to the state: a quarter of an ulp
+FLOW_TOL = 2.0 ** -55
+#: the largest Taylor degree before the grid of :func:`flow_tables` is refined
+FLOW_MAX_DEGREE = 12
+
+
+def flow_tables(G: FloatArray, tau: float) -> tuple[FloatArray, float, int]:
+    """Tables for the split flows of :func:`_flow_segment`: ``T[p, q, j] = expm(G[p, q] j h)``
+    for ``j = 0..L`` (scipy's ``expm``; the ``e <- x`` block set to its exact zero when ``p =
+    q``, as :meth:`swq_gym.flows.Flows.active` does), ``h = tau / L``, and the Taylor degree
+    ``d`` with ``r^(d+1) / (d+1)! e^r <= FLOW_TOL`` for ``r = max ||G[p, q]||_1 h`` (with a
+    margin for rounding in ``dt - j h``): the truncation bound of ``exp(G delta)`` for
+    ``delta <= h``. ``L`` starts at 64 and doubles until ``d <= FLOW_MAX_DEGREE``.
+    ``G`` is (m, m, 2n, 2n): the generators of ``[x; e]``, plant mode first."""
+    m, size = G.shape[0], G.shape[-1]
+    n = size // 2
+    norm = float(np.abs(G).sum(axis=-2).max()) if G.size else 0.0
+    L = 64
+    while True:
+        r = 1.01 * norm * tau / L
+        d, term = 0, r  # term = r^(d+1) / (d+1)!
+        while term * math.exp(r) > FLOW_TOL and d < FLOW_MAX_DEGREE + 1:
+            d += 1
+            term *= r / (d + 1)
+        if d <= FLOW_MAX_DEGREE:
+            break
+        L *= 2
+    h = tau / L
+    T = np.empty((m, m, L + 1, size, size))
+    for p in range(m):
+        for q in range(m):
+            for j in range(L + 1):
+                M = expm(G[p, q] * (j * h))
+                if p == q:
+                    M[n:, :n] = 0.0
+                T[p, q, j] = M
+    return T, h, max(d, 1)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _flow_segment(S: FloatArray, z: int, w: int, t: int, p: int, q: int, dt: float,
+                  GT: FloatArray, FT: FloatArray, h: float, L: int,
+                  deg: int) -> None:  # pragma: no cover - compiled
+    """``S[z] <- expm(G[p, q] dt) S[z]`` (one segment of :meth:`swq_gym.flows.Flows.active`):
+    ``dt = j h + delta`` with ``0 <= delta < h``, ``expm(G dt) = T[j] expm(G delta)``, and
+    ``expm(G delta) S[z]`` by its Taylor series to degree ``deg`` (:func:`flow_tables`). Rows
+    ``w`` and ``t`` of ``S`` are scratch. With ``p = q`` the ``e <- x`` block of ``G`` and ``T``
+    is exactly zero, so ``e`` stays decoupled exactly."""
+    size = S.shape[1]
+    j = int(dt / h)
+    if j > L:
+        j = L
+    delta = dt - j * h
+    if delta < 0.0:
+        j -= 1
+        delta = dt - j * h
+    for u in range(size):
+        S[w, u] = S[z, u]
+        S[t, u] = S[z, u]
+    for kk in range(1, deg + 1):
+        c = delta / kk
+        for u in range(size):
+            acc = 0.0
+            for v in range(size):
+                acc += GT[p, q, u, v] * S[t, v]
+            S[z, u] = acc * c  # S[z] is free until the last product
+        for u in range(size):
+            S[t, u] = S[z, u]
+            S[w, u] += S[z, u]
+    for u in range(size):
+        acc = 0.0
+        for v in range(size):
+            acc += FT[p, q, j, u, v] * S[w, v]
+        S[z, u] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def flow_split(z: FloatArray, mode: int, q: int, offsets: FloatArray, modes: np.ndarray,
+               tau: float, GT: FloatArray, FT: FloatArray, h: float, L: int,
+               deg: int) -> FloatArray:  # pragma: no cover - compiled
+    """The split flow of one period (what :func:`s1_period` applies), for tests:
+    ``[x; e](t_{k+1})`` from ``z = [x; e](t_k)``, plant ``mode`` at ``t_k``, controller ``q``,
+    switches ``offsets`` to ``modes`` inside the period."""
+    S = np.zeros((3, z.size))
+    for u in range(z.size):
+        S[0, u] = z[u]
+    cur, t0 = mode, 0.0
+    for s in range(offsets.size):
+        if offsets[s] - t0 > 0.0:
+            _flow_segment(S, 0, 1, 2, cur, q, offsets[s] - t0, GT, FT, h, L, deg)
+        t0, cur = offsets[s], modes[s]
+    if tau - t0 > 0.0:
+        _flow_segment(S, 0, 1, 2, cur, q, tau - t0, GT, FT, h, L, deg)
+    return S[0].copy()
+
+
+def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, FloatArray,
+                                  FloatArray]:
     """The constants of an S1 / S1-cor :class:`~swq_gym.batch.BatchLoop` as kernel tables:
     ``mats`` (P, 2n, 2n) zero-padded matrices (``Phi_cl[q]``, ``Phi-tilde[p, q]``,
     ``Ad_open[p]``, the period maps ``[p, q]``), ``gam`` (4, m, m)
     (``Gamma`` in ``[0, p, 0]``, ``Gamma^1``, ``Gamma^2``, ``Gamma^3``), ``fpar`` (N, tau_s,
-    divergence threshold) and ``ipar`` (n, m, H, corollary, decoder centre consistent, Corollary
-    1 count consistent)."""
+    divergence threshold, h), ``ipar`` (n, m, H, corollary, decoder centre consistent, Corollary
+    1 count consistent, L, Taylor degree), and the split-flow tables ``GT`` (the generators
+    ``G[p, q]`` of ``[x; e]``) and ``FT`` (:func:`flow_tables`)."""
     n, m = loop.n, loop.m
     S = 2 * n
     blocks = [loop.T_cl.T, loop.T_cal.T, loop.T_open.T, loop.T_flow.T]
@@ -97,24 +200,26 @@ def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray
     gam = np.zeros((4, m, m))
     gam[0, :, 0] = c.Gamma
     gam[1], gam[2], gam[3] = c.Gamma1, c.Gamma2, c.Gamma3
-    fpar = np.array([float(loop.N), loop.tau, float(loop.divergence_threshold)])
+    GT = np.ascontiguousarray(loop.G_active, dtype=np.float64)
+    FT, h, deg = flow_tables(GT, loop.tau)
+    fpar = np.array([float(loop.N), loop.tau, float(loop.divergence_threshold), h])
     ipar = np.array([n, m, loop.H, int(loop.corollary),
-                     int(loop.dec_centre_mode == "consistent"), int(loop.cor_n == "consistent")],
-                    dtype=np.int64)
-    return mats, gam, fpar, ipar
+                     int(loop.dec_centre_mode == "consistent"), int(loop.cor_n == "consistent"),
+                     FT.shape[2] - 1, deg], dtype=np.int64)
+    return mats, gam, fpar, ipar, GT, FT
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool,  # noqa: E741
-              mode: int, at: bool, nins: int, mode_end: int, SPLIT: FloatArray, si: int,
-              mats: FloatArray, gam: FloatArray, fpar: FloatArray, ipar: np.ndarray,
+              mode: int, at: bool, nins: int, mode_end: int, PF: FloatArray,
+              PI: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
+              ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
               S: FloatArray) -> None:  # pragma: no cover - compiled
     """Row ``i``: period ``[t_k, t_{k+1})`` with packet ``k`` jammed if ``lost``, plant mode
     ``mode`` = sigma(t_k), a switch exactly at ``t_k`` if ``at``, and ``nins`` switches strictly
-    inside, the last to ``mode_end``, whose period map ``SPLIT[si]`` the caller made
-    (:func:`swq_gym.batch.split_maps`, for the controller mode after this instant's update).
-    ``S`` is scratch space, (N_SCRATCH, 2n). The order of the operations is
-    ``BatchLoop._step_s1``'s, line by line; nothing is allocated."""
+    inside, at the offsets ``PF[k, i, 1 + s]`` to the modes ``PI[k, i, 3 + s]`` (the plan
+    tables of the fused core), the last to ``mode_end``. ``S`` is scratch space, (N_SCRATCH, 2n). The order of
+    the operations is ``BatchLoop._step_s1``'s, line by line; nothing is allocated."""
     n, m, H = ipar[0], ipar[1], ipar[2]
     n2 = 2 * n
     corollary, dec_consistent, cor_consistent = ipar[3] == 1, ipar[4] == 1, ipar[5] == 1
@@ -254,12 +359,19 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
             for v in range(n2):
                 acc += mats[ip, u, v] * S[6, v]
             S[7, u] = acc
-    else:  # the split map (Flows.active's product of segment exponentials)
+    else:  # a switch inside: Flows.active's segments (zero-length ones skipped), in order
+        h, L, deg = fpar[3], ipar[6], ipar[7]
+        tau = fpar[1]
+        cur, t0 = mode, 0.0
+        for s in range(nins):
+            off = PF[k, i, 1 + s]
+            if off - t0 > 0.0:
+                _flow_segment(S, 6, 9, 10, cur, q, off - t0, GT, FT, h, L, deg)
+            t0, cur = off, PI[k, i, 3 + s]
+        if tau - t0 > 0.0:
+            _flow_segment(S, 6, 9, 10, cur, q, tau - t0, GT, FT, h, L, deg)
         for u in range(n2):
-            acc = 0.0
-            for v in range(n2):
-                acc += SPLIT[si, u, v] * S[6, v]
-            S[7, u] = acc
+            S[7, u] = S[6, u]
     for j in range(n):
         F[i, cx + j] = S[7, j]
         F[i, ce + j] = S[7, n + j]
@@ -342,7 +454,7 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
 
 
 #: rows of the scratch space of :func:`s1_period`
-N_SCRATCH = 9
+N_SCRATCH = 11
 
 
 def stop_message(code: int, k1: int, value: float, threshold: float, periods: int,

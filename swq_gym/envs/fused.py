@@ -35,7 +35,7 @@ from numba import njit
 
 from .. import kernels as kn
 from .._types import FloatArray
-from ..batch import BatchLoop, split_maps
+from ..batch import BatchLoop
 from ..errors import OptionError, ScheduleError
 from ..kernels import s1_period
 from ..timing import DoSSchedule, FrequencyDurationBudget, SwitchingSignal
@@ -61,10 +61,10 @@ FUSED_STRATEGIES = ("S1", "S1-cor")
 LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH = range(kn.N_INT, kn.N_INT + 8)
 N_INT = kn.N_INT + 8
 
-# fpar / ipar entries after the period's (kernels.s1_tables: 3 floats, 6 ints)
+# fpar / ipar entries after the period's (kernels.s1_tables: 4 floats, 8 ints)
 (F_TAU, F_TAU_D, F_T, F_N0, F_KAPPA, F_TOL, F_SCALE, F_SAT, F_DES, F_JAM, F_DIV, F_QCLIP,
- F_HORIZON, F_DWELL, F_LOGH, F_Q) = range(3, 19)
-I_BUDGET, I_OBS, I_REWARD, I_HISTORY, I_J = range(6, 11)
+ F_HORIZON, F_DWELL, F_LOGH, F_Q) = range(4, 20)
+I_BUDGET, I_OBS, I_REWARD, I_HISTORY, I_J = range(8, 13)
 
 
 def fused_unsupported(cfg: LoopConfig) -> str:
@@ -77,7 +77,22 @@ def fused_unsupported(cfg: LoopConfig) -> str:
     return ""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+def _log1p(u: float) -> float:  # pragma: no cover - compiled
+    """``log1p(u)`` for ``u >= 0`` through ``log`` (Goldberg's identity ``log(1 + u) u / ((1 +
+    u) - 1)``, accurate to a few ulps): libm's ``log1p`` costs four times ``log`` here, and the
+    features are float32."""
+    w = 1.0 + u
+    if w == 1.0:
+        return u
+    return math.log(w) * (u / (w - 1.0))
+
+
+#: 1 / ln(10): ``log10(E) = log(E) / ln(10)`` (to an ulp; libm's ``log10`` is 2x ``log`` here)
+_INV_LN10 = 1.0 / math.log(10.0)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _log_scaled(v: float, scale: float) -> float:  # pragma: no cover - compiled
     """``core.log_scaled`` of one value."""
     a = abs(v)
@@ -85,19 +100,19 @@ def _log_scaled(v: float, scale: float) -> float:  # pragma: no cover - compiled
         if a != a:
             return STATE_LOG_CLIP
         return math.copysign(STATE_LOG_CLIP, v)
-    return math.copysign(min(math.log1p(a * (1.0 / scale)), STATE_LOG_CLIP), v)
+    return math.copysign(min(_log1p(a * (1.0 / scale)), STATE_LOG_CLIP), v)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _range_feature(E: float) -> float:  # pragma: no cover
     """``core.range_feature``."""
     if not E >= NORM_FLOOR:
         E = NORM_FLOOR if E == E else NORM_CEIL
-    v = math.log10(min(E, NORM_CEIL)) / RANGE_LOG10_SCALE
+    v = math.log(min(E, NORM_CEIL)) * _INV_LN10 / RANGE_LOG10_SCALE
     return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _log_norm(x: float) -> float:  # pragma: no cover
     """``core.log_norm``."""
     if not x >= NORM_FLOOR:
@@ -105,12 +120,12 @@ def _log_norm(x: float) -> float:  # pragma: no cover
     return math.log(min(x, NORM_CEIL))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _clip01(v: float) -> float:  # pragma: no cover
     return min(max(v, 0.0), 1.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: E741
                  PF: FloatArray, fpar: FloatArray, ipar: np.ndarray,
                  obs: np.ndarray) -> None:  # pragma: no cover - compiled
@@ -170,7 +185,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: 
         if la < 0:
             obs[i, j] = 1.0
         else:
-            obs[i, j] = _clip01(math.log1p(k - la) / fpar[F_LOGH])
+            obs[i, j] = _clip01(_log1p(float(k - la)) / fpar[F_LOGH])
         j += 1
         if fd:
             obs[i, j] = b1
@@ -180,7 +195,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: 
         j += 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArray,  # noqa: E741
                      fpar: FloatArray, ipar: np.ndarray, obs: np.ndarray,
                      rows: np.ndarray) -> None:  # pragma: no cover - compiled
@@ -189,11 +204,11 @@ def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArra
         _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
-              PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, SPLIT: FloatArray,
-              SIDX: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
-              ipar: np.ndarray, act: np.ndarray, outf: FloatArray, obs: np.ndarray,
+              PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, mats: FloatArray,
+              gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
+              FT: FloatArray, act: np.ndarray, outf: FloatArray, obs: np.ndarray,
               S: FloatArray) -> None:  # pragma: no cover
     """One active row: budget, period, what it reports, observation."""
     n = ipar[0]
@@ -220,8 +235,8 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     nins = PI[k, i, 2]
     mode = PI[k, i, 0]
     mode_end = PI[k, i, 2 + nins] if nins > 0 else mode
-    s1_period(i, F, I, HIST, jam, mode, PI[k, i, 1] == 1, nins, mode_end, SPLIT, SIDX[i],
-              mats, gam, fpar, ipar, S)
+    s1_period(i, F, I, HIST, jam, mode, PI[k, i, 1] == 1, nins, mode_end, PF, PI, mats, gam,
+              fpar, ipar, GT, FT, S)
     # --- what the row reports (BatchedAttackerCore.step)
     xn = kn._inf2(F, i, 0, n)
     prev = F[i, base + 1]
@@ -262,15 +277,14 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
 
 
 def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
-                   PF: FloatArray, LOST: np.ndarray, SPLIT: FloatArray, SIDX: np.ndarray,
-                   mats: FloatArray, gam: FloatArray, fpar: FloatArray, ipar: np.ndarray,
+                   PF: FloatArray, LOST: np.ndarray, mats: FloatArray, gam: FloatArray,
+                   fpar: FloatArray, ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
                    act: np.ndarray, active: np.ndarray, outf: FloatArray,
-                   obs: np.ndarray) -> int:  # pragma: no cover - compiled
+                   obs: np.ndarray, S: FloatArray) -> int:  # pragma: no cover - compiled
     """One env step of every row (see the module docstring). Returns 0, or before touching any
     row: ``i + 1`` if row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an
     active row has terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
     B = F.shape[0]
-    n = ipar[0]
     corollary = ipar[3] == 1
     for i in range(B):
         if active[i] == 0:
@@ -282,7 +296,6 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
             return -(i + 1)
         if corollary and PI[k, i, 2] > 0:
             return -(B + 1 + i)
-    S = np.empty((kn.N_SCRATCH, 2 * n))
     for i in range(B):
         if active[i] == 0:
             I[i, JAM] = 0
@@ -292,7 +305,7 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
                 outf[i, a] = 0.0
             _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
         else:
-            _step_row(i, F, I, HIST, PI, PF, LOST, SPLIT, SIDX, mats, gam, fpar, ipar, act,
+            _step_row(i, F, I, HIST, PI, PF, LOST, mats, gam, fpar, ipar, GT, FT, act,
                       outf, obs, S)
     for i in range(B):  # a safety net: the features are clipped to their finite bounds
         for a in range(obs.shape[1]):
@@ -303,7 +316,7 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
 
 #: one row after the other. (A ``parallel=True`` build with ``prange`` over the rows was
 #: slower on this 2-core machine at B = 4096, so there is none.)
-attacker_step = njit(cache=True)(_attacker_step)
+attacker_step = njit(cache=True, error_model="numpy", _nrt=False)(_attacker_step)
 
 
 class FusedAttackerCore:
@@ -326,7 +339,7 @@ class FusedAttackerCore:
                           divergence_threshold=cfg.divergence_threshold,
                           initial_mode=cfg.initial_mode, **cfg.strategy_options)
         self.H = proto.H
-        self.mats, self.gam, fp, ip = kn.s1_tables(proto)
+        self.mats, self.gam, fp, ip, self.GT, self.FT = kn.s1_tables(proto)
         b = cfg.budget
         self.budget = b
         self.budget_keys: tuple[str, ...] = ("frequency_tokens", "duration_tokens") if b else ()
@@ -383,11 +396,8 @@ class FusedAttackerCore:
         self.plans: list[ModePlan | None] = [None] * B
         self.obs = np.zeros((B, self.features.size), dtype=np.float32)
         self.outf = np.zeros((B, 6))
+        self.S = np.zeros((kn.N_SCRATCH, 2 * n))  # the kernel's scratch space
         self.stop_reason = [""] * B
-        self.G = proto.G_active  # (m, m, 2n, 2n) generators of [x; e] (split maps)
-        self.SIDX = np.zeros(B, dtype=np.int64)
-        self._no_split = np.zeros((1, 2 * n, 2 * n))
-        self._ar = np.arange(B)
         self._act = np.zeros(B, dtype=np.int64)
         self._all = np.ones(B, dtype=np.int64)
         self.ready = np.zeros(B, dtype=bool)
@@ -549,10 +559,9 @@ class FusedAttackerCore:
         """The compiled step, after drawing the plans of rows that outgrew them; errors for
         stepping a terminated row or a switch inside a period under S1-cor."""
         while True:
-            split = self._split_maps(act, active)
-            code = attacker_step(self.F, self.I, self.HIST, self.PI, self.PF, self.LOST, split,
-                                 self.SIDX, self.mats, self.gam, self.fpar, self.ipar, act,
-                                 active, self.outf, self.obs)
+            code = attacker_step(self.F, self.I, self.HIST, self.PI, self.PF, self.LOST,
+                                 self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
+                                 act, active, self.outf, self.obs, self.S)
             if code == 0:
                 return
             if code > 0:
@@ -569,34 +578,6 @@ class FusedAttackerCore:
             raise ScheduleError(
                 f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, period "
                 f"{k} has a switch {self.PF[k, i, 1]:.6g} s after t_k")
-
-    def _split_maps(self, act: np.ndarray, active: np.ndarray) -> FloatArray:
-        """The period maps of the rows that the plant switches inside their period ``k``
-        (:func:`swq_gym.batch.split_maps`, batched Padé-13), for the controller mode they will
-        have after this instant: the packet's mode if it is delivered, else the old one. Their
-        indices go to ``SIDX``."""
-        I, PI = self.I, self.PI  # noqa: E741
-        if self.B == 1:  # the scalar env: Python ints, no array work in the common case
-            k0 = int(I[0, kn.K])
-            if int(PI[k0, 0, 2]) == 0 or not active[0]:
-                return self._no_split
-            rows = np.zeros(1, dtype=np.int64)
-            k = np.array([k0])
-        else:
-            k = I[:, kn.K]
-            nins = PI[k, self._ar, 2]
-            rows = np.flatnonzero((nins > 0) & (active == 1))
-            if rows.size == 0:
-                return self._no_split
-            k = k[rows]
-        jam = (act[rows] == 1) & (I[rows, ALLOWED] == 1)
-        mode = PI[k, rows, 0]
-        q = np.where(jam, I[rows, kn.Q], mode)
-        PF = self.PF
-        inside = [[(float(PF[kk, i, 1 + j]), int(PI[kk, i, 3 + j]))
-                   for j in range(int(PI[kk, i, 2]))] for i, kk in zip(rows.tolist(), k.tolist())]
-        self.SIDX[rows] = np.arange(rows.size)
-        return split_maps(self.G, True, self.n_x, self.tau_s, q, mode, inside, exact=False)
 
     def _reason(self, i: int) -> None:
         r = self.I[i]
