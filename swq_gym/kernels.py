@@ -32,13 +32,32 @@ and the decoder's ring history ``HIST`` (H, B, 2n + 1): ``[E^d, x^{d*}, xhat^d]`
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
 from ._types import FloatArray
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+#: numba options of every kernel: cached on disk, IEEE division (inf and NaN, as numpy does,
+#: never ZeroDivisionError), and no reference counting: the kernels allocate nothing, and
+#: NRT's incref/decref calls on the array arguments took half of the step's time.
+KERNEL_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False}
+
+
+def kernel(fn: _F | None = None, *, inline: bool = False) -> Any:
+    """``@kernel`` / ``@kernel(inline=True)``: compile with :data:`KERNEL_OPTIONS` (``inline``:
+    numba inlines the function into its callers)."""
+    opts = dict(KERNEL_OPTIONS, inline="always") if inline else KERNEL_OPTIONS
+
+    def wrap(f: _F) -> _F:
+        return njit(**opts)(f)  # type: ignore[no-any-return]
+
+    return wrap(fn) if fn is not None else wrap
 
 # ---- int columns of I (flags are 0/1)
 Q, K, LSP, ENC_Q, DEC_Q, STOP, CIP, SYNC_PREV, HAS_AUX, ACK, DEC_ACK_PREV, SAT, UNIFORM, \
@@ -62,7 +81,7 @@ def float_columns(n: int) -> dict[str, slice]:
     return out
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kernel(inline=True)
 def _inf2(A: FloatArray, i: int, start: int, n: int) -> float:  # pragma: no cover
     """``max_j |A[i, start + j]|`` over ``j < n``, NaN-propagating (as the cores' inf_norm),
     without a view (views cost reference counting)."""
@@ -76,7 +95,7 @@ def _inf2(A: FloatArray, i: int, start: int, n: int) -> float:  # pragma: no cov
     return m
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kernel(inline=True)
 def _same(a: float, b: float) -> bool:  # pragma: no cover
     return a == b or (a != a and b != b)
 
@@ -120,7 +139,7 @@ def flow_tables(G: FloatArray, tau: float) -> tuple[FloatArray, float, int]:
     return T, h, max(d, 1)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kernel(inline=True)
 def _flow_segment(S: FloatArray, z: int, w: int, t: int, p: int, q: int, dt: float,
                   GT: FloatArray, FT: FloatArray, h: float, L: int,
                   deg: int) -> None:  # pragma: no cover - compiled
@@ -209,7 +228,7 @@ def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray
     return mats, gam, fpar, ipar, GT, FT
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kernel(inline=True)
 def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool,  # noqa: E741
               mode: int, at: bool, nins: int, mode_end: int, PF: FloatArray,
               PI: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,

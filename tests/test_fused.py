@@ -137,3 +137,39 @@ def test_fused_errors_name_the_culprit() -> None:
     assert term and info["termination_reason"].startswith("diverged")
     with pytest.raises(RuntimeError, match="terminated"):
         env.unwrapped.step(1)
+
+
+def test_plan_tables_equal_a_walk_of_the_mode_plan() -> None:
+    """The plan tables of the fused core (_store_plans, _fill_plans) against the reference walk
+    of ModePlan.current / advance, on a given signal with every kind of switch: two inside one
+    period, inside followed by one exactly on the next instant, on the grid, and near the
+    grid; rows stored together and out of order."""
+    from swq_gym.envs.schedule import ModePlan
+    from swq_gym.timing import SwitchingSignal
+
+    cfg, opts = attacker_setup("S1")
+    tau = cfg.tau_s
+    given = SwitchingSignal(0, np.array([tau * 7 + 0.013, tau * 7 + 0.031, tau * 9,
+                                         tau * 19 + 0.04, tau * 20, tau * 31 + 0.02,
+                                         tau * 200 + 1e-12]),
+                            np.array([1, 0, 1, 0, 1, 0, 1]))
+
+    def plan(kind: object, seed: int) -> ModePlan:
+        return ModePlan(kind, cfg.tau_d, tau, cfg.horizon, cfg.n_modes, 0,  # type: ignore[arg-type]
+                        np.random.default_rng(seed), spread=opts.switching_spread)
+
+    fu = FusedAttackerCore(cfg, 5, opts)
+    fu.reset_rows(list(range(5)), [np.random.default_rng(s) for s in range(5)])
+    kinds = [given, "random", given, "random"]
+    rows = [3, 0, 4, 1]
+    fu._store_plans(rows, [plan(k, s) for s, k in enumerate(kinds)])
+    for s, (k, i) in enumerate(zip(kinds, rows)):
+        ref = plan(k, s)
+        for kk in range(cfg.horizon):
+            mode, inside, grid = ref.current()
+            assert fu.PI[kk, i, 0] == mode and bool(fu.PI[kk, i, 1]) == grid, (i, kk)
+            assert fu.PF[kk, i, 0] == ref.last_switch_t, (i, kk)
+            assert fu.PI[kk, i, 2] == len(inside), (i, kk)
+            for j, (off, m) in enumerate(inside):
+                assert fu.PF[kk, i, 1 + j] == off and fu.PI[kk, i, 3 + j] == m, (i, kk)
+            ref.advance()

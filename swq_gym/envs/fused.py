@@ -31,7 +31,6 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from .. import kernels as kn
 from .._types import FloatArray
@@ -77,7 +76,7 @@ def fused_unsupported(cfg: LoopConfig) -> str:
     return ""
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kn.kernel(inline=True)
 def _log1p(u: float) -> float:  # pragma: no cover - compiled
     """``log1p(u)`` for ``u >= 0`` through ``log`` (Goldberg's identity ``log(1 + u) u / ((1 +
     u) - 1)``, accurate to a few ulps): libm's ``log1p`` costs four times ``log`` here, and the
@@ -92,7 +91,7 @@ def _log1p(u: float) -> float:  # pragma: no cover - compiled
 _INV_LN10 = 1.0 / math.log(10.0)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kn.kernel(inline=True)
 def _log_scaled(v: float, scale: float) -> float:  # pragma: no cover - compiled
     """``core.log_scaled`` of one value."""
     a = abs(v)
@@ -103,7 +102,7 @@ def _log_scaled(v: float, scale: float) -> float:  # pragma: no cover - compiled
     return math.copysign(min(_log1p(a * (1.0 / scale)), STATE_LOG_CLIP), v)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kn.kernel(inline=True)
 def _range_feature(E: float) -> float:  # pragma: no cover
     """``core.range_feature``."""
     if not E >= NORM_FLOOR:
@@ -112,7 +111,7 @@ def _range_feature(E: float) -> float:  # pragma: no cover
     return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kn.kernel(inline=True)
 def _log_norm(x: float) -> float:  # pragma: no cover
     """``core.log_norm``."""
     if not x >= NORM_FLOOR:
@@ -120,12 +119,12 @@ def _log_norm(x: float) -> float:  # pragma: no cover
     return math.log(min(x, NORM_CEIL))
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kn.kernel(inline=True)
 def _clip01(v: float) -> float:  # pragma: no cover
     return min(max(v, 0.0), 1.0)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kn.kernel(inline=True)
 def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: E741
                  PF: FloatArray, fpar: FloatArray, ipar: np.ndarray,
                  obs: np.ndarray) -> None:  # pragma: no cover - compiled
@@ -195,7 +194,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: 
         j += 1
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kn.kernel
 def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArray,  # noqa: E741
                      fpar: FloatArray, ipar: np.ndarray, obs: np.ndarray,
                      rows: np.ndarray) -> None:  # pragma: no cover - compiled
@@ -204,7 +203,7 @@ def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArra
         _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+@kn.kernel(inline=True)
 def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
               PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, mats: FloatArray,
               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
@@ -316,7 +315,34 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
 
 #: one row after the other. (A ``parallel=True`` build with ``prange`` over the rows was
 #: slower on this 2-core machine at B = 4096, so there is none.)
-attacker_step = njit(cache=True, error_model="numpy", _nrt=False)(_attacker_step)
+attacker_step = kn.kernel(_attacker_step)
+
+
+@kn.kernel
+def _fill_plans(PI: np.ndarray, PF: FloatArray, rows: np.ndarray, mode: np.ndarray,
+                ptr: np.ndarray, end: np.ndarray, ch_j: np.ndarray, ch_m: np.ndarray,
+                ch_t: FloatArray, t: FloatArray) -> None:  # pragma: no cover - compiled
+    """Clear the plan rows ``rows`` and forward-fill their mode and time of the last switch
+    from the change points (``ch_*[ptr[c]:end[c]]`` of row ``rows[c]``, by instant). ``mode``
+    holds the initial modes; ``mode``, ``ptr`` and ``t`` are overwritten (the loop runs instant
+    by instant over every row, as the tables are instant-major)."""
+    W, R = PI.shape[0], rows.size
+    for c in range(R):
+        t[c] = 0.0
+    for k in range(W):
+        for c in range(R):
+            r = rows[c]
+            e = ptr[c]
+            while e < end[c] and ch_j[e] == k:
+                mode[c], t[c] = ch_m[e], ch_t[e]
+                e += 1
+            ptr[c] = e
+            PI[k, r, 0] = mode[c]
+            for a in range(1, PI.shape[2]):
+                PI[k, r, a] = 0
+            PF[k, r, 0] = t[c]
+            for a in range(1, PF.shape[2]):
+                PF[k, r, a] = 0.0
 
 
 class FusedAttackerCore:
@@ -427,7 +453,11 @@ class FusedAttackerCore:
         self._grow(max(p.drawn_periods + 1 for p in plans), J)
         PI, PF = self.PI, self.PF
         Wt, R = PI.shape[0], len(rows)
-        ch_j, ch_c, ch_m, ch_t = [], [], [], []  # change points: instant, column, mode, time
+        tau = self.tau_s
+        # change points (first instant in the new mode, row, mode, switch time): the switches
+        # inside period k act from k + 1, those exactly at t_k from k; at one instant the one on
+        # the grid comes later and wins (ModePlan.switch_events' order, ModePlan.advance)
+        ch_j, ch_c, ch_m, ch_t = [], [], [], []
         g_j, g_c = [], []  # switches exactly at t_k
         n_k, n_c, n_n = [], [], []  # switches inside period k: how many
         s_k, s_c, s_s, s_off, s_m = [], [], [], [], []  # ... and each one
@@ -435,21 +465,16 @@ class FusedAttackerCore:
         for c, plan in enumerate(plans):
             W = plan.drawn_periods + 1
             widths.append(W)
-            events = plan.switch_events()
-            last: dict[int, tuple[int, float]] = {}
-            for j, mm, t, on in events:
-                if j < W:
-                    last[j] = (mm, t)  # the later event at an instant wins
-                    if on:
-                        g_j.append(j)
-                        g_c.append(c)
-            for j, (mm, t) in last.items():
-                ch_j.append(j)
-                ch_c.append(c)
-                ch_m.append(mm)
-                ch_t.append(t)
+            grid = plan._grid
             for k, ins in plan._inside.items():
-                if ins and k < Wt:
+                if not ins:
+                    continue
+                if k + 1 < W and (k + 1) not in grid:
+                    ch_j.append(k + 1)
+                    ch_c.append(c)
+                    ch_m.append(ins[-1][1])
+                    ch_t.append(k * tau + ins[-1][0])
+                if k < Wt:
                     n_k.append(k)
                     n_c.append(c)
                     n_n.append(len(ins))
@@ -459,22 +484,23 @@ class FusedAttackerCore:
                         s_s.append(si)
                         s_off.append(off)
                         s_m.append(mm)
-        val_m = np.zeros((Wt, R), dtype=np.int64)
-        val_t = np.zeros((Wt, R))
-        has = np.zeros((Wt, R), dtype=bool)
-        val_m[0] = [p.initial_mode for p in plans]
-        has[0] = True
-        val_m[ch_j, ch_c], val_t[ch_j, ch_c], has[ch_j, ch_c] = ch_m, ch_t, True
-        idx = np.where(has, np.arange(Wt)[:, None], 0)
-        np.maximum.accumulate(idx, axis=0, out=idx)
+            for k, mm in grid.items():
+                if 1 <= k < W:
+                    ch_j.append(k)
+                    ch_c.append(c)
+                    ch_m.append(mm)
+                    ch_t.append(k * tau)
+                    g_j.append(k)
+                    g_c.append(c)
         r = np.asarray(rows, dtype=np.int64)
-        # a run of rows (every row, at the episode ends of a vector env) as a slice: numpy
-        # writes slices many times faster than fancy indices
-        rs: Any = slice(int(r[0]), int(r[0]) + R) if bool((np.diff(r) == 1).all()) else r
-        PI[:, rs, 0] = np.take_along_axis(val_m, idx, axis=0)
-        PF[:, rs, 0] = np.take_along_axis(val_t, idx, axis=0)
-        PI[:, rs, 1:] = 0
-        PF[:, rs, 1:] = 0.0
+        cj, cc = np.asarray(ch_j, dtype=np.int64), np.asarray(ch_c, dtype=np.int64)
+        order = np.lexsort((cj, cc))
+        ptr = np.searchsorted(cc[order], np.arange(R + 1))
+        # ptr[c + 1] is read before row c + 1 moves ptr[c + 1]: keep the ends apart
+        ends = ptr[1:].copy()
+        _fill_plans(PI, PF, r, np.array([p.initial_mode for p in plans], dtype=np.int64),
+                    ptr[:-1].copy(), ends, cj[order], np.asarray(ch_m, dtype=np.int64)[order],
+                    np.asarray(ch_t, dtype=np.float64)[order], np.empty(R))
         PI[g_j, r[g_c], 1] = 1
         PI[n_k, r[n_c], 2] = n_n
         if s_k:
@@ -493,7 +519,9 @@ class FusedAttackerCore:
         rs: Any = slice(int(r[0]), int(r[0]) + len(r)) if bool((np.diff(r) == 1).all()) else r
         self.F[rs] = self.F0
         self.I[rs] = self.I0
-        self.HIST[:, rs] = self.H0[:, None, :]
+        # only slot 0 (instant 0): the kernel reads a slot only after this episode wrote it
+        # (Case 8 reads instants ks..k - 1; a rebuild reaching back H instants stops the row)
+        self.HIST[0, rs] = self.H0[0]
         self.LOST[:, rs] = False
         plans = []
         for i, rng in zip(rows, rngs):
