@@ -151,6 +151,8 @@ def _next_mode(cur: int, n_modes: int, rng: np.random.Generator | None) -> int:
         raise ScheduleError("switching needs at least two modes")
     if rng is None:
         return (cur + 1) % n_modes
+    if n_modes == 2:  # integers(0, 1) is 0 and draws nothing from rng: skip the call
+        return 0 if cur > 0 else 1
     choice = int(rng.integers(0, n_modes - 1))
     return choice if choice < cur else choice + 1
 

@@ -657,3 +657,18 @@ def test_combined_budget_batched_and_check():
     bad = DoSSchedule([0.0], [3.0])  # 3 > kappa + 3/T = 2.5 and 3 > 3 tau_s
     r = b.check(bad, 10.0, tau)
     assert {v.assumption for v in r.violations} == {"DoSD", "max-length"}
+
+
+def test_two_mode_switching_skips_a_draw_that_consumes_nothing() -> None:
+    """With two modes _next_mode does not call rng.integers(0, 1): that call always gives 0 and
+    leaves the generator where it was, so the signals and the generator's later draws are those
+    of the generic rule (choice = integers(0, n - 1), skipping the current mode)."""
+    from swq_gym.timing import _next_mode
+
+    rng = np.random.default_rng(11)
+    for cur in (0, 1):
+        before = rng.bit_generator.state
+        choice = int(rng.integers(0, 1))
+        assert rng.bit_generator.state == before
+        assert _next_mode(cur, 2, rng) == (choice if choice < cur else choice + 1)
+        assert rng.bit_generator.state == before

@@ -269,9 +269,9 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     term = stop != kn.STOP_NONE
     I[i, TERM] = 1 if term else 0
     t_div = fpar[F_DIV] if stop == kn.STOP_DIVERGED or stop == kn.STOP_OVERFLOW else 0.0
-    outf[i, 0] = t_base + t_sat + t_des + t_jam + t_div
-    outf[i, 1], outf[i, 2], outf[i, 3] = t_base, t_sat, t_des
-    outf[i, 4], outf[i, 5] = t_jam, t_div
+    outf[0, i] = t_base + t_sat + t_des + t_jam + t_div
+    outf[1, i], outf[2, i], outf[3, i] = t_base, t_sat, t_des
+    outf[4, i], outf[5, i] = t_jam, t_div
     _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
 
 
@@ -301,7 +301,7 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
             I[i, BLOCKED] = 0
             I[i, TERM] = 0
             for a in range(6):
-                outf[i, a] = 0.0
+                outf[a, i] = 0.0
             _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
         else:
             _step_row(i, F, I, HIST, PI, PF, LOST, mats, gam, fpar, ipar, GT, FT, act,
@@ -421,7 +421,7 @@ class FusedAttackerCore:
         self.LOST = np.zeros((W, B), dtype=bool)
         self.plans: list[ModePlan | None] = [None] * B
         self.obs = np.zeros((B, self.features.size), dtype=np.float32)
-        self.outf = np.zeros((B, 6))
+        self.outf = np.zeros((6, B))  # reward, then its terms: one row each
         self.S = np.zeros((kn.N_SCRATCH, 2 * n))  # the kernel's scratch space
         self.stop_reason = [""] * B
         self._act = np.zeros(B, dtype=np.int64)
@@ -566,7 +566,7 @@ class FusedAttackerCore:
             for i in np.flatnonzero(term).tolist():
                 self._reason(i)
         outf = self.outf
-        return StepOut(outf[:, 0].copy(), outf[:, 1:].copy(),  # type: ignore[arg-type]
+        return StepOut(outf[0].copy(), outf[1:].copy().T,  # type: ignore[arg-type]
                        self.term_names, term.astype(bool),  # type: ignore[arg-type]
                        I[:, BLOCKED].astype(bool), I[:, JAM].astype(bool))
 
@@ -577,7 +577,7 @@ class FusedAttackerCore:
             raise RuntimeError("call reset() before step()")
         self._act[0] = action
         self._run(self._act, self._all)
-        o = self.outf[0].tolist()
+        o = self.outf[:, 0].tolist()
         term, blocked, jam = self.I[0, TERM:JAM + 1].tolist()
         if term:
             self._reason(0)

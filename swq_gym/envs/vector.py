@@ -121,9 +121,13 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
             if a.shape != (self.num_envs,):
                 raise ValueError(f"actions have shape {np.shape(actions)}, expected "
                                  f"({self.num_envs},)")
-        if not np.all((a == 0) | (a == 1)):
+        if a.dtype == np.int64:  # one pass: as unsigned, every value but 0 and 1 is > 1
+            bad = bool((a.view(np.uint64) > 1).any())
+        else:
+            bad = not np.all((a == 0) | (a == 1))
+        if bad:
             raise ValueError(f"actions must be 0 or 1, got {a[(a != 0) & (a != 1)][:5]}")
-        return a.astype(np.int64)
+        return a.astype(np.int64, copy=False)
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           dict[str, Any]]:
@@ -140,7 +144,7 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         else:
             out = self._core.step(a)
             stepped = np.ones(self.num_envs, dtype=bool)
-        self._elapsed[stepped] += 1
+        self._elapsed += stepped
         obs = self._core.observe()
         if out is None:
             z = np.zeros(self.num_envs)
@@ -185,14 +189,15 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
     def _infos(self, out: StepOut, stepped: np.ndarray, terminated: np.ndarray) -> dict[str, Any]:
         c = self._core
         m = stepped.copy()
+        m.flags.writeable = False  # one read-only mask for every key
+        terms = np.asarray(out.terms)
         infos: dict[str, Any] = {
             self._applied_key: out.applied.copy(), f"_{self._applied_key}": m,
-            self._blocked_key: out.blocked.copy(), f"_{self._blocked_key}": m.copy(),
-            "norm": np.array(c.norm), "_norm": m.copy(),
-            "reward_terms": {**{k: np.ascontiguousarray(col) for k, col in
-                                zip(out.term_names, np.array(out.terms).T)},
-                             **{f"_{k}": m.copy() for k in out.term_names}},
-            "_reward_terms": m.copy(),
+            self._blocked_key: out.blocked.copy(), f"_{self._blocked_key}": m,
+            "norm": np.array(c.norm), "_norm": m,
+            "reward_terms": {**{k: terms[:, j].copy() for j, k in enumerate(out.term_names)},
+                             **{f"_{k}": m for k in out.term_names}},
+            "_reward_terms": m,
         }
         if terminated.any():
             reasons = np.array([c.stop_reason[i] if terminated[i] else "" for i in
