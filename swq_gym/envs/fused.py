@@ -209,7 +209,8 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
               FT: FloatArray, act: np.ndarray, outf: FloatArray, obs: np.ndarray,
               S: FloatArray) -> None:  # pragma: no cover
-    """One active row: budget, period, what it reports, observation."""
+    """One active row: budget, period, what it reports (the observation follows in
+    :func:`_attacker_step`'s second loop)."""
     n = ipar[0]
     base = 9 * n + 4
     tau = fpar[F_TAU]
@@ -272,7 +273,6 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     outf[0, i] = t_base + t_sat + t_des + t_jam + t_div
     outf[1, i], outf[2, i], outf[3, i] = t_base, t_sat, t_des
     outf[4, i], outf[5, i] = t_jam, t_div
-    _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
 
 
 def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
@@ -302,12 +302,12 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
             I[i, TERM] = 0
             for a in range(6):
                 outf[a, i] = 0.0
-            _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
         else:
             _step_row(i, F, I, HIST, PI, PF, LOST, mats, gam, fpar, ipar, GT, FT, act,
                       outf, obs, S)
-    for i in range(B):  # a safety net: the features are clipped to their finite bounds
-        for a in range(obs.shape[1]):
+    for i in range(B):  # the observations, in a loop of their own (smaller code, faster)
+        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+        for a in range(obs.shape[1]):  # a safety net: features are clipped to finite bounds
             if not math.isfinite(obs[i, a]):
                 raise FloatingPointError("non-finite observation")
     return 0
