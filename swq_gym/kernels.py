@@ -1,4 +1,8 @@
-"""Compiled (numba) form of one Strategy 1 period, row by row: the engine of the fused envs.
+"""The compiled (numba) code of the fused envs: one Strategy 1 period row by row
+(:func:`s1_period`), and the fused attacker step around it (:func:`attacker_step`: DoS budget,
+period, observation features, reward terms; used by :mod:`swq_gym.envs.fused`). All compiled
+code lives in this one file: numba's on-disk cache checks only the file of the function it
+compiles, so a kernel calling into another file would keep a stale copy of it.
 
 :func:`s1_period` is :meth:`swq_gym.batch.BatchLoop._step_s1` for one row, written as scalar
 loops that numba compiles (``cache=True``: compiled once per machine, then loaded from
@@ -100,6 +104,20 @@ def _same(a: float, b: float) -> bool:  # pragma: no cover
     return a == b or (a != a and b != b)
 
 
+@kernel(inline=True)
+def _matvec(MT: FloatArray, t: int, size: int, X: FloatArray, xr: int, xo: int, Y: FloatArray,
+            yr: int, yo: int) -> None:  # pragma: no cover - compiled
+    """``Y[yr, yo:yo + size] = M X[xr, xo:xo + size]`` with ``MT[t] = M^T`` (``X`` and ``Y``
+    must not overlap). Column by column, so the loop over outputs vectorizes, and each output
+    is still summed ``v = 0, 1, ...`` in order: bit for bit the row-by-row dot products."""
+    for u in range(size):
+        Y[yr, yo + u] = 0.0
+    for v in range(size):
+        xv = X[xr, xo + v]
+        for u in range(size):
+            Y[yr, yo + u] += MT[t, v, u] * xv
+
+
 #: the Taylor remainder allowed per segment, relative to the state: a quarter of an ulp
 FLOW_TOL = 2.0 ** -55
 #: the largest Taylor degree before the grid of :func:`flow_tables` is refined
@@ -199,7 +217,7 @@ def flow_split(z: FloatArray, mode: int, q: int, offsets: FloatArray, modes: np.
 def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, FloatArray,
                                   FloatArray]:
     """The constants of an S1 / S1-cor :class:`~swq_gym.batch.BatchLoop` as kernel tables:
-    ``mats`` (P, 2n, 2n) zero-padded matrices (``Phi_cl[q]``, ``Phi-tilde[p, q]``,
+    ``mats`` (P, 2n, 2n) zero-padded transposed matrices (``Phi_cl[q]``, ``Phi-tilde[p, q]``,
     ``Ad_open[p]``, the period maps ``[p, q]``), ``gam`` (4, m, m)
     (``Gamma`` in ``[0, p, 0]``, ``Gamma^1``, ``Gamma^2``, ``Gamma^3``), ``fpar`` (N, tau_s,
     divergence threshold, h), ``ipar`` (n, m, H, corollary, decoder centre consistent, Corollary
@@ -213,7 +231,7 @@ def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray
     j = 0
     for blk in blocks:
         for M in blk:
-            mats[j, : M.shape[0], : M.shape[1]] = M
+            mats[j, : M.shape[1], : M.shape[0]] = M.T  # transposed: see _matvec
             j += 1
     c = loop.c
     gam = np.zeros((4, m, m))
@@ -283,11 +301,7 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
     dq = I[i, DEC_Q]
     if k > 0:
         # predictor step xhat^d = Phi_cl[q] xhat^d (kept in xh)
-        for a in range(n):
-            acc = 0.0
-            for b in range(n):
-                acc += mats[o_cl + dq, a, b] * F[i, cPd + b]
-            S[5, a] = acc
+        _matvec(mats, o_cl + dq, n, F, i, cPd, S, 5, 0)
         g = gam[0, dq, 0]
         dE = g / N * E if I[i, DEC_ACK_PREV] == 1 else g * E  # Cases 1-2
         for j in range(n):
@@ -324,11 +338,7 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
                 ic = o_cal + a * m + b
                 for _ in range(nn):
                     Ev = G3 * Ev
-                    for u in range(n2):
-                        acc = 0.0
-                        for v in range(n2):
-                            acc += mats[ic, u, v] * S[6, v]
-                        S[7, u] = acc
+                    _matvec(mats, ic, n2, S, 6, 0, S, 7, 0)
                     for u in range(n2):
                         S[6, u] = S[7, u]
                 dE = Ev
@@ -372,12 +382,7 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
         S[6, j] = F[i, cx + j]
         S[6, n + j] = F[i, ce + j]
     if nins == 0:  # the tabulated period map
-        ip = o_flow + mode * m + q
-        for u in range(n2):
-            acc = 0.0
-            for v in range(n2):
-                acc += mats[ip, u, v] * S[6, v]
-            S[7, u] = acc
+        _matvec(mats, o_flow + mode * m + q, n2, S, 6, 0, S, 7, 0)
     else:  # a switch inside: Flows.active's segments (zero-length ones skipped), in order
         h, L, deg = fpar[3], ipar[6], ipar[7]
         tau = fpar[1]
@@ -399,11 +404,7 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
     sync_next = nins == 0 and mode == q
     if nins > 1:
         I[i, PREMISE] = 0
-    for a in range(n):
-        acc = 0.0
-        for b in range(n):
-            acc += mats[o_cl + q, a, b] * F[i, cPe + b]
-        S[5, a] = acc  # xhat^e
+    _matvec(mats, o_cl + q, n, F, i, cPe, S, 5, 0)  # xhat^e
     g = gam[0, mode, 0]
     new_E = g / N * eE if ack else g * eE  # Cases 1-2 (equ_Eke1, equ_Eke2)
     c35 = (not corollary) and (not sync_next) and (ack or I[i, SYNC_PREV] == 1)
@@ -431,18 +432,8 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
             for j in range(n):
                 S[6, j] = F[i, cPe + j]
                 S[6, n + j] = F[i, cPe + j]
-        ic = o_cal + mode * m + q
-        for u in range(n2):
-            acc = 0.0
-            for v in range(n2):
-                acc += mats[ic, u, v] * S[6, v]
-            F[i, cAux + u] = acc
-        io = o_open + mode
-        for a in range(n):
-            acc = 0.0
-            for b in range(n):
-                acc += mats[io, a, b] * S[0, b]
-            F[i, cAoff + a] = acc
+        _matvec(mats, o_cal + mode * m + q, n2, S, 6, 0, F, i, cAux)
+        _matvec(mats, o_open + mode, n, S, 0, 0, F, i, cAoff)
         new_E = gam[3, mode, q] * eE
         has_aux = True
     I[i, CASE] = case
@@ -489,3 +480,300 @@ def stop_message(code: int, k1: int, value: float, threshold: float, periods: in
         return (f"decoder history exhausted at t_{k1}: a Case 8 rebuild reaches back "
                 f"{periods} periods, the ring holds {H} (BatchLoop(history=...))")
     return ""
+
+# ---------------------------------------------------------------------------------------------
+# The fused attacker step: budget, period, observation and reward of every row in one call
+# (the engine of swq_gym.envs.fused.FusedAttackerCore). It lives in this file with the period
+# because numba's cache checks only the file of the function it compiles: a kernel calling into
+# another file would keep running a stale copy of it.
+# ---------------------------------------------------------------------------------------------
+#: Observation features (``envs.core`` uses the same clips for the other cores):
+#: |log-scaled state feature| <= STATE_LOG_CLIP (sign(x) log1p(|x| / state_scale)).
+STATE_LOG_CLIP = 40.0
+#: log10 of a quantizer range is divided by RANGE_LOG10_SCALE and clipped to +-RANGE_FEATURE_CLIP
+#: (the core keeps 1e-290 < E < 1e300, so the clip only bites on the terminal step).
+RANGE_LOG10_SCALE = 100.0
+RANGE_FEATURE_CLIP = 3.2
+#: Time since the last switch, in units of the dwell time tau_d, is clipped to [0, SINCE_CLIP].
+SINCE_CLIP = 10.0
+#: Norms enter logarithms clipped to [NORM_FLOOR, NORM_CEIL].
+NORM_FLOOR, NORM_CEIL = 1e-300, 1e300
+
+# env int columns of I, after the period's (N_INT)
+LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH = range(N_INT, N_INT + 8)
+#: int columns of the fused attacker rows (the period's, then the env's)
+N_INT_ENV = N_INT + 8
+
+# fpar / ipar entries after the period's (s1_tables: 4 floats, 8 ints)
+(F_TAU, F_TAU_D, F_T, F_N0, F_KAPPA, F_TOL, F_SCALE, F_SAT, F_DES, F_JAM, F_DIV, F_QCLIP,
+ F_HORIZON, F_DWELL, F_LOGH, F_Q) = range(4, 20)
+I_BUDGET, I_OBS, I_REWARD, I_HISTORY, I_J = range(8, 13)
+
+
+@kernel(inline=True)
+def _log1p(u: float) -> float:  # pragma: no cover - compiled
+    """``log1p(u)`` for ``u >= 0`` through ``log`` (Goldberg's identity ``log(1 + u) u / ((1 +
+    u) - 1)``, accurate to a few ulps): libm's ``log1p`` costs four times ``log`` here, and the
+    features are float32."""
+    w = 1.0 + u
+    if w == 1.0:
+        return u
+    return math.log(w) * (u / (w - 1.0))
+
+
+#: 1 / ln(10): ``log10(E) = log(E) / ln(10)`` (to an ulp; libm's ``log10`` is 2x ``log`` here)
+_INV_LN10 = 1.0 / math.log(10.0)
+
+
+@kernel(inline=True)
+def _log_scaled(v: float, scale: float) -> float:  # pragma: no cover - compiled
+    """``core.log_scaled`` of one value."""
+    a = abs(v)
+    if not a <= 1e300 * scale:
+        if a != a:
+            return STATE_LOG_CLIP
+        return math.copysign(STATE_LOG_CLIP, v)
+    return math.copysign(min(_log1p(a * (1.0 / scale)), STATE_LOG_CLIP), v)
+
+
+@kernel(inline=True)
+def _range_feature(E: float) -> float:  # pragma: no cover
+    """``core.range_feature``."""
+    if not E >= NORM_FLOOR:
+        E = NORM_FLOOR if E == E else NORM_CEIL
+    v = math.log(min(E, NORM_CEIL)) * _INV_LN10 / RANGE_LOG10_SCALE
+    return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
+
+
+@kernel(inline=True)
+def _log_norm(x: float) -> float:  # pragma: no cover
+    """``core.log_norm``."""
+    if not x >= NORM_FLOOR:
+        x = NORM_FLOOR if x == x else NORM_CEIL
+    return math.log(min(x, NORM_CEIL))
+
+
+@kernel(inline=True)
+def _clip01(v: float) -> float:  # pragma: no cover
+    return min(max(v, 0.0), 1.0)
+
+
+@kernel(inline=True)
+def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: E741
+                 PF: FloatArray, fpar: FloatArray, ipar: np.ndarray,
+                 obs: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
+    jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with``)."""
+    n, m = ipar[0], ipar[1]
+    base = 9 * n + 4
+    tau = fpar[F_TAU]
+    k = I[i, K]
+    fd = ipar[I_BUDGET] == 1
+    if fd:
+        tok_f, tok_d = F[i, base + 2], F[i, base + 3]
+        freq_ok = I[i, JAMMING] == 1 or tok_f >= 1.0 - fpar[F_TOL]
+        allowed = freq_ok and tok_d >= tau - tau / fpar[F_T] - fpar[F_TOL]
+        b1 = _clip01(tok_f / max(fpar[F_N0], 1.0))
+        b2 = _clip01(tok_d / max(fpar[F_KAPPA], 1e-12))
+    else:
+        allowed = True
+        b1 = b2 = 0.0
+    I[i, ALLOWED] = 1 if allowed else 0
+    time = min(k / fpar[F_HORIZON], 1.0)
+    j = 0
+    if ipar[I_OBS] == 0:  # full
+        scale = fpar[F_SCALE]
+        for a in range(n):
+            obs[i, j] = _log_scaled(F[i, a], scale)
+            j += 1
+        kk = min(k, PI.shape[0] - 1)
+        plant = PI[kk, i, 0]
+        q = I[i, Q]
+        for p in range(m):
+            obs[i, j] = 1.0 if plant == p else 0.0
+            j += 1
+        for p in range(m):
+            obs[i, j] = 1.0 if q == p else 0.0
+            j += 1
+        obs[i, j] = _range_feature(F[i, 2 * n])
+        obs[i, j + 1] = _range_feature(F[i, 3 * n + 1])
+        j += 2
+        if fd:
+            obs[i, j] = b1
+            obs[i, j + 1] = b2
+            j += 2
+        since = (k * tau - PF[kk, i, 0]) / fpar[F_DWELL]
+        obs[i, j] = min(max(since, 0.0), SINCE_CLIP)
+        obs[i, j + 1] = float(I[i, JAMMING])
+        obs[i, j + 2] = float(I[i, SAT])
+        obs[i, j + 3] = float(I[i, DESYNC])
+        obs[i, j + 4] = time
+        j += 5
+    else:  # channel
+        hist = ipar[I_HISTORY]
+        for a in range(hist):
+            obs[i, j] = F[i, base + 4 + a]
+            j += 1
+        la = I[i, LAST_ATT]
+        if la < 0:
+            obs[i, j] = 1.0
+        else:
+            obs[i, j] = _clip01(_log1p(float(k - la)) / fpar[F_LOGH])
+        j += 1
+        if fd:
+            obs[i, j] = b1
+            obs[i, j + 1] = b2
+            j += 2
+        obs[i, j] = time
+        j += 1
+
+
+@kernel
+def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArray,  # noqa: E741
+                     fpar: FloatArray, ipar: np.ndarray, obs: np.ndarray,
+                     rows: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Observations (and budget masks) of ``rows``."""
+    for i in rows:
+        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+
+
+@kernel(inline=True)
+def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
+              PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, mats: FloatArray,
+              gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
+              FT: FloatArray, act: np.ndarray, outf: FloatArray, obs: np.ndarray,
+              S: FloatArray) -> None:  # pragma: no cover
+    """One active row: budget, period, what it reports (the observation follows in
+    :func:`_attacker_step`'s second loop)."""
+    n = ipar[0]
+    base = 9 * n + 4
+    tau = fpar[F_TAU]
+    fd = ipar[I_BUDGET] == 1
+    hist = ipar[I_HISTORY]
+    growth = ipar[I_REWARD] == 0
+    # --- the budget (FrequencyDurationBudget.allowed_with / advance_with)
+    want = act[i] == 1
+    jamming = I[i, JAMMING] == 1
+    allowed = I[i, ALLOWED] == 1
+    jam = want and allowed
+    I[i, BLOCKED] = 1 if (want and not allowed) else 0
+    I[i, JAM] = 1 if jam else 0
+    if fd:
+        start = 1.0 if (jam and not jamming) else 0.0
+        F[i, base + 2] = min(fpar[F_N0], F[i, base + 2] + (tau / fpar[F_TAU_D] - start))
+        F[i, base + 3] = min(fpar[F_KAPPA],
+                             F[i, base + 3] + (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
+    I[i, JAMMING] = 1 if jam else 0
+    # --- the period
+    k = I[i, K]
+    nins = PI[k, i, 2]
+    mode = PI[k, i, 0]
+    mode_end = PI[k, i, 2 + nins] if nins > 0 else mode
+    s1_period(i, F, I, HIST, jam, mode, PI[k, i, 1] == 1, nins, mode_end, PF, PI, mats, gam,
+              fpar, ipar, GT, FT, S)
+    # --- what the row reports (BatchedAttackerCore.step)
+    xn = _inf2(F, i, 0, n)
+    prev = F[i, base + 1]
+    F[i, base] = xn
+    F[i, base + 1] = _log_norm(xn)
+    desync = (not jam) and I[i, UNIFORM] == 0
+    I[i, DESYNC] = 1 if desync else 0
+    for a in range(hist - 1):
+        F[i, base + 4 + a] = F[i, base + 5 + a]
+    if hist > 0:
+        F[i, base + 3 + hist] = 0.0 if jam else 1.0
+    if jam and not jamming:
+        I[i, LAST_ATT] = k
+    if jam:
+        LOST[k, i] = True
+    if growth:
+        t_base = F[i, base + 1] - prev
+    else:
+        qf = 0.0
+        for a in range(n):
+            xa = min(max(F[i, a], -1e100), 1e100) if F[i, a] == F[i, a] else -1e100
+            for b in range(n):
+                xb = min(max(F[i, b], -1e100), 1e100) if F[i, b] == F[i, b] else -1e100
+                qf += xa * fpar[F_Q + a * n + b] * xb
+        clip = fpar[F_QCLIP]
+        t_base = tau * (qf if qf <= clip else clip)
+    t_sat = fpar[F_SAT] if I[i, SAT] == 1 else 0.0
+    t_des = fpar[F_DES] if desync else 0.0
+    t_jam = -fpar[F_JAM] if jam else 0.0
+    stop = I[i, STOP]
+    term = stop != STOP_NONE
+    I[i, TERM] = 1 if term else 0
+    t_div = fpar[F_DIV] if stop == STOP_DIVERGED or stop == STOP_OVERFLOW else 0.0
+    outf[0, i] = t_base + t_sat + t_des + t_jam + t_div
+    outf[1, i], outf[2, i], outf[3, i] = t_base, t_sat, t_des
+    outf[4, i], outf[5, i] = t_jam, t_div
+
+
+def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
+                   PF: FloatArray, LOST: np.ndarray, mats: FloatArray, gam: FloatArray,
+                   fpar: FloatArray, ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
+                   act: np.ndarray, active: np.ndarray, outf: FloatArray,
+                   obs: np.ndarray, S: FloatArray) -> int:  # pragma: no cover - compiled
+    """One env step of every row (see the module docstring). Returns 0, or before touching any
+    row: ``i + 1`` if row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an
+    active row has terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
+    B = F.shape[0]
+    corollary = ipar[3] == 1
+    for i in range(B):
+        if active[i] == 0:
+            continue
+        k = I[i, K]
+        if k + 2 > I[i, WIDTH]:
+            return i + 1
+        if I[i, STOP] != STOP_NONE:
+            return -(i + 1)
+        if corollary and PI[k, i, 2] > 0:
+            return -(B + 1 + i)
+    for i in range(B):
+        if active[i] == 0:
+            I[i, JAM] = 0
+            I[i, BLOCKED] = 0
+            I[i, TERM] = 0
+            for a in range(6):
+                outf[a, i] = 0.0
+        else:
+            _step_row(i, F, I, HIST, PI, PF, LOST, mats, gam, fpar, ipar, GT, FT, act,
+                      outf, obs, S)
+    for i in range(B):  # the observations, in a loop of their own (smaller code, faster)
+        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+        for a in range(obs.shape[1]):  # a safety net: features are clipped to finite bounds
+            if not math.isfinite(obs[i, a]):
+                raise FloatingPointError("non-finite observation")
+    return 0
+
+
+#: one row after the other. (A ``parallel=True`` build with ``prange`` over the rows was
+#: slower on this 2-core machine at B = 4096, so there is none.)
+attacker_step = kernel(_attacker_step)
+
+
+@kernel
+def fill_plans(PI: np.ndarray, PF: FloatArray, rows: np.ndarray, mode: np.ndarray,
+                ptr: np.ndarray, end: np.ndarray, ch_j: np.ndarray, ch_m: np.ndarray,
+                ch_t: FloatArray, t: FloatArray) -> None:  # pragma: no cover - compiled
+    """Clear the plan rows ``rows`` and forward-fill their mode and time of the last switch
+    from the change points (``ch_*[ptr[c]:end[c]]`` of row ``rows[c]``, by instant). ``mode``
+    holds the initial modes; ``mode``, ``ptr`` and ``t`` are overwritten (the loop runs instant
+    by instant over every row, as the tables are instant-major)."""
+    W, R = PI.shape[0], rows.size
+    for c in range(R):
+        t[c] = 0.0
+    for k in range(W):
+        for c in range(R):
+            r = rows[c]
+            e = ptr[c]
+            while e < end[c] and ch_j[e] == k:
+                mode[c], t[c] = ch_m[e], ch_t[e]
+                e += 1
+            ptr[c] = e
+            PI[k, r, 0] = mode[c]
+            for a in range(1, PI.shape[2]):
+                PI[k, r, a] = 0
+            PF[k, r, 0] = t[c]
+            for a in range(1, PF.shape[2]):
+                PF[k, r, a] = 0.0

@@ -12,7 +12,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from swq_gym import kernels, systems
-from swq_gym.envs import fused
 from swq_gym.flows import Flows, active_generator_xe, segments_of
 
 
@@ -74,5 +73,25 @@ def test_split_flow_keeps_e_decoupled_when_modes_agree() -> None:
 
 @given(st.floats(min_value=0.0, max_value=1e300, allow_nan=False))
 def test_log1p_identity_is_within_a_few_ulps_of_libm(u: float) -> None:
-    got, want = fused._log1p(u), math.log1p(u)
+    got, want = kernels._log1p(u), math.log1p(u)
     assert abs(got - want) <= 4 * math.ulp(want) + 1e-300
+
+
+def test_all_compiled_code_lives_in_the_kernels_module() -> None:
+    """numba's disk cache checks only the source file of the function it compiles, so a kernel
+    inlining code from another file would keep a stale copy of it after an edit there: every
+    numba function of the package is defined in swq_gym/kernels.py."""
+    import importlib
+    import pkgutil
+
+    from numba.core.registry import CPUDispatcher
+
+    import swq_gym
+
+    found = []
+    for info in pkgutil.walk_packages(swq_gym.__path__, "swq_gym."):
+        mod = importlib.import_module(info.name)
+        for name, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher):
+                found.append((info.name, name, obj.py_func.__module__))
+    assert found and all(src == "swq_gym.kernels" for _, _, src in found), found

@@ -32,23 +32,20 @@ import numpy as np
 
 from .._types import FloatArray
 from ..errors import OptionError
+from ..kernels import (  # the feature clips live with the compiled features (numba's cache)
+    NORM_CEIL,
+    NORM_FLOOR,
+    RANGE_FEATURE_CLIP,
+    RANGE_LOG10_SCALE,
+    SINCE_CLIP,
+    STATE_LOG_CLIP,
+)
 from ..loop import ClosedLoop
 from ..timing import DoSSchedule, SwitchingSignal
 from .config import LoopConfig
 from .opponents import Opponent
 from .options import OBS_PRESETS, AttackerOptions, DefenderOptions
 from .schedule import ModePlan
-
-#: |log-scaled state feature| <= STATE_LOG_CLIP (sign(x) log1p(|x| / state_scale)).
-STATE_LOG_CLIP = 40.0
-#: log10 of a quantizer range is divided by RANGE_LOG10_SCALE and clipped to +-RANGE_FEATURE_CLIP
-#: (the core keeps 1e-290 < E < 1e300, so the clip only bites on the terminal step).
-RANGE_LOG10_SCALE = 100.0
-RANGE_FEATURE_CLIP = 3.2
-#: Time since the last switch, in units of the dwell time tau_d, is clipped to [0, SINCE_CLIP].
-SINCE_CLIP = 10.0
-#: Norms enter logarithms clipped to [NORM_FLOOR, NORM_CEIL].
-NORM_FLOOR, NORM_CEIL = 1e-300, 1e300
 
 _log1p, _log10, _log, _copysign = math.log1p, math.log10, math.log, math.copysign
 

@@ -3,7 +3,7 @@ compiled call (numba), for the scalar and the vector attacker env alike.
 
 :class:`FusedAttackerCore` has the interface of :class:`~swq_gym.envs.core.AttackerCore` (and
 of :class:`~swq_gym.envs.batched.BatchedAttackerCore`). Each :meth:`~FusedAttackerCore.step` is
-one call of :func:`attacker_step`, which for every row
+one call of :func:`swq_gym.kernels.attacker_step`, which for every row
 
 1. enforces the DoS budget (the token buckets of
    :class:`~swq_gym.timing.FrequencyDurationBudget`, Assumptions DoSF/DoSD, or no budget),
@@ -36,34 +36,31 @@ from .. import kernels as kn
 from .._types import FloatArray
 from ..batch import BatchLoop
 from ..errors import OptionError, ScheduleError
-from ..kernels import s1_period
-from ..timing import DoSSchedule, FrequencyDurationBudget, SwitchingSignal
-from .config import LoopConfig
-from .core import (
+from ..kernels import (
+    ALLOWED,
+    BLOCKED,
+    DESYNC,
+    I_J,
+    JAM,
+    JAMMING,
+    LAST_ATT,
+    N_INT_ENV,
     NORM_CEIL,
     NORM_FLOOR,
-    RANGE_FEATURE_CLIP,
-    RANGE_LOG10_SCALE,
-    SINCE_CLIP,
-    STATE_LOG_CLIP,
-    AttackerChannelObs,
-    AttackerFullObs,
-    StepOut,
+    TERM,
+    WIDTH,
+    attacker_observe,
+    attacker_step,
+    fill_plans,
 )
+from ..timing import DoSSchedule, FrequencyDurationBudget, SwitchingSignal
+from .config import LoopConfig
+from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
 from .schedule import ModePlan
 
 #: strategies the fused core runs
 FUSED_STRATEGIES = ("S1", "S1-cor")
-
-# env int columns of I, after the period's (kernels.N_INT)
-LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH = range(kn.N_INT, kn.N_INT + 8)
-N_INT = kn.N_INT + 8
-
-# fpar / ipar entries after the period's (kernels.s1_tables: 4 floats, 8 ints)
-(F_TAU, F_TAU_D, F_T, F_N0, F_KAPPA, F_TOL, F_SCALE, F_SAT, F_DES, F_JAM, F_DIV, F_QCLIP,
- F_HORIZON, F_DWELL, F_LOGH, F_Q) = range(4, 20)
-I_BUDGET, I_OBS, I_REWARD, I_HISTORY, I_J = range(8, 13)
 
 
 def fused_unsupported(cfg: LoopConfig) -> str:
@@ -74,275 +71,6 @@ def fused_unsupported(cfg: LoopConfig) -> str:
     if b is not None and type(b) is not FrequencyDurationBudget:
         return f"budget {type(b).__name__} (fused: FrequencyDurationBudget or none)"
     return ""
-
-
-@kn.kernel(inline=True)
-def _log1p(u: float) -> float:  # pragma: no cover - compiled
-    """``log1p(u)`` for ``u >= 0`` through ``log`` (Goldberg's identity ``log(1 + u) u / ((1 +
-    u) - 1)``, accurate to a few ulps): libm's ``log1p`` costs four times ``log`` here, and the
-    features are float32."""
-    w = 1.0 + u
-    if w == 1.0:
-        return u
-    return math.log(w) * (u / (w - 1.0))
-
-
-#: 1 / ln(10): ``log10(E) = log(E) / ln(10)`` (to an ulp; libm's ``log10`` is 2x ``log`` here)
-_INV_LN10 = 1.0 / math.log(10.0)
-
-
-@kn.kernel(inline=True)
-def _log_scaled(v: float, scale: float) -> float:  # pragma: no cover - compiled
-    """``core.log_scaled`` of one value."""
-    a = abs(v)
-    if not a <= 1e300 * scale:
-        if a != a:
-            return STATE_LOG_CLIP
-        return math.copysign(STATE_LOG_CLIP, v)
-    return math.copysign(min(_log1p(a * (1.0 / scale)), STATE_LOG_CLIP), v)
-
-
-@kn.kernel(inline=True)
-def _range_feature(E: float) -> float:  # pragma: no cover
-    """``core.range_feature``."""
-    if not E >= NORM_FLOOR:
-        E = NORM_FLOOR if E == E else NORM_CEIL
-    v = math.log(min(E, NORM_CEIL)) * _INV_LN10 / RANGE_LOG10_SCALE
-    return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
-
-
-@kn.kernel(inline=True)
-def _log_norm(x: float) -> float:  # pragma: no cover
-    """``core.log_norm``."""
-    if not x >= NORM_FLOOR:
-        x = NORM_FLOOR if x == x else NORM_CEIL
-    return math.log(min(x, NORM_CEIL))
-
-
-@kn.kernel(inline=True)
-def _clip01(v: float) -> float:  # pragma: no cover
-    return min(max(v, 0.0), 1.0)
-
-
-@kn.kernel(inline=True)
-def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: E741
-                 PF: FloatArray, fpar: FloatArray, ipar: np.ndarray,
-                 obs: np.ndarray) -> None:  # pragma: no cover - compiled
-    """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
-    jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with``)."""
-    n, m = ipar[0], ipar[1]
-    base = 9 * n + 4
-    tau = fpar[F_TAU]
-    k = I[i, kn.K]
-    fd = ipar[I_BUDGET] == 1
-    if fd:
-        tok_f, tok_d = F[i, base + 2], F[i, base + 3]
-        freq_ok = I[i, JAMMING] == 1 or tok_f >= 1.0 - fpar[F_TOL]
-        allowed = freq_ok and tok_d >= tau - tau / fpar[F_T] - fpar[F_TOL]
-        b1 = _clip01(tok_f / max(fpar[F_N0], 1.0))
-        b2 = _clip01(tok_d / max(fpar[F_KAPPA], 1e-12))
-    else:
-        allowed = True
-        b1 = b2 = 0.0
-    I[i, ALLOWED] = 1 if allowed else 0
-    time = min(k / fpar[F_HORIZON], 1.0)
-    j = 0
-    if ipar[I_OBS] == 0:  # full
-        scale = fpar[F_SCALE]
-        for a in range(n):
-            obs[i, j] = _log_scaled(F[i, a], scale)
-            j += 1
-        kk = min(k, PI.shape[0] - 1)
-        plant = PI[kk, i, 0]
-        q = I[i, kn.Q]
-        for p in range(m):
-            obs[i, j] = 1.0 if plant == p else 0.0
-            j += 1
-        for p in range(m):
-            obs[i, j] = 1.0 if q == p else 0.0
-            j += 1
-        obs[i, j] = _range_feature(F[i, 2 * n])
-        obs[i, j + 1] = _range_feature(F[i, 3 * n + 1])
-        j += 2
-        if fd:
-            obs[i, j] = b1
-            obs[i, j + 1] = b2
-            j += 2
-        since = (k * tau - PF[kk, i, 0]) / fpar[F_DWELL]
-        obs[i, j] = min(max(since, 0.0), SINCE_CLIP)
-        obs[i, j + 1] = float(I[i, JAMMING])
-        obs[i, j + 2] = float(I[i, kn.SAT])
-        obs[i, j + 3] = float(I[i, DESYNC])
-        obs[i, j + 4] = time
-        j += 5
-    else:  # channel
-        hist = ipar[I_HISTORY]
-        for a in range(hist):
-            obs[i, j] = F[i, base + 4 + a]
-            j += 1
-        la = I[i, LAST_ATT]
-        if la < 0:
-            obs[i, j] = 1.0
-        else:
-            obs[i, j] = _clip01(_log1p(float(k - la)) / fpar[F_LOGH])
-        j += 1
-        if fd:
-            obs[i, j] = b1
-            obs[i, j + 1] = b2
-            j += 2
-        obs[i, j] = time
-        j += 1
-
-
-@kn.kernel
-def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArray,  # noqa: E741
-                     fpar: FloatArray, ipar: np.ndarray, obs: np.ndarray,
-                     rows: np.ndarray) -> None:  # pragma: no cover - compiled
-    """Observations (and budget masks) of ``rows``."""
-    for i in rows:
-        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
-
-
-@kn.kernel(inline=True)
-def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
-              PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, mats: FloatArray,
-              gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
-              FT: FloatArray, act: np.ndarray, outf: FloatArray, obs: np.ndarray,
-              S: FloatArray) -> None:  # pragma: no cover
-    """One active row: budget, period, what it reports (the observation follows in
-    :func:`_attacker_step`'s second loop)."""
-    n = ipar[0]
-    base = 9 * n + 4
-    tau = fpar[F_TAU]
-    fd = ipar[I_BUDGET] == 1
-    hist = ipar[I_HISTORY]
-    growth = ipar[I_REWARD] == 0
-    # --- the budget (FrequencyDurationBudget.allowed_with / advance_with)
-    want = act[i] == 1
-    jamming = I[i, JAMMING] == 1
-    allowed = I[i, ALLOWED] == 1
-    jam = want and allowed
-    I[i, BLOCKED] = 1 if (want and not allowed) else 0
-    I[i, JAM] = 1 if jam else 0
-    if fd:
-        start = 1.0 if (jam and not jamming) else 0.0
-        F[i, base + 2] = min(fpar[F_N0], F[i, base + 2] + (tau / fpar[F_TAU_D] - start))
-        F[i, base + 3] = min(fpar[F_KAPPA],
-                             F[i, base + 3] + (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
-    I[i, JAMMING] = 1 if jam else 0
-    # --- the period
-    k = I[i, kn.K]
-    nins = PI[k, i, 2]
-    mode = PI[k, i, 0]
-    mode_end = PI[k, i, 2 + nins] if nins > 0 else mode
-    s1_period(i, F, I, HIST, jam, mode, PI[k, i, 1] == 1, nins, mode_end, PF, PI, mats, gam,
-              fpar, ipar, GT, FT, S)
-    # --- what the row reports (BatchedAttackerCore.step)
-    xn = kn._inf2(F, i, 0, n)
-    prev = F[i, base + 1]
-    F[i, base] = xn
-    F[i, base + 1] = _log_norm(xn)
-    desync = (not jam) and I[i, kn.UNIFORM] == 0
-    I[i, DESYNC] = 1 if desync else 0
-    for a in range(hist - 1):
-        F[i, base + 4 + a] = F[i, base + 5 + a]
-    if hist > 0:
-        F[i, base + 3 + hist] = 0.0 if jam else 1.0
-    if jam and not jamming:
-        I[i, LAST_ATT] = k
-    if jam:
-        LOST[k, i] = True
-    if growth:
-        t_base = F[i, base + 1] - prev
-    else:
-        qf = 0.0
-        for a in range(n):
-            xa = min(max(F[i, a], -1e100), 1e100) if F[i, a] == F[i, a] else -1e100
-            for b in range(n):
-                xb = min(max(F[i, b], -1e100), 1e100) if F[i, b] == F[i, b] else -1e100
-                qf += xa * fpar[F_Q + a * n + b] * xb
-        clip = fpar[F_QCLIP]
-        t_base = tau * (qf if qf <= clip else clip)
-    t_sat = fpar[F_SAT] if I[i, kn.SAT] == 1 else 0.0
-    t_des = fpar[F_DES] if desync else 0.0
-    t_jam = -fpar[F_JAM] if jam else 0.0
-    stop = I[i, kn.STOP]
-    term = stop != kn.STOP_NONE
-    I[i, TERM] = 1 if term else 0
-    t_div = fpar[F_DIV] if stop == kn.STOP_DIVERGED or stop == kn.STOP_OVERFLOW else 0.0
-    outf[0, i] = t_base + t_sat + t_des + t_jam + t_div
-    outf[1, i], outf[2, i], outf[3, i] = t_base, t_sat, t_des
-    outf[4, i], outf[5, i] = t_jam, t_div
-
-
-def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
-                   PF: FloatArray, LOST: np.ndarray, mats: FloatArray, gam: FloatArray,
-                   fpar: FloatArray, ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
-                   act: np.ndarray, active: np.ndarray, outf: FloatArray,
-                   obs: np.ndarray, S: FloatArray) -> int:  # pragma: no cover - compiled
-    """One env step of every row (see the module docstring). Returns 0, or before touching any
-    row: ``i + 1`` if row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an
-    active row has terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
-    B = F.shape[0]
-    corollary = ipar[3] == 1
-    for i in range(B):
-        if active[i] == 0:
-            continue
-        k = I[i, kn.K]
-        if k + 2 > I[i, WIDTH]:
-            return i + 1
-        if I[i, kn.STOP] != kn.STOP_NONE:
-            return -(i + 1)
-        if corollary and PI[k, i, 2] > 0:
-            return -(B + 1 + i)
-    for i in range(B):
-        if active[i] == 0:
-            I[i, JAM] = 0
-            I[i, BLOCKED] = 0
-            I[i, TERM] = 0
-            for a in range(6):
-                outf[a, i] = 0.0
-        else:
-            _step_row(i, F, I, HIST, PI, PF, LOST, mats, gam, fpar, ipar, GT, FT, act,
-                      outf, obs, S)
-    for i in range(B):  # the observations, in a loop of their own (smaller code, faster)
-        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
-        for a in range(obs.shape[1]):  # a safety net: features are clipped to finite bounds
-            if not math.isfinite(obs[i, a]):
-                raise FloatingPointError("non-finite observation")
-    return 0
-
-
-#: one row after the other. (A ``parallel=True`` build with ``prange`` over the rows was
-#: slower on this 2-core machine at B = 4096, so there is none.)
-attacker_step = kn.kernel(_attacker_step)
-
-
-@kn.kernel
-def _fill_plans(PI: np.ndarray, PF: FloatArray, rows: np.ndarray, mode: np.ndarray,
-                ptr: np.ndarray, end: np.ndarray, ch_j: np.ndarray, ch_m: np.ndarray,
-                ch_t: FloatArray, t: FloatArray) -> None:  # pragma: no cover - compiled
-    """Clear the plan rows ``rows`` and forward-fill their mode and time of the last switch
-    from the change points (``ch_*[ptr[c]:end[c]]`` of row ``rows[c]``, by instant). ``mode``
-    holds the initial modes; ``mode``, ``ptr`` and ``t`` are overwritten (the loop runs instant
-    by instant over every row, as the tables are instant-major)."""
-    W, R = PI.shape[0], rows.size
-    for c in range(R):
-        t[c] = 0.0
-    for k in range(W):
-        for c in range(R):
-            r = rows[c]
-            e = ptr[c]
-            while e < end[c] and ch_j[e] == k:
-                mode[c], t[c] = ch_m[e], ch_t[e]
-                e += 1
-            ptr[c] = e
-            PI[k, r, 0] = mode[c]
-            for a in range(1, PI.shape[2]):
-                PI[k, r, a] = 0
-            PF[k, r, 0] = t[c]
-            for a in range(1, PF.shape[2]):
-                PF[k, r, a] = 0.0
 
 
 class FusedAttackerCore:
@@ -403,7 +131,7 @@ class FusedAttackerCore:
         if b:
             self.F0[self._base + 2], self.F0[self._base + 3] = fd.n0, fd.kappa
         self.F0[self._base + 4:] = 1.0
-        self.I0 = np.zeros(N_INT, dtype=np.int64)
+        self.I0 = np.zeros(N_INT_ENV, dtype=np.int64)
         self.I0[kn.LSP] = -1
         self.I0[kn.SYNC_PREV] = self.I0[kn.UNIFORM] = self.I0[kn.DELIVERED] = 1
         self.I0[kn.PREMISE] = 1
@@ -498,7 +226,7 @@ class FusedAttackerCore:
         ptr = np.searchsorted(cc[order], np.arange(R + 1))
         # ptr[c + 1] is read before row c + 1 moves ptr[c + 1]: keep the ends apart
         ends = ptr[1:].copy()
-        _fill_plans(PI, PF, r, np.array([p.initial_mode for p in plans], dtype=np.int64),
+        fill_plans(PI, PF, r, np.array([p.initial_mode for p in plans], dtype=np.int64),
                     ptr[:-1].copy(), ends, cj[order], np.asarray(ch_m, dtype=np.int64)[order],
                     np.asarray(ch_t, dtype=np.float64)[order], np.empty(R))
         PI[g_j, r[g_c], 1] = 1
