@@ -79,6 +79,22 @@ class SwitchingSignal:
         times.setflags(write=False)
         modes.setflags(write=False)
 
+    @classmethod
+    def _made(cls, initial_mode: int, times: list[float] | FloatArray,
+              modes: list[int] | IntArray) -> SwitchingSignal:
+        """A signal that this module's generators made, valid by construction (increasing
+        positive times, each mode differs from the one before): built without
+        ``__post_init__``'s checks, which cost more than drawing it (one per episode reset)."""
+        sig = object.__new__(cls)
+        t = np.asarray(times, dtype=np.float64).reshape(-1)
+        m = np.asarray(modes, dtype=np.int64).reshape(-1)
+        t.setflags(write=False)
+        m.setflags(write=False)
+        object.__setattr__(sig, "initial_mode", initial_mode)
+        object.__setattr__(sig, "times", t)
+        object.__setattr__(sig, "modes", m)
+        return sig
+
     @property
     def n_switches(self) -> int:
         return int(self.times.size)
@@ -184,10 +200,12 @@ def random_switching(
 
     The first switch comes after one gap too. Real instants, not snapped to any grid.
     """
-    if tau_d <= 0:
-        raise ScheduleError(f"tau_d must be > 0, got {tau_d}")
-    if spread < 0:
-        raise ScheduleError(f"spread must be >= 0, got {spread}")
+    if not (tau_d > 0 and math.isfinite(tau_d)):  # NaN or inf would never end the loop
+        raise ScheduleError(f"tau_d must be finite and > 0, got {tau_d}")
+    if not (spread >= 0 and math.isfinite(spread)):
+        raise ScheduleError(f"spread must be finite and >= 0, got {spread}")
+    if not math.isfinite(t_end):
+        raise ScheduleError(f"t_end must be finite, got {t_end}")
     times, modes, t, cur = [], [], 0.0, initial_mode
     while True:
         t += tau_d * (1.0 + spread * float(rng.random()))
@@ -196,7 +214,9 @@ def random_switching(
         cur = _next_mode(cur, n_modes, rng)
         times.append(t)
         modes.append(cur)
-    return SwitchingSignal(initial_mode, np.array(times), np.array(modes, dtype=np.int64))
+    if not 0 <= initial_mode < n_modes:  # let the checks name an odd initial mode
+        return SwitchingSignal(initial_mode, np.array(times), np.array(modes, dtype=np.int64))
+    return SwitchingSignal._made(initial_mode, times, modes)
 
 
 def corollary1_switching(

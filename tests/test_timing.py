@@ -672,3 +672,29 @@ def test_two_mode_switching_skips_a_draw_that_consumes_nothing() -> None:
         assert rng.bit_generator.state == before
         assert _next_mode(cur, 2, rng) == (choice if choice < cur else choice + 1)
         assert rng.bit_generator.state == before
+
+
+def test_random_switching_made_unchecked_equals_the_checked_signal() -> None:
+    """random_switching builds its signal without the constructor's checks (valid by
+    construction): the same times, modes and read-only arrays as the checked constructor."""
+    from swq_gym.timing import SwitchingSignal, random_switching
+
+    for seed in range(20):
+        sig = random_switching(0.7, 30.0, np.random.default_rng(seed), initial_mode=seed % 2)
+        ref = SwitchingSignal(sig.initial_mode, sig.times.copy(), sig.modes.copy())
+        assert np.array_equal(sig.times, ref.times) and np.array_equal(sig.modes, ref.modes)
+        assert sig.times.dtype == ref.times.dtype and sig.modes.dtype == ref.modes.dtype
+        assert not sig.times.flags.writeable and not sig.modes.flags.writeable
+        assert sig.min_dwell() >= 0.7
+
+
+@pytest.mark.parametrize("kw", [{"tau_d": math.nan}, {"tau_d": math.inf}, {"spread": math.nan},
+                                {"spread": -0.1}, {"t_end": math.inf}])
+def test_random_switching_rejects_values_that_never_end_the_draw(kw: dict) -> None:
+    from swq_gym.timing import random_switching
+
+    args = {"tau_d": 0.7, "t_end": 10.0, "spread": 0.5} | kw
+    name = next(iter(kw))
+    with pytest.raises(ScheduleError, match=name):
+        random_switching(args["tau_d"], args["t_end"], np.random.default_rng(0),
+                         spread=args["spread"])
