@@ -109,7 +109,34 @@ def _matvec(MT: FloatArray, t: int, size: int, X: FloatArray, xr: int, xo: int, 
             yr: int, yo: int) -> None:  # pragma: no cover - compiled
     """``Y[yr, yo:yo + size] = M X[xr, xo:xo + size]`` with ``MT[t] = M^T`` (``X`` and ``Y``
     must not overlap). Column by column, so the loop over outputs vectorizes, and each output
-    is still summed ``v = 0, 1, ...`` in order: bit for bit the row-by-row dot products."""
+    is still summed ``v = 0, 1, ...`` in order: bit for bit the row-by-row dot products. Sizes 4
+    and 8 (Examples A and C: the predictors and the period map) keep the sums in registers (the
+    generic loop must go through memory, as ``X`` and ``Y`` may alias for all numba knows)."""
+    if size == 8:
+        y0 = y1 = y2 = y3 = y4 = y5 = y6 = y7 = 0.0
+        for v in range(8):
+            xv = X[xr, xo + v]
+            y0 += MT[t, v, 0] * xv
+            y1 += MT[t, v, 1] * xv
+            y2 += MT[t, v, 2] * xv
+            y3 += MT[t, v, 3] * xv
+            y4 += MT[t, v, 4] * xv
+            y5 += MT[t, v, 5] * xv
+            y6 += MT[t, v, 6] * xv
+            y7 += MT[t, v, 7] * xv
+        Y[yr, yo], Y[yr, yo + 1], Y[yr, yo + 2], Y[yr, yo + 3] = y0, y1, y2, y3
+        Y[yr, yo + 4], Y[yr, yo + 5], Y[yr, yo + 6], Y[yr, yo + 7] = y4, y5, y6, y7
+        return
+    if size == 4:
+        y0 = y1 = y2 = y3 = 0.0
+        for v in range(4):
+            xv = X[xr, xo + v]
+            y0 += MT[t, v, 0] * xv
+            y1 += MT[t, v, 1] * xv
+            y2 += MT[t, v, 2] * xv
+            y3 += MT[t, v, 3] * xv
+        Y[yr, yo], Y[yr, yo + 1], Y[yr, yo + 2], Y[yr, yo + 3] = y0, y1, y2, y3
+        return
     for u in range(size):
         Y[yr, yo + u] = 0.0
     for v in range(size):

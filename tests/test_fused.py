@@ -62,6 +62,18 @@ def test_fused_rows_equal_the_reference_to_rounding(kw: dict) -> None:
     assert {1, 2, 3, 5, 7} <= set(np.unique(cases).tolist())
 
 
+@pytest.mark.parametrize("kw", [{"system": "C", "steps": 300},
+                                {"system": "B", "N": 75, "tau_d": 2.0, "tau_D": 1.5, "T": 3.0,
+                                 "steps": 100}])
+def test_fused_rows_equal_the_reference_on_examples_b_and_c(kw: dict) -> None:
+    """Other state dimensions and constants: C (n = 4, the paper's S1 setting) and B (n = 2: the
+    generic product loop and the 4-wide one; the paper gives no S1 setting for B, these are
+    ours). On B the two cores' rounding differences grow about 10x every 25 periods (1e-13 of
+    the state at 50 periods, 1e-11 at 100, beyond the 1e-9 of _run_pair near 130), so B runs
+    100 periods."""
+    _run_pair(**kw)
+
+
 def test_fused_corollary_rows_equal_the_reference() -> None:
     _, _, cases = _run_pair("S1-cor", switching="corollary")
     assert 7 in cases
