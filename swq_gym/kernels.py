@@ -145,6 +145,14 @@ def _matvec(MT: FloatArray, t: int, size: int, X: FloatArray, xr: int, xo: int, 
             Y[yr, yo + u] += MT[t, v, u] * xv
 
 
+@kernel
+def _matvec_call(MT: FloatArray, t: int, size: int, X: FloatArray, xr: int, xo: int,
+                 Y: FloatArray, yr: int, yo: int) -> None:  # pragma: no cover - compiled
+    """:func:`_matvec` as a call, for the rare Cases 7-8: one inlined copy fewer per site to
+    compile (inlining every product site doubled numba's cold compile time)."""
+    _matvec(MT, t, size, X, xr, xo, Y, yr, yo)
+
+
 #: the Taylor remainder allowed per segment, relative to the state: a quarter of an ulp
 FLOW_TOL = 2.0 ** -55
 #: the largest Taylor degree before the grid of :func:`flow_tables` is refined
@@ -184,7 +192,7 @@ def flow_tables(G: FloatArray, tau: float) -> tuple[FloatArray, float, int]:
     return T, h, max(d, 1)
 
 
-@kernel(inline=True)
+@kernel
 def _flow_segment(S: FloatArray, z: int, w: int, t: int, p: int, q: int, dt: float,
                   GT: FloatArray, FT: FloatArray, h: float, L: int,
                   deg: int) -> None:  # pragma: no cover - compiled
@@ -365,7 +373,7 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
                 ic = o_cal + a * m + b
                 for _ in range(nn):
                     Ev = G3 * Ev
-                    _matvec(mats, ic, n2, S, 6, 0, S, 7, 0)
+                    _matvec_call(mats, ic, n2, S, 6, 0, S, 7, 0)
                     for u in range(n2):
                         S[6, u] = S[7, u]
                 dE = Ev
@@ -459,8 +467,8 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
             for j in range(n):
                 S[6, j] = F[i, cPe + j]
                 S[6, n + j] = F[i, cPe + j]
-        _matvec(mats, o_cal + mode * m + q, n2, S, 6, 0, F, i, cAux)
-        _matvec(mats, o_open + mode, n, S, 0, 0, F, i, cAoff)
+        _matvec_call(mats, o_cal + mode * m + q, n2, S, 6, 0, F, i, cAux)
+        _matvec_call(mats, o_open + mode, n, S, 0, 0, F, i, cAoff)
         new_E = gam[3, mode, q] * eE
         has_aux = True
     I[i, CASE] = case
