@@ -125,7 +125,8 @@ def _ppo_vec_fps(env_id: str, n_envs: int, timesteps: int) -> float:
 
 def _layer(filename: str) -> str:
     f = filename.replace("\\", "/")
-    for key, name in (("swq_gym/envs/fused.py", "swq_gym.envs.fused (compiled step + shell)"),
+    for key, name in (("swq_gym/kernels.py", "swq_gym.kernels (the compiled step)"),
+                      ("swq_gym/envs/fused.py", "swq_gym.envs.fused (the compiled step's shell)"),
                       ("swq_gym/envs/", "swq_gym.envs (env shell)"),
                       ("swq_gym/loop.py", "swq_gym.loop (ClosedLoop)"),
                       ("swq_gym/strategies/", "swq_gym.strategies"),
