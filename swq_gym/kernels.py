@@ -168,6 +168,9 @@ def flow_tables(G: FloatArray, tau: float) -> tuple[FloatArray, float, int]:
     m, size = G.shape[0], G.shape[-1]
     n = size // 2
     norm = float(np.abs(G).sum(axis=-2).max()) if G.size else 0.0
+    if not (math.isfinite(norm) and math.isfinite(tau) and tau > 0):
+        raise ValueError(f"flow_tables needs finite generators and tau_s > 0, got "
+                         f"max ||G||_1 = {norm}, tau_s = {tau}")
     L = 64
     while True:
         r = 1.01 * norm * tau / L
@@ -177,7 +180,7 @@ def flow_tables(G: FloatArray, tau: float) -> tuple[FloatArray, float, int]:
             term *= r / (d + 1)
         if d <= FLOW_MAX_DEGREE:
             break
-        L *= 2
+        L *= 2  # ends: r halves with each doubling, and r <= 0.25 needs d <= 12
     h = tau / L
     T = np.empty((m, m, L + 1, size, size))
     for p in range(m):

@@ -95,3 +95,12 @@ def test_all_compiled_code_lives_in_the_kernels_module() -> None:
             if isinstance(obj, CPUDispatcher):
                 found.append((info.name, name, obj.py_func.__module__))
     assert found and all(src == "swq_gym.kernels" for _, _, src in found), found
+
+
+def test_flow_tables_reject_non_finite_generators() -> None:
+    G = np.zeros((1, 1, 2, 2))
+    G[0, 0, 0, 1] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        kernels.flow_tables(G, 0.05)
+    with pytest.raises(ValueError, match="tau_s"):
+        kernels.flow_tables(np.zeros((1, 1, 2, 2)), -1.0)
