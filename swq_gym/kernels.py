@@ -287,12 +287,13 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
               mode: int, at: bool, nins: int, mode_end: int, PF: FloatArray,
               PI: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
               ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
-              S: FloatArray) -> None:  # pragma: no cover - compiled
+              S: FloatArray) -> float:  # pragma: no cover - compiled
     """Row ``i``: period ``[t_k, t_{k+1})`` with packet ``k`` jammed if ``lost``, plant mode
     ``mode`` = sigma(t_k), a switch exactly at ``t_k`` if ``at``, and ``nins`` switches strictly
     inside, at the offsets ``PF[k, i, 1 + s]`` to the modes ``PI[k, i, 3 + s]`` (the plan
     tables of the fused core), the last to ``mode_end``. ``S`` is scratch space, (N_SCRATCH, 2n). The order of
-    the operations is ``BatchLoop._step_s1``'s, line by line; nothing is allocated."""
+    the operations is ``BatchLoop._step_s1``'s, line by line; nothing is allocated. Returns
+    ``||x(t_{k+1})||_inf``, which the stop rules use."""
     n, m, H = ipar[0], ipar[1], ipar[2]
     n2 = 2 * n
     corollary, dec_consistent, cor_consistent = ipar[3] == 1, ipar[4] == 1, ipar[5] == 1
@@ -484,8 +485,8 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
         I[i, LSP] = k
     I[i, K] = k + 1
     # --- stop rules (ClosedLoop.step): divergence, range overflow, range underflow
+    xn = _inf2(F, i, cx, n)
     if I[i, STOP] == STOP_NONE:
-        xn = _inf2(F, i, cx, n)
         if not xn <= thr:
             I[i, STOP] = STOP_DIVERGED
             F[i, cStopv] = xn
@@ -497,6 +498,7 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
             F[i, cStopv] = new_E
         if I[i, STOP] != STOP_NONE:
             I[i, STOP_K] = k + 1
+    return xn
 
 
 #: rows of the scratch space of :func:`s1_period`
@@ -705,10 +707,9 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     nins = PI[k, i, 2]
     mode = PI[k, i, 0]
     mode_end = PI[k, i, 2 + nins] if nins > 0 else mode
-    s1_period(i, F, I, HIST, jam, mode, PI[k, i, 1] == 1, nins, mode_end, PF, PI, mats, gam,
-              fpar, ipar, GT, FT, S)
+    xn = s1_period(i, F, I, HIST, jam, mode, PI[k, i, 1] == 1, nins, mode_end, PF, PI, mats,
+                   gam, fpar, ipar, GT, FT, S)
     # --- what the row reports (BatchedAttackerCore.step)
-    xn = _inf2(F, i, 0, n)
     prev = F[i, base + 1]
     F[i, base] = xn
     F[i, base + 1] = _log_norm(xn)

@@ -183,8 +183,9 @@ class FusedAttackerCore:
         Wt, R = PI.shape[0], len(rows)
         tau = self.tau_s
         # change points (first instant in the new mode, row, mode, switch time): the switches
-        # inside period k act from k + 1, those exactly at t_k from k; at one instant the one on
-        # the grid comes later and wins (ModePlan.switch_events' order, ModePlan.advance)
+        # inside period k act from k + 1, those exactly at t_k from k; where both meet at one
+        # instant the one on the grid wins (ModePlan.advance applies it last), so the other
+        # is left out
         ch_j, ch_c, ch_m, ch_t = [], [], [], []
         g_j, g_c = [], []  # switches exactly at t_k
         n_k, n_c, n_n = [], [], []  # switches inside period k: how many
