@@ -679,7 +679,7 @@ def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArra
 def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
               PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, mats: FloatArray,
               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
-              FT: FloatArray, act: np.ndarray, outf: FloatArray, obs: np.ndarray,
+              FT: FloatArray, act: np.ndarray, outf: FloatArray, outb: np.ndarray,
               S: FloatArray) -> None:  # pragma: no cover
     """One active row: budget, period, what it reports (the observation follows in
     :func:`_attacker_step`'s second loop)."""
@@ -694,8 +694,10 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     jamming = I[i, JAMMING] == 1
     allowed = I[i, ALLOWED] == 1
     jam = want and allowed
-    I[i, BLOCKED] = 1 if (want and not allowed) else 0
+    blocked = want and not allowed
+    I[i, BLOCKED] = 1 if blocked else 0
     I[i, JAM] = 1 if jam else 0
+    outb[1, i], outb[2, i] = blocked, jam
     if fd:
         start = 1.0 if (jam and not jamming) else 0.0
         F[i, base + 2] = min(fpar[F_N0], F[i, base + 2] + (tau / fpar[F_TAU_D] - start))
@@ -740,22 +742,27 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     stop = I[i, STOP]
     term = stop != STOP_NONE
     I[i, TERM] = 1 if term else 0
+    outb[0, i] = term
     t_div = fpar[F_DIV] if stop == STOP_DIVERGED or stop == STOP_OVERFLOW else 0.0
     outf[0, i] = t_base + t_sat + t_des + t_jam + t_div
     outf[1, i], outf[2, i], outf[3, i] = t_base, t_sat, t_des
     outf[4, i], outf[5, i] = t_jam, t_div
+    outf[6, i] = xn
 
 
 def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
                    PF: FloatArray, LOST: np.ndarray, mats: FloatArray, gam: FloatArray,
                    fpar: FloatArray, ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
-                   act: np.ndarray, active: np.ndarray, outf: FloatArray,
+                   act: np.ndarray, active: np.ndarray, outf: FloatArray, outb: np.ndarray,
                    obs: np.ndarray, S: FloatArray) -> int:  # pragma: no cover - compiled
-    """One env step of every row (see the module docstring). Returns 0, or before touching any
-    row: ``i + 1`` if row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an
+    """One env step of every row (see the module docstring), reported term-major (one
+    contiguous row per quantity): ``outf`` (7, B) the reward, its five terms and
+    ``||x(t_{k+1})||``; ``outb`` (3, B) bool: terminated, jam blocked, jam applied (rows not
+    active: zeros, their norm unchanged). Returns 0, or before touching any row: ``i + 1`` if row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an
     active row has terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
     B = F.shape[0]
     corollary = ipar[3] == 1
+    base = 9 * ipar[0] + 4
     for i in range(B):
         if active[i] == 0:
             continue
@@ -773,9 +780,11 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
             I[i, TERM] = 0
             for a in range(6):
                 outf[a, i] = 0.0
+            outf[6, i] = F[i, base]
+            outb[0, i] = outb[1, i] = outb[2, i] = False
         else:
             _step_row(i, F, I, HIST, PI, PF, LOST, mats, gam, fpar, ipar, GT, FT, act,
-                      outf, obs, S)
+                      outf, outb, S)
     for i in range(B):  # the observations, in a loop of their own (smaller code, faster)
         _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
         for a in range(obs.shape[1]):  # a safety net: features are clipped to finite bounds

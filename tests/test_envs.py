@@ -635,6 +635,39 @@ def test_vector_env_api() -> None:
                      bogus=1)
 
 
+@pytest.mark.parametrize("core", ["fused", "batched", "rows"])
+def test_vector_step_arrays_belong_to_the_caller(core: str) -> None:
+    """What a step returns is never shared with the env (the fused core's arrays are handed
+    out uncopied, so they must be fresh): overwriting every returned array changes nothing."""
+    kw = dict(num_envs=4, vectorization_mode="vector_entry_point", max_episode_steps=5)
+    a, b = (gym.make_vec("SwqDoS-Strategy1-v0", core=core, **kw) for _ in range(2))
+    a.reset(seed=2)
+    b.reset(seed=2)
+    acts = np.random.default_rng(0).integers(0, 2, size=(12, 4))
+    held: list[tuple[np.ndarray, np.ndarray]] = []
+    for t in range(12):
+        out_a = a.step(acts[t])
+        out_b = b.step(acts[t])
+        for x, x0 in held:  # b's last step is not overwritten by this one
+            assert np.array_equal(x, x0), t
+        held = [(x, x.copy()) for x in out_b[:4]] + \
+            [(out_b[4][k], out_b[4][k].copy()) for k in ("jammed", "norm") if k in out_b[4]]
+        for x, y in zip(out_a[:4], out_b[:4]):
+            assert np.array_equal(x, y), t
+        assert out_a[4].keys() == out_b[4].keys()  # {} where every row resets
+        for key in set(out_a[4]) & {"jammed", "budget_violation_blocked", "norm"}:
+            assert np.array_equal(out_a[4][key], out_b[4][key]), (t, key)
+        # scribble over everything a handed out; b is left alone
+        for x in out_a[:4]:
+            x[...] = 1 if x.dtype == bool else 7.0
+        for key in set(out_a[4]) & {"jammed", "budget_violation_blocked", "norm"}:
+            out_a[4][key][...] = 1
+        for key, v in out_a[4].get("reward_terms", {}).items():
+            if not key.startswith("_"):
+                v[...] = 3.0
+    assert np.array_equal(a.unwrapped.core.observe(), b.unwrapped.core.observe())
+
+
 def test_sb3_vecenv_adapter() -> None:
     from stable_baselines3.common.vec_env import VecEnv
 

@@ -135,6 +135,7 @@ class StepOut:
     terminated: list[bool]
     blocked: np.ndarray
     applied: np.ndarray  # attacker: jams applied; defender: switches applied
+    norm: FloatArray | None = None  # (B,) ||x(t_k)|| after the step, where the core has it
 
 
 # ---------------------------------------------------------------------------------------------

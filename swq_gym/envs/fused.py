@@ -38,7 +38,6 @@ from ..batch import BatchLoop
 from ..errors import OptionError, ScheduleError
 from ..kernels import (
     ALLOWED,
-    BLOCKED,
     DESYNC,
     I_J,
     JAM,
@@ -76,6 +75,10 @@ def fused_unsupported(cfg: LoopConfig) -> str:
 class FusedAttackerCore:
     """Attacker rows on the fused kernel (see the module docstring); the interface of
     :class:`~swq_gym.envs.core.AttackerCore` that the envs and the SB3 adapter use."""
+
+    #: :meth:`step` returns arrays that are fresh each step and held by nobody else, so the
+    #: vector env hands them out without copying them
+    fresh_outputs = True
 
     def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions) -> None:
         why = fused_unsupported(cfg)
@@ -149,7 +152,10 @@ class FusedAttackerCore:
         self.LOST = np.zeros((W, B), dtype=bool)
         self.plans: list[ModePlan | None] = [None] * B
         self.obs = np.zeros((B, self.features.size), dtype=np.float32)
-        self.outf = np.zeros((6, B))  # reward, then its terms: one row each
+        # what a step reports, one contiguous row each (attacker_step): the reward, its terms
+        # and the norm; terminated, blocked, jammed. step() hands out fresh ones each time
+        self.outf = np.zeros((7, B))
+        self.outb = np.zeros((3, B), dtype=np.bool_)
         self.S = np.zeros((kn.N_SCRATCH, 2 * n))  # the kernel's scratch space
         self.stop_reason = [""] * B
         self._act = np.zeros(B, dtype=np.int64)
@@ -288,16 +294,18 @@ class FusedAttackerCore:
         if rows is not None:
             active = np.zeros(self.B, dtype=np.int64)
             active[np.asarray(rows, dtype=np.int64)] = 1
-        self._run(act, active)
-        I = self.I  # noqa: E741
-        term = I[:, TERM]
+        # fresh, contiguous outputs: nothing below is a strided read of the row tables (those
+        # cost about 0.1 ms each at B = 4096, once the kernel has streamed the rows), and the
+        # StepOut owns its arrays
+        outf, outb = np.empty((7, self.B)), np.empty((3, self.B), dtype=np.bool_)
+        self._run(act, active, outf, outb)
+        self.outf, self.outb = outf, outb
+        term = outb[0]
         if term.any():
             for i in np.flatnonzero(term).tolist():
                 self._reason(i)
-        outf = self.outf
-        return StepOut(outf[0].copy(), outf[1:].copy().T,  # type: ignore[arg-type]
-                       self.term_names, term.astype(bool),  # type: ignore[arg-type]
-                       I[:, BLOCKED].astype(bool), I[:, JAM].astype(bool))
+        return StepOut(outf[0], outf[1:6].T, self.term_names,  # type: ignore[arg-type]
+                       term, outb[1], outb[2], norm=outf[6])
 
     def step_one(self, action: int) -> tuple[float, list[float], bool, bool, bool]:
         """:meth:`step` of a batch of one, in Python scalars (the scalar env's fast path):
@@ -305,20 +313,21 @@ class FusedAttackerCore:
         if not self._ready_all:
             raise RuntimeError("call reset() before step()")
         self._act[0] = action
-        self._run(self._act, self._all)
-        o = self.outf[:, 0].tolist()
+        self._run(self._act, self._all, self.outf, self.outb)
+        o = self.outf[:6, 0].tolist()
         term, blocked, jam = self.I[0, TERM:JAM + 1].tolist()
         if term:
             self._reason(0)
         return o[0], o[1:], term == 1, blocked == 1, jam == 1
 
-    def _run(self, act: np.ndarray, active: np.ndarray) -> None:
+    def _run(self, act: np.ndarray, active: np.ndarray, outf: FloatArray,
+             outb: np.ndarray) -> None:
         """The compiled step, after drawing the plans of rows that outgrew them; errors for
         stepping a terminated row or a switch inside a period under S1-cor."""
         while True:
             code = attacker_step(self.F, self.I, self.HIST, self.PI, self.PF, self.LOST,
                                  self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
-                                 act, active, self.outf, self.obs, self.S)
+                                 act, active, outf, outb, self.obs, self.S)
             if code == 0:
                 return
             if code > 0:

@@ -59,6 +59,11 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._ready = False
+        #: the mask of a step in which every row stepped (shared: it is read-only)
+        self._all_stepped = np.ones(num_envs, dtype=bool)
+        self._all_stepped.flags.writeable = False
+        #: the core's StepOut arrays are fresh each step and held by nobody else (no copies)
+        self._own = bool(getattr(core, "fresh_outputs", False))
 
     # ------------------------------------------------------------------ reset
     def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
@@ -134,26 +139,32 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         if not self._ready:
             raise RuntimeError("call reset() before step()")
         a = self._actions(actions)
-        resetting = self._autoreset.copy()
+        resetting = self._autoreset
         if resetting.any():
-            rows = np.flatnonzero(~resetting)
+            stepped = ~resetting  # before _reset_rows, which clears self._autoreset
+            rows = np.flatnonzero(stepped)
             out = self._core.step(a, rows) if rows.size else None
             back = np.flatnonzero(resetting).tolist()
             self._reset_rows(back, [None] * len(back))
-            stepped = ~resetting
-        else:
+            self._elapsed += stepped
+        else:  # every row steps (the common case: no mask to build or apply)
             out = self._core.step(a)
-            stepped = np.ones(self.num_envs, dtype=bool)
-        self._elapsed += stepped
+            stepped = self._all_stepped
+            self._elapsed += 1
         obs = self._core.observe()
         if out is None:
             z = np.zeros(self.num_envs)
             f = np.zeros(self.num_envs, dtype=bool)
             return obs, z, f, f.copy(), {}
-        terminated = np.array(out.terminated, dtype=bool) & stepped
-        truncated = (self._elapsed >= self.max_episode_steps) & stepped
+        own = self._own
+        terminated = np.asarray(out.terminated, dtype=bool) if own else \
+            np.array(out.terminated, dtype=bool)
+        truncated = self._elapsed >= self.max_episode_steps
+        if stepped is not self._all_stepped:
+            terminated = terminated & stepped
+            truncated &= stepped
         self._autoreset = terminated | truncated
-        return (obs, np.array(out.reward), terminated, truncated,
+        return (obs, out.reward if own else np.array(out.reward), terminated, truncated,
                 self._infos(out, stepped, terminated))
 
     def step_same_step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -173,35 +184,45 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         out = self._core.step(a)
         self._elapsed += 1
         obs = self._core.observe()
-        terminated = np.array(out.terminated, dtype=bool)
+        terminated = np.asarray(out.terminated, dtype=bool) if self._own else \
+            np.array(out.terminated, dtype=bool)
         truncated = self._elapsed >= self.max_episode_steps
         done = terminated | truncated
-        stepped = np.ones(self.num_envs, dtype=bool)
-        infos = self._infos(out, stepped, terminated)
+        infos = self._infos(out, self._all_stepped, terminated)
         final = obs
         if done.any():
             final = obs.copy()
             back = np.flatnonzero(done).tolist()
             self._reset_rows(back, [None] * len(back))
             obs = self._core.observe()
-        return obs, np.array(out.reward), terminated, truncated, final, infos
+        return (obs, out.reward if self._own else np.array(out.reward), terminated, truncated,
+                final, infos)
 
     def _infos(self, out: StepOut, stepped: np.ndarray, terminated: np.ndarray) -> dict[str, Any]:
         c = self._core
-        m = stepped.copy()
-        m.flags.writeable = False  # one read-only mask for every key
+        if stepped is self._all_stepped:
+            m = stepped  # read-only already
+        else:
+            m = stepped.copy()
+            m.flags.writeable = False  # one read-only mask for every key
+        own = self._own  # the core's arrays are ours: no copies
         terms = np.asarray(out.terms)
+        cols = [terms[:, j] if own else terms[:, j].copy() for j in range(terms.shape[1])]
+        norm = c.norm if out.norm is None else out.norm
         infos: dict[str, Any] = {
-            self._applied_key: out.applied.copy(), f"_{self._applied_key}": m,
-            self._blocked_key: out.blocked.copy(), f"_{self._blocked_key}": m,
-            "norm": np.array(c.norm), "_norm": m,
-            "reward_terms": {**{k: terms[:, j].copy() for j, k in enumerate(out.term_names)},
+            self._applied_key: out.applied if own else out.applied.copy(),
+            f"_{self._applied_key}": m,
+            self._blocked_key: out.blocked if own else out.blocked.copy(),
+            f"_{self._blocked_key}": m,
+            "norm": norm if own else np.array(norm), "_norm": m,
+            "reward_terms": {**dict(zip(out.term_names, cols)),
                              **{f"_{k}": m for k in out.term_names}},
             "_reward_terms": m,
         }
         if terminated.any():
-            reasons = np.array([c.stop_reason[i] if terminated[i] else "" for i in
-                                range(self.num_envs)], dtype=object)
+            reasons = np.full(self.num_envs, "", dtype=object)
+            for i in np.flatnonzero(terminated).tolist():
+                reasons[i] = c.stop_reason[i]
             infos["termination_reason"] = reasons
             infos["_termination_reason"] = terminated.copy()
         return infos
