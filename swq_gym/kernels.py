@@ -284,14 +284,14 @@ def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray
 
 @kernel(inline=True)
 def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool,  # noqa: E741
-              mode: int, at: bool, nins: int, mode_end: int, PF: FloatArray,
-              PI: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
+              mode: int, at: bool, nins: int, mode_end: int, EO: FloatArray,
+              EM: np.ndarray, p: int, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
               ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
               S: FloatArray) -> float:  # pragma: no cover - compiled
     """Row ``i``: period ``[t_k, t_{k+1})`` with packet ``k`` jammed if ``lost``, plant mode
     ``mode`` = sigma(t_k), a switch exactly at ``t_k`` if ``at``, and ``nins`` switches strictly
-    inside, at the offsets ``PF[k, i, 1 + s]`` to the modes ``PI[k, i, 3 + s]`` (the plan
-    tables of the fused core), the last to ``mode_end``. ``S`` is scratch space, (N_SCRATCH, 2n). The order of
+    inside, at the offsets ``EO[i, p + s]`` to the modes ``EM[i, p + s]`` (the switch events
+    of the fused core), the last to ``mode_end``. ``S`` is scratch space, (N_SCRATCH, 2n). The order of
     the operations is ``BatchLoop._step_s1``'s, line by line; nothing is allocated. Returns
     ``||x(t_{k+1})||_inf``, which the stop rules use."""
     n, m, H = ipar[0], ipar[1], ipar[2]
@@ -425,10 +425,10 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
         tau = fpar[1]
         cur, t0 = mode, 0.0
         for s in range(nins):
-            off = PF[k, i, 1 + s]
+            off = EO[i, p + s]
             if off - t0 > 0.0:
                 _flow_segment(S, 6, 9, 10, cur, q, off - t0, GT, FT, h, L, deg)
-            t0, cur = off, PI[k, i, 3 + s]
+            t0, cur = off, EM[i, p + s]
         if tau - t0 > 0.0:
             _flow_segment(S, 6, 9, 10, cur, q, tau - t0, GT, FT, h, L, deg)
         for u in range(n2):
@@ -537,15 +537,23 @@ SINCE_CLIP = 10.0
 #: Norms enter logarithms clipped to [NORM_FLOOR, NORM_CEIL].
 NORM_FLOOR, NORM_CEIL = 1e-300, 1e300
 
-# env int columns of I, after the period's (N_INT)
-LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH = range(N_INT, N_INT + 8)
+# env int columns of I, after the period's (N_INT); the plan's: sigma(t_k), a switch exactly
+# at t_k, the next switch event not yet applied, and the instants drawn + 1
+LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH, PLANT, AT, EVP = \
+    range(N_INT, N_INT + 11)
 #: int columns of the fused attacker rows (the period's, then the env's)
-N_INT_ENV = N_INT + 8
+N_INT_ENV = N_INT + 11
+# env float columns of F, from the end of the period's (float_columns(n)["end"]): ||x(t_k)||,
+# its log, the frequency and duration tokens, the time of the last switch at or before t_k,
+# then the channel history
+E_NORM, E_LOGN, E_TOKF, E_TOKD, E_LAST_T, E_HIST = range(6)
+#: the key of the unused entries of a row's switch events (larger than any instant's)
+NO_EVENT = 2 ** 62
 
 # fpar / ipar entries after the period's (s1_tables: 4 floats, 8 ints)
 (F_TAU, F_TAU_D, F_T, F_N0, F_KAPPA, F_TOL, F_SCALE, F_SAT, F_DES, F_JAM, F_DIV, F_QCLIP,
  F_HORIZON, F_DWELL, F_LOGH, F_Q) = range(4, 20)
-I_BUDGET, I_OBS, I_REWARD, I_HISTORY, I_J = range(8, 13)
+I_BUDGET, I_OBS, I_REWARD, I_HISTORY = range(8, 12)
 
 
 @kernel(inline=True)
@@ -597,9 +605,8 @@ def _clip01(v: float) -> float:  # pragma: no cover
 
 
 @kernel(inline=True)
-def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: E741
-                 PF: FloatArray, fpar: FloatArray, ipar: np.ndarray,
-                 obs: np.ndarray) -> None:  # pragma: no cover - compiled
+def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
+                 ipar: np.ndarray, obs: np.ndarray) -> None:  # pragma: no cover - compiled
     """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
     jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with``)."""
     n, m = ipar[0], ipar[1]
@@ -608,7 +615,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: 
     k = I[i, K]
     fd = ipar[I_BUDGET] == 1
     if fd:
-        tok_f, tok_d = F[i, base + 2], F[i, base + 3]
+        tok_f, tok_d = F[i, base + E_TOKF], F[i, base + E_TOKD]
         freq_ok = I[i, JAMMING] == 1 or tok_f >= 1.0 - fpar[F_TOL]
         allowed = freq_ok and tok_d >= tau - tau / fpar[F_T] - fpar[F_TOL]
         b1 = _clip01(tok_f / max(fpar[F_N0], 1.0))
@@ -624,8 +631,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: 
         for a in range(n):
             obs[i, j] = _log_scaled(F[i, a], scale)
             j += 1
-        kk = min(k, PI.shape[0] - 1)
-        plant = PI[kk, i, 0]
+        plant = I[i, PLANT]
         q = I[i, Q]
         for p in range(m):
             obs[i, j] = 1.0 if plant == p else 0.0
@@ -640,7 +646,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: 
             obs[i, j] = b1
             obs[i, j + 1] = b2
             j += 2
-        since = (k * tau - PF[kk, i, 0]) / fpar[F_DWELL]
+        since = (k * tau - F[i, base + E_LAST_T]) / fpar[F_DWELL]
         obs[i, j] = min(max(since, 0.0), SINCE_CLIP)
         obs[i, j + 1] = float(I[i, JAMMING])
         obs[i, j + 2] = float(I[i, SAT])
@@ -650,7 +656,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: 
     else:  # channel
         hist = ipar[I_HISTORY]
         for a in range(hist):
-            obs[i, j] = F[i, base + 4 + a]
+            obs[i, j] = F[i, base + E_HIST + a]
             j += 1
         la = I[i, LAST_ATT]
         if la < 0:
@@ -667,17 +673,27 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, PI: np.ndarray,  # noqa: 
 
 
 @kernel
-def attacker_observe(F: FloatArray, I: np.ndarray, PI: np.ndarray, PF: FloatArray,  # noqa: E741
-                     fpar: FloatArray, ipar: np.ndarray, obs: np.ndarray,
+def attacker_observe(F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
+                     ipar: np.ndarray, obs: np.ndarray,
                      rows: np.ndarray) -> None:  # pragma: no cover - compiled
     """Observations (and budget masks) of ``rows``."""
     for i in rows:
-        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+        _observe_row(i, F, I, fpar, ipar, obs)
+
+
+@kernel(inline=True)
+def _inside(EK: np.ndarray, i: int, p: int, k: int) -> int:  # pragma: no cover - compiled
+    """How many switches fall strictly inside period ``k`` of row ``i``: the events from ``p``
+    (the next not applied) with key ``2 k + 1``."""
+    n, key = 0, 2 * k + 1
+    while p + n < EK.shape[1] and EK[i, p + n] == key:
+        n += 1
+    return n
 
 
 @kernel(inline=True)
 def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
-              PI: np.ndarray, PF: FloatArray, LOST: np.ndarray, mats: FloatArray,
+              EK: np.ndarray, EM: np.ndarray, EO: FloatArray, LOST: np.ndarray, mats: FloatArray,
               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
               FT: FloatArray, act: np.ndarray, outf: FloatArray, outb: np.ndarray,
               S: FloatArray) -> None:  # pragma: no cover
@@ -700,33 +716,49 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     outb[1, i], outb[2, i] = blocked, jam
     if fd:
         start = 1.0 if (jam and not jamming) else 0.0
-        F[i, base + 2] = min(fpar[F_N0], F[i, base + 2] + (tau / fpar[F_TAU_D] - start))
-        F[i, base + 3] = min(fpar[F_KAPPA],
-                             F[i, base + 3] + (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
+        F[i, base + E_TOKF] = min(fpar[F_N0],
+                                  F[i, base + E_TOKF] + (tau / fpar[F_TAU_D] - start))
+        F[i, base + E_TOKD] = min(fpar[F_KAPPA], F[i, base + E_TOKD] +
+                                  (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
     I[i, JAMMING] = 1 if jam else 0
     # --- the period
     k = I[i, K]
-    nins = PI[k, i, 2]
-    mode = PI[k, i, 0]
-    mode_end = PI[k, i, 2 + nins] if nins > 0 else mode
-    xn = s1_period(i, F, I, HIST, jam, mode, PI[k, i, 1] == 1, nins, mode_end, PF, PI, mats,
+    p = I[i, EVP]
+    nins = _inside(EK, i, p, k)
+    mode = I[i, PLANT]
+    mode_end = EM[i, p + nins - 1] if nins > 0 else mode
+    xn = s1_period(i, F, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EO, EM, p, mats,
                    gam, fpar, ipar, GT, FT, S)
+    # --- the plan moves to t_{k+1} (ModePlan.advance): the switches inside, then one exactly
+    # at t_{k+1}
+    if nins > 0:
+        I[i, PLANT] = mode_end
+        F[i, base + E_LAST_T] = k * tau + EO[i, p + nins - 1]
+        p += nins
+    if p < EK.shape[1] and EK[i, p] == 2 * (k + 1):
+        I[i, PLANT] = EM[i, p]
+        F[i, base + E_LAST_T] = (k + 1) * tau
+        I[i, AT] = 1
+        p += 1
+    else:
+        I[i, AT] = 0
+    I[i, EVP] = p
     # --- what the row reports (BatchedAttackerCore.step)
-    prev = F[i, base + 1]
-    F[i, base] = xn
-    F[i, base + 1] = _log_norm(xn)
+    prev = F[i, base + E_LOGN]
+    F[i, base + E_NORM] = xn
+    F[i, base + E_LOGN] = _log_norm(xn)
     desync = (not jam) and I[i, UNIFORM] == 0
     I[i, DESYNC] = 1 if desync else 0
     for a in range(hist - 1):
-        F[i, base + 4 + a] = F[i, base + 5 + a]
+        F[i, base + E_HIST + a] = F[i, base + E_HIST + 1 + a]
     if hist > 0:
-        F[i, base + 3 + hist] = 0.0 if jam else 1.0
+        F[i, base + E_HIST - 1 + hist] = 0.0 if jam else 1.0
     if jam and not jamming:
         I[i, LAST_ATT] = k
     if jam:
         LOST[k, i] = True
     if growth:
-        t_base = F[i, base + 1] - prev
+        t_base = F[i, base + E_LOGN] - prev
     else:
         qf = 0.0
         for a in range(n):
@@ -750,8 +782,9 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     outf[6, i] = xn
 
 
-def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarray,  # noqa: E741
-                   PF: FloatArray, LOST: np.ndarray, mats: FloatArray, gam: FloatArray,
+def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, EK: np.ndarray,  # noqa: E741
+                   EM: np.ndarray, EO: FloatArray, LOST: np.ndarray, mats: FloatArray,
+                   gam: FloatArray,
                    fpar: FloatArray, ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
                    act: np.ndarray, active: np.ndarray, outf: FloatArray, outb: np.ndarray,
                    obs: np.ndarray, S: FloatArray) -> int:  # pragma: no cover - compiled
@@ -771,7 +804,7 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
             return i + 1
         if I[i, STOP] != STOP_NONE:
             return -(i + 1)
-        if corollary and PI[k, i, 2] > 0:
+        if corollary and _inside(EK, i, I[i, EVP], k) > 0:
             return -(B + 1 + i)
     for i in range(B):
         if active[i] == 0:
@@ -780,13 +813,13 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
             I[i, TERM] = 0
             for a in range(6):
                 outf[a, i] = 0.0
-            outf[6, i] = F[i, base]
+            outf[6, i] = F[i, base + E_NORM]
             outb[0, i] = outb[1, i] = outb[2, i] = False
         else:
-            _step_row(i, F, I, HIST, PI, PF, LOST, mats, gam, fpar, ipar, GT, FT, act,
+            _step_row(i, F, I, HIST, EK, EM, EO, LOST, mats, gam, fpar, ipar, GT, FT, act,
                       outf, outb, S)
     for i in range(B):  # the observations, in a loop of their own (smaller code, faster)
-        _observe_row(i, F, I, PI, PF, fpar, ipar, obs)
+        _observe_row(i, F, I, fpar, ipar, obs)
         for a in range(obs.shape[1]):  # a safety net: features are clipped to finite bounds
             if not math.isfinite(obs[i, a]):
                 raise FloatingPointError("non-finite observation")
@@ -796,30 +829,3 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, PI: np.ndarra
 #: one row after the other. (A ``parallel=True`` build with ``prange`` over the rows was
 #: slower on this 2-core machine at B = 4096, so there is none.)
 attacker_step = kernel(_attacker_step)
-
-
-@kernel
-def fill_plans(PI: np.ndarray, PF: FloatArray, rows: np.ndarray, mode: np.ndarray,
-                ptr: np.ndarray, end: np.ndarray, ch_j: np.ndarray, ch_m: np.ndarray,
-                ch_t: FloatArray, t: FloatArray) -> None:  # pragma: no cover - compiled
-    """Clear the plan rows ``rows`` and forward-fill their mode and time of the last switch
-    from the change points (``ch_*[ptr[c]:end[c]]`` of row ``rows[c]``, by instant). ``mode``
-    holds the initial modes; ``mode``, ``ptr`` and ``t`` are overwritten (the loop runs instant
-    by instant over every row, as the tables are instant-major)."""
-    W, R = PI.shape[0], rows.size
-    for c in range(R):
-        t[c] = 0.0
-    for k in range(W):
-        for c in range(R):
-            r = rows[c]
-            e = ptr[c]
-            while e < end[c] and ch_j[e] == k:
-                mode[c], t[c] = ch_m[e], ch_t[e]
-                e += 1
-            ptr[c] = e
-            PI[k, r, 0] = mode[c]
-            for a in range(1, PI.shape[2]):
-                PI[k, r, a] = 0
-            PF[k, r, 0] = t[c]
-            for a in range(1, PF.shape[2]):
-                PF[k, r, a] = 0.0

@@ -188,6 +188,16 @@ def periodic_switching(
     return SwitchingSignal(initial_mode, times, np.array(modes, dtype=np.int64))
 
 
+def check_random_switching(tau_d: float, t_end: float, spread: float) -> None:
+    """The arguments of :func:`random_switching` (NaN or inf would never end its loop)."""
+    if not (tau_d > 0 and math.isfinite(tau_d)):
+        raise ScheduleError(f"tau_d must be finite and > 0, got {tau_d}")
+    if not (spread >= 0 and math.isfinite(spread)):
+        raise ScheduleError(f"spread must be finite and >= 0, got {spread}")
+    if not math.isfinite(t_end):
+        raise ScheduleError(f"t_end must be finite, got {t_end}")
+
+
 def random_switching(
     tau_d: float,
     t_end: float,
@@ -200,12 +210,7 @@ def random_switching(
 
     The first switch comes after one gap too. Real instants, not snapped to any grid.
     """
-    if not (tau_d > 0 and math.isfinite(tau_d)):  # NaN or inf would never end the loop
-        raise ScheduleError(f"tau_d must be finite and > 0, got {tau_d}")
-    if not (spread >= 0 and math.isfinite(spread)):
-        raise ScheduleError(f"spread must be finite and >= 0, got {spread}")
-    if not math.isfinite(t_end):
-        raise ScheduleError(f"t_end must be finite, got {t_end}")
+    check_random_switching(tau_d, t_end, spread)
     times, modes, t, cur = [], [], 0.0, initial_mode
     while True:
         t += tau_d * (1.0 + spread * float(rng.random()))

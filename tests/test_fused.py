@@ -1,8 +1,8 @@
 """The fused attacker core (swq_gym/envs/fused.py, swq_gym/kernels.py) against the reference.
 
 The reference is the batched core with exact products, whose rows are bit for bit the scalar
-ClosedLoop (tests/test_batch.py). The fused core uses plain loops and its own Padé exponential,
-so states agree to rounding; every discrete event (the budget, jams, blocked jams, the
+ClosedLoop (tests/test_batch.py). The fused core uses plain loops and its own split flows (a
+table of scipy's expm times a Taylor series), so states agree to rounding; every discrete event (the budget, jams, blocked jams, the
 encoder's case, terminations) must be the same.
 """
 
@@ -18,6 +18,7 @@ from swq_gym.envs.attacker import attacker_setup
 from swq_gym.envs.batched import BatchedAttackerCore
 from swq_gym.envs.fused import FusedAttackerCore
 from swq_gym.errors import OptionError, ScheduleError
+from swq_gym.timing import SwitchingSignal
 
 
 def _run_pair(strategy: str = "S1", B: int = 12, steps: int | None = None, seed: int = 1,
@@ -137,7 +138,8 @@ def test_fused_errors_name_the_culprit() -> None:
     cfg, opts = attacker_setup("S1-cor", switching="corollary")
     core = FusedAttackerCore(cfg, 3, opts)
     core.reset_rows([0, 1, 2], [np.random.default_rng(s) for s in range(3)])
-    core.PI[0, 1, 2] = 1  # a switch inside period 0 of row 1, which Corollary 1 excludes
+    core.EK[1, :2] = [1, kernels.NO_EVENT]  # a switch inside period 0 of row 1 (Cor. 1: none)
+    core.I[1, kernels.EVP] = 0
     with pytest.raises(ScheduleError, match="S1-cor .*row 1, period 0"):
         core.step(np.zeros(3))
     env = gym.make("SwqDoS-Strategy1-v0", budget="none", divergence_threshold=1.01)
@@ -151,37 +153,69 @@ def test_fused_errors_name_the_culprit() -> None:
         env.unwrapped.step(1)
 
 
-def test_plan_tables_equal_a_walk_of_the_mode_plan() -> None:
-    """The plan tables of the fused core (_store_plans, _fill_plans) against the reference walk
-    of ModePlan.current / advance, on a given signal with every kind of switch: two inside one
-    period, inside followed by one exactly on the next instant, on the grid, and near the
-    grid; rows stored together and out of order."""
+def _given_signal(tau: float) -> SwitchingSignal:
+    # every kind of switch: two inside one period, inside followed by one exactly on the next
+    # instant, on the grid, near the grid, and one inside the last period of the first chunk
+    return SwitchingSignal(0, np.array([tau * 7 + 0.013, tau * 7 + 0.031, tau * 9,
+                                        tau * 19 + 0.04, tau * 20, tau * 31 + 0.02,
+                                        tau * 200 + 1e-12, tau * 707 + 0.02]),
+                           np.array([1, 0, 1, 0, 1, 0, 1, 0]))
+
+
+@pytest.mark.parametrize("switching", ["random", "given", "periodic", "random-spread0"])
+def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
+    """The fused core's switch events (drawn by draw_random_chunks for random switching, from
+    ModePlan otherwise) against the reference walk of ModePlan.current / advance with the same
+    generators: what the events give per period (FusedAttackerCore.periods), what the kernel
+    keeps per row as it steps (sigma(t_k), the switch at t_k, the last switch time), past the
+    first drawn chunk, with rows reset together and out of order; and every generator is left
+    in the state ModePlan leaves it in."""
     from swq_gym.envs.schedule import ModePlan
-    from swq_gym.timing import SwitchingSignal
 
-    cfg, opts = attacker_setup("S1")
+    kw: dict[str, object] = {}
+    if switching == "given":
+        kw["switching"] = _given_signal(0.05)
+    elif switching == "periodic":
+        kw["switching"] = "periodic"
+    elif switching == "random-spread0":
+        kw["switching_spread"] = 0.0
+    cfg, opts = attacker_setup("S1", budget="none", **kw)
     tau = cfg.tau_s
-    given = SwitchingSignal(0, np.array([tau * 7 + 0.013, tau * 7 + 0.031, tau * 9,
-                                         tau * 19 + 0.04, tau * 20, tau * 31 + 0.02,
-                                         tau * 200 + 1e-12]),
-                            np.array([1, 0, 1, 0, 1, 0, 1]))
-
-    def plan(kind: object, seed: int) -> ModePlan:
-        return ModePlan(kind, cfg.tau_d, tau, cfg.horizon, cfg.n_modes, 0,  # type: ignore[arg-type]
-                        np.random.default_rng(seed), spread=opts.switching_spread)
-
-    fu = FusedAttackerCore(cfg, 5, opts)
-    fu.reset_rows(list(range(5)), [np.random.default_rng(s) for s in range(5)])
-    kinds = [given, "random", given, "random"]
+    B = 5
+    fu = FusedAttackerCore(cfg, B, opts)
+    fu.reset_rows(list(range(B)), [np.random.default_rng(99) for _ in range(B)])
     rows = [3, 0, 4, 1]
-    fu._store_plans(rows, [plan(k, s) for s, k in enumerate(kinds)])
-    for s, (k, i) in enumerate(zip(kinds, rows)):
-        ref = plan(k, s)
-        for kk in range(cfg.horizon):
+    seeds = [11, 12, 13, 14]
+    rngs = [np.random.default_rng(s) for s in seeds]
+    fu.reset_rows(rows, rngs)
+    assert fu._lean(rngs) == (switching in ("random", "random-spread0"))
+    refs = [ModePlan(opts.switching, cfg.tau_d, tau, cfg.horizon, cfg.n_modes,
+                     cfg.initial_mode, np.random.default_rng(s), spread=opts.switching_spread)
+            for s in seeds]
+    for rng, ref in zip(rngs, refs):  # the same draws: the generators agree afterwards
+        assert rng.bit_generator.state == ref.rng.bit_generator.state
+    K = fu.chunk + 40  # past the first chunk: the plan is extended on the way
+    walks = {i: fu.periods(i, fu.chunk) for i in rows}
+    kinds = {(bool(w[k][1]), w[k][2]) for w in walks.values() for k in range(fu.chunk)}
+    assert (True, False) in kinds or switching in ("periodic", "random-spread0")  # inside
+    assert (False, True) in kinds or switching == "random"  # ... or exactly on the grid
+    act = np.zeros(B, dtype=np.int64)
+    live = set(rows)  # a row that stops (the given signal breaks the dwell time) is left out
+    for k in range(K):
+        for i, ref in zip(rows, refs):
+            if i not in live:
+                continue
             mode, inside, grid = ref.current()
-            assert fu.PI[kk, i, 0] == mode and bool(fu.PI[kk, i, 1]) == grid, (i, kk)
-            assert fu.PF[kk, i, 0] == ref.last_switch_t, (i, kk)
-            assert fu.PI[kk, i, 2] == len(inside), (i, kk)
-            for j, (off, m) in enumerate(inside):
-                assert fu.PF[kk, i, 1 + j] == off and fu.PI[kk, i, 3 + j] == m, (i, kk)
+            assert (int(fu.I[i, kernels.PLANT]), bool(fu.I[i, kernels.AT])) == (mode, grid), \
+                (i, k)
+            assert fu.F[i, fu._base + kernels.E_LAST_T] == ref.last_switch_t, (i, k)
+            if k < fu.chunk:
+                assert walks[i][k] == (mode, inside, grid), (i, k)
             ref.advance()
+        live -= {i for i in live if fu.stopped[i]}
+        fu.step(act, rows=sorted(live))
+    assert live or switching in ("given", "periodic")  # random rows run past the chunk
+    for i, ref in zip(rows, refs):
+        assert fu.modeplan(i).rng.bit_generator.state == ref.rng.bit_generator.state
+        assert np.array_equal(fu.switching_signal(i).times,
+                              ref.signal(int(fu.I[i, kernels.K])).times)

@@ -19,10 +19,15 @@ the budget, the jams and every discrete event are the same, states and ranges ag
 1e-12 relative (tests/test_fused.py). Where the fused core does not apply (S2-S4, other
 budgets, rendering, traces), the envs use the batched or the row cores.
 
-Switching plans are drawn per row at reset by :class:`~swq_gym.envs.schedule.ModePlan` (the
-same draws as the other cores) and materialised into per-instant tables: ``PI[k, i]`` =
-``[mode, switch at t_k, switches inside, their new modes...]`` and ``PF[k, i]`` = ``[time of
-the last switch at or before t_k, the offsets of the switches inside...]``.
+Switching plans are drawn per row at reset, with the same draws as the other cores
+(:class:`~swq_gym.envs.schedule.ModePlan`; two-mode ``random`` switching, the default, through
+:func:`~swq_gym.envs.schedule.draw_random_chunks`, which makes the same calls for all rows at
+once), and kept as each row's switch events in order: ``EK[i, e]`` the key (``2 k`` for a
+switch exactly at ``t_k``, ``2 k + 1`` for one inside period ``k``; :data:`~swq_gym.kernels.NO_EVENT`
+after the last), ``EM[i, e]`` the new mode and ``EO[i, e]`` the offset from ``t_k``. The kernel
+walks them with a pointer per row as :meth:`ModePlan.advance` walks its plan (the mode at
+``t_k``, a switch at ``t_k``, the time of the last switch are row columns), so a reset writes a
+few entries per row, not a table over the horizon.
 """
 
 from __future__ import annotations
@@ -39,24 +44,23 @@ from ..errors import OptionError, ScheduleError
 from ..kernels import (
     ALLOWED,
     DESYNC,
-    I_J,
     JAM,
     JAMMING,
     LAST_ATT,
     N_INT_ENV,
+    NO_EVENT,
     NORM_CEIL,
     NORM_FLOOR,
     TERM,
     WIDTH,
     attacker_observe,
     attacker_step,
-    fill_plans,
 )
-from ..timing import DoSSchedule, FrequencyDurationBudget, SwitchingSignal
+from ..timing import GRID_TOL, DoSSchedule, FrequencyDurationBudget, SwitchingSignal
 from .config import LoopConfig
 from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
-from .schedule import ModePlan
+from .schedule import ModePlan, draw_random_chunks
 
 #: strategies the fused core runs
 FUSED_STRATEGIES = ("S1", "S1-cor")
@@ -108,10 +112,9 @@ class FusedAttackerCore:
                  opts.saturation_bonus, opts.desync_bonus, opts.jam_cost, opts.divergence_bonus,
                  opts.quadratic_clip, float(cfg.horizon), cfg.tau_d, math.log1p(cfg.horizon)]
         self.fpar = np.concatenate([fp, np.array(env_f, dtype=np.float64), Q.reshape(-1)])
-        self.J = 1
         self.ipar = np.concatenate([ip, np.array([1 if b else 0, 0 if opts.obs == "full" else 1,
                                                   0 if opts.reward == "growth" else 1,
-                                                  self.history, self.J], dtype=np.int64)])
+                                                  self.history], dtype=np.int64)])
         me: Any = self
         fn = AttackerFullObs(me, opts.state_scale) if opts.obs == "full" else \
             AttackerChannelObs(me)
@@ -120,7 +123,7 @@ class FusedAttackerCore:
         cols = kn.float_columns(n)
         self._base = cols["end"].start
         assert self._base == 9 * n + 4
-        nf = self._base + 4 + self.history
+        nf = self._base + kn.E_HIST + self.history
         # the initial row (BatchLoop.reset, BatchedAttackerCore.reset_rows)
         self.F0 = np.zeros(nf)
         self.F0[cols["x"]] = proto.x0
@@ -129,28 +132,38 @@ class FusedAttackerCore:
         self.F0[cols["dec_range"]] = proto.E0
         self.F0[cols["sent_range"]] = proto.E0
         x0n = float(np.max(np.abs(proto.x0)))
-        self.F0[self._base] = x0n
-        self.F0[self._base + 1] = math.log(min(max(x0n, NORM_FLOOR), NORM_CEIL))
+        base = self._base
+        self.F0[base + kn.E_NORM] = x0n
+        self.F0[base + kn.E_LOGN] = math.log(min(max(x0n, NORM_FLOOR), NORM_CEIL))
         if b:
-            self.F0[self._base + 2], self.F0[self._base + 3] = fd.n0, fd.kappa
-        self.F0[self._base + 4:] = 1.0
+            self.F0[base + kn.E_TOKF], self.F0[base + kn.E_TOKD] = fd.n0, fd.kappa
+        self.F0[base + kn.E_LAST_T] = 0.0
+        self.F0[base + kn.E_HIST:] = 1.0
         self.I0 = np.zeros(N_INT_ENV, dtype=np.int64)
         self.I0[kn.LSP] = -1
         self.I0[kn.SYNC_PREV] = self.I0[kn.UNIFORM] = self.I0[kn.DELIVERED] = 1
         self.I0[kn.PREMISE] = 1
         self.I0[LAST_ATT] = -1
         self.I0[kn.Q] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
+        self.I0[kn.PLANT] = cfg.initial_mode
+        self.chunk = ModePlan.chunk_periods(cfg.horizon, cfg.tau_d, cfg.tau_s,
+                                            opts.switching_spread)
+        self.I0[WIDTH] = self.chunk + 1
         self.H0 = np.full((self.H, 2 * n + 1), np.nan)
         self.H0[0, 0] = proto.E0
         self.H0[0, 1:] = 0.0
         self.F = np.tile(self.F0, (B, 1))
         self.I = np.tile(self.I0, (B, 1))
         self.HIST = np.tile(self.H0[:, None, :], (1, B, 1))
-        W = cfg.horizon + 2
-        self.PI = np.zeros((W, B, 3 + self.J), dtype=np.int64)
-        self.PF = np.zeros((W, B, 1 + self.J))
-        self.LOST = np.zeros((W, B), dtype=bool)
-        self.plans: list[ModePlan | None] = [None] * B
+        # the rows' switch events (see the module docstring), a few columns, grown as needed
+        self.EK = np.full((B, 8), NO_EVENT, dtype=np.int64)
+        self.EM = np.zeros((B, 8), dtype=np.int64)
+        self.EO = np.zeros((B, 8))
+        self.LOST = np.zeros((self.chunk + 2, B), dtype=bool)  # jammed periods, for traces
+        # each row's plan: its ModePlan, or the switch times of its first chunk as
+        # draw_random_chunks drew them (a ModePlan is made from them when one is needed)
+        self._plans: list[ModePlan | list[float] | None] = [None] * B
+        self._rngs: list[np.random.Generator | None] = [None] * B
         self.obs = np.zeros((B, self.features.size), dtype=np.float32)
         # what a step reports, one contiguous row each (attacker_step): the reward, its terms
         # and the norm; terminated, blocked, jammed. step() hands out fresh ones each time
@@ -164,92 +177,102 @@ class FusedAttackerCore:
         self._ready_all = False
 
     # ---------------------------------------------------------------- plans
-    def _grow(self, width: int, J: int) -> None:
-        """Make the plan tables at least ``width`` instants long and ``J`` switches wide."""
-        W, B, J0 = self.PI.shape[0], self.B, self.J
-        if width <= W and J <= J0:
-            return
-        W2, J2 = max(W, width), max(J0, J)
-        PI = np.zeros((W2, B, 3 + J2), dtype=np.int64)
-        PF = np.zeros((W2, B, 1 + J2))
-        PI[:W, :, :3 + J0], PF[:W, :, :1 + J0] = self.PI, self.PF
-        PI[W:, :, 0], PF[W:, :, 0] = self.PI[-1, :, 0], self.PF[-1, :, 0]
-        LOST = np.zeros((W2, B), dtype=bool)
-        LOST[:W] = self.LOST
-        self.PI, self.PF, self.LOST, self.J = PI, PF, LOST, J2
-        self.ipar[I_J] = J2
+    def _lean(self, rngs: list[np.random.Generator]) -> bool:
+        """Whether the plans can be drawn by :func:`draw_random_chunks` (the default switching:
+        random between two modes, with a dwell of at least a period, so no two switches share
+        an instant; the same draws as ModePlan, tests/test_fused.py)."""
+        cfg = self.cfg
+        return (self.opts.switching == "random" and cfg.n_modes == 2
+                and cfg.initial_mode in (0, 1) and cfg.tau_d >= cfg.tau_s
+                and all(isinstance(g, np.random.Generator) for g in rngs))
 
-    def _store_plans(self, rows: list[int], plans: list[ModePlan]) -> None:
-        """Materialise the drawn plans of ``rows`` (the walk of ModePlan.current / advance),
-        every table written once for all rows: the mode and the time of the last switch are
-        forward-filled from their change points."""
-        J = max([len(v) for p in plans for v in p._inside.values()] + [1])
-        self._grow(max(p.drawn_periods + 1 for p in plans), J)
-        PI, PF = self.PI, self.PF
-        Wt, R = PI.shape[0], len(rows)
-        tau = self.tau_s
-        # change points (first instant in the new mode, row, mode, switch time): the switches
-        # inside period k act from k + 1, those exactly at t_k from k; where both meet at one
-        # instant the one on the grid wins (ModePlan.advance applies it last), so the other
-        # is left out
-        ch_j, ch_c, ch_m, ch_t = [], [], [], []
-        g_j, g_c = [], []  # switches exactly at t_k
-        n_k, n_c, n_n = [], [], []  # switches inside period k: how many
-        s_k, s_c, s_s, s_off, s_m = [], [], [], [], []  # ... and each one
-        widths = []
-        for c, plan in enumerate(plans):
-            W = plan.drawn_periods + 1
-            widths.append(W)
-            grid = plan._grid
-            for k, ins in plan._inside.items():
-                if not ins:
-                    continue
-                if k + 1 < W and (k + 1) not in grid:
-                    ch_j.append(k + 1)
-                    ch_c.append(c)
-                    ch_m.append(ins[-1][1])
-                    ch_t.append(k * tau + ins[-1][0])
-                if k < Wt:
-                    n_k.append(k)
-                    n_c.append(c)
-                    n_n.append(len(ins))
-                    for si, (off, mm) in enumerate(ins):
-                        s_k.append(k)
-                        s_c.append(c)
-                        s_s.append(si)
-                        s_off.append(off)
-                        s_m.append(mm)
-            for k, mm in grid.items():
-                if 1 <= k < W:
-                    ch_j.append(k)
-                    ch_c.append(c)
-                    ch_m.append(mm)
-                    ch_t.append(k * tau)
-                    g_j.append(k)
-                    g_c.append(c)
+    def modeplan(self, i: int) -> ModePlan:
+        """Row ``i``'s :class:`ModePlan` (made from its drawn first chunk if need be)."""
+        plan = self._plans[i]
+        if plan is None:
+            raise RuntimeError("call reset() first")
+        if isinstance(plan, ModePlan):
+            return plan
+        cfg, o, rng = self.cfg, self.opts, self._rngs[i]
+        assert rng is not None
+        first_mode = 0 if cfg.initial_mode > 0 else 1
+        modes = [first_mode if j % 2 == 0 else 1 - first_mode for j in range(len(plan))]
+        first = SwitchingSignal._made(cfg.initial_mode, plan, modes)
+        made = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
+                        cfg.initial_mode, rng, spread=o.switching_spread, first=first)
+        self._plans[i] = made
+        return made
+
+    @property
+    def plans(self) -> list[ModePlan | None]:
+        """Every row's :class:`ModePlan` (None before its first reset)."""
+        return [None if p is None else self.modeplan(i) for i, p in enumerate(self._plans)]
+
+    @staticmethod
+    def _plan_events(plan: ModePlan) -> list[tuple[int, float, int]]:
+        """A ModePlan's switches as ``(key, offset, new mode)`` in the order ModePlan.advance
+        applies them (a switch at ``t_0`` is never applied, so it is left out)."""
+        ev = [(2 * k, 0.0, m) for k, m in plan._grid.items() if k >= 1]
+        ev += [(2 * k + 1, off, m) for k, ins in plan._inside.items() for off, m in ins]
+        ev.sort(key=lambda e: e[0])  # stable: the switches inside a period stay in order
+        return ev
+
+    def _set_events(self, r: np.ndarray, c: np.ndarray, key: np.ndarray, off: FloatArray,
+                    mode: np.ndarray) -> None:
+        """Write the events of rows ``r`` (entry ``e`` is of row ``r[c[e]]``, in order)."""
+        R = r.size
+        counts = np.bincount(c, minlength=R)
+        E = int(counts.max()) if R else 0
+        if E > self.EK.shape[1]:
+            grow = E - self.EK.shape[1]
+            self.EK = np.pad(self.EK, ((0, 0), (0, grow)), constant_values=NO_EVENT)
+            self.EM = np.pad(self.EM, ((0, 0), (0, grow)))
+            self.EO = np.pad(self.EO, ((0, 0), (0, grow)))
+        self.EK[r] = NO_EVENT
+        pos = np.arange(c.size) - np.repeat(np.cumsum(counts) - counts, counts)
+        rr = r[c]
+        self.EK[rr, pos] = key
+        self.EM[rr, pos] = mode
+        self.EO[rr, pos] = off
+
+    def _store_plans(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
+        """Draw the first chunk of the plans of ``rows`` and write their events."""
+        cfg, o = self.cfg, self.opts
         r = np.asarray(rows, dtype=np.int64)
-        cj, cc = np.asarray(ch_j, dtype=np.int64), np.asarray(ch_c, dtype=np.int64)
-        order = np.lexsort((cj, cc))
-        ptr = np.searchsorted(cc[order], np.arange(R + 1))
-        # ptr[c + 1] is read before row c + 1 moves ptr[c + 1]: keep the ends apart
-        ends = ptr[1:].copy()
-        fill_plans(PI, PF, r, np.array([p.initial_mode for p in plans], dtype=np.int64),
-                    ptr[:-1].copy(), ends, cj[order], np.asarray(ch_m, dtype=np.int64)[order],
-                    np.asarray(ch_t, dtype=np.float64)[order], np.empty(R))
-        PI[g_j, r[g_c], 1] = 1
-        PI[n_k, r[n_c], 2] = n_n
-        if s_k:
-            sc = r[s_c]
-            ss = np.asarray(s_s, dtype=np.int64)
-            PF[s_k, sc, 1 + ss] = s_off
-            PI[s_k, sc, 3 + ss] = s_m
-        self.I[r, WIDTH] = widths
+        tau = self.tau_s
+        if self._lean(rngs):
+            per_row, T, c, mode = draw_random_chunks(rngs, cfg.tau_d, self.chunk * tau,
+                                                     cfg.initial_mode, o.switching_spread)
+            # ModePlan._extend's reading of each switch, for all of them at once
+            ks = np.floor(T / tau + GRID_TOL).astype(np.int64)
+            off = T - ks * tau
+            on = np.abs(off) <= GRID_TOL * tau
+            K = self.chunk
+            keep = ((ks < K) | ((ks == K) & on)) & ~(on & (ks == 0))
+            key = 2 * ks + (~on)
+            for i, times, rng in zip(rows, per_row, rngs):
+                self._plans[i] = times
+                self._rngs[i] = rng
+            self._set_events(r, c[keep], key[keep], np.where(on, 0.0, off)[keep], mode[keep])
+            return
+        cs, keys, offs, modes = [], [], [], []
+        for ci, (i, rng) in enumerate(zip(rows, rngs)):
+            plan = ModePlan(o.switching, cfg.tau_d, tau, cfg.horizon, cfg.n_modes,
+                            cfg.initial_mode, rng, spread=o.switching_spread)
+            self._plans[i] = plan
+            self._rngs[i] = rng
+            for kk, ff, mm in self._plan_events(plan):
+                cs.append(ci)
+                keys.append(kk)
+                offs.append(ff)
+                modes.append(mm)
+        self._set_events(r, np.asarray(cs, dtype=np.int64), np.asarray(keys, dtype=np.int64),
+                         np.asarray(offs, dtype=np.float64), np.asarray(modes, dtype=np.int64))
 
     def reset_rows(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
         """Reset ``rows`` with their generators (the draws of AttackerCore.reset_row)."""
         if not rows:
             return
-        cfg, o = self.cfg, self.opts
         r = np.asarray(rows, dtype=np.int64)
         rs: Any = slice(int(r[0]), int(r[0]) + len(r)) if bool((np.diff(r) == 1).all()) else r
         self.F[rs] = self.F0
@@ -258,29 +281,56 @@ class FusedAttackerCore:
         # (Case 8 reads instants ks..k - 1; a rebuild reaching back H instants stops the row)
         self.HIST[0, rs] = self.H0[0]
         self.LOST[:, rs] = False
-        plans = []
-        for i, rng in zip(rows, rngs):
-            plan = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
-                            cfg.initial_mode, rng, spread=o.switching_spread)
-            self.plans[i] = plan
-            plans.append(plan)
+        for i in rows:
             self.stop_reason[i] = ""
-        self._store_plans(list(rows), plans)
+        self._store_plans(list(rows), list(rngs))
         self.ready[r] = True
         self._ready_all = bool(self.ready.all())
-        attacker_observe(self.F, self.I, self.PI, self.PF, self.fpar, self.ipar, self.obs, r)
+        attacker_observe(self.F, self.I, self.fpar, self.ipar, self.obs, r)
 
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
         self.reset_rows([i], [rng])
 
     def _extend(self, i: int) -> None:
-        """Row ``i`` outgrew its drawn plan: draw the next chunk (ModePlan._extend)."""
-        plan = self.plans[i]
-        assert plan is not None
+        """Row ``i`` outgrew its drawn plan: draw the next chunk (ModePlan._extend) and write
+        the row's events again, the pointer after those already applied."""
+        plan = self.modeplan(i)
         k = int(self.I[i, kn.K])
         while plan.drawn_periods < k + 1:
             plan._extend()
-        self._store_plans([i], [plan])
+        ev = self._plan_events(plan)
+        self._set_events(np.array([i]), np.zeros(len(ev), dtype=np.int64),
+                         np.array([e[0] for e in ev], dtype=np.int64),
+                         np.array([e[1] for e in ev], dtype=np.float64),
+                         np.array([e[2] for e in ev], dtype=np.int64))
+        self.I[i, kn.EVP] = sum(1 for e in ev if e[0] <= 2 * k)  # applied up to t_k
+        self.I[i, WIDTH] = plan.drawn_periods + 1
+        W = plan.drawn_periods + 2
+        if W > self.LOST.shape[0]:
+            self.LOST = np.concatenate([self.LOST, np.zeros((W - self.LOST.shape[0], self.B),
+                                                            dtype=bool)])
+
+    def periods(self, i: int, K: int) -> list[tuple[int, list[tuple[float, int]], bool]]:
+        """Row ``i``'s periods ``0..K-1`` as ``(sigma(t_k), [(offset, new mode), ...] inside,
+        switch exactly at t_k)``: the walk of its events that the kernel makes (what
+        ModePlan.current gives, tests/test_fused.py)."""
+        EK, EM, EO = self.EK[i], self.EM[i], self.EO[i]
+        E = EK.size
+        mode, at, p = self.cfg.initial_mode, False, 0
+        out = []
+        for k in range(K):
+            inside = []
+            while p < E and EK[p] == 2 * k + 1:
+                inside.append((float(EO[p]), int(EM[p])))
+                p += 1
+            out.append((mode, inside, at))
+            if inside:
+                mode = inside[-1][1]
+            at = bool(p < E and EK[p] == 2 * (k + 1))
+            if at:
+                mode = int(EM[p])
+                p += 1
+        return out
 
     # ---------------------------------------------------------------- step
     def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
@@ -325,7 +375,7 @@ class FusedAttackerCore:
         """The compiled step, after drawing the plans of rows that outgrew them; errors for
         stepping a terminated row or a switch inside a period under S1-cor."""
         while True:
-            code = attacker_step(self.F, self.I, self.HIST, self.PI, self.PF, self.LOST,
+            code = attacker_step(self.F, self.I, self.HIST, self.EK, self.EM, self.EO, self.LOST,
                                  self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
                                  act, active, outf, outb, self.obs, self.S)
             if code == 0:
@@ -343,7 +393,7 @@ class FusedAttackerCore:
             k = int(self.I[i, kn.K])
             raise ScheduleError(
                 f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, period "
-                f"{k} has a switch {self.PF[k, i, 1]:.6g} s after t_k")
+                f"{k} has a switch {self.EO[i, self.I[i, kn.EVP]]:.6g} s after t_k")
 
     def _reason(self, i: int) -> None:
         r = self.I[i]
@@ -371,7 +421,7 @@ class FusedAttackerCore:
 
     @property
     def norm(self) -> FloatArray:
-        return self.F[:, self._base].copy()
+        return self.F[:, self._base + kn.E_NORM].copy()
 
     @property
     def enc_range(self) -> FloatArray:
@@ -391,8 +441,7 @@ class FusedAttackerCore:
 
     @property
     def plant(self) -> np.ndarray:
-        kk = np.minimum(self.I[:, kn.K], self.PI.shape[0] - 1)
-        return self.PI[kk, np.arange(self.B), 0]
+        return self.I[:, kn.PLANT].copy()
 
     @property
     def saturated(self) -> np.ndarray:
@@ -412,17 +461,15 @@ class FusedAttackerCore:
             return []
         fd: Any = self.budget
         f = self.F[i]
-        return [max(0.0, min(float(f[self._base + 2]) / max(fd.n0, 1.0), 1.0)),
-                max(0.0, min(float(f[self._base + 3]) / max(fd.kappa, 1e-12), 1.0))]
+        return [max(0.0, min(float(f[self._base + kn.E_TOKF]) / max(fd.n0, 1.0), 1.0)),
+                max(0.0, min(float(f[self._base + kn.E_TOKD]) / max(fd.kappa, 1e-12), 1.0))]
 
     # ---------------------------------------------------------------- traces
     def dos_schedule(self, i: int) -> DoSSchedule:
         return DoSSchedule.from_mask(self.LOST[: int(self.I[i, kn.K]), i], self.tau_s)
 
     def switching_signal(self, i: int) -> SwitchingSignal:
-        plan = self.plans[i]
-        assert plan is not None
-        return plan.signal(int(self.I[i, kn.K]))
+        return self.modeplan(i).signal(int(self.I[i, kn.K]))
 
     def trace(self, i: int) -> Any:
         """Row ``i``'s episode so far as a :class:`~swq_gym.loop.Trace`, by replaying its
@@ -433,11 +480,8 @@ class FusedAttackerCore:
         if not self.ready[i]:
             raise RuntimeError("call reset() first")
         loop = self.cfg.new_loop()
-        PI, PF = self.PI, self.PF
-        for k in range(K):
-            nins = int(PI[k, i, 2])
-            inside = [(float(PF[k, i, 1 + s]), int(PI[k, i, 3 + s])) for s in range(nins)]
-            loop.step(bool(self.LOST[k, i]), int(PI[k, i, 0]), inside, bool(PI[k, i, 1]))
+        for k, (mode, inside, at) in enumerate(self.periods(i, K)):
+            loop.step(bool(self.LOST[k, i]), mode, inside, at)
             if loop.stop_reason:
                 break
         return loop.trace(self.switching_signal(i), self.dos_schedule(i))

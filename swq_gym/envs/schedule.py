@@ -21,9 +21,11 @@ import math
 
 import numpy as np
 
+from .._types import FloatArray, IntArray
 from ..timing import (
     GRID_TOL,
     SwitchingSignal,
+    check_random_switching,
     corollary1_switching,
     periodic_switching,
     random_switching,
@@ -43,10 +45,14 @@ class ModePlan:
 
     def __init__(self, kind: str | SwitchingSignal, tau_d: float, tau_s: float, chunk: int,
                  n_modes: int, initial_mode: int, rng: np.random.Generator,
-                 spread: float = 0.5) -> None:
+                 spread: float = 0.5, first: SwitchingSignal | None = None) -> None:
+        """``first``: the first chunk's signal, already drawn from ``rng`` (as
+        :meth:`_chunk_signal` would have drawn it; :func:`draw_random_chunks` does so for many
+        plans at once); later chunks are drawn here."""
         self.kind = kind
         self.tau_d, self.tau_s = tau_d, tau_s
-        self.chunk = max(int(chunk), math.ceil(4 * tau_d * (1 + spread) / tau_s - 1e-9))
+        self.chunk = self.chunk_periods(chunk, tau_d, tau_s, spread)
+        self._first = first
         self.n_modes, self.initial_mode, self.spread = n_modes, initial_mode, spread
         self.rng = rng
         self.times: list[float] = []
@@ -60,6 +66,11 @@ class ModePlan:
         self.on_grid = False
         self.last_switch_t = 0.0
         self._extend()
+
+    @staticmethod
+    def chunk_periods(chunk: int, tau_d: float, tau_s: float, spread: float) -> int:
+        """Periods per drawn chunk: ``max(chunk, 4 tau_d (1 + spread) / tau_s)``."""
+        return max(int(chunk), math.ceil(4 * tau_d * (1 + spread) / tau_s - 1e-9))
 
     @property
     def drawn_periods(self) -> int:
@@ -89,6 +100,8 @@ class ModePlan:
             self.last_switch_t = k * self.tau_s
 
     def _chunk_signal(self, first: bool, cur: int) -> SwitchingSignal:
+        if first and self._first is not None:
+            return self._first
         length = self.chunk * self.tau_s
         kind = self.kind
         if isinstance(kind, SwitchingSignal):
@@ -146,3 +159,35 @@ class ModePlan:
         n = int(np.searchsorted(np.asarray(self.times), t, side="right")) if self.times else 0
         return SwitchingSignal(self.initial_mode, np.asarray(self.times[:n], dtype=np.float64),
                                np.asarray(self.modes[:n], dtype=np.int64))
+
+
+def draw_random_chunks(rngs: list[np.random.Generator], tau_d: float, t_end: float,
+                       initial_mode: int, spread: float) -> tuple[list[list[float]], FloatArray,
+                                                                  IntArray, IntArray]:
+    """The first chunk of ``random`` switching between two modes for every generator of
+    ``rngs``, exactly as :func:`~swq_gym.timing.random_switching` draws it (the same calls
+    ``rng.random()`` in the same order, so each generator ends in the same state), without
+    building a signal per row. Returns the switch times per row, and all of them flat:
+    ``(times per row, times, row of each, new mode of each)``; the modes alternate from
+    ``initial_mode``, as :func:`~swq_gym.timing._next_mode` makes them for two modes."""
+    check_random_switching(tau_d, t_end, spread)
+    per_row: list[list[float]] = []
+    for rng in rngs:
+        rand = rng.random
+        times: list[float] = []
+        t = 0.0
+        while True:
+            t += tau_d * (1.0 + spread * rand())
+            if t >= t_end:
+                break
+            times.append(t)
+        per_row.append(times)
+    counts = np.fromiter((len(v) for v in per_row), dtype=np.int64, count=len(per_row))
+    flat = np.fromiter((t for v in per_row for t in v), dtype=np.float64,
+                       count=int(counts.sum()))
+    row = np.repeat(np.arange(len(per_row)), counts)
+    # the j-th switch of a row goes to 1 - initial_mode if j is even, else back
+    j = np.arange(flat.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    first_mode = 0 if initial_mode > 0 else 1
+    modes = np.where(j % 2 == 0, first_mode, 1 - first_mode).astype(np.int64)
+    return per_row, flat, row, modes
