@@ -545,8 +545,9 @@ LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH, PLANT, AT, EVP = 
 N_INT_ENV = N_INT + 11
 # env float columns of F, from the end of the period's (float_columns(n)["end"]): ||x(t_k)||,
 # its log, the frequency and duration tokens, the time of the last switch at or before t_k,
-# then the channel history
-E_NORM, E_LOGN, E_TOKF, E_TOKD, E_LAST_T, E_HIST = range(6)
+# the key of the next switch event (a copy of EK[i, EVP] as a float, exact below 2^53: the
+# kernel reads a row's events only when one is due), then the channel history
+E_NORM, E_LOGN, E_TOKF, E_TOKD, E_LAST_T, E_NEXT, E_HIST = range(7)
 #: the key of the unused entries of a row's switch events (larger than any instant's)
 NO_EVENT = 2 ** 62
 
@@ -692,6 +693,12 @@ def _inside(EK: np.ndarray, i: int, p: int, k: int) -> int:  # pragma: no cover 
 
 
 @kernel(inline=True)
+def _next_key(EK: np.ndarray, i: int, p: int) -> float:  # pragma: no cover - compiled
+    """The key of row ``i``'s event ``p`` as a float (:data:`NO_EVENT` past the last)."""
+    return float(EK[i, p]) if p < EK.shape[1] else float(NO_EVENT)
+
+
+@kernel(inline=True)
 def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
               EK: np.ndarray, EM: np.ndarray, EO: FloatArray, LOST: np.ndarray, mats: FloatArray,
               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
@@ -724,7 +731,8 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     # --- the period
     k = I[i, K]
     p = I[i, EVP]
-    nins = _inside(EK, i, p, k)
+    nxt = F[i, base + E_NEXT]
+    nins = _inside(EK, i, p, k) if nxt == 2 * k + 1 else 0
     mode = I[i, PLANT]
     mode_end = EM[i, p + nins - 1] if nins > 0 else mode
     xn = s1_period(i, F, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EO, EM, p, mats,
@@ -735,14 +743,17 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
         I[i, PLANT] = mode_end
         F[i, base + E_LAST_T] = k * tau + EO[i, p + nins - 1]
         p += nins
-    if p < EK.shape[1] and EK[i, p] == 2 * (k + 1):
+        nxt = _next_key(EK, i, p)
+    if nxt == 2 * (k + 1):
         I[i, PLANT] = EM[i, p]
         F[i, base + E_LAST_T] = (k + 1) * tau
         I[i, AT] = 1
         p += 1
+        nxt = _next_key(EK, i, p)
     else:
         I[i, AT] = 0
     I[i, EVP] = p
+    F[i, base + E_NEXT] = nxt
     # --- what the row reports (BatchedAttackerCore.step)
     prev = F[i, base + E_LOGN]
     F[i, base + E_NORM] = xn
@@ -804,7 +815,7 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, EK: np.ndarra
             return i + 1
         if I[i, STOP] != STOP_NONE:
             return -(i + 1)
-        if corollary and _inside(EK, i, I[i, EVP], k) > 0:
+        if corollary and F[i, base + E_NEXT] == 2 * k + 1:
             return -(B + 1 + i)
     for i in range(B):
         if active[i] == 0:

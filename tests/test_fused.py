@@ -140,6 +140,7 @@ def test_fused_errors_name_the_culprit() -> None:
     core.reset_rows([0, 1, 2], [np.random.default_rng(s) for s in range(3)])
     core.EK[1, :2] = [1, kernels.NO_EVENT]  # a switch inside period 0 of row 1 (Cor. 1: none)
     core.I[1, kernels.EVP] = 0
+    core._set_next(np.array([1]))
     with pytest.raises(ScheduleError, match="S1-cor .*row 1, period 0"):
         core.step(np.zeros(3))
     env = gym.make("SwqDoS-Strategy1-v0", budget="none", divergence_threshold=1.01)

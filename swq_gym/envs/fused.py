@@ -139,7 +139,7 @@ class FusedAttackerCore:
             self.F0[base + kn.E_TOKF], self.F0[base + kn.E_TOKD] = fd.n0, fd.kappa
         self.F0[base + kn.E_LAST_T] = 0.0
         self.F0[base + kn.E_HIST:] = 1.0
-        self.I0 = np.zeros(N_INT_ENV, dtype=np.int64)
+        self.I0 = np.zeros(N_INT_ENV, dtype=np.int32)
         self.I0[kn.LSP] = -1
         self.I0[kn.SYNC_PREV] = self.I0[kn.UNIFORM] = self.I0[kn.DELIVERED] = 1
         self.I0[kn.PREMISE] = 1
@@ -171,8 +171,8 @@ class FusedAttackerCore:
         self.outb = np.zeros((3, B), dtype=np.bool_)
         self.S = np.zeros((kn.N_SCRATCH, 2 * n))  # the kernel's scratch space
         self.stop_reason = [""] * B
-        self._act = np.zeros(B, dtype=np.int64)
-        self._all = np.ones(B, dtype=np.int64)
+        self._act = np.zeros(B, dtype=np.int8)  # one byte a row: the kernel streams them
+        self._all = np.ones(B, dtype=np.int8)
         self.ready = np.zeros(B, dtype=bool)
         self._ready_all = False
 
@@ -234,7 +234,14 @@ class FusedAttackerCore:
         self.EK[rr, pos] = key
         self.EM[rr, pos] = mode
         self.EO[rr, pos] = off
+        self._set_next(r)
 
+    def _set_next(self, r: np.ndarray) -> None:
+        """The copy of the next event's key that the kernel reads (kernels.E_NEXT)."""
+        p = self.I[r, kn.EVP].astype(np.int64)
+        E = self.EK.shape[1]
+        key = np.where(p < E, self.EK[r, np.minimum(p, E - 1)], NO_EVENT)
+        self.F[r, self._base + kn.E_NEXT] = key.astype(np.float64)
     def _store_plans(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
         """Draw the first chunk of the plans of ``rows`` and write their events."""
         cfg, o = self.cfg, self.opts
@@ -304,6 +311,7 @@ class FusedAttackerCore:
                          np.array([e[1] for e in ev], dtype=np.float64),
                          np.array([e[2] for e in ev], dtype=np.int64))
         self.I[i, kn.EVP] = sum(1 for e in ev if e[0] <= 2 * k)  # applied up to t_k
+        self._set_next(np.array([i]))
         self.I[i, WIDTH] = plan.drawn_periods + 1
         W = plan.drawn_periods + 2
         if W > self.LOST.shape[0]:
@@ -342,7 +350,7 @@ class FusedAttackerCore:
         np.copyto(act, actions, casting="unsafe")
         active = self._all
         if rows is not None:
-            active = np.zeros(self.B, dtype=np.int64)
+            active = np.zeros(self.B, dtype=np.int8)
             active[np.asarray(rows, dtype=np.int64)] = 1
         # fresh, contiguous outputs: nothing below is a strided read of the row tables (those
         # cost about 0.1 ms each at B = 4096, once the kernel has streamed the rows), and the
@@ -433,15 +441,15 @@ class FusedAttackerCore:
 
     @property
     def k(self) -> np.ndarray:
-        return self.I[:, kn.K].copy()
+        return self.I[:, kn.K].astype(np.int64)
 
     @property
     def ctrl(self) -> np.ndarray:
-        return self.I[:, kn.Q].copy()
+        return self.I[:, kn.Q].astype(np.int64)
 
     @property
     def plant(self) -> np.ndarray:
-        return self.I[:, kn.PLANT].copy()
+        return self.I[:, kn.PLANT].astype(np.int64)
 
     @property
     def saturated(self) -> np.ndarray:
