@@ -28,8 +28,9 @@ a row equals :class:`~swq_gym.loop.ClosedLoop` (BLAS products, scipy's ``expm``)
 not bit for bit; every row of a batch runs the same code, so a row's result never depends on the
 batch around it (tests/test_fused.py).
 
-Row state is two 2-D arrays with one row per loop (``F`` float64, ``I`` int64, columns below)
-and the decoder's ring history ``HIST`` (H, B, 2n + 1): ``[E^d, x^{d*}, xhat^d]`` of instant
+Row state is 2-D arrays with one row per loop (``F`` float64 and ``I`` int32, columns below;
+``AUX`` float64, the auxiliary state of Cases 7-8, apart because it is rarely used and every
+step streams ``F`` and ``I`` through the cache) and the decoder's ring history ``HIST`` (H, B, 2n + 1): ``[E^d, x^{d*}, xhat^d]`` of instant
 ``k`` in slot ``k % H`` (slot-major: one instant of every row is one contiguous write).
 """
 
@@ -73,10 +74,12 @@ STOP_NONE, STOP_DIVERGED, STOP_OVERFLOW, STOP_UNDERFLOW, STOP_HISTORY = range(5)
 
 
 def float_columns(n: int) -> dict[str, slice]:
-    """The float columns of ``F`` used by the period, for a state of dimension ``n``."""
+    """The float columns of ``F`` used by the period, for a state of dimension ``n`` (the
+    auxiliary state of Cases 7-8, ``z-tilde`` and ``Ad_open x``-offset, is in ``AUX``: rarely
+    used, it stays out of the rows that every step streams through)."""
     names = [("x", n), ("e", n), ("enc_range", 1), ("enc_centre", n), ("dec_range", 1),
-             ("dec_centre", n), ("enc_pred", n), ("aux", 2 * n), ("aux_off", n),
-             ("dec_pred", n), ("sent_range", 1), ("stop_value", 1)]
+             ("dec_centre", n), ("enc_pred", n), ("dec_pred", n), ("sent_range", 1),
+             ("stop_value", 1)]
     out, j = {}, 0
     for name, w in names:
         out[name] = slice(j, j + w)
@@ -283,7 +286,8 @@ def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray
 
 
 @kernel(inline=True)
-def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool,  # noqa: E741
+def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
+              HIST: FloatArray, lost: bool,
               mode: int, at: bool, nins: int, mode_end: int, EO: FloatArray,
               EM: np.ndarray, p: int, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
               ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
@@ -305,8 +309,9 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
     cx, ce = 0, n
     cEe, cCe = 2 * n, 2 * n + 1
     cEd, cCd = 3 * n + 1, 3 * n + 2
-    cPe, cAux, cAoff, cPd = 4 * n + 2, 5 * n + 2, 7 * n + 2, 8 * n + 2
-    cSent, cStopv = 9 * n + 2, 9 * n + 3
+    cPe, cPd = 4 * n + 2, 5 * n + 2
+    cSent, cStopv = 6 * n + 2, 6 * n + 3
+    cAux, cAoff = 0, 2 * n  # in AUX
     k = I[i, K]
     if at:
         I[i, LSP] = k
@@ -319,7 +324,7 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
             S[0, j] = F[i, ce + j]
     elif I[i, HAS_AUX] == 1:
         for j in range(n):
-            S[0, j] = F[i, cAoff + j]
+            S[0, j] = AUX[i, cAoff + j]
     else:
         for j in range(n):
             S[0, j] = F[i, cx + j] - S[1, j]
@@ -464,19 +469,24 @@ def s1_period(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray, lost: bool
             I[i, PREMISE] = 0
         if I[i, HAS_AUX] == 1:
             for u in range(n2):
-                S[6, u] = F[i, cAux + u]
+                S[6, u] = AUX[i, cAux + u]
         else:
             for j in range(n):
                 S[6, j] = F[i, cPe + j]
                 S[6, n + j] = F[i, cPe + j]
-        _matvec_call(mats, o_cal + mode * m + q, n2, S, 6, 0, F, i, cAux)
-        _matvec_call(mats, o_open + mode, n, S, 0, 0, F, i, cAoff)
+        _matvec_call(mats, o_cal + mode * m + q, n2, S, 6, 0, AUX, i, cAux)
+        _matvec_call(mats, o_open + mode, n, S, 0, 0, AUX, i, cAoff)
         new_E = gam[3, mode, q] * eE
         has_aux = True
     I[i, CASE] = case
     F[i, cEe] = new_E
+    if has_aux:
+        for j in range(n):
+            F[i, cCe + j] = AUX[i, cAux + j]
+    else:
+        for j in range(n):
+            F[i, cCe + j] = S[5, j]
     for j in range(n):
-        F[i, cCe + j] = F[i, cAux + j] if has_aux else S[5, j]
         F[i, cPe + j] = S[5, j]
     I[i, CIP] = 0 if has_aux else 1
     I[i, HAS_AUX] = 1 if has_aux else 0
@@ -611,7 +621,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
     """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
     jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with``)."""
     n, m = ipar[0], ipar[1]
-    base = 9 * n + 4
+    base = 6 * n + 4
     tau = fpar[F_TAU]
     k = I[i, K]
     fd = ipar[I_BUDGET] == 1
@@ -699,7 +709,8 @@ def _next_key(EK: np.ndarray, i: int, p: int) -> float:  # pragma: no cover - co
 
 
 @kernel(inline=True)
-def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E741
+def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
+              HIST: FloatArray,
               EK: np.ndarray, EM: np.ndarray, EO: FloatArray, LOST: np.ndarray, mats: FloatArray,
               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
               FT: FloatArray, act: np.ndarray, outf: FloatArray, outb: np.ndarray,
@@ -707,7 +718,7 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     """One active row: budget, period, what it reports (the observation follows in
     :func:`_attacker_step`'s second loop)."""
     n = ipar[0]
-    base = 9 * n + 4
+    base = 6 * n + 4
     tau = fpar[F_TAU]
     fd = ipar[I_BUDGET] == 1
     hist = ipar[I_HISTORY]
@@ -735,7 +746,7 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     nins = _inside(EK, i, p, k) if nxt == 2 * k + 1 else 0
     mode = I[i, PLANT]
     mode_end = EM[i, p + nins - 1] if nins > 0 else mode
-    xn = s1_period(i, F, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EO, EM, p, mats,
+    xn = s1_period(i, F, AUX, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EO, EM, p, mats,
                    gam, fpar, ipar, GT, FT, S)
     # --- the plan moves to t_{k+1} (ModePlan.advance): the switches inside, then one exactly
     # at t_{k+1}
@@ -793,11 +804,11 @@ def _step_row(i: int, F: FloatArray, I: np.ndarray, HIST: FloatArray,  # noqa: E
     outf[6, i] = xn
 
 
-def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, EK: np.ndarray,  # noqa: E741
-                   EM: np.ndarray, EO: FloatArray, LOST: np.ndarray, mats: FloatArray,
-                   gam: FloatArray,
-                   fpar: FloatArray, ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
-                   act: np.ndarray, active: np.ndarray, outf: FloatArray, outb: np.ndarray,
+def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
+                   HIST: FloatArray, EK: np.ndarray, EM: np.ndarray, EO: FloatArray,
+                   LOST: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
+                   ipar: np.ndarray, GT: FloatArray, FT: FloatArray, act: np.ndarray,
+                   active: np.ndarray, outf: FloatArray, outb: np.ndarray,
                    obs: np.ndarray, S: FloatArray) -> int:  # pragma: no cover - compiled
     """One env step of every row (see the module docstring), reported term-major (one
     contiguous row per quantity): ``outf`` (7, B) the reward, its five terms and
@@ -806,7 +817,7 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, EK: np.ndarra
     active row has terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
     B = F.shape[0]
     corollary = ipar[3] == 1
-    base = 9 * ipar[0] + 4
+    base = 6 * ipar[0] + 4
     for i in range(B):
         if active[i] == 0:
             continue
@@ -827,7 +838,7 @@ def _attacker_step(F: FloatArray, I: np.ndarray, HIST: FloatArray, EK: np.ndarra
             outf[6, i] = F[i, base + E_NORM]
             outb[0, i] = outb[1, i] = outb[2, i] = False
         else:
-            _step_row(i, F, I, HIST, EK, EM, EO, LOST, mats, gam, fpar, ipar, GT, FT, act,
+            _step_row(i, F, AUX, I, HIST, EK, EM, EO, LOST, mats, gam, fpar, ipar, GT, FT, act,
                       outf, outb, S)
     for i in range(B):  # the observations, in a loop of their own (smaller code, faster)
         _observe_row(i, F, I, fpar, ipar, obs)

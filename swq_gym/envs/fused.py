@@ -122,7 +122,7 @@ class FusedAttackerCore:
         self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
         cols = kn.float_columns(n)
         self._base = cols["end"].start
-        assert self._base == 9 * n + 4
+        assert self._base == 6 * n + 4
         nf = self._base + kn.E_HIST + self.history
         # the initial row (BatchLoop.reset, BatchedAttackerCore.reset_rows)
         self.F0 = np.zeros(nf)
@@ -153,6 +153,7 @@ class FusedAttackerCore:
         self.H0[0, 0] = proto.E0
         self.H0[0, 1:] = 0.0
         self.F = np.tile(self.F0, (B, 1))
+        self.AUX = np.zeros((B, 3 * n))  # Cases 7-8: z-tilde, the open-loop offset
         self.I = np.tile(self.I0, (B, 1))
         self.HIST = np.tile(self.H0[:, None, :], (1, B, 1))
         # the rows' switch events (see the module docstring), a few columns, grown as needed
@@ -283,6 +284,7 @@ class FusedAttackerCore:
         r = np.asarray(rows, dtype=np.int64)
         rs: Any = slice(int(r[0]), int(r[0]) + len(r)) if bool((np.diff(r) == 1).all()) else r
         self.F[rs] = self.F0
+        self.AUX[rs] = 0.0
         self.I[rs] = self.I0
         # only slot 0 (instant 0): the kernel reads a slot only after this episode wrote it
         # (Case 8 reads instants ks..k - 1; a rebuild reaching back H instants stops the row)
@@ -383,7 +385,7 @@ class FusedAttackerCore:
         """The compiled step, after drawing the plans of rows that outgrew them; errors for
         stepping a terminated row or a switch inside a period under S1-cor."""
         while True:
-            code = attacker_step(self.F, self.I, self.HIST, self.EK, self.EM, self.EO, self.LOST,
+            code = attacker_step(self.F, self.AUX, self.I, self.HIST, self.EK, self.EM, self.EO, self.LOST,
                                  self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
                                  act, active, outf, outb, self.obs, self.S)
             if code == 0:
@@ -406,7 +408,7 @@ class FusedAttackerCore:
     def _reason(self, i: int) -> None:
         r = self.I[i]
         self.stop_reason[i] = kn.stop_message(
-            int(r[kn.STOP]), int(r[kn.STOP_K]), float(self.F[i, 9 * self.n_x + 3]),
+            int(r[kn.STOP]), int(r[kn.STOP_K]), float(self.F[i, 6 * self.n_x + 3]),
             self.cfg.divergence_threshold, int(r[kn.EXHAUST]), self.H)
 
     # ---------------------------------------------------------------- views
