@@ -3,7 +3,9 @@ the same process, never an absolute threshold (the machine is shared and noisy).
 
 * scalar: ``gym.make("CartPole-v1")`` steps/s vs ``gym.make("SwqDoS-Strategy1-v0")`` steps/s;
 * vector: CartPole's native vector env (``make_vec(..., vectorization_mode="vector_entry_point")``)
-  env-steps/s vs ours, both at ``num_envs`` (4096 by default);
+  env-steps/s vs ours, both at ``num_envs`` (4096 by default); ours with its default
+  ``threads="auto"`` (the fused core steps row ranges on the usable CPUs; CartPole's env is one
+  numpy thread) and with ``threads=1``, both reported;
 * SB3: PPO frames/s with identical settings on both (and MaskablePPO on ours), with one env
   and with 8 envs (SB3's DummyVecEnv for CartPole, our batched env through the SB3 adapter);
 * a cProfile of the scalar step: the top functions by own time, and the share per layer.
@@ -26,6 +28,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .envs.fused import MIN_ROWS_PER_THREAD, resolve_threads, usable_cpus
 
 ENV_ID = "SwqDoS-Strategy1-v0"
 
@@ -194,6 +198,7 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
     cpv1 = _vector_rate("CartPole-v1", num_envs, seconds)
     episode = 650  # > the 600-period horizon of Example A: one episode and its autoreset
     our_vec = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode)
+    our_vec_1t = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, threads=1)
     our_vec_batched = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, core="batched")
     our_vec_fast = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, core="batched",
                                 exact=False)
@@ -232,6 +237,13 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "ratio": round(our_vec["env_steps_per_s"] / cp_vec["env_steps_per_s"], 5),
             "target": 0.25,
             "core": "fused (swq_gym.envs.fused), the default; one episode + autoreset",
+            "threads": resolve_threads("auto", num_envs),
+            "threads_are": "the default threads='auto': the usable CPUs, at least "
+                           f"{MIN_ROWS_PER_THREAD} rows each (CartPole's env is one thread)",
+            "usable_cpus": usable_cpus(),
+            "swq_threads_1_env_steps_per_s": round(our_vec_1t["env_steps_per_s"], 1),
+            "ratio_threads_1": round(our_vec_1t["env_steps_per_s"] / cp_vec["env_steps_per_s"],
+                                     5),
             "swq_core_batched_env_steps_per_s": round(our_vec_batched["env_steps_per_s"], 1),
             "ratio_core_batched": round(our_vec_batched["env_steps_per_s"] /
                                         cp_vec["env_steps_per_s"], 5),

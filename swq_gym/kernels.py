@@ -51,7 +51,9 @@ _F = TypeVar("_F", bound=Callable[..., Any])
 #: numba options of every kernel: cached on disk, IEEE division (inf and NaN, as numpy does,
 #: never ZeroDivisionError), and no reference counting: the kernels allocate nothing, and
 #: NRT's incref/decref calls on the array arguments took half of the step's time.
-KERNEL_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False}
+#: They release the GIL, so the fused core can step disjoint row ranges from several threads.
+KERNEL_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False,
+                                  "nogil": True}
 
 
 def kernel(fn: _F | None = None, *, inline: bool = False) -> Any:
@@ -804,21 +806,15 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     outf[6, i] = xn
 
 
-def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
-                   HIST: FloatArray, EK: np.ndarray, EM: np.ndarray, EO: FloatArray,
-                   LOST: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
-                   ipar: np.ndarray, GT: FloatArray, FT: FloatArray, act: np.ndarray,
-                   active: np.ndarray, outf: FloatArray, outb: np.ndarray,
-                   obs: np.ndarray, S: FloatArray) -> int:  # pragma: no cover - compiled
-    """One env step of every row (see the module docstring), reported term-major (one
-    contiguous row per quantity): ``outf`` (7, B) the reward, its five terms and
-    ``||x(t_{k+1})||``; ``outb`` (3, B) bool: terminated, jam blocked, jam applied (rows not
-    active: zeros, their norm unchanged). Returns 0, or before touching any row: ``i + 1`` if row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an
-    active row has terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
+@kernel(inline=True)
+def _ready(F: FloatArray, I: np.ndarray, ipar: np.ndarray, active: np.ndarray,  # noqa: E741
+           lo: int, hi: int) -> int:  # pragma: no cover - compiled
+    """Whether the active rows of ``[lo, hi)`` can step (see :func:`_attacker_step`): 0, or the
+    code of the first that cannot."""
     B = F.shape[0]
     corollary = ipar[3] == 1
     base = 6 * ipar[0] + 4
-    for i in range(B):
+    for i in range(lo, hi):
         if active[i] == 0:
             continue
         k = I[i, K]
@@ -828,7 +824,37 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
             return -(i + 1)
         if corollary and F[i, base + E_NEXT] == 2 * k + 1:
             return -(B + 1 + i)
-    for i in range(B):
+    return 0
+
+
+@kernel
+def attacker_ready(F: FloatArray, I: np.ndarray, ipar: np.ndarray,  # noqa: E741
+                   active: np.ndarray) -> int:  # pragma: no cover - compiled
+    """The check :func:`attacker_step` makes before touching a row, over every row (the fused
+    core makes it once before it steps row ranges from several threads)."""
+    return _ready(F, I, ipar, active, 0, F.shape[0])
+
+
+def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
+                   HIST: FloatArray, EK: np.ndarray, EM: np.ndarray, EO: FloatArray,
+                   LOST: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
+                   ipar: np.ndarray, GT: FloatArray, FT: FloatArray, act: np.ndarray,
+                   active: np.ndarray, outf: FloatArray, outb: np.ndarray,
+                   obs: np.ndarray, S: FloatArray, lo: int,
+                   hi: int) -> int:  # pragma: no cover - compiled
+    """One env step of the rows ``[lo, hi)`` (see the module docstring), reported term-major
+    (one contiguous row per quantity): ``outf`` (7, B) the reward, its five terms and
+    ``||x(t_{k+1})||``; ``outb`` (3, B) bool: terminated, jam blocked, jam applied (rows not
+    active: zeros, their norm unchanged). ``S`` is the scratch space of this call (calls on
+    disjoint row ranges may run at once, each with its own ``S``; every row's result depends
+    on that row alone). Returns 0, or before touching any row: ``i + 1`` if row ``i``'s plan
+    needs instant ``k + 1`` drawn, ``-(i + 1)`` if an active row has terminated,
+    ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
+    base = 6 * ipar[0] + 4
+    code = _ready(F, I, ipar, active, lo, hi)
+    if code != 0:
+        return code
+    for i in range(lo, hi):
         if active[i] == 0:
             I[i, JAM] = 0
             I[i, BLOCKED] = 0
@@ -840,7 +866,7 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
         else:
             _step_row(i, F, AUX, I, HIST, EK, EM, EO, LOST, mats, gam, fpar, ipar, GT, FT, act,
                       outf, outb, S)
-    for i in range(B):  # the observations, in a loop of their own (smaller code, faster)
+    for i in range(lo, hi):  # the observations, in a loop of their own (smaller code, faster)
         _observe_row(i, F, I, fpar, ipar, obs)
         for a in range(obs.shape[1]):  # a safety net: features are clipped to finite bounds
             if not math.isfinite(obs[i, a]):
@@ -848,6 +874,8 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
     return 0
 
 
-#: one row after the other. (A ``parallel=True`` build with ``prange`` over the rows was
-#: slower on this 2-core machine at B = 4096, so there is none.)
+#: one row after the other over ``[lo, hi)``. Several threads step disjoint ranges at once
+#: (the GIL is released; :class:`swq_gym.envs.fused.FusedAttackerCore` with ``threads > 1``).
+#: numba's own ``parallel=True`` with ``prange`` was slower on this 2-core machine at
+#: B = 4096 (it needs the reference counting that the kernels go without).
 attacker_step = kernel(_attacker_step)

@@ -220,3 +220,141 @@ def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
         assert fu.modeplan(i).rng.bit_generator.state == ref.rng.bit_generator.state
         assert np.array_equal(fu.switching_signal(i).times,
                               ref.signal(int(fu.I[i, kernels.K])).times)
+
+
+# --------------------------------------------------------------------------- threads
+def _vector_rollout(threads: int | str, steps: int = 150, **kw) -> tuple[list, object]:
+    """Everything a vector env returns over ``steps`` steps (autoresets, terminations, plans
+    extended past the first chunk), and its core."""
+    venv = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=10, vectorization_mode="vector_entry_point",
+                        threads=threads, max_episode_steps=60, t_end=2.0, tau_d=0.2, budget="none",
+                        divergence_threshold=1.05, **kw)
+    acts = (np.random.default_rng(5).random((steps, 10)) < 0.85).astype(np.int64)  # jam a lot
+    out: list = [venv.reset(seed=list(range(10)))]
+    for a in acts:
+        out.append(venv.step(a))
+    return out, venv.unwrapped.core
+
+
+def _assert_same(a: object, b: object, where: str = "") -> None:
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), where
+        for key in a:
+            _assert_same(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, (tuple, list)):
+        assert len(a) == len(b), where
+        for j, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where}[{j}]")
+    else:
+        x, y = np.asarray(a), np.asarray(b)
+        assert x.dtype == y.dtype and x.shape == y.shape, where
+        assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), where
+
+
+@pytest.mark.parametrize("obs", ["full", "channel"])
+def test_threads_do_not_change_a_trajectory(obs: str) -> None:
+    """Row ranges stepped on 3 threads (uneven: 3, 4, 3 rows) give, bit for bit, what one
+    thread gives: observations, rewards, ends, infos, and the row state."""
+    one, c1 = _vector_rollout(1, obs=obs)
+    three, c3 = _vector_rollout(3, obs=obs)
+    assert c1.threads == 1 and c3.threads == 3
+    assert c3._ranges == [(0, 3), (3, 7), (7, 10)]
+    _assert_same(one, three)
+    ends = sum(int(np.sum(r[2])) for r in one[1:])
+    assert ends > 0  # some rows diverged and were reset
+    assert int(c1.I[:, kernels.WIDTH].max()) > c1.chunk + 1  # some plans were extended
+    for name in ("F", "I", "HIST", "AUX", "EK", "obs"):
+        _assert_same(getattr(c1, name), getattr(c3, name), name)
+
+
+def test_threads_option() -> None:
+    """``threads``: 'auto' gives each thread MIN_ROWS_PER_THREAD rows at least; bad values and
+    threads on a core that has none are errors that name them."""
+    from swq_gym.envs import fused
+
+    usable = fused.usable_cpus()
+    assert fused.resolve_threads("auto", 1) == 1
+    assert fused.resolve_threads("auto", fused.MIN_ROWS_PER_THREAD - 1) == 1
+    assert fused.resolve_threads("auto", 2 * fused.MIN_ROWS_PER_THREAD) == min(usable, 2)
+    assert fused.resolve_threads(2, 2) == 2
+
+    def make(**kw):
+        return gym.make_vec("SwqDoS-Strategy1-v0", num_envs=3,
+                            vectorization_mode="vector_entry_point", **kw)
+
+    for bad in (0, -1, 1.5, "many", True, None):
+        with pytest.raises(OptionError, match="threads must be 'auto' or a positive integer"):
+            make(threads=bad)
+    with pytest.raises(OptionError, match="threads=4 is more than the 3 rows"):
+        make(threads=4)
+    with pytest.raises(OptionError, match="only the fused core"):
+        make(threads=2, core="batched")
+    with pytest.raises(OptionError, match="only the fused core"):
+        gym.make_vec("SwqDoS-Strategy3-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                     threads=2)
+    assert make(core="batched").unwrapped.core_kind == "batched"  # 'auto' fits every core
+    assert make(threads=1, core="rows").unwrapped.core_kind == "rows"
+
+
+def test_threaded_errors_leave_every_row_unstepped() -> None:
+    """A row that cannot step stops the whole step before any range runs: S1-cor's switch inside
+    a period (Corollary 1), and a terminated row."""
+    cfg, opts = attacker_setup("S1-cor", switching="corollary")
+    core = FusedAttackerCore(cfg, 6, opts, threads=2)
+    core.reset_rows(list(range(6)), [np.random.default_rng(s) for s in range(6)])
+    core.EK[4, :2] = [1, kernels.NO_EVENT]  # a switch inside period 0 of row 4
+    core.I[4, kernels.EVP] = 0
+    core._set_next(np.array([4]))
+    F, I = core.F.copy(), core.I.copy()
+    with pytest.raises(ScheduleError, match="row 4, period 0"):
+        core.step(np.ones(6))
+    assert np.array_equal(core.F, F) and np.array_equal(core.I, I)
+    cfg, opts = attacker_setup("S1", budget="none", divergence_threshold=1.01)
+    core = FusedAttackerCore(cfg, 4, opts, threads=2)
+    core.reset_rows(list(range(4)), [np.random.default_rng(s) for s in range(4)])
+    while not core.stopped.any():
+        core.step(np.ones(4))
+    F = core.F.copy()
+    with pytest.raises(RuntimeError, match="terminated"):
+        core.step(np.ones(4))
+    assert np.array_equal(core.F, F, equal_nan=True)
+
+
+def _child_steps(q) -> None:  # pragma: no cover - runs in a forked process
+    out, _ = _vector_rollout(2, steps=20)
+    q.put(out[-1][1].tolist())
+
+
+def test_threads_work_in_a_forked_child() -> None:
+    """After a fork (SB3's SubprocVecEnv), the child makes its own pool: the parent's threads do
+    not exist there, and handing work to them would hang."""
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    parent, _ = _vector_rollout(2, steps=20)  # the parent's pool exists now
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=_child_steps, args=(q,))
+    p.start()
+    p.join(timeout=120)
+    assert p.exitcode == 0
+    assert q.get(timeout=5) == parent[-1][1].tolist()
+
+
+def test_threads_at_scale_run_at_once_and_agree() -> None:
+    """2048 rows on 2 threads, whose ranges do run at the same time (each has its own scratch
+    space), against one thread, bit for bit."""
+    cores = []
+    for threads in (1, 2):
+        cfg, opts = attacker_setup("S1")
+        core = FusedAttackerCore(cfg, 2048, opts, threads=threads)
+        core.reset_rows(list(range(2048)), [np.random.default_rng(s) for s in range(2048)])
+        acts = np.random.default_rng(0).integers(0, 2, size=(40, 2048))
+        outs = [core.step(a) for a in acts]
+        cores.append((core, outs))
+    (c1, o1), (c2, o2) = cores
+    for a, b in zip(o1, o2):
+        assert np.array_equal(a.reward, b.reward) and np.array_equal(a.terms, b.terms)
+    for name in ("F", "I", "HIST", "AUX", "obs"):
+        _assert_same(getattr(c1, name), getattr(c2, name), name)

@@ -13,7 +13,9 @@ one call of :func:`swq_gym.kernels.attacker_step`, which for every row
    and the reward terms (``growth`` or ``quadratic`` plus the bonuses).
 
 Rows are independent (the same compiled code runs row after row), so row ``i`` of a vector env
-is bit for bit a scalar env with the same seed and actions. Against the reference core (one
+is bit for bit a scalar env with the same seed and actions, and a step can run as contiguous
+row ranges on several threads (``threads``; the kernel releases the GIL, each thread has its
+own scratch space, and every row is checked before any range runs) with the same results. Against the reference core (one
 :class:`~swq_gym.loop.ClosedLoop` per row, ``core="rows"``) the trajectories agree to rounding:
 the budget, the jams and every discrete event are the same, states and ranges agree to about
 1e-12 relative (tests/test_fused.py). Where the fused core does not apply (S2-S4, other
@@ -33,6 +35,9 @@ few entries per row, not a table over the horizon.
 from __future__ import annotations
 
 import math
+import os
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from typing import Any
 
 import numpy as np
@@ -54,6 +59,7 @@ from ..kernels import (
     TERM,
     WIDTH,
     attacker_observe,
+    attacker_ready,
     attacker_step,
 )
 from ..timing import GRID_TOL, DoSSchedule, FrequencyDurationBudget, SwitchingSignal
@@ -76,6 +82,51 @@ def fused_unsupported(cfg: LoopConfig) -> str:
     return ""
 
 
+#: ``threads="auto"`` gives each thread at least this many rows (below it one thread steps
+#: them all: handing a range to a thread costs some tens of microseconds)
+MIN_ROWS_PER_THREAD = 512
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (``os.sched_getaffinity`` where it exists)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
+
+
+def resolve_threads(threads: int | str, batch: int) -> int:
+    """How many threads step a fused core of ``batch`` rows: ``"auto"`` (the usable CPUs, with
+    at least :data:`MIN_ROWS_PER_THREAD` rows each, at least one thread) or a positive integer
+    no larger than ``batch``."""
+    if isinstance(threads, str):
+        if threads != "auto":
+            raise OptionError(f"threads must be 'auto' or a positive integer, got {threads!r}")
+        return max(1, min(usable_cpus(), batch // MIN_ROWS_PER_THREAD))
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise OptionError(f"threads must be 'auto' or a positive integer, got {threads!r}")
+    if threads > batch:
+        raise OptionError(f"threads={threads} is more than the {batch} rows to step; "
+                          f"use threads <= num_envs or 'auto'")
+    return int(threads)
+
+
+_POOL: tuple[int, ThreadPoolExecutor] | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """The process's shared pool of at least ``workers`` threads (a new one after a fork: the
+    parent's threads do not exist in the child)."""
+    global _POOL
+    with _POOL_LOCK:
+        pid = os.getpid()
+        if _POOL is None or _POOL[0] != pid or _POOL[1]._max_workers < workers:
+            _POOL = (pid, ThreadPoolExecutor(max_workers=workers,
+                                             thread_name_prefix="swq-fused"))
+        return _POOL[1]
+
+
 class FusedAttackerCore:
     """Attacker rows on the fused kernel (see the module docstring); the interface of
     :class:`~swq_gym.envs.core.AttackerCore` that the envs and the SB3 adapter use."""
@@ -84,13 +135,19 @@ class FusedAttackerCore:
     #: vector env hands them out without copying them
     fresh_outputs = True
 
-    def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions) -> None:
+    def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions,
+                 threads: int | str = 1) -> None:
         why = fused_unsupported(cfg)
         if why:
             raise OptionError(f"core='fused' cannot run {why}; use core='batched' or 'rows'")
         if isinstance(batch, bool) or int(batch) != batch or batch < 1:
             raise OptionError(f"batch must be a positive integer, got {batch!r}")
         B = self.B = int(batch)
+        #: threads that step the rows, each a contiguous range (:func:`resolve_threads`); rows
+        #: are independent, so the trajectories do not depend on it, bit for bit
+        self.threads = resolve_threads(threads, B)
+        cuts = np.linspace(0, B, self.threads + 1).round().astype(np.int64).tolist()
+        self._ranges = list(zip(cuts[:-1], cuts[1:], strict=True))
         self.cfg, self.opts = cfg, opts
         self.tau_s = cfg.tau_s
         self.n_x, self.n_modes = n, _ = cfg.system.n_x, cfg.n_modes
@@ -170,7 +227,8 @@ class FusedAttackerCore:
         # and the norm; terminated, blocked, jammed. step() hands out fresh ones each time
         self.outf = np.zeros((7, B))
         self.outb = np.zeros((3, B), dtype=np.bool_)
-        self.S = np.zeros((kn.N_SCRATCH, 2 * n))  # the kernel's scratch space
+        # the kernel's scratch space, one per thread
+        self.S = np.zeros((self.threads, kn.N_SCRATCH, 2 * n))
         self.stop_reason = [""] * B
         self._act = np.zeros(B, dtype=np.int8)  # one byte a row: the kernel streams them
         self._all = np.ones(B, dtype=np.int8)
@@ -385,9 +443,12 @@ class FusedAttackerCore:
         """The compiled step, after drawing the plans of rows that outgrew them; errors for
         stepping a terminated row or a switch inside a period under S1-cor."""
         while True:
-            code = attacker_step(self.F, self.AUX, self.I, self.HIST, self.EK, self.EM, self.EO, self.LOST,
-                                 self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
-                                 act, active, outf, outb, self.obs, self.S)
+            if self.threads == 1:
+                code = self._rows(act, active, outf, outb, 0)
+            else:  # check every row first: a range that stops must not leave others stepped
+                code = attacker_ready(self.F, self.I, self.ipar, active)
+                if code == 0:
+                    self._threaded(act, active, outf, outb)
             if code == 0:
                 return
             if code > 0:
@@ -404,6 +465,29 @@ class FusedAttackerCore:
             raise ScheduleError(
                 f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, period "
                 f"{k} has a switch {self.EO[i, self.I[i, kn.EVP]]:.6g} s after t_k")
+
+    def _rows(self, act: np.ndarray, active: np.ndarray, outf: FloatArray, outb: np.ndarray,
+              t: int) -> int:
+        """:func:`~swq_gym.kernels.attacker_step` on thread ``t``'s range of rows."""
+        lo, hi = self._ranges[t]
+        return attacker_step(self.F, self.AUX, self.I, self.HIST, self.EK, self.EM, self.EO,  # type: ignore[no-any-return]
+                             self.LOST, self.mats, self.gam, self.fpar, self.ipar, self.GT,
+                             self.FT, act, active, outf, outb, self.obs, self.S[t], lo, hi)
+
+    def _threaded(self, act: np.ndarray, active: np.ndarray, outf: FloatArray,
+                  outb: np.ndarray) -> None:
+        """Every range at once: ranges 1.. on the shared pool, range 0 on this thread (the
+        kernel releases the GIL); the rows were checked, so every range steps."""
+        pool = _pool(self.threads - 1)
+        futures: list[Future[int]] = [pool.submit(self._rows, act, active, outf, outb, t)
+                                      for t in range(1, self.threads)]
+        try:
+            first = self._rows(act, active, outf, outb, 0)
+        finally:  # no range may still run when this returns, not even on an error
+            wait(futures)
+        codes = [first] + [f.result() for f in futures]
+        if any(codes):  # pragma: no cover - attacker_ready checked the same conditions
+            raise RuntimeError(f"a row range did not step after the check: codes {codes}")
 
     def _reason(self, i: int) -> None:
         r = self.I[i]

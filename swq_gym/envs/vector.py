@@ -32,7 +32,7 @@ from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fu
 from .batched import BatchedAttackerCore
 from .core import AttackerCore, DefenderCore, StepOut
 from .defender import ModelAttacker, defender_setup
-from .fused import FusedAttackerCore
+from .fused import FusedAttackerCore, resolve_threads
 from .render import trace_rgb
 
 
@@ -264,7 +264,11 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
     row of the default, the fused core for S1 and S1-cor, is bit for bit the scalar env with the
     same seed, whose default core is the same) and ``exact`` (``core="batched"`` only: BLAS-exact
     products, default True, trajectories bit for bit those of ``core="rows"`` scalar envs; False:
-    grouped products, equal to rounding). Infos are Gymnasium vector
+    grouped products, equal to rounding) and ``threads`` (the fused core only: ``"auto"``, the
+    default, steps contiguous row ranges on the usable CPUs, at least
+    :data:`~swq_gym.envs.fused.MIN_ROWS_PER_THREAD` rows each, so one thread below 1024 rows;
+    or a number; rows are independent, so trajectories do not depend on it, bit for bit).
+    Infos are Gymnasium vector
     infos (arrays with ``_key`` masks): ``jammed``, ``budget_violation_blocked``, ``norm``,
     ``reward_terms``, ``termination_reason``. :meth:`action_masks` is ``(num_envs, 2)``.
 
@@ -278,10 +282,12 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
 
     def __init__(self, num_envs: int = 1, strategy: str = "S1",
                  max_episode_steps: int | None = None, render_mode: str | None = None,
-                 core: str = "auto", exact: bool = True, **kwargs: Any) -> None:
+                 core: str = "auto", exact: bool = True, threads: int | str = "auto",
+                 **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
         check_choice("core", core, CORES)
+        n_threads = resolve_threads(threads, int(num_envs))
         if not isinstance(exact, bool):
             raise OptionError(f"exact must be True or False, got {exact!r}")
         kwargs.pop("render_path", None)
@@ -301,7 +307,12 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
             kind = "batched" if use_batch else "rows"
         self.core_kind = kind
         B = int(num_envs)
-        self._core: Any = FusedAttackerCore(self.cfg, B, self.opts) if kind == "fused" else \
+        if kind != "fused" and n_threads > 1 and threads != "auto":
+            raise OptionError(f"threads={threads}: only the fused core (S1, S1-cor, without "
+                              f"rendering) steps rows on several threads; this env runs the "
+                              f"{kind} core, so use threads=1 or 'auto'")
+        self._core: Any = FusedAttackerCore(self.cfg, B, self.opts, n_threads) \
+            if kind == "fused" else \
             BatchedAttackerCore(self.cfg, B, self.opts, exact=exact) if kind == "batched" else \
             AttackerCore(self.cfg, B, self.opts)
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
