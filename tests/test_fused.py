@@ -358,3 +358,23 @@ def test_threads_at_scale_run_at_once_and_agree() -> None:
         assert np.array_equal(a.reward, b.reward) and np.array_equal(a.terms, b.terms)
     for name in ("F", "I", "HIST", "AUX", "obs"):
         _assert_same(getattr(c1, name), getattr(c2, name), name)
+
+
+def test_a_threads_error_reaches_the_step() -> None:
+    """An error in any range (here range 5, on whichever thread takes it) is raised by the step,
+    after every other range has stepped."""
+    cfg, opts = attacker_setup("S1")
+    core = FusedAttackerCore(cfg, 2048, opts, threads=2)
+    core.reset_rows(list(range(2048)), [np.random.default_rng(s) for s in range(2048)])
+    real, seen = core._rows, []
+
+    def rows(act, active, outf, outb, r, t):
+        seen.append(r)
+        if r == 5:
+            raise FloatingPointError("non-finite observation")
+        return real(act, active, outf, outb, r, t)
+
+    core._rows = rows
+    with pytest.raises(FloatingPointError, match="non-finite observation"):
+        core.step(np.zeros(2048))
+    assert sorted(seen) == list(range(len(core._ranges))) and len(core._ranges) == 8

@@ -37,7 +37,8 @@ from __future__ import annotations
 import math
 import os
 import threading
-from concurrent.futures import Future, ThreadPoolExecutor, wait
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -85,6 +86,9 @@ def fused_unsupported(cfg: LoopConfig) -> str:
 #: ``threads="auto"`` gives each thread at least this many rows (below it one thread steps
 #: them all: handing a range to a thread costs some tens of microseconds)
 MIN_ROWS_PER_THREAD = 512
+#: rows per range that a thread takes at a time (a few ranges per thread: a thread that the
+#: machine runs late leaves its ranges to the others; a range costs a 2 us kernel call)
+RANGE_ROWS = 256
 
 
 def usable_cpus() -> int:
@@ -127,6 +131,45 @@ def _pool(workers: int) -> ThreadPoolExecutor:
         return _POOL[1]
 
 
+class _Shares:
+    """The ranges of one threaded step, handed out one at a time to whichever thread asks
+    (:meth:`run`); :meth:`wait` returns once all have stepped and raises a thread's error."""
+
+    def __init__(self, n: int, step: Callable[[int, int], int]) -> None:
+        self.n, self.step = n, step
+        self.taken = self.done = 0
+        self.errors: list[BaseException] = []
+        self.cond = threading.Condition()
+
+    def run(self, t: int) -> None:
+        """Step ranges on thread ``t`` (its scratch space) until none is left."""
+        while True:
+            with self.cond:
+                r = self.taken
+                if r >= self.n:
+                    return
+                self.taken += 1
+            err: BaseException | None = None
+            try:
+                code = self.step(r, t)
+                if code:  # pragma: no cover - attacker_ready checked the same conditions
+                    raise RuntimeError(f"row range {r} did not step after the check: {code}")
+            except BaseException as e:  # noqa: BLE001 - handed to wait()'s caller
+                err = e
+            with self.cond:
+                if err is not None:
+                    self.errors.append(err)
+                self.done += 1
+                if self.done == self.n:
+                    self.cond.notify_all()
+
+    def wait(self) -> None:
+        with self.cond:
+            self.cond.wait_for(lambda: self.done == self.n)
+        if self.errors:
+            raise self.errors[0]
+
+
 class FusedAttackerCore:
     """Attacker rows on the fused kernel (see the module docstring); the interface of
     :class:`~swq_gym.envs.core.AttackerCore` that the envs and the SB3 adapter use."""
@@ -146,7 +189,9 @@ class FusedAttackerCore:
         #: threads that step the rows, each a contiguous range (:func:`resolve_threads`); rows
         #: are independent, so the trajectories do not depend on it, bit for bit
         self.threads = resolve_threads(threads, B)
-        cuts = np.linspace(0, B, self.threads + 1).round().astype(np.int64).tolist()
+        #: the contiguous row ranges that threads take one at a time (one range: all rows)
+        pieces = 1 if self.threads == 1 else max(self.threads, -(-B // RANGE_ROWS))
+        cuts = np.linspace(0, B, pieces + 1).round().astype(np.int64).tolist()
         self._ranges = list(zip(cuts[:-1], cuts[1:], strict=True))
         self.cfg, self.opts = cfg, opts
         self.tau_s = cfg.tau_s
@@ -444,7 +489,7 @@ class FusedAttackerCore:
         stepping a terminated row or a switch inside a period under S1-cor."""
         while True:
             if self.threads == 1:
-                code = self._rows(act, active, outf, outb, 0)
+                code = self._rows(act, active, outf, outb, 0, 0)
             else:  # check every row first: a range that stops must not leave others stepped
                 code = attacker_ready(self.F, self.I, self.ipar, active)
                 if code == 0:
@@ -467,27 +512,27 @@ class FusedAttackerCore:
                 f"{k} has a switch {self.EO[i, self.I[i, kn.EVP]]:.6g} s after t_k")
 
     def _rows(self, act: np.ndarray, active: np.ndarray, outf: FloatArray, outb: np.ndarray,
-              t: int) -> int:
-        """:func:`~swq_gym.kernels.attacker_step` on thread ``t``'s range of rows."""
-        lo, hi = self._ranges[t]
+              r: int, t: int) -> int:
+        """:func:`~swq_gym.kernels.attacker_step` on range ``r`` of the rows, with thread
+        ``t``'s scratch space."""
+        lo, hi = self._ranges[r]
         return attacker_step(self.F, self.AUX, self.I, self.HIST, self.EK, self.EM, self.EO,  # type: ignore[no-any-return]
                              self.LOST, self.mats, self.gam, self.fpar, self.ipar, self.GT,
                              self.FT, act, active, outf, outb, self.obs, self.S[t], lo, hi)
 
     def _threaded(self, act: np.ndarray, active: np.ndarray, outf: FloatArray,
                   outb: np.ndarray) -> None:
-        """Every range at once: ranges 1.. on the shared pool, range 0 on this thread (the
-        kernel releases the GIL); the rows were checked, so every range steps."""
+        """Every range, taken one at a time by this thread and ``threads - 1`` of the shared
+        pool (the kernel releases the GIL). Returns once every range has stepped, without
+        waiting for a pool thread that took none; the rows were checked, so every range steps.
+        """
+        work = _Shares(len(self._ranges),
+                       lambda r, t: self._rows(act, active, outf, outb, r, t))
         pool = _pool(self.threads - 1)
-        futures: list[Future[int]] = [pool.submit(self._rows, act, active, outf, outb, t)
-                                      for t in range(1, self.threads)]
-        try:
-            first = self._rows(act, active, outf, outb, 0)
-        finally:  # no range may still run when this returns, not even on an error
-            wait(futures)
-        codes = [first] + [f.result() for f in futures]
-        if any(codes):  # pragma: no cover - attacker_ready checked the same conditions
-            raise RuntimeError(f"a row range did not step after the check: codes {codes}")
+        for t in range(1, self.threads):
+            pool.submit(work.run, t)
+        work.run(0)
+        work.wait()
 
     def _reason(self, i: int) -> None:
         r = self.I[i]
