@@ -204,9 +204,10 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
                                 exact=False)
     cpv2 = _vector_rate("CartPole-v1", num_envs, seconds)
     cp_vec = {"env_steps_per_s": 0.5 * (cpv1["env_steps_per_s"] + cpv2["env_steps_per_s"])}
-    # PPO's fps moves by 30% between runs here: alternate three pairs and take medians
+    # PPO's fps moves by 30% between runs here (the env's own share of PPO's time is about 4%,
+    # ours smaller than CartPole's): alternate five pairs and take medians
     ppo_pairs = [(_ppo_fps("CartPole-v1", ppo_timesteps), _ppo_fps(ENV_ID, ppo_timesteps))
-                 for _ in range(3)]
+                 for _ in range(5)]
     ppo_cp = float(np.median([c for c, _ in ppo_pairs]))
     ppo_ours = float(np.median([o for _, o in ppo_pairs]))
     mppo_ours = _ppo_fps(ENV_ID, ppo_timesteps, maskable=True)
@@ -258,7 +259,7 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "cartpole_fps": round(ppo_cp, 1),
             "swq_attacker_s1_fps": round(ppo_ours, 1),
             "ratio": round(ppo_ours / ppo_cp, 4),
-            "ratio_is": "median of 3 alternating runs each",
+            "ratio_is": "median of 5 alternating runs each",
             "pairwise_ratios": [round(o / c, 3) for c, o in ppo_pairs],
             "target": 0.9,
             "swq_attacker_s1_maskable_ppo_fps": round(mppo_ours, 1),
