@@ -67,7 +67,7 @@ from ..timing import GRID_TOL, DoSSchedule, FrequencyDurationBudget, SwitchingSi
 from .config import LoopConfig
 from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
-from .schedule import ModePlan, draw_random_chunks
+from .schedule import ModePlan, alternating_modes, draw_random_chunks
 
 #: strategies the fused core runs
 FUSED_STRATEGIES = ("S1", "S1-cor")
@@ -299,8 +299,7 @@ class FusedAttackerCore:
             return plan
         cfg, o, rng = self.cfg, self.opts, self._rngs[i]
         assert rng is not None
-        first_mode = 0 if cfg.initial_mode > 0 else 1
-        modes = [first_mode if j % 2 == 0 else 1 - first_mode for j in range(len(plan))]
+        modes = alternating_modes(cfg.initial_mode, np.arange(len(plan))).tolist()
         first = SwitchingSignal._made(cfg.initial_mode, plan, modes)
         made = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
                         cfg.initial_mode, rng, spread=o.switching_spread, first=first)
@@ -322,8 +321,9 @@ class FusedAttackerCore:
         return ev
 
     def _set_events(self, r: np.ndarray, c: np.ndarray, key: np.ndarray, off: FloatArray,
-                    mode: np.ndarray) -> None:
-        """Write the events of rows ``r`` (entry ``e`` is of row ``r[c[e]]``, in order)."""
+                    mode: np.ndarray, pointer: int = 0) -> None:
+        """Write the events of rows ``r`` (entry ``e`` is of row ``r[c[e]]``, in order), with
+        ``pointer`` events already applied."""
         R = r.size
         counts = np.bincount(c, minlength=R)
         E = int(counts.max()) if R else 0
@@ -338,6 +338,7 @@ class FusedAttackerCore:
         self.EK[rr, pos] = key
         self.EM[rr, pos] = mode
         self.EO[rr, pos] = off
+        self.I[r, kn.EVP] = pointer
         self._set_next(r)
 
     def _set_next(self, r: np.ndarray) -> None:
@@ -346,6 +347,7 @@ class FusedAttackerCore:
         E = self.EK.shape[1]
         key = np.where(p < E, self.EK[r, np.minimum(p, E - 1)], NO_EVENT)
         self.F[r, self._base + kn.E_NEXT] = key.astype(np.float64)
+
     def _store_plans(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
         """Draw the first chunk of the plans of ``rows`` and write their events."""
         cfg, o = self.cfg, self.opts
@@ -414,9 +416,8 @@ class FusedAttackerCore:
         self._set_events(np.array([i]), np.zeros(len(ev), dtype=np.int64),
                          np.array([e[0] for e in ev], dtype=np.int64),
                          np.array([e[1] for e in ev], dtype=np.float64),
-                         np.array([e[2] for e in ev], dtype=np.int64))
-        self.I[i, kn.EVP] = sum(1 for e in ev if e[0] <= 2 * k)  # applied up to t_k
-        self._set_next(np.array([i]))
+                         np.array([e[2] for e in ev], dtype=np.int64),
+                         pointer=sum(1 for e in ev if e[0] <= 2 * k))  # applied up to t_k
         self.I[i, WIDTH] = plan.drawn_periods + 1
         W = plan.drawn_periods + 2
         if W > self.LOST.shape[0]:

@@ -186,8 +186,13 @@ def draw_random_chunks(rngs: list[np.random.Generator], tau_d: float, t_end: flo
     flat = np.fromiter((t for v in per_row for t in v), dtype=np.float64,
                        count=int(counts.sum()))
     row = np.repeat(np.arange(len(per_row)), counts)
-    # the j-th switch of a row goes to 1 - initial_mode if j is even, else back
     j = np.arange(flat.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    return per_row, flat, row, alternating_modes(initial_mode, j)
+
+
+def alternating_modes(initial_mode: int, j: IntArray) -> IntArray:
+    """The new mode of switch ``j`` (0, 1, ...) of two-mode switching from ``initial_mode``:
+    :func:`~swq_gym.timing._next_mode` for two modes goes to ``0 if cur > 0 else 1``, so the
+    even switches go there and the odd ones back."""
     first_mode = 0 if initial_mode > 0 else 1
-    modes = np.where(j % 2 == 0, first_mode, 1 - first_mode).astype(np.int64)
-    return per_row, flat, row, modes
+    return np.where(np.asarray(j) % 2 == 0, first_mode, 1 - first_mode).astype(np.int64)
