@@ -378,3 +378,19 @@ def test_a_threads_error_reaches_the_step() -> None:
     with pytest.raises(FloatingPointError, match="non-finite observation"):
         core.step(np.zeros(2048))
     assert sorted(seen) == list(range(len(core._ranges))) and len(core._ranges) == 8
+
+
+def test_threaded_vector_env_pickles_mid_episode() -> None:
+    """The pool is the process's, not the env's: a threaded env pickles and goes on the same."""
+    import pickle
+
+    venv = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=16, threads=2,
+                        vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    acts = np.random.default_rng(0).integers(0, 2, size=(30, 16))
+    for a in acts[:10]:
+        venv.step(a)
+    twin = pickle.loads(pickle.dumps(venv.unwrapped))
+    assert twin.core.threads == 2
+    for a in acts[10:]:
+        _assert_same(venv.step(a), twin.step(a))
