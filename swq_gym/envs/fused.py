@@ -14,9 +14,10 @@ one call of :func:`swq_gym.kernels.attacker_step`, which for every row
 
 Rows are independent (the same compiled code runs row after row), so row ``i`` of a vector env
 is bit for bit a scalar env with the same seed and actions, and a step can run as contiguous
-row ranges on several threads (``threads``; the kernel releases the GIL, each thread has its
-own scratch space, and every row is checked before any range runs) with the same results. Against the reference core (one
-:class:`~swq_gym.loop.ClosedLoop` per row, ``core="rows"``) the trajectories agree to rounding:
+row ranges on several threads with the same results (``threads``; the kernel releases the GIL,
+each thread has its own scratch space, and every row is checked before any range runs).
+Against the reference core (one :class:`~swq_gym.loop.ClosedLoop` per row, ``core="rows"``)
+the trajectories agree to rounding:
 the budget, the jams and every discrete event are the same, states and ranges agree to about
 1e-12 relative (tests/test_fused.py). Where the fused core does not apply (S2-S4, other
 budgets, rendering, traces), the envs use the batched or the row cores.
@@ -186,8 +187,8 @@ class FusedAttackerCore:
         if isinstance(batch, bool) or int(batch) != batch or batch < 1:
             raise OptionError(f"batch must be a positive integer, got {batch!r}")
         B = self.B = int(batch)
-        #: threads that step the rows, each a contiguous range (:func:`resolve_threads`); rows
-        #: are independent, so the trajectories do not depend on it, bit for bit
+        #: threads that step the rows (:func:`resolve_threads`); rows are independent, so the
+        #: trajectories do not depend on it, bit for bit
         self.threads = resolve_threads(threads, B)
         #: the contiguous row ranges that threads take one at a time (one range: all rows)
         pieces = 1 if self.threads == 1 else max(self.threads, -(-B // RANGE_ROWS))
