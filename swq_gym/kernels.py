@@ -840,20 +840,22 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
                    LOST: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
                    ipar: np.ndarray, GT: FloatArray, FT: FloatArray, act: np.ndarray,
                    active: np.ndarray, outf: FloatArray, outb: np.ndarray,
-                   obs: np.ndarray, S: FloatArray, lo: int,
-                   hi: int) -> int:  # pragma: no cover - compiled
+                   obs: np.ndarray, S: FloatArray, lo: int, hi: int,
+                   check: bool) -> int:  # pragma: no cover - compiled
     """One env step of the rows ``[lo, hi)`` (see the module docstring), reported term-major
     (one contiguous row per quantity): ``outf`` (7, B) the reward, its five terms and
     ``||x(t_{k+1})||``; ``outb`` (3, B) bool: terminated, jam blocked, jam applied (rows not
     active: zeros, their norm unchanged). ``S`` is the scratch space of this call (calls on
     disjoint row ranges may run at once, each with its own ``S``; every row's result depends
-    on that row alone). Returns 0, or before touching any row: ``i + 1`` if row ``i``'s plan
-    needs instant ``k + 1`` drawn, ``-(i + 1)`` if an active row has terminated,
-    ``-(B + 1 + i)`` if S1-cor meets a switch inside a period."""
+    on that row alone). Returns 0, or, with ``check``, before touching any row: ``i + 1`` if
+    row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an active row has
+    terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period (without ``check``
+    the caller has made that check, :func:`attacker_ready`)."""
     base = 6 * ipar[0] + 4
-    code = _ready(F, I, ipar, active, lo, hi)
-    if code != 0:
-        return code
+    if check:
+        code = _ready(F, I, ipar, active, lo, hi)
+        if code != 0:
+            return code
     for i in range(lo, hi):
         if active[i] == 0:
             I[i, JAM] = 0

@@ -136,7 +136,7 @@ class _Shares:
     """The ranges of one threaded step, handed out one at a time to whichever thread asks
     (:meth:`run`); :meth:`wait` returns once all have stepped and raises a thread's error."""
 
-    def __init__(self, n: int, step: Callable[[int, int], int]) -> None:
+    def __init__(self, n: int, step: Callable[[int, int], object]) -> None:
         self.n, self.step = n, step
         self.taken = self.done = 0
         self.errors: list[BaseException] = []
@@ -152,9 +152,7 @@ class _Shares:
                 self.taken += 1
             err: BaseException | None = None
             try:
-                code = self.step(r, t)
-                if code:  # pragma: no cover - attacker_ready checked the same conditions
-                    raise RuntimeError(f"row range {r} did not step after the check: {code}")
+                self.step(r, t)
             except BaseException as e:  # noqa: BLE001 - handed to wait()'s caller
                 err = e
             with self.cond:
@@ -491,7 +489,7 @@ class FusedAttackerCore:
         stepping a terminated row or a switch inside a period under S1-cor."""
         while True:
             if self.threads == 1:
-                code = self._rows(act, active, outf, outb, 0, 0)
+                code = self._rows(act, active, outf, outb, 0, 0, True)
             else:  # check every row first: a range that stops must not leave others stepped
                 code = attacker_ready(self.F, self.I, self.ipar, active)
                 if code == 0:
@@ -514,13 +512,14 @@ class FusedAttackerCore:
                 f"{k} has a switch {self.EO[i, self.I[i, kn.EVP]]:.6g} s after t_k")
 
     def _rows(self, act: np.ndarray, active: np.ndarray, outf: FloatArray, outb: np.ndarray,
-              r: int, t: int) -> int:
+              r: int, t: int, check: bool = False) -> int:
         """:func:`~swq_gym.kernels.attacker_step` on range ``r`` of the rows, with thread
-        ``t``'s scratch space."""
+        ``t``'s scratch space (``check``: check the rows first, else the caller has)."""
         lo, hi = self._ranges[r]
         return attacker_step(self.F, self.AUX, self.I, self.HIST, self.EK, self.EM, self.EO,  # type: ignore[no-any-return]
                              self.LOST, self.mats, self.gam, self.fpar, self.ipar, self.GT,
-                             self.FT, act, active, outf, outb, self.obs, self.S[t], lo, hi)
+                             self.FT, act, active, outf, outb, self.obs, self.S[t], lo, hi,
+                             check)
 
     def _threaded(self, act: np.ndarray, active: np.ndarray, outf: FloatArray,
                   outb: np.ndarray) -> None:
