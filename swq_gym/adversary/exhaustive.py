@@ -1,0 +1,161 @@
+"""The exact worst-case attack over a short horizon: every admissible jam mask, enumerated.
+
+From one closed loop at ``t_{k0}`` the search walks the tree of per-period jam decisions level by
+level. Each level clones every admissible prefix into its children (no jam; a jam where the
+budget allows it, :meth:`swq_gym.timing.Budget.allowed_with`) and steps all of them as one batch
+(:mod:`swq_gym.adversary.rollout`), so a shared prefix is simulated once. The leaves are
+exactly the masks the budget admits over ``H`` periods; the result is the one with the largest
+objective, ties going to the lexicographically first mask (``0`` before ``1``, the earliest
+period first), which is what an enumeration of ``itertools.product((0, 1), repeat=H)`` finds.
+
+Objectives (``OBJECTIVES``), over instants ``t_{k0} .. t_{k0+H}``:
+
+* ``"growth"`` (default): ``log(||x(t_{k0+H})||_inf / ||x(t_{k0})||_inf)``, the damage;
+* ``"margin"``: ``max_k ||x(t_k) - x^{e*}_k||_inf / E^e_k`` (above 1 the quantizer saturates,
+  equ_bound), ``k = k0 .. k0+H`` (the last instant is encoded by a period the horizon does not
+  jam);
+* ``"desync"``: the number of instants ``k0 .. k0+H-1`` whose delivered packet found encoder and
+  decoder out of step (``E^e != E^d`` or different centres: Lemma 2's uniformity broken).
+
+A period jammed means its packet (sent at ``t_k``) is lost: the attack covers ``[t_k,
+t_{k+1})``, which is how the attacker envs and :meth:`DoSSchedule.from_mask` read a mask.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._types import FloatArray, JSONDict
+from ..errors import OptionError
+from ..timing import Budget
+from .rollout import Period, Rows, StepRecord
+
+OBJECTIVES = ("growth", "margin", "desync")
+#: Leaves beyond which the exhaustive search refuses to run (memory: one engine row each).
+MAX_LEAVES = 1 << 18
+
+
+@dataclass
+class SearchResult:
+    """The best admissible mask and what it does; ``value`` is the objective's value."""
+
+    jam: list[int]
+    value: float
+    objective: str
+    schedules_evaluated: int
+    seconds: float
+    k0: int
+    horizon: int
+    growth: float
+    margin: float
+    desyncs: int
+    saturated: bool
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> JSONDict:
+        d: JSONDict = {
+            "jam": self.jam, "damage": self.value, "objective": self.objective,
+            "schedules_evaluated": self.schedules_evaluated, "seconds": self.seconds,
+            "start_period": self.k0, "horizon": self.horizon, "growth": self.growth,
+            "margin": self.margin, "desyncs": self.desyncs, "saturated": self.saturated,
+        }
+        d.update(self.extras)
+        return d
+
+
+def check_objective(objective: str) -> str:
+    if objective not in OBJECTIVES:
+        raise OptionError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    return objective
+
+
+def _take(state: dict[str, np.ndarray], idx: np.ndarray) -> dict[str, np.ndarray]:
+    return {k: v[idx] for k, v in state.items()}
+
+
+@dataclass
+class _Level:
+    """The frontier of the tree: ``B`` rows, their masks so far and running objectives."""
+
+    rows: Rows
+    masks: np.ndarray  # (B, depth) bool
+    budget: dict[str, np.ndarray]
+    jamming: np.ndarray
+    margin: FloatArray
+    desyncs: np.ndarray
+
+
+def expand(level: _Level, budget: Budget | None, tau_s: float, period: Period,
+           branch: bool) -> _Level:
+    """Children of every row of ``level`` over ``period`` (both actions where ``branch`` and
+    the budget allow a jam, else no jam), stepped."""
+    B = level.rows.B
+    if branch:
+        can = np.ones(B, dtype=bool) if budget is None else \
+            budget.allowed_with(level.budget, level.jamming, tau_s)
+        can &= ~level.rows.stopped
+        counts = 1 + can.astype(np.int64)
+        parent = np.repeat(np.arange(B), counts)
+        # child order: no jam first, then jam (lexicographic order of the masks)
+        first = np.concatenate(([0], np.cumsum(counts)[:-1]))
+        act = np.zeros(parent.size, dtype=bool)
+        act[first[can] + 1] = True
+    else:
+        parent, act = np.arange(B), np.zeros(B, dtype=bool)
+    rows = level.rows.clone(parent) if branch else level.rows
+    st = _take(level.budget, parent) if level.budget else {}
+    jamming = level.jamming[parent]
+    rec: StepRecord = rows.step(act, period)
+    if budget is not None and branch:
+        budget.advance_with(st, act, jamming, tau_s)
+    margin = np.fmax(level.margin[parent], rec.margin)
+    desyncs = level.desyncs[parent] + (rec.delivered & ~rec.uniform)
+    masks = np.concatenate([level.masks[parent], act[:, None]], axis=1) if branch else \
+        level.masks
+    return _Level(rows, masks, st, act if branch else jamming, margin, desyncs)
+
+
+def exhaustive(root: Rows, periods: list[Period], budget: Budget | None, tau_s: float,
+               objective: str = "growth", budget_state: dict[str, np.ndarray] | None = None,
+               jamming: bool = False, max_leaves: int = MAX_LEAVES) -> SearchResult:
+    """The admissible mask over ``len(periods) - 1`` periods with the largest ``objective``,
+    from the single row ``root`` (at instant ``periods[0].k``); ``budget_state`` is the
+    budget's state there (default: a fresh budget) and ``jamming`` whether the period before
+    was jammed. ``periods`` comes from :func:`~swq_gym.adversary.rollout.periods_of`."""
+    check_objective(objective)
+    if root.B != 1:
+        raise OptionError(f"the search starts from one row, got {root.B}")
+    H = len(periods) - 1
+    if H < 1:
+        raise OptionError(f"the horizon must be at least one period, got {H}")
+    t0 = time.perf_counter()
+    st = budget.init_state(1) if (budget is not None and budget_state is None) else \
+        dict(budget_state or {})
+    n0 = float(root.norm[0])
+    lvl = _Level(root, np.zeros((1, 0), dtype=bool), st, np.array([bool(jamming)]),
+                 np.zeros(1), np.zeros(1, dtype=np.int64))
+    for d in range(H):
+        lvl = expand(lvl, budget, tau_s, periods[d], branch=True)
+        if lvl.rows.B > max_leaves:
+            raise OptionError(f"the exhaustive search passed {max_leaves} admissible prefixes "
+                              f"at period {d + 1} of {H}: shorten the horizon or use a beam")
+    with np.errstate(divide="ignore"):
+        growth = np.log(lvl.rows.norm / n0)
+    if objective == "margin":  # encode x(t_{k0+H}) as well: one more period, never jammed
+        lvl = expand(lvl, budget, tau_s, periods[H], branch=False)
+    values = {"growth": growth, "margin": lvl.margin,
+              "desync": lvl.desyncs.astype(np.float64)}[objective]
+    # NaN (a row that blew up to NaN) counts as the worst case
+    values = np.where(np.isnan(values), math.inf, values)
+    best = int(np.argmax(values))
+    return SearchResult(
+        jam=[int(v) for v in lvl.masks[best]], value=float(values[best]), objective=objective,
+        schedules_evaluated=int(lvl.masks.shape[0]), seconds=time.perf_counter() - t0,
+        k0=periods[0].k, horizon=H, growth=float(growth[best]),
+        margin=float(lvl.margin[best]), desyncs=int(lvl.desyncs[best]),
+        saturated=bool(lvl.margin[best] > 1.0))

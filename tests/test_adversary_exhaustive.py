@@ -1,0 +1,144 @@
+"""The exhaustive attacker against an independent enumeration: every 0/1 mask of the window,
+kept if the whole-schedule budget check (Budget.check, every window) admits it, simulated by the
+reference simulator (swq_gym.simulate) and scored from its trace."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from swq_gym.adversary.attack import AttackSetting, trace_objectives, worst_case
+from swq_gym.adversary.exhaustive import exhaustive
+from swq_gym.adversary.rollout import BatchRows, LoopRows, fresh_rows, periods_of
+from swq_gym.errors import BudgetViolation, OptionError
+from swq_gym.timing import (
+    CombinedBudget,
+    DoSSchedule,
+    FrequencyDurationBudget,
+    IntermittentBudget,
+    MaxLengthBudget,
+    SwitchingSignal,
+)
+
+START, H = 4, 8
+
+
+def _switch(tau: float, k: int, offset: float, mode: int = 1) -> SwitchingSignal:
+    return SwitchingSignal(0, np.array([(k + offset) * tau]), np.array([mode]))
+
+
+FD = FrequencyDurationBudget(tau_D=1.2, T=1.5, n0=2.0, kappa=0.5)
+CASES = {
+    "A-S1": ("A", "S1", 3, {}, 0.4, FD),
+    "A-S1-cor": ("A", "S1-cor", 3, {}, 0.0, FD),
+    "A-S2": ("A", "S2", 125, {"n_max": 3},
+             0.4, CombinedBudget((FrequencyDurationBudget(6.0, 12.0, 2.0, 0.5),
+                                  MaxLengthBudget(3)))),
+    "A-S3": ("A", "S3", 175, {}, 0.4, FD),
+    "B-S3": ("B", "S3", 3, {}, 0.4, IntermittentBudget(1, 3, initial_sleep=False)),
+    "B-S4-TT": ("B", "S4-TT", 3, {"n_min": 1, "n_max": 3, "tau_d": 2.0}, 0.0,
+                IntermittentBudget(1, 3, initial_sleep=False)),
+    "B-S4-ET": ("B", "S4-ET", 3, {"n_min": 1, "n_max": 3, "tau_d": 2.0}, 0.0,
+                IntermittentBudget(1, 3, initial_sleep=False)),
+    "C-S1": ("C", "S1", 3, {}, 0.4, FD),
+    "C-S2": ("C", "S2", 105, {}, 0.4, FD),
+    "C-S3": ("C", "S3", 155, {}, 0.4, FD),
+}
+
+
+def _setting(name: str) -> AttackSetting:
+    system, strategy, N, opts, offset, budget = CASES[name]
+    s = AttackSetting.make(system, strategy, N, None, budget, options=opts)
+    sw = _switch(s.tau_s, START + 3, offset)
+    return AttackSetting.make(system, strategy, N, sw, budget, options=opts)
+
+
+def _enumerate(s: AttackSetting, objective: str) -> tuple[list[int], float, int]:
+    """Best mask, its value and the number of admissible masks, by brute force."""
+    best: tuple[list[int], float] | None = None
+    count = 0
+    t_end = (START + H) * s.tau_s
+    for bits in itertools.product((0, 1), repeat=H):
+        full = np.zeros(START + H, dtype=bool)
+        full[START:] = bits
+        if s.budget is not None and not s.budget.check(
+                DoSSchedule.from_mask(full, s.tau_s), t_end, s.tau_s).ok:
+            continue
+        count += 1
+        v = trace_objectives(s.replay(full), START, H)[objective]
+        if best is None or v > best[1]:
+            best = (list(bits), v)
+    assert best is not None
+    return best[0], best[1], count
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_exhaustive_equals_enumeration(name: str) -> None:
+    s = _setting(name)
+    res, tr = worst_case(s, H, start=START)
+    jam, value, count = _enumerate(s, "growth")
+    assert res.schedules_evaluated == count
+    assert res.jam == jam
+    assert res.value == value  # bit for bit: the batched rows are the reference loop
+    assert res.extras["replayed"]["growth"] == res.value
+    assert tr.n_steps == START + H
+
+
+@pytest.mark.parametrize("name", ["A-S1", "B-S4-TT", "C-S3"])
+@pytest.mark.parametrize("objective", ["margin", "desync"])
+def test_exhaustive_other_objectives(name: str, objective: str) -> None:
+    s = _setting(name)
+    res, _ = worst_case(s, H, start=START, objective=objective)
+    _, value, count = _enumerate(s, objective)
+    assert res.schedules_evaluated == count
+    assert res.value == pytest.approx(value, rel=1e-12, abs=1e-12)
+    assert res.extras["replayed"][objective] == pytest.approx(res.value, rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["A-S1", "A-S2", "B-S3"])
+def test_batch_and_loop_engines_agree(name: str) -> None:
+    s = _setting(name)
+    a, _ = worst_case(s, H, start=START, engine="batch")
+    b, _ = worst_case(s, H, start=START, engine="loop")
+    assert a.extras["engine"] == "BatchRows" and b.extras["engine"] == "LoopRows"
+    assert (a.jam, a.value, a.schedules_evaluated) == (b.jam, b.value, b.schedules_evaluated)
+
+
+def test_no_budget_enumerates_every_mask() -> None:
+    s = AttackSetting.make("A", "S1", 3, None, None)
+    res, _ = worst_case(s, 6)
+    assert res.schedules_evaluated == 2 ** 6
+
+
+def test_clones_are_independent() -> None:
+    for rows in (fresh_rows("A", "S1", 3, engine="batch"), fresh_rows("B", "S4-ET", 3,
+                                                                     n_min=1, n_max=3,
+                                                                     tau_d=2.0)):
+        pers = periods_of(SwitchingSignal(0, np.empty(0), np.empty(0, dtype=np.int64)),
+                          0.05, 0, 3)
+        two = rows.clone(np.array([0, 0]))
+        two.step(np.array([True, False]), pers[0])
+        again = rows.clone(np.array([0]))
+        again.step(np.array([False]), pers[0])
+        assert two.norm[1] == again.norm[0]
+        assert isinstance(rows, (BatchRows, LoopRows))
+
+
+def test_bad_arguments_are_named() -> None:
+    s = AttackSetting.make("A", "S1", 3, None, FD)
+    with pytest.raises(OptionError, match="horizon"):
+        worst_case(s, 0)
+    with pytest.raises(OptionError, match="start"):
+        worst_case(s, 4, start=-1)
+    with pytest.raises(OptionError, match="objective"):
+        worst_case(s, 4, objective="loudest")
+    root = fresh_rows("A", "S1", 3)
+    two = root.clone(np.array([0, 0]))
+    with pytest.raises(OptionError, match="one row"):
+        exhaustive(two, periods_of(s.switching, s.tau_s, 0, 2), None, s.tau_s)
+    with pytest.raises(BudgetViolation):
+        s.check_budget(np.ones(200, dtype=bool))
+    assert math.isfinite(worst_case(s, 2)[0].value)
