@@ -7,7 +7,7 @@
 >>> action, _ = att.predict(obs, action_masks=env.unwrapped.action_masks())
 
 Attackers (``make_attacker``): ``none``, ``periodic``, ``random``, ``switch-aware``,
-``max-duration-first``. Defenders (``make_defender``): ``fixed-dwell``, ``corollary1``,
+``max-duration-first``, ``search`` (omniscient look-ahead, swq_gym.adversary.search). Defenders (``make_defender``): ``fixed-dwell``, ``corollary1``,
 ``attack-aware``.
 """
 
@@ -21,6 +21,7 @@ from .attackers import (
     NoAttack,
     PeriodicAtLimit,
     RandomWithinBudget,
+    SearchAttacker,
     SwitchAware,
     budget_cycle,
 )
@@ -33,6 +34,7 @@ ATTACKERS: dict[str, Callable[..., ScriptedPolicy]] = {
     "random": RandomWithinBudget,
     "switch-aware": SwitchAware,
     "max-duration-first": MaxDurationFirst,
+    "search": SearchAttacker,
 }
 DEFENDERS: dict[str, Callable[..., ScriptedPolicy]] = {
     "fixed-dwell": FixedDwell,
@@ -64,5 +66,5 @@ def make_defender(name: str, **kw: Any) -> ScriptedPolicy:
 __all__ = [
     "ATTACKERS", "DEFENDERS", "AttackAwareDeferral", "Corollary1Aligned", "FixedDwell",
     "MaxDurationFirst", "NoAttack", "PeriodicAtLimit", "RandomWithinBudget", "ScriptedPolicy",
-    "SwitchAware", "budget_cycle", "make_attacker", "make_defender",
+    "SearchAttacker", "SwitchAware", "budget_cycle", "make_attacker", "make_defender",
 ]

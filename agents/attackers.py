@@ -191,3 +191,177 @@ class SwitchAware(ScriptedPolicy):
         since = float(obs[self._since]) * self.tau_d  # seconds since the last switch
         lead_s = self.lead * self.tau_s
         return int(self.tau_d - lead_s - 1e-9 <= since < self.tau_d + 1e-9)
+
+
+class SearchAttacker(ScriptedPolicy):
+    """The omniscient search attacker, in two modes (``plan``):
+
+    * ``"receding"``: at each instant it searches every admissible jam mask over the next
+      ``horizon`` periods (exactly; ``beam`` keeps that many prefixes a period instead) from
+      the env's current closed-loop state, with ``objective`` (``growth``, default: log
+      ||x(t_{k+H})|| / ||x(t_k)||; ``margin``; ``desync``), and jams the first period if the
+      best mask that does beats the best one that does not
+      (:class:`swq_gym.adversary.search.SearchPolicy`).
+    * ``"episode"`` (default, for a scalar env reset with a seed): before the first step it
+      plays the whole episode in a private copy of the env (same id, keywords and seed, so the
+      same switching plan) once with the receding search and once with each scripted attacker
+      of ``candidates``, and then plays the schedule that did the most damage, log(||x(t_K)||
+      / ||x(t_0)||). On the same seed it therefore does at least as much damage as each of
+      them, by construction. Without a seed, or in a vector env, it plays ``"receding"``.
+
+    What it knows: the plant state, both quantizer ranges and centres, the budget state and
+    the switching plan the env has drawn (beyond it, it assumes the plant holds its mode); in
+    ``"episode"`` mode also the outcome of whole episodes. It reads them from the bound env,
+    not from the observation: each row runs a shadow loop on the fastest reference engine, fed
+    with the jams the env applied (bit for bit the reference loop; the env's fused core equals
+    it to rounding). It never breaks the budget (the env enforces it too).
+    """
+
+    name = "search"
+    CANDIDATES = ("periodic", "random", "switch-aware", "max-duration-first")
+
+    def __init__(self, horizon: int = 8, objective: str = "growth", beam: int | None = None,
+                 plan: str = "episode", candidates: tuple[str, ...] | None = None) -> None:
+        super().__init__()
+        from swq_gym.adversary.search import SearchPolicy
+
+        if plan not in ("episode", "receding"):
+            raise ValueError(f"search attacker: plan must be 'episode' or 'receding', got "
+                             f"{plan!r}")
+        cands = self.CANDIDATES if candidates is None else tuple(candidates)
+        for c in cands:
+            if c not in self.CANDIDATES:
+                raise ValueError(f"search attacker: unknown candidate {c!r}; choose from "
+                                 f"{self.CANDIDATES}")
+        self.policy = SearchPolicy(horizon, objective, beam)
+        self.plan, self.candidates = plan, cands
+        self._env: Any = None
+        self._shadows: dict[int, Any] = {}
+        self._plan: list[int] | None = None
+        #: per episode: the damage of every candidate and the one played
+        self.last_plan: dict[str, Any] = {}
+
+    def bind(self, env: Any) -> SearchAttacker:
+        super().bind(env)
+        u = getattr(env, "unwrapped", env)
+        if not hasattr(u, "core") or not hasattr(u, "cfg"):
+            raise ValueError("the search attacker needs a swq-gym attacker env (it reads the "
+                             f"closed loop's state from env.unwrapped.core); got {type(u)}")
+        self._env = u
+        self._shadows = {}
+        self._plan = None
+        return self
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._shadows = {}
+        self._plan = None
+
+    def new_row(self, i: int) -> dict[str, Any]:
+        self._shadows.pop(i, None)
+        return {"k": 0, "row": i}
+
+    def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+        if self._env is None:
+            raise RuntimeError("call bind(env) before predict: the search attacker reads the "
+                               "closed loop from the env")
+        u, i = self._env, int(st["row"])
+        k = int(np.asarray(u.core.k)[i])
+        if self.plan == "episode" and self._seed is not None and u.core.B == 1:
+            if self._plan is None or k == 0:
+                self._plan = self._plan_episode(u, self._seed)
+            return int(self._plan[k]) if k < len(self._plan) and mask[1] else 0
+        if not mask[1]:
+            return 0
+        return self._receding(u, i, k)
+
+    def _receding(self, u: Any, i: int, k: int) -> int:
+        from swq_gym.adversary.rollout import periods_of
+        from swq_gym.adversary.search import fresh_shadow
+
+        core, cfg = u.core, u.cfg
+        sh = self._shadows.get(i)
+        if sh is None or sh.k > k:
+            sh = fresh_shadow(cfg.system, cfg.strategy, cfg.N, cfg.budget, cfg.initial_mode,
+                              x0=cfg.x0, E0=cfg.E0,
+                              divergence_threshold=cfg.divergence_threshold,
+                              **cfg.strategy_options)
+            self._shadows[i] = sh
+        H = self.policy.horizon
+        sig = drawn_switching(core, i, cfg.initial_mode)
+        pers = periods_of(sig, cfg.tau_s, sh.k, (k - sh.k) + H)
+        if sh.k < k:
+            lost = core.dos_schedule(i).lost_mask(cfg.tau_s, k)
+            for p in pers[: k - sh.k]:
+                sh.step(bool(lost[p.k]), p)
+        return self.policy.act(sh, pers[k - sh.k:])
+
+    def _plan_episode(self, u: Any, seed: int) -> list[int]:
+        """Play the episode of ``seed`` in a private env with every candidate; keep the best."""
+        import gymnasium as gym
+
+        spec = u.spec
+        if spec is None:
+            raise ValueError("the search attacker's episode plan needs an env made by "
+                             "gym.make (its spec); use plan='receding'")
+        env = gym.make(spec.id, **dict(spec.kwargs))
+        try:
+            results: dict[str, tuple[float, list[int]]] = {}
+            names: list[str] = ["receding", *self.candidates]
+            for name in names:
+                pol: Any
+                if name == "receding":
+                    pol = SearchAttacker(self.policy.horizon, self.policy.objective,
+                                         self.policy.beam, plan="receding")
+                else:
+                    from . import make_attacker
+
+                    pol = make_attacker(name)
+                pol.bind(env)
+                results[name] = _rollout(env, pol, seed)
+        finally:
+            env.close()
+        best = max(names, key=lambda n: results[n][0])  # ties: the first in `names`
+        self.last_plan = {"seed": seed, "played": best,
+                          "damage": {n: results[n][0] for n in names}}
+        return results[best][1]
+
+    def __repr__(self) -> str:
+        p = self.policy
+        return (f"SearchAttacker(horizon={p.horizon}, objective={p.objective!r}, beam={p.beam}, "
+                f"plan={self.plan!r})")
+
+
+def _rollout(env: Any, policy: Any, seed: int) -> tuple[float, list[int]]:
+    """One episode of ``policy`` on ``env`` from ``reset(seed)``: its damage log(||x(t_K)|| /
+    ||x(t_0)||) and the jams applied."""
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed)
+    x0 = float(np.asarray(env.unwrapped.core.norm)[0])
+    jams: list[int] = []
+    while True:
+        a, _ = policy.predict(obs, action_masks=env.unwrapped.action_masks())
+        obs, _, term, trunc, info = env.step(int(np.asarray(a).reshape(-1)[0]))
+        jams.append(int(bool(info.get("jammed"))))
+        if term or trunc:
+            break
+    final = float(np.asarray(env.unwrapped.core.norm)[0])
+    damage = math.log(final / x0) if final > 0 and math.isfinite(final) else math.inf
+    return damage, jams
+
+
+def drawn_switching(core: Any, i: int, initial_mode: int) -> Any:
+    """Row ``i``'s switching signal as far as the env has drawn it (its ModePlan), else the
+    switches so far."""
+    from swq_gym.timing import SwitchingSignal
+
+    plan: Any = None
+    if hasattr(core, "modeplan"):
+        plan = core.modeplan(i)
+    elif hasattr(core, "plans"):
+        plan = core.plans[i]
+        plan = getattr(plan, "plan", plan)
+    if plan is None or not hasattr(plan, "times"):
+        return core.switching_signal(i)
+    return SwitchingSignal(initial_mode, np.asarray(plan.times, dtype=np.float64),
+                           np.asarray(plan.modes, dtype=np.int64))

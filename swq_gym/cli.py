@@ -68,7 +68,10 @@ def default_switching(strategy: str) -> str:
     return "corollary" if strategy in ("S1-cor", "S4-TT", "S4-ET") else "random"
 
 
-def cmd_simulate(args: argparse.Namespace) -> int:
+def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, Any]]:
+    """``(system, N, scenario, strategy options)`` from the scenario flags
+    (:func:`add_scenario_args`); unset parameters take the paper's settings for the example
+    and strategy unless ``--no-paper-defaults``."""
     system = systems.resolve(args.system)
     key = (system.name, args.strategy)
     defaults = paper.SETTINGS.get(key, {}) if args.paper_defaults else {}
@@ -77,6 +80,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     opts = paper.strategy_options(args.strategy, {**defaults, **{
         k: getattr(args, k) for k in ("n_min", "n_max", "tau_d") if getattr(args, k) is not None}})
     opts.update(_parse_options(args.option))
+    return system, N, sc, opts
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    system, N, sc, opts = resolve_setting(args)
     tr = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos, E0=args.E0, **opts)
     summary = tr.summary()
     summary["scenario"] = sc.description
@@ -215,15 +223,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="swq-gym", description=__doc__)
-    sub = ap.add_subparsers(dest="cmd", required=True)
-
-    p = sub.add_parser("simulate", help="run one closed loop")
+def add_scenario_args(p: argparse.ArgumentParser, t_end: float | None = 30.0) -> None:
+    """The scenario flags of ``simulate`` (also taken by ``attack`` and ``falsify``)."""
     p.add_argument("--system", default="A", help="preset A|B|C or a .json/.toml file")
     p.add_argument("--strategy", default="S1", choices=strategies.names())
     _add_design_args(p)
-    p.add_argument("--t-end", dest="t_end", type=float, default=30.0)
+    p.add_argument("--t-end", dest="t_end", type=float, default=t_end)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--E0", type=float, default=None, help="initial range (default ||x0||)")
     p.add_argument("--switching", choices=SWITCHING_KINDS, default=None,
@@ -236,6 +241,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not fill unset parameters from the paper's settings")
     p.add_argument("--option", action="append", metavar="KEY=VALUE",
                    help="strategy option (interpretation choice), e.g. gamma1_factor=proof")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="swq-gym", description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    p = sub.add_parser("simulate", help="run one closed loop")
+    add_scenario_args(p)
     p.add_argument("--summary", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="write the trace to FILE.npz")
     p.add_argument("--plot", help="draw the paper-style panels to FILE.png")
@@ -252,6 +265,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_reproduce)
 
     add_check_parser(sub)
+
+    from .adversary.cli import add_adversary_commands
+
+    add_adversary_commands(sub)
 
     from .experiments.cli import add_subcommands
 

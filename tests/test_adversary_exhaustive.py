@@ -5,6 +5,7 @@ reference simulator (swq_gym.simulate) and scored from its trace."""
 from __future__ import annotations
 
 import itertools
+import json
 import math
 
 import numpy as np
@@ -142,3 +143,41 @@ def test_bad_arguments_are_named() -> None:
     with pytest.raises(BudgetViolation):
         s.check_budget(np.ones(200, dtype=bool))
     assert math.isfinite(worst_case(s, 2)[0].value)
+
+
+@pytest.mark.parametrize("strategy", ["S1", "S3", "S4-ET"])
+def test_attack_cli_prints_the_documented_json(capsys, strategy: str, tmp_path) -> None:
+    from swq_gym.cli import main
+
+    system = "B" if strategy.startswith("S4") else "A"
+    assert main(["attack", "--system", system, "--strategy", strategy, "--horizon", "6",
+                 "--json", "--out", str(tmp_path / "w")]) == 0
+    body = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("jam", "damage", "schedules_evaluated", "seconds", "exact"):
+        assert key in body
+    assert len(body["jam"]) == 6 and set(body["jam"]) <= {0, 1}
+    assert body["replayed"]["growth"] == body["damage"]
+    for f in ("schedule.json", "trace.npz", "trace.png"):
+        assert (tmp_path / "w" / f).is_file()
+
+
+def test_attack_cli_beam_and_errors(capsys) -> None:
+    from swq_gym.cli import main
+
+    assert main(["attack", "--horizon", "8", "--search", "beam", "--beam", "4", "--json"]) == 0
+    body = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert body["exact"] is False and body["schedules_evaluated"] <= 8
+    assert main(["attack", "--horizon", "0"]) == 2
+    assert "--horizon" in capsys.readouterr().err
+    assert main(["attack", "--search", "beam"]) == 2
+    assert "--beam" in capsys.readouterr().err
+
+
+def test_beam_never_beats_the_exact_search() -> None:
+    s = _setting("C-S1")
+    exact, _ = worst_case(s, H, start=START)
+    for width in (1, 3, 10):
+        b, _ = worst_case(s, H, start=START, beam=width)
+        assert b.value <= exact.value and b.extras["exact"] is False
+    wide, _ = worst_case(s, H, start=START, beam=10 ** 6)
+    assert wide.value == exact.value and wide.extras["exact"] is True

@@ -110,9 +110,11 @@ def trace_objectives(tr: Trace, k0: int, H: int) -> dict[str, float]:
 
 
 def worst_case(setting: AttackSetting, horizon: int, start: int = 0,
-               objective: str = "growth", engine: str = "auto") -> tuple[SearchResult, Trace]:
+               objective: str = "growth", engine: str = "auto",
+               beam: int | None = None) -> tuple[SearchResult, Trace]:
     """The exact worst case over periods ``start .. start + horizon - 1`` (attack-free before),
-    and the reference trace of the mask it finds (over ``start + horizon`` periods)."""
+    and the reference trace of the mask it finds (over ``start + horizon`` periods). With
+    ``beam`` the search keeps that many prefixes a period (not exact)."""
     check_objective(objective)
     if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
         raise OptionError(f"horizon must be a positive integer of periods, got {horizon!r}")
@@ -120,7 +122,8 @@ def worst_case(setting: AttackSetting, horizon: int, start: int = 0,
         raise OptionError(f"start must be an integer >= 0 (a period index), got {start!r}")
     row, st, jamming = setting.prefix(np.zeros(int(start), dtype=bool), engine)
     pers = periods_of(setting.switching, setting.tau_s, int(start), int(horizon))
-    res = exhaustive(row, pers, setting.budget, setting.tau_s, objective, st, jamming)
+    res = exhaustive(row, pers, setting.budget, setting.tau_s, objective, st, jamming,
+                     beam=beam)
     full = np.zeros(int(start) + int(horizon), dtype=bool)
     full[int(start):] = np.asarray(res.jam, dtype=bool)
     setting.check_budget(full)

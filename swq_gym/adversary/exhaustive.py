@@ -42,7 +42,9 @@ MAX_LEAVES = 1 << 18
 
 @dataclass
 class SearchResult:
-    """The best admissible mask and what it does; ``value`` is the objective's value."""
+    """The best admissible mask and what it does; ``value`` is the objective's value and
+    ``schedules_evaluated`` the number of complete masks scored (every admissible one when
+    the search is exact)."""
 
     jam: list[int]
     value: float
@@ -120,13 +122,33 @@ def expand(level: _Level, budget: Budget | None, tau_s: float, period: Period,
     return _Level(rows, masks, st, act if branch else jamming, margin, desyncs)
 
 
+def _keep(lvl: _Level, objective: str, width: int) -> _Level:
+    """The ``width`` rows of a level that score best on the objective so far (the beam; ties
+    to the earlier mask), in their original order."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lognorm = np.nan_to_num(np.log(lvl.rows.norm), nan=np.inf)
+    score = {"growth": lognorm, "margin": lvl.margin,
+             "desync": lvl.desyncs + 1e-3 * np.tanh(lognorm)}[objective]
+    order = np.argsort(-score, kind="stable")[:width]
+    idx = np.sort(order)
+    return _Level(lvl.rows.clone(idx), lvl.masks[idx], _take(lvl.budget, idx),
+                  lvl.jamming[idx], lvl.margin[idx], lvl.desyncs[idx])
+
+
 def exhaustive(root: Rows, periods: list[Period], budget: Budget | None, tau_s: float,
                objective: str = "growth", budget_state: dict[str, np.ndarray] | None = None,
-               jamming: bool = False, max_leaves: int = MAX_LEAVES) -> SearchResult:
+               jamming: bool = False, max_leaves: int = MAX_LEAVES,
+               beam: int | None = None) -> SearchResult:
     """The admissible mask over ``len(periods) - 1`` periods with the largest ``objective``,
     from the single row ``root`` (at instant ``periods[0].k``); ``budget_state`` is the
     budget's state there (default: a fresh budget) and ``jamming`` whether the period before
-    was jammed. ``periods`` comes from :func:`~swq_gym.adversary.rollout.periods_of`."""
+    was jammed. ``periods`` comes from :func:`~swq_gym.adversary.rollout.periods_of`.
+
+    With ``beam`` (an integer) only that many prefixes survive each level, those that score
+    best so far (the largest norm for ``growth``): no longer exact (``extras["exact"]`` is
+    False), but linear in the horizon."""
+    if beam is not None and (isinstance(beam, bool) or int(beam) != beam or beam < 1):
+        raise OptionError(f"beam must be a positive integer (prefixes kept), got {beam!r}")
     check_objective(objective)
     if root.B != 1:
         raise OptionError(f"the search starts from one row, got {root.B}")
@@ -139,23 +161,30 @@ def exhaustive(root: Rows, periods: list[Period], budget: Budget | None, tau_s: 
     n0 = float(root.norm[0])
     lvl = _Level(root, np.zeros((1, 0), dtype=bool), st, np.array([bool(jamming)]),
                  np.zeros(1), np.zeros(1, dtype=np.int64))
+    exact = True
     for d in range(H):
         lvl = expand(lvl, budget, tau_s, periods[d], branch=True)
+        if beam is not None and lvl.rows.B > beam:
+            lvl = _keep(lvl, objective, int(beam))
+            exact = False
         if lvl.rows.B > max_leaves:
             raise OptionError(f"the exhaustive search passed {max_leaves} admissible prefixes "
                               f"at period {d + 1} of {H}: shorten the horizon or use a beam")
     with np.errstate(divide="ignore"):
         growth = np.log(lvl.rows.norm / n0)
-    if objective == "margin":  # encode x(t_{k0+H}) as well: one more period, never jammed
-        lvl = expand(lvl, budget, tau_s, periods[H], branch=False)
+    # encode x(t_{k0+H}) as well (its margin): one more period, never jammed
+    lvl = expand(lvl, budget, tau_s, periods[H], branch=False)
     values = {"growth": growth, "margin": lvl.margin,
               "desync": lvl.desyncs.astype(np.float64)}[objective]
     # NaN (a row that blew up to NaN) counts as the worst case
     values = np.where(np.isnan(values), math.inf, values)
     best = int(np.argmax(values))
+    first = lvl.masks[:, 0]
+    by_first = [float(values[first == a].max()) if (first == a).any() else -math.inf
+                for a in (False, True)]
     return SearchResult(
         jam=[int(v) for v in lvl.masks[best]], value=float(values[best]), objective=objective,
         schedules_evaluated=int(lvl.masks.shape[0]), seconds=time.perf_counter() - t0,
         k0=periods[0].k, horizon=H, growth=float(growth[best]),
         margin=float(lvl.margin[best]), desyncs=int(lvl.desyncs[best]),
-        saturated=bool(lvl.margin[best] > 1.0))
+        saturated=bool(lvl.margin[best] > 1.0), extras={"exact": exact, "best_by_first_action": by_first})

@@ -130,15 +130,31 @@ class BatchRows:
 
 
 # ---------------------------------------------------------------------------------------------
+def _copy_state(obj: Any) -> Any:
+    """A copy of an encoder, decoder or loop whose mutable containers are copied one level
+    deep (arrays, lists, dicts, sets) and whose other attributes are shared. Their containers
+    hold numbers, tuples and arrays that the laws replace rather than mutate (checked by the
+    clone tests and by the exhaustive search against brute force, tests/test_adversary_*)."""
+    new = copy.copy(obj)
+    d = new.__dict__
+    for k, v in d.items():
+        if isinstance(v, np.ndarray):
+            d[k] = v.copy()
+        elif isinstance(v, (list, dict, set)) and k not in _SHARED:
+            d[k] = copy.copy(v)
+    return new
+
+
+#: Attributes shared by clones (immutable after construction).
+_SHARED = frozenset({"options", "constants"})
+
+
 def clone_loop(loop: ClosedLoop) -> ClosedLoop:
-    """A deep copy of ``loop`` that shares its immutable parts (system, flows, constants)."""
-    memo: dict[int, Any] = {}
-    for obj in (loop, loop.enc, loop.dec):
-        for name in ("system", "c", "flows", "spec", "constants", "Ad_open", "consts"):
-            v = getattr(obj, name, None)
-            if v is not None:
-                memo[id(v)] = v
-    return copy.deepcopy(loop, memo)
+    """A copy of ``loop`` that shares its immutable parts (system, flows, constants)."""
+    new = _copy_state(loop)
+    new.enc = _copy_state(loop.enc)
+    new.dec = _copy_state(loop.dec)
+    return new
 
 
 class LoopRows:

@@ -245,7 +245,10 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
     * ``dwell_from_start`` (True): the first switch also waits ``tau_d``.
     * ``attacker``: ``"random"`` (default; ``attacker_kwargs`` ``p_start``, ``p_continue``,
       drawn from the env's ``np_random``), ``"periodic"`` (``period``, ``duration``,
-      ``offset`` in periods), ``"greedy"`` (jam whenever allowed), ``"none"``, or the path of a
+      ``offset`` in periods), ``"greedy"`` (jam whenever allowed), ``"none"``, ``"search"``
+      (the omniscient receding-horizon search, ``horizon`` (6), ``objective``, ``beam``:
+      :class:`~swq_gym.envs.opponents.SearchAttack`; slow: it clones the loop at every
+      decision), or the path of a
       trained SB3 model (``attacker_algo``: MaskablePPO, PPO, A2C, DQN; ``attacker_obs``: the
       preset it was trained with). **SB3 zip files contain pickles: load only files you trust.**
     * ``state_weight``, ``lag_weight``, ``switch_cost``, ``divergence_penalty``, ``Q``,

@@ -81,7 +81,44 @@ class RandomAttack:
         return want
 
 
+class SearchAttack:
+    """The omniscient receding-horizon search (:class:`swq_gym.adversary.search.SearchPolicy`)
+    against the defender: at each instant where the budget allows a jam it clones the row's
+    closed loop (state, ranges, centres, budget) and searches every admissible mask over the
+    next ``horizon`` periods (``beam``: prefixes kept a period), assuming the plant holds its
+    current mode (the defender's future switches are unknown to it), and jams if the best mask
+    that jams now beats the best that does not. Runs the reference loop per row (about
+    ``2**horizon`` loop steps per decision at most): keep ``horizon`` small."""
+
+    def __init__(self, horizon: int = 6, objective: str = "growth",
+                 beam: int | None = None) -> None:
+        from ..adversary.search import SearchPolicy
+
+        self.policy = SearchPolicy(horizon, objective, beam)
+
+    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+        from ..adversary.rollout import LoopRows, clone_loop, periods_of
+        from ..adversary.search import Shadow
+        from ..timing import SwitchingSignal
+
+        want = np.zeros(core.B, dtype=bool)
+        allowed = core.allowed_jam()
+        H = self.policy.horizon
+        for i in np.asarray(rows).tolist():
+            loop = core.loops[i]
+            if not allowed[i] or loop is None or loop.stop_reason:
+                continue
+            sh = Shadow(LoopRows([clone_loop(loop)]), core.budget, core.tau_s)
+            sh.state = {k: v[i:i + 1].copy() for k, v in core.bstate.items()}
+            sh.jamming = core.jamming[i:i + 1].copy()
+            sh.k = loop.k
+            hold = SwitchingSignal(int(core.plant[i]), np.empty(0), np.empty(0, dtype=np.int64))
+            want[i] = bool(self.policy.act(sh, periods_of(hold, core.tau_s, loop.k, H)))
+        return want
+
+
 #: Scripted attacker policies for the defender env, by name (kwargs go to the constructor).
 SCRIPTED_ATTACKERS: dict[str, Callable[..., Any]] = {
     "none": NoAttack, "greedy": GreedyAttack, "periodic": PeriodicAttack, "random": RandomAttack,
+    "search": SearchAttack,
 }

@@ -41,16 +41,52 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .evaluate import evaluate, write_eval
 
+    if len(args.attacker) > 1 or args.vs_search:
+        return _cmd_compare(args)
+    args.attacker = args.attacker[0]
+
     res = evaluate(args.strategy, args.attacker, episodes=args.episodes, seed=args.seed,
                    env_kwargs=_kv(args.env), stable_fraction=args.stable_fraction,
                    progress=not args.no_progress, keep_norms=True, side=args.side)
     name = Path(str(args.attacker)).name.replace(".zip", "")
     out = Path(args.out or f"results/eval_{res['strategy']}_{name}_s{args.seed}")
     paths = write_eval(res, out)
-    keys = ("stabilised_fraction", "damage", "final_norm", "peak_norm", "convergence_rate",
+    keys = ("stabilised_fraction", "damage", "damage_mean", "final_norm", "peak_norm",
+            "convergence_rate",
             "saturations", "desyncs", "packets_lost", "bits_sent", "budget_ok_fraction")
     print(json.dumps({k: res[k] for k in keys}, indent=2))
     print(f"written: {paths['json']}, {paths['plot']}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    """``evaluate --attacker A B ... [--vs-search]``: every attacker, the attack-free baseline
+    and the search attacker on the same seeds, with intervals (experiments.compare)."""
+    from ._common import strategy_name, write_json
+    from .compare import compare_attackers, table
+
+    if args.side != "attacker":
+        from ..errors import OptionError
+
+        raise OptionError("--vs-search and several --attacker values compare attackers "
+                          "(--side attacker)")
+    res = compare_attackers(args.strategy, list(args.attacker), episodes=args.episodes,
+                            seed=args.seed, env_kwargs=_kv(args.env),
+                            progress=not args.no_progress)
+    out = Path(args.out or f"results/compare_{strategy_name(args.strategy)}_s{args.seed}")
+    out.mkdir(parents=True, exist_ok=True)
+    body = {k: v for k, v in res.items() if k != "evaluations"}
+    write_json(out / "compare.json", body)
+    md = table(res)
+    claims = [f"- {c['stronger']} > {c['weaker']}" for c in res["claims"]] or \
+        ["- none: every pair of intervals overlaps"]
+    (out / "compare.md").write_text(
+        f"# {res['strategy']}: attackers on seeds {res['seeds'][0]}..{res['seeds'][1]}\n\n"
+        + md + "\n\nClaims (95% intervals of the mean damage separate):\n\n"
+        + "\n".join(claims) + "\n")
+    print(md)
+    print("\n".join(claims))
+    print(f"written: {out / 'compare.json'}, {out / 'compare.md'}")
     return 0
 
 
@@ -88,9 +124,15 @@ def add_subcommands(sub: Any) -> None:
 
     p = sub.add_parser("evaluate", help="evaluate an attacker against a strategy")
     p.add_argument("--strategy", default="S1")
-    p.add_argument("--attacker", default="periodic",
-                   help="none|periodic|random|switch-aware|max-duration-first or a RUN_DIR / "
-                        "model .zip (SB3 zips contain pickles: only the path named is loaded)")
+    p.add_argument("--attacker", nargs="+", default=["periodic"],
+                   help="none|periodic|random|switch-aware|max-duration-first|search or a "
+                        "RUN_DIR / model .zip (SB3 zips contain pickles: only the path named is "
+                        "loaded); several: compare them (with the baseline and the search "
+                        "attacker) on the same seeds")
+    p.add_argument("--vs-search", dest="vs_search", action="store_true",
+                   help="also run the attack-free baseline and the search attacker on the same "
+                        "seeds; report each attacker's fraction of the search attacker's "
+                        "damage with 95%% bootstrap intervals")
     p.add_argument("--side", default="attacker", choices=["attacker", "defender"])
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
@@ -104,7 +146,8 @@ def add_subcommands(sub: Any) -> None:
     p = sub.add_parser("sweep", help="measured stability over a (tau_D, T) or (N, tau_d) grid")
     p.add_argument("--grid", default="tauD-T", choices=["tauD-T", "N-taud"])
     p.add_argument("--strategies", nargs="+", default=["S1", "S3"])
-    p.add_argument("--attackers", nargs="+", default=["periodic", "random"])
+    p.add_argument("--attackers", nargs="+", default=["periodic", "random"],
+                   help="none|periodic|random|switch-aware|max-duration-first|search")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--size", type=int, default=5)
     p.add_argument("--workers", type=int, default=2)

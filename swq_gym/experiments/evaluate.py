@@ -9,7 +9,8 @@ Metrics (per episode, then aggregated; ``||.||`` is the infinity norm, ``x0`` th
 * ``convergence_rate``: slope of ``log ||x(t_k)||`` against time (1/s), least squares over the
   second half of the episode (``Trace.convergence_rate``); negative = converging.
 * ``log_growth`` = ``log(||x(t_K)|| / ||x0||)``: the attacker's damage (the env's ``growth``
-  return); ``damage`` is its median.
+  return); ``damage`` is its median, ``damage_mean`` its mean with a 95 % bootstrap interval
+  over episodes (:mod:`swq_gym.experiments.stats`).
 * ``saturations`` and ``desyncs`` (uniformity violations at delivered instants), ``jams``,
   ``packets_lost``, ``bits_sent``, ``budget_ok`` (the applied schedule passes ``Budget.check``).
 
@@ -30,6 +31,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ._common import agents_module, env_id, pickle_warning, strategy_name, write_json
+from .stats import mean_ci
 
 STABLE_FRACTION = 0.1
 ALGOS = ("MaskablePPO", "PPO", "DQN")
@@ -188,6 +190,7 @@ def aggregate(eps: list[dict[str, Any]]) -> dict[str, Any]:
         "convergence_rate": _stat(col("convergence_rate")),
         "log_growth": _stat(col("log_growth")),
         "damage": float(np.median(col("log_growth"))),
+        "damage_mean": mean_ci(col("log_growth")),
         "saturations": {"total": int(sum(col("saturations"))),
                         "episodes_with": int(sum(e["saturations"] > 0 for e in eps))},
         "desyncs": {"total": int(sum(col("desyncs"))),
@@ -240,6 +243,9 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
                 break
         m, nrm = episode_metrics(env, stable_fraction, jams)
         m["seed"], m["return"] = seed + e, ret
+        plan = getattr(policy, "last_plan", None)
+        if plan:  # the search attacker: which candidate schedule it played
+            m["search_played"] = plan["played"]
         eps.append(m)
         norms.append(nrm.tolist())
     env.close()

@@ -52,6 +52,11 @@ GRIDS = ("tauD-T", "N-taud")
 #: Rows per batched chunk of a sweep (a chunk is one task of the pool or of Ray).
 BATCH_ROWS = 2048
 CORE_ATTACKERS = ("none", "periodic", "random", "switch-aware", "max-duration-first")
+#: Every attacker a sweep takes: the core's scripted rules and the search attacker.
+SWEEP_ATTACKERS = (*CORE_ATTACKERS, "search")
+#: What the sweep's search attacker weighs against the receding search (see run_task).
+SEARCH_CANDIDATES = ("periodic", "random", "switch-aware", "max-duration-first")
+SEARCH_HORIZON = 8
 
 
 # ------------------------------------------------------------------------------ one task
@@ -69,8 +74,36 @@ def _budget_params(strategy: str, st: dict[str, Any], tau_D: float | None,
 
 
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
-    """One closed-loop run; ``task``: strategy, attacker, seed, and any of N, tau_d, tau_D, T."""
-    strategy, attacker, seed = task["strategy"], task["attacker"], int(task["seed"])
+    """One closed-loop run; ``task``: strategy, attacker, seed, and any of N, tau_d, tau_D, T.
+
+    ``attacker="search"`` (the omniscient search attacker of :mod:`swq_gym.adversary.search`):
+    the run of this seed is played with the receding search (horizon
+    :data:`SEARCH_HORIZON`, growth objective, knowing the switching signal) and with each
+    attacker of :data:`SEARCH_CANDIDATES`; the row is the one with the largest
+    ``log10_final_over_x0`` (``search_played`` names it; ties go to the receding search)."""
+    if task["attacker"] == "search":
+        return _run_search(task)
+    return _run_task(task)[0]
+
+
+def _run_search(task: dict[str, Any]) -> dict[str, Any]:
+    from ..adversary.attack import AttackSetting
+    from ..adversary.search import SearchPolicy, search_episode
+
+    sc = _task_setup(task)
+    setting = AttackSetting.make(sc["system"], task["strategy"], sc["N"], sc["sw"],
+                                 sc["budget"], options=sc["opts"])
+    mask = search_episode(setting, sc["K"], SearchPolicy(SEARCH_HORIZON))
+    rows = {"receding": _run_task(task, mask)[0]}
+    for cand in SEARCH_CANDIDATES:
+        rows[cand] = _run_task({**task, "attacker": cand})[0]
+    best = max(rows, key=lambda n: rows[n]["log10_final_over_x0"])
+    return {**rows[best], "attacker": "search", "search_played": best}
+
+
+def _task_setup(task: dict[str, Any]) -> dict[str, Any]:
+    """System, N, dwell, budget, strategy options, horizon and switching signal of a task."""
+    strategy, seed = task["strategy"], int(task["seed"])
     sysname = default_system(strategy)
     system = get_system(sysname)
     st = paper.settings(sysname, strategy)
@@ -87,6 +120,19 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
         sw = corollary1_switching(tau_d, t_end, tau, n_modes=system.n_modes)
     else:
         sw = random_switching(tau_d, t_end, rng_sw, n_modes=system.n_modes)
+    return {"system": system, "N": N, "tau_d": tau_d, "bp": bp, "budget": budget,
+            "opts": opts, "K": K, "sw": sw}
+
+
+def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
+              ) -> tuple[dict[str, Any], np.ndarray]:
+    """:func:`run_task` of a scripted attacker, or of the given jam ``mask`` (the budget still
+    cuts it); also returns the applied jams."""
+    strategy, attacker, seed = task["strategy"], task["attacker"], int(task["seed"])
+    sc = _task_setup(task)
+    system, N, tau_d, bp, budget, opts, K, sw = (sc[k] for k in (
+        "system", "N", "tau_d", "bp", "budget", "opts", "K", "sw"))
+    tau = system.tau_s
     mode_at, inside = sw.periods(tau, K)
     on_grid = sw.on_grid(tau, K)
     loop = ClosedLoop(system, strategy, N, initial_mode=sw.initial_mode, **opts)
@@ -101,7 +147,9 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     k_done = 0
     for k in range(K):
         mode = int(mode_at[k])
-        if attacker == "none":
+        if mask is not None:
+            want = bool(mask[k])
+        elif attacker == "none":
             want = False
         elif attacker == "periodic":
             kk = k - offset
@@ -145,7 +193,7 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
             "log10_final_over_x0": math.log10(final / x0) if final > 0 and math.isfinite(final)
             else math.inf,
             "saturations": sat, "stopped": stopped, "stabilised": stable,
-            "budget_ok": budget_ok, "jams": int(lost.sum()), "periods": k_done}
+            "budget_ok": budget_ok, "jams": int(lost.sum()), "periods": k_done}, lost
 
 
 def _group_key(task: dict[str, Any]) -> tuple[Any, ...]:
@@ -161,12 +209,14 @@ def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out: list[dict[str, Any] | None] = [None] * len(tasks)
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, t in enumerate(tasks):
-        if t["attacker"] not in CORE_ATTACKERS:
-            raise OptionError(f"attacker must be one of {CORE_ATTACKERS}, got {t['attacker']!r}")
+        if t["attacker"] not in SWEEP_ATTACKERS:
+            raise OptionError(f"attacker must be one of {SWEEP_ATTACKERS}, got "
+                              f"{t['attacker']!r}")
         groups.setdefault(_group_key(t), []).append(i)
-    for (strategy, _, _), idx in groups.items():
+    for (strategy, attacker, _), idx in groups.items():
         sub = [tasks[i] for i in idx]
-        rows = _run_group(sub) if strategy in BATCHED else [run_task(t) for t in sub]
+        batched = strategy in BATCHED and attacker in CORE_ATTACKERS
+        rows = _run_group(sub) if batched else [run_task(t) for t in sub]
         for i, r in zip(idx, rows):
             out[i] = r
     return out  # type: ignore[return-value]
@@ -308,8 +358,8 @@ def make_tasks(grid: str, strategies: Sequence[str], attackers: Sequence[str], s
             raise OptionError(f"{s} has an intermittent budget (n_min, n_max), not (tau_D, T)")
         xn, xs, yn, ys = grid_axes(grid, s, size)
         for a in attackers:
-            if a not in CORE_ATTACKERS:
-                raise OptionError(f"attacker must be one of {CORE_ATTACKERS}, got {a!r}")
+            if a not in SWEEP_ATTACKERS:
+                raise OptionError(f"attacker must be one of {SWEEP_ATTACKERS}, got {a!r}")
             for i, y in enumerate(ys):
                 for j, x in enumerate(xs):
                     for seed in range(seeds):

@@ -1,0 +1,88 @@
+"""Measure attackers against the search attacker on the same seeds, with intervals.
+
+:func:`compare_attackers` evaluates every attacker (scripted names, run directories or model
+files) and also ``none`` (the attack-free baseline) and ``search`` (the yardstick,
+:class:`agents.SearchAttacker`) on the seeds ``seed .. seed + episodes - 1``, and reports per
+attacker the mean damage with its 95 % bootstrap interval and the fraction of the search
+attacker's excess damage (:mod:`swq_gym.experiments.stats`). :func:`claims` lists the pairs
+whose intervals separate: only those may be called stronger or weaker.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .evaluate import evaluate
+from .stats import fmt_ci, mean_ci, ratio_ci, separated
+
+BASELINE, YARDSTICK = "none", "search"
+
+
+def label(attacker: Any) -> str:
+    """A short name: scripted names as they are, a run directory or zip by its file name."""
+    if isinstance(attacker, str) and "/" not in attacker and not attacker.endswith(".zip"):
+        return attacker
+    return Path(str(attacker)).name.replace(".zip", "")
+
+
+def compare_attackers(strategy: str, attackers: list[Any], episodes: int = 30, seed: int = 0,
+                      env_kwargs: dict[str, Any] | None = None, progress: bool = False,
+                      search_kwargs: dict[str, Any] | None = None,
+                      labels: list[str] | None = None) -> dict[str, Any]:
+    """Evaluate ``attackers`` plus ``none`` and ``search`` on the same seeds; see the module
+    docstring. Returns ``{"rows": {label: {...}}, "evaluations": {label: evaluate(...)}}``."""
+    names = list(labels) if labels else [label(a) for a in attackers]
+    todo: list[tuple[str, Any, dict[str, Any] | None]] = [(BASELINE, BASELINE, None)]
+    todo += [(n, a, None) for n, a in zip(names, attackers) if n not in (BASELINE, YARDSTICK)]
+    todo.append((YARDSTICK, YARDSTICK, search_kwargs))
+    evals: dict[str, dict[str, Any]] = {}
+    for name, att, kw in todo:
+        evals[name] = evaluate(strategy, att, episodes=episodes, seed=seed,
+                               env_kwargs=env_kwargs, attacker_kwargs=kw, progress=progress,
+                               keep_norms=True)
+    growth = {n: [e["log_growth"] for e in ev["per_episode"]] for n, ev in evals.items()}
+    base, yard = growth[BASELINE], growth[YARDSTICK]
+    excess_yard = [s - b for s, b in zip(yard, base)]
+    rows: dict[str, dict[str, Any]] = {}
+    for n, g in growth.items():
+        rows[n] = {
+            "damage": mean_ci(g),
+            "damage_median": evals[n]["damage"],
+            "fraction_of_search": ratio_ci([x - b for x, b in zip(g, base)], excess_yard),
+            "stabilised_fraction": evals[n]["stabilised_fraction"],
+            "saturations": evals[n]["saturations"]["total"],
+            "budget_ok_fraction": evals[n]["budget_ok_fraction"],
+        }
+    search_played: dict[str, int] = {}
+    for e in evals[YARDSTICK]["per_episode"]:
+        p = e.get("search_played")
+        if p:
+            search_played[p] = search_played.get(p, 0) + 1
+    return {"strategy": strategy, "episodes": episodes, "seeds": [seed, seed + episodes - 1],
+            "rows": rows, "evaluations": evals, "search_played": search_played,
+            "claims": claims(rows)}
+
+
+def claims(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every ordered pair (a, b) whose damage intervals separate with a above b."""
+    out = []
+    names = list(rows)
+    for a in names:
+        for b in names:
+            if a != b and separated(rows[a]["damage"], rows[b]["damage"]) > 0:
+                out.append({"stronger": a, "weaker": b,
+                            "stronger_ci": [rows[a]["damage"]["low"], rows[a]["damage"]["high"]],
+                            "weaker_ci": [rows[b]["damage"]["low"], rows[b]["damage"]["high"]]})
+    return out
+
+
+def table(res: dict[str, Any]) -> str:
+    """Markdown table of :func:`compare_attackers`."""
+    L = ["| attacker | mean damage [95% CI] | fraction of search [95% CI] | stabilised | "
+         "saturations | budget ok |", "|---|---|---|---|---|---|"]
+    for n, r in res["rows"].items():
+        L.append(f"| {n} | {fmt_ci(r['damage'])} | {fmt_ci(r['fraction_of_search'], 'value')} "
+                 f"| {r['stabilised_fraction']:.0%} | {r['saturations']} | "
+                 f"{r['budget_ok_fraction']:.0%} |")
+    return "\n".join(L)
