@@ -7,7 +7,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow test-ray lint venv clean bench
+.PHONY: demo study test test-slow test-ray lint venv clean bench
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -39,9 +39,15 @@ test-ray: $(STAMP)
 demo: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m swq_gym.experiments.demo --out results
 
+# the demo at full size: longer training, more evaluation episodes (tens of minutes)
+study: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m swq_gym.experiments.demo --out results/study \
+		--timesteps 100000 --episodes 60
+
 bench: $(STAMP)
 	$(BIN)/swq-gym bench --envs --out results/bench.json
 	$(BIN)/python scripts/bench_sweep.py --out results/bench_sweep.json
+	$(BIN)/python scripts/bench_search.py --out results/bench_search.json
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .mypy_cache

@@ -47,7 +47,7 @@ import numpy as np
 from .. import paper
 from ..analysis.conditions import check, theorem_of
 from ..errors import OptionError
-from ..loop import Trace, simulate
+from ..loop import Trace
 from ..model import SwitchedSystem
 from ..scenarios import make_budget
 from ..strategies.base import inf_norm
@@ -146,6 +146,57 @@ class AsynchronyBudget(Budget):
         return BudgetReport(not out, tuple(out))
 
 
+class WindowBudget(Budget):
+    """The extra premise under which Theorem thm_time's guarantee holds (docs/falsification.md):
+    every attacked instant lies in a *virtual* attack window, ``k mod (n_min + n_max) >=
+    n_min`` (the virtual DoS of the proof sleeps first), on top of the inner budget."""
+
+    def __init__(self, inner: Budget | None, n_min: int, n_max: int) -> None:
+        self.inner, self.n_min, self.P = inner, int(n_min), int(n_min) + int(n_max)
+
+    def __repr__(self) -> str:
+        return f"WindowBudget({self.inner!r}, n_min={self.n_min}, period={self.P})"
+
+    def init_state(self, batch: int) -> dict[str, np.ndarray]:
+        st = dict(self.inner.init_state(batch)) if self.inner is not None else {}
+        st["window_k"] = np.zeros(batch, dtype=np.int64)
+        return st
+
+    def _sub(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: v for k, v in state.items() if k != "window_k"}
+
+    def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
+                     tau_s: float) -> np.ndarray:
+        ok = np.ones(jamming.shape, dtype=bool) if self.inner is None else \
+            self.inner.allowed_with(self._sub(state), jamming, tau_s)
+        return ok & (state["window_k"] % self.P >= self.n_min)
+
+    def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
+                     tau_s: float) -> None:
+        if self.inner is not None:
+            sub = self._sub(state)
+            self.inner.advance_with(sub, jam, jamming, tau_s)
+            state.update(sub)
+        state["window_k"] = state["window_k"] + 1
+
+    def check(self, schedule: DoSSchedule, t_end: float, tau_s: float) -> BudgetReport:
+        out: list[Violation] = list(self.inner.check(schedule, t_end, tau_s).violations) \
+            if self.inner is not None else []
+        n = int(math.ceil(t_end / tau_s - GRID_TOL))
+        lost = schedule.lost_mask(tau_s, n)
+        bad = np.flatnonzero(lost & (np.arange(n) % self.P < self.n_min))
+        if bad.size:
+            k = int(bad[0])
+            out.append(Violation("window", k * tau_s, (k + 1) * tau_s, 1, 0,
+                                 f"packet t_{k} jammed outside the virtual attack windows "
+                                 f"(k mod {self.P} < n_min = {self.n_min})"))
+        return BudgetReport(not out, tuple(out))
+
+
+#: Extra premises the falsifier can add (``extra_premise``), by the theorem they repair.
+EXTRA_PREMISES = {"aligned": "thm_time"}
+
+
 def asynchrony(lost: np.ndarray, switching: SwitchingSignal,
                tau_s: float) -> list[tuple[float, float]]:
     """``(t_s, t_d - t_s)`` per switch: ``t_d`` is the first delivered instant at or after the
@@ -179,6 +230,13 @@ class Premises:
         if self.N_max is None:
             return self.budget
         return AsynchronyBudget(self.budget, switching, tau_s, self.N_max)
+
+    def with_windows(self, n_min: int, n_max: int) -> Premises:
+        """These premises plus attacks inside the virtual attack windows (WindowBudget)."""
+        return Premises(self.theorem, WindowBudget(self.budget, n_min, n_max), self.tau_d,
+                        self.N_max, self.grid, self.description + "; extra premise: attacks "
+                        "only inside the virtual attack windows (k mod (n_min + n_max) >= "
+                        "n_min)")
 
     def broken(self, lost: np.ndarray, switching: SwitchingSignal, tau_s: float,
                tr: Trace) -> str:
@@ -389,10 +447,12 @@ def premises_of(system: SwitchedSystem, strategy: str, params: dict[str, Any]) -
 def falsify(system: Any, strategy: str, constants: str = "computed", effort: str = "quick",
             t_end: float | None = None, seed: int = 0, out: str | Path | None = None,
             options: dict[str, Any] | None = None, progress: bool = False,
-            **params: Any) -> FalsifyResult:
+            extra_premise: str | None = None, **params: Any) -> FalsifyResult:
     """Search for a violation inside the premises (module docstring); ``params``: ``N``,
     ``tau_d``, ``tau_D``, ``T``, ``kappa``, ``n0``, ``N_max``, ``n_max``, ``n_min`` (unset:
-    the paper's settings, as ``check`` fills them). ``out``: where a counterexample goes."""
+    the paper's settings, as ``check`` fills them). ``out``: where a counterexample goes.
+    ``extra_premise="aligned"`` (Theorem thm_time only) adds the premise under which its
+    guarantee holds: attacks only inside the virtual attack windows (:class:`WindowBudget`)."""
     if effort not in EFFORTS:
         raise OptionError(f"effort must be one of {sorted(EFFORTS)}, got {effort!r}")
     if constants not in ("computed", "paper"):
@@ -405,6 +465,14 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
         if k in params and params[k] is not None:
             p[k] = params[k]
     prem = premises_of(sysm, strategy, p)
+    if extra_premise is not None:
+        if extra_premise not in EXTRA_PREMISES:
+            raise OptionError(f"extra_premise must be one of {sorted(EXTRA_PREMISES)}, got "
+                              f"{extra_premise!r}")
+        if EXTRA_PREMISES[extra_premise] != res.theorem:
+            raise OptionError(f"extra premise {extra_premise!r} repairs "
+                              f"{EXTRA_PREMISES[extra_premise]}, not {res.theorem}")
+        prem = prem.with_windows(int(p["n_min"]), int(p["n_max"]))
     eff = EFFORTS[effort]
     tau = sysm.tau_s
     t_end = float(t_end if t_end is not None else paper.T_END_DEFAULT.get(sysm.name, 20.0))
@@ -610,12 +678,25 @@ def add_falsify_parser(sub: Any) -> None:
                         "conditions.json) here")
     p.add_argument("--replay", default=None, metavar="FILE",
                    help="replay a written counterexample (its schedule.json) and exit")
+    p.add_argument("--extra-premise", dest="extra_premise", choices=sorted(EXTRA_PREMISES),
+                   default=None, help="aligned (S4-TT): attacks only inside the virtual attack "
+                                      "windows, the premise under which thm_time holds")
+    p.add_argument("--report", action="store_true",
+                   help="regenerate docs/falsification.md (every example and strategy of the "
+                        "paper, both constants) and exit")
+    p.add_argument("--report-path", dest="report_path", default="docs/falsification.md")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.set_defaults(func=cmd_falsify)
 
 
 def cmd_falsify(args: Any) -> int:
+    if args.report:
+        from .report import generate
+
+        path = generate(args.report_path, progress=not args.no_progress)
+        print(f"report: {path}")
+        return 0
     if args.replay:
         r = replay(args.replay)
         print(json.dumps(r) if args.json else
@@ -626,7 +707,8 @@ def cmd_falsify(args: Any) -> int:
                                             "n_max", "n_min")}
     res = falsify(args.system, args.strategy, constants=args.constants, effort=args.effort,
                   t_end=args.t_end, seed=args.seed, out=args.out,
-                  progress=not args.no_progress and not args.json, **params)
+                  progress=not args.no_progress and not args.json,
+                  extra_premise=args.extra_premise, **params)
     d = res.as_dict()
     if args.json:
         print(json.dumps(d, default=_jsonable))

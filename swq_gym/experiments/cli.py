@@ -26,7 +26,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     if args.side == "duel":
         res = duel(args.strategy, rounds=args.rounds, timesteps=args.timesteps, seed=args.seed,
-                   run_dir=args.run_dir, env_kwargs=_kv(args.env))
+                   run_dir=args.run_dir, env_kwargs=_kv(args.env), baseline=args.baseline,
+                   progress=not args.no_progress)
         print(json.dumps(res["log"], indent=2))
         return 0
     res = train(args.side, args.strategy, args.algo, args.timesteps, args.seed, args.n_envs,
@@ -117,6 +118,8 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=2048)
     p.add_argument("--eval-episodes", dest="eval_episodes", type=int, default=5)
     p.add_argument("--rounds", type=int, default=2, help="duel: attacker/defender rounds")
+    p.add_argument("--baseline", default="max-duration-first",
+                   help="duel: the first attacker A_0 (a scripted name or search)")
     p.add_argument("--env", action="append", metavar="KEY=VALUE",
                    help="env keyword (JSON value), e.g. --env obs=\"channel\"")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")

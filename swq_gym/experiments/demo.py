@@ -14,6 +14,10 @@ import numpy as np
 from .. import paper, systems
 
 SCRIPTED = ("none", "periodic", "random", "switch-aware", "max-duration-first")
+#: Two disjoint sets of evaluation seeds: a claim is made only where it holds on both.
+EVAL_SEEDS = (1000, 2000)
+#: The look-ahead of the search attacker in the demo (periods).
+SEARCH_HORIZON = 4
 
 
 def _zoom_in_factors() -> str:
@@ -51,11 +55,16 @@ def _paper_point_certified(strategy: str) -> bool | None:
     return bool(r.mask[0, 0])
 
 
+DEMO_TIMESTEPS, DEMO_EPISODES = 16384, 20
+
+
 def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
-             timesteps: int = 4096, episodes: int = 20, seed: int = 0) -> dict[str, Any]:
+             timesteps: int = DEMO_TIMESTEPS, episodes: int = DEMO_EPISODES,
+             seed: int = 0) -> dict[str, Any]:
     """Run every step and write ``out/report.md``; returns the measured figures."""
     from ..cli import reproduce_example_b, reproduce_panel
-    from .evaluate import evaluate, write_eval
+    from .compare import compare_attackers
+    from .evaluate import write_eval
     from .sweep import sweep
     from .train import train
 
@@ -71,8 +80,10 @@ def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
         else:
             figs.append(reproduce_panel(example, strats[0], out, seed=seed)["figure"])
     timing["figures"] = time.perf_counter() - t0
-    # (b) trained attackers, (c) against the scripted ones under the same (paper) budget
+    # (b) trained attackers, (c) against the scripted ones and the search attacker under the
+    # same (paper) budget, on two disjoint sets of evaluation seeds, with intervals
     evals: dict[str, dict[str, Any]] = {}
+    compares: dict[str, list[dict[str, Any]]] = {}
     trained: dict[str, Any] = {}
     for s in ("S1", "S3"):
         t1 = time.perf_counter()
@@ -82,14 +93,20 @@ def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
                            progress=False)
         timing[f"train_{s}"] = time.perf_counter() - t1
         t1 = time.perf_counter()
+        compares[s] = []
+        for base in EVAL_SEEDS:
+            res = compare_attackers(s, [*SCRIPTED[1:], str(run)], episodes=episodes,
+                                    seed=base + seed, labels=[*SCRIPTED[1:], "trained"],
+                                    search_kwargs={"horizon": SEARCH_HORIZON})
+            compares[s].append(res)
         evals[s] = {}
-        for a in (*SCRIPTED, str(run)):
-            res = evaluate(s, a, episodes=episodes, seed=1000 + seed, keep_norms=True)
-            key = "trained" if a == str(run) else a
+        for key, res in compares[s][0]["evaluations"].items():
             write_eval(res, out / "demo_eval" / f"{s}_{key}")
             evals[s][key] = {k: res[k] for k in ("stabilised_fraction", "damage", "final_norm",
                                                   "saturations", "desyncs", "jams",
                                                   "budget_ok_fraction", "per_episode")}
+        for res in compares[s]:
+            res.pop("evaluations")
         timing[f"evaluate_{s}"] = time.perf_counter() - t1
     # (d) a sweep on the batched core (8x8 grid, the attack-free baseline and four attackers)
     t1 = time.perf_counter()
@@ -99,10 +116,13 @@ def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
     timing["sweep"] = time.perf_counter() - t1
     total = time.perf_counter() - t0
     timing["total"] = total
-    report = _report(out, figs, trained, evals, sw, timing, budget_minutes, episodes, timesteps)
+    report = _report(out, figs, trained, evals, compares, sw, timing, budget_minutes, episodes,
+                     timesteps)
     (out / "report.md").write_text(report)
     summary = {"timing_seconds": timing, "report": str(out / "report.md"),
-               "sweep_periods_per_second": sw["periods_per_second"]}
+               "sweep_periods_per_second": sw["periods_per_second"],
+               "comparisons": {s: [{k: v for k, v in r.items() if k != "rows"} for r in rs]
+                               for s, rs in compares.items()}}
     (out / "demo.json").write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -112,44 +132,44 @@ def _fmt(v: float) -> str:
 
 
 def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str, Any],
-            sw: dict[str, Any], timing: dict[str, float], budget_minutes: float,
-            episodes: int, timesteps: int) -> str:
+            compares: dict[str, list[dict[str, Any]]], sw: dict[str, Any],
+            timing: dict[str, float], budget_minutes: float, episodes: int,
+            timesteps: int) -> str:
+    from .compare import table
+
     L: list[str] = ["# swq-gym demo report", ""]
     L.append(f"Total wall time {timing['total']:.0f} s (budget {budget_minutes:.0f} min); "
              + ", ".join(f"{k} {v:.0f} s" for k, v in timing.items() if k != "total") + ".")
     L += ["", "## Paper figures", ""]
     L += [f"- [{Path(f).name}]({Path(f).relative_to(out) if Path(f).is_relative_to(out) else f})"
           for f in figs]
-    L += ["", "## Trained (MaskablePPO) vs scripted attackers, paper budget", "",
-          f"Each attacker: {episodes} episodes, seeds 1000..{1000 + episodes - 1}; damage = "
-          "median log(||x(t_K)|| / ||x0||) (higher = worse for the loop); stabilised = "
-          "||x(t_K)|| <= 0.1 ||x0|| with no saturation. Trained attackers: "
+    L += ["", "## Trained (MaskablePPO) vs scripted attackers vs the search attacker, paper "
+          "budget", "",
+          f"Each attacker: {episodes} episodes on each of two disjoint seed sets "
+          f"({', '.join(f'{b}..{b + episodes - 1}' for b in EVAL_SEEDS)}). Damage = "
+          "log(||x(t_K)|| / ||x0||) (higher = worse for the loop): mean with its 95% bootstrap "
+          "interval (BCa, scipy.stats.bootstrap). Fraction of search = the attacker's mean "
+          "excess damage over the attack-free run on the same seeds, divided by the search "
+          "attacker's (none = 0, search = 1; paired bootstrap interval). The search attacker "
+          "(agents.SearchAttacker) is omniscient: it plays each episode in a private copy of "
+          f"the env with the receding exact search (horizon {SEARCH_HORIZON}) and with every "
+          "scripted attacker, and plays the most damaging schedule. Trained attackers: "
           f"{timesteps} timesteps each (obs='full', reward='growth').", ""]
     finding1 = []
-    for s, ev in evals.items():
+    for s, rs in compares.items():
         fps = trained[s]["fps"]
         L.append(f"### {s} (training {fps:.0f} steps/s)")
         L.append("")
-        L.append("| attacker | damage | stabilised | median final norm | saturations | "
-                 "budget ok |")
-        L.append("|---|---|---|---|---|---|")
-        for a, r in ev.items():
-            L.append(f"| {a} | {_fmt(r['damage'])} | {r['stabilised_fraction']:.0%} | "
-                     f"{r['final_norm']['median']:.3g} | {r['saturations']['total']} | "
-                     f"{r['budget_ok_fraction']:.0%} |")
-        L.append("")
-        best_scripted = max((a for a in ev if a not in ("trained", "none")),
-                            key=lambda a: ev[a]["damage"])
-        beats = ev["trained"]["damage"] > ev[best_scripted]["damage"]
-
-        def spread(r: dict[str, Any]) -> float:  # IQR of log(||x(t_K)||) across episodes
-            q25, q75 = r["final_norm"]["q25"], r["final_norm"]["q75"]
-            return math.log(q75 / q25) if q25 > 0 and q75 < math.inf else math.inf
-
-        gap = abs(ev["trained"]["damage"] - ev[best_scripted]["damage"])
-        noisy = gap < 0.5 * min(spread(ev["trained"]), spread(ev[best_scripted]))
-        finding1.append((s, beats, ev["trained"]["damage"], best_scripted,
-                         ev[best_scripted]["damage"], noisy))
+        for r in rs:
+            L.append(f"Seeds {r['seeds'][0]}..{r['seeds'][1]}; the search attacker played "
+                     f"{r['search_played']}:")
+            L.append("")
+            L.append(table(r))
+            L.append("")
+        sets = [{(c["stronger"], c["weaker"]) for c in r["claims"]} for r in rs]
+        stable = set.intersection(*sets)
+        unstable = set.union(*sets) - stable
+        finding1.append((s, stable, unstable, rs))
         L.append(f"![{s}](demo_eval/{s}_trained/eval.png)")
         L.append("")
     L += ["## Sweep (tau_D, T)", "",
@@ -163,18 +183,33 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
                  f"{d['tolerated_share_under_strongest']:.0%}; certified share "
                  f"{d['certified_share']}.")
     L += ["", "## Findings (measured)", ""]
-    for s, beats, dt, bs, db, noisy in finding1:
-        L.append(f"1. {s}: the trained attacker's damage {_fmt(dt)} "
-                 f"{'exceeds' if beats else 'does not exceed'} the best scripted one "
-                 f"({bs}, {_fmt(db)})"
-                 + (f"; the gap is under half the episodes' interquartile spread, so {episodes} "
-                    "episodes cannot tell them apart." if noisy else "."))
-    any_beat = any(b for _, b, *_ in finding1)
-    any_clear = any(b and not noisy for _, b, _, _, _, noisy in finding1)
-    verdict = ("yes" if any_clear else
-               "by the medians only, not beyond the episode spread" if any_beat else "no")
-    L.append(f"   So a trained attacker beats every scripted one for at least one strategy: "
-             f"**{verdict}** (at this short training budget).")
+    for s, stable, unstable, rs in finding1:
+        scripted = [a for a in SCRIPTED[1:]]
+        beats = [b for b in scripted if ("trained", b) in stable]
+        loses = [b for b in scripted if (b, "trained") in stable]
+        ties = [b for b in scripted if b not in beats and b not in loses]
+        L.append(f"1. {s}: claims that hold on both seed sets (intervals separate on each): "
+                 f"trained > {beats or 'none'}; trained < {loses or 'none'}; no claim (the "
+                 f"intervals overlap on at least one seed set) against {ties or 'none'}. "
+                 f"Search > trained: {('search', 'trained') in stable}.")
+        fr = [r["rows"]["trained"]["fraction_of_search"] for r in rs]
+        L.append("   Trained attacker's fraction of the search attacker's damage: "
+                 + "; ".join(f"{f['value']:.2f} [{f['low']:.2f}, {f['high']:.2f}]"
+                             if math.isfinite(f["value"]) else "n/a" for f in fr) + ".")
+        if unstable:
+            L.append(f"   Claims that held on one seed set only (not made): "
+                     f"{sorted(f'{a} > {b}' for a, b in unstable)}.")
+        worse = [n for r in rs for n, row in r["rows"].items()
+                 if n != "search" and row["damage"]["mean"] > r["rows"]["search"]["damage"][
+                     "mean"]]
+        L.append("   The search attacker's mean damage is at least every other attacker's on "
+                 f"both seed sets: **{not worse}**" + (f" (exceeded by {worse})" if worse else "")
+                 + ".")
+    beat_all = [s for s, stable, _, _ in finding1
+                if all(("trained", b) in stable for b in SCRIPTED[1:])]
+    L.append(f"   So a trained attacker beats every scripted one, with separated intervals on "
+             f"both seed sets, for: **{beat_all or 'no strategy'}** (at this training "
+             "budget; `make study` runs longer training and more episodes).")
     L.append(f"2. Ordering of tolerated budgets under each strategy's strongest attacker "
              f"(share of the grid where every seed stabilised): **{summ['ordering_text']}**. "
              "The paper claims S1 > S2 > S3. Caveat: with the paper's N and tau_d, S2 and S3 do "
@@ -209,8 +244,8 @@ def main() -> None:  # pragma: no cover - `python -m swq_gym.experiments.demo`
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default="results")
-    ap.add_argument("--timesteps", type=int, default=4096)
-    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--timesteps", type=int, default=DEMO_TIMESTEPS)
+    ap.add_argument("--episodes", type=int, default=DEMO_EPISODES)
     a = ap.parse_args()
     print(json.dumps(run_demo(a.out, timesteps=a.timesteps, episodes=a.episodes), indent=2))
 

@@ -224,10 +224,49 @@ class DuelAttackerEnv(gym.Env[np.ndarray, np.int64]):
         return self._ao(), -float(r), bool(term), bool(trunc), info
 
 
+class OpponentPolicy:
+    """A defender-env opponent (:mod:`swq_gym.envs.opponents`, e.g. the search attacker)
+    behind the ``predict`` interface, acting on a :class:`DuelAttackerEnv`'s defender core."""
+
+    def __init__(self, opponent: Any) -> None:
+        self.opponent = opponent
+        self.env: DuelAttackerEnv | None = None
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True, action_masks: Any = None) -> tuple[Any, Any]:
+        if self.env is None:
+            raise RuntimeError("OpponentPolicy acts on a DuelAttackerEnv: set .env first")
+        core = self.env.denv.unwrapped.core
+        a = int(bool(self.opponent.act(core, np.array([0]))[0]))
+        if action_masks is not None and not np.asarray(action_masks).reshape(-1)[a]:
+            a = 0
+        return np.array(a), state
+
+    def __repr__(self) -> str:
+        return f"OpponentPolicy({type(self.opponent).__name__})"
+
+
+def duel_baseline(name: str) -> Any:
+    """The duel's first attacker A_0 by name: a scripted attacker, or ``search`` (the
+    receding search opponent of the defender env, horizon 4)."""
+    if name == "search":
+        from ..envs.opponents import SearchAttack
+
+        return OpponentPolicy(SearchAttack(horizon=4))
+    from ._common import agents_module
+
+    return agents_module().make_attacker(name)
+
+
 def _attacker_damage(strategy: str, attacker: Any, defender: Any, episodes: int, seed: int,
                      env_kwargs: dict[str, Any]) -> float:
     """Mean attacker return (= minus the defender's cost) of ``attacker`` vs ``defender``."""
     env = DuelAttackerEnv(strategy, defender, env_kwargs)
+    if isinstance(attacker, OpponentPolicy):
+        attacker.env = env
     tot = 0.0
     for e in range(episodes):
         obs, _ = env.reset(seed=seed + e)
@@ -244,11 +283,14 @@ def _attacker_damage(strategy: str, attacker: Any, defender: Any, episodes: int,
 
 def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int = 0,
          run_dir: str | Path | None = None, eval_episodes: int = 3,
-         env_kwargs: dict[str, Any] | None = None, progress: bool = True) -> dict[str, Any]:
+         env_kwargs: dict[str, Any] | None = None, progress: bool = True,
+         baseline: str = "max-duration-first") -> dict[str, Any]:
     """RARL-style alternation for ``rounds`` rounds. Round r: (1) train a best-response
     attacker (MaskablePPO) against the current defender D_{r-1} (the first defender is the
     scripted ``corollary1``); exploitability_r = damage(BR_r vs D_{r-1}) - damage(A_{r-1} vs
-    D_{r-1}) (A_0: the scripted max-duration-first attacker); (2) train the defender
+    D_{r-1}) (A_0: ``baseline``, a scripted attacker or ``search``); every round also
+    reports ``damage_search``, the receding search attacker's damage against D_{r-1} (the
+    yardstick: a best response that does less is no best response); (2) train the defender
     (MaskablePPO) against BR_r (the defender env loads it as ``attacker=<zip>``,
     ``attacker_obs="full"``). Damage = mean attacker return over ``eval_episodes``."""
     from sb3_contrib import MaskablePPO
@@ -262,7 +304,8 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
     run = Path(run_dir) if run_dir else Path("runs") / f"duel_{strategy}_s{seed}"
     run.mkdir(parents=True, exist_ok=True)
     defender: Any = ag.make_defender("corollary1")
-    prev_att: Any = ag.make_attacker("max-duration-first")
+    prev_att: Any = duel_baseline(baseline)
+    del ag
     log: list[dict[str, Any]] = []
     for r in range(1, rounds + 1):
         t0 = time.perf_counter()
@@ -281,6 +324,8 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
             prev_att.model.set_env(venv)
         d_br = _attacker_damage(strategy, br, defender, eval_episodes, 500 + seed, kw)
         d_prev = _attacker_damage(strategy, prev_att, defender, eval_episodes, 500 + seed, kw)
+        d_search = _attacker_damage(strategy, duel_baseline("search"), defender, eval_episodes,
+                                    500 + seed, kw)
         dres = train("defender", strategy, "maskable-ppo", timesteps, seed + r, n_envs=1,
                      run_dir=run / f"defender_round{r}", eval_episodes=eval_episodes,
                      env_kwargs={**kw, "attacker": str(apath), "attacker_algo": "MaskablePPO",
@@ -289,11 +334,13 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
         pickle_warning(dzip)
         defender = ModelPolicy(MaskablePPO.load(str(dzip), device="cpu"), "MaskablePPO")
         entry = {"round": r, "damage_best_response": d_br, "damage_previous_attacker": d_prev,
+                 "damage_search": d_search,
                  "exploitability": d_br - d_prev, "attacker": str(apath),
                  "defender": str(dzip), "seconds": time.perf_counter() - t0}
         log.append(entry)
         print(json.dumps(entry))
         prev_att = br
-    out = {"strategy": strategy, "rounds": rounds, "timesteps": timesteps, "log": log}
+    out = {"strategy": strategy, "rounds": rounds, "timesteps": timesteps,
+           "baseline": baseline, "log": log}
     write_json(run / "duel.json", out)
     return out

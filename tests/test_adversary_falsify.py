@@ -1,0 +1,97 @@
+"""The falsifier: premises as per-period budgets, the S4-TT counterexample, replay, errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from swq_gym.adversary.falsify import (
+    AsynchronyBudget,
+    WindowBudget,
+    asynchrony,
+    falsify,
+    replay,
+)
+from swq_gym.cli import main
+from swq_gym.errors import OptionError
+from swq_gym.timing import DoSSchedule, IntermittentBudget, SwitchingSignal
+
+TAU = 0.05
+
+
+def _walk(budget, K, want):
+    st, jamming, lost = budget.init_state(1), np.zeros(1, dtype=bool), []
+    for k in range(K):
+        j = np.array([bool(want(k)) and bool(budget.allowed_with(st, jamming, TAU)[0])])
+        budget.advance_with(st, j, jamming, TAU)
+        jamming = j
+        lost.append(bool(j[0]))
+    return np.array(lost)
+
+
+def test_asynchrony_budget_forbids_a_late_delivery():
+    sw = SwitchingSignal(0, np.array([5.4 * TAU]), np.array([1]))  # inside period 5
+    b = AsynchronyBudget(None, sw, TAU, N_max=2)
+    lost = _walk(b, 12, lambda k: k >= 4)
+    # t_s = 5.4 tau: packets 6 may be lost (delivery at 7: 1.6 tau < 2 tau), 7 may not
+    assert lost[:8].tolist() == [False] * 4 + [True, True, True, False]
+    assert lost[8:].all()  # after the delivery at t_7 nothing is pending
+    assert [round(d / TAU, 6) for _, d in asynchrony(lost, sw, TAU)] == [1.6]
+    bad = lost.copy()
+    bad[7] = True
+    assert not b.check(DoSSchedule.from_mask(bad, TAU), 12 * TAU, TAU).ok
+    assert b.check(DoSSchedule.from_mask(lost, TAU), 12 * TAU, TAU).ok
+    grid = SwitchingSignal(0, np.array([5 * TAU]), np.array([1]))  # exactly at t_5
+    lost_g = _walk(AsynchronyBudget(None, grid, TAU, 2), 12, lambda k: k >= 4)
+    assert lost_g[:7].tolist() == [False] * 4 + [True, True, False]
+
+
+def test_window_budget_keeps_attacks_in_the_virtual_windows():
+    b = WindowBudget(IntermittentBudget(2, 2, initial_sleep=False), 2, 2)
+    lost = _walk(b, 12, lambda k: True)
+    assert np.all(~lost[np.arange(12) % 4 < 2])
+    assert b.check(DoSSchedule.from_mask(lost, TAU), 12 * TAU, TAU).ok
+    assert not b.check(DoSSchedule.from_mask(np.ones(12, bool), TAU), 12 * TAU, TAU).ok
+
+
+def test_s4_tt_counterexample_is_found_minimised_and_replays(tmp_path, capsys):
+    res = falsify("B", "S4-TT", out=tmp_path / "cex")
+    assert res.conditions_hold and res.verdict == "counterexample (saturation)"
+    c = res.counterexample
+    assert c is not None and c["instant"] == 17 and c["jams"] == 2
+    assert c["offset_norm"] > c["range"]
+    body = json.loads((tmp_path / "cex" / "schedule.json").read_text())
+    assert np.flatnonzero(body["jam"]).tolist() == [15, 16]
+    assert replay(tmp_path / "cex" / "schedule.json")["reproduced"]
+    assert main(["falsify", "--replay", str(tmp_path / "cex" / "schedule.json")]) == 0
+    body["jam"] = [0] * len(body["jam"])
+    (tmp_path / "cex" / "schedule.json").write_text(json.dumps(body))
+    assert main(["falsify", "--replay", str(tmp_path / "cex" / "schedule.json")]) == 1
+    assert "NOT reproduced" in capsys.readouterr().out
+
+
+def test_the_extra_premise_repairs_thm_time():
+    res = falsify("B", "S4-TT", extra_premise="aligned")
+    assert res.counterexample is None and res.runs > 100
+    assert res.violations == {"saturation": 0, "desync": 0, "growth": 0}
+
+
+def test_invalid_printed_constants_explain_the_s2_saturations():
+    res = falsify("C", "S2", constants="paper")
+    assert res.conditions_hold and res.invalid_constants
+    assert res.verdict.startswith("violation (saturation) explained")
+
+
+def test_falsify_cli_json_and_errors(capsys, tmp_path):
+    assert main(["falsify", "--system", "C", "--strategy", "S3", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert d["verdict"] == "no violation found" and d["conditions_hold"] is True
+    assert set(d["searched"]) == {"greedy", "periodic", "around-switches", "random", "search"}
+    with pytest.raises(OptionError, match="effort"):
+        falsify("B", "S4-TT", effort="huge")
+    with pytest.raises(OptionError, match="repairs thm_time"):
+        falsify("A", "S1", extra_premise="aligned")
+    assert main(["falsify", "--replay", str(tmp_path / "nope.json")]) == 2
+    assert "no counterexample file" in capsys.readouterr().err
