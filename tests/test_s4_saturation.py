@@ -12,7 +12,7 @@ n_min = 10, n_max = 4, tau_d = 2, no switching: packets t_15, t_16 lost (15 deli
 
 Extra premise under which the guarantee holds (and the tests below check it): every real DoS
 run lies inside one virtual attack window ``{k : k mod (n_min + n_max) >= n_min}``.
-The argument and the numbers are in the S4-TT saturation report (/tmp/s4tt_report.md).
+The argument and the numbers are in docs/falsification.md (`swq-gym falsify --report`).
 """
 
 from __future__ import annotations

@@ -81,12 +81,46 @@ EFFORTS = {
 
 
 # ------------------------------------------------------------------------------ premises
-class AsynchronyBudget(Budget):
+class _PremiseBudget(Budget):
+    """A budget ``inner`` (or none) plus a premise with per-period state of its own (keys
+    :attr:`OWN`): the batched methods run the inner budget on its keys and the premise on
+    these."""
+
+    OWN: tuple[str, ...] = ()
+    inner: Budget | None
+
+    def _sub(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: v for k, v in state.items() if k not in self.OWN}
+
+    def _inner_init(self, batch: int) -> dict[str, np.ndarray]:
+        return dict(self.inner.init_state(batch)) if self.inner is not None else {}
+
+    def _inner_allowed(self, state: dict[str, np.ndarray], jamming: np.ndarray,
+                       tau_s: float) -> np.ndarray:
+        return np.ones(jamming.shape, dtype=bool) if self.inner is None else \
+            self.inner.allowed_with(self._sub(state), jamming, tau_s)
+
+    def _inner_advance(self, state: dict[str, np.ndarray], jam: np.ndarray,
+                       jamming: np.ndarray, tau_s: float) -> None:
+        if self.inner is not None:
+            sub = self._sub(state)
+            self.inner.advance_with(sub, jam, jamming, tau_s)
+            state.update(sub)
+
+    def _inner_violations(self, schedule: DoSSchedule, t_end: float,
+                          tau_s: float) -> list[Violation]:
+        return list(self.inner.check(schedule, t_end, tau_s).violations) \
+            if self.inner is not None else []
+
+
+class AsynchronyBudget(_PremiseBudget):
     """A budget plus the premise "every asynchronous interval is shorter than ``N_max``
     periods": jamming the packet at ``t_k`` is forbidden when a switch at ``t_s <= t_k`` has
     not yet been followed by a delivered packet and ``t_{k+1} - t_s >= N_max tau_s`` (the new
     mode could then reach the controller only too late). The state adds ``k`` and ``pending``
     (the earliest switch time not yet delivered, NaN if none) to the inner budget's."""
+
+    OWN = ("k", "pending")
 
     def __init__(self, inner: Budget | None, switching: SwitchingSignal, tau_s: float,
                  N_max: int) -> None:
@@ -97,27 +131,20 @@ class AsynchronyBudget(Budget):
         return f"AsynchronyBudget({self.inner!r}, N_max={self.N_max})"
 
     def init_state(self, batch: int) -> dict[str, np.ndarray]:
-        st = dict(self.inner.init_state(batch)) if self.inner is not None else {}
+        st = self._inner_init(batch)
         st["k"] = np.zeros(batch, dtype=np.int64)
         st["pending"] = np.full(batch, np.nan)
         return st
 
-    def _inner_state(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return {k: v for k, v in state.items() if k not in ("k", "pending")}
-
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
                      tau_s: float) -> np.ndarray:
-        ok = np.ones(jamming.shape, dtype=bool) if self.inner is None else \
-            self.inner.allowed_with(self._inner_state(state), jamming, tau_s)
+        ok = self._inner_allowed(state, jamming, tau_s)
         late = (state["k"] + 1) * tau_s - state["pending"] >= self.N_max * tau_s * (1 - 1e-9)
         return ok & ~(np.isfinite(state["pending"]) & late)
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
-        if self.inner is not None:
-            sub = self._inner_state(state)
-            self.inner.advance_with(sub, jam, jamming, tau_s)
-            state.update(sub)
+        self._inner_advance(state, jam, jamming, tau_s)
         pending = np.where(jam, state["pending"], np.nan)  # a delivery tells the new mode
         k1 = state["k"] + 1
         # switches in (t_k, t_{k+1}] become pending (a grid switch at t_{k+1} too)
@@ -132,8 +159,7 @@ class AsynchronyBudget(Budget):
         state["k"] = k1
 
     def check(self, schedule: DoSSchedule, t_end: float, tau_s: float) -> BudgetReport:
-        out: list[Violation] = list(self.inner.check(schedule, t_end, tau_s).violations) \
-            if self.inner is not None else []
+        out = self._inner_violations(schedule, t_end, tau_s)
         n = int(math.ceil(t_end / tau_s - GRID_TOL))
         lost = schedule.lost_mask(tau_s, n + 1)
         for ts, dur in asynchrony(lost, self.switching, tau_s):
@@ -146,10 +172,12 @@ class AsynchronyBudget(Budget):
         return BudgetReport(not out, tuple(out))
 
 
-class WindowBudget(Budget):
+class WindowBudget(_PremiseBudget):
     """The extra premise under which Theorem thm_time's guarantee holds (docs/falsification.md):
     every attacked instant lies in a *virtual* attack window, ``k mod (n_min + n_max) >=
     n_min`` (the virtual DoS of the proof sleeps first), on top of the inner budget."""
+
+    OWN = ("window_k",)
 
     def __init__(self, inner: Budget | None, n_min: int, n_max: int) -> None:
         self.inner, self.n_min, self.P = inner, int(n_min), int(n_min) + int(n_max)
@@ -158,30 +186,22 @@ class WindowBudget(Budget):
         return f"WindowBudget({self.inner!r}, n_min={self.n_min}, period={self.P})"
 
     def init_state(self, batch: int) -> dict[str, np.ndarray]:
-        st = dict(self.inner.init_state(batch)) if self.inner is not None else {}
+        st = self._inner_init(batch)
         st["window_k"] = np.zeros(batch, dtype=np.int64)
         return st
 
-    def _sub(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return {k: v for k, v in state.items() if k != "window_k"}
-
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
                      tau_s: float) -> np.ndarray:
-        ok = np.ones(jamming.shape, dtype=bool) if self.inner is None else \
-            self.inner.allowed_with(self._sub(state), jamming, tau_s)
+        ok = self._inner_allowed(state, jamming, tau_s)
         return ok & (state["window_k"] % self.P >= self.n_min)
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
-        if self.inner is not None:
-            sub = self._sub(state)
-            self.inner.advance_with(sub, jam, jamming, tau_s)
-            state.update(sub)
+        self._inner_advance(state, jam, jamming, tau_s)
         state["window_k"] = state["window_k"] + 1
 
     def check(self, schedule: DoSSchedule, t_end: float, tau_s: float) -> BudgetReport:
-        out: list[Violation] = list(self.inner.check(schedule, t_end, tau_s).violations) \
-            if self.inner is not None else []
+        out = self._inner_violations(schedule, t_end, tau_s)
         n = int(math.ceil(t_end / tau_s - GRID_TOL))
         lost = schedule.lost_mask(tau_s, n)
         bad = np.flatnonzero(lost & (np.arange(n) % self.P < self.n_min))
@@ -649,25 +669,12 @@ def add_falsify_parser(sub: Any) -> None:
     """Register ``swq-gym falsify``."""
     import argparse
 
+    from ..analysis.cli import add_design_flags
+
     p = sub.add_parser("falsify", help="search for a run that breaks a theorem inside its "
                                        "premises", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--system", default="A", help="preset A|B|C or a .json/.toml file")
-    p.add_argument("--strategy", default="S1",
-                   choices=["S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET"])
-    p.add_argument("--N", type=int, default=None, help="quantization levels (odd)")
-    p.add_argument("--tau-d", dest="tau_d", type=float, default=None, help="dwell time (s)")
-    p.add_argument("--tau-D", dest="tau_D", type=float, default=None, help="DoSF tau_D (s)")
-    p.add_argument("--T", type=float, default=None, help="DoSD T (> 1)")
-    p.add_argument("--kappa", type=float, default=None, help="DoSD kappa (s)")
-    p.add_argument("--n0", type=float, default=None, help="DoSF n0")
-    p.add_argument("--N-max", dest="N_max", type=int, default=None,
-                   help="largest asynchronous interval in periods (the examples use 2)")
-    p.add_argument("--n-max", dest="n_max", type=int, default=None,
-                   help="longest DoS in periods (S2; S4 intermittent budget)")
-    p.add_argument("--n-min", dest="n_min", type=int, default=None,
-                   help="shortest DoS sleep in periods (S4)")
-    p.add_argument("--constants", choices=("computed", "paper"), default="computed")
+    add_design_flags(p)
     p.add_argument("--effort", choices=sorted(EFFORTS), default="quick",
                    help="how many switching signals and schedules to try")
     p.add_argument("--t-end", dest="t_end", type=float, default=None,
@@ -703,8 +710,9 @@ def cmd_falsify(args: Any) -> int:
               f"{r['file']}: violations {r['violations']} (expected {r['expected']}): "
               f"{'reproduced' if r['reproduced'] else 'NOT reproduced'}")
         return 0 if r["reproduced"] else 1
-    params = {k: getattr(args, k) for k in ("N", "tau_d", "tau_D", "T", "kappa", "n0", "N_max",
-                                            "n_max", "n_min")}
+    from ..analysis.cli import DESIGN_PARAMS
+
+    params = {k: getattr(args, k) for k in DESIGN_PARAMS}
     res = falsify(args.system, args.strategy, constants=args.constants, effort=args.effort,
                   t_end=args.t_end, seed=args.seed, out=args.out,
                   progress=not args.no_progress and not args.json,

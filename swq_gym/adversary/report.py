@@ -39,6 +39,18 @@ EXPLAINED = {
 }
 
 
+def short_note(example: str, strategy: str, conditions_hold: bool,
+               invalid_constants: list[str]) -> str:
+    """One line on why an invariant of this row may break (docs/invariants.md's note)."""
+    if not conditions_hold:
+        return "theorem's conditions fail: no guarantee"
+    if (example, strategy) in EXPLAINED:
+        return "counterexample to the theorem: docs/falsification.md"
+    if invalid_constants:
+        return "printed constants are not valid bounds: docs/falsification.md"
+    return "UNEXPLAINED: conditions hold with valid constants"
+
+
 def _settings() -> list[tuple[str, str]]:
     return list(paper.SETTINGS)
 

@@ -45,13 +45,9 @@ def _options_help() -> str:
     return "; ".join(lines)
 
 
-def add_check_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register the ``check`` sub-command on an ``add_subparsers()`` object."""
-    p = subparsers.add_parser(
-        "check", help="evaluate the theorem conditions of a strategy for a design",
-        description="Evaluate every condition of the strategy's theorem (S1: thm1, S1-cor: "
-                    "coro1, S2: thm1_ori, S3: thm1_zero, S4-TT: thm_time, S4-ET: thm1_ET). "
-                    "Unset parameters take the paper's settings for the example.")
+def add_design_flags(p: argparse.ArgumentParser) -> None:
+    """The system, strategy, design and budget flags of ``check`` (also taken by
+    ``falsify``); unset values take the paper's settings for the example."""
     p.add_argument("--system", default="A", help="preset A|B|C or a .json/.toml file")
     p.add_argument("--strategy", default="S1", choices=list(THEOREMS))
     p.add_argument("--N", type=int, default=None, help="quantization levels (odd)")
@@ -70,6 +66,20 @@ def add_check_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="shortest DoS sleep in periods (S4)")
     p.add_argument("--constants", choices=("computed", "paper"), default="computed",
                    help="decay constants: certified (computed, default) or printed (paper)")
+
+
+#: The parameters the design flags set (``check``'s keyword arguments).
+DESIGN_PARAMS = ("N", "tau_d", "tau_D", "T", "kappa", "n0", "N_max", "n_max", "n_min")
+
+
+def add_check_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register the ``check`` sub-command on an ``add_subparsers()`` object."""
+    p = subparsers.add_parser(
+        "check", help="evaluate the theorem conditions of a strategy for a design",
+        description="Evaluate every condition of the strategy's theorem (S1: thm1, S1-cor: "
+                    "coro1, S2: thm1_ori, S3: thm1_zero, S4-TT: thm_time, S4-ET: thm1_ET). "
+                    "Unset parameters take the paper's settings for the example.")
+    add_design_flags(p)
     p.add_argument("--option", action="append", metavar="KEY=VALUE",
                    help="interpretation choice; defaults: " + _options_help())
     p.add_argument("--no-paper-defaults", dest="paper_defaults", action="store_false",
@@ -87,8 +97,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     system = systems.resolve(args.system)
     theorem_of(args.strategy)
-    params = {k: getattr(args, k) for k in ("N", "tau_d", "tau_D", "T", "kappa", "n0", "N_max",
-                                            "n_max", "n_min")}
+    params = {k: getattr(args, k) for k in DESIGN_PARAMS}
     res = check(system, args.strategy, constants=args.constants,
                 options=parse_options(args.option), fill_defaults=args.paper_defaults,
                 **params)
