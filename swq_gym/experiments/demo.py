@@ -188,10 +188,15 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
         beats = [b for b in scripted if ("trained", b) in stable]
         loses = [b for b in scripted if (b, "trained") in stable]
         ties = [b for b in scripted if b not in beats and b not in loses]
+        def names(v: list[str]) -> str:
+            return ", ".join(v) if v else "no scripted attacker"
+
         L.append(f"1. {s}: claims that hold on both seed sets (intervals separate on each): "
-                 f"trained > {beats or 'none'}; trained < {loses or 'none'}; no claim (the "
-                 f"intervals overlap on at least one seed set) against {ties or 'none'}. "
-                 f"Search > trained: {('search', 'trained') in stable}.")
+                 f"the trained attacker is stronger than {names(beats)}, weaker than "
+                 f"{names(loses)}; no claim (the intervals overlap on at least one seed set) "
+                 f"against {names(ties)}. Trained stronger than the attack-free run: "
+                 f"{('trained', 'none') in stable}; search stronger than trained: "
+                 f"{('search', 'trained') in stable}.")
         fr = [r["rows"]["trained"]["fraction_of_search"] for r in rs]
         L.append("   Trained attacker's fraction of the search attacker's damage: "
                  + "; ".join(f"{f['value']:.2f} [{f['low']:.2f}, {f['high']:.2f}]"
