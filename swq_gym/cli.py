@@ -10,7 +10,7 @@ from typing import Any
 
 from . import paper, strategies, systems
 from .analysis.cli import add_check_parser, add_report_arguments
-from .errors import SwqError
+from .errors import OptionError, SwqError, check_positive
 from .loop import simulate
 from .scenarios import DOS_KINDS, SWITCHING_KINDS, make_budget, make_scenario
 
@@ -40,8 +40,10 @@ def _add_design_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tau-D", dest="tau_D", type=float, default=None,
                    help="DoS frequency parameter tau_D (Assumption DoSF)")
     p.add_argument("--T", type=float, default=None, help="DoS duration parameter T (DoSD)")
-    p.add_argument("--n0", type=float, default=paper.N0_DEFAULT, help="DoSF n0")
-    p.add_argument("--kappa", type=float, default=paper.KAPPA_DEFAULT, help="DoSD kappa (s)")
+    p.add_argument("--n0", type=float, default=None,
+                   help=f"DoSF n0 (default {paper.N0_DEFAULT}: the paper prints none)")
+    p.add_argument("--kappa", type=float, default=None,
+                   help=f"DoSD kappa in s (default {paper.KAPPA_DEFAULT}: the paper prints none)")
     p.add_argument("--n-min", dest="n_min", type=int, default=None,
                    help="shortest DoS sleep in periods (intermittent budget)")
     p.add_argument("--n-max", dest="n_max", type=int, default=None,
@@ -49,17 +51,37 @@ def _add_design_args(p: argparse.ArgumentParser) -> None:
 
 
 def _scenario_from_args(args: argparse.Namespace, system: Any, defaults: dict[str, Any]):
+    """The scenario of the flags. A parameter left out takes the paper's setting for the
+    example and strategy (``defaults``); where there is none, every missing one is named in one
+    error. The summary's ``scenario`` field prints what was used."""
     def get(name: str) -> Any:
         v = getattr(args, name, None)
         return defaults.get(name) if v is None else v
 
+    switching = args.switching or default_switching(args.strategy)
     n_min, n_max = get("n_min"), get("n_max")
-    budget = make_budget(tau_D=get("tau_D"), T=get("T"), n0=args.n0, kappa=args.kappa,
+    n0 = paper.N0_DEFAULT if args.n0 is None else args.n0
+    kappa = paper.KAPPA_DEFAULT if args.kappa is None else args.kappa
+    budget = make_budget(tau_D=get("tau_D"), T=get("T"), n0=n0, kappa=kappa,
                          n_min=n_min, n_max=n_max if n_min is not None else None,
                          max_length=n_max if n_min is None else None)
-    return make_scenario(system, args.t_end, args.seed, tau_d=get("tau_d") or 5.9,
-                         switching=args.switching or default_switching(args.strategy), dos=args.dos if budget or args.dos !=
-                         "random" else "none", budget=budget,
+    tau_d = get("tau_d")
+    missing = []
+    if tau_d is None and switching != "none":
+        missing.append("--tau-d (the dwell time of the switching signal; or --switching none)")
+    if budget is None and args.dos == "random":
+        missing.append("a DoS budget: --tau-D and --T (DoSF/DoSD) or --n-min and --n-max "
+                       "(intermittent), or --dos none / --dos periodic")
+    if missing:
+        why = ("--no-paper-defaults was given" if not args.paper_defaults else
+               f"the paper has no setting for system {system.name!r} with strategy "
+               f"{args.strategy}")
+        raise OptionError(f"{why}; give: " + "; ".join(missing))
+    if tau_d is not None:
+        check_positive("--tau-d", tau_d, " (seconds)")
+    return make_scenario(system, args.t_end, args.seed,
+                         tau_d=float(tau_d) if tau_d is not None else 1.0,
+                         switching=switching, dos=args.dos, budget=budget,
                          dos_period=args.dos_period, dos_duration=args.dos_duration)
 
 
@@ -68,10 +90,12 @@ def default_switching(strategy: str) -> str:
     return "corollary" if strategy in ("S1-cor", "S4-TT", "S4-ET") else "random"
 
 
-def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, Any]]:
-    """``(system, N, scenario, strategy options)`` from the scenario flags
+def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, Any],
+                                                      dict[str, Any]]:
+    """``(system, N, scenario, strategy options, defaults used)`` from the scenario flags
     (:func:`add_scenario_args`); unset parameters take the paper's settings for the example
-    and strategy unless ``--no-paper-defaults``."""
+    and strategy unless ``--no-paper-defaults``; ``defaults used`` names each value the user
+    did not give and where it came from (``simulate --summary`` prints it)."""
     system = systems.resolve(args.system)
     key = (system.name, args.strategy)
     defaults = paper.SETTINGS.get(key, {}) if args.paper_defaults else {}
@@ -80,14 +104,30 @@ def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, 
     opts = paper.strategy_options(args.strategy, {**defaults, **{
         k: getattr(args, k) for k in ("n_min", "n_max", "tau_d") if getattr(args, k) is not None}})
     opts.update(_parse_options(args.option))
-    return system, N, sc, opts
+    used: dict[str, Any] = {}
+    src = f"paper setting {system.name}/{args.strategy}"
+    if args.N is None:
+        used["N"] = f"{N} ({src})" if "N" in defaults else f"{N} (default)"
+    for k in ("tau_d", "tau_D", "T", "n_min", "n_max"):
+        if getattr(args, k, None) is None and k in defaults:
+            used[k] = f"{defaults[k]} ({src})"
+    from .timing import CombinedBudget, FrequencyDurationBudget
+
+    parts = sc.budget.parts if isinstance(sc.budget, CombinedBudget) else (sc.budget,)
+    if any(isinstance(b, FrequencyDurationBudget) for b in parts):
+        if args.n0 is None:
+            used["n0"] = f"{paper.N0_DEFAULT} (default: the paper prints none)"
+        if args.kappa is None:
+            used["kappa"] = f"{paper.KAPPA_DEFAULT} (default: the paper prints none)"
+    return system, N, sc, opts, used
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    system, N, sc, opts = resolve_setting(args)
+    system, N, sc, opts, used = resolve_setting(args)
     tr = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos, E0=args.E0, **opts)
     summary = tr.summary()
     summary["scenario"] = sc.description
+    summary["defaults_used"] = used
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         tr.save(args.out)
@@ -284,12 +324,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``swq-gym`` entry point: bad input exits with status 2 and a message naming the
+    culprit; no traceback reaches the user unless ``SWQ_GYM_DEBUG=1`` (an unexpected error
+    exits with status 1 and says so)."""
+    import os
+
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
     except SwqError as exc:
         print(f"swq-gym: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("swq-gym: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the last line of defence of the CLI
+        if os.environ.get("SWQ_GYM_DEBUG"):
+            raise
+        print(f"swq-gym: internal error ({type(exc).__name__}: {exc}); this is a bug in "
+              "swq-gym, please report it (SWQ_GYM_DEBUG=1 shows the traceback)",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

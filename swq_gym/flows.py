@@ -28,6 +28,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from ._types import FloatArray
+from .errors import ModelError
 from .model import SwitchedSystem
 
 Segments = tuple[tuple[int, float], ...]  # ((plant mode, duration), ...) covering one period
@@ -102,8 +103,18 @@ class Flows:
         self._gen_passive = [passive_generator(system, p) for p in range(m)]
         self._active_seg = lru_cache(maxsize=cache_size)(self._active_seg_uncached)
         self._passive_seg = lru_cache(maxsize=cache_size)(self._passive_seg_uncached)
-        self.active_period = [[self._active_seg(p, q, tau) for q in range(m)] for p in range(m)]
-        self.passive_period = [self._passive_seg(p, tau) for p in range(m)]
+        with np.errstate(over="ignore", invalid="ignore"):
+            self.active_period = [[self._active_seg(p, q, tau) for q in range(m)]
+                                  for p in range(m)]
+            self.passive_period = [self._passive_seg(p, tau) for p in range(m)]
+        for p in range(m):
+            if not np.all(np.isfinite(self.passive_period[p])) or \
+                    not all(np.all(np.isfinite(M)) for M in self.active_period[p]):
+                raise ModelError(
+                    f"system {system.name!r}: the period map of mode {p} (e^(A tau_s) with "
+                    f"tau_s = {tau}) overflows; ||A[{p}]|| = "
+                    f"{float(np.abs(system.modes[p].A).sum(axis=1).max()):.3g} is too large "
+                    "for this sampling period")
         self._active_cache: dict[tuple[Segments, int], FloatArray] = {}
         self._passive_cache: dict[Segments, FloatArray] = {}
         self.cache_size = cache_size

@@ -199,11 +199,26 @@ class SwitchedSystem:
     def load(cls, path: str | Path) -> SwitchedSystem:
         """Read a system saved by :meth:`save` (JSON or TOML)."""
         path = Path(path)
-        if path.suffix == ".json":
-            return cls.from_dict(json.loads(path.read_text()))
-        if path.suffix == ".toml":
-            return cls.from_dict(tomllib.loads(path.read_text()))
-        raise ModelError(f"cannot load {path}: use a .json or .toml file")
+        if path.suffix not in (".json", ".toml"):
+            raise ModelError(f"cannot load {path}: use a .json or .toml file")
+        if not path.is_file():
+            raise ModelError(f"system file {str(path)!r} does not exist")
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as e:
+            raise ModelError(f"cannot read system file {str(path)!r}: {e}") from None
+        try:
+            d = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
+            raise ModelError(f"system file {str(path)!r} is not valid "
+                             f"{path.suffix[1:].upper()}: {e}") from None
+        if not isinstance(d, dict):
+            raise ModelError(f"system file {str(path)!r} must hold an object (a table) with "
+                             f"A, B, K, tau_s; it holds a {type(d).__name__}")
+        try:
+            return cls.from_dict(d)
+        except ModelError as e:
+            raise ModelError(f"system file {str(path)!r}: {e}") from None
 
 
 def _toml_value(v: Any) -> str:

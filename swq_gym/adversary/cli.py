@@ -29,7 +29,7 @@ def setting_from_args(args: argparse.Namespace, t_end: float) -> AttackSetting:
 
     args.t_end = t_end
     args.dos = "none"
-    system, N, sc, opts = resolve_setting(args)
+    system, N, sc, opts, _ = resolve_setting(args)
     if sc.budget is None:
         print("note: no DoS budget given (no --tau-D/--T or --n-min/--n-max, and no paper "
               "setting for this example): every mask is admissible")

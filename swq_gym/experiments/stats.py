@@ -36,7 +36,9 @@ def mean_ci(values: Sequence[float]) -> dict[str, Any]:
     if a.size == 0:
         return out
     out["mean"] = float(a.mean())
-    if a.size < 3 or np.all(a == a[0]):
+    if a.size < 3:  # too few episodes for an interval: it stays NaN (no claim can be made)
+        return out
+    if np.all(a == a[0]):
         out["low"] = out["high"] = float(a.mean())
         return out
     res = stats.bootstrap((a,), np.mean, confidence_level=CONFIDENCE, n_resamples=RESAMPLES,
@@ -57,8 +59,7 @@ def ratio_ci(num: Sequence[float], den: Sequence[float]) -> dict[str, Any]:
     if a.size == 0 or not b.mean() > 0:
         return out
     out["value"] = float(a.mean() / b.mean())
-    if a.size < 3:
-        out["low"] = out["high"] = out["value"]
+    if a.size < 3:  # too few episodes for an interval
         return out
 
     def stat(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -87,4 +88,6 @@ def fmt_ci(d: dict[str, Any], key: str = "mean", digits: int = 2) -> str:
     v = d.get(key, math.nan)
     if not math.isfinite(v):
         return "n/a"
+    if not (math.isfinite(d["low"]) and math.isfinite(d["high"])):
+        return f"{v:+.{digits}f} [no interval: n = {d['n']}]"
     return f"{v:+.{digits}f} [{d['low']:+.{digits}f}, {d['high']:+.{digits}f}]"
