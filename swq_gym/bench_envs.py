@@ -281,7 +281,9 @@ def main(argv: list[str] | None = None) -> int:
     res = run_env_bench(args.seconds, args.num_envs, args.ppo_timesteps)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=2))
+    from ._io import atomic_write_text
+
+    atomic_write_text(out, json.dumps(res, indent=2))
     print(json.dumps(res, indent=2))
     return 0
 

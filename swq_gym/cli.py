@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from . import paper, strategies, systems
+from ._io import atomic_write_text
 from .analysis.cli import add_check_parser, add_report_arguments
 from .errors import OptionError, SwqError, check_positive
 from .loop import simulate
@@ -179,7 +180,7 @@ def reproduce_panel(example: str, strategy: str, out: Path, seed: int = 0,
                       note=note)
     tr.save(out / f"{stem}.npz")
     summary = tr.summary() | {"scenario": sc.description, "settings": st, "figure": str(fig)}
-    (out / f"{stem}.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_text(out / f"{stem}.json", json.dumps(summary, indent=2))
     return summary
 
 
@@ -201,7 +202,7 @@ def reproduce_example_b(out: Path, seed: int = 0, t_end: float | None = None) ->
     for k, tr in traces.items():
         tr.save(out / f"exampleB_{k}.npz")
         summary[k] = tr.summary()
-    (out / "exampleB.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_text(out / "exampleB.json", json.dumps(summary, indent=2))
     return summary
 
 
@@ -257,7 +258,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         res = {"core": res, "envs": run_env_bench(args.seconds)}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=2))
+    atomic_write_text(out, json.dumps(res, indent=2))
     print(json.dumps(res, indent=2))
     print(f"written to {out}")
     return 0

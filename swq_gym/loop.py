@@ -119,8 +119,14 @@ class Trace:
 
     def save(self, path: str | Path) -> None:
         """Write the trace as ``.npz`` with the keys in :data:`TRACE_KEYS`."""
+        from ._io import atomic_path
+
+        with atomic_path(Path(path).with_suffix(".npz")) as tmp, open(tmp, "wb") as fh:
+            self._savez(fh)
+
+    def _savez(self, fh: Any) -> None:
         np.savez_compressed(
-            Path(path),
+            fh,
             t=self.t, x=self.x, sigma=self.sigma, sigma_hat=self.sigma_hat,
             delivered=self.delivered, decoded=self.decoded, u=self.u,
             switch_times=self.switching.times, switch_modes=self.switching.modes,
@@ -246,6 +252,7 @@ class ClosedLoop:
         self.enc.controller_mode = self.q
         self.dec.controller_mode = self.q
         self.k = 0
+        self._mode_now = self.q
         self.last_switch_period = -1
         self.stop_reason = ""
         self._cap = 0
@@ -348,6 +355,7 @@ class ClosedLoop:
         else:
             mode_end, offsets = mode, ()
         facts = PeriodFacts(k, mode, mode_end, offsets, switch_at_tk, self.x)
+        self._mode_now = mode_end
         self.enc.advance(facts)
         self.h_case[k] = self.enc.last_case
         if inside:
@@ -395,6 +403,15 @@ class ClosedLoop:
     def trace(self, switching: SwitchingSignal, dos: DoSSchedule) -> Trace:
         """The :class:`Trace` of instants ``t_0 .. t_k`` so far."""
         kk = self.k
+        if kk >= self._cap:
+            self._grow(2 * self._cap)
+        if not np.all(np.isfinite(self.h_x[kk])):
+            # t_k has not been encoded yet (a loop stepped by an env): its state, plant mode
+            # and encoder range and centre are known; what crosses the channel is not
+            self.h_x[kk] = self.x
+            self.h_sigma[kk] = self._mode_now
+            self.h_encE[kk] = self.enc.range
+            self.h_encC[kk] = self.enc.centre
         sl = slice(0, kk + 1)
         delivered = self.h_deliv[sl].copy()
         case = self.h_case[sl].copy()

@@ -186,12 +186,14 @@ class SwitchedSystem:
         )
 
     def save(self, path: str | Path) -> None:
-        """Write JSON (``.json``) or TOML (``.toml``)."""
+        """Write JSON (``.json``) or TOML (``.toml``), atomically."""
+        from ._io import atomic_write_text
+
         path = Path(path)
         if path.suffix == ".json":
-            path.write_text(json.dumps(self.to_dict(), indent=2))
+            atomic_write_text(path, json.dumps(self.to_dict(), indent=2))
         elif path.suffix == ".toml":
-            path.write_text(_to_toml(self.to_dict()))
+            atomic_write_text(path, _to_toml(self.to_dict()))
         else:
             raise ModelError(f"cannot save {path}: use a .json or .toml file name")
 

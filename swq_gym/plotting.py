@@ -105,7 +105,9 @@ def save_example_b(traces: dict[str, Trace], path: str | Path, note: str = "") -
     if note:
         fig.text(0.5, 0.005, note, ha="center", va="bottom", fontsize=8, style="italic")
     fig.tight_layout(rect=(0, 0.03, 1, 1))
-    fig.savefig(path, dpi=100)
+    from ._io import atomic_savefig
+
+    atomic_savefig(fig, path, dpi=100)
     plt.close(fig)
     return path
 
@@ -162,6 +164,8 @@ def save_panels(trace: Trace, path: str | Path, **kw: Any) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig = panels(trace, **kw)
-    fig.savefig(path, dpi=110)
+    from ._io import atomic_savefig
+
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path

@@ -50,8 +50,8 @@ def test_train_resume_and_evaluate_model(tmp_path, capsys):
     assert latest_checkpoint(run) is not None
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["algo_class"] == "MaskablePPO" and cfg["timesteps"] == 256
-    res2 = train(resume=run, timesteps=128, eval_episodes=1, progress=False)
-    assert res2["num_timesteps"] > res["num_timesteps"]
+    res2 = train(resume=run, timesteps=512, eval_episodes=1, progress=False)  # a new total
+    assert res2["num_timesteps"] >= 512 > res["num_timesteps"]
     assert len(json.loads((run / "config.json").read_text())["resumed"]) == 1
     ev = evaluate("S1", str(run), episodes=2, seed=0)
     assert "pickles" in capsys.readouterr().err

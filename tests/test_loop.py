@@ -448,3 +448,23 @@ def test_s1_cor_accepts_grid_switches_that_s1_cor_rejects_off_grid():
 def test_flows_cache_is_per_system_object():
     assert loop.flows_for(SYS["A"]) is loop.flows_for(SYS["A"])
     assert loop.flows_for(SYS["A"]) is not loop.flows_for(SYS["C"])
+
+
+@pytest.mark.parametrize("core", ["fused", "rows"])
+def test_a_finished_episode_trace_ends_in_its_final_state(core):
+    """The last instant of an env's trace (never encoded: the episode ended) holds x(t_K)."""
+    import gymnasium as gym
+
+    import swq_gym  # noqa: F401
+
+    env = gym.make("SwqDoS-Strategy1-v0", core=core)
+    env.reset(seed=0)
+    while True:
+        *_, te, tr, _ = env.step(0)
+        if te or tr:
+            break
+    trace = env.unwrapped.trace()
+    final = trace.summary()["final_norm"]
+    assert np.isfinite(trace.x[-1]).all() and np.isfinite(final)
+    assert final == pytest.approx(float(env.unwrapped.core.norm[0]), rel=1e-9)
+    assert np.isfinite(trace.enc_range[-1])

@@ -149,7 +149,9 @@ def write_counterexample(out: Path, setting: AttackSetting, jam: np.ndarray, tr:
         "switch_modes": setting.switching.modes.tolist(),
         "initial_mode": int(setting.switching.initial_mode), "options": setting.options,
     }
-    (out / "schedule.json").write_text(json.dumps(body, indent=2, default=float))
+    from .._io import atomic_write_text
+
+    atomic_write_text(out / "schedule.json", json.dumps(body, indent=2, default=float))
     tr.save(out / "trace.npz")
     save_panels(tr, out / "trace.png", title=title, note=setting.description)
     return {"schedule": str(out / "schedule.json"), "trace": str(out / "trace.npz"),

@@ -631,7 +631,9 @@ def _write(out: Path, cex: dict[str, Any], system: SwitchedSystem, strategy: str
     files = write_counterexample(out, setting, lost, tr, meta,
                                  title=f"{strategy} on {system.name}: {cex['invariant']} at "
                                        f"t_{cex['instant']}")
-    (out / "conditions.json").write_text(json.dumps(res.as_dict(), indent=2))
+    from .._io import atomic_write_text
+
+    atomic_write_text(out / "conditions.json", json.dumps(res.as_dict(), indent=2))
     files["conditions"] = str(out / "conditions.json")
     files["replay"] = f"swq-gym falsify --replay {out / 'schedule.json'}"
     return files

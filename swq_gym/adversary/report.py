@@ -138,5 +138,7 @@ def generate(path: str | Path = "docs/falsification.md", progress: bool = False)
     root = p.parent / "counterexamples" if p.parent != Path("docs") else Path(CEX_DIR)
     text, _ = render(root, progress=progress)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(text)
+    from .._io import atomic_write_text
+
+    atomic_write_text(p, text)
     return p

@@ -546,6 +546,8 @@ def plot_regions(example: str, path: str | Path, constants: Sequence[str] = ("co
     fig.suptitle(f"Example {example}: certified DoS regions (blue: computed constants, orange: "
                  "printed constants; star: the paper's setting)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    from .._io import atomic_savefig
+
+    atomic_savefig(fig, out, dpi=110)
     plt.close(fig)
     return out

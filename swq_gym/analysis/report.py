@@ -849,7 +849,9 @@ def generate_report(path: str | Path = DEFAULT_PATH) -> ReportSummary:
     text, summ = _render(_Ctx())
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(text)
+    from .._io import atomic_write_text
+
+    atomic_write_text(p, text)
     return ReportSummary(summ.numbers, summ.reproduced, summ.reproduced_default, summ.claims,
                          summ.confirmed_paper, summ.confirmed_computed, summ.decay_pairs,
                          summ.decay_valid, summ.not_reproduced, str(p))

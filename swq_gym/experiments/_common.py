@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from .._io import atomic_write_text
 from ..envs.registration import ATTACKER_IDS, DEFENDER_IDS
 from ..errors import OptionError
 
@@ -75,9 +76,16 @@ def jsonable(v: Any) -> Any:
 
 
 def write_json(path: Path, obj: Any) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(jsonable(obj), indent=2))
-    return path
+    """``obj`` as JSON (NaN/inf as null), written atomically."""
+    return atomic_write_text(Path(path), json.dumps(jsonable(obj), indent=2))
+
+
+def progress_default(progress: bool | None) -> bool | None:
+    """tqdm's ``disable`` for a ``progress`` flag: True shows bars, False hides them, None
+    (the default of the commands) shows them only on a terminal."""
+    if progress is None:
+        return None
+    return not progress
 
 
 def pickle_warning(path: Path) -> None:

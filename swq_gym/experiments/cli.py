@@ -21,19 +21,25 @@ def _kv(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
+def _progress(args: argparse.Namespace) -> bool | None:
+    """``--no-progress``: no bars; otherwise bars only on a terminal (None)."""
+    return False if args.no_progress else None
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from .train import duel, train
 
     if args.side == "duel":
-        res = duel(args.strategy, rounds=args.rounds, timesteps=args.timesteps, seed=args.seed,
+        res = duel(args.strategy, rounds=args.rounds, timesteps=args.timesteps or 2048,
+                   seed=args.seed,
                    run_dir=args.run_dir, env_kwargs=_kv(args.env), baseline=args.baseline,
-                   progress=not args.no_progress)
+                   progress=_progress(args))
         print(json.dumps(res["log"], indent=2))
         return 0
     res = train(args.side, args.strategy, args.algo, args.timesteps, args.seed, args.n_envs,
                 run_dir=args.run_dir, resume=args.resume, env_kwargs=_kv(args.env),
                 checkpoint_every=args.checkpoint_every, eval_episodes=args.eval_episodes,
-                progress=not args.no_progress)
+                progress=_progress(args))
     print(json.dumps({k: v for k, v in res.items() if k != "eval"}, indent=2))
     print(f"run directory: {res['run_dir']}")
     return 0
@@ -48,7 +54,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     res = evaluate(args.strategy, args.attacker, episodes=args.episodes, seed=args.seed,
                    env_kwargs=_kv(args.env), stable_fraction=args.stable_fraction,
-                   progress=not args.no_progress, keep_norms=True, side=args.side)
+                   progress=_progress(args), keep_norms=True, side=args.side)
     name = Path(str(args.attacker)).name.replace(".zip", "")
     out = Path(args.out or f"results/eval_{res['strategy']}_{name}_s{args.seed}")
     paths = write_eval(res, out)
@@ -73,7 +79,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                           "(--side attacker)")
     res = compare_attackers(args.strategy, list(args.attacker), episodes=args.episodes,
                             seed=args.seed, env_kwargs=_kv(args.env),
-                            progress=not args.no_progress)
+                            progress=_progress(args))
     out = Path(args.out or f"results/compare_{strategy_name(args.strategy)}_s{args.seed}")
     out.mkdir(parents=True, exist_ok=True)
     body = {k: v for k, v in res.items() if k != "evaluations"}
@@ -81,7 +87,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     md = table(res)
     claims = [f"- {c['stronger']} > {c['weaker']}" for c in res["claims"]] or \
         ["- none: every pair of intervals overlaps"]
-    (out / "compare.md").write_text(
+    from .._io import atomic_write_text
+
+    atomic_write_text(out / "compare.md",
         f"# {res['strategy']}: attackers on seeds {res['seeds'][0]}..{res['seeds'][1]}\n\n"
         + md + "\n\nClaims (95% intervals of the mean damage separate):\n\n"
         + "\n".join(claims) + "\n")
@@ -96,7 +104,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     res = sweep(args.grid, args.strategies, args.attackers, seeds=args.seeds, size=args.size,
                 workers=args.workers, backend=args.backend, address=args.address,
-                out=args.out, progress=not args.no_progress)
+                out=args.resume or args.out, progress=_progress(args),
+                resume=args.resume is not None)
     print(json.dumps(res["summary"], indent=2))
     print(f"{res['runs']} runs, {res['periods']} periods in {res['seconds']:.1f} s "
           f"({res['periods_per_second']:.0f} periods/s); written to {args.out}")
@@ -109,7 +118,9 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("side", choices=["attacker", "defender", "duel"])
     p.add_argument("--strategy", default="S1")
     p.add_argument("--algo", default="maskable-ppo", choices=["ppo", "maskable-ppo", "dqn"])
-    p.add_argument("--timesteps", type=int, default=10_000)
+    p.add_argument("--timesteps", type=int, default=None,
+                   help="total training steps (default 10000; with --resume: the run's own "
+                        "total)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-envs", dest="n_envs", type=int, default=4)
     p.add_argument("--run-dir", dest="run_dir", default=None)
@@ -157,5 +168,8 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--backend", default="local", choices=["local", "ray"])
     p.add_argument("--address", default=None, help="Ray cluster address")
     p.add_argument("--out", default="results/sweep")
+    p.add_argument("--resume", default=None, metavar="DIR",
+                   help="finish the sweep in DIR: its finished chunks are kept, the rest run "
+                        "(the grid, strategies, attackers, seeds and size are DIR's own)")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.set_defaults(func=cmd_sweep)

@@ -27,7 +27,7 @@ def label(attacker: Any) -> str:
 
 
 def compare_attackers(strategy: str, attackers: list[Any], episodes: int = 30, seed: int = 0,
-                      env_kwargs: dict[str, Any] | None = None, progress: bool = False,
+                      env_kwargs: dict[str, Any] | None = None, progress: bool | None = False,
                       search_kwargs: dict[str, Any] | None = None,
                       labels: list[str] | None = None) -> dict[str, Any]:
     """Evaluate ``attackers`` plus ``none`` and ``search`` on the same seeds; see the module

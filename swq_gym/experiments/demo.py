@@ -118,12 +118,14 @@ def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
     timing["total"] = total
     report = _report(out, figs, trained, evals, compares, sw, timing, budget_minutes, episodes,
                      timesteps)
-    (out / "report.md").write_text(report)
+    from .._io import atomic_write_text
+
+    atomic_write_text(out / "report.md", report)
     summary = {"timing_seconds": timing, "report": str(out / "report.md"),
                "sweep_periods_per_second": sw["periods_per_second"],
                "comparisons": {s: [{k: v for k, v in r.items() if k != "rows"} for r in rs]
                                for s, rs in compares.items()}}
-    (out / "demo.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_text(out / "demo.json", json.dumps(summary, indent=2))
     return summary
 
 

@@ -29,8 +29,16 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from .._io import atomic_savefig
 from ..errors import OptionError
-from ._common import agents_module, env_id, pickle_warning, strategy_name, write_json
+from ._common import (
+    agents_module,
+    env_id,
+    pickle_warning,
+    progress_default,
+    strategy_name,
+    write_json,
+)
 from .stats import mean_ci
 
 STABLE_FRACTION = 0.1
@@ -205,7 +213,7 @@ def aggregate(eps: list[dict[str, Any]]) -> dict[str, Any]:
 def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, seed: int = 0,
              env_kwargs: dict[str, Any] | None = None,
              attacker_kwargs: dict[str, Any] | None = None,
-             stable_fraction: float = STABLE_FRACTION, progress: bool = False,
+             stable_fraction: float = STABLE_FRACTION, progress: bool | None = False,
              keep_norms: bool = False, side: str = "attacker") -> dict[str, Any]:
     """Run ``episodes`` episodes of the attacker env of ``strategy`` and return the metrics
     (keys :data:`METRIC_KEYS`, plus ``per_episode`` and the resolved settings). ``attacker``:
@@ -228,7 +236,7 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
     eps: list[dict[str, Any]] = []
     norms: list[list[float]] = []
     it = tqdm(range(episodes), desc=f"evaluate {strategy} vs {getattr(policy, 'name', '?')}",
-              unit="ep", disable=not progress)
+              unit="ep", disable=progress_default(progress))
     for e in it:
         obs, _ = env.reset(seed=seed + e)
         policy.reset(seed + e)
@@ -300,7 +308,7 @@ def plot_eval(res: dict[str, Any], path: Path) -> Path:
                  f"{res['stabilised_fraction']:.0%} of {res['episodes']} episodes")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    atomic_savefig(fig, path, dpi=100)
     plt.close(fig)
     return path
 

@@ -23,6 +23,7 @@ Stability of a run: ``||x(t_K)|| <= 0.1 ||x0||``, no saturation and no early sto
 from __future__ import annotations
 
 import csv
+import json
 import math
 import time
 from collections.abc import Sequence
@@ -368,22 +369,77 @@ def make_tasks(grid: str, strategies: Sequence[str], attackers: Sequence[str], s
     return tasks
 
 
-def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "local",
-              address: str | None = None, progress: bool = False) -> list[dict[str, Any]]:
-    """Run the tasks (in order) locally (``ProcessPoolExecutor``; 1 worker = in-process) or on
-    Ray; the result list is in task order whatever the backend."""
-    # chunks of one batch group each (strategy, attacker, N), at most BATCH_ROWS rows, at
-    # least two per worker; every row's result is independent of its chunk
+def chunk_plan(tasks: list[dict[str, Any]], workers: int) -> list[list[int]]:
+    """Task indices per chunk: one batch group (strategy, attacker, N) each, at most
+    :data:`BATCH_ROWS` rows, at least two per worker; a row's result does not depend on its
+    chunk."""
     order: dict[tuple[Any, ...], list[int]] = {}
     for i, t in enumerate(tasks):
         order.setdefault(_group_key(t), []).append(i)
     size = max(1, min(BATCH_ROWS, -(-len(tasks) // max(2 * workers, 1))))
-    idx_chunks = [idx[j:j + size] for idx in order.values() for j in range(0, len(idx), size)]
-    chunks = [[tasks[i] for i in c] for c in idx_chunks]
+    return [idx[j:j + size] for idx in order.values() for j in range(0, len(idx), size)]
+
+
+#: Fault injection for the crash tests (tests/test_sweep_resume.py, make test-ray): when this
+#: environment variable names a file that does not exist yet, the first chunk to see it creates
+#: it and kills its own process.
+FAULT_ENV = "SWQ_GYM_SWEEP_FAULT_ONCE"
+
+
+def _run_chunk_safe(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    import os
+
+    marker = os.environ.get(FAULT_ENV)
+    if marker and not Path(marker).exists():
+        Path(marker).write_text("killed once\n")
+        os._exit(17)
+    return run_batch(tasks)
+
+
+def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "local",
+              address: str | None = None, progress: bool | None = False,
+              chunk_dir: Path | None = None) -> list[dict[str, Any]]:
+    """Run the tasks (in order) locally (``ProcessPoolExecutor``; 1 worker = in-process) or on
+    Ray; the result list is in task order whatever the backend.
+
+    With ``chunk_dir`` every finished chunk is written there at once, atomically
+    (``chunk_<i>.json``), and chunks already there are read instead of run: a sweep killed at
+    any point resumes where it stopped. ``chunk_dir/plan.json`` fixes the chunks (and the
+    tasks) of the sweep; a resume with other tasks is refused. On Ray a task whose worker dies
+    is retried (``max_retries``)."""
+    from ._common import progress_default, write_json
+
+    idx_chunks = chunk_plan(tasks, workers)
+    done: dict[int, list[dict[str, Any]]] = {}
+    if chunk_dir is not None:
+        chunk_dir.mkdir(parents=True, exist_ok=True)
+        planp = chunk_dir / "plan.json"
+        plan = {"tasks": jsonable(tasks), "chunks": idx_chunks}
+        if planp.is_file():
+            old = json.loads(planp.read_text())
+            if old["tasks"] != plan["tasks"]:
+                raise OptionError(f"{str(chunk_dir)!r} holds the chunks of another sweep (other "
+                                  "tasks); resume it with its own settings or use a new --out")
+            idx_chunks = old["chunks"]
+        else:
+            write_json(planp, plan)
+        for c in range(len(idx_chunks)):
+            f = chunk_dir / f"chunk_{c:05d}.json"
+            if f.is_file():
+                done[c] = json.loads(f.read_text())
     from tqdm import tqdm
 
-    bar = tqdm(total=len(tasks), desc="sweep", unit="run", disable=not progress)
-    out: list[dict[str, Any]] = []  # chunk by chunk; put back in task order below
+    todo = [c for c in range(len(idx_chunks)) if c not in done]
+    chunks = {c: [tasks[i] for i in idx_chunks[c]] for c in todo}
+    bar = tqdm(total=len(tasks), desc="sweep", unit="run", disable=progress_default(progress))
+    bar.update(sum(len(v) for v in done.values()))
+
+    def finished(c: int, res: list[dict[str, Any]]) -> None:
+        done[c] = res
+        if chunk_dir is not None:
+            write_json(chunk_dir / f"chunk_{c:05d}.json", res)
+        bar.update(len(res))
+
     if backend == "ray":
         try:
             import ray
@@ -394,30 +450,33 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
         if started:
             ray.init(address=address, num_cpus=None if address else workers,
                      include_dashboard=False, log_to_driver=False)
-        remote = ray.remote(_run_chunk)
-        refs = [remote.remote(c) for c in chunks]
-        for r in refs:
-            res = ray.get(r)
-            out.extend(res)
-            bar.update(len(res))
+        remote = ray.remote(max_retries=3)(_run_chunk_safe)
+        refs = {remote.remote(chunks[c]): c for c in todo}
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for r in ready:
+                finished(refs[r], ray.get(r))
         if started:
             ray.shutdown()
     elif backend == "local":
         if workers <= 1:
-            for c in chunks:
-                out.extend(_run_chunk(c))
-                bar.update(len(c))
+            for c in todo:
+                finished(c, _run_chunk(chunks[c]))
         else:
+            from concurrent.futures import as_completed
+
             with ProcessPoolExecutor(max_workers=workers) as ex:
-                for res in ex.map(_run_chunk, chunks):
-                    out.extend(res)
-                    bar.update(len(res))
+                futs = {ex.submit(_run_chunk, chunks[c]): c for c in todo}
+                for fut in as_completed(futs):
+                    finished(futs[fut], fut.result())
     else:
         raise OptionError(f"backend must be 'local' or 'ray', got {backend!r}")
     bar.close()
     result: list[dict[str, Any]] = [{}] * len(tasks)
-    for i, row in zip((i for c in idx_chunks for i in c), out):
-        result[i] = row
+    for c, idx in enumerate(idx_chunks):
+        for i, row in zip(idx, done[c]):
+            result[i] = row
     return result
 
 
@@ -524,7 +583,9 @@ def plot_heatmaps(rows: list[dict[str, Any]], grid: str, size: int,
     fig.suptitle("measured stability (black contour: certified region, where available)",
                  fontsize=9)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    from .._io import atomic_savefig
+
+    atomic_savefig(fig, path, dpi=100)
     plt.close(fig)
     return path
 
@@ -532,14 +593,37 @@ def plot_heatmaps(rows: list[dict[str, Any]], grid: str, size: int,
 def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
           attackers: Sequence[str] = ("periodic", "random"), seeds: int = 3, size: int = 5,
           workers: int = 2, backend: str = "local", address: str | None = None,
-          out: str | Path | None = None, progress: bool = False,
-          overlay: bool = True) -> dict[str, Any]:
-    """Run a sweep; with ``out`` write ``sweep.csv``, ``sweep.json`` and ``heatmaps.png``."""
+          out: str | Path | None = None, progress: bool | None = False,
+          overlay: bool = True, resume: bool = False) -> dict[str, Any]:
+    """Run a sweep; with ``out`` write ``sweep.csv``, ``sweep.json`` and ``heatmaps.png``
+    (atomically) and every finished chunk as it finishes (``out/chunks``).
+
+    ``resume=True`` finishes the sweep whose chunks are in ``out``: its settings
+    (``out/chunks/settings.json``) replace the given ones, its finished chunks are kept and
+    the result equals an uninterrupted run's (tests/test_sweep_resume.py)."""
+    chunk_dir = Path(out) / "chunks" if out is not None else None
+    if resume:
+        if chunk_dir is None or not (chunk_dir / "settings.json").is_file():
+            raise OptionError(f"--resume {str(out)!r}: no sweep to resume there (no "
+                              "chunks/settings.json)")
+        st = json.loads((chunk_dir / "settings.json").read_text())
+        grid, strategies, attackers = st["grid"], st["strategies"], st["attackers"]
+        seeds, size = int(st["seeds"]), int(st["size"])
     if seeds < 1 or size < 1:
         raise OptionError(f"seeds and size must be >= 1, got {seeds}, {size}")
     tasks = make_tasks(grid, strategies, attackers, seeds, size)
+    if chunk_dir is not None:
+        from ._common import write_json as _wj
+
+        settings = {"grid": grid, "strategies": [strategy_name(s) for s in strategies],
+                    "attackers": list(attackers), "seeds": seeds, "size": size}
+        sp = chunk_dir / "settings.json"
+        if sp.is_file() and not resume and json.loads(sp.read_text()) != settings:
+            raise OptionError(f"{str(out)!r} holds another sweep ({sp}); use --resume "
+                              f"{str(out)!r} to finish it, or another --out")
+        _wj(sp, settings)
     t0 = time.perf_counter()
-    rows = run_tasks(tasks, workers, backend, address, progress)
+    rows = run_tasks(tasks, workers, backend, address, progress, chunk_dir=chunk_dir)
     dt = time.perf_counter() - t0
     certified: dict[str, Any] = {}
     if overlay:
@@ -553,16 +637,21 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
            "periods_per_second": periods / max(dt, 1e-9),
            "summary": summarise(rows, grid, size, certified), "rows": rows}
     if out is not None:
+        import io
+
+        from ._common import atomic_write_text
+
         o = Path(out)
         o.mkdir(parents=True, exist_ok=True)
-        with (o / "sweep.csv").open("w", newline="") as f:
-            keys = list(rows[0].keys())
-            for r in rows:
-                keys += [k for k in r if k not in keys]
-            w = csv.DictWriter(f, fieldnames=keys)
-            w.writeheader()
-            for r in rows:
-                w.writerow(jsonable(r))
+        buf = io.StringIO(newline="")
+        keys = list(rows[0].keys())
+        for r in rows:
+            keys += [k for k in r if k not in keys]
+        w = csv.DictWriter(buf, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow(jsonable(r))
+        atomic_write_text(o / "sweep.csv", buf.getvalue())
         write_json(o / "sweep.json", res)
         res["heatmaps"] = str(plot_heatmaps(rows, grid, size, certified, o / "heatmaps.png"))
     return res

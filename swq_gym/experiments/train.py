@@ -20,11 +20,12 @@ import gymnasium as gym
 import numpy as np
 
 from ..errors import OptionError
-from ._common import env_id, pickle_warning, strategy_name, write_json
+from ._common import env_id, pickle_warning, progress_default, strategy_name, write_json
 from .evaluate import ModelPolicy, algo_class, evaluate
 
 ALGO_NAMES = {"ppo": "PPO", "maskable-ppo": "MaskablePPO", "dqn": "DQN"}
 SIDES = ("attacker", "defender")
+DEFAULT_TIMESTEPS = 10_000
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
@@ -51,7 +52,7 @@ def tensorboard_available() -> bool:
 
 
 def _callbacks(run: Path, checkpoint_every: int, n_envs: int, total: int,
-               progress: bool) -> list[Any]:
+               progress: bool | None) -> list[Any]:
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
     class Tqdm(BaseCallback):
@@ -60,7 +61,8 @@ def _callbacks(run: Path, checkpoint_every: int, n_envs: int, total: int,
         def _on_training_start(self) -> None:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, desc="train", unit="step", disable=not progress)
+            self.bar = tqdm(total=total, desc="train", unit="step",
+                            disable=progress_default(progress))
             self.start = self.num_timesteps
 
         def _on_step(self) -> bool:
@@ -71,9 +73,28 @@ def _callbacks(run: Path, checkpoint_every: int, n_envs: int, total: int,
         def _on_training_end(self) -> None:
             self.bar.close()
 
-    ck = CheckpointCallback(save_freq=max(checkpoint_every // n_envs, 1),
-                            save_path=str(run / "checkpoints"), name_prefix="model")
-    return [ck, Tqdm()]
+    class AtomicCheckpoint(BaseCallback):
+        """Every ``checkpoint_every`` steps: ``checkpoints/model_<N>_steps.zip``, saved to a
+        partial file and renamed (a kill during the save leaves no broken checkpoint)."""
+
+        def __init__(self, every: int) -> None:
+            super().__init__()
+            self.every = every
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.every == 0:
+                import os
+
+                d = run / "checkpoints"
+                d.mkdir(parents=True, exist_ok=True)
+                final = d / f"model_{self.num_timesteps}_steps.zip"
+                part = d / f"model_{self.num_timesteps}_steps.partial.zip"
+                self.model.save(str(part))
+                os.replace(part, final)
+            return True
+
+    del CheckpointCallback
+    return [AtomicCheckpoint(max(checkpoint_every // n_envs, 1)), Tqdm()]
 
 
 def _hyper(algo: str, timesteps: int, n_envs: int) -> dict[str, Any]:
@@ -86,12 +107,16 @@ def _hyper(algo: str, timesteps: int, n_envs: int) -> dict[str, Any]:
 
 
 def train(side: str = "attacker", strategy: str = "S1", algo: str = "maskable-ppo",
-          timesteps: int = 10_000, seed: int = 0, n_envs: int = 4,
+          timesteps: int | None = None, seed: int = 0, n_envs: int = 4,
           run_dir: str | Path | None = None, resume: str | Path | None = None,
           env_kwargs: dict[str, Any] | None = None, checkpoint_every: int = 2048,
-          eval_episodes: int = 5, progress: bool = True,
+          eval_episodes: int = 5, progress: bool | None = None,
           algo_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Train (or, with ``resume``, continue) and write the run directory; returns the metrics."""
+    """Train (or, with ``resume``, continue) and write the run directory; returns the metrics.
+
+    ``resume``: the run directory to continue from its latest checkpoint (or its final model)
+    up to a total of ``timesteps`` steps (None: the total the run was started with), with the
+    run's own settings; a run already at that total is not trained further."""
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
@@ -107,7 +132,13 @@ def train(side: str = "attacker", strategy: str = "S1", algo: str = "maskable-pp
         side, strategy, algo_cls = cfg["side"], cfg["strategy"], cfg["algo_class"]
         n_envs, env_kwargs = cfg["n_envs"], cfg["env_kwargs"]
         seed = int(cfg["seed"]) + 1000 * (len(cfg.get("resumed", [])) + 1)
+        total = int(cfg["timesteps"] if timesteps is None else timesteps)
+        cfg["timesteps"] = total
     else:
+        timesteps = DEFAULT_TIMESTEPS if timesteps is None else int(timesteps)
+        if timesteps < 1:
+            raise OptionError(f"timesteps must be >= 1, got {timesteps}")
+        total = timesteps
         if side not in SIDES:
             raise OptionError(f"side must be one of {SIDES}, got {side!r}")
         if algo not in ALGO_NAMES:
@@ -142,7 +173,7 @@ def train(side: str = "attacker", strategy: str = "S1", algo: str = "maskable-pp
             raise OptionError(f"--resume {str(run)!r}: no checkpoint and no model.zip")
         pickle_warning(src)
         model = cls.load(str(src), env=venv, device="cpu", tensorboard_log=tb)
-        cfg["resumed"].append({"from": str(src), "timesteps": int(timesteps),
+        cfg["resumed"].append({"from": str(src), "total": total,
                                "at": int(model.num_timesteps)})
     else:
         model = cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, tensorboard_log=tb,
@@ -151,11 +182,13 @@ def train(side: str = "attacker", strategy: str = "S1", algo: str = "maskable-pp
     write_json(run / "config.json", cfg)
     t0 = time.perf_counter()
     start = int(model.num_timesteps)
-    model.learn(int(timesteps), callback=_callbacks(run, cfg["checkpoint_every"], n_envs,
-                                                    int(timesteps), progress),
-                reset_num_timesteps=resume is None, tb_log_name="run")
+    todo = max(total - start, 0)
+    if todo > 0:
+        model.learn(todo, callback=_callbacks(run, cfg["checkpoint_every"], n_envs, todo,
+                                              progress),
+                    reset_num_timesteps=resume is None, tb_log_name="run")
     dt = time.perf_counter() - t0
-    model.save(str(run / "model.zip"))
+    _atomic_save(model, run / "model.zip")
     venv.close()
     ev = evaluate(strategy, ModelPolicy(model, algo_cls), episodes=eval_episodes,
                   seed=10_000 + seed, env_kwargs=env_kwargs, side=side)
@@ -167,6 +200,14 @@ def train(side: str = "attacker", strategy: str = "S1", algo: str = "maskable-pp
     }
     write_json(run / "metrics.json", metrics)
     return {"run_dir": str(run), **metrics}
+
+
+def _atomic_save(model: Any, path: Path) -> None:
+    import os
+
+    part = path.with_name(path.stem + ".partial.zip")
+    model.save(str(part))
+    os.replace(part, path)
 
 
 # ------------------------------------------------------------------------------ duel (RARL)
@@ -283,7 +324,7 @@ def _attacker_damage(strategy: str, attacker: Any, defender: Any, episodes: int,
 
 def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int = 0,
          run_dir: str | Path | None = None, eval_episodes: int = 3,
-         env_kwargs: dict[str, Any] | None = None, progress: bool = True,
+         env_kwargs: dict[str, Any] | None = None, progress: bool | None = None,
          baseline: str = "max-duration-first") -> dict[str, Any]:
     """RARL-style alternation for ``rounds`` rounds. Round r: (1) train a best-response
     attacker (MaskablePPO) against the current defender D_{r-1} (the first defender is the
