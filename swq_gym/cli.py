@@ -80,10 +80,21 @@ def _scenario_from_args(args: argparse.Namespace, system: Any, defaults: dict[st
         raise OptionError(f"{why}; give: " + "; ".join(missing))
     if tau_d is not None:
         check_positive("--tau-d", tau_d, " (seconds)")
+    t_end = check_positive("t_end (--t-end)", args.t_end, " (seconds)")
+    periods = t_end / system.tau_s
+    if args.dos == "random" and periods > RANDOM_DOS_PERIODS:
+        raise OptionError(f"--dos random draws each attack with a whole-schedule budget check "
+                          f"(quadratic in the attacks): at most {RANDOM_DOS_PERIODS} periods, "
+                          f"--t-end {t_end:g} s is {periods:.0f}; use --dos periodic "
+                          "(--dos-period, --dos-duration) or --dos none for longer horizons")
     return make_scenario(system, args.t_end, args.seed,
                          tau_d=float(tau_d) if tau_d is not None else 1.0,
                          switching=switching, dos=args.dos, budget=budget,
                          dos_period=args.dos_period, dos_duration=args.dos_duration)
+
+
+#: The longest horizon (periods) for which ``--dos random`` draws a schedule.
+RANDOM_DOS_PERIODS = 50_000
 
 
 def default_switching(strategy: str) -> str:
@@ -125,14 +136,19 @@ def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     system, N, sc, opts, used = resolve_setting(args)
-    tr = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos, E0=args.E0, **opts)
-    summary = tr.summary()
+    if args.summary and not args.out and not args.plot:  # stream: O(1) memory in the loop
+        summary = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos,
+                           E0=args.E0, summary_only=True, **opts)
+        tr = None
+    else:
+        tr = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos, E0=args.E0,
+                      **opts)
+        summary = tr.summary()
     summary["scenario"] = sc.description
     summary["defaults_used"] = used
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    if args.out and tr is not None:
         tr.save(args.out)
-    if args.plot:
+    if args.plot and tr is not None:
         from .plotting import save_panels
 
         save_panels(tr, args.plot, title=f"{args.strategy} on system {system.name}",
@@ -248,6 +264,25 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_table(res: dict[str, Any]) -> str:
+    """The ratios of a bench result (every leaf named ``ratio*``), one line each."""
+    rows: list[tuple[str, Any]] = []
+
+    def walk(d: Any, path: str) -> None:
+        if isinstance(d, dict):
+            for k, v in d.items():
+                walk(v, f"{path}.{k}" if path else str(k))
+        elif path.rsplit(".", 1)[-1].startswith("ratio") and isinstance(d, (int, float)):
+            rows.append((path, d))
+
+    walk(res, "")
+    head = "measure (ratio to CartPole-v1, same process)"
+    w = max([len(head), *(len(p) for p, _ in rows)])
+    lines = [f"{head:<{w}}  value", "-" * (w + 8)]
+    lines += [f"{p:<{w}}  {v:.3f}" for p, v in rows]
+    return "\n".join(lines)
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_core_bench
 
@@ -257,10 +292,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         res = {"core": res, "envs": run_env_bench(args.seconds)}
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, json.dumps(res, indent=2))
-    print(json.dumps(res, indent=2))
-    print(f"written to {out}")
+    print(bench_table(res))
+    print(f"raw numbers in {out}")
     return 0
 
 

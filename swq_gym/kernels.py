@@ -37,7 +37,8 @@ step streams ``F`` and ``I`` through the cache) and the decoder's ring history `
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any, TypeVar
 
 import numpy as np
@@ -54,6 +55,35 @@ _F = TypeVar("_F", bound=Callable[..., Any])
 #: They release the GIL, so the fused core can step disjoint row ranges from several threads.
 KERNEL_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False,
                                   "nogil": True}
+
+
+#: The kernel groups whose first call (a compile or a cache load) this process has made.
+COMPILED: set[str] = set()
+
+
+@contextmanager
+def compile_notice(what: str, after: float = 1.5) -> Iterator[None]:
+    """Around the first call of ``what``'s kernels in a process: if it takes longer than
+    ``after`` seconds (numba compiling, not loading its cache), print one line saying so."""
+    if what in COMPILED:
+        yield
+        return
+    import sys
+    import threading
+
+    def say() -> None:
+        print(f"swq-gym: compiling the {what} kernels with numba (first use on this machine, "
+              "up to a minute; cached in swq_gym/__pycache__ afterwards)...", file=sys.stderr,
+              flush=True)
+
+    timer = threading.Timer(after, say)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+        COMPILED.add(what)
 
 
 def kernel(fn: _F | None = None, *, inline: bool = False) -> Any:

@@ -121,7 +121,10 @@ class Trace:
         """Write the trace as ``.npz`` with the keys in :data:`TRACE_KEYS`."""
         from ._io import atomic_path
 
-        with atomic_path(Path(path).with_suffix(".npz")) as tmp, open(tmp, "wb") as fh:
+        p = Path(path)
+        if p.suffix != ".npz":  # as numpy's savez names it
+            p = p.with_name(p.name + ".npz")
+        with atomic_path(p) as tmp, open(tmp, "wb") as fh:
             self._savez(fh)
 
     def _savez(self, fh: Any) -> None:
@@ -161,8 +164,9 @@ def simulate(
     x0: Any = None,
     E0: float | None = None,
     divergence_threshold: float = 1e8,
+    summary_only: bool = False,
     **options: Any,
-) -> Trace:
+) -> Any:
     """Run one closed loop and return its :class:`Trace`.
 
     ``switching`` defaults to no switching, ``dos`` to no attack (a :class:`DoSSchedule` or a
@@ -170,17 +174,33 @@ def simulate(
     ``||x(0)|| <= E_0``) defaults to ``||x0||``. Strategy ``options`` are checked: an unknown one
     is an error. The run stops early (``stop_reason``) if ``||x||`` exceeds
     ``divergence_threshold`` or the quantizer range overflows or underflows.
+
+    ``summary_only=True`` streams: the loop keeps a ring of its last instants (O(1) memory in
+    the loop; the strategies' own range histories still grow by one float a period for S2-S4)
+    and the result is :meth:`Trace.summary`'s dict, computed on the fly (the convergence rate
+    over the second half of the planned horizon). Horizons beyond :data:`MAX_PERIODS`
+    periods (:data:`MAX_TRACE_PERIODS` for a full trace) are refused up front.
     """
     system = resolve(system)
     if not (np.isfinite(t_end) and t_end > 0):
         raise OptionError(f"t_end must be a positive number of seconds, got {t_end}")
     K = int(math.floor(t_end / system.tau_s + 1e-9))
+    limit = MAX_PERIODS if summary_only else MAX_TRACE_PERIODS
+    if K > limit:
+        raise OptionError(
+            f"t_end = {t_end:g} s is {K} periods of tau_s = {system.tau_s:g} s, beyond the "
+            f"limit of {limit} periods for {'a summary' if summary_only else 'a full trace'}"
+            + ("" if summary_only else f" (a summary streams up to {MAX_PERIODS}: "
+               "simulate --summary without --out/--plot, or summary_only=True)"))
     switching = switching or SwitchingSignal(0, np.empty(0), np.empty(0, dtype=np.int64))
     if switching.max_mode() >= system.n_modes:
         raise ScheduleError(
             f"switching signal uses mode {switching.max_mode()}, system {system.name} has "
             f"{system.n_modes} modes (0-based)"
         )
+    if summary_only:
+        return _simulate_streaming(system, strategy, N, K, switching, dos, x0, E0,
+                                   divergence_threshold, options)
     schedule = dos if isinstance(dos, DoSSchedule) else None
     lost = _lost_mask(dos, system.tau_s, K + 1)
     if schedule is None:
@@ -199,6 +219,118 @@ def simulate(
     return loop.trace(switching, schedule)
 
 
+#: Periods per block of a streamed run (its schedules are read block by block).
+STREAM_BLOCK = 8192
+
+
+def _simulate_streaming(system: SwitchedSystem, strategy: str, N: int, K: int,
+                        switching: SwitchingSignal, dos: Any, x0: Any, E0: float | None,
+                        divergence_threshold: float, options: dict[str, Any]) -> JSONDict:
+    """:func:`simulate` with ``summary_only=True``: the same steps, the schedules read in
+    blocks of :data:`STREAM_BLOCK` periods and the loop's history kept in a ring."""
+    tau = system.tau_s
+    if isinstance(dos, DoSSchedule) or dos is None:
+        schedule = dos if isinstance(dos, DoSSchedule) else DoSSchedule()
+
+        def lost_block(a: int, b: int) -> np.ndarray:
+            return schedule.lost_mask(tau, b, start=a)
+    else:
+        mask = _lost_mask(dos, tau, K + 1)
+        schedule = DoSSchedule.from_mask(mask, tau)
+
+        def lost_block(a: int, b: int) -> np.ndarray:
+            return mask[a:b]
+    loop = ClosedLoop(system, strategy, N, x0=x0, E0=E0,
+                      divergence_threshold=divergence_threshold,
+                      initial_mode=switching.initial_mode, ring=True, capacity=8, **options)
+    acc = _Streaming(K, tau)
+    k0 = 0
+    while k0 < K and not loop.stop_reason:
+        k1 = min(k0 + STREAM_BLOCK, K)
+        lost = lost_block(k0, k1 + 1)
+        mode_at, inside = switching.periods(tau, K, start=k0, stop=k1)
+        on_grid = switching.on_grid(tau, K, start=k0, stop=k1)
+        for j in range(k1 - k0):
+            loop.step(bool(lost[j]), int(mode_at[j]), inside[j], bool(on_grid[j]))
+            acc.instant(loop, k0 + j, period=True)
+            if loop.stop_reason:
+                break
+        else:
+            if k1 == K:
+                loop.finish(bool(lost[k1 - k0]), int(mode_at[k1 - k0]),
+                            bool(on_grid[k1 - k0]))
+        k0 = k1
+    return acc.summary(loop, switching, schedule)
+
+
+#: The longest horizon ``simulate`` streams into a summary, and the longest full trace.
+MAX_PERIODS = 10_000_000
+MAX_TRACE_PERIODS = 2_000_000
+
+
+class _Streaming:
+    """:meth:`Trace.summary` accumulated instant by instant (``simulate(summary_only=True)``)."""
+
+    def __init__(self, K: int, tau_s: float) -> None:
+        self.K, self.tau = K, tau_s
+        self.half = (K + 1) // 2  # the regression uses instants half .. K (planned)
+        self.first = math.nan
+        self.last = math.nan
+        self.max = -math.inf
+        self.sat = 0
+        self.desync = 0
+        self.lost = 0
+        self.sums = [0.0, 0.0, 0.0, 0.0, 0]  # sum t, sum y, sum t^2, sum t y, n
+
+    def _norm(self, loop: ClosedLoop, k: int) -> None:
+        n = inf_norm(loop.h_x[k % loop._cap])
+        if k == 0:
+            self.first = n
+        self.last = n
+        if n > self.max:
+            self.max = n
+        if k >= self.half and n > 0 and math.isfinite(n):
+            t, y = k * self.tau, math.log(n)
+            S = self.sums
+            S[0] += t
+            S[1] += y
+            S[2] += t * t
+            S[3] += t * y
+            S[4] += 1
+
+    def instant(self, loop: ClosedLoop, k: int, period: bool) -> None:
+        i = k % loop._cap
+        self._norm(loop, k)
+        self.sat += bool(loop.h_sat[i])
+        if period:
+            d = bool(loop.h_deliv[i])
+            self.lost += not d
+            self.desync += d and not bool(loop.h_uni[i])
+
+    def summary(self, loop: ClosedLoop, switching: SwitchingSignal,
+                schedule: DoSSchedule) -> JSONDict:
+        kk = loop.k
+        if loop.stop_reason:
+            self._norm(loop, kk)  # the state at the stop (recorded by the stop branch)
+        else:
+            self.instant(loop, kk, period=False)  # t_K, encoded by finish()
+        S = self.sums
+        n = S[4]
+        den = n * S[2] - S[0] ** 2
+        rate = (n * S[3] - S[0] * S[1]) / den if n >= 2 and den > 0 else math.nan
+        return {
+            "system": loop.system.name, "strategy": loop.spec.name, "N": loop.N,
+            "tau_s": loop.system.tau_s, "t_end": kk * loop.system.tau_s, "steps": kk,
+            "initial_norm": self.first, "final_norm": self.last, "max_norm": self.max,
+            "convergence_rate": rate, "saturations": self.sat,
+            "uniformity_violations": self.desync, "packets_sent": kk,
+            "packets_lost": self.lost, "bits_sent": kk * loop.bits_per_packet,
+            "n_switches": switching.n_switches, "n_attacks": schedule.n_attacks,
+            "premise_ok": bool(getattr(loop.enc, "premise_ok", True)),
+            "stop_reason": loop.stop_reason,
+        }
+
+
 class ClosedLoop:
     """Plant + encoder + channel + decoder + controller, one sampling period per :meth:`step`.
 
@@ -212,7 +344,8 @@ class ClosedLoop:
 
     def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
                  x0: Any = None, E0: float | None = None, divergence_threshold: float = 1e8,
-                 initial_mode: int = 0, capacity: int = 1024, **options: Any) -> None:
+                 initial_mode: int = 0, capacity: int = 1024, ring: bool = False,
+                 **options: Any) -> None:
         self.system = system = resolve(system)
         self.N = check_levels(N)
         self.spec = strategies.spec(strategy)
@@ -252,6 +385,9 @@ class ClosedLoop:
         self.enc.controller_mode = self.q
         self.dec.controller_mode = self.q
         self.k = 0
+        #: history buffers as a ring of ``capacity`` instants (O(1) memory: no trace; the
+        #: records of instant k are at slot k % capacity until it is overwritten)
+        self.ring = bool(ring)
         self._mode_now = self.q
         self.last_switch_period = -1
         self.stop_reason = ""
@@ -286,30 +422,35 @@ class ClosedLoop:
     def _instant(self, lost: bool, mode: int, switch_at_tk: bool) -> None:
         """Encode, transmit, decode and update the controller at ``t_k``."""
         k = self.k
-        if k >= self._cap:
-            self._grow(2 * self._cap)
+        if self.ring:
+            i = k % self._cap
+            self.h_dec[i] = np.nan
+        else:
+            i = k
+            if k >= self._cap:
+                self._grow(2 * self._cap)
         if switch_at_tk:
             self.last_switch_period = k
         enc, dec = self.enc, self.dec
-        self.h_x[k] = self.x
-        self.h_sigma[k] = mode
-        self.h_encE[k] = enc.range
+        self.h_x[i] = self.x
+        self.h_sigma[i] = mode
+        self.h_encE[i] = enc.range
         encC = enc.centre
-        self.h_encC[k] = encC
+        self.h_encC[i] = encC
         pkt, saturated = enc.encode(k, self.x, self.e, mode, self.last_switch_period)
         if self._observes_modes:  # S4-ET: the decoder knows the switching signal
             dec.observe_mode(k, mode, switch_at_tk)
-        self.h_sat[k] = saturated
+        self.h_sat[i] = saturated
         delivered = not lost
-        self.h_deliv[k] = delivered
+        self.h_deliv[i] = delivered
         out = dec.receive(k, pkt if delivered else None)
         decC = dec.centre
-        self.h_decE[k] = dec.range
-        self.h_decC[k] = decC
+        self.h_decE[i] = dec.range
+        self.h_decC[i] = decC
         # bit-for-bit equality of ranges and centres (Lemma 2's uniformity, measured)
-        self.h_uni[k] = enc.range == dec.range and encC.tobytes() == decC.tobytes()
+        self.h_uni[i] = enc.range == dec.range and encC.tobytes() == decC.tobytes()
         if out is not None:
-            self.h_dec[k] = out.c
+            self.h_dec[i] = out.c
             self.q = out.mode
             if self.active:
                 # xhat(t_k^+) = c_k, so e(t_k^+) = x - c_k = (x - x^{e*}) + (x^{e*} - x^{d*}) -
@@ -321,11 +462,11 @@ class ClosedLoop:
             self.u = np.zeros(self.system.n_u)
         if self.spec.ack:
             enc.acknowledge(delivered, mode)
-        self.h_sighat[k] = self.q
+        self.h_sighat[i] = self.q
         if self.active:  # u(t_k^+) = K_q xhat(t_k^+) is formed in trace(); keep xhat here
-            self.h_u[k, : self._n] = self.x - self.e
+            self.h_u[i, : self._n] = self.x - self.e
         else:
-            self.h_u[k, : self.system.n_u] = self.u
+            self.h_u[i, : self.system.n_u] = self.u
 
     def step(self, lost: bool, mode: int, inside: Sequence[tuple[float, int]] = (),
              switch_at_tk: bool = False) -> None:
@@ -357,7 +498,7 @@ class ClosedLoop:
         facts = PeriodFacts(k, mode, mode_end, offsets, switch_at_tk, self.x)
         self._mode_now = mode_end
         self.enc.advance(facts)
-        self.h_case[k] = self.enc.last_case
+        self.h_case[k % self._cap if self.ring else k] = self.enc.last_case
         if inside:
             self.last_switch_period = k
         self.k = k + 1
@@ -373,7 +514,9 @@ class ClosedLoop:
                                 f"E = {E:.3g}")
         if self.stop_reason:
             kk = self.k
-            if kk >= self._cap:
+            if self.ring:
+                kk %= self._cap
+            elif kk >= self._cap:
                 self._grow(2 * self._cap)
             self.h_x[kk] = self.x
             self.h_sigma[kk] = mode_end
@@ -402,6 +545,9 @@ class ClosedLoop:
 
     def trace(self, switching: SwitchingSignal, dos: DoSSchedule) -> Trace:
         """The :class:`Trace` of instants ``t_0 .. t_k`` so far."""
+        if self.ring:
+            raise RuntimeError("a ClosedLoop(ring=True) keeps only its last instants: no trace "
+                               "(simulate(..., summary_only=True) gives the summary)")
         kk = self.k
         if kk >= self._cap:
             self._grow(2 * self._cap)

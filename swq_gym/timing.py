@@ -123,34 +123,51 @@ class SwitchingSignal:
                     f"{self.times[i + 1]:.6g} are {gaps[i]:.6g} s apart < tau_d = {tau_d}"
                 )
 
-    def on_grid(self, tau_s: float, n_periods: int) -> np.ndarray:
-        """(n_periods + 1,) bool: a switch falls exactly on instant t_k (within GRID_TOL), the
-        ``switch_at_tk`` flag of :meth:`swq_gym.loop.ClosedLoop.step`."""
-        flags = np.zeros(n_periods + 1, dtype=bool)
-        for ts in self.times.tolist():
+    def on_grid(self, tau_s: float, n_periods: int, start: int = 0,
+                stop: int | None = None) -> np.ndarray:
+        """(stop + 1 - start,) bool: a switch falls exactly on instant t_k (within GRID_TOL),
+        the ``switch_at_tk`` flag of :meth:`swq_gym.loop.ClosedLoop.step`, for ``k = start ..
+        stop`` (``stop`` defaults to ``n_periods``)."""
+        last = n_periods if stop is None else min(int(stop), n_periods)
+        flags = np.zeros(last + 1 - start, dtype=bool)
+        lo = int(np.searchsorted(self.times, (start - 1) * tau_s, side="left"))
+        hi = int(np.searchsorted(self.times, (last + 1) * tau_s, side="right"))
+        for ts in self.times[lo:hi].tolist():
             ks = sample_index(ts, tau_s)
-            if ks <= n_periods and abs(ts - ks * tau_s) <= GRID_TOL * tau_s:
-                flags[ks] = True
+            if start <= ks <= last and abs(ts - ks * tau_s) <= GRID_TOL * tau_s:
+                flags[ks - start] = True
         return flags
 
-    def periods(self, tau_s: float, n_periods: int) -> tuple[IntArray, list[list[tuple[float, int]]]]:
+    def periods(self, tau_s: float, n_periods: int, start: int = 0,
+                stop: int | None = None) -> tuple[IntArray, list[list[tuple[float, int]]]]:
         """Per sampling period k: the mode at ``t_k`` and the switches strictly inside it.
 
         Returns ``(mode_at_tk, inside)`` where ``inside[k]`` lists ``(offset, new_mode)`` with
         ``0 < offset < tau_s`` measured from ``t_k``. A switch on the grid belongs to the period
-        it starts (it is the mode at ``t_k``).
+        it starts (it is the mode at ``t_k``). With ``start`` (and ``stop``) the arrays hold
+        periods ``start .. stop`` (entry ``k - start``; ``stop`` defaults to ``n_periods``),
+        with the same arithmetic as from 0 (a long horizon is walked in blocks).
         """
-        mode_at = np.empty(n_periods + 1, dtype=np.int64)
-        inside: list[list[tuple[float, int]]] = [[] for _ in range(n_periods)]
+        last = n_periods if stop is None else min(int(stop), n_periods)
+        mode_at = np.empty(last + 1 - start, dtype=np.int64)
+        inside: list[list[tuple[float, int]]] = [[] for _ in range(start, min(last, n_periods))]
         cur = self.initial_mode
         j = 0
-        for k in range(n_periods + 1):
+        if start > 0:  # the switches before t_start only set the mode
+            j = int(np.searchsorted(self.times, (start - 1) * tau_s, side="left"))
+            while j > 0 and sample_index(self.times[j - 1], tau_s) >= start - 1:
+                j -= 1
+            cur = int(self.modes[j - 1]) if j > 0 else self.initial_mode
+            while j < self.times.size and sample_index(self.times[j], tau_s) < start - 1:
+                cur = int(self.modes[j])
+                j += 1
+        for k in range(max(start - 1, 0), last + 1):
             tk = k * tau_s
             while j < self.times.size and sample_index(self.times[j], tau_s) < k:
                 kk = sample_index(self.times[j], tau_s)
                 off = self.times[j] - kk * tau_s
-                if off > GRID_TOL * tau_s and kk < n_periods:
-                    inside[kk].append((float(off), int(self.modes[j])))
+                if off > GRID_TOL * tau_s and start <= kk < min(last, n_periods):
+                    inside[kk - start].append((float(off), int(self.modes[j])))
                 cur = int(self.modes[j])
                 j += 1
             # switches exactly on t_k
@@ -158,7 +175,8 @@ class SwitchingSignal:
                     abs(self.times[j] - tk) <= GRID_TOL * tau_s:
                 cur = int(self.modes[j])
                 j += 1
-            mode_at[k] = cur
+            if k >= start:
+                mode_at[k - start] = cur
         return mode_at, inside
 
 
@@ -305,16 +323,16 @@ class DoSSchedule:
             return False
         return bool(abs(t - self.starts[i]) <= tol or t < self.ends[i] - tol)
 
-    def lost_mask(self, tau_s: float, n_instants: int) -> np.ndarray:
-        """Boolean per sampling instant ``t_k = k tau_s``, k = 0..n_instants-1: packet lost.
+    def lost_mask(self, tau_s: float, n_instants: int, start: int = 0) -> np.ndarray:
+        """Boolean per sampling instant ``t_k = k tau_s``, k = start..n_instants-1: packet lost.
 
         Instants are compared with a tolerance of ``GRID_TOL * tau_s``, so an interval built as
         ``[k tau_s, j tau_s)`` blocks exactly ``t_k .. t_{j-1}`` despite rounding.
         """
         if self.starts.size == 0:
-            return np.zeros(n_instants, dtype=bool)
+            return np.zeros(n_instants - start, dtype=bool)
         tol = GRID_TOL * tau_s
-        tk = np.arange(n_instants) * tau_s
+        tk = np.arange(start, n_instants) * tau_s
         i = np.searchsorted(self.starts, tk + tol, side="right") - 1
         ok = i >= 0
         ii = np.clip(i, 0, None)

@@ -468,3 +468,62 @@ def test_a_finished_episode_trace_ends_in_its_final_state(core):
     assert np.isfinite(trace.x[-1]).all() and np.isfinite(final)
     assert final == pytest.approx(float(env.unwrapped.core.norm[0]), rel=1e-9)
     assert np.isfinite(trace.enc_range[-1])
+
+
+def _streamed_peak(K: int) -> tuple[float, dict]:
+    import tracemalloc
+
+    from swq_gym.systems import get
+    from swq_gym.timing import periodic_dos
+
+    A = get("A")
+    tau = A.tau_s
+    simulate(A, "S1", 3, 1.0, summary_only=True)  # constants and caches outside the count
+    dos = periodic_dos(23 * tau, 20 * tau - 1e-9, K * tau, offset=3 * tau)
+    tracemalloc.start()
+    try:
+        s = simulate(A, "S1", 3, K * tau, None, dos, summary_only=True)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert s["steps"] == K and not s["stop_reason"]  # 20 lost of 23: the range stays finite
+    return peak / 1e6, s
+
+
+def test_streamed_summary_memory_does_not_grow_with_the_horizon():
+    small, _ = _streamed_peak(10_000)
+    large, _ = _streamed_peak(100_000)
+    assert large < small + 1.0, (small, large)  # MB; the schedule's own arrays aside
+
+
+@pytest.mark.slow
+def test_streamed_summary_over_a_million_periods():
+    peak, s = _streamed_peak(1_000_000)
+    assert peak < 20.0 and s["steps"] == 1_000_000
+
+
+def test_streamed_summary_equals_the_trace_summary():
+    from swq_gym.scenarios import attacks_around_switches
+    from swq_gym.systems import get
+
+    rng = np.random.default_rng(3)
+    A = get("A")
+    sw = random_switching(2.0, 20.0, rng)
+    dos = attacks_around_switches(sw, A.tau_s, rng)
+    for strategy, N in (("S1", 3), ("S3", 175)):
+        full = simulate(A, strategy, N, 20.0, sw, dos).summary()
+        streamed = simulate(A, strategy, N, 20.0, sw, dos, summary_only=True)
+        for key, v in full.items():
+            if isinstance(v, float):
+                assert streamed[key] == pytest.approx(v, rel=1e-9, nan_ok=True), key
+            else:
+                assert streamed[key] == v, key
+
+
+def test_horizons_beyond_the_limits_are_refused_up_front():
+    with pytest.raises(OptionError, match="limit of 10000000 periods"):
+        simulate("A", "S1", 3, 1e9, summary_only=True)
+    with pytest.raises(OptionError, match="a summary streams"):
+        simulate("A", "S1", 3, 1e6)
+    with pytest.raises(RuntimeError, match="ring"):
+        ClosedLoop("A", "S1", 3, ring=True).trace(None, None)  # type: ignore[arg-type]

@@ -399,7 +399,8 @@ class FusedAttackerCore:
         self._store_plans(list(rows), list(rngs))
         self.ready[r] = True
         self._ready_all = bool(self.ready.all())
-        attacker_observe(self.F, self.I, self.fpar, self.ipar, self.obs, r)
+        with kn.compile_notice("fused attacker"):
+            attacker_observe(self.F, self.I, self.fpar, self.ipar, self.obs, r)
 
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
         self.reset_rows([i], [rng])
@@ -487,6 +488,14 @@ class FusedAttackerCore:
              outb: np.ndarray) -> None:
         """The compiled step, after drawing the plans of rows that outgrew them; errors for
         stepping a terminated row or a switch inside a period under S1-cor."""
+        if "fused attacker step" not in kn.COMPILED:  # the first step compiles (or loads)
+            with kn.compile_notice("fused attacker step"):
+                self._run_loop(act, active, outf, outb)
+            return
+        self._run_loop(act, active, outf, outb)
+
+    def _run_loop(self, act: np.ndarray, active: np.ndarray, outf: FloatArray,
+                  outb: np.ndarray) -> None:
         while True:
             if self.threads == 1:
                 code = self._rows(act, active, outf, outb, 0, 0, True)
