@@ -104,6 +104,10 @@ class SwitchedSystem:
             raise ModelError(f"tau_s must be a positive number, got {tau_s!r}") from None
         if not np.isfinite(tau) or tau <= 0.0:
             raise ModelError(f"tau_s must be a positive finite number of seconds, got {tau_s!r}")
+        for label, v in (("A", A), ("B", B), ("K", K)):
+            if isinstance(v, (str, bytes, dict)) or not hasattr(v, "__len__"):
+                raise ModelError(f"{label} must list one matrix per mode, got "
+                                 f"{type(v).__name__} {str(v)[:40]!r}")
         if not (len(A) == len(B) == len(K)):
             raise ModelError(
                 f"A, B and K must list one matrix per mode; got {len(A)}, {len(B)}, {len(K)}"

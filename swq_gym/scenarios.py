@@ -76,6 +76,13 @@ def make_scenario(
         raise OptionError(f"switching must be one of {SWITCHING_KINDS}, got {switching!r}")
     if dos not in DOS_KINDS:
         raise OptionError(f"dos must be one of {DOS_KINDS}, got {dos!r}")
+    from .loop import MAX_PERIODS
+
+    if not (np.isfinite(t_end) and t_end > 0):
+        raise OptionError(f"t_end must be a positive number of seconds, got {t_end}")
+    if t_end / system.tau_s > MAX_PERIODS:
+        raise OptionError(f"t_end = {t_end:g} s is {t_end / system.tau_s:.3g} periods, beyond the "
+                          f"limit of {MAX_PERIODS} periods of a run")
     rng = np.random.default_rng(seed)
     m = system.n_modes
     if switching == "random":

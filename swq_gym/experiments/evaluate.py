@@ -91,7 +91,13 @@ def load_model(path: str | Path, algo: str | None = None) -> tuple[Any, str, dic
     zpath, cfg = resolve_model_path(path)
     algo = algo or cfg.get("algo_class") or "MaskablePPO"
     pickle_warning(zpath)
-    return algo_class(algo).load(str(zpath), device="cpu"), algo, cfg
+    import zipfile
+
+    try:
+        model = algo_class(algo).load(str(zpath), device="cpu")
+    except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise OptionError(f"cannot load the {algo} model {str(zpath)!r}: {e}") from None
+    return model, algo, cfg
 
 
 class ModelPolicy:
