@@ -153,12 +153,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
         save_panels(tr, args.plot, title=f"{args.strategy} on system {system.name}",
                     note=sc.description)
-    if args.summary:
-        print(json.dumps(summary))
-    else:
-        for k, v in summary.items():
-            print(f"{k:>22}: {v}")
+    print_record(summary, as_json=args.summary)
     return 0
+
+
+def print_record(d: dict[str, Any], as_json: bool) -> None:
+    """One JSON object on one line, or a ``key: value`` line per entry."""
+    if as_json:
+        print(json.dumps(d))
+        return
+    w = max((len(k) for k in d), default=0)
+    for k, v in d.items():
+        print(f"{k:>{w}}: {v}")
 
 
 def _panel_scenario(example: str, strategy: str, seed: int, t_end: float):

@@ -12,7 +12,6 @@ before it), for instance just before a switch.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -77,11 +76,9 @@ def cmd_attack(args: argparse.Namespace) -> int:
             {"damage": body["damage"], "objective": args.objective},
             title=f"worst case over {args.horizon} periods: {setting.strategy} on "
                   f"{setting.system.name}")
-    if args.json:
-        print(json.dumps(body))
-    else:
-        for k, v in body.items():
-            print(f"{k:>20}: {v}")
+    from ..cli import print_record
+
+    print_record(body, as_json=args.json)
     return 0
 
 
