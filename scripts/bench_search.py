@@ -23,6 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from swq_gym import paper, systems  # noqa: E402
+from swq_gym._io import atomic_write_text  # noqa: E402
 from swq_gym.adversary.attack import AttackSetting, worst_case  # noqa: E402
 from swq_gym.scenarios import make_budget, make_scenario  # noqa: E402
 from swq_gym.timing import sample_index  # noqa: E402
@@ -99,7 +100,7 @@ def main() -> None:
         "rows": rows,
     }
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(out, indent=2))
+    atomic_write_text(Path(a.out), json.dumps(out, indent=2))
     print(f"worst H=16: {worst16:.3f} s (target {TARGET_SECONDS} s); CartPole {ref:.0f} "
           f"steps/s; written to {a.out}")
 

@@ -61,7 +61,9 @@ def main() -> None:
     }
     p = Path(a.out)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(out, indent=2))
+    from swq_gym._io import atomic_write_text
+
+    atomic_write_text(p, json.dumps(out, indent=2))
     print(json.dumps(out, indent=2))
 
 

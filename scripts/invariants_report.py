@@ -18,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from swq_gym import systems  # noqa: E402
+from swq_gym._io import atomic_write_text  # noqa: E402
 from swq_gym.adversary.falsify import invalid_printed  # noqa: E402
 from swq_gym.adversary.report import short_note  # noqa: E402
 from swq_gym.analysis.conditions import check  # noqa: E402
@@ -104,7 +105,7 @@ def main() -> int:
             + "\n".join(rows) + "\n\nThe note says why a row with a broken invariant breaks; "
             "docs/falsification.md (`swq-gym falsify --report`) explains each with the "
             "falsifier's evidence.\n")
-    out.write_text(text)
+    atomic_write_text(out, text)
     print(text)
     return 0
 

@@ -119,3 +119,8 @@ def test_a_broken_model_file_is_named(tmp_path, capsys):
     p.write_text("junk")
     assert _run(["evaluate", "--attacker", str(p), "--episodes", "1"]) == 2
     assert "cannot load the MaskablePPO model" in capsys.readouterr().err
+
+
+def test_check_names_every_missing_parameter_at_once(capsys):
+    assert _run(["check", "--system", "A", "--strategy", "S1", "--no-paper-defaults"]) == 2
+    assert "N, tau_d, tau_D, T required" in capsys.readouterr().err

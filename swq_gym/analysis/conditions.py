@@ -1693,10 +1693,10 @@ def check(
         if theorem in ("thm_time", "thm1_ET")
         else ("N", "tau_d", "tau_D", "T")
     )
-    for k in required:
-        if k not in use:
-            raise OptionError(
-                f"{theorem} ({strategy}) on system {sys_.name!r}: parameter {k} "
-                "is required (the paper has no setting for it here)"
-            )
+    missing = [k for k in required if k not in use]
+    if missing:
+        raise OptionError(
+            f"{theorem} ({strategy}) on system {sys_.name!r}: parameter(s) "
+            f"{', '.join(missing)} required (the paper has no setting for them here)"
+        )
     return _FUNCS[theorem](sys_, constants=constants, **use, **dict(options or {}))

@@ -80,7 +80,9 @@ class HumanRenderer:
         panels(trace, title=title, axes=np.atleast_1d(fig.subplots(1, 3)))
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            fig.savefig(self.path, dpi=DPI)
+            from .._io import atomic_savefig
+
+            atomic_savefig(fig, self.path, dpi=DPI)
         if interactive:
             plt.pause(0.001)
 
