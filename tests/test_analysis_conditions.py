@@ -256,7 +256,7 @@ def test_thm1_ET_phi_range_decides_example_b() -> None:
                    "T": 3.5}, "prints no b for system 'B'"),
     (("B", "S2"), {"constants": "paper", "N": 3, "tau_d": 2.0, "tau_D": 1.4, "T": 3.5},
      "prints no rho"),
-    (("A", "S4-TT"), {}, "parameter N is required"),
+    (("A", "S4-TT"), {}, "parameter(s) N, tau_d, n_min, n_max required"),
     (("A", "S9"), {}, "unknown strategy 'S9'"),
     (("A", "S1"), {"constants": "bogus"}, "constants must be one of"),
     (("B", "S4-ET"), {"n_min": 2.5}, "n_min must be an integer >= 1"),
