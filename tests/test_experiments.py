@@ -151,3 +151,19 @@ def test_batched_sweep_rows_are_run_task_rows(grid):
     if grid == "N-taud":
         tasks = tasks[::3]
     assert run_batch(tasks) == [run_task(t) for t in tasks]
+
+
+def test_training_logs_episode_returns_to_tensorboard(tmp_path):
+    """VecMonitor gives SB3 the episode returns: rollout/ep_rew_mean is in the TensorBoard log."""
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = tmp_path / "tb_run"
+    train("attacker", "S1", "maskable-ppo", 1300, 0, n_envs=2, run_dir=run,
+          checkpoint_every=4096, eval_episodes=1, progress=False,
+          env_kwargs={"t_end": 1.5})
+    logs = list((run / "tb").rglob("events.out.tfevents.*"))
+    assert logs
+    acc = EventAccumulator(str(logs[0].parent))
+    acc.Reload()
+    assert "rollout/ep_rew_mean" in acc.Tags()["scalars"]

@@ -157,7 +157,11 @@ def train(side: str = "attacker", strategy: str = "S1", algo: str = "maskable-pp
     run.mkdir(parents=True, exist_ok=True)
     eid = env_id(strategy, side)
     set_random_seed(seed)
-    venv = make_sb3_vec_env(eid, num_envs=n_envs, seed=seed, **env_kwargs)
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    # VecMonitor: episode returns and lengths reach SB3's logger (rollout/ep_rew_mean in
+    # TensorBoard)
+    venv = VecMonitor(make_sb3_vec_env(eid, num_envs=n_envs, seed=seed, **env_kwargs))
     tb = str(run / "tb") if tensorboard_available() else None
     if tb is None:
         print("note: tensorboard is not installed; no TensorBoard logs (pip install tensorboard)",
@@ -335,7 +339,7 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
     (MaskablePPO) against BR_r (the defender env loads it as ``attacker=<zip>``,
     ``attacker_obs="full"``). Damage = mean attacker return over ``eval_episodes``."""
     from sb3_contrib import MaskablePPO
-    from stable_baselines3.common.vec_env import DummyVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
     from ._common import agents_module
 
@@ -354,7 +358,7 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
         def _make(d: Any = d_now) -> gym.Env[Any, Any]:
             return DuelAttackerEnv(strategy, d, kw)
 
-        venv = DummyVecEnv([_make])
+        venv = VecMonitor(DummyVecEnv([_make]))
         att = MaskablePPO("MlpPolicy", venv, n_steps=256, batch_size=64, n_epochs=4,
                           seed=seed + r, device="cpu", verbose=0)
         att.learn(timesteps, progress_bar=False)
