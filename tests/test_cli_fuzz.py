@@ -124,3 +124,14 @@ def test_a_broken_model_file_is_named(tmp_path, capsys):
 def test_check_names_every_missing_parameter_at_once(capsys):
     assert _run(["check", "--system", "A", "--strategy", "S1", "--no-paper-defaults"]) == 2
     assert "N, tau_d, tau_D, T required" in capsys.readouterr().err
+
+
+def test_evaluate_labels_a_defender_and_its_opponent(tmp_path, capsys):
+    out = tmp_path / "ev"
+    assert _run(["evaluate", "--side", "defender", "--defender", "fixed-dwell", "--opponent",
+                 "greedy", "--episodes", "1", "--no-progress", "--out", str(out)]) == 0
+    d = json.loads((out / "metrics.json").read_text())
+    assert (d["side"], d["defender"], d["opponent"]) == ("defender", "fixed-dwell", "greedy")
+    assert "attacker" not in d
+    assert _run(["evaluate", "--side", "defender", "--attacker", "periodic"]) == 2
+    assert _run(["evaluate", "--opponent", "greedy"]) == 2

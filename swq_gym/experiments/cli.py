@@ -48,14 +48,30 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from .evaluate import evaluate, write_eval
 
-    if len(args.attacker) > 1 or args.vs_search:
-        return _cmd_compare(args)
-    args.attacker = args.attacker[0]
+    env_kwargs = _kv(args.env)
+    if args.side == "defender":
+        if args.attacker is not None:
+            from ..errors import OptionError
 
-    res = evaluate(args.strategy, args.attacker, episodes=args.episodes, seed=args.seed,
-                   env_kwargs=_kv(args.env), stable_fraction=args.stable_fraction,
+            raise OptionError("--side defender evaluates --defender against --opponent; "
+                              "--attacker names the policy of the attacker side")
+        policy = args.defender or "fixed-dwell"
+        if args.opponent is not None:
+            env_kwargs["attacker"] = args.opponent
+    else:
+        if args.defender is not None or args.opponent is not None:
+            from ..errors import OptionError
+
+            raise OptionError("--defender and --opponent go with --side defender")
+        attackers = args.attacker or ["periodic"]
+        if len(attackers) > 1 or args.vs_search:
+            args.attacker = attackers
+            return _cmd_compare(args)
+        policy = attackers[0]
+    res = evaluate(args.strategy, policy, episodes=args.episodes, seed=args.seed,
+                   env_kwargs=env_kwargs, stable_fraction=args.stable_fraction,
                    progress=_progress(args), keep_norms=True, side=args.side)
-    name = Path(str(args.attacker)).name.replace(".zip", "")
+    name = Path(str(policy)).name.replace(".zip", "")
     out = Path(args.out or f"results/eval_{res['strategy']}_{name}_s{args.seed}")
     paths = write_eval(res, out)
     keys = ("stabilised_fraction", "damage", "damage_mean", "final_norm", "peak_norm",
@@ -138,7 +154,7 @@ def add_subcommands(sub: Any) -> None:
 
     p = sub.add_parser("evaluate", help="evaluate an attacker against a strategy")
     p.add_argument("--strategy", default="S1")
-    p.add_argument("--attacker", nargs="+", default=["periodic"],
+    p.add_argument("--attacker", nargs="+", default=None,
                    help="none|periodic|random|switch-aware|max-duration-first|search or a "
                         "RUN_DIR / model .zip (SB3 zips contain pickles: only the path named is "
                         "loaded); several: compare them (with the baseline and the search "
@@ -148,6 +164,12 @@ def add_subcommands(sub: Any) -> None:
                         "seeds; report each attacker's fraction of the search attacker's "
                         "damage with 95%% bootstrap intervals")
     p.add_argument("--side", default="attacker", choices=["attacker", "defender"])
+    p.add_argument("--defender", default=None,
+                   help="with --side defender: fixed-dwell (default)|corollary1|attack-aware "
+                        "or a RUN_DIR / model .zip")
+    p.add_argument("--opponent", default=None,
+                   help="with --side defender: the defender env's attacker (none|greedy|"
+                        "periodic|random|search or a model .zip; default: the env's, random)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stable-fraction", dest="stable_fraction", type=float, default=0.1,

@@ -267,15 +267,25 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
     out["mean_return"] = float(np.mean([e["return"] for e in eps]))
     out.update({
         "strategy": strategy_name(strategy), "env_id": eid,
-        "attacker": attacker if isinstance(attacker, str) else repr(attacker),
-        "attacker_policy": repr(policy) if not isinstance(policy, ModelPolicy) else
-        f"{policy.algo} model", "seed": seed, "env_kwargs": kw,
+        side: _label(attacker, policy),
+        f"{side}_policy": repr(policy) if not isinstance(policy, ModelPolicy) else
+        f"{policy.algo} model", "side": side, "seed": seed, "env_kwargs": kw,
+        **({"opponent": str(kw.get("attacker", "random"))} if side == "defender" else {}),
         "stable_fraction": stable_fraction, "tau_s": float(env.unwrapped.cfg.tau_s),
         "per_episode": eps,
     })
     if keep_norms:
         out["norms"] = norms
     return out
+
+
+def _label(given: Any, policy: Any) -> str:
+    """A name for the evaluated policy: a scripted name or path as given, else its name."""
+    if isinstance(given, (str, Path)):
+        return str(given)
+    if isinstance(policy, ModelPolicy):
+        return f"{policy.algo} model"
+    return str(getattr(policy, "name", type(policy).__name__))
 
 
 # ------------------------------------------------------------------------------ output
@@ -310,7 +320,8 @@ def plot_eval(res: dict[str, Any], path: Path) -> Path:
                color="k", ls="--", label="stability threshold")
     a2.set_xlabel("log10 ||x(t_K)||")
     a2.legend()
-    fig.suptitle(f"{res['strategy']} vs {res['attacker']}: stabilised "
+    who = res.get("attacker") or f"defender {res.get('defender')} vs {res.get('opponent')}"
+    fig.suptitle(f"{res['strategy']}: {who}: stabilised "
                  f"{res['stabilised_fraction']:.0%} of {res['episodes']} episodes")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
