@@ -22,7 +22,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 venv: $(STAMP)
 
 lint: $(STAMP)
-	$(BIN)/ruff check swq_gym tests $(wildcard agents scripts)
+	$(BIN)/ruff check swq_gym tests $(wildcard agents scripts examples)
 	$(BIN)/mypy
 
 test: $(STAMP) lint

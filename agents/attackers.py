@@ -236,6 +236,7 @@ class SearchAttacker(ScriptedPolicy):
         self.policy = SearchPolicy(horizon, objective, beam)
         self.plan, self.candidates = plan, cands
         self._env: Any = None
+        self._spec: Any = None
         self._shadows: dict[int, Any] = {}
         self._plan: list[int] | None = None
         #: per episode: the damage of every candidate and the one played
@@ -248,6 +249,8 @@ class SearchAttacker(ScriptedPolicy):
             raise ValueError("the search attacker needs a swq-gym attacker env (it reads the "
                              f"closed loop's state from env.unwrapped.core); got {type(u)}")
         self._env = u
+        # the outer env's spec: it holds the TimeLimit (max_episode_steps) of this episode
+        self._spec = getattr(env, "spec", None) or getattr(u, "spec", None)
         self._shadows = {}
         self._plan = None
         return self
@@ -300,11 +303,11 @@ class SearchAttacker(ScriptedPolicy):
         """Play the episode of ``seed`` in a private env with every candidate; keep the best."""
         import gymnasium as gym
 
-        spec = u.spec
+        spec = self._spec
         if spec is None:
             raise ValueError("the search attacker's episode plan needs an env made by "
                              "gym.make (its spec); use plan='receding'")
-        env = gym.make(spec.id, **dict(spec.kwargs))
+        env = gym.make(spec.id, max_episode_steps=spec.max_episode_steps, **dict(spec.kwargs))
         try:
             results: dict[str, tuple[float, list[int]]] = {}
             names: list[str] = ["receding", *self.candidates]

@@ -8,6 +8,7 @@ active controller, ``u = K_sigmahat c_k`` held for the passive one).
 from __future__ import annotations
 
 import json
+import warnings
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -41,6 +42,10 @@ def _matrix(value: Any, name: str, shape: tuple[int, int] | None = None) -> Floa
         raise ModelError(f"{name} has a non-finite entry at index {bad}")
     arr.setflags(write=False)
     return arr
+
+
+class UnstableModeWarning(UserWarning):
+    """A mode's closed loop ``A_p + B_p K_p`` (``u = K x``) is not Hurwitz."""
 
 
 @dataclass(frozen=True)
@@ -137,6 +142,14 @@ class SwitchedSystem:
             if not np.all(np.isfinite(x0_arr)):
                 raise ModelError("x0 has a non-finite entry")
         x0_arr.setflags(write=False)
+        for p, mode in enumerate(modes):  # u = K x: the closed loop is A + B K
+            a = float(np.linalg.eigvals(mode.A + mode.B @ mode.K).real.max())
+            if not a < 0:
+                warnings.warn(
+                    f"system {name!r}: A[{p}] + B[{p}] K[{p}] is not Hurwitz (largest real part "
+                    f"of its eigenvalues {a:.4g} >= 0; the sign convention is u = K x): the "
+                    "strategies' theorems assume a stabilising gain in every mode",
+                    UnstableModeWarning, stacklevel=2)
         return cls(
             modes=tuple(modes),
             tau_s=tau,

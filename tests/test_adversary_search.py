@@ -147,3 +147,21 @@ def test_too_few_episodes_give_no_interval():
     d = mean_ci([1.0, 2.0])
     assert math.isnan(d["low"]) and d["mean"] == 1.5 and "no interval" in fmt_ci(d)
     assert separated(d, mean_ci([5.0, 6.0, 7.0, 8.0])) == 0
+
+
+def test_the_episode_plan_uses_the_envs_own_time_limit():
+    env = gym.make("SwqDoS-Strategy1-v0", t_end=3.0, max_episode_steps=60)
+    att = agents.make_attacker("search", horizon=3).bind(env)
+    obs, _ = env.reset(seed=1)
+    att.reset(1)
+    x0 = float(env.unwrapped.core.norm[0])
+    n = 0
+    while True:
+        a, _ = att.predict(obs, action_masks=env.unwrapped.action_masks())
+        obs, _, te, tr, _ = env.step(int(a))
+        n += 1
+        if te or tr:
+            break
+    assert n == 60
+    played = att.last_plan["played"]
+    assert att.last_plan["damage"][played] == math.log(float(env.unwrapped.core.norm[0]) / x0)
