@@ -8,8 +8,8 @@ active controller, ``u = K_sigmahat c_k`` held for the passive one).
 from __future__ import annotations
 
 import json
-import warnings
 import sys
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -97,11 +97,29 @@ def _callbacks(run: Path, checkpoint_every: int, n_envs: int, total: int,
     return [AtomicCheckpoint(max(checkpoint_every // n_envs, 1)), Tqdm()]
 
 
-def _hyper(algo: str, timesteps: int, n_envs: int) -> dict[str, Any]:
+def tuned_ppo(env_id: str) -> dict[str, Any]:
+    """The PPO hyperparameters of ``swq_gym/hyperparams/ppo.yml`` for ``env_id`` (tuned by
+    scripts/tune_hyperparams.py; RL Zoo's format), or {} if it has none."""
+    from importlib import resources
+
+    import yaml
+
+    text = resources.files("swq_gym").joinpath("hyperparams/ppo.yml").read_text()
+    entry = dict((yaml.safe_load(text) or {}).get(env_id, {}))
+    keep = ("n_steps", "batch_size", "gamma", "gae_lambda", "n_epochs", "ent_coef",
+            "learning_rate")
+    return {k: entry[k] for k in keep if k in entry}
+
+
+def _hyper(algo: str, timesteps: int, n_envs: int, env: str | None = None) -> dict[str, Any]:
     if algo in ("PPO", "MaskablePPO"):
-        n_steps = int(max(16, min(256, timesteps // max(n_envs, 1))))
-        return {"n_steps": n_steps, "batch_size": int(min(64, n_steps * n_envs)),
-                "n_epochs": 4, "learning_rate": 3e-4, "gamma": 0.99}
+        tuned = tuned_ppo(env) if env else {}
+        # a rollout no longer than the run (a short run still updates)
+        n_steps = int(max(16, min(int(tuned.get("n_steps", 256)), timesteps // max(n_envs, 1))))
+        hp = {"n_epochs": 4, "learning_rate": 3e-4, "gamma": 0.99, **tuned}
+        hp["n_steps"] = n_steps
+        hp["batch_size"] = int(min(int(tuned.get("batch_size", 64)), n_steps * n_envs))
+        return hp
     return {"learning_starts": int(min(1000, timesteps // 4)), "buffer_size": 50_000,
             "train_freq": 4, "target_update_interval": 500, "exploration_fraction": 0.3}
 
@@ -148,7 +166,8 @@ def train(side: str = "attacker", strategy: str = "S1", algo: str = "maskable-pp
         env_kwargs = dict(env_kwargs or {})
         stamp = time.strftime("%Y%m%d-%H%M%S")
         run = Path(run_dir) if run_dir else Path("runs") / f"{side}_{strategy}_{algo}_s{seed}_{stamp}"
-        hyper = {**_hyper(algo_cls, timesteps, n_envs), **(algo_kwargs or {})}
+        hyper = {**_hyper(algo_cls, timesteps, n_envs, env_id(strategy, side)),
+                 **(algo_kwargs or {})}
         cfg = {"side": side, "strategy": strategy, "env_id": env_id(strategy, side),
                "algo": algo, "algo_class": algo_cls, "timesteps": int(timesteps),
                "seed": int(seed), "n_envs": int(n_envs), "env_kwargs": env_kwargs,

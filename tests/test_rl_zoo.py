@@ -1,0 +1,37 @@
+"""RL Zoo trains on the swq-gym ids with the shipped hyperparameters (swq_gym/hyperparams)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rl_zoo3")
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "swq_gym" / "hyperparams" / "ppo.yml"
+
+
+@pytest.mark.parametrize("env_id", ["SwqDoS-Strategy1-v0", "SwqDoSDefender-Strategy1-v0"])
+def test_rl_zoo_trains(env_id, tmp_path):
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    r = subprocess.run(
+        [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", env_id,
+         "--gym-packages", "swq_gym", "--conf-file", str(CONF), "-n", "512",
+         "--eval-freq", "-1", "-f", str(tmp_path), "--hyperparams", "n_envs:2",
+         "n_steps:64", "--seed", "0"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert list((tmp_path / "ppo").glob(f"{env_id}_*/{env_id}.zip")), r.stdout[-2000:]
+
+
+def test_every_id_has_tuned_hyperparameters():
+    from swq_gym.envs.registration import ATTACKER_IDS, DEFENDER_IDS
+    from swq_gym.experiments.train import tuned_ppo
+
+    for eid in [*ATTACKER_IDS.values(), *DEFENDER_IDS.values()]:
+        hp = tuned_ppo(eid)
+        assert {"n_steps", "learning_rate", "gamma"} <= set(hp), eid
