@@ -134,8 +134,8 @@ def test_statistics():
 def test_duel_takes_the_search_baseline(tmp_path):
     from swq_gym.experiments.train import duel
 
-    out = duel("S1", rounds=1, timesteps=256, seed=0, run_dir=tmp_path / "duel",
-               eval_episodes=1, progress=False, baseline="search")
+    out = duel("S1", rounds=1, timesteps=128, seed=0, run_dir=tmp_path / "duel",
+               eval_episodes=2, progress=False, baseline="search", env_kwargs={"t_end": 2.0})
     e = out["log"][0]
     assert out["baseline"] == "search"
     assert e["damage_previous_attacker"] == e["damage_search"]  # A_0 is the search attacker

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -127,18 +128,27 @@ def test_ray_missing_is_a_clear_error():
 
 
 def test_duel_alternates_and_logs_exploitability(tmp_path):
-    """Two tiny RARL rounds: each logs the best response's damage, the previous attacker's, and
-    their difference, and leaves the round's models on disk."""
+    """Two tiny RARL rounds on the game: each logs the best response's return, the previous
+    attacker's, their paired difference with an interval, damages (log growth) and the search
+    attacker's, and leaves the round's models on disk; a resume continues after the last."""
     from swq_gym.experiments.train import duel
 
-    out = duel("S1", rounds=2, timesteps=256, seed=0, run_dir=tmp_path / "duel",
-               eval_episodes=1, progress=False)
-    assert [e["round"] for e in out["log"]] == [1, 2]
-    for e in out["log"]:
-        assert e["exploitability"] == pytest.approx(
-            e["damage_best_response"] - e["damage_previous_attacker"])
-        assert Path(e["attacker"]).is_file() and Path(e["defender"]).is_file()
-    assert (tmp_path / "duel" / "duel.json").is_file()
+    kw = {"t_end": 2.0}
+    out = duel("S1", rounds=1, timesteps=128, seed=0, run_dir=tmp_path / "duel",
+               eval_episodes=3, progress=False, env_kwargs=kw, n_envs=2)
+    assert [e["round"] for e in out["log"]] == [1]
+    e = out["log"][0]
+    diffs = e["exploitability"]
+    assert diffs["mean"] == pytest.approx(e["attacker_return_best_response"]["mean"]
+                                          - e["attacker_return_previous_attacker"]["mean"])
+    assert diffs["low"] <= diffs["mean"] <= diffs["high"]
+    for k in ("damage_best_response", "damage_previous_attacker", "damage_search"):
+        assert math.isfinite(e[k]["mean"])
+    assert Path(e["attacker"]).is_file() and Path(e["defender"]).is_file()
+    again = duel("S1", rounds=2, run_dir=tmp_path / "duel", resume=True, progress=False)
+    assert [e["round"] for e in again["log"]] == [1, 2]
+    assert again["log"][0] == out["log"][0]
+
 
 
 @pytest.mark.parametrize("grid", ["tauD-T", "N-taud"])

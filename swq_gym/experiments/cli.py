@@ -31,9 +31,11 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     if args.side == "duel":
         res = duel(args.strategy, rounds=args.rounds, timesteps=args.timesteps or 2048,
-                   seed=args.seed,
-                   run_dir=args.run_dir, env_kwargs=_kv(args.env), baseline=args.baseline,
-                   progress=_progress(args))
+                   seed=args.seed, run_dir=args.resume or args.run_dir,
+                   eval_episodes=args.eval_episodes, env_kwargs=_kv(args.env),
+                   progress=_progress(args), baseline=args.baseline, algo=args.algo,
+                   n_envs=args.n_envs, checkpoint_every=args.checkpoint_every,
+                   resume=args.resume is not None)
         print(json.dumps(res["log"], indent=2))
         return 0
     res = train(args.side, args.strategy, args.algo, args.timesteps, args.seed, args.n_envs,
