@@ -143,7 +143,14 @@ class SwitchedSystem:
                 raise ModelError("x0 has a non-finite entry")
         x0_arr.setflags(write=False)
         for p, mode in enumerate(modes):  # u = K x: the closed loop is A + B K
-            a = float(np.linalg.eigvals(mode.A + mode.B @ mode.K).real.max())
+            with np.errstate(all="ignore"):
+                cl = mode.A + mode.B @ mode.K
+            if not np.all(np.isfinite(cl)):
+                continue  # entries too large to form A + B K: the flows' own check names it
+            try:
+                a = float(np.linalg.eigvals(cl).real.max())
+            except np.linalg.LinAlgError:  # no convergence: nothing to say about stability
+                continue
             if not a < 0:
                 warnings.warn(
                     f"system {name!r}: A[{p}] + B[{p}] K[{p}] is not Hurwitz (largest real part "

@@ -171,3 +171,19 @@ def test_default_x0_and_dimensions():
                                      [[[-1.0, -1.0]]], 0.2)
     assert (s.n_modes, s.n_x, s.n_u) == (1, 2, 1)
     assert np.array_equal(s.x0, np.ones(2))
+
+
+def test_huge_entries_do_not_break_the_hurwitz_warning():
+    """A + B K overflows: no LinAlgError from the warning's eigenvalue check."""
+    big = 1e300
+    s = SwitchedSystem.from_matrices([[[1.0, 0.0], [0.0, 1.0]]] * 2, [[[big], [0.0]]] * 2,
+                                     [[[big, 0.0]]] * 2, 0.1)
+    assert s.n_modes == 2
+
+
+def test_a_non_hurwitz_mode_warns():
+    from swq_gym.model import UnstableModeWarning
+
+    with pytest.warns(UnstableModeWarning, match=r"A\[0\] \+ B\[0\] K\[0\] is not Hurwitz"):
+        SwitchedSystem.from_matrices([[[1.0]], [[-1.0]]], [[[1.0]], [[1.0]]], [[[0.0]], [[0.0]]],
+                                     0.1)
