@@ -177,3 +177,24 @@ def test_training_logs_episode_returns_to_tensorboard(tmp_path):
     acc = EventAccumulator(str(logs[0].parent))
     acc.Reload()
     assert "rollout/ep_rew_mean" in acc.Tags()["scalars"]
+
+
+def test_sweep_takes_a_custom_system(tmp_path):
+    """sweep --system FILE: the grid around the given setting; batched rows equal run_task."""
+    from swq_gym.errors import OptionError
+    from swq_gym.experiments.sweep import run_task
+
+    root = Path(__file__).resolve().parents[1]
+    path = str(root / "examples" / "system_template.json")
+    base = {"N": 3, "tau_d": 4.0, "t_end": 5.0, "tau_D": 2.0, "T": 2.0}
+    res = sweep("N-taud", ["S1"], ["periodic"], seeds=1, size=2, workers=1, system=path,
+                base=base, out=tmp_path / "sw", overlay=False)
+    assert res["runs"] == 4 and all(r["system"] == path for r in res["rows"])
+    assert all(r["periods"] == 50 for r in res["rows"])  # t_end 5 s at tau_s 0.1
+    t = {k: v for k, v in res["rows"][0].items() if k in ("strategy", "attacker", "seed", "i",
+                                                            "j", "tau_d", "N", "system", "base")}
+    single = run_task(t)
+    assert single["final_norm"] == res["rows"][0]["final_norm"]
+    with pytest.raises(OptionError, match="--tau-D, --T"):
+        sweep("N-taud", ["S1"], ["periodic"], seeds=1, size=2, system=path,
+              base={"N": 3, "tau_d": 4.0, "t_end": 5.0})

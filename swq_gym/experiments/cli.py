@@ -120,7 +120,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import sweep
 
+    base = None
+    if args.system is not None:
+        base = {k: v for k, v in (("N", args.N), ("tau_d", args.tau_d), ("tau_D", args.tau_D),
+                                  ("T", args.T), ("n_min", args.n_min), ("n_max", args.n_max),
+                                  ("t_end", args.t_end)) if v is not None}
     res = sweep(args.grid, args.strategies, args.attackers, seeds=args.seeds, size=args.size,
+                system=args.system, base=base,
                 workers=args.workers, backend=args.backend, address=args.address,
                 out=args.resume or args.out, progress=_progress(args),
                 resume=args.resume is not None)
@@ -195,5 +201,12 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--resume", default=None, metavar="DIR",
                    help="finish the sweep in DIR: its finished chunks are kept, the rest run "
                         "(the grid, strategies, attackers, seeds and size are DIR's own)")
+    p.add_argument("--system", default=None, metavar="FILE",
+                   help="a custom system (.json/.toml) instead of each strategy's example; "
+                        "give --N, --tau-d, --t-end and the budget the grid does not set")
+    for flag, typ in (("--N", int), ("--tau-d", float), ("--tau-D", float), ("--T", float),
+                      ("--n-min", int), ("--n-max", int), ("--t-end", float)):
+        p.add_argument(flag, dest=flag[2:].replace("-", "_"), type=typ, default=None,
+                       help="with --system: the setting's value")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.set_defaults(func=cmd_sweep)

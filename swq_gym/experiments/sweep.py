@@ -38,6 +38,7 @@ from ..batch import BATCHED, BatchLoop
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
 from ..loop import ClosedLoop
+from ..model import SwitchedSystem
 from ..scenarios import make_budget
 from ..systems import get as get_system
 from ..timing import (
@@ -74,6 +75,44 @@ def _budget_params(strategy: str, st: dict[str, Any], tau_D: float | None,
     return bp
 
 
+_LOADED: dict[str, SwitchedSystem] = {}
+#: What a custom system's sweep must be given (a preset takes the paper's setting).
+CUSTOM_KEYS = ("N", "tau_d", "t_end")
+
+
+def base_setting(strategy: str, system: str | None = None,
+                 base: dict[str, Any] | None = None) -> tuple[SwitchedSystem, dict[str, Any],
+                                                               float]:
+    """``(system, setting, t_end)`` of a sweep: the paper's setting and horizon for the
+    strategy's example, or, for a custom ``system`` (a .json/.toml path), ``base``: N, tau_d,
+    t_end and the budget (tau_D and T, or n_min and n_max; S2 also n_max as its maximum DoS
+    length) that the grid does not set."""
+    if system is None:
+        sysname = default_system(strategy)
+        return get_system(sysname), paper.settings(sysname, strategy), \
+            paper.T_END_DEFAULT[sysname]
+    if system not in _LOADED:
+        from ..systems import resolve
+
+        _LOADED[system] = resolve(system)
+    st = dict(base or {})
+    return _LOADED[system], st, float(st["t_end"])
+
+
+def check_custom_base(strategy: str, grid: str, base: dict[str, Any]) -> None:
+    """Name every parameter a custom system's sweep lacks, in one message."""
+    missing = [k for k in CUSTOM_KEYS if base.get(k) is None]
+    intermittent = strategy in ("S4-TT", "S4-ET")
+    if intermittent:
+        missing += [k for k in ("n_min", "n_max") if base.get(k) is None]
+    elif grid == "N-taud":
+        missing += [k for k in ("tau_D", "T") if base.get(k) is None]
+    if missing:
+        raise OptionError(f"sweep of {strategy} on a custom system: give "
+                          + ", ".join(f"--{k.replace('_', '-')}" for k in missing)
+                          + " (a custom system has no paper setting)")
+
+
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
     """One closed-loop run; ``task``: strategy, attacker, seed, and any of N, tau_d, tau_D, T.
 
@@ -105,16 +144,13 @@ def _run_search(task: dict[str, Any]) -> dict[str, Any]:
 def _task_setup(task: dict[str, Any]) -> dict[str, Any]:
     """System, N, dwell, budget, strategy options, horizon and switching signal of a task."""
     strategy, seed = task["strategy"], int(task["seed"])
-    sysname = default_system(strategy)
-    system = get_system(sysname)
-    st = paper.settings(sysname, strategy)
+    system, st, t_end = base_setting(strategy, task.get("system"), task.get("base"))
     N = int(task.get("N") or st["N"])
     tau_d = float(task.get("tau_d") or st["tau_d"])
     bp = _budget_params(strategy, st, task.get("tau_D"), task.get("T"))
     budget = make_budget(**bp)
     opts = derived_strategy_options(strategy, tau_d, bp)
     tau = system.tau_s
-    t_end = paper.T_END_DEFAULT[sysname]
     K = int(math.floor(t_end / tau + 1e-9))
     rng_sw = np.random.default_rng([seed, 0])
     if strategy in ("S1-cor", "S4-TT", "S4-ET"):
@@ -198,8 +234,9 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
 
 
 def _group_key(task: dict[str, Any]) -> tuple[Any, ...]:
-    st = paper.settings(default_system(task["strategy"]), task["strategy"])
-    return (task["strategy"], task["attacker"], int(task.get("N") or st["N"]))
+    _, st, _ = base_setting(task["strategy"], task.get("system"), task.get("base"))
+    return (task["strategy"], task["attacker"], int(task.get("N") or st["N"]),
+            task.get("system"))
 
 
 def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -214,7 +251,7 @@ def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
             raise OptionError(f"attacker must be one of {SWEEP_ATTACKERS}, got "
                               f"{t['attacker']!r}")
         groups.setdefault(_group_key(t), []).append(i)
-    for (strategy, attacker, _), idx in groups.items():
+    for (strategy, attacker, _, _), idx in groups.items():
         sub = [tasks[i] for i in idx]
         batched = strategy in BATCHED and attacker in CORE_ATTACKERS
         rows = _run_group(sub) if batched else [run_task(t) for t in sub]
@@ -226,12 +263,9 @@ def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One strategy, attacker and N; per-row seeds, budgets (tau_D, T) and dwell times."""
     strategy, attacker = tasks[0]["strategy"], tasks[0]["attacker"]
-    sysname = default_system(strategy)
-    system = get_system(sysname)
-    st = paper.settings(sysname, strategy)
+    system, st, t_end = base_setting(strategy, tasks[0].get("system"), tasks[0].get("base"))
     N = int(tasks[0].get("N") or st["N"])
     tau = system.tau_s
-    t_end = paper.T_END_DEFAULT[sysname]
     K = int(math.floor(t_end / tau + 1e-9))
     B = len(tasks)
     tau_ds = np.array([float(t.get("tau_d") or st["tau_d"]) for t in tasks])
@@ -335,14 +369,16 @@ def _run_chunk(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 # ------------------------------------------------------------------------------ grids
-def grid_axes(grid: str, strategy: str, size: int) -> tuple[str, list[float], str, list[float]]:
-    """``(x_name, xs, y_name, ys)``: tau_D (columns) x T (rows), or tau_d x N."""
+def grid_axes(grid: str, strategy: str, size: int, system: str | None = None,
+              base: dict[str, Any] | None = None) -> tuple[str, list[float], str, list[float]]:
+    """``(x_name, xs, y_name, ys)``: tau_D (columns) x T (rows), or tau_d x N (around the
+    paper's setting, or a custom system's ``base``)."""
     if grid == "tauD-T":
         xs = np.geomspace(0.5, 40.0, size)
         ys = np.geomspace(1.2, 40.0, size)
         return "tau_D", [float(v) for v in xs], "T", [float(v) for v in ys]
     if grid == "N-taud":
-        st = paper.settings(default_system(strategy), strategy)
+        _, st, _ = base_setting(strategy, system, base)
         Ns = st["N"] * np.geomspace(0.5, 2.0, size)
         odd = sorted({max(3, int(2 * round((n - 1) / 2) + 1)) for n in Ns})
         tds = st["tau_d"] * np.geomspace(0.5, 2.0, size)
@@ -351,13 +387,19 @@ def grid_axes(grid: str, strategy: str, size: int) -> tuple[str, list[float], st
 
 
 def make_tasks(grid: str, strategies: Sequence[str], attackers: Sequence[str], seeds: int,
-               size: int) -> list[dict[str, Any]]:
+               size: int, system: str | None = None,
+               base: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     tasks = []
+    extra: dict[str, Any] = {}
+    if system is not None:
+        extra = {"system": str(system), "base": dict(base or {})}
     for s in strategies:
         s = strategy_name(s)
         if grid == "tauD-T" and s in ("S4-TT", "S4-ET"):
             raise OptionError(f"{s} has an intermittent budget (n_min, n_max), not (tau_D, T)")
-        xn, xs, yn, ys = grid_axes(grid, s, size)
+        if system is not None:
+            check_custom_base(s, grid, extra["base"])
+        xn, xs, yn, ys = grid_axes(grid, s, size, system, base)
         for a in attackers:
             if a not in SWEEP_ATTACKERS:
                 raise OptionError(f"attacker must be one of {SWEEP_ATTACKERS}, got {a!r}")
@@ -365,7 +407,7 @@ def make_tasks(grid: str, strategies: Sequence[str], attackers: Sequence[str], s
                 for j, x in enumerate(xs):
                     for seed in range(seeds):
                         tasks.append({"strategy": s, "attacker": a, "seed": seed, "i": i,
-                                      "j": j, xn: x, yn: int(y) if yn == "N" else y})
+                                      "j": j, xn: x, yn: int(y) if yn == "N" else y, **extra})
     return tasks
 
 
@@ -488,14 +530,15 @@ def stability_maps(rows: list[dict[str, Any]], grid: str,
     for r in rows:
         key = (r["strategy"], r["attacker"])
         if key not in acc:
-            _, xs, _, ys = grid_axes(grid, r["strategy"], size)
+            _, xs, _, ys = grid_axes(grid, r["strategy"], size, r.get("system"), r.get("base"))
             acc[key] = [np.zeros((len(ys), len(xs))), np.zeros((len(ys), len(xs)))]
         acc[key][0][r["i"], r["j"]] += r["stabilised"]
         acc[key][1][r["i"], r["j"]] += 1
     return {k: v[0] / np.maximum(v[1], 1) for k, v in acc.items()}
 
 
-def certified_mask(strategy: str, grid: str, xs: list[float], ys: list[float]) -> Any:
+def certified_mask(strategy: str, grid: str, xs: list[float], ys: list[float],
+                   system: str | None = None, base: dict[str, Any] | None = None) -> Any:
     """The certified region of ``swq_gym.analysis.feasibility`` on the grid (None if that
     module or function is missing, or the grid is not (tau_D, T))."""
     if grid != "tauD-T":
@@ -504,10 +547,10 @@ def certified_mask(strategy: str, grid: str, xs: list[float], ys: list[float]) -
         from ..analysis.feasibility import certified_region
     except ImportError:
         return None
-    st = paper.settings(default_system(strategy), strategy)
+    sysm, st, _ = base_setting(strategy, system, base)
     try:
-        reg = certified_region(default_system(strategy), strategy, N=st["N"],
-                               tau_d=st["tau_d"], tau_D_grid=xs, T_grid=ys)
+        reg = certified_region(sysm, strategy, N=st["N"], tau_d=st["tau_d"], tau_D_grid=xs,
+                               T_grid=ys)
     except Exception as e:  # the analysis is another issue; never fail the sweep on it
         print(f"note: certified region of {strategy} unavailable: {e}")
         return None
@@ -562,7 +605,8 @@ def plot_heatmaps(rows: list[dict[str, Any]], grid: str, size: int,
                              figsize=(3.4 * len(attackers) + 1.0, 3.1 * len(strategies) + 0.6),
                              squeeze=False, layout="constrained")
     for i, s in enumerate(strategies):
-        xn, xs, yn, ys = grid_axes(grid, s, size)
+        r0 = next(r for r in rows if r["strategy"] == s)
+        xn, xs, yn, ys = grid_axes(grid, s, size, r0.get("system"), r0.get("base"))
         for j, a in enumerate(attackers):
             ax = axes[i][j]
             m = maps.get((s, a))
@@ -594,13 +638,18 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
           attackers: Sequence[str] = ("periodic", "random"), seeds: int = 3, size: int = 5,
           workers: int = 2, backend: str = "local", address: str | None = None,
           out: str | Path | None = None, progress: bool | None = False,
-          overlay: bool = True, resume: bool = False) -> dict[str, Any]:
+          overlay: bool = True, resume: bool = False, system: str | None = None,
+          base: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run a sweep; with ``out`` write ``sweep.csv``, ``sweep.json`` and ``heatmaps.png``
     (atomically) and every finished chunk as it finishes (``out/chunks``).
 
     ``resume=True`` finishes the sweep whose chunks are in ``out``: its settings
     (``out/chunks/settings.json``) replace the given ones, its finished chunks are kept and
-    the result equals an uninterrupted run's (tests/test_sweep_resume.py)."""
+    the result equals an uninterrupted run's (tests/test_crash_safety.py).
+
+    ``system``: a custom system file (.json/.toml) instead of the strategy's example; ``base``
+    then gives what the paper's setting would (:func:`base_setting`: N, tau_d, t_end and the
+    budget the grid does not set)."""
     chunk_dir = Path(out) / "chunks" if out is not None else None
     if resume:
         if chunk_dir is None or not (chunk_dir / "settings.json").is_file():
@@ -609,14 +658,16 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
         st = json.loads((chunk_dir / "settings.json").read_text())
         grid, strategies, attackers = st["grid"], st["strategies"], st["attackers"]
         seeds, size = int(st["seeds"]), int(st["size"])
+        system, base = st.get("system"), st.get("base")
     if seeds < 1 or size < 1:
         raise OptionError(f"seeds and size must be >= 1, got {seeds}, {size}")
-    tasks = make_tasks(grid, strategies, attackers, seeds, size)
+    tasks = make_tasks(grid, strategies, attackers, seeds, size, system, base)
     if chunk_dir is not None:
         from ._common import write_json as _wj
 
         settings = {"grid": grid, "strategies": [strategy_name(s) for s in strategies],
-                    "attackers": list(attackers), "seeds": seeds, "size": size}
+                    "attackers": list(attackers), "seeds": seeds, "size": size,
+                    "system": None if system is None else str(system), "base": base}
         sp = chunk_dir / "settings.json"
         if sp.is_file() and not resume and json.loads(sp.read_text()) != settings:
             raise OptionError(f"{str(out)!r} holds another sweep ({sp}); use --resume "
@@ -628,8 +679,8 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
     certified: dict[str, Any] = {}
     if overlay:
         for s in sorted({r["strategy"] for r in rows}):
-            _, xs, _, ys = grid_axes(grid, s, size)
-            certified[s] = certified_mask(s, grid, xs, ys)
+            _, xs, _, ys = grid_axes(grid, s, size, system, base)
+            certified[s] = certified_mask(s, grid, xs, ys, system, base)
     periods = int(sum(r["periods"] for r in rows))
     res = {"grid": grid, "strategies": [strategy_name(s) for s in strategies],
            "attackers": list(attackers), "seeds": seeds, "size": size, "workers": workers,
