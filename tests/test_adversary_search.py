@@ -165,3 +165,17 @@ def test_the_episode_plan_uses_the_envs_own_time_limit():
     assert n == 60
     played = att.last_plan["played"]
     assert att.last_plan["damage"][played] == math.log(float(env.unwrapped.core.norm[0]) / x0)
+
+
+@pytest.mark.parametrize("attacker", sorted(agents.ATTACKERS))
+def test_the_defender_env_takes_every_scripted_attacker(attacker):
+    kw = {"horizon": 3} if attacker == "search" else {}
+    env = gym.make("SwqDoSDefender-Strategy1-v0", attacker=attacker, attacker_kwargs=kw,
+                   t_end=3.0, max_episode_steps=60)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        *_, te, tr, _ = env.step(int(env.unwrapped.action_masks()[1]))
+        done = te or tr
+    t = env.unwrapped.trace()
+    assert env.unwrapped.cfg.budget.check(t.dos, t.t[-1], t.system.tau_s).ok

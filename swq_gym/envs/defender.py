@@ -245,7 +245,9 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
     * ``dwell_from_start`` (True): the first switch also waits ``tau_d``.
     * ``attacker``: ``"random"`` (default; ``attacker_kwargs`` ``p_start``, ``p_continue``,
       drawn from the env's ``np_random``), ``"periodic"`` (``period``, ``duration``,
-      ``offset`` in periods), ``"greedy"`` (jam whenever allowed), ``"none"``, ``"search"``
+      ``offset`` in periods), ``"greedy"`` or ``"max-duration-first"`` (jam whenever
+      allowed), ``"switch-aware"`` (``lead``: jam during asynchrony and the ``lead`` periods
+      before the earliest next switch), ``"none"``, ``"search"``
       (the omniscient receding-horizon search, ``horizon`` (6), ``objective``, ``beam``:
       :class:`~swq_gym.envs.opponents.SearchAttack`; slow: it clones the loop at every
       decision), or the path of a

@@ -81,6 +81,31 @@ class RandomAttack:
         return want
 
 
+@dataclass(frozen=True)
+class SwitchAwareAttack:
+    """The switch-aware rule of :class:`agents.SwitchAware`, read from the core: jam while the
+    controller mode differs from the plant's (asynchrony), and in the ``lead`` periods before
+    the earliest next switch (the last switch plus the dwell time ``tau_d``)."""
+
+    lead: int = 2
+
+    def __post_init__(self) -> None:
+        if int(self.lead) != self.lead or self.lead < 0:
+            raise OptionError(f"switch-aware attacker: lead must be an integer >= 0, got "
+                              f"{self.lead}")
+
+    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+        want = np.zeros(core.B, dtype=bool)
+        tau, tau_d = core.tau_s, core.cfg.tau_d
+        for i in np.asarray(rows).tolist():
+            if core.ctrl[i] != core.plant[i]:
+                want[i] = True
+                continue
+            since = core.k[i] * tau - core.last_switch_t[i]
+            want[i] = tau_d - self.lead * tau - 1e-9 <= since < tau_d + 1e-9
+        return want
+
+
 class SearchAttack:
     """The omniscient receding-horizon search (:class:`swq_gym.adversary.search.SearchPolicy`)
     against the defender: at each instant where the budget allows a jam it clones the row's
@@ -120,5 +145,7 @@ class SearchAttack:
 #: Scripted attacker policies for the defender env, by name (kwargs go to the constructor).
 SCRIPTED_ATTACKERS: dict[str, Callable[..., Any]] = {
     "none": NoAttack, "greedy": GreedyAttack, "periodic": PeriodicAttack, "random": RandomAttack,
-    "search": SearchAttack,
+    "search": SearchAttack, "switch-aware": SwitchAwareAttack,
+    # jam whenever the budget allows: the attacker env's max-duration-first is the greedy rule
+    "max-duration-first": GreedyAttack,
 }
