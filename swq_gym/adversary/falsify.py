@@ -726,7 +726,8 @@ def cmd_falsify(args: Any) -> int:
     margins = [(i["label"], i["margin"], i["holds"]) for i in d["conditions"]["inequalities"]]
     print(f"{res.strategy} on {res.system} ({res.theorem}, constants {res.constants}): "
           f"{res.verdict}")
-    print(f"  conditions hold: {res.conditions_hold}; margins (lhs - rhs, holds iff <= 0): "
+    print(f"  conditions hold: {res.conditions_hold}; margins (lhs - rhs; <= holds iff "
+          "margin <= 1e-12 max(1, |lhs|, |rhs|), < iff margin < 0): "
           + ", ".join(f"{lab} {m:+.4g}{'' if h else ' FAIL'}" for lab, m, h in margins))
     print(f"  premises: {res.premises}")
     print(f"  searched: {res.searched}; runs inside the premises {res.runs}, rejected "

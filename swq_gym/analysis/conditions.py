@@ -411,8 +411,9 @@ class ConditionResult:
             "derived": {k: (_js(v) if isinstance(v, float) else v)
                         for k, v in self.derived.items()},
             "passed": self.passed, "failed": list(self.failed), "notes": list(self.notes),
-            "margin_convention": "margin = lhs - rhs; an inequality holds iff margin <= 0 "
-                                 "(< 0 when strict)",
+            "margin_convention": "margin = lhs - rhs; a <= inequality holds iff margin <= "
+                                 "1e-12 max(1, |lhs|, |rhs|) (relative tolerance TOL); a "
+                                 "strict one iff margin < 0",
         }  # fmt: skip
 
     def table(self) -> str:
@@ -436,7 +437,8 @@ class ConditionResult:
             for k, v in self.derived.items():
                 out.append(f"  {k:<{w2}}  {_fmt(v) if isinstance(v, float) else v}")
         out.append("")
-        out.append("conditions (margin = lhs - rhs; holds iff margin <= 0, < 0 if strict)")
+        out.append("conditions (margin = lhs - rhs; <= holds iff margin <= 1e-12 max(1, "
+                   "|lhs|, |rhs|); < iff margin < 0)")
         lw = max(len(i.label) for i in self.inequalities)
         out.append(f"  {'label':<{lw}}  {'lhs':>12}  {'rhs':>12}  {'margin':>12}  verdict")
         for i in self.inequalities:

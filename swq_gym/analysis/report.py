@@ -730,8 +730,8 @@ def _render(ctx: _Ctx) -> tuple[str, ReportSummary]:
              "code give the paper's verdict; a printed decay pair is valid when ||M^k|| <= c r^k "
              "holds for every k. *reading used*: the interpretation of an ambiguous formula "
              "(section Readings); rows after the first of a quantity are the other readings that "
-             "change its value or verdict. Margins are lhs - rhs (a condition holds iff its "
-             "margin <= 0).")
+             "change its value or verdict. Margins are lhs - rhs (a <= condition holds iff its "
+             "margin <= 1e-12 max(1, |lhs|, |rhs|), a strict one iff its margin < 0).")
     L.append("")
     L.append("## Summary")
     L.append("")
