@@ -7,7 +7,8 @@
 >>> action, _ = att.predict(obs, action_masks=env.unwrapped.action_masks())
 
 Attackers (``make_attacker``): ``none``, ``periodic``, ``random``, ``switch-aware``,
-``max-duration-first``, ``search`` (omniscient look-ahead, swq_gym.adversary.search). Defenders (``make_defender``): ``fixed-dwell``, ``corollary1``,
+``max-duration-first``, ``search`` (omniscient look-ahead, swq_gym.adversary.search). Defenders (``make_defender``): ``fixed-dwell``, ``corollary1`` (switch as soon as
+allowed), ``never`` (never switch), ``attack-aware`` (hold while the channel is jammed),
 ``attack-aware``.
 """
 
@@ -26,7 +27,7 @@ from .attackers import (
     budget_cycle,
 )
 from .base import ScriptedPolicy
-from .defenders import AttackAwareDeferral, Corollary1Aligned, FixedDwell
+from .defenders import AttackAwareDeferral, Corollary1Aligned, FixedDwell, NeverSwitch
 
 ATTACKERS: dict[str, Callable[..., ScriptedPolicy]] = {
     "none": NoAttack,
@@ -40,6 +41,7 @@ DEFENDERS: dict[str, Callable[..., ScriptedPolicy]] = {
     "fixed-dwell": FixedDwell,
     "corollary1": Corollary1Aligned,
     "attack-aware": AttackAwareDeferral,
+    "never": NeverSwitch,
 }
 
 
@@ -65,6 +67,6 @@ def make_defender(name: str, **kw: Any) -> ScriptedPolicy:
 
 __all__ = [
     "ATTACKERS", "DEFENDERS", "AttackAwareDeferral", "Corollary1Aligned", "FixedDwell",
-    "MaxDurationFirst", "NoAttack", "PeriodicAtLimit", "RandomWithinBudget", "ScriptedPolicy",
+    "MaxDurationFirst", "NeverSwitch", "NoAttack", "PeriodicAtLimit", "RandomWithinBudget", "ScriptedPolicy",
     "SearchAttacker", "SwitchAware", "budget_cycle", "make_attacker", "make_defender",
 ]

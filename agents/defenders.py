@@ -92,3 +92,13 @@ class AttackAwareDeferral(ScriptedPolicy):
             return 1
         st["deferred"] += 1
         return 0
+
+
+class NeverSwitch(ScriptedPolicy):
+    """Holds the plant's mode forever (the baseline that never tracks the demand)."""
+
+    side = "defender"
+    name = "never"
+
+    def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+        return 0

@@ -101,7 +101,7 @@ def test_defenders_respect_masks(name):
     env, actions, blocked = _run("SwqDoSDefender-Strategy1-v0", agents.make_defender(name),
                                  seed=2, attacker="greedy")
     assert blocked == 0
-    assert sum(actions) > 0
+    assert (sum(actions) == 0) if name == "never" else (sum(actions) > 0)
     sw = env.unwrapped.trace().switching
     sw.check_dwell(env.unwrapped.cfg.tau_d * (1 - 1e-9))
 

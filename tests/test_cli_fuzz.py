@@ -135,3 +135,16 @@ def test_evaluate_labels_a_defender_and_its_opponent(tmp_path, capsys):
     assert "attacker" not in d
     assert _run(["evaluate", "--side", "defender", "--attacker", "periodic"]) == 2
     assert _run(["evaluate", "--opponent", "greedy"]) == 2
+
+
+def test_defenders_side_by_side(tmp_path, capsys):
+    out = tmp_path / "defs"
+    assert _run(["evaluate", "--side", "defender", "--defender", "never", "corollary1",
+                 "attack-aware", "--opponent", "greedy", "--episodes", "3", "--no-progress",
+                 "--env", "t_end=3.0", "--env", "max_episode_steps=60", "--out", str(out)]) == 0
+    d = json.loads((out / "defenders.json").read_text())
+    assert set(d["rows"]) == {"never", "corollary1", "attack-aware"}
+    assert d["rows"]["never"]["switches"]["mean"] == 0.0
+    for r in d["rows"].values():
+        assert 0.0 <= r["lag_fraction"]["mean"] <= 1.0
+    assert "lag fraction" in (out / "defenders.md").read_text()

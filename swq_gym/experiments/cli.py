@@ -57,7 +57,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
             raise OptionError("--side defender evaluates --defender against --opponent; "
                               "--attacker names the policy of the attacker side")
-        policy = args.defender or "fixed-dwell"
+        defenders = args.defender or ["fixed-dwell"]
+        if len(defenders) > 1:
+            return _cmd_compare_defenders(args, defenders, env_kwargs)
+        policy = defenders[0]
         if args.opponent is not None:
             env_kwargs["attacker"] = args.opponent
     else:
@@ -81,6 +84,30 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             "saturations", "desyncs", "packets_lost", "bits_sent", "budget_ok_fraction")
     print(json.dumps({k: res[k] for k in keys}, indent=2))
     print(f"written: {paths['json']}, {paths['plot']}")
+    return 0
+
+
+def _cmd_compare_defenders(args: argparse.Namespace, defenders: list[str],
+                           env_kwargs: dict[str, Any]) -> int:
+    """``evaluate --side defender --defender A B ...``: side by side against one opponent."""
+    from .._io import atomic_write_text
+    from ._common import strategy_name, write_json
+    from .compare import compare_defenders, defender_table
+
+    opponent = args.opponent or str(env_kwargs.pop("attacker", "random"))
+    res = compare_defenders(args.strategy, list(defenders), opponent, episodes=args.episodes,
+                            seed=args.seed, env_kwargs=env_kwargs, progress=_progress(args))
+    out = Path(args.out or f"results/defenders_{strategy_name(args.strategy)}_{opponent}"
+                           f"_s{args.seed}")
+    write_json(out / "defenders.json", res)
+    md = defender_table(res)
+    claims = [f"- {c['better']} > {c['worse']} (return)" for c in res["claims"]] or \
+        ["- none: every pair of return intervals overlaps"]
+    atomic_write_text(out / "defenders.md", f"# {res['strategy']}: defenders against "
+                      f"{opponent}\n\n" + md + "\n\n" + "\n".join(claims) + "\n")
+    print(md)
+    print("\n".join(claims))
+    print(f"written: {out / 'defenders.json'}, {out / 'defenders.md'}")
     return 0
 
 
@@ -172,9 +199,10 @@ def add_subcommands(sub: Any) -> None:
                         "seeds; report each attacker's fraction of the search attacker's "
                         "damage with 95%% bootstrap intervals")
     p.add_argument("--side", default="attacker", choices=["attacker", "defender"])
-    p.add_argument("--defender", default=None,
-                   help="with --side defender: fixed-dwell (default)|corollary1|attack-aware "
-                        "or a RUN_DIR / model .zip")
+    p.add_argument("--defender", nargs="+", default=None,
+                   help="with --side defender: fixed-dwell (default)|corollary1|never|"
+                        "attack-aware or a RUN_DIR / model .zip; several: side by side on the "
+                        "same seeds, with intervals")
     p.add_argument("--opponent", default=None,
                    help="with --side defender: the defender env's attacker (none|greedy|"
                         "periodic|random|search or a model .zip; default: the env's, random)")

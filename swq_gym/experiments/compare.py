@@ -86,3 +86,45 @@ def table(res: dict[str, Any]) -> str:
                  f"| {r['stabilised_fraction']:.0%} | {r['saturations']} | "
                  f"{r['budget_ok_fraction']:.0%} |")
     return "\n".join(L)
+
+
+def compare_defenders(strategy: str, defenders: list[Any], opponent: str = "random",
+                      episodes: int = 30, seed: int = 0,
+                      env_kwargs: dict[str, Any] | None = None,
+                      labels: list[str] | None = None,
+                      progress: bool | None = False) -> dict[str, Any]:
+    """The defenders side by side against one opponent on the same seeds: return, damage,
+    share of periods lagging behind the demanded mode, switches and saturations, each mean
+    with a 95 % bootstrap interval; ``claims`` lists the pairs whose return intervals
+    separate."""
+    names = list(labels) if labels else [label(d) for d in defenders]
+    kw = {**(env_kwargs or {}), "attacker": opponent}
+    rows: dict[str, dict[str, Any]] = {}
+    for name, d in zip(names, defenders):
+        ev = evaluate(strategy, d, episodes=episodes, seed=seed, env_kwargs=kw,
+                      side="defender", progress=progress)
+        eps = ev["per_episode"]
+        rows[name] = {
+            "damage": mean_ci([e["log_growth"] for e in eps]),
+            "return": ev["return_mean"], "lag_fraction": ev["lag_fraction"],
+            "switches": ev["switches"],
+            "saturations": mean_ci([float(e["saturations"]) for e in eps]),
+        }
+    out = []
+    for a in names:
+        for b in names:
+            if a != b and separated(rows[a]["return"], rows[b]["return"]) > 0:
+                out.append({"better": a, "worse": b})
+    return {"strategy": strategy, "opponent": opponent, "episodes": episodes,
+            "seeds": [seed, seed + episodes - 1], "rows": rows, "claims": out}
+
+
+def defender_table(res: dict[str, Any]) -> str:
+    """Markdown table of :func:`compare_defenders`."""
+    L = ["| defender | return [95% CI] | damage | lag fraction | switches | saturations |",
+         "|---|---|---|---|---|---|"]
+    for n, r in res["rows"].items():
+        L.append(f"| {n} | {fmt_ci(r['return'])} | {fmt_ci(r['damage'])} | "
+                 f"{fmt_ci(r['lag_fraction'])} | {fmt_ci(r['switches'], digits=1)} | "
+                 f"{fmt_ci(r['saturations'], digits=1)} |")
+    return "\n".join(L)

@@ -246,17 +246,22 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
     for e in it:
         obs, _ = env.reset(seed=seed + e)
         policy.reset(seed + e)
-        jams, ret = 0, 0.0
+        jams, ret, switches, lag_periods = 0, 0.0, 0, 0
         while True:
             masks = env.unwrapped.action_masks()
             a, _ = policy.predict(obs, action_masks=masks, deterministic=True)
             obs, r, term, trunc, info = env.step(int(np.asarray(a).reshape(-1)[0]))
             ret += float(r)
             jams += bool(info.get("jammed"))
+            switches += bool(info.get("switched"))
+            lag_periods += bool(info.get("reward_terms", {}).get("lag", 0.0) != 0.0)
             if term or trunc:
                 break
         m, nrm = episode_metrics(env, stable_fraction, jams)
         m["seed"], m["return"] = seed + e, ret
+        if side == "defender":  # the defender's metrics, beside damage and saturations
+            m["switches"] = switches
+            m["lag_fraction"] = lag_periods / max(m["steps"], 1)
         plan = getattr(policy, "last_plan", None)
         if plan:  # the search attacker: which candidate schedule it played
             m["search_played"] = plan["played"]
@@ -265,6 +270,10 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
     env.close()
     out = aggregate(eps)
     out["mean_return"] = float(np.mean([e["return"] for e in eps]))
+    if side == "defender":
+        out["switches"] = mean_ci([e["switches"] for e in eps])
+        out["lag_fraction"] = mean_ci([e["lag_fraction"] for e in eps])
+        out["return_mean"] = mean_ci([e["return"] for e in eps])
     out.update({
         "strategy": strategy_name(strategy), "env_id": eid,
         side: _label(attacker, policy),
