@@ -52,8 +52,6 @@ def _finite(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def cmd_attack(args: argparse.Namespace) -> int:
-    from ..cli import add_scenario_args  # noqa: F401 - keeps the flag set in one place
-
     if args.horizon < 1:
         raise OptionError(f"--horizon must be a positive number of periods, got {args.horizon}")
     if args.start < 0:

@@ -202,11 +202,12 @@ class LoopRows:
 
 
 def fresh_rows(system: Any, strategy: str, N: int, initial_mode: int = 0,
-               engine: str = "auto", **kw: Any) -> Rows:
+               engine: str = "auto", history: int = 64, **kw: Any) -> Rows:
     """One row at ``t_0`` on the fastest engine the strategy has (``engine="auto"``), or on the
-    one named: ``"batch"`` (S1-S3) or ``"loop"`` (every strategy)."""
+    one named: ``"batch"`` (S1-S3) or ``"loop"`` (every strategy). ``history``: the batched
+    decoder's ring of past instants (Case 8 rebuilds; the loop keeps its whole history)."""
     if engine not in ("auto", "batch", "loop"):
         raise ValueError(f"engine must be 'auto', 'batch' or 'loop', got {engine!r}")
     if engine == "batch" or (engine == "auto" and strategy in BATCHED):
-        return BatchRows.fresh(system, strategy, N, initial_mode, **kw)
+        return BatchRows.fresh(system, strategy, N, initial_mode, history=history, **kw)
     return LoopRows.fresh(system, strategy, N, initial_mode, **kw)

@@ -108,14 +108,9 @@ def search_episode(setting: Any, periods: int, policy: SearchPolicy,
 
 def fresh_shadow(system: Any, strategy: str, N: int, budget: Budget | None,
                  initial_mode: int = 0, engine: str = "auto", **kw: Any) -> Shadow:
-    """A :class:`Shadow` at ``t_0`` of a fresh loop (``kw``: x0, E0, strategy options)."""
-    row = fresh_rows(system, strategy, N, initial_mode, engine=engine, history=256, **kw) \
-        if engine != "loop" and strategy in ("S1", "S1-cor", "S2", "S3") else \
-        fresh_rows(system, strategy, N, initial_mode, engine="loop", **kw)
-    return Shadow(row, budget, resolve_tau(system))
-
-
-def resolve_tau(system: Any) -> float:
+    """A :class:`Shadow` at ``t_0`` of a fresh loop (``kw``: x0, E0, strategy options); a
+    whole episode's Case 8 rebuilds fit its 256-instant ring."""
     from ..systems import resolve
 
-    return resolve(system).tau_s
+    row = fresh_rows(system, strategy, N, initial_mode, engine=engine, history=256, **kw)
+    return Shadow(row, budget, resolve(system).tau_s)

@@ -277,6 +277,7 @@ class FusedAttackerCore:
         self._act = np.zeros(B, dtype=np.int8)  # one byte a row: the kernel streams them
         self._all = np.ones(B, dtype=np.int8)
         self.ready = np.zeros(B, dtype=bool)
+        self._cold = "fused attacker step" not in kn.COMPILED
         self._ready_all = False
 
     # ---------------------------------------------------------------- plans
@@ -488,14 +489,10 @@ class FusedAttackerCore:
              outb: np.ndarray) -> None:
         """The compiled step, after drawing the plans of rows that outgrew them; errors for
         stepping a terminated row or a switch inside a period under S1-cor."""
-        if "fused attacker step" not in kn.COMPILED:  # the first step compiles (or loads)
+        if self._cold:  # the first step of the process compiles the kernel (or loads it)
+            self._cold = False
             with kn.compile_notice("fused attacker step"):
-                self._run_loop(act, active, outf, outb)
-            return
-        self._run_loop(act, active, outf, outb)
-
-    def _run_loop(self, act: np.ndarray, active: np.ndarray, outf: FloatArray,
-                  outb: np.ndarray) -> None:
+                return self._run(act, active, outf, outb)
         while True:
             if self.threads == 1:
                 code = self._rows(act, active, outf, outb, 0, 0, True)
