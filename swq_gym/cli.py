@@ -10,7 +10,7 @@ from typing import Any
 
 from . import paper, strategies, systems
 from ._io import atomic_write_text
-from .analysis.cli import add_check_parser, add_report_arguments
+from .analysis.cli import add_check_parser, add_design_parser, add_report_arguments
 from .errors import OptionError, SwqError, check_positive
 from .loop import simulate
 from .scenarios import DOS_KINDS, SWITCHING_KINDS, make_budget, make_scenario
@@ -346,6 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_reproduce)
 
     add_check_parser(sub)
+    add_design_parser(sub)
 
     from .adversary.cli import add_adversary_commands
 

@@ -1,6 +1,8 @@
 """The falsifier: search, inside a theorem's own premises, for a run that breaks what it implies.
 
-``swq-gym falsify --system X --strategy S [design and budget flags] [--constants computed|paper]``
+``swq-gym falsify --system X --strategy S [design and budget flags] [--constants
+computed|paper|FILE.json]`` (a constants file of ``swq-gym design --out``: the designed decay
+constants, used by the conditions and by the strategy's laws alike)
 
 1. **The theorem's conditions** (``swq-gym check``) for the setting, with every margin. Where
    they fail the theorem promises nothing; the search still runs and says so.
@@ -475,8 +477,9 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
     guarantee holds: attacks only inside the virtual attack windows (:class:`WindowBudget`)."""
     if effort not in EFFORTS:
         raise OptionError(f"effort must be one of {sorted(EFFORTS)}, got {effort!r}")
-    if constants not in ("computed", "paper"):
-        raise OptionError(f"constants must be 'computed' or 'paper', got {constants!r}")
+    if constants not in ("computed", "paper") and not str(constants).endswith(".json"):
+        raise OptionError(f"constants must be 'computed', 'paper' or a .json constants file "
+                          f"(swq-gym design --out), got {constants!r}")
     t0 = time.perf_counter()
     sysm = resolve(system)
     res = check(sysm, strategy, constants=constants, **params)

@@ -20,8 +20,8 @@ from typing import Any
 from ..errors import SwqError
 from .conditions import OPTIONS, THEOREMS, check, theorem_of
 
-__all__ = ["add_check_parser", "cmd_check", "add_report_arguments", "run_report",
-           "parse_options"]
+__all__ = ["add_check_parser", "cmd_check", "add_design_parser", "cmd_design",
+           "add_report_arguments", "run_report", "parse_options", "constants_arg"]
 
 
 def parse_options(items: list[str] | None) -> dict[str, str]:
@@ -64,8 +64,24 @@ def add_design_flags(p: argparse.ArgumentParser) -> None:
                    help="longest DoS in periods (S2: Lambda^3; S4: intermittent budget)")
     p.add_argument("--n-min", dest="n_min", type=int, default=None,
                    help="shortest DoS sleep in periods (S4)")
-    p.add_argument("--constants", choices=("computed", "paper"), default="computed",
-                   help="decay constants: certified (computed, default) or printed (paper)")
+    p.add_argument("--constants", type=constants_arg, default="computed",
+                   metavar="computed|paper|FILE.json",
+                   help="decay constants: certified by the appendix rule (computed, default), "
+                        "printed (paper), or a constants file of `swq-gym design --out`")
+
+
+def constants_arg(value: str) -> str:
+    """``--constants``: ``computed``, ``paper`` or an existing ``.json`` constants file."""
+    if value in ("computed", "paper"):
+        return value
+    if value.endswith(".json"):
+        from pathlib import Path
+
+        if not Path(value).is_file():
+            raise argparse.ArgumentTypeError(f"constants file {value!r} does not exist")
+        return value
+    raise argparse.ArgumentTypeError(f"expected computed, paper or a .json constants file "
+                                     f"(swq-gym design --out), got {value!r}")
 
 
 #: The parameters the design flags set (``check``'s keyword arguments).
@@ -138,4 +154,106 @@ def run_report(args: argparse.Namespace) -> int:
 
         for ex in ("A", "B", "C"):
             print(f"figure: {plot_regions(ex, Path(fig_dir) / f'regions_{ex}.png')}")
+    return 0
+
+
+def add_design_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register the ``design`` sub-command on an ``add_subparsers()`` object."""
+    p = subparsers.add_parser(
+        "design", help="find settings (and decay constants) the strategy's theorem certifies",
+        description="The reverse of `check`: search N, the dwell time or the DoS budget for "
+                    "settings that the strategy's theorem certifies, choosing the decay "
+                    "constants that minimise the condition margins (swq_gym.analysis.design). "
+                    "Unset parameters take the paper's settings for the example.")
+    add_design_flags(p)
+    for a in p._actions:  # design chooses its own constants
+        if a.dest == "constants":
+            p._remove_action(a)
+            p._option_string_actions.pop("--constants", None)
+            break
+    p.add_argument("--free", choices=("none", "N", "tau_d", "budget"), default="none",
+                   help="what to search: nothing (is the setting certified?), the least N, the "
+                        "least dwell time, or the budget front at the given N and dwell")
+    p.add_argument("--rule", choices=("optimised", "appendix"), default="optimised",
+                   help="decay constants: minimise the margins (default) or the appendix rule")
+    p.add_argument("--points", type=int, default=12,
+                   help="budget grid points for --free budget (default 12)")
+    p.add_argument("--N-limit", dest="N_limit", type=int, default=None,
+                   help="largest N searched with --free N (odd; default 20001)")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE",
+                   help="interpretation choice (as for check)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object: the setting under check's flag names, "
+                        "certified, margins, constants")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write DIR/design.json, DIR/constants.json (for check --constants) and "
+                        "DIR/design.png")
+    p.set_defaults(func=cmd_design)
+    return p
+
+
+def _flag_line(d: Any) -> str:
+    flags = {"N": "--N", "tau_d": "--tau-d", "tau_D": "--tau-D", "T": "--T", "n_min": "--n-min",
+             "n_max": "--n-max", "kappa": "--kappa", "n0": "--n0", "N_max": "--N-max"}
+    return " ".join(f"{flags[k]} {v:g}" if isinstance(v, float) else f"{flags[k]} {v}"
+                    for k, v in d.setting.items() if k in flags)
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    """Run ``design`` from parsed arguments; print a summary (or JSON); write ``--out``."""
+    from pathlib import Path
+
+    from .. import systems
+    from ..errors import OptionError
+    from .design import N_LIMIT, design, plot, write_constants
+
+    system = systems.resolve(args.system)
+    theorem_of(args.strategy)
+    params = {k: getattr(args, k) for k in DESIGN_PARAMS}
+    if args.free != "none" and params.get(args.free) is not None:
+        raise OptionError(f"--free {args.free} searches {args.free}; do not also give "
+                          f"--{args.free.replace('_', '-')}")
+    if args.free == "budget":
+        from .design import budget_names
+
+        given = [b for b in budget_names(args.strategy) if params.get(b) is not None]
+        if given:
+            raise OptionError(f"--free budget searches {', '.join(budget_names(args.strategy))}"
+                              f"; do not also give {', '.join('--' + g for g in given)}")
+        params = {k: v for k, v in params.items() if k not in budget_names(args.strategy)}
+    if args.free == "N":
+        params.pop("N", None)
+    if args.free == "tau_d":
+        params.pop("tau_d", None)
+    d = design(system, args.strategy, free=args.free, rule=args.rule,
+               options=parse_options(args.option), points=args.points,
+               N_limit=args.N_limit if args.N_limit is not None else N_LIMIT, **params)
+    if args.out is not None:
+        o = Path(args.out)
+        from .._io import atomic_write_text
+
+        atomic_write_text(o / "design.json", json.dumps(d.as_dict(), indent=2) + "\n")
+        write_constants(d, o / "constants.json", system)
+        plot(d, o / "design.png")
+    if args.json:
+        print(json.dumps(d.as_dict(), indent=2))
+        return 0
+    print(f"{d.strategy} ({d.theorem}) on system {d.system}, free: {d.free}, constants: "
+          f"{d.rule}")
+    print(f"certified: {str(d.certified).lower()}")
+    print("setting: " + _flag_line(d))
+    if d.free == "budget" and d.front:
+        print("budget front (each point: the largest budget along one parameter):")
+        for fp in d.front:
+            print("  " + ", ".join(f"{k} = {v:.6g}" for k, v in fp.params.items()))
+    if d.below is not None:
+        print("just below: " + ", ".join(f"{k} = {v}" for k, v in d.below.items()))
+    for b in d.blocking:
+        print(f"blocking: {b['label']} (margin {b['margin']}): {b['why']}")
+    print("margins: " + ", ".join(f"{k} {v:.4g}" for k, v in d.margins.items()))
+    if args.out is not None:
+        print(f"wrote {Path(args.out) / 'constants.json'}: check with `swq-gym check --system "
+              f"{args.system} --strategy {d.strategy} {_flag_line(d)} --constants "
+              f"{Path(args.out) / 'constants.json'} --strict`")
+    print(f"method: {d.method}; {d.evaluations} condition evaluations")
     return 0

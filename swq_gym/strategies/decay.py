@@ -49,9 +49,16 @@ class Decay:
 
 
 def decay_constants(system: SwitchedSystem, source: str = "computed") -> Decay:
-    """The decay constants of ``system`` from ``source`` (cached per system)."""
+    """The decay constants of ``system`` from ``source`` (cached per system): ``"computed"``,
+    ``"paper"``, or the path of a ``.json`` constants file written by ``swq-gym design --out``
+    (:func:`swq_gym.analysis.design.load_constants`, which certifies every pair again)."""
+    if isinstance(source, str) and source.endswith(".json"):
+        from ..analysis.design import decay_for
+
+        return decay_for(system, source)
     if source not in CONSTANT_SOURCES:
-        raise OptionError(f"constants must be one of {CONSTANT_SOURCES}, got {source!r}")
+        raise OptionError(f"constants must be one of {CONSTANT_SOURCES} or a .json constants "
+                          f"file (swq-gym design --out), got {source!r}")
     return per_system(system, ("decay", source), lambda: _build(system, source))
 
 
