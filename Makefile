@@ -17,6 +17,8 @@ $(BIN)/python:
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/pip install torch==2.13.0
 	$(BIN)/pip install -e '.[dev]'
+	# compile the numba kernels once, so the first env step loads them (swq_gym/warm.py)
+	MPLBACKEND=Agg $(BIN)/python -m swq_gym.warm
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -48,6 +50,7 @@ bench: $(STAMP)
 	$(BIN)/swq-gym bench --envs --out results/bench.json
 	$(BIN)/python scripts/bench_sweep.py --out results/bench_sweep.json
 	$(BIN)/python scripts/bench_search.py --out results/bench_search.json
+	$(BIN)/python scripts/bench_cold_start.py --out results/bench_cold_start.json
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .mypy_cache

@@ -7,9 +7,11 @@
 >>> action, _ = att.predict(obs, action_masks=env.unwrapped.action_masks())
 
 Attackers (``make_attacker``): ``none``, ``periodic``, ``random``, ``switch-aware``,
-``max-duration-first``, ``search`` (omniscient look-ahead, swq_gym.adversary.search). Defenders (``make_defender``): ``fixed-dwell``, ``corollary1`` (switch as soon as
-allowed), ``never`` (never switch), ``attack-aware`` (hold while the channel is jammed),
-``attack-aware``.
+``max-duration-first``, ``search`` (omniscient look-ahead, swq_gym.adversary.search).
+Defenders (``make_defender``): ``never`` (never switch), ``corollary1`` (switch as soon as
+allowed), ``hold-while-jammed`` (switch when allowed and the last packet was acknowledged;
+reads only the ACKs), ``attack-aware`` (hold while any of the last 3 packets was lost, at most
+40 periods), ``fixed-dwell`` (switch once 1.25 tau_d have passed).
 """
 
 from __future__ import annotations
@@ -27,7 +29,13 @@ from .attackers import (
     budget_cycle,
 )
 from .base import ScriptedPolicy
-from .defenders import AttackAwareDeferral, Corollary1Aligned, FixedDwell, NeverSwitch
+from .defenders import (
+    AttackAwareDeferral,
+    Corollary1Aligned,
+    FixedDwell,
+    HoldWhileJammed,
+    NeverSwitch,
+)
 
 ATTACKERS: dict[str, Callable[..., ScriptedPolicy]] = {
     "none": NoAttack,
@@ -41,6 +49,7 @@ DEFENDERS: dict[str, Callable[..., ScriptedPolicy]] = {
     "fixed-dwell": FixedDwell,
     "corollary1": Corollary1Aligned,
     "attack-aware": AttackAwareDeferral,
+    "hold-while-jammed": HoldWhileJammed,
     "never": NeverSwitch,
 }
 
@@ -67,6 +76,6 @@ def make_defender(name: str, **kw: Any) -> ScriptedPolicy:
 
 __all__ = [
     "ATTACKERS", "DEFENDERS", "AttackAwareDeferral", "Corollary1Aligned", "FixedDwell",
-    "MaxDurationFirst", "NeverSwitch", "NoAttack", "PeriodicAtLimit", "RandomWithinBudget", "ScriptedPolicy",
+    "HoldWhileJammed", "MaxDurationFirst", "NeverSwitch", "NoAttack", "PeriodicAtLimit", "RandomWithinBudget", "ScriptedPolicy",
     "SearchAttacker", "SwitchAware", "budget_cycle", "make_attacker", "make_defender",
 ]

@@ -55,8 +55,9 @@ class Corollary1Aligned(ScriptedPolicy):
 
 class AttackAwareDeferral(ScriptedPolicy):
     """Postpones a demanded switch while recent packets are lost: it switches (when the mask
-    allows) only if the last ``window`` packets all arrived (the ``ack`` feature of the
-    defender observation, strategies with ACK: S1-S3), but never defers more than
+    allows) only if the last ``window`` packets all arrived (the last ACK of the defender
+    observation: ``ack_t-1``, or ``ack`` with ``obs="full"``; strategies with ACK: S1-S3), but
+    never defers more than
     ``max_defer`` periods in a row (the lag cost grows). Without an ``ack`` feature (S4, no
     ACK) it behaves like :class:`Corollary1Aligned`."""
 
@@ -75,7 +76,7 @@ class AttackAwareDeferral(ScriptedPolicy):
 
     def bind(self, env: Any) -> AttackAwareDeferral:
         super().bind(env)
-        self._ack = self.feature_names.index("ack") if self.has("ack") else -1
+        self._ack = last_ack_index(self)
         return self
 
     def new_row(self, i: int) -> dict[str, Any]:
@@ -92,6 +93,57 @@ class AttackAwareDeferral(ScriptedPolicy):
             return 1
         st["deferred"] += 1
         return 0
+
+
+def last_ack_index(policy: ScriptedPolicy) -> int:
+    """Where the last packet's ACK is in the bound env's observation (``ack_t-1`` of the
+    realistic preset, ``ack`` of the full one), or -1 without ACK (S4)."""
+    for name in ("ack_t-1", "ack"):
+        if policy.has(name):
+            return policy.feature_names.index(name)
+    return -1
+
+
+class HoldWhileJammed(ScriptedPolicy):
+    """Holds a demanded switch while the channel is jammed: when the mask allows a switch it
+    switches only if the last ``window`` packets (default 1: the last one) were acknowledged,
+    and waits as long as it takes otherwise (no cap, unlike :class:`AttackAwareDeferral`). It
+    reads nothing but its own channel's ACKs (``ack_t-1 .. ack_t-window`` of the realistic
+    observation; with ``obs="full"`` it keeps the ACKs of ``ack`` itself). Without ACK (S4) it
+    cannot see the channel and switches as soon as allowed."""
+
+    side = "defender"
+    name = "hold-while-jammed"
+
+    def __init__(self, window: int = 1) -> None:
+        super().__init__()
+        if isinstance(window, bool) or int(window) != window or window < 1:
+            raise ValueError(f"hold-while-jammed defender: window must be an integer >= 1, got "
+                             f"{window}")
+        self.window = int(window)
+        self._acks: list[int] = []
+        self._last = -1
+
+    def bind(self, env: Any) -> HoldWhileJammed:
+        super().bind(env)
+        self._last = last_ack_index(self)
+        names = [f"ack_t-{j}" for j in range(1, self.window + 1)]
+        self._acks = [self.feature_names.index(n) for n in names] if all(
+            self.has(n) for n in names) else []
+        return self
+
+    def new_row(self, i: int) -> dict[str, Any]:
+        return {"k": 0, "acks": deque([1.0] * self.window, maxlen=self.window)}
+
+    def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+        if self._last < 0:
+            return 1
+        if self._acks:
+            clear = all(float(obs[j]) > 0.5 for j in self._acks)
+        else:
+            st["acks"].append(float(obs[self._last]))
+            clear = min(st["acks"]) > 0.5
+        return int(bool(mask[1]) and clear)
 
 
 class NeverSwitch(ScriptedPolicy):

@@ -46,6 +46,7 @@ from .errors import OptionError, ScheduleError
 from .flows import segments_of
 from .loop import ClosedLoop
 from .model import SwitchedSystem
+from .quantizer import FLOOR_STOP
 from .systems import resolve
 
 #: Strategies with a batched form.
@@ -786,6 +787,6 @@ class BatchLoop:
             elif not E[i] <= 1e300:
                 r = f"quantizer range overflow at t_{k1}: E = {E[i]:.3g}"
             else:
-                r = f"quantizer range underflow at t_{k1} (numerical floor): E = {E[i]:.3g}"
+                r = f"{FLOOR_STOP} at t_{k1} (numerical floor): E = {E[i]:.3g}"
             self.stop_reason[i] = r
             self.stopped[i] = True

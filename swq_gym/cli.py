@@ -13,7 +13,13 @@ from ._io import atomic_write_text
 from .analysis.cli import add_check_parser, add_design_parser, add_report_arguments
 from .errors import OptionError, SwqError, check_positive
 from .loop import simulate
-from .scenarios import DOS_KINDS, SWITCHING_KINDS, make_budget, make_scenario
+from .scenarios import (
+    DOS_KINDS,
+    SWITCHING_KINDS,
+    make_budget,
+    make_scenario,
+    paper_scenario,
+)
 
 
 def _opt_value(s: str) -> Any:
@@ -134,15 +140,29 @@ def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, 
     return system, N, sc, opts, used
 
 
+def robustness_from_args(args: argparse.Namespace) -> Any:
+    """The :class:`~swq_gym.robustness.Robustness` of ``simulate``'s ``--mismatch``,
+    ``--disturbance``, ``--noise``, ``--range-floor`` (None when all are off); a bad value is an
+    ``OptionError`` naming its flag."""
+    from .robustness import OPTIONS, check_level, robustness_from
+
+    vals: dict[str, Any] = {k: check_level("--" + k.replace("_", "-"), getattr(args, k))
+                            for k in OPTIONS}
+    return robustness_from(**vals)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
+    """``swq-gym simulate``: one run of the flags' scenario (a summary, a trace, a plot)."""
     system, N, sc, opts, used = resolve_setting(args)
+    rob = robustness_from_args(args)  # beyond the paper; the scenario's seed seeds its draws
     if args.summary and not args.out and not args.plot:  # stream: O(1) memory in the loop
         summary = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos,
-                           E0=args.E0, summary_only=True, **opts)
+                           E0=args.E0, summary_only=True, robustness=rob, seed=args.seed,
+                           **opts)
         tr = None
     else:
         tr = simulate(system, args.strategy, N, args.t_end, sc.switching, sc.dos, E0=args.E0,
-                      **opts)
+                      robustness=rob, seed=args.seed, **opts)
         summary = tr.summary()
     summary["scenario"] = sc.description
     summary["defaults_used"] = used
@@ -168,20 +188,8 @@ def print_record(d: dict[str, Any], as_json: bool) -> None:
 
 
 def _panel_scenario(example: str, strategy: str, seed: int, t_end: float):
-    system = systems.get(example)
-    st = paper.settings(example, strategy)
-    budget = make_budget(tau_D=st.get("tau_D"), T=st.get("T"), n_min=st.get("n_min"),
-                         n_max=st.get("n_max") if "n_min" in st else None,
-                         max_length=st.get("n_max") if "n_min" not in st else None)
-    if example == "B":
-        switching = "periodic"  # on the sampling grid (tau_d = 2 s = 20 periods)
-    elif strategy == "S1-cor":
-        switching = "corollary"
-    else:
-        switching = "random"
-    sc = make_scenario(system, t_end, seed, tau_d=st["tau_d"], switching=switching,
-                       dos="random", budget=budget)
-    return system, st, sc
+    """The seeded scenario of a paper panel (:func:`swq_gym.scenarios.paper_scenario`)."""
+    return paper_scenario(example, strategy, seed, t_end)
 
 
 def reproduce_panel(example: str, strategy: str, out: Path, seed: int = 0,
@@ -333,6 +341,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="write the trace to FILE.npz")
     p.add_argument("--plot", help="draw the paper-style panels to FILE.png")
+    g = p.add_argument_group("robustness (beyond the paper; swq_gym.robustness, seeded by "
+                             "--seed; the summary records the ones on)")
+    g.add_argument("--mismatch", type=float, default=0.0, metavar="DELTA",
+                   help="relative perturbation of the plant's A_i, B_i the strategies do not "
+                        "know (default 0: off)")
+    g.add_argument("--disturbance", type=float, default=0.0, metavar="W",
+                   help="state jump w*xi_k, xi_k uniform in [-1,1]^n, after each period")
+    g.add_argument("--noise", type=float, default=0.0, metavar="V",
+                   help="measurement noise v*eta_k, eta_k uniform in [-1,1]^n, on what the "
+                        "encoder reads")
+    g.add_argument("--range-floor", dest="range_floor", type=float, default=0.0,
+                   metavar="EMIN", help="no quantizer range (encoder or decoder) below EMIN")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("reproduce", help="draw the paper's panels with its settings")
@@ -355,6 +375,10 @@ def build_parser() -> argparse.ArgumentParser:
     from .experiments.cli import add_subcommands
 
     add_subcommands(sub)
+
+    from .experiments.robustness import add_robustness_parser
+
+    add_robustness_parser(sub)
 
     p = sub.add_parser("bench", help="time the closed loop against Gymnasium's CartPole")
     p.add_argument("--seconds", type=float, default=3.0, help="time budget per measurement")

@@ -79,6 +79,30 @@ def active_generator_xe(system: SwitchedSystem, p: int, q: int) -> FloatArray:
     return out
 
 
+def active_generator_mismatch(plant: SwitchedSystem, model: SwitchedSystem, p: int,
+                              q: int) -> FloatArray:
+    """Generator of ``[x; e]`` when the true plant differs from the controller's model (the
+    robustness option ``mismatch``, not in the paper): the plant flows ``x' = A'_p x + B'_p K_q
+    xhat`` with its own ``(A'_p, B'_p)``, the predictor ``xhat' = (A_q + B_q K_q) xhat`` with the
+    nominal model, so with ``e = x - xhat``
+
+        x' = (A'_p + B'_p K_q) x - B'_p K_q e
+        e' = (A'_p + B'_p K_q - Abar_qq) x + (Abar_qq - B'_p K_q) e.
+
+    (The nominal :func:`active_generator_xe` is this with ``plant = model``.)"""
+    mp, mq = plant.modes[p], model.modes[q]
+    n = plant.n_x
+    BK = mp.B @ mq.K
+    a_pq = mp.A + BK
+    a_qq = abar(model, q, q)
+    out = np.zeros((2 * n, 2 * n))
+    out[:n, :n] = a_pq
+    out[:n, n:] = -BK
+    out[n:, :n] = a_pq - a_qq
+    out[n:, n:] = a_qq - BK
+    return out
+
+
 def passive_generator(system: SwitchedSystem, p: int) -> FloatArray:
     """Generator of ``[x; u]`` with ``u`` held: ``[[A_p, B_p], [0, 0]]``."""
     mp = system.modes[p]
@@ -91,15 +115,25 @@ def passive_generator(system: SwitchedSystem, p: int) -> FloatArray:
 
 class Flows:
     """Cached exact maps for one system. ``active(segments, q)`` maps ``[x; e]`` over a period,
-    ``passive(segments)`` maps ``[x; u]``. ``segments`` lists ``(plant mode, duration)``."""
+    ``passive(segments)`` maps ``[x; u]``. ``segments`` lists ``(plant mode, duration)``.
 
-    def __init__(self, system: SwitchedSystem, cache_size: int = 4096) -> None:
+    ``model`` (robustness, not in the paper): the controller's and predictor's nominal system
+    when ``system`` is a perturbed true plant (:func:`active_generator_mismatch`; the passive
+    map needs only the plant). None (default): the plant is the model."""
+
+    def __init__(self, system: SwitchedSystem, cache_size: int = 4096,
+                 model: SwitchedSystem | None = None) -> None:
         self.system = system
+        self.model = model
         self.n = system.n_x
         m = system.n_modes
         tau = system.tau_s
-        self._gen_active = [[active_generator_xe(system, p, q) for q in range(m)]
-                            for p in range(m)]
+        if model is None:
+            self._gen_active = [[active_generator_xe(system, p, q) for q in range(m)]
+                                for p in range(m)]
+        else:
+            self._gen_active = [[active_generator_mismatch(system, model, p, q)
+                                 for q in range(m)] for p in range(m)]
         self._gen_passive = [passive_generator(system, p) for p in range(m)]
         self._active_seg = lru_cache(maxsize=cache_size)(self._active_seg_uncached)
         self._passive_seg = lru_cache(maxsize=cache_size)(self._passive_seg_uncached)
@@ -121,7 +155,7 @@ class Flows:
 
     def _active_seg_uncached(self, p: int, q: int, dt: float) -> FloatArray:
         M = expm(self._gen_active[p][q] * dt)
-        if p == q:
+        if p == q and self.model is None:
             M[self.n:, : self.n] = 0.0  # keep the exact decoupling e' = A_p e
         M.setflags(write=False)
         return M

@@ -17,8 +17,9 @@ attacker in place of its scripted opponent. Each sampling period both players ac
 
 A masked action is replaced by 0 and flagged in ``infos[agent]["blocked"]`` (PettingZoo's
 convention: masks in the observation dict, as in its classic games). **Rewards are zero-sum**:
-the defender gets the defender env's reward (minus the tracking and state cost of the period,
-``-tau_s (state_weight x'Qx + lag_weight lag) - switch_cost ...``), the attacker its negative.
+the defender gets the defender env's reward (by default minus the attack's excess log growth
+and the lag of the period, ``-state_weight (g_k - g'_k) - lag_weight tau_s lag_k - ...``; see
+:class:`~swq_gym.envs.defender.SwqDefenderEnv`), the attacker its negative.
 Both players see the episode end together: terminated when the loop stops (divergence or a
 range over/underflow), truncated at ``t_end / tau_s`` periods. Keywords are the defender env's
 (``t_end``, budget, mission, weights, ...) except ``attacker``, which is a player here.

@@ -46,6 +46,7 @@ from numba import njit
 from scipy.linalg import expm
 
 from ._types import FloatArray
+from .quantizer import FLOOR_STOP
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -555,7 +556,7 @@ def stop_message(code: int, k1: int, value: float, threshold: float, periods: in
     if code == STOP_OVERFLOW:
         return f"quantizer range overflow at t_{k1}: E = {value:.3g}"
     if code == STOP_UNDERFLOW:
-        return f"quantizer range underflow at t_{k1} (numerical floor): E = {value:.3g}"
+        return f"{FLOOR_STOP} at t_{k1} (numerical floor): E = {value:.3g}"
     if code == STOP_HISTORY:
         return (f"decoder history exhausted at t_{k1}: a Case 8 rebuild reaches back "
                 f"{periods} periods, the ring holds {H} (BatchLoop(history=...))")

@@ -25,7 +25,8 @@ from ._types import FloatArray, JSONDict
 from .errors import OptionError, ScheduleError, check_kwargs
 from .flows import Flows, segments_of
 from .model import SwitchedSystem
-from .quantizer import check_levels
+from .quantizer import FLOOR_STOP, check_levels
+from .robustness import Perturbations, Robustness, Seed, streams
 from .strategies.base import PeriodFacts, inf_norm, packet_bits
 from .systems import resolve
 from .timing import DoSSchedule, SwitchingSignal
@@ -37,6 +38,7 @@ TRACE_KEYS = (
     "dec_centre", "saturated", "uniform", "case", "tau_s", "strategy", "N", "system_json",
     "initial_mode", "E0",
 )  # fmt: skip
+
 
 
 @dataclass
@@ -71,6 +73,8 @@ class Trace:
     premise_ok: bool = True
     stop_reason: str = ""
     constants: JSONDict = field(default_factory=dict)
+    #: the robustness options that were on (:mod:`swq_gym.robustness`; ``{}``: the paper's loop)
+    robustness: JSONDict = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
@@ -91,11 +95,13 @@ class Trace:
         return float(np.polyfit(t[half:], y[half:], 1)[0])
 
     def summary(self) -> JSONDict:
+        """The run in one JSON-able dict (``simulate --summary``); a ``robustness`` entry only
+        when a robustness option was on."""
         nrm = self.norms
         delivered = self.delivered[: self.n_steps]
         sent = int(delivered.size)
         lost = int(np.sum(~delivered))
-        return {
+        out = {
             "system": self.system.name,
             "strategy": self.strategy,
             "N": self.N,
@@ -116,6 +122,9 @@ class Trace:
             "premise_ok": self.premise_ok,
             "stop_reason": self.stop_reason,
         }
+        if self.robustness:
+            out["robustness"] = dict(self.robustness)
+        return out
 
     def save(self, path: str | Path) -> None:
         """Write the trace as ``.npz`` with the keys in :data:`TRACE_KEYS`."""
@@ -128,8 +137,10 @@ class Trace:
             self._savez(fh)
 
     def _savez(self, fh: Any) -> None:
+        extra: dict[str, Any] = {"robustness_json": json.dumps(self.robustness)} \
+            if self.robustness else {}
         np.savez_compressed(
-            fh,
+            fh, **extra,
             t=self.t, x=self.x, sigma=self.sigma, sigma_hat=self.sigma_hat,
             delivered=self.delivered, decoded=self.decoded, u=self.u,
             switch_times=self.switching.times, switch_modes=self.switching.modes,
@@ -165,6 +176,8 @@ def simulate(
     E0: float | None = None,
     divergence_threshold: float = 1e8,
     summary_only: bool = False,
+    robustness: Robustness | None = None,
+    seed: Seed = None,
     **options: Any,
 ) -> Any:
     """Run one closed loop and return its :class:`Trace`.
@@ -180,6 +193,10 @@ def simulate(
     and the result is :meth:`Trace.summary`'s dict, computed on the fly (the convergence rate
     over the second half of the planned horizon). Horizons beyond :data:`MAX_PERIODS`
     periods (:data:`MAX_TRACE_PERIODS` for a full trace) are refused up front.
+
+    ``robustness`` (not in the paper; :mod:`swq_gym.robustness`): plant mismatch, disturbance,
+    measurement noise, range floor, their random parts drawn from children of ``seed`` (pass
+    the scenario's seed). None or all options off: the paper's loop, bit for bit.
     """
     system = resolve(system)
     if not (np.isfinite(t_end) and t_end > 0):
@@ -200,14 +217,15 @@ def simulate(
         )
     if summary_only:
         return _simulate_streaming(system, strategy, N, K, switching, dos, x0, E0,
-                                   divergence_threshold, options)
+                                   divergence_threshold, options, robustness, seed)
     schedule = dos if isinstance(dos, DoSSchedule) else None
     lost = _lost_mask(dos, system.tau_s, K + 1)
     if schedule is None:
         schedule = DoSSchedule.from_mask(lost, system.tau_s)
     loop = ClosedLoop(system, strategy, N, x0=x0, E0=E0,
                       divergence_threshold=divergence_threshold,
-                      initial_mode=switching.initial_mode, **options)
+                      initial_mode=switching.initial_mode, robustness=robustness, seed=seed,
+                      **options)
     mode_at, inside = switching.periods(system.tau_s, K)
     on_grid = switching.on_grid(system.tau_s, K)
     for k in range(K):
@@ -225,7 +243,8 @@ STREAM_BLOCK = 8192
 
 def _simulate_streaming(system: SwitchedSystem, strategy: str, N: int, K: int,
                         switching: SwitchingSignal, dos: Any, x0: Any, E0: float | None,
-                        divergence_threshold: float, options: dict[str, Any]) -> JSONDict:
+                        divergence_threshold: float, options: dict[str, Any],
+                        robustness: Robustness | None = None, seed: Seed = None) -> JSONDict:
     """:func:`simulate` with ``summary_only=True``: the same steps, the schedules read in
     blocks of :data:`STREAM_BLOCK` periods and the loop's history kept in a ring."""
     tau = system.tau_s
@@ -242,7 +261,8 @@ def _simulate_streaming(system: SwitchedSystem, strategy: str, N: int, K: int,
             return mask[a:b]
     loop = ClosedLoop(system, strategy, N, x0=x0, E0=E0,
                       divergence_threshold=divergence_threshold,
-                      initial_mode=switching.initial_mode, ring=True, capacity=8, **options)
+                      initial_mode=switching.initial_mode, ring=True, capacity=8,
+                      robustness=robustness, seed=seed, **options)
     acc = _Streaming(K, tau)
     k0 = 0
     while k0 < K and not loop.stop_reason:
@@ -318,7 +338,7 @@ class _Streaming:
         n = S[4]
         den = n * S[2] - S[0] ** 2
         rate = (n * S[3] - S[0] * S[1]) / den if n >= 2 and den > 0 else math.nan
-        return {
+        out: JSONDict = {
             "system": loop.system.name, "strategy": loop.spec.name, "N": loop.N,
             "tau_s": loop.system.tau_s, "t_end": kk * loop.system.tau_s, "steps": kk,
             "initial_norm": self.first, "final_norm": self.last, "max_norm": self.max,
@@ -329,6 +349,9 @@ class _Streaming:
             "premise_ok": bool(getattr(loop.enc, "premise_ok", True)),
             "stop_reason": loop.stop_reason,
         }
+        if loop.robustness_info:
+            out["robustness"] = dict(loop.robustness_info)
+        return out
 
 
 class ClosedLoop:
@@ -340,11 +363,19 @@ class ClosedLoop:
     the period as ``(offset seconds, new mode)`` and ``switch_at_tk`` flags a switch exactly at
     ``t_k``. After the step, ``x`` is ``x(t_{k+1})`` and the per-instant records of ``t_k`` are
     in the history arrays.
+
+    ``robustness`` (not in the paper; :mod:`swq_gym.robustness`): ``plant`` is then the true
+    plant the flows use (``system`` stays the strategies' and the controller's model), the
+    disturbance jumps the state after each period's flow, the encoder quantizes the noisy
+    measurement ``y_k = x(t_k) + v_k`` (the history keeps the true state) and the strategies'
+    ranges are floored; the random parts draw from children of ``seed``. None or all options
+    off: the paper's loop, bit for bit.
     """
 
     def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
                  x0: Any = None, E0: float | None = None, divergence_threshold: float = 1e8,
                  initial_mode: int = 0, capacity: int = 1024, ring: bool = False,
+                 robustness: Robustness | None = None, seed: Seed = None,
                  **options: Any) -> None:
         self.system = system = resolve(system)
         self.N = check_levels(N)
@@ -365,14 +396,42 @@ class ClosedLoop:
             raise OptionError(f"initial_mode {initial_mode} outside 0..{system.n_modes - 1}")
         if not divergence_threshold > 0:
             raise OptionError(f"divergence_threshold must be > 0, got {divergence_threshold}")
+        if robustness is not None and not isinstance(robustness, Robustness):
+            raise OptionError(f"robustness must be a swq_gym.robustness.Robustness or None, got "
+                              f"{type(robustness).__name__}")
         self.E0 = E0
         self.divergence_threshold = float(divergence_threshold)
         self.options = dict(options)
-        self.flows = flows_for(system)
+        #: the robustness options when any is on, else None (the paper's loop)
+        self.robustness = rob = robustness if robustness is not None and robustness.on else None
+        #: the true plant the flows use (the nominal ``system`` unless ``robustness`` says not)
+        self.plant = system
+        self._pert: Perturbations | None = None
+        self._v: FloatArray | None = None  # the measurement noise of instant k (None: exact)
+        self.robustness_info: JSONDict = {}
+        if rob is None:
+            self.flows = flows_for(system)
+        else:
+            mismatch_rng, disturbance_rng, noise_rng = streams(seed)
+            self.plant = rob.true_plant(system, mismatch_rng)
+            if self.plant is system:
+                self.flows = flows_for(system)
+            elif rob.plant is not None:  # an explicit plant: its flows are cached
+                self.flows = plant_flows(self.plant, system)
+            else:  # a seeded perturbation, new per loop: not cached (it would evict constants)
+                self.flows = Flows(self.plant, model=system)
+            if rob.disturbance or rob.noise:
+                self._pert = Perturbations(rob, system.n_x, disturbance_rng, noise_rng)
+            self.robustness_info = rob.as_dict()
+            if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+                self.robustness_info["seed"] = int(seed)
         self.active = self.spec.loop == "active"
         self._observes_modes = False
-        self.enc, self.dec, self.constants = strategies.build(strategy, system, self.N, E0,
-                                                              **options)
+        self.enc, self.dec, self.constants = strategies.build(
+            strategy, system, self.N, E0, range_floor=rob.range_floor if rob else 0.0,
+            **options)
+        if rob is not None and rob.inexact and hasattr(self.enc, "measured_offsets"):
+            self.enc.measured_offsets = True  # S1 Cases 7/8: quantize what the sensor reads
         self._observes_modes = hasattr(self.dec, "observe_mode")
         self._n, self._tau = system.n_x, system.tau_s
         self._z = np.empty(2 * system.n_x if self.active else system.n_x + system.n_u)
@@ -393,6 +452,8 @@ class ClosedLoop:
         self.stop_reason = ""
         self._cap = 0
         self._grow(max(capacity, 2))
+        if self._pert is not None:
+            self._v = self._pert.noise()  # v_0, for y_0 = x(0) + v_0
 
     # ---------------------------------------------------------------- history buffers
     def _grow(self, cap: int) -> None:
@@ -437,7 +498,12 @@ class ClosedLoop:
         self.h_encE[i] = enc.range
         encC = enc.centre
         self.h_encC[i] = encC
-        pkt, saturated = enc.encode(k, self.x, self.e, mode, self.last_switch_period)
+        v = self._v
+        if v is None:
+            pkt, saturated = enc.encode(k, self.x, self.e, mode, self.last_switch_period)
+        else:  # robustness: the encoder reads y_k = x(t_k) + v_k (and e(t_k^-) + v_k)
+            pkt, saturated = enc.encode(k, self.x + v, self.e + v, mode,
+                                        self.last_switch_period)
         if self._observes_modes:  # S4-ET: the decoder knows the switching signal
             dec.observe_mode(k, mode, switch_at_tk)
         self.h_sat[i] = saturated
@@ -455,7 +521,8 @@ class ClosedLoop:
             if self.active:
                 # xhat(t_k^+) = c_k, so e(t_k^+) = x - c_k = (x - x^{e*}) + (x^{e*} - x^{d*}) -
                 # delta: exact when the centres agree bit for bit (the uniform case).
-                self.e = enc.last_offset + (encC - decC) - out.delta
+                off = enc.last_offset if v is None else enc.last_offset - v
+                self.e = off + (encC - decC) - out.delta
             else:
                 self.u = self.system.modes[self.q].K @ out.c
         elif not self.active:
@@ -490,12 +557,20 @@ class ClosedLoop:
                 flows.passive_period[mode]
             z = M @ zin
             self.x = z[:n]
+        if self._pert is not None:  # robustness: w_k after the flow, then v_{k+1}
+            d = self._pert.disturbance()
+            if d is not None:
+                self.x = self.x + d
+                if self.active:
+                    self.e = self.e + d  # xhat does not jump
+            self._v = self._pert.noise()
         if inside:
             mode_end = inside[-1][1]
             offsets = tuple(o for o, _ in inside)
         else:
             mode_end, offsets = mode, ()
-        facts = PeriodFacts(k, mode, mode_end, offsets, switch_at_tk, self.x)
+        x_seen = self.x if self._v is None else self.x + self._v  # what the sensor reads
+        facts = PeriodFacts(k, mode, mode_end, offsets, switch_at_tk, x_seen)
         self._mode_now = mode_end
         self.enc.advance(facts)
         self.h_case[k % self._cap if self.ring else k] = self.enc.last_case
@@ -510,7 +585,7 @@ class ClosedLoop:
         elif not E <= 1e300:
             self.stop_reason = f"quantizer range overflow at t_{k + 1}: E = {E:.3g}"
         elif E < 1e-290:
-            self.stop_reason = (f"quantizer range underflow at t_{k + 1} (numerical floor): "
+            self.stop_reason = (f"{FLOOR_STOP} at t_{k + 1} (numerical floor): "
                                 f"E = {E:.3g}")
         if self.stop_reason:
             kk = self.k
@@ -577,12 +652,19 @@ class ClosedLoop:
             switching=switching, dos=dos, bits_per_packet=self.bits_per_packet,
             premise_ok=bool(getattr(self.enc, "premise_ok", True)),
             stop_reason=self.stop_reason, constants=self.constants,
+            robustness=dict(self.robustness_info),
         )  # fmt: skip
 
 
 def flows_for(system: SwitchedSystem) -> Flows:
     """One :class:`Flows` cache per system object (shared by every loop on that system)."""
     return per_system(system, "flows", lambda: Flows(system))
+
+
+def plant_flows(plant: SwitchedSystem, model: SwitchedSystem) -> Flows:
+    """The flows of a true ``plant`` under the controller and predictor of ``model``
+    (robustness; cached per plant object and model, which the cached flows keep alive)."""
+    return per_system(plant, ("flows-under", id(model)), lambda: Flows(plant, model=model))
 
 
 def load_trace(path: str | Path) -> dict[str, Any]:

@@ -23,6 +23,12 @@ import numpy as np
 from ._types import FloatArray, IntArray
 from .errors import OptionError
 
+#: How a run's stop at the numerical floor of the quantizer range begins (``E < 1e-290``; every
+#: engine writes it: ``loop.ClosedLoop``, ``batch.BatchLoop``, ``kernels.stop_message``). A limit
+#: of floating point, not of the loop: the falsifier and the sweeps judge such a run at the
+#: instant it stopped instead of counting the stop as divergence.
+FLOOR_STOP = "quantizer range underflow"
+
 
 def check_levels(N: int) -> int:
     """Validate the number of levels: an odd integer >= 1 (Sec. Quantizers: N odd)."""

@@ -7,6 +7,7 @@ One generator, injected (DESIGN.md style 4): every stochastic part draws from th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -110,6 +111,30 @@ def make_scenario(
     desc = (f"seed {seed}: {switching} switching (dwell {tau_d} s, {sw.n_switches} switches), "
             f"{dos} DoS ({sched.n_attacks} attacks, {sched.total_duration(0, t_end):.3g} s)")
     return Scenario(sw, sched, budget, desc)
+
+
+def paper_scenario(example: str, strategy: str, seed: int, t_end: float,
+                   dos: str = "random") -> tuple[SwitchedSystem, dict[str, Any], Scenario]:
+    """``(system, settings, scenario)`` of one of the paper's panels (``swq_gym.paper``): its
+    budget; Example B switches periodically (on the sampling grid, tau_d = 20 periods), S1-cor
+    by Corollary 1's rule, the others at random instants; DoS drawn at random within the
+    budget (``dos="none"``: the same switching signal, no attack)."""
+    from . import paper, systems
+
+    system = systems.get(example)
+    st = paper.settings(example, strategy)
+    budget = make_budget(tau_D=st.get("tau_D"), T=st.get("T"), n_min=st.get("n_min"),
+                         n_max=st.get("n_max") if "n_min" in st else None,
+                         max_length=st.get("n_max") if "n_min" not in st else None)
+    if example == "B":
+        switching = "periodic"  # on the sampling grid (tau_d = 2 s = 20 periods)
+    elif strategy == "S1-cor":
+        switching = "corollary"
+    else:
+        switching = "random"
+    sc = make_scenario(system, t_end, seed, tau_d=st["tau_d"], switching=switching,
+                       dos=dos, budget=budget)
+    return system, st, sc
 
 
 def _means(budget: Budget, tau: float) -> tuple[float, float]:

@@ -95,3 +95,25 @@ def test_falsify_cli_json_and_errors(capsys, tmp_path):
         falsify("A", "S1", extra_premise="aligned")
     assert main(["falsify", "--replay", str(tmp_path / "nope.json")]) == 2
     assert "no counterexample file" in capsys.readouterr().err
+
+
+def test_a_stop_at_the_range_floor_is_not_growth() -> None:
+    """S1's range can shrink below the smallest double (Example A after ~35 s): the loop stops
+    with "quantizer range underflow"; that run is judged at the stop, not counted as growth. A
+    divergence stop still is growth."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from swq_gym.adversary.falsify import violations
+    from swq_gym.loop import FLOOR_STOP
+
+    K = 5
+    base = dict(n_steps=K, saturated=np.zeros(K + 1, bool), delivered=np.ones(K, bool),
+                uniform=np.ones(K, bool), x=np.ones((K + 1, 2)))
+    floor = SimpleNamespace(**base, stop_reason=FLOOR_STOP + " at t_5 (numerical floor)")
+    assert violations(floor, 0.5) == {}
+    diverged = SimpleNamespace(**base, stop_reason="diverged: ||x(t_5)|| = 1e9 > 1e8")
+    assert violations(diverged, 1e9) == {"growth": K}
+    grew = SimpleNamespace(**base, stop_reason=FLOOR_STOP)
+    assert violations(grew, 2.0) == {"growth": K}

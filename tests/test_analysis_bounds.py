@@ -13,6 +13,7 @@ from hypothesis.extra.numpy import arrays
 from scipy.integrate import quad_vec
 from scipy.linalg import expm
 
+from swq_gym import matrices as mx
 from swq_gym import systems
 from swq_gym.analysis import (
     FAMILIES,
@@ -26,7 +27,6 @@ from swq_gym.analysis import (
     spectral_radius,
     system_bounds,
 )
-from swq_gym.analysis import matrices as mx
 from swq_gym.errors import OptionError
 from swq_gym.flows import Flows, abar
 

@@ -182,3 +182,25 @@ def test_errors_name_the_culprit(tmp_path: object, capsys: pytest.CaptureFixture
         load_constants(tmp_path / "none.json", s)  # type: ignore[operator]
     with pytest.raises(SystemExit):
         main(["check", "--system", "C", "--strategy", "S3", "--constants", "nope"])
+
+
+def test_design_report_generates(tmp_path: object) -> None:
+    from swq_gym.analysis.design_report import generate
+
+    path = tmp_path / "design.md"  # type: ignore[operator]
+    res = generate(path, cases=[("B", "S4-TT")], examples=(), points=2)
+    text = path.read_text()
+    assert "| B | S4-TT | thm_time | 3 |" in text
+    assert res["least_N"]["B/S4-TT"]["optimised"] == 3.0
+
+
+def test_study_design_is_certified_and_its_file_checks(tmp_path: object) -> None:
+    """The setting the demo's certified sweep and the falsifier use on Example B."""
+    from swq_gym.analysis.design import study_design
+
+    sd = study_design("B", tmp_path)
+    assert sd["strategy"] == "S3" and sd["design"]["certified"] is True
+    d = sd["design"]
+    res = check("B", "S3", constants=sd["constants"], fill_defaults=False,
+                **{k: d[k] for k in ("N", "tau_d", "tau_D", "T")})
+    assert res.passed

@@ -428,7 +428,8 @@ def test_bad_kwargs_name_the_culprit(kwargs: dict, exc: type, message: str) -> N
     ({"attacker": "random", "attacker_kwargs": {"rate": 1}}, "bad attacker_kwargs"),
     ({"attacker": "/no/such/model.zip"}, "does not exist"),
     ({"lag_weight": float("nan")}, "lag_weight"),
-    ({"obs": "full"}, r"unknown keyword argument\(s\) \['obs'\]"),
+    ({"obs": "radar"}, r"obs must be one of \('realistic', 'full'\)"),
+    ({"channel_history": 4}, r"unknown keyword argument\(s\) \['channel_history'\]"),
 ])
 def test_bad_defender_kwargs_name_the_culprit(kwargs: dict, message: str) -> None:
     with pytest.raises(OptionError, match=message):

@@ -169,7 +169,7 @@ def test_finding_no_certified_pair_makes_example_a_s2_s3_contract_at_the_papers_
     attack-free zoom-in factor Lambda^2 = lambda + rho ||B^d|| / N of Strategy 2 (N = 125) and
     Upsilon^2 of Strategy 3 (N = 175) above 1, so their ranges grow even without attack; the
     printed (invalid) pairs give factors below 1. Scanned over rates from the spectral radius to 1."""
-    from swq_gym.analysis import matrices as mx
+    from swq_gym import matrices as mx
     from swq_gym.analysis.bounds import certify
 
     system = systems.get("A")
@@ -195,13 +195,20 @@ def test_interpretation_defaults_are_pinned():
     assert not np.allclose(d3.U4, s3_constants(C, 155, upsilon4="table").U4)
     # the sum and product readings of hat A_pq^d differ inside the period (for Example C the
     # max over tbar sits at an end point, where they agree, so Upsilon^4 does not move)
-    from swq_gym.analysis import matrices as mx
+    from swq_gym import matrices as mx
 
     half = C.tau_s / 2
     assert not np.allclose(mx.hat_A_pq_d(C, 0, 1, half, "derived"),
                            mx.hat_A_pq_d(C, 0, 1, half, "as-printed"))
     d2 = s2_constants(C, 105, 18)
     assert d2.options == {"psi_l_min": 0, "lambda4": "physical", "lambda5_mode": "pre-switch",
-                          "reading": "derived"}
+                          "lambda6_reading": "derived"}
     assert not np.allclose(d2.L4, s2_constants(C, 105, 18, lambda4="calA_pp").L4)
-    assert not np.allclose(d2.L6, s2_constants(C, 105, 18, reading="as-printed").L6)
+    assert not np.allclose(d2.L6, s2_constants(C, 105, 18, lambda6_reading="as-printed").L6)
+    # the old name of the option is an error that names it (the strategy option and Theorem
+    # thm1_ori's are one option, lambda6_reading)
+    from swq_gym import strategies as strat
+    from swq_gym.errors import OptionError
+
+    with pytest.raises(OptionError, match="reading"):
+        strat.build("S2", C, 105, 1.0, reading="as-printed")

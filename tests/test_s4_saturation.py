@@ -20,8 +20,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swq_gym import matrices as mx
 from swq_gym import systems
-from swq_gym.analysis import matrices as mx
 from swq_gym.analysis.conditions import check
 from swq_gym.loop import simulate
 from swq_gym.strategies.s4 import s4_constants

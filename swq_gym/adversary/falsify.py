@@ -49,7 +49,7 @@ import numpy as np
 from .. import paper
 from ..analysis.conditions import check, theorem_of
 from ..errors import OptionError
-from ..loop import Trace
+from ..loop import FLOOR_STOP, Trace
 from ..model import SwitchedSystem
 from ..scenarios import make_budget
 from ..strategies.base import inf_norm
@@ -288,7 +288,10 @@ def violations(tr: Trace, final_norm: float) -> dict[str, int]:
     if des.size:
         out["desync"] = int(des[0])
     x0 = inf_norm(tr.x[0])
-    if tr.stop_reason or not final_norm <= x0:
+    # a stop at the numerical floor of the range (underflow) is no growth: the run is judged
+    # at the instant it stopped, like a run that ended there
+    floor = tr.stop_reason.startswith(FLOOR_STOP)
+    if (tr.stop_reason and not floor) or not final_norm <= x0:
         out["growth"] = K
     return out
 
@@ -508,6 +511,7 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
                                 eff["random_signals"], seed)
     searched: dict[str, int] = {}
     counts = {k: 0 for k in INVARIANTS}
+    floor_stops = 0
     rejected, runs = 0, 0
     first: Run | None = None
     from tqdm import tqdm
@@ -533,6 +537,7 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
                 rejected += 1
                 continue
             runs += 1
+            floor_stops += bool(tr.stop_reason.startswith(FLOOR_STOP))
             found = violations(tr, final)
             for k in found:
                 counts[k] += 1
@@ -551,6 +556,11 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
                      "some k (docs/reproduction.md): the lemmas behind the update laws assume "
                      "valid bounds, so a violation with them is no counterexample to the "
                      "theorem")
+    if floor_stops:
+        notes.append(f"{floor_stops} of {runs} runs stopped early at the numerical floor of the "
+                     "quantizer range (underflow below the smallest double): the range shrank "
+                     "faster than floating point can follow; growth was judged at the stop, "
+                     "saturation and desync up to it")
     if not res.passed:
         notes.append(f"the conditions of {res.theorem} fail ({', '.join(res.failed)}): the "
                      "theorem promises nothing for this setting; the search ran for "

@@ -29,6 +29,7 @@ import numpy as np
 
 from .._types import FloatArray
 from ..batch import BATCHED, BatchLoop
+from ..errors import OptionError
 from ..loop import ClosedLoop
 from ..strategies.base import inf_norm
 from ..timing import SwitchingSignal
@@ -205,9 +206,19 @@ def fresh_rows(system: Any, strategy: str, N: int, initial_mode: int = 0,
                engine: str = "auto", history: int = 64, **kw: Any) -> Rows:
     """One row at ``t_0`` on the fastest engine the strategy has (``engine="auto"``), or on the
     one named: ``"batch"`` (S1-S3) or ``"loop"`` (every strategy). ``history``: the batched
-    decoder's ring of past instants (Case 8 rebuilds; the loop keeps its whole history)."""
+    decoder's ring of past instants (Case 8 rebuilds; the loop keeps its whole history).
+    A ``robustness`` keyword with an option on (:mod:`swq_gym.robustness`) runs on the loop
+    only: ``"auto"`` picks it, ``"batch"`` is an error."""
     if engine not in ("auto", "batch", "loop"):
         raise ValueError(f"engine must be 'auto', 'batch' or 'loop', got {engine!r}")
+    rob = kw.get("robustness")
+    if rob is not None and rob.on:
+        if engine == "batch":
+            raise OptionError(f"engine='batch' cannot run robustness options "
+                              f"({rob.describe()}); use engine='loop' or 'auto'")
+        return LoopRows.fresh(system, strategy, N, initial_mode, **kw)
+    kw.pop("robustness", None)
+    kw.pop("seed", None)
     if engine == "batch" or (engine == "auto" and strategy in BATCHED):
         return BatchRows.fresh(system, strategy, N, initial_mode, history=history, **kw)
     return LoopRows.fresh(system, strategy, N, initial_mode, **kw)

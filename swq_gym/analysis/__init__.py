@@ -8,7 +8,9 @@ and checks the decay constants ``(rho, lambda)``, ``(xi, eta)``, ``(hat rho, hat
 
 from __future__ import annotations
 
-from . import bounds, matrices
+from .. import matrices
+from ..matrices import READINGS, AnalysisError, inf_norm, spectral_radius
+from . import bounds
 from .bounds import (
     DEFAULT_C_MAX,
     DEFAULT_K_CAP,
@@ -26,7 +28,6 @@ from .bounds import (
     fit,
     system_bounds,
 )
-from .matrices import READINGS, AnalysisError, inf_norm, spectral_radius
 
 __all__ = [
     "bounds",

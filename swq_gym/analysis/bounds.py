@@ -2,7 +2,7 @@
 ``(xi, eta)``, ``(hat rho, hat lambda)``, ``(hat xi, hat eta)``; Appendix "Parameters chosen",
 Tables ``table12`` and ``table121``).
 
-The norm is the induced infinity norm (:func:`swq_gym.analysis.matrices.inf_norm`). ``k = 0`` is
+The norm is the induced infinity norm (:func:`swq_gym.matrices.inf_norm`). ``k = 0`` is
 included (the paper's proofs use ``||M^0|| = 1 <= c``, e.g. the ``i = n - 1`` term of the sum in
 the proof of Theorem ``thm1``), so every valid ``c`` is at least 1.
 
@@ -31,11 +31,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .. import matrices as mx
 from .._types import FloatArray, JSONDict
 from ..errors import OptionError
+from ..matrices import AnalysisError, inf_norm, spectral_radius
 from ..model import SwitchedSystem
-from . import matrices as mx
-from .matrices import AnalysisError, inf_norm, spectral_radius
 
 DEFAULT_C_MAX = 2.0
 """Default ``c_max`` of :func:`fit`: the constant (``rho``, ``xi`` ...) may be at most 2."""
@@ -573,7 +573,7 @@ class FamilyMatrix(NamedTuple):
 def family_matrices(system: SwitchedSystem, reading: str = "as-printed") -> list[FamilyMatrix]:
     """Every matrix the paper bounds, in the order of :data:`FAMILIES`: ``A_p^d`` for each
     ``p``; ``[A_pq^d(tau_s); 0]`` for each ``p != q`` (``reading`` as in
-    :mod:`swq_gym.analysis.matrices`); ``hat A_p^cl``; ``hat A_p^d``. Names are 1-based like
+    :mod:`swq_gym.matrices`); ``hat A_p^cl``; ``hat A_p^d``. Names are 1-based like
     the paper (``c_name="xi_12"`` for ``modes=(0, 1)``); ``paper_keys`` are the
     ``system.paper_constants`` keys holding the printed ``(c, r)`` (``eta_pq`` is read from
     ``eta_p``)."""
@@ -624,7 +624,7 @@ def system_bounds(
     * ``(rho_p, lambda_p)``: ``||(A_p^d)^k|| <= rho_p lambda_p^k`` (equ_xtk1_ds, table12);
     * ``(xi_pq, eta_pq)``, ``p != q``: ``||[A_pq^d(tau_s); 0]^k|| <= xi_pq eta_pq^k``
       (equ_closed_asy, Appendix "Parameters chosen"); ``reading`` selects the as-printed or
-      derived ``tilde calA_pq`` (:mod:`swq_gym.analysis.matrices`);
+      derived ``tilde calA_pq`` (:mod:`swq_gym.matrices`);
     * ``(hat rho_p, hat lambda_p)``: ``||(hat A_p^cl)^k|| <= hat rho_p hat lambda_p^k``
       (table121);
     * ``(hat xi_p, hat eta_p)``: ``||(hat A_p^d)^k|| <= hat xi_p hat eta_p^k`` (table121).

@@ -188,6 +188,10 @@ def add_design_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write DIR/design.json, DIR/constants.json (for check --constants) and "
                         "DIR/design.png")
+    p.add_argument("--report", action="store_true",
+                   help="regenerate docs/design.md (least N and dwell on every example, the "
+                        "certified settings of the studies) and exit")
+    p.add_argument("--report-path", dest="report_path", default="docs/design.md")
     p.set_defaults(func=cmd_design)
     return p
 
@@ -207,6 +211,13 @@ def cmd_design(args: argparse.Namespace) -> int:
     from ..errors import OptionError
     from .design import N_LIMIT, design, plot, write_constants
 
+    if args.report:
+        from .design_report import generate
+
+        path = Path(args.report_path)
+        res = generate(path, figures=path.parent / "figures", progress=True)
+        print(f"wrote {res['path']} in {res['seconds']:.0f} s")
+        return 0
     system = systems.resolve(args.system)
     theorem_of(args.strategy)
     params = {k: getattr(args, k) for k in DESIGN_PARAMS}

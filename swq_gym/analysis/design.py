@@ -572,6 +572,8 @@ def _front(s: SwitchedSystem, strategy: str, base: dict[str, Any], opts: dict[st
     best: tuple[_Opt, dict[str, Any]] | None = None
     n_eval = 0
     last: tuple[int, ...] | None = None
+    p: dict[str, Any]
+    far: dict[str, Any]
 
     def f(p: dict[str, Any]) -> _Opt:
         nonlocal n_eval, last
@@ -620,7 +622,8 @@ def _front(s: SwitchedSystem, strategy: str, base: dict[str, Any], opts: dict[st
             p = {"tau_D": float(tD), "T": x}
             at = optimise_constants(s, strategy, {**fixed, **p}, opts, rule)
             n_eval += at.evaluations
-            front.append(FrontPoint(p, at.result.worst_margin))
+            front.append(FrontPoint({k: float(v) for k, v in p.items()},
+                                    at.result.worst_margin))
             if best is None:
                 best = (at, p)
         how = (f"least T (geometric scan + bisection, rtol 1e-3) at {points} tau_D in "
@@ -757,3 +760,136 @@ def plot(d: Design, path: str | Path) -> Path:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return path
+
+
+# --------------------------------------------------------------------------- regions
+#: Strategies whose update laws do not read the decay constants (S1's laws use Lemma 1's
+#: Gamma constants only): their certificate may use constants chosen per setting.
+LAWS_FREE_OF_DECAY = ("S1", "S1-cor")
+
+
+def certified_grid(system: SwitchedSystem | str, strategy: str, tau_D_grid: Any, T_grid: Any,
+                   constants: Any = None, rule: str = "optimised",
+                   options: Mapping[str, Any] | None = None, **params: Any) -> np.ndarray:
+    """``mask[i, j]``: the theorem certifies ``T = T_grid[i]``, ``tau_D = tau_D_grid[j]`` (rows
+    T, columns tau_D, as :func:`~swq_gym.analysis.feasibility.certified_region`), the other
+    parameters given (unset: the paper's).
+
+    Which constants: for S1 and S1-cor, whose laws do not read decay constants, the constants
+    are chosen per point (:func:`optimise_constants` with ``rule``); for S2, S3 and S4, whose
+    laws do, the run and the certificate must share one set, so every point is checked with the
+    fixed ``constants`` (``"computed"``, ``"paper"`` or a constants file; default computed).
+    Per column the least certified ``T`` is found by bisection over the rows, assuming (as the
+    conditions show) that a larger ``T`` never breaks a certificate; a fixed-constants grid is
+    evaluated at every point."""
+    from .. import systems
+
+    s = systems.resolve(system) if isinstance(system, str) else system
+    xs = [float(v) for v in tau_D_grid]
+    ys = [float(v) for v in T_grid]
+    if budget_names(strategy) != ("tau_D", "T"):
+        raise OptionError(f"{strategy} has an intermittent budget (n_min, n_max), not "
+                          f"(tau_D, T)")
+    base = _base(s, strategy, params)
+    mask = np.zeros((len(ys), len(xs)), dtype=bool)
+    if strategy not in LAWS_FREE_OF_DECAY:
+        src = "computed" if constants is None else constants
+        for i, T in enumerate(ys):
+            for j, tD in enumerate(xs):
+                mask[i, j] = check(s, strategy, constants=src, options=options,
+                                   fill_defaults=False, **{**base, "tau_D": tD, "T": T}).passed
+        return mask
+    order = np.argsort(ys)
+
+    def ok(i: int, tD: float) -> bool:
+        return optimise_constants(s, strategy, {**base, "tau_D": tD, "T": ys[i]}, options, rule,
+                                  until_certified=True).result.passed
+
+    for j, tD in enumerate(xs):
+        lo, hi = -1, len(ys)  # order[hi:] certified, order[:lo + 1] not
+        if not ok(int(order[-1]), tD):
+            continue
+        hi = len(ys) - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if ok(int(order[mid]), tD):
+                hi = mid
+            else:
+                lo = mid
+        mask[order[hi:], j] = True
+    return mask
+
+
+#: The strategy whose certified region the studies use on each example (the first of the
+#: example's strategies, in the paper's order, for which :func:`study_design` finds one).
+STUDY_ORDER = {"A": ("S1-cor", "S1", "S2", "S3"), "B": ("S3",), "C": ("S3", "S2", "S1-cor")}
+
+#: The sweep grid's mildest budget (largest tau_D, largest T; swq_gym.experiments.sweep).
+MILDEST = {"tau_D": 40.0, "T": 40.0}
+
+
+def certified_setting(example: str, strategy: str) -> dict[str, Any]:
+    """A setting of ``strategy`` on ``example`` inside a certified region (the rule of
+    :func:`study_design`; where no dwell time certifies the mildest budget at that ``N``, ``N``
+    becomes the least ``N`` certified there with the longest dwell searched, and ``tau_d`` the
+    least dwell at it): ``{"N", "tau_d", "t_end", "design"}`` (``design`` a :class:`Design`
+    certified at the paper's budget or at :data:`MILDEST`), or ``{"why": ...}`` when nothing
+    certifies even the mildest budget."""
+    from .. import paper, systems
+
+    s = systems.get(example)
+    st = paper.settings(example, strategy)
+    dN = design(s, strategy, free="N", N_limit=2001)
+    N = int(dN.setting["N"]) if dN.certified else int(st["N"])
+    here: dict[str, Any] = {"N": N, **({"tau_D": MILDEST["tau_D"], "T": MILDEST["T"]}
+                                       if budget_names(strategy) == ("tau_D", "T") else {})}
+    if design(s, strategy, **here).certified:
+        tau_d = float(st["tau_d"])
+    else:
+        dd = design(s, strategy, free="tau_d", **here)
+        if not dd.certified:
+            # no dwell at this N: the least N at the mildest budget and the longest dwell
+            mild = {k: v for k, v in here.items() if k != "N"}
+            dN2 = design(s, strategy, free="N", N_limit=2001, tau_d=_RANGES["tau_d"][1], **mild)
+            if dN2.certified:
+                here["N"] = N = int(dN2.setting["N"])
+                dd = design(s, strategy, free="tau_d", **here)
+        if not dd.certified:
+            return {"why": f"{strategy}: no dwell time certifies the mildest budget at N = {N}"
+                           f" ({', '.join(b['label'] for b in dd.blocking)}), nor does any "
+                           f"N up to 2001 with tau_d = {_RANGES['tau_d'][1]:g} s"}
+        tau_d = math.ceil(dd.setting["tau_d"] * 10.0) / 10.0
+    chosen = design(s, strategy, N=N, tau_d=tau_d)
+    if not chosen.certified:
+        chosen = design(s, strategy, **{**here, "tau_d": tau_d})
+    t_end = round(max(float(paper.T_END_DEFAULT[example]), 3.0 * tau_d), 6)
+    return {"N": N, "tau_d": tau_d, "t_end": t_end, "design": chosen}
+
+
+def study_design(example: str, out: str | Path | None = None) -> dict[str, Any]:
+    """A setting of ``example`` inside a certified region, for the sweeps, the demo and the
+    falsifier: the first strategy of :data:`STUDY_ORDER` for which :func:`certified_setting`
+    finds one. There ``N`` is the least ``N`` certified at the paper's setting when there is
+    one, else the paper's ``N``; ``tau_d`` is the paper's when the sweep grid's mildest budget
+    (:data:`MILDEST`) is certified there, else the least dwell certified at that budget rounded
+    up to 0.1 s; the horizon covers three dwell times. The constants are those the design chose
+    at the paper's budget (or at the mildest one), written to ``out/constants.json``. Returns
+    ``{"strategy", "N", "tau_d", "t_end", "constants", "design"}`` or ``{"strategy": None,
+    "why": ...}``."""
+    from .. import systems
+
+    whys = []
+    for strategy in STUDY_ORDER[example]:
+        cs = certified_setting(example, strategy)
+        if "why" in cs:
+            whys.append(cs["why"])
+            continue
+        chosen = cs["design"]
+        res: dict[str, Any] = {"strategy": strategy, "N": cs["N"], "tau_d": cs["tau_d"],
+                               "t_end": cs["t_end"], "design": chosen.as_dict(),
+                               "constants": None}
+        if out is not None:
+            res["constants"] = str(write_constants(chosen, Path(out) / "constants.json",
+                                                   systems.get(example)))
+        return res
+    return {"strategy": None, "why": "; ".join(whys)}

@@ -54,6 +54,10 @@ def attacker_setup(
     divergence_threshold: float = DIVERGENCE_THRESHOLD,
     initial_mode: int = 0,
     strategy_options: dict[str, Any] | None = None,
+    mismatch: float = 0.0,
+    disturbance: float = 0.0,
+    noise: float = 0.0,
+    range_floor: float = 0.0,
     **unknown: Any,
 ) -> tuple[LoopConfig, AttackerOptions]:
     """Resolve and validate the attacker env's keyword arguments (see :class:`SwqAttackerEnv`)."""
@@ -62,7 +66,8 @@ def attacker_setup(
         strategy, system, N, tau_d, t_end, budget,
         {"tau_D": tau_D, "T": T, "n0": n0, "kappa": kappa, "n_min": n_min, "n_max": n_max,
          "max_length": max_length},
-        x0, E0, divergence_threshold, initial_mode, strategy_options)
+        x0, E0, divergence_threshold, initial_mode, strategy_options,
+        mismatch=mismatch, disturbance=disturbance, noise=noise, range_floor=range_floor)
     opts = attacker_options(cfg, switching, switching_spread, obs, reward, saturation_bonus,
                             desync_bonus, jam_cost, divergence_bonus, Q, quadratic_clip,
                             state_scale, channel_history)
@@ -244,6 +249,12 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       ``saturation_bonus``, ``desync_bonus``, ``jam_cost``, ``divergence_bonus``.
     * ``x0``, ``E0``, ``divergence_threshold``, ``initial_mode``, ``strategy_options`` (e.g.
       ``{"gamma1_factor": "proof"}``), ``render_mode``, ``render_path``.
+    * ``mismatch``, ``disturbance``, ``noise``, ``range_floor`` (0: off): robustness options,
+      not in the paper (:mod:`swq_gym.robustness`: a seeded relative perturbation of the
+      plant's ``A_i``, ``B_i`` that the strategies do not know, a bounded jump of the state
+      after each period, bounded noise on what the encoder measures, a floor under every
+      quantizer range), drawn from children of the episode's generator. Any of them on: the
+      env runs the reference rows core (``core="fused"`` is then an error).
     * ``core``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
       ``"fused"`` (S1 and S1-cor with the DoSF/DoSD budget or none, no rendering: budget,
       period, observation and reward in one compiled call, equal to the reference to rounding;

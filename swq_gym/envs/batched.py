@@ -27,7 +27,7 @@ from .._types import FloatArray
 from ..batch import BatchLoop
 from ..errors import OptionError
 from ..timing import DoSSchedule, SwitchingSignal
-from .config import LoopConfig
+from .config import LoopConfig, robustness_unsupported
 from .core import (
     NORM_CEIL,
     NORM_FLOOR,
@@ -104,6 +104,9 @@ class BatchedAttackerCore(BudgetRows):
                  exact: bool = True) -> None:
         if isinstance(batch, bool) or int(batch) != batch or batch < 1:
             raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        why = robustness_unsupported(cfg)
+        if why:
+            raise OptionError(f"core='batched' cannot run {why}; use core='rows' or 'auto'")
         B = self.B = int(batch)
         self.cfg, self.opts = cfg, opts
         self.tau_s = cfg.tau_s

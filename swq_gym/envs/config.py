@@ -20,6 +20,7 @@ from ..errors import OptionError, check_positive
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
+from ..robustness import Robustness, robustness_from
 from ..scenarios import make_budget
 from ..systems import resolve
 from ..timing import GRID_TOL, Budget, SwitchingSignal
@@ -112,6 +113,8 @@ class LoopConfig:
     divergence_threshold: float
     initial_mode: int
     strategy_options: dict[str, Any] = field(default_factory=dict)
+    #: robustness options (not in the paper; :mod:`swq_gym.robustness`), None when all are off
+    robustness: Robustness | None = None
 
     @property
     def tau_s(self) -> float:
@@ -125,10 +128,15 @@ class LoopConfig:
     def ack(self) -> bool:
         return strategies.spec(self.strategy).ack
 
-    def new_loop(self) -> ClosedLoop:
+    def new_loop(self, rng: np.random.Generator | None = None) -> ClosedLoop:
+        """A fresh closed loop at ``t_0``; with robustness on, its random parts (the perturbed
+        plant, disturbance, noise) draw from children of the row's ``rng``
+        (``Generator.spawn``, which leaves ``rng``'s own draws as they were)."""
         return ClosedLoop(self.system, self.strategy, self.N, x0=self.x0, E0=self.E0,
                           divergence_threshold=self.divergence_threshold,
-                          initial_mode=self.initial_mode, **self.strategy_options)
+                          initial_mode=self.initial_mode, robustness=self.robustness,
+                          seed=rng if self.robustness is not None else None,
+                          **self.strategy_options)
 
 
 def finite(name: str, v: Any) -> float:
@@ -154,8 +162,17 @@ def resolve_loop_config(
     divergence_threshold: float,
     initial_mode: int,
     strategy_options: dict[str, Any] | None,
+    *,
+    mismatch: float = 0.0,
+    disturbance: float = 0.0,
+    noise: float = 0.0,
+    range_floor: float = 0.0,
 ) -> LoopConfig:
-    """Fill what is not given from the paper's setting and validate, naming any culprit."""
+    """Fill what is not given from the paper's setting and validate, naming any culprit.
+
+    ``mismatch``, ``disturbance``, ``noise``, ``range_floor``: the robustness options (not in
+    the paper; :mod:`swq_gym.robustness`), all off by default."""
+    robust = robustness_from(mismatch, disturbance, noise, range_floor)
     spec = strategies.spec(strategy)  # unknown strategy: OptionError listing the known ones
     if system is None:
         system = default_system(strategy)
@@ -224,9 +241,19 @@ def resolve_loop_config(
         initial_mode=int(initial_mode),
         strategy_options={**derived_strategy_options(spec.name, tau_d_, params),
                           **dict(strategy_options or {})},
+        robustness=robust,
     )
     cfg.new_loop()  # validates x0, E0, initial_mode and the strategy options (core messages)
     return cfg
+
+
+def robustness_unsupported(cfg: LoopConfig) -> str:
+    """Why an engine without the robustness options (the batched and fused cores) cannot run
+    ``cfg`` ("" if none is on): they run on the reference rows core only."""
+    if cfg.robustness is None:
+        return ""
+    return (f"robustness options ({cfg.robustness.describe()}; only the reference rows core, "
+            "swq_gym.loop.ClosedLoop, runs them)")
 
 
 def check_switching(kind: str | SwitchingSignal, cfg: LoopConfig, what: str = "switching") -> None:

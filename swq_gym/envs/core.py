@@ -22,6 +22,7 @@ are finite by the same clips.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -260,7 +261,7 @@ class LoopBatch(BudgetRows):
 
     # ---------------------------------------------------------------- rows
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
-        loop = self.cfg.new_loop()
+        loop = self.cfg.new_loop(rng)
         self.loops[i] = loop
         self.rngs[i] = rng
         x = loop.x
@@ -499,7 +500,8 @@ class AttackerCore(LoopBatch):
 
 # ---------------------------------------------------------------------------------------------
 class DefenderObs:
-    """The defender's observation (see :class:`~swq_gym.envs.defender.SwqDefenderEnv`)."""
+    """``obs="full"``: the defender's view with the plant state (see
+    :class:`~swq_gym.envs.defender.SwqDefenderEnv`)."""
 
     def __init__(self, core: DefenderCore) -> None:
         n, m = core.n_x, core.n_modes
@@ -533,25 +535,90 @@ class DefenderObs:
         return out
 
 
+class DefenderRealisticObs:
+    """``obs="realistic"`` (the default): only what the plant operator can see.
+
+    With ACK (Network i, S1-S3): the ACKs of its own channel, ``ack_t-H .. ack_t-1`` (1: the
+    packet of ``t_{k-j}`` arrived; ``H = ack_history``; ``ack_t-1`` is the ``ack`` of the
+    ``full`` preset), ``since_loss`` and ``since_ack`` (``log1p(periods since the last lost /
+    acknowledged packet) / log1p(K)``, 1 before any; so the length of the current run of losses
+    or deliveries is known beyond ``H``) and ``informed`` (a packet has arrived since the operator's
+    last switch, so the controller knows the plant's mode; from the operator's own switch
+    times and ACKs). Without ACK (S4) these are absent: the operator learns nothing of the
+    channel. Always: the plant mode it set and the demanded mode (one-hot), the dwell clock
+    ``since_switch`` (time since the last switch / ``tau_d``, clipped to ``SINCE_CLIP``) and
+    ``dwell_ok``, and ``time`` = ``t_k / t_end`` (the mission's deadline is the horizon). No
+    plant state, no controller internals, no attacker state: every feature is a function of
+    the operator's own actions, the ACKs and the clock.
+    """
+
+    def __init__(self, core: DefenderCore) -> None:
+        m = core.n_modes
+        self.ack = ack = core.cfg.ack
+        H = core.history
+        fb = _FeatureBuilder()
+        if ack:
+            fb.add([f"ack_t-{H - j}" for j in range(H)], 0.0, 1.0)
+            fb.add(["since_loss", "since_ack", "informed"], 0.0, 1.0)
+        fb.add([f"plant_mode{p + 1}" for p in range(m)], 0.0, 1.0)
+        fb.add([f"demanded_mode{p + 1}" for p in range(m)], 0.0, 1.0)
+        fb.add(["since_switch"], 0.0, SINCE_CLIP)
+        fb.add(["dwell_ok", "time"], 0.0, 1.0)
+        self.features = fb.done()
+        self.core = core
+        self.onehot = [[1.0 if q == p else 0.0 for q in range(m)] for p in range(m)]
+        self._log_horizon = _log1p(core.cfg.horizon)
+
+    def _since(self, i: int, last: int) -> float:
+        if last < 0:
+            return 1.0
+        return max(0.0, min(_log1p(self.core.k[i] - 1 - last) / self._log_horizon, 1.0))
+
+    def __call__(self, i: int) -> list[float]:
+        c = self.core
+        out: list[float] = []
+        if self.ack:
+            out.extend(c.hist[i])
+            out.append(self._since(i, c.last_loss_k[i]))
+            out.append(self._since(i, c.last_ack_k[i]))
+            out.append(1.0 if c.informed[i] else 0.0)
+        out.extend(self.onehot[c.plant[i]])
+        out.extend(self.onehot[c.demand[i]])
+        out.append(c.since_switch(i))
+        out.append(1.0 if c.dwell_ok_row(i) else 0.0)
+        out.append(c.time_feature(i))
+        return out
+
+
 class DefenderCore(LoopBatch):
     """Batch of defender rows: the agent switches the plant at sampling instants toward the
     demanded mode; an opponent attacker jams within the budget."""
 
     def __init__(self, cfg: LoopConfig, batch: int, opts: DefenderOptions,
                  opponent: Opponent) -> None:
-        super().__init__(cfg, batch)
+        super().__init__(cfg, batch, history=opts.ack_history)
         self.opts = opts
         self.opponent = opponent
         self.missions: list[ModePlan | None] = [None] * self.B
         self.demand = [0] * self.B
         self.switch_times: list[list[float]] = [[] for _ in range(self.B)]
         self.switch_modes: list[list[int]] = [[] for _ in range(self.B)]
-        fn = DefenderObs(self)
+        self.last_loss_k = [-1] * self.B  # the last period whose packet was lost
+        self.last_ack_k = [-1] * self.B  # the last period whose packet was acknowledged
+        self.informed = [True] * self.B  # a packet arrived since the last switch
+        # reward="excess": per row an attack-free twin of the loop, switched like it
+        self.twins: list[ClosedLoop | None] = [None] * self.B
+        self.twin_log_norm = [0.0] * self.B
+        fn: DefenderObs | DefenderRealisticObs = (
+            DefenderRealisticObs(self) if opts.obs == "realistic" else DefenderObs(self))
         self._obs_fn, self.features = fn, fn.features
-        self.term_names = ("state", "lag", "switch", "divergence")
+        self.term_names = ("state", "lag", "switch", "saturation", "divergence")
         self._dwell = cfg.tau_d * (1 - 1e-12)
 
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
+        # the twin's random parts (robustness options) must be the row's own: spawn them from
+        # a copy of the generator as it is before the row's loop spawns its children
+        twin_rng = copy.deepcopy(rng) if self.opts.reward == "excess" else None
         super().reset_row(i, rng)
         cfg, o = self.cfg, self.opts
         lo, hi = o.mission_gap
@@ -563,6 +630,13 @@ class DefenderCore(LoopBatch):
         self.last_switch_t[i] = 0.0 if o.dwell_from_start else -math.inf
         self.switch_times[i] = []
         self.switch_modes[i] = []
+        self.last_loss_k[i] = -1
+        self.last_ack_k[i] = -1
+        self.informed[i] = True
+        if twin_rng is not None:
+            twin = cfg.new_loop(twin_rng)
+            self.twins[i] = twin
+            self.twin_log_norm[i] = log_norm(inf_norm(twin.x.tolist()))
 
     def switching_signal(self, i: int) -> SwitchingSignal:
         return SwitchingSignal(self.cfg.initial_mode, np.asarray(self.switch_times[i]),
@@ -582,6 +656,21 @@ class DefenderCore(LoopBatch):
                          for i in range(self.B)], dtype=bool)
 
     def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
+        """Switch where ``actions`` is 1 and allowed, let the opponent jam, step the rows.
+
+        Reward of period ``[t_k, t_{k+1})`` (``opts``; the env card has the table):
+        ``state + lag + switch + saturation + divergence`` with ``state = -state_weight *
+        (g_k - g'_k)``, ``g_k = log ||x(t_{k+1})|| - log ||x(t_k)||`` and ``g'_k`` the same
+        growth of the row's attack-free twin loop, stepped with the same plant modes and
+        switches but every packet delivered (``reward="excess"``; the state terms sum over an
+        episode to ``-state_weight`` times the damage in excess of the twin's), ``-state_weight
+        g_k`` (``"growth"``: sums to ``-state_weight`` times the damage) or ``-state_weight
+        tau_s min(x' Q x, cost_clip)`` (``"quadratic"``), ``lag = -lag_weight tau_s`` if the
+        plant's mode over
+        the period differs from the mode demanded at ``t_k``, ``switch = -switch_cost`` per
+        switch, ``saturation = -saturation_penalty`` if the quantizer clipped at ``t_k``,
+        ``divergence = -divergence_penalty`` when the loop stops.
+        """
         idx, active = self._rows(rows)
         want = np.asarray(actions) == 1
         if active is not None:
@@ -593,9 +682,10 @@ class DefenderCore(LoopBatch):
                                                dtype=bool), active)
         jl, before, sl = jam.tolist(), self._jamming_before.tolist(), switch.tolist()
         o, tau = self.opts, self.tau_s
+        quad = o.reward == "quadratic"
         B = self.B
         reward = [0.0] * B
-        zero = (0.0, 0.0, 0.0, 0.0)
+        zero = (0.0, 0.0, 0.0, 0.0, 0.0)
         terms: list[tuple[float, ...]] = [zero] * B
         terminated = [False] * B
         for i in idx:
@@ -610,19 +700,43 @@ class DefenderCore(LoopBatch):
                 self.last_switch_t[i] = k * tau
                 self.switch_times[i].append(k * tau)
                 self.switch_modes[i].append(demand_now)
+                self.informed[i] = False
             mode = self.plant[i]
             j = jl[i]
             loop.step(j, mode, (), sw)
-            self._record(i, loop, k, j, j and not before[i])
+            prev = self._record(i, loop, k, j, j and not before[i])
+            if j:
+                self.last_loss_k[i] = k
+            else:
+                self.last_ack_k[i] = k
+                self.informed[i] = True
             plan.advance()
             self.demand[i] = plan.mode
-            t_state = -o.state_weight * tau * quadratic(loop.x, o.Q, o.cost_clip)
+            if quad:
+                t_state = -o.state_weight * tau * quadratic(loop.x, o.Q, o.cost_clip)
+            else:
+                g = self.log_norm[i] - prev
+                twin = self.twins[i]
+                if twin is not None:
+                    g -= self._twin_growth(i, twin, mode, sw)
+                t_state = -o.state_weight * g
             t_lag = -o.lag_weight * tau if mode != demand_now else 0.0
             t_sw = -o.switch_cost if sw else 0.0
+            t_sat = -o.saturation_penalty if self.saturated[i] else 0.0
             t_div = 0.0
             if self.stopped[i]:
                 terminated[i] = True
                 t_div = -o.divergence_penalty
-            terms[i] = (t_state, t_lag, t_sw, t_div)
-            reward[i] = t_state + t_lag + t_sw + t_div
+            terms[i] = (t_state, t_lag, t_sw, t_sat, t_div)
+            reward[i] = t_state + t_lag + t_sw + t_sat + t_div
         return StepOut(reward, terms, self.term_names, terminated, blocked, switch)
+
+    def _twin_growth(self, i: int, twin: ClosedLoop, mode: int, switched: bool) -> float:
+        """Step row ``i``'s attack-free twin through the period in ``mode`` (switched at
+        ``t_k`` like the row) and return its log growth (0 once the twin has stopped)."""
+        if twin.stop_reason:
+            return 0.0
+        twin.step(False, mode, (), switched)
+        prev = self.twin_log_norm[i]
+        self.twin_log_norm[i] = new = log_norm(inf_norm(twin.x.tolist()))
+        return new - prev

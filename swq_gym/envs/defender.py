@@ -139,9 +139,13 @@ def defender_setup(
     attacker_kwargs: dict[str, Any] | None = None,
     attacker_algo: str = "MaskablePPO",
     attacker_obs: str = "channel",
-    state_weight: float = 1.0,
+    obs: str = "realistic",
+    ack_history: int = 8,
+    reward: str = "excess",
+    state_weight: float = 2.0,
     lag_weight: float = 1.0,
     switch_cost: float = 0.0,
+    saturation_penalty: float = 1.0,
     divergence_penalty: float = 100.0,
     Q: Any = None,
     cost_clip: float = 1e4,
@@ -151,6 +155,10 @@ def defender_setup(
     divergence_threshold: float = DIVERGENCE_THRESHOLD,
     initial_mode: int = 0,
     strategy_options: dict[str, Any] | None = None,
+    mismatch: float = 0.0,
+    disturbance: float = 0.0,
+    noise: float = 0.0,
+    range_floor: float = 0.0,
     **unknown: Any,
 ) -> tuple[LoopConfig, DefenderOptions, Opponent]:
     """Resolve and validate the defender env's keyword arguments (see :class:`SwqDefenderEnv`)."""
@@ -159,10 +167,12 @@ def defender_setup(
         strategy, system, N, tau_d, t_end, budget,
         {"tau_D": tau_D, "T": T, "n0": n0, "kappa": kappa, "n_min": n_min, "n_max": n_max,
          "max_length": max_length},
-        x0, E0, divergence_threshold, initial_mode, strategy_options)
+        x0, E0, divergence_threshold, initial_mode, strategy_options,
+        mismatch=mismatch, disturbance=disturbance, noise=noise, range_floor=range_floor)
     opts = defender_options(cfg, mission, mission_gap, dwell_from_start, state_weight,
                             lag_weight, switch_cost, divergence_penalty, Q, cost_clip,
-                            state_scale)
+                            state_scale, obs=obs, ack_history=ack_history, reward=reward,
+                            saturation_penalty=saturation_penalty)
     opponent = make_opponent(attacker, attacker_kwargs, attacker_algo, attacker_obs)
     return cfg, opts, opponent
 
@@ -201,7 +211,26 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     ## Observation Space
 
-    ``Box(float32)``, fixed at construction (``env.unwrapped.feature_names``):
+    ``Box(float32)``, fixed at construction (``env.unwrapped.feature_names``). ``obs=
+    "realistic"`` (the default) holds only what the plant operator can see: its own channel's
+    ACKs, the modes it set and is asked for, its dwell clock and the time (no plant state, no
+    controller internals, no attacker state; ``H = ack_history``, default 8):
+
+    | Index | Observation | Range |
+    |-------|-------------|-------|
+    | 0..H-1 | ``ack_t-H .. ack_t-1``: 1 if the packet of ``t_{k-j}`` was acknowledged (S1-S3 only) | {0, 1} |
+    | next 1 | ``since_loss``: ``log1p(periods since the last lost packet) / log1p(K)``, 1 before any (S1-S3 only) | [0, 1] |
+    | next 1 | ``since_ack``: the same for the last acknowledged packet (S1-S3 only) | [0, 1] |
+    | next 1 | ``informed``: a packet was acknowledged since the last switch (S1-S3 only) | {0, 1} |
+    | next m | plant mode one-hot (the mode the operator set) | {0, 1} |
+    | next m | demanded mode one-hot | {0, 1} |
+    | next 1 | ``since_switch``: time since the last switch / ``tau_d`` | [0, 10] |
+    | next 1 | ``dwell_ok``: the dwell time has passed | {0, 1} |
+    | last | ``time``: ``t_k / t_end`` (the mission's deadline is the horizon) | [0, 1] |
+
+    Without ACK (S4, Network ii) the operator learns nothing of the channel and the first four
+    rows are absent. ``obs="full"`` (the layout of swq-gym 0.1) adds what only a simulator
+    knows:
 
     | Index | Observation | Range |
     |-------|-------------|-------|
@@ -217,10 +246,28 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     ## Rewards
 
-    ``-tau_s (state_weight * min(x(t_{k+1})' Q x(t_{k+1}), cost_clip) + lag_weight * lag_k)
-    - switch_cost * switched - divergence_penalty * terminated``, where ``lag_k = 1`` when the
-    plant mode over ``[t_k, t_{k+1})`` differs from the mode demanded at ``t_k``. Terms in
-    ``info["reward_terms"]``.
+    The sum of five terms per period ``[t_k, t_{k+1})`` (``info["reward_terms"]``):
+
+    | term | value |
+    |------|-------|
+    | ``state`` | ``reward="excess"`` (default): ``-state_weight (g_k - g'_k)`` with ``g_k = log ||x(t_{k+1})|| - log ||x(t_k)||`` and ``g'_k`` the same growth of an attack-free twin of the loop, switched exactly like it (every packet delivered); ``"growth"``: ``-state_weight g_k``; ``"quadratic"``: ``-state_weight tau_s min(x(t_{k+1})' Q x(t_{k+1}), cost_clip)`` |
+    | ``lag`` | ``-lag_weight tau_s`` if the plant's mode over the period differs from the mode demanded at ``t_k`` |
+    | ``switch`` | ``-switch_cost`` if the plant switched at ``t_k`` |
+    | ``saturation`` | ``-saturation_penalty`` if the quantizer saturated at the period's instant |
+    | ``divergence`` | ``-divergence_penalty`` when the loop stops (termination) |
+
+    Defaults: ``state_weight = 2`` (one e-fold of excess growth costs as much as 2 s of lag),
+    ``lag_weight = 1`` (per second), ``switch_cost = 0``, ``saturation_penalty = 1``,
+    ``divergence_penalty = 100``. Over an episode the excess state terms sum to ``-state_weight``
+    times the damage ``log(||x(t_K)|| / ||x(t_0)||)`` in excess of the twin's: what the attack
+    did given the operator's switches. The twin removes what the switches do to the attack-free
+    loop (modes decay at different rates; the time of a switch shifts the transient), which the
+    operator is not asked to optimise; the attack-free return is ``-lag_weight`` times the
+    seconds of lag. Switching while the channel is jammed costs through ``state`` (the
+    controller and the decoder stay in the old mode until a packet arrives, and the encoder
+    widens its range), holding costs through ``lag``: neither "never switch" nor
+    "switch as soon as allowed" is optimal against a jammer that targets switches
+    (docs/defender.md).
 
     ## Starting State
 
@@ -237,7 +284,8 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
     The loop and budget arguments of the attacker env (``strategy``, ``system``, ``N``,
     ``tau_d``, ``t_end``, ``budget``, ``tau_D``, ``T``, ``n0``, ``kappa``, ``n_min``, ``n_max``,
     ``max_length``, ``x0``, ``E0``, ``divergence_threshold``, ``initial_mode``,
-    ``strategy_options``), and:
+    ``strategy_options``, and the robustness options ``mismatch``, ``disturbance``, ``noise``,
+    ``range_floor``: :mod:`swq_gym.robustness`, not in the paper), and:
 
     * ``mission``: ``"random"`` (demand changes after gaps uniform in ``mission_gap``,
       default ``(0.5 tau_d, 2 tau_d)`` seconds, to a random other mode), a ``SwitchingSignal``
@@ -253,8 +301,12 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       decision), or the path of a
       trained SB3 model (``attacker_algo``: MaskablePPO, PPO, A2C, DQN; ``attacker_obs``: the
       preset it was trained with). **SB3 zip files contain pickles: load only files you trust.**
-    * ``state_weight``, ``lag_weight``, ``switch_cost``, ``divergence_penalty``, ``Q``,
-      ``cost_clip``, ``state_scale``, ``render_mode``, ``render_path``.
+    * ``obs``: ``"realistic"`` (default) or ``"full"``; ``ack_history`` (8): the ACKs in the
+      realistic observation.
+    * ``reward``: the state term, ``"excess"`` (default), ``"growth"`` or ``"quadratic"``;
+      ``state_weight``, ``lag_weight``, ``switch_cost``, ``saturation_penalty``,
+      ``divergence_penalty`` (each >= 0), ``Q``, ``cost_clip`` (quadratic only),
+      ``state_scale`` (the full observation's state scaling), ``render_mode``, ``render_path``.
     * ``verbose_info`` (False): infos hold ``switched``, ``switch_blocked``, ``jammed``,
       ``reward_terms`` (and ``termination_reason``); True adds the loop's state as in the
       attacker env, and ``demanded_mode``.
@@ -263,7 +315,10 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     ## Version History
 
-    * v0: initial version (swq-gym 0.1).
+    * v0: initial version (swq-gym 0.1); the realistic observation, the ``excess`` reward and
+      the ``saturation`` term became the defaults later in v0 (``obs="full"``,
+      ``reward="quadratic"``, ``state_weight=1``, ``saturation_penalty=0`` restore the old
+      env).
 
     ## Example
 
@@ -273,7 +328,7 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
     >>> obs, info = env.reset(seed=0)
     >>> obs, reward, terminated, truncated, info = env.step(0)
     >>> sorted(info["reward_terms"])
-    ['divergence', 'lag', 'state', 'switch']
+    ['divergence', 'lag', 'saturation', 'state', 'switch']
     """
 
     metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 4}

@@ -65,7 +65,7 @@ from ..kernels import (
     attacker_step,
 )
 from ..timing import GRID_TOL, DoSSchedule, FrequencyDurationBudget, SwitchingSignal
-from .config import LoopConfig
+from .config import LoopConfig, robustness_unsupported
 from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
 from .schedule import ModePlan, alternating_modes, draw_random_chunks
@@ -76,6 +76,9 @@ FUSED_STRATEGIES = ("S1", "S1-cor")
 
 def fused_unsupported(cfg: LoopConfig) -> str:
     """Why the fused core cannot run this configuration ("" if it can)."""
+    why = robustness_unsupported(cfg)
+    if why:
+        return why
     if cfg.strategy not in FUSED_STRATEGIES:
         return f"strategy {cfg.strategy} (fused: {FUSED_STRATEGIES})"
     b = cfg.budget

@@ -16,6 +16,13 @@ from .config import GRID_SWITCHING, LoopConfig, check_switching, finite
 
 OBS_PRESETS = ("full", "channel")
 REWARDS = ("growth", "quadratic")
+#: State terms of the defender's reward: ``excess`` (the default: log growth beyond an
+#: attack-free twin loop under the same switches), ``growth`` (log growth), ``quadratic``.
+DEFENDER_REWARDS = ("excess", "growth", "quadratic")
+#: Observation presets of the defender env: ``realistic`` (the default: what a plant operator
+#: sees - its own channel's ACKs, the demanded and current modes, the dwell clock, the time)
+#: and ``full`` (adds the plant state, the controller mode and the encoder range).
+DEFENDER_OBS_PRESETS = ("realistic", "full")
 
 
 def quadratic_weight(Q: Any, n: int) -> FloatArray:
@@ -91,9 +98,13 @@ class DefenderOptions:
     mission: str | SwitchingSignal
     mission_gap: tuple[float, float]
     dwell_from_start: bool
+    obs: str
+    ack_history: int
+    reward: str
     state_weight: float
     lag_weight: float
     switch_cost: float
+    saturation_penalty: float
     divergence_penalty: float
     Q: FloatArray
     cost_clip: float
@@ -103,7 +114,9 @@ class DefenderOptions:
 def defender_options(cfg: LoopConfig, mission: Any, mission_gap: Any, dwell_from_start: bool,
                      state_weight: float, lag_weight: float, switch_cost: float,
                      divergence_penalty: float, Q: Any, cost_clip: float,
-                     state_scale: float) -> DefenderOptions:
+                     state_scale: float, obs: str = "realistic", ack_history: int = 8,
+                     reward: str = "excess",
+                     saturation_penalty: float = 0.0) -> DefenderOptions:
     if cfg.n_modes < 2:
         raise OptionError(f"the defender env needs at least two modes; system "
                           f"{cfg.system.name} has {cfg.n_modes}")
@@ -132,12 +145,24 @@ def defender_options(cfg: LoopConfig, mission: Any, mission_gap: Any, dwell_from
     sc = finite("state_scale", state_scale)
     if cc <= 0 or sc <= 0:
         raise OptionError(f"cost_clip and state_scale must be > 0, got {cc}, {sc}")
+    if obs not in DEFENDER_OBS_PRESETS:
+        raise OptionError(f"obs must be one of {DEFENDER_OBS_PRESETS}, got {obs!r}")
+    if reward not in DEFENDER_REWARDS:
+        raise OptionError(f"reward must be one of {DEFENDER_REWARDS}, got {reward!r}")
+    if isinstance(ack_history, bool) or not isinstance(ack_history, (int, np.integer)) or \
+            ack_history < 1:
+        raise OptionError(f"ack_history must be an integer >= 1, got {ack_history!r}")
+    weights = {name: finite(name, v) for name, v in (
+        ("state_weight", state_weight), ("lag_weight", lag_weight),
+        ("switch_cost", switch_cost), ("saturation_penalty", saturation_penalty),
+        ("divergence_penalty", divergence_penalty))}
+    negative = sorted(k for k, v in weights.items() if v < 0)
+    if negative:
+        raise OptionError(f"{', '.join(negative)} must be >= 0 (each is a cost), got "
+                          f"{ {k: weights[k] for k in negative} }")
     return DefenderOptions(
         mission=mission, mission_gap=(lo, hi), dwell_from_start=bool(dwell_from_start),
-        state_weight=finite("state_weight", state_weight),
-        lag_weight=finite("lag_weight", lag_weight),
-        switch_cost=finite("switch_cost", switch_cost),
-        divergence_penalty=finite("divergence_penalty", divergence_penalty),
+        obs=obs, ack_history=int(ack_history), reward=reward, **weights,
         Q=quadratic_weight(Q, cfg.system.n_x), cost_clip=cc, state_scale=sc,
     )
 

@@ -30,6 +30,7 @@ from ..errors import OptionError, check_choice
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
 from .batched import BatchedAttackerCore
+from .config import robustness_unsupported
 from .core import AttackerCore, DefenderCore, StepOut
 from .defender import ModelAttacker, defender_setup
 from .fused import FusedAttackerCore, resolve_threads
@@ -302,8 +303,9 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
                               "render; use core='rows' (or 'auto') with render_mode")
         kind = choose_fused(self.cfg, core, render_mode) if core in ("auto", "fused") \
             else ""
-        if not kind:
-            use_batch = batched and render_mode is None and core != "rows"
+        if not kind:  # robustness options run on the rows core only (batched: an error)
+            use_batch = batched and render_mode is None and core != "rows" and \
+                (core == "batched" or not robustness_unsupported(self.cfg))
             kind = "batched" if use_batch else "rows"
         self.core_kind = kind
         B = int(num_envs)

@@ -79,9 +79,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     name = Path(str(policy)).name.replace(".zip", "")
     out = Path(args.out or f"results/eval_{res['strategy']}_{name}_s{args.seed}")
     paths = write_eval(res, out)
-    keys = ("stabilised_fraction", "damage", "damage_mean", "final_norm", "peak_norm",
+    keys: tuple[str, ...] = ("stabilised_fraction", "damage", "damage_mean", "final_norm",
+                             "peak_norm",
             "convergence_rate",
             "saturations", "desyncs", "packets_lost", "bits_sent", "budget_ok_fraction")
+    if args.side == "defender":  # who played whom, and the defender's own metrics first
+        keys = ("defender", "opponent", "return_mean", "lag_fraction", "switches", *keys)
     print(json.dumps({k: res[k] for k in keys}, indent=2))
     print(f"written: {paths['json']}, {paths['plot']}")
     return 0
@@ -144,14 +147,22 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def constants_file(value: str) -> str:
+    """``--constants`` of ``sweep``: an existing ``.json`` constants file."""
+    if not value.endswith(".json") or not Path(value).is_file():
+        raise argparse.ArgumentTypeError(f"expected an existing .json constants file (swq-gym "
+                                         f"design --out DIR writes DIR/constants.json), got "
+                                         f"{value!r}")
+    return value
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import sweep
 
-    base = None
-    if args.system is not None:
-        base = {k: v for k, v in (("N", args.N), ("tau_d", args.tau_d), ("tau_D", args.tau_D),
-                                  ("T", args.T), ("n_min", args.n_min), ("n_max", args.n_max),
-                                  ("t_end", args.t_end)) if v is not None}
+    base = {k: v for k, v in (("N", args.N), ("tau_d", args.tau_d), ("tau_D", args.tau_D),
+                              ("T", args.T), ("n_min", args.n_min), ("n_max", args.n_max),
+                              ("t_end", args.t_end), ("constants", args.constants))
+            if v is not None} or None
     res = sweep(args.grid, args.strategies, args.attackers, seeds=args.seeds, size=args.size,
                 system=args.system, base=base,
                 workers=args.workers, backend=args.backend, address=args.address,
@@ -201,11 +212,12 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--side", default="attacker", choices=["attacker", "defender"])
     p.add_argument("--defender", nargs="+", default=None,
                    help="with --side defender: fixed-dwell (default)|corollary1|never|"
-                        "attack-aware or a RUN_DIR / model .zip; several: side by side on the "
-                        "same seeds, with intervals")
+                        "hold-while-jammed|attack-aware or a RUN_DIR / model .zip; several: "
+                        "side by side on the same seeds, with intervals")
     p.add_argument("--opponent", default=None,
                    help="with --side defender: the defender env's attacker (none|greedy|"
-                        "periodic|random|search or a model .zip; default: the env's, random)")
+                        "periodic|random|switch-aware|max-duration-first|search or a model "
+                        ".zip; default: the env's, random)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stable-fraction", dest="stable_fraction", type=float, default=0.1,
@@ -229,12 +241,17 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--resume", default=None, metavar="DIR",
                    help="finish the sweep in DIR: its finished chunks are kept, the rest run "
                         "(the grid, strategies, attackers, seeds and size are DIR's own)")
-    p.add_argument("--system", default=None, metavar="FILE",
-                   help="a custom system (.json/.toml) instead of each strategy's example; "
-                        "give --N, --tau-d, --t-end and the budget the grid does not set")
+    p.add_argument("--system", default=None, metavar="A|B|C|FILE",
+                   help="a preset (its paper setting, overridden by the flags below) or a "
+                        "custom system (.json/.toml) instead of each strategy's example; a "
+                        "custom one needs --N, --tau-d, --t-end and the budget the grid does "
+                        "not set")
     for flag, typ in (("--N", int), ("--tau-d", float), ("--tau-D", float), ("--T", float),
                       ("--n-min", int), ("--n-max", int), ("--t-end", float)):
         p.add_argument(flag, dest=flag[2:].replace("-", "_"), type=typ, default=None,
-                       help="with --system: the setting's value")
+                       help="the setting's value (default: the paper's, for a preset)")
+    p.add_argument("--constants", default=None, metavar="FILE.json", type=constants_file,
+                   help="decay constants of `swq-gym design --out` for the strategies whose "
+                        "laws read them (S2-S4); the certified region uses the same file")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.set_defaults(func=cmd_sweep)

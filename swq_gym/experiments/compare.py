@@ -10,6 +10,7 @@ whose intervals separate: only those may be called stronger or weaker.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -94,37 +95,54 @@ def compare_defenders(strategy: str, defenders: list[Any], opponent: str = "rand
                       labels: list[str] | None = None,
                       progress: bool | None = False) -> dict[str, Any]:
     """The defenders side by side against one opponent on the same seeds: return, damage,
-    share of periods lagging behind the demanded mode, switches and saturations, each mean
-    with a 95 % bootstrap interval; ``claims`` lists the pairs whose return intervals
-    separate."""
+    excess damage (beyond the attack-free twin, with the env's ``excess`` reward), share of
+    periods lagging behind the demanded mode, switches and saturations, each mean with a 95 %
+    bootstrap interval, and ``return_vs_first``: the paired (same seed) difference of returns
+    from the first defender listed, with its interval. ``claims`` lists the pairs whose return
+    intervals separate; ``paired_claims`` the defenders whose paired difference from the first
+    excludes 0."""
     names = list(labels) if labels else [label(d) for d in defenders]
     kw = {**(env_kwargs or {}), "attacker": opponent}
     rows: dict[str, dict[str, Any]] = {}
+    returns: dict[str, list[float]] = {}
     for name, d in zip(names, defenders):
         ev = evaluate(strategy, d, episodes=episodes, seed=seed, env_kwargs=kw,
                       side="defender", progress=progress)
         eps = ev["per_episode"]
+        returns[name] = [e["return"] for e in eps]
         rows[name] = {
             "damage": mean_ci([e["log_growth"] for e in eps]),
+            "excess_damage": mean_ci([e.get("excess_damage", math.nan) for e in eps]),
             "return": ev["return_mean"], "lag_fraction": ev["lag_fraction"],
             "switches": ev["switches"],
             "saturations": mean_ci([float(e["saturations"]) for e in eps]),
         }
+    first = names[0]
+    paired = []
+    for n in names:
+        rows[n]["return_vs_first"] = mean_ci([a - b for a, b in zip(returns[n], returns[first])])
+        s = separated(rows[n]["return_vs_first"], {"low": 0.0, "high": 0.0})
+        if n != first and s != 0:
+            paired.append({"better": first if s < 0 else n, "worse": n if s < 0 else first})
     out = []
     for a in names:
         for b in names:
             if a != b and separated(rows[a]["return"], rows[b]["return"]) > 0:
                 out.append({"better": a, "worse": b})
     return {"strategy": strategy, "opponent": opponent, "episodes": episodes,
-            "seeds": [seed, seed + episodes - 1], "rows": rows, "claims": out}
+            "seeds": [seed, seed + episodes - 1], "rows": rows, "claims": out,
+            "paired_claims": paired, "first": first}
 
 
 def defender_table(res: dict[str, Any]) -> str:
     """Markdown table of :func:`compare_defenders`."""
-    L = ["| defender | return [95% CI] | damage | lag fraction | switches | saturations |",
-         "|---|---|---|---|---|---|"]
+    first = res.get("first") or next(iter(res["rows"]))
+    L = ["| defender | return [95% CI] | return - " + first + " (paired) | damage | excess "
+         "damage | lag fraction | switches | saturations |",
+         "|---|---|---|---|---|---|---|---|"]
     for n, r in res["rows"].items():
-        L.append(f"| {n} | {fmt_ci(r['return'])} | {fmt_ci(r['damage'])} | "
-                 f"{fmt_ci(r['lag_fraction'])} | {fmt_ci(r['switches'], digits=1)} | "
-                 f"{fmt_ci(r['saturations'], digits=1)} |")
+        vs = "(reference)" if n == first else fmt_ci(r["return_vs_first"])
+        L.append(f"| {n} | {fmt_ci(r['return'])} | {vs} | {fmt_ci(r['damage'])} | "
+                 f"{fmt_ci(r['excess_damage'])} | {fmt_ci(r['lag_fraction'])} | "
+                 f"{fmt_ci(r['switches'], digits=1)} | {fmt_ci(r['saturations'], digits=1)} |")
     return "\n".join(L)

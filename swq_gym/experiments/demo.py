@@ -41,6 +41,60 @@ def _zoom_in_factors() -> str:
             "(results/invariants.md).")
 
 
+#: Attackers of the certified sweeps: the attack-free run and the strongest scripted ones.
+CERTIFIED_ATTACKERS = ("none", "switch-aware", "max-duration-first")
+
+
+def certified_sweeps(out: Path, size: int = 5, seeds: int = 2,
+                     examples: tuple[str, ...] = ("A", "B", "C")) -> dict[str, Any]:
+    """Per example, a (tau_D, T) sweep of the strategy and setting of
+    :func:`swq_gym.analysis.design.study_design` (its constants file shared by the strategy's
+    laws and the certified region), under :data:`CERTIFIED_ATTACKERS`."""
+    from ..analysis.design import study_design
+    from .sweep import sweep
+
+    res: dict[str, Any] = {}
+    for ex in examples:
+        sd = study_design(ex, out / "demo_design" / ex)
+        if sd["strategy"] is None:
+            res[ex] = {"design": sd}
+            continue
+        base = {"N": sd["N"], "tau_d": sd["tau_d"], "t_end": round(sd["t_end"], 6),
+                "constants": sd["constants"]}
+        sw = sweep("tauD-T", [sd["strategy"]], list(CERTIFIED_ATTACKERS), seeds=seeds,
+                   size=size, workers=2, system=ex, base=base,
+                   out=out / "demo_certified" / ex)
+        res[ex] = {"design": {k: v for k, v in sd.items() if k != "design"},
+                   "summary": sw["summary"]["strategies"][sd["strategy"]],
+                   "runs": sw["runs"], "heatmaps": sw.get("heatmaps")}
+    return res
+
+
+def _certified_finding(certified: dict[str, Any] | None) -> list[str]:
+    """Finding 3's lines: per example, the certified share and the runs that broke it."""
+    if not certified:
+        return []
+    L = ["   Inside certified regions (one strategy per example at a setting the design tool "
+         "certifies, `swq-gym design`; its constants file drives both the strategy's laws and "
+         "the region; attackers " + ", ".join(CERTIFIED_ATTACKERS) + "):"]
+    for ex, r in certified.items():
+        sd = r["design"]
+        if sd.get("strategy") is None:
+            L.append(f"   - Example {ex}: no strategy certifies anywhere on the grid: "
+                     f"{sd.get('why')}.")
+            continue
+        sm = r["summary"]
+        share = sm["certified_share"]
+        broken = sm["n_certified_but_unstable"]
+        L.append(f"   - Example {ex}, {sd['strategy']} at N = {sd['N']}, tau_d = {sd['tau_d']} s"
+                 f" ({sd['t_end']:.0f} s runs): certified share of the grid "
+                 f"{share:.0%}; certified runs that did not stabilise: **{broken}** of "
+                 f"{r['runs']} runs in all"
+                 + (f", e.g. {sm['certified_but_unstable'][0]}" if broken else "")
+                 + f"; stable share by attacker {json.dumps(sm['stable_share_by_attacker'])}.")
+    return L
+
+
 def _paper_point_certified(strategy: str) -> bool | None:
     try:
         from ..analysis.feasibility import certified_region
@@ -114,10 +168,15 @@ def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
                ["none", "periodic", "random", "switch-aware", "max-duration-first"],
                seeds=3, size=8, workers=2, out=out / "demo_sweep")
     timing["sweep"] = time.perf_counter() - t1
+    # (e) inside certified regions: one strategy per example at a setting the design tool
+    # certifies (swq_gym.analysis.design.study_design), swept with the strongest attackers
+    t1 = time.perf_counter()
+    certified = certified_sweeps(out)
+    timing["certified_sweeps"] = time.perf_counter() - t1
     total = time.perf_counter() - t0
     timing["total"] = total
     report = _report(out, figs, trained, evals, compares, sw, timing, budget_minutes, episodes,
-                     timesteps)
+                     timesteps, certified)
     from .._io import atomic_write_text
 
     atomic_write_text(out / "report.md", report)
@@ -136,7 +195,7 @@ def _fmt(v: float) -> str:
 def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str, Any],
             compares: dict[str, list[dict[str, Any]]], sw: dict[str, Any],
             timing: dict[str, float], budget_minutes: float, episodes: int,
-            timesteps: int) -> str:
+            timesteps: int, certified: dict[str, Any] | None = None) -> str:
     from .compare import table
 
     L: list[str] = ["# swq-gym demo report", ""]
@@ -225,7 +284,7 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
     L.append("   Why: " + _zoom_in_factors())
     broken = [(s, d) for s, d in summ["strategies"].items() if d["n_certified_but_unstable"]]
     paper_cert = {s: _paper_point_certified(s) for s in ("S1", "S2", "S3")}
-    L.append(f"3. Certified region on the sweep grid (computed constants): shares "
+    L.append(f"3. Certified region on the sweep grid (the design tool's constants): shares "
              f"{ {s: d['certified_share'] for s, d in summ['strategies'].items()} }; the paper's "
              f"own (tau_D, T) point certified: {paper_cert}.")
     if broken:
@@ -234,9 +293,13 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
             L.append(f"   **{s}: {d['n_certified_but_unstable']} certified runs did not "
                      f"stabilise**, e.g. attacker {ex['attacker']}, seed {ex['seed']}, "
                      f"tau_D={ex['tau_D']}, T={ex['T']} (`swq_gym.experiments.sweep.run_task`).")
+    elif not any(d["certified_share"] for d in summ["strategies"].values()):
+        L.append("   On this grid (the paper's N and tau_d) the certified region is empty even "
+                 "with the design tool's constants, so this sweep tests no guarantee; the "
+                 "certified sweeps below do.")
     else:
-        L.append("   No attacker broke stability inside a certified region "
-                 "(the certified region being empty on this grid, the test is vacuous here).")
+        L.append("   No attacker broke stability inside the certified region of this grid.")
+    L += _certified_finding(certified)
     for s, ev in evals.items():
         if paper_cert.get(s):
             bad = [e for r in ev.values() for e in r["per_episode"] if not e["stabilised"]]

@@ -247,6 +247,7 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
         obs, _ = env.reset(seed=seed + e)
         policy.reset(seed + e)
         jams, ret, switches, lag_periods = 0, 0.0, 0, 0
+        terms: dict[str, float] = {}
         while True:
             masks = env.unwrapped.action_masks()
             a, _ = policy.predict(obs, action_masks=masks, deterministic=True)
@@ -255,6 +256,8 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
             jams += bool(info.get("jammed"))
             switches += bool(info.get("switched"))
             lag_periods += bool(info.get("reward_terms", {}).get("lag", 0.0) != 0.0)
+            for name, v in info.get("reward_terms", {}).items():
+                terms[name] = terms.get(name, 0.0) + float(v)
             if term or trunc:
                 break
         m, nrm = episode_metrics(env, stable_fraction, jams)
@@ -262,6 +265,11 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
         if side == "defender":  # the defender's metrics, beside damage and saturations
             m["switches"] = switches
             m["lag_fraction"] = lag_periods / max(m["steps"], 1)
+            m["reward_terms"] = terms  # each term of the return, summed over the episode
+            w = float(env.unwrapped.opts.state_weight)
+            if env.unwrapped.opts.reward == "excess" and w > 0:
+                # damage beyond the attack-free twin under the same switches
+                m["excess_damage"] = -terms.get("state", 0.0) / w
         plan = getattr(policy, "last_plan", None)
         if plan:  # the search attacker: which candidate schedule it played
             m["search_played"] = plan["played"]

@@ -37,7 +37,7 @@ from .. import paper
 from ..batch import BATCHED, BatchLoop
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
-from ..loop import ClosedLoop
+from ..loop import FLOOR_STOP, ClosedLoop
 from ..model import SwitchedSystem
 from ..scenarios import make_budget
 from ..systems import get as get_system
@@ -65,12 +65,14 @@ SEARCH_HORIZON = 8
 def _budget_params(strategy: str, st: dict[str, Any], tau_D: float | None,
                    T: float | None) -> dict[str, Any]:
     bp: dict[str, Any] = {}
-    if "n_min" in st:
+    # an intermittent budget (n_min, n_max) is S4's, or the paper's budget of B/S3 when the
+    # grid gives no (tau_D, T); a (tau_D, T) grid point always wins for S1-S3
+    if "n_min" in st and (strategy in ("S4-TT", "S4-ET") or (tau_D is None and T is None)):
         bp.update(n_min=st["n_min"], n_max=st["n_max"])
     else:
         bp.update(tau_D=tau_D if tau_D is not None else st.get("tau_D"),
                   T=T if T is not None else st.get("T"))
-        if "n_max" in st:
+        if "n_max" in st and "n_min" not in st:  # S2's longest DoS (alone: not S4's budget)
             bp["max_length"] = st["n_max"]
     return bp
 
@@ -78,19 +80,23 @@ def _budget_params(strategy: str, st: dict[str, Any], tau_D: float | None,
 _LOADED: dict[str, SwitchedSystem] = {}
 #: What a custom system's sweep must be given (a preset takes the paper's setting).
 CUSTOM_KEYS = ("N", "tau_d", "t_end")
+PRESETS = ("A", "B", "C")
 
 
 def base_setting(strategy: str, system: str | None = None,
                  base: dict[str, Any] | None = None) -> tuple[SwitchedSystem, dict[str, Any],
                                                                float]:
     """``(system, setting, t_end)`` of a sweep: the paper's setting and horizon for the
-    strategy's example, or, for a custom ``system`` (a .json/.toml path), ``base``: N, tau_d,
-    t_end and the budget (tau_D and T, or n_min and n_max; S2 also n_max as its maximum DoS
-    length) that the grid does not set."""
-    if system is None:
-        sysname = default_system(strategy)
-        return get_system(sysname), paper.settings(sysname, strategy), \
-            paper.T_END_DEFAULT[sysname]
+    strategy's example (or the preset ``system``: ``"A"``, ``"B"``, ``"C"``), with ``base``
+    overriding any of it (N, tau_d, t_end, and ``constants``: a constants file of ``swq-gym
+    design`` that the strategy's laws and the certified region then share), or, for a custom
+    ``system`` (a .json/.toml path), ``base``: N, tau_d, t_end and the budget (tau_D and T, or
+    n_min and n_max; S2 also n_max as its maximum DoS length) that the grid does not set."""
+    if system is None or system in PRESETS:
+        sysname = system or default_system(strategy)
+        st = {**paper.settings(sysname, strategy),
+              **{k: v for k, v in (base or {}).items() if v is not None}}
+        return get_system(sysname), st, float(st.get("t_end", paper.T_END_DEFAULT[sysname]))
     if system not in _LOADED:
         from ..systems import resolve
 
@@ -150,6 +156,8 @@ def _task_setup(task: dict[str, Any]) -> dict[str, Any]:
     bp = _budget_params(strategy, st, task.get("tau_D"), task.get("T"))
     budget = make_budget(**bp)
     opts = derived_strategy_options(strategy, tau_d, bp)
+    if st.get("constants") is not None and strategy in ("S2", "S3", "S4-TT", "S4-ET"):
+        opts["constants"] = st["constants"]  # the design's constants: laws and region share them
     tau = system.tau_s
     K = int(math.floor(t_end / tau + 1e-9))
     rng_sw = np.random.default_rng([seed, 0])
@@ -221,7 +229,9 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
             break
     final = loop.norm
     sat = int(np.sum(loop.h_sat[:k_done]))
-    stopped = bool(loop.stop_reason)
+    # a stop at the numerical floor of the range is judged at the stop (loop.FLOOR_STOP)
+    floor = loop.stop_reason.startswith(FLOOR_STOP)
+    stopped = bool(loop.stop_reason) and not floor
     sched = DoSSchedule.from_mask(lost[:k_done], tau)
     budget_ok = True if budget is None else bool(budget.check(sched, k_done * tau, tau).ok)
     stable = bool(final <= STABLE_FRACTION * x0 and sat == 0 and not stopped)
@@ -229,7 +239,8 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
             "final_norm": float(final) if math.isfinite(final) else math.inf,
             "log10_final_over_x0": math.log10(final / x0) if final > 0 and math.isfinite(final)
             else math.inf,
-            "saturations": sat, "stopped": stopped, "stabilised": stable,
+            "saturations": sat, "stopped": stopped, "stopped_at_floor": floor,
+            "stabilised": stable,
             "budget_ok": budget_ok, "jams": int(lost.sum()), "periods": k_done}, lost
 
 
@@ -348,7 +359,8 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for i, t in enumerate(tasks):
         final = float(finals[i])
         kd = int(k_done[i])
-        stopped = bool(loop.stop_reason[i])
+        floor = loop.stop_reason[i].startswith(FLOOR_STOP)  # judged at the stop
+        stopped = bool(loop.stop_reason[i]) and not floor
         sched = DoSSchedule.from_mask(lost[i, :kd], tau)
         b = budgets[i]
         budget_ok = True if b is None else bool(b.check(sched, kd * tau, tau).ok)
@@ -359,7 +371,8 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "final_norm": final if math.isfinite(final) else math.inf,
                     "log10_final_over_x0": math.log10(final / x0)
                     if final > 0 and math.isfinite(final) else math.inf,
-                    "saturations": int(sat[i]), "stopped": stopped, "stabilised": stable,
+                    "saturations": int(sat[i]), "stopped": stopped, "stopped_at_floor": floor,
+                    "stabilised": stable,
                     "budget_ok": budget_ok, "jams": int(lost[i].sum()), "periods": kd})
     return out
 
@@ -391,13 +404,13 @@ def make_tasks(grid: str, strategies: Sequence[str], attackers: Sequence[str], s
                base: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     tasks = []
     extra: dict[str, Any] = {}
-    if system is not None:
-        extra = {"system": str(system), "base": dict(base or {})}
+    if system is not None or base:
+        extra = {"system": None if system is None else str(system), "base": dict(base or {})}
     for s in strategies:
         s = strategy_name(s)
         if grid == "tauD-T" and s in ("S4-TT", "S4-ET"):
             raise OptionError(f"{s} has an intermittent budget (n_min, n_max), not (tau_D, T)")
-        if system is not None:
+        if system is not None and system not in PRESETS:
             check_custom_base(s, grid, extra["base"])
         xn, xs, yn, ys = grid_axes(grid, s, size, system, base)
         for a in attackers:
@@ -539,22 +552,24 @@ def stability_maps(rows: list[dict[str, Any]], grid: str,
 
 def certified_mask(strategy: str, grid: str, xs: list[float], ys: list[float],
                    system: str | None = None, base: dict[str, Any] | None = None) -> Any:
-    """The certified region of ``swq_gym.analysis.feasibility`` on the grid (None if that
-    module or function is missing, or the grid is not (tau_D, T))."""
+    """The certified region on the grid (:func:`swq_gym.analysis.design.certified_grid`: the
+    design tool's constants, chosen per point for S1/S1-cor, the sweep's own ``constants`` for
+    the strategies whose laws read them); None if the grid is not (tau_D, T)."""
     if grid != "tauD-T":
         return None
-    try:
-        from ..analysis.feasibility import certified_region
-    except ImportError:
-        return None
+    from ..analysis.design import certified_grid
+
     sysm, st, _ = base_setting(strategy, system, base)
+    params: dict[str, Any] = {k: st[k] for k in ("kappa", "n0", "N_max") if k in st}
+    if strategy == "S2" and "n_max" in st:
+        params["n_max"] = st["n_max"]
     try:
-        reg = certified_region(sysm, strategy, N=st["N"], tau_d=st["tau_d"], tau_D_grid=xs,
-                               T_grid=ys)
-    except Exception as e:  # the analysis is another issue; never fail the sweep on it
+        mask = certified_grid(sysm, strategy, xs, ys, constants=st.get("constants"),
+                              N=st["N"], tau_d=st["tau_d"], **params)
+    except OptionError as e:  # e.g. a custom system without a setting the theorem needs
         print(f"note: certified region of {strategy} unavailable: {e}")
         return None
-    return np.asarray(reg.mask, dtype=bool)
+    return np.asarray(mask, dtype=bool)
 
 
 def summarise(rows: list[dict[str, Any]], grid: str, size: int,

@@ -76,7 +76,8 @@ _REGISTRY: dict[str, StrategySpec] = {
     ),
     "S2": StrategySpec(
         "S2", "active", True,
-        frozenset({"constants", "n_max", "psi_l_min", "lambda4", "lambda5_mode", "reading"}),
+        frozenset({"constants", "n_max", "psi_l_min", "lambda4", "lambda5_mode",
+                   "lambda6_reading"}),
         _build_s2, "active controller + origin-centred quantizer + ACK (Lemma 4, Thm 3)", 16,
     ),
     "S3": StrategySpec(
@@ -112,8 +113,15 @@ def spec(name: str) -> StrategySpec:
         raise OptionError(f"unknown strategy {name!r}; choose one of {names()}") from None
 
 
-def build(name: str, system: SwitchedSystem, N: int, E0: float, **options: Any):
-    """``(encoder, decoder, constants_dict)`` for a strategy; unknown options are errors."""
+def build(name: str, system: SwitchedSystem, N: int, E0: float, range_floor: float = 0.0,
+          **options: Any):
+    """``(encoder, decoder, constants_dict)`` for a strategy; unknown options are errors.
+
+    ``range_floor`` (robustness, not in the paper; :mod:`swq_gym.robustness`): the smallest
+    range either side's laws may give (0: none, the paper's laws)."""
     sp = spec(name)
     check_kwargs(f"strategy {name}", options, set(sp.options))
-    return sp.build(system, N, E0, **options)
+    enc, dec, consts = sp.build(system, N, E0, **options)
+    if range_floor:
+        enc.range_floor = dec.range_floor = float(range_floor)
+    return enc, dec, consts

@@ -64,6 +64,12 @@ def packet_bits(N: int, n_x: int, n_modes: int, extra_bits: int) -> int:
     return label_bits(N, n_x) + mode_bits + extra_bits
 
 
+def floored(E: float, floor: float) -> float:
+    """``max(E, floor)``: the robustness option ``range_floor`` (not in the paper) applied to a
+    range a law produced. With ``floor = 0`` (the default) it is ``E`` itself, untouched."""
+    return floor if E < floor else E
+
+
 def inf_norm(v: FloatArray) -> float:
     """max_i |v_i| (the paper's infinity norm); NaN-propagating like numpy."""
     if not v.size:

@@ -11,6 +11,10 @@ is our causal reading (docs/paper-mapping.md, "post-ACK correction").
 The decoder is lazy, as in Strategy 1: at ``t_{k+1}`` it learns from packet ``k+1`` (mode, last
 switch period) which case period ``k`` was, and applies that case's law, rebuilding from its
 history in Case 8.
+
+``range_floor`` (robustness, not in the paper; :mod:`swq_gym.robustness`) floors every range
+a law gives, on both sides and at each step of a Case 8 rebuild (the subclasses' laws call
+:func:`~swq_gym.strategies.base.floored` there), so encoder and decoder stay in sync.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import numpy as np
 from .._types import FloatArray
 from ..model import SwitchedSystem
 from ..quantizer import decode, encode
-from .base import Decoded, Packet, PeriodFacts
+from .base import Decoded, Packet, PeriodFacts, floored
 
 
 @dataclass(frozen=True)
@@ -42,6 +46,8 @@ class StepInfo:
 class OriginEncoder:
     """Base encoder with the origin as its centre. Subclasses give ``law(info) -> (E if packet
     k+1 is delivered, E if it is lost)``."""
+
+    range_floor = 0.0
 
     def __init__(self, system: SwitchedSystem, N: int, E0: float) -> None:
         self.system, self.N = system, N
@@ -106,13 +112,16 @@ class OriginEncoder:
         info = self.classify(facts)
         if_delivered, if_lost = self.law(info)
         self.last_case = info.case
-        self.range = float(if_delivered)
-        self.pending_lost = float(if_lost) if if_lost != if_delivered else None
+        fl = self.range_floor
+        self.range = floored(float(if_delivered), fl)
+        self.pending_lost = floored(float(if_lost), fl) if if_lost != if_delivered else None
         self.history.append(self.range)
 
 
 class OriginDecoder:
     """Base lazy decoder with the origin as its centre. Subclasses give ``law(info, hist)``."""
+
+    range_floor = 0.0
 
     def __init__(self, system: SwitchedSystem, N: int, E0: float) -> None:
         self.system, self.N = system, N
@@ -157,7 +166,7 @@ class OriginDecoder:
         first_lost = case == 2 and (self.ack_prev or k_prev == 0)
         info = StepInfo(k_prev, case, p, q, self.fresh, first_lost, n)
         self.fresh = (not ack) or case in (3, 6, 8)
-        self.range = float(self.law(info))
+        self.range = floored(float(self.law(info)), self.range_floor)
         self.last_case = case
         self.k = k_prev + 1
         self.history.append(self.range)

@@ -40,7 +40,7 @@ from ..errors import OptionError, ScheduleError, check_choice
 from ..flows import abar, cal_A, cal_A_hat
 from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, decode_digits, encode
-from .base import Decoded, Packet, PeriodFacts, inf_norm
+from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
 
 GRID_POINTS = 401  # t-bar grid on the closed interval [0, tau_s]; refined by bounded Brent
 
@@ -147,7 +147,15 @@ class S1Encoder:
     It knows the plant state and mode at every sampling instant, its own history, and the ACK. It
     keeps a replica of the controller's predictor (possible because with ACK it knows every
     ``c_k`` the controller used). ``corollary=True`` applies Corollary 1's laws instead.
+
+    Robustness (not in the paper; :mod:`swq_gym.robustness`): ``range_floor`` bounds every
+    range the laws give from below; ``measured_offsets`` makes Cases 7/8 quantize the measured
+    ``x(t_k) - x^{e*}_k`` instead of the model-propagated offset (which is exact only when the
+    plant is the model and the measurement is exact).
     """
+
+    range_floor = 0.0
+    measured_offsets = False
 
     def __init__(self, system: SwitchedSystem, consts: S1Constants, E0: float,
                  corollary: bool = False) -> None:
@@ -179,7 +187,7 @@ class S1Encoder:
         offset is the predictor error ``e(t_k^-)`` (equ_lem1_1), read without cancellation."""
         if self.centre_is_predictor:
             offset = e
-        elif self.aux is not None:
+        elif self.aux is not None and not self.measured_offsets:
             assert self.offset is not None
             offset = self.offset
         else:
@@ -242,7 +250,7 @@ class S1Encoder:
             new_E = self.c.Gamma3[facts.mode_start, q] * E
             new_centre, on_pred = self.aux[: self.system.n_x].copy(), False
         self.last_case = case
-        self.range = float(new_E)
+        self.range = floored(float(new_E), self.range_floor)
         self.centre = new_centre
         self.centre_is_predictor = on_pred
         self.predictor = xhat_next
@@ -263,9 +271,12 @@ class S1Decoder:
     know whether a switch happened, so it applies the law of the synchronous case it can observe
     (Case 1 or 2); its range during an attack is not used for decoding, and the Case 6/8 laws
     rebuild it from history at the next delivery (docs/paper-mapping.md, Cases 4, 5, 7).
+    ``range_floor`` (robustness, not in the paper) floors every range as the encoder does, also
+    at each step of a Case 8 rebuild, so the two sides stay in sync.
     """
 
     HISTORY = 4096
+    range_floor = 0.0
 
     def __init__(self, system: SwitchedSystem, consts: S1Constants, E0: float,
                  corollary: bool = False, decoder_centre: str = "consistent",
@@ -344,7 +355,7 @@ class S1Decoder:
                     new_E, new_centre, on_pred, case = self._case8(k_prev, p, q, ks)
         self.last_case = case
         self.k = k
-        self.range = float(new_E)
+        self.range = floored(float(new_E), self.range_floor)
         self.centre = new_centre
         self.centre_is_predictor = on_pred
         self.predictor = xhat_next
@@ -361,10 +372,11 @@ class S1Decoder:
         """Lemma 2 Case 8: ``E^d_{k+1} = Gamma^4(n) E^d_{k-n} + Gamma^5(n) ||x^{d*}_{k-n}||`` with
         ``t_{k-n}`` the period of the switch and ``n = k - k_s``; centre from (equ_xkd)."""
         n = k_prev - ks
-        E = self.c.Gamma1[p, q] * self.hist_range[ks] + \
-            self.c.Gamma2[p, q] * inf_norm(self.hist_centre[ks])
+        fl = self.range_floor
+        E = floored(self.c.Gamma1[p, q] * self.hist_range[ks] +
+                    self.c.Gamma2[p, q] * inf_norm(self.hist_centre[ks]), fl)
         for _ in range(n):
-            E = self.c.Gamma3[p, q] * E
+            E = floored(self.c.Gamma3[p, q] * E, fl)
         centre = self._aux_centre(p, q, self.hist_pred[ks + 1], n)
         return E, centre, False, 8
 
@@ -375,6 +387,6 @@ class S1Decoder:
         n = k_prev + 1 - ks if self.cor_n == "consistent" else k_prev - ks
         E = self.hist_range[ks]
         for _ in range(n):
-            E = self.c.Gamma3[p, q] * E
+            E = floored(self.c.Gamma3[p, q] * E, self.range_floor)
         centre = self._aux_centre(p, q, self.hist_pred[ks], n)
         return E, centre, False, 8

@@ -11,8 +11,9 @@ Interpretation choices (docs/paper-mapping.md):
   are both in the old mode q; = Strategy 1's Gamma-hat^1); ``"calA_pp"`` reads ``calA_pp``.
 * ``lambda5_mode``: the rho, lambda, B^d, Psi in Lambda^5 are those of the pre-switch mode q
   (``"pre-switch"``, default) or of the new mode p (``"post-switch"``).
-* ``reading``: Lambda^6 = ||e^{tilde calA_pq tau_s}|| with the derived (default, physically
-  correct e-dynamics) or the as-printed ``tilde calA_pq`` (see analysis/matrices.py).
+* ``lambda6_reading``: Lambda^6 = ||e^{tilde calA_pq tau_s}|| with the derived (default,
+  physically correct e-dynamics) or the as-printed ``tilde calA_pq`` (see swq_gym/matrices.py);
+  the same option name as Theorem ``thm1_ori``'s (it was ``reading`` before 2026-12-17).
 * The decoder table lists Case 3 twice (Lambda^4, and with Cases 6, 8 under Lambda^5 (Lambda^6)^n);
   Case 3 uses Lambda^4, which agrees with the encoder.
 * Cases 3/4 differ by ACK_{t_{k+1}}: post-ACK correction (origin.py).
@@ -28,12 +29,14 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
+from .. import matrices as mx
+from .._cache import per_system
 from .._types import FloatArray
-from ..analysis import matrices as mx
 from ..errors import OptionError, check_choice
 from ..flows import cal_A
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
+from .base import floored
 from .decay import Decay, decay_constants
 from .origin import OriginDecoder, OriginEncoder, StepInfo
 from .s1 import _max_over_tbar, _norm
@@ -73,22 +76,64 @@ def psi(rho: float, lam: float, Bd: float, Gamma: float, N: int, ell: int) -> fl
                                 for j in range(ell))
 
 
-def s2_constants(system: SwitchedSystem, N: int, n_max: int = 18, constants: str = "computed",
-                 psi_l_min: int = 0, lambda4: str = "physical",
-                 lambda5_mode: str = "pre-switch", reading: str = "derived") -> S2Constants:
+@dataclass(frozen=True)
+class S2MatrixTerms:
+    """The parts of Table ``tab6`` that depend on the matrices only (not on N or on the decay
+    constants), computed once per system and reading (:func:`s2_matrix_terms`)."""
+
+    Bd: FloatArray  # ||B_p^d||
+    G: FloatArray  # ||e^{A_p tau_s}|| (the growth in Psi_p)
+    L4: FloatArray  # Lambda^4_pq
+    L6_switch: FloatArray  # Lambda^6_pq = ||e^{tilde calA_pq tau_s}||, p != q (NaN on p = q)
+
+
+def s2_matrix_terms(system: SwitchedSystem, lambda4: str = "physical",
+                    lambda6_reading: str = "derived") -> S2MatrixTerms:
+    """||B_p^d||, ||e^{A_p tau_s}||, Lambda^4_pq and Lambda^6_pq (p != q) of Lemma ``lemma4``
+    (Table ``tab6``), cached per system: the strategy and Theorem ``thm1_ori``
+    (:func:`swq_gym.analysis.conditions.s2_values`) read these same numbers."""
+    check_choice("lambda4", lambda4, ("physical", "calA_pp"))
+    check_choice("lambda6_reading", lambda6_reading, ("derived", "as-printed"))
+
+    def build() -> S2MatrixTerms:
+        m, tau = system.n_modes, system.tau_s
+        Bd = np.array([_norm(mx.B_d(system, p)) for p in range(m)])
+        G = np.array([_norm(expm(mode.A * tau)) for mode in system.modes])
+        L4 = np.zeros((m, m))
+        L6 = np.full((m, m), np.nan)
+        cal = [[cal_A(system, p, q) for q in range(m)] for p in range(m)]
+        for p in range(m):
+            for q in range(m):
+                pre = cal[q][q] if lambda4 == "physical" else cal[p][p]
+                L4[p, q] = _max_over_tbar(
+                    lambda t, p=p, q=q, pre=pre: _norm(expm(cal[p][q] * t) @ expm(pre * (tau - t))),
+                    tau)[0]
+                if p != q:
+                    L6[p, q] = _norm(expm(mx.cal_A_tilde(system, p, q, lambda6_reading) * tau))
+        return S2MatrixTerms(Bd, G, L4, L6)
+
+    return per_system(system, ("s2-matrix-terms", lambda4, lambda6_reading), build)
+
+
+def s2_constants(system: SwitchedSystem, N: int, n_max: int = 18,
+                 constants: str | Decay = "computed", psi_l_min: int = 0,
+                 lambda4: str = "physical", lambda5_mode: str = "pre-switch",
+                 lambda6_reading: str = "derived") -> S2Constants:
+    """Table ``tab6`` (Lemma ``lemma4``): Lambda^1..6, Psi-bar, Psi-underbar, from the matrices
+    (:func:`s2_matrix_terms`) and the decay constants (``constants``: a source name, a constants
+    file, or a :class:`~swq_gym.strategies.decay.Decay`). The one place these constants are
+    computed: Theorem ``thm1_ori``'s conditions call it too."""
     N = check_levels(N)
     if int(n_max) != n_max or n_max < 1:
         raise OptionError(f"n_max must be an integer >= 1, got {n_max}")
     if psi_l_min not in (0, 1):
         raise OptionError(f"psi_l_min must be 0 or 1, got {psi_l_min}")
-    check_choice("lambda4", lambda4, ("physical", "calA_pp"))
     check_choice("lambda5_mode", lambda5_mode, ("pre-switch", "post-switch"))
-    check_choice("reading", reading, ("derived", "as-printed"))
-    d = decay_constants(system, constants)
+    mt = s2_matrix_terms(system, lambda4, lambda6_reading)
+    d = constants if isinstance(constants, Decay) else decay_constants(system, constants)
     d.require("rho", "lam")
-    m, tau = system.n_modes, system.tau_s
-    Bd = np.array([_norm(mx.B_d(system, p)) for p in range(m)])
-    G = np.array([_norm(expm(mode.A * tau)) for mode in system.modes])
+    m = system.n_modes
+    Bd, G = mt.Bd, mt.G
     L1 = d.rho * d.lam + d.rho * Bd / N
     L2 = d.lam + d.rho * Bd / N
     ells = range(psi_l_min, int(n_max) + 1)
@@ -96,25 +141,17 @@ def s2_constants(system: SwitchedSystem, N: int, n_max: int = 18, constants: str
                     for p in range(m)])
     Psi_bar, Psi_under = Psi.max(axis=1), Psi.min(axis=1)
     L3 = Psi_bar ** (1.0 / n_max)
-    L4 = np.zeros((m, m))
+    L4 = mt.L4.copy()
     L5 = np.zeros((m, m))
-    L6 = np.zeros((m, m))
-    cal = [[cal_A(system, p, q) for q in range(m)] for p in range(m)]
+    L6 = mt.L6_switch.copy()
     for p in range(m):
         for q in range(m):
-            pre = cal[q][q] if lambda4 == "physical" else cal[p][p]
-            L4[p, q] = _max_over_tbar(
-                lambda t, p=p, q=q, pre=pre: _norm(expm(cal[p][q] * t) @ expm(pre * (tau - t))),
-                tau)[0]
             r = q if lambda5_mode == "pre-switch" else p
             factor = max((1.0 - d.lam[r] * Psi_under[r] / Psi_bar[r]) / (d.rho[r] * Bd[r]), 1.0)
             L5[p, q] = factor * L4[p, q]
-            if p != q:
-                L6[p, q] = _norm(expm(mx.cal_A_tilde(system, p, q, reading) * tau))
-            else:
-                L6[p, q] = L2[p]
+        L6[p, p] = L2[p]
     opts = {"psi_l_min": psi_l_min, "lambda4": lambda4, "lambda5_mode": lambda5_mode,
-            "reading": reading}
+            "lambda6_reading": lambda6_reading}
     return S2Constants(N, int(n_max), d, L1, L2, L3, L4, L5, L6, Psi_bar, Psi_under, opts)
 
 
@@ -166,7 +203,9 @@ class S2Decoder(OriginDecoder):
             return float(c.L4[p, q] * E)
         if info.case == 6:
             return float(c.L5[p, q] * E)
-        v = c.L5[p, q] * self.history[info.k - info.n]  # Case 8: Lambda^5 (Lambda^6)^n E_{k-n}
+        # Case 8: Lambda^5 (Lambda^6)^n E_{k-n} (each step floored as the encoder's ranges)
+        fl = self.range_floor
+        v = floored(c.L5[p, q] * self.history[info.k - info.n], fl)
         for _ in range(info.n):
-            v = c.L6[p, q] * v
+            v = floored(c.L6[p, q] * v, fl)
         return float(v)

@@ -24,11 +24,13 @@ from typing import Any
 
 import numpy as np
 
+from .. import matrices as mx
+from .._cache import per_system
 from .._types import FloatArray
-from ..analysis import matrices as mx
 from ..errors import check_choice
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
+from .base import floored
 from .decay import Decay, decay_constants
 from .origin import OriginDecoder, OriginEncoder, StepInfo
 from .s1 import GRID_POINTS, _max_over_tbar, _norm
@@ -61,55 +63,89 @@ class S3Constants:
         }  # fmt: skip
 
 
-def s3_constants(system: SwitchedSystem, N: int, constants: str = "computed",
-                 hat_A_pq: str = "derived", upsilon3: str = "proof",
-                 upsilon4: str = "proof") -> S3Constants:
-    """Table ``table122`` from the matrices and the decay constants (``constants`` source)."""
+def hat_BK_norms(system: SwitchedSystem) -> FloatArray:
+    """``||hat B_p^d K_p||`` per mode (Upsilon^1, Upsilon^2; Strategy 4's constants), cached."""
+    return per_system(system, ("hat-BK",), lambda: np.array(
+        [_norm(mx.hat_B_d(system, p) @ system.modes[p].K) for p in range(system.n_modes)]))
+
+
+def s3_matrix_terms(system: SwitchedSystem, N: int, hat_A_pq: str = "derived",
+                    upsilon3: str = "proof", upsilon4: str = "proof",
+                    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(||hat B_p^d K_p||, Upsilon^3_pq, Upsilon^4_pq)`` of Lemma ``lemma5`` (Table
+    ``table122``): the parts that depend on the matrices and N only, cached per system (the grid
+    matrices once per reading, shared across N). The strategy and Theorem ``thm1_zero``
+    (:func:`swq_gym.analysis.conditions.s3_values`) read these same numbers."""
     N = check_levels(N)
     check_choice("hat_A_pq", hat_A_pq, ("derived", "as-printed"))
     check_choice("upsilon3", upsilon3, ("proof", "table"))
     check_choice("upsilon4", upsilon4, ("proof", "table"))
-    d = decay_constants(system, constants)
-    d.require("rho_hat", "lam_hat", "xi_hat", "eta_hat")
     m, tau = system.n_modes, system.tau_s
-    BK = np.array([_norm(mx.hat_B_d(system, p) @ system.modes[p].K) for p in range(m)])
+    grid = np.linspace(0.0, tau, GRID_POINTS)
+
+    def grid_mats() -> dict[tuple[int, int], tuple[list[FloatArray], list[FloatArray]]]:
+        out = {}
+        for p in range(m):
+            for q in range(m):
+                Kq = system.modes[q].K
+                out[p, q] = ([mx.hat_A_pq_d(system, p, q, t, hat_A_pq) for t in grid],
+                             [mx.hat_B_pq_d(system, p, q, t) @ Kq for t in grid])
+        return out
+
+    def build() -> tuple[FloatArray, FloatArray, FloatArray]:
+        g = per_system(system, ("s3-grid", hat_A_pq), grid_mats)
+        BK = hat_BK_norms(system)
+        U3 = np.zeros((m, m))
+        U4 = np.zeros((m, m))
+        frac = (N - 1) / N
+        for p in range(m):
+            for q in range(m):
+                Kq = system.modes[q].K
+
+                def a(t: float, p: int = p, q: int = q) -> FloatArray:
+                    return mx.hat_A_pq_d(system, p, q, t, hat_A_pq)
+
+                def b(t: float, p: int = p, q: int = q, Kq: FloatArray = Kq) -> FloatArray:
+                    return mx.hat_B_pq_d(system, p, q, t) @ Kq
+
+                As, Bs = g[p, q]  # one evaluation per grid point, shared by U3 and U4
+                if upsilon3 == "proof":
+                    def f3(t: float) -> float:
+                        return _norm(a(t)) + _norm(b(t)) * frac
+                    g3 = np.array([_norm(A) + _norm(B) * frac for A, B in zip(As, Bs)])
+                else:
+                    def f3(t: float) -> float:
+                        return _norm(a(t) + b(t) * frac)
+                    g3 = np.array([_norm(A + B * frac) for A, B in zip(As, Bs)])
+                U3[p, q] = _max_over_tbar(f3, tau, g3)[0]
+                if upsilon4 == "proof":
+                    U4[p, q] = _max_over_tbar(lambda t: _norm(a(t)), tau,
+                                              np.array([_norm(A) for A in As]))[0]
+                else:
+                    U4[p, q] = _max_over_tbar(
+                        lambda t, p=p, q=q: _norm(mx.tilde_A_pq_d(system, p, q, t)), tau)[0]
+        return BK, U3, U4
+
+    return per_system(system, ("s3-matrix-terms", N, hat_A_pq, upsilon3, upsilon4), build)
+
+
+def s3_constants(system: SwitchedSystem, N: int, constants: str | Decay = "computed",
+                 hat_A_pq: str = "derived", upsilon3: str = "proof",
+                 upsilon4: str = "proof") -> S3Constants:
+    """Table ``table122`` from the matrices (:func:`s3_matrix_terms`) and the decay constants
+    (``constants``: a source name, a constants file, or a
+    :class:`~swq_gym.strategies.decay.Decay`). The one place these constants are computed:
+    Theorem ``thm1_zero``'s conditions call it too."""
+    N = check_levels(N)
+    BK, U3, U4 = s3_matrix_terms(system, N, hat_A_pq, upsilon3, upsilon4)
+    d = constants if isinstance(constants, Decay) else decay_constants(system, constants)
+    d.require("rho_hat", "lam_hat", "xi_hat", "eta_hat")
     U1 = d.rho_hat * d.lam_hat + d.rho_hat * BK / N
     U2 = d.lam_hat + d.rho_hat * BK / N
-    U3 = np.zeros((m, m))
-    U4 = np.zeros((m, m))
-    frac = (N - 1) / N
-    grid = np.linspace(0.0, tau, GRID_POINTS)
-    for p in range(m):
-        for q in range(m):
-            Kq = system.modes[q].K
-
-            def a(t: float, p: int = p, q: int = q) -> FloatArray:
-                return mx.hat_A_pq_d(system, p, q, t, hat_A_pq)
-
-            def b(t: float, p: int = p, q: int = q, Kq: FloatArray = Kq) -> FloatArray:
-                return mx.hat_B_pq_d(system, p, q, t) @ Kq
-
-            As = [a(t) for t in grid]  # one evaluation per grid point, shared by U3 and U4
-            Bs = [b(t) for t in grid]
-            if upsilon3 == "proof":
-                def f3(t: float) -> float:
-                    return _norm(a(t)) + _norm(b(t)) * frac
-                g3 = np.array([_norm(A) + _norm(B) * frac for A, B in zip(As, Bs)])
-            else:
-                def f3(t: float) -> float:
-                    return _norm(a(t) + b(t) * frac)
-                g3 = np.array([_norm(A + B * frac) for A, B in zip(As, Bs)])
-            U3[p, q] = _max_over_tbar(f3, tau, g3)[0]
-            if upsilon4 == "proof":
-                U4[p, q] = _max_over_tbar(lambda t: _norm(a(t)), tau,
-                                          np.array([_norm(A) for A in As]))[0]
-            else:
-                U4[p, q] = _max_over_tbar(
-                    lambda t, p=p, q=q: _norm(mx.tilde_A_pq_d(system, p, q, t)), tau)[0]
     U_hat = np.maximum(U3, U4)
     xi_t = np.maximum(d.xi_hat, 1.0)
     opts = {"hat_A_pq": hat_A_pq, "upsilon3": upsilon3, "upsilon4": upsilon4}
-    return S3Constants(N, d, U1, U2, U3, U4, U_hat, xi_t, d.xi_hat * d.eta_hat,
+    return S3Constants(N, d, U1, U2, U3.copy(), U4.copy(), U_hat, xi_t, d.xi_hat * d.eta_hat,
                        U_hat * xi_t[:, None], opts)
 
 
@@ -153,8 +189,10 @@ class S3Decoder(OriginDecoder):
             return float(c.U3[p, q] * E)
         if info.case == 6:
             return float(c.U4[p, q] * E)
-        # Case 8: Upsilon-hat_pq xi-tilde_p etahat_p^n E^d_{k-n}, in the encoder's order
-        v = c.switch_lost[p, q] * self.history[info.k - info.n]
+        # Case 8: Upsilon-hat_pq xi-tilde_p etahat_p^n E^d_{k-n}, in the encoder's order (each
+        # step floored as the encoder's ranges)
+        fl = self.range_floor
+        v = floored(c.switch_lost[p, q] * self.history[info.k - info.n], fl)
         for _ in range(info.n):
-            v = c.decay.eta_hat[p] * v
+            v = floored(c.decay.eta_hat[p] * v, fl)
         return float(v)

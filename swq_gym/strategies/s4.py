@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 
+from .. import matrices as mx
 from .._types import FloatArray
-from ..analysis import matrices as mx
 from ..errors import OptionError, check_choice
 from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, encode
-from .base import Decoded, Packet, PeriodFacts, inf_norm
+from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
 from .decay import Decay, decay_constants
 from .s1 import _norm
 
@@ -111,7 +111,12 @@ def _phi(system: SwitchedSystem, N: int, n_max: int) -> float:
 
 
 class _S4Side:
-    """What encoder and decoder of Strategy 4 share in structure (not in state)."""
+    """What encoder and decoder of Strategy 4 share in structure (not in state).
+
+    ``range_floor`` (robustness, not in the paper; :mod:`swq_gym.robustness`) floors every
+    range a law gives, on both sides and in the ET decoder's replay."""
+
+    range_floor = 0.0
 
     def __init__(self, system: SwitchedSystem, consts: S4Constants, E0: float) -> None:
         self.system, self.c, self.N = system, consts, consts.N
@@ -150,7 +155,7 @@ class TTClock(_S4Side):
         for _ in range(max(0, hi - lo)):
             E = v[4] * E
         self.last_case = case
-        return E
+        return floored(E, self.range_floor)
 
 
 class S4TTEncoder(TTClock):
@@ -211,7 +216,7 @@ class S4ETEncoder(_S4Side):
             new, self.last_case = v1 * E, 1
         else:
             new, self.last_case = v2 * E, 3
-        self.range = float(new)
+        self.range = floored(float(new), self.range_floor)
         self.history.append(self.range)
 
 
@@ -234,7 +239,7 @@ class S4ETDecoder(_S4Side):
 
     def _plain(self, i: int, E: float) -> float:
         v1, v2 = self.c.varphi[0], self.c.varphi[1]
-        return v1 * E if i in self.switch_steps else v2 * E
+        return floored(v1 * E if i in self.switch_steps else v2 * E, self.range_floor)
 
     def receive(self, k: int, packet: Packet | None) -> Decoded | None:
         c = self.c
@@ -244,9 +249,10 @@ class S4ETDecoder(_S4Side):
         if packet is not None and packet.extras.get("Flag"):
             z = k - int(packet.extras["n_z"])
             if z > self.last_delivery:  # a zoom-out the decoder has not heard of
-                v1 = c.varphi[0]
+                v1, fl = c.varphi[0], self.range_floor
                 if self.mode_ == "replay":
-                    self.history[z] = v1 * self._E(z - 1) + c.phi * self._E(z - 1 - c.n_max)
+                    self.history[z] = floored(v1 * self._E(z - 1) +
+                                              c.phi * self._E(z - 1 - c.n_max), fl)
                     for i in range(z, k):
                         self.history[i + 1] = self._plain(i, self.history[i])
                 else:
@@ -255,11 +261,12 @@ class S4ETDecoder(_S4Side):
                     v2 = c.varphi[1]
                     kk = k - 1  # the paper's k: E^d_{k+1} is the range at t_k here
                     if n_s <= n_z and n_z >= 1:
-                        self.history[k] = (v2 ** (n_z - 1) * v1**2 * self._E(kk - n_z)
-                                           + v1 * v2 ** (n_z - 1) * c.phi
-                                           * self._E(kk - n_z - c.n_max))
+                        self.history[k] = floored(v2 ** (n_z - 1) * v1**2 * self._E(kk - n_z)
+                                                  + v1 * v2 ** (n_z - 1) * c.phi
+                                                  * self._E(kk - n_z - c.n_max), fl)
                     else:
-                        self.history[k] = v1 * self._E(kk) + c.phi * self._E(kk - c.n_max)
+                        self.history[k] = floored(v1 * self._E(kk) +
+                                                  c.phi * self._E(kk - c.n_max), fl)
         self.range = float(self.history[k])
         if packet is None:
             return None

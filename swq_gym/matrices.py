@@ -45,10 +45,10 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from .._types import FloatArray
-from ..errors import OptionError, SwqError
-from ..flows import abar, zoh_matrices
-from ..model import SwitchedSystem
+from ._types import FloatArray
+from .errors import OptionError, SwqError
+from .flows import abar, zoh_matrices
+from .model import SwitchedSystem
 
 READINGS = ("as-printed", "derived")
 COLUMNS = ("all", "x", "e")

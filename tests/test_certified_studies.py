@@ -1,0 +1,91 @@
+"""Certified regions in the studies: the design tool's region on a sweep grid, sweeps of a preset
+at a designed setting with its constants file, and the demo's certified finding."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swq_gym import systems
+from swq_gym.analysis.design import certified_grid, design, write_constants
+from swq_gym.errors import OptionError
+from swq_gym.experiments.demo import _certified_finding
+from swq_gym.experiments.sweep import _budget_params, base_setting, sweep
+
+
+def test_certified_grid_matches_pointwise_design() -> None:
+    """S1-cor (laws free of decay constants): each cell equals design's verdict there."""
+    tD = [0.5, 3.0, 40.0]
+    T = [1.2, 2.0, 40.0]
+    mask = certified_grid("A", "S1-cor", tD, T, N=3, tau_d=40.0)
+    for i, t in enumerate(T):
+        for j, d in enumerate(tD):
+            assert mask[i, j] == design("A", "S1-cor", N=3, tau_d=40.0, tau_D=d, T=t).certified
+    assert mask.any() and not mask.all()
+    # a larger T never loses a certificate (the bisection's assumption, checked here)
+    assert np.all(mask[1:] >= mask[:-1])
+
+
+def test_certified_grid_fixed_constants_for_laws_that_read_them(tmp_path) -> None:
+    s = systems.get("C")
+    d = design(s, "S3", N=45, tau_d=20.0)
+    assert d.certified
+    path = str(write_constants(d, tmp_path / "c.json", s))
+    from swq_gym.analysis.conditions import check
+
+    mask = certified_grid(s, "S3", [5.0, 20.0], [3.0, 20.0], constants=path, N=45, tau_d=20.0)
+    for i, t in enumerate([3.0, 20.0]):
+        for j, dd in enumerate([5.0, 20.0]):
+            assert mask[i, j] == check(s, "S3", constants=path, N=45, tau_d=20.0, tau_D=dd,
+                                       T=t).passed
+    assert mask[1, 1]
+    with pytest.raises(OptionError, match="intermittent"):
+        certified_grid("B", "S4-TT", [1.0], [2.0])
+
+
+def test_preset_sweep_at_a_designed_setting(tmp_path) -> None:
+    """`sweep --system B --N 5 --constants FILE`: the rows run at N = 5, the strategy reads the
+    file, and the certified region drawn is the file's."""
+    s = systems.get("B")
+    d = design(s, "S3", N=5)
+    assert d.certified
+    path = str(write_constants(d, tmp_path / "c.json", s))
+    base = {"N": 5, "constants": path, "t_end": 2.0}
+    sysm, st, t_end = base_setting("S3", "B", base)
+    assert sysm.name == "B" and st["N"] == 5 and t_end == 2.0 and st["constants"] == path
+    res = sweep("tauD-T", ["S3"], ["none"], seeds=1, size=2, workers=1, system="B", base=base)
+    assert {r["N"] for r in res["rows"]} == {5}
+    share = res["summary"]["strategies"]["S3"]["certified_share"]
+    assert share is not None and share > 0
+
+
+def test_grid_budget_wins_over_the_paper_intermittent_one() -> None:
+    """B/S3's paper budget is intermittent; a (tau_D, T) grid point replaces it."""
+    st = {"n_min": 10, "n_max": 4}
+    assert _budget_params("S3", st, 2.0, 3.0) == {"tau_D": 2.0, "T": 3.0}
+    assert _budget_params("S3", st, None, None) == {"n_min": 10, "n_max": 4}
+    assert _budget_params("S4-TT", st, 2.0, 3.0) == {"n_min": 10, "n_max": 4}
+
+
+def test_certified_finding_text() -> None:
+    fake = {"B": {"design": {"strategy": "S3", "N": 5, "tau_d": 2.0, "t_end": 20.0},
+                  "summary": {"certified_share": 0.5, "n_certified_but_unstable": 0,
+                              "certified_but_unstable": [],
+                              "stable_share_by_attacker": {"none": 1.0}}, "runs": 12},
+            "A": {"design": {"strategy": None, "why": "S1: blocked"}}}
+    txt = "\n".join(_certified_finding(fake))
+    assert "certified share of the grid 50%" in txt and "**0** of 12" in txt
+    assert "no strategy certifies" in txt and "S1: blocked" in txt
+
+
+def test_a_sweep_run_at_the_range_floor_is_judged_at_the_stop() -> None:
+    """Example A, S1-cor at the studies' dwell: the range falls below the smallest double after
+    about 35 s; the run stops there (loop.FLOOR_STOP) and is judged at the stop, not as a
+    divergence."""
+    from swq_gym.experiments.sweep import run_task
+
+    row = run_task({"strategy": "S1-cor", "attacker": "none", "seed": 0, "i": 0, "j": 0,
+                    "tau_D": 40.0, "T": 40.0, "system": "A",
+                    "base": {"N": 3, "tau_d": 34.6, "t_end": 40.0}})
+    assert row["stopped_at_floor"] and not row["stopped"]
+    assert row["periods"] < 800 and row["stabilised"]
