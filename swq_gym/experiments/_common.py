@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -92,3 +93,14 @@ def pickle_warning(path: Path) -> None:
     print(f"note: loading {path}: SB3 .zip files contain pickles, and loading one can run code "
           "from it. Only the path you named is loaded; load only files you trust.",
           file=sys.stderr)
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The checkpoint with the most steps in ``run_dir/checkpoints`` (None if none). Here, not
+    in ``train``, so that ``evaluate`` and ``train`` import it without importing each other."""
+    best: tuple[int, Path] | None = None
+    for p in (Path(run_dir) / "checkpoints").glob("*_steps.zip"):
+        m = re.search(r"_(\d+)_steps\.zip$", p.name)
+        if m and (best is None or int(m.group(1)) > best[0]):
+            best = (int(m.group(1)), p)
+    return None if best is None else best[1]

@@ -34,6 +34,7 @@ from ..errors import OptionError
 from ._common import (
     agents_module,
     env_id,
+    latest_checkpoint,
     pickle_warning,
     progress_default,
     strategy_name,
@@ -62,8 +63,6 @@ def resolve_model_path(path: str | Path) -> tuple[Path, dict[str, Any]]:
     if p.is_dir():
         if (p / "model.zip").is_file():
             return p / "model.zip", cfg
-        from .train import latest_checkpoint
-
         ck = latest_checkpoint(p)
         if ck is None:
             raise OptionError(f"run directory {str(p)!r} has no model.zip and no checkpoint")

@@ -17,22 +17,19 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import OptionError
-from ._common import env_id, pickle_warning, progress_default, strategy_name, write_json
+from ._common import (
+    env_id,
+    latest_checkpoint,
+    pickle_warning,
+    progress_default,
+    strategy_name,
+    write_json,
+)
 from .evaluate import ModelPolicy, algo_class, evaluate
 
 ALGO_NAMES = {"ppo": "PPO", "maskable-ppo": "MaskablePPO", "dqn": "DQN"}
 SIDES = ("attacker", "defender")
 DEFAULT_TIMESTEPS = 10_000
-
-
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The checkpoint with the most steps in ``run_dir/checkpoints`` (None if none)."""
-    best: tuple[int, Path] | None = None
-    for p in (Path(run_dir) / "checkpoints").glob("*_steps.zip"):
-        m = re.search(r"_(\d+)_steps\.zip$", p.name)
-        if m and (best is None or int(m.group(1)) > best[0]):
-            best = (int(m.group(1)), p)
-    return None if best is None else best[1]
 
 
 def _steps_of(p: Path) -> int:
