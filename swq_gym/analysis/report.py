@@ -718,7 +718,7 @@ def _render(ctx: _Ctx) -> tuple[str, ReportSummary]:
     L.append("Every number printed in the simulation section of the paper (R. Zhao et al., "
              "\"Resilient Control for Networked Switched Systems With/Without ACK: An Active "
              "Quantized Framework\"), recomputed from the example matrices by the code in "
-             "swq_gym/analysis (conditions.py, feasibility.py, bounds.py).")
+             "swq_gym/analysis (conditions/, feasibility.py, bounds.py, design.py).")
     L.append("")
     L.append("How to read a row. *paper's value*: as printed. *computed*: from the paper's "
              "formulas; a quantity that depends on the decay constants is computed with the "
