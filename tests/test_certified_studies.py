@@ -89,3 +89,17 @@ def test_a_sweep_run_at_the_range_floor_is_judged_at_the_stop() -> None:
                     "base": {"N": 3, "tau_d": 34.6, "t_end": 40.0}})
     assert row["stopped_at_floor"] and not row["stopped"]
     assert row["periods"] < 800 and row["stabilised"]
+
+
+def test_batched_sweep_keeps_the_whole_history() -> None:
+    """A long DoS makes S1-cor's decoder rebuild from hundreds of periods back (Case 8): the
+    batched sweep keeps the whole horizon, so its rows equal the reference's (before, its
+    256-period ring stopped such rows as 'decoder history exhausted' in the demo's sweep)."""
+    from swq_gym.experiments.sweep import make_tasks, run_batch, run_task
+
+    base = {"N": 3, "tau_d": 34.6, "t_end": 103.8}
+    tasks = make_tasks("tauD-T", ["S1-cor"], ["max-duration-first"], 2, 5, "A", base)
+    rows = run_batch(tasks)
+    for i in (6, 10, 12):  # the rows the 256-period ring stopped
+        assert rows[i] == run_task(tasks[i])
+        assert not rows[i]["stopped"]

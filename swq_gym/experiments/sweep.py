@@ -311,7 +311,10 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
             j = np.searchsorted(switch_t, tk + 1e-9 * tau, side="right")
             last = np.where(j > 0, switch_t[np.maximum(j - 1, 0)] if switch_t.size else 0.0, 0.0)
             SINCE[i] = tk - last
-    loop = BatchLoop(system, strategy, N, batch=B, initial_mode=modes0, exact=True, **opts)
+    # the whole horizon in the history ring: a Case 8 rebuild may reach back to the last
+    # synchronised period, as far as the reference loop (which keeps every period) allows
+    loop = BatchLoop(system, strategy, N, batch=B, initial_mode=modes0, exact=True,
+                     history=max(256, K + 1), **opts)
     x0 = float(loop.norm[0])
     budget = stack_budgets(budgets)
     bstate = budget.init_state(B) if budget is not None else {}
