@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -44,11 +42,12 @@ SCRIPTED = ["never", "corollary1", "hold-while-jammed", "attack-aware", "fixed-d
 ATTACKERS = ["none", "periodic", "random", "switch-aware", "max-duration-first", "search"]
 STRENGTH_SEED = 3_000
 TEST_SEED = 1_000_000
-TRAIN_SEED = 1
-TIMESTEPS = 2_000_000
-#: MaskablePPO settings of the stored model (8 envs).
-HYPER = {"gamma": 0.98, "gae_lambda": 0.9, "n_steps": 512, "batch_size": 512, "n_epochs": 10,
-         "learning_rate": 1e-4, "ent_coef": 0.01}
+TRAIN_SEED = 4
+TIMESTEPS = 100_000
+#: PPO settings of the stored model (8 envs; steps are decisions, see :func:`train_model`).
+#: gamma = 1: the episode return, undiscounted, is what the tables compare.
+HYPER = {"gamma": 1.0, "gae_lambda": 0.95, "n_steps": 256, "batch_size": 256, "n_epochs": 10,
+         "learning_rate": 3e-4, "ent_coef": 0.02}
 #: The env as swq-gym 0.1 had it: the reward under which "switch as soon as allowed" won.
 OLD_REWARD = {"reward": "quadratic", "state_weight": 1.0, "saturation_penalty": 0.0}
 
@@ -58,23 +57,41 @@ def log(msg: str) -> None:
 
 
 # ------------------------------------------------------------------------------ training
-def train_model(out: Path, timesteps: int, seed: int, env_kwargs: dict[str, Any]) -> Path:
-    """Train MaskablePPO on the defender env against ``OPPONENT``; copy the model and its run
-    config to ``out``."""
-    from swq_gym.experiments.train import train
+def train_model(out: Path, timesteps: int, seed: int, env_kwargs: dict[str, Any],
+                n_envs: int = 8) -> Path:
+    """Train PPO on the defender env seen at its decisions (:class:`DecisionPoints`: one step
+    per instant where a switch is allowed, the periods between summed), against
+    ``OPPONENT``; write ``out/model.zip`` and ``out/config.json`` (the run config that
+    ``swq-gym evaluate`` reads). ``timesteps`` counts decisions."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
-    with tempfile.TemporaryDirectory() as tmp:
-        res = train("defender", STRATEGY, "maskable-ppo", timesteps, seed=seed, n_envs=8,
-                    run_dir=Path(tmp) / "run", env_kwargs={"attacker": OPPONENT, **env_kwargs},
-                    checkpoint_every=max(timesteps, 1), eval_episodes=2, progress=False,
-                    algo_kwargs=HYPER)
-        out.mkdir(parents=True, exist_ok=True)
-        run = Path(res["run_dir"])
-        shutil.copy(run / "model.zip", out / "model.zip")
-        cfg = json.loads((run / "config.json").read_text())
-        cfg.pop("tensorboard", None)
-        cfg["train_seconds"], cfg["fps"] = res["train_seconds"], res["fps"]
-        write_json(out / "config.json", cfg)
+    from swq_gym.envs import DecisionPoints
+
+    torch.set_num_threads(1)
+    set_random_seed(seed)
+    kw = {"attacker": OPPONENT, **env_kwargs}
+
+    def make() -> Any:
+        return DecisionPoints(gym.make("SwqDoSDefender-Strategy1-v0", **kw))
+
+    venv = VecMonitor(DummyVecEnv([make] * n_envs))
+    venv.seed(100 * seed)  # row i starts from seed 100 seed + i
+    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **HYPER)
+    t0 = time.perf_counter()
+    model.learn(timesteps)
+    seconds = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(str(out / "model.zip"))
+    write_json(out / "config.json", {
+        "side": "defender", "strategy": STRATEGY, "env_id": "SwqDoSDefender-Strategy1-v0",
+        "algo": "ppo", "algo_class": "PPO", "timesteps": timesteps, "timesteps_count":
+        "decisions (DecisionPoints wrapper)", "seed": seed, "n_envs": n_envs,
+        "env_kwargs": kw, "hyperparameters": HYPER, "policy": "MlpPolicy",
+        "wrapper": "swq_gym.envs.DecisionPoints", "train_seconds": seconds})
+    venv.close()
     return out
 
 

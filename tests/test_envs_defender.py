@@ -240,3 +240,32 @@ def test_bad_options_name_the_culprit(kwargs: dict, message: str) -> None:
         gym.make(S1, **kwargs)
     with pytest.raises(OptionError, match=message):
         gym.make_vec(S1, num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
+
+
+# --------------------------------------------------------------------------- decision points
+def test_decision_points_wrapper_keeps_the_return() -> None:
+    """The wrapped env asks only where a switch is allowed and sums the periods between: a
+    policy's return is the same on both."""
+    from swq_gym.envs import DecisionPoints
+
+    rule = lambda o: int(o[7] > 0.5)  # noqa: E731 - switch when the last packet arrived
+    env = gym.make(S1, attacker="max-duration-first")
+    o, _ = env.reset(seed=4)
+    ret = 0.0
+    while True:
+        a = rule(o) if env.unwrapped.action_masks()[1] else 0
+        o, r, term, trunc, _ = env.step(a)
+        ret += r
+        if term or trunc:
+            break
+    w = DecisionPoints(gym.make(S1, attacker="max-duration-first"))
+    o, info = w.reset(seed=4)
+    wret, periods, decisions = info["reward_before_first_decision"], 0, 0
+    while True:
+        assert w.unwrapped.action_masks()[1] and list(w.action_masks()) == [True, True]
+        o, r, term, trunc, info = w.step(rule(o))
+        wret, periods, decisions = wret + r, periods + info["periods"], decisions + 1
+        if term or trunc:
+            break
+    assert wret == pytest.approx(ret, rel=1e-12, abs=1e-12)
+    assert 0 < decisions < periods <= 600

@@ -17,6 +17,7 @@ from .registration import ATTACKER_IDS, DEFENDER_IDS, register_envs, registered_
 _LAZY = {
     "SwqAttackerEnv": "attacker",
     "SwqDefenderEnv": "defender",
+    "DecisionPoints": "defender",
     "SwqAttackerVectorEnv": "vector",
     "SwqDefenderVectorEnv": "vector",
     "SB3VecEnv": "sb3",

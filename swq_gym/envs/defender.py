@@ -387,3 +387,48 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
     def action_masks(self) -> np.ndarray:
         """``[True, switch_allowed]`` (dwell time kept and a different mode demanded)."""
         return np.array([True, bool(self._core.switch_allowed()[0])])
+
+
+class DecisionPoints(gym.Wrapper[np.ndarray, np.int64, np.ndarray, np.int64]):
+    """The defender env seen only at its decisions (a semi-Markov view for training).
+
+    Between two instants where a switch is allowed (``action_masks()[1]``) the operator has
+    nothing to decide: this wrapper holds the plant there and sums the rewards of those
+    periods into the step that led to them, so an agent acts only where its action matters.
+    ``reset`` holds until the first decision; the rewards before it are in
+    ``info["reward_before_first_decision"]`` (no action could change them). A policy trained
+    on the wrapped env is played on the env itself: where no switch is allowed the mask
+    forces "hold" anyway, and where one is the observation is the same. Each wrapped step
+    has ``info["periods"]``, the env periods it covered. Returns are undiscounted inside a
+    step (the periods of one step share the agent's discount).
+    """
+
+    def _advance(self, obs: np.ndarray, reward: float, term: bool, trunc: bool,
+                 info: dict[str, Any]) -> tuple[np.ndarray, float, bool, bool, dict[str, Any],
+                                                int]:
+        u = self.env.unwrapped
+        periods = 0
+        while not (term or trunc) and not u.action_masks()[1]:  # type: ignore[attr-defined]
+            obs, r, term, trunc, info = self.env.step(np.int64(0))
+            reward += float(r)
+            periods += 1
+        return obs, reward, term, trunc, info, periods
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        obs, before, term, trunc, info, _ = self._advance(obs, 0.0, False, False, info)
+        while term or trunc:  # no decision in the whole episode (rare): the next episode
+            obs, info = self.env.reset()
+            obs, before, term, trunc, info, _ = self._advance(obs, 0.0, False, False, info)
+        return obs, {**info, "reward_before_first_decision": before}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        obs, r, term, trunc, info = self.env.step(action)
+        obs, reward, term, trunc, info, periods = self._advance(obs, float(r), term, trunc,
+                                                                info)
+        return obs, reward, term, trunc, {**info, "periods": periods + 1}
+
+    def action_masks(self) -> np.ndarray:
+        """Both actions are allowed at a decision (MaskablePPO may drive the wrapper)."""
+        return np.array([True, bool(self.env.unwrapped.action_masks()[1])])  # type: ignore
