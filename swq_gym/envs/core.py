@@ -213,7 +213,7 @@ class BudgetRows:
         return [max(0.0, min(float(v[i]), 1.0)) for v in self._bobs]
 
 
-class LoopBatch(BudgetRows):
+class ClosedLoopRows(BudgetRows):
     """``B`` closed loops with a batched DoS budget; rows are reset and stepped independently.
 
     Per row (Python lists): ``x`` = x(t_k), ``norm`` and ``log_norm`` of it, ``plant`` =
@@ -375,7 +375,7 @@ class AttackerFullObs:
     encoder and decoder ranges, remaining budget, time since the last switch / tau_d, jamming,
     saturation and desynchronisation at the last instant, normalised time."""
 
-    def __init__(self, core: LoopBatch, state_scale: float) -> None:
+    def __init__(self, core: ClosedLoopRows, state_scale: float) -> None:
         n, m = core.n_x, core.n_modes
         fb = _FeatureBuilder()
         fb.add([f"x{j + 1}" for j in range(n)], -STATE_LOG_CLIP, STATE_LOG_CLIP)
@@ -406,7 +406,7 @@ class AttackerChannelObs:
     """``obs="channel"`` (an eavesdropper): delivered flags of the last ``history`` packets,
     time since the last attack start, remaining budget, normalised time."""
 
-    def __init__(self, core: LoopBatch) -> None:
+    def __init__(self, core: ClosedLoopRows) -> None:
         H = core.history
         fb = _FeatureBuilder()
         fb.add([f"delivered_t-{H - j}" for j in range(H)], 0.0, 1.0)
@@ -421,7 +421,7 @@ class AttackerChannelObs:
         return [*c.hist[i], c.since_attack(i), *c.budget_row(i), c.time_feature(i)]
 
 
-def attacker_obs(core: LoopBatch, preset: str,
+def attacker_obs(core: ClosedLoopRows, preset: str,
                  state_scale: float) -> AttackerFullObs | AttackerChannelObs:
     """The attacker's per-row observation function for ``preset``."""
     if preset == "full":
@@ -431,7 +431,7 @@ def attacker_obs(core: LoopBatch, preset: str,
     raise OptionError(f"obs must be one of {OBS_PRESETS}, got {preset!r}")
 
 
-class AttackerCore(LoopBatch):
+class AttackerCore(ClosedLoopRows):
     """Batch of attacker rows: the plant switches by a seeded law, the agent jams packets."""
 
     def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions) -> None:
@@ -590,7 +590,7 @@ class DefenderRealisticObs:
         return out
 
 
-class DefenderCore(LoopBatch):
+class DefenderCore(ClosedLoopRows):
     """Batch of defender rows: the agent switches the plant at sampling instants toward the
     demanded mode; an opponent attacker jams within the budget."""
 
