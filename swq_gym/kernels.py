@@ -1,8 +1,10 @@
 """The compiled (numba) code of the fused envs: one Strategy 1 period row by row
 (:func:`s1_period`), and the fused attacker step around it (:func:`attacker_step`: DoS budget,
-period, observation features, reward terms; used by :mod:`swq_gym.envs.fused`). All compiled
-code lives in this one file: numba's on-disk cache checks only the file of the function it
-compiles, so a kernel calling into another file would keep a stale copy of it.
+period, observation features, reward terms; used by :mod:`swq_gym.envs.fused`). Compiled code
+may live in several files: numba's on-disk cache is stamped with a digest of every file of
+:data:`swq_gym._numba_cache.KERNEL_SOURCES` (numba alone checks only the file of the function
+it compiles, so a kernel calling into another file would keep a stale copy of it), and
+:func:`kernel` refuses a function from a file outside that set.
 
 :func:`s1_period` is :meth:`swq_gym.batch.BatchLoop._step_s1` for one row, written as scalar
 loops that numba compiles (``cache=True``: compiled once per machine, then loaded from
@@ -45,6 +47,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
+from ._numba_cache import KERNEL_SOURCES
 from ._types import FloatArray
 from .quantizer import FLOOR_STOP
 
@@ -89,10 +92,15 @@ def compile_notice(what: str, after: float = 1.5) -> Iterator[None]:
 
 def kernel(fn: _F | None = None, *, inline: bool = False) -> Any:
     """``@kernel`` / ``@kernel(inline=True)``: compile with :data:`KERNEL_OPTIONS` (``inline``:
-    numba inlines the function into its callers)."""
-    opts = dict(KERNEL_OPTIONS, inline="always") if inline else KERNEL_OPTIONS
+    numba inlines the function into its callers). The function's file must be in
+    :data:`~swq_gym._numba_cache.KERNEL_SOURCES` (else its cache could go stale): an error
+    names it."""
+    opts = dict(KERNEL_OPTIONS, inline="always") if inline else dict(KERNEL_OPTIONS)
+    if not KERNEL_SOURCES.cache_ok:
+        opts["cache"] = False
 
     def wrap(f: _F) -> _F:
+        KERNEL_SOURCES.check(f)
         return njit(**opts)(f)  # type: ignore[no-any-return]
 
     return wrap(fn) if fn is not None else wrap
