@@ -29,7 +29,7 @@ from .quantizer import FLOOR_STOP, check_levels
 from .robustness import Perturbations, Robustness, Seed, streams
 from .strategies.base import PeriodFacts, inf_norm, packet_bits
 from .systems import resolve
-from .timing import DoSSchedule, SwitchingSignal
+from .timing import MAX_PERIODS, DoSSchedule, SwitchingSignal
 
 #: Keys of a saved trace (``Trace.save``); documented in the README.
 TRACE_KEYS = (
@@ -283,8 +283,8 @@ def _simulate_streaming(system: SwitchedSystem, strategy: str, N: int, K: int,
     return acc.summary(loop, switching, schedule)
 
 
-#: The longest horizon ``simulate`` streams into a summary, and the longest full trace.
-MAX_PERIODS = 10_000_000
+#: The longest full trace ``simulate`` records (a summary streams up to
+#: :data:`swq_gym.timing.MAX_PERIODS`).
 MAX_TRACE_PERIODS = 2_000_000
 
 

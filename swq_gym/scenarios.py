@@ -15,6 +15,7 @@ from .errors import OptionError
 from .model import SwitchedSystem
 from .paper import KAPPA_DEFAULT, N0_DEFAULT
 from .timing import (
+    MAX_PERIODS,
     Budget,
     CombinedBudget,
     DoSSchedule,
@@ -77,8 +78,6 @@ def make_scenario(
         raise OptionError(f"switching must be one of {SWITCHING_KINDS}, got {switching!r}")
     if dos not in DOS_KINDS:
         raise OptionError(f"dos must be one of {DOS_KINDS}, got {dos!r}")
-    from .loop import MAX_PERIODS
-
     if not (np.isfinite(t_end) and t_end > 0):
         raise OptionError(f"t_end must be a positive number of seconds, got {t_end}")
     if t_end / system.tau_s > MAX_PERIODS:

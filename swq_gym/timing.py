@@ -24,6 +24,8 @@ from .errors import BudgetViolation, ScheduleError
 
 #: Relative tolerance used to decide that an instant lies on the sampling grid.
 GRID_TOL = 1e-9
+#: The longest horizon of a run, in periods (``simulate`` streams a summary up to it).
+MAX_PERIODS = 10_000_000
 
 
 def sample_index(t: float, tau_s: float) -> int:

@@ -8,8 +8,8 @@ import math
 
 import pytest
 
+from swq_gym import bounds as bd
 from swq_gym import systems
-from swq_gym.analysis import bounds as bd
 from swq_gym.analysis.conditions import check
 from swq_gym.analysis.design import (
     _FAMILIES,

@@ -170,7 +170,7 @@ def test_finding_no_certified_pair_makes_example_a_s2_s3_contract_at_the_papers_
     Upsilon^2 of Strategy 3 (N = 175) above 1, so their ranges grow even without attack; the
     printed (invalid) pairs give factors below 1. Scanned over rates from the spectral radius to 1."""
     from swq_gym import matrices as mx
-    from swq_gym.analysis.bounds import certify
+    from swq_gym.bounds import certify
 
     system = systems.get("A")
     for M, b, N in [(mx.A_d(system, 0), mx.inf_norm(mx.B_d(system, 0)), 125),

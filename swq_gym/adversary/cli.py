@@ -12,13 +12,17 @@ before it), for instance just before a switch.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import OptionError
 from .attack import AttackSetting, worst_case, write_counterexample
 from .exhaustive import OBJECTIVES
+from .falsify import EFFORTS, EXTRA_PREMISES, falsify, replay
 
 
 def setting_from_args(args: argparse.Namespace, t_end: float) -> AttackSetting:
@@ -100,8 +104,97 @@ def add_adversary_commands(sub: Any) -> None:
     p.add_argument("--out", default=None, metavar="DIR",
                    help="write schedule.json, trace.npz and trace.png of the worst case")
     p.set_defaults(func=cmd_attack)
-    try:
-        from .falsify import add_falsify_parser
-    except ImportError:  # pragma: no cover
-        return
     add_falsify_parser(sub)
+
+
+# ------------------------------------------------------------------------------ falsify
+def _falsify_doc() -> str | None:
+    from . import falsify as module
+
+    return module.__doc__
+
+
+def add_falsify_parser(sub: Any) -> None:
+    """Register ``swq-gym falsify``."""
+    import argparse
+
+    from ..analysis.cli import add_design_flags
+
+    p = sub.add_parser("falsify", help="search for a run that breaks a theorem inside its "
+                                       "premises", description=_falsify_doc(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_design_flags(p)
+    p.add_argument("--effort", choices=sorted(EFFORTS), default="quick",
+                   help="how many switching signals and schedules to try")
+    p.add_argument("--t-end", dest="t_end", type=float, default=None,
+                   help="horizon (s); default: the paper's for the example")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write the counterexample (schedule.json, trace.npz, trace.png, "
+                        "conditions.json) here")
+    p.add_argument("--replay", default=None, metavar="FILE",
+                   help="replay a written counterexample (its schedule.json) and exit")
+    p.add_argument("--extra-premise", dest="extra_premise", choices=sorted(EXTRA_PREMISES),
+                   default=None, help="aligned (S4-TT): attacks only inside the virtual attack "
+                                      "windows, the premise under which thm_time holds")
+    p.add_argument("--report", action="store_true",
+                   help="regenerate docs/falsification.md (every example and strategy of the "
+                        "paper, both constants) and exit")
+    p.add_argument("--report-path", dest="report_path", default="docs/falsification.md")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true")
+    p.set_defaults(func=cmd_falsify)
+
+
+def cmd_falsify(args: Any) -> int:
+    if args.report:
+        from .report import generate
+
+        path = generate(args.report_path, progress=not args.no_progress)
+        print(f"report: {path}")
+        return 0
+    if args.replay:
+        r = replay(args.replay)
+        print(json.dumps(r) if args.json else
+              f"{r['file']}: violations {r['violations']} (expected {r['expected']}): "
+              f"{'reproduced' if r['reproduced'] else 'NOT reproduced'}")
+        return 0 if r["reproduced"] else 1
+    from ..analysis.cli import DESIGN_PARAMS
+
+    params = {k: getattr(args, k) for k in DESIGN_PARAMS}
+    res = falsify(args.system, args.strategy, constants=args.constants, effort=args.effort,
+                  t_end=args.t_end, seed=args.seed, out=args.out,
+                  progress=not args.no_progress and not args.json,
+                  extra_premise=args.extra_premise, **params)
+    d = res.as_dict()
+    if args.json:
+        print(json.dumps(d, default=_jsonable))
+        return 0
+    margins = [(i["label"], i["margin"], i["holds"]) for i in d["conditions"]["inequalities"]]
+    print(f"{res.strategy} on {res.system} ({res.theorem}, constants {res.constants}): "
+          f"{res.verdict}")
+    print(f"  conditions hold: {res.conditions_hold}; margins (lhs - rhs; <= holds iff "
+          "margin <= 1e-12 max(1, |lhs|, |rhs|), < iff margin < 0): "
+          + ", ".join(f"{lab} {m:+.4g}{'' if h else ' FAIL'}" for lab, m, h in margins))
+    print(f"  premises: {res.premises}")
+    print(f"  searched: {res.searched}; runs inside the premises {res.runs}, rejected "
+          f"{res.rejected}; runs violating: {res.violations}")
+    for n in res.notes:
+        print(f"  note: {n}")
+    if res.counterexample:
+        c = res.counterexample
+        print(f"  counterexample: {c['invariant']} at t_{c['instant']} ({c['t']:.3g} s), "
+              f"{c['jams']} jammed periods of {c['periods']}, from {c['method']} under "
+              f"{c['switching']}")
+        if "files" in c:
+            print(f"  written: {c['files']['schedule']}; replay: {c['files']['replay']}")
+    print(f"  {res.seconds:.1f} s")
+    return 0
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    return str(v)

@@ -1,17 +1,19 @@
 """Analysis: the paper's discrete-time matrices and decay bounds ``||M^k|| <= c r^k``.
 
-:mod:`.matrices` builds ``A_p^d``, ``B_p^d``, ``A_pq^d(tbar)`` ... (Tables ``table12``,
-``table121``) in the ``"as-printed"`` or ``"derived"`` reading; :mod:`.bounds` certifies, fits
+Both live below the strategies, which read them (:mod:`swq_gym.matrices`, :mod:`swq_gym.bounds`);
+``swq_gym.analysis.matrices`` and ``swq_gym.analysis.bounds`` are the same modules under their
+old names. :mod:`~swq_gym.matrices` builds ``A_p^d``, ``B_p^d``, ``A_pq^d(tbar)`` ... (Tables ``table12``,
+``table121``) in the ``"as-printed"`` or ``"derived"`` reading; :mod:`~swq_gym.bounds` certifies, fits
 and checks the decay constants ``(rho, lambda)``, ``(xi, eta)``, ``(hat rho, hat lambda)``,
 ``(hat xi, hat eta)`` in the induced infinity norm.
 """
 
 from __future__ import annotations
 
-from .. import matrices
-from ..matrices import READINGS, AnalysisError, inf_norm, spectral_radius
-from . import bounds
-from .bounds import (
+import sys
+
+from .. import bounds, matrices
+from ..bounds import (
     DEFAULT_C_MAX,
     DEFAULT_K_CAP,
     DEFAULT_K_MAX,
@@ -28,6 +30,11 @@ from .bounds import (
     fit,
     system_bounds,
 )
+from ..matrices import READINGS, AnalysisError, inf_norm, spectral_radius
+
+# the old import paths (swq_gym.analysis.bounds, swq_gym.analysis.matrices): the same modules
+sys.modules[__name__ + ".bounds"] = bounds
+sys.modules[__name__ + ".matrices"] = matrices
 
 __all__ = [
     "bounds",

@@ -8,10 +8,10 @@ the strategy's theorem certify, and with which decay constants?
 eta_pq)`` for ``[A_pq^d(tau_s); 0]``, ``(hat rho_p, hat lambda_p)`` for ``hat A_p^cl``, ``(hat
 xi_p, hat eta_p)`` for ``hat A_p^d``; equ_xtk1_ds, equ_closed_asy, Tables table12 and table121).
 For one matrix the valid pairs form a family: for every rate ``r`` above the spectral radius the
-least valid constant is ``c(r) = sup_k ||M^k|| / r^k`` (:func:`~swq_gym.analysis.bounds.certify`,
+least valid constant is ``c(r) = sup_k ||M^k|| / r^k`` (:func:`~swq_gym.bounds.certify`,
 which proves it for every ``k``). The paper's Appendix "Parameters chosen" picks one point of
 each family by a fixed rule ("minimise lambda while keeping rho close to 1";
-:func:`~swq_gym.analysis.bounds.fit`, the ``"appendix"`` rule here). The theorems do not need that
+:func:`~swq_gym.bounds.fit`, the ``"appendix"`` rule here). The theorems do not need that
 point: any point of each family is valid. Rule ``"optimised"`` (default) picks, for every matrix
 the theorem uses, the point that minimises the theorem's condition margins: coordinate descent
 over a grid of :data:`RATES` rates per family (the appendix point included, and the start), the
@@ -43,7 +43,6 @@ The chosen constants can be written to a JSON file (:func:`write_constants`), re
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from collections.abc import Mapping
@@ -53,14 +52,19 @@ from typing import Any
 
 import numpy as np
 
+from .. import bounds as bd
 from .._cache import per_system
 from .._io import atomic_write_text
 from .._types import FloatArray, JSONDict
 from ..errors import OptionError
 from ..model import SwitchedSystem
-from ..strategies.decay import Decay, decay_constants
-from . import bounds as bd
-from .conditions import ConditionResult, check, decay_from_values, default_params, theorem_of
+from ..strategies.decay import (
+    CONSTANTS_FORMAT,
+    decay_from_values,
+    load_constants,
+    system_digest,
+)
+from .conditions import ConditionResult, check, default_params, theorem_of
 
 __all__ = [
     "RULES",
@@ -93,7 +97,6 @@ MAX_SWEEPS = 4
 N_LIMIT = 20001
 """Largest ``N`` searched when ``N`` is free."""
 
-CONSTANTS_FORMAT = "swq-gym-constants/1"
 
 _FAMILIES: dict[str, tuple[str, ...]] = {
     "thm1": ("rho_lambda", "xi_eta"),
@@ -113,14 +116,6 @@ def budget_names(strategy: str) -> tuple[str, str]:
     """The two DoS-budget parameters of ``strategy``: ``("tau_D", "T")`` or ``("n_min",
     "n_max")``."""
     return ("n_min", "n_max") if theorem_of(strategy) in ("thm_time", "thm1_ET") else ("tau_D", "T")
-
-
-def system_digest(system: SwitchedSystem) -> str:
-    """A short hash of the matrices and the sampling period: a constants file is valid only for
-    the system it was computed on."""
-    d = system.to_dict()
-    core = json.dumps({k: d[k] for k in ("tau_s", "A", "B", "K")}, sort_keys=True)
-    return hashlib.sha256(core.encode()).hexdigest()[:16]
 
 
 # --------------------------------------------------------------------------- the families
@@ -184,7 +179,7 @@ def _values(system: SwitchedSystem, curves: list[_Curve], idx: list[int],
 
 
 def _appendix(system: SwitchedSystem, reading: str) -> bd.SystemBounds:
-    """The appendix rule's bounds (:func:`~swq_gym.analysis.bounds.system_bounds`), cached."""
+    """The appendix rule's bounds (:func:`~swq_gym.bounds.system_bounds`), cached."""
     return per_system(system, ("design-appendix", reading),
                       lambda: bd.system_bounds(system, "computed", reading))
 
@@ -662,57 +657,6 @@ def write_constants(d: Design, path: str | Path, system: SwitchedSystem) -> Path
         "constants": dict(d.constants),
     }
     return atomic_write_text(Path(path), json.dumps(out, indent=2) + "\n")
-
-
-def load_constants(path: str | Path, system: SwitchedSystem) -> Decay:
-    """The :class:`~swq_gym.strategies.decay.Decay` of a constants file written by
-    :func:`write_constants`. The file must be for ``system`` (same matrices and ``tau_s``), and
-    every ``(c, r)`` pair in it is certified again (:func:`~swq_gym.analysis.bounds.check`):
-    a pair that does not bound its matrix for every ``k`` is an error naming it."""
-    p = Path(path)
-    if not p.is_file():
-        raise OptionError(f"constants file {str(p)!r} does not exist")
-    try:
-        d = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise OptionError(f"constants file {str(p)!r} is not valid JSON: {e}") from None
-    if not isinstance(d, dict) or d.get("format") != CONSTANTS_FORMAT:
-        raise OptionError(f"constants file {str(p)!r} is not a {CONSTANTS_FORMAT!r} file "
-                          f"(written by `swq-gym design --out DIR`)")
-    if d.get("system_digest") != system_digest(system):
-        raise OptionError(f"constants file {str(p)!r} was computed for system "
-                          f"{d.get('system')!r} (digest {d.get('system_digest')}), not for "
-                          f"system {system.name!r} (digest {system_digest(system)})")
-    vals = d.get("constants")
-    if not isinstance(vals, dict) or not all(isinstance(v, (int, float)) for v in vals.values()):
-        raise OptionError(f"constants file {str(p)!r}: 'constants' must map names to numbers")
-    bad = []
-    for fm in bd.family_matrices(system, str(d.get("options", {}).get("reading",
-                                                                       "as-printed"))):
-        if fm.c_name in vals and fm.r_name in vals:
-            rep = bd.check(fm.M, float(vals[fm.c_name]), float(vals[fm.r_name]))
-            if not rep.holds:
-                bad.append(f"{fm.c_name}/{fm.r_name} ({rep.message})")
-    if bad:
-        raise OptionError(f"constants file {str(p)!r}: these pairs do not bound their matrix "
-                          f"for every k: {'; '.join(bad)}")
-    base = decay_from_values(system, {k: float(v) for k, v in vals.items()}, source=f"file:{p}")
-    return base
-
-
-def is_constants_file(source: Any) -> bool:
-    """Whether a ``constants`` value names a file (rather than ``"computed"``/``"paper"``)."""
-    return isinstance(source, (str, Path)) and str(source).endswith(".json")
-
-
-def decay_for(system: SwitchedSystem, source: Any) -> Decay:
-    """``computed``, ``paper`` or a constants file (cached per system and file version)."""
-    if is_constants_file(source):
-        p = Path(str(source))
-        stamp = p.stat().st_mtime_ns if p.is_file() else -1
-        return per_system(system, ("decay-file", str(p.resolve()), stamp),
-                          lambda: load_constants(p, system))
-    return decay_constants(system, str(source))  # validates the name
 
 
 def plot(d: Design, path: str | Path) -> Path:

@@ -15,7 +15,7 @@ How a row is decided
   theorem's conditions, evaluated in code, give the same verdict. Claims are evaluated with the
   printed constants and with certified (computed) ones.
 * A printed **decay pair** (``rho_1, lambda_1`` ...) is valid when ``||M^k|| <= c r^k`` holds for
-  every ``k`` (:func:`swq_gym.analysis.bounds.check`).
+  every ``k`` (:func:`swq_gym.bounds.check`).
 
 Each row is first evaluated with the default readings (:data:`~swq_gym.analysis.conditions.
 OPTIONS`); then every relevant option is switched, one at a time, to each other value, and a row
@@ -33,10 +33,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .. import paper, systems
+from .. import bounds, paper, systems
 from ..model import SwitchedSystem
 from ..strategies.decay import decay_constants
-from . import bounds
 from .conditions import OPTIONS, THEOREMS, ConditionResult, check, default_params
 
 __all__ = ["Row", "ReportSummary", "build_rows", "render_report", "generate_report",

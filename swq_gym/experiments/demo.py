@@ -116,9 +116,9 @@ def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
              timesteps: int = DEMO_TIMESTEPS, episodes: int = DEMO_EPISODES,
              seed: int = 0) -> dict[str, Any]:
     """Run every step and write ``out/report.md``; returns the measured figures."""
-    from ..cli import reproduce_example_b, reproduce_panel
     from .compare import compare_attackers
     from .evaluate import write_eval
+    from .reproduce import reproduce_example_b, reproduce_panel
     from .sweep import sweep
     from .train import train
 

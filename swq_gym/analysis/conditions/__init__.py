@@ -22,7 +22,7 @@ that holds by construction, such as equ_con1 with ``b`` from Lemma ``lemme3``, m
 rounding). ``N > Gamma`` is written ``Gamma < N``, ``tau_d >= bound`` as ``bound <= tau_d``.
 
 **Constants.** ``constants="computed"`` (default) uses decay constants certified for every ``k``
-(:mod:`swq_gym.analysis.bounds`); ``"paper"`` the values printed in the example (which may be
+(:mod:`swq_gym.bounds`); ``"paper"`` the values printed in the example (which may be
 invalid: the check report says which); a :class:`~swq_gym.strategies.decay.Decay` or a mapping
 of printed-style values (``{"rho_1": ..., "lambda_1": ..., "xi_12": ..., "eta_1": ...}``) is
 used as given (``source="custom"``).

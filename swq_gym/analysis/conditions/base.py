@@ -18,7 +18,7 @@ from ...errors import OptionError, check_positive
 from ...matrices import inf_norm
 from ...model import SwitchedSystem
 from ...quantizer import check_levels
-from ...strategies.decay import Decay, decay_constants
+from ...strategies.decay import Decay, decay_constants, decay_from_values
 from ...strategies.s1 import GRID_POINTS, S1Constants, _max_over_tbar, s1_constants
 from ...strategies.s3 import hat_BK_norms
 from ...strategies.s4 import _phi
@@ -418,44 +418,6 @@ def _fmt(v: Any) -> str:
 
 
 # --------------------------------------------------------------------------- decay constants
-def decay_from_values(
-    system: SwitchedSystem, values: Mapping[str, float], eta_pq: str = "p", source: str = "custom"
-) -> Decay:
-    """A :class:`Decay` from printed-style values (1-based keys ``rho_1``, ``lambda_1``,
-    ``xi_12``, ``eta_1`` or ``eta_12``, ``rho_hat_1``, ``lambda_hat_1``, ``xi_hat_1``,
-    ``eta_hat_1``). ``eta_pq`` reads ``eta_pq`` from ``eta_p`` (``"p"``) or ``eta_q`` (``"q"``)
-    when no ``eta_12``-style key is given. Missing values are NaN (never invented)."""
-    m = system.n_modes
-    if eta_pq not in ("p", "q"):
-        raise OptionError(f"unknown value {eta_pq!r} for option 'eta_pq'; choose one of ['p', 'q']")
-
-    def mode(name: str) -> FloatArray:
-        return np.array([float(values.get(f"{name}_{p + 1}", np.nan)) for p in range(m)])
-
-    xi = np.full((m, m), np.nan)
-    eta = np.full((m, m), np.nan)
-    for p in range(m):
-        for q in range(m):
-            if p == q:
-                continue
-            xi[p, q] = float(values.get(f"xi_{p + 1}{q + 1}", np.nan))
-            key = f"eta_{p + 1}{q + 1}"
-            r = p if eta_pq == "p" else q
-            eta[p, q] = float(values.get(key, values.get(f"eta_{r + 1}", np.nan)))
-    return Decay(
-        source,
-        mode("rho"),
-        mode("lambda"),
-        xi,
-        eta,
-        mode("rho_hat"),
-        mode("lambda_hat"),
-        mode("xi_hat"),
-        mode("eta_hat"),
-        (),
-    )
-
-
 def resolve_decay(system: SwitchedSystem, constants: Any = "computed", eta_pq: str = "p") -> Decay:
     """The decay constants from ``constants``: ``"computed"``, ``"paper"``, a :class:`Decay`, or
     a mapping of printed-style values (see :func:`decay_from_values`)."""

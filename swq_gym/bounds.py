@@ -31,11 +31,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .. import matrices as mx
-from .._types import FloatArray, JSONDict
-from ..errors import OptionError
-from ..matrices import AnalysisError, inf_norm, spectral_radius
-from ..model import SwitchedSystem
+from . import matrices as mx
+from ._types import FloatArray, JSONDict
+from .errors import OptionError
+from .matrices import AnalysisError, inf_norm, spectral_radius
+from .model import SwitchedSystem
 
 DEFAULT_C_MAX = 2.0
 """Default ``c_max`` of :func:`fit`: the constant (``rho``, ``xi`` ...) may be at most 2."""
