@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .._types import FloatArray
 from ..quantizer import label_bits
 
@@ -64,9 +66,12 @@ def packet_bits(N: int, n_x: int, n_modes: int, extra_bits: int) -> int:
     return label_bits(N, n_x) + mode_bits + extra_bits
 
 
-def floored(E: float, floor: float) -> float:
+def floored(E: Any, floor: float) -> Any:
     """``max(E, floor)``: the robustness option ``range_floor`` (not in the paper) applied to a
-    range a law produced. With ``floor = 0`` (the default) it is ``E`` itself, untouched."""
+    range a law produced. With ``floor = 0`` (the default) it is ``E`` itself, untouched.
+    Elementwise on an array of ranges (``BatchLoop``; :mod:`.elementwise`), NaN kept."""
+    if isinstance(E, np.ndarray):
+        return np.where(E < floor, floor, E)
     return floor if E < floor else E
 
 

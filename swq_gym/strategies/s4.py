@@ -21,11 +21,17 @@ Interpretation choices (docs/paper-mapping.md):
   no-trigger law up to now. ``"as-printed"`` applies Phi(n_z, k) when ``n_s <= n_z`` and
   ``varphi^1 E_k + phi E_{k-n_max}`` otherwise, as printed (it covers only some orders of events).
 * ``E_j`` with ``j < 0`` (history before the start) is ``E_0``.
+
+The range laws are the pure functions below (:func:`tt_range`; :func:`et_encoder_range`,
+:func:`et_quiet_range`, :func:`et_replay`, :func:`et_as_printed`), functions of numbers written
+with :mod:`.elementwise`: the encoder and decoder classes call them on one row's Python numbers,
+:class:`swq_gym.batch.BatchLoop` on numpy arrays over rows (the as-printed decoder per row).
+They are the only place each law is written.
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +44,7 @@ from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, encode
 from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
 from .decay import Decay, decay_constants
+from .elementwise import Elementwise, at_least, floor_int, lookup, most, select
 from .s1 import _norm
 
 
@@ -110,6 +117,117 @@ def _phi(system: SwitchedSystem, N: int, n_max: int) -> float:
     return best
 
 
+# --------------------------------------------------------------------- the laws (pure functions)
+def tt_scenario(k: Elementwise, n_min: int, n_max: int) -> Elementwise:
+    """Theorem ``thm_time``, (equ_Eke_ack): the Scenario (1-4) of instant ``t_k`` in the virtual
+    periodic DoS of period ``(n_min + n_max) tau_s``, sleeping first. With ``j = k mod (n_min +
+    n_max)``: Scenario 1 at ``j = 0`` (first instant of the virtual sleeping interval), 2 for
+    ``0 < j < n_min``, 3 at ``j = n_min`` (first instant of the virtual attack), 4 after."""
+    j = k % (n_min + n_max)
+    return select(j == 0, 1, select(j < n_min, 2, select(j == n_min, 3, 4)))
+
+
+def tt_jumps(k: Elementwise, tau_s: float, tau_d: float) -> Elementwise:
+    """Theorem ``thm_time``'s virtual switching of period ``tau_d``: how many of its instants
+    ``j tau_d`` (``j >= 1``) lie in ``(t_k, t_{k+1}]``; each applies ``E^+ = varphi_5 E^-`` at
+    the first sampling instant at or after it."""
+    lo = floor_int(k * tau_s / tau_d + 1e-9)
+    hi = floor_int((k + 1) * tau_s / tau_d + 1e-9)
+    return at_least(hi - lo, 0)
+
+
+def tt_range(E: Elementwise, k: Elementwise, c: S4Constants, tau_s: float,
+             floor: float = 0.0) -> tuple[Elementwise, Elementwise]:
+    """Theorem ``thm_time``, (equ_Eke_ack), Scenarios 1-4 and the varphi_5 jump: ``(E_{k+1},
+    scenario)`` from ``E_k``, the same law on both sides (encoder and decoder run one clock):
+    ``E_{k+1} = varphi_s E_k`` for the instant's Scenario ``s`` (:func:`tt_scenario`), times
+    ``varphi_5`` per virtual switching instant in the period (:func:`tt_jumps`), floored at
+    ``floor`` (``range_floor``; 0: the paper's law)."""
+    scenario = tt_scenario(k, c.n_min, c.n_max)
+    E = lookup(c.varphi, scenario - 1) * E
+    jumps = tt_jumps(k, tau_s, c.tau_d)
+    for i in range(most(jumps)):
+        E = select(i < jumps, c.varphi[4] * E, E)
+    return floored(E, floor), scenario
+
+
+def et_triggered(x_next_norm: Elementwise, E: Elementwise,
+                 varphi: tuple[float, ...]) -> Elementwise:
+    """(equ_Eke_ack_et), second line's condition: the zoom-out fires when ``||x(t_{k+1})|| >
+    varphi^2 E_k``."""
+    return x_next_norm > varphi[1] * E
+
+
+def et_zoom_out(E: Elementwise, E_back: Elementwise, varphi: tuple[float, ...],
+                phi: float) -> Elementwise:
+    """(equ_Eke_ack_et), second line (and the zoom-out the decoder replays, equ_Ekd_ack_et):
+    ``varphi^1 E_k + phi E_{k-n_max}`` (``E_back`` = ``E_{k-n_max}``)."""
+    return varphi[0] * E + phi * E_back
+
+
+def et_quiet(E: Elementwise, at_switch: Elementwise, varphi: tuple[float, ...]) -> Elementwise:
+    """(equ_Eke_ack_et) and (equ_Ekd_ack_et), first and third lines (no zoom-out):
+    ``varphi^1 E_k`` when ``t_k`` is ``k = 0`` or a switching instant, else ``varphi^2 E_k``."""
+    return select(at_switch, varphi[0], varphi[1]) * E
+
+
+def et_quiet_range(E: Elementwise, at_switch: Elementwise, c: S4Constants,
+                   floor: float = 0.0) -> Elementwise:
+    """The decoder's range at ``t_{k+1}`` without news of a zoom-out (equ_Ekd_ack_et, first
+    and third lines; :func:`et_quiet`), floored at ``floor``."""
+    return floored(et_quiet(E, at_switch, c.varphi), floor)
+
+
+def et_encoder_range(E: Elementwise, E_back: Elementwise, x_next_norm: Elementwise,
+                     at_switch: Elementwise, c: S4Constants,
+                     floor: float = 0.0) -> tuple[Elementwise, Elementwise, Elementwise]:
+    """(equ_Eke_ack_et): ``(E_{k+1}, case, zoomed)`` from ``E_k``, ``E_back = E_{k-n_max}``,
+    ``||x(t_{k+1})||`` and whether ``t_k`` is ``k = 0`` or a switching instant. The zoom-out
+    (case 2, :func:`et_triggered`, :func:`et_zoom_out`) is checked first (our reading), then
+    case 1 (``k = 0`` or switching instant) and case 3 (:func:`et_quiet`); floored at
+    ``floor``."""
+    zoomed = et_triggered(x_next_norm, E, c.varphi)
+    new = select(zoomed, et_zoom_out(E, E_back, c.varphi, c.phi), et_quiet(E, at_switch, c.varphi))
+    return floored(new, floor), select(zoomed, 2, select(at_switch, 1, 3)), zoomed
+
+
+def et_replay(E_at: Callable[[Elementwise], Elementwise],
+              set_E: Callable[[Elementwise, Elementwise, Elementwise], None],
+              switch_at: Callable[[Elementwise], Elementwise], z: Elementwise, k: Elementwise,
+              c: S4Constants, floor: float = 0.0) -> None:
+    """(equ_Ekd_ack_et), reading ``et_decoder="replay"``: a packet at ``t_k`` reports a zoom-out
+    at ``t_z`` the decoder has not heard of; rebuild the encoder's ranges from the decoder's
+    history: ``E_z = varphi^1 E_{z-1} + phi E_{z-1-n_max}`` (:func:`et_zoom_out`), then the
+    no-trigger law (:func:`et_quiet_range`) for ``i = z .. k-1``, each floored at ``floor``.
+
+    The history is reached through ``E_at(j)`` (the range at ``t_j``; ``j < 0``: ``E_0``),
+    ``set_E(j, value, where)`` (write it where ``where`` holds) and ``switch_at(j)``
+    (``t_j`` is ``k = 0`` or a switching instant)."""
+    set_E(z, floored(et_zoom_out(E_at(z - 1), E_at(z - 1 - c.n_max), c.varphi, c.phi), floor),
+          True)
+    for j in range(most(k - z)):
+        i = z + j
+        set_E(i + 1, et_quiet_range(E_at(i), switch_at(i), c, floor), i < k)
+
+
+def et_as_printed(E_at: Callable[[int], float], z: int, k: int, last_switch: int,
+                  c: S4Constants, floor: float = 0.0) -> float:
+    """(equ_Ekd_ack_et) as printed (``et_decoder="as-printed"``): the decoder's range at ``t_k``
+    after a packet reporting a zoom-out at ``t_z``, with ``n_z = k - z`` and ``n_s = k -`` the
+    last switching instant: ``Phi(n_z, k) = varphi_2^{n_z-1} varphi_1^2 E_{k-n_z} + varphi_1
+    varphi_2^{n_z-1} phi E_{k-n_z-n_max}`` when ``n_s <= n_z`` (and ``n_z >= 1``), else
+    ``varphi^1 E_k + phi E_{k-n_max}`` (:func:`et_zoom_out`); the paper's ``k`` is ``t_{k-1}``
+    here. ``E_at`` as in :func:`et_replay`. One row, Python numbers (the powers are the C
+    library's ``pow``)."""
+    v1, v2 = c.varphi[0], c.varphi[1]
+    n_z, n_s, kk = k - z, k - last_switch, k - 1
+    if n_s <= n_z and n_z >= 1:
+        return floored(v2 ** (n_z - 1) * v1**2 * E_at(kk - n_z)
+                       + v1 * v2 ** (n_z - 1) * c.phi * E_at(kk - n_z - c.n_max), floor)
+    return floored(et_zoom_out(E_at(kk), E_at(kk - c.n_max), c.varphi, c.phi), floor)
+
+
+# --------------------------------------------------------------------- encoders and decoders
 class _S4Side:
     """What encoder and decoder of Strategy 4 share in structure (not in state).
 
@@ -132,30 +250,11 @@ class _S4Side:
 
 
 class TTClock(_S4Side):
-    """Theorem thm_time: the range law both sides run (Scenarios 1-4 and the varphi_5 jump)."""
+    """Theorem thm_time: the range law both sides run (:func:`tt_range`)."""
 
     def next_range(self, k: int) -> float:
-        c = self.c
-        P = c.n_min + c.n_max
-        j = k % P
-        v = c.varphi
-        if j == 0:
-            f, case = v[0], 1  # Scenario 1: first instant of the virtual sleeping interval
-        elif j < c.n_min:
-            f, case = v[1], 2  # Scenario 2
-        elif j == c.n_min:
-            f, case = v[2], 3  # Scenario 3: first instant of the virtual attack
-        else:
-            f, case = v[3], 4  # Scenario 4
-        E = f * self.range
-        tau = self.system.tau_s
-        # virtual switching instants j*tau_d in (t_k, t_{k+1}]: E^+ = varphi_5 E^-
-        lo = math.floor(k * tau / c.tau_d + 1e-9)
-        hi = math.floor((k + 1) * tau / c.tau_d + 1e-9)
-        for _ in range(max(0, hi - lo)):
-            E = v[4] * E
-        self.last_case = case
-        return floored(E, self.range_floor)
+        E, self.last_case = tt_range(self.range, k, self.c, self.system.tau_s, self.range_floor)
+        return E
 
 
 class S4TTEncoder(TTClock):
@@ -189,7 +288,7 @@ class S4TTDecoder(TTClock):
 
 
 class S4ETEncoder(_S4Side):
-    """equ_Eke_ack_et."""
+    """equ_Eke_ack_et (:func:`et_encoder_range`)."""
 
     def __init__(self, system: SwitchedSystem, consts: S4Constants, E0: float) -> None:
         super().__init__(system, consts, E0)
@@ -204,24 +303,21 @@ class S4ETEncoder(_S4Side):
             enc.saturated
 
     def advance(self, facts: PeriodFacts) -> None:
-        c, k, E = self.c, facts.k, self.range
-        v1, v2 = c.varphi[0], c.varphi[1]
+        c, k = self.c, facts.k
         if facts.switch_offsets:
             self.premise_ok = False
-        if inf_norm(facts.x_next) > v2 * E:  # zoom-out
-            new = v1 * E + c.phi * self._E(k - c.n_max)
+        new, self.last_case, zoomed = et_encoder_range(
+            self.range, self._E(k - c.n_max), inf_norm(facts.x_next),
+            k == 0 or facts.switched_at_start, c, self.range_floor)
+        if zoomed:
             self.zoom_at = k + 1
-            self.last_case = 2
-        elif k == 0 or facts.switched_at_start:
-            new, self.last_case = v1 * E, 1
-        else:
-            new, self.last_case = v2 * E, 3
-        self.range = floored(float(new), self.range_floor)
+        self.range = float(new)
         self.history.append(self.range)
 
 
 class S4ETDecoder(_S4Side):
-    """equ_Ekd_ack_et. Knows the switching signal (``observe_mode``)."""
+    """equ_Ekd_ack_et (:func:`et_quiet_range`, :func:`et_replay`, :func:`et_as_printed`).
+    Knows the switching signal (``observe_mode``)."""
 
     def __init__(self, system: SwitchedSystem, consts: S4Constants, E0: float,
                  et_decoder: str = "replay") -> None:
@@ -237,36 +333,26 @@ class S4ETDecoder(_S4Side):
             self.switch_steps.add(k)
             self.last_switch = k
 
-    def _plain(self, i: int, E: float) -> float:
-        v1, v2 = self.c.varphi[0], self.c.varphi[1]
-        return floored(v1 * E if i in self.switch_steps else v2 * E, self.range_floor)
+    def _set_E(self, j: int, value: float, where: bool) -> None:
+        if where:
+            self.history[j] = value
+
+    def _switch_at(self, i: int) -> bool:
+        return i in self.switch_steps
 
     def receive(self, k: int, packet: Packet | None) -> Decoded | None:
-        c = self.c
+        c, fl = self.c, self.range_floor
         if k > 0:
-            self.history.append(self._plain(k - 1, self.history[k - 1]))
+            self.history.append(et_quiet_range(self.history[k - 1], (k - 1) in self.switch_steps,
+                                               c, fl))
             self.k = k
         if packet is not None and packet.extras.get("Flag"):
             z = k - int(packet.extras["n_z"])
             if z > self.last_delivery:  # a zoom-out the decoder has not heard of
-                v1, fl = c.varphi[0], self.range_floor
                 if self.mode_ == "replay":
-                    self.history[z] = floored(v1 * self._E(z - 1) +
-                                              c.phi * self._E(z - 1 - c.n_max), fl)
-                    for i in range(z, k):
-                        self.history[i + 1] = self._plain(i, self.history[i])
+                    et_replay(self._E, self._set_E, self._switch_at, z, k, c, fl)
                 else:
-                    n_z = k - z
-                    n_s = k - self.last_switch
-                    v2 = c.varphi[1]
-                    kk = k - 1  # the paper's k: E^d_{k+1} is the range at t_k here
-                    if n_s <= n_z and n_z >= 1:
-                        self.history[k] = floored(v2 ** (n_z - 1) * v1**2 * self._E(kk - n_z)
-                                                  + v1 * v2 ** (n_z - 1) * c.phi
-                                                  * self._E(kk - n_z - c.n_max), fl)
-                    else:
-                        self.history[k] = floored(v1 * self._E(kk) +
-                                                  c.phi * self._E(kk - c.n_max), fl)
+                    self.history[k] = et_as_printed(self._E, z, k, self.last_switch, c, fl)
         self.range = float(self.history[k])
         if packet is None:
             return None
