@@ -47,10 +47,11 @@ from .flows import segments_of
 from .loop import ClosedLoop
 from .model import SwitchedSystem
 from .quantizer import FLOOR_STOP
+from .strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
 from .systems import resolve
 
 #: Strategies with a batched form.
-BATCHED = ("S1", "S1-cor", "S2", "S3")
+BATCHED = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
 
 Inside = Mapping[int, Sequence[tuple[float, int]]]
 _EMPTY: dict[int, Sequence[tuple[float, int]]] = {}
@@ -183,6 +184,13 @@ class BatchLoop:
             raise OptionError(f"batch must be a positive integer, got {batch!r}")
         if isinstance(history, bool) or int(history) != history or history < 2:
             raise OptionError(f"history must be an integer >= 2, got {history!r}")
+        rob = options.pop("robustness", None)
+        options.pop("seed", None)  # the seed of the robustness options' random parts
+        if rob is not None and getattr(rob, "on", True):
+            what = rob.describe() if hasattr(rob, "describe") else repr(rob)
+            raise OptionError(f"BatchLoop does not run robustness options ({what}; "
+                              "range_floor, mismatch, plant, disturbance and noise run on the "
+                              "reference swq_gym.loop.ClosedLoop only)")
         self.system = system = resolve(system)
         B = self.B = int(batch)
         modes0 = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (B,))
@@ -201,7 +209,9 @@ class BatchLoop:
         self.active = proto.active
         self.exact = bool(exact)
         self.H = int(history)
-        self.kind = "s1" if strategy.startswith("S1") else strategy.lower()
+        self.kind = "s1" if strategy.startswith("S1") else \
+            "s4" if strategy.startswith("S4") else strategy.lower()
+        self.et = strategy == "S4-ET"
         self.corollary = strategy == "S1-cor"
         n, nu, m = system.n_x, system.n_u, system.n_modes
         self.n, self.nu, self.m, self.tau = n, nu, m, system.tau_s
@@ -224,6 +234,14 @@ class BatchLoop:
             self.T_open = _Table(np.array(proto.enc.Ad_open), self.exact)
             self.dec_centre_mode = proto.dec.decoder_centre
             self.cor_n = proto.dec.cor_n
+        elif self.kind == "s4":
+            # the laws are strategies/s4.py's functions, called on arrays over rows; the
+            # constants (varphi_1..5, phi, n_min, n_max, tau_d) are the scalar encoder's
+            self.range_floor = float(proto.enc.range_floor)
+            self.et_decoder = proto.dec.mode_ if self.et else ""
+            if self.et and self.H <= c.n_max:
+                raise OptionError(f"history = {self.H} must exceed n_max = {c.n_max}: the S4-ET "
+                                  "encoder reads E_{k-n_max} from its ring (equ_Eke_ack_et)")
         else:
             self._law_tables(proto)
         self.modes0 = modes0.copy()
@@ -280,6 +298,13 @@ class BatchLoop:
             self.memo_out = z((n, B))
             self.hist_centre = z((H, n, B))
             self.hist_pred = z((H, n, B))
+        elif self.kind == "s4":
+            if self.et:  # hist_range is the decoder's ring of ranges (zoom-out replays)
+                self.enc_hist = z((H, B))  # ring of E^e: slot k % H holds instant k
+                self.enc_zoom_at = z(B, dtype=np.int64)  # the last zoom-out instant, -1: none
+                self.dec_switch_hist = z((H, B), dtype=bool)  # t_k is k = 0 or a switch
+                self.dec_last_switch = z(B, dtype=np.int64)
+                self.dec_last_delivery = z(B, dtype=np.int64)
         else:
             self.enc_ack_now = z(B, dtype=bool)
             self.enc_ack_prev = z(B, dtype=bool)
@@ -350,6 +375,14 @@ class BatchLoop:
             self.hist_pred[:, :, r] = np.nan
             self.hist_centre[0, :, r] = 0.0
             self.hist_pred[0, :, r] = 0.0
+        elif self.kind == "s4":
+            if self.et:
+                self.enc_hist[:, r] = np.nan
+                self.enc_hist[0, r] = E0
+                self.enc_zoom_at[r] = -1
+                self.dec_switch_hist[:, r] = False
+                self.dec_last_switch[r] = 0
+                self.dec_last_delivery[r] = -1
         else:
             self.enc_ack_now[r] = True
             self.enc_ack_prev[r] = True
@@ -428,6 +461,8 @@ class BatchLoop:
         with np.errstate(all="ignore"):  # frozen rows may hold inf/NaN; they are restored
             if self.kind == "s1":
                 self._step_s1(lost, mode, at, inside)
+            elif self.kind == "s4":
+                self._step_s4(lost, mode, at, inside)
             else:
                 self._step_origin(lost, mode, at, inside)
             self._check_stop(frozen)
@@ -761,11 +796,117 @@ class BatchLoop:
             self.lsp[sw] = k[sw]
         self.k = k + 1
 
+    # ---------------------------------------------------------------- Strategy 4
+    @staticmethod
+    def _ring_at(ring: np.ndarray, slot: np.ndarray) -> np.ndarray:
+        """Row ``i``'s ``ring[slot_i, i]`` (one row read when every row is at the same slot)."""
+        s0 = int(slot[0])
+        if (slot == s0).all():
+            return ring[s0]
+        return ring[slot, np.arange(slot.size)]
+
+    def _step_s4(self, lost: np.ndarray, mode: np.ndarray, at: np.ndarray,
+                 inside: Inside) -> None:
+        """Strategy 4 (no ACK): the laws of strategies/s4.py on arrays over rows, in the order
+        of S4TTEncoder / S4ETEncoder and S4TTDecoder / S4ETDecoder."""
+        c, k, H, fl, tau = self.c, self.k, self.H, self.range_floor, self.tau
+        eE = self.enc_range
+        # --- encoder at t_k: quantize x itself (S4*Encoder.encode); S4-ET's packet carries
+        # Flag (a zoom-out happened) and n_z = k - (its instant)
+        digits, delivered = self._transmit(self.x, lost)
+        if self.et:
+            dE = self._et_receive(k, at, delivered, self.enc_zoom_at >= 0, k - self.enc_zoom_at)
+        else:  # S4TTDecoder.receive: the clock's law of period k - 1 (thm_time, tt_range)
+            dE = np.where(k > 0, tt_range(self.dec_range, k - 1, c, tau, fl)[0], self.dec_range)
+        self.dec_range = dE
+        delta = self._decode(digits, dE)
+        # --- uniformity (both centres are the origin); passive controller u = K c_k or 0
+        self.uniform = eE == dE
+        self.q = np.where(delivered, mode, self.q)
+        self.u = np.where(delivered, self.T_K(self.q, delta), 0.0)
+        # --- plant over the period
+        n_inside, _ = self._inside_arrays(mode, inside)
+        self._flow(mode, inside)
+        self.premise_ok &= n_inside == 0  # Assumption "Switching instants constraint"
+        # --- encoder update at t_{k+1} (S4TTEncoder.advance / S4ETEncoder.advance)
+        if self.et:
+            back = k - c.n_max  # E_{k-n_max}; before the start: E_0
+            E_back = np.where(back >= 0, self._ring_at(self.enc_hist, back % H), self.E0)
+            new, case, zoomed = et_encoder_range(eE, E_back, _inf_norm(self.x), (k == 0) | at,
+                                                 c, fl)
+            self.enc_zoom_at = np.where(zoomed, k + 1, self.enc_zoom_at)
+            self._remember(np.ones(self.B, dtype=bool), (k + 1) % H, (self.enc_hist, new))
+        else:
+            new, case = tt_range(eE, k, c, tau, fl)
+        self.enc_range = new
+        self.case = case
+        self.k = k + 1
+
+    def _et_receive(self, k: np.ndarray, at: np.ndarray, delivered: np.ndarray,
+                    flag: np.ndarray, n_z: np.ndarray) -> FloatArray:
+        """S4ETDecoder.observe_mode and .receive (equ_Ekd_ack_et): the no-trigger law of
+        period k - 1 (:func:`et_quiet_range`), then the rebuild of the rows whose packet
+        reports a zoom-out the decoder has not heard of; returns E^d_k."""
+        c, H, fl = self.c, self.H, self.range_floor
+        slot = k % H
+        everyone = np.ones(self.B, dtype=bool)
+        self._remember(everyone, slot, (self.dec_switch_hist, at | (k == 0)))
+        self.dec_last_switch = np.where(at, k, self.dec_last_switch)
+        adv = k > 0
+        quiet = et_quiet_range(self.dec_range, self._ring_at(self.dec_switch_hist, (k - 1) % H),
+                               c, fl)
+        dE = np.where(adv, quiet, self.dec_range)
+        self._remember(adv, slot, (self.hist_range, dE))
+        z = k - n_z
+        news = delivered & flag & (z > self.dec_last_delivery)
+        if news.any():
+            self._et_rebuild(np.flatnonzero(news), z, dE)
+        self.dec_last_delivery = np.where(delivered, k, self.dec_last_delivery)
+        return dE
+
+    def _et_rebuild(self, R: np.ndarray, z: np.ndarray, dE: FloatArray) -> None:
+        """Rows ``R``: the decoder's rebuild from its ring of ranges, by :func:`et_replay`
+        (elementwise over the rows) or :func:`et_as_printed` (per row); writes E^d_k into
+        ``dE``. A rebuild reading further back than the ring holds stops the row."""
+        c, H, E0, fl = self.c, self.H, self.E0, self.range_floor
+        k, zR = self.k[R], z[R]
+        oldest = np.where(zR - 1 - c.n_max >= 0, zR - 1 - c.n_max, zR - 1)  # E_j, j < 0: E_0
+        depth = k - oldest
+        deep = depth > H - 1
+        for j in np.flatnonzero(deep).tolist():
+            self._exhausted(int(R[j]), int(depth[j]), "an S4-ET zoom-out rebuild "
+                            f"(equ_Ekd_ack_et, et_decoder={self.et_decoder!r})")
+        if deep.any():
+            R, k, zR = R[~deep], k[~deep], zR[~deep]
+            if not R.size:
+                return
+        ring, sw = self.hist_range, self.dec_switch_hist
+        if self.et_decoder == "replay":
+            def E_at(j: np.ndarray) -> FloatArray:
+                return np.where(j >= 0, ring[j % H, R], E0)
+
+            def set_E(j: np.ndarray, value: FloatArray, where: Any) -> None:
+                w = np.broadcast_to(np.asarray(where, dtype=bool), R.shape)
+                ring[j[w] % H, R[w]] = value[w]
+
+            def switch_at(j: np.ndarray) -> np.ndarray:
+                return sw[j % H, R]
+
+            et_replay(E_at, set_E, switch_at, zR, k, c, fl)
+        else:
+            for r, zz, kk in zip(R.tolist(), zR.tolist(), k.tolist()):
+                def E_row(j: int, r: int = r) -> float:
+                    return float(ring[j % H, r]) if j >= 0 else E0
+
+                ring[kk % H, r] = et_as_printed(E_row, zz, kk, int(self.dec_last_switch[r]), c,
+                                                fl)
+        dE[R] = ring[k % H, R]
+
     # ---------------------------------------------------------------- stop rules
-    def _exhausted(self, i: int, periods: int) -> None:
+    def _exhausted(self, i: int, periods: int, what: str = "a Case 8 rebuild") -> None:
         self.stopped[i] = True
-        self.stop_reason[i] = (f"decoder history exhausted at t_{int(self.k[i])}: a Case 8 "
-                               f"rebuild reaches back {periods} periods, the ring holds "
+        self.stop_reason[i] = (f"decoder history exhausted at t_{int(self.k[i])}: {what} "
+                               f"reaches back {periods} periods, the ring holds "
                                f"{self.H} (BatchLoop(history=...))")
 
     def _check_stop(self, frozen: np.ndarray | None) -> None:

@@ -99,7 +99,7 @@ def test_exhaustive_other_objectives(name: str, objective: str) -> None:
     assert res.extras["replayed"][objective] == pytest.approx(res.value, rel=1e-12, abs=1e-12)
 
 
-@pytest.mark.parametrize("name", ["A-S1", "A-S2", "B-S3"])
+@pytest.mark.parametrize("name", ["A-S1", "A-S2", "B-S3", "B-S4-TT", "B-S4-ET"])
 def test_batch_and_loop_engines_agree(name: str) -> None:
     s = _setting(name)
     a, _ = worst_case(s, H, start=START, engine="batch")

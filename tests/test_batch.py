@@ -183,7 +183,7 @@ def test_stopped_rows_are_frozen_and_reset() -> None:
 
 def test_errors_name_the_culprit() -> None:
     with pytest.raises(OptionError, match="no batched core"):
-        BatchLoop("B", "S4-TT", 3)
+        BatchLoop("B", "S9", 3)
     with pytest.raises(OptionError, match="batch"):
         BatchLoop("A", "S1", 3, batch=0)
     with pytest.raises(OptionError, match="history"):
@@ -203,7 +203,7 @@ def test_errors_name_the_culprit() -> None:
 
 
 def test_batched_strategies_listed() -> None:
-    assert set(BATCHED) == {"S1", "S1-cor", "S2", "S3"}
+    assert set(BATCHED) == {"S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET"}
 
 
 def test_fast_split_exponential_matches_scipy() -> None:

@@ -103,3 +103,17 @@ def test_batched_sweep_keeps_the_whole_history() -> None:
     for i in (6, 10, 12):  # the rows the 256-period ring stopped
         assert rows[i] == run_task(tasks[i])
         assert not rows[i]["stopped"]
+
+
+def test_batched_sweep_rows_read_the_constants_file(tmp_path) -> None:
+    """With ``constants`` in the base, the batched sweep's laws read the file as run_task's
+    do (one helper gives both their strategy options): the rows are equal."""
+    from swq_gym.experiments.sweep import make_tasks, run_batch, run_task
+
+    s = systems.get("B")
+    d = design(s, "S3", N=5)
+    path = str(write_constants(d, tmp_path / "c.json", s))
+    base = {"N": 5, "constants": path, "t_end": 3.0}
+    tasks = make_tasks("tauD-T", ["S3"], ["random", "max-duration-first"], 1, 2, system="B",
+                       base=base)
+    assert run_batch(tasks) == [run_task(t) for t in tasks]

@@ -529,6 +529,19 @@ def test_vector_matches_scalar_with_terminations(name: str) -> None:
             divergence_threshold=1.05)
 
 
+@pytest.mark.parametrize(("name", "kwargs"), [
+    ("S4-TT", {}), ("S4-ET", {}), ("S4-ET", {"strategy_options": {"et_decoder": "as-printed"}}),
+    ("S4-TT", {"budget": "none", "divergence_threshold": 3.0}),
+    ("S4-ET", {"budget": "none", "divergence_threshold": 3.0, "obs": "channel"}),
+])
+def test_s4_vector_env_on_the_batched_core_matches_scalar_rows(name: str, kwargs: dict) -> None:
+    """S4-TT and S4-ET (no ACK): the batched vector core (the default) against scalar envs on
+    the reference rows core, with the paper's intermittent budget or none (long jams, so
+    divergence terminations and S4-ET zoom-outs heard of late)."""
+    _parity(ATTACKER_IDS[name], [3, 5, 7, 11, 13], 130, ("batched", "rows"),
+            max_episode_steps=50, **kwargs)
+
+
 @pytest.mark.parametrize("cores", CORE_PAIRS)
 def test_vector_matches_scalar_channel_quadratic_past_the_first_plan(
         cores: tuple[str, str]) -> None:
@@ -556,8 +569,8 @@ def test_batched_vector_env_pickles_mid_episode() -> None:
 
 def test_vector_core_choice() -> None:
     """The attacker vector env runs on the fused core where it applies (S1, S1-cor), else on the
-    batched core (S2, S3), else on scalar rows; the parity tests above run each against the
-    scalar env."""
+    batched core (S2, S3, S4-TT, S4-ET), else on scalar rows; the parity tests above run each
+    against the scalar env."""
     def make(sid: str, **kw):
         return gym.make_vec(sid, num_envs=3, vectorization_mode="vector_entry_point", **kw)
 
@@ -577,10 +590,10 @@ def test_vector_core_choice() -> None:
     with pytest.raises(OptionError, match="core"):
         gym.make("SwqDoS-Strategy1-v0", core="gpu")
     assert make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.core_kind == "rows"
-    if "S4-TT" in strategies.names():
-        assert make(ATTACKER_IDS["S4-TT"]).unwrapped.core_kind == "rows"
-        with pytest.raises(OptionError, match="no batched core"):
-            make(ATTACKER_IDS["S4-TT"], core="batched")
+    for name in ("S4-TT", "S4-ET"):
+        assert make(ATTACKER_IDS[name]).unwrapped.core_kind == "batched"
+        assert make(ATTACKER_IDS[name], core="rows").unwrapped.core_kind == "rows"
+        assert make(ATTACKER_IDS[name], render_mode="rgb_array").unwrapped.core_kind == "rows"
     with pytest.raises(OptionError, match="core"):
         make("SwqDoS-Strategy1-v0", core="gpu")
     with pytest.raises(OptionError, match="render"):

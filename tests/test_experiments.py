@@ -155,7 +155,7 @@ def test_duel_alternates_and_logs_exploitability(tmp_path):
 def test_batched_sweep_rows_are_run_task_rows(grid):
     """The batched sweep (one BatchLoop per strategy, attacker and N) gives exactly the rows of
     the one-run-per-task reference, for every core attacker."""
-    strategies = ["S1", "S2", "S3"] if grid == "tauD-T" else ["S1-cor", "S3"]
+    strategies = ["S1", "S2", "S3"] if grid == "tauD-T" else ["S1-cor", "S3", "S4-TT", "S4-ET"]
     tasks = make_tasks(grid, strategies, ["periodic", "random", "switch-aware",
                                           "max-duration-first", "none"], 2, 2)
     if grid == "N-taud":

@@ -4,12 +4,13 @@ A search (the exhaustive attacker, the search attacker, the falsifier) starts fr
 loop at some instant ``t_k``, copies it into ``B`` rows and steps all of them over the same
 sampling period with a per-row jam flag. Two engines provide that:
 
-* :class:`BatchRows` over :class:`swq_gym.batch.BatchLoop` (S1, S1-cor, S2, S3): numpy over rows,
-  ``exact=True``, so row ``i`` is bit for bit the reference :class:`~swq_gym.loop.ClosedLoop`
-  given the same inputs (tests/test_batch.py);
-* :class:`LoopRows` over a list of :class:`~swq_gym.loop.ClosedLoop` (every strategy; the only
-  one S4-TT and S4-ET have until every strategy has a batched or compiled engine). A clone is a
-  deep copy of a loop that shares its immutable parts (system, flows, constants).
+* :class:`BatchRows` over :class:`swq_gym.batch.BatchLoop` (every strategy: S1, S1-cor, S2, S3,
+  S4-TT, S4-ET): numpy over rows, ``exact=True``, so row ``i`` is bit for bit the reference
+  :class:`~swq_gym.loop.ClosedLoop` given the same inputs (tests/test_batch.py,
+  tests/test_batch_s4.py);
+* :class:`LoopRows` over a list of :class:`~swq_gym.loop.ClosedLoop` (every strategy, and the
+  robustness options). A clone is a deep copy of a loop that shares its immutable parts
+  (system, flows, constants).
 
 Both record, per stepped period ``k`` and row, what an invariant needs: the quantizer's margin
 ``||x(t_k) - x^{e*}_k|| / E^e_k`` (above 1: the quantizer clips, equ_bound), whether the packet
@@ -85,7 +86,8 @@ class Rows(Protocol):
 
 # ---------------------------------------------------------------------------------------------
 class BatchRows:
-    """:class:`~swq_gym.batch.BatchLoop` behind the :class:`Rows` interface (S1-S3)."""
+    """:class:`~swq_gym.batch.BatchLoop` behind the :class:`Rows` interface (the strategies in
+    :data:`~swq_gym.batch.BATCHED`)."""
 
     def __init__(self, loop: BatchLoop) -> None:
         if not loop.exact:
@@ -205,8 +207,9 @@ class LoopRows:
 def fresh_rows(system: Any, strategy: str, N: int, initial_mode: int = 0,
                engine: str = "auto", history: int = 64, **kw: Any) -> Rows:
     """One row at ``t_0`` on the fastest engine the strategy has (``engine="auto"``), or on the
-    one named: ``"batch"`` (S1-S3) or ``"loop"`` (every strategy). ``history``: the batched
-    decoder's ring of past instants (Case 8 rebuilds; the loop keeps its whole history).
+    one named: ``"batch"`` (the strategies in :data:`~swq_gym.batch.BATCHED`) or ``"loop"``
+    (every strategy). ``history``: the batched decoder's ring of past instants (Case 8
+    rebuilds, S4-ET's zoom-out rebuilds; the loop keeps its whole history).
     A ``robustness`` keyword with an option on (:mod:`swq_gym.robustness`) runs on the loop
     only: ``"auto"`` picks it, ``"batch"`` is an error."""
     if engine not in ("auto", "batch", "loop"):

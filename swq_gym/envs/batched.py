@@ -2,7 +2,7 @@
 
 :class:`BatchedAttackerCore` is :class:`~swq_gym.envs.core.AttackerCore` with every per-row
 Python step replaced by numpy over rows: the closed loops are one :class:`BatchLoop` (S1, S1-cor,
-S2, S3), the mode plans are materialised per row at reset into arrays (mode at each instant,
+S2, S3, S4-TT, S4-ET), the mode plans are materialised per row at reset into arrays (mode at each instant,
 grid switches, switches inside periods, time of the last switch), and observations, masks and
 rewards are computed for all rows at once. Nothing about the physics is new: the loop is the
 batched core, the switching signals come from the same :class:`~swq_gym.envs.schedule.ModePlan`
@@ -112,9 +112,12 @@ class BatchedAttackerCore(BudgetRows):
         self.tau_s = cfg.tau_s
         self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
         self.history = opts.channel_history
+        # S4-ET's decoder rebuilds zoom-outs from its ring of ranges: keep an episode's horizon
+        # (a rebuild reaching further back stops the row, where the scalar env runs on)
+        history = max(256, cfg.horizon + 2) if cfg.strategy == "S4-ET" else 256
         self.loop = BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=B, x0=cfg.x0, E0=cfg.E0,
                               divergence_threshold=cfg.divergence_threshold,
-                              initial_mode=cfg.initial_mode, exact=exact,
+                              initial_mode=cfg.initial_mode, exact=exact, history=history,
                               **cfg.strategy_options)
         self._init_budget(cfg.budget)
         me: Any = self  # the feature lists read n_x, n_modes, budget_keys, history only

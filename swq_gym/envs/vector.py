@@ -254,7 +254,7 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
 #: Cores of the attacker vector env: "auto" (without rendering: fused where it applies, else
 #: batched where the strategy has a batched form, else rows), "fused"
 #: (:class:`~swq_gym.envs.fused.FusedAttackerCore`: S1 and S1-cor, the scalar env's default),
-#: "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerCore`: S1-S3), "rows" (one
+#: "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerCore`: S1-S4), "rows" (one
 #: reference closed loop per row, the scalar env's ``core="rows"``).
 CORES = ("auto", "fused", "batched", "rows")
 

@@ -147,6 +147,16 @@ def _run_search(task: dict[str, Any]) -> dict[str, Any]:
     return {**rows[best], "attacker": "search", "search_played": best}
 
 
+def _strategy_options(strategy: str, st: dict[str, Any], tau_d: float,
+                      bp: dict[str, Any]) -> dict[str, Any]:
+    """The strategy options of a task: those its budget and dwell time imply, and the
+    setting's ``constants`` for the strategies whose laws read them."""
+    opts = derived_strategy_options(strategy, tau_d, bp)
+    if st.get("constants") is not None and strategy in ("S2", "S3", "S4-TT", "S4-ET"):
+        opts["constants"] = st["constants"]  # the design's constants: laws and region share them
+    return opts
+
+
 def _task_setup(task: dict[str, Any]) -> dict[str, Any]:
     """System, N, dwell, budget, strategy options, horizon and switching signal of a task."""
     strategy, seed = task["strategy"], int(task["seed"])
@@ -155,9 +165,7 @@ def _task_setup(task: dict[str, Any]) -> dict[str, Any]:
     tau_d = float(task.get("tau_d") or st["tau_d"])
     bp = _budget_params(strategy, st, task.get("tau_D"), task.get("T"))
     budget = make_budget(**bp)
-    opts = derived_strategy_options(strategy, tau_d, bp)
-    if st.get("constants") is not None and strategy in ("S2", "S3", "S4-TT", "S4-ET"):
-        opts["constants"] = st["constants"]  # the design's constants: laws and region share them
+    opts = _strategy_options(strategy, st, tau_d, bp)
     tau = system.tau_s
     K = int(math.floor(t_end / tau + 1e-9))
     rng_sw = np.random.default_rng([seed, 0])
@@ -245,15 +253,21 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
 
 
 def _group_key(task: dict[str, Any]) -> tuple[Any, ...]:
-    _, st, _ = base_setting(task["strategy"], task.get("system"), task.get("base"))
-    return (task["strategy"], task["attacker"], int(task.get("N") or st["N"]),
-            task.get("system"))
+    """Tasks that can share one BatchLoop: the same strategy, attacker, N, system and strategy
+    options (S4's ``tau_d`` is the task's dwell time, so S4 tasks group per dwell time)."""
+    strategy = task["strategy"]
+    _, st, _ = base_setting(strategy, task.get("system"), task.get("base"))
+    bp = _budget_params(strategy, st, task.get("tau_D"), task.get("T"))
+    opts = _strategy_options(strategy, st, float(task.get("tau_d") or st["tau_d"]), bp)
+    return (strategy, task["attacker"], int(task.get("N") or st["N"]), task.get("system"),
+            tuple(sorted(opts.items())))
 
 
 def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The tasks on the batched core (:class:`~swq_gym.batch.BatchLoop`, ``exact=True``), one
     batch per (strategy, attacker, N); every row is bit for bit :func:`run_task` of its task
-    (tests/test_experiments.py), only faster. Strategies without a batched form (S4) run
+    (tests/test_experiments.py), only faster. Strategies without a batched form
+    (:data:`~swq_gym.batch.BATCHED`: all six have one) and attackers outside the core ones run
     :func:`run_task` one by one."""
     out: list[dict[str, Any] | None] = [None] * len(tasks)
     groups: dict[tuple[Any, ...], list[int]] = {}
@@ -262,7 +276,7 @@ def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
             raise OptionError(f"attacker must be one of {SWEEP_ATTACKERS}, got "
                               f"{t['attacker']!r}")
         groups.setdefault(_group_key(t), []).append(i)
-    for (strategy, attacker, _, _), idx in groups.items():
+    for (strategy, attacker, *_), idx in groups.items():
         sub = [tasks[i] for i in idx]
         batched = strategy in BATCHED and attacker in CORE_ATTACKERS
         rows = _run_group(sub) if batched else [run_task(t) for t in sub]
@@ -282,9 +296,9 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     tau_ds = np.array([float(t.get("tau_d") or st["tau_d"]) for t in tasks])
     bps = [_budget_params(strategy, st, t.get("tau_D"), t.get("T")) for t in tasks]
     budgets = [make_budget(**bp) for bp in bps]
-    opts = derived_strategy_options(strategy, float(tau_ds[0]), bps[0])
+    opts = _strategy_options(strategy, st, float(tau_ds[0]), bps[0])
     for bp, td in zip(bps, tau_ds):
-        if derived_strategy_options(strategy, float(td), bp) != opts:  # pragma: no cover
+        if _strategy_options(strategy, st, float(td), bp) != opts:  # pragma: no cover
             raise OptionError("tasks of one batch need the same strategy options")
     # per-row switching signals, drawn as run_task draws them
     MODE = np.zeros((B, K + 1), dtype=np.int64)
