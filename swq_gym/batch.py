@@ -3,12 +3,22 @@
 :class:`BatchLoop` runs the same period as :meth:`swq_gym.loop.ClosedLoop.step` (DESIGN.md; the
 order of the operations is the scalar core's, law by law) on numpy arrays whose *last* axis is
 the row (``x`` has shape ``(n, B)``: long contiguous inner loops, which is what makes numpy fast
-here), for the strategies with ACK: S1 and S1-cor (Lemmas 1-2, Corollary 1), S2 (Lemma 4) and
-S3 (Lemma 5). The laws are the strategy modules' (``strategies/s1.py``, ``s2.py``, ``s3.py``,
-``origin.py``); their constants come from the scalar encoder that
-:func:`swq_gym.strategies.build` makes, every case is a boolean mask over rows with the case's
-multiplier selected per row, and Case 7 auxiliaries and Case 8 rebuilds loop over their (few)
-rows' outage lengths with masks.
+here), for every strategy (:data:`BATCHED`): S1 and S1-cor (Lemmas 1-2, Corollary 1), S2
+(Lemma 4), S3 (Lemma 5), S4-TT (Theorem thm_time) and S4-ET (Theorem thm1_ET). The laws are the
+strategy modules' (``strategies/s1.py``, ``s2.py``, ``s3.py``, ``origin.py``, ``s4.py``); their
+constants come from the scalar encoder that :func:`swq_gym.strategies.build` makes.
+
+* S1-S3 (with ACK): every case is a boolean mask over rows with the case's multiplier selected
+  per row (S2/S3: read off the scalar laws with E = 1, :meth:`BatchLoop._law_tables`), and Case
+  7 auxiliaries and Case 8 rebuilds loop over their (few) rows' outage lengths with masks.
+* S4 (no ACK): the range laws are pure functions of numbers (``strategies/s4.py``: ``tt_range``,
+  ``et_encoder_range``, ``et_quiet_range``, ``et_replay``, ``et_as_printed``) written with
+  :mod:`swq_gym.strategies.elementwise`, so :meth:`BatchLoop._step_s4` calls the very functions
+  the scalar encoder and decoder call, on arrays over rows (the TT clock's Scenario and varphi_5
+  jumps per row from ``k``; the ET trigger, zoom-out and replay elementwise); the as-printed ET
+  decoder (``et_decoder="as-printed"``, C library powers) runs per row on Python numbers. S4-ET
+  keeps the encoder's ranges, the decoder's ranges and its switching instants in rings of
+  ``history`` instants.
 
 Encoder and decoder keep separate arrays (``enc_*`` and ``dec_*``) and meet only through what
 the packet carries (digits, mode, last switch period) and the ACK, as in the scalar core, so
@@ -28,9 +38,11 @@ Matrix-vector products (per row, ``M_i @ z_i`` with ``M_i`` picked by the row's 
   a batched Padé-13 exponential (``_expm_stack``; scipy's stacked ``expm`` loops in Python).
 
 Rows that have stopped (``stop_reason``: divergence past the threshold, range overflow or
-underflow, or a Case 8 rebuild older than the ``history`` ring) are frozen: later steps leave
-their state unchanged. S4 (no ACK, clocks and triggers) has no batched form; the envs and sweeps
-run it on :class:`ClosedLoop` rows.
+underflow, or a decoder rebuild - S1-S3's Case 8, S4-ET's zoom-out replay - reading further back
+than the ``history`` ring) are frozen: later steps leave their state unchanged. A stop for the
+ring is the batch's own (the reference loop keeps every instant): the row is never silently
+wrong. The robustness options (:mod:`swq_gym.robustness`: ``range_floor``, plant mismatch,
+disturbance, noise) run on :class:`ClosedLoop` only; BatchLoop refuses them by name.
 """
 
 from __future__ import annotations
@@ -169,8 +181,13 @@ class BatchLoop:
     ``x`` (n, B) = x(t_k); ``e`` (n, B) predictor error (active) or ``u`` (n_u, B) held input
     (passive); ``q`` (B,) controller mode; ``k`` (B,); ``enc_range``, ``enc_centre``,
     ``dec_range``, ``dec_centre``. After :meth:`step` the records of instant ``t_k`` are in
-    ``saturated``, ``uniform``, ``delivered``, ``case`` (the encoder's case 1, 2, 3, 5 or 7) and
-    ``sent_range`` (E^e_k), and ``x`` is x(t_{k+1}).
+    ``saturated``, ``uniform``, ``delivered``, ``case`` (the encoder's case: 1, 2, 3, 5 or 7 for
+    S1-S3; the Scenario 1-4 of thm_time for S4-TT; 1, 2 (zoom-out) or 3 for S4-ET, as
+    ``ClosedLoop``'s ``h_case``) and ``sent_range`` (E^e_k), and ``x`` is x(t_{k+1});
+    ``premise_ok`` turns False where the strategy's premise broke (S4: a switch inside a
+    period). S4-ET also keeps ``enc_zoom_at`` (the last zoom-out instant, -1: none; the packet
+    carries ``Flag`` and ``n_z = k - enc_zoom_at``) and its rings (``enc_hist``,
+    ``hist_range``, ``dec_switch_hist``).
     """
 
     def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,

@@ -1,7 +1,7 @@
 """Vector envs: ``num_envs`` rows of the cores the scalar envs use (one row there).
 
 The attacker vector env runs on the fused core (S1, S1-cor: :mod:`swq_gym.envs.fused`), the
-batched core (S2, S3: :mod:`swq_gym.envs.batched`) or reference rows (one
+batched core (S2, S3, S4-TT, S4-ET: :mod:`swq_gym.envs.batched`) or reference rows (one
 :class:`~swq_gym.loop.ClosedLoop` per row, the defender env too); the DoS budget is one set of
 batched arrays; observations, masks and rewards are computed for all rows at once.
 Autoreset is ``AutoresetMode.NEXT_STEP`` (Gymnasium 1.x's default): the step after a row ends
