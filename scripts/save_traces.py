@@ -12,8 +12,8 @@ same trajectories, bit for bit (docs/fidelity.md). One entry (one ``.npz``) per 
   the panel's switching signal): ``simulate.*``, the reference :func:`swq_gym.loop.simulate`
   as ``swq-gym reproduce`` calls it (every array of the :class:`~swq_gym.loop.Trace` and its
   summary); ``batch-exact.*`` and ``batch-fast.*``, :class:`swq_gym.batch.BatchLoop` with
-  ``exact=True`` / ``False`` and the three seeds' scenarios as its rows (S1, S1-cor, S2, S3:
-  the strategies with a batched form).
+  ``exact=True`` / ``False`` and the three seeds' scenarios as its rows (S1, S1-cor, S2, S3,
+  S4-TT, S4-ET: the strategies with a batched form, :data:`swq_gym.batch.BATCHED`).
 * ``cli``: ``swq-gym simulate --summary --out FILE.npz`` with the paper's defaults (its own
   scenario rule, :func:`swq_gym.cli.default_switching`): the written trace and the JSON line.
 * ``attacker-env``: ``gym.make(<attacker id>, system=<example>, core=...)`` with a seeded policy
@@ -23,7 +23,7 @@ same trajectories, bit for bit (docs/fidelity.md). One entry (one ``.npz``) per 
   S1-cor ``rows.*``.
 * ``attacker-vec``: ``gym.make_vec(<attacker id>, num_envs=4, vectorization_mode=
   "vector_entry_point", core=...)``, rows seeded 0..3, through an autoreset; ``auto.*`` (fused
-  for S1/S1-cor, batched for S2/S3, rows for S4) and for S1 and S1-cor ``batched.*``.
+  for S1/S1-cor, batched for S2-S4) and for S1 and S1-cor ``batched.*``.
 * ``defender-env``: ``gym.make(<defender id>, system=<example>, ...)`` with a seeded switching
   policy. Its defaults (``obs``, ``reward``, ``attacker``, ``mission``) are passed explicitly
   as they are today (:data:`DEFENDER_DEFAULTS`): if the defender env's defaults or their
