@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -9,7 +10,11 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("rl_zoo3")
+# found, not imported: importing rl_zoo3 runs rl_zoo3.gym_patches, which replaces Gymnasium's
+# TimeLimit in this process (every later gym.make then adds info["TimeLimit.truncated"], and
+# tests/test_fidelity.py's env traces gain keys); the training runs in a subprocess anyway
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("rl_zoo3") is None,
+                                reason="rl_zoo3 is not installed")
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "swq_gym" / "hyperparams" / "ppo.yml"
