@@ -884,22 +884,15 @@ class BatchLoop:
     def _et_rebuild(self, R: np.ndarray, z: np.ndarray, dE: FloatArray) -> None:
         """Rows ``R``: the decoder's rebuild from its ring of ranges, by :func:`et_replay`
         (elementwise over the rows) or :func:`et_as_printed` (per row); writes E^d_k into
-        ``dE``. A rebuild reading further back than the ring holds stops the row."""
+        ``dE``. The ring accessors note the oldest instant each row's law reads: a row that
+        read further back than the ring holds stops (its rebuilt range is not trusted)."""
         c, H, E0, fl = self.c, self.H, self.E0, self.range_floor
         k, zR = self.k[R], z[R]
-        oldest = np.where(zR - 1 - c.n_max >= 0, zR - 1 - c.n_max, zR - 1)  # E_j, j < 0: E_0
-        depth = k - oldest
-        deep = depth > H - 1
-        for j in np.flatnonzero(deep).tolist():
-            self._exhausted(int(R[j]), int(depth[j]), "an S4-ET zoom-out rebuild "
-                            f"(equ_Ekd_ack_et, et_decoder={self.et_decoder!r})")
-        if deep.any():
-            R, k, zR = R[~deep], k[~deep], zR[~deep]
-            if not R.size:
-                return
         ring, sw = self.hist_range, self.dec_switch_hist
+        oldest = k.copy()  # per row, the oldest instant read from the ring (E_j, j < 0: E_0)
         if self.et_decoder == "replay":
             def E_at(j: np.ndarray) -> FloatArray:
+                np.minimum(oldest, np.where(j >= 0, j, k), out=oldest)
                 return np.where(j >= 0, ring[j % H, R], E0)
 
             def set_E(j: np.ndarray, value: FloatArray, where: Any) -> None:
@@ -907,17 +900,25 @@ class BatchLoop:
                 ring[j[w] % H, R[w]] = value[w]
 
             def switch_at(j: np.ndarray) -> np.ndarray:
+                np.minimum(oldest, j, out=oldest)
                 return sw[j % H, R]
 
             et_replay(E_at, set_E, switch_at, zR, k, c, fl)
         else:
-            for r, zz, kk in zip(R.tolist(), zR.tolist(), k.tolist()):
-                def E_row(j: int, r: int = r) -> float:
-                    return float(ring[j % H, r]) if j >= 0 else E0
+            for idx, (r, zz, kk) in enumerate(zip(R.tolist(), zR.tolist(), k.tolist())):
+                def E_row(j: int, r: int = r, idx: int = idx) -> float:
+                    if j < 0:
+                        return E0
+                    oldest[idx] = min(int(oldest[idx]), j)
+                    return float(ring[j % H, r])
 
                 ring[kk % H, r] = et_as_printed(E_row, zz, kk, int(self.dec_last_switch[r]), c,
                                                 fl)
         dE[R] = ring[k % H, R]
+        depth = k - oldest
+        for j in np.flatnonzero(depth > H - 1).tolist():
+            self._exhausted(int(R[j]), int(depth[j]), "an S4-ET zoom-out rebuild "
+                            f"(equ_Ekd_ack_et, et_decoder={self.et_decoder!r})")
 
     # ---------------------------------------------------------------- stop rules
     def _exhausted(self, i: int, periods: int, what: str = "a Case 8 rebuild") -> None:
