@@ -23,9 +23,9 @@ from __future__ import annotations
 import hashlib
 import os
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -121,4 +121,59 @@ def _locator(base: type) -> type:
 
 #: The package's compiled sources: every file with an ``@kernel`` function, and every file such
 #: a function's code depends on. Add a file here when it gets compiled code.
-KERNEL_SOURCES = SourceSet([_PACKAGE / "kernels.py"])
+KERNEL_SOURCES = SourceSet([_PACKAGE / "kernels.py", _PACKAGE / "features.py"])
+
+
+#: numba options of every kernel: cached on disk, IEEE division (inf and NaN, as numpy does,
+#: never ZeroDivisionError), and no reference counting: the kernels allocate nothing, and
+#: NRT's incref/decref calls on the array arguments took half of the step's time.
+#: They release the GIL, so the fused core can step disjoint row ranges from several threads.
+KERNEL_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False,
+                                  "nogil": True}
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def kernel(fn: _F | None = None, *, inline: bool = False) -> Any:
+    """``@kernel`` / ``@kernel(inline=True)``: compile with :data:`KERNEL_OPTIONS` (``inline``:
+    numba inlines the function into its callers; called from Python it runs compiled too). The
+    function's file must be in :data:`KERNEL_SOURCES` (else its cache could go stale): an
+    error names it."""
+    from numba import njit
+
+    opts = dict(KERNEL_OPTIONS, inline="always") if inline else dict(KERNEL_OPTIONS)
+    if not KERNEL_SOURCES.cache_ok:
+        opts["cache"] = False
+
+    def wrap(f: _F) -> _F:
+        KERNEL_SOURCES.check(f)
+        return njit(**opts)(f)  # type: ignore[no-any-return]
+
+    return wrap(fn) if fn is not None else wrap
+
+
+def rows(signature: str) -> Callable[[Callable[..., Any]], Any]:
+    """A numpy ufunc compiled from a scalar kernel's Python function (numba's ``vectorize``,
+    cached like the kernels): the numpy engine's form of a law written once for one row. It is
+    called with numpy's floating-point warnings off: the compiled loop may evaluate both sides
+    of a branch (``log`` of an input the branch replaces), which sets the "invalid" flag
+    without changing any result."""
+    import functools
+
+    import numpy as np
+    from numba import vectorize
+
+    def wrap(k: Any) -> Any:
+        f = getattr(k, "py_func", k)
+        KERNEL_SOURCES.check(f)
+        uf = vectorize([signature], cache=KERNEL_SOURCES.cache_ok)(f)
+
+        @functools.wraps(f)
+        def call(*args: Any) -> Any:
+            with np.errstate(all="ignore"):
+                return uf(*args)
+
+        call.ufunc = uf  # type: ignore[attr-defined]
+        return call
+
+    return wrap

@@ -39,27 +39,25 @@ step streams ``F`` and ``I`` through the cache) and the decoder's ring history `
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
-from ._numba_cache import KERNEL_SOURCES
+from ._numba_cache import kernel
 from ._types import FloatArray
+from .features import (  # compiled features, inlined into the kernels below
+    SINCE_CLIP,
+    clip01,
+    log_norm,
+    log_scaled,
+    range_feature,
+    since_feature,
+)
 from .quantizer import FLOOR_STOP
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-#: numba options of every kernel: cached on disk, IEEE division (inf and NaN, as numpy does,
-#: never ZeroDivisionError), and no reference counting: the kernels allocate nothing, and
-#: NRT's incref/decref calls on the array arguments took half of the step's time.
-#: They release the GIL, so the fused core can step disjoint row ranges from several threads.
-KERNEL_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False,
-                                  "nogil": True}
-
 
 #: The kernel groups whose first call (a compile or a cache load) this process has made.
 COMPILED: set[str] = set()
@@ -89,21 +87,6 @@ def compile_notice(what: str, after: float = 1.5) -> Iterator[None]:
         timer.cancel()
         COMPILED.add(what)
 
-
-def kernel(fn: _F | None = None, *, inline: bool = False) -> Any:
-    """``@kernel`` / ``@kernel(inline=True)``: compile with :data:`KERNEL_OPTIONS` (``inline``:
-    numba inlines the function into its callers). The function's file must be in
-    :data:`~swq_gym._numba_cache.KERNEL_SOURCES` (else its cache could go stale): an error
-    names it."""
-    opts = dict(KERNEL_OPTIONS, inline="always") if inline else dict(KERNEL_OPTIONS)
-    if not KERNEL_SOURCES.cache_ok:
-        opts["cache"] = False
-
-    def wrap(f: _F) -> _F:
-        KERNEL_SOURCES.check(f)
-        return njit(**opts)(f)  # type: ignore[no-any-return]
-
-    return wrap(fn) if fn is not None else wrap
 
 # ---- int columns of I (flags are 0/1)
 Q, K, LSP, ENC_Q, DEC_Q, STOP, CIP, SYNC_PREV, HAS_AUX, ACK, DEC_ACK_PREV, SAT, UNIFORM, \
@@ -572,21 +555,9 @@ def stop_message(code: int, k1: int, value: float, threshold: float, periods: in
 
 # ---------------------------------------------------------------------------------------------
 # The fused attacker step: budget, period, observation and reward of every row in one call
-# (the engine of swq_gym.envs.fused.FusedAttackerCore). It lives in this file with the period
-# because numba's cache checks only the file of the function it compiles: a kernel calling into
-# another file would keep running a stale copy of it.
+# (the engine of swq_gym.envs.fused.FusedAttackerCore). Its observation features are those of
+# swq_gym.features (inlined; the cache is stamped by both files, swq_gym._numba_cache).
 # ---------------------------------------------------------------------------------------------
-#: Observation features (``envs.core`` uses the same clips for the other cores):
-#: |log-scaled state feature| <= STATE_LOG_CLIP (sign(x) log1p(|x| / state_scale)).
-STATE_LOG_CLIP = 40.0
-#: log10 of a quantizer range is divided by RANGE_LOG10_SCALE and clipped to +-RANGE_FEATURE_CLIP
-#: (the core keeps 1e-290 < E < 1e300, so the clip only bites on the terminal step).
-RANGE_LOG10_SCALE = 100.0
-RANGE_FEATURE_CLIP = 3.2
-#: Time since the last switch, in units of the dwell time tau_d, is clipped to [0, SINCE_CLIP].
-SINCE_CLIP = 10.0
-#: Norms enter logarithms clipped to [NORM_FLOOR, NORM_CEIL].
-NORM_FLOOR, NORM_CEIL = 1e-300, 1e300
 
 # env int columns of I, after the period's (N_INT); the plan's: sigma(t_k), a switch exactly
 # at t_k, the next switch event not yet applied, and the instants drawn + 1
@@ -609,54 +580,6 @@ I_BUDGET, I_OBS, I_REWARD, I_HISTORY = range(8, 12)
 
 
 @kernel(inline=True)
-def _log1p(u: float) -> float:  # pragma: no cover - compiled
-    """``log1p(u)`` for ``u >= 0`` through ``log`` (Goldberg's identity ``log(1 + u) u / ((1 +
-    u) - 1)``, accurate to a few ulps): libm's ``log1p`` costs four times ``log`` here, and the
-    features are float32."""
-    w = 1.0 + u
-    if w == 1.0:
-        return u
-    return math.log(w) * (u / (w - 1.0))
-
-
-#: 1 / ln(10): ``log10(E) = log(E) / ln(10)`` (to an ulp; libm's ``log10`` is 2x ``log`` here)
-_INV_LN10 = 1.0 / math.log(10.0)
-
-
-@kernel(inline=True)
-def _log_scaled(v: float, scale: float) -> float:  # pragma: no cover - compiled
-    """``core.log_scaled`` of one value."""
-    a = abs(v)
-    if not a <= 1e300 * scale:
-        if a != a:
-            return STATE_LOG_CLIP
-        return math.copysign(STATE_LOG_CLIP, v)
-    return math.copysign(min(_log1p(a * (1.0 / scale)), STATE_LOG_CLIP), v)
-
-
-@kernel(inline=True)
-def _range_feature(E: float) -> float:  # pragma: no cover
-    """``core.range_feature``."""
-    if not E >= NORM_FLOOR:
-        E = NORM_FLOOR if E == E else NORM_CEIL
-    v = math.log(min(E, NORM_CEIL)) * _INV_LN10 / RANGE_LOG10_SCALE
-    return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
-
-
-@kernel(inline=True)
-def _log_norm(x: float) -> float:  # pragma: no cover
-    """``core.log_norm``."""
-    if not x >= NORM_FLOOR:
-        x = NORM_FLOOR if x == x else NORM_CEIL
-    return math.log(min(x, NORM_CEIL))
-
-
-@kernel(inline=True)
-def _clip01(v: float) -> float:  # pragma: no cover
-    return min(max(v, 0.0), 1.0)
-
-
-@kernel(inline=True)
 def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
                  ipar: np.ndarray, obs: np.ndarray) -> None:  # pragma: no cover - compiled
     """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
@@ -670,8 +593,8 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
         tok_f, tok_d = F[i, base + E_TOKF], F[i, base + E_TOKD]
         freq_ok = I[i, JAMMING] == 1 or tok_f >= 1.0 - fpar[F_TOL]
         allowed = freq_ok and tok_d >= tau - tau / fpar[F_T] - fpar[F_TOL]
-        b1 = _clip01(tok_f / max(fpar[F_N0], 1.0))
-        b2 = _clip01(tok_d / max(fpar[F_KAPPA], 1e-12))
+        b1 = clip01(tok_f / max(fpar[F_N0], 1.0))
+        b2 = clip01(tok_d / max(fpar[F_KAPPA], 1e-12))
     else:
         allowed = True
         b1 = b2 = 0.0
@@ -681,7 +604,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
     if ipar[I_OBS] == 0:  # full
         scale = fpar[F_SCALE]
         for a in range(n):
-            obs[i, j] = _log_scaled(F[i, a], scale)
+            obs[i, j] = log_scaled(F[i, a], scale)
             j += 1
         plant = I[i, PLANT]
         q = I[i, Q]
@@ -691,8 +614,8 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
         for p in range(m):
             obs[i, j] = 1.0 if q == p else 0.0
             j += 1
-        obs[i, j] = _range_feature(F[i, 2 * n])
-        obs[i, j + 1] = _range_feature(F[i, 3 * n + 1])
+        obs[i, j] = range_feature(F[i, 2 * n])
+        obs[i, j + 1] = range_feature(F[i, 3 * n + 1])
         j += 2
         if fd:
             obs[i, j] = b1
@@ -714,7 +637,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
         if la < 0:
             obs[i, j] = 1.0
         else:
-            obs[i, j] = _clip01(_log1p(float(k - la)) / fpar[F_LOGH])
+            obs[i, j] = since_feature(float(k - la), fpar[F_LOGH])
         j += 1
         if fd:
             obs[i, j] = b1
@@ -809,7 +732,7 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     # --- what the row reports (BatchedAttackerCore.step)
     prev = F[i, base + E_LOGN]
     F[i, base + E_NORM] = xn
-    F[i, base + E_LOGN] = _log_norm(xn)
+    F[i, base + E_LOGN] = log_norm(xn)
     desync = (not jam) and I[i, UNIFORM] == 0
     I[i, DESYNC] = 1 if desync else 0
     for a in range(hist - 1):

@@ -73,14 +73,17 @@ def test_split_flow_keeps_e_decoupled_when_modes_agree() -> None:
 
 @given(st.floats(min_value=0.0, max_value=1e300, allow_nan=False))
 def test_log1p_identity_is_within_a_few_ulps_of_libm(u: float) -> None:
-    got, want = kernels._log1p(u), math.log1p(u)
+    from swq_gym.features import log1p_pos
+
+    got, want = log1p_pos(u), math.log1p(u)
     assert abs(got - want) <= 4 * math.ulp(want) + 1e-300
 
 
-def test_all_compiled_code_lives_in_the_kernels_module() -> None:
+def test_all_compiled_code_lives_in_the_kernel_sources() -> None:
     """numba's disk cache checks only the source file of the function it compiles, so a kernel
-    inlining code from another file would keep a stale copy of it after an edit there: every
-    numba function of the package is defined in swq_gym/kernels.py."""
+    inlining code from another file would keep a stale copy of it after an edit there, unless
+    the file is in swq_gym._numba_cache.KERNEL_SOURCES (whose stamp covers every file of the
+    set): every numba function of the package is defined in one of those files."""
     import importlib
     import pkgutil
 
@@ -94,7 +97,12 @@ def test_all_compiled_code_lives_in_the_kernels_module() -> None:
         for name, obj in vars(mod).items():
             if isinstance(obj, CPUDispatcher):
                 found.append((info.name, name, obj.py_func.__module__))
-    assert found and all(src == "swq_gym.kernels" for _, _, src in found), found
+    from swq_gym._numba_cache import KERNEL_SOURCES
+
+    found = [f for f in found if not f[2].startswith("numba")]
+    files = {importlib.import_module(src).__file__ for _, _, src in found}
+    assert found and all(f in KERNEL_SOURCES for f in files), (files, KERNEL_SOURCES.files)
+    assert {"swq_gym.kernels", "swq_gym.features"} <= {src for _, _, src in found}
 
 
 def test_flow_tables_reject_non_finite_generators() -> None:

@@ -11,14 +11,13 @@ draws, the budget is the same batched API.
 Parity with the scalar env (one :class:`AttackerCore` row per env, tests/test_envs.py): with
 ``exact=True`` (the default) the trajectories - states, ranges, jams, blocked jams, terminations
 and their reasons - are bit for bit those of scalar envs with the same seeds and actions. The
-observation features and rewards go through numpy's vectorised ``log``/``log1p``/``log10``
-where the scalar env uses the C library's, which differ in the last bit for a fraction of
-arguments, so observations (float32) and rewards agree to float rounding (checked to 1e-12).
+observation features are :mod:`swq_gym.features`' (the ufuncs compiled from the functions the
+scalar env calls), so observations are bit for bit too; the rewards' arithmetic is numpy's
+over rows (checked to 1e-12).
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -26,15 +25,17 @@ import numpy as np
 from .._types import FloatArray
 from ..batch import BatchLoop
 from ..errors import OptionError
+from ..features import (
+    SINCE_CLIP,
+    log_horizon,
+    log_norm_rows,
+    range_feature_rows,
+    since_feature_rows,
+)
+from ..features import log_scaled_rows as _log_scaled_ufunc
 from ..timing import DoSSchedule, SwitchingSignal
 from .config import LoopConfig, robustness_unsupported
 from .core import (
-    NORM_CEIL,
-    NORM_FLOOR,
-    RANGE_FEATURE_CLIP,
-    RANGE_LOG10_SCALE,
-    SINCE_CLIP,
-    STATE_LOG_CLIP,
     AttackerChannelObs,
     AttackerFullObs,
     BudgetRows,
@@ -45,27 +46,8 @@ from .schedule import ModePlan
 
 
 def log_scaled_rows(x: FloatArray, scale: float) -> FloatArray:
-    """:func:`~swq_gym.envs.core.log_scaled` over an (n, B) array."""
-    a = np.abs(x)
-    v = np.copysign(np.minimum(np.log1p(a * (1.0 / scale)), STATE_LOG_CLIP), x)
-    big = ~(a <= 1e300 * scale)
-    if big.any():
-        v = np.where(big, np.where(np.isnan(x), STATE_LOG_CLIP,
-                                   np.copysign(STATE_LOG_CLIP, x)), v)
-    return v
-
-
-def range_feature_rows(E: FloatArray) -> FloatArray:
-    """:func:`~swq_gym.envs.core.range_feature` over rows."""
-    E = np.where(E >= NORM_FLOOR, E, np.where(np.isnan(E), NORM_CEIL, NORM_FLOOR))
-    v = np.log10(np.minimum(E, NORM_CEIL)) / RANGE_LOG10_SCALE
-    return np.clip(v, -RANGE_FEATURE_CLIP, RANGE_FEATURE_CLIP)
-
-
-def log_norm_rows(n: FloatArray) -> FloatArray:
-    """:func:`~swq_gym.envs.core.log_norm` over rows."""
-    n = np.where(n >= NORM_FLOOR, n, np.where(np.isnan(n), NORM_CEIL, NORM_FLOOR))
-    return np.log(np.minimum(n, NORM_CEIL))
+    """:func:`swq_gym.features.log_scaled` over an (n, B) array (its ufunc)."""
+    return np.asarray(_log_scaled_ufunc(x, scale))
 
 
 class _PlanArrays:
@@ -355,8 +337,8 @@ class BatchedAttackerCore(BudgetRows):
         else:
             la = self.last_attack_k
             put(self.hist.T, self.history)
-            put(np.where(la < 0, 1.0, np.clip(
-                np.log1p(self.k - la) / math.log1p(self.cfg.horizon), 0.0, 1.0)))
+            put(np.where(la < 0, 1.0, since_feature_rows(
+                (self.k - la).astype(float), log_horizon(self.cfg.horizon))))
             for v in self._budget_rows():
                 put(v)
             put(self._time())

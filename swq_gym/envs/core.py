@@ -33,14 +33,16 @@ import numpy as np
 
 from .._types import FloatArray
 from ..errors import OptionError
-from ..kernels import (  # the feature clips live with the compiled features (numba's cache)
-    NORM_CEIL,
-    NORM_FLOOR,
+from ..features import (
     RANGE_FEATURE_CLIP,
-    RANGE_LOG10_SCALE,
     SINCE_CLIP,
     STATE_LOG_CLIP,
+    log_horizon,
+    log_norm,
+    range_feature,
+    since_feature,
 )
+from ..features import log_scaled as _log_scaled_one
 from ..loop import ClosedLoop
 from ..timing import DoSSchedule, SwitchingSignal
 from .config import LoopConfig
@@ -48,35 +50,10 @@ from .opponents import Opponent
 from .options import OBS_PRESETS, AttackerOptions, DefenderOptions
 from .schedule import ModePlan
 
-_log1p, _log10, _log, _copysign = math.log1p, math.log10, math.log, math.copysign
-
 
 def log_scaled(x: list[float], scale: float) -> list[float]:
-    """``sign(x) log1p(|x| / scale)`` clipped to ``+-STATE_LOG_CLIP``; NaN counts as huge."""
-    cap, inv = 1e300 * scale, 1.0 / scale
-    out = []
-    for v in x:
-        a = abs(v)
-        if not a <= cap:  # NaN or beyond the cap
-            out.append(_copysign(STATE_LOG_CLIP, v) if a == a else STATE_LOG_CLIP)
-        else:
-            out.append(_copysign(min(_log1p(a * inv), STATE_LOG_CLIP), v))
-    return out
-
-
-def range_feature(E: float) -> float:
-    """``log10(E) / RANGE_LOG10_SCALE`` clipped to ``+-RANGE_FEATURE_CLIP`` (NaN: the top)."""
-    if not E >= NORM_FLOOR:
-        E = NORM_FLOOR if E == E else NORM_CEIL
-    v = _log10(min(E, NORM_CEIL)) / RANGE_LOG10_SCALE
-    return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
-
-
-def log_norm(n: float) -> float:
-    """``log(n)`` with ``n`` clipped to ``[NORM_FLOOR, NORM_CEIL]`` (NaN: the ceiling)."""
-    if not n >= NORM_FLOOR:
-        n = NORM_FLOOR if n == n else NORM_CEIL
-    return _log(min(n, NORM_CEIL))
+    """:func:`swq_gym.features.log_scaled` of each entry."""
+    return [_log_scaled_one(v, scale) for v in x]
 
 
 def inf_norm(x: list[float]) -> float:
@@ -328,8 +305,8 @@ class ClosedLoopRows(BudgetRows):
     def since_attack(self, i: int) -> float:
         if self.last_attack_k[i] < 0:
             return 1.0
-        v = _log1p(self.k[i] - self.last_attack_k[i]) / _log1p(self.cfg.horizon)
-        return max(0.0, min(v, 1.0))
+        return float(since_feature(float(self.k[i] - self.last_attack_k[i]),
+                                   log_horizon(self.cfg.horizon)))
 
     def observe(self) -> np.ndarray:
         """(B, d) float32 observations, checked finite."""
@@ -567,12 +544,12 @@ class DefenderRealisticObs:
         self.features = fb.done()
         self.core = core
         self.onehot = [[1.0 if q == p else 0.0 for q in range(m)] for p in range(m)]
-        self._log_horizon = _log1p(core.cfg.horizon)
+        self._log_horizon = log_horizon(core.cfg.horizon)
 
     def _since(self, i: int, last: int) -> float:
         if last < 0:
             return 1.0
-        return max(0.0, min(_log1p(self.core.k[i] - 1 - last) / self._log_horizon, 1.0))
+        return float(since_feature(float(self.core.k[i] - 1 - last), self._log_horizon))
 
     def __call__(self, i: int) -> list[float]:
         c = self.core

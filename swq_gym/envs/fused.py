@@ -48,6 +48,7 @@ from .. import kernels as kn
 from .._types import FloatArray
 from ..batch import BatchLoop
 from ..errors import OptionError, ScheduleError
+from ..features import log_norm
 from ..kernels import (
     ALLOWED,
     DESYNC,
@@ -56,8 +57,6 @@ from ..kernels import (
     LAST_ATT,
     N_INT_ENV,
     NO_EVENT,
-    NORM_CEIL,
-    NORM_FLOOR,
     TERM,
     WIDTH,
     attacker_observe,
@@ -238,7 +237,7 @@ class FusedAttackerCore:
         x0n = float(np.max(np.abs(proto.x0)))
         base = self._base
         self.F0[base + kn.E_NORM] = x0n
-        self.F0[base + kn.E_LOGN] = math.log(min(max(x0n, NORM_FLOOR), NORM_CEIL))
+        self.F0[base + kn.E_LOGN] = float(log_norm(x0n))
         if b:
             self.F0[base + kn.E_TOKF], self.F0[base + kn.E_TOKD] = fd.n0, fd.kappa
         self.F0[base + kn.E_LAST_T] = 0.0
