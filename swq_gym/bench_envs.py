@@ -184,8 +184,39 @@ def profile_step(steps: int = 20000, top: int = 15) -> dict[str, Any]:
     }
 
 
+def ids_table(seconds: float, num_envs: int, cartpole_steps_per_s: float,
+              cartpole_vec_env_steps_per_s: float) -> dict[str, Any]:
+    """Every registered attacker and defender id: ``gym.make`` steps/s and the vector env's
+    env-steps/s at ``num_envs`` (its default core; at least 2 vector steps and ``seconds``, so
+    the slowest cores are timed on fewer steps than an episode), each with its ratio to the
+    CartPole figure measured in the same process."""
+    import gymnasium as gym
+
+    from .envs.registration import ATTACKER_IDS, DEFENDER_IDS
+
+    out: dict[str, Any] = {}
+    for side, ids in (("attacker", ATTACKER_IDS), ("defender", DEFENDER_IDS)):
+        for strategy, env_id in ids.items():
+            sc = _scalar_rate(env_id, seconds)
+            vec = _vector_rate(env_id, num_envs, seconds)
+            probe = gym.make_vec(env_id, num_envs=1, vectorization_mode="vector_entry_point")
+            kind = getattr(probe, "core_kind", "rows")
+            probe.close()
+            out[env_id] = {
+                "side": side, "strategy": strategy,
+                "scalar_steps_per_s": round(sc, 1),
+                "ratio_scalar": round(sc / cartpole_steps_per_s, 4), "target_scalar": 1.0,
+                "vector_env_steps_per_s": round(vec["env_steps_per_s"], 1),
+                "vector_steps_measured": vec["vector_steps"],
+                "vector_setup_and_reset_s": round(vec["setup_s"], 2),
+                "ratio_vector": round(vec["env_steps_per_s"] / cartpole_vec_env_steps_per_s, 5),
+                "target_vector": 0.25, "vector_core": kind,
+            }
+    return out
+
+
 def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int = 4096,
-                  profile_steps: int = 20000) -> dict[str, Any]:
+                  profile_steps: int = 20000, every_id: bool = True) -> dict[str, Any]:
     """All figures of issue 5, in one process. ``num_envs`` is used for both vector envs."""
     import swq_gym  # noqa: F401  (registers the ids)
 
@@ -268,6 +299,7 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "8_envs_ratio": round(vec_ours / vec_cp, 4),
         },
         "profile": profile_step(profile_steps),
+        "ids": ids_table(seconds, num_envs, cp, cp_vec["env_steps_per_s"]) if every_id else {},
     }
 
 
