@@ -23,7 +23,8 @@ from __future__ import annotations
 import hashlib
 import os
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -177,3 +178,32 @@ def rows(signature: str) -> Callable[[Callable[..., Any]], Any]:
         return call
 
     return wrap
+
+
+#: The kernel groups whose first call (a compile or a cache load) this process has made.
+COMPILED: set[str] = set()
+
+
+@contextmanager
+def compile_notice(what: str, after: float = 1.5) -> Iterator[None]:
+    """Around the first call of ``what``'s kernels in a process: if it takes longer than
+    ``after`` seconds (numba compiling, not loading its cache), print one line saying so."""
+    if what in COMPILED:
+        yield
+        return
+    import sys
+    import threading
+
+    def say() -> None:
+        print(f"swq-gym: compiling the {what} kernels with numba (first use on this machine, "
+              "up to a minute; cached in swq_gym/__pycache__ afterwards)...", file=sys.stderr,
+              flush=True)
+
+    timer = threading.Timer(after, say)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+        COMPILED.add(what)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from ._numba_cache import kernel, rows
+from ._numba_cache import compile_notice, kernel, rows
 
 #: |log-scaled state feature| <= STATE_LOG_CLIP (sign(x) log1p(|x| / state_scale)).
 STATE_LOG_CLIP = 40.0
@@ -93,8 +93,10 @@ def log_horizon(horizon: float) -> float:
     return math.log1p(horizon)
 
 
-#: The numpy forms over rows (ufuncs compiled from the same functions).
-log_scaled_rows = rows("float64(float64, float64)")(log_scaled)
-range_feature_rows = rows("float64(float64)")(range_feature)
-log_norm_rows = rows("float64(float64)")(log_norm)
-since_feature_rows = rows("float64(float64, float64)")(since_feature)
+#: The numpy forms over rows (ufuncs compiled from the same functions, at import: a cache load
+#: after ``python -m swq_gym.warm``, a compile with a one-line notice before).
+with compile_notice("observation feature"):
+    log_scaled_rows = rows("float64(float64, float64)")(log_scaled)
+    range_feature_rows = rows("float64(float64)")(range_feature)
+    log_norm_rows = rows("float64(float64)")(log_norm)
+    since_feature_rows = rows("float64(float64, float64)")(since_feature)

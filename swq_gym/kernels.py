@@ -39,8 +39,6 @@ step streams ``F`` and ``I`` through the cache) and the decoder's ring history `
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -59,38 +57,14 @@ from .features import (  # compiled features, inlined into the kernels below
 )
 from .quantizer import FLOOR_STOP
 
-#: The kernel groups whose first call (a compile or a cache load) this process has made.
-COMPILED: set[str] = set()
-
-
-@contextmanager
-def compile_notice(what: str, after: float = 1.5) -> Iterator[None]:
-    """Around the first call of ``what``'s kernels in a process: if it takes longer than
-    ``after`` seconds (numba compiling, not loading its cache), print one line saying so."""
-    if what in COMPILED:
-        yield
-        return
-    import sys
-    import threading
-
-    def say() -> None:
-        print(f"swq-gym: compiling the {what} kernels with numba (first use on this machine, "
-              "up to a minute; cached in swq_gym/__pycache__ afterwards)...", file=sys.stderr,
-              flush=True)
-
-    timer = threading.Timer(after, say)
-    timer.daemon = True
-    timer.start()
-    try:
-        yield
-    finally:
-        timer.cancel()
-        COMPILED.add(what)
-
-
-# ---- int columns of I (flags are 0/1)
-Q, K, LSP, ENC_Q, DEC_Q, STOP, CIP, SYNC_PREV, HAS_AUX, ACK, DEC_ACK_PREV, SAT, UNIFORM, \
-    DELIVERED, PREMISE, CASE, STOP_K, EXHAUST = range(18)
+# ---- int columns of I (flags are 0/1): the controller mode sigma-hat, the period index k, the
+# period of the last switch, the encoder's and decoder's modes, the stop code, whether the
+# encoder's centre is the predictor, the encoder's "synchronised at the previous instant", "has
+# a Case 7 auxiliary", the ACK, the decoder's "previous packet delivered", the records of the
+# instant (saturated, uniform, delivered, premise kept, encoder case), the instant of the stop
+# and the Case 8 rebuild length that exhausted the history
+(CTRL_MODE, PERIOD, LAST_SWITCH_PERIOD, ENC_Q, DEC_Q, STOP, CENTRE_IS_PRED, SYNC_PREV, HAS_AUX,
+ ACK, DEC_ACK_PREV, SAT, UNIFORM, DELIVERED, PREMISE, CASE, STOP_K, EXHAUST) = range(18)
 #: int columns used by the period
 N_INT = 18
 #: stop codes in ``I[:, STOP]``
@@ -312,13 +286,13 @@ def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray
 @kernel(inline=True)
 def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
               HIST: FloatArray, lost: bool,
-              mode: int, at: bool, nins: int, mode_end: int, EO: FloatArray,
-              EM: np.ndarray, p: int, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
+              mode: int, at: bool, nins: int, mode_end: int, EV_OFFSET: FloatArray,
+              EV_MODE: np.ndarray, p: int, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
               ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
               S: FloatArray) -> float:  # pragma: no cover - compiled
     """Row ``i``: period ``[t_k, t_{k+1})`` with packet ``k`` jammed if ``lost``, plant mode
     ``mode`` = sigma(t_k), a switch exactly at ``t_k`` if ``at``, and ``nins`` switches strictly
-    inside, at the offsets ``EO[i, p + s]`` to the modes ``EM[i, p + s]`` (the switch events
+    inside, at the offsets ``EV_OFFSET[i, p + s]`` to the modes ``EV_MODE[i, p + s]`` (the switch events
     of the fused core), the last to ``mode_end``. ``S`` is scratch space, (N_SCRATCH, 2n). The order of
     the operations is ``BatchLoop._step_s1``'s, line by line; nothing is allocated. Returns
     ``||x(t_{k+1})||_inf``, which the stop rules use."""
@@ -336,14 +310,14 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     cPe, cPd = 4 * n + 2, 5 * n + 2
     cSent, cStopv = 6 * n + 2, 6 * n + 3
     cAux, cAoff = 0, 2 * n  # in AUX
-    k = I[i, K]
+    k = I[i, PERIOD]
     if at:
-        I[i, LSP] = k
+        I[i, LAST_SWITCH_PERIOD] = k
     eE = F[i, cEe]
     for j in range(n):
         S[1, j] = F[i, cCe + j]
     # --- encoder at t_k (S1Encoder.encode): the offset to quantize
-    if I[i, CIP] == 1:
+    if I[i, CENTRE_IS_PRED] == 1:
         for j in range(n):
             S[0, j] = F[i, ce + j]
     elif I[i, HAS_AUX] == 1:
@@ -373,7 +347,7 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
         for j in range(n):
             S[8, j] = S[5, j]  # the new decoder centre
         k_prev = k - 1
-        ks = I[i, LSP]
+        ks = I[i, LAST_SWITCH_PERIOD]
         if delivered and mode != dq and ks >= 0 and ks <= k_prev:
             if (not corollary) and ks == k_prev:  # Case 3
                 dE = gam[1, mode, dq] * E + gam[2, mode, dq] * _inf2(F, i, cCd, n)
@@ -433,7 +407,7 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     I[i, DEC_ACK_PREV] = 1 if delivered else 0
     # --- controller reset; ACK (S1Encoder.acknowledge)
     if delivered:
-        I[i, Q] = mode
+        I[i, CTRL_MODE] = mode
         for j in range(n):
             F[i, ce + j] = S[0, j] + (S[1, j] - F[i, cCd + j]) - S[3, j]
     ack = delivered
@@ -443,7 +417,7 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
             F[i, cPe + j] = S[1, j] + S[4, j]
         I[i, ENC_Q] = mode
     # --- plant and predictor over the period (flows.py)
-    q = I[i, Q]
+    q = I[i, CTRL_MODE]
     for j in range(n):
         S[6, j] = F[i, cx + j]
         S[6, n + j] = F[i, ce + j]
@@ -454,10 +428,10 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
         tau = fpar[1]
         cur, t0 = mode, 0.0
         for s in range(nins):
-            off = EO[i, p + s]
+            off = EV_OFFSET[i, p + s]
             if off - t0 > 0.0:
                 _flow_segment(S, 6, 9, 10, cur, q, off - t0, GT, FT, h, L, deg)
-            t0, cur = off, EM[i, p + s]
+            t0, cur = off, EV_MODE[i, p + s]
         if tau - t0 > 0.0:
             _flow_segment(S, 6, 9, 10, cur, q, tau - t0, GT, FT, h, L, deg)
         for u in range(n2):
@@ -512,12 +486,12 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
             F[i, cCe + j] = S[5, j]
     for j in range(n):
         F[i, cPe + j] = S[5, j]
-    I[i, CIP] = 0 if has_aux else 1
+    I[i, CENTRE_IS_PRED] = 0 if has_aux else 1
     I[i, HAS_AUX] = 1 if has_aux else 0
     I[i, SYNC_PREV] = 1 if sync_next else 0
     if nins > 0:
-        I[i, LSP] = k
-    I[i, K] = k + 1
+        I[i, LAST_SWITCH_PERIOD] = k
+    I[i, PERIOD] = k + 1
     # --- stop rules (ClosedLoop.step): divergence, range overflow, range underflow
     xn = _inf2(F, i, cx, n)
     if I[i, STOP] == STOP_NONE:
@@ -567,7 +541,7 @@ LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH, PLANT, AT, EVP = 
 N_INT_ENV = N_INT + 11
 # env float columns of F, from the end of the period's (float_columns(n)["end"]): ||x(t_k)||,
 # its log, the frequency and duration tokens, the time of the last switch at or before t_k,
-# the key of the next switch event (a copy of EK[i, EVP] as a float, exact below 2^53: the
+# the key of the next switch event (a copy of EV_KEY[i, EVP] as a float, exact below 2^53: the
 # kernel reads a row's events only when one is due), then the channel history
 E_NORM, E_LOGN, E_TOKF, E_TOKD, E_LAST_T, E_NEXT, E_HIST = range(7)
 #: the key of the unused entries of a row's switch events (larger than any instant's)
@@ -587,7 +561,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
     n, m = ipar[0], ipar[1]
     base = 6 * n + 4
     tau = fpar[F_TAU]
-    k = I[i, K]
+    k = I[i, PERIOD]
     fd = ipar[I_BUDGET] == 1
     if fd:
         tok_f, tok_d = F[i, base + E_TOKF], F[i, base + E_TOKD]
@@ -607,7 +581,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
             obs[i, j] = log_scaled(F[i, a], scale)
             j += 1
         plant = I[i, PLANT]
-        q = I[i, Q]
+        q = I[i, CTRL_MODE]
         for p in range(m):
             obs[i, j] = 1.0 if plant == p else 0.0
             j += 1
@@ -657,25 +631,25 @@ def attacker_observe(F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E7
 
 
 @kernel(inline=True)
-def _inside(EK: np.ndarray, i: int, p: int, k: int) -> int:  # pragma: no cover - compiled
+def _inside(EV_KEY: np.ndarray, i: int, p: int, k: int) -> int:  # pragma: no cover - compiled
     """How many switches fall strictly inside period ``k`` of row ``i``: the events from ``p``
     (the next not applied) with key ``2 k + 1``."""
     n, key = 0, 2 * k + 1
-    while p + n < EK.shape[1] and EK[i, p + n] == key:
+    while p + n < EV_KEY.shape[1] and EV_KEY[i, p + n] == key:
         n += 1
     return n
 
 
 @kernel(inline=True)
-def _next_key(EK: np.ndarray, i: int, p: int) -> float:  # pragma: no cover - compiled
+def _next_key(EV_KEY: np.ndarray, i: int, p: int) -> float:  # pragma: no cover - compiled
     """The key of row ``i``'s event ``p`` as a float (:data:`NO_EVENT` past the last)."""
-    return float(EK[i, p]) if p < EK.shape[1] else float(NO_EVENT)
+    return float(EV_KEY[i, p]) if p < EV_KEY.shape[1] else float(NO_EVENT)
 
 
 @kernel(inline=True)
 def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
               HIST: FloatArray,
-              EK: np.ndarray, EM: np.ndarray, EO: FloatArray, LOST: np.ndarray, mats: FloatArray,
+              EV_KEY: np.ndarray, EV_MODE: np.ndarray, EV_OFFSET: FloatArray, LOST: np.ndarray, mats: FloatArray,
               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
               FT: FloatArray, act: np.ndarray, outf: FloatArray, outb: np.ndarray,
               S: FloatArray) -> None:  # pragma: no cover
@@ -704,27 +678,27 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
                                   (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
     I[i, JAMMING] = 1 if jam else 0
     # --- the period
-    k = I[i, K]
+    k = I[i, PERIOD]
     p = I[i, EVP]
     nxt = F[i, base + E_NEXT]
-    nins = _inside(EK, i, p, k) if nxt == 2 * k + 1 else 0
+    nins = _inside(EV_KEY, i, p, k) if nxt == 2 * k + 1 else 0
     mode = I[i, PLANT]
-    mode_end = EM[i, p + nins - 1] if nins > 0 else mode
-    xn = s1_period(i, F, AUX, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EO, EM, p, mats,
+    mode_end = EV_MODE[i, p + nins - 1] if nins > 0 else mode
+    xn = s1_period(i, F, AUX, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EV_OFFSET, EV_MODE, p, mats,
                    gam, fpar, ipar, GT, FT, S)
     # --- the plan moves to t_{k+1} (ModePlan.advance): the switches inside, then one exactly
     # at t_{k+1}
     if nins > 0:
         I[i, PLANT] = mode_end
-        F[i, base + E_LAST_T] = k * tau + EO[i, p + nins - 1]
+        F[i, base + E_LAST_T] = k * tau + EV_OFFSET[i, p + nins - 1]
         p += nins
-        nxt = _next_key(EK, i, p)
+        nxt = _next_key(EV_KEY, i, p)
     if nxt == 2 * (k + 1):
-        I[i, PLANT] = EM[i, p]
+        I[i, PLANT] = EV_MODE[i, p]
         F[i, base + E_LAST_T] = (k + 1) * tau
         I[i, AT] = 1
         p += 1
-        nxt = _next_key(EK, i, p)
+        nxt = _next_key(EV_KEY, i, p)
     else:
         I[i, AT] = 0
     I[i, EVP] = p
@@ -779,7 +753,7 @@ def _ready(F: FloatArray, I: np.ndarray, ipar: np.ndarray, active: np.ndarray,  
     for i in range(lo, hi):
         if active[i] == 0:
             continue
-        k = I[i, K]
+        k = I[i, PERIOD]
         if k + 2 > I[i, WIDTH]:
             return i + 1
         if I[i, STOP] != STOP_NONE:
@@ -798,7 +772,7 @@ def attacker_ready(F: FloatArray, I: np.ndarray, ipar: np.ndarray,  # noqa: E741
 
 
 def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
-                   HIST: FloatArray, EK: np.ndarray, EM: np.ndarray, EO: FloatArray,
+                   HIST: FloatArray, EV_KEY: np.ndarray, EV_MODE: np.ndarray, EV_OFFSET: FloatArray,
                    LOST: np.ndarray, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
                    ipar: np.ndarray, GT: FloatArray, FT: FloatArray, act: np.ndarray,
                    active: np.ndarray, outf: FloatArray, outb: np.ndarray,
@@ -828,7 +802,7 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
             outf[6, i] = F[i, base + E_NORM]
             outb[0, i] = outb[1, i] = outb[2, i] = False
         else:
-            _step_row(i, F, AUX, I, HIST, EK, EM, EO, LOST, mats, gam, fpar, ipar, GT, FT, act,
+            _step_row(i, F, AUX, I, HIST, EV_KEY, EV_MODE, EV_OFFSET, LOST, mats, gam, fpar, ipar, GT, FT, act,
                       outf, outb, S)
     for i in range(lo, hi):  # the observations, in a loop of their own (smaller code, faster)
         _observe_row(i, F, I, fpar, ipar, obs)

@@ -138,7 +138,7 @@ def test_fused_errors_name_the_culprit() -> None:
     cfg, opts = attacker_setup("S1-cor", switching="corollary")
     core = FusedAttackerCore(cfg, 3, opts)
     core.reset_rows([0, 1, 2], [np.random.default_rng(s) for s in range(3)])
-    core.EK[1, :2] = [1, kernels.NO_EVENT]  # a switch inside period 0 of row 1 (Cor. 1: none)
+    core.EV_KEY[1, :2] = [1, kernels.NO_EVENT]  # a switch inside period 0 of row 1 (Cor. 1: none)
     core.I[1, kernels.EVP] = 0
     core._set_next(np.array([1]))
     with pytest.raises(ScheduleError, match="S1-cor .*row 1, period 0"):
@@ -219,7 +219,7 @@ def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
     for i, ref in zip(rows, refs):
         assert fu.modeplan(i).rng.bit_generator.state == ref.rng.bit_generator.state
         assert np.array_equal(fu.switching_signal(i).times,
-                              ref.signal(int(fu.I[i, kernels.K])).times)
+                              ref.signal(int(fu.I[i, kernels.PERIOD])).times)
 
 
 # --------------------------------------------------------------------------- threads
@@ -263,7 +263,7 @@ def test_threads_do_not_change_a_trajectory(obs: str) -> None:
     ends = sum(int(np.sum(r[2])) for r in one[1:])
     assert ends > 0  # some rows diverged and were reset
     assert int(c1.I[:, kernels.WIDTH].max()) > c1.chunk + 1  # some plans were extended
-    for name in ("F", "I", "HIST", "AUX", "EK", "obs"):
+    for name in ("F", "I", "HIST", "AUX", "EV_KEY", "obs"):
         _assert_same(getattr(c1, name), getattr(c3, name), name)
 
 
@@ -302,7 +302,7 @@ def test_threaded_errors_leave_every_row_unstepped() -> None:
     cfg, opts = attacker_setup("S1-cor", switching="corollary")
     core = FusedAttackerCore(cfg, 6, opts, threads=2)
     core.reset_rows(list(range(6)), [np.random.default_rng(s) for s in range(6)])
-    core.EK[4, :2] = [1, kernels.NO_EVENT]  # a switch inside period 0 of row 4
+    core.EV_KEY[4, :2] = [1, kernels.NO_EVENT]  # a switch inside period 0 of row 4
     core.I[4, kernels.EVP] = 0
     core._set_next(np.array([4]))
     F, I = core.F.copy(), core.I.copy()

@@ -25,9 +25,9 @@ budgets, rendering, traces), the envs use the batched or the row cores.
 Switching plans are drawn per row at reset, with the same draws as the other cores
 (:class:`~swq_gym.envs.schedule.ModePlan`; two-mode ``random`` switching, the default, through
 :func:`~swq_gym.envs.schedule.draw_random_chunks`, which makes the same calls for all rows at
-once), and kept as each row's switch events in order: ``EK[i, e]`` the key (``2 k`` for a
+once), and kept as each row's switch events in order: ``EV_KEY[i, e]`` the key (``2 k`` for a
 switch exactly at ``t_k``, ``2 k + 1`` for one inside period ``k``; :data:`~swq_gym.kernels.NO_EVENT`
-after the last), ``EM[i, e]`` the new mode and ``EO[i, e]`` the offset from ``t_k``. The kernel
+after the last), ``EV_MODE[i, e]`` the new mode and ``EV_OFFSET[i, e]`` the offset from ``t_k``. The kernel
 walks them with a pointer per row as :meth:`ModePlan.advance` walks its plan (the mode at
 ``t_k``, a switch at ``t_k``, the time of the last switch are row columns), so a reset writes a
 few entries per row, not a table over the horizon.
@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from .. import kernels as kn
+from .._numba_cache import COMPILED, compile_notice
 from .._types import FloatArray
 from ..batch import BatchLoop
 from ..errors import OptionError, ScheduleError
@@ -243,11 +244,11 @@ class FusedAttackerCore:
         self.F0[base + kn.E_LAST_T] = 0.0
         self.F0[base + kn.E_HIST:] = 1.0
         self.I0 = np.zeros(N_INT_ENV, dtype=np.int32)
-        self.I0[kn.LSP] = -1
+        self.I0[kn.LAST_SWITCH_PERIOD] = -1
         self.I0[kn.SYNC_PREV] = self.I0[kn.UNIFORM] = self.I0[kn.DELIVERED] = 1
         self.I0[kn.PREMISE] = 1
         self.I0[LAST_ATT] = -1
-        self.I0[kn.Q] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
+        self.I0[kn.CTRL_MODE] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
         self.I0[kn.PLANT] = cfg.initial_mode
         self.chunk = ModePlan.chunk_periods(cfg.horizon, cfg.tau_d, cfg.tau_s,
                                             opts.switching_spread)
@@ -260,9 +261,9 @@ class FusedAttackerCore:
         self.I = np.tile(self.I0, (B, 1))
         self.HIST = np.tile(self.H0[:, None, :], (1, B, 1))
         # the rows' switch events (see the module docstring), a few columns, grown as needed
-        self.EK = np.full((B, 8), NO_EVENT, dtype=np.int64)
-        self.EM = np.zeros((B, 8), dtype=np.int64)
-        self.EO = np.zeros((B, 8))
+        self.EV_KEY = np.full((B, 8), NO_EVENT, dtype=np.int64)
+        self.EV_MODE = np.zeros((B, 8), dtype=np.int64)
+        self.EV_OFFSET = np.zeros((B, 8))
         self.LOST = np.zeros((self.chunk + 2, B), dtype=bool)  # jammed periods, for traces
         # each row's plan: its ModePlan, or the switch times of its first chunk as
         # draw_random_chunks drew them (a ModePlan is made from them when one is needed)
@@ -279,7 +280,7 @@ class FusedAttackerCore:
         self._act = np.zeros(B, dtype=np.int8)  # one byte a row: the kernel streams them
         self._all = np.ones(B, dtype=np.int8)
         self.ready = np.zeros(B, dtype=bool)
-        self._cold = "fused attacker step" not in kn.COMPILED
+        self._cold = "fused attacker step" not in COMPILED
         self._ready_all = False
 
     # ---------------------------------------------------------------- plans
@@ -329,25 +330,25 @@ class FusedAttackerCore:
         R = r.size
         counts = np.bincount(c, minlength=R)
         E = int(counts.max()) if R else 0
-        if E > self.EK.shape[1]:
-            grow = E - self.EK.shape[1]
-            self.EK = np.pad(self.EK, ((0, 0), (0, grow)), constant_values=NO_EVENT)
-            self.EM = np.pad(self.EM, ((0, 0), (0, grow)))
-            self.EO = np.pad(self.EO, ((0, 0), (0, grow)))
-        self.EK[r] = NO_EVENT
+        if E > self.EV_KEY.shape[1]:
+            grow = E - self.EV_KEY.shape[1]
+            self.EV_KEY = np.pad(self.EV_KEY, ((0, 0), (0, grow)), constant_values=NO_EVENT)
+            self.EV_MODE = np.pad(self.EV_MODE, ((0, 0), (0, grow)))
+            self.EV_OFFSET = np.pad(self.EV_OFFSET, ((0, 0), (0, grow)))
+        self.EV_KEY[r] = NO_EVENT
         pos = np.arange(c.size) - np.repeat(np.cumsum(counts) - counts, counts)
         rr = r[c]
-        self.EK[rr, pos] = key
-        self.EM[rr, pos] = mode
-        self.EO[rr, pos] = off
+        self.EV_KEY[rr, pos] = key
+        self.EV_MODE[rr, pos] = mode
+        self.EV_OFFSET[rr, pos] = off
         self.I[r, kn.EVP] = pointer
         self._set_next(r)
 
     def _set_next(self, r: np.ndarray) -> None:
         """The copy of the next event's key that the kernel reads (kernels.E_NEXT)."""
         p = self.I[r, kn.EVP].astype(np.int64)
-        E = self.EK.shape[1]
-        key = np.where(p < E, self.EK[r, np.minimum(p, E - 1)], NO_EVENT)
+        E = self.EV_KEY.shape[1]
+        key = np.where(p < E, self.EV_KEY[r, np.minimum(p, E - 1)], NO_EVENT)
         self.F[r, self._base + kn.E_NEXT] = key.astype(np.float64)
 
     def _store_plans(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
@@ -402,7 +403,7 @@ class FusedAttackerCore:
         self._store_plans(list(rows), list(rngs))
         self.ready[r] = True
         self._ready_all = bool(self.ready.all())
-        with kn.compile_notice("fused attacker"):
+        with compile_notice("fused attacker"):
             attacker_observe(self.F, self.I, self.fpar, self.ipar, self.obs, r)
 
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
@@ -412,7 +413,7 @@ class FusedAttackerCore:
         """Row ``i`` outgrew its drawn plan: draw the next chunk (ModePlan._extend) and write
         the row's events again, the pointer after those already applied."""
         plan = self.modeplan(i)
-        k = int(self.I[i, kn.K])
+        k = int(self.I[i, kn.PERIOD])
         while plan.drawn_periods < k + 1:
             plan._extend()
         ev = self._plan_events(plan)
@@ -431,21 +432,21 @@ class FusedAttackerCore:
         """Row ``i``'s periods ``0..K-1`` as ``(sigma(t_k), [(offset, new mode), ...] inside,
         switch exactly at t_k)``: the walk of its events that the kernel makes (what
         ModePlan.current gives, tests/test_fused.py)."""
-        EK, EM, EO = self.EK[i], self.EM[i], self.EO[i]
-        E = EK.size
+        EV_KEY, EV_MODE, EV_OFFSET = self.EV_KEY[i], self.EV_MODE[i], self.EV_OFFSET[i]
+        E = EV_KEY.size
         mode, at, p = self.cfg.initial_mode, False, 0
         out = []
         for k in range(K):
             inside = []
-            while p < E and EK[p] == 2 * k + 1:
-                inside.append((float(EO[p]), int(EM[p])))
+            while p < E and EV_KEY[p] == 2 * k + 1:
+                inside.append((float(EV_OFFSET[p]), int(EV_MODE[p])))
                 p += 1
             out.append((mode, inside, at))
             if inside:
                 mode = inside[-1][1]
-            at = bool(p < E and EK[p] == 2 * (k + 1))
+            at = bool(p < E and EV_KEY[p] == 2 * (k + 1))
             if at:
-                mode = int(EM[p])
+                mode = int(EV_MODE[p])
                 p += 1
         return out
 
@@ -493,7 +494,7 @@ class FusedAttackerCore:
         stepping a terminated row or a switch inside a period under S1-cor."""
         if self._cold:  # the first step of the process compiles the kernel (or loads it)
             self._cold = False
-            with kn.compile_notice("fused attacker step"):
+            with compile_notice("fused attacker step"):
                 return self._run(act, active, outf, outb)
         while True:
             if self.threads == 1:
@@ -505,7 +506,7 @@ class FusedAttackerCore:
             if code == 0:
                 return
             if code > 0:
-                late = (self.I[:, kn.K] + 2 > self.I[:, WIDTH]) & (active == 1)
+                late = (self.I[:, kn.PERIOD] + 2 > self.I[:, WIDTH]) & (active == 1)
                 for i in np.flatnonzero(late).tolist():
                     self._extend(i)
                 continue
@@ -514,17 +515,17 @@ class FusedAttackerCore:
                 raise RuntimeError(f"the episode has terminated ({self.stop_reason[i]}); call "
                                    "reset() before step()")
             i = -code - self.B - 1
-            k = int(self.I[i, kn.K])
+            k = int(self.I[i, kn.PERIOD])
             raise ScheduleError(
                 f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, period "
-                f"{k} has a switch {self.EO[i, self.I[i, kn.EVP]]:.6g} s after t_k")
+                f"{k} has a switch {self.EV_OFFSET[i, self.I[i, kn.EVP]]:.6g} s after t_k")
 
     def _rows(self, act: np.ndarray, active: np.ndarray, outf: FloatArray, outb: np.ndarray,
               r: int, t: int, check: bool = False) -> int:
         """:func:`~swq_gym.kernels.attacker_step` on range ``r`` of the rows, with thread
         ``t``'s scratch space (``check``: check the rows first, else the caller has)."""
         lo, hi = self._ranges[r]
-        return attacker_step(self.F, self.AUX, self.I, self.HIST, self.EK, self.EM, self.EO,  # type: ignore[no-any-return]
+        return attacker_step(self.F, self.AUX, self.I, self.HIST, self.EV_KEY, self.EV_MODE, self.EV_OFFSET,  # type: ignore[no-any-return]
                              self.LOST, self.mats, self.gam, self.fpar, self.ipar, self.GT,
                              self.FT, act, active, outf, outb, self.obs, self.S[t], lo, hi,
                              check)
@@ -581,11 +582,11 @@ class FusedAttackerCore:
 
     @property
     def k(self) -> np.ndarray:
-        return self.I[:, kn.K].astype(np.int64)
+        return self.I[:, kn.PERIOD].astype(np.int64)
 
     @property
     def ctrl(self) -> np.ndarray:
-        return self.I[:, kn.Q].astype(np.int64)
+        return self.I[:, kn.CTRL_MODE].astype(np.int64)
 
     @property
     def plant(self) -> np.ndarray:
@@ -614,17 +615,17 @@ class FusedAttackerCore:
 
     # ---------------------------------------------------------------- traces
     def dos_schedule(self, i: int) -> DoSSchedule:
-        return DoSSchedule.from_mask(self.LOST[: int(self.I[i, kn.K]), i], self.tau_s)
+        return DoSSchedule.from_mask(self.LOST[: int(self.I[i, kn.PERIOD]), i], self.tau_s)
 
     def switching_signal(self, i: int) -> SwitchingSignal:
-        return self.modeplan(i).signal(int(self.I[i, kn.K]))
+        return self.modeplan(i).signal(int(self.I[i, kn.PERIOD]))
 
     def trace(self, i: int) -> Any:
         """Row ``i``'s episode so far as a :class:`~swq_gym.loop.Trace`, by replaying its
         switching plan and its applied jams on the reference core (one
         :class:`~swq_gym.loop.ClosedLoop`): the fused core keeps no per-instant history, and
         the replay equals its trajectory to rounding (tests/test_fused.py)."""
-        K = int(self.I[i, kn.K])
+        K = int(self.I[i, kn.PERIOD])
         if not self.ready[i]:
             raise RuntimeError("call reset() first")
         loop = self.cfg.new_loop()
