@@ -43,11 +43,11 @@ ATTACKERS = ["none", "periodic", "random", "switch-aware", "max-duration-first",
 STRENGTH_SEED = 3_000
 TEST_SEED = 1_000_000
 TRAIN_SEED = 4
-TIMESTEPS = 100_000
+TIMESTEPS = 30_000
 #: PPO settings of the stored model (8 envs; steps are decisions, see :func:`train_model`).
 #: gamma = 1: the episode return, undiscounted, is what the tables compare.
-HYPER = {"gamma": 1.0, "gae_lambda": 0.95, "n_steps": 256, "batch_size": 256, "n_epochs": 10,
-         "learning_rate": 3e-4, "ent_coef": 0.02}
+HYPER = {"gamma": 1.0, "gae_lambda": 0.95, "n_steps": 64, "batch_size": 128, "n_epochs": 10,
+         "learning_rate": 1e-3, "ent_coef": 0.01}
 #: The env as swq-gym 0.1 had it: the reward under which "switch as soon as allowed" won.
 OLD_REWARD = {"reward": "quadratic", "state_weight": 1.0, "saturation_penalty": 0.0}
 
@@ -56,17 +56,42 @@ def log(msg: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
+# ------------------------------------------------------------------------------ the read-off rule
+def read_off_rule() -> Any:
+    """The two-feature rule read off the trained defender's play (the doc's first behaviour
+    table): when a switch is allowed, hold it if it is to mode 1 and the last packet was lost,
+    switch otherwise. Not a baseline: it was written after training, from the trained policy,
+    to see how much of what PPO learned this rule explains."""
+    base = agents_module().base.ScriptedPolicy
+
+    class ReadOffRule(base):  # type: ignore[misc, valid-type]
+        side = "defender"
+        name = "read-off rule"
+
+        def bind(self, env: Any) -> Any:
+            super().bind(env)
+            self._ack, self._dem = self.index("ack_t-1"), self.index("demanded_mode1")
+            return self
+
+        def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+            hold = float(obs[self._dem]) > 0.5 and float(obs[self._ack]) < 0.5
+            return int(bool(mask[1]) and not hold)
+
+    return ReadOffRule()
+
+
 # ------------------------------------------------------------------------------ training
 def train_model(out: Path, timesteps: int, seed: int, env_kwargs: dict[str, Any],
-                n_envs: int = 8) -> Path:
+                n_envs: int = 8, subproc: bool = True, progress: bool = True) -> Path:
     """Train PPO on the defender env seen at its decisions (:class:`DecisionPoints`: one step
     per instant where a switch is allowed, the periods between summed), against
     ``OPPONENT``; write ``out/model.zip`` and ``out/config.json`` (the run config that
-    ``swq-gym evaluate`` reads). ``timesteps`` counts decisions."""
+    ``swq-gym evaluate`` reads). ``timesteps`` counts decisions. ``subproc`` steps each
+    env in its own process (SB3's ``SubprocVecEnv``); the trajectory does not depend on it."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     from swq_gym.envs import DecisionPoints
 
@@ -75,13 +100,19 @@ def train_model(out: Path, timesteps: int, seed: int, env_kwargs: dict[str, Any]
     kw = {"attacker": OPPONENT, **env_kwargs}
 
     def make() -> Any:
+        import swq_gym as _registers  # noqa: F401  (the ids, in a worker process)
+
         return DecisionPoints(gym.make("SwqDoSDefender-Strategy1-v0", **kw))
 
-    venv = VecMonitor(DummyVecEnv([make] * n_envs))
+    if subproc:
+        inner: Any = SubprocVecEnv([make] * n_envs)
+    else:
+        inner = DummyVecEnv([make] * n_envs)
+    venv = VecMonitor(inner)
     venv.seed(100 * seed)  # row i starts from seed 100 seed + i
     model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **HYPER)
     t0 = time.perf_counter()
-    model.learn(timesteps)
+    model.learn(timesteps, progress_bar=progress)
     seconds = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
     model.save(str(out / "model.zip"))
@@ -161,32 +192,81 @@ def search_timing(episodes: int) -> dict[str, Any]:
             "tau_d": env.unwrapped.cfg.tau_d}
 
 
-def switch_rates(defender: Any, episodes: int, seed: int) -> dict[str, list[int]]:
-    """At instants where a switch is allowed: how often the defender switches, by the demanded
-    mode and the last ACK (the decision rule, read off its behaviour)."""
+def behaviour(defender: Any, episodes: int, seed: int) -> dict[str, Any]:
+    """How a defender plays against ``OPPONENT``: at instants where a switch is allowed, how
+    often it switches, by the demanded mode and the last ACK (its decision rule, read off its
+    behaviour); and per switch, by the mode switched to, whether that instant's packet was
+    lost and the excess damage of the 60 periods that follow (the asynchrony it opened, and
+    any jams after it)."""
     env = gym.make("SwqDoSDefender-Strategy1-v0", attacker=OPPONENT)
     pol, _ = make_policy(defender, "defender")
     pol.bind(env)
-    names = env.unwrapped.feature_names
+    u = env.unwrapped
+    names = u.feature_names
     i_ack, i_dem = names.index("ack_t-1"), names.index("demanded_mode1")
-    out: dict[str, list[int]] = {}
+    w = float(u.opts.state_weight)
+    rates: dict[str, list[int]] = {}
+    after: dict[str, list[float]] = {}
+    lost: dict[str, int] = {}
     for e in range(episodes):
         obs, _ = env.reset(seed=seed + e)
         pol.reset(seed + e)
+        excess: list[float] = []
+        switches: list[tuple[int, str]] = []
         while True:
-            m = env.unwrapped.action_masks()
+            m = u.action_masks()
             a, _ = pol.predict(obs, action_masks=m, deterministic=True)
             a = int(np.asarray(a).reshape(-1)[0])
+            to = f"to mode {1 if obs[i_dem] > 0.5 else 2}"
             if m[1]:
-                key = f"to mode {1 if obs[i_dem] > 0.5 else 2}, last packet " + \
-                      ("acknowledged" if obs[i_ack] > 0.5 else "lost")
-                c = out.setdefault(key, [0, 0])
+                key = f"{to}, last packet " + ("acknowledged" if obs[i_ack] > 0.5 else "lost")
+                c = rates.setdefault(key, [0, 0])
                 c[0] += 1
                 c[1] += a
-            obs, _, term, trunc, _ = env.step(a)
+            obs, _, term, trunc, info = env.step(a)
+            excess.append(-info["reward_terms"]["state"] / w)
+            if info["switched"]:
+                switches.append((len(excess) - 1, to))
+                lost[to] = lost.get(to, 0) + bool(info["jammed"])
             if term or trunc:
                 break
-    return dict(sorted(out.items()))
+        for k, to in switches:
+            after.setdefault(to, []).append(float(np.sum(excess[k:k + 60])))
+    return {"rates": dict(sorted(rates.items())),
+            "switches": {to: {"n": len(v), "lost": lost.get(to, 0), "excess_next_60": mean_ci(v)}
+                         for to, v in sorted(after.items())}}
+
+
+def jam_cycle() -> dict[str, Any]:
+    """The jam pattern of ``OPPONENT`` (it does not depend on the defender): its period in
+    steady state and the runs of one period."""
+    env = gym.make("SwqDoSDefender-Strategy1-v0", attacker=OPPONENT)
+    env.reset(seed=0)
+    mask = []
+    while True:
+        *_, term, trunc, info = env.step(0)
+        mask.append(bool(info["jammed"]))
+        if term or trunc:
+            break
+    m = np.array(mask)
+    start = len(m) // 5
+    period = next((p for p in range(1, len(m) // 3)
+                   if np.array_equal(m[start:len(m) - p], m[start + p:])), 0)
+    runs: list[str] = []
+    if period:
+        cyc = m[start:start + period]
+        if cyc.any() and not cyc.all():  # begin with the longest jammed run
+            starts = np.flatnonzero(cyc & ~np.roll(cyc, 1))
+            length = [int(np.argmin(np.roll(cyc, -k))) for k in starts]
+            cyc = np.roll(cyc, -int(starts[int(np.argmax(length))]))
+        k = 0
+        while k < period:
+            j = k
+            while j < period and cyc[j] == cyc[k]:
+                j += 1
+            runs.append(f"{j - k} {'jammed' if cyc[k] else 'free'}")
+            k = j
+    return {"period": period, "runs": runs, "jammed_share": float(m[start:].mean())}
 
 
 # ------------------------------------------------------------------------------ the doc
@@ -208,24 +288,119 @@ def claims(main: dict[str, Any], trained: str) -> list[str]:
         out.append(f"- {trained} {verdict} **{n}**: paired return difference {trained} - {n} "
                    f"= {fmt_ci(d)}; the unpaired return intervals "
                    f"{'separate' if unpaired else 'overlap'}.")
+    beaten = [n for n in SCRIPTED
+              if separated(negate(rows[n]["return_vs_first"]), {"low": 0.0, "high": 0.0}) == 1]
+    out.append("")
+    out.append(f"So the trained defender beats {len(beaten)} of the {len(SCRIPTED)} scripted "
+               "defenders on paired intervals" + (f" (all but {', '.join(sorted(set(SCRIPTED) - set(beaten)))})"
+                                                  if len(beaten) < len(SCRIPTED) else "") + ".")
     return out
+
+
+def rule_claim(main: dict[str, Any], trained: str, rule: str) -> str:
+    """The trained defender against the rule read off its own play (paired)."""
+    d = negate(main["rows"][rule]["return_vs_first"])
+    v = {1: "beats", -1: "loses to", 0: "does not separate from"}[
+        separated(d, {"low": 0.0, "high": 0.0})]
+    return (f"Against the rule read off its play (last row; written after training, not a "
+            f"baseline) the trained defender {v} it: paired difference {trained} - rule = "
+            f"{fmt_ci(d)}.")
+
+
+def behaviour_tables(res: dict[str, Any]) -> list[str]:
+    beh = res["behaviour"]
+    names = list(beh)
+    keys = sorted({k for b in beh.values() for k in b["rates"]})
+    L = ["| allowed to switch ... | " + " | ".join(names) + " |",
+         "|---" * (len(names) + 1) + "|"]
+    for k in keys:
+        L.append(f"| {k} | " + " | ".join(
+            f"{b['rates'][k][1]}/{b['rates'][k][0]}" if k in b["rates"] else "-"
+            for b in beh.values()) + " |")
+    L += ["", "| switches ... | " + " | ".join(names) + " |",
+          "|---" * (len(names) + 1) + "|"]
+    for to in sorted({t for b in beh.values() for t in b["switches"]}):
+        cells = []
+        for b in beh.values():
+            c = b["switches"].get(to)
+            cells.append("-" if c is None else
+                         f"{c['n']} ({c['lost']} lost); {fmt_ci(c['excess_next_60'], digits=3)}")
+        L.append(f"| {to} | " + " | ".join(cells) + " |")
+    return L
+
+
+def describe(res: dict[str, Any]) -> list[str]:
+    """The trained defender's rule in words, read off the behaviour table (nothing here is
+    written in advance: each sentence is chosen by the numbers it states)."""
+    beh = res["behaviour"]
+    tr = beh[res["trained_label"]]
+    out = []
+    parts = []
+    for key, (n, sw) in tr["rates"].items():
+        share = sw / n if n else float("nan")
+        word = "always" if share == 1 else "never" if share == 0 else \
+            "mostly" if share >= 0.9 else "rarely" if share <= 0.1 else "sometimes"
+        parts.append(f"{word} switches {key.replace(', last packet', ' when the last packet was')}"
+                     f" ({sw}/{n})")
+    if parts:
+        out.append("Read off the first table, the trained defender " + "; ".join(parts) + ".")
+    cor = beh.get("corollary1", {}).get("switches", {})
+    for to, c in sorted(tr["switches"].items()):
+        ref = cor.get(to)
+        if ref is None:
+            continue
+        sep = separated(c["excess_next_60"], ref["excess_next_60"])
+        verdict = {1: "higher than", -1: "lower than", 0: "not separated from"}[sep]
+        out.append(f"The mean excess damage in the 60 periods after a switch {to} is "
+                   f"{fmt_ci(c['excess_next_60'], digits=3)} for the trained defender, "
+                   f"{verdict} corollary1's {fmt_ci(ref['excess_next_60'], digits=3)}.")
+    return [" ".join(out)] if out else []
+
+
+def trivial_verdict(res: dict[str, Any]) -> str:
+    """Is a trivial policy (never switch, switch as soon as allowed) the best scripted one
+    against ``OPPONENT`` on the held-out seeds? Said only as far as the paired intervals go."""
+    rows = res["main"]["rows"]
+    best = max(SCRIPTED, key=lambda n: rows[n]["return"]["mean"])
+    if best not in ("never", "corollary1"):
+        return (f"On the held-out seeds the best scripted defender by mean return is `{best}`, "
+                "not a trivial one.")
+    return (f"On the held-out seeds the best scripted defender by mean return is the trivial "
+            f"`{best}`.")
+
+
+def strongest_caveat(st: dict[str, Any], attackers: list[str]) -> str:
+    """Whether each defender's strongest attacker (lowest mean) is separated from the runner-up
+    by their (unpaired) intervals: with few seeds it often is not."""
+    loose = []
+    for n, row in st["table"].items():
+        order = sorted(attackers, key=lambda a: row[a]["return"]["mean"])
+        if len(order) > 1 and not separated(row[order[1]]["return"], row[order[0]]["return"]):
+            loose.append(f"{n} ({order[0]} vs {order[1]})")
+    if not loose:
+        return "Every strongest attacker's interval is separated from the runner-up's."
+    return ("The strongest attacker's interval overlaps the runner-up's for " +
+            ", ".join(loose) + ": there the ranking is by mean only.")
 
 
 def render(res: dict[str, Any]) -> str:
     st, main, old = res["strength"], res["main"], res["old_reward"]
     trained = res["trained_label"]
     sm = res["search_timing"]
-    last_jam_s = max(sm["last_jam_period"]) * sm["tau_s"] + sm["tau_s"]
+    last_jam_s = (max(sm["last_jam_period"]) + 1) * sm["tau_s"]
     first_sw_s = min(k for k in sm["first_switch_period"] if k >= 0) * sm["tau_s"]
     att = res["attackers"]
-    ident = res["search_identical"]
+    cyc = res["jam_cycle"]
+    cfg = res["model_config"]
+    old_best = max(old["rows"], key=lambda n: old["rows"][n]["return"]["mean"])
     lines = [
         "# The defender task (issue 17): Strategy 1, Example A",
         "",
-        "Generated by `python scripts/defender_study.py` (the tables and claims below are its "
-        "output; `--train` retrains the model). Every interval is a 95 % BCa bootstrap "
-        "interval of the mean over episodes; a claim is made only where an interval excludes "
-        "the other (or a paired difference excludes 0).",
+        "Generated by `python scripts/defender_study.py` (every table and claim below is its "
+        "output; `--train` retrains the model first). Every interval is a 95 % BCa bootstrap "
+        "interval of the mean over episodes. A defender is said to beat another only where the "
+        "interval of their paired (same seed) return difference excludes 0; whether the two "
+        "unpaired return intervals also separate is said beside it.",
         "",
         "## The task",
         "",
@@ -234,81 +409,105 @@ def render(res: dict[str, Any]) -> str:
         "after gaps uniform in (0.5 tau_d, 2 tau_d); at each sampling instant the operator "
         "switches the plant to the demanded mode (when the dwell time allows) or holds. It sees "
         "only what a real operator sees (`obs=\"realistic\"`, the default): the ACKs of its own "
-        "channel over the last 8 periods, periods since the last lost packet, whether a packet "
-        "got through since its last switch, the mode it set, the demanded mode, its dwell clock "
-        "and the time. No plant state, no controller internals, no attacker state.",
+        "channel over the last 8 periods, the periods since the last lost and since the last "
+        "acknowledged packet, whether a packet got through since its last switch, the mode it "
+        "set, the demanded mode, its dwell clock and the time. No plant state, no controller "
+        "internals, no attacker state (`obs=\"full\"` keeps the old observation with the state).",
         "",
-        "Reward per period (env card of `SwqDefenderEnv`; defaults in brackets):",
+        "Reward per period (the env card of `SwqDefenderEnv`; defaults in brackets):",
         "",
         "    r_k = -state_weight [2] * (g_k - g'_k) - lag_weight [1] * tau_s * lag_k",
         "          - switch_cost [0] * switched_k - saturation_penalty [1] * saturated_k",
         "          - divergence_penalty [100] * stopped_k",
         "",
         "with `g_k = log||x(t_{k+1})|| - log||x(t_k)||` and `g'_k` the same growth of an "
-        "attack-free twin of the loop switched at the same instants (`reward=\"excess\"`). Over an "
-        "episode the state terms sum to -2 times the damage (log growth) the attack caused beyond "
-        "what the same switches do without attack, and the lag terms to minus the seconds spent "
-        "out of the demanded mode. `reward=\"growth\"` (plain log growth) and `\"quadratic\"` "
-        "(the old `x'Qx` cost) remain options.",
+        "attack-free twin of the loop, switched at the same instants (`reward=\"excess\"`). Over "
+        "an episode the state terms sum to -2 times the damage (log growth) the attack caused "
+        "beyond what the same switches do without it, and the lag terms to minus the seconds "
+        "spent out of the demanded mode: one e-fold of attack damage costs as much as 2 s of "
+        "lag. `reward=\"growth\"` (plain log growth) and `\"quadratic\"` (the old `x'Qx` cost) "
+        "remain options.",
         "",
-        "## Why \"switch as soon as allowed\" was optimal before",
+        "## Why \"switch as soon as allowed\" won before",
         "",
-        "The old reward charged `tau_s x'Qx` per period. In Example A the state decays from "
-        "||x0|| = 1 by orders of magnitude within the episode, so a quadratic cost sees only the "
-        "first seconds; every switch comes after tau_d = 5.9 s (the dwell counts from t = 0), "
-        "when x'Qx is already small, while a period of lag costs `tau_s` at any time. The harm of "
-        "switching into a jam (the controller and decoder stay in the old mode until a packet "
-        "arrives, the encoder widens its range) is multiplicative: it scales the state by a "
-        "factor, so it shows in log growth, not in a quadratic cost of a small state. Under the "
-        f"old reward, against {OPPONENT}, on seeds {old['seeds'][0]}..{old['seeds'][1]}:",
+        "Under the old reward (`reward=\"quadratic\", state_weight=1`: `-tau_s (x'x + lag)` per "
+        f"period), against {OPPONENT}, on seeds {old['seeds'][0]}..{old['seeds'][1]}:",
         "",
-        "| defender | return (old quadratic reward) [95% CI] |",
+        "| defender | return, old quadratic reward [95% CI] |",
         "|---|---|",
         *[f"| {n} | {fmt_ci(r['return'])} |" for n, r in old["rows"].items()],
         "",
-        "The excess-growth reward charges the attack's multiplicative harm at its true size "
-        "whatever the scale of the state, and the twin removes what the operator is not asked "
-        "to optimise: how the timing of a switch shapes the attack-free transient (held-back "
-        "switches alone change the attack-free log growth by more than an e-fold in Example A, "
-        "see `fixed-dwell` against `none` below). Attack-free, every defender's return is minus "
-        "its lag, and `corollary1` (switch as soon as allowed) is optimal.",
+        f"The best is {old_best}."
+        + ("" if old_best == "corollary1" else " (The explanation below was written for "
+           "corollary1 and does not apply.)")
+        + " A quadratic cost is dominated by the first seconds, while the "
+        "state is large, and no switch can come before tau_d = 5.9 s (the dwell counts from "
+        "t = 0); the harm of switching into a jam (the controller and decoder keep the old mode "
+        "until a packet arrives, the encoder widens its range) is a factor on the state, small "
+        "in `x'x` once the state has decayed, while a period of lag costs `tau_s` at any time. "
+        "The excess log growth charges that factor at its size whatever the state's scale. The "
+        "twin removes what the operator is not asked to optimise: how the timing of a switch "
+        "shapes the attack-free transient. Without attack every defender's return is minus its "
+        "lag, and switching as soon as allowed is optimal.",
         "",
         "## Which attacker is strongest",
         "",
-        f"Return of each defender against each attacker on the same {st['episodes']} seeds "
+        f"Return of each defender against each attacker, all on the same {st['episodes']} seeds "
         f"({st['seeds'][0]}..{st['seeds'][1]}); bold: the strongest attacker against that "
         "defender (lowest mean return).",
         "",
         strength_table(st, att),
         "",
         "Strongest attacker against each defender: "
-        + ", ".join(f"{n}: {a}" for n, a in st["strongest"].items()) + ".",
+        + ", ".join(f"{n}: {a}" for n, a in st["strongest"].items()) + ". "
+        + strongest_caveat(st, att) + " "
         "Best scripted reply to each attacker: "
         + ", ".join(f"{a}: {n}" for a, n in st["best_scripted_reply"].items()) + ".",
         "",
-        "The search attacker (the omniscient receding-horizon search, horizon 6, objective "
-        "growth) is the strongest against `never`, but it cannot be played against by "
-        f"switching: on every seed its last jam ends by t = {last_jam_s:.2f} s, before the "
-        f"first switch the dwell time allows (t >= {first_sw_s:.2f} s), so its damage does not "
-        "depend on the operator's switches. "
-        + ("Indeed corollary1, hold-while-jammed and attack-aware have identical returns "
-           "against it on every seed (per-episode equality); "
-           if ident else "")
-        + "against the search attacker switching as soon as allowed is optimal, trivially. "
-        "It is not the strongest against any defender that switches: "
-        f"{OPPONENT} (jam whenever the budget allows: bursts of 33 periods with a one-period "
-        "gap, then 22 free periods) is, because six switches in ten land in a jam. Against it "
-        "neither trivial policy is optimal: `never` pays lag all episode, `corollary1` pays the "
-        "asynchrony of every switch that lands in a burst, and `hold-while-jammed` pays lag for "
-        "switches whose asynchrony would have been cheap.",
+    ]
+    if "search" in att:
+        lines += [
+            "The search attacker (omniscient receding-horizon search, horizon 6, objective "
+            "growth) spends its budget on the initial transient: on the seeds checked its last "
+            f"jam ends by t = {last_jam_s:.2f} s, before the first switch the dwell time "
+            f"allows (t >= {first_sw_s:.2f} s). Its damage therefore does not depend on when "
+            "the operator switches"
+            + (" (corollary1, hold-while-jammed and attack-aware have equal returns against "
+               "it on every seed)" if res["search_identical"] else "")
+            + ": no jam comes after the first instant a switch is allowed, so holding a switch "
+            "cannot avoid any of its damage and only adds lag; switching as soon as allowed is "
+            "the best reply to it"
+            + (" (the trained defender's mean return against it equals corollary1's: "
+               f"{st['table'][trained]['search']['return']['mean']:.3f})"
+               if st["table"].get(trained, {}).get("search", {}).get("return", {}).get("mean")
+               == st["table"]["corollary1"]["search"]["return"]["mean"] else "")
+            + ". It is the strongest attacker (by mean) against: "
+            + (", ".join(f"`{n}`" for n, a in st["strongest"].items() if a == "search")
+               or "no defender") + ".",
+            "",
+        ]
+    lines += [
+        f"{OPPONENT} (jam whenever the budget allows) repeats a {cyc['period']}-period cycle "
+        f"({', '.join(cyc['runs'])}; {cyc['jammed_share']:.0%} of periods jammed) whatever "
+        "the operator does"
+        + (", so most switches land in a burst" if cyc["jammed_share"] > 0.5 else "")
+        + ". `never` pays lag all episode, `corollary1` pays the asynchrony of every switch "
+        "that lands in a burst, `hold-while-jammed` pays lag for every switch it holds, cheap "
+        "or not. " + trivial_verdict(res),
         "",
         f"## A trained defender against {OPPONENT}",
         "",
-        f"MaskablePPO (`{json.dumps(HYPER)}`, 8 envs, {res['model_config'].get('timesteps')} "
-        f"steps, seed {res['model_config'].get('seed')}) on `SwqDoSDefender-Strategy1-v0` with "
-        f"`attacker=\"{OPPONENT}\"` and the default observation and reward; the model is "
+        f"PPO (`{json.dumps(cfg.get('hyperparameters', HYPER))}`, {cfg.get('n_envs', 8)} envs, "
+        f"{cfg.get('timesteps')} decisions, seed {cfg.get('seed')}) on "
+        "`SwqDoSDefender-Strategy1-v0` with "
+        f"`attacker=\"{OPPONENT}\"` and the default observation and reward, seen through "
+        "`swq_gym.envs.DecisionPoints`: one step per instant where a switch is allowed, the "
+        "periods between held and their rewards summed (elsewhere the mask forces \"hold\" "
+        "anyway, so the policy is played on the env itself). gamma = 1 because the cost of a "
+        "switch can show up long after it. The model is "
         f"`{MODEL_DIR.relative_to(ROOT)}/model.zip`. Evaluated on {main['episodes']} held-out "
-        f"seeds ({main['seeds'][0]}..{main['seeds'][1]}), every defender on the same seeds:",
+        f"seeds ({main['seeds'][0]}..{main['seeds'][1]}, never used in training or in choosing "
+        "the training settings), every defender on the same seeds:",
         "",
         defender_table(main),
         "",
@@ -317,19 +516,18 @@ def render(res: dict[str, Any]) -> str:
         "",
         *claims(main, trained),
         "",
-        "What it learned, read off its switches at the instants a switch is allowed "
-        f"({res['rates_episodes']} held-out episodes; switches / allowed instants):",
+        rule_claim(main, trained, res["rule_label"]) + " The rule: when a switch is allowed, "
+        "hold it if it is to mode 1 and the last packet was lost; switch otherwise.",
         "",
-        "| situation | " + " | ".join(res["rates"]) + " |",
-        "|---" * (len(res["rates"]) + 1) + "|",
-        *[f"| {k} | " + " | ".join(f"{v[k][1]}/{v[k][0]}" if k in v else "-"
-                                   for v in res["rates"].values()) + " |"
-          for k in sorted({k for v in res["rates"].values() for k in v})],
+        "What it does, read off its play on "
+        f"{res['behaviour_episodes']} held-out episodes: switches / instants where a switch "
+        "was allowed, by situation; then per switch, by the mode switched to, how many there "
+        "were (how many of those instants' packets were lost) and the mean excess damage of "
+        "the 60 periods after it [95% CI]:",
         "",
-        "Asynchrony is not equally costly in both directions: a switch to mode 1 that lands in "
-        "a jam costs more excess growth than one to mode 2 (the cross-mode loops, quantizer "
-        "cases and predictor reset differ), so the best reply holds a switch to mode 1 while "
-        "the channel is jammed and switches to mode 2 at once. No scripted baseline does both.",
+        *behaviour_tables(res),
+        "",
+        *describe(res),
         "",
         "## Reproduce",
         "",
@@ -341,6 +539,9 @@ def render(res: dict[str, Any]) -> str:
         f"--episodes {main['episodes']} --seed {main['seeds'][0]}",
         "```",
         "",
+        "SB3 zip files contain pickles: loading the model runs code from it. Load only files you "
+        "trust.",
+        "",
     ]
     return "\n".join(lines)
 
@@ -349,34 +550,48 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--train", action="store_true", help="train the model first")
+    ap.add_argument("--train-only", action="store_true", help="train the model, write no doc")
     ap.add_argument("--timesteps", type=int, default=TIMESTEPS)
     ap.add_argument("--episodes", type=int, default=400, help="held-out episodes per defender")
-    ap.add_argument("--strength-episodes", type=int, default=20,
+    ap.add_argument("--old-episodes", type=int, default=100,
+                    help="episodes per defender under the old reward")
+    ap.add_argument("--strength-episodes", type=int, default=10,
                     help="episodes per (defender, attacker) in the strength table (the search "
                          "attacker takes about 8 s an episode)")
     ap.add_argument("--model", default=str(MODEL_DIR), help="run directory or model .zip")
     ap.add_argument("--out", default=str(ROOT / "docs"), help="where defender.md goes")
+    ap.add_argument("--render", action="store_true",
+                    help="write defender.md again from the stored results.json (no runs)")
     ap.add_argument("--quick", action="store_true",
                     help="tiny episode counts, no search attacker, no training")
     args = ap.parse_args()
     out = Path(args.out)
     model = Path(args.model)
-    if args.train:
+    if args.render:
+        stored = json.loads((out / "defender" / "results.json").read_text())
+        atomic_write_text(out / "defender.md", render(stored))
+        print(f"written: {out / 'defender.md'} (from {out / 'defender' / 'results.json'})")
+        return
+    if args.train or args.train_only:
         log(f"training {args.timesteps} steps into {model}")
         train_model(model, args.timesteps, TRAIN_SEED, {})
-    episodes, strength_eps = args.episodes, args.strength_episodes
+        if args.train_only:
+            return
+    episodes, strength_eps, old_eps = args.episodes, args.strength_episodes, args.old_episodes
     attackers = ATTACKERS
     if args.quick:
-        episodes, strength_eps, attackers = 4, 3, [a for a in ATTACKERS if a != "search"]
+        episodes, strength_eps, old_eps = 4, 3, 4
+        attackers = [a for a in ATTACKERS if a != "search"]
     trained = "trained"
     defenders: dict[str, Any] = {trained: str(model), **{n: n for n in SCRIPTED}}
+    rule = "read-off rule"
     res: dict[str, Any] = {"attackers": attackers, "trained_label": trained,
                            "model": str(model)}
     cfgp = (model if model.is_dir() else model.parent) / "config.json"
     res["model_config"] = json.loads(cfgp.read_text()) if cfgp.is_file() else {}
     log("old reward")
-    old = {n: returns(n, OPPONENT, episodes, TEST_SEED, OLD_REWARD) for n in SCRIPTED}
-    res["old_reward"] = {"seeds": [TEST_SEED, TEST_SEED + episodes - 1],
+    old = {n: returns(n, OPPONENT, old_eps, TEST_SEED, OLD_REWARD) for n in SCRIPTED}
+    res["old_reward"] = {"seeds": [TEST_SEED, TEST_SEED + old_eps - 1],
                          "rows": {n: {"return": r["return"]} for n, r in old.items()}}
     res["strength"] = strength(defenders, strength_eps, attackers)
     tab = res["strength"]["table"]
@@ -386,12 +601,14 @@ def main() -> None:
     res["search_timing"] = search_timing(2 if args.quick else 5) if "search" in attackers \
         else {"last_jam_period": [0], "first_switch_period": [0], "tau_s": 0.05, "tau_d": 5.9}
     log(f"main table: {episodes} held-out episodes per defender")
-    res["main"] = compare_defenders(STRATEGY, list(defenders.values()), OPPONENT,
+    res["main"] = compare_defenders(STRATEGY, [*defenders.values(), read_off_rule()], OPPONENT,
                                     episodes=episodes, seed=TEST_SEED,
-                                    labels=list(defenders))
-    res["rates_episodes"] = 3 if args.quick else 50
-    res["rates"] = {n: switch_rates(defenders[n], res["rates_episodes"], TEST_SEED)
-                    for n in (trained, "corollary1", "hold-while-jammed")}
+                                    labels=[*defenders, rule])
+    res["rule_label"] = rule
+    res["behaviour_episodes"] = 3 if args.quick else 100
+    res["behaviour"] = {n: behaviour(defenders[n], res["behaviour_episodes"], TEST_SEED)
+                        for n in (trained, "corollary1", "hold-while-jammed")}
+    res["jam_cycle"] = jam_cycle()
     out.mkdir(parents=True, exist_ok=True)
     body = {k: v for k, v in res.items() if k != "strength"}
     body["strength"] = {**res["strength"], "table": {
