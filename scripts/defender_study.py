@@ -110,7 +110,8 @@ def train_model(out: Path, timesteps: int, seed: int, env_kwargs: dict[str, Any]
         inner = DummyVecEnv([make] * n_envs)
     venv = VecMonitor(inner)
     venv.seed(100 * seed)  # row i starts from seed 100 seed + i
-    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **HYPER)
+    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0,
+                tensorboard_log=str(out / "tensorboard"), **HYPER)  # learning curves
     t0 = time.perf_counter()
     model.learn(timesteps, progress_bar=progress)
     seconds = time.perf_counter() - t0
