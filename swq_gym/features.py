@@ -54,17 +54,6 @@ def log_scaled(v: float, scale: float) -> float:  # pragma: no cover - compiled
 
 
 @kernel(inline=True)
-def range_feature(E: float) -> float:  # pragma: no cover - compiled
-    """``log10(E) / RANGE_LOG10_SCALE`` clipped to ``+-RANGE_FEATURE_CLIP`` (NaN: the top)."""
-    if E != E:  # NaN: the top (tested first: a quiet comparison)
-        E = NORM_CEIL
-    elif not E >= NORM_FLOOR:
-        E = NORM_FLOOR
-    v = math.log(min(E, NORM_CEIL)) * _INV_LN10 / RANGE_LOG10_SCALE
-    return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
-
-
-@kernel(inline=True)
 def log_norm(x: float) -> float:  # pragma: no cover - compiled
     """``log(x)`` with ``x`` clipped to ``[NORM_FLOOR, NORM_CEIL]`` (NaN: the ceiling)."""
     if x != x:  # NaN: the ceiling (tested first: a quiet comparison)
@@ -72,6 +61,14 @@ def log_norm(x: float) -> float:  # pragma: no cover - compiled
     elif not x >= NORM_FLOOR:
         x = NORM_FLOOR
     return math.log(min(x, NORM_CEIL))
+
+
+@kernel(inline=True)
+def range_feature(E: float) -> float:  # pragma: no cover - compiled
+    """``log10(E) / RANGE_LOG10_SCALE`` clipped to ``+-RANGE_FEATURE_CLIP`` (NaN: the top):
+    ``log_norm(E) / ln 10`` scaled."""
+    v = log_norm(E) * _INV_LN10 / RANGE_LOG10_SCALE
+    return max(-RANGE_FEATURE_CLIP, min(v, RANGE_FEATURE_CLIP))
 
 
 @kernel(inline=True)
