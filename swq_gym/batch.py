@@ -10,7 +10,9 @@ constants come from the scalar encoder that :func:`swq_gym.strategies.build` mak
 
 * S1-S3 (with ACK): every case is a boolean mask over rows with the case's multiplier selected
   per row (S2/S3: read off the scalar laws with E = 1, :meth:`BatchLoop._law_tables`), and Case
-  7 auxiliaries and Case 8 rebuilds loop over their (few) rows' outage lengths with masks.
+  7 auxiliaries and Case 8 rebuilds loop over their (few) rows' outage lengths with masks. The
+  S2/S3 case of each row is chosen by the very functions the scalar encoder and decoder call
+  (``strategies/origin.py``: ``encoder_case``, ``decoder_case``, ``first_lost``, ...).
 * S4 (no ACK): the range laws are pure functions of numbers (``strategies/s4.py``: ``tt_range``,
   ``et_encoder_range``, ``et_quiet_range``, ``et_replay``, ``et_as_printed``) written with
   :mod:`swq_gym.strategies.elementwise`, so :meth:`BatchLoop._step_s4` calls the very functions
@@ -59,6 +61,15 @@ from .flows import segments_of
 from .loop import ClosedLoop
 from .model import SwitchedSystem
 from .quantizer import FLOOR_STOP
+from .strategies.origin import (
+    StepInfo,
+    decoder_case,
+    encoder_case,
+    encoder_premise,
+    first_lost,
+    fresh_after,
+    synchronous,
+)
 from .strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
 from .systems import resolve
 
@@ -692,8 +703,6 @@ class BatchLoop:
         (``S2Encoder.law`` / ``S3Encoder.law``, ``S2Decoder.law`` / ``S3Decoder.law``) with
         ``E = 1``: ``law(E) = multiplier * E`` exactly, so ``table[...] * E`` is the scalar
         law's value bit for bit. Index ``[case, first_sync, first_lost, p, q]``."""
-        from .strategies.origin import StepInfo
-
         m = self.m
         enc, dec = proto.enc, proto.dec
         enc.range = dec.range = 1.0
@@ -743,6 +752,10 @@ class BatchLoop:
 
     def _step_origin(self, lost: np.ndarray, mode: np.ndarray, at: np.ndarray,
                      inside: Inside) -> None:
+        """Strategies 2 and 3 in the order of OriginEncoder / OriginDecoder; which case of
+        Table ``Table:case`` each row's period was comes from the case functions of
+        strategies/origin.py (:func:`~swq_gym.strategies.origin.encoder_case`,
+        :func:`~swq_gym.strategies.origin.decoder_case`, ...) on arrays over rows."""
         k, H = self.k, self.H
         self.lsp = np.where(at, k, self.lsp)
         eE = self.enc_range
@@ -755,17 +768,12 @@ class BatchLoop:
         ack = self.dec_ack_now
         ks = self.lsp
         k_prev = k - 1
-        cond = delivered & (mode != q) & (ks >= 0) & (ks <= k_prev)
-        p = np.where(cond, mode, q)
-        c3 = cond & (ks == k_prev)
-        case = np.where(c3, np.where(ack, 3, 6), np.where(cond, 8, np.where(ack, 1, 2)))
-        nn = np.where(cond & ~c3, k_prev - ks, 0)
-        first_lost = (case == 2) & (self.dec_ack_prev | (k_prev == 0))
+        case, p, nn = decoder_case(ack, delivered, mode, q, ks, k_prev)
+        fl = first_lost(case, self.dec_ack_prev, k_prev)
         E = self.dec_range
-        new_E = self._dec_law(case, self.dec_fresh, first_lost, p, q, E, nn, ks)
+        new_E = self._dec_law(case, self.dec_fresh, fl, p, q, E, nn, ks)
         dE = np.where(adv, new_E, E)
-        self.dec_fresh = np.where(adv, ~ack | (case == 3) | (case == 6) | (case == 8),
-                                  self.dec_fresh)
+        self.dec_fresh = np.where(adv, fresh_after(ack, case), self.dec_fresh)
         self._remember(adv, k % H, (self.hist_range, dE))
         self.dec_ack_prev = np.where(adv, self.dec_ack_now, True)
         self.dec_ack_now = delivered
@@ -793,17 +801,14 @@ class BatchLoop:
         self._flow(mode, inside)
         # --- encoder update (OriginEncoder.classify / advance)
         q = self.enc_q
-        self.premise_ok &= n_inside <= 1
         ack = self.enc_ack_now
-        sync_next = (n_inside == 0) & (mode == q)
-        c35 = ~sync_next & (ack | self.enc_sync_prev)
-        c7 = ~sync_next & ~c35
-        self.premise_ok &= ~(c7 & ((n_inside > 0) | at))
-        case = np.where(sync_next, np.where(ack, 1, 2), np.where(c35, np.where(ack, 3, 5), 7))
-        first_lost = (case == 2) & (self.enc_ack_prev | (k == 0))
-        if_del, if_lost = self._enc_law(case, self.enc_fresh, first_lost, mode_end, q, eE)
+        sync_next = synchronous(n_inside, mode, q)
+        case = encoder_case(sync_next, ack, self.enc_sync_prev)
+        self.premise_ok &= encoder_premise(case, n_inside, at)
+        fl = first_lost(case, self.enc_ack_prev, k)
+        if_del, if_lost = self._enc_law(case, self.enc_fresh, fl, mode_end, q, eE)
         self.enc_sync_prev = sync_next
-        self.enc_fresh = ~ack | (case == 3) | (case == 5) | (case == 7)
+        self.enc_fresh = fresh_after(ack, case)
         self.case = case
         self.enc_range = if_del
         self.enc_pending = if_lost

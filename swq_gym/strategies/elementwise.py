@@ -51,6 +51,13 @@ def at_least(v: Elementwise, low: int) -> Elementwise:
     return max(v, low)
 
 
+def negate(b: Elementwise) -> Elementwise:
+    """``not b`` for a truth value (``~b`` for a boolean array)."""
+    if isinstance(b, np.ndarray):
+        return ~b
+    return not b
+
+
 def most(n: Elementwise) -> int:
     """The largest count of a per-row count (itself for one row): how many times a masked
     loop runs."""
@@ -59,4 +66,4 @@ def most(n: Elementwise) -> int:
     return int(n)
 
 
-__all__ = ["Elementwise", "at_least", "floor_int", "lookup", "most", "select"]
+__all__ = ["Elementwise", "at_least", "floor_int", "lookup", "most", "negate", "select"]

@@ -12,6 +12,14 @@ The decoder is lazy, as in Strategy 1: at ``t_{k+1}`` it learns from packet ``k+
 switch period) which case period ``k`` was, and applies that case's law, rebuilding from its
 history in Case 8.
 
+Which case period ``k`` was is decided by the pure functions below, functions of numbers
+written with :mod:`.elementwise` (DESIGN.md, "Laws once, engines many"): :func:`synchronous`,
+:func:`encoder_case` and :func:`encoder_premise` (the encoder's view), :func:`decoder_case`
+(the decoder's view, with the run length ``n`` of Case 8), :func:`first_lost` (Case 2-a) and
+:func:`fresh_after` (Case 1-a). :class:`OriginEncoder` and :class:`OriginDecoder` call them on
+one row's Python values, :meth:`swq_gym.batch.BatchLoop._step_origin` on numpy arrays over
+rows; they are the only place the S2/S3 case selection is written.
+
 ``range_floor`` (robustness, not in the paper; :mod:`swq_gym.robustness`) floors every range
 a law gives, on both sides and at each step of a Case 8 rebuild (the subclasses' laws call
 :func:`~swq_gym.strategies.base.floored` there), so encoder and decoder stay in sync.
@@ -28,6 +36,70 @@ from .._types import FloatArray
 from ..model import SwitchedSystem
 from ..quantizer import decode, encode
 from .base import Decoded, Packet, PeriodFacts, floored
+from .elementwise import Elementwise, negate, select
+
+# ------------------------------------------------------------------ case selection (Table:case)
+# Truth values are combined with ``&`` and ``|`` (Python bools or boolean arrays, never ints),
+# so each function below runs on one row's Python values and elementwise on arrays over rows.
+
+
+def synchronous(n_inside: Elementwise, mode_start: Elementwise, q: Elementwise) -> Elementwise:
+    """``SY_{t_{k+1}}`` of Table ``Table:case`` as the encoder sees it: period ``k`` ran in the
+    controller's mode ``q`` throughout (no switch strictly inside it, ``sigma(t_k) = q``)."""
+    return (n_inside == 0) & (mode_start == q)
+
+
+def encoder_case(sync_next: Elementwise, ack: Elementwise, sync_prev: Elementwise) -> Elementwise:
+    """The encoder's case of period ``k`` in Table ``Table:case`` (Lemma ``lemma4``,
+    (equ_Eke_origin); Lemma ``lemma5``, (equ_Eke_zero)), from ``SY_{t_{k+1}}`` (``sync_next``),
+    ``ACK_{t_k}`` (``ack``) and ``SY_{t_k}`` (``sync_prev``): 1 (synchronous, delivered), 2
+    (synchronous, lost), 3 for 3/4 (first asynchronous period, delivered), 5 for 5/6 (first
+    asynchronous period, lost; or an asynchronous period after a delivery), 7 for 7/8 (an
+    asynchronous period continuing a lost one). The pairs differ by ``ACK_{t_{k+1}}``, not yet
+    known (the post-ACK correction of :class:`OriginEncoder`)."""
+    return select(sync_next, select(ack, 1, 2),
+                  select(ack | sync_prev, select(ack, 3, 5), 7))
+
+
+def encoder_premise(case: Elementwise, n_inside: Elementwise,
+                    switched_at_start: Elementwise) -> Elementwise:
+    """Whether period ``k`` is inside the premises of Lemmas ``lemma4`` / ``lemma5`` as the
+    encoder sees it: at most one switch inside the period, and in Cases 7/8 (an asynchronous
+    interval that started earlier) no further switch, inside the period or at ``t_k``."""
+    return (n_inside <= 1) & negate((case == 7) & ((n_inside > 0) | switched_at_start))
+
+
+def decoder_case(ack: Elementwise, delivered: Elementwise, mode: Elementwise, q: Elementwise,
+                 last_switch_period: Elementwise, k_prev: Elementwise
+                 ) -> tuple[Elementwise, Elementwise, Elementwise]:
+    """The lazy decoder's case of period ``k_prev`` in Table ``Table:case`` (Lemma ``lemma4``,
+    (equ_Ekd_origin); Lemma ``lemma5``, (equ_Ekd_zero)), learnt at ``t_{k_prev+1}`` from packet
+    ``k_prev+1`` (``delivered``; its ``mode`` and ``last_switch_period``) and ``ACK_{t_k}``
+    (``ack``) with the controller mode ``q``. Returns ``(case, p, n)``: Case 3 (a switch in
+    period ``k_prev``, packet ``k_prev`` delivered), 6 (the same, lost), 8 (the switch was ``n =
+    k_prev - last_switch_period`` periods earlier), else 1 or 2 by ``ack`` (the decoder cannot
+    tell Cases 4, 5, 7 in real time); ``p`` is the plant mode after the switch (``q`` without
+    one). For a lost packet pass any ``mode`` and ``last_switch_period`` (they are not read)."""
+    switched = delivered & (mode != q) & (0 <= last_switch_period) & (last_switch_period <= k_prev)
+    at_k = switched & (last_switch_period == k_prev)
+    case = select(at_k, select(ack, 3, 6), select(switched, 8, select(ack, 1, 2)))
+    n = select(switched, select(at_k, 0, k_prev - last_switch_period), 0)
+    return case, select(switched, mode, q), n
+
+
+def first_lost(case: Elementwise, ack_prev: Elementwise, k: Elementwise) -> Elementwise:
+    """Case 2-a of Table ``Table:case`` (Lemma ``lemma5``; Strategy 2 does not split Case 2):
+    period ``k`` is Case 2 and the first lost step after a delivery (``ACK_{t_{k-1}} = 1``), or
+    ``k = 0``. The same on the encoder's and the decoder's side."""
+    return (case == 2) & (ack_prev | (k == 0))
+
+
+def fresh_after(ack: Elementwise, case: Elementwise) -> Elementwise:
+    """Case 1-a (Strategy 2's definition, Lemma ``lemma4``, reused by Lemma ``lemma5``): after
+    period ``k``, the next synchronous delivered step opens a stretch when packet ``k`` was lost
+    (``ACK_{t_k} = 0``) or period ``k`` was asynchronous (Cases 3-8: the encoder's 3, 5, 7, the
+    decoder's 3, 6, 8)."""
+    return negate(ack) | (case >= 3)
 
 
 @dataclass(frozen=True)
@@ -84,25 +156,18 @@ class OriginEncoder:
         self.ack_prev, self.ack_now = self.ack_now, delivered
 
     def classify(self, facts: PeriodFacts) -> StepInfo:
+        """Table ``Table:case`` for period ``k`` (:func:`encoder_case` and its companions)."""
         q = self.controller_mode
         n_inside = len(facts.switch_offsets)
-        if n_inside > 1:
-            self.premise_ok = False
         ack = self.ack_now
-        sync_next = n_inside == 0 and facts.mode_start == q
-        if sync_next:
-            case = 1 if ack else 2
-        elif ack or self.sync_prev:
-            case = 3 if ack else 5
-        else:
-            case = 7
-            if n_inside or facts.switched_at_start:
-                self.premise_ok = False  # a second switch inside one asynchronous interval
-        first_lost = case == 2 and (self.ack_prev or facts.k == 0)
-        info = StepInfo(facts.k, case, facts.mode_end, q, self.fresh, first_lost)
+        sync_next = synchronous(n_inside, facts.mode_start, q)
+        case = encoder_case(sync_next, ack, self.sync_prev)
+        if not encoder_premise(case, n_inside, facts.switched_at_start):
+            self.premise_ok = False
+        info = StepInfo(facts.k, case, facts.mode_end, q, self.fresh,
+                        first_lost(case, self.ack_prev, facts.k))
         self.sync_prev = sync_next
-        # Case 1-a (S2's definition): after a lost packet or a switching period
-        self.fresh = (not ack) or case in (3, 5, 7)
+        self.fresh = fresh_after(ack, case)
         return info
 
     def law(self, info: StepInfo) -> tuple[float, float]:
@@ -149,23 +214,19 @@ class OriginDecoder:
         return Decoded(delta.copy(), packet.mode, delta)
 
     def _advance(self, packet: Packet | None) -> None:
+        """Table ``Table:case`` for period ``k - 1``, learnt from packet ``k``
+        (:func:`decoder_case`), then that case's law."""
         k_prev = self.k
         q = self.controller_mode
         ack = self.ack_now
-        case = 1 if ack else 2
-        p, n = q, 0
-        if packet is not None:
-            pm = packet.mode
+        if packet is None:
+            delivered, mode, ks = False, q, -1
+        else:
+            delivered, mode = True, packet.mode
             ks = int(packet.extras.get("last_switch_period", -1))
-            if pm != q and 0 <= ks <= k_prev:
-                p = pm
-                if ks == k_prev:
-                    case = 3 if ack else 6
-                else:
-                    case, n = 8, k_prev - ks
-        first_lost = case == 2 and (self.ack_prev or k_prev == 0)
-        info = StepInfo(k_prev, case, p, q, self.fresh, first_lost, n)
-        self.fresh = (not ack) or case in (3, 6, 8)
+        case, p, n = decoder_case(ack, delivered, mode, q, ks, k_prev)
+        info = StepInfo(k_prev, case, p, q, self.fresh, first_lost(case, self.ack_prev, k_prev), n)
+        self.fresh = fresh_after(ack, case)
         self.range = floored(float(self.law(info)), self.range_floor)
         self.last_case = case
         self.k = k_prev + 1
