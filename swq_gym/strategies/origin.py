@@ -52,11 +52,12 @@ def synchronous(n_inside: Elementwise, mode_start: Elementwise, q: Elementwise) 
 def encoder_case(sync_next: Elementwise, ack: Elementwise, sync_prev: Elementwise) -> Elementwise:
     """The encoder's case of period ``k`` in Table ``Table:case`` (Lemma ``lemma4``,
     (equ_Eke_origin); Lemma ``lemma5``, (equ_Eke_zero)), from ``SY_{t_{k+1}}`` (``sync_next``),
-    ``ACK_{t_k}`` (``ack``) and ``SY_{t_k}`` (``sync_prev``): 1 (synchronous, delivered), 2
-    (synchronous, lost), 3 for 3/4 (first asynchronous period, delivered), 5 for 5/6 (first
-    asynchronous period, lost; or an asynchronous period after a delivery), 7 for 7/8 (an
-    asynchronous period continuing a lost one). The pairs differ by ``ACK_{t_{k+1}}``, not yet
-    known (the post-ACK correction of :class:`OriginEncoder`)."""
+    ``ACK_{t_k}`` (``ack``) and ``SY_{t_k}`` (``sync_prev``), the table read row by row
+    (docs/paper-mapping.md): 1 (period ``k`` synchronous, ``ACK_{t_k} = 1``), 2 (synchronous,
+    ``ACK_{t_k} = 0``), 3 for 3/4 (asynchronous, ``ACK_{t_k} = 1``), 5 for 5/6 (asynchronous,
+    ``ACK_{t_k} = 0``, ``SY_{t_k} = 1``), 7 for 7/8 (asynchronous, ``ACK_{t_k} = 0``,
+    ``SY_{t_k} = 0``). The cases of a pair differ by ``ACK_{t_{k+1}}``, not yet known when the
+    encoder fixes ``E^e_{k+1}`` (the post-ACK correction of :class:`OriginEncoder`)."""
     return select(sync_next, select(ack, 1, 2),
                   select(ack | sync_prev, select(ack, 3, 5), 7))
 
@@ -74,12 +75,14 @@ def decoder_case(ack: Elementwise, delivered: Elementwise, mode: Elementwise, q:
                  ) -> tuple[Elementwise, Elementwise, Elementwise]:
     """The lazy decoder's case of period ``k_prev`` in Table ``Table:case`` (Lemma ``lemma4``,
     (equ_Ekd_origin); Lemma ``lemma5``, (equ_Ekd_zero)), learnt at ``t_{k_prev+1}`` from packet
-    ``k_prev+1`` (``delivered``; its ``mode`` and ``last_switch_period``) and ``ACK_{t_k}``
-    (``ack``) with the controller mode ``q``. Returns ``(case, p, n)``: Case 3 (a switch in
-    period ``k_prev``, packet ``k_prev`` delivered), 6 (the same, lost), 8 (the switch was ``n =
-    k_prev - last_switch_period`` periods earlier), else 1 or 2 by ``ack`` (the decoder cannot
-    tell Cases 4, 5, 7 in real time); ``p`` is the plant mode after the switch (``q`` without
-    one). For a lost packet pass any ``mode`` and ``last_switch_period`` (they are not read)."""
+    ``k_prev+1`` (``delivered``; its ``mode`` and ``last_switch_period``), whether packet
+    ``k_prev`` arrived (``ack``, ``ACK_{t_{k_prev}}`` as the decoder saw it) and the controller
+    mode ``q``. Returns ``(case, p, n)``: Case 3 (the packet reveals a switch in period
+    ``k_prev``, ``ack``), 6 (the same, not ``ack``), 8 (the switch was in period
+    ``last_switch_period``, ``n = k_prev - last_switch_period`` periods earlier), else 1 or 2 by
+    ``ack`` (the decoder cannot tell Cases 4, 5, 7 in real time); ``p`` is the plant mode after
+    the switch (``q`` without one). For a lost packet any ``mode`` and ``last_switch_period``
+    may be passed (they are not read)."""
     switched = delivered & (mode != q) & (0 <= last_switch_period) & (last_switch_period <= k_prev)
     at_k = switched & (last_switch_period == k_prev)
     case = select(at_k, select(ack, 3, 6), select(switched, 8, select(ack, 1, 2)))
