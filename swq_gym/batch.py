@@ -70,6 +70,7 @@ from .strategies.origin import (
     fresh_after,
     synchronous,
 )
+from .strategies.s2 import lost_run, run_premise
 from .strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
 from .systems import resolve
 
@@ -794,8 +795,8 @@ class BatchLoop:
         self.enc_ack_prev = self.enc_ack_now
         self.enc_ack_now = delivered
         if self.kind == "s2":
-            self.enc_run = np.where(delivered, 0, self.enc_run + 1)
-            self.premise_ok &= self.enc_run <= self.c.n_max
+            self.enc_run = lost_run(self.enc_run, delivered)
+            self.premise_ok &= run_premise(self.enc_run, self.c.n_max)
         # --- plant over the period
         n_inside, mode_end = self._inside_arrays(mode, inside)
         self._flow(mode, inside)

@@ -120,3 +120,21 @@ def test_first_lost_and_fresh_after_on_scalars_and_arrays() -> None:
 def test_both_engines_call_the_one_function(name: str) -> None:
     """The batched core holds the origin module's function itself, not a copy."""
     assert getattr(batch, name) is getattr(origin, name)
+
+
+def test_s2_run_length_premise_is_one_function() -> None:
+    """Assumption "Maximum DoS attack interval": the scalar encoder and the batched core use
+    the same two functions, on Python values and on arrays alike."""
+    import numpy as np
+
+    from swq_gym import batch
+    from swq_gym.strategies import s2
+
+    assert batch.lost_run is s2.lost_run and batch.run_premise is s2.run_premise
+    runs = np.array([0, 3, 17, 18])
+    for d in (True, False):
+        arr = s2.lost_run(runs, np.full(4, d))
+        assert arr.tolist() == [s2.lost_run(int(r), d) for r in runs]
+        assert arr.tolist() == ([0] * 4 if d else [1, 4, 18, 19])
+    assert s2.run_premise(np.array([18, 19]), 18).tolist() == [True, False]
+    assert s2.run_premise(18, 18) and not s2.run_premise(19, 18)

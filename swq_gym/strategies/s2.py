@@ -38,6 +38,7 @@ from ..model import SwitchedSystem
 from ..quantizer import check_levels
 from .base import floored
 from .decay import Decay, decay_constants
+from .elementwise import Elementwise, select
 from .origin import OriginDecoder, OriginEncoder, StepInfo
 from .s1 import _max_over_tbar, _norm
 
@@ -155,6 +156,18 @@ def s2_constants(system: SwitchedSystem, N: int, n_max: int = 18,
     return S2Constants(N, int(n_max), d, L1, L2, L3, L4, L5, L6, Psi_bar, Psi_under, opts)
 
 
+def lost_run(run: Elementwise, delivered: Elementwise) -> Elementwise:
+    """The consecutive lost packets after the ACK of packet ``k`` (0 if it arrived): what the
+    encoder knows of the DoS length through the ACK (Network i)."""
+    return select(delivered, 0, run + 1)
+
+
+def run_premise(run: Elementwise, n_max: int) -> Elementwise:
+    """Assumption "Maximum DoS attack interval" (Lemma lemma4's premise): no more than
+    ``n_max`` consecutive lost packets."""
+    return run <= n_max
+
+
 class S2Encoder(OriginEncoder):
     """Lemma 4's encoder (equ_Eke_origin)."""
 
@@ -165,8 +178,8 @@ class S2Encoder(OriginEncoder):
 
     def acknowledge(self, delivered: bool, mode: int) -> None:
         super().acknowledge(delivered, mode)
-        self.run = 0 if delivered else self.run + 1
-        if self.run > self.c.n_max:
+        self.run = lost_run(self.run, delivered)
+        if not run_premise(self.run, self.c.n_max):
             self.premise_ok = False  # Assumption "Maximum DoS attack interval" broken
 
     def law(self, info: StepInfo) -> tuple[float, float]:
