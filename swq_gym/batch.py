@@ -63,6 +63,7 @@ from .model import SwitchedSystem
 from .quantizer import FLOOR_STOP
 from .strategies.origin import (
     StepInfo,
+    decoder_acks,
     decoder_case,
     encoder_case,
     encoder_premise,
@@ -776,8 +777,7 @@ class BatchLoop:
         dE = np.where(adv, new_E, E)
         self.dec_fresh = np.where(adv, fresh_after(ack, case), self.dec_fresh)
         self._remember(adv, k % H, (self.hist_range, dE))
-        self.dec_ack_prev = np.where(adv, self.dec_ack_now, True)
-        self.dec_ack_now = delivered
+        self.dec_ack_prev, self.dec_ack_now = decoder_acks(k, self.dec_ack_now, delivered)
         self.dec_range = dE
         delta = self._decode(digits, dE)
         self.dec_q = np.where(delivered, mode, q)

@@ -138,3 +138,19 @@ def test_s2_run_length_premise_is_one_function() -> None:
         assert arr.tolist() == ([0] * 4 if d else [1, 4, 18, 19])
     assert s2.run_premise(np.array([18, 19]), 18).tolist() == [True, False]
     assert s2.run_premise(18, 18) and not s2.run_premise(19, 18)
+
+
+def test_decoder_acks_is_one_function() -> None:
+    import numpy as np
+
+    from swq_gym import batch
+    from swq_gym.strategies import origin
+
+    assert batch.decoder_acks is origin.decoder_acks
+    k = np.array([0, 0, 3, 3])
+    now = np.array([False, True, False, True])
+    d = np.array([True, False, False, True])
+    prev, new = origin.decoder_acks(k, now, d)
+    assert prev.tolist() == [True, True, False, True] and new.tolist() == d.tolist()
+    for i in range(4):
+        assert origin.decoder_acks(int(k[i]), bool(now[i]), bool(d[i])) == (prev[i], d[i])

@@ -105,6 +105,14 @@ def fresh_after(ack: Elementwise, case: Elementwise) -> Elementwise:
     return negate(ack) | (case >= 3)
 
 
+def decoder_acks(k: Elementwise, ack_now: Elementwise,
+                 delivered: Elementwise) -> tuple[Elementwise, Elementwise]:
+    """The decoder's view of the ACKs after receiving at ``t_k``: ``(ACK_{t_{k-1}}, ACK_{t_k})``
+    with ``ACK_{t_k}`` = packet ``k`` arrived; at ``k = 0`` the previous one is taken as 1 (no
+    loss before the start). Written once for the scalar decoder and the batched core."""
+    return select(k > 0, ack_now, True), delivered
+
+
 @dataclass(frozen=True)
 class StepInfo:
     """What an ACK-based encoder or decoder knows about period k when it applies a law."""
@@ -208,7 +216,7 @@ class OriginDecoder:
         if k > 0:
             self._advance(packet)
         delivered = packet is not None
-        self.ack_prev, self.ack_now = (self.ack_now, delivered) if k > 0 else (True, delivered)
+        self.ack_prev, self.ack_now = decoder_acks(k, self.ack_now, delivered)
         if packet is None:
             return None
         delta = decode(packet.label, self.range, self.N, self.system.n_x)
