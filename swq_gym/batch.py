@@ -71,6 +71,7 @@ from .strategies.origin import (
     fresh_after,
     synchronous,
 )
+from .strategies.s1 import s1_encoder_case
 from .strategies.s2 import lost_run, run_premise
 from .strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
 from .systems import resolve
@@ -619,19 +620,16 @@ class BatchLoop:
         self._flow(mode, inside)
         # --- encoder update (S1Encoder.advance): (equ_Eke), (equ_xke)
         q = self.enc_q
-        sync_next = (n_inside == 0) & (mode == q)
+        sync_next = synchronous(n_inside, mode, q)
         ack = self.enc_ack
         self.premise_ok &= n_inside <= 1
         xhat_e = self.T_cl(q, self.enc_pred)
         self.memo_q, self.memo_in, self.memo_out = q.copy(), self.enc_pred, xhat_e
         g = c.Gamma[mode]
         new_E = np.where(ack, g / N * eE, g * eE)  # Cases 1-2 (equ_Eke1, equ_Eke2)
-        if self.corollary:
-            c35 = np.zeros(self.B, dtype=bool)
-        else:
-            c35 = ~sync_next & (ack | self.enc_sync_prev)
-        c7 = ~sync_next & ~c35
-        case = np.where(sync_next, np.where(ack, 1, 2), np.where(c35, np.where(ack, 3, 5), 7))
+        case = s1_encoder_case(sync_next, ack, self.enc_sync_prev, self.corollary)
+        c35 = (case == 3) | (case == 5)
+        c7 = case == 7
         if c35.any():  # Cases 3-6 (equ_Eke3_asy)
             pe, qq = mode_end[c35], q[c35]
             new_E[c35] = c.Gamma1[pe, qq] * eE[c35] + c.Gamma2[pe, qq] * _inf_norm(eC[:, c35])

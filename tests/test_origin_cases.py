@@ -154,3 +154,23 @@ def test_decoder_acks_is_one_function() -> None:
     assert prev.tolist() == [True, True, False, True] and new.tolist() == d.tolist()
     for i in range(4):
         assert origin.decoder_acks(int(k[i]), bool(now[i]), bool(d[i])) == (prev[i], d[i])
+
+
+@pytest.mark.parametrize("corollary", [False, True])
+def test_s1_encoder_case_scalars_equal_arrays(corollary: bool) -> None:
+    """Lemma 1's encoder case (and Corollary 1's): one function for S1Encoder and BatchLoop."""
+    import itertools
+
+    import numpy as np
+
+    from swq_gym.strategies import s1
+
+    assert batch.s1_encoder_case is s1.s1_encoder_case
+    grid = list(itertools.product([False, True], repeat=3))
+    arrs = [np.array(c) for c in zip(*grid)]
+    got = s1.s1_encoder_case(*arrs, corollary)
+    for row, g in zip(grid, got.tolist()):
+        sync_next, ack, sync_prev = row
+        want = (1 if ack else 2) if sync_next else \
+            7 if corollary or not (ack or sync_prev) else (3 if ack else 5)
+        assert s1.s1_encoder_case(*row, corollary) == want == g, (row, corollary)

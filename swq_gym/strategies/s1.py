@@ -41,6 +41,8 @@ from ..flows import abar, cal_A, cal_A_hat
 from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, decode_digits, encode
 from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
+from .elementwise import Elementwise, select
+from .origin import encoder_case, synchronous
 
 GRID_POINTS = 401  # t-bar grid on the closed interval [0, tau_s]; refined by bounded Brent
 
@@ -141,6 +143,20 @@ def s1_constants(system: SwitchedSystem, N: int, gamma1_factor: str = "lemma") -
     return S1Constants(N, gamma1_factor, Gamma, G1h, G2, G1, G3, targ, Phi_cal, Phi_cl)
 
 
+def s1_encoder_case(sync_next: Elementwise, ack: Elementwise, sync_prev: Elementwise,
+                    corollary: bool) -> Elementwise:
+    """Lemma 1's encoder case of period ``k`` ((equ_Eke), Table ``Table:case``): 1 / 2
+    (synchronous, ``ACK_{t_k}`` = 1 / 0), 3 / 5 (Cases 3-6: the first asynchronous period, by
+    ``ACK_{t_k}``), 7 (Cases 7-8), as :func:`~swq_gym.strategies.origin.encoder_case` reads the
+    table. Under Corollary 1 (switches only at sampling instants) every asynchronous period is
+    Cases 7-8, the first one after a switch at ``t_k`` with the packet lost too. Called by
+    :class:`S1Encoder` on Python values and by ``BatchLoop._step_s1`` on arrays (the compiled
+    kernel, :func:`swq_gym.kernels.s1_period`, keeps its own scalar form)."""
+    if corollary:
+        return select(sync_next, select(ack, 1, 2), 7)
+    return encoder_case(sync_next, ack, sync_prev)
+
+
 class S1Encoder:
     """Lemma 1's encoder: range ``E^e`` (``range``) and centre ``x^{e*}`` (``centre``).
 
@@ -214,8 +230,9 @@ class S1Encoder:
         q = self.controller_mode
         p_end = facts.mode_end
         n_inside = len(facts.switch_offsets)
-        sync_next = n_inside == 0 and facts.mode_start == q
+        sync_next = synchronous(n_inside, facts.mode_start, q)
         ack = self.last_delivered
+        case = s1_encoder_case(sync_next, ack, self.sync_prev, self.corollary)
         if n_inside > 1:
             self.premise_ok = False  # two switches in one period: outside the lemma's premises
         xhat_next = self.c.Phi_cl[q] @ self.predictor  # predictor at t_{k+1}^-, mode q
@@ -225,21 +242,18 @@ class S1Encoder:
                 f"S1-cor (Corollary 1) needs switches at sampling instants; period {facts.k} "
                 f"has a switch {facts.switch_offsets[0]:.6g} s after t_k"
             )
-        if sync_next:
-            case = 1 if ack else 2
+        if case <= 2:
             g = self.c.Gamma[facts.mode_start]
             new_E = g / self.N * E if ack else g * E  # Lemma 1 Cases 1-2 (equ_Eke1, equ_Eke2)
             new_centre, on_pred, self.aux = xhat_next, True, None
-        elif not self.corollary and (ack or self.sync_prev):
+        elif case <= 5:
             # Cases 3-6: the first asynchronous period (the switch is inside it, or at t_k with
             # the packet lost). (equ_Eke3_asy): Gamma^1_pq E + Gamma^2_pq ||x^{e*}_k||.
-            case = 3 if ack else 5
             new_E = self.c.Gamma1[p_end, q] * E + self.c.Gamma2[p_end, q] * inf_norm(self.centre)
             new_centre, on_pred, self.aux = xhat_next, True, None
         else:
             # Cases 7-8 (Corollary 1: also the first period after a switch at t_k with the
             # packet lost): E_{k+1} = Gamma^3_pq E_k, centre = [I 0] z-tilde(t_{k+1}).
-            case = 7
             if ack or (not self.corollary and (n_inside or facts.switched_at_start)) or (
                     self.corollary and facts.switched_at_start and self.aux is not None):
                 self.premise_ok = False  # a second switch during one asynchronous interval
