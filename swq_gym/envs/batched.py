@@ -92,6 +92,7 @@ class BatchedAttackerCore(BudgetRows):
         B = self.B = int(batch)
         self.cfg, self.opts = cfg, opts
         self.tau_s = cfg.tau_s
+        self.log_horizon = log_horizon(cfg.horizon)  # of the since-features, once per env
         self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
         self.history = opts.channel_history
         # S4-ET's decoder rebuilds zoom-outs from its ring of ranges: keep an episode's horizon
@@ -338,7 +339,7 @@ class BatchedAttackerCore(BudgetRows):
             la = self.last_attack_k
             put(self.hist.T, self.history)
             put(np.where(la < 0, 1.0, since_feature_rows(
-                (self.k - la).astype(float), log_horizon(self.cfg.horizon))))
+                (self.k - la).astype(float), self.log_horizon)))
             for v in self._budget_rows():
                 put(v)
             put(self._time())

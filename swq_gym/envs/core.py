@@ -212,6 +212,7 @@ class ClosedLoopRows(BudgetRows):
         B = self.B = int(batch)
         self.cfg = cfg
         self.tau_s = cfg.tau_s
+        self.log_horizon = log_horizon(cfg.horizon)  # of the since-features, once per env
         self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
         self.history = int(history)
         self.loops: list[ClosedLoop | None] = [None] * B
@@ -305,8 +306,7 @@ class ClosedLoopRows(BudgetRows):
     def since_attack(self, i: int) -> float:
         if self.last_attack_k[i] < 0:
             return 1.0
-        return float(since_feature(float(self.k[i] - self.last_attack_k[i]),
-                                   log_horizon(self.cfg.horizon)))
+        return float(since_feature(float(self.k[i] - self.last_attack_k[i]), self.log_horizon))
 
     def observe(self) -> np.ndarray:
         """(B, d) float32 observations, checked finite."""
@@ -544,12 +544,11 @@ class DefenderRealisticObs:
         self.features = fb.done()
         self.core = core
         self.onehot = [[1.0 if q == p else 0.0 for q in range(m)] for p in range(m)]
-        self._log_horizon = log_horizon(core.cfg.horizon)
 
     def _since(self, i: int, last: int) -> float:
         if last < 0:
             return 1.0
-        return float(since_feature(float(self.core.k[i] - 1 - last), self._log_horizon))
+        return float(since_feature(float(self.core.k[i] - 1 - last), self.core.log_horizon))
 
     def __call__(self, i: int) -> list[float]:
         c = self.core
