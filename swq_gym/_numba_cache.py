@@ -122,7 +122,12 @@ def _locator(base: type) -> type:
 
 #: The package's compiled sources: every file with an ``@kernel`` function, and every file such
 #: a function's code depends on. Add a file here when it gets compiled code.
-KERNEL_SOURCES = SourceSet([_PACKAGE / "kernels.py", _PACKAGE / "features.py"])
+KERNEL_SOURCES = SourceSet([
+    _PACKAGE / "kernels.py", _PACKAGE / "features.py",
+    # the laws the kernels compile (written once, also run by the reference and batched engines)
+    _PACKAGE / "strategies" / "s1.py", _PACKAGE / "strategies" / "origin.py",
+    _PACKAGE / "strategies" / "elementwise.py",
+])
 
 
 #: numba options of every kernel: cached on disk, IEEE division (inf and NaN, as numpy does,

@@ -8,11 +8,15 @@ here), for every strategy (:data:`BATCHED`): S1 and S1-cor (Lemmas 1-2, Corollar
 strategy modules' (``strategies/s1.py``, ``s2.py``, ``s3.py``, ``origin.py``, ``s4.py``); their
 constants come from the scalar encoder that :func:`swq_gym.strategies.build` makes.
 
-* S1-S3 (with ACK): every case is a boolean mask over rows with the case's multiplier selected
-  per row (S2/S3: read off the scalar laws with E = 1, :meth:`BatchLoop._law_tables`), and Case
-  7 auxiliaries and Case 8 rebuilds loop over their (few) rows' outage lengths with masks. The
-  S2/S3 case of each row is chosen by the very functions the scalar encoder and decoder call
-  (``strategies/origin.py``: ``encoder_case``, ``decoder_case``, ``first_lost``, ...).
+* S1 (with ACK): the case selection, range laws and premise checks are the functions of
+  ``strategies/s1.py`` (``s1_encoder_case``, ``s1_encoder_range``, ``s1_decoder_case``,
+  ``s1_decoder_range``, ``case8_periods``, ...) that the scalar encoder and decoder call and the
+  fused kernel compiles, applied to arrays over rows; Case 7 auxiliaries and Case 8 rebuilds loop
+  over their (few) rows' outage lengths with masks.
+* S2-S3 (with ACK): every case's multiplier is selected per row (read off the scalar laws with
+  E = 1, :meth:`BatchLoop._law_tables`); the case of each row is chosen by the very functions
+  the scalar encoder and decoder call (``strategies/origin.py``: ``encoder_case``,
+  ``decoder_case``, ``first_lost``, ...).
 * S4 (no ACK): the range laws are pure functions of numbers (``strategies/s4.py``: ``tt_range``,
   ``et_encoder_range``, ``et_quiet_range``, ``et_replay``, ``et_as_printed``) written with
   :mod:`swq_gym.strategies.elementwise`, so :meth:`BatchLoop._step_s4` calls the very functions
@@ -71,7 +75,18 @@ from .strategies.origin import (
     fresh_after,
     synchronous,
 )
-from .strategies.s1 import s1_encoder_case
+from .strategies.s1 import (
+    case8_periods,
+    case8_start_range,
+    centre_is_predictor,
+    centre_modes,
+    continued_range,
+    s1_decoder_case,
+    s1_decoder_range,
+    s1_encoder_case,
+    s1_encoder_premise,
+    s1_encoder_range,
+)
 from .strategies.s2 import lost_run, run_premise
 from .strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
 from .systems import resolve
@@ -578,25 +593,20 @@ class BatchLoop:
             rows = np.flatnonzero(~same)
             xhat_d[:, rows] = self.T_cl(dq[rows], self.dec_pred[:, rows])
         E = self.dec_range
-        g = c.Gamma[dq]
-        new_E = np.where(self.dec_ack_prev, g / N * E, g * E)
-        new_C = xhat_d
         k_prev = k - 1
         ks = self.lsp
-        cond = delivered & (mode != dq) & (ks >= 0) & (ks <= k_prev) & adv
-        if cond.any():
+        case, p = s1_decoder_case(self.dec_ack_prev, delivered & adv, mode, dq, ks, k_prev,
+                                  self.corollary)
+        new_C = xhat_d
+        rebuilt = np.zeros(self.B)
+        r8 = np.flatnonzero(~centre_is_predictor(case))  # Case 8, rebuilt from the history
+        if r8.size:
             new_C = new_C.copy()
-            if self.corollary:
-                self._case8(np.flatnonzero(cond), mode, dq, ks, k_prev, new_E, new_C, cor=True)
-            else:
-                c3 = cond & (ks == k_prev)
-                if c3.any():
-                    p3, q3 = mode[c3], dq[c3]
-                    new_E[c3] = c.Gamma1[p3, q3] * E[c3] + \
-                        c.Gamma2[p3, q3] * _inf_norm(self.dec_centre[:, c3])
-                r8 = np.flatnonzero(cond & (ks < k_prev))
-                if r8.size:
-                    self._case8(r8, mode, dq, ks, k_prev, new_E, new_C, cor=False)
+            self._case8(r8, p, dq, ks, k_prev, rebuilt, new_C)
+        with np.errstate(all="ignore"):  # every case's value is computed, the case picks one
+            new_E = s1_decoder_range(case, self.dec_ack_prev, E, N, c.Gamma[dq],
+                                     c.Gamma1[p, dq], c.Gamma2[p, dq],
+                                     _inf_norm(self.dec_centre), rebuilt)
         dE = np.where(adv, new_E, E)
         dC = np.where(adv, new_C, self.dec_centre)
         dpred = np.where(adv, xhat_d, self.dec_pred)
@@ -622,26 +632,18 @@ class BatchLoop:
         q = self.enc_q
         sync_next = synchronous(n_inside, mode, q)
         ack = self.enc_ack
-        self.premise_ok &= n_inside <= 1
+        case = s1_encoder_case(sync_next, ack, self.enc_sync_prev, self.corollary)
+        self.premise_ok &= s1_encoder_premise(case, ack, n_inside, at, self.enc_has_aux,
+                                              self.corollary)
         xhat_e = self.T_cl(q, self.enc_pred)
         self.memo_q, self.memo_in, self.memo_out = q.copy(), self.enc_pred, xhat_e
-        g = c.Gamma[mode]
-        new_E = np.where(ack, g / N * eE, g * eE)  # Cases 1-2 (equ_Eke1, equ_Eke2)
-        case = s1_encoder_case(sync_next, ack, self.enc_sync_prev, self.corollary)
-        c35 = (case == 3) | (case == 5)
-        c7 = case == 7
-        if c35.any():  # Cases 3-6 (equ_Eke3_asy)
-            pe, qq = mode_end[c35], q[c35]
-            new_E[c35] = c.Gamma1[pe, qq] * eE[c35] + c.Gamma2[pe, qq] * _inf_norm(eC[:, c35])
+        with np.errstate(all="ignore"):  # every case's value is computed, the case picks one
+            new_E = s1_encoder_range(case, ack, eE, N, c.Gamma[mode], c.Gamma1[mode_end, q],
+                                     c.Gamma2[mode_end, q], _inf_norm(eC), c.Gamma3[mode, q])
         new_C = xhat_e
         has_aux = np.zeros(self.B, dtype=bool)
-        if c7.any():  # Cases 7-8: Gamma^3 E, centre [I 0] z-tilde
-            r7 = np.flatnonzero(c7)
-            if self.corollary:
-                bad = ack[r7] | (at[r7] & self.enc_has_aux[r7])
-            else:
-                bad = ack[r7] | (n_inside[r7] > 0) | at[r7]
-            self.premise_ok[r7[bad]] = False
+        r7 = np.flatnonzero(~centre_is_predictor(case))
+        if r7.size:  # Cases 7-8: centre [I 0] z-tilde
             p7, q7 = mode[r7], q[r7]
             pred7 = self.enc_pred[:, r7]
             aux = np.where(self.enc_has_aux[r7], self.enc_aux[:, r7],
@@ -649,7 +651,6 @@ class BatchLoop:
             aux = self.T_cal.exact_rows(p7 * m + q7, aux)
             self.enc_aux[:, r7] = aux
             self.enc_aux_off[:, r7] = self.T_open.exact_rows(p7, off[:, r7])
-            new_E[r7] = c.Gamma3[p7, q7] * eE[r7]
             new_C = new_C.copy()
             new_C[:, r7] = aux[:n]
             has_aux[r7] = True
@@ -665,36 +666,32 @@ class BatchLoop:
             self.lsp[sw] = k[sw]
         self.k = k + 1
 
-    def _case8(self, r8: np.ndarray, mode: np.ndarray, dq: np.ndarray, ks: np.ndarray,
-               k_prev: np.ndarray, new_E: FloatArray, new_C: FloatArray, cor: bool) -> None:
+    def _case8(self, r8: np.ndarray, p_all: np.ndarray, dq: np.ndarray, ks: np.ndarray,
+               k_prev: np.ndarray, rebuilt: FloatArray, new_C: FloatArray) -> None:
         """Lemma 2 Case 8 (or Corollary 1's decoder Case 8) for rows ``r8`` from the ring
-        history, as :meth:`S1Decoder._case8` / ``_cor_case8`` (and ``_aux_centre``)."""
+        history, as :meth:`S1Decoder._case8`: the laws :func:`~.strategies.s1.case8_periods`,
+        :func:`~.strategies.s1.case8_start_range`, :func:`~.strategies.s1.continued_range`,
+        :func:`~.strategies.s1.centre_modes` over the rows."""
         c, H = self.c, self.H
-        p, q, s, kp = mode[r8], dq[r8], ks[r8], k_prev[r8]
-        if cor:
-            nn = kp + 1 - s if self.cor_n == "consistent" else kp - s
-            start_slot = s
-        else:
-            nn = kp - s
-            start_slot = s + 1
+        p, q, s, kp = p_all[r8], dq[r8], ks[r8], k_prev[r8]
+        nn, start_slot = case8_periods(kp, s, self.corollary, self.cor_n == "consistent")
         for j in np.flatnonzero(kp - s >= H - 1).tolist():
             self._exhausted(int(r8[j]), int(kp[j] - s[j]))
         hs = s % H
-        if cor:
-            Ev = self.hist_range[hs, r8].copy()
-        else:
-            Ev = c.Gamma1[p, q] * self.hist_range[hs, r8] + \
-                c.Gamma2[p, q] * _inf_norm(self.hist_centre[hs, :, r8].T)
+        with np.errstate(all="ignore"):  # Corollary 1 computes and drops the Lemma 2 value
+            Ev = case8_start_range(self.hist_range[hs, r8],
+                                   _inf_norm(self.hist_centre[hs, :, r8].T),
+                                   c.Gamma1[p, q], c.Gamma2[p, q], self.corollary)
         start = self.hist_pred[start_slot % H, :, r8].T
         z = np.concatenate([start, start])
-        a, b = (p, q) if self.dec_centre_mode == "consistent" else (q, p)
+        a, b = centre_modes(p, q, self.dec_centre_mode == "consistent")
         idx = a * self.m + b
         G3 = c.Gamma3[p, q]
         for j in range(int(nn.max())):
             more = j < nn
-            Ev = np.where(more, G3 * Ev, Ev)
+            Ev = np.where(more, continued_range(Ev, G3), Ev)
             z = np.where(more, self.T_cal.exact_rows(idx, z), z)
-        new_E[r8] = Ev
+        rebuilt[r8] = Ev
         new_C[:, r8] = z[: self.n]
 
     # ---------------------------------------------------------------- Strategies 2 and 3

@@ -8,7 +8,9 @@ it compiles, so a kernel calling into another file would keep a stale copy of it
 
 :func:`s1_period` is :meth:`swq_gym.batch.BatchLoop._step_s1` for one row, written as scalar
 loops that numba compiles (``cache=True``: compiled once per machine, then loaded from
-``__pycache__``). It implements the same laws in the same order, and cites them:
+``__pycache__``). It calls the same laws in the same order - the functions of
+``strategies/s1.py`` themselves, compiled (:func:`~swq_gym.strategies.elementwise.compiled_forms`;
+the kernel keeps only the linear algebra and the row layout) - and cites them:
 
 * the encoder's quantization (equ_bound) of ``x - x^{e*}`` (or of the predictor error ``e`` when
   the centre is the predictor, or of the open-loop auxiliary offset of Cases 7-8);
@@ -56,6 +58,22 @@ from .features import (  # compiled features, inlined into the kernels below
     since_feature,
 )
 from .quantizer import FLOOR_STOP
+from .strategies.elementwise import compiled_forms
+from .strategies.origin import synchronous
+from .strategies.s1 import (  # the S1 laws, written once; compiled into s1_period
+    case8_periods,
+    case8_start_range,
+    centre_is_predictor,
+    centre_modes,
+    continued_range,
+    s1_decoder_case,
+    s1_decoder_range,
+    s1_encoder_case,
+    s1_encoder_premise,
+    s1_encoder_range,
+)
+
+compiled_forms()  # the laws above become callable from the kernels (before any compile)
 
 # ---- int columns of I (flags are 0/1): the controller mode sigma-hat, the period index k, the
 # period of the last switch, the encoder's and decoder's modes, the stop code, whether the
@@ -342,48 +360,39 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     if k > 0:
         # predictor step xhat^d = Phi_cl[q] xhat^d (kept in xh)
         _matvec(mats, o_cl + dq, n, F, i, cPd, S, 5, 0)
-        g = gam[0, dq, 0]
-        dE = g / N * E if I[i, DEC_ACK_PREV] == 1 else g * E  # Cases 1-2
         for j in range(n):
             S[8, j] = S[5, j]  # the new decoder centre
         k_prev = k - 1
         ks = I[i, LAST_SWITCH_PERIOD]
-        if delivered and mode != dq and ks >= 0 and ks <= k_prev:
-            if (not corollary) and ks == k_prev:  # Case 3
-                dE = gam[1, mode, dq] * E + gam[2, mode, dq] * _inf2(F, i, cCd, n)
-            else:  # Case 8 (Corollary 1's decoder Case 8 for S1-cor), from the ring history
-                p, q = mode, dq
-                if corollary:
-                    nn = k_prev + 1 - ks if cor_consistent else k_prev - ks
-                    start_slot = ks
-                else:
-                    nn = k_prev - ks
-                    start_slot = ks + 1
-                if k_prev - ks >= H - 1:
-                    if I[i, STOP] == STOP_NONE:
-                        I[i, STOP] = STOP_HISTORY
-                        I[i, STOP_K] = k
-                        I[i, EXHAUST] = k_prev - ks
-                hs = ks % H
-                if corollary:
-                    Ev = HIST[hs, i, 0]
-                else:
-                    Ev = gam[1, p, q] * HIST[hs, i, 0] + \
-                        gam[2, p, q] * _inf2(HIST[hs], i, 1, n)
-                for j in range(n):
-                    S[6, j] = HIST[start_slot % H, i, 1 + n + j]
-                    S[6, n + j] = S[6, j]
-                a, b = (p, q) if dec_consistent else (q, p)
-                G3 = gam[3, p, q]
-                ic = o_cal + a * m + b
-                for _ in range(nn):
-                    Ev = G3 * Ev
-                    _matvec_call(mats, ic, n2, S, 6, 0, S, 7, 0)
-                    for u in range(n2):
-                        S[6, u] = S[7, u]
-                dE = Ev
-                for j in range(n):
-                    S[8, j] = S[6, j]
+        ack_prev = I[i, DEC_ACK_PREV] == 1
+        case, pd = s1_decoder_case(ack_prev, delivered, mode, dq, ks, k_prev, corollary)
+        rebuilt = 0.0
+        if not centre_is_predictor(case):  # Case 8 (Corollary 1's for S1-cor), from HIST
+            nn, start_slot = case8_periods(k_prev, ks, corollary, cor_consistent)
+            if k_prev - ks >= H - 1:
+                if I[i, STOP] == STOP_NONE:
+                    I[i, STOP] = STOP_HISTORY
+                    I[i, STOP_K] = k
+                    I[i, EXHAUST] = k_prev - ks
+            hs = ks % H
+            Ev = case8_start_range(HIST[hs, i, 0], _inf2(HIST[hs], i, 1, n), gam[1, pd, dq],
+                                   gam[2, pd, dq], corollary)
+            for j in range(n):
+                S[6, j] = HIST[start_slot % H, i, 1 + n + j]
+                S[6, n + j] = S[6, j]
+            a, b = centre_modes(pd, dq, dec_consistent)
+            G3 = gam[3, pd, dq]
+            ic = o_cal + a * m + b
+            for _ in range(nn):
+                Ev = continued_range(Ev, G3)
+                _matvec_call(mats, ic, n2, S, 6, 0, S, 7, 0)
+                for u in range(n2):
+                    S[6, u] = S[7, u]
+            rebuilt = Ev
+            for j in range(n):
+                S[8, j] = S[6, j]
+        dE = s1_decoder_range(case, ack_prev, E, N, gam[0, dq, 0], gam[1, pd, dq], gam[2, pd, dq],
+                              _inf2(F, i, cCd, n), rebuilt)
         slot = k % H
         HIST[slot, i, 0] = dE
         for j in range(n):
@@ -441,30 +450,15 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
         F[i, ce + j] = S[7, n + j]
     # --- encoder update (S1Encoder.advance): (equ_Eke), (equ_xke)
     q = I[i, ENC_Q]
-    sync_next = nins == 0 and mode == q
-    if nins > 1:
+    sync_next = synchronous(nins, mode, q)
+    case = s1_encoder_case(sync_next, ack, I[i, SYNC_PREV] == 1, corollary)
+    if not s1_encoder_premise(case, ack, nins, at, I[i, HAS_AUX] == 1, corollary):
         I[i, PREMISE] = 0
     _matvec(mats, o_cl + q, n, F, i, cPe, S, 5, 0)  # xhat^e
-    g = gam[0, mode, 0]
-    new_E = g / N * eE if ack else g * eE  # Cases 1-2 (equ_Eke1, equ_Eke2)
-    c35 = (not corollary) and (not sync_next) and (ack or I[i, SYNC_PREV] == 1)
-    c7 = (not sync_next) and (not c35)
-    if sync_next:
-        case = 1 if ack else 2
-    elif c35:
-        case = 3 if ack else 5
-    else:
-        case = 7
-    if c35:  # Cases 3-6 (equ_Eke3_asy)
-        new_E = gam[1, mode_end, q] * eE + gam[2, mode_end, q] * _inf2(S, 1, 0, n)
-    has_aux = False
-    if c7:  # Cases 7-8: Gamma^3 E, centre [I 0] z-tilde
-        if corollary:
-            bad = ack or (at and I[i, HAS_AUX] == 1)
-        else:
-            bad = ack or nins > 0 or at
-        if bad:
-            I[i, PREMISE] = 0
+    new_E = s1_encoder_range(case, ack, eE, N, gam[0, mode, 0], gam[1, mode_end, q],
+                             gam[2, mode_end, q], _inf2(S, 1, 0, n), gam[3, mode, q])
+    has_aux = not centre_is_predictor(case)
+    if has_aux:  # Cases 7-8: centre [I 0] z-tilde
         if I[i, HAS_AUX] == 1:
             for u in range(n2):
                 S[6, u] = AUX[i, cAux + u]
@@ -474,8 +468,6 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
                 S[6, n + j] = F[i, cPe + j]
         _matvec_call(mats, o_cal + mode * m + q, n2, S, 6, 0, AUX, i, cAux)
         _matvec_call(mats, o_open + mode, n, S, 0, 0, AUX, i, cAoff)
-        new_E = gam[3, mode, q] * eE
-        has_aux = True
     I[i, CASE] = case
     F[i, cEe] = new_E
     if has_aux:

@@ -88,6 +88,16 @@ def test_decoder_case_8_reaches_the_kernel() -> None:
     assert not np.array_equal(a.x, b.x)
 
 
+def test_decoder_case_8_in_a_period_with_a_switch_inside() -> None:
+    """A decoder Case 8 rebuild and a switch strictly inside the same period, with dwell times
+    short enough to make it common (tau_d = 0.3 s). The kernel once named the rebuild's plant
+    mode ``p``, the argument that points into the row's switch events, so the period's switch
+    offsets were read from the wrong events: this setting failed on every one of 6 seeds
+    before the S1 laws moved to strategies/s1.py (2026-12-17)."""
+    for seed in (0, 3):
+        _run_pair(B=16, steps=200, seed=seed, p_jam=0.6, tau_d=0.3, budget="none")
+
+
 def test_terminations_and_reasons_match() -> None:
     ref, fu, _ = _run_pair(budget="none", divergence_threshold=1.05, p_jam=0.9)
     assert any(r.startswith("diverged") for r in fu.stop_reason)

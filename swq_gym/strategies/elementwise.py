@@ -13,8 +13,8 @@ array over rows (all array arguments of one call share a shape).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -66,4 +66,64 @@ def most(n: Elementwise) -> int:
     return int(n)
 
 
-__all__ = ["Elementwise", "at_least", "floor_int", "lookup", "most", "negate", "select"]
+#: Every function marked :func:`law`, in definition order.
+LAWS: list[Any] = []
+
+_L = TypeVar("_L", bound=Callable[..., Any])
+
+
+def law(fn: _L) -> _L:
+    """Mark ``fn`` as a law written with these helpers: it stays the plain Python function
+    (the reference and batched engines call it), and :func:`compiled_forms` makes it callable
+    from numba-compiled code too (the fused kernels inline it). Its file must be in
+    :data:`swq_gym._numba_cache.KERNEL_SOURCES`, so that a change to it recompiles the kernels
+    (:func:`compiled_forms` checks)."""
+    LAWS.append(fn)
+    if _COMPILED_FORMS:  # defined after compiled_forms ran: register it at once
+        _register(fn)
+    return fn
+
+
+def _register(fn: Any) -> None:
+    from numba.extending import register_jitable
+
+    from .._numba_cache import KERNEL_SOURCES
+
+    KERNEL_SOURCES.check(fn)
+    register_jitable(fn)
+
+
+def compiled_forms() -> None:
+    """Give :func:`select` and :func:`negate` numba forms (their one-row branch) and make every
+    :func:`law` callable from compiled code (numba's ``register_jitable``; LLVM inlines these small functions), so that the
+    fused kernels call the laws themselves (:mod:`swq_gym.kernels` calls this at import, before
+    it compiles anything; idempotent). The reference and the batched engine never import numba
+    through here."""
+    global _COMPILED_FORMS
+    if _COMPILED_FORMS:
+        return
+    from numba.extending import overload
+
+    @overload(select)
+    def _select(cond: Any, if_true: Any, if_false: Any) -> Any:
+        def impl(cond: Any, if_true: Any, if_false: Any) -> Any:  # pragma: no cover - compiled
+            if cond:
+                return if_true
+            return if_false
+        return impl
+
+    @overload(negate)
+    def _negate(b: Any) -> Any:
+        def impl(b: Any) -> Any:  # pragma: no cover - compiled
+            return not b
+        return impl
+
+    for fn in LAWS:
+        _register(fn)
+    _COMPILED_FORMS = True
+
+
+_COMPILED_FORMS = False
+
+__all__ = ["LAWS", "Elementwise", "at_least", "compiled_forms", "floor_int", "law", "lookup",
+           "most", "negate", "select"]

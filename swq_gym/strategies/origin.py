@@ -36,19 +36,21 @@ from .._types import FloatArray
 from ..model import SwitchedSystem
 from ..quantizer import decode, encode
 from .base import Decoded, Packet, PeriodFacts, floored
-from .elementwise import Elementwise, negate, select
+from .elementwise import Elementwise, law, negate, select
 
 # ------------------------------------------------------------------ case selection (Table:case)
 # Truth values are combined with ``&`` and ``|`` (Python bools or boolean arrays, never ints),
 # so each function below runs on one row's Python values and elementwise on arrays over rows.
 
 
+@law
 def synchronous(n_inside: Elementwise, mode_start: Elementwise, q: Elementwise) -> Elementwise:
     """``SY_{t_{k+1}}`` of Table ``Table:case`` as the encoder sees it: period ``k`` ran in the
     controller's mode ``q`` throughout (no switch strictly inside it, ``sigma(t_k) = q``)."""
     return (n_inside == 0) & (mode_start == q)
 
 
+@law
 def encoder_case(sync_next: Elementwise, ack: Elementwise, sync_prev: Elementwise) -> Elementwise:
     """The encoder's case of period ``k`` in Table ``Table:case`` (Lemma ``lemma4``,
     (equ_Eke_origin); Lemma ``lemma5``, (equ_Eke_zero)), from ``SY_{t_{k+1}}`` (``sync_next``),
@@ -62,6 +64,7 @@ def encoder_case(sync_next: Elementwise, ack: Elementwise, sync_prev: Elementwis
                   select(ack | sync_prev, select(ack, 3, 5), 7))
 
 
+@law
 def encoder_premise(case: Elementwise, n_inside: Elementwise,
                     switched_at_start: Elementwise) -> Elementwise:
     """Whether period ``k`` is inside the premises of Lemmas ``lemma4`` / ``lemma5`` as the
@@ -70,6 +73,7 @@ def encoder_premise(case: Elementwise, n_inside: Elementwise,
     return (n_inside <= 1) & negate((case == 7) & ((n_inside > 0) | switched_at_start))
 
 
+@law
 def decoder_case(ack: Elementwise, delivered: Elementwise, mode: Elementwise, q: Elementwise,
                  last_switch_period: Elementwise, k_prev: Elementwise
                  ) -> tuple[Elementwise, Elementwise, Elementwise]:
@@ -90,6 +94,7 @@ def decoder_case(ack: Elementwise, delivered: Elementwise, mode: Elementwise, q:
     return case, select(switched, mode, q), n
 
 
+@law
 def first_lost(case: Elementwise, ack_prev: Elementwise, k: Elementwise) -> Elementwise:
     """Case 2-a of Table ``Table:case`` (Lemma ``lemma5``; Strategy 2 does not split Case 2):
     period ``k`` is Case 2 and the first lost step after a delivery (``ACK_{t_{k-1}} = 1``), or
@@ -97,6 +102,7 @@ def first_lost(case: Elementwise, ack_prev: Elementwise, k: Elementwise) -> Elem
     return (case == 2) & (ack_prev | (k == 0))
 
 
+@law
 def fresh_after(ack: Elementwise, case: Elementwise) -> Elementwise:
     """Case 1-a (Strategy 2's definition, Lemma ``lemma4``, reused by Lemma ``lemma5``): after
     period ``k``, the next synchronous delivered step opens a stretch when packet ``k`` was lost
@@ -105,6 +111,7 @@ def fresh_after(ack: Elementwise, case: Elementwise) -> Elementwise:
     return negate(ack) | (case >= 3)
 
 
+@law
 def decoder_acks(k: Elementwise, ack_now: Elementwise,
                  delivered: Elementwise) -> tuple[Elementwise, Elementwise]:
     """The decoder's view of the ACKs after receiving at ``t_k``: ``(ACK_{t_{k-1}}, ACK_{t_k})``

@@ -41,8 +41,8 @@ from ..flows import abar, cal_A, cal_A_hat
 from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, decode_digits, encode
 from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
-from .elementwise import Elementwise, select
-from .origin import encoder_case, synchronous
+from .elementwise import Elementwise, law, negate, select
+from .origin import decoder_case, encoder_case, synchronous
 
 GRID_POINTS = 401  # t-bar grid on the closed interval [0, tau_s]; refined by bounded Brent
 
@@ -143,18 +143,139 @@ def s1_constants(system: SwitchedSystem, N: int, gamma1_factor: str = "lemma") -
     return S1Constants(N, gamma1_factor, Gamma, G1h, G2, G1, G3, targ, Phi_cal, Phi_cl)
 
 
+# ------------------------------------------------------------------ the laws, each written once
+# Functions of numbers (DESIGN.md, "Laws once, engines many"). Each runs on one row's Python
+# numbers (S1Encoder / S1Decoder), elementwise on numpy arrays over rows (BatchLoop._step_s1) and
+# compiled into the fused kernel (kernels.s1_period, through .elementwise's numba forms). The
+# engines keep only the linear algebra (the predictor and z-tilde maps, the quantizer's digits)
+# and the choice of which rows to evaluate; tests/test_s1_laws.py runs each law all three ways.
+
+
+@law
+def synchronous_range(ack: Elementwise, E: Elementwise, N: Elementwise,
+                      gamma: Elementwise) -> Elementwise:
+    """Lemma 1 Cases 1-2 (equ_Eke1, equ_Eke2) and Lemma 2 Cases 1-2 (equ_Ekd):
+    ``Gamma_p E / N`` if the packet was delivered (``ACK``), else ``Gamma_p E``; ``gamma`` is
+    ``Gamma_p = ||e^{A_p tau_s}||`` of the mode the side knows."""
+    return select(ack, gamma / N * E, gamma * E)
+
+
+@law
+def asynchronous_range(E: Elementwise, gamma1: Elementwise, gamma2: Elementwise,
+                       centre_norm: Elementwise) -> Elementwise:
+    """Lemma 1 Cases 3-6 (equ_Eke3_asy) and Lemma 2 Cases 3 and 6 (equ_Ekd), the first
+    asynchronous period: ``Gamma^1_pq E + Gamma^2_pq ||x^*||`` with ``x^*`` the side's centre
+    at ``t_k`` (also the first step of Lemma 2's Case 8 rebuild)."""
+    return gamma1 * E + gamma2 * centre_norm
+
+
+@law
+def continued_range(E: Elementwise, gamma3: Elementwise) -> Elementwise:
+    """Cases 7-8 of (equ_Eke) and each later step of Lemma 2's Case 8 rebuild (and of
+    Corollary 1's): ``Gamma^3_pq E``, asynchrony going on."""
+    return gamma3 * E
+
+
+@law
+def centre_is_predictor(case: Elementwise) -> Elementwise:
+    """(equ_xke) / (equ_xkd): in Cases 1-6 the next centre is the predictor ``xhat(t_{k+1}^-)``;
+    in Cases 7-8 it is ``[I 0] z-tilde(t_{k+1})`` (encoder cases 1, 2, 3, 5, 7; decoder cases 1,
+    2, 3, 6, 8)."""
+    return case < 7
+
+
+@law
 def s1_encoder_case(sync_next: Elementwise, ack: Elementwise, sync_prev: Elementwise,
                     corollary: bool) -> Elementwise:
     """Lemma 1's encoder case of period ``k`` ((equ_Eke), Table ``Table:case``): 1 / 2
     (synchronous, ``ACK_{t_k}`` = 1 / 0), 3 / 5 (Cases 3-6: the first asynchronous period, by
     ``ACK_{t_k}``), 7 (Cases 7-8), as :func:`~swq_gym.strategies.origin.encoder_case` reads the
     table. Under Corollary 1 (switches only at sampling instants) every asynchronous period is
-    Cases 7-8, the first one after a switch at ``t_k`` with the packet lost too. Called by
-    :class:`S1Encoder` on Python values and by ``BatchLoop._step_s1`` on arrays (the compiled
-    kernel, :func:`swq_gym.kernels.s1_period`, keeps its own scalar form)."""
+    Cases 7-8, the first one after a switch at ``t_k`` with the packet lost too."""
     if corollary:
         return select(sync_next, select(ack, 1, 2), 7)
     return encoder_case(sync_next, ack, sync_prev)
+
+
+@law
+def s1_encoder_range(case: Elementwise, ack: Elementwise, E: Elementwise, N: Elementwise,
+                     gamma: Elementwise, gamma1: Elementwise, gamma2: Elementwise,
+                     centre_norm: Elementwise, gamma3: Elementwise) -> Elementwise:
+    """``E^e_{k+1}`` of Lemma 1 (equ_Eke) by the encoder's case: :func:`synchronous_range`
+    (Cases 1-2, ``gamma = Gamma_{sigma(t_k)}``), :func:`asynchronous_range` (Cases 3-6,
+    ``Gamma^{1,2}_pq`` with ``p`` the plant mode after the switch, ``q`` the controller's,
+    ``centre_norm = ||x^{e*}_k||``) or :func:`continued_range` (Cases 7-8, ``Gamma^3`` of
+    ``(sigma(t_k), q)``). All three are evaluated; the case picks one."""
+    return select(case <= 2, synchronous_range(ack, E, N, gamma),
+                  select(case <= 5, asynchronous_range(E, gamma1, gamma2, centre_norm),
+                         continued_range(E, gamma3)))
+
+
+@law
+def s1_encoder_premise(case: Elementwise, ack: Elementwise, n_inside: Elementwise,
+                       at: Elementwise, had_aux: Elementwise, corollary: bool) -> Elementwise:
+    """Whether period ``k`` is inside Lemma 1's premises (Corollary 1's): at most one switch
+    inside the period; in Cases 7-8 (asynchrony going on) no delivered packet and no further
+    switch, inside the period or at ``t_k`` (under Corollary 1, a switch at ``t_k`` breaks the
+    premise only when an asynchronous interval was already open, ``had_aux``)."""
+    late = select(corollary, at & had_aux, (n_inside > 0) | at)
+    return (n_inside <= 1) & negate((case == 7) & (ack | late))
+
+
+@law
+def s1_decoder_case(ack: Elementwise, delivered: Elementwise, mode: Elementwise,
+                    q: Elementwise, last_switch_period: Elementwise, k_prev: Elementwise,
+                    corollary: bool) -> tuple[Elementwise, Elementwise]:
+    """Lemma 2's lazy decoder case of period ``k_prev`` ((equ_Ekd), Table ``Table:case``) and
+    the plant mode ``p`` after the switch: :func:`~swq_gym.strategies.origin.decoder_case`'s
+    1, 2, 3, 6 or 8; under Corollary 1 a revealed switch is always its decoder Case 8."""
+    case, p, _ = decoder_case(ack, delivered, mode, q, last_switch_period, k_prev)
+    return select(corollary & (case >= 3), 8, case), p
+
+
+@law
+def s1_decoder_range(case: Elementwise, ack: Elementwise, E: Elementwise, N: Elementwise,
+                     gamma: Elementwise, gamma1: Elementwise, gamma2: Elementwise,
+                     centre_norm: Elementwise, rebuilt: Elementwise) -> Elementwise:
+    """``E^d_{k+1}`` of Lemma 2 (equ_Ekd) by the decoder's case: :func:`synchronous_range`
+    (Cases 1-2, ``gamma = Gamma_q``, ``ack`` = packet ``k`` arrived), :func:`asynchronous_range`
+    (Cases 3 and 6, ``centre_norm = ||x^{d*}_k||``) or the Case 8 range ``rebuilt`` from the
+    history (:func:`case8_start_range`, then :func:`continued_range` ``n`` times; only read in
+    Case 8)."""
+    return select(case <= 2, synchronous_range(ack, E, N, gamma),
+                  select(case <= 6, asynchronous_range(E, gamma1, gamma2, centre_norm), rebuilt))
+
+
+@law
+def case8_periods(k_prev: Elementwise, last_switch_period: Elementwise, corollary: bool,
+                  cor_consistent: bool) -> tuple[Elementwise, Elementwise]:
+    """``(n, j)`` of the decoder's Case 8 rebuild of period ``k_prev``: ``n`` steps of
+    ``Gamma^3`` and ``e^{calA tau_s}`` from the predictor of instant ``j``. Lemma 2 Case 8:
+    ``n = k - k_s`` from ``t_{k_s+1}`` (after the first asynchronous period's
+    :func:`asynchronous_range`). Corollary 1's decoder Case 8: from ``t_s = t_{k_s}``, with
+    ``n = (t_{k+1} - t_s)/tau_s`` (``cor_n="consistent"``) or the printed ``(t_k - t_s)/tau_s``
+    (docs/paper-mapping.md)."""
+    ks = last_switch_period
+    n = select(corollary & cor_consistent, k_prev + 1 - ks, k_prev - ks)
+    return n, select(corollary, ks, ks + 1)
+
+
+@law
+def case8_start_range(E_switch: Elementwise, centre_norm_switch: Elementwise,
+                      gamma1: Elementwise, gamma2: Elementwise, corollary: bool) -> Elementwise:
+    """The range the Case 8 rebuild starts from: ``Gamma^1_pq E^d_{k_s} + Gamma^2_pq
+    ||x^{d*}_{k_s}||`` (Lemma 2, :func:`asynchronous_range` at the switch's period) or, under
+    Corollary 1, ``E^d_{k_s}`` itself."""
+    return select(corollary, E_switch,
+                  asynchronous_range(E_switch, gamma1, gamma2, centre_norm_switch))
+
+
+@law
+def centre_modes(p: Elementwise, q: Elementwise,
+                 consistent: bool) -> tuple[Elementwise, Elementwise]:
+    """The subscripts ``(a, b)`` of ``calA_ab`` in the decoder's Case 6/8 centre (equ_xkd):
+    the encoder's ``(p, q)`` (``decoder_centre="consistent"``) or the printed ``(q, p)``."""
+    return select(consistent, p, q), select(consistent, q, p)
 
 
 class S1Encoder:
@@ -228,40 +349,32 @@ class S1Encoder:
     def advance(self, facts: PeriodFacts) -> None:
         """Compute ``E^e_{k+1}`` (equ_Eke) and ``x^{e*}_{k+1}`` (equ_xke) by the period's case."""
         q = self.controller_mode
-        p_end = facts.mode_end
+        p_start, p_end = facts.mode_start, facts.mode_end
         n_inside = len(facts.switch_offsets)
-        sync_next = synchronous(n_inside, facts.mode_start, q)
-        ack = self.last_delivered
-        case = s1_encoder_case(sync_next, ack, self.sync_prev, self.corollary)
-        if n_inside > 1:
-            self.premise_ok = False  # two switches in one period: outside the lemma's premises
-        xhat_next = self.c.Phi_cl[q] @ self.predictor  # predictor at t_{k+1}^-, mode q
-        E = self.range
         if self.corollary and n_inside:
             raise ScheduleError(
                 f"S1-cor (Corollary 1) needs switches at sampling instants; period {facts.k} "
                 f"has a switch {facts.switch_offsets[0]:.6g} s after t_k"
             )
-        if case <= 2:
-            g = self.c.Gamma[facts.mode_start]
-            new_E = g / self.N * E if ack else g * E  # Lemma 1 Cases 1-2 (equ_Eke1, equ_Eke2)
-            new_centre, on_pred, self.aux = xhat_next, True, None
-        elif case <= 5:
-            # Cases 3-6: the first asynchronous period (the switch is inside it, or at t_k with
-            # the packet lost). (equ_Eke3_asy): Gamma^1_pq E + Gamma^2_pq ||x^{e*}_k||.
-            new_E = self.c.Gamma1[p_end, q] * E + self.c.Gamma2[p_end, q] * inf_norm(self.centre)
+        sync_next = synchronous(n_inside, p_start, q)
+        ack = self.last_delivered
+        case = s1_encoder_case(sync_next, ack, self.sync_prev, self.corollary)
+        self.premise_ok = self.premise_ok and bool(s1_encoder_premise(
+            case, ack, n_inside, facts.switched_at_start, self.aux is not None, self.corollary))
+        xhat_next = self.c.Phi_cl[q] @ self.predictor  # predictor at t_{k+1}^-, mode q
+        c = self.c
+        new_E = s1_encoder_range(case, ack, self.range, self.N, c.Gamma[p_start],
+                                 c.Gamma1[p_end, q], c.Gamma2[p_end, q], inf_norm(self.centre),
+                                 c.Gamma3[p_start, q])
+        if centre_is_predictor(case):  # Cases 1-6: the centre is the predictor
             new_centre, on_pred, self.aux = xhat_next, True, None
         else:
             # Cases 7-8 (Corollary 1: also the first period after a switch at t_k with the
-            # packet lost): E_{k+1} = Gamma^3_pq E_k, centre = [I 0] z-tilde(t_{k+1}).
-            if ack or (not self.corollary and (n_inside or facts.switched_at_start)) or (
-                    self.corollary and facts.switched_at_start and self.aux is not None):
-                self.premise_ok = False  # a second switch during one asynchronous interval
+            # packet lost): centre = [I 0] z-tilde(t_{k+1}).
             if self.aux is None:  # z-tilde(corner t_s) = [xhat; xhat] at the first async instant
                 self.aux = np.concatenate([self.predictor, self.predictor])
-            self.aux = self.c.Phi_cal[facts.mode_start][q] @ self.aux
-            self.offset = self.Ad_open[facts.mode_start] @ self.last_offset
-            new_E = self.c.Gamma3[facts.mode_start, q] * E
+            self.aux = c.Phi_cal[p_start][q] @ self.aux
+            self.offset = self.Ad_open[p_start] @ self.last_offset
             new_centre, on_pred = self.aux[: self.system.n_x].copy(), False
         self.last_case = case
         self.range = floored(float(new_E), self.range_floor)
@@ -346,27 +459,23 @@ class S1Decoder:
         k_prev = self.k  # we go from t_{k_prev} to t_{k_prev+1}
         k = k_prev + 1
         q = self.controller_mode
-        xhat_next = self.c.Phi_cl[q] @ self.predictor
+        c = self.c
+        xhat_next = c.Phi_cl[q] @ self.predictor
         ack = self.delivered_prev
-        E = self.range
-        case = 1 if ack else 2
-        new_E = self.c.Gamma[q] / self.N * E if ack else self.c.Gamma[q] * E
-        new_centre, on_pred = xhat_next, True
-        if packet is not None:
-            p = packet.mode
-            ks = int(packet.extras.get("last_switch_period", -1))
-            # A switch the decoder has not heard of, in some period ks <= k-1 (a switch exactly
-            # at t_k with packet k delivered leaves period k-1 synchronous).
-            if p != q and 0 <= ks <= k_prev:
-                if self.corollary:
-                    new_E, new_centre, on_pred, case = self._cor_case8(k_prev, p, q, ks)
-                elif ks == k_prev:
-                    # Cases 3 and 6 (n = 0): Gamma^1 E^d_k + Gamma^2 ||x^{d*}_k||
-                    case = 3 if ack else 6
-                    new_E = self.c.Gamma1[p, q] * E + self.c.Gamma2[p, q] * inf_norm(self.centre)
-                    new_centre, on_pred = xhat_next, True
-                else:
-                    new_E, new_centre, on_pred, case = self._case8(k_prev, p, q, ks)
+        # A switch the decoder has not heard of, in some period ks <= k-1 (a switch exactly
+        # at t_k with packet k delivered leaves period k-1 synchronous), is revealed by packet k
+        if packet is None:
+            mode, ks = q, -1
+        else:
+            mode, ks = packet.mode, int(packet.extras.get("last_switch_period", -1))
+        case, p = s1_decoder_case(ack, packet is not None, mode, q, ks, k_prev, self.corollary)
+        rebuilt, centre8 = 0.0, xhat_next
+        if case == 8:
+            rebuilt, centre8 = self._case8(k_prev, p, q, ks)
+        new_E = s1_decoder_range(case, ack, self.range, self.N, c.Gamma[q], c.Gamma1[p, q],
+                                 c.Gamma2[p, q], inf_norm(self.centre), rebuilt)
+        on_pred = bool(centre_is_predictor(case))
+        new_centre = xhat_next if on_pred else centre8
         self.last_case = case
         self.k = k
         self.range = floored(float(new_E), self.range_floor)
@@ -375,32 +484,22 @@ class S1Decoder:
         self.predictor = xhat_next
         self._remember()
 
-    def _aux_centre(self, p: int, q: int, start: FloatArray, n: int) -> FloatArray:
-        a, b = (p, q) if self.decoder_centre == "consistent" else (q, p)
+    def _case8(self, k_prev: int, p: int, q: int, ks: int) -> tuple[float, FloatArray]:
+        """The range and centre of Lemma 2's Case 8 (Corollary 1's decoder Case 8 for S1-cor),
+        rebuilt from the history: :func:`case8_start_range` at the switch's period, then
+        :func:`continued_range` ``n`` times (:func:`case8_periods`; floored at each step like
+        the encoder), the centre ``[I 0] e^{calA_ab tau_s}^n [I; I] xhat(t_j)`` (equ_xkd,
+        :func:`centre_modes`)."""
+        corollary, fl = self.corollary, self.range_floor
+        n, j = case8_periods(k_prev, ks, corollary, self.cor_n == "consistent")
+        c = self.c
+        E = floored(case8_start_range(self.hist_range[ks], inf_norm(self.hist_centre[ks]),
+                                      c.Gamma1[p, q], c.Gamma2[p, q], corollary), fl)
+        for _ in range(n):
+            E = floored(continued_range(E, c.Gamma3[p, q]), fl)
+        a, b = centre_modes(p, q, self.decoder_centre == "consistent")
+        start = self.hist_pred[j]
         z = np.concatenate([start, start])
         for _ in range(n):
-            z = self.c.Phi_cal[a][b] @ z
-        return z[: self.system.n_x].copy()
-
-    def _case8(self, k_prev: int, p: int, q: int, ks: int) -> tuple[float, FloatArray, bool, int]:
-        """Lemma 2 Case 8: ``E^d_{k+1} = Gamma^4(n) E^d_{k-n} + Gamma^5(n) ||x^{d*}_{k-n}||`` with
-        ``t_{k-n}`` the period of the switch and ``n = k - k_s``; centre from (equ_xkd)."""
-        n = k_prev - ks
-        fl = self.range_floor
-        E = floored(self.c.Gamma1[p, q] * self.hist_range[ks] +
-                    self.c.Gamma2[p, q] * inf_norm(self.hist_centre[ks]), fl)
-        for _ in range(n):
-            E = floored(self.c.Gamma3[p, q] * E, fl)
-        centre = self._aux_centre(p, q, self.hist_pred[ks + 1], n)
-        return E, centre, False, 8
-
-    def _cor_case8(self, k_prev: int, p: int, q: int, ks: int) -> tuple[float, FloatArray, bool,
-                                                                          int]:
-        """Corollary 1, decoder Case 8: ``(Gamma^3)^n E^d`` at the switch, centre from the
-        predictor at ``t_s``. See ``cor_n`` for the index reading."""
-        n = k_prev + 1 - ks if self.cor_n == "consistent" else k_prev - ks
-        E = self.hist_range[ks]
-        for _ in range(n):
-            E = floored(self.c.Gamma3[p, q] * E, self.range_floor)
-        centre = self._aux_centre(p, q, self.hist_pred[ks], n)
-        return E, centre, False, 8
+            z = c.Phi_cal[a][b] @ z
+        return float(E), z[: self.system.n_x].copy()
