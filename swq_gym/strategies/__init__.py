@@ -4,11 +4,13 @@ S4-TT, S4-ET).
 Adding a strategy: its module here holds its constants table (computed once, from the paper's
 definitions, decay constants from :mod:`.decay`) and its update laws as functions of numbers
 (written with :mod:`.elementwise` so that one function serves one row and rows, as
-:mod:`.origin`, :mod:`.s2` and :mod:`.s4` do), with encoder and decoder classes that call them;
-register it below (a :class:`StrategySpec`). The reference engine (:class:`swq_gym.loop.
-ClosedLoop`) then runs it; the batched engine (:class:`swq_gym.batch.BatchLoop`) runs it once
-its ``step`` calls the same law functions on arrays; a compiled path lives in a file of
-:data:`swq_gym._numba_cache.KERNEL_SOURCES`. Its theorem's conditions go in
+:mod:`.s1`, :mod:`.origin`, :mod:`.s2` and :mod:`.s4` do), with encoder and decoder classes that
+call them; register it below (a :class:`StrategySpec`). The reference engine
+(:class:`swq_gym.loop.ClosedLoop`) then runs it; the batched engine
+(:class:`swq_gym.batch.BatchLoop`) runs it once its ``step`` calls the same law functions on
+arrays; a compiled kernel (:mod:`swq_gym.kernels`) calls them too once they are marked
+:func:`.elementwise.law` and their file is in :data:`swq_gym._numba_cache.KERNEL_SOURCES`
+(as :mod:`.s1`'s are). Its theorem's conditions go in
 :mod:`swq_gym.analysis.conditions`, and a trace of it in the fidelity archive
 (``scripts/save_traces.py``)."""
 
