@@ -1,12 +1,15 @@
-"""The attacker rows of the vector env on the batched core (:class:`~swq_gym.batch.BatchLoop`).
+"""The attacker rows of the vector env on the batched core (:class:`~swq_gym.batch.BatchLoop`),
+and the shell that the batched attacker and defender cores share.
 
 :class:`BatchedAttackerCore` is :class:`~swq_gym.envs.core.AttackerCore` with every per-row
 Python step replaced by numpy over rows: the closed loops are one :class:`BatchLoop` (S1, S1-cor,
-S2, S3, S4-TT, S4-ET), the mode plans are materialised per row at reset into arrays (mode at each instant,
-grid switches, switches inside periods, time of the last switch), and observations, masks and
-rewards are computed for all rows at once. Nothing about the physics is new: the loop is the
-batched core, the switching signals come from the same :class:`~swq_gym.envs.schedule.ModePlan`
-draws, the budget is the same batched API.
+S2, S3, S4-TT, S4-ET), the mode plans are materialised per row at reset into arrays
+(:class:`PlanTables`: mode at each instant, grid switches, switches inside periods, time of the
+last switch), and observations, masks and rewards are computed for all rows at once. Nothing
+about the physics is new: the loop is the batched core, the switching signals come from the same
+:class:`~swq_gym.envs.schedule.ModePlan` draws, the budget is the same batched API. The
+defender's batched core (:mod:`swq_gym.envs.batched_defender`) is built on the same pieces
+(:class:`BatchedRows`, :class:`PlanTables`, :func:`make_batch_loop`, :class:`Columns`).
 
 Parity with the scalar env (one :class:`AttackerCore` row per env, tests/test_envs.py): with
 ``exact=True`` (the default) the trajectories - states, ranges, jams, blocked jams, terminations
@@ -18,6 +21,7 @@ over rows (checked to 1e-12).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -40,6 +44,7 @@ from .core import (
     AttackerFullObs,
     BudgetRows,
     StepOut,
+    since_switch_value,
 )
 from .options import AttackerOptions
 from .schedule import ModePlan
@@ -48,6 +53,23 @@ from .schedule import ModePlan
 def log_scaled_rows(x: FloatArray, scale: float) -> FloatArray:
     """:func:`swq_gym.features.log_scaled` over an (n, B) array (its ufunc)."""
     return np.asarray(_log_scaled_ufunc(x, scale))
+
+
+def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool) -> BatchLoop:
+    """The :class:`BatchLoop` of ``rows`` closed loops of ``cfg`` (an ``OptionError`` for the
+    robustness options, which only the reference rows core runs).
+
+    The decoder's ring holds 256 instants (a Case 8 rebuild reaching further back stops the row,
+    where the reference loop runs on); S4-ET's decoder rebuilds zoom-outs from its ring of
+    ranges, so there it keeps an episode's horizon."""
+    why = robustness_unsupported(cfg)
+    if why:
+        raise OptionError(f"core='batched' cannot run {why}; use core='rows' or 'auto'")
+    history = max(256, cfg.horizon + 2) if cfg.strategy == "S4-ET" else 256
+    return BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=rows, x0=cfg.x0, E0=cfg.E0,
+                     divergence_threshold=cfg.divergence_threshold,
+                     initial_mode=cfg.initial_mode, exact=exact, history=history,
+                     **cfg.strategy_options)
 
 
 class _PlanArrays:
@@ -78,73 +100,39 @@ class _PlanArrays:
         self.width = W
 
 
-class BatchedAttackerCore(BudgetRows):
-    """Attacker rows over one :class:`BatchLoop` (see the module docstring); the interface of
-    :class:`~swq_gym.envs.core.AttackerCore` that the vector env and its SB3 adapter use."""
+class PlanTables:
+    """The :class:`ModePlan` of each of ``B`` rows, materialised per instant (rows on the last
+    axis, so one instant of every row is one contiguous read): ``MODE[k, i]`` = sigma_i(t_k),
+    ``LAST[k, i]`` the time of the last switch at or before t_k, ``GRID[k, i]`` a switch exactly
+    at t_k, ``HAS_IN[k, i]`` switches strictly inside period k (``inside(k)`` gives them);
+    ``widths[i]`` instants drawn (plan periods + 1). Used for the attacker's switching plans and
+    the defender's missions."""
 
-    def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions,
-                 exact: bool = True) -> None:
-        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-            raise OptionError(f"batch must be a positive integer, got {batch!r}")
-        why = robustness_unsupported(cfg)
-        if why:
-            raise OptionError(f"core='batched' cannot run {why}; use core='rows' or 'auto'")
-        B = self.B = int(batch)
-        self.cfg, self.opts = cfg, opts
-        self.tau_s = cfg.tau_s
-        self.log_horizon = log_horizon(cfg.horizon)  # of the since-features, once per env
-        self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
-        self.history = opts.channel_history
-        # S4-ET's decoder rebuilds zoom-outs from its ring of ranges: keep an episode's horizon
-        # (a rebuild reaching further back stops the row, where the scalar env runs on)
-        history = max(256, cfg.horizon + 2) if cfg.strategy == "S4-ET" else 256
-        self.loop = BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=B, x0=cfg.x0, E0=cfg.E0,
-                              divergence_threshold=cfg.divergence_threshold,
-                              initial_mode=cfg.initial_mode, exact=exact, history=history,
-                              **cfg.strategy_options)
-        self._init_budget(cfg.budget)
-        me: Any = self  # the feature lists read n_x, n_modes, budget_keys, history only
-        fn = AttackerFullObs(me, opts.state_scale) if opts.obs == "full" else \
-            AttackerChannelObs(me)
-        self.features = fn.features
-        self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
+    def __init__(self, B: int, width: int) -> None:
+        self.B, self.W = B, width
         self.plans: list[_PlanArrays | None] = [None] * B
-        W = cfg.horizon + 2
-        self.W = W
-        # per instant (rows on the last axis, so one instant of every row is one contiguous read)
-        self.MODE = np.zeros((W, B), dtype=np.int64)
-        self.LAST = np.zeros((W, B))
-        self.GRID = np.zeros((W, B), dtype=bool)
-        self.HAS_IN = np.zeros((W, B), dtype=bool)
-        self.widths = np.zeros(B, dtype=np.int64)  # instants drawn per row (plan periods + 1)
-        self.ready = np.zeros(B, dtype=bool)
-        self.k = np.zeros(B, dtype=np.int64)
-        self.norm = np.ones(B)
-        self.log_norm = np.zeros(B)
-        self.saturated = np.zeros(B, dtype=bool)
-        self.desync = np.zeros(B, dtype=bool)
-        self.last_attack_k = np.full(B, -1, dtype=np.int64)
-        self.hist = np.ones((B, self.history), dtype=np.float32)
-        self.LOST = np.zeros((W, B), dtype=bool)  # jammed periods of the episode so far
+        self.MODE = np.zeros((width, B), dtype=np.int64)
+        self.LAST = np.zeros((width, B))
+        self.GRID = np.zeros((width, B), dtype=bool)
+        self.HAS_IN = np.zeros((width, B), dtype=bool)
+        self.widths = np.zeros(B, dtype=np.int64)
         self._ar = np.arange(B)
-        self._onehot = np.eye(self.n_modes, dtype=np.float64)
 
-    # ---------------------------------------------------------------- rows
-    @property
-    def stop_reason(self) -> list[str]:
-        return self.loop.stop_reason
+    def plan(self, i: int) -> ModePlan:
+        pa = self.plans[i]
+        assert pa is not None
+        return pa.plan
 
-    @property
-    def stopped(self) -> np.ndarray:
-        return self.loop.stopped
-
-    def _store_plans(self, rows: list[int], pas: list[_PlanArrays]) -> None:
-        """Write the plans of ``rows`` into the per-instant tables, all rows in one assignment
-        per table."""
+    def store(self, rows: Sequence[int], plans: Sequence[ModePlan]) -> None:
+        """Materialise ``plans`` as the plans of ``rows``, all rows in one assignment per
+        table when their widths agree."""
+        pas = [_PlanArrays(p) for p in plans]
+        for i, pa in zip(rows, pas):
+            self.plans[i] = pa
         w = pas[0].width
         if any(pa.width != w for pa in pas):
             for i, pa in zip(rows, pas):
-                self._store_plan(i, pa)
+                self._store_one(i, pa)
             return
         self._grow(w)
         r = np.asarray(rows)
@@ -167,11 +155,10 @@ class BatchedAttackerCore(BudgetRows):
             self.MODE = np.pad(self.MODE, ((0, grow), (0, 0)), mode="edge")
             self.LAST = np.pad(self.LAST, ((0, grow), (0, 0)), mode="edge")
             self.GRID = np.pad(self.GRID, ((0, grow), (0, 0)))
-            self.LOST = np.pad(self.LOST, ((0, grow), (0, 0)))
             self.HAS_IN = np.pad(self.HAS_IN, ((0, grow), (0, 0)))
             self.W = width
 
-    def _store_plan(self, i: int, pa: _PlanArrays) -> None:
+    def _store_one(self, i: int, pa: _PlanArrays) -> None:
         self._grow(pa.width)
         w = self.widths[i] = pa.width
         self.MODE[:w, i], self.MODE[w:, i] = pa.mode, pa.mode[-1]
@@ -182,20 +169,152 @@ class BatchedAttackerCore(BudgetRows):
         ks = [k for k, ins in pa.inside.items() if ins and k < self.W]
         self.HAS_IN[ks, i] = True
 
+    def cover_next(self, k: np.ndarray, active: np.ndarray) -> None:
+        """``active`` rows at instant ``k_i`` whose plan ends there (instant ``k_i + 1`` not
+        drawn yet): draw their next chunk, where and as :meth:`ModePlan.advance` draws it (only
+        rows that step: a row waiting for its reset draws nothing, as in the rows core)."""
+        late = (k + 2 > self.widths) & active
+        if not late.any():
+            return
+        for i in np.flatnonzero(late).tolist():
+            pa = self.plans[i]
+            assert pa is not None
+            while pa.plan.drawn_periods < int(k[i]) + 1:
+                pa.plan._extend()
+            pa.build()
+            self._store_one(i, pa)
+
+    def at(self, A: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Row ``i``'s entry of instant ``k_i`` of a (W, B) table (one read if all rows are at
+        the same instant, as they are unless rows were reset at different times)."""
+        k0 = int(k[0])
+        if (k == k0).all():
+            return A[k0]
+        return A[k, self._ar]
+
+    def inside(self, k: np.ndarray) -> dict[int, list[tuple[float, int]]]:
+        """``{row: [(offset, new mode), ...]}`` of the rows with switches inside period
+        ``k_i``."""
+        rows = np.flatnonzero(self.at(self.HAS_IN, k)).tolist()
+        return {i: self.plans[i].inside[int(k[i])] for i in rows}  # type: ignore[union-attr]
+
+
+class Columns:
+    """An observation built feature by feature as a (d, B) float64 buffer, handed out as (B, d)
+    float32 and checked finite."""
+
+    def __init__(self, d: int, B: int) -> None:
+        self.buf = np.empty((d, B))
+        self.j = 0
+
+    def put(self, v: Any, rows: int = 1) -> None:
+        self.buf[self.j:self.j + rows] = v
+        self.j += rows
+
+    def done(self) -> np.ndarray:
+        assert self.j == self.buf.shape[0]
+        out = np.ascontiguousarray(self.buf.T, dtype=np.float32)
+        if not np.isfinite(out).all():  # pragma: no cover - guarded by the clips
+            raise FloatingPointError("non-finite observation")
+        return out
+
+
+class BatchedRows(BudgetRows):
+    """What the batched attacker and defender cores share: ``B`` env rows over a
+    :class:`BatchLoop` (its first ``B`` rows are the env rows), the batched DoS budget
+    (:class:`~swq_gym.envs.core.BudgetRows`), a channel history ``hist`` (B, H) (1: the packet
+    of ``t_{k-H+j}`` arrived), ``k`` and the checks of :meth:`_active`."""
+
+    loop: BatchLoop
+
+    def _init_rows(self, cfg: LoopConfig, batch: int, history: int) -> None:
+        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+            raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        B = self.B = int(batch)
+        self.cfg = cfg
+        self.tau_s = cfg.tau_s
+        self.log_horizon = log_horizon(cfg.horizon)  # of the since-features, once per env
+        self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
+        self.history = history
+        self._init_budget(cfg.budget)
+        self.ready = np.zeros(B, dtype=bool)
+        self.k = np.zeros(B, dtype=np.int64)
+        self.hist = np.ones((B, history), dtype=np.float32)
+
+    @property
+    def stop_reason(self) -> list[str]:
+        return self.loop.stop_reason
+
+    @property
+    def stopped(self) -> np.ndarray:
+        return self.loop.stopped[: self.B]
+
+    def _active(self, rows: np.ndarray | None) -> np.ndarray:
+        """(B,) bool: the rows to step (``rows``, default all), checked reset and running."""
+        if not self.ready.all():
+            raise RuntimeError("call reset() before step()")
+        B = self.B
+        active = np.ones(B, dtype=bool)
+        if rows is not None:
+            active = np.zeros(B, dtype=bool)
+            active[np.asarray(rows, dtype=np.int64)] = True
+        bad = self.stopped & active
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise RuntimeError(f"the episode has terminated ({self.loop.stop_reason[i]}); call "
+                               "reset() before step()")
+        return active
+
+    def _push_history(self, lost: np.ndarray) -> None:
+        """The channel history after a period: shift, and 0 where the packet was lost."""
+        self.hist[:, :-1] = self.hist[:, 1:]
+        self.hist[:, -1] = np.where(lost, 0.0, 1.0)
+
+    def _budget_rows(self) -> list[FloatArray]:
+        """Every row's remaining budget (as :meth:`budget_row`), one array per budget key."""
+        return [np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0) for v in self._bobs]
+
+    def _time(self) -> FloatArray:
+        return np.minimum(self.k / self.cfg.horizon, 1.0)
+
+    def trace(self, i: int) -> Any:
+        raise OptionError("the batched vector env keeps no per-instant history; make it with "
+                          "render_mode='rgb_array' (or core='rows') to render or trace rows")
+
+
+class BatchedAttackerCore(BatchedRows):
+    """Attacker rows over one :class:`BatchLoop` (see the module docstring); the interface of
+    :class:`~swq_gym.envs.core.AttackerCore` that the vector env and its SB3 adapter use."""
+
+    def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions,
+                 exact: bool = True) -> None:
+        self._init_rows(cfg, batch, opts.channel_history)
+        B = self.B
+        self.opts = opts
+        self.loop = make_batch_loop(cfg, B, exact)
+        me: Any = self  # the feature lists read n_x, n_modes, budget_keys, history only
+        fn = AttackerFullObs(me, opts.state_scale) if opts.obs == "full" else \
+            AttackerChannelObs(me)
+        self.features = fn.features
+        self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
+        self.plans = PlanTables(B, cfg.horizon + 2)
+        self.norm = np.ones(B)
+        self.log_norm = np.zeros(B)
+        self.saturated = np.zeros(B, dtype=bool)
+        self.desync = np.zeros(B, dtype=bool)
+        self.last_attack_k = np.full(B, -1, dtype=np.int64)
+        self.LOST = np.zeros((cfg.horizon + 2, B), dtype=bool)  # jammed periods so far
+
+    # ---------------------------------------------------------------- rows
     def reset_rows(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
         """Reset ``rows`` with their generators (the draws of :meth:`AttackerCore.reset_row`)."""
         if not rows:
             return
         cfg, o = self.cfg, self.opts
         self.loop.reset(rows=np.asarray(rows))
-        pas = []
-        for i, rng in zip(rows, rngs):
-            plan = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
-                            cfg.initial_mode, rng, spread=o.switching_spread)
-            pa = _PlanArrays(plan)
-            self.plans[i] = pa
-            pas.append(pa)
-        self._store_plans(list(rows), pas)
+        self.plans.store(rows, [
+            ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
+                     cfg.initial_mode, rng, spread=o.switching_spread) for rng in rngs])
         r = np.asarray(rows)
         self.LOST[:, r] = False
         self.ready[r] = True
@@ -212,49 +331,20 @@ class BatchedAttackerCore(BudgetRows):
         self.reset_rows([i], [rng])
 
     # ---------------------------------------------------------------- step
-    def _at(self, A: np.ndarray, k: np.ndarray) -> np.ndarray:
-        """Row ``i``'s entry of instant ``k_i`` of a (W, B) table (one read if all rows are at
-        the same instant, as they are unless rows were reset at different times)."""
-        k0 = int(k[0])
-        if (k == k0).all():
-            return A[k0]
-        return A[k, self._ar]
-
-    def _extend_rows(self, rows: np.ndarray) -> None:
-        """Rows whose episode outgrew the drawn plan: draw the next chunk (ModePlan._extend)."""
-        for i in rows.tolist():
-            pa = self.plans[i]
-            assert pa is not None
-            while pa.plan.drawn_periods < int(self.k[i]) + 1:
-                pa.plan._extend()
-            pa.build()
-            self._store_plan(i, pa)
-
     def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
         """Jam where ``actions`` is 1 and the budget allows; step every row (rows outside
         ``rows`` neither jam nor report; the env resets them right after)."""
-        if not self.ready.all():
-            raise RuntimeError("call reset() before step()")
+        active = self._active(rows)
         B, o, tau = self.B, self.opts, self.tau_s
-        active = np.ones(B, dtype=bool)
-        if rows is not None:
-            active = np.zeros(B, dtype=bool)
-            active[np.asarray(rows, dtype=np.int64)] = True
-        if (self.loop.stopped & active).any():
-            i = int(np.flatnonzero(self.loop.stopped & active)[0])
-            raise RuntimeError(f"the episode has terminated ({self.loop.stop_reason[i]}); call "
-                               "reset() before step()")
         a = np.asarray(actions)
         jam, blocked = self._apply_budget(a if a.dtype == np.bool_ else a == 1, active)
         before = self._jamming_before
         k = self.k
-        late = k + 2 > self.widths  # instant k + 1 not drawn yet: past the first chunk
-        if late.any():
-            self._extend_rows(np.flatnonzero(late))
-        mode = self._at(self.MODE, k)
-        grid = self._at(self.GRID, k)
-        ins_rows = np.flatnonzero(self._at(self.HAS_IN, k)).tolist()
-        inside = {i: self.plans[i].inside[int(k[i])] for i in ins_rows}  # type: ignore[union-attr]
+        plans = self.plans
+        plans.cover_next(k, active)
+        mode = plans.at(plans.MODE, k)
+        grid = plans.at(plans.GRID, k)
+        inside = plans.inside(k)
         loop = self.loop
         was_stopped = loop.stopped.copy()
         loop.step(jam, mode, grid, inside)
@@ -265,12 +355,14 @@ class BatchedAttackerCore(BudgetRows):
         self.log_norm = np.where(stepped, log_norm_rows(norm), prev)
         self.saturated = np.where(stepped, loop.saturated, self.saturated)
         self.desync = np.where(stepped, ~jam & ~loop.uniform, self.desync)
-        self.hist[:, :-1] = self.hist[:, 1:]
-        self.hist[:, -1] = np.where(jam, 0.0, 1.0)
+        self._push_history(jam)
         started = jam & ~before
         self.last_attack_k = np.where(started, k, self.last_attack_k)
         if (jam & stepped).any():
             r = np.flatnonzero(jam & stepped)
+            if int(k[r].max()) >= self.LOST.shape[0]:
+                self.LOST = np.pad(self.LOST, ((0, int(k[r].max()) + 1 - self.LOST.shape[0]),
+                                               (0, 0)))
             self.LOST[k[r], r] = True
         self.k = np.where(stepped, k + 1, k)
         if o.reward == "growth":
@@ -299,27 +391,14 @@ class BatchedAttackerCore(BudgetRows):
         return StepOut(reward, terms, self.term_names, terminated, blocked, jam)  # type: ignore[arg-type]
 
     # ---------------------------------------------------------------- observations
-    def _budget_rows(self) -> list[FloatArray]:
-        """Every row's remaining budget (as :meth:`budget_row`), one array per budget key."""
-        return [np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0) for v in self._bobs]
-
-    def _time(self) -> FloatArray:
-        return np.minimum(self.k / self.cfg.horizon, 1.0)
-
     def observe(self) -> np.ndarray:
         """(B, d) float32 observations, checked finite (built feature by feature as (d, B))."""
-        buf = np.empty((self.features.size, self.B))
-        j = 0
-
-        def put(v: Any, rows: int = 1) -> None:
-            nonlocal j
-            buf[j:j + rows] = v
-            j += rows
-
+        cols = Columns(self.features.size, self.B)
+        put = cols.put
         if self.opts.obs == "full":
-            loop, n, m = self.loop, self.n_x, self.n_modes
-            kk = np.minimum(self.k, self.W - 1)
-            plant = self._at(self.MODE, kk)
+            loop, n, m, plans = self.loop, self.n_x, self.n_modes, self.plans
+            kk = np.minimum(self.k, plans.W - 1)
+            plant = plans.at(plans.MODE, kk)
             put(log_scaled_rows(loop.x, self.opts.state_scale), n)
             for mm in range(m):
                 put(plant == mm)
@@ -329,7 +408,8 @@ class BatchedAttackerCore(BudgetRows):
             put(range_feature_rows(loop.dec_range))
             for v in self._budget_rows():
                 put(v)
-            since = (self.k * self.tau_s - self._at(self.LAST, kk)) / self.cfg.tau_d
+            since = since_switch_value(self.k, self.tau_s, plans.at(plans.LAST, kk),
+                                       self.cfg.tau_d)
             put(np.clip(since, 0.0, SINCE_CLIP))
             put(self.jamming)
             put(self.saturated)
@@ -343,20 +423,15 @@ class BatchedAttackerCore(BudgetRows):
             for v in self._budget_rows():
                 put(v)
             put(self._time())
-        out = np.ascontiguousarray(buf.T, dtype=np.float32)
-        if not np.isfinite(out).all():  # pragma: no cover - guarded by the clips
-            raise FloatingPointError("non-finite observation")
-        return out
+        return cols.done()
 
     # ---------------------------------------------------------------- traces
     def dos_schedule(self, i: int) -> DoSSchedule:
-        return DoSSchedule.from_mask(self.LOST[: int(self.k[i]), i], self.tau_s)
+        k = int(self.k[i])
+        lost = np.zeros(k, dtype=bool)
+        n = min(k, self.LOST.shape[0])
+        lost[:n] = self.LOST[:n, i]
+        return DoSSchedule.from_mask(lost, self.tau_s)
 
     def switching_signal(self, i: int) -> SwitchingSignal:
-        pa = self.plans[i]
-        assert pa is not None
-        return pa.plan.signal(int(self.k[i]))
-
-    def trace(self, i: int) -> Any:
-        raise OptionError("the batched vector env keeps no per-instant history; make it with "
-                          "render_mode='rgb_array' (or core='rows') to render or trace rows")
+        return self.plans.plan(i).signal(int(self.k[i]))

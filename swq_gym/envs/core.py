@@ -73,6 +73,31 @@ def quadratic(x: FloatArray, Q: FloatArray, clip: float) -> float:
     return clip if not q <= clip else q
 
 
+def since_switch_value(k: Any, tau_s: float, last_switch_t: Any, tau_d: float) -> Any:
+    """``(t_k - t_s) / tau_d``, unclipped: the time since the last switch in dwell times (Python
+    numbers for one row, arrays for the batched cores: the same operations either way)."""
+    return (k * tau_s - last_switch_t) / tau_d
+
+
+def dwell_kept(k: Any, tau_s: float, last_switch_t: Any, dwell: float) -> Any:
+    """``t_k - t_s >= dwell`` (``dwell``: :func:`dwell_threshold`), for numbers or arrays."""
+    return k * tau_s - last_switch_t >= dwell
+
+
+def dwell_threshold(tau_d: float) -> float:
+    """The dwell time a switch must keep, less a relative 1e-12 (so ``t_k - t_s`` rounded just
+    below ``tau_d`` on the sampling grid still counts)."""
+    return tau_d * (1 - 1e-12)
+
+
+def mission_plan(cfg: LoopConfig, opts: DefenderOptions, rng: np.random.Generator) -> ModePlan:
+    """The demanded modes of one defender episode (``opts.mission``: random gaps uniform in
+    ``mission_gap``, or a given signal), drawn from the row's generator."""
+    lo, hi = opts.mission_gap
+    return ModePlan(opts.mission, lo, cfg.tau_s, cfg.horizon, cfg.n_modes, cfg.initial_mode,
+                    rng, spread=hi / lo - 1.0)
+
+
 @dataclass(frozen=True)
 class Features:
     """Names and bounds of an observation vector (fixed at construction)."""
@@ -297,7 +322,7 @@ class ClosedLoopRows(BudgetRows):
 
     # ---------------------------------------------------------------- per-row features
     def since_switch(self, i: int) -> float:
-        v = (self.k[i] * self.tau_s - self.last_switch_t[i]) / self.cfg.tau_d
+        v = since_switch_value(self.k[i], self.tau_s, self.last_switch_t[i], self.cfg.tau_d)
         return max(0.0, min(v, SINCE_CLIP))
 
     def time_feature(self, i: int) -> float:
@@ -589,7 +614,7 @@ class DefenderCore(ClosedLoopRows):
             DefenderRealisticObs(self) if opts.obs == "realistic" else DefenderObs(self))
         self._obs_fn, self.features = fn, fn.features
         self.term_names = ("state", "lag", "switch", "saturation", "divergence")
-        self._dwell = cfg.tau_d * (1 - 1e-12)
+        self._dwell = dwell_threshold(cfg.tau_d)
 
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
         # the twin's random parts (robustness options) must be the row's own: spawn them from
@@ -597,9 +622,7 @@ class DefenderCore(ClosedLoopRows):
         twin_rng = copy.deepcopy(rng) if self.opts.reward == "excess" else None
         super().reset_row(i, rng)
         cfg, o = self.cfg, self.opts
-        lo, hi = o.mission_gap
-        plan = ModePlan(o.mission, lo, cfg.tau_s, cfg.horizon, cfg.n_modes, cfg.initial_mode,
-                        rng, spread=hi / lo - 1.0)
+        plan = mission_plan(cfg, o, rng)
         self.missions[i] = plan
         self.demand[i] = plan.mode
         self.plant[i] = cfg.initial_mode
@@ -619,7 +642,7 @@ class DefenderCore(ClosedLoopRows):
                                np.asarray(self.switch_modes[i], dtype=np.int64))
 
     def dwell_ok_row(self, i: int) -> bool:
-        return self.k[i] * self.tau_s - self.last_switch_t[i] >= self._dwell
+        return bool(dwell_kept(self.k[i], self.tau_s, self.last_switch_t[i], self._dwell))
 
     def since_switch(self, i: int) -> float:
         if self.last_switch_t[i] == -math.inf:

@@ -18,7 +18,15 @@ if TYPE_CHECKING:
 
 
 class Opponent(Protocol):
-    """A DoS attacker facing the defender: which rows it wants to jam this period."""
+    """A DoS attacker facing the defender: which rows it wants to jam this period.
+
+    An opponent with the class attribute ``batchable = True`` reads only fields that both the
+    rows core (:class:`~swq_gym.envs.core.DefenderCore`: per-row lists) and the batched core
+    (:class:`~swq_gym.envs.batched_defender.BatchedDefenderCore`: (B,) arrays) have: ``B``,
+    ``k``, ``plant``, ``demand``, ``ctrl``, ``last_switch_t``, ``delivered``, ``jamming``,
+    ``rngs``, ``tau_s``, ``cfg``, ``opts``, ``allowed_jam()``, ``switch_allowed()``; the
+    defender vector env then runs it on the batched core. Others run on the rows core.
+    """
 
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray: ...
 
@@ -26,12 +34,16 @@ class Opponent(Protocol):
 class NoAttack:
     """Never jams."""
 
+    batchable = True
+
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
         return np.zeros(core.B, dtype=bool)
 
 
 class GreedyAttack:
     """Jams whenever the budget allows (the most aggressive attacker within the budget)."""
+
+    batchable = True
 
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
         return core.allowed_jam().copy()
@@ -42,6 +54,7 @@ class PeriodicAttack:
     """Wants to jam periods ``k`` with ``(k - offset) mod period < duration`` (in periods); the
     budget cuts what it does not allow."""
 
+    batchable = True
     period: int = 40
     duration: int = 10
     offset: int = 0
@@ -62,6 +75,7 @@ class RandomAttack:
     each period, drawn from the row's generator (the env's ``np_random``); the budget cuts what
     it does not allow."""
 
+    batchable = True
     p_start: float = 0.1
     p_continue: float = 0.8
 
@@ -73,10 +87,11 @@ class RandomAttack:
 
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
         want = np.zeros(core.B, dtype=bool)
-        for i in rows:
+        jamming = core.jamming
+        for i in np.asarray(rows).tolist():  # one draw per row, from the row's own generator
             rng = core.rngs[i]
             assert rng is not None
-            p = self.p_continue if core.jamming[i] else self.p_start
+            p = self.p_continue if jamming[i] else self.p_start
             want[i] = rng.random() < p
         return want
 
@@ -87,6 +102,7 @@ class SwitchAwareAttack:
     controller mode differs from the plant's (asynchrony), and in the ``lead`` periods before
     the earliest next switch (the last switch plus the dwell time ``tau_d``)."""
 
+    batchable = True
     lead: int = 2
 
     def __post_init__(self) -> None:
@@ -97,12 +113,11 @@ class SwitchAwareAttack:
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
         want = np.zeros(core.B, dtype=bool)
         tau, tau_d = core.tau_s, core.cfg.tau_d
-        for i in np.asarray(rows).tolist():
-            if core.ctrl[i] != core.plant[i]:
-                want[i] = True
-                continue
-            since = core.k[i] * tau - core.last_switch_t[i]
-            want[i] = tau_d - self.lead * tau - 1e-9 <= since < tau_d + 1e-9
+        r = np.asarray(rows, dtype=np.int64)
+        asynchronous = np.asarray(core.ctrl)[r] != np.asarray(core.plant)[r]
+        since = np.asarray(core.k)[r] * tau - np.asarray(core.last_switch_t, dtype=float)[r]
+        want[r] = asynchronous | ((tau_d - self.lead * tau - 1e-9 <= since) &
+                                  (since < tau_d + 1e-9))
         return want
 
 

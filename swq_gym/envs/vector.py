@@ -2,7 +2,8 @@
 
 The attacker vector env runs on the fused core (S1, S1-cor: :mod:`swq_gym.envs.fused`), the
 batched core (S2, S3, S4-TT, S4-ET: :mod:`swq_gym.envs.batched`) or reference rows (one
-:class:`~swq_gym.loop.ClosedLoop` per row, the defender env too); the DoS budget is one set of
+:class:`~swq_gym.loop.ClosedLoop` per row); the defender vector env on the batched core
+(:mod:`swq_gym.envs.batched_defender`) or reference rows. The DoS budget is one set of
 batched arrays; observations, masks and rewards are computed for all rows at once.
 Autoreset is ``AutoresetMode.NEXT_STEP`` (Gymnasium 1.x's default): the step after a row ends
 resets that row, ignores its action and returns its first observation with reward 0.
@@ -30,6 +31,7 @@ from ..errors import OptionError, check_choice
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
 from .batched import BatchedAttackerCore
+from .batched_defender import BatchedDefenderCore, batched_defender_unsupported
 from .config import robustness_unsupported
 from .core import AttackerCore, DefenderCore, StepOut
 from .defender import ModelAttacker, defender_setup
@@ -320,23 +322,53 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
 
 
+#: Cores of the defender vector env: "auto" (the batched core where it applies, else rows),
+#: "batched" (:class:`~swq_gym.envs.batched_defender.BatchedDefenderCore`: every strategy, the
+#: scripted attackers but "search", no robustness options, no rendering), "rows" (one
+#: reference closed loop and its twin per row, the scalar env's core).
+DEFENDER_CORES = ("auto", "batched", "rows")
+
+
 class SwqDefenderVectorEnv(_SwqVectorEnv):
     """``num_envs`` defender envs (:class:`~swq_gym.envs.defender.SwqDefenderEnv`) in one
-    batch; the same keyword arguments, plus ``max_episode_steps``. Infos: ``switched``,
-    ``switch_blocked``, ``norm``, ``reward_terms``, ``termination_reason``."""
+    batch; the same keyword arguments, plus ``max_episode_steps``, ``core``
+    (:data:`DEFENDER_CORES`; the default ``"auto"`` runs the batched core,
+    :mod:`swq_gym.envs.batched_defender`, unless the env has a robustness option, renders, or
+    faces the ``"search"`` attacker, a trained model or an opponent object without
+    ``batchable = True``: those run on the rows core; ``core_kind`` says which) and ``exact``
+    (the batched core: BLAS-exact products, default True, trajectories and observations bit
+    for bit those of the rows core, rewards too but ``reward="quadratic"``'s, to 1e-12; False:
+    grouped products, equal to rounding). Infos: ``switched``, ``switch_blocked``, ``norm``,
+    ``reward_terms``, ``termination_reason``.
+
+    >>> import gymnasium as gym, swq_gym
+    >>> envs = gym.make_vec("SwqDoSDefender-Strategy1-v0", num_envs=8,
+    ...                     vectorization_mode="vector_entry_point")
+    >>> envs.unwrapped.core_kind
+    'batched'
+    """
 
     _applied_key = "switched"
     _blocked_key = "switch_blocked"
 
     def __init__(self, num_envs: int = 1, strategy: str = "S1",
                  max_episode_steps: int | None = None, render_mode: str | None = None,
-                 **kwargs: Any) -> None:
+                 core: str = "auto", exact: bool = True, **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
+        check_choice("core", core, DEFENDER_CORES)
+        if not isinstance(exact, bool):
+            raise OptionError(f"exact must be True or False, got {exact!r}")
         kwargs.pop("render_path", None)
         kwargs.pop("verbose_info", None)
         self.cfg, self.opts, self.opponent = defender_setup(strategy, **kwargs)
-        self._core = DefenderCore(self.cfg, int(num_envs), self.opts, self.opponent)
+        why = batched_defender_unsupported(self.cfg, self.opponent, render_mode)
+        if core == "batched" and why:
+            raise OptionError(f"core='batched' cannot run {why}; use core='rows' or 'auto'")
+        self.core_kind = "rows" if why or core == "rows" else "batched"
+        self._core = BatchedDefenderCore(self.cfg, int(num_envs), self.opts, self.opponent,
+                                         exact=exact) if self.core_kind == "batched" else \
+            DefenderCore(self.cfg, int(num_envs), self.opts, self.opponent)
         if isinstance(self.opponent, ModelAttacker):
             self.opponent.bind(self._core)
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
@@ -345,4 +377,4 @@ class SwqDefenderVectorEnv(_SwqVectorEnv):
         return self._core.switch_allowed().copy()  # type: ignore[no-any-return]
 
 
-__all__ = ["RENDER_MODES", "SwqAttackerVectorEnv", "SwqDefenderVectorEnv"]
+__all__ = ["DEFENDER_CORES", "RENDER_MODES", "SwqAttackerVectorEnv", "SwqDefenderVectorEnv"]
