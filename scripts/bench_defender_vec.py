@@ -18,7 +18,6 @@ import json
 import os
 import pstats
 import sys
-import time
 from pathlib import Path
 from typing import Any
 

@@ -181,7 +181,8 @@ class BatchedDefenderCore(BatchedRows):
         switch = want & self.switch_allowed()
         blocked = want ^ switch
         idx = np.flatnonzero(active)
-        jam, _ = self._apply_budget(np.asarray(self.opponent.act(self, idx), dtype=bool),
+        me: Any = self  # a batchable opponent reads only fields both defender cores have
+        jam, _ = self._apply_budget(np.asarray(self.opponent.act(me, idx), dtype=bool),
                                     active)
         k = self.k
         # the mission's next chunk is drawn after the opponent's draws of this period, as
@@ -217,7 +218,7 @@ class BatchedDefenderCore(BatchedRows):
         self.last_ack_k = np.where(acked, k, self.last_ack_k)
         self.informed = self.informed | acked
         self.k = k = np.where(active, k + 1, k)
-        self.demand = self.missions.at(self.missions.MODE, k)
+        self.demand = self.missions.at(self.missions.MODE, k).copy()  # reset writes rows of it
         # reward (DefenderCore.step): state + lag + switch + saturation + divergence
         if o.reward == "quadratic":
             xc = np.fmin(np.fmax(loop.x[:, :B], -1e100), 1e100)
