@@ -311,7 +311,10 @@ class BatchedAttackerCore(BatchedRows):
         if not rows:
             return
         cfg, o = self.cfg, self.opts
-        self.loop.reset(rows=np.asarray(rows))
+        if len(rows) == self.B and np.array_equal(rows, np.arange(self.B)):
+            self.loop.reset()  # every row: slices, much faster than indices into the rings
+        else:
+            self.loop.reset(rows=np.asarray(rows))
         self.plans.store(rows, [
             ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
                      cfg.initial_mode, rng, spread=o.switching_spread) for rng in rngs])

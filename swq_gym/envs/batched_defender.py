@@ -136,7 +136,10 @@ class BatchedDefenderCore(BatchedRows):
             return
         cfg, o, B = self.cfg, self.opts, self.B
         r = np.asarray(rows, dtype=np.int64)
-        self.loop.reset(rows=np.concatenate([r, r + B]) if self.twinned else r)
+        if r.size == B and np.array_equal(r, np.arange(B)):
+            self.loop.reset()  # every row: slices, much faster than indices into the rings
+        else:
+            self.loop.reset(rows=np.concatenate([r, r + B]) if self.twinned else r)
         for i, rng in zip(rows, rngs):
             self.rngs[i] = rng
         self.missions.store(rows, [mission_plan(cfg, o, rng) for rng in rngs])

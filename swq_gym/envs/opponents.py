@@ -87,12 +87,13 @@ class RandomAttack:
 
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
         want = np.zeros(core.B, dtype=bool)
-        jamming = core.jamming
-        for i in np.asarray(rows).tolist():  # one draw per row, from the row's own generator
-            rng = core.rngs[i]
-            assert rng is not None
-            p = self.p_continue if jamming[i] else self.p_start
-            want[i] = rng.random() < p
+        r = np.asarray(rows, dtype=np.int64)
+        rngs = core.rngs
+        # one draw per row, from the row's own generator (so each generator stays where the
+        # scalar env leaves it): the call per row is most of this opponent's cost
+        draws = np.array([rngs[i].random() for i in r.tolist()])  # type: ignore[union-attr]
+        p = np.where(np.asarray(core.jamming)[r], self.p_continue, self.p_start)
+        want[r] = draws < p
         return want
 
 
