@@ -207,3 +207,50 @@ def test_batched_defender_pickles_mid_episode() -> None:
         o1, r1, *_ = venv.step(a)
         o2, r2, *_ = twin.step(a)
         assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
+
+
+class _PerRowSwitchAware:
+    """The switch-aware rule as it was written per row (the oracle of the vectorised one)."""
+
+    def __init__(self, lead: int = 2) -> None:
+        self.lead = lead
+
+    def act(self, core, rows):
+        want = np.zeros(core.B, dtype=bool)
+        tau, tau_d = core.tau_s, core.cfg.tau_d
+        for i in np.asarray(rows).tolist():
+            if core.ctrl[i] != core.plant[i]:
+                want[i] = True
+                continue
+            since = core.k[i] * tau - core.last_switch_t[i]
+            want[i] = tau_d - self.lead * tau - 1e-9 <= since < tau_d + 1e-9
+        return want
+
+
+class _PerRowRandom:
+    """The random attacker as it was written per row (the oracle of the list pass)."""
+
+    def act(self, core, rows):
+        want = np.zeros(core.B, dtype=bool)
+        for i in rows:
+            p = 0.8 if core.jamming[i] else 0.1
+            want[i] = core.rngs[i].random() < p
+        return want
+
+
+@pytest.mark.parametrize(("name", "oracle"), [("switch-aware", _PerRowSwitchAware),
+                                              ("random", _PerRowRandom)])
+@pytest.mark.parametrize("core", ["batched", "rows"])
+def test_array_opponents_equal_their_per_row_rules(name: str, oracle: type, core: str) -> None:
+    env_id = DEFENDER_IDS["S1"]
+    kw = {"obs": "full", "max_episode_steps": 45}
+    a = _make(env_id, 3, core, attacker=name, **kw)
+    b = _make(env_id, 3, "rows", attacker=oracle(), **kw)
+    oa, _ = a.reset(seed=5)
+    ob, _ = b.reset(seed=5)
+    acts = np.random.default_rng(4).integers(0, 2, size=(100, 3))
+    for t in range(100):
+        assert np.array_equal(oa, ob), t
+        oa, ra, *_ = a.step(acts[t])
+        ob, rb, *_ = b.step(acts[t])
+        assert np.array_equal(ra, rb), t
