@@ -31,9 +31,12 @@ import swq_gym  # noqa: E402,F401  (registers the ids)
 from swq_gym.bench_envs import _vector_rate  # noqa: E402
 from swq_gym.envs.registration import DEFENDER_IDS  # noqa: E402
 
+#: extra keyword arguments of every defender env (``--env-kwargs '{"attacker": "none"}'``)
+EXTRA: dict[str, Any] = {}
+
 
 def _kw(core: str) -> dict[str, Any]:
-    return {} if core == "default" else {"core": core}
+    return {**EXTRA, **({} if core == "default" else {"core": core})}
 
 
 def profile(env_id: str, num_envs: int, steps: int, core: str, top: int = 25) -> list[str]:
@@ -67,12 +70,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ids", nargs="*", default=None, help="strategies (default: all)")
     p.add_argument("--profile", default=None, help="strategy to profile (cProfile)")
     p.add_argument("--profile-steps", type=int, default=50)
+    p.add_argument("--env-kwargs", default="{}", help="JSON keyword arguments of the envs")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
+    EXTRA.update(json.loads(args.env_kwargs))
     N = args.num_envs
     cp1 = _vector_rate("CartPole-v1", N, args.seconds)["env_steps_per_s"]
     res: dict[str, Any] = {"num_envs": N, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
-                           "ids": {}}
+                           "env_kwargs": EXTRA, "min_steps": args.min_steps, "ids": {}}
     for strategy, env_id in DEFENDER_IDS.items():
         if args.ids and strategy not in args.ids:
             continue
