@@ -254,3 +254,17 @@ def test_array_opponents_equal_their_per_row_rules(name: str, oracle: type, core
         oa, ra, *_ = a.step(acts[t])
         ob, rb, *_ = b.step(acts[t])
         assert np.array_equal(ra, rb), t
+
+
+@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.MT19937, np.random.Philox])
+def test_uniform_draws_equal_random_calls(bit_generator) -> None:
+    from swq_gym.envs.opponents import uniform_draws
+
+    a = [np.random.Generator(bit_generator(s)) for s in range(50)]
+    b = [np.random.Generator(bit_generator(s)) for s in range(50)]
+    for _ in range(3):
+        assert np.array_equal(uniform_draws(a), np.array([g.random() for g in b]))
+    for x, y in zip(a, b):  # the generators are left in the same states
+        assert np.array_equal(x.bit_generator.random_raw(4), y.bit_generator.random_raw(4))
+        assert x.random() == y.random()
+    assert uniform_draws([]).shape == (0,)

@@ -10,11 +10,25 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+from numpy.random import PCG64
 
 from ..errors import OptionError
 
 if TYPE_CHECKING:
     from .core import DefenderCore
+
+
+def uniform_draws(rngs: list[np.random.Generator]) -> np.ndarray:
+    """``[g.random() for g in rngs]`` as an array: the same values, and every generator left in
+    the same state. PCG64 generators (what ``reset(seed)`` makes) go through their raw 64-bit
+    outputs, since PCG64's ``random()`` is ``(next_uint64 >> 11) * 2**-53`` (numpy's
+    ``pcg64_next_double``): one call per generator either way, but ``random_raw`` costs about
+    half of ``random()`` (tests/test_batched_defender.py checks values and states)."""
+    bgs = [g.bit_generator for g in rngs]
+    if all(type(b) is PCG64 for b in bgs):
+        raw = np.fromiter([b.random_raw() for b in bgs], dtype=np.uint64, count=len(bgs))
+        return (raw >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+    return np.array([g.random() for g in rngs], dtype=np.float64)
 
 
 class Opponent(Protocol):
@@ -91,7 +105,7 @@ class RandomAttack:
         rngs = core.rngs
         # one draw per row, from the row's own generator (so each generator stays where the
         # scalar env leaves it): the call per row is most of this opponent's cost
-        draws = np.array([rngs[i].random() for i in r.tolist()])  # type: ignore[union-attr]
+        draws = uniform_draws([rngs[i] for i in r.tolist()])  # type: ignore[misc]
         p = np.where(np.asarray(core.jamming)[r], self.p_continue, self.p_start)
         want[r] = draws < p
         return want
