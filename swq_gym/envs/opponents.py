@@ -25,7 +25,7 @@ def uniform_draws(rngs: list[np.random.Generator]) -> np.ndarray:
     ``pcg64_next_double``): one call per generator either way, but ``random_raw`` costs about
     half of ``random()`` (tests/test_batched_defender.py checks values and states)."""
     bgs = [g.bit_generator for g in rngs]
-    if all(type(b) is PCG64 for b in bgs):
+    if set(map(type, bgs)) <= {PCG64}:
         raw = np.fromiter([b.random_raw() for b in bgs], dtype=np.uint64, count=len(bgs))
         return (raw >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
     return np.array([g.random() for g in rngs], dtype=np.float64)
