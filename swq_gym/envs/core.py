@@ -1,13 +1,17 @@
-"""The reference shell: a batch of :class:`~swq_gym.loop.ClosedLoop` rows, under the defender
-envs, the S2-S4 scalar attacker envs and every attacker env made with ``core="rows"``.
+"""The reference shell: a batch of :class:`~swq_gym.loop.ClosedLoop` rows, under the scalar
+defender env, the S2-S4 scalar attacker envs and every env made with ``core="rows"`` (and the
+defender vector envs the batched core cannot run: robustness options, rendering, the search or
+a model opponent).
 
 :class:`AttackerCore` and :class:`DefenderCore` hold ``B`` closed loops (one per env row; the
 physics is the core's, never copied) and the DoS budget as batched arrays
 (``Budget.init_state(B)``, ``allowed_with``, ``advance_with``, ``observe``). The scalar envs use
 ``B = 1``. By default the S1 / S1-cor attacker envs run on the fused core
 (:mod:`swq_gym.envs.fused`, equal to these rows to rounding; tests/test_fused.py) and the
-S2 / S3 attacker vector envs on the batched core (:mod:`swq_gym.envs.batched`, whose rows are
-these rows bit for bit; tests/test_envs.py).
+S2-S4 attacker vector envs on the batched core (:mod:`swq_gym.envs.batched`, whose rows are
+these rows bit for bit; tests/test_envs.py), and the defender vector envs on the batched
+defender core (:mod:`swq_gym.envs.batched_defender`, bit for bit these rows and their twins;
+tests/test_batched_defender.py).
 No gymnasium import here.
 
 Each row steps its own loop in a Python loop anyway, so what a row reports afterwards
@@ -71,6 +75,31 @@ def quadratic(x: FloatArray, Q: FloatArray, clip: float) -> float:
     xc = np.fmin(np.fmax(x, -1e100), 1e100)  # NaN -> -1e100: finite; x'Qx then hits the clip
     q = float(xc @ Q @ xc)
     return clip if not q <= clip else q
+
+
+def since_switch_value(k: Any, tau_s: float, last_switch_t: Any, tau_d: float) -> Any:
+    """``(t_k - t_s) / tau_d``, unclipped: the time since the last switch in dwell times (Python
+    numbers for one row, arrays for the batched cores: the same operations either way)."""
+    return (k * tau_s - last_switch_t) / tau_d
+
+
+def dwell_kept(k: Any, tau_s: float, last_switch_t: Any, dwell: float) -> Any:
+    """``t_k - t_s >= dwell`` (``dwell``: :func:`dwell_threshold`), for numbers or arrays."""
+    return k * tau_s - last_switch_t >= dwell
+
+
+def dwell_threshold(tau_d: float) -> float:
+    """The dwell time a switch must keep, less a relative 1e-12 (so ``t_k - t_s`` rounded just
+    below ``tau_d`` on the sampling grid still counts)."""
+    return tau_d * (1 - 1e-12)
+
+
+def mission_plan(cfg: LoopConfig, opts: DefenderOptions, rng: np.random.Generator) -> ModePlan:
+    """The demanded modes of one defender episode (``opts.mission``: random gaps uniform in
+    ``mission_gap``, or a given signal), drawn from the row's generator."""
+    lo, hi = opts.mission_gap
+    return ModePlan(opts.mission, lo, cfg.tau_s, cfg.horizon, cfg.n_modes, cfg.initial_mode,
+                    rng, spread=hi / lo - 1.0)
 
 
 @dataclass(frozen=True)
@@ -297,7 +326,7 @@ class ClosedLoopRows(BudgetRows):
 
     # ---------------------------------------------------------------- per-row features
     def since_switch(self, i: int) -> float:
-        v = (self.k[i] * self.tau_s - self.last_switch_t[i]) / self.cfg.tau_d
+        v = since_switch_value(self.k[i], self.tau_s, self.last_switch_t[i], self.cfg.tau_d)
         return max(0.0, min(v, SINCE_CLIP))
 
     def time_feature(self, i: int) -> float:
@@ -589,7 +618,7 @@ class DefenderCore(ClosedLoopRows):
             DefenderRealisticObs(self) if opts.obs == "realistic" else DefenderObs(self))
         self._obs_fn, self.features = fn, fn.features
         self.term_names = ("state", "lag", "switch", "saturation", "divergence")
-        self._dwell = cfg.tau_d * (1 - 1e-12)
+        self._dwell = dwell_threshold(cfg.tau_d)
 
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
         # the twin's random parts (robustness options) must be the row's own: spawn them from
@@ -597,9 +626,7 @@ class DefenderCore(ClosedLoopRows):
         twin_rng = copy.deepcopy(rng) if self.opts.reward == "excess" else None
         super().reset_row(i, rng)
         cfg, o = self.cfg, self.opts
-        lo, hi = o.mission_gap
-        plan = ModePlan(o.mission, lo, cfg.tau_s, cfg.horizon, cfg.n_modes, cfg.initial_mode,
-                        rng, spread=hi / lo - 1.0)
+        plan = mission_plan(cfg, o, rng)
         self.missions[i] = plan
         self.demand[i] = plan.mode
         self.plant[i] = cfg.initial_mode
@@ -619,7 +646,7 @@ class DefenderCore(ClosedLoopRows):
                                np.asarray(self.switch_modes[i], dtype=np.int64))
 
     def dwell_ok_row(self, i: int) -> bool:
-        return self.k[i] * self.tau_s - self.last_switch_t[i] >= self._dwell
+        return bool(dwell_kept(self.k[i], self.tau_s, self.last_switch_t[i], self._dwell))
 
     def since_switch(self, i: int) -> float:
         if self.last_switch_t[i] == -math.inf:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+from numpy.random import PCG64
 
 from ..errors import OptionError
 
@@ -17,8 +18,29 @@ if TYPE_CHECKING:
     from .core import DefenderCore
 
 
+def uniform_draws(rngs: list[np.random.Generator]) -> np.ndarray:
+    """``[g.random() for g in rngs]`` as an array: the same values, and every generator left in
+    the same state. PCG64 generators (what ``reset(seed)`` makes) go through their raw 64-bit
+    outputs, since PCG64's ``random()`` is ``(next_uint64 >> 11) * 2**-53`` (numpy's
+    ``pcg64_next_double``): one call per generator either way, but ``random_raw`` costs about
+    half of ``random()`` (tests/test_batched_defender.py checks values and states)."""
+    bgs = [g.bit_generator for g in rngs]
+    if set(map(type, bgs)) <= {PCG64}:
+        raw = np.fromiter([b.random_raw() for b in bgs], dtype=np.uint64, count=len(bgs))
+        return (raw >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
+    return np.array([g.random() for g in rngs], dtype=np.float64)
+
+
 class Opponent(Protocol):
-    """A DoS attacker facing the defender: which rows it wants to jam this period."""
+    """A DoS attacker facing the defender: which rows it wants to jam this period.
+
+    An opponent with the class attribute ``batchable = True`` reads only fields that both the
+    rows core (:class:`~swq_gym.envs.core.DefenderCore`: per-row lists) and the batched core
+    (:class:`~swq_gym.envs.batched_defender.BatchedDefenderCore`: (B,) arrays) have: ``B``,
+    ``k``, ``plant``, ``demand``, ``ctrl``, ``last_switch_t``, ``delivered``, ``jamming``,
+    ``rngs``, ``tau_s``, ``cfg``, ``opts``, ``allowed_jam()``, ``switch_allowed()``; the
+    defender vector env then runs it on the batched core. Others run on the rows core.
+    """
 
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray: ...
 
@@ -26,12 +48,16 @@ class Opponent(Protocol):
 class NoAttack:
     """Never jams."""
 
+    batchable = True
+
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
         return np.zeros(core.B, dtype=bool)
 
 
 class GreedyAttack:
     """Jams whenever the budget allows (the most aggressive attacker within the budget)."""
+
+    batchable = True
 
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
         return core.allowed_jam().copy()
@@ -42,6 +68,7 @@ class PeriodicAttack:
     """Wants to jam periods ``k`` with ``(k - offset) mod period < duration`` (in periods); the
     budget cuts what it does not allow."""
 
+    batchable = True
     period: int = 40
     duration: int = 10
     offset: int = 0
@@ -62,6 +89,7 @@ class RandomAttack:
     each period, drawn from the row's generator (the env's ``np_random``); the budget cuts what
     it does not allow."""
 
+    batchable = True
     p_start: float = 0.1
     p_continue: float = 0.8
 
@@ -73,11 +101,13 @@ class RandomAttack:
 
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
         want = np.zeros(core.B, dtype=bool)
-        for i in rows:
-            rng = core.rngs[i]
-            assert rng is not None
-            p = self.p_continue if core.jamming[i] else self.p_start
-            want[i] = rng.random() < p
+        r = np.asarray(rows, dtype=np.int64)
+        rngs = core.rngs
+        # one draw per row, from the row's own generator (so each generator stays where the
+        # scalar env leaves it): the call per row is most of this opponent's cost
+        draws = uniform_draws([rngs[i] for i in r.tolist()])  # type: ignore[misc]
+        p = np.where(np.asarray(core.jamming)[r], self.p_continue, self.p_start)
+        want[r] = draws < p
         return want
 
 
@@ -87,6 +117,7 @@ class SwitchAwareAttack:
     controller mode differs from the plant's (asynchrony), and in the ``lead`` periods before
     the earliest next switch (the last switch plus the dwell time ``tau_d``)."""
 
+    batchable = True
     lead: int = 2
 
     def __post_init__(self) -> None:
@@ -97,12 +128,11 @@ class SwitchAwareAttack:
     def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
         want = np.zeros(core.B, dtype=bool)
         tau, tau_d = core.tau_s, core.cfg.tau_d
-        for i in np.asarray(rows).tolist():
-            if core.ctrl[i] != core.plant[i]:
-                want[i] = True
-                continue
-            since = core.k[i] * tau - core.last_switch_t[i]
-            want[i] = tau_d - self.lead * tau - 1e-9 <= since < tau_d + 1e-9
+        r = np.asarray(rows, dtype=np.int64)
+        asynchronous = np.asarray(core.ctrl)[r] != np.asarray(core.plant)[r]
+        since = np.asarray(core.k)[r] * tau - np.asarray(core.last_switch_t, dtype=float)[r]
+        want[r] = asynchronous | ((tau_d - self.lead * tau - 1e-9 <= since) &
+                                  (since < tau_d + 1e-9))
         return want
 
 
