@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .._types import FloatArray
+from .._types import FloatArray, IntArray
 from ..batch import BatchLoop
 from ..errors import OptionError
 from ..features import (
@@ -42,7 +42,15 @@ from .core import (
     StepOut,
 )
 from .options import AttackerOptions
-from .schedule import ModePlan
+from .schedule import (
+    ModePlan,
+    RowEvents,
+    alternating_modes,
+    draw_random_chunks,
+    draws_nothing,
+    lean_events,
+    plan_events,
+)
 
 
 def log_scaled_rows(x: FloatArray, scale: float) -> FloatArray:
@@ -50,32 +58,9 @@ def log_scaled_rows(x: FloatArray, scale: float) -> FloatArray:
     return np.asarray(_log_scaled_ufunc(x, scale))
 
 
-class _PlanArrays:
-    """One row's :class:`ModePlan`, materialised over its drawn periods: ``mode[k]`` =
-    sigma(t_k), ``grid[k]`` = a switch exactly at t_k, ``last[k]`` = the time of the last switch
-    at or before t_k, ``inside[k]`` = the switches strictly inside period k. The walk is the one
-    of :meth:`ModePlan.current` / :meth:`ModePlan.advance` (tests pin the two together)."""
-
-    def __init__(self, plan: ModePlan) -> None:
-        self.plan = plan
-        self.build()
-
-    def build(self) -> None:
-        plan = self.plan
-        W = plan.drawn_periods + 1
-        mode = np.full(W, plan.initial_mode, dtype=np.int64)
-        last = np.zeros(W)
-        grid = np.zeros(W, dtype=bool)
-        events = plan.switch_events()
-        for j, m, t, on in events:
-            if j < W:
-                mode[j:] = m
-                last[j:] = t
-                if on:
-                    grid[j] = True
-        self.mode, self.last, self.grid = mode, last, grid
-        self.inside = plan._inside
-        self.width = W
+#: a row whose plan draws nothing from its generator (:func:`draws_nothing`): every such row
+#: has the core's one event list, and its ModePlan is made when asked for
+_SAME = "same"
 
 
 class BatchedAttackerCore(BudgetRows):
@@ -108,15 +93,16 @@ class BatchedAttackerCore(BudgetRows):
             AttackerChannelObs(me)
         self.features = fn.features
         self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
-        self.plans: list[_PlanArrays | None] = [None] * B
-        W = cfg.horizon + 2
-        self.W = W
-        # per instant (rows on the last axis, so one instant of every row is one contiguous read)
-        self.MODE = np.zeros((W, B), dtype=np.int64)
-        self.LAST = np.zeros((W, B))
-        self.GRID = np.zeros((W, B), dtype=bool)
-        self.HAS_IN = np.zeros((W, B), dtype=bool)
-        self.widths = np.zeros(B, dtype=np.int64)  # instants drawn per row (plan periods + 1)
+        # each row's plan: its ModePlan, the switch times of its first chunk as
+        # draw_random_chunks drew them, or _SAME (a ModePlan is made from them when needed)
+        self._plans: list[ModePlan | list[float] | str | None] = [None] * B
+        self._rngs: list[np.random.Generator | None] = [None] * B
+        self.chunk = ModePlan.chunk_periods(cfg.horizon, cfg.tau_d, cfg.tau_s,
+                                            opts.switching_spread)
+        self._same: tuple[IntArray, FloatArray, IntArray] | None = None  # _SAME's events
+        #: the rows' switch events and walks (sigma(t_k), a switch at t_k, the last switch)
+        self.events = RowEvents(B, cfg.tau_s, cfg.initial_mode)
+        self.drawn = np.zeros(B, dtype=np.int64)  # periods of each row's plan drawn so far
         self.ready = np.zeros(B, dtype=bool)
         self.k = np.zeros(B, dtype=np.int64)
         self.norm = np.ones(B)
@@ -125,7 +111,8 @@ class BatchedAttackerCore(BudgetRows):
         self.desync = np.zeros(B, dtype=bool)
         self.last_attack_k = np.full(B, -1, dtype=np.int64)
         self.hist = np.ones((B, self.history), dtype=np.float32)
-        self.LOST = np.zeros((W, B), dtype=bool)  # jammed periods of the episode so far
+        # jammed periods of the episode so far (rows on the last axis)
+        self.LOST = np.zeros((max(cfg.horizon, self.chunk) + 2, B), dtype=bool)
         self._ar = np.arange(B)
         self._onehot = np.eye(self.n_modes, dtype=np.float64)
 
@@ -138,64 +125,121 @@ class BatchedAttackerCore(BudgetRows):
     def stopped(self) -> np.ndarray:
         return self.loop.stopped
 
-    def _store_plans(self, rows: list[int], pas: list[_PlanArrays]) -> None:
-        """Write the plans of ``rows`` into the per-instant tables, all rows in one assignment
-        per table."""
-        w = pas[0].width
-        if any(pa.width != w for pa in pas):
-            for i, pa in zip(rows, pas):
-                self._store_plan(i, pa)
-            return
-        self._grow(w)
-        r = np.asarray(rows)
-        self.widths[r] = w
-        mode = np.stack([pa.mode for pa in pas], axis=1)
-        last = np.stack([pa.last for pa in pas], axis=1)
-        self.MODE[:w, r], self.MODE[w:, r] = mode, mode[-1]
-        self.LAST[:w, r], self.LAST[w:, r] = last, last[-1]
-        self.GRID[:, r] = False
-        self.GRID[:w, r] = np.stack([pa.grid for pa in pas], axis=1)
-        self.HAS_IN[:, r] = False
-        for i, pa in zip(rows, pas):
-            ks = [k for k, ins in pa.inside.items() if ins and k < self.W]
-            self.HAS_IN[ks, i] = True
+    # ---------------------------------------------------------------- plans
+    def _lean(self, rngs: list[np.random.Generator]) -> bool:
+        """Whether the plans can be drawn by :func:`draw_random_chunks` (two-mode random
+        switching with a dwell of at least a period: the same draws as ModePlan; the fused
+        core's condition)."""
+        cfg = self.cfg
+        return (self.opts.switching == "random" and cfg.n_modes == 2
+                and cfg.initial_mode in (0, 1) and cfg.tau_d >= cfg.tau_s
+                and all(isinstance(g, np.random.Generator) for g in rngs))
 
-    def _grow(self, width: int) -> None:
-        """Make the per-instant tables at least ``width`` instants long."""
-        if width > self.W:
-            grow = width - self.W
-            self.MODE = np.pad(self.MODE, ((0, grow), (0, 0)), mode="edge")
-            self.LAST = np.pad(self.LAST, ((0, grow), (0, 0)), mode="edge")
-            self.GRID = np.pad(self.GRID, ((0, grow), (0, 0)))
-            self.LOST = np.pad(self.LOST, ((0, grow), (0, 0)))
-            self.HAS_IN = np.pad(self.HAS_IN, ((0, grow), (0, 0)))
-            self.W = width
+    def _new_plan(self, rng: np.random.Generator,
+                  first: SwitchingSignal | None = None) -> ModePlan:
+        cfg, o = self.cfg, self.opts
+        return ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
+                        cfg.initial_mode, rng, spread=o.switching_spread, first=first)
 
-    def _store_plan(self, i: int, pa: _PlanArrays) -> None:
-        self._grow(pa.width)
-        w = self.widths[i] = pa.width
-        self.MODE[:w, i], self.MODE[w:, i] = pa.mode, pa.mode[-1]
-        self.LAST[:w, i], self.LAST[w:, i] = pa.last, pa.last[-1]
-        self.GRID[:, i] = False
-        self.GRID[:w, i] = pa.grid
-        self.HAS_IN[:, i] = False
-        ks = [k for k, ins in pa.inside.items() if ins and k < self.W]
-        self.HAS_IN[ks, i] = True
+    def _same_events(self) -> tuple[IntArray, FloatArray, IntArray] | None:
+        """The one event list of every row when the switching law draws nothing
+        (:func:`draws_nothing`), made once; None otherwise."""
+        cfg = self.cfg
+        if self._same is None and draws_nothing(self.opts.switching, cfg.n_modes):
+            probe = np.random.default_rng(0)
+            before = probe.bit_generator.state
+            ev = plan_events(self._new_plan(probe))
+            if probe.bit_generator.state == before:  # it drew nothing indeed
+                self._same = (np.array([e[0] for e in ev], dtype=np.int64),
+                              np.array([e[1] for e in ev], dtype=np.float64),
+                              np.array([e[2] for e in ev], dtype=np.int64))
+        return self._same
+
+    def modeplan(self, i: int) -> ModePlan:
+        """Row ``i``'s :class:`ModePlan` (made from its drawn first chunk if need be)."""
+        plan = self._plans[i]
+        if plan is None:
+            raise RuntimeError("call reset() first")
+        if isinstance(plan, ModePlan):
+            return plan
+        rng = self._rngs[i]
+        assert rng is not None
+        if isinstance(plan, str):  # _SAME: the plan draws nothing from rng
+            made = self._new_plan(rng)
+        else:
+            cfg = self.cfg
+            modes = alternating_modes(cfg.initial_mode, np.arange(len(plan))).tolist()
+            made = self._new_plan(rng, SwitchingSignal._made(cfg.initial_mode, plan, modes))
+        self._plans[i] = made
+        return made
+
+    @property
+    def plans(self) -> list[ModePlan | None]:
+        """Every row's :class:`ModePlan` (None before its first reset)."""
+        return [None if p is None else self.modeplan(i) for i, p in enumerate(self._plans)]
+
+    def _store_plans(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
+        """Draw the first chunk of the plans of ``rows`` (the draws of ModePlan, row by row,
+        each from its own generator) and write their events; the walks start at t_0."""
+        cfg, o, ev = self.cfg, self.opts, self.events
+        r = np.asarray(rows, dtype=np.int64)
+        same = self._same_events()
+        if same is not None:
+            ev.set_same(r, *same)
+            for i, rng in zip(rows, rngs):
+                self._plans[i] = _SAME
+                self._rngs[i] = rng
+        elif self._lean(rngs):
+            per_row, T, c, mode = draw_random_chunks(rngs, cfg.tau_d, self.chunk * self.tau_s,
+                                                     cfg.initial_mode, o.switching_spread)
+            kept, key, off = lean_events(T, self.tau_s, self.chunk)
+            for i, times, rng in zip(rows, per_row, rngs):
+                self._plans[i] = times
+                self._rngs[i] = rng
+            ev.set_rows(r, c[kept], key[kept], off[kept], mode[kept])
+        else:
+            cs: list[int] = []
+            keys: list[int] = []
+            offs: list[float] = []
+            modes: list[int] = []
+            for ci, (i, rng) in enumerate(zip(rows, rngs)):
+                plan = self._new_plan(rng)
+                self._plans[i] = plan
+                self._rngs[i] = rng
+                for kk, ff, mm in plan_events(plan):
+                    cs.append(ci)
+                    keys.append(kk)
+                    offs.append(ff)
+                    modes.append(mm)
+            ev.set_rows(r, np.asarray(cs, dtype=np.int64), np.asarray(keys, dtype=np.int64),
+                        np.asarray(offs, dtype=np.float64), np.asarray(modes, dtype=np.int64))
+        ev.start(r)
+        self.drawn[r] = self.chunk
+
+    def _extend(self, i: int) -> None:
+        """Row ``i`` outgrew its drawn plan: draw the next chunk (ModePlan._extend) and write
+        the row's events again, its walk after those already applied up to ``t_k``."""
+        plan = self.modeplan(i)
+        k = int(self.k[i])
+        while plan.drawn_periods < k + 1:
+            plan._extend()
+        ev = plan_events(plan)
+        self.events.set_rows(np.array([i]), np.zeros(len(ev), dtype=np.int64),
+                             np.array([e[0] for e in ev], dtype=np.int64),
+                             np.array([e[1] for e in ev], dtype=np.float64),
+                             np.array([e[2] for e in ev], dtype=np.int64))
+        self.events.seek(i, sum(1 for e in ev if e[0] <= 2 * k))
+        self.drawn[i] = plan.drawn_periods
+        W = plan.drawn_periods + 2
+        if W > self.LOST.shape[0]:
+            self.LOST = np.pad(self.LOST, ((0, W - self.LOST.shape[0]), (0, 0)))
 
     def reset_rows(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
         """Reset ``rows`` with their generators (the draws of :meth:`AttackerCore.reset_row`)."""
         if not rows:
             return
-        cfg, o = self.cfg, self.opts
         self.loop.reset(rows=np.asarray(rows))
-        pas = []
-        for i, rng in zip(rows, rngs):
-            plan = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
-                            cfg.initial_mode, rng, spread=o.switching_spread)
-            pa = _PlanArrays(plan)
-            self.plans[i] = pa
-            pas.append(pa)
-        self._store_plans(list(rows), pas)
+        self._store_plans(list(rows), list(rngs))
         r = np.asarray(rows)
         self.LOST[:, r] = False
         self.ready[r] = True
@@ -212,24 +256,6 @@ class BatchedAttackerCore(BudgetRows):
         self.reset_rows([i], [rng])
 
     # ---------------------------------------------------------------- step
-    def _at(self, A: np.ndarray, k: np.ndarray) -> np.ndarray:
-        """Row ``i``'s entry of instant ``k_i`` of a (W, B) table (one read if all rows are at
-        the same instant, as they are unless rows were reset at different times)."""
-        k0 = int(k[0])
-        if (k == k0).all():
-            return A[k0]
-        return A[k, self._ar]
-
-    def _extend_rows(self, rows: np.ndarray) -> None:
-        """Rows whose episode outgrew the drawn plan: draw the next chunk (ModePlan._extend)."""
-        for i in rows.tolist():
-            pa = self.plans[i]
-            assert pa is not None
-            while pa.plan.drawn_periods < int(self.k[i]) + 1:
-                pa.plan._extend()
-            pa.build()
-            self._store_plan(i, pa)
-
     def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
         """Jam where ``actions`` is 1 and the budget allows; step every row (rows outside
         ``rows`` neither jam nor report; the env resets them right after)."""
@@ -247,17 +273,15 @@ class BatchedAttackerCore(BudgetRows):
         a = np.asarray(actions)
         jam, blocked = self._apply_budget(a if a.dtype == np.bool_ else a == 1, active)
         before = self._jamming_before
-        k = self.k
-        late = k + 2 > self.widths  # instant k + 1 not drawn yet: past the first chunk
-        if late.any():
-            self._extend_rows(np.flatnonzero(late))
-        mode = self._at(self.MODE, k)
-        grid = self._at(self.GRID, k)
-        ins_rows = np.flatnonzero(self._at(self.HAS_IN, k)).tolist()
-        inside = {i: self.plans[i].inside[int(k[i])] for i in ins_rows}  # type: ignore[union-attr]
+        k, ev = self.k, self.events
+        late = active & (k >= self.drawn)  # period k not drawn yet: past the first chunk
+        if late.any():  # (rows outside ``rows`` are reset next: their plans are not extended)
+            for i in np.flatnonzero(late).tolist():
+                self._extend(i)
         loop = self.loop
         was_stopped = loop.stopped.copy()
-        loop.step(jam, mode, grid, inside)
+        # the frozen rows' states are restored by the loop: no split maps for them
+        loop.step(jam, ev.plant.copy(), ev.at.copy(), ev.inside(k, ~was_stopped))
         stepped = active & ~was_stopped
         prev = self.log_norm
         norm = loop.norm
@@ -272,6 +296,7 @@ class BatchedAttackerCore(BudgetRows):
         if (jam & stepped).any():
             r = np.flatnonzero(jam & stepped)
             self.LOST[k[r], r] = True
+        ev.advance(k, stepped)
         self.k = np.where(stepped, k + 1, k)
         if o.reward == "growth":
             base = self.log_norm - prev
@@ -318,8 +343,7 @@ class BatchedAttackerCore(BudgetRows):
 
         if self.opts.obs == "full":
             loop, n, m = self.loop, self.n_x, self.n_modes
-            kk = np.minimum(self.k, self.W - 1)
-            plant = self._at(self.MODE, kk)
+            plant = self.events.plant
             put(log_scaled_rows(loop.x, self.opts.state_scale), n)
             for mm in range(m):
                 put(plant == mm)
@@ -329,7 +353,7 @@ class BatchedAttackerCore(BudgetRows):
             put(range_feature_rows(loop.dec_range))
             for v in self._budget_rows():
                 put(v)
-            since = (self.k * self.tau_s - self._at(self.LAST, kk)) / self.cfg.tau_d
+            since = (self.k * self.tau_s - self.events.last_t) / self.cfg.tau_d
             put(np.clip(since, 0.0, SINCE_CLIP))
             put(self.jamming)
             put(self.saturated)
@@ -353,9 +377,7 @@ class BatchedAttackerCore(BudgetRows):
         return DoSSchedule.from_mask(self.LOST[: int(self.k[i]), i], self.tau_s)
 
     def switching_signal(self, i: int) -> SwitchingSignal:
-        pa = self.plans[i]
-        assert pa is not None
-        return pa.plan.signal(int(self.k[i]))
+        return self.modeplan(i).signal(int(self.k[i]))
 
     def trace(self, i: int) -> Any:
         raise OptionError("the batched vector env keeps no per-instant history; make it with "

@@ -196,3 +196,151 @@ def alternating_modes(initial_mode: int, j: IntArray) -> IntArray:
     even switches go there and the odd ones back."""
     first_mode = 0 if initial_mode > 0 else 1
     return np.where(np.asarray(j) % 2 == 0, first_mode, 1 - first_mode).astype(np.int64)
+
+
+# ---------------------------------------------------------------------------------------------
+# Switch events of many rows, walked over rows
+# ---------------------------------------------------------------------------------------------
+#: the key of "no further event" (after a row's last one), the compiled kernel's
+NO_EVENT = 2 ** 62
+
+
+def plan_events(plan: ModePlan) -> list[tuple[int, float, int]]:
+    """A ModePlan's drawn switches as ``(key, offset, new mode)`` in the order
+    :meth:`ModePlan.advance` applies them: key ``2 k`` for a switch exactly at ``t_k`` (offset
+    0), ``2 k + 1`` for one inside period ``k``. A switch at ``t_0`` is never applied, so it is
+    left out. The plan must not have been walked (``advance`` pops what it applied)."""
+    ev = [(2 * k, 0.0, m) for k, m in plan._grid.items() if k >= 1]
+    ev += [(2 * k + 1, off, m) for k, ins in plan._inside.items() for off, m in ins]
+    ev.sort(key=lambda e: e[0])  # stable: the switches inside a period stay in order
+    return ev
+
+
+def lean_events(times: FloatArray, tau_s: float, chunk: int) -> tuple[np.ndarray, IntArray,
+                                                                     FloatArray]:
+    """:meth:`ModePlan._extend`'s reading of the switch times ``times`` of a first chunk of
+    ``chunk`` periods, for all of them at once: ``(kept, key, offset)``, ``kept`` the switches
+    that the plan applies (inside the chunk, or exactly at its end; not at ``t_0``), ``key`` and
+    ``offset`` as in :func:`plan_events` (for every switch; read them at ``kept``)."""
+    ks = np.floor(times / tau_s + GRID_TOL).astype(np.int64)  # sample_index, elementwise
+    off = times - ks * tau_s
+    on = np.abs(off) <= GRID_TOL * tau_s
+    kept = ((ks < chunk) | ((ks == chunk) & on)) & ~(on & (ks == 0))
+    return kept, 2 * ks + (~on), np.where(on, 0.0, off)
+
+
+def draws_nothing(kind: str | SwitchingSignal, n_modes: int) -> bool:
+    """Whether a :class:`ModePlan` of this switching law never draws from its generator, so
+    every row's plan is the same: a given signal, ``periodic``, ``none``, and Corollary 1's
+    rule between two modes (its next mode is the other one, drawn without a call)."""
+    return isinstance(kind, SwitchingSignal) or kind in ("periodic", "none") or \
+        (kind == "corollary" and n_modes == 2)
+
+
+class RowEvents:
+    """The switch events of ``B`` rows and where each row's walk stands: what
+    :meth:`ModePlan.current` / :meth:`ModePlan.advance` give, for every row at once.
+
+    Events, padded per row (``key`` :data:`NO_EVENT` after a row's last): ``key[i, e]``
+    (:func:`plan_events`' keys), ``mode[i, e]`` the new mode, ``offset[i, e]`` the offset from
+    ``t_k``. The walk: ``ptr`` the row's next event, ``next_key`` its key, ``plant`` sigma(t_k),
+    ``at`` a switch exactly at ``t_k``, ``last_t`` the time of the last switch at or before
+    ``t_k`` (0.0 before the first), each (B,). :meth:`inside` lists the switches inside period
+    ``k`` of the rows due, :meth:`advance` moves rows to ``t_{k+1}`` (tests pin both to
+    ModePlan's walk)."""
+
+    def __init__(self, B: int, tau_s: float, initial_mode: int, width: int = 8) -> None:
+        self.B, self.tau_s, self.initial_mode = B, tau_s, initial_mode
+        self.key = np.full((B, width), NO_EVENT, dtype=np.int64)
+        self.mode = np.zeros((B, width), dtype=np.int64)
+        self.offset = np.zeros((B, width))
+        self.ptr = np.zeros(B, dtype=np.int64)
+        self.next_key = np.full(B, NO_EVENT, dtype=np.int64)
+        self.plant = np.full(B, initial_mode, dtype=np.int64)
+        self.at = np.zeros(B, dtype=bool)
+        self.last_t = np.zeros(B)
+
+    def _widen(self, E: int) -> None:
+        if E > self.key.shape[1]:
+            grow = E - self.key.shape[1]
+            self.key = np.pad(self.key, ((0, 0), (0, grow)), constant_values=NO_EVENT)
+            self.mode = np.pad(self.mode, ((0, 0), (0, grow)))
+            self.offset = np.pad(self.offset, ((0, 0), (0, grow)))
+
+    def set_rows(self, r: IntArray, c: IntArray, key: IntArray, offset: FloatArray,
+                 mode: IntArray) -> None:
+        """Rows ``r`` get the events ``key, offset, mode`` (entry ``e`` is of row ``r[c[e]]``,
+        in order); :meth:`start` or :meth:`seek` places their walks."""
+        R = r.size
+        counts = np.bincount(c, minlength=R)
+        self._widen(int(counts.max()) if R else 0)
+        self.key[r] = NO_EVENT
+        pos = np.arange(c.size) - np.repeat(np.cumsum(counts) - counts, counts)
+        rr = r[c]
+        self.key[rr, pos] = key
+        self.mode[rr, pos] = mode
+        self.offset[rr, pos] = offset
+
+    def set_same(self, r: IntArray, key: IntArray, offset: FloatArray, mode: IntArray) -> None:
+        """Rows ``r`` all get the same events (a plan that draws nothing)."""
+        E = len(key)
+        self._widen(E)
+        self.key[r] = NO_EVENT
+        self.key[r, :E] = key
+        self.mode[r, :E] = mode
+        self.offset[r, :E] = offset
+
+    def start(self, r: IntArray) -> None:
+        """Rows ``r`` at ``t_0``: the initial mode, no switch applied (ModePlan's start)."""
+        self.ptr[r] = 0
+        self.plant[r] = self.initial_mode
+        self.at[r] = False
+        self.last_t[r] = 0.0
+        self.next_key[r] = self.key[r, 0]
+
+    def seek(self, i: int, pointer: int) -> None:
+        """Row ``i``'s walk continues at event ``pointer`` (its state at ``t_k`` is kept)."""
+        self.ptr[i] = pointer
+        self.next_key[i] = self.key[i, pointer] if pointer < self.key.shape[1] else NO_EVENT
+
+    def inside(self, k: IntArray, rows: np.ndarray) -> dict[int, list[tuple[float, int]]]:
+        """``{i: [(offset, new mode), ...]}``: the switches strictly inside period ``k_i`` of
+        the rows of the mask ``rows`` that have any (ModePlan.current's second entry)."""
+        due = np.flatnonzero(rows & (self.next_key == 2 * k + 1))
+        if not due.size:
+            return {}
+        E = self.key.shape[1]
+        out: dict[int, list[tuple[float, int]]] = {}
+        for i, p, kk in zip(due.tolist(), self.ptr[due].tolist(), k[due].tolist()):
+            key, offs, modes = self.key[i], self.offset[i], self.mode[i]
+            got = []
+            while p < E and key[p] == 2 * kk + 1:
+                got.append((float(offs[p]), int(modes[p])))
+                p += 1
+            out[i] = got
+        return out
+
+    def advance(self, k: IntArray, rows: np.ndarray) -> None:
+        """Move the rows of the mask ``rows`` from ``t_{k_i}`` to ``t_{k_i + 1}``
+        (ModePlan.advance): the switches inside period ``k_i``, then one exactly at
+        ``t_{k_i + 1}``."""
+        E, tau = self.key.shape[1], self.tau_s
+        key = self.key
+        for target, grid in ((2 * k + 1, False), (2 * k + 2, True)):
+            hit = rows & (self.next_key == target)
+            if grid:
+                self.at = np.where(rows, hit, self.at)
+            while hit.any():
+                h = np.flatnonzero(hit)
+                p = self.ptr[h]
+                self.plant[h] = self.mode[h, p]
+                kh = k[h] + 1 if grid else k[h]
+                self.last_t[h] = kh * tau if grid else kh * tau + self.offset[h, p]
+                p = p + 1
+                self.ptr[h] = p
+                nk = np.where(p < E, key[h, np.minimum(p, E - 1)], NO_EVENT)
+                self.next_key[h] = nk
+                if grid:
+                    break  # one switch at an instant
+                hit = np.zeros(self.B, dtype=bool)
+                hit[h] = nk == target[h]
