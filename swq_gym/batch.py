@@ -124,32 +124,76 @@ def _expm_stack(A: FloatArray) -> FloatArray:
     return R
 
 
+#: segment maps kept by :func:`split_maps`' ``cache`` (as many as the scalar core's Flows keeps)
+SEGMENT_CACHE = 4096
+
+
 def split_maps(G: FloatArray, active: bool, n: int, tau: float, q: np.ndarray,
                mode: np.ndarray, inside: Sequence[Sequence[tuple[float, int]]],
-               exact: bool) -> FloatArray:
+               exact: bool, cache: dict[tuple[int, int, float], FloatArray] | None = None
+               ) -> FloatArray:
     """The period maps of ``R`` rows with switches inside their period, at once: the products
     of :meth:`Flows.active` / :meth:`Flows.passive` (``expm`` of each segment's generator
     ``G[p, q]`` (active, ``G`` is (m, m, 2n, 2n)) or ``G[p]`` (passive), with the exact zero
     block when plant and controller modes agree, segments of zero length skipped), with batched
     ``expm`` and ``matmul``. ``exact``: scipy's ``expm``, equal to the per-matrix calls bit for
-    bit (tests/test_batch.py); otherwise the batched Padé-13 :func:`_expm_stack`."""
-    segs = [segments_of(int(p0), list(ins), tau) for p0, ins in zip(mode, inside)]
-    S = max(len(sg) for sg in segs)
-    R = len(segs)
+    bit (tests/test_batch.py); otherwise the batched Padé-13 :func:`_expm_stack`.
+
+    The segments are :func:`~swq_gym.flows.segments_of`'s; each distinct ``(p, q, dt)`` is
+    exponentiated once, all of them in one ``expm`` call over a stack (scipy's ``expm`` treats
+    each matrix of a stack alone, so equal inputs give equal maps, bit for bit), and looked up
+    first in ``cache`` (``{(p, q or -1, dt): map}``, kept across calls by the caller, at most
+    :data:`SEGMENT_CACHE` maps) when given: periodic or given switching repeats its offsets."""
+    R = len(inside)
+    S = max(len(ins) for ins in inside) + 1
     size = G.shape[-1]
-    M = np.broadcast_to(np.eye(size), (R, size, size)).copy()
-    for j in range(S):
-        has = np.array([j < len(sg) and sg[j][1] > 0 for sg in segs])
-        if not has.any():
-            continue
-        p = np.array([sg[j][0] if j < len(sg) else 0 for sg in segs])
-        dt = np.array([sg[j][1] if j < len(sg) else 0.0 for sg in segs])
-        Gj = G[p, q] if active else G[p]
-        Gdt = Gj * dt[:, None, None]
+    p = np.zeros((S, R), dtype=np.int64)
+    dt = np.zeros((S, R))
+    for r, (p0, ins) in enumerate(zip(mode.tolist(), inside)):
+        for j, (pj, dtj) in enumerate(segments_of(p0, list(ins), tau)):
+            p[j, r] = pj
+            dt[j, r] = dtj
+    has = dt > 0
+    qq = np.broadcast_to(np.asarray(q, dtype=np.int64) if active else np.int64(-1), (R,))
+    # the distinct segments, in first-seen order
+    keys = list(zip(p[has].tolist(), np.broadcast_to(qq, (S, R))[has].tolist(),
+                    dt[has].tolist()))
+    slot: dict[tuple[int, int, float], int] = {}
+    maps: list[FloatArray | None] = []
+    for key in keys:
+        if key not in slot:
+            slot[key] = len(maps)
+            maps.append(cache.get(key) if cache is not None else None)
+    todo = [j for j, M in enumerate(maps) if M is None]
+    if todo:
+        uniq = list(slot)
+        tp = np.array([uniq[j][0] for j in todo], dtype=np.int64)
+        tq = np.array([uniq[j][1] for j in todo], dtype=np.int64)
+        tdt = np.array([uniq[j][2] for j in todo])
+        Gj = G[tp, tq] if active else G[tp]
+        Gdt = Gj * tdt[:, None, None]
         E = expm(Gdt) if exact else _expm_stack(Gdt)
         if active:
-            E[:, n:, :n] = np.where((p == q)[:, None, None], 0.0, E[:, n:, :n])
-        M = np.where(has[:, None, None], np.matmul(E, M), M)
+            E[:, n:, :n] = np.where((tp == tq)[:, None, None], 0.0, E[:, n:, :n])
+        if cache is not None and len(cache) + len(todo) > SEGMENT_CACHE:
+            cache.clear()
+        for j, Ej in zip(todo, E):
+            maps[j] = Ej
+            if cache is not None:
+                Ej.setflags(write=False)
+                cache[uniq[j]] = Ej
+    stack = np.stack(maps) if maps else np.empty((0, size, size))  # type: ignore[arg-type]
+    idx = np.full((S, R), -1, dtype=np.int64)
+    idx[has] = [slot[key] for key in keys]
+    eye = np.eye(size)
+    M = np.broadcast_to(eye, (R, size, size)).copy()
+    for j in range(S):
+        hj = has[j]
+        if not hj.any():
+            continue
+        E = np.broadcast_to(eye, (R, size, size)).copy()
+        E[hj] = stack[idx[j, hj]]
+        M = np.where(hj[:, None, None], np.matmul(E, M), M)
     return M
 
 
@@ -239,6 +283,8 @@ class BatchLoop:
         self.divergence_threshold = proto.divergence_threshold
         self.active = proto.active
         self.exact = bool(exact)
+        #: split_maps' segment maps {(p, q, dt): map}, kept across steps
+        self._segment_maps: dict[tuple[int, int, float], FloatArray] = {}
         self.H = int(history)
         self.kind = "s1" if strategy.startswith("S1") else \
             "s4" if strategy.startswith("S4") else strategy.lower()
@@ -521,7 +567,7 @@ class BatchLoop:
         rows = list(inside)
         G = self.G_active if self.active else self.G_passive
         return rows, split_maps(G, self.active, self.n, self.tau, self.q[rows], mode[rows],
-                                [inside[i] for i in rows], self.exact)
+                                [inside[i] for i in rows], self.exact, self._segment_maps)
 
     def _flow(self, mode: np.ndarray, inside: Inside) -> None:
         """The plant (and predictor or held input) over the period: the tabulated period map,

@@ -230,3 +230,38 @@ def test_bench_batch_rate_runs() -> None:
 
     assert s1_batch_periods_per_s(0.0, batch=4) > 0
     assert s1_batch_periods_per_s(0.0, batch=4, exact=False) > 0
+
+
+@pytest.mark.parametrize("active", [True, False])
+def test_split_maps_are_the_scalar_flows_bit_for_bit(active: bool) -> None:
+    """split_maps (distinct segments exponentiated once, in one stacked expm call, and looked
+    up in a cache kept across calls) against the scalar core's Flows.active / Flows.passive per
+    row, bit for bit: one, two and three switches in a period, plant and controller modes
+    equal or not, offsets repeated across rows and calls, on every system."""
+    from swq_gym.batch import SEGMENT_CACHE, split_maps
+    from swq_gym.flows import Flows, segments_of
+
+    rng = np.random.default_rng(4)
+    for name in "ABC":
+        sysm = SYS[name]
+        bl = BatchLoop(sysm, "S1" if active else "S3", 3, batch=1)
+        flows = Flows(sysm)
+        G = bl.G_active if active else bl.G_passive
+        tau, m, n = sysm.tau_s, sysm.n_modes, sysm.n_x
+        pool = rng.uniform(0.01, 0.99, 5) * tau  # a few offsets, so rows repeat them
+        cache: dict = {}
+        for _ in range(4):
+            R = 12
+            mode = rng.integers(0, m, R)
+            q = rng.integers(0, m, R)
+            inside = []
+            for _r in range(R):
+                offs = np.sort(rng.choice(pool, rng.integers(1, 4), replace=False)).tolist()
+                inside.append([(o, int(rng.integers(0, m))) for o in offs])
+            for c in (None, cache):
+                M = split_maps(G, active, n, tau, q, mode, inside, True, c)
+                for r in range(R):
+                    segs = segments_of(int(mode[r]), inside[r], tau)
+                    ref = flows.active(segs, int(q[r])) if active else flows.passive(segs)
+                    assert M[r].tobytes() == np.ascontiguousarray(ref).tobytes(), (name, r)
+        assert 0 < len(cache) <= SEGMENT_CACHE
