@@ -185,15 +185,14 @@ def split_maps(G: FloatArray, active: bool, n: int, tau: float, q: np.ndarray,
     stack = np.stack(maps) if maps else np.empty((0, size, size))  # type: ignore[arg-type]
     idx = np.full((S, R), -1, dtype=np.int64)
     idx[has] = [slot[key] for key in keys]
-    eye = np.eye(size)
-    M = np.broadcast_to(eye, (R, size, size)).copy()
-    for j in range(S):
-        hj = has[j]
-        if not hj.any():
-            continue
-        E = np.broadcast_to(eye, (R, size, size)).copy()
-        E[hj] = stack[idx[j, hj]]
-        M = np.where(hj[:, None, None], np.matmul(E, M), M)
+    M = np.empty((R, size, size))
+    M[:] = np.eye(size)
+    for j in range(S):  # M = E_j @ M in the rows that have segment j (Flows' product)
+        rows = np.flatnonzero(has[j])
+        if rows.size == R:
+            M = np.matmul(stack[idx[j]], M)
+        elif rows.size:
+            M[rows] = np.matmul(stack[idx[j, rows]], M[rows])
     return M
 
 

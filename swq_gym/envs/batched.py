@@ -67,6 +67,10 @@ class BatchedAttackerCore(BudgetRows):
     """Attacker rows over one :class:`BatchLoop` (see the module docstring); the interface of
     :class:`~swq_gym.envs.core.AttackerCore` that the vector env and its SB3 adapter use."""
 
+    #: every array a step returns is made in that step and held by nobody else, so the vector
+    #: env hands them out without copying them
+    fresh_outputs = True
+
     def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions,
                  exact: bool = True) -> None:
         if isinstance(batch, bool) or int(batch) != batch or batch < 1:
@@ -314,14 +318,17 @@ class BatchedAttackerCore(BudgetRows):
             if why.startswith("diverged") or "overflow" in why:
                 t_div[i] = o.divergence_bonus
         reward = base + t_sat + t_des + t_jam + t_div
-        terms = np.empty((B, 5))
+        terms = np.empty((5, B))  # term-major: one contiguous row a term (handed out as .T)
         for j, col in enumerate((base, t_sat, t_des, t_jam, t_div)):
-            terms[:, j] = col
+            terms[j] = col
         off = ~stepped
         if off.any():
             reward[off] = 0.0
-            terms[off] = 0.0
-        return StepOut(reward, terms, self.term_names, terminated, blocked, jam)  # type: ignore[arg-type]
+            terms[:, off] = 0.0
+        # every array is made in this step and held by nobody else (fresh_outputs): jam is
+        # kept as self.jamming and the norms as self.norm, which resets write into, so copies
+        return StepOut(reward, terms.T, self.term_names, terminated, blocked,  # type: ignore[arg-type]
+                       jam.copy(), self.norm.copy())
 
     # ---------------------------------------------------------------- observations
     def _budget_rows(self) -> list[FloatArray]:
@@ -333,7 +340,9 @@ class BatchedAttackerCore(BudgetRows):
 
     def observe(self) -> np.ndarray:
         """(B, d) float32 observations, checked finite (built feature by feature as (d, B))."""
-        buf = np.empty((self.features.size, self.B))
+        # float32 from the start (each value rounds once, as a cast of the whole would round
+        # it): the transposition below then moves half the bytes
+        buf = np.empty((self.features.size, self.B), dtype=np.float32)
         j = 0
 
         def put(v: Any, rows: int = 1) -> None:
@@ -367,7 +376,7 @@ class BatchedAttackerCore(BudgetRows):
             for v in self._budget_rows():
                 put(v)
             put(self._time())
-        out = np.ascontiguousarray(buf.T, dtype=np.float32)
+        out = np.ascontiguousarray(buf.T)
         if not np.isfinite(out).all():  # pragma: no cover - guarded by the clips
             raise FloatingPointError("non-finite observation")
         return out
