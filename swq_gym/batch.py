@@ -225,11 +225,14 @@ class _Table:
                 out[:, rows] = T[j] @ z[:, rows]
         return out
 
-    def exact_rows(self, idx: np.ndarray, z: FloatArray) -> FloatArray:
+    def exact_rows(self, idx: np.ndarray, z: FloatArray, contiguous: bool = True) -> FloatArray:
         """``T[idx_i] @ z_i`` with the scalar core's BLAS call per row (bit for bit ``M @ z``);
-        the fast mode uses it too for the few rows of Cases 7-8."""
+        the fast mode uses it too for the few rows of Cases 7-8. ``contiguous=False``: the
+        (r, B) result as a transposed view (the same values, one pass less), for a caller that
+        copies its rows out anyway."""
         zt = np.ascontiguousarray(z.T)
-        return np.ascontiguousarray(np.matmul(self.T[idx], zt[:, :, None])[:, :, 0].T)
+        out = np.matmul(self.T[idx], zt[:, :, None])[:, :, 0].T
+        return np.ascontiguousarray(out) if contiguous else out
 
 
 class BatchLoop:
@@ -572,12 +575,11 @@ class BatchLoop:
         """The plant (and predictor or held input) over the period: the tabulated period map,
         or the split map (:meth:`_split_maps`) in rows with a switch inside."""
         n = self.n
-        if self.active:
-            zin = np.concatenate([self.x, self.e])
-            z = self.T_flow(mode * self.m + self.q, zin)
-        else:
-            zin = np.concatenate([self.x, self.u])
-            z = self.T_flow(mode, zin)
+        zin = np.concatenate([self.x, self.e if self.active else self.u])
+        idx = mode * self.m + self.q if self.active else mode
+        # exact: a transposed view, whose rows are copied out below (x, e are contiguous)
+        z = self.T_flow.exact_rows(idx, zin, contiguous=False) if self.exact else \
+            self.T_flow(idx, zin)
         if inside:
             rows, M = self._split_maps(mode, inside)
             zr = np.ascontiguousarray(zin[:, rows].T)
