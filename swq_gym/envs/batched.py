@@ -45,11 +45,12 @@ from .options import AttackerOptions
 from .schedule import (
     ModePlan,
     RowEvents,
-    alternating_modes,
     draw_random_chunks,
+    drawn_in_one_pass,
     draws_nothing,
     lean_events,
     plan_events,
+    plan_from_first_chunk,
 )
 
 
@@ -131,19 +132,15 @@ class BatchedAttackerCore(BudgetRows):
 
     # ---------------------------------------------------------------- plans
     def _lean(self, rngs: list[np.random.Generator]) -> bool:
-        """Whether the plans can be drawn by :func:`draw_random_chunks` (two-mode random
-        switching with a dwell of at least a period: the same draws as ModePlan; the fused
-        core's condition)."""
+        """Whether the plans are drawn by :func:`draw_random_chunks` (as the fused core's)."""
         cfg = self.cfg
-        return (self.opts.switching == "random" and cfg.n_modes == 2
-                and cfg.initial_mode in (0, 1) and cfg.tau_d >= cfg.tau_s
-                and all(isinstance(g, np.random.Generator) for g in rngs))
+        return drawn_in_one_pass(self.opts.switching, cfg.n_modes, cfg.initial_mode,
+                                 cfg.tau_d, cfg.tau_s, rngs)
 
-    def _new_plan(self, rng: np.random.Generator,
-                  first: SwitchingSignal | None = None) -> ModePlan:
+    def _new_plan(self, rng: np.random.Generator) -> ModePlan:
         cfg, o = self.cfg, self.opts
         return ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
-                        cfg.initial_mode, rng, spread=o.switching_spread, first=first)
+                        cfg.initial_mode, rng, spread=o.switching_spread)
 
     def _same_events(self) -> tuple[IntArray, FloatArray, IntArray] | None:
         """The one event list of every row when the switching law draws nothing
@@ -171,9 +168,9 @@ class BatchedAttackerCore(BudgetRows):
         if isinstance(plan, str):  # _SAME: the plan draws nothing from rng
             made = self._new_plan(rng)
         else:
-            cfg = self.cfg
-            modes = alternating_modes(cfg.initial_mode, np.arange(len(plan))).tolist()
-            made = self._new_plan(rng, SwitchingSignal._made(cfg.initial_mode, plan, modes))
+            cfg, o = self.cfg, self.opts
+            made = plan_from_first_chunk(plan, o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon,
+                                         cfg.n_modes, cfg.initial_mode, rng, o.switching_spread)
         self._plans[i] = made
         return made
 

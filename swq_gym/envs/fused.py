@@ -64,11 +64,18 @@ from ..kernels import (
     attacker_ready,
     attacker_step,
 )
-from ..timing import GRID_TOL, DoSSchedule, FrequencyDurationBudget, SwitchingSignal
+from ..timing import DoSSchedule, FrequencyDurationBudget, SwitchingSignal
 from .config import LoopConfig, robustness_unsupported
 from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
-from .schedule import ModePlan, alternating_modes, draw_random_chunks
+from .schedule import (
+    ModePlan,
+    draw_random_chunks,
+    drawn_in_one_pass,
+    lean_events,
+    plan_events,
+    plan_from_first_chunk,
+)
 
 #: strategies the fused core runs
 FUSED_STRATEGIES = ("S1", "S1-cor")
@@ -285,13 +292,11 @@ class FusedAttackerCore:
 
     # ---------------------------------------------------------------- plans
     def _lean(self, rngs: list[np.random.Generator]) -> bool:
-        """Whether the plans can be drawn by :func:`draw_random_chunks` (the default switching:
-        random between two modes, with a dwell of at least a period, so no two switches share
-        an instant; the same draws as ModePlan, tests/test_fused.py)."""
+        """Whether the plans can be drawn by :func:`draw_random_chunks`
+        (:func:`~swq_gym.envs.schedule.drawn_in_one_pass`; tests/test_fused.py)."""
         cfg = self.cfg
-        return (self.opts.switching == "random" and cfg.n_modes == 2
-                and cfg.initial_mode in (0, 1) and cfg.tau_d >= cfg.tau_s
-                and all(isinstance(g, np.random.Generator) for g in rngs))
+        return drawn_in_one_pass(self.opts.switching, cfg.n_modes, cfg.initial_mode,
+                                 cfg.tau_d, cfg.tau_s, rngs)
 
     def modeplan(self, i: int) -> ModePlan:
         """Row ``i``'s :class:`ModePlan` (made from its drawn first chunk if need be)."""
@@ -302,10 +307,8 @@ class FusedAttackerCore:
             return plan
         cfg, o, rng = self.cfg, self.opts, self._rngs[i]
         assert rng is not None
-        modes = alternating_modes(cfg.initial_mode, np.arange(len(plan))).tolist()
-        first = SwitchingSignal._made(cfg.initial_mode, plan, modes)
-        made = ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
-                        cfg.initial_mode, rng, spread=o.switching_spread, first=first)
+        made = plan_from_first_chunk(plan, o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon,
+                                     cfg.n_modes, cfg.initial_mode, rng, o.switching_spread)
         self._plans[i] = made
         return made
 
@@ -314,14 +317,8 @@ class FusedAttackerCore:
         """Every row's :class:`ModePlan` (None before its first reset)."""
         return [None if p is None else self.modeplan(i) for i, p in enumerate(self._plans)]
 
-    @staticmethod
-    def _plan_events(plan: ModePlan) -> list[tuple[int, float, int]]:
-        """A ModePlan's switches as ``(key, offset, new mode)`` in the order ModePlan.advance
-        applies them (a switch at ``t_0`` is never applied, so it is left out)."""
-        ev = [(2 * k, 0.0, m) for k, m in plan._grid.items() if k >= 1]
-        ev += [(2 * k + 1, off, m) for k, ins in plan._inside.items() for off, m in ins]
-        ev.sort(key=lambda e: e[0])  # stable: the switches inside a period stay in order
-        return ev
+    #: a ModePlan's switches as ``(key, offset, new mode)`` (the kernel's keys)
+    _plan_events = staticmethod(plan_events)
 
     def _set_events(self, r: np.ndarray, c: np.ndarray, key: np.ndarray, off: FloatArray,
                     mode: np.ndarray, pointer: int = 0) -> None:
@@ -360,16 +357,11 @@ class FusedAttackerCore:
             per_row, T, c, mode = draw_random_chunks(rngs, cfg.tau_d, self.chunk * tau,
                                                      cfg.initial_mode, o.switching_spread)
             # ModePlan._extend's reading of each switch, for all of them at once
-            ks = np.floor(T / tau + GRID_TOL).astype(np.int64)
-            off = T - ks * tau
-            on = np.abs(off) <= GRID_TOL * tau
-            K = self.chunk
-            keep = ((ks < K) | ((ks == K) & on)) & ~(on & (ks == 0))
-            key = 2 * ks + (~on)
+            keep, key, off = lean_events(T, tau, self.chunk)
             for i, times, rng in zip(rows, per_row, rngs):
                 self._plans[i] = times
                 self._rngs[i] = rng
-            self._set_events(r, c[keep], key[keep], np.where(on, 0.0, off)[keep], mode[keep])
+            self._set_events(r, c[keep], key[keep], off[keep], mode[keep])
             return
         cs, keys, offs, modes = [], [], [], []
         for ci, (i, rng) in enumerate(zip(rows, rngs)):

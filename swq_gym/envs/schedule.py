@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from .._types import FloatArray, IntArray
+from ..kernels import NO_EVENT  # the key after a row's last event (the kernel's)
 from ..timing import (
     GRID_TOL,
     SwitchingSignal,
@@ -201,10 +202,6 @@ def alternating_modes(initial_mode: int, j: IntArray) -> IntArray:
 # ---------------------------------------------------------------------------------------------
 # Switch events of many rows, walked over rows
 # ---------------------------------------------------------------------------------------------
-#: the key of "no further event" (after a row's last one), the compiled kernel's
-NO_EVENT = 2 ** 62
-
-
 def plan_events(plan: ModePlan) -> list[tuple[int, float, int]]:
     """A ModePlan's drawn switches as ``(key, offset, new mode)`` in the order
     :meth:`ModePlan.advance` applies them: key ``2 k`` for a switch exactly at ``t_k`` (offset
@@ -235,6 +232,26 @@ def draws_nothing(kind: str | SwitchingSignal, n_modes: int) -> bool:
     rule between two modes (its next mode is the other one, drawn without a call)."""
     return isinstance(kind, SwitchingSignal) or kind in ("periodic", "none") or \
         (kind == "corollary" and n_modes == 2)
+
+
+def drawn_in_one_pass(kind: str | SwitchingSignal, n_modes: int, initial_mode: int,
+                      tau_d: float, tau_s: float, rngs: list[np.random.Generator]) -> bool:
+    """Whether the first chunks of these plans can be drawn by :func:`draw_random_chunks`
+    (two-mode ``random`` switching with a dwell of at least a period, so no two switches share
+    an instant; the same draws as ModePlan)."""
+    return (kind == "random" and n_modes == 2 and initial_mode in (0, 1) and tau_d >= tau_s
+            and all(isinstance(g, np.random.Generator) for g in rngs))
+
+
+def plan_from_first_chunk(times: list[float], kind: str | SwitchingSignal, tau_d: float,
+                          tau_s: float, chunk: int, n_modes: int, initial_mode: int,
+                          rng: np.random.Generator, spread: float) -> ModePlan:
+    """The :class:`ModePlan` whose first chunk :func:`draw_random_chunks` drew as ``times``
+    from ``rng`` (later chunks are drawn from ``rng`` as the plan's own)."""
+    modes = alternating_modes(initial_mode, np.arange(len(times))).tolist()
+    first = SwitchingSignal._made(initial_mode, times, modes)
+    return ModePlan(kind, tau_d, tau_s, chunk, n_modes, initial_mode, rng, spread=spread,
+                    first=first)
 
 
 class RowEvents:
