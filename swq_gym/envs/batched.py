@@ -3,13 +3,13 @@ and the shell that the batched attacker and defender cores share.
 
 :class:`BatchedAttackerCore` is :class:`~swq_gym.envs.core.AttackerCore` with every per-row
 Python step replaced by numpy over rows: the closed loops are one :class:`BatchLoop` (S1, S1-cor,
-S2, S3, S4-TT, S4-ET), the mode plans are materialised per row at reset into arrays
-(:class:`PlanTables`: mode at each instant, grid switches, switches inside periods, time of the
-last switch), and observations, masks and rewards are computed for all rows at once. Nothing
-about the physics is new: the loop is the batched core, the switching signals come from the same
-:class:`~swq_gym.envs.schedule.ModePlan` draws, the budget is the same batched API. The
-defender's batched core (:mod:`swq_gym.envs.batched_defender`) is built on the same pieces
-(:class:`BatchedRows`, :class:`PlanTables`, :func:`make_batch_loop`, :class:`Columns`).
+S2, S3, S4-TT, S4-ET), the switching plans are each row's switch events walked over rows
+(:class:`~swq_gym.envs.schedule.RowEvents`), and observations, masks and rewards are computed
+for all rows at once. Nothing about the physics is new: the loop is the batched core, the
+switching signals come from the same :class:`~swq_gym.envs.schedule.ModePlan` draws, the budget
+is the same batched API. The defender's batched core (:mod:`swq_gym.envs.batched_defender`) is
+built on the shared pieces (:class:`BatchedRows`, :class:`PlanTables`, :func:`make_batch_loop`,
+:class:`Columns`).
 
 Parity with the scalar env (one :class:`AttackerCore` row per env, tests/test_envs.py): with
 ``exact=True`` (the default) the trajectories - states, ranges, jams, blocked jams, terminations
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .._types import FloatArray
+from .._types import FloatArray, IntArray
 from ..batch import BatchLoop
 from ..errors import OptionError
 from ..features import (
@@ -47,7 +47,16 @@ from .core import (
     since_switch_value,
 )
 from .options import AttackerOptions
-from .schedule import ModePlan
+from .schedule import (
+    ModePlan,
+    RowEvents,
+    draw_random_chunks,
+    drawn_in_one_pass,
+    draws_nothing,
+    lean_events,
+    plan_events,
+    plan_from_first_chunk,
+)
 
 
 def log_scaled_rows(x: FloatArray, scale: float) -> FloatArray:
@@ -200,11 +209,12 @@ class PlanTables:
 
 
 class Columns:
-    """An observation built feature by feature as a (d, B) float64 buffer, handed out as (B, d)
-    float32 and checked finite."""
+    """An observation built feature by feature as a (d, B) float32 buffer (each value rounds
+    once, as a cast of the whole would round it; the transposition then moves half the bytes),
+    handed out as (B, d) and checked finite."""
 
     def __init__(self, d: int, B: int) -> None:
-        self.buf = np.empty((d, B))
+        self.buf = np.empty((d, B), dtype=np.float32)
         self.j = 0
 
     def put(self, v: Any, rows: int = 1) -> None:
@@ -213,7 +223,7 @@ class Columns:
 
     def done(self) -> np.ndarray:
         assert self.j == self.buf.shape[0]
-        out = np.ascontiguousarray(self.buf.T, dtype=np.float32)
+        out = np.ascontiguousarray(self.buf.T)
         if not np.isfinite(out).all():  # pragma: no cover - guarded by the clips
             raise FloatingPointError("non-finite observation")
         return out
@@ -282,9 +292,18 @@ class BatchedRows(BudgetRows):
                           "render_mode='rgb_array' (or core='rows') to render or trace rows")
 
 
+#: a row whose plan draws nothing from its generator (:func:`draws_nothing`): every such row
+#: has the core's one event list, and its ModePlan is made when asked for
+_SAME = "same"
+
+
 class BatchedAttackerCore(BatchedRows):
     """Attacker rows over one :class:`BatchLoop` (see the module docstring); the interface of
     :class:`~swq_gym.envs.core.AttackerCore` that the vector env and its SB3 adapter use."""
+
+    #: every array a step returns is made in that step and held by nobody else, so the vector
+    #: env hands them out without copying them
+    fresh_outputs = True
 
     def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions,
                  exact: bool = True) -> None:
@@ -297,27 +316,140 @@ class BatchedAttackerCore(BatchedRows):
             AttackerChannelObs(me)
         self.features = fn.features
         self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
-        self.plans = PlanTables(B, cfg.horizon + 2)
+        # each row's plan: its ModePlan, the switch times of its first chunk as
+        # draw_random_chunks drew them, or _SAME (a ModePlan is made from them when needed)
+        self._plans: list[ModePlan | list[float] | str | None] = [None] * B
+        self._rngs: list[np.random.Generator | None] = [None] * B
+        self.chunk = ModePlan.chunk_periods(cfg.horizon, cfg.tau_d, cfg.tau_s,
+                                            opts.switching_spread)
+        self._same: tuple[IntArray, FloatArray, IntArray] | None = None  # _SAME's events
+        #: the rows' switch events and walks (sigma(t_k), a switch at t_k, the last switch)
+        self.events = RowEvents(B, cfg.tau_s, cfg.initial_mode)
+        self.drawn = np.zeros(B, dtype=np.int64)  # periods of each row's plan drawn so far
         self.norm = np.ones(B)
         self.log_norm = np.zeros(B)
         self.saturated = np.zeros(B, dtype=bool)
         self.desync = np.zeros(B, dtype=bool)
         self.last_attack_k = np.full(B, -1, dtype=np.int64)
-        self.LOST = np.zeros((cfg.horizon + 2, B), dtype=bool)  # jammed periods so far
+        # jammed periods of the episode so far (rows on the last axis)
+        self.LOST = np.zeros((max(cfg.horizon, self.chunk) + 2, B), dtype=bool)
+        self._ar = np.arange(B)
+        self._onehot = np.eye(self.n_modes, dtype=np.float64)
 
-    # ---------------------------------------------------------------- rows
+    # ---------------------------------------------------------------- plans
+    def _lean(self, rngs: list[np.random.Generator]) -> bool:
+        """Whether the plans are drawn by :func:`draw_random_chunks` (as the fused core's)."""
+        cfg = self.cfg
+        return drawn_in_one_pass(self.opts.switching, cfg.n_modes, cfg.initial_mode,
+                                 cfg.tau_d, cfg.tau_s, rngs)
+
+    def _new_plan(self, rng: np.random.Generator) -> ModePlan:
+        cfg, o = self.cfg, self.opts
+        return ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
+                        cfg.initial_mode, rng, spread=o.switching_spread)
+
+    def _same_events(self) -> tuple[IntArray, FloatArray, IntArray] | None:
+        """The one event list of every row when the switching law draws nothing
+        (:func:`draws_nothing`), made once; None otherwise."""
+        cfg = self.cfg
+        if self._same is None and draws_nothing(self.opts.switching, cfg.n_modes):
+            probe = np.random.default_rng(0)
+            before = probe.bit_generator.state
+            ev = plan_events(self._new_plan(probe))
+            if probe.bit_generator.state == before:  # it drew nothing indeed
+                self._same = (np.array([e[0] for e in ev], dtype=np.int64),
+                              np.array([e[1] for e in ev], dtype=np.float64),
+                              np.array([e[2] for e in ev], dtype=np.int64))
+        return self._same
+
+    def modeplan(self, i: int) -> ModePlan:
+        """Row ``i``'s :class:`ModePlan` (made from its drawn first chunk if need be)."""
+        plan = self._plans[i]
+        if plan is None:
+            raise RuntimeError("call reset() first")
+        if isinstance(plan, ModePlan):
+            return plan
+        rng = self._rngs[i]
+        assert rng is not None
+        if isinstance(plan, str):  # _SAME: the plan draws nothing from rng
+            made = self._new_plan(rng)
+        else:
+            cfg, o = self.cfg, self.opts
+            made = plan_from_first_chunk(plan, o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon,
+                                         cfg.n_modes, cfg.initial_mode, rng, o.switching_spread)
+        self._plans[i] = made
+        return made
+
+    @property
+    def plans(self) -> list[ModePlan | None]:
+        """Every row's :class:`ModePlan` (None before its first reset)."""
+        return [None if p is None else self.modeplan(i) for i, p in enumerate(self._plans)]
+
+    def _store_plans(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
+        """Draw the first chunk of the plans of ``rows`` (the draws of ModePlan, row by row,
+        each from its own generator) and write their events; the walks start at t_0."""
+        cfg, o, ev = self.cfg, self.opts, self.events
+        r = np.asarray(rows, dtype=np.int64)
+        same = self._same_events()
+        if same is not None:
+            ev.set_same(r, *same)
+            for i, rng in zip(rows, rngs):
+                self._plans[i] = _SAME
+                self._rngs[i] = rng
+        elif self._lean(rngs):
+            per_row, T, c, mode = draw_random_chunks(rngs, cfg.tau_d, self.chunk * self.tau_s,
+                                                     cfg.initial_mode, o.switching_spread)
+            kept, key, off = lean_events(T, self.tau_s, self.chunk)
+            for i, times, rng in zip(rows, per_row, rngs):
+                self._plans[i] = times
+                self._rngs[i] = rng
+            ev.set_rows(r, c[kept], key[kept], off[kept], mode[kept])
+        else:
+            cs: list[int] = []
+            keys: list[int] = []
+            offs: list[float] = []
+            modes: list[int] = []
+            for ci, (i, rng) in enumerate(zip(rows, rngs)):
+                plan = self._new_plan(rng)
+                self._plans[i] = plan
+                self._rngs[i] = rng
+                for kk, ff, mm in plan_events(plan):
+                    cs.append(ci)
+                    keys.append(kk)
+                    offs.append(ff)
+                    modes.append(mm)
+            ev.set_rows(r, np.asarray(cs, dtype=np.int64), np.asarray(keys, dtype=np.int64),
+                        np.asarray(offs, dtype=np.float64), np.asarray(modes, dtype=np.int64))
+        ev.start(r)
+        self.drawn[r] = self.chunk
+
+    def _extend(self, i: int) -> None:
+        """Row ``i`` outgrew its drawn plan: draw the next chunk (ModePlan._extend) and write
+        the row's events again, its walk after those already applied up to ``t_k``."""
+        plan = self.modeplan(i)
+        k = int(self.k[i])
+        while plan.drawn_periods < k + 1:
+            plan._extend()
+        ev = plan_events(plan)
+        self.events.set_rows(np.array([i]), np.zeros(len(ev), dtype=np.int64),
+                             np.array([e[0] for e in ev], dtype=np.int64),
+                             np.array([e[1] for e in ev], dtype=np.float64),
+                             np.array([e[2] for e in ev], dtype=np.int64))
+        self.events.seek(i, sum(1 for e in ev if e[0] <= 2 * k))
+        self.drawn[i] = plan.drawn_periods
+        W = plan.drawn_periods + 2
+        if W > self.LOST.shape[0]:
+            self.LOST = np.pad(self.LOST, ((0, W - self.LOST.shape[0]), (0, 0)))
+
     def reset_rows(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
         """Reset ``rows`` with their generators (the draws of :meth:`AttackerCore.reset_row`)."""
         if not rows:
             return
-        cfg, o = self.cfg, self.opts
         if len(rows) == self.B and np.array_equal(rows, np.arange(self.B)):
             self.loop.reset()  # every row: slices, much faster than indices into the rings
         else:
             self.loop.reset(rows=np.asarray(rows))
-        self.plans.store(rows, [
-            ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
-                     cfg.initial_mode, rng, spread=o.switching_spread) for rng in rngs])
+        self._store_plans(list(rows), list(rngs))
         r = np.asarray(rows)
         self.LOST[:, r] = False
         self.ready[r] = True
@@ -342,15 +474,15 @@ class BatchedAttackerCore(BatchedRows):
         a = np.asarray(actions)
         jam, blocked = self._apply_budget(a if a.dtype == np.bool_ else a == 1, active)
         before = self._jamming_before
-        k = self.k
-        plans = self.plans
-        plans.cover_next(k, active)
-        mode = plans.at(plans.MODE, k)
-        grid = plans.at(plans.GRID, k)
-        inside = plans.inside(k)
+        k, ev = self.k, self.events
+        late = active & (k >= self.drawn)  # period k not drawn yet: past the first chunk
+        if late.any():  # (rows outside ``rows`` are reset next: their plans are not extended)
+            for i in np.flatnonzero(late).tolist():
+                self._extend(i)
         loop = self.loop
         was_stopped = loop.stopped.copy()
-        loop.step(jam, mode, grid, inside)
+        # the frozen rows' states are restored by the loop: no split maps for them
+        loop.step(jam, ev.plant.copy(), ev.at.copy(), ev.inside(k, ~was_stopped))
         stepped = active & ~was_stopped
         prev = self.log_norm
         norm = loop.norm
@@ -363,10 +495,8 @@ class BatchedAttackerCore(BatchedRows):
         self.last_attack_k = np.where(started, k, self.last_attack_k)
         if (jam & stepped).any():
             r = np.flatnonzero(jam & stepped)
-            if int(k[r].max()) >= self.LOST.shape[0]:
-                self.LOST = np.pad(self.LOST, ((0, int(k[r].max()) + 1 - self.LOST.shape[0]),
-                                               (0, 0)))
             self.LOST[k[r], r] = True
+        ev.advance(k, stepped)
         self.k = np.where(stepped, k + 1, k)
         if o.reward == "growth":
             base = self.log_norm - prev
@@ -384,14 +514,17 @@ class BatchedAttackerCore(BatchedRows):
             if why.startswith("diverged") or "overflow" in why:
                 t_div[i] = o.divergence_bonus
         reward = base + t_sat + t_des + t_jam + t_div
-        terms = np.empty((B, 5))
+        terms = np.empty((5, B))  # term-major: one contiguous row a term (handed out as .T)
         for j, col in enumerate((base, t_sat, t_des, t_jam, t_div)):
-            terms[:, j] = col
+            terms[j] = col
         off = ~stepped
         if off.any():
             reward[off] = 0.0
-            terms[off] = 0.0
-        return StepOut(reward, terms, self.term_names, terminated, blocked, jam)  # type: ignore[arg-type]
+            terms[:, off] = 0.0
+        # every array is made in this step and held by nobody else (fresh_outputs): jam is
+        # kept as self.jamming and the norms as self.norm, which resets write into, so copies
+        return StepOut(reward, terms.T, self.term_names, terminated, blocked,  # type: ignore[arg-type]
+                       jam.copy(), self.norm.copy())
 
     # ---------------------------------------------------------------- observations
     def observe(self) -> np.ndarray:
@@ -399,9 +532,8 @@ class BatchedAttackerCore(BatchedRows):
         cols = Columns(self.features.size, self.B)
         put = cols.put
         if self.opts.obs == "full":
-            loop, n, m, plans = self.loop, self.n_x, self.n_modes, self.plans
-            kk = np.minimum(self.k, plans.W - 1)
-            plant = plans.at(plans.MODE, kk)
+            loop, n, m = self.loop, self.n_x, self.n_modes
+            plant = self.events.plant
             put(log_scaled_rows(loop.x, self.opts.state_scale), n)
             for mm in range(m):
                 put(plant == mm)
@@ -411,8 +543,7 @@ class BatchedAttackerCore(BatchedRows):
             put(range_feature_rows(loop.dec_range))
             for v in self._budget_rows():
                 put(v)
-            since = since_switch_value(self.k, self.tau_s, plans.at(plans.LAST, kk),
-                                       self.cfg.tau_d)
+            since = since_switch_value(self.k, self.tau_s, self.events.last_t, self.cfg.tau_d)
             put(np.clip(since, 0.0, SINCE_CLIP))
             put(self.jamming)
             put(self.saturated)
@@ -430,11 +561,7 @@ class BatchedAttackerCore(BatchedRows):
 
     # ---------------------------------------------------------------- traces
     def dos_schedule(self, i: int) -> DoSSchedule:
-        k = int(self.k[i])
-        lost = np.zeros(k, dtype=bool)
-        n = min(k, self.LOST.shape[0])
-        lost[:n] = self.LOST[:n, i]
-        return DoSSchedule.from_mask(lost, self.tau_s)
+        return DoSSchedule.from_mask(self.LOST[: int(self.k[i]), i], self.tau_s)
 
     def switching_signal(self, i: int) -> SwitchingSignal:
-        return self.plans.plan(i).signal(int(self.k[i]))
+        return self.modeplan(i).signal(int(self.k[i]))
