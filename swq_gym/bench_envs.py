@@ -185,11 +185,13 @@ def profile_step(steps: int = 20000, top: int = 15) -> dict[str, Any]:
 
 
 def ids_table(seconds: float, num_envs: int, cartpole_steps_per_s: float,
-              cartpole_vec_env_steps_per_s: float) -> dict[str, Any]:
+              cartpole_vec_env_steps_per_s: float, ppo_timesteps: int = 0,
+              cartpole_ppo_fps: float = 0.0) -> dict[str, Any]:
     """Every registered attacker and defender id: ``gym.make`` steps/s and the vector env's
     env-steps/s at ``num_envs`` (its default core; at least 2 vector steps and ``seconds``, so
     the slowest cores are timed on fewer steps than an episode), each with its ratio to the
-    CartPole figure measured in the same process."""
+    CartPole figure measured in the same process; with ``ppo_timesteps``, also SB3 PPO's fps on
+    the id (one run, the settings of :func:`_ppo_fps`) against ``cartpole_ppo_fps``."""
     import gymnasium as gym
 
     from .envs.registration import ATTACKER_IDS, DEFENDER_IDS
@@ -212,6 +214,11 @@ def ids_table(seconds: float, num_envs: int, cartpole_steps_per_s: float,
                 "ratio_vector": round(vec["env_steps_per_s"] / cartpole_vec_env_steps_per_s, 5),
                 "target_vector": 0.25, "vector_core": kind,
             }
+            if ppo_timesteps:
+                fps = _ppo_fps(env_id, ppo_timesteps)
+                out[env_id].update({"ppo_fps": round(fps, 1),
+                                    "ratio_ppo": round(fps / cartpole_ppo_fps, 4),
+                                    "target_ppo": 0.9})
     return out
 
 
@@ -299,7 +306,8 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "8_envs_ratio": round(vec_ours / vec_cp, 4),
         },
         "profile": profile_step(profile_steps),
-        "ids": ids_table(seconds, num_envs, cp, cp_vec["env_steps_per_s"]) if every_id else {},
+        "ids": ids_table(seconds, num_envs, cp, cp_vec["env_steps_per_s"], ppo_timesteps,
+                         ppo_cp) if every_id else {},
     }
 
 
