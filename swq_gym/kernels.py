@@ -59,7 +59,15 @@ from .features import (  # compiled features, inlined into the kernels below
 )
 from .quantizer import FLOOR_STOP
 from .strategies.elementwise import compiled_forms
-from .strategies.origin import synchronous
+from .strategies.origin import (  # the S2/S3 case laws, written once; compiled into origin_period
+    decoder_acks,
+    decoder_case,
+    encoder_case,
+    encoder_premise,
+    first_lost,
+    fresh_after,
+    synchronous,
+)
 from .strategies.s1 import (  # the S1 laws, written once; compiled into s1_period
     case8_periods,
     case8_start_range,
@@ -72,6 +80,7 @@ from .strategies.s1 import (  # the S1 laws, written once; compiled into s1_peri
     s1_encoder_premise,
     s1_encoder_range,
 )
+from .strategies.s2 import lost_run, run_premise
 
 compiled_forms()  # the laws above become callable from the kernels (before any compile)
 
@@ -83,8 +92,16 @@ compiled_forms()  # the laws above become callable from the kernels (before any 
 # and the Case 8 rebuild length that exhausted the history
 (CTRL_MODE, PERIOD, LAST_SWITCH_PERIOD, ENC_Q, DEC_Q, STOP, CENTRE_IS_PRED, SYNC_PREV, HAS_AUX,
  ACK, DEC_ACK_PREV, SAT, UNIFORM, DELIVERED, PREMISE, CASE, STOP_K, EXHAUST) = range(18)
+# ---- int columns of the origin strategies (S2, S3; :func:`origin_period`), as BatchLoop's
+# arrays of the same meaning: the encoder's ACK_{t_k} and ACK_{t_{k-1}}, its "next synchronous
+# delivered step is Case 1-a" (fresh), whether a lost-case range is pending (the post-ACK
+# correction), S2's run of lost packets; the decoder's ACK_{t_k} and ACK_{t_{k-1}} as it sees
+# them, its fresh flag. (SY_{t_k}, the encoder's "synchronous at the previous instant", is
+# SYNC_PREV, the same for S1.)
+(ENC_ACK_NOW, ENC_ACK_PREV, ENC_FRESH, ENC_PENDING_SET, ENC_LOST_RUN, DEC_ACK_NOW,
+ DEC_ACK_BEFORE, DEC_FRESH) = range(18, 26)
 #: int columns used by the period
-N_INT = 18
+N_INT = 26
 #: stop codes in ``I[:, STOP]``
 STOP_NONE, STOP_DIVERGED, STOP_OVERFLOW, STOP_UNDERFLOW, STOP_HISTORY = range(5)
 
@@ -92,16 +109,26 @@ STOP_NONE, STOP_DIVERGED, STOP_OVERFLOW, STOP_UNDERFLOW, STOP_HISTORY = range(5)
 def float_columns(n: int) -> dict[str, slice]:
     """The float columns of ``F`` used by the period, for a state of dimension ``n`` (the
     auxiliary state of Cases 7-8, ``z-tilde`` and ``Ad_open x``-offset, is in ``AUX``: rarely
-    used, it stays out of the rows that every step streams through)."""
+    used, it stays out of the rows that every step streams through). S2 and S3 use ``x``, the
+    ranges, ``sent_range``, ``stop_value`` and ``enc_pending`` (the lost-case range of the
+    post-ACK correction); S2 keeps ``e`` (the predictor error), S3 the held input ``u`` in the
+    first ``n_u`` columns of ``e`` (the passive loop has no predictor; the rest stay zero). Their
+    centres are the origin, so ``enc_centre`` and ``dec_centre`` stay zero."""
     names = [("x", n), ("e", n), ("enc_range", 1), ("enc_centre", n), ("dec_range", 1),
              ("dec_centre", n), ("enc_pred", n), ("dec_pred", n), ("sent_range", 1),
-             ("stop_value", 1)]
+             ("stop_value", 1), ("enc_pending", 1)]
     out, j = {}, 0
     for name, w in names:
         out[name] = slice(j, j + w)
         j += w
     out["end"] = slice(j, j)
     return out
+
+
+@kernel(inline=True)
+def env_base(n: int) -> int:  # pragma: no cover - compiled
+    """The first env float column of ``F``: ``float_columns(n)["end"].start``."""
+    return 6 * n + 5
 
 
 @kernel(inline=True)
@@ -176,14 +203,17 @@ FLOW_TOL = 2.0 ** -55
 FLOW_MAX_DEGREE = 12
 
 
-def flow_tables(G: FloatArray, tau: float) -> tuple[FloatArray, float, int]:
+def flow_tables(G: FloatArray, tau: float,
+                decoupled: str = "diagonal") -> tuple[FloatArray, float, int]:
     """Tables for the split flows of :func:`_flow_segment`: ``T[p, q, j] = expm(G[p, q] j h)``
     for ``j = 0..L`` (scipy's ``expm``; the ``e <- x`` block set to its exact zero when ``p =
     q``, as :meth:`swq_gym.flows.Flows.active` does), ``h = tau / L``, and the Taylor degree
     ``d`` with ``r^(d+1) / (d+1)! e^r <= FLOW_TOL`` for ``r = max ||G[p, q]||_1 h`` (with a
     margin for rounding in ``dt - j h``): the truncation bound of ``exp(G delta)`` for
     ``delta <= h``. ``L`` starts at 64 and doubles until ``d <= FLOW_MAX_DEGREE``.
-    ``G`` is (m, m, 2n, 2n): the generators of ``[x; e]``, plant mode first."""
+    ``G`` is (m, m, 2n, 2n): the generators of ``[x; e]``, plant mode first. ``decoupled=
+    "all"``: the lower-left block is set to zero for every ``(p, q)`` (the passive loop's
+    ``[x; u]``, whose ``u`` is held: that block of its maps is exactly zero)."""
     m, size = G.shape[0], G.shape[-1]
     n = size // 2
     norm = float(np.abs(G).sum(axis=-2).max()) if G.size else 0.0
@@ -206,7 +236,7 @@ def flow_tables(G: FloatArray, tau: float) -> tuple[FloatArray, float, int]:
         for q in range(m):
             for j in range(L + 1):
                 M = expm(G[p, q] * (j * h))
-                if p == q:
+                if p == q or decoupled == "all":
                     M[n:, :n] = 0.0
                 T[p, q, j] = M
     return T, h, max(d, 1)
@@ -302,6 +332,82 @@ def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray
 
 
 @kernel(inline=True)
+def _quantize(i: int, F: FloatArray, I: np.ndarray, S: FloatArray,  # noqa: E741
+              eE: float, N: float, n: int, cSent: int) -> None:  # pragma: no cover - compiled
+    """The encoder's packet at ``t_k``: (equ_bound) of the offset ``S[0]`` with range ``eE``,
+    digits ``floor((clip(d) + E) N / 2E)`` capped at ``N - 1`` into ``S[2]`` (the operations of
+    :func:`swq_gym.quantizer.encode`), the saturation flag and the range sent."""
+    F[i, cSent] = eE
+    scale = N / (2.0 * eE)
+    I[i, SAT] = 1 if _inf2(S, 0, 0, n) > eE else 0
+    for j in range(n):
+        cj = min(max(S[0, j], -eE), eE)
+        S[2, j] = min(np.floor((cj + eE) * scale), N - 1)
+
+
+@kernel(inline=True)
+def _flow_period(i: int, F: FloatArray, S: FloatArray, q: int, mode: int, nins: int,
+                 EV_OFFSET: FloatArray, EV_MODE: np.ndarray, p: int, mats: FloatArray,
+                 o_flow: int, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
+                 FT: FloatArray, write_e: bool) -> None:  # pragma: no cover - compiled
+    """The plant over the period with controller mode ``q``: ``[x; e]`` (active, S1-S2:
+    :meth:`swq_gym.flows.Flows.active`) or ``[x; u]`` with ``u`` held (passive, S3:
+    :meth:`~swq_gym.flows.Flows.passive`, ``u`` in the ``e`` columns, zero-padded) by the
+    tabulated period map ``mats[o_flow + mode m + q]``, or, with ``nins`` switches inside, by
+    the segments' flows in order (zero-length ones skipped; :func:`_flow_segment`). Writes
+    ``x(t_{k+1})`` and, if ``write_e``, the predictor error (the held input is not written
+    back: it is held). Scratch rows 6, 7, 9, 10 of ``S``."""
+    n, m = ipar[0], ipar[1]
+    n2 = 2 * n
+    for j in range(n):
+        S[6, j] = F[i, j]
+        S[6, n + j] = F[i, n + j]
+    if nins == 0:  # the tabulated period map
+        _matvec(mats, o_flow + mode * m + q, n2, S, 6, 0, S, 7, 0)
+    else:  # a switch inside: the segments (zero-length ones skipped), in order
+        h, L, deg = fpar[3], ipar[6], ipar[7]
+        tau = fpar[1]
+        cur, t0 = mode, 0.0
+        for s in range(nins):
+            off = EV_OFFSET[i, p + s]
+            if off - t0 > 0.0:
+                _flow_segment(S, 6, 9, 10, cur, q, off - t0, GT, FT, h, L, deg)
+            t0, cur = off, EV_MODE[i, p + s]
+        if tau - t0 > 0.0:
+            _flow_segment(S, 6, 9, 10, cur, q, tau - t0, GT, FT, h, L, deg)
+        for u in range(n2):
+            S[7, u] = S[6, u]
+    for j in range(n):
+        F[i, j] = S[7, j]
+    if write_e:
+        for j in range(n):
+            F[i, n + j] = S[7, n + j]
+
+
+@kernel(inline=True)
+def _stop_rules(i: int, F: FloatArray, I: np.ndarray, n: int,  # noqa: E741
+                new_E: float, thr: float, k: int,
+                cStopv: int) -> float:  # pragma: no cover - compiled
+    """The stop rules of :meth:`swq_gym.loop.ClosedLoop.step` at ``t_{k+1}`` (divergence,
+    range overflow, range underflow of the encoder's new range), unless the row has stopped
+    already; returns ``||x(t_{k+1})||_inf``."""
+    xn = _inf2(F, i, 0, n)
+    if I[i, STOP] == STOP_NONE:
+        if not xn <= thr:
+            I[i, STOP] = STOP_DIVERGED
+            F[i, cStopv] = xn
+        elif not new_E <= 1e300:
+            I[i, STOP] = STOP_OVERFLOW
+            F[i, cStopv] = new_E
+        elif new_E < 1e-290:
+            I[i, STOP] = STOP_UNDERFLOW
+            F[i, cStopv] = new_E
+        if I[i, STOP] != STOP_NONE:
+            I[i, STOP_K] = k + 1
+    return xn
+
+
+@kernel(inline=True)
 def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
               HIST: FloatArray, lost: bool,
               mode: int, at: bool, nins: int, mode_end: int, EV_OFFSET: FloatArray,
@@ -344,13 +450,7 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     else:
         for j in range(n):
             S[0, j] = F[i, cx + j] - S[1, j]
-    # (equ_bound): digits floor((clip(d) + E) N / 2E), capped at N - 1; saturation flag
-    F[i, cSent] = eE
-    scale = N / (2.0 * eE)
-    I[i, SAT] = 1 if _inf2(S, 0, 0, n) > eE else 0
-    for j in range(n):
-        cj = min(max(S[0, j], -eE), eE)
-        S[2, j] = min(np.floor((cj + eE) * scale), N - 1)
+    _quantize(i, F, I, S, eE, N, n, cSent)
     delivered = not lost
     I[i, DELIVERED] = 1 if delivered else 0
     # --- decoder (S1Decoder.receive): lazy advance to t_k (Lemma 2, (equ_Ekd)), then decode
@@ -426,28 +526,8 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
             F[i, cPe + j] = S[1, j] + S[4, j]
         I[i, ENC_Q] = mode
     # --- plant and predictor over the period (flows.py)
-    q = I[i, CTRL_MODE]
-    for j in range(n):
-        S[6, j] = F[i, cx + j]
-        S[6, n + j] = F[i, ce + j]
-    if nins == 0:  # the tabulated period map
-        _matvec(mats, o_flow + mode * m + q, n2, S, 6, 0, S, 7, 0)
-    else:  # a switch inside: Flows.active's segments (zero-length ones skipped), in order
-        h, L, deg = fpar[3], ipar[6], ipar[7]
-        tau = fpar[1]
-        cur, t0 = mode, 0.0
-        for s in range(nins):
-            off = EV_OFFSET[i, p + s]
-            if off - t0 > 0.0:
-                _flow_segment(S, 6, 9, 10, cur, q, off - t0, GT, FT, h, L, deg)
-            t0, cur = off, EV_MODE[i, p + s]
-        if tau - t0 > 0.0:
-            _flow_segment(S, 6, 9, 10, cur, q, tau - t0, GT, FT, h, L, deg)
-        for u in range(n2):
-            S[7, u] = S[6, u]
-    for j in range(n):
-        F[i, cx + j] = S[7, j]
-        F[i, ce + j] = S[7, n + j]
+    _flow_period(i, F, S, I[i, CTRL_MODE], mode, nins, EV_OFFSET, EV_MODE, p, mats, o_flow,
+                 fpar, ipar, GT, FT, True)
     # --- encoder update (S1Encoder.advance): (equ_Eke), (equ_xke)
     q = I[i, ENC_Q]
     sync_next = synchronous(nins, mode, q)
@@ -484,25 +564,216 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     if nins > 0:
         I[i, LAST_SWITCH_PERIOD] = k
     I[i, PERIOD] = k + 1
-    # --- stop rules (ClosedLoop.step): divergence, range overflow, range underflow
-    xn = _inf2(F, i, cx, n)
-    if I[i, STOP] == STOP_NONE:
-        if not xn <= thr:
-            I[i, STOP] = STOP_DIVERGED
-            F[i, cStopv] = xn
-        elif not new_E <= 1e300:
-            I[i, STOP] = STOP_OVERFLOW
-            F[i, cStopv] = new_E
-        elif new_E < 1e-290:
-            I[i, STOP] = STOP_UNDERFLOW
-            F[i, cStopv] = new_E
-        if I[i, STOP] != STOP_NONE:
-            I[i, STOP_K] = k + 1
-    return xn
+    return _stop_rules(i, F, I, n, new_E, thr, k, cStopv)
 
 
-#: rows of the scratch space of :func:`s1_period`
+#: rows of the scratch space of :func:`s1_period` and :func:`origin_period`
 N_SCRATCH = 11
+
+# ---------------------------------------------------------------------------------------------
+# Strategies 2 and 3 (origin-centred quantizer, Network i): origin_period
+# ---------------------------------------------------------------------------------------------
+
+#: ``ipar`` entries after the fused env's (:data:`I_HISTORY`): the strategy of the rows and
+#: S2's ``n_max`` (Assumption "Maximum DoS attack interval")
+I_KIND, I_N_MAX = 12, 13
+#: strategy codes in ``ipar[I_KIND]``
+KIND_S1, KIND_S2, KIND_S3 = 0, 1, 2
+#: rows of the origin strategies' ``gam`` table (:func:`origin_tables`), each (m, m) over
+#: ``[p, q]``, for the law row ``r = (case * 2 + first_sync) * 2 + first_lost`` of
+#: :func:`_law_row`: the encoder's multiplier if packet k+1 is delivered / lost (36 rows each),
+#: the decoder's (36 rows), and the Case 8 rebuild's first factor and repeated factor
+G_ENC_DELIVERED, G_ENC_LOST, G_DEC, G_CASE8_FIRST, G_CASE8_STEP = 0, 36, 72, 108, 109
+#: rows of the origin strategies' ``gam``
+N_ORIGIN_ROWS = 110
+
+
+def origin_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray,
+                                      FloatArray, FloatArray]:
+    """The constants of an S2 / S3 :class:`~swq_gym.batch.BatchLoop` as kernel tables, in the
+    layout of :func:`s1_tables`: ``mats`` (m m + m, 2n, 2n) zero-padded transposed matrices
+    (the period maps ``[p, q]``: active ``[x; e]``; passive ``[x; u]`` of mode ``p``, the same
+    for every ``q``; then, S3, the gains ``K_q`` padded to (n, n)); ``gam`` (:data:`N_ORIGIN_ROWS`,
+    m, m): the multipliers of BatchLoop's law tables (``enc_tab``, ``dec_tab``: read off the
+    scalar laws ``S2Encoder.law`` / ``S3Encoder.law`` and the decoders' with ``E = 1``, so a
+    multiplier times ``E`` is the scalar law's value bit for bit) and the Case 8 rebuild's
+    factors (S2: ``Lambda^5_pq``, ``Lambda^6_pq`` of (equ_Ekd_origin); S3: ``Upsilon-hat_pq
+    xi-tilde_p``, ``etahat_p`` of (equ_Ekd_zero), as ``BatchLoop._dec_law``); ``fpar`` (N,
+    tau_s, divergence threshold, h); ``ipar`` (n, m, H, 0, 0, 0, L, Taylor degree); the
+    split-flow tables ``GT`` (the generators, passive ones zero-padded to 2n) and ``FT``."""
+    n, m, nu = loop.n, loop.m, loop.nu
+    size = 2 * n
+    if nu > n:
+        raise ValueError(f"the fused S3 keeps u in the e columns: n_u = {nu} > n = {n}")
+    maps = loop.T_flow.T
+    mats = np.zeros((m * m + m, size, size))
+    G = np.zeros((m, m, size, size))
+    for p in range(m):
+        for q in range(m):
+            M = maps[p * m + q] if loop.active else maps[p]
+            mats[p * m + q, : M.shape[1], : M.shape[0]] = M.T  # transposed: see _matvec
+            g = loop.G_active[p, q] if loop.active else loop.G_passive[p]
+            G[p, q, : g.shape[0], : g.shape[1]] = g
+    if not loop.active:
+        for q in range(m):
+            K = loop.T_K.T[q]  # (n_u, n)
+            mats[m * m + q, :n, :nu] = K.T
+    gam = np.ones((N_ORIGIN_ROWS, m, m))
+    for case in range(9):
+        for fs in (0, 1):
+            for fl in (0, 1):
+                r = (case * 2 + fs) * 2 + fl
+                gam[G_ENC_DELIVERED + r] = loop.enc_tab[0, case, fs, fl]
+                gam[G_ENC_LOST + r] = loop.enc_tab[1, case, fs, fl]
+                gam[G_DEC + r] = loop.dec_tab[case, fs, fl]
+    c = loop.c
+    if loop.kind == "s2":  # Lambda^5 (Lambda^6)^n E_{k-n}
+        gam[G_CASE8_FIRST], gam[G_CASE8_STEP] = c.L5, c.L6
+    else:  # Upsilon-hat xi-tilde etahat^n E_{k-n}
+        gam[G_CASE8_FIRST] = c.switch_lost
+        gam[G_CASE8_STEP] = np.asarray(c.decay.eta_hat, dtype=np.float64)[:, None]
+    GT = np.ascontiguousarray(G)
+    FT, h, deg = flow_tables(GT, loop.tau, "diagonal" if loop.active else "all")
+    fpar = np.array([float(loop.N), loop.tau, float(loop.divergence_threshold), h])
+    ipar = np.array([n, m, loop.H, 0, 0, 0, FT.shape[2] - 1, deg], dtype=np.int64)
+    return mats, gam, fpar, ipar, GT, FT
+
+
+@kernel(inline=True)
+def _law_row(case: int, first_sync: bool, first_lost: bool) -> int:  # pragma: no cover
+    """The row of a law in the origin ``gam`` table (BatchLoop's ``[case, fs, fl]`` index)."""
+    return (case * 2 + (1 if first_sync else 0)) * 2 + (1 if first_lost else 0)
+
+
+@kernel(inline=True)
+def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
+                  HIST: FloatArray, lost: bool, mode: int, at: bool, nins: int, mode_end: int,
+                  EV_OFFSET: FloatArray, EV_MODE: np.ndarray, p: int, mats: FloatArray,
+                  gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
+                  FT: FloatArray, S: FloatArray) -> float:  # pragma: no cover - compiled
+    """Row ``i``: one period of Strategy 2 (Lemma ``lemma4``: active, (equ_Eke_origin),
+    (equ_Ekd_origin)) or Strategy 3 (Lemma ``lemma5``: passive ZOH, (equ_Eke_zero),
+    (equ_Ekd_zero)), ``ipar[I_KIND]``; the arguments as :func:`s1_period`'s. The order of the
+    operations is ``BatchLoop._step_origin``'s, line by line, and which case of Table
+    ``Table:case`` the period was comes from the functions of ``strategies/origin.py``
+    (:func:`~swq_gym.strategies.origin.decoder_case`, ``encoder_case``, ``first_lost``,
+    ``fresh_after``, ...; S2's run of lost packets from ``strategies/s2.py``), compiled:
+
+    * the encoder quantizes ``x(t_k)`` itself (``x^{e*} = 0``, (equ_bound));
+    * the lazy decoder learns from packet ``k`` which case period ``k - 1`` was and applies its
+      law: Cases 1, 2, 3, 6 by the multipliers of the scalar laws (:func:`origin_tables`), Case 8
+      rebuilt from the ring of its ranges (S2: ``Lambda^5 (Lambda^6)^n E_{k-n}``; S3:
+      ``Upsilon-hat xi-tilde etahat^n E_{k-n}``); a rebuild reaching back ``H - 1`` periods
+      stops the row, as BatchLoop's ring does;
+    * the controller: S2 resets the predictor error ``e = x - c_k`` at a delivery; S3 holds
+      ``u = K_q c_k`` (ZOH), ``u = 0`` when the packet is lost;
+    * the ACK (Network i): a lost packet applies the pending lost-case range (the post-ACK
+      correction of ``OriginEncoder.acknowledge``); S2 counts the lost run (``n_max``);
+    * the plant over the period (:func:`_flow_period`);
+    * the encoder's case and range for ``t_{k+1}`` (the value if packet ``k + 1`` is delivered,
+      and the pending one if it is lost).
+    Returns ``||x(t_{k+1})||_inf``."""
+    n, m, H = ipar[0], ipar[1], ipar[2]
+    kind = ipar[I_KIND]
+    N, thr = fpar[0], fpar[2]
+    # float columns (float_columns): x, e (S3: u), the ranges, sent, stop value, pending
+    cx, ce = 0, n
+    cEe, cEd = 2 * n, 3 * n + 1
+    cSent, cStopv, cPend = 6 * n + 2, 6 * n + 3, 6 * n + 4
+    k = I[i, PERIOD]
+    if at:
+        I[i, LAST_SWITCH_PERIOD] = k
+    eE = F[i, cEe]
+    # --- encoder at t_k: quantize x itself (OriginEncoder.encode)
+    for j in range(n):
+        S[0, j] = F[i, cx + j]
+    _quantize(i, F, I, S, eE, N, n, cSent)
+    delivered = not lost
+    I[i, DELIVERED] = 1 if delivered else 0
+    # --- decoder (OriginDecoder.receive / _advance)
+    adv = k > 0
+    q = I[i, DEC_Q]
+    ack = I[i, DEC_ACK_NOW] == 1
+    ks = I[i, LAST_SWITCH_PERIOD]
+    k_prev = k - 1
+    case, pd, nn = decoder_case(ack, delivered, mode, q, ks, k_prev)
+    fl = first_lost(case, I[i, DEC_ACK_BEFORE] == 1, k_prev)
+    E = F[i, cEd]
+    if case == 8:  # rebuilt from the ring of the decoder's ranges (BatchLoop._dec_law)
+        if nn >= H - 1:
+            if I[i, STOP] == STOP_NONE:
+                I[i, STOP] = STOP_HISTORY
+                I[i, STOP_K] = k
+                I[i, EXHAUST] = nn
+        v = gam[G_CASE8_FIRST, pd, q] * HIST[ks % H, i, 0]
+        mult = gam[G_CASE8_STEP, pd, q]
+        for _ in range(nn):
+            v = mult * v
+        new_E = v
+    else:  # Cases 1, 2, 3, 6 (equ_Ekd_origin, equ_Ekd_zero)
+        new_E = gam[G_DEC + _law_row(case, I[i, DEC_FRESH] == 1, fl), pd, q] * E
+    dE = new_E if adv else E
+    if adv:
+        I[i, DEC_FRESH] = 1 if fresh_after(ack, case) else 0
+        HIST[k % H, i, 0] = dE
+    before, now = decoder_acks(k, ack, delivered)
+    I[i, DEC_ACK_BEFORE] = 1 if before else 0
+    I[i, DEC_ACK_NOW] = 1 if now else 0
+    F[i, cEd] = dE
+    for j in range(n):  # the decoded offset c_k (the centre is the origin)
+        S[3, j] = dE * (2.0 * S[2, j] + 1.0 - N) / N
+    if delivered:
+        I[i, DEC_Q] = mode
+    # --- uniformity (both centres are the origin); controller
+    I[i, UNIFORM] = 1 if eE == dE else 0
+    if delivered:
+        I[i, CTRL_MODE] = mode
+    if kind == KIND_S2:  # the predictor error e = x - c_k at a delivery
+        if delivered:
+            for j in range(n):
+                F[i, ce + j] = S[0, j] - S[3, j]
+    elif delivered:  # S3: u = K_q c_k held (ZOH)
+        _matvec(mats, m * m + I[i, CTRL_MODE], n, S, 3, 0, S, 4, 0)
+        for j in range(n):
+            F[i, ce + j] = S[4, j]
+    else:  # S3: u = 0 while the packet is lost
+        for j in range(n):
+            F[i, ce + j] = 0.0
+    # --- ACK (OriginEncoder.acknowledge, S2's run counter)
+    if not delivered and I[i, ENC_PENDING_SET] == 1:
+        eE = F[i, cPend]
+    if delivered:
+        I[i, ENC_Q] = mode
+    I[i, ENC_ACK_PREV] = I[i, ENC_ACK_NOW]
+    I[i, ENC_ACK_NOW] = 1 if delivered else 0
+    if kind == KIND_S2:
+        run = lost_run(I[i, ENC_LOST_RUN], delivered)
+        I[i, ENC_LOST_RUN] = run
+        if not run_premise(run, ipar[I_N_MAX]):
+            I[i, PREMISE] = 0
+    # --- plant over the period
+    _flow_period(i, F, S, I[i, CTRL_MODE], mode, nins, EV_OFFSET, EV_MODE, p, mats, 0, fpar,
+                 ipar, GT, FT, kind == KIND_S2)
+    # --- encoder update (OriginEncoder.classify / advance)
+    q = I[i, ENC_Q]
+    sync_next = synchronous(nins, mode, q)
+    case = encoder_case(sync_next, delivered, I[i, SYNC_PREV] == 1)
+    if not encoder_premise(case, nins, at):
+        I[i, PREMISE] = 0
+    fl = first_lost(case, I[i, ENC_ACK_PREV] == 1, k)
+    r = _law_row(case, I[i, ENC_FRESH] == 1, fl)
+    if_del = gam[G_ENC_DELIVERED + r, mode_end, q] * eE
+    if_lost = gam[G_ENC_LOST + r, mode_end, q] * eE
+    I[i, SYNC_PREV] = 1 if sync_next else 0
+    I[i, ENC_FRESH] = 1 if fresh_after(delivered, case) else 0
+    I[i, CASE] = case
+    F[i, cEe] = if_del
+    F[i, cPend] = if_lost
+    I[i, ENC_PENDING_SET] = 1 if if_lost != if_del else 0
+    if nins > 0:
+        I[i, LAST_SWITCH_PERIOD] = k
+    I[i, PERIOD] = k + 1
+    return _stop_rules(i, F, I, n, if_del, thr, k, cStopv)
 
 
 def stop_message(code: int, k1: int, value: float, threshold: float, periods: int,
@@ -551,7 +822,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
     """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
     jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with``)."""
     n, m = ipar[0], ipar[1]
-    base = 6 * n + 4
+    base = env_base(n)
     tau = fpar[F_TAU]
     k = I[i, PERIOD]
     fd = ipar[I_BUDGET] == 1
@@ -648,7 +919,7 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     """One active row: budget, period, what it reports (the observation follows in
     :func:`_attacker_step`'s second loop)."""
     n = ipar[0]
-    base = 6 * n + 4
+    base = env_base(n)
     tau = fpar[F_TAU]
     fd = ipar[I_BUDGET] == 1
     hist = ipar[I_HISTORY]
@@ -676,8 +947,12 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     nins = _inside(EV_KEY, i, p, k) if nxt == 2 * k + 1 else 0
     mode = I[i, PLANT]
     mode_end = EV_MODE[i, p + nins - 1] if nins > 0 else mode
-    xn = s1_period(i, F, AUX, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EV_OFFSET, EV_MODE, p, mats,
-                   gam, fpar, ipar, GT, FT, S)
+    if ipar[I_KIND] == KIND_S1:
+        xn = s1_period(i, F, AUX, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EV_OFFSET,
+                       EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S)
+    else:
+        xn = origin_period(i, F, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EV_OFFSET,
+                           EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S)
     # --- the plan moves to t_{k+1} (ModePlan.advance): the switches inside, then one exactly
     # at t_{k+1}
     if nins > 0:
@@ -741,7 +1016,7 @@ def _ready(F: FloatArray, I: np.ndarray, ipar: np.ndarray, active: np.ndarray,  
     code of the first that cannot."""
     B = F.shape[0]
     corollary = ipar[3] == 1
-    base = 6 * ipar[0] + 4
+    base = env_base(ipar[0])
     for i in range(lo, hi):
         if active[i] == 0:
             continue
@@ -779,7 +1054,7 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
     row ``i``'s plan needs instant ``k + 1`` drawn, ``-(i + 1)`` if an active row has
     terminated, ``-(B + 1 + i)`` if S1-cor meets a switch inside a period (without ``check``
     the caller has made that check, :func:`attacker_ready`)."""
-    base = 6 * ipar[0] + 4
+    base = env_base(ipar[0])
     if check:
         code = _ready(F, I, ipar, active, lo, hi)
         if code != 0:

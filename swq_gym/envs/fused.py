@@ -70,8 +70,9 @@ from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
 from .schedule import ModePlan, alternating_modes, draw_random_chunks
 
-#: strategies the fused core runs
-FUSED_STRATEGIES = ("S1", "S1-cor")
+#: strategies the fused core runs, and their code in the kernel's int parameters
+FUSED_STRATEGIES = ("S1", "S1-cor", "S2", "S3")
+_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3}
 
 
 def fused_unsupported(cfg: LoopConfig) -> str:
@@ -204,7 +205,9 @@ class FusedAttackerCore:
                           divergence_threshold=cfg.divergence_threshold,
                           initial_mode=cfg.initial_mode, **cfg.strategy_options)
         self.H = proto.H
-        self.mats, self.gam, fp, ip, self.GT, self.FT = kn.s1_tables(proto)
+        kind = _KIND[cfg.strategy]
+        tables = kn.s1_tables if kind == kn.KIND_S1 else kn.origin_tables
+        self.mats, self.gam, fp, ip, self.GT, self.FT = tables(proto)
         b = cfg.budget
         self.budget = b
         self.budget_keys: tuple[str, ...] = ("frequency_tokens", "duration_tokens") if b else ()
@@ -218,7 +221,10 @@ class FusedAttackerCore:
         self.fpar = np.concatenate([fp, np.array(env_f, dtype=np.float64), Q.reshape(-1)])
         self.ipar = np.concatenate([ip, np.array([1 if b else 0, 0 if opts.obs == "full" else 1,
                                                   0 if opts.reward == "growth" else 1,
-                                                  self.history], dtype=np.int64)])
+                                                  self.history], dtype=np.int64),
+                                    np.array([kind, proto.c.n_max if kind == kn.KIND_S2 else 0],
+                                             dtype=np.int64)])
+        assert self.ipar.size == kn.I_N_MAX + 1
         me: Any = self
         fn = AttackerFullObs(me, opts.state_scale) if opts.obs == "full" else \
             AttackerChannelObs(me)
@@ -226,12 +232,13 @@ class FusedAttackerCore:
         self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
         cols = kn.float_columns(n)
         self._base = cols["end"].start
-        assert self._base == 6 * n + 4
+        self._stop_col = cols["stop_value"].start
+        assert self._base == kn.env_base(n)
         nf = self._base + kn.E_HIST + self.history
         # the initial row (BatchLoop.reset, BatchedAttackerCore.reset_rows)
         self.F0 = np.zeros(nf)
         self.F0[cols["x"]] = proto.x0
-        self.F0[cols["e"]] = proto.x0
+        self.F0[cols["e"]] = proto.x0 if proto.active else 0.0  # S3: the held input u = 0
         self.F0[cols["enc_range"]] = proto.E0
         self.F0[cols["dec_range"]] = proto.E0
         self.F0[cols["sent_range"]] = proto.E0
@@ -247,6 +254,10 @@ class FusedAttackerCore:
         self.I0[kn.LAST_SWITCH_PERIOD] = -1
         self.I0[kn.SYNC_PREV] = self.I0[kn.UNIFORM] = self.I0[kn.DELIVERED] = 1
         self.I0[kn.PREMISE] = 1
+        # the origin strategies' flags (BatchLoop.reset: no loss before the start, Case 1-a)
+        for col in (kn.ENC_ACK_NOW, kn.ENC_ACK_PREV, kn.ENC_FRESH, kn.DEC_ACK_NOW,
+                    kn.DEC_ACK_BEFORE, kn.DEC_FRESH):
+            self.I0[col] = 1
         self.I0[LAST_ATT] = -1
         self.I0[kn.CTRL_MODE] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
         self.I0[kn.PLANT] = cfg.initial_mode
@@ -547,7 +558,7 @@ class FusedAttackerCore:
     def _reason(self, i: int) -> None:
         r = self.I[i]
         self.stop_reason[i] = kn.stop_message(
-            int(r[kn.STOP]), int(r[kn.STOP_K]), float(self.F[i, 6 * self.n_x + 3]),
+            int(r[kn.STOP]), int(r[kn.STOP_K]), float(self.F[i, self._stop_col]),
             self.cfg.divergence_threshold, int(r[kn.EXHAUST]), self.H)
 
     # ---------------------------------------------------------------- views

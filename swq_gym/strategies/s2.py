@@ -38,7 +38,7 @@ from ..model import SwitchedSystem
 from ..quantizer import check_levels
 from .base import floored
 from .decay import Decay, decay_constants
-from .elementwise import Elementwise, select
+from .elementwise import Elementwise, law, select
 from .origin import OriginDecoder, OriginEncoder, StepInfo
 from .s1 import _max_over_tbar, _norm
 
@@ -156,12 +156,14 @@ def s2_constants(system: SwitchedSystem, N: int, n_max: int = 18,
     return S2Constants(N, int(n_max), d, L1, L2, L3, L4, L5, L6, Psi_bar, Psi_under, opts)
 
 
+@law
 def lost_run(run: Elementwise, delivered: Elementwise) -> Elementwise:
     """The consecutive lost packets after the ACK of packet ``k`` (0 if it arrived): what the
     encoder knows of the DoS length through the ACK (Network i)."""
     return select(delivered, 0, run + 1)
 
 
+@law
 def run_premise(run: Elementwise, n_max: int) -> Elementwise:
     """Assumption "Maximum DoS attack interval" (Lemma lemma4's premise): no more than
     ``n_max`` consecutive lost packets."""
