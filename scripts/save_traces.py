@@ -20,10 +20,13 @@ same trajectories, bit for bit (docs/fidelity.md). One entry (one ``.npz``) per 
   that respects ``action_masks()`` (and now and then tries a masked jam, so the budget's
   blocking path runs too); ``auto.*``, the default core (the compiled fused core of
   :mod:`swq_gym.kernels` for S1 and S1-cor, the reference rows otherwise), and for S1 and
-  S1-cor ``rows.*``.
+  S1-cor ``rows.*``. The S2 and S3 entries were recorded before their envs' default became the
+  fused core: their ``auto.*`` arrays are pinned to the core ``"auto"`` chose then
+  (:data:`RECORDED_AUTO`, the entry's ``auto_core`` argument: ``rows``).
 * ``attacker-vec``: ``gym.make_vec(<attacker id>, num_envs=4, vectorization_mode=
   "vector_entry_point", core=...)``, rows seeded 0..3, through an autoreset; ``auto.*`` (fused
-  for S1/S1-cor, batched for S2-S4) and for S1 and S1-cor ``batched.*``.
+  for S1/S1-cor, batched for S4; S2 and S3 pinned to ``batched`` by ``auto_core``, as recorded)
+  and for S1 and S1-cor ``batched.*``.
 * ``defender-env``: ``gym.make(<defender id>, system=<example>, ...)`` with a seeded switching
   policy. Its defaults (``obs``, ``reward``, ``attacker``, ``mission``) are passed explicitly
   as they are today (:data:`DEFENDER_DEFAULTS`): if the defender env's defaults or their
@@ -356,9 +359,11 @@ def _scalar_run(env: Any, seed: int, steps: int,
 
 
 def run_attacker_env(env_id: str, example: str, seeds: Sequence[int], steps: int,
-                     max_episode_steps: int, cores: Sequence[str]) -> Arrays:
+                     max_episode_steps: int, cores: Sequence[str],
+                     auto_core: str | None = None) -> Arrays:
     """``gym.make(env_id, system=example, core=core, verbose_info=True)``, one run per seed
-    and core; keys ``<core>.<name>``."""
+    and core; keys ``<core>.<name>``. ``auto_core``: the core that ``"auto"`` chose when the
+    entry was recorded, pinned (:data:`RECORDED_AUTO`): the ``auto.*`` arrays are made with it."""
     import gymnasium as gym
 
     import swq_gym  # noqa: F401 - registers the ids
@@ -367,14 +372,31 @@ def run_attacker_env(env_id: str, example: str, seeds: Sequence[int], steps: int
     for core in cores:
         per: Arrays = {}
         for seed in seeds:
-            env = gym.make(env_id, system=example, core=core, verbose_info=True,
-                           max_episode_steps=max_episode_steps)
+            env = gym.make(env_id, system=example, core=_pinned(core, auto_core),
+                           verbose_info=True, max_episode_steps=max_episode_steps)
             per[f"seed{seed}.core_kind"] = np.asarray(env.unwrapped.core_kind)  # type: ignore[attr-defined]
             per.update({f"seed{seed}.{k}": v for k, v in
                         _scalar_run(env, seed, steps, _attacker_policy).items()})
             env.close()
         out.update({f"{core}.{k}": v for k, v in stack_seeds(per).items()})
     return out
+
+
+#: The core that ``core="auto"`` chose when an attacker entry was recorded, where ``"auto"``
+#: chooses another today, by (kind, strategy): the replay pins it, so that a change of default
+#: engine (not of laws) leaves the archive as it was. Since the fused kernel runs S2 and S3
+#: (#16, branch fused), their envs' default is the fused core; their entries were recorded on
+#: the rows core (scalar) and the batched core (vector). The fused core's S2/S3 parity with the
+#: batched core is tests/test_fused_origin.py.
+RECORDED_AUTO: dict[tuple[str, str], str] = {
+    ("attacker-env", "S2"): "rows", ("attacker-env", "S3"): "rows",
+    ("attacker-vec", "S2"): "batched", ("attacker-vec", "S3"): "batched",
+}
+
+
+def _pinned(core: str, auto_core: str | None) -> str:
+    """The core to run for the label ``core`` (``auto_core`` pins ``"auto"``)."""
+    return auto_core if core == "auto" and auto_core else core
 
 
 def run_defender_env(env_id: str, example: str, seeds: Sequence[int], steps: int,
@@ -395,11 +417,13 @@ def run_defender_env(env_id: str, example: str, seeds: Sequence[int], steps: int
 
 
 def run_attacker_vec(env_id: str, example: str, seed: int, num_envs: int, steps: int,
-                     max_episode_steps: int, cores: Sequence[str]) -> Arrays:
+                     max_episode_steps: int, cores: Sequence[str],
+                     auto_core: str | None = None) -> Arrays:
     """``gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point", core=core)``
     reset with ``seed`` (row ``i``: seed ``seed + i``; its policy draws from
     ``default_rng(seed + i)``, as a scalar run of that seed), stepped past an autoreset; keys
-    ``<core>.<name>``, rows on the second axis of the step arrays."""
+    ``<core>.<name>``, rows on the second axis of the step arrays; ``auto_core`` as
+    :func:`run_attacker_env`'s."""
     import gymnasium as gym
 
     import swq_gym  # noqa: F401 - registers the ids
@@ -407,7 +431,8 @@ def run_attacker_vec(env_id: str, example: str, seed: int, num_envs: int, steps:
     out: Arrays = {}
     for core in cores:
         envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                            system=example, core=core, max_episode_steps=max_episode_steps)
+                            system=example, core=_pinned(core, auto_core),
+                            max_episode_steps=max_episode_steps)
         rngs = [np.random.default_rng(seed + i) for i in range(num_envs)]
         obs, _ = envs.reset(seed=seed)
         first = np.array(obs)
@@ -448,10 +473,12 @@ CODE_PATHS: dict[str, str] = {
            "swq_gym.loop.load_trace (the swq-gym simulate command)",
     "attacker-env": "gym.make(attacker id, system=..., core=..., verbose_info=True), scalar, "
                     "seeded masked policy; core 'auto' is the compiled fused core "
-                    "(swq_gym.kernels) for S1/S1-cor and the reference rows otherwise",
+                    "(swq_gym.kernels) for S1/S1-cor and the reference rows otherwise (S2/S3: "
+                    "pinned by auto_core, recorded before their fused core)",
     "attacker-vec": "gym.make_vec(attacker id, num_envs=4, vectorization_mode="
                     "'vector_entry_point', core=...), seeded masked policy, through an "
-                    "autoreset; core 'auto' is fused (S1/S1-cor), batched (S2/S3) or rows (S4)",
+                    "autoreset; core 'auto' is fused (S1/S1-cor), batched (S2/S3, pinned by "
+                    "auto_core, recorded before their fused core; S4)",
     "defender-env": "gym.make(defender id, system=..., verbose_info=True, defaults passed "
                     "explicitly), scalar, seeded masked policy",
 }
@@ -485,6 +512,8 @@ def plan() -> list[dict[str, Any]]:
                                  "options": dict(DEFENDER_DEFAULTS)},
             }
             for kind, a in args.items():
+                if (kind, s) in RECORDED_AUTO:
+                    a["auto_core"] = RECORDED_AUTO[kind, s]
                 entries.append({"name": f"{example}_{s}_{kind}", "kind": kind,
                                 "example": example, "strategy": s, "args": a})
     return entries

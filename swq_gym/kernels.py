@@ -574,9 +574,12 @@ N_SCRATCH = 11
 # Strategies 2 and 3 (origin-centred quantizer, Network i): origin_period
 # ---------------------------------------------------------------------------------------------
 
-#: ``ipar`` entries after the fused env's (:data:`I_HISTORY`): the strategy of the rows and
-#: S2's ``n_max`` (Assumption "Maximum DoS attack interval")
-I_KIND, I_N_MAX = 12, 13
+#: ``ipar`` entries after the fused env's (:data:`I_HISTORY`): the strategy of the rows, S2's
+#: ``n_max`` (Assumption "Maximum DoS attack interval", the premise the encoder checks), and
+#: the attacker's longest attack ``n_max`` (:class:`~swq_gym.timing.MaxLengthBudget` or
+#: :class:`~swq_gym.timing.IntermittentBudget`; 0: none) and shortest sleep ``n_min``
+#: (``IntermittentBudget``; -1: none)
+I_KIND, I_N_MAX, I_RUN_MAX, I_SLEEP_MIN = 12, 13, 14, 15
 #: strategy codes in ``ipar[I_KIND]``
 KIND_S1, KIND_S2, KIND_S3 = 0, 1, 2
 #: rows of the origin strategies' ``gam`` table (:func:`origin_tables`), each (m, m) over
@@ -797,11 +800,13 @@ def stop_message(code: int, k1: int, value: float, threshold: float, periods: in
 # ---------------------------------------------------------------------------------------------
 
 # env int columns of I, after the period's (N_INT); the plan's: sigma(t_k), a switch exactly
-# at t_k, the next switch event not yet applied, and the instants drawn + 1
-LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH, PLANT, AT, EVP = \
-    range(N_INT, N_INT + 11)
+# at t_k, the next switch event not yet applied, and the instants drawn + 1; the jammed
+# periods in a row (the run of MaxLengthBudget and IntermittentBudget) and the delivered
+# periods in a row (IntermittentBudget's sleep)
+(LAST_ATT, JAMMING, DESYNC, ALLOWED, TERM, BLOCKED, JAM, WIDTH, PLANT, AT, EVP, JAM_RUN,
+ JAM_SLEEP) = range(N_INT, N_INT + 13)
 #: int columns of the fused attacker rows (the period's, then the env's)
-N_INT_ENV = N_INT + 11
+N_INT_ENV = N_INT + 13
 # env float columns of F, from the end of the period's (float_columns(n)["end"]): ||x(t_k)||,
 # its log, the frequency and duration tokens, the time of the last switch at or before t_k,
 # the key of the next switch event (a copy of EV_KEY[i, EVP] as a float, exact below 2^53: the
@@ -820,7 +825,9 @@ I_BUDGET, I_OBS, I_REWARD, I_HISTORY = range(8, 12)
 def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
                  ipar: np.ndarray, obs: np.ndarray) -> None:  # pragma: no cover - compiled
     """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
-    jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with``)."""
+    jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with`` and/or
+    ``MaxLengthBudget.allowed_with``, both for a ``CombinedBudget`` of the two, in that
+    order: the order of the budget features too)."""
     n, m = ipar[0], ipar[1]
     base = env_base(n)
     tau = fpar[F_TAU]
@@ -835,6 +842,16 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
     else:
         allowed = True
         b1 = b2 = 0.0
+    run_max, sleep_min = ipar[I_RUN_MAX], ipar[I_SLEEP_MIN]
+    b3 = b4 = 0.0
+    if run_max > 0:  # a maximum DoS length (MaxLengthBudget, IntermittentBudget): run_left
+        run = I[i, JAM_RUN]
+        allowed = allowed and (I[i, JAMMING] == 0 or run < run_max)
+        b3 = clip01((run_max - run) / run_max)
+    if sleep_min >= 0:  # IntermittentBudget: an attack starts after n_min delivered instants
+        sleep = I[i, JAM_SLEEP]
+        allowed = allowed and (I[i, JAMMING] == 1 or sleep >= sleep_min)
+        b4 = clip01(max(sleep_min - sleep, 0) / max(sleep_min, 1))
     I[i, ALLOWED] = 1 if allowed else 0
     time = min(k / fpar[F_HORIZON], 1.0)
     j = 0
@@ -858,6 +875,12 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
             obs[i, j] = b1
             obs[i, j + 1] = b2
             j += 2
+        if run_max > 0:
+            obs[i, j] = b3
+            j += 1
+        if sleep_min >= 0:
+            obs[i, j] = b4
+            j += 1
         since = (k * tau - F[i, base + E_LAST_T]) / fpar[F_DWELL]
         obs[i, j] = min(max(since, 0.0), SINCE_CLIP)
         obs[i, j + 1] = float(I[i, JAMMING])
@@ -880,6 +903,12 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
             obs[i, j] = b1
             obs[i, j + 1] = b2
             j += 2
+        if run_max > 0:
+            obs[i, j] = b3
+            j += 1
+        if sleep_min >= 0:
+            obs[i, j] = b4
+            j += 1
         obs[i, j] = time
         j += 1
 
@@ -939,6 +968,10 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
                                   F[i, base + E_TOKF] + (tau / fpar[F_TAU_D] - start))
         F[i, base + E_TOKD] = min(fpar[F_KAPPA], F[i, base + E_TOKD] +
                                   (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
+    if ipar[I_RUN_MAX] > 0:  # MaxLengthBudget / IntermittentBudget.advance_with
+        I[i, JAM_RUN] = I[i, JAM_RUN] + 1 if jam else 0
+    if ipar[I_SLEEP_MIN] >= 0:
+        I[i, JAM_SLEEP] = 0 if jam else I[i, JAM_SLEEP] + 1
     I[i, JAMMING] = 1 if jam else 0
     # --- the period
     k = I[i, PERIOD]

@@ -568,23 +568,27 @@ def test_batched_vector_env_pickles_mid_episode() -> None:
 
 
 def test_vector_core_choice() -> None:
-    """The attacker vector env runs on the fused core where it applies (S1, S1-cor), else on the
-    batched core (S2, S3, S4-TT, S4-ET), else on scalar rows; the parity tests above run each
-    against the scalar env."""
+    """The attacker vector env runs on the fused core where it applies (S1, S1-cor, S2, S3),
+    else on the batched core (S4-TT, S4-ET), else on
+    scalar rows; the parity tests above run each against the scalar env."""
     def make(sid: str, **kw):
         return gym.make_vec(sid, num_envs=3, vectorization_mode="vector_entry_point", **kw)
 
     assert make("SwqDoS-Strategy1-v0").unwrapped.core_kind == "fused"
-    assert make("SwqDoS-Strategy2-v0").unwrapped.core_kind == "batched"
+    assert make("SwqDoS-Strategy2-v0").unwrapped.core_kind == "fused"
+    assert make("SwqDoS-Strategy2-v0", core="batched").unwrapped.core_kind == "batched"
+    assert make("SwqDoS-Strategy3-v0", system="B").unwrapped.core_kind == "fused"
     assert make("SwqDoS-Strategy1-v0", core="batched").unwrapped.core_kind == "batched"
     assert make("SwqDoS-Strategy1-v0", core="rows").unwrapped.core_kind == "rows"
     assert gym.make("SwqDoS-Strategy1-v0").unwrapped.core_kind == "fused"
-    assert gym.make("SwqDoS-Strategy2-v0").unwrapped.core_kind == "rows"
+    assert gym.make("SwqDoS-Strategy2-v0").unwrapped.core_kind == "fused"
+    assert gym.make("SwqDoS-Strategy3-v0", system="B").unwrapped.core_kind == "fused"
     assert gym.make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.core_kind == "rows"
-    with pytest.raises(OptionError, match="core='fused' cannot run strategy S2"):
-        make("SwqDoS-Strategy2-v0", core="fused")
-    with pytest.raises(OptionError, match="core='fused' cannot run budget"):
-        gym.make("SwqDoS-Strategy1-v0", core="fused", budget="given", max_length=3)
+    with pytest.raises(OptionError, match="core='fused' cannot run strategy S4-TT"):
+        make("SwqDoS-Strategy4TT-v0", core="fused")
+    with pytest.raises(OptionError, match="core='fused' cannot run budget CombinedBudget"):
+        gym.make("SwqDoS-Strategy1-v0", core="fused", budget="given", n_min=3, n_max=2,
+                 max_length=3)
     with pytest.raises(OptionError, match="render"):
         gym.make("SwqDoS-Strategy1-v0", core="fused", render_mode="rgb_array")
     with pytest.raises(OptionError, match="core"):

@@ -134,8 +134,8 @@ def test_trace_replays_the_episode_on_the_reference_core() -> None:
 
 
 def test_fused_errors_name_the_culprit() -> None:
-    cfg, opts = attacker_setup("S2")
-    with pytest.raises(OptionError, match="core='fused' cannot run strategy S2"):
+    cfg, opts = attacker_setup("S4-TT")
+    with pytest.raises(OptionError, match="core='fused' cannot run strategy S4-TT"):
         FusedAttackerCore(cfg, 2, opts)
     cfg, opts = attacker_setup("S1")
     with pytest.raises(OptionError, match="batch must be a positive integer"):
@@ -300,8 +300,8 @@ def test_threads_option() -> None:
     with pytest.raises(OptionError, match="only the fused core"):
         make(threads=2, core="batched")
     with pytest.raises(OptionError, match="only the fused core"):
-        gym.make_vec("SwqDoS-Strategy3-v0", num_envs=3, vectorization_mode="vector_entry_point",
-                     threads=2)
+        gym.make_vec("SwqDoS-Strategy4TT-v0", num_envs=3,
+                     vectorization_mode="vector_entry_point", threads=2)
     assert make(core="batched").unwrapped.core_kind == "batched"  # 'auto' fits every core
     assert make(threads=1, core="rows").unwrapped.core_kind == "rows"
 

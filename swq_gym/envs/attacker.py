@@ -256,7 +256,7 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       quantizer range), drawn from children of the episode's generator. Any of them on: the
       env runs the reference rows core (``core="fused"`` is then an error).
     * ``core``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
-      ``"fused"`` (S1 and S1-cor with the DoSF/DoSD budget or none, no rendering: budget,
+      ``"fused"`` (S1, S1-cor, S2 and S3 with the DoSF/DoSD budget or none, no rendering: budget,
       period, observation and reward in one compiled call, equal to the reference to rounding;
       :mod:`swq_gym.envs.fused`), ``"rows"`` (the reference :class:`~swq_gym.loop.ClosedLoop`,
       bit for bit ``swq-gym simulate``). ``env.unwrapped.core_kind`` says which one runs.

@@ -64,7 +64,16 @@ from ..kernels import (
     attacker_ready,
     attacker_step,
 )
-from ..timing import GRID_TOL, DoSSchedule, FrequencyDurationBudget, SwitchingSignal
+from ..timing import (
+    GRID_TOL,
+    Budget,
+    CombinedBudget,
+    DoSSchedule,
+    FrequencyDurationBudget,
+    IntermittentBudget,
+    MaxLengthBudget,
+    SwitchingSignal,
+)
 from .config import LoopConfig, robustness_unsupported
 from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
@@ -83,9 +92,28 @@ def fused_unsupported(cfg: LoopConfig) -> str:
     if cfg.strategy not in FUSED_STRATEGIES:
         return f"strategy {cfg.strategy} (fused: {FUSED_STRATEGIES})"
     b = cfg.budget
-    if b is not None and type(b) is not FrequencyDurationBudget:
-        return f"budget {type(b).__name__} (fused: FrequencyDurationBudget or none)"
+    if b is not None and budget_parts(b) is None:
+        return (f"budget {type(b).__name__} (fused: FrequencyDurationBudget, MaxLengthBudget, "
+                "their CombinedBudget in that order, IntermittentBudget, or none)")
     return ""
+
+
+def budget_parts(b: Budget | None) -> tuple[FrequencyDurationBudget | None,
+                                            MaxLengthBudget | IntermittentBudget | None] | None:
+    """``(frequency-duration part, run part)`` of a budget the kernel enforces (each None if
+    absent), or None if it cannot: DoSF/DoSD, a maximum DoS length (Strategy 2's Assumption),
+    both as ``CombinedBudget((FrequencyDurationBudget, MaxLengthBudget))``, or the intermittent
+    DoS of Assumption (ass_attacknum) (Example B's budget)."""
+    if b is None:
+        return None, None
+    if type(b) is FrequencyDurationBudget:
+        return b, None
+    if type(b) in (MaxLengthBudget, IntermittentBudget):
+        return None, b  # type: ignore[return-value]
+    if type(b) is CombinedBudget and len(b.parts) == 2 and \
+            type(b.parts[0]) is FrequencyDurationBudget and type(b.parts[1]) is MaxLengthBudget:
+        return b.parts[0], b.parts[1]
+    return None
 
 
 #: ``threads="auto"`` gives each thread at least this many rows (below it one thread steps
@@ -208,9 +236,15 @@ class FusedAttackerCore:
         kind = _KIND[cfg.strategy]
         tables = kn.s1_tables if kind == kn.KIND_S1 else kn.origin_tables
         self.mats, self.gam, fp, ip, self.GT, self.FT = tables(proto)
-        b = cfg.budget
-        self.budget = b
-        self.budget_keys: tuple[str, ...] = ("frequency_tokens", "duration_tokens") if b else ()
+        self.budget = cfg.budget
+        parts = budget_parts(cfg.budget)
+        assert parts is not None
+        b, ml = parts  # the frequency-duration part (b) and the maximum-length part (ml)
+        self._max_length = ml
+        sleep = ml if isinstance(ml, IntermittentBudget) else None
+        self.budget_keys: tuple[str, ...] = \
+            (("frequency_tokens", "duration_tokens") if b else ()) + \
+            (("run_left",) if ml else ()) + (("sleep_left",) if sleep else ())
         fd: Any = b
         Q = np.asarray(opts.Q, dtype=np.float64).reshape(n, n) if opts.reward == "quadratic" \
             else np.zeros((n, n))
@@ -222,9 +256,10 @@ class FusedAttackerCore:
         self.ipar = np.concatenate([ip, np.array([1 if b else 0, 0 if opts.obs == "full" else 1,
                                                   0 if opts.reward == "growth" else 1,
                                                   self.history], dtype=np.int64),
-                                    np.array([kind, proto.c.n_max if kind == kn.KIND_S2 else 0],
-                                             dtype=np.int64)])
-        assert self.ipar.size == kn.I_N_MAX + 1
+                                    np.array([kind, proto.c.n_max if kind == kn.KIND_S2 else 0,
+                                              ml.n_max if ml else 0,
+                                              sleep.n_min if sleep else -1], dtype=np.int64)])
+        assert self.ipar.size == kn.I_SLEEP_MIN + 1
         me: Any = self
         fn = AttackerFullObs(me, opts.state_scale) if opts.obs == "full" else \
             AttackerChannelObs(me)
@@ -259,6 +294,8 @@ class FusedAttackerCore:
                     kn.DEC_ACK_BEFORE, kn.DEC_FRESH):
             self.I0[col] = 1
         self.I0[LAST_ATT] = -1
+        if sleep is not None:  # IntermittentBudget.init_state
+            self.I0[kn.JAM_SLEEP] = 0 if sleep.initial_sleep else sleep.n_min
         self.I0[kn.CTRL_MODE] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
         self.I0[kn.PLANT] = cfg.initial_mode
         self.chunk = ModePlan.chunk_periods(cfg.horizon, cfg.tau_d, cfg.tau_s,
@@ -617,12 +654,18 @@ class FusedAttackerCore:
 
     def budget_row(self, i: int) -> list[float]:
         """Row ``i``'s remaining budget, each entry clipped to [0, 1]."""
-        if not self.budget_keys:
-            return []
-        fd: Any = self.budget
+        fd, ml = budget_parts(self.budget) or (None, None)
         f = self.F[i]
-        return [max(0.0, min(float(f[self._base + kn.E_TOKF]) / max(fd.n0, 1.0), 1.0)),
-                max(0.0, min(float(f[self._base + kn.E_TOKD]) / max(fd.kappa, 1e-12), 1.0))]
+        out = []
+        if fd is not None:
+            out += [max(0.0, min(float(f[self._base + kn.E_TOKF]) / max(fd.n0, 1.0), 1.0)),
+                    max(0.0, min(float(f[self._base + kn.E_TOKD]) / max(fd.kappa, 1e-12), 1.0))]
+        if ml is not None:
+            out.append(max(0.0, min((ml.n_max - int(self.I[i, kn.JAM_RUN])) / ml.n_max, 1.0)))
+        if isinstance(ml, IntermittentBudget):
+            left = max(ml.n_min - int(self.I[i, kn.JAM_SLEEP]), 0) / max(ml.n_min, 1)
+            out.append(max(0.0, min(left, 1.0)))
+        return out
 
     # ---------------------------------------------------------------- traces
     def dos_schedule(self, i: int) -> DoSSchedule:
