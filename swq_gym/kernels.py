@@ -1,6 +1,7 @@
 """The compiled (numba) code of the fused envs: one Strategy 1 period row by row
-(:func:`s1_period`), and the fused attacker step around it (:func:`attacker_step`: DoS budget,
-period, observation features, reward terms; used by :mod:`swq_gym.envs.fused`). Compiled code
+(:func:`s1_period`), one Strategy 2 or 3 period (:func:`origin_period`, below), and the fused
+attacker step around them (:func:`attacker_step`: DoS budget, period, observation features,
+reward terms; used by :mod:`swq_gym.envs.fused`). Compiled code
 may live in several files: numba's on-disk cache is stamped with a digest of every file of
 :data:`swq_gym._numba_cache.KERNEL_SOURCES` (numba alone checks only the file of the function
 it compiles, so a kernel calling into another file would keep a stale copy of it), and
@@ -31,6 +32,13 @@ Taylor series (relative error below 1e-14 against scipy's ``expm``, tests/test_k
 a row equals :class:`~swq_gym.loop.ClosedLoop` (BLAS products, scipy's ``expm``) to rounding,
 not bit for bit; every row of a batch runs the same code, so a row's result never depends on the
 batch around it (tests/test_fused.py).
+
+:func:`origin_period` is :meth:`swq_gym.batch.BatchLoop._step_origin` for one row, the same way:
+the case functions of ``strategies/origin.py`` (and S2's lost run, ``strategies/s2.py``)
+compiled, the multipliers of the scalar laws read off with ``E = 1`` (BatchLoop's tables, handed
+over by :func:`origin_tables`), the Case 8 rebuild from the ring of the decoder's ranges, and
+the flows of :func:`_flow_period` shared with S1 (S3's passive ``[x; u]`` zero-padded to the
+active layout). Tested against the exact batched core in tests/test_fused_origin.py.
 
 Row state is 2-D arrays with one row per loop (``F`` float64 and ``I`` int32, columns below;
 ``AUX`` float64, the auxiliary state of Cases 7-8, apart because it is rarely used and every
