@@ -1,13 +1,17 @@
-"""The fused attacker core: budget, S1 period, observation and reward of every row in one
-compiled call (numba), for the scalar and the vector attacker env alike.
+"""The fused attacker core: budget, period (S1, S1-cor, S2, S3), observation and reward of every
+row in one compiled call (numba), for the scalar and the vector attacker env alike.
 
 :class:`FusedAttackerCore` has the interface of :class:`~swq_gym.envs.core.AttackerCore` (and
 of :class:`~swq_gym.envs.batched.BatchedAttackerCore`). Each :meth:`~FusedAttackerCore.step` is
 one call of :func:`swq_gym.kernels.attacker_step`, which for every row
 
 1. enforces the DoS budget (the token buckets of
-   :class:`~swq_gym.timing.FrequencyDurationBudget`, Assumptions DoSF/DoSD, or no budget),
-2. runs the period (:func:`swq_gym.kernels.s1_period`: Strategy 1 or S1-cor, Lemmas 1-2),
+   :class:`~swq_gym.timing.FrequencyDurationBudget`, Assumptions DoSF/DoSD; a maximum DoS
+   length, :class:`~swq_gym.timing.MaxLengthBudget`, alone or after DoSF/DoSD as S2's envs
+   combine them; the intermittent DoS of :class:`~swq_gym.timing.IntermittentBudget`; or no
+   budget: :func:`budget_parts`),
+2. runs the period (:func:`swq_gym.kernels.s1_period`: Strategy 1 or S1-cor, Lemmas 1-2;
+   :func:`swq_gym.kernels.origin_period`: Strategy 2 or 3, Lemmas lemma4 / lemma5),
 3. computes the observation (``obs="full"`` or ``"channel"``, the features of
    :class:`~swq_gym.envs.core.AttackerFullObs` / ``AttackerChannelObs`` with the same clips)
    and the reward terms (``growth`` or ``quadratic`` plus the bonuses).
@@ -19,8 +23,9 @@ each thread has its own scratch space, and every row is checked before any range
 Against the reference core (one :class:`~swq_gym.loop.ClosedLoop` per row, ``core="rows"``)
 the trajectories agree to rounding:
 the budget, the jams and every discrete event are the same, states and ranges agree to about
-1e-12 relative (tests/test_fused.py). Where the fused core does not apply (S2-S4, other
-budgets, rendering, traces), the envs use the batched or the row cores.
+1e-12 relative (tests/test_fused.py, tests/test_fused_origin.py). Where the fused core does
+not apply (S4, other budgets, robustness options, rendering), the envs use the batched or the
+row cores.
 
 Switching plans are drawn per row at reset, with the same draws as the other cores
 (:class:`~swq_gym.envs.schedule.ModePlan`; two-mode ``random`` switching, the default, through
@@ -64,7 +69,15 @@ from ..kernels import (
     attacker_ready,
     attacker_step,
 )
-from ..timing import DoSSchedule, FrequencyDurationBudget, SwitchingSignal
+from ..timing import (
+    Budget,
+    CombinedBudget,
+    DoSSchedule,
+    FrequencyDurationBudget,
+    IntermittentBudget,
+    MaxLengthBudget,
+    SwitchingSignal,
+)
 from .config import LoopConfig, robustness_unsupported
 from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
@@ -77,8 +90,9 @@ from .schedule import (
     plan_from_first_chunk,
 )
 
-#: strategies the fused core runs
-FUSED_STRATEGIES = ("S1", "S1-cor")
+#: strategies the fused core runs, and their code in the kernel's int parameters
+FUSED_STRATEGIES = ("S1", "S1-cor", "S2", "S3")
+_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3}
 
 
 def fused_unsupported(cfg: LoopConfig) -> str:
@@ -89,9 +103,28 @@ def fused_unsupported(cfg: LoopConfig) -> str:
     if cfg.strategy not in FUSED_STRATEGIES:
         return f"strategy {cfg.strategy} (fused: {FUSED_STRATEGIES})"
     b = cfg.budget
-    if b is not None and type(b) is not FrequencyDurationBudget:
-        return f"budget {type(b).__name__} (fused: FrequencyDurationBudget or none)"
+    if b is not None and budget_parts(b) is None:
+        return (f"budget {type(b).__name__} (fused: FrequencyDurationBudget, MaxLengthBudget, "
+                "their CombinedBudget in that order, IntermittentBudget, or none)")
     return ""
+
+
+def budget_parts(b: Budget | None) -> tuple[FrequencyDurationBudget | None,
+                                            MaxLengthBudget | IntermittentBudget | None] | None:
+    """``(frequency-duration part, run part)`` of a budget the kernel enforces (each None if
+    absent), or None if it cannot: DoSF/DoSD, a maximum DoS length (Strategy 2's Assumption),
+    both as ``CombinedBudget((FrequencyDurationBudget, MaxLengthBudget))``, or the intermittent
+    DoS of Assumption (ass_attacknum) (Example B's budget)."""
+    if b is None:
+        return None, None
+    if type(b) is FrequencyDurationBudget:
+        return b, None
+    if type(b) in (MaxLengthBudget, IntermittentBudget):
+        return None, b  # type: ignore[return-value]
+    if type(b) is CombinedBudget and len(b.parts) == 2 and \
+            type(b.parts[0]) is FrequencyDurationBudget and type(b.parts[1]) is MaxLengthBudget:
+        return b.parts[0], b.parts[1]
+    return None
 
 
 #: ``threads="auto"`` gives each thread at least this many rows (below it one thread steps
@@ -211,10 +244,18 @@ class FusedAttackerCore:
                           divergence_threshold=cfg.divergence_threshold,
                           initial_mode=cfg.initial_mode, **cfg.strategy_options)
         self.H = proto.H
-        self.mats, self.gam, fp, ip, self.GT, self.FT = kn.s1_tables(proto)
-        b = cfg.budget
-        self.budget = b
-        self.budget_keys: tuple[str, ...] = ("frequency_tokens", "duration_tokens") if b else ()
+        kind = _KIND[cfg.strategy]
+        tables = kn.s1_tables if kind == kn.KIND_S1 else kn.origin_tables
+        self.mats, self.gam, fp, ip, self.GT, self.FT = tables(proto)
+        self.budget = cfg.budget
+        parts = budget_parts(cfg.budget)
+        assert parts is not None
+        b, ml = parts  # the frequency-duration part (b) and the maximum-length part (ml)
+        self._max_length = ml
+        sleep = ml if isinstance(ml, IntermittentBudget) else None
+        self.budget_keys: tuple[str, ...] = \
+            (("frequency_tokens", "duration_tokens") if b else ()) + \
+            (("run_left",) if ml else ()) + (("sleep_left",) if sleep else ())
         fd: Any = b
         Q = np.asarray(opts.Q, dtype=np.float64).reshape(n, n) if opts.reward == "quadratic" \
             else np.zeros((n, n))
@@ -225,7 +266,11 @@ class FusedAttackerCore:
         self.fpar = np.concatenate([fp, np.array(env_f, dtype=np.float64), Q.reshape(-1)])
         self.ipar = np.concatenate([ip, np.array([1 if b else 0, 0 if opts.obs == "full" else 1,
                                                   0 if opts.reward == "growth" else 1,
-                                                  self.history], dtype=np.int64)])
+                                                  self.history], dtype=np.int64),
+                                    np.array([kind, proto.c.n_max if kind == kn.KIND_S2 else 0,
+                                              ml.n_max if ml else 0,
+                                              sleep.n_min if sleep else -1], dtype=np.int64)])
+        assert self.ipar.size == kn.I_SLEEP_MIN + 1
         me: Any = self
         fn = AttackerFullObs(me, opts.state_scale) if opts.obs == "full" else \
             AttackerChannelObs(me)
@@ -233,12 +278,13 @@ class FusedAttackerCore:
         self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
         cols = kn.float_columns(n)
         self._base = cols["end"].start
-        assert self._base == 6 * n + 4
+        self._stop_col = cols["stop_value"].start
+        assert self._base == kn.env_base(n)
         nf = self._base + kn.E_HIST + self.history
         # the initial row (BatchLoop.reset, BatchedAttackerCore.reset_rows)
         self.F0 = np.zeros(nf)
         self.F0[cols["x"]] = proto.x0
-        self.F0[cols["e"]] = proto.x0
+        self.F0[cols["e"]] = proto.x0 if proto.active else 0.0  # S3: the held input u = 0
         self.F0[cols["enc_range"]] = proto.E0
         self.F0[cols["dec_range"]] = proto.E0
         self.F0[cols["sent_range"]] = proto.E0
@@ -254,7 +300,13 @@ class FusedAttackerCore:
         self.I0[kn.LAST_SWITCH_PERIOD] = -1
         self.I0[kn.SYNC_PREV] = self.I0[kn.UNIFORM] = self.I0[kn.DELIVERED] = 1
         self.I0[kn.PREMISE] = 1
+        # the origin strategies' flags (BatchLoop.reset: no loss before the start, Case 1-a)
+        for col in (kn.ENC_ACK_NOW, kn.ENC_ACK_PREV, kn.ENC_FRESH, kn.DEC_ACK_NOW,
+                    kn.DEC_ACK_BEFORE, kn.DEC_FRESH):
+            self.I0[col] = 1
         self.I0[LAST_ATT] = -1
+        if sleep is not None:  # IntermittentBudget.init_state
+            self.I0[kn.JAM_SLEEP] = 0 if sleep.initial_sleep else sleep.n_min
         self.I0[kn.CTRL_MODE] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
         self.I0[kn.PLANT] = cfg.initial_mode
         self.chunk = ModePlan.chunk_periods(cfg.horizon, cfg.tau_d, cfg.tau_s,
@@ -539,7 +591,7 @@ class FusedAttackerCore:
     def _reason(self, i: int) -> None:
         r = self.I[i]
         self.stop_reason[i] = kn.stop_message(
-            int(r[kn.STOP]), int(r[kn.STOP_K]), float(self.F[i, 6 * self.n_x + 3]),
+            int(r[kn.STOP]), int(r[kn.STOP_K]), float(self.F[i, self._stop_col]),
             self.cfg.divergence_threshold, int(r[kn.EXHAUST]), self.H)
 
     # ---------------------------------------------------------------- views
@@ -598,12 +650,18 @@ class FusedAttackerCore:
 
     def budget_row(self, i: int) -> list[float]:
         """Row ``i``'s remaining budget, each entry clipped to [0, 1]."""
-        if not self.budget_keys:
-            return []
-        fd: Any = self.budget
+        fd, ml = budget_parts(self.budget) or (None, None)
         f = self.F[i]
-        return [max(0.0, min(float(f[self._base + kn.E_TOKF]) / max(fd.n0, 1.0), 1.0)),
-                max(0.0, min(float(f[self._base + kn.E_TOKD]) / max(fd.kappa, 1e-12), 1.0))]
+        out = []
+        if fd is not None:
+            out += [max(0.0, min(float(f[self._base + kn.E_TOKF]) / max(fd.n0, 1.0), 1.0)),
+                    max(0.0, min(float(f[self._base + kn.E_TOKD]) / max(fd.kappa, 1e-12), 1.0))]
+        if ml is not None:
+            out.append(max(0.0, min((ml.n_max - int(self.I[i, kn.JAM_RUN])) / ml.n_max, 1.0)))
+        if isinstance(ml, IntermittentBudget):
+            left = max(ml.n_min - int(self.I[i, kn.JAM_SLEEP]), 0) / max(ml.n_min, 1)
+            out.append(max(0.0, min(left, 1.0)))
+        return out
 
     # ---------------------------------------------------------------- traces
     def dos_schedule(self, i: int) -> DoSSchedule:
