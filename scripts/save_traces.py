@@ -22,11 +22,12 @@ same trajectories, bit for bit (docs/fidelity.md). One entry (one ``.npz``) per 
   :mod:`swq_gym.kernels` for S1 and S1-cor, the reference rows otherwise), and for S1 and
   S1-cor ``rows.*``. The S2 and S3 entries were recorded before their envs' default became the
   fused core: their ``auto.*`` arrays are pinned to the core ``"auto"`` chose then
-  (:data:`RECORDED_AUTO`, the entry's ``auto_core`` argument: ``rows``).
+  (:data:`RECORDED_AUTO`, the entry's ``auto_core`` argument: ``rows``), and their
+  ``fused.*`` arrays, added later, are the fused core's.
 * ``attacker-vec``: ``gym.make_vec(<attacker id>, num_envs=4, vectorization_mode=
   "vector_entry_point", core=...)``, rows seeded 0..3, through an autoreset; ``auto.*`` (fused
   for S1/S1-cor, batched for S4; S2 and S3 pinned to ``batched`` by ``auto_core``, as recorded)
-  and for S1 and S1-cor ``batched.*``.
+  and for S1 and S1-cor ``batched.*``, for S2 and S3 ``fused.*``.
 * ``defender-env``: ``gym.make(<defender id>, system=<example>, ...)`` with a seeded switching
   policy. Its defaults (``obs``, ``reward``, ``attacker``, ``mission``) are passed explicitly
   as they are today (:data:`DEFENDER_DEFAULTS`): if the defender env's defaults or their
@@ -495,6 +496,9 @@ def plan() -> list[dict[str, Any]]:
     for example, strategies in PAIRS.items():
         for s in strategies:
             fused = s in ("S1", "S1-cor")
+            # S2 and S3 got a fused core after their entries were first saved: its traces were
+            # added beside the pinned ``auto.*`` ones (2026-12-17)
+            late_fused = s in ("S2", "S3")
             base = {"example": example, "strategy": s, "seeds": seeds}
             env = {"example": example, "seeds": seeds, "steps": ENV_STEPS,
                    "max_episode_steps": ENV_EPISODE}
@@ -503,11 +507,13 @@ def plan() -> list[dict[str, Any]]:
                     ["batch-exact", "batch-fast"] if s in BATCHED else [])},
                 "cli": {**base, "periods": CLI_PERIODS},
                 "attacker-env": {"env_id": ATTACKER_IDS[s], **env,
-                                 "cores": ["auto", "rows"] if fused else ["auto"]},
+                                 "cores": ["auto", "rows"] if fused else
+                                 ["auto", "fused"] if late_fused else ["auto"]},
                 "attacker-vec": {"env_id": ATTACKER_IDS[s], "example": example, "seed": 0,
                                  "num_envs": VEC_ENVS, "steps": VEC_STEPS,
                                  "max_episode_steps": VEC_EPISODE,
-                                 "cores": ["auto", "batched"] if fused else ["auto"]},
+                                 "cores": ["auto", "batched"] if fused else
+                                 ["auto", "fused"] if late_fused else ["auto"]},
                 "defender-env": {"env_id": DEFENDER_IDS[s], **env,
                                  "options": dict(DEFENDER_DEFAULTS)},
             }
