@@ -53,6 +53,7 @@ disturbance, noise) run on :class:`ClosedLoop` only; BatchLoop refuses them by n
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -493,6 +494,22 @@ class BatchLoop:
     def norm(self) -> FloatArray:
         """(B,) ``||x(t_k)||_inf``."""
         return _inf_norm(self.x)
+
+    def clone(self, idx: Any) -> BatchLoop:
+        """A batch whose row ``j`` is a copy of row ``idx[j]`` (:class:`swq_gym.engine.Engine`):
+        every state array indexed, the stop reasons and initial modes too; the constants, the
+        matrix tables and the segment-map cache are shared (never written per row)."""
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        if idx.size == 0 or idx.min() < 0 or idx.max() >= self.B:
+            raise OptionError(f"clone needs row indices in 0..{self.B - 1}, got "
+                              f"{idx.tolist()[:8]}")
+        new = copy.copy(self)
+        for name in self._state_names:
+            setattr(new, name, np.ascontiguousarray(getattr(self, name)[..., idx]))
+        new.stop_reason = [self.stop_reason[i] for i in idx.tolist()]
+        new.modes0 = self.modes0[idx].copy()
+        new.B = int(idx.size)
+        return new
 
 
     # ------------------------------------------------------------------ quantizer

@@ -18,7 +18,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("model", "systems", "robustness"),  # model (robustness: perturbed copies of a model)
     ("timing", "scenarios", "flows", "matrices", "bounds", "quantizer", "features"),  # time, flows
     ("strategies",),  # laws
-    ("loop", "batch", "kernels", "plotting"),  # engines (and drawing their traces)
+    ("loop", "batch", "engine", "kernels", "plotting"),  # engines (and drawing their traces)
     ("analysis",),
     ("adversary",),
     ("envs", "game"),
