@@ -1,0 +1,289 @@
+"""swq_gym.engine: the one engine interface, its two engines, bit for bit, and make_engine.
+
+Both engines (:class:`~swq_gym.batch.BatchLoop`, :class:`~swq_gym.engine.ReferenceRows`)
+satisfy :class:`~swq_gym.engine.Engine`; fed the same per-row inputs (random switching with
+switches inside periods or on the grid, bursty or intermittent DoS, resets mid-run) their rows
+are equal bit for bit in every observed array, for every batched strategy; a clone stepped
+equals its source rows stepped, and leaves them alone.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from test_batch import _scenario
+from test_batch_s4 import _Schedule
+
+from swq_gym import paper, systems
+from swq_gym.batch import BATCHED, BatchLoop
+from swq_gym.engine import (
+    ENGINE_METHODS,
+    ENGINE_STATE,
+    ENGINES,
+    Engine,
+    ReferenceRows,
+    clone_loop,
+    make_engine,
+)
+from swq_gym.errors import OptionError, ScheduleError
+from swq_gym.loop import ClosedLoop
+from swq_gym.robustness import Robustness
+
+SYS = {name: systems.get(name) for name in "ABC"}
+BOOL = ("stopped", "premise_ok", "saturated", "uniform", "delivered")
+INT = ("q", "k", "case")
+
+
+def _setup(strategy: str) -> tuple[Any, int, float]:
+    """System, N and dwell time of a strategy's scenarios (S4 on Example B, as in
+    tests/test_batch_s4.py; the others at the paper's settings on Example A)."""
+    if strategy.startswith("S4"):
+        return SYS["B"], 3, 0.8
+    st = paper.settings("A", strategy)
+    return SYS["A"], int(st["N"]), min(float(st["tau_d"]), 0.6)
+
+
+class _Inputs:
+    """Per-row inputs over ``K`` periods (each row in its own local time, restarted by a
+    reset)."""
+
+    def __init__(self, strategy: str, B: int, K: int, seed: int) -> None:
+        self.system, self.N, self.tau_d = _setup(strategy)
+        self.strategy, self.K = strategy, K
+        self.rng = np.random.default_rng(seed)
+        self.rows = [self._draw() for _ in range(B)]
+        self.t = [0] * B
+
+    def _draw(self) -> tuple[np.ndarray, list[Any], np.ndarray, np.ndarray, int]:
+        if self.strategy.startswith("S4"):
+            s = _Schedule(self.system, self.K, self.rng)
+            return s.mode, list(s.inside), s.grid, s.lost, s.initial_mode
+        mode, inside, grid, lost = _scenario(self.system, self.strategy,
+                                             int(self.rng.integers(2**31)), self.K, self.tau_d)
+        return mode, list(inside), grid, lost, int(mode[0])
+
+    @property
+    def modes0(self) -> np.ndarray:
+        return np.array([r[4] for r in self.rows], dtype=np.int64)
+
+    def period(self, rows: list[int] | None = None) -> tuple[np.ndarray, ...] | Any:
+        """(lost, mode, switch_at, inside) of the next period of ``rows`` (default all)."""
+        rows = list(range(len(self.rows))) if rows is None else rows
+        ks = [min(self.t[i], self.K - 1) for i in rows]
+        R = [self.rows[i] for i in rows]
+        lost = np.array([r[3][k] for r, k in zip(R, ks)])
+        mode = np.array([r[0][k] for r, k in zip(R, ks)])
+        at = np.array([r[2][k] for r, k in zip(R, ks)])
+        inside = {j: r[1][k] for j, (r, k) in enumerate(zip(R, ks)) if r[1][k]}
+        return lost, mode, at, inside
+
+    def advance(self) -> None:
+        self.t = [t + 1 for t in self.t]
+
+    def redraw(self, rows: list[int]) -> None:
+        for i in rows:
+            self.rows[i] = self._draw()
+            self.t[i] = 0
+
+
+def _differences(a: Engine, b: Engine, rows_a: Any = None) -> list[str]:
+    """Names of the observed arrays in which ``a``'s rows (``rows_a``, default all) and
+    ``b``'s rows differ in a bit."""
+    ia = np.arange(a.B) if rows_a is None else np.asarray(rows_a)
+    bad = []
+    for name in ENGINE_STATE:
+        if name in ("B", "system", "strategy", "N"):
+            continue
+        va, vb = getattr(a, name), getattr(b, name)
+        if name == "stop_reason":
+            same = [va[i] for i in ia.tolist()] == list(vb)
+        else:
+            va, vb = np.asarray(va)[..., ia], np.asarray(vb)
+            same = va.dtype == vb.dtype and va.shape == vb.shape and \
+                np.ascontiguousarray(va).tobytes() == np.ascontiguousarray(vb).tobytes()
+        if not same:
+            bad.append(name)
+    return bad
+
+
+# --------------------------------------------------------------------------- the protocol
+def test_the_protocol_names_exactly_the_documented_members() -> None:
+    members = {n for n in vars(Engine) if not n.startswith("_")}
+    assert members == set(ENGINE_STATE) | set(ENGINE_METHODS)
+    assert ENGINES == ("auto", "batched", "reference")
+
+
+@pytest.mark.parametrize("engine", ["batched", "reference"])
+@pytest.mark.parametrize("strategy", ["S1", "S2", "S4-ET"])
+def test_both_engines_satisfy_the_protocol(engine: str, strategy: str) -> None:
+    system, N, _ = _setup(strategy)
+    eng = make_engine(system, strategy, N, 3, engine)
+    assert isinstance(eng, Engine)
+    assert isinstance(eng, BatchLoop if engine == "batched" else ReferenceRows)
+    n, B = system.n_x, 3
+    for name in ENGINE_STATE + ENGINE_METHODS:
+        assert hasattr(eng, name), name
+    assert eng.B == B and eng.system is system and eng.strategy == strategy and eng.N == N
+    for name in ("x", "enc_centre", "dec_centre", "enc_offset"):
+        assert np.asarray(getattr(eng, name)).shape == (n, B), name
+    for name in ("q", "k", "enc_range", "dec_range", "norm", "sent_range") + BOOL + INT:
+        assert np.asarray(getattr(eng, name)).shape == (B,), name
+    for name in BOOL:
+        assert np.asarray(getattr(eng, name)).dtype == bool, name
+    for name in INT:
+        assert np.asarray(getattr(eng, name)).dtype == np.int64, name
+    assert list(eng.stop_reason) == [""] * B
+    for name in ENGINE_METHODS:
+        assert callable(getattr(eng, name))
+    assert isinstance(eng.clone([0, 0]), Engine)
+
+
+# --------------------------------------------------------------------------- bit for bit
+@pytest.mark.parametrize("strategy", BATCHED)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_reference_rows_are_the_batched_rows_bit_for_bit(strategy: str, seed: int) -> None:
+    """Both engines from make_engine, the same per-row inputs, resets mid-run: every observed
+    array equal, bit for bit, at every step."""
+    B, K = 6, 120
+    inp = _Inputs(strategy, B, K, seed)
+    kw: dict[str, Any] = {"initial_mode": inp.modes0}
+    a = make_engine(inp.system, strategy, inp.N, B, "batched", **kw)
+    b = make_engine(inp.system, strategy, inp.N, B, "reference", **kw)
+    assert not _differences(a, b)
+    cases: set[int] = set()
+    for j in range(K):
+        lost, mode, at, inside = inp.period()
+        a.step(lost, mode, at, inside)
+        b.step(lost, mode, at, inside)
+        inp.advance()
+        bad = _differences(a, b)
+        assert not bad, (j, bad)
+        cases |= set(a.case.tolist())
+        if j % 50 == 49:
+            rows = sorted({int(inp.rng.integers(B)), int(inp.rng.integers(B))})
+            inp.redraw(rows)
+            a.reset(np.array(rows), inp.modes0)
+            b.reset(np.array(rows), inp.modes0)
+            assert not _differences(a, b), ("reset", rows)
+    assert len(cases) > 2  # the schedules reach beyond the attack-free cases
+
+
+def test_stopped_reference_rows_keep_their_state() -> None:
+    """Rows that diverge stop in both engines alike and stay frozen, records included."""
+    system = SYS["A"]
+    x0 = float(np.abs(system.x0).max())
+    a = make_engine(system, "S1", 3, 4, "batched", divergence_threshold=1.5 * x0)
+    b = make_engine(system, "S1", 3, 4, "reference", divergence_threshold=1.5 * x0)
+    lost = np.array([True, True, False, True])
+    for _ in range(60):
+        a.step(lost, np.ones(4, dtype=np.int64))
+        b.step(lost, np.ones(4, dtype=np.int64))
+        assert not _differences(a, b)
+    assert b.stopped.any() and all(r.startswith("diverged") for r in np.array(
+        b.stop_reason)[b.stopped])
+    snap = b.clone(np.arange(4))
+    s = b.stopped.copy()
+    a.step(~lost, np.zeros(4, dtype=np.int64))
+    b.step(~lost, np.zeros(4, dtype=np.int64))
+    assert not _differences(a, b)
+    assert not _differences(b, snap.clone(np.flatnonzero(s)), np.flatnonzero(s))
+
+
+# --------------------------------------------------------------------------- clone
+@pytest.mark.parametrize(("engine", "strategy", "opts"), [
+    ("batched", "S1", {}), ("batched", "S3", {}), ("batched", "S4-ET", {}),
+    ("reference", "S1", {}), ("reference", "S2", {}), ("reference", "S4-TT", {}),
+    ("reference", "S1", {"robustness": Robustness(noise=1e-3, disturbance=1e-3,
+                                                  range_floor=1e-6), "seed": 3}),
+])
+def test_clone_then_step_is_the_source_stepped(engine: str, strategy: str, opts: dict) -> None:
+    """A clone's row j stepped with row idx[j]'s inputs equals row idx[j] of the original
+    stepped (bit for bit), and the original equals an engine never cloned (independence)."""
+    B, K1, K2 = 4, 30, 40
+    inp = _Inputs(strategy, B, K1 + K2, 5)
+    kw = {"initial_mode": inp.modes0, **opts}
+    orig = make_engine(inp.system, strategy, inp.N, B, engine, **kw)
+    ctrl = make_engine(inp.system, strategy, inp.N, B, engine, **kw)
+    for _ in range(K1):
+        args = inp.period()
+        orig.step(*args)
+        ctrl.step(*args)
+        inp.advance()
+    idx = [2, 0, 2, 3, 1]
+    twin = orig.clone(idx)
+    assert twin.B == len(idx) and not _differences(orig, twin, idx)
+    for _ in range(K2):
+        twin.step(*inp.period(idx))  # first: the clone must not move its source
+        args = inp.period()
+        orig.step(*args)
+        ctrl.step(*args)
+        inp.advance()
+        assert not _differences(orig, twin, idx)
+        assert not _differences(orig, ctrl)
+
+
+def test_clone_loop_copies_the_random_streams() -> None:
+    lp = ClosedLoop("A", "S1", 3, robustness=Robustness(noise=1e-2), seed=1)
+    cp = clone_loop(lp)
+    for _ in range(5):
+        cp.step(False, 0)
+    for _ in range(5):
+        lp.step(False, 0)
+    assert np.array_equal(lp.x, cp.x) and lp.enc.range == cp.enc.range
+
+
+# --------------------------------------------------------------------------- make_engine
+def test_auto_picks_the_batched_engine_unless_a_robustness_option_is_on() -> None:
+    for strategy in BATCHED:
+        system, N, _ = _setup(strategy)
+        assert isinstance(make_engine(system, strategy, N, 2), BatchLoop)
+    rob = Robustness(noise=1e-3)
+    assert isinstance(make_engine("A", "S1", 3, 2, robustness=rob, seed=0), ReferenceRows)
+    assert isinstance(make_engine("A", "S1", 3, 2, robustness=Robustness()), BatchLoop)
+    # the reference ignores the batched engine's ring, the batched the reference's buffers
+    assert isinstance(make_engine("A", "S1", 3, 1, "reference", history=8), ReferenceRows)
+    assert isinstance(make_engine("A", "S1", 3, 1, "batched", capacity=8, ring=True), BatchLoop)
+
+
+@pytest.mark.parametrize(("args", "kw", "match"), [
+    (("A", "S1", 3, 1, "numba"), {}, "engine must be one of"),
+    (("A", "S1", 3, 1, "batch"), {}, "'batch'"),
+    (("A", "S1", 3, 1, "batched"), {"robustness": Robustness(noise=1e-3)}, "robustness"),
+    (("A", "S9", 3, 1, "batched"), {}, "S9"),
+    (("A", "S1", 3, 1, "reference"), {"exact": False}, "exact=False"),
+    (("A", "S1", 3, 1, "auto"), {"exact": False, "robustness": Robustness(noise=1e-3)},
+     "exact=False"),
+    (("A", "S1", 3, 0, "reference"), {}, "batch"),
+    (("A", "S1", 3, 2, "reference"), {"initial_mode": 5}, "initial_mode"),
+    (("A", "S1", 3, 1, "reference"), {"colour": 1}, "colour"),
+])
+def test_make_engine_errors_name_the_culprit(args: tuple, kw: dict, match: str) -> None:
+    with pytest.raises(OptionError, match=match):
+        make_engine(*args, **kw)
+
+
+@pytest.mark.parametrize("engine", ["batched", "reference"])
+def test_engine_errors_name_the_culprit(engine: str) -> None:
+    eng = make_engine("A", "S1", 3, 2, engine)
+    with pytest.raises(OptionError, match="shape"):
+        eng.step(np.zeros(3, dtype=bool), np.zeros(3, dtype=np.int64))
+    with pytest.raises(ScheduleError, match="mode outside"):
+        eng.step(np.zeros(2, dtype=bool), np.array([0, 7]))
+    with pytest.raises(OptionError, match="row indices"):
+        eng.clone([0, 2])
+    with pytest.raises(OptionError, match="row indices"):
+        eng.clone([])
+    with pytest.raises(OptionError, match="initial_mode"):
+        eng.reset(initial_mode=9)
+
+
+def test_rows_over_given_loops_cannot_reset() -> None:
+    rows = ReferenceRows.from_loops([ClosedLoop("A", "S1", 3)])
+    rows.step(np.array([False]), np.array([1]))
+    assert rows.k.tolist() == [1] and rows.clone([0, 0]).B == 2
+    with pytest.raises(OptionError, match="cannot be reset"):
+        rows.reset()
+    with pytest.raises(OptionError, match="at least one"):
+        ReferenceRows.from_loops([])
