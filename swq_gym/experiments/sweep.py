@@ -1,6 +1,7 @@
 """Resilience sweeps: measured stability over a (tau_D, T) or an (N, tau_d) grid.
 
-Each task runs the numpy core directly (:class:`~swq_gym.loop.ClosedLoop`, no gym): one
+Each task runs an engine directly (no gym; :func:`swq_gym.engine.make_engine`: the reference
+engine for :func:`run_task`, the batched engine for :func:`run_batch`'s groups): one
 strategy, one scripted attacker, one seed, one grid point, over the paper's horizon
 (``paper.T_END_DEFAULT``: 30 s = 600 periods for Example A). The attacker wants to jam by its
 rule and the budget's batched API (``allowed_with`` / ``advance_with``) cuts what it does not
@@ -34,10 +35,11 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..batch import BATCHED, BatchLoop
+from ..batch import BATCHED
+from ..engine import make_engine
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
-from ..loop import FLOOR_STOP, ClosedLoop
+from ..loop import FLOOR_STOP
 from ..model import SwitchedSystem
 from ..scenarios import make_budget
 from ..systems import get as get_system
@@ -188,8 +190,10 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
     tau = system.tau_s
     mode_at, inside = sw.periods(tau, K)
     on_grid = sw.on_grid(tau, K)
-    loop = ClosedLoop(system, strategy, N, initial_mode=sw.initial_mode, **opts)
-    x0 = loop.norm
+    # the reference engine, one row (swq_gym.engine.ReferenceRows: a ClosedLoop)
+    loop = make_engine(system, strategy, N, 1, "reference", initial_mode=sw.initial_mode,
+                       capacity=K + 1, **opts)
+    x0 = float(loop.norm[0])
     bstate = budget.init_state(1) if budget is not None else {}
     jamming = np.zeros(1, dtype=bool)
     rng_att = np.random.default_rng([seed, 1])
@@ -198,6 +202,7 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
     switch_t = np.asarray(sw.times, dtype=float)
     lead = 2
     k_done = 0
+    sat = 0
     for k in range(K):
         mode = int(mode_at[k])
         if mask is not None:
@@ -210,7 +215,7 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
         elif attacker == "random":
             want = bool(rng_att.random() < (0.85 if jamming[0] else 0.15))
         elif attacker == "switch-aware":
-            if loop.q != mode:
+            if int(loop.q[0]) != mode:
                 want = True
             else:
                 tk = k * tau
@@ -231,15 +236,17 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
         else:
             jam = bool(want)
         lost[k] = jam
-        loop.step(jam, mode, inside[k], bool(on_grid[k]))
+        loop.step(np.array([jam]), np.array([mode]), np.array([bool(on_grid[k])]),
+                  {0: inside[k]} if inside[k] else None)
+        sat += bool(loop.saturated[0])
         k_done = k + 1
-        if loop.stop_reason:
+        if loop.stopped[0]:
             break
-    final = loop.norm
-    sat = int(np.sum(loop.h_sat[:k_done]))
+    final = float(loop.norm[0])
+    reason = loop.stop_reason[0]
     # a stop at the numerical floor of the range is judged at the stop (loop.FLOOR_STOP)
-    floor = loop.stop_reason.startswith(FLOOR_STOP)
-    stopped = bool(loop.stop_reason) and not floor
+    floor = reason.startswith(FLOOR_STOP)
+    stopped = bool(reason) and not floor
     sched = DoSSchedule.from_mask(lost[:k_done], tau)
     budget_ok = True if budget is None else bool(budget.check(sched, k_done * tau, tau).ok)
     stable = bool(final <= STABLE_FRACTION * x0 and sat == 0 and not stopped)
@@ -264,7 +271,7 @@ def _group_key(task: dict[str, Any]) -> tuple[Any, ...]:
 
 
 def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The tasks on the batched core (:class:`~swq_gym.batch.BatchLoop`, ``exact=True``), one
+    """The tasks on the batched engine (:class:`~swq_gym.batch.BatchLoop`, ``exact=True``), one
     batch per (strategy, attacker, N); every row is bit for bit :func:`run_task` of its task
     (tests/test_experiments.py), only faster. Strategies without a batched form
     (:data:`~swq_gym.batch.BATCHED`: all six have one) and attackers outside the core ones run
@@ -327,8 +334,8 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
             SINCE[i] = tk - last
     # the whole horizon in the history ring: a Case 8 rebuild may reach back to the last
     # synchronised period, as far as the reference loop (which keeps every period) allows
-    loop = BatchLoop(system, strategy, N, batch=B, initial_mode=modes0, exact=True,
-                     history=max(256, K + 1), **opts)
+    loop = make_engine(system, strategy, N, B, "batched", initial_mode=modes0, exact=True,
+                       history=max(256, K + 1), **opts)
     x0 = float(loop.norm[0])
     budget = stack_budgets(budgets)
     bstate = budget.init_state(B) if budget is not None else {}
