@@ -201,7 +201,8 @@ class ReferenceRows:
         if modes0.min() < 0 or modes0.max() >= system.n_modes:
             raise OptionError(f"initial_mode outside 0..{system.n_modes - 1}: {modes0}")
         options.setdefault("capacity", 64)
-        self._build = (system, strategy, N, dict(options))
+        self._build: tuple[SwitchedSystem, str, int, dict[str, Any]] | None = (
+            system, strategy, N, dict(options))
         self._fresh: dict[int, ClosedLoop] = {}
         self._init([self._fresh_loop(int(m)) for m in modes0.tolist()], modes0)
 
