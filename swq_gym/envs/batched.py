@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from .._types import FloatArray, IntArray
-from ..batch import BatchLoop
+from ..engine import Engine, make_engine
 from ..errors import OptionError
 from ..features import (
     SINCE_CLIP,
@@ -64,9 +64,11 @@ def log_scaled_rows(x: FloatArray, scale: float) -> FloatArray:
     return np.asarray(_log_scaled_ufunc(x, scale))
 
 
-def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool) -> BatchLoop:
-    """The :class:`BatchLoop` of ``rows`` closed loops of ``cfg`` (an ``OptionError`` for the
-    robustness options, which only the reference rows core runs).
+def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool) -> Engine:
+    """``rows`` closed loops of ``cfg`` on the batched engine (:func:`swq_gym.engine.make_engine`,
+    ``engine="batched"``: a :class:`~swq_gym.batch.BatchLoop`; an ``OptionError`` for the
+    robustness options, which only the reference rows core runs). The shells read it through
+    the :class:`~swq_gym.engine.Engine` interface alone.
 
     The decoder's ring holds 256 instants (a Case 8 rebuild reaching further back stops the row,
     where the reference loop runs on); S4-ET's decoder rebuilds zoom-outs from its ring of
@@ -75,10 +77,10 @@ def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool) -> BatchLoop:
     if why:
         raise OptionError(f"core='batched' cannot run {why}; use core='rows' or 'auto'")
     history = max(256, cfg.horizon + 2) if cfg.strategy == "S4-ET" else 256
-    return BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=rows, x0=cfg.x0, E0=cfg.E0,
-                     divergence_threshold=cfg.divergence_threshold,
-                     initial_mode=cfg.initial_mode, exact=exact, history=history,
-                     **cfg.strategy_options)
+    return make_engine(cfg.system, cfg.strategy, cfg.N, rows, engine="batched", x0=cfg.x0,
+                       E0=cfg.E0, divergence_threshold=cfg.divergence_threshold,
+                       initial_mode=cfg.initial_mode, exact=exact, history=history,
+                       **cfg.strategy_options)
 
 
 class _PlanArrays:
@@ -235,7 +237,7 @@ class BatchedRows(BudgetRows):
     (:class:`~swq_gym.envs.core.BudgetRows`), a channel history ``hist`` (B, H) (1: the packet
     of ``t_{k-H+j}`` arrived), ``k`` and the checks of :meth:`_active`."""
 
-    loop: BatchLoop
+    loop: Engine
 
     def _init_rows(self, cfg: LoopConfig, batch: int, history: int) -> None:
         if isinstance(batch, bool) or int(batch) != batch or batch < 1:
@@ -253,7 +255,7 @@ class BatchedRows(BudgetRows):
 
     @property
     def stop_reason(self) -> list[str]:
-        return self.loop.stop_reason
+        return list(self.loop.stop_reason)
 
     @property
     def stopped(self) -> np.ndarray:
