@@ -247,7 +247,7 @@ class SearchAttacker(ScriptedPolicy):
         u = getattr(env, "unwrapped", env)
         if not hasattr(u, "core") or not hasattr(u, "cfg"):
             raise ValueError("the search attacker needs a swq-gym attacker env (it reads the "
-                             f"closed loop's state from env.unwrapped.core); got {type(u)}")
+                             f"closed loop's state from env.unwrapped.rows); got {type(u)}")
         self._env = u
         # the outer env's spec: it holds the TimeLimit (max_episode_steps) of this episode
         self._spec = getattr(env, "spec", None) or getattr(u, "spec", None)
@@ -269,8 +269,8 @@ class SearchAttacker(ScriptedPolicy):
             raise RuntimeError("call bind(env) before predict: the search attacker reads the "
                                "closed loop from the env")
         u, i = self._env, int(st["row"])
-        k = int(np.asarray(u.core.k)[i])
-        if self.plan == "episode" and self._seed is not None and u.core.B == 1:
+        k = int(np.asarray(u.rows.k)[i])
+        if self.plan == "episode" and self._seed is not None and u.rows.B == 1:
             if self._plan is None or k == 0:
                 self._plan = self._plan_episode(u, self._seed)
             return int(self._plan[k]) if k < len(self._plan) and mask[1] else 0
@@ -282,7 +282,7 @@ class SearchAttacker(ScriptedPolicy):
         from swq_gym.adversary.rollout import periods_of
         from swq_gym.adversary.search import fresh_shadow
 
-        core, cfg = u.core, u.cfg
+        core, cfg = u.rows, u.cfg
         sh = self._shadows.get(i)
         if sh is None or sh.k > k:
             sh = fresh_shadow(cfg.system, cfg.strategy, cfg.N, cfg.budget, cfg.initial_mode,
@@ -340,7 +340,7 @@ def _rollout(env: Any, policy: Any, seed: int) -> tuple[float, list[int]]:
     ||x(t_0)||) and the jams applied."""
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
-    x0 = float(np.asarray(env.unwrapped.core.norm)[0])
+    x0 = float(np.asarray(env.unwrapped.rows.norm)[0])
     jams: list[int] = []
     while True:
         a, _ = policy.predict(obs, action_masks=env.unwrapped.action_masks())
@@ -348,7 +348,7 @@ def _rollout(env: Any, policy: Any, seed: int) -> tuple[float, list[int]]:
         jams.append(int(bool(info.get("jammed"))))
         if term or trunc:
             break
-    final = float(np.asarray(env.unwrapped.core.norm)[0])
+    final = float(np.asarray(env.unwrapped.rows.norm)[0])
     damage = math.log(final / x0) if final > 0 and math.isfinite(final) else math.inf
     return damage, jams
 

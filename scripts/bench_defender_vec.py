@@ -1,7 +1,7 @@
 """Defender vector envs against CartPole's vector env, in one process (issue 16).
 
 For every defender id: env-steps/s of ``gym.make_vec(id, num_envs=N,
-vectorization_mode="vector_entry_point", core=...)`` with random actions, at least ``--seconds``
+vectorization_mode="vector_entry_point", engine=...)`` with random actions, at least ``--seconds``
 and ``--min-steps`` vector steps (pass more than an episode, 600 periods for Example A and B's
 defaults, to include the autoresets), as a ratio to CartPole-v1's ``vector_entry_point`` env at
 the same N, measured before and after ours and averaged. ``--cores default`` uses each env's
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
                                  **_kw(core))
             row[core] = {"env_steps_per_s": round(v["env_steps_per_s"], 1),
                          "vector_steps": v["vector_steps"], "setup_s": round(v["setup_s"], 2),
-                         "core_kind": getattr(probe.unwrapped, "core_kind", "rows")}
+                         "engine_kind": getattr(probe.unwrapped, "engine_kind", "rows")}
             probe.close()
             print(env_id, core, row[core], flush=True)
         res["ids"][env_id] = row

@@ -16,7 +16,7 @@ same trajectories, bit for bit (docs/fidelity.md). One entry (one ``.npz``) per 
   S4-TT, S4-ET: the strategies with a batched form, :data:`swq_gym.batch.BATCHED`).
 * ``cli``: ``swq-gym simulate --summary --out FILE.npz`` with the paper's defaults (its own
   scenario rule, :func:`swq_gym.cli.default_switching`): the written trace and the JSON line.
-* ``attacker-env``: ``gym.make(<attacker id>, system=<example>, core=...)`` with a seeded policy
+* ``attacker-env``: ``gym.make(<attacker id>, system=<example>, engine=...)`` with a seeded policy
   that respects ``action_masks()`` (and now and then tries a masked jam, so the budget's
   blocking path runs too); ``auto.*``, the default core (the compiled fused core of
   :mod:`swq_gym.kernels` for S1 and S1-cor, the reference rows otherwise), and for S1 and
@@ -25,7 +25,7 @@ same trajectories, bit for bit (docs/fidelity.md). One entry (one ``.npz``) per 
   (:data:`RECORDED_AUTO`, the entry's ``auto_core`` argument: ``rows``), and their
   ``fused.*`` arrays, added later, are the fused core's.
 * ``attacker-vec``: ``gym.make_vec(<attacker id>, num_envs=4, vectorization_mode=
-  "vector_entry_point", core=...)``, rows seeded 0..3, through an autoreset; ``auto.*`` (fused
+  "vector_entry_point", engine=...)``, rows seeded 0..3, through an autoreset; ``auto.*`` (fused
   for S1/S1-cor, batched for S4; S2 and S3 pinned to ``batched`` by ``auto_core``, as recorded)
   and for S1 and S1-cor ``batched.*``, for S2 and S3 ``fused.*``.
 * ``defender-env``: ``gym.make(<defender id>, system=<example>, ...)`` with a seeded switching
@@ -362,7 +362,7 @@ def _scalar_run(env: Any, seed: int, steps: int,
 def run_attacker_env(env_id: str, example: str, seeds: Sequence[int], steps: int,
                      max_episode_steps: int, cores: Sequence[str],
                      auto_core: str | None = None) -> Arrays:
-    """``gym.make(env_id, system=example, core=core, verbose_info=True)``, one run per seed
+    """``gym.make(env_id, system=example, engine=core, verbose_info=True)``, one run per seed
     and core; keys ``<core>.<name>``. ``auto_core``: the core that ``"auto"`` chose when the
     entry was recorded, pinned (:data:`RECORDED_AUTO`): the ``auto.*`` arrays are made with it."""
     import gymnasium as gym
@@ -373,9 +373,9 @@ def run_attacker_env(env_id: str, example: str, seeds: Sequence[int], steps: int
     for core in cores:
         per: Arrays = {}
         for seed in seeds:
-            env = gym.make(env_id, system=example, core=_pinned(core, auto_core),
+            env = gym.make(env_id, system=example, engine=_pinned(core, auto_core),
                            verbose_info=True, max_episode_steps=max_episode_steps)
-            per[f"seed{seed}.core_kind"] = np.asarray(env.unwrapped.core_kind)  # type: ignore[attr-defined]
+            per[f"seed{seed}.core_kind"] = np.asarray(env.unwrapped.engine_kind)  # type: ignore[attr-defined]
             per.update({f"seed{seed}.{k}": v for k, v in
                         _scalar_run(env, seed, steps, _attacker_policy).items()})
             env.close()
@@ -383,7 +383,7 @@ def run_attacker_env(env_id: str, example: str, seeds: Sequence[int], steps: int
     return out
 
 
-#: The core that ``core="auto"`` chose when an attacker entry was recorded, where ``"auto"``
+#: The core that ``engine="auto"`` chose when an attacker entry was recorded, where ``"auto"``
 #: chooses another today, by (kind, strategy): the replay pins it, so that a change of default
 #: engine (not of laws) leaves the archive as it was. Since the fused kernel runs S2 and S3
 #: (#16, branch fused), their envs' default is the fused core; their entries were recorded on
@@ -420,7 +420,7 @@ def run_defender_env(env_id: str, example: str, seeds: Sequence[int], steps: int
 def run_attacker_vec(env_id: str, example: str, seed: int, num_envs: int, steps: int,
                      max_episode_steps: int, cores: Sequence[str],
                      auto_core: str | None = None) -> Arrays:
-    """``gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point", core=core)``
+    """``gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point", engine=core)``
     reset with ``seed`` (row ``i``: seed ``seed + i``; its policy draws from
     ``default_rng(seed + i)``, as a scalar run of that seed), stepped past an autoreset; keys
     ``<core>.<name>``, rows on the second axis of the step arrays; ``auto_core`` as
@@ -432,7 +432,7 @@ def run_attacker_vec(env_id: str, example: str, seed: int, num_envs: int, steps:
     out: Arrays = {}
     for core in cores:
         envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                            system=example, core=_pinned(core, auto_core),
+                            system=example, engine=_pinned(core, auto_core),
                             max_episode_steps=max_episode_steps)
         rngs = [np.random.default_rng(seed + i) for i in range(num_envs)]
         obs, _ = envs.reset(seed=seed)
@@ -450,7 +450,7 @@ def run_attacker_vec(env_id: str, example: str, seed: int, num_envs: int, steps:
                          **{f"info.{k}": np.asarray(v) for k, v in _flat(info).items()}})
         arrays = _stack_records(rows, "step.")
         arrays["reset.obs"] = first
-        arrays["core_kind"] = np.asarray(envs.unwrapped.core_kind)  # type: ignore[attr-defined]
+        arrays["core_kind"] = np.asarray(envs.unwrapped.engine_kind)  # type: ignore[attr-defined]
         envs.close()
         out.update({f"{core}.{k}": v for k, v in arrays.items()})
     return out
@@ -472,12 +472,12 @@ CODE_PATHS: dict[str, str] = {
             "seed fed that seed's simulate scenario",
     "cli": "swq_gym.cli.main(['simulate', ..., '--summary', '--out', FILE]) + "
            "swq_gym.loop.load_trace (the swq-gym simulate command)",
-    "attacker-env": "gym.make(attacker id, system=..., core=..., verbose_info=True), scalar, "
+    "attacker-env": "gym.make(attacker id, system=..., engine=..., verbose_info=True), scalar, "
                     "seeded masked policy; core 'auto' is the compiled fused core "
                     "(swq_gym.kernels) for S1/S1-cor and the reference rows otherwise (S2/S3: "
                     "pinned by auto_core, recorded before their fused core)",
     "attacker-vec": "gym.make_vec(attacker id, num_envs=4, vectorization_mode="
-                    "'vector_entry_point', core=...), seeded masked policy, through an "
+                    "'vector_entry_point', engine=...), seeded masked policy, through an "
                     "autoreset; core 'auto' is fused (S1/S1-cor), batched (S2/S3, pinned by "
                     "auto_core, recorded before their fused core; S4)",
     "defender-env": "gym.make(defender id, system=..., verbose_info=True, defaults passed "

@@ -202,7 +202,7 @@ def ids_table(seconds: float, num_envs: int, cartpole_steps_per_s: float,
             sc = _scalar_rate(env_id, seconds)
             vec = _vector_rate(env_id, num_envs, seconds)
             probe = gym.make_vec(env_id, num_envs=1, vectorization_mode="vector_entry_point")
-            kind = getattr(probe, "core_kind", "rows")
+            kind = getattr(probe, "engine_kind", "rows")
             probe.close()
             out[env_id] = {
                 "side": side, "strategy": strategy,
@@ -231,14 +231,14 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
     # drifts within a run, and a ratio against one side alone moved by 30%
     cp1 = _scalar_rate("CartPole-v1", seconds)
     ours = _scalar_rate(ENV_ID, seconds)
-    ours_rows = _scalar_rate(ENV_ID, seconds, core="rows")
+    ours_rows = _scalar_rate(ENV_ID, seconds, engine="rows")
     cp = 0.5 * (cp1 + _scalar_rate("CartPole-v1", seconds))
     cpv1 = _vector_rate("CartPole-v1", num_envs, seconds)
     episode = 650  # > the 600-period horizon of Example A: one episode and its autoreset
     our_vec = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode)
     our_vec_1t = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, threads=1)
-    our_vec_batched = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, core="batched")
-    our_vec_fast = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, core="batched",
+    our_vec_batched = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, engine="batched")
+    our_vec_fast = _vector_rate(ENV_ID, num_envs, seconds, min_steps=episode, engine="batched",
                                 exact=False)
     cpv2 = _vector_rate("CartPole-v1", num_envs, seconds)
     cp_vec = {"env_steps_per_s": 0.5 * (cpv1["env_steps_per_s"] + cpv2["env_steps_per_s"])}

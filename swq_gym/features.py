@@ -2,7 +2,7 @@
 
 Each feature is a function of numbers, compiled by numba (:func:`~swq_gym._numba_cache.kernel`)
 and used three ways: inlined into the fused kernels (:mod:`swq_gym.kernels`), called on one
-row's numbers by the reference shell (:mod:`swq_gym.envs.core`), and as a numpy ufunc over rows
+row's numbers by the reference shell (:mod:`swq_gym.envs.rows`), and as a numpy ufunc over rows
 (the ``*_rows`` forms, :func:`~swq_gym._numba_cache.rows`) by the batched shell
 (:mod:`swq_gym.envs.batched`). All three run the same compiled arithmetic, so the three shells
 give the same features bit for bit.

@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from .envs.core import attacker_obs
 from .envs.defender import SwqDefenderEnv
+from .envs.rows import attacker_obs
 from .errors import OptionError
 
 try:
@@ -66,7 +66,7 @@ class SwqDoSGame(ParallelEnv):  # type: ignore[misc]
                               "(it sets the defender env's scripted opponent)")
         self._player = _Player()
         self._env = SwqDefenderEnv(strategy, attacker=self._player, **env_kwargs)
-        core = self._env.core
+        core = self._env.rows
         self._attacker_obs = attacker_obs(core, "full", float(
             env_kwargs.get("state_scale", 1e-3)))
         fa = self._attacker_obs.features
@@ -94,7 +94,7 @@ class SwqDoSGame(ParallelEnv):  # type: ignore[misc]
 
     # ------------------------------------------------------------------ observations
     def _observe(self) -> dict[str, dict[str, np.ndarray]]:
-        core = self._env.core
+        core = self._env.rows
         att = np.asarray(self._attacker_obs(0), dtype=np.float32)
         assert self._dobs is not None
         return {

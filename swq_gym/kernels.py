@@ -803,7 +803,7 @@ def stop_message(code: int, k1: int, value: float, threshold: float, periods: in
 
 # ---------------------------------------------------------------------------------------------
 # The fused attacker step: budget, period, observation and reward of every row in one call
-# (the engine of swq_gym.envs.fused.FusedAttackerCore). Its observation features are those of
+# (the engine of swq_gym.envs.fused.FusedAttackerRows). Its observation features are those of
 # swq_gym.features (inlined; the cache is stamped by both files, swq_gym._numba_cache).
 # ---------------------------------------------------------------------------------------------
 
@@ -1011,7 +1011,7 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
         I[i, AT] = 0
     I[i, EVP] = p
     F[i, base + E_NEXT] = nxt
-    # --- what the row reports (BatchedAttackerCore.step)
+    # --- what the row reports (BatchedAttackerRows.step)
     prev = F[i, base + E_LOGN]
     F[i, base + E_NORM] = xn
     F[i, base + E_LOGN] = log_norm(xn)
@@ -1121,7 +1121,7 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
 
 
 #: one row after the other over ``[lo, hi)``. Several threads step disjoint ranges at once
-#: (the GIL is released; :class:`swq_gym.envs.fused.FusedAttackerCore` with ``threads > 1``).
+#: (the GIL is released; :class:`swq_gym.envs.fused.FusedAttackerRows` with ``threads > 1``).
 #: numba's own ``parallel=True`` with ``prange`` was slower on this 2-core machine at
 #: B = 4096 (it needs the reference counting that the kernels go without).
 attacker_step = kernel(_attacker_step)

@@ -27,7 +27,7 @@ def _episode(env_id: str, policy, seed: int) -> tuple[float, list[int]]:
     policy.bind(env)
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
-    x0 = float(env.unwrapped.core.norm[0])
+    x0 = float(env.unwrapped.rows.norm[0])
     jams = []
     while True:
         a, _ = policy.predict(obs, action_masks=env.unwrapped.action_masks())
@@ -37,7 +37,7 @@ def _episode(env_id: str, policy, seed: int) -> tuple[float, list[int]]:
             break
     u = env.unwrapped
     assert u.cfg.budget.check(u.trace().dos, u.trace().t[-1], u.cfg.tau_s).ok
-    return math.log(float(u.core.norm[0]) / x0), jams
+    return math.log(float(u.rows.norm[0]) / x0), jams
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -60,7 +60,7 @@ def test_receding_search_is_deterministic_and_keeps_the_budget():
 
 
 def test_shadow_follows_the_env_bit_for_bit_on_the_rows_core():
-    env = gym.make("SwqDoS-Strategy1-v0", core="rows")
+    env = gym.make("SwqDoS-Strategy1-v0", engine="rows")
     att = agents.make_attacker("search", horizon=2, plan="receding").bind(env)
     obs, _ = env.reset(seed=4)
     att.reset(4)
@@ -69,7 +69,7 @@ def test_shadow_follows_the_env_bit_for_bit_on_the_rows_core():
         obs, *_ = env.step(int(a))
     att.predict(obs, action_masks=np.array([True, True]))
     sh = att._shadows[0]
-    loop = env.unwrapped.core.loops[0]
+    loop = env.unwrapped.rows.loops[0]
     assert sh.k == loop.k
     assert np.array_equal(sh.row.loop.x[:, 0], loop.x)  # BatchLoop row = ClosedLoop
 
@@ -154,7 +154,7 @@ def test_the_episode_plan_uses_the_envs_own_time_limit():
     att = agents.make_attacker("search", horizon=3).bind(env)
     obs, _ = env.reset(seed=1)
     att.reset(1)
-    x0 = float(env.unwrapped.core.norm[0])
+    x0 = float(env.unwrapped.rows.norm[0])
     n = 0
     while True:
         a, _ = att.predict(obs, action_masks=env.unwrapped.action_masks())
@@ -164,7 +164,7 @@ def test_the_episode_plan_uses_the_envs_own_time_limit():
             break
     assert n == 60
     played = att.last_plan["played"]
-    assert att.last_plan["damage"][played] == math.log(float(env.unwrapped.core.norm[0]) / x0)
+    assert att.last_plan["damage"][played] == math.log(float(env.unwrapped.rows.norm[0]) / x0)
 
 
 @pytest.mark.parametrize("attacker", sorted(agents.ATTACKERS))

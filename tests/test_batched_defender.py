@@ -17,7 +17,7 @@ from swq_gym.errors import OptionError
 
 
 def _make(env_id: str, n: int, core: str, **kw):
-    return gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", core=core,
+    return gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", engine=core,
                         **kw)
 
 
@@ -41,7 +41,7 @@ def _parity(env_id: str, seeds: list[int], steps: int, action_seed: int = 1, **k
     returns the number of episode ends seen."""
     n = len(seeds)
     a, b = _make(env_id, n, "batched", **kw), _make(env_id, n, "rows", **kw)
-    assert a.unwrapped.core_kind == "batched" and b.unwrapped.core_kind == "rows"
+    assert a.unwrapped.engine_kind == "batched" and b.unwrapped.engine_kind == "rows"
     quad = kw.get("reward") == "quadratic"
     oa, _ = a.reset(seed=seeds)
     ob, _ = b.reset(seed=seeds)
@@ -60,7 +60,7 @@ def _parity(env_id: str, seeds: list[int], steps: int, action_seed: int = 1, **k
         _same_infos(ra[4], rb[4], t, 1e-12 if quad else 0.0)
         ends += int((ra[2] | ra[3]).sum())
     # the loops themselves, row by row: states, ranges, modes
-    ca, cb = a.unwrapped.core, b.unwrapped.core
+    ca, cb = a.unwrapped.rows, b.unwrapped.rows
     for i in range(n):
         loop = cb.loops[i]
         assert np.array_equal(ca.x[:, i], loop.x)
@@ -130,7 +130,7 @@ def test_batched_defender_mission_past_its_first_chunk() -> None:
 
 def test_auto_chooses_batched_where_it_can() -> None:
     def kind(sid: str = DEFENDER_IDS["S1"], **kw) -> str:
-        return str(_make(sid, 2, "auto", **kw).unwrapped.core_kind)
+        return str(_make(sid, 2, "auto", **kw).unwrapped.engine_kind)
 
     for sid in DEFENDER_IDS.values():
         assert kind(sid) == "batched"
@@ -147,7 +147,7 @@ def test_auto_chooses_batched_where_it_can() -> None:
     assert kind(attacker=Custom()) == "rows"
     Custom.batchable = True  # type: ignore[attr-defined]
     assert kind(attacker=Custom()) == "batched"
-    assert _make(DEFENDER_IDS["S1"], 2, "rows").unwrapped.core_kind == "rows"
+    assert _make(DEFENDER_IDS["S1"], 2, "rows").unwrapped.engine_kind == "rows"
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [
@@ -157,16 +157,16 @@ def test_auto_chooses_batched_where_it_can() -> None:
     ({"render_mode": "rgb_array"}, "render"),
 ])
 def test_batched_core_names_what_it_cannot_run(kwargs: dict, message: str) -> None:
-    with pytest.raises(OptionError, match=f"core='batched' cannot run .*{message}"):
+    with pytest.raises(OptionError, match=f"engine='batched' cannot run .*{message}"):
         _make(DEFENDER_IDS["S1"], 2, "batched", **kwargs)
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [
-    ({"core": "gpu"}, "core must be one of"),
-    ({"core": "fused"}, "core must be one of"),
+    ({"engine": "gpu"}, "engine must be one of"),
+    ({"engine": "fused"}, "engine must be one of"),
     ({"exact": "yes"}, "exact must be True or False"),
 ])
-def test_bad_core_options(kwargs: dict, message: str) -> None:
+def test_bad_engine_options(kwargs: dict, message: str) -> None:
     with pytest.raises(OptionError, match=message):
         gym.make_vec(DEFENDER_IDS["S1"], num_envs=2, vectorization_mode="vector_entry_point",
                      **kwargs)
@@ -175,10 +175,10 @@ def test_bad_core_options(kwargs: dict, message: str) -> None:
 def test_batched_defender_order_and_trace_errors() -> None:
     venv = _make(DEFENDER_IDS["S1"], 2, "batched")
     with pytest.raises(RuntimeError, match="reset"):
-        venv.unwrapped.core.step(np.zeros(2, dtype=np.int64))
+        venv.unwrapped.rows.step(np.zeros(2, dtype=np.int64))
     venv.reset(seed=0)
     with pytest.raises(OptionError, match="no per-instant history"):
-        venv.unwrapped.core.trace(0)
+        venv.unwrapped.rows.trace(0)
 
 
 def test_batched_defender_fast_products_stay_close() -> None:

@@ -121,11 +121,11 @@ def test_same_seed_is_bit_for_bit(env_id: str) -> None:
 def test_switching_is_drawn_from_the_reset_seed() -> None:
     env = gym.make("SwqDoS-Strategy1-v0")
     env.reset(seed=3)
-    t3 = list(env.unwrapped.core.plans[0].times)
+    t3 = list(env.unwrapped.rows.plans[0].times)
     env.reset(seed=4)
-    t4 = list(env.unwrapped.core.plans[0].times)
+    t4 = list(env.unwrapped.rows.plans[0].times)
     env.reset(seed=3)
-    assert list(env.unwrapped.core.plans[0].times) == t3 != t4
+    assert list(env.unwrapped.rows.plans[0].times) == t3 != t4
     assert np.min(np.diff(t3)) >= 5.9 and t3[0] >= 5.9
 
 
@@ -191,8 +191,8 @@ def test_fuzz_budget_never_broken_and_finite(env_id: str, policy: str) -> None:
             assert np.isclose(r, sum(info["reward_terms"].values()))
             if term or trunc:
                 break
-        K = int(u.core.k[0])
-        jammed = u.core.dos_schedule(0).lost_mask(u.cfg.tau_s, K)
+        K = int(u.rows.k[0])
+        jammed = u.rows.dos_schedule(0).lost_mask(u.cfg.tau_s, K)
         if policy != "random":
             assert jammed.any()
         report = u.cfg.budget.check(_applied_schedule(jammed, u.cfg.tau_s),
@@ -237,8 +237,8 @@ def test_fuzz_batched_vector_env_finite_budget_kept_divergence_reported(exact: b
         assert np.isfinite(obs).all() and np.isfinite(r).all()
         assert not (info["jammed"] & info["budget_violation_blocked"]).any()
     for i in range(n):
-        sched = u.core.dos_schedule(i)
-        k = int(u.core.k[i])
+        sched = u.rows.dos_schedule(i)
+        k = int(u.rows.k[i])
         assert u.cfg.budget.check(sched, k * u.cfg.tau_s, u.cfg.tau_s).ok
     name = "S3" if "S3" in strategies.names() else "S1"
     venv = gym.make_vec(ATTACKER_IDS[name], num_envs=n, vectorization_mode="vector_entry_point",
@@ -264,8 +264,8 @@ def test_stepping_past_the_horizon_keeps_the_dwell_time() -> None:
     u.reset(seed=2)
     for _ in range(900):  # 45 s, past the first 35.4 s chunk (jamming keeps E off its floor)
         obs, *_ = u.step(1)
-    assert u.core.plans[0].drawn_periods > u.core.plans[0].chunk
-    sig = u.core.switching_signal(0)
+    assert u.rows.plans[0].drawn_periods > u.rows.plans[0].chunk
+    sig = u.rows.switching_signal(0)
     assert sig.n_switches >= 3 and sig.min_dwell() >= 5.9 and sig.times[0] >= 5.9
     assert obs[u.feature_names.index("time")] == 1.0
 
@@ -464,9 +464,9 @@ def _parity(env_id: str, seeds: list[int], steps: int, cores: tuple[str, str] = 
             **kwargs) -> None:
     n = len(seeds)
     venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
-                        core=cores[0], **kwargs)
+                        engine=cores[0], **kwargs)
     assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
-    envs = [gym.make(env_id, core=cores[1], **kwargs) for _ in range(n)]
+    envs = [gym.make(env_id, engine=cores[1], **kwargs) for _ in range(n)]
     actions = np.random.default_rng(1).integers(0, 2, size=(steps, n))
     vobs, _ = venv.reset(seed=seeds)
     for i, e in enumerate(envs):
@@ -574,37 +574,37 @@ def test_vector_core_choice() -> None:
     def make(sid: str, **kw):
         return gym.make_vec(sid, num_envs=3, vectorization_mode="vector_entry_point", **kw)
 
-    assert make("SwqDoS-Strategy1-v0").unwrapped.core_kind == "fused"
-    assert make("SwqDoS-Strategy2-v0").unwrapped.core_kind == "fused"
-    assert make("SwqDoS-Strategy2-v0", core="batched").unwrapped.core_kind == "batched"
-    assert make("SwqDoS-Strategy3-v0", system="B").unwrapped.core_kind == "fused"
-    assert make("SwqDoS-Strategy1-v0", core="batched").unwrapped.core_kind == "batched"
-    assert make("SwqDoS-Strategy1-v0", core="rows").unwrapped.core_kind == "rows"
-    assert gym.make("SwqDoS-Strategy1-v0").unwrapped.core_kind == "fused"
-    assert gym.make("SwqDoS-Strategy2-v0").unwrapped.core_kind == "fused"
-    assert gym.make("SwqDoS-Strategy3-v0", system="B").unwrapped.core_kind == "fused"
-    assert gym.make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.core_kind == "rows"
-    with pytest.raises(OptionError, match="core='fused' cannot run strategy S4-TT"):
-        make("SwqDoS-Strategy4TT-v0", core="fused")
-    with pytest.raises(OptionError, match="core='fused' cannot run budget CombinedBudget"):
-        gym.make("SwqDoS-Strategy1-v0", core="fused", budget="given", n_min=3, n_max=2,
+    assert make("SwqDoS-Strategy1-v0").unwrapped.engine_kind == "fused"
+    assert make("SwqDoS-Strategy2-v0").unwrapped.engine_kind == "fused"
+    assert make("SwqDoS-Strategy2-v0", engine="batched").unwrapped.engine_kind == "batched"
+    assert make("SwqDoS-Strategy3-v0", system="B").unwrapped.engine_kind == "fused"
+    assert make("SwqDoS-Strategy1-v0", engine="batched").unwrapped.engine_kind == "batched"
+    assert make("SwqDoS-Strategy1-v0", engine="rows").unwrapped.engine_kind == "rows"
+    assert gym.make("SwqDoS-Strategy1-v0").unwrapped.engine_kind == "fused"
+    assert gym.make("SwqDoS-Strategy2-v0").unwrapped.engine_kind == "fused"
+    assert gym.make("SwqDoS-Strategy3-v0", system="B").unwrapped.engine_kind == "fused"
+    assert gym.make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.engine_kind == "rows"
+    with pytest.raises(OptionError, match="engine='fused' cannot run strategy S4-TT"):
+        make("SwqDoS-Strategy4TT-v0", engine="fused")
+    with pytest.raises(OptionError, match="engine='fused' cannot run budget CombinedBudget"):
+        gym.make("SwqDoS-Strategy1-v0", engine="fused", budget="given", n_min=3, n_max=2,
                  max_length=3)
     with pytest.raises(OptionError, match="render"):
-        gym.make("SwqDoS-Strategy1-v0", core="fused", render_mode="rgb_array")
-    with pytest.raises(OptionError, match="core"):
-        gym.make("SwqDoS-Strategy1-v0", core="gpu")
-    assert make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.core_kind == "rows"
+        gym.make("SwqDoS-Strategy1-v0", engine="fused", render_mode="rgb_array")
+    with pytest.raises(OptionError, match="engine"):
+        gym.make("SwqDoS-Strategy1-v0", engine="gpu")
+    assert make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.engine_kind == "rows"
     for name in ("S4-TT", "S4-ET"):
-        assert make(ATTACKER_IDS[name]).unwrapped.core_kind == "batched"
-        assert make(ATTACKER_IDS[name], core="rows").unwrapped.core_kind == "rows"
-        assert make(ATTACKER_IDS[name], render_mode="rgb_array").unwrapped.core_kind == "rows"
-    with pytest.raises(OptionError, match="core"):
-        make("SwqDoS-Strategy1-v0", core="gpu")
+        assert make(ATTACKER_IDS[name]).unwrapped.engine_kind == "batched"
+        assert make(ATTACKER_IDS[name], engine="rows").unwrapped.engine_kind == "rows"
+        assert make(ATTACKER_IDS[name], render_mode="rgb_array").unwrapped.engine_kind == "rows"
+    with pytest.raises(OptionError, match="engine"):
+        make("SwqDoS-Strategy1-v0", engine="gpu")
     with pytest.raises(OptionError, match="render"):
-        make("SwqDoS-Strategy1-v0", core="batched", render_mode="rgb_array")
+        make("SwqDoS-Strategy1-v0", engine="batched", render_mode="rgb_array")
     with pytest.raises(OptionError, match="exact"):
         make("SwqDoS-Strategy1-v0", exact="yes")
-    a, b = make("SwqDoS-Strategy2-v0"), make("SwqDoS-Strategy2-v0", core="rows")
+    a, b = make("SwqDoS-Strategy2-v0"), make("SwqDoS-Strategy2-v0", engine="rows")
     acts = np.random.default_rng(0).integers(0, 2, size=(80, 3))
     oa, _ = a.reset(seed=9)
     ob, _ = b.reset(seed=9)
@@ -619,8 +619,8 @@ def test_vector_fast_products_stay_close_to_scalar() -> None:
     """``exact=False``: trajectories equal the scalar envs' to rounding."""
     n, steps = 3, 120
     venv = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                        core="batched", exact=False, max_episode_steps=500)
-    envs = [gym.make("SwqDoS-Strategy1-v0", max_episode_steps=500, core="rows")
+                        engine="batched", exact=False, max_episode_steps=500)
+    envs = [gym.make("SwqDoS-Strategy1-v0", max_episode_steps=500, engine="rows")
             for _ in range(n)]
     acts = np.random.default_rng(2).integers(0, 2, size=(steps, n))
     vobs, _ = venv.reset(seed=[1, 2, 3])
@@ -658,7 +658,7 @@ def test_vector_step_arrays_belong_to_the_caller(core: str) -> None:
     """What a step returns is never shared with the env (the fused core's arrays are handed
     out uncopied, so they must be fresh): overwriting every returned array changes nothing."""
     kw = dict(num_envs=4, vectorization_mode="vector_entry_point", max_episode_steps=5)
-    a, b = (gym.make_vec("SwqDoS-Strategy1-v0", core=core, **kw) for _ in range(2))
+    a, b = (gym.make_vec("SwqDoS-Strategy1-v0", engine=core, **kw) for _ in range(2))
     a.reset(seed=2)
     b.reset(seed=2)
     acts = np.random.default_rng(0).integers(0, 2, size=(12, 4))
@@ -683,7 +683,7 @@ def test_vector_step_arrays_belong_to_the_caller(core: str) -> None:
         for key, v in out_a[4].get("reward_terms", {}).items():
             if not key.startswith("_"):
                 v[...] = 3.0
-    assert np.array_equal(a.unwrapped.core.observe(), b.unwrapped.core.observe())
+    assert np.array_equal(a.unwrapped.rows.observe(), b.unwrapped.rows.observe())
 
 
 def test_sb3_vecenv_adapter() -> None:
@@ -765,3 +765,21 @@ def test_env_card_examples_run(module: str) -> None:
     mod = importlib.import_module("swq_gym.envs" + ("" if module == "__init__" else f".{module}"))
     result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0 and (result.attempted > 0 or module == "__init__")
+
+
+def test_engine_keyword_replaces_core() -> None:
+    """``engine=`` selects an env's engine; ``core=``, its former name, still works with a
+    DeprecationWarning, and both at once is an error naming them (issue 16, names)."""
+    with pytest.warns(DeprecationWarning, match="core= is now engine="):
+        env = gym.make("SwqDoS-Strategy1-v0", core="rows")
+    assert env.unwrapped.engine_kind == "rows" and env.unwrapped.rows is env.unwrapped.core
+    with pytest.warns(DeprecationWarning):
+        venv = gym.make_vec("SwqDoS-Strategy4TT-v0", num_envs=2,
+                            vectorization_mode="vector_entry_point", core="rows")
+    assert venv.engine_kind == "rows"
+    with pytest.raises(OptionError, match="engine='batched' and core='rows'"):
+        gym.make_vec("SwqDoS-Strategy4TT-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                     engine="batched", core="rows")
+    with pytest.raises(OptionError, match="engine must be one of"):
+        gym.make_vec("SwqDoSDefender-Strategy1-v0", num_envs=2,
+                     vectorization_mode="vector_entry_point", engine="fused")

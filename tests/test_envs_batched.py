@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swq_gym.envs.attacker import attacker_setup
-from swq_gym.envs.batched import BatchedAttackerCore
+from swq_gym.envs.batched import BatchedAttackerRows
 from swq_gym.envs.schedule import (
     ModePlan,
     RowEvents,
@@ -53,7 +53,7 @@ def test_batched_plans_walk_as_the_mode_plan(switching: str) -> None:
     cfg, opts = attacker_setup("S3", budget="none", **kw)
     tau = cfg.tau_s
     B = 5
-    core = BatchedAttackerCore(cfg, B, opts)
+    core = BatchedAttackerRows(cfg, B, opts)
     core.reset_rows(list(range(B)), [np.random.default_rng(99) for _ in range(B)])
     rows = [3, 0, 4, 1]
     seeds = [11, 12, 13, 14]

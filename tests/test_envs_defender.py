@@ -73,10 +73,10 @@ def test_realistic_obs_is_blind_to_the_plant_state() -> None:
         oa, ra, *_ = a.step(act)
         ob, rb, *_ = b.step(act)
         rewards.append(ra - rb)
-    assert not np.allclose(a.unwrapped.core.x[0], b.unwrapped.core.x[0])
+    assert not np.allclose(a.unwrapped.rows.x[0], b.unwrapped.rows.x[0])
     assert any(abs(r) > 1e-9 for r in rewards)
     # and the observation function never reads the state: overwrite it, nothing changes
-    c = a.unwrapped.core
+    c = a.unwrapped.rows
     before = c.obs_row(0)
     c.x[0] = np.full(4, 1e6)
     c.ctrl[0] = 1 - c.ctrl[0]
@@ -91,7 +91,7 @@ def test_informed_means_the_controller_runs_the_plant_mode() -> None:
     env = gym.make(S1, attacker="max-duration-first", mission_gap=(0.3, 0.6), tau_d=0.3)
     env.reset(seed=0)
     u = env.unwrapped
-    c, i_inf = u.core, u.feature_names.index("informed")
+    c, i_inf = u.rows, u.feature_names.index("informed")
     seen = set()
     for _ in range(600):
         obs, _, term, trunc, _ = env.step(1)
@@ -148,7 +148,7 @@ def test_excess_reward_by_hand() -> None:
                    saturation_penalty=0.7)
     env.reset(seed=0)
     u = env.unwrapped
-    c, tau = u.core, u.cfg.tau_s
+    c, tau = u.rows, u.cfg.tau_s
     twin = u.cfg.new_loop()
     log_n = math.log(c.norm[0])
     log_t = math.log(np.max(np.abs(twin.x)))
@@ -194,7 +194,7 @@ def test_growth_and_quadratic_state_terms() -> None:
         env = gym.make(S1, reward=reward, state_weight=3.0, attacker="greedy",
                        Q=np.diag([1.0, 2.0, 3.0, 4.0]), max_episode_steps=120)
         env.reset(seed=2)
-        c = env.unwrapped.core
+        c = env.unwrapped.rows
         n0, states = c.norm[0], 0.0
         for _ in range(120):
             *_, info = env.step(0)

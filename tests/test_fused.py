@@ -15,8 +15,8 @@ import pytest
 import swq_gym  # noqa: F401
 from swq_gym import kernels
 from swq_gym.envs.attacker import attacker_setup
-from swq_gym.envs.batched import BatchedAttackerCore
-from swq_gym.envs.fused import FusedAttackerCore
+from swq_gym.envs.batched import BatchedAttackerRows
+from swq_gym.envs.fused import FusedAttackerRows
 from swq_gym.errors import OptionError, ScheduleError
 from swq_gym.timing import SwitchingSignal
 
@@ -24,7 +24,7 @@ from swq_gym.timing import SwitchingSignal
 def _run_pair(strategy: str = "S1", B: int = 12, steps: int | None = None, seed: int = 1,
               p_jam: float = 0.5, **kw):
     cfg, opts = attacker_setup(strategy, **kw)
-    ref, fu = BatchedAttackerCore(cfg, B, opts), FusedAttackerCore(cfg, B, opts)
+    ref, fu = BatchedAttackerRows(cfg, B, opts), FusedAttackerRows(cfg, B, opts)
     ref.reset_rows(list(range(B)), [np.random.default_rng(s) for s in range(B)])
     fu.reset_rows(list(range(B)), [np.random.default_rng(s) for s in range(B)])
     assert np.array_equal(ref.observe(), fu.observe())
@@ -106,9 +106,9 @@ def test_terminations_and_reasons_match() -> None:
 def test_rows_do_not_depend_on_the_batch() -> None:
     """Row i of a batch of 6 is bit for bit a batch of one with the same seed and actions."""
     cfg, opts = attacker_setup("S1")
-    big = FusedAttackerCore(cfg, 6, opts)
+    big = FusedAttackerRows(cfg, 6, opts)
     big.reset_rows(list(range(6)), [np.random.default_rng(s) for s in range(6)])
-    one = FusedAttackerCore(cfg, 1, opts)
+    one = FusedAttackerRows(cfg, 1, opts)
     one.reset_rows([0], [np.random.default_rng(4)])
     acts = np.random.default_rng(0).integers(0, 2, size=(200, 6))
     for t in range(200):
@@ -119,34 +119,34 @@ def test_rows_do_not_depend_on_the_batch() -> None:
 
 def test_trace_replays_the_episode_on_the_reference_core() -> None:
     env = gym.make("SwqDoS-Strategy1-v0")
-    assert env.unwrapped.core_kind == "fused"
+    assert env.unwrapped.engine_kind == "fused"
     env.reset(seed=3)
     rng = np.random.default_rng(0)
     norms = []
     for _ in range(150):
         _, _, term, _, info = env.step(int(rng.integers(0, 2)))
-        norms.append(float(env.unwrapped.core.norm[0]))
+        norms.append(float(env.unwrapped.rows.norm[0]))
     tr = env.unwrapped.trace()
     assert tr.n_steps == 150
     np.testing.assert_allclose(tr.norms[1:150], norms[:149], rtol=1e-9)  # x(t_150): not yet
-    sched = env.unwrapped.core.dos_schedule(0)
+    sched = env.unwrapped.rows.dos_schedule(0)
     assert np.array_equal(~tr.delivered[:150], sched.lost_mask(tr.system.tau_s, 150))
 
 
 def test_fused_errors_name_the_culprit() -> None:
     cfg, opts = attacker_setup("S4-TT")
-    with pytest.raises(OptionError, match="core='fused' cannot run strategy S4-TT"):
-        FusedAttackerCore(cfg, 2, opts)
+    with pytest.raises(OptionError, match="engine='fused' cannot run strategy S4-TT"):
+        FusedAttackerRows(cfg, 2, opts)
     cfg, opts = attacker_setup("S1")
     with pytest.raises(OptionError, match="batch must be a positive integer"):
-        FusedAttackerCore(cfg, 0, opts)
-    core = FusedAttackerCore(cfg, 2, opts)
+        FusedAttackerRows(cfg, 0, opts)
+    core = FusedAttackerRows(cfg, 2, opts)
     with pytest.raises(RuntimeError, match="reset"):
         core.step(np.zeros(2))
     with pytest.raises(OptionError, match="S1-cor does not allow"):
         attacker_setup("S1-cor", switching="random")
     cfg, opts = attacker_setup("S1-cor", switching="corollary")
-    core = FusedAttackerCore(cfg, 3, opts)
+    core = FusedAttackerRows(cfg, 3, opts)
     core.reset_rows([0, 1, 2], [np.random.default_rng(s) for s in range(3)])
     core.EV_KEY[1, :2] = [1, kernels.NO_EVENT]  # a switch inside period 0 of row 1 (Cor. 1: none)
     core.I[1, kernels.EVP] = 0
@@ -177,7 +177,7 @@ def _given_signal(tau: float) -> SwitchingSignal:
 def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
     """The fused core's switch events (drawn by draw_random_chunks for random switching, from
     ModePlan otherwise) against the reference walk of ModePlan.current / advance with the same
-    generators: what the events give per period (FusedAttackerCore.periods), what the kernel
+    generators: what the events give per period (FusedAttackerRows.periods), what the kernel
     keeps per row as it steps (sigma(t_k), the switch at t_k, the last switch time), past the
     first drawn chunk, with rows reset together and out of order; and every generator is left
     in the state ModePlan leaves it in."""
@@ -193,7 +193,7 @@ def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
     cfg, opts = attacker_setup("S1", budget="none", **kw)
     tau = cfg.tau_s
     B = 5
-    fu = FusedAttackerCore(cfg, B, opts)
+    fu = FusedAttackerRows(cfg, B, opts)
     fu.reset_rows(list(range(B)), [np.random.default_rng(99) for _ in range(B)])
     rows = [3, 0, 4, 1]
     seeds = [11, 12, 13, 14]
@@ -243,7 +243,7 @@ def _vector_rollout(threads: int | str, steps: int = 150, **kw) -> tuple[list, o
     out: list = [venv.reset(seed=list(range(10)))]
     for a in acts:
         out.append(venv.step(a))
-    return out, venv.unwrapped.core
+    return out, venv.unwrapped.rows
 
 
 def _assert_same(a: object, b: object, where: str = "") -> None:
@@ -298,19 +298,19 @@ def test_threads_option() -> None:
     with pytest.raises(OptionError, match="threads=4 is more than the 3 rows"):
         make(threads=4)
     with pytest.raises(OptionError, match="only the fused core"):
-        make(threads=2, core="batched")
+        make(threads=2, engine="batched")
     with pytest.raises(OptionError, match="only the fused core"):
         gym.make_vec("SwqDoS-Strategy4TT-v0", num_envs=3,
                      vectorization_mode="vector_entry_point", threads=2)
-    assert make(core="batched").unwrapped.core_kind == "batched"  # 'auto' fits every core
-    assert make(threads=1, core="rows").unwrapped.core_kind == "rows"
+    assert make(engine="batched").unwrapped.engine_kind == "batched"  # 'auto' fits every core
+    assert make(threads=1, engine="rows").unwrapped.engine_kind == "rows"
 
 
 def test_threaded_errors_leave_every_row_unstepped() -> None:
     """A row that cannot step stops the whole step before any range runs: S1-cor's switch inside
     a period (Corollary 1), and a terminated row."""
     cfg, opts = attacker_setup("S1-cor", switching="corollary")
-    core = FusedAttackerCore(cfg, 6, opts, threads=2)
+    core = FusedAttackerRows(cfg, 6, opts, threads=2)
     core.reset_rows(list(range(6)), [np.random.default_rng(s) for s in range(6)])
     core.EV_KEY[4, :2] = [1, kernels.NO_EVENT]  # a switch inside period 0 of row 4
     core.I[4, kernels.EVP] = 0
@@ -320,7 +320,7 @@ def test_threaded_errors_leave_every_row_unstepped() -> None:
         core.step(np.ones(6))
     assert np.array_equal(core.F, F) and np.array_equal(core.I, I)
     cfg, opts = attacker_setup("S1", budget="none", divergence_threshold=1.01)
-    core = FusedAttackerCore(cfg, 4, opts, threads=2)
+    core = FusedAttackerRows(cfg, 4, opts, threads=2)
     core.reset_rows(list(range(4)), [np.random.default_rng(s) for s in range(4)])
     while not core.stopped.any():
         core.step(np.ones(4))
@@ -358,7 +358,7 @@ def test_threads_at_scale_run_at_once_and_agree() -> None:
     cores = []
     for threads in (1, 2):
         cfg, opts = attacker_setup("S1")
-        core = FusedAttackerCore(cfg, 2048, opts, threads=threads)
+        core = FusedAttackerRows(cfg, 2048, opts, threads=threads)
         core.reset_rows(list(range(2048)), [np.random.default_rng(s) for s in range(2048)])
         acts = np.random.default_rng(0).integers(0, 2, size=(40, 2048))
         outs = [core.step(a) for a in acts]
@@ -374,7 +374,7 @@ def test_a_threads_error_reaches_the_step() -> None:
     """An error in any range (here range 5, on whichever thread takes it) is raised by the step,
     after every other range has stepped."""
     cfg, opts = attacker_setup("S1")
-    core = FusedAttackerCore(cfg, 2048, opts, threads=2)
+    core = FusedAttackerRows(cfg, 2048, opts, threads=2)
     core.reset_rows(list(range(2048)), [np.random.default_rng(s) for s in range(2048)])
     real, seen = core._rows, []
 
@@ -401,6 +401,6 @@ def test_threaded_vector_env_pickles_mid_episode() -> None:
     for a in acts[:10]:
         venv.step(a)
     twin = pickle.loads(pickle.dumps(venv.unwrapped))
-    assert twin.core.threads == 2
+    assert twin.rows.threads == 2
     for a in acts[10:]:
         _assert_same(venv.step(a), twin.step(a))

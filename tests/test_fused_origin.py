@@ -21,8 +21,8 @@ import pytest
 import swq_gym  # noqa: F401
 from swq_gym import kernels
 from swq_gym.envs.attacker import attacker_setup
-from swq_gym.envs.batched import BatchedAttackerCore
-from swq_gym.envs.fused import FusedAttackerCore, fused_unsupported
+from swq_gym.envs.batched import BatchedAttackerRows
+from swq_gym.envs.fused import FusedAttackerRows, fused_unsupported
 from swq_gym.timing import SwitchingSignal
 
 
@@ -36,7 +36,7 @@ def _run_pair(strategy: str, B: int = 12, steps: int | None = None, seed: int = 
     rebuilds in the reference), ``inside`` / ``at`` (periods with a switch inside / a switch at
     ``t_k``), ``blocked``, ``premise`` (rows whose premise broke), ``stop``."""
     cfg, opts = attacker_setup(strategy, **kw)
-    ref, fu = BatchedAttackerCore(cfg, B, opts), FusedAttackerCore(cfg, B, opts)
+    ref, fu = BatchedAttackerRows(cfg, B, opts), FusedAttackerRows(cfg, B, opts)
     ref.reset_rows(list(range(B)), [np.random.default_rng(s) for s in range(B)])
     fu.reset_rows(list(range(B)), [np.random.default_rng(s) for s in range(B)])
     assert np.array_equal(ref.observe(), fu.observe())
@@ -163,9 +163,9 @@ def test_channel_obs_quadratic_reward_and_terminations(strategy: str) -> None:
 def test_rows_do_not_depend_on_the_batch(strategy: str) -> None:
     """Row i of a batch of 6 is bit for bit a batch of one with the same seed and actions."""
     cfg, opts = attacker_setup(strategy, budget="none", tau_d=0.3)
-    big = FusedAttackerCore(cfg, 6, opts)
+    big = FusedAttackerRows(cfg, 6, opts)
     big.reset_rows(list(range(6)), [np.random.default_rng(s) for s in range(6)])
-    one = FusedAttackerCore(cfg, 1, opts)
+    one = FusedAttackerRows(cfg, 1, opts)
     one.reset_rows([0], [np.random.default_rng(4)])
     acts = np.random.default_rng(0).integers(0, 2, size=(150, 6))
     for t in range(150):
@@ -182,15 +182,15 @@ def test_envs_default_to_the_fused_core(env_id: str) -> None:
     the scalar fused env follows the reference rows env (same seed and actions) to rounding,
     and its trace replays the episode on the reference core."""
     assert fused_unsupported(attacker_setup("S2")[0]) == ""
-    fused, rows = gym.make(env_id), gym.make(env_id, core="rows")
-    assert fused.unwrapped.core_kind == "fused" and rows.unwrapped.core_kind == "rows"
+    fused, rows = gym.make(env_id), gym.make(env_id, engine="rows")
+    assert fused.unwrapped.engine_kind == "fused" and rows.unwrapped.engine_kind == "rows"
 
     def vec(**kw: Any) -> Any:
         return gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point", **kw)
 
-    assert vec().unwrapped.core_kind == "fused"
-    assert vec(core="batched").unwrapped.core_kind == "batched"
-    assert vec(core="rows").unwrapped.core_kind == "rows"
+    assert vec().unwrapped.engine_kind == "fused"
+    assert vec(engine="batched").unwrapped.engine_kind == "batched"
+    assert vec(engine="rows").unwrapped.engine_kind == "rows"
     o1, _ = fused.reset(seed=3)
     o2, _ = rows.reset(seed=3)
     np.testing.assert_allclose(o1, o2, rtol=1e-5, atol=1e-5)

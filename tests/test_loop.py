@@ -457,7 +457,7 @@ def test_a_finished_episode_trace_ends_in_its_final_state(core):
 
     import swq_gym  # noqa: F401
 
-    env = gym.make("SwqDoS-Strategy1-v0", core=core)
+    env = gym.make("SwqDoS-Strategy1-v0", engine=core)
     env.reset(seed=0)
     while True:
         *_, te, tr, _ = env.step(0)
@@ -466,7 +466,7 @@ def test_a_finished_episode_trace_ends_in_its_final_state(core):
     trace = env.unwrapped.trace()
     final = trace.summary()["final_norm"]
     assert np.isfinite(trace.x[-1]).all() and np.isfinite(final)
-    assert final == pytest.approx(float(env.unwrapped.core.norm[0]), rel=1e-9)
+    assert final == pytest.approx(float(env.unwrapped.rows.norm[0]), rel=1e-9)
     assert np.isfinite(trace.enc_range[-1])
 
 

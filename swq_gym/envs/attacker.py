@@ -9,15 +9,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..errors import OptionError, check_choice, check_kwargs
+from ..errors import OptionError, check_kwargs
 from ..model import SwitchedSystem
 from ..timing import Budget, SwitchingSignal
 from ._pickling import PicklableEnvMixin
-from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
-from .core import AttackerCore, StepOut
-from .fused import FusedAttackerCore, fused_unsupported
+from .config import DIVERGENCE_THRESHOLD, LoopConfig, engine_choice, resolve_loop_config
+from .fused import FusedAttackerRows, fused_unsupported
 from .options import AttackerOptions, attacker_options
 from .render import HumanRenderer, RenderedEnvMixin
+from .rows import AttackerRows, StepOut
 
 RENDER_MODES = ["rgb_array", "human"]
 
@@ -75,7 +75,8 @@ def attacker_setup(
 
 
 ATTACKER_KWARGS = frozenset(p for p in inspect.signature(attacker_setup).parameters
-                            if p != "unknown") | {"render_mode", "render_path", "verbose_info", "core"}
+                            if p != "unknown") | {"render_mode", "render_path", "verbose_info", "engine",
+                                                       "core"}
 
 
 def check_action(action: Any) -> int:
@@ -97,23 +98,23 @@ def check_render_mode(render_mode: str | None, modes: list[str]) -> str | None:
 
 
 #: Cores of the scalar attacker env: "auto" (fused where it applies, else rows), "fused"
-#: (:class:`~swq_gym.envs.fused.FusedAttackerCore`), "rows" (the reference
+#: (:class:`~swq_gym.envs.fused.FusedAttackerRows`), "rows" (the reference
 #: :class:`~swq_gym.loop.ClosedLoop`, bit for bit ``swq-gym simulate``).
-SCALAR_CORES = ("auto", "fused", "rows")
+SCALAR_ENGINES = ("auto", "fused", "rows")
 
 
-def choose_fused(cfg: Any, core: str, render_mode: str | None) -> str:
-    """``"fused"`` or the fallback for ``core="auto"``; an error for ``core="fused"`` where it
+def choose_fused(cfg: Any, engine: str, render_mode: str | None) -> str:
+    """``"fused"`` or the fallback for ``engine="auto"``; an error for ``engine="fused"`` where it
     cannot run (S2-S4, budgets other than DoSF/DoSD, rendering)."""
     why = fused_unsupported(cfg)
-    if core == "fused":
+    if engine == "fused":
         if why:
-            raise OptionError(f"core='fused' cannot run {why}; use core='auto'")
+            raise OptionError(f"engine='fused' cannot run {why}; use engine='auto'")
         if render_mode is not None:
-            raise OptionError("core='fused' keeps no per-instant history, so it cannot render; "
-                              "use core='rows' (or 'auto') with render_mode")
+            raise OptionError("engine='fused' keeps no per-instant history, so it cannot render; "
+                              "use engine='rows' (or 'auto') with render_mode")
         return "fused"
-    if core == "auto" and not why and render_mode is None:
+    if engine == "auto" and not why and render_mode is None:
         return "fused"
     return ""
 
@@ -254,12 +255,12 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       plant's ``A_i``, ``B_i`` that the strategies do not know, a bounded jump of the state
       after each period, bounded noise on what the encoder measures, a floor under every
       quantizer range), drawn from children of the episode's generator. Any of them on: the
-      env runs the reference rows core (``core="fused"`` is then an error).
-    * ``core``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
+      env runs the reference rows core (``engine="fused"`` is then an error).
+    * ``engine``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
       ``"fused"`` (S1, S1-cor, S2 and S3 with the DoSF/DoSD budget or none, no rendering: budget,
       period, observation and reward in one compiled call, equal to the reference to rounding;
       :mod:`swq_gym.envs.fused`), ``"rows"`` (the reference :class:`~swq_gym.loop.ClosedLoop`,
-      bit for bit ``swq-gym simulate``). ``env.unwrapped.core_kind`` says which one runs.
+      bit for bit ``swq-gym simulate``). ``env.unwrapped.engine_kind`` says which one runs.
     * ``verbose_info`` (False): infos hold ``jammed``, ``budget_violation_blocked``,
       ``reward_terms`` (and ``termination_reason``); True adds ``k``, ``t``, ``norm``, the
       modes, ``enc_range``, ``dec_range``, ``saturated``, ``desync`` and ``budget``. (Lean by
@@ -289,14 +290,14 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     def __init__(self, strategy: str = "S1", render_mode: str | None = None,
                  render_path: str | None = None, verbose_info: bool = False,
-                 core: str = "auto", **kwargs: Any) -> None:
+                 engine: str = "auto", core: str | None = None, **kwargs: Any) -> None:
         self.render_mode = check_render_mode(render_mode, RENDER_MODES)
         self.verbose_info = bool(verbose_info)
-        check_choice("core", core, SCALAR_CORES)
+        engine = engine_choice(engine, core, SCALAR_ENGINES)
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
-        self.core_kind = choose_fused(self.cfg, core, render_mode) or "rows"
-        self._core: Any = FusedAttackerCore(self.cfg, 1, self.opts) \
-            if self.core_kind == "fused" else AttackerCore(self.cfg, 1, self.opts)
+        self.engine_kind = choose_fused(self.cfg, engine, render_mode) or "rows"
+        self._core: Any = FusedAttackerRows(self.cfg, 1, self.opts) \
+            if self.engine_kind == "fused" else AttackerRows(self.cfg, 1, self.opts)
         f = self._core.features
         self.feature_names: tuple[str, ...] = f.names
         self.observation_space = spaces.Box(f.low, f.high, dtype=np.float32)
@@ -305,11 +306,14 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         self._human = HumanRenderer(render_path) if render_mode == "human" else None
 
     @property
-    def core(self) -> Any:
-        """The one-row core: :class:`~swq_gym.envs.fused.FusedAttackerCore` (``core_kind ==
-        "fused"``) or :class:`~swq_gym.envs.core.AttackerCore` (``"rows"``; its ``loops[0]``
-        is the :class:`ClosedLoop`)."""
+    def rows(self) -> Any:
+        """The env's one row on its engine: :class:`~swq_gym.envs.fused.FusedAttackerRows`
+        (``engine_kind == "fused"``) or :class:`~swq_gym.envs.rows.AttackerRows` (``"rows"``;
+        its ``loops[0]`` is the :class:`ClosedLoop`)."""
         return self._core
+
+    #: the former name of :attr:`rows`
+    core = rows
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -324,7 +328,7 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = check_action(action)
-        if self.core_kind == "fused":  # the fast path: Python scalars, no arrays
+        if self.engine_kind == "fused":  # the fast path: Python scalars, no arrays
             core = self._core
             reward, terms, term, blocked, jam = core.step_one(a)
             info: dict[str, Any] = {"reward_terms": dict(zip(core.term_names, terms))}

@@ -1,7 +1,7 @@
 """The attacker rows of the vector env on the batched core (:class:`~swq_gym.batch.BatchLoop`),
 and the shell that the batched attacker and defender cores share.
 
-:class:`BatchedAttackerCore` is :class:`~swq_gym.envs.core.AttackerCore` with every per-row
+:class:`BatchedAttackerRows` is :class:`~swq_gym.envs.rows.AttackerRows` with every per-row
 Python step replaced by numpy over rows: the closed loops are one :class:`BatchLoop` (S1, S1-cor,
 S2, S3, S4-TT, S4-ET), the switching plans are each row's switch events walked over rows
 (:class:`~swq_gym.envs.schedule.RowEvents`), and observations, masks and rewards are computed
@@ -11,7 +11,7 @@ is the same batched API. The defender's batched core (:mod:`swq_gym.envs.batched
 built on the shared pieces (:class:`BatchedRows`, :class:`PlanTables`, :func:`make_batch_loop`,
 :class:`Columns`).
 
-Parity with the scalar env (one :class:`AttackerCore` row per env, tests/test_envs.py): with
+Parity with the scalar env (one :class:`AttackerRows` row per env, tests/test_envs.py): with
 ``exact=True`` (the default) the trajectories - states, ranges, jams, blocked jams, terminations
 and their reasons - are bit for bit those of scalar envs with the same seeds and actions. The
 observation features are :mod:`swq_gym.features`' (the ufuncs compiled from the functions the
@@ -39,14 +39,14 @@ from ..features import (
 from ..features import log_scaled_rows as _log_scaled_ufunc
 from ..timing import DoSSchedule, SwitchingSignal
 from .config import LoopConfig, robustness_unsupported
-from .core import (
+from .options import AttackerOptions
+from .rows import (
     AttackerChannelObs,
     AttackerFullObs,
     BudgetRows,
     StepOut,
     since_switch_value,
 )
-from .options import AttackerOptions
 from .schedule import (
     ModePlan,
     RowEvents,
@@ -75,7 +75,7 @@ def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool) -> Engine:
     ranges, so there it keeps an episode's horizon."""
     why = robustness_unsupported(cfg)
     if why:
-        raise OptionError(f"core='batched' cannot run {why}; use core='rows' or 'auto'")
+        raise OptionError(f"engine='batched' cannot run {why}; use engine='rows' or 'auto'")
     history = max(256, cfg.horizon + 2) if cfg.strategy == "S4-ET" else 256
     return make_engine(cfg.system, cfg.strategy, cfg.N, rows, engine="batched", x0=cfg.x0,
                        E0=cfg.E0, divergence_threshold=cfg.divergence_threshold,
@@ -234,7 +234,7 @@ class Columns:
 class BatchedRows(BudgetRows):
     """What the batched attacker and defender cores share: ``B`` env rows over a
     :class:`BatchLoop` (its first ``B`` rows are the env rows), the batched DoS budget
-    (:class:`~swq_gym.envs.core.BudgetRows`), a channel history ``hist`` (B, H) (1: the packet
+    (:class:`~swq_gym.envs.rows.BudgetRows`), a channel history ``hist`` (B, H) (1: the packet
     of ``t_{k-H+j}`` arrived), ``k`` and the checks of :meth:`_active`."""
 
     loop: Engine
@@ -291,7 +291,7 @@ class BatchedRows(BudgetRows):
 
     def trace(self, i: int) -> Any:
         raise OptionError("the batched vector env keeps no per-instant history; make it with "
-                          "render_mode='rgb_array' (or core='rows') to render or trace rows")
+                          "render_mode='rgb_array' (or engine='rows') to render or trace rows")
 
 
 #: a row whose plan draws nothing from its generator (:func:`draws_nothing`): every such row
@@ -299,9 +299,9 @@ class BatchedRows(BudgetRows):
 _SAME = "same"
 
 
-class BatchedAttackerCore(BatchedRows):
+class BatchedAttackerRows(BatchedRows):
     """Attacker rows over one :class:`BatchLoop` (see the module docstring); the interface of
-    :class:`~swq_gym.envs.core.AttackerCore` that the vector env and its SB3 adapter use."""
+    :class:`~swq_gym.envs.rows.AttackerRows` that the vector env and its SB3 adapter use."""
 
     #: every array a step returns is made in that step and held by nobody else, so the vector
     #: env hands them out without copying them
@@ -444,7 +444,7 @@ class BatchedAttackerCore(BatchedRows):
             self.LOST = np.pad(self.LOST, ((0, W - self.LOST.shape[0]), (0, 0)))
 
     def reset_rows(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
-        """Reset ``rows`` with their generators (the draws of :meth:`AttackerCore.reset_row`)."""
+        """Reset ``rows`` with their generators (the draws of :meth:`AttackerRows.reset_row`)."""
         if not rows:
             return
         if len(rows) == self.B and np.array_equal(rows, np.arange(self.B)):

@@ -1,6 +1,6 @@
 """The defender rows of the vector env on the batched core (:class:`~swq_gym.batch.BatchLoop`).
 
-:class:`BatchedDefenderCore` is :class:`~swq_gym.envs.core.DefenderCore` with the per-row Python
+:class:`BatchedDefenderRows` is :class:`~swq_gym.envs.rows.DefenderRows` with the per-row Python
 step replaced by numpy over rows (issue 16). The ``B`` closed loops and, with
 ``reward="excess"``, their ``B`` attack-free twins are the rows of one :class:`BatchLoop` of
 ``2B`` rows (row ``B + i`` is row ``i``'s twin: the same plant modes and switches, every packet
@@ -9,18 +9,18 @@ delivered), so one batched period steps both. The missions are the same
 (:class:`~swq_gym.envs.batched.PlanTables`); the defender's switch at ``t_k`` (action 1 where
 the dwell time is kept and another mode is demanded) is a ``switch_at`` of both rows; the
 opponent acts on the core's arrays (the scripted attackers of :mod:`swq_gym.envs.opponents` that
-declare ``batchable``); observations (:class:`~swq_gym.envs.core.DefenderObs` and
-:class:`~swq_gym.envs.core.DefenderRealisticObs`' layouts) and rewards are computed over rows.
+declare ``batchable``); observations (:class:`~swq_gym.envs.rows.DefenderObs` and
+:class:`~swq_gym.envs.rows.DefenderRealisticObs`' layouts) and rewards are computed over rows.
 Nothing of the physics is new, and no law is touched.
 
 Parity with the rows core (tests/test_batched_defender.py): with ``exact=True`` (the default)
 the trajectories - states, ranges, modes, switches, blocked switches, jams, terminations and
-their reasons - and the observations are bit for bit those of :class:`DefenderCore` rows with
+their reasons - and the observations are bit for bit those of :class:`DefenderRows` rows with
 the same seeds and actions, and so are the rewards of ``reward="excess"`` and ``"growth"``
 (the same operations in the same order, elementwise). ``reward="quadratic"``'s ``x' Q x`` is
 one ``einsum`` over rows instead of a product per row: equal to 1e-12 (relative).
 
-Not batched (``core="auto"`` then runs the rows core; ``core="batched"`` is an
+Not batched (``engine="auto"`` then runs the rows core; ``engine="batched"`` is an
 ``OptionError`` naming the reason): the robustness options, rendering, and opponents that read
 a row's :class:`~swq_gym.loop.ClosedLoop` or its attacker observation (``"search"``, a trained
 model) or any opponent object without ``batchable = True``.
@@ -43,7 +43,9 @@ from ..features import (
 from ..timing import SwitchingSignal
 from .batched import BatchedRows, Columns, PlanTables, log_scaled_rows, make_batch_loop
 from .config import LoopConfig, robustness_unsupported
-from .core import (
+from .opponents import Opponent
+from .options import DefenderOptions
+from .rows import (
     DefenderObs,
     DefenderRealisticObs,
     StepOut,
@@ -52,13 +54,11 @@ from .core import (
     mission_plan,
     since_switch_value,
 )
-from .opponents import Opponent
-from .options import DefenderOptions
 
 
 def batched_defender_unsupported(cfg: LoopConfig, opponent: Any,
                                  render_mode: str | None = None) -> str:
-    """Why :class:`BatchedDefenderCore` cannot run this env ("" if it can)."""
+    """Why :class:`BatchedDefenderRows` cannot run this env ("" if it can)."""
     why = robustness_unsupported(cfg)
     if why:
         return why
@@ -72,9 +72,9 @@ def batched_defender_unsupported(cfg: LoopConfig, opponent: Any,
     return ""
 
 
-class BatchedDefenderCore(BatchedRows):
+class BatchedDefenderRows(BatchedRows):
     """Defender rows and their twins over one :class:`BatchLoop` (see the module docstring);
-    the interface of :class:`~swq_gym.envs.core.DefenderCore` that the vector env, its SB3
+    the interface of :class:`~swq_gym.envs.rows.DefenderRows` that the vector env, its SB3
     adapter and the batchable opponents use. Per-row state as (B,) arrays: ``k``, ``plant``
     (sigma(t_k), set by the defender), ``demand``, ``ctrl`` (the controller mode),
     ``last_switch_t`` (0, or -inf when the first switch need not wait), ``enc_range``,
@@ -85,7 +85,7 @@ class BatchedDefenderCore(BatchedRows):
                  opponent: Opponent, exact: bool = True) -> None:
         why = batched_defender_unsupported(cfg, opponent)
         if why:
-            raise OptionError(f"core='batched' cannot run {why}; use core='rows' or 'auto'")
+            raise OptionError(f"engine='batched' cannot run {why}; use engine='rows' or 'auto'")
         self._init_rows(cfg, batch, opts.ack_history)
         B = self.B
         self.opts, self.opponent = opts, opponent
@@ -130,7 +130,7 @@ class BatchedDefenderCore(BatchedRows):
 
     # ---------------------------------------------------------------- rows
     def reset_rows(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
-        """Reset ``rows`` with their generators (the draws of :meth:`DefenderCore.reset_row`:
+        """Reset ``rows`` with their generators (the draws of :meth:`DefenderRows.reset_row`:
         the mission only, as the loops draw nothing without the robustness options)."""
         if not rows:
             return
@@ -177,7 +177,7 @@ class BatchedDefenderCore(BatchedRows):
     def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
         """Switch where ``actions`` is 1 and allowed, let the opponent jam, step the rows and
         their twins (rows outside ``rows`` neither switch, jam nor report; the env resets them
-        right after). The reward is :meth:`DefenderCore.step`'s."""
+        right after). The reward is :meth:`DefenderRows.step`'s."""
         active = self._active(rows)
         B, o, tau = self.B, self.opts, self.tau_s
         want = (np.asarray(actions) == 1) & active
@@ -222,7 +222,7 @@ class BatchedDefenderCore(BatchedRows):
         self.informed = self.informed | acked
         self.k = k = np.where(active, k + 1, k)
         self.demand = self.missions.at(self.missions.MODE, k).copy()  # reset writes rows of it
-        # reward (DefenderCore.step): state + lag + switch + saturation + divergence
+        # reward (DefenderRows.step): state + lag + switch + saturation + divergence
         if o.reward == "quadratic":
             xc = np.fmin(np.fmax(loop.x[:, :B], -1e100), 1e100)
             qf = np.einsum("ib,ij,jb->b", xc, o.Q, xc)
@@ -251,7 +251,7 @@ class BatchedDefenderCore(BatchedRows):
 
     # ---------------------------------------------------------------- observations
     def _since_switch(self) -> FloatArray:
-        """:meth:`DefenderCore.since_switch` over rows (-inf, no switch to wait for, gives
+        """:meth:`DefenderRows.since_switch` over rows (-inf, no switch to wait for, gives
         ``SINCE_CLIP`` there too)."""
         v = since_switch_value(self.k, self.tau_s, self.last_switch_t, self.cfg.tau_d)
         return np.where(self.last_switch_t == -np.inf, SINCE_CLIP, np.clip(v, 0.0, SINCE_CLIP))

@@ -16,10 +16,10 @@ from ..timing import Budget
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, check_action, check_render_mode, row_info
 from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
-from .core import DefenderCore, attacker_obs
 from .opponents import SCRIPTED_ATTACKERS, Opponent
 from .options import OBS_PRESETS, DefenderOptions, defender_options
 from .render import HumanRenderer, RenderedEnvMixin
+from .rows import DefenderRows, attacker_obs
 
 #: Algorithms a trained attacker model may be loaded with (``attacker_algo``).
 MODEL_ALGOS = ("MaskablePPO", "PPO", "A2C", "DQN")
@@ -61,7 +61,7 @@ class ModelAttacker:
             algo = getattr(stable_baselines3, self.algo)
         return algo.load(str(self.path), device="cpu")
 
-    def bind(self, core: DefenderCore) -> None:
+    def bind(self, core: DefenderRows) -> None:
         """Load the model and check its observation space against this core's features."""
         if self._model is None:
             self._model = self._load()
@@ -76,7 +76,7 @@ class ModelAttacker:
             )
         self._features, self._core_id = fn, id(core)
 
-    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+    def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         if self._model is None or self._core_id != id(core):
             self.bind(core)
         obs = np.array([self._features(i) for i in range(core.B)], dtype=np.float32)
@@ -340,7 +340,7 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         self.render_mode = check_render_mode(render_mode, RENDER_MODES)
         self.verbose_info = bool(verbose_info)
         self.cfg, self.opts, self.opponent = defender_setup(strategy, **kwargs)
-        self._core = DefenderCore(self.cfg, 1, self.opts, self.opponent)
+        self._core = DefenderRows(self.cfg, 1, self.opts, self.opponent)
         if isinstance(self.opponent, ModelAttacker):
             self.opponent.bind(self._core)
         f = self._core.features
@@ -351,8 +351,12 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         self._human = HumanRenderer(render_path) if render_mode == "human" else None
 
     @property
-    def core(self) -> DefenderCore:
+    def rows(self) -> DefenderRows:
+        """The env's one row (:class:`~swq_gym.envs.rows.DefenderRows`)."""
         return self._core
+
+    #: the former name of :attr:`rows`
+    core = rows
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:

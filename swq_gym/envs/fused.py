@@ -1,8 +1,8 @@
 """The fused attacker core: budget, period (S1, S1-cor, S2, S3), observation and reward of every
 row in one compiled call (numba), for the scalar and the vector attacker env alike.
 
-:class:`FusedAttackerCore` has the interface of :class:`~swq_gym.envs.core.AttackerCore` (and
-of :class:`~swq_gym.envs.batched.BatchedAttackerCore`). Each :meth:`~FusedAttackerCore.step` is
+:class:`FusedAttackerRows` has the interface of :class:`~swq_gym.envs.rows.AttackerRows` (and
+of :class:`~swq_gym.envs.batched.BatchedAttackerRows`). Each :meth:`~FusedAttackerRows.step` is
 one call of :func:`swq_gym.kernels.attacker_step`, which for every row
 
 1. enforces the DoS budget (the token buckets of
@@ -13,14 +13,14 @@ one call of :func:`swq_gym.kernels.attacker_step`, which for every row
 2. runs the period (:func:`swq_gym.kernels.s1_period`: Strategy 1 or S1-cor, Lemmas 1-2;
    :func:`swq_gym.kernels.origin_period`: Strategy 2 or 3, Lemmas lemma4 / lemma5),
 3. computes the observation (``obs="full"`` or ``"channel"``, the features of
-   :class:`~swq_gym.envs.core.AttackerFullObs` / ``AttackerChannelObs`` with the same clips)
+   :class:`~swq_gym.envs.rows.AttackerFullObs` / ``AttackerChannelObs`` with the same clips)
    and the reward terms (``growth`` or ``quadratic`` plus the bonuses).
 
 Rows are independent (the same compiled code runs row after row), so row ``i`` of a vector env
 is bit for bit a scalar env with the same seed and actions, and a step can run as contiguous
 row ranges on several threads with the same results (``threads``; the kernel releases the GIL,
 each thread has its own scratch space, and every row is checked before any range runs).
-Against the reference core (one :class:`~swq_gym.loop.ClosedLoop` per row, ``core="rows"``)
+Against the reference core (one :class:`~swq_gym.loop.ClosedLoop` per row, ``engine="rows"``)
 the trajectories agree to rounding:
 the budget, the jams and every discrete event are the same, states and ranges agree to about
 1e-12 relative (tests/test_fused.py, tests/test_fused_origin.py). Where the fused core does
@@ -79,8 +79,8 @@ from ..timing import (
     SwitchingSignal,
 )
 from .config import LoopConfig, robustness_unsupported
-from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
+from .rows import AttackerChannelObs, AttackerFullObs, StepOut
 from .schedule import (
     ModePlan,
     draw_random_chunks,
@@ -212,9 +212,9 @@ class _Shares:
             raise self.errors[0]
 
 
-class FusedAttackerCore:
+class FusedAttackerRows:
     """Attacker rows on the fused kernel (see the module docstring); the interface of
-    :class:`~swq_gym.envs.core.AttackerCore` that the envs and the SB3 adapter use."""
+    :class:`~swq_gym.envs.rows.AttackerRows` that the envs and the SB3 adapter use."""
 
     #: :meth:`step` returns arrays that are fresh each step and held by nobody else, so the
     #: vector env hands them out without copying them
@@ -224,7 +224,7 @@ class FusedAttackerCore:
                  threads: int | str = 1) -> None:
         why = fused_unsupported(cfg)
         if why:
-            raise OptionError(f"core='fused' cannot run {why}; use core='batched' or 'rows'")
+            raise OptionError(f"engine='fused' cannot run {why}; use engine='batched' or 'rows'")
         if isinstance(batch, bool) or int(batch) != batch or batch < 1:
             raise OptionError(f"batch must be a positive integer, got {batch!r}")
         B = self.B = int(batch)
@@ -281,7 +281,7 @@ class FusedAttackerCore:
         self._stop_col = cols["stop_value"].start
         assert self._base == kn.env_base(n)
         nf = self._base + kn.E_HIST + self.history
-        # the initial row (BatchLoop.reset, BatchedAttackerCore.reset_rows)
+        # the initial row (BatchLoop.reset, BatchedAttackerRows.reset_rows)
         self.F0 = np.zeros(nf)
         self.F0[cols["x"]] = proto.x0
         self.F0[cols["e"]] = proto.x0 if proto.active else 0.0  # S3: the held input u = 0
@@ -430,7 +430,7 @@ class FusedAttackerCore:
                          np.asarray(offs, dtype=np.float64), np.asarray(modes, dtype=np.int64))
 
     def reset_rows(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
-        """Reset ``rows`` with their generators (the draws of AttackerCore.reset_row)."""
+        """Reset ``rows`` with their generators (the draws of AttackerRows.reset_row)."""
         if not rows:
             return
         r = np.asarray(rows, dtype=np.int64)

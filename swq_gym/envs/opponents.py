@@ -15,7 +15,7 @@ from numpy.random import PCG64
 from ..errors import OptionError
 
 if TYPE_CHECKING:
-    from .core import DefenderCore
+    from .rows import DefenderRows
 
 
 def uniform_draws(rngs: list[np.random.Generator]) -> np.ndarray:
@@ -35,14 +35,14 @@ class Opponent(Protocol):
     """A DoS attacker facing the defender: which rows it wants to jam this period.
 
     An opponent with the class attribute ``batchable = True`` reads only fields that both the
-    rows core (:class:`~swq_gym.envs.core.DefenderCore`: per-row lists) and the batched core
-    (:class:`~swq_gym.envs.batched_defender.BatchedDefenderCore`: (B,) arrays) have: ``B``,
+    rows core (:class:`~swq_gym.envs.rows.DefenderRows`: per-row lists) and the batched core
+    (:class:`~swq_gym.envs.batched_defender.BatchedDefenderRows`: (B,) arrays) have: ``B``,
     ``k``, ``plant``, ``demand``, ``ctrl``, ``last_switch_t``, ``delivered``, ``jamming``,
     ``rngs``, ``tau_s``, ``cfg``, ``opts``, ``allowed_jam()``, ``switch_allowed()``; the
     defender vector env then runs it on the batched core. Others run on the rows core.
     """
 
-    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray: ...
+    def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray: ...
 
 
 class NoAttack:
@@ -50,7 +50,7 @@ class NoAttack:
 
     batchable = True
 
-    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+    def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         return np.zeros(core.B, dtype=bool)
 
 
@@ -59,7 +59,7 @@ class GreedyAttack:
 
     batchable = True
 
-    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+    def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         return core.allowed_jam().copy()
 
 
@@ -79,7 +79,7 @@ class PeriodicAttack:
             raise OptionError(f"periodic attacker needs integers 0 < duration <= period, got "
                               f"period={self.period}, duration={self.duration}")
 
-    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+    def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         return ((np.asarray(core.k) - self.offset) % self.period) < self.duration
 
 
@@ -99,7 +99,7 @@ class RandomAttack:
             if not 0.0 <= v <= 1.0:
                 raise OptionError(f"random attacker: {name} must be in [0, 1], got {v}")
 
-    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+    def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         want = np.zeros(core.B, dtype=bool)
         r = np.asarray(rows, dtype=np.int64)
         rngs = core.rngs
@@ -125,7 +125,7 @@ class SwitchAwareAttack:
             raise OptionError(f"switch-aware attacker: lead must be an integer >= 0, got "
                               f"{self.lead}")
 
-    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+    def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         want = np.zeros(core.B, dtype=bool)
         tau, tau_d = core.tau_s, core.cfg.tau_d
         r = np.asarray(rows, dtype=np.int64)
@@ -151,7 +151,7 @@ class SearchAttack:
 
         self.policy = SearchPolicy(horizon, objective, beam)
 
-    def act(self, core: DefenderCore, rows: np.ndarray) -> np.ndarray:
+    def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         from ..adversary.rollout import LoopRows, clone_loop, periods_of
         from ..adversary.search import Shadow
         from ..timing import SwitchingSignal

@@ -27,16 +27,16 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..batch import BATCHED
-from ..errors import OptionError, check_choice
+from ..errors import OptionError
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
-from .batched import BatchedAttackerCore
-from .batched_defender import BatchedDefenderCore, batched_defender_unsupported
-from .config import robustness_unsupported
-from .core import AttackerCore, DefenderCore, StepOut
+from .batched import BatchedAttackerRows
+from .batched_defender import BatchedDefenderRows, batched_defender_unsupported
+from .config import engine_choice, robustness_unsupported
 from .defender import ModelAttacker, defender_setup
-from .fused import FusedAttackerCore, resolve_threads
+from .fused import FusedAttackerRows, resolve_threads
 from .render import trace_rgb
+from .rows import AttackerRows, DefenderRows, StepOut
 
 
 class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -249,24 +249,28 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
                      for i in range(self.num_envs))
 
     @property
-    def core(self) -> Any:
+    def rows(self) -> Any:
+        """The env's rows on their engine (``engine_kind`` says which)."""
         return self._core
+
+    #: the former name of :attr:`rows`
+    core = rows
 
 
 #: Cores of the attacker vector env: "auto" (without rendering: fused where it applies, else
 #: batched where the strategy has a batched form, else rows), "fused"
-#: (:class:`~swq_gym.envs.fused.FusedAttackerCore`: S1, S1-cor, S2, S3, the scalar env's default),
-#: "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerCore`: S1-S4), "rows" (one
-#: reference closed loop per row, the scalar env's ``core="rows"``).
-CORES = ("auto", "fused", "batched", "rows")
+#: (:class:`~swq_gym.envs.fused.FusedAttackerRows`: S1, S1-cor, S2, S3, the scalar env's default),
+#: "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerRows`: S1-S4), "rows" (one
+#: reference closed loop per row, the scalar env's ``engine="rows"``).
+VECTOR_ENGINES = ("auto", "fused", "batched", "rows")
 
 
 class SwqAttackerVectorEnv(_SwqVectorEnv):
     """``num_envs`` attacker envs (:class:`~swq_gym.envs.attacker.SwqAttackerEnv`) in one
-    batch; the same keyword arguments, plus ``max_episode_steps``, ``core`` (:data:`CORES`; a
+    batch; the same keyword arguments, plus ``max_episode_steps``, ``engine`` (:data:`VECTOR_ENGINES`; a
     row of the default, the fused core for S1, S1-cor, S2 and S3, is bit for bit the scalar env with the
-    same seed, whose default core is the same) and ``exact`` (``core="batched"`` only: BLAS-exact
-    products, default True, trajectories bit for bit those of ``core="rows"`` scalar envs; False:
+    same seed, whose default core is the same) and ``exact`` (``engine="batched"`` only: BLAS-exact
+    products, default True, trajectories bit for bit those of ``engine="rows"`` scalar envs; False:
     grouped products, equal to rounding) and ``threads`` (the fused core only: ``"auto"``, the
     default, steps contiguous row ranges on the usable CPUs, at least
     :data:`~swq_gym.envs.fused.MIN_ROWS_PER_THREAD` rows each, so one thread below 1024 rows;
@@ -285,11 +289,11 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
 
     def __init__(self, num_envs: int = 1, strategy: str = "S1",
                  max_episode_steps: int | None = None, render_mode: str | None = None,
-                 core: str = "auto", exact: bool = True, threads: int | str = "auto",
-                 **kwargs: Any) -> None:
+                 engine: str = "auto", exact: bool = True, threads: int | str = "auto",
+                 core: str | None = None, **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
-        check_choice("core", core, CORES)
+        core = engine_choice(engine, core, VECTOR_ENGINES)
         n_threads = resolve_threads(threads, int(num_envs))
         if not isinstance(exact, bool):
             raise OptionError(f"exact must be True or False, got {exact!r}")
@@ -298,44 +302,44 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
         batched = self.cfg.strategy in BATCHED
         if core == "batched" and not batched:
-            raise OptionError(f"core='batched': strategy {self.cfg.strategy} has no batched "
-                              f"core (batched: {BATCHED}); use core='rows' or 'auto'")
+            raise OptionError(f"engine='batched': strategy {self.cfg.strategy} has no batched "
+                              f"core (batched: {BATCHED}); use engine='rows' or 'auto'")
         if core == "batched" and render_mode is not None:
-            raise OptionError("core='batched' keeps no per-instant history, so it cannot "
-                              "render; use core='rows' (or 'auto') with render_mode")
+            raise OptionError("engine='batched' keeps no per-instant history, so it cannot "
+                              "render; use engine='rows' (or 'auto') with render_mode")
         kind = choose_fused(self.cfg, core, render_mode) if core in ("auto", "fused") \
             else ""
         if not kind:  # robustness options run on the rows core only (batched: an error)
             use_batch = batched and render_mode is None and core != "rows" and \
                 (core == "batched" or not robustness_unsupported(self.cfg))
             kind = "batched" if use_batch else "rows"
-        self.core_kind = kind
+        self.engine_kind = kind
         B = int(num_envs)
         if kind != "fused" and n_threads > 1 and threads != "auto":
             raise OptionError(f"threads={threads}: only the fused core (S1, S1-cor, S2, S3, without "
                               f"rendering) steps rows on several threads; this env runs the "
                               f"{kind} core, so use threads=1 or 'auto'")
-        self._core: Any = FusedAttackerCore(self.cfg, B, self.opts, n_threads) \
+        self._core: Any = FusedAttackerRows(self.cfg, B, self.opts, n_threads) \
             if kind == "fused" else \
-            BatchedAttackerCore(self.cfg, B, self.opts, exact=exact) if kind == "batched" else \
-            AttackerCore(self.cfg, B, self.opts)
+            BatchedAttackerRows(self.cfg, B, self.opts, exact=exact) if kind == "batched" else \
+            AttackerRows(self.cfg, B, self.opts)
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
 
 
 #: Cores of the defender vector env: "auto" (the batched core where it applies, else rows),
-#: "batched" (:class:`~swq_gym.envs.batched_defender.BatchedDefenderCore`: every strategy, the
+#: "batched" (:class:`~swq_gym.envs.batched_defender.BatchedDefenderRows`: every strategy, the
 #: scripted attackers but "search", no robustness options, no rendering), "rows" (one
 #: reference closed loop and its twin per row, the scalar env's core).
-DEFENDER_CORES = ("auto", "batched", "rows")
+DEFENDER_ENGINES = ("auto", "batched", "rows")
 
 
 class SwqDefenderVectorEnv(_SwqVectorEnv):
     """``num_envs`` defender envs (:class:`~swq_gym.envs.defender.SwqDefenderEnv`) in one
     batch; the same keyword arguments, plus ``max_episode_steps``, ``core``
-    (:data:`DEFENDER_CORES`; the default ``"auto"`` runs the batched core,
+    (:data:`DEFENDER_ENGINES`; the default ``"auto"`` runs the batched core,
     :mod:`swq_gym.envs.batched_defender`, unless the env has a robustness option, renders, or
     faces the ``"search"`` attacker, a trained model or an opponent object without
-    ``batchable = True``: those run on the rows core; ``core_kind`` says which) and ``exact``
+    ``batchable = True``: those run on the rows core; ``engine_kind`` says which) and ``exact``
     (the batched core: BLAS-exact products, default True, trajectories and observations bit
     for bit those of the rows core, rewards too but ``reward="quadratic"``'s, to 1e-12; False:
     grouped products, equal to rounding). Infos: ``switched``, ``switch_blocked``, ``norm``,
@@ -344,7 +348,7 @@ class SwqDefenderVectorEnv(_SwqVectorEnv):
     >>> import gymnasium as gym, swq_gym
     >>> envs = gym.make_vec("SwqDoSDefender-Strategy1-v0", num_envs=8,
     ...                     vectorization_mode="vector_entry_point")
-    >>> envs.unwrapped.core_kind
+    >>> envs.unwrapped.engine_kind
     'batched'
     """
 
@@ -353,10 +357,11 @@ class SwqDefenderVectorEnv(_SwqVectorEnv):
 
     def __init__(self, num_envs: int = 1, strategy: str = "S1",
                  max_episode_steps: int | None = None, render_mode: str | None = None,
-                 core: str = "auto", exact: bool = True, **kwargs: Any) -> None:
+                 engine: str = "auto", exact: bool = True, core: str | None = None,
+                 **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
-        check_choice("core", core, DEFENDER_CORES)
+        core = engine_choice(engine, core, DEFENDER_ENGINES)
         if not isinstance(exact, bool):
             raise OptionError(f"exact must be True or False, got {exact!r}")
         kwargs.pop("render_path", None)
@@ -364,11 +369,11 @@ class SwqDefenderVectorEnv(_SwqVectorEnv):
         self.cfg, self.opts, self.opponent = defender_setup(strategy, **kwargs)
         why = batched_defender_unsupported(self.cfg, self.opponent, render_mode)
         if core == "batched" and why:
-            raise OptionError(f"core='batched' cannot run {why}; use core='rows' or 'auto'")
-        self.core_kind = "rows" if why or core == "rows" else "batched"
-        self._core = BatchedDefenderCore(self.cfg, int(num_envs), self.opts, self.opponent,
-                                         exact=exact) if self.core_kind == "batched" else \
-            DefenderCore(self.cfg, int(num_envs), self.opts, self.opponent)
+            raise OptionError(f"engine='batched' cannot run {why}; use engine='rows' or 'auto'")
+        self.engine_kind = "rows" if why or core == "rows" else "batched"
+        self._core = BatchedDefenderRows(self.cfg, int(num_envs), self.opts, self.opponent,
+                                         exact=exact) if self.engine_kind == "batched" else \
+            DefenderRows(self.cfg, int(num_envs), self.opts, self.opponent)
         if isinstance(self.opponent, ModelAttacker):
             self.opponent.bind(self._core)
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
@@ -377,4 +382,4 @@ class SwqDefenderVectorEnv(_SwqVectorEnv):
         return self._core.switch_allowed().copy()  # type: ignore[no-any-return]
 
 
-__all__ = ["DEFENDER_CORES", "RENDER_MODES", "SwqAttackerVectorEnv", "SwqDefenderVectorEnv"]
+__all__ = ["DEFENDER_ENGINES", "RENDER_MODES", "SwqAttackerVectorEnv", "SwqDefenderVectorEnv"]

@@ -57,7 +57,7 @@ class SearchOpponent:
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True, action_masks: Any = None) -> tuple[Any, Any]:
         assert self.side is not None, "bind(env) first"
-        core = self.side.game._env.core
+        core = self.side.game._env.rows
         a = int(bool(self.opponent.act(core, np.array([0]))[0]))
         if action_masks is not None and not np.asarray(action_masks).reshape(-1)[a]:
             a = 0
@@ -79,7 +79,7 @@ class GameSide(gym.Env[np.ndarray, np.int64]):
             raise OptionError(f"side must be one of {SIDES}, got {side!r}")
         self.side, self.other_side = side, SIDES[1 - SIDES.index(side)]
         self.game = game.parallel_env(strategy=strategy, **(env_kwargs or {}))
-        self.cfg = self.game._env.core.cfg
+        self.cfg = self.game._env.rows.cfg
         space: Any = self.game.observation_space(side)
         self.observation_space = space["observation"]
         self.action_space = gym.spaces.Discrete(2)
@@ -133,7 +133,7 @@ def _episodes(env: GameSide, player: Any, episodes: int, seed: int) -> dict[str,
         obs, _ = env.reset(seed=seed + e)
         if hasattr(player, "reset"):
             player.reset(seed + e)
-        core = env.game._env.core
+        core = env.game._env.rows
         x0 = float(core.norm[0])
         total = 0.0
         while True:

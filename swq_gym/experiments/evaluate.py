@@ -155,7 +155,7 @@ def episode_metrics(env: Any, stable_fraction: float,
     u = env.unwrapped
     tr = u.trace()
     norms = tr.norms.astype(float).copy()
-    norms[-1] = float(u.core.norm[0])  # x(t_K): the trace records it at its next instant
+    norms[-1] = float(u.rows.norm[0])  # x(t_K): the trace records it at its next instant
     s = tr.summary()
     x0 = float(norms[0])
     final = float(norms[-1])

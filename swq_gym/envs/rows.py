@@ -1,9 +1,9 @@
 """The reference shell: a batch of :class:`~swq_gym.loop.ClosedLoop` rows, under the scalar
-defender env, the S2-S4 scalar attacker envs and every env made with ``core="rows"`` (and the
+defender env, the S2-S4 scalar attacker envs and every env made with ``engine="rows"`` (and the
 defender vector envs the batched core cannot run: robustness options, rendering, the search or
 a model opponent).
 
-:class:`AttackerCore` and :class:`DefenderCore` hold ``B`` closed loops (one per env row; the
+:class:`AttackerRows` and :class:`DefenderRows` hold ``B`` closed loops (one per env row; the
 physics is the core's, never copied) and the DoS budget as batched arrays
 (``Budget.init_state(B)``, ``allowed_with``, ``advance_with``, ``observe``). The scalar envs use
 ``B = 1``. By default the S1 / S1-cor attacker envs run on the fused core
@@ -392,11 +392,11 @@ class AttackerFullObs:
         fb.add(["since_switch"], 0.0, SINCE_CLIP)
         fb.add(["jamming", "saturated", "desync", "time"], 0.0, 1.0)
         self.features = fb.done()
-        self.core, self.state_scale = core, state_scale
+        self.rows, self.state_scale = core, state_scale
         self.onehot = [[1.0 if q == p else 0.0 for q in range(m)] for p in range(m)]
 
     def __call__(self, i: int) -> list[float]:
-        c = self.core
+        c = self.rows
         return [
             *log_scaled(c.x[i].tolist(), self.state_scale),
             *self.onehot[c.plant[i]], *self.onehot[c.ctrl[i]],
@@ -420,10 +420,10 @@ class AttackerChannelObs:
         fb.add([f"budget_{k}" for k in core.budget_keys], 0.0, 1.0)
         fb.add(["time"], 0.0, 1.0)
         self.features = fb.done()
-        self.core = core
+        self.rows = core
 
     def __call__(self, i: int) -> list[float]:
-        c = self.core
+        c = self.rows
         return [*c.hist[i], c.since_attack(i), *c.budget_row(i), c.time_feature(i)]
 
 
@@ -437,7 +437,7 @@ def attacker_obs(core: ClosedLoopRows, preset: str,
     raise OptionError(f"obs must be one of {OBS_PRESETS}, got {preset!r}")
 
 
-class AttackerCore(ClosedLoopRows):
+class AttackerRows(ClosedLoopRows):
     """Batch of attacker rows: the plant switches by a seeded law, the agent jams packets."""
 
     def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions) -> None:
@@ -509,7 +509,7 @@ class DefenderObs:
     """``obs="full"``: the defender's view with the plant state (see
     :class:`~swq_gym.envs.defender.SwqDefenderEnv`)."""
 
-    def __init__(self, core: DefenderCore) -> None:
+    def __init__(self, core: DefenderRows) -> None:
         n, m = core.n_x, core.n_modes
         self.ack = ack = core.cfg.ack
         fb = _FeatureBuilder()
@@ -523,11 +523,11 @@ class DefenderObs:
         fb.add(["log10_enc_range"], -RANGE_FEATURE_CLIP, RANGE_FEATURE_CLIP)
         fb.add(["time"], 0.0, 1.0)
         self.features = fb.done()
-        self.core = core
+        self.rows = core
         self.onehot = [[1.0 if q == p else 0.0 for q in range(m)] for p in range(m)]
 
     def __call__(self, i: int) -> list[float]:
-        c = self.core
+        c = self.rows
         out = [*log_scaled(c.x[i].tolist(), c.opts.state_scale),
                *self.onehot[c.plant[i]], *self.onehot[c.demand[i]]]
         if self.ack:
@@ -558,7 +558,7 @@ class DefenderRealisticObs:
     the operator's own actions, the ACKs and the clock.
     """
 
-    def __init__(self, core: DefenderCore) -> None:
+    def __init__(self, core: DefenderRows) -> None:
         m = core.n_modes
         self.ack = ack = core.cfg.ack
         H = core.history
@@ -571,16 +571,16 @@ class DefenderRealisticObs:
         fb.add(["since_switch"], 0.0, SINCE_CLIP)
         fb.add(["dwell_ok", "time"], 0.0, 1.0)
         self.features = fb.done()
-        self.core = core
+        self.rows = core
         self.onehot = [[1.0 if q == p else 0.0 for q in range(m)] for p in range(m)]
 
     def _since(self, i: int, last: int) -> float:
         if last < 0:
             return 1.0
-        return float(since_feature(float(self.core.k[i] - 1 - last), self.core.log_horizon))
+        return float(since_feature(float(self.rows.k[i] - 1 - last), self.rows.log_horizon))
 
     def __call__(self, i: int) -> list[float]:
-        c = self.core
+        c = self.rows
         out: list[float] = []
         if self.ack:
             out.extend(c.hist[i])
@@ -595,7 +595,7 @@ class DefenderRealisticObs:
         return out
 
 
-class DefenderCore(ClosedLoopRows):
+class DefenderRows(ClosedLoopRows):
     """Batch of defender rows: the agent switches the plant at sampling instants toward the
     demanded mode; an opponent attacker jams within the budget."""
 
