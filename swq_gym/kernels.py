@@ -49,6 +49,7 @@ step streams ``F`` and ``I`` through the cache) and the decoder's ring history `
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from typing import Any
 
 import numpy as np
@@ -66,6 +67,7 @@ from .features import (  # compiled features, inlined into the kernels below
     since_feature,
 )
 from .quantizer import FLOOR_STOP
+from .strategies.base import floored
 from .strategies.elementwise import compiled_forms
 from .strategies.origin import (  # the S2/S3 case laws, written once; compiled into origin_period
     decoder_acks,
@@ -89,6 +91,12 @@ from .strategies.s1 import (  # the S1 laws, written once; compiled into s1_peri
     s1_encoder_range,
 )
 from .strategies.s2 import lost_run, run_premise
+from .strategies.s4 import (  # the S4 range laws, written once; compiled into s4_period
+    et_encoder_range,
+    et_quiet_range,
+    et_zoom_out,
+    tt_range,
+)
 
 compiled_forms()  # the laws above become callable from the kernels (before any compile)
 
@@ -108,8 +116,12 @@ compiled_forms()  # the laws above become callable from the kernels (before any 
 # SYNC_PREV, the same for S1.)
 (ENC_ACK_NOW, ENC_ACK_PREV, ENC_FRESH, ENC_PENDING_SET, ENC_LOST_RUN, DEC_ACK_NOW,
  DEC_ACK_BEFORE, DEC_FRESH) = range(18, 26)
+# ---- int columns of S4-ET (:func:`s4_period`), as BatchLoop's arrays of the same meaning: the
+# encoder's last zoom-out instant (-1: none; the packet's Flag and n_z = k - it), the decoder's
+# last switching instant and last delivered instant (-1: none)
+ENC_ZOOM_AT, DEC_LAST_SWITCH, DEC_LAST_DELIVERY = range(26, 29)
 #: int columns used by the period
-N_INT = 26
+N_INT = 29
 #: stop codes in ``I[:, STOP]``
 STOP_NONE, STOP_DIVERGED, STOP_OVERFLOW, STOP_UNDERFLOW, STOP_HISTORY = range(5)
 
@@ -589,7 +601,7 @@ N_SCRATCH = 11
 #: (``IntermittentBudget``; -1: none)
 I_KIND, I_N_MAX, I_RUN_MAX, I_SLEEP_MIN = 12, 13, 14, 15
 #: strategy codes in ``ipar[I_KIND]``
-KIND_S1, KIND_S2, KIND_S3 = 0, 1, 2
+KIND_S1, KIND_S2, KIND_S3, KIND_S4_TT, KIND_S4_ET = 0, 1, 2, 3, 4
 #: rows of the origin strategies' ``gam`` table (:func:`origin_tables`), each (m, m) over
 #: ``[p, q]``, for the law row ``r = (case * 2 + first_sync) * 2 + first_lost`` of
 #: :func:`_law_row`: the encoder's multiplier if packet k+1 is delivered / lost (36 rows each),
@@ -612,23 +624,8 @@ def origin_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.nda
     xi-tilde_p``, ``etahat_p`` of (equ_Ekd_zero), as ``BatchLoop._dec_law``); ``fpar`` (N,
     tau_s, divergence threshold, h); ``ipar`` (n, m, H, 0, 0, 0, L, Taylor degree); the
     split-flow tables ``GT`` (the generators, passive ones zero-padded to 2n) and ``FT``."""
-    n, m, nu = loop.n, loop.m, loop.nu
-    size = 2 * n
-    if nu > n:
-        raise ValueError(f"the fused S3 keeps u in the e columns: n_u = {nu} > n = {n}")
-    maps = loop.T_flow.T
-    mats = np.zeros((m * m + m, size, size))
-    G = np.zeros((m, m, size, size))
-    for p in range(m):
-        for q in range(m):
-            M = maps[p * m + q] if loop.active else maps[p]
-            mats[p * m + q, : M.shape[1], : M.shape[0]] = M.T  # transposed: see _matvec
-            g = loop.G_active[p, q] if loop.active else loop.G_passive[p]
-            G[p, q, : g.shape[0], : g.shape[1]] = g
-    if not loop.active:
-        for q in range(m):
-            K = loop.T_K.T[q]  # (n_u, n)
-            mats[m * m + q, :n, :nu] = K.T
+    mats, GT, FT, fpar, ipar = _origin_flows(loop)
+    m = loop.m
     gam = np.ones((N_ORIGIN_ROWS, m, m))
     for case in range(9):
         for fs in (0, 1):
@@ -643,11 +640,37 @@ def origin_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.nda
     else:  # Upsilon-hat xi-tilde etahat^n E_{k-n}
         gam[G_CASE8_FIRST] = c.switch_lost
         gam[G_CASE8_STEP] = np.asarray(c.decay.eta_hat, dtype=np.float64)[:, None]
+    return mats, gam, fpar, ipar, GT, FT
+
+
+def _origin_flows(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray,
+                                      np.ndarray]:
+    """The flow tables of an origin-centred :class:`~swq_gym.batch.BatchLoop` (S2, S3, S4):
+    ``mats`` (the period maps, then, passive, the gains ``K_q``), ``GT``, ``FT``, ``fpar``,
+    ``ipar`` as :func:`origin_tables` describes them."""
+    n, m, nu = loop.n, loop.m, loop.nu
+    size = 2 * n
+    if nu > n:
+        raise ValueError(f"the fused passive loop keeps u in the e columns: n_u = {nu} > "
+                         f"n = {n}")
+    maps = loop.T_flow.T
+    mats = np.zeros((m * m + m, size, size))
+    G = np.zeros((m, m, size, size))
+    for p in range(m):
+        for q in range(m):
+            M = maps[p * m + q] if loop.active else maps[p]
+            mats[p * m + q, : M.shape[1], : M.shape[0]] = M.T  # transposed: see _matvec
+            g = loop.G_active[p, q] if loop.active else loop.G_passive[p]
+            G[p, q, : g.shape[0], : g.shape[1]] = g
+    if not loop.active:
+        for q in range(m):
+            K = loop.T_K.T[q]  # (n_u, n)
+            mats[m * m + q, :n, :nu] = K.T
     GT = np.ascontiguousarray(G)
     FT, h, deg = flow_tables(GT, loop.tau, "diagonal" if loop.active else "all")
     fpar = np.array([float(loop.N), loop.tau, float(loop.divergence_threshold), h])
     ipar = np.array([n, m, loop.H, 0, 0, 0, FT.shape[2] - 1, deg], dtype=np.int64)
-    return mats, gam, fpar, ipar, GT, FT
+    return mats, GT, FT, fpar, ipar
 
 
 @kernel(inline=True)
@@ -787,8 +810,193 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
     return _stop_rules(i, F, I, n, if_del, thr, k, cStopv)
 
 
+# ---------------------------------------------------------------------------------------------
+# Strategy 4 (passive ZOH, origin-centred quantizer, Network ii: no ACK): s4_period
+# ---------------------------------------------------------------------------------------------
+
+#: entries of ``gam[0, 0]`` of an S4 loop (:func:`s4_tables`): varphi_1..varphi_5 (thm_time),
+#: phi (thm1_ET), tau_d, n_min, n_max (exact as floats), E_0 (``E_j`` with ``j < 0``) and the
+#: range floor (``range_floor``, 0: the paper's laws)
+G_S4_VARPHI, G_S4_PHI, G_S4_TAU_D, G_S4_N_MIN, G_S4_N_MAX, G_S4_E0, G_S4_FLOOR = \
+    0, 5, 6, 7, 8, 9, 10
+#: entries of ``gam[0, 0]`` of an S4 loop
+N_S4_CONSTANTS = 11
+#: columns of the S4-ET rings in ``HIST`` (slot ``k % H`` holds instant ``k``): the decoder's
+#: ranges (BatchLoop's ``hist_range``), the encoder's (``enc_hist``) and whether ``t_k`` is
+#: ``k = 0`` or a switching instant (``dec_switch_hist``, 1.0 / 0.0)
+H_DEC_RANGE, H_ENC_RANGE, H_SWITCH = 0, 1, 2
+
+#: the constants of the S4 laws as the compiled code hands them over: the fields of
+#: :class:`~swq_gym.strategies.s4.S4Constants` that the laws read (a named tuple is what numba
+#: compiles attribute access on; the laws are the same functions)
+S4Law = namedtuple("S4Law", ["n_min", "n_max", "tau_d", "varphi", "phi"])
+
+
+def s4_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray,
+                                  FloatArray, FloatArray]:
+    """The constants of an S4-TT / S4-ET :class:`~swq_gym.batch.BatchLoop` as kernel tables, in
+    the layout of :func:`origin_tables` (the passive flows of S3: ``[x; u]`` zero-padded, the
+    gains ``K_q``); ``gam`` is (1, 1, :data:`N_S4_CONSTANTS`): the scalar encoder's constants
+    (``strategies.s4.s4_constants``, Table table124), read by :func:`s4_period` into an
+    :data:`S4Law`."""
+    mats, GT, FT, fpar, ipar = _origin_flows(loop)
+    c = loop.c
+    gam = np.zeros((1, 1, N_S4_CONSTANTS))
+    g = gam[0, 0]
+    g[G_S4_VARPHI: G_S4_VARPHI + 5] = c.varphi
+    g[G_S4_PHI], g[G_S4_TAU_D] = c.phi, c.tau_d
+    g[G_S4_N_MIN], g[G_S4_N_MAX] = c.n_min, c.n_max
+    g[G_S4_E0], g[G_S4_FLOOR] = loop.E0, loop.range_floor
+    return mats, gam, fpar, ipar, GT, FT
+
+
+@kernel(inline=True)
+def _s4_law(gam: FloatArray) -> Any:  # pragma: no cover - compiled
+    """The :data:`S4Law` of the tables of :func:`s4_tables`."""
+    g = gam[0, 0]
+    v = (g[G_S4_VARPHI], g[G_S4_VARPHI + 1], g[G_S4_VARPHI + 2], g[G_S4_VARPHI + 3],
+         g[G_S4_VARPHI + 4])
+    return S4Law(int(g[G_S4_N_MIN]), int(g[G_S4_N_MAX]), g[G_S4_TAU_D], v, g[G_S4_PHI])
+
+
+@kernel(inline=True)
+def _ring_E(HIST: FloatArray, i: int, j: int, H: int, E0: float) -> float:  # pragma: no cover
+    """The decoder's ``E_j`` from its ring (``j < 0``: ``E_0``; the replay's ``E_at``)."""
+    return HIST[j % H, i, H_DEC_RANGE] if j >= 0 else E0
+
+
+@kernel
+def _et_rebuild(i: int, HIST: FloatArray, I: np.ndarray, z: int, k: int,  # noqa: E741
+                c: Any, H: int, E0: float, fl: float) -> float:  # pragma: no cover - compiled
+    """``BatchLoop._et_rebuild`` for one row, ``et_decoder="replay"`` (equ_Ekd_ack_et, the
+    reading of :func:`~swq_gym.strategies.s4.et_replay`): the decoder rebuilds the encoder's
+    ranges from its ring: ``E_z`` by the zoom-out law (:func:`~swq_gym.strategies.s4.
+    et_zoom_out`, floored) from ``E_{z-1}`` and ``E_{z-1-n_max}``, then the no-trigger law
+    (:func:`~swq_gym.strategies.s4.et_quiet_range`) for ``i = z .. k-1``: the order of
+    ``et_replay``'s ring reads and writes, with its ``E_at`` / ``set_E`` / ``switch_at`` as ring
+    reads (numba takes no closures). The oldest instant read is noted as BatchLoop's accessors
+    note it: a rebuild reaching back more than ``H - 1`` periods stops the row. Returns
+    ``E^d_k``. A call (not inlined): rare."""
+    oldest = k
+    a, b = z - 1, z - 1 - c.n_max
+    oldest = min(oldest, a if a >= 0 else k)
+    Ea = _ring_E(HIST, i, a, H, E0)
+    oldest = min(oldest, b if b >= 0 else k)
+    Eb = _ring_E(HIST, i, b, H, E0)
+    HIST[z % H, i, H_DEC_RANGE] = floored(et_zoom_out(Ea, Eb, c.varphi, c.phi), fl)
+    for j in range(z, k):
+        oldest = min(oldest, j if j >= 0 else k)
+        Ej = _ring_E(HIST, i, j, H, E0)
+        oldest = min(oldest, j)
+        sw = HIST[j % H, i, H_SWITCH] == 1.0
+        HIST[(j + 1) % H, i, H_DEC_RANGE] = et_quiet_range(Ej, sw, c, fl)
+    depth = k - oldest
+    if depth > H - 1 and I[i, STOP] == STOP_NONE:
+        I[i, STOP] = STOP_HISTORY
+        I[i, STOP_K] = k
+        I[i, EXHAUST] = depth
+    return HIST[k % H, i, H_DEC_RANGE]
+
+
+@kernel(inline=True)
+def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
+              HIST: FloatArray, lost: bool, mode: int, at: bool, nins: int,
+              EV_OFFSET: FloatArray, EV_MODE: np.ndarray, p: int, mats: FloatArray,
+              gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
+              FT: FloatArray, S: FloatArray) -> float:  # pragma: no cover - compiled
+    """Row ``i``: one period of Strategy 4-TT (Theorem ``thm_time``, (equ_Eke_ack)) or 4-ET
+    (Theorem ``thm1_ET``, (equ_Eke_ack_et), (equ_Ekd_ack_et)), ``ipar[I_KIND]``; the arguments
+    as :func:`origin_period`'s. The order of the operations is ``BatchLoop._step_s4``'s (and
+    ``_et_receive``'s, ``_et_rebuild``'s), line by line, calling the range laws of
+    ``strategies/s4.py`` compiled (the constants as an :data:`S4Law`):
+
+    * the encoder quantizes ``x(t_k)`` itself (``x^{e*} = 0``, (equ_bound)); S4-ET's packet
+      carries ``Flag`` (a zoom-out happened: ``ENC_ZOOM_AT >= 0``) and ``n_z``;
+    * the decoder: S4-TT runs the clock's law of period ``k - 1``
+      (:func:`~swq_gym.strategies.s4.tt_range`: the virtual DoS's Scenarios 1-4 and the virtual
+      switching's ``varphi_5`` jumps); S4-ET notes ``t_k``'s switch in its ring, applies the
+      no-trigger law of period ``k - 1`` (:func:`~swq_gym.strategies.s4.et_quiet_range`) and,
+      for a packet reporting a zoom-out it has not heard of, the replay (:func:`_et_rebuild`);
+    * the passive controller holds ``u = K_q c_k`` (ZOH), ``u = 0`` when the packet is lost;
+    * the plant over the period (:func:`_flow_period`, S3's passive flows); a switch inside
+      the period breaks the premise (Assumption "Switching instants constraint");
+    * the encoder's range for ``t_{k+1}``: :func:`~swq_gym.strategies.s4.tt_range` (TT) or
+      :func:`~swq_gym.strategies.s4.et_encoder_range` with ``E_{k-n_max}`` from its ring (ET:
+      the zoom-out when ``||x(t_{k+1})|| > varphi^2 E_k``).
+    Returns ``||x(t_{k+1})||_inf``."""
+    n, m, H = ipar[0], ipar[1], ipar[2]
+    et = ipar[I_KIND] == KIND_S4_ET
+    N, tau, thr = fpar[0], fpar[1], fpar[2]
+    c = _s4_law(gam)
+    E0, fl = gam[0, 0, G_S4_E0], gam[0, 0, G_S4_FLOOR]
+    cx, ce = 0, n
+    cEe, cEd = 2 * n, 3 * n + 1
+    cSent, cStopv = 6 * n + 2, 6 * n + 3
+    k = I[i, PERIOD]
+    eE = F[i, cEe]
+    # --- encoder at t_k: quantize x itself (S4*Encoder.encode)
+    for j in range(n):
+        S[0, j] = F[i, cx + j]
+    _quantize(i, F, I, S, eE, N, n, cSent)
+    delivered = not lost
+    I[i, DELIVERED] = 1 if delivered else 0
+    # --- decoder (S4TTDecoder.receive / S4ETDecoder.observe_mode, .receive)
+    E = F[i, cEd]
+    if et:  # BatchLoop._et_receive
+        slot = k % H
+        HIST[slot, i, H_SWITCH] = 1.0 if (at or k == 0) else 0.0
+        if at:
+            I[i, DEC_LAST_SWITCH] = k
+        dE = E
+        if k > 0:
+            dE = et_quiet_range(E, HIST[(k - 1) % H, i, H_SWITCH] == 1.0, c, fl)
+            HIST[slot, i, H_DEC_RANGE] = dE
+        z = I[i, ENC_ZOOM_AT]  # k - n_z
+        if delivered and z >= 0 and z > I[i, DEC_LAST_DELIVERY]:
+            dE = _et_rebuild(i, HIST, I, z, k, c, H, E0, fl)
+        if delivered:
+            I[i, DEC_LAST_DELIVERY] = k
+    elif k > 0:  # the clock's law of period k - 1 (thm_time)
+        dE = tt_range(E, k - 1, c, tau, fl)[0]
+    else:
+        dE = E
+    F[i, cEd] = dE
+    for j in range(n):  # the decoded offset c_k (the centre is the origin)
+        S[3, j] = dE * (2.0 * S[2, j] + 1.0 - N) / N
+    # --- uniformity (both centres are the origin); passive controller u = K c_k or 0
+    I[i, UNIFORM] = 1 if eE == dE else 0
+    if delivered:
+        I[i, CTRL_MODE] = mode
+        _matvec(mats, m * m + mode, n, S, 3, 0, S, 4, 0)
+        for j in range(n):
+            F[i, ce + j] = S[4, j]
+    else:
+        for j in range(n):
+            F[i, ce + j] = 0.0
+    # --- plant over the period (the held input is not written back)
+    _flow_period(i, F, S, I[i, CTRL_MODE], mode, nins, EV_OFFSET, EV_MODE, p, mats, 0, fpar,
+                 ipar, GT, FT, False)
+    if nins > 0:  # Assumption "Switching instants constraint"
+        I[i, PREMISE] = 0
+    # --- encoder update at t_{k+1} (S4TTEncoder.advance / S4ETEncoder.advance)
+    if et:
+        back = k - c.n_max  # E_{k-n_max}; before the start: E_0
+        E_back = HIST[back % H, i, H_ENC_RANGE] if back >= 0 else E0
+        new, case, zoomed = et_encoder_range(eE, E_back, _inf2(F, i, cx, n), k == 0 or at, c,
+                                             fl)
+        if zoomed:
+            I[i, ENC_ZOOM_AT] = k + 1
+        HIST[(k + 1) % H, i, H_ENC_RANGE] = new
+    else:
+        new, case = tt_range(eE, k, c, tau, fl)
+    F[i, cEe] = new
+    I[i, CASE] = case
+    I[i, PERIOD] = k + 1
+    return _stop_rules(i, F, I, n, new, thr, k, cStopv)
+
+
 def stop_message(code: int, k1: int, value: float, threshold: float, periods: int,
-                 H: int) -> str:
+                 H: int, what: str = "a Case 8 rebuild") -> str:
     """The stop reason of a row, worded as :class:`~swq_gym.batch.BatchLoop`'s."""
     if code == STOP_DIVERGED:
         return f"diverged: ||x(t_{k1})|| = {value:.3g} > {threshold:g}"
@@ -797,7 +1005,7 @@ def stop_message(code: int, k1: int, value: float, threshold: float, periods: in
     if code == STOP_UNDERFLOW:
         return f"{FLOOR_STOP} at t_{k1} (numerical floor): E = {value:.3g}"
     if code == STOP_HISTORY:
-        return (f"decoder history exhausted at t_{k1}: a Case 8 rebuild reaches back "
+        return (f"decoder history exhausted at t_{k1}: {what} reaches back "
                 f"{periods} periods, the ring holds {H} (BatchLoop(history=...))")
     return ""
 
@@ -991,6 +1199,9 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     if ipar[I_KIND] == KIND_S1:
         xn = s1_period(i, F, AUX, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EV_OFFSET,
                        EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S)
+    elif ipar[I_KIND] >= KIND_S4_TT:
+        xn = s4_period(i, F, I, HIST, jam, mode, I[i, AT] == 1, nins, EV_OFFSET, EV_MODE, p,
+                       mats, gam, fpar, ipar, GT, FT, S)
     else:
         xn = origin_period(i, F, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EV_OFFSET,
                            EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S)

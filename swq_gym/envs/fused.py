@@ -52,7 +52,6 @@ import numpy as np
 from .. import kernels as kn
 from .._numba_cache import COMPILED, compile_notice
 from .._types import FloatArray
-from ..batch import BatchLoop
 from ..errors import OptionError, ScheduleError
 from ..features import log_norm
 from ..kernels import (
@@ -78,6 +77,7 @@ from ..timing import (
     MaxLengthBudget,
     SwitchingSignal,
 )
+from .batched import make_batch_loop
 from .config import LoopConfig, robustness_unsupported
 from .core import AttackerChannelObs, AttackerFullObs, StepOut
 from .options import AttackerOptions
@@ -91,8 +91,11 @@ from .schedule import (
 )
 
 #: strategies the fused core runs, and their code in the kernel's int parameters
-FUSED_STRATEGIES = ("S1", "S1-cor", "S2", "S3")
-_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3}
+FUSED_STRATEGIES = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
+_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3,
+         "S4-TT": kn.KIND_S4_TT, "S4-ET": kn.KIND_S4_ET}
+_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables, kn.KIND_S3: kn.origin_tables,
+           kn.KIND_S4_TT: kn.s4_tables, kn.KIND_S4_ET: kn.s4_tables}
 
 
 def fused_unsupported(cfg: LoopConfig) -> str:
@@ -102,6 +105,9 @@ def fused_unsupported(cfg: LoopConfig) -> str:
         return why
     if cfg.strategy not in FUSED_STRATEGIES:
         return f"strategy {cfg.strategy} (fused: {FUSED_STRATEGIES})"
+    if cfg.strategy == "S4-ET" and cfg.strategy_options.get("et_decoder", "replay") != "replay":
+        return ("S4-ET's et_decoder='as-printed' (per row, the C library's powers; fused: the "
+                "default 'replay')")
     b = cfg.budget
     if b is not None and budget_parts(b) is None:
         return (f"budget {type(b).__name__} (fused: FrequencyDurationBudget, MaxLengthBudget, "
@@ -240,13 +246,11 @@ class FusedAttackerCore:
         self.n_x, self.n_modes = n, _ = cfg.system.n_x, cfg.n_modes
         self.history = opts.channel_history if opts.obs == "channel" else 0
         # the constants, validated and built as the batched core does
-        proto = BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=1, x0=cfg.x0, E0=cfg.E0,
-                          divergence_threshold=cfg.divergence_threshold,
-                          initial_mode=cfg.initial_mode, **cfg.strategy_options)
+        # (and with the ring the batched core keeps: S4-ET's covers an episode)
+        proto = make_batch_loop(cfg, 1, exact=True)
         self.H = proto.H
-        kind = _KIND[cfg.strategy]
-        tables = kn.s1_tables if kind == kn.KIND_S1 else kn.origin_tables
-        self.mats, self.gam, fp, ip, self.GT, self.FT = tables(proto)
+        kind = self.kind = _KIND[cfg.strategy]
+        self.mats, self.gam, fp, ip, self.GT, self.FT = _TABLES[kind](proto)
         self.budget = cfg.budget
         parts = budget_parts(cfg.budget)
         assert parts is not None
@@ -305,6 +309,7 @@ class FusedAttackerCore:
                     kn.DEC_ACK_BEFORE, kn.DEC_FRESH):
             self.I0[col] = 1
         self.I0[LAST_ATT] = -1
+        self.I0[kn.ENC_ZOOM_AT] = self.I0[kn.DEC_LAST_DELIVERY] = -1  # S4-ET: none yet
         if sleep is not None:  # IntermittentBudget.init_state
             self.I0[kn.JAM_SLEEP] = 0 if sleep.initial_sleep else sleep.n_min
         self.I0[kn.CTRL_MODE] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
@@ -315,6 +320,8 @@ class FusedAttackerCore:
         self.H0 = np.full((self.H, 2 * n + 1), np.nan)
         self.H0[0, 0] = proto.E0
         self.H0[0, 1:] = 0.0
+        if kind == kn.KIND_S4_ET:  # the encoder's ring of ranges: E^e_0 (BatchLoop.reset)
+            self.H0[0, kn.H_ENC_RANGE] = proto.E0
         self.F = np.tile(self.F0, (B, 1))
         self.AUX = np.zeros((B, 3 * n))  # Cases 7-8: z-tilde, the open-loop offset
         self.I = np.tile(self.I0, (B, 1))
@@ -592,7 +599,9 @@ class FusedAttackerCore:
         r = self.I[i]
         self.stop_reason[i] = kn.stop_message(
             int(r[kn.STOP]), int(r[kn.STOP_K]), float(self.F[i, self._stop_col]),
-            self.cfg.divergence_threshold, int(r[kn.EXHAUST]), self.H)
+            self.cfg.divergence_threshold, int(r[kn.EXHAUST]), self.H,
+            "an S4-ET zoom-out rebuild (equ_Ekd_ack_et, et_decoder='replay')"
+            if self.kind == kn.KIND_S4_ET else "a Case 8 rebuild")
 
     # ---------------------------------------------------------------- views
     def observe(self) -> np.ndarray:

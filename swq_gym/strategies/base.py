@@ -10,10 +10,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from .._types import FloatArray
 from ..quantizer import label_bits
+from .elementwise import law, select
 
 
 @dataclass(frozen=True)
@@ -66,13 +65,14 @@ def packet_bits(N: int, n_x: int, n_modes: int, extra_bits: int) -> int:
     return label_bits(N, n_x) + mode_bits + extra_bits
 
 
+@law
 def floored(E: Any, floor: float) -> Any:
     """``max(E, floor)``: the robustness option ``range_floor`` (not in the paper) applied to a
     range a law produced. With ``floor = 0`` (the default) it is ``E`` itself, untouched.
-    Elementwise on an array of ranges (``BatchLoop``; :mod:`.elementwise`), NaN kept."""
-    if isinstance(E, np.ndarray):
-        return np.where(E < floor, floor, E)
-    return floor if E < floor else E
+    Elementwise on an array of ranges (``BatchLoop``; :mod:`.elementwise`), NaN kept; a law, so
+    the fused kernels call it compiled (``np.where`` on arrays, the conditional on numbers: the
+    operations it always did)."""
+    return select(E < floor, floor, E)
 
 
 def inf_norm(v: FloatArray) -> float:

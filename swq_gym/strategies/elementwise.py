@@ -94,8 +94,9 @@ def _register(fn: Any) -> None:
 
 
 def compiled_forms() -> None:
-    """Give :func:`select` and :func:`negate` numba forms (their one-row branch) and make every
-    :func:`law` callable from compiled code (numba's ``register_jitable``; LLVM inlines these small functions), so that the
+    """Give :func:`select`, :func:`negate`, :func:`lookup`, :func:`floor_int`, :func:`at_least`
+    and :func:`most` numba forms (their one-row branch) and make every :func:`law` callable
+    from compiled code (numba's ``register_jitable``; LLVM inlines these small functions), so that the
     fused kernels call the laws themselves (:mod:`swq_gym.kernels` calls this at import, before
     it compiles anything; idempotent). The reference and the batched engine never import numba
     through here."""
@@ -116,6 +117,30 @@ def compiled_forms() -> None:
     def _negate(b: Any) -> Any:
         def impl(b: Any) -> Any:  # pragma: no cover - compiled
             return not b
+        return impl
+
+    @overload(lookup)
+    def _lookup(table: Any, index: Any) -> Any:
+        def impl(table: Any, index: Any) -> Any:  # pragma: no cover - compiled
+            return table[index]
+        return impl
+
+    @overload(floor_int)
+    def _floor_int(v: Any) -> Any:
+        def impl(v: Any) -> Any:  # pragma: no cover - compiled
+            return math.floor(v)
+        return impl
+
+    @overload(at_least)
+    def _at_least(v: Any, low: Any) -> Any:
+        def impl(v: Any, low: Any) -> Any:  # pragma: no cover - compiled
+            return max(v, low)
+        return impl
+
+    @overload(most)
+    def _most(n: Any) -> Any:
+        def impl(n: Any) -> Any:  # pragma: no cover - compiled
+            return int(n)
         return impl
 
     for fn in LAWS:

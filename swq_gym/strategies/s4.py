@@ -44,7 +44,7 @@ from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, encode
 from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
 from .decay import Decay, decay_constants
-from .elementwise import Elementwise, at_least, floor_int, lookup, most, select
+from .elementwise import Elementwise, at_least, floor_int, law, lookup, most, select
 from .s1 import _norm
 
 
@@ -118,6 +118,7 @@ def _phi(system: SwitchedSystem, N: int, n_max: int) -> float:
 
 
 # --------------------------------------------------------------------- the laws (pure functions)
+@law
 def tt_scenario(k: Elementwise, n_min: int, n_max: int) -> Elementwise:
     """Theorem ``thm_time``, (equ_Eke_ack): the Scenario (1-4) of instant ``t_k`` in the virtual
     periodic DoS of period ``(n_min + n_max) tau_s``, sleeping first. With ``j = k mod (n_min +
@@ -127,6 +128,7 @@ def tt_scenario(k: Elementwise, n_min: int, n_max: int) -> Elementwise:
     return select(j == 0, 1, select(j < n_min, 2, select(j == n_min, 3, 4)))
 
 
+@law
 def tt_jumps(k: Elementwise, tau_s: float, tau_d: float) -> Elementwise:
     """Theorem ``thm_time``'s virtual switching of period ``tau_d``: how many of its instants
     ``j tau_d`` (``j >= 1``) lie in ``(t_k, t_{k+1}]``; each applies ``E^+ = varphi_5 E^-`` at
@@ -136,6 +138,7 @@ def tt_jumps(k: Elementwise, tau_s: float, tau_d: float) -> Elementwise:
     return at_least(hi - lo, 0)
 
 
+@law
 def tt_range(E: Elementwise, k: Elementwise, c: S4Constants, tau_s: float,
              floor: float = 0.0) -> tuple[Elementwise, Elementwise]:
     """Theorem ``thm_time``, (equ_Eke_ack), Scenarios 1-4 and the varphi_5 jump: ``(E_{k+1},
@@ -151,6 +154,7 @@ def tt_range(E: Elementwise, k: Elementwise, c: S4Constants, tau_s: float,
     return floored(E, floor), scenario
 
 
+@law
 def et_triggered(x_next_norm: Elementwise, E: Elementwise,
                  varphi: tuple[float, ...]) -> Elementwise:
     """(equ_Eke_ack_et), second line's condition: the zoom-out fires when ``||x(t_{k+1})|| >
@@ -158,6 +162,7 @@ def et_triggered(x_next_norm: Elementwise, E: Elementwise,
     return x_next_norm > varphi[1] * E
 
 
+@law
 def et_zoom_out(E: Elementwise, E_back: Elementwise, varphi: tuple[float, ...],
                 phi: float) -> Elementwise:
     """(equ_Eke_ack_et), second line (and the zoom-out the decoder replays, equ_Ekd_ack_et):
@@ -165,12 +170,14 @@ def et_zoom_out(E: Elementwise, E_back: Elementwise, varphi: tuple[float, ...],
     return varphi[0] * E + phi * E_back
 
 
+@law
 def et_quiet(E: Elementwise, at_switch: Elementwise, varphi: tuple[float, ...]) -> Elementwise:
     """(equ_Eke_ack_et) and (equ_Ekd_ack_et), first and third lines (no zoom-out):
     ``varphi^1 E_k`` when ``t_k`` is ``k = 0`` or a switching instant, else ``varphi^2 E_k``."""
     return select(at_switch, varphi[0], varphi[1]) * E
 
 
+@law
 def et_quiet_range(E: Elementwise, at_switch: Elementwise, c: S4Constants,
                    floor: float = 0.0) -> Elementwise:
     """The decoder's range at ``t_{k+1}`` without news of a zoom-out (equ_Ekd_ack_et, first
@@ -178,6 +185,7 @@ def et_quiet_range(E: Elementwise, at_switch: Elementwise, c: S4Constants,
     return floored(et_quiet(E, at_switch, c.varphi), floor)
 
 
+@law
 def et_encoder_range(E: Elementwise, E_back: Elementwise, x_next_norm: Elementwise,
                      at_switch: Elementwise, c: S4Constants,
                      floor: float = 0.0) -> tuple[Elementwise, Elementwise, Elementwise]:
