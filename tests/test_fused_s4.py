@@ -231,7 +231,7 @@ def test_rows_do_not_depend_on_the_batch(strategy: str) -> None:
         one.step(acts[t, 4:5])
         assert np.array_equal(big.F[4], one.F[0]) and np.array_equal(big.obs[4], one.obs[0])
         assert np.array_equal(big.HIST[:, 4], one.HIST[:, 0], equal_nan=True)
-        if big.stopped[4]:
+        if big.stopped.any():
             break
 
 
