@@ -20,13 +20,14 @@ same trajectories, bit for bit (docs/fidelity.md). One entry (one ``.npz``) per 
   that respects ``action_masks()`` (and now and then tries a masked jam, so the budget's
   blocking path runs too); ``auto.*``, the default core (the compiled fused core of
   :mod:`swq_gym.kernels` for S1 and S1-cor, the reference rows otherwise), and for S1 and
-  S1-cor ``rows.*``. The S2 and S3 entries were recorded before their envs' default became the
-  fused core: their ``auto.*`` arrays are pinned to the core ``"auto"`` chose then
-  (:data:`RECORDED_AUTO`, the entry's ``auto_core`` argument: ``rows``), and their
-  ``fused.*`` arrays, added later, are the fused core's.
+  S1-cor ``rows.*``. The S2, S3, S4-TT and S4-ET entries were recorded before their envs'
+  default became the fused core: their ``auto.*`` arrays are pinned to the core ``"auto"``
+  chose then (:data:`RECORDED_AUTO`, the entry's ``auto_core`` argument: ``rows``), and the
+  S2/S3 ``fused.*`` arrays, added later, are the fused core's (S4 has no ``fused.*`` arrays
+  yet: its fused rows are tested against the batched core in tests/test_fused_s4.py).
 * ``attacker-vec``: ``gym.make_vec(<attacker id>, num_envs=4, vectorization_mode=
   "vector_entry_point", core=...)``, rows seeded 0..3, through an autoreset; ``auto.*`` (fused
-  for S1/S1-cor, batched for S4; S2 and S3 pinned to ``batched`` by ``auto_core``, as recorded)
+  for S1/S1-cor; S2, S3 and S4 pinned to ``batched`` by ``auto_core``, as recorded)
   and for S1 and S1-cor ``batched.*``, for S2 and S3 ``fused.*``.
 * ``defender-env``: ``gym.make(<defender id>, system=<example>, ...)`` with a seeded switching
   policy. Its defaults (``obs``, ``reward``, ``attacker``, ``mission``) are passed explicitly
@@ -392,6 +393,9 @@ def run_attacker_env(env_id: str, example: str, seeds: Sequence[int], steps: int
 RECORDED_AUTO: dict[tuple[str, str], str] = {
     ("attacker-env", "S2"): "rows", ("attacker-env", "S3"): "rows",
     ("attacker-vec", "S2"): "batched", ("attacker-vec", "S3"): "batched",
+    # S4-TT and S4-ET joined the fused core later still (branch s4fused)
+    ("attacker-env", "S4-TT"): "rows", ("attacker-env", "S4-ET"): "rows",
+    ("attacker-vec", "S4-TT"): "batched", ("attacker-vec", "S4-ET"): "batched",
 }
 
 
@@ -474,12 +478,12 @@ CODE_PATHS: dict[str, str] = {
            "swq_gym.loop.load_trace (the swq-gym simulate command)",
     "attacker-env": "gym.make(attacker id, system=..., core=..., verbose_info=True), scalar, "
                     "seeded masked policy; core 'auto' is the compiled fused core "
-                    "(swq_gym.kernels) for S1/S1-cor and the reference rows otherwise (S2/S3: "
-                    "pinned by auto_core, recorded before their fused core)",
+                    "(swq_gym.kernels) for S1/S1-cor and the reference rows otherwise (S2/S3, "
+                    "S4: pinned by auto_core, recorded before their fused core)",
     "attacker-vec": "gym.make_vec(attacker id, num_envs=4, vectorization_mode="
                     "'vector_entry_point', core=...), seeded masked policy, through an "
-                    "autoreset; core 'auto' is fused (S1/S1-cor), batched (S2/S3, pinned by "
-                    "auto_core, recorded before their fused core; S4)",
+                    "autoreset; core 'auto' is fused (S1/S1-cor), batched (S2/S3 and S4, "
+                    "pinned by auto_core, recorded before their fused core)",
     "defender-env": "gym.make(defender id, system=..., verbose_info=True, defaults passed "
                     "explicitly), scalar, seeded masked policy",
 }
