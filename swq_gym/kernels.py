@@ -1,5 +1,6 @@
 """The compiled (numba) code of the fused envs: one Strategy 1 period row by row
-(:func:`s1_period`), one Strategy 2 or 3 period (:func:`origin_period`, below), and the fused
+(:func:`s1_period`), one Strategy 2 or 3 period (:func:`origin_period`, below), one Strategy
+4-TT or 4-ET period (:func:`s4_period`, below), and the fused
 attacker step around them (:func:`attacker_step`: DoS budget, period, observation features,
 reward terms; used by :mod:`swq_gym.envs.fused`). Compiled code
 may live in several files: numba's on-disk cache is stamped with a digest of every file of
@@ -39,6 +40,11 @@ compiled, the multipliers of the scalar laws read off with ``E = 1`` (BatchLoop'
 over by :func:`origin_tables`), the Case 8 rebuild from the ring of the decoder's ranges, and
 the flows of :func:`_flow_period` shared with S1 (S3's passive ``[x; u]`` zero-padded to the
 active layout). Tested against the exact batched core in tests/test_fused_origin.py.
+
+:func:`s4_period` is :meth:`swq_gym.batch.BatchLoop._step_s4` (with ``_et_receive`` and
+``_et_rebuild``) for one row: the range laws of ``strategies/s4.py`` compiled (their constants
+as an :data:`S4Law`, :func:`s4_tables`), S3's passive flows, S4-ET's rings in ``HIST``
+(:data:`H_DEC_RANGE`, :data:`H_ENC_RANGE`, :data:`H_SWITCH`). Tested in tests/test_fused_s4.py.
 
 Row state is 2-D arrays with one row per loop (``F`` float64 and ``I`` int32, columns below;
 ``AUX`` float64, the auxiliary state of Cases 7-8, apart because it is rarely used and every

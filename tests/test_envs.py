@@ -584,8 +584,9 @@ def test_vector_core_choice() -> None:
     assert gym.make("SwqDoS-Strategy2-v0").unwrapped.core_kind == "fused"
     assert gym.make("SwqDoS-Strategy3-v0", system="B").unwrapped.core_kind == "fused"
     assert gym.make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.core_kind == "rows"
-    with pytest.raises(OptionError, match="core='fused' cannot run strategy S4-TT"):
-        make("SwqDoS-Strategy4TT-v0", core="fused")
+    with pytest.raises(OptionError, match="core='fused' cannot run S4-ET's et_decoder"):
+        make("SwqDoS-Strategy4ET-v0", core="fused",
+             strategy_options={"et_decoder": "as-printed"})
     with pytest.raises(OptionError, match="core='fused' cannot run budget CombinedBudget"):
         gym.make("SwqDoS-Strategy1-v0", core="fused", budget="given", n_min=3, n_max=2,
                  max_length=3)
@@ -595,7 +596,8 @@ def test_vector_core_choice() -> None:
         gym.make("SwqDoS-Strategy1-v0", core="gpu")
     assert make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.core_kind == "rows"
     for name in ("S4-TT", "S4-ET"):
-        assert make(ATTACKER_IDS[name]).unwrapped.core_kind == "batched"
+        assert make(ATTACKER_IDS[name]).unwrapped.core_kind == "fused"
+        assert make(ATTACKER_IDS[name], core="batched").unwrapped.core_kind == "batched"
         assert make(ATTACKER_IDS[name], core="rows").unwrapped.core_kind == "rows"
         assert make(ATTACKER_IDS[name], render_mode="rgb_array").unwrapped.core_kind == "rows"
     with pytest.raises(OptionError, match="core"):

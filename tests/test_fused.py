@@ -134,8 +134,8 @@ def test_trace_replays_the_episode_on_the_reference_core() -> None:
 
 
 def test_fused_errors_name_the_culprit() -> None:
-    cfg, opts = attacker_setup("S4-TT")
-    with pytest.raises(OptionError, match="core='fused' cannot run strategy S4-TT"):
+    cfg, opts = attacker_setup("S4-ET", strategy_options={"et_decoder": "as-printed"})
+    with pytest.raises(OptionError, match="core='fused' cannot run S4-ET's et_decoder"):
         FusedAttackerCore(cfg, 2, opts)
     cfg, opts = attacker_setup("S1")
     with pytest.raises(OptionError, match="batch must be a positive integer"):

@@ -104,7 +104,8 @@ SCALAR_CORES = ("auto", "fused", "rows")
 
 def choose_fused(cfg: Any, core: str, render_mode: str | None) -> str:
     """``"fused"`` or the fallback for ``core="auto"``; an error for ``core="fused"`` where it
-    cannot run (S2-S4, budgets other than DoSF/DoSD, rendering)."""
+    cannot run (:func:`~swq_gym.envs.fused.fused_unsupported`: other budgets, S4-ET's
+    as-printed decoder, the robustness options, rendering)."""
     why = fused_unsupported(cfg)
     if core == "fused":
         if why:
@@ -256,7 +257,8 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       quantizer range), drawn from children of the episode's generator. Any of them on: the
       env runs the reference rows core (``core="fused"`` is then an error).
     * ``core``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
-      ``"fused"`` (S1, S1-cor, S2 and S3 with the DoSF/DoSD budget or none, no rendering: budget,
+      ``"fused"`` (S1, S1-cor, S2, S3, S4-TT and S4-ET with the budgets of
+      :func:`~swq_gym.envs.fused.budget_parts` or none, no rendering: budget,
       period, observation and reward in one compiled call, equal to the reference to rounding;
       :mod:`swq_gym.envs.fused`), ``"rows"`` (the reference :class:`~swq_gym.loop.ClosedLoop`,
       bit for bit ``swq-gym simulate``). ``env.unwrapped.core_kind`` says which one runs.

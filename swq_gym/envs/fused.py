@@ -1,4 +1,4 @@
-"""The fused attacker core: budget, period (S1, S1-cor, S2, S3), observation and reward of every
+"""The fused attacker core: budget, period (S1, S1-cor, S2, S3, S4-TT, S4-ET), observation and reward of every
 row in one compiled call (numba), for the scalar and the vector attacker env alike.
 
 :class:`FusedAttackerCore` has the interface of :class:`~swq_gym.envs.core.AttackerCore` (and
@@ -11,7 +11,8 @@ one call of :func:`swq_gym.kernels.attacker_step`, which for every row
    combine them; the intermittent DoS of :class:`~swq_gym.timing.IntermittentBudget`; or no
    budget: :func:`budget_parts`),
 2. runs the period (:func:`swq_gym.kernels.s1_period`: Strategy 1 or S1-cor, Lemmas 1-2;
-   :func:`swq_gym.kernels.origin_period`: Strategy 2 or 3, Lemmas lemma4 / lemma5),
+   :func:`swq_gym.kernels.origin_period`: Strategy 2 or 3, Lemmas lemma4 / lemma5;
+   :func:`swq_gym.kernels.s4_period`: Strategy 4-TT or 4-ET, Theorems thm_time / thm1_ET),
 3. computes the observation (``obs="full"`` or ``"channel"``, the features of
    :class:`~swq_gym.envs.core.AttackerFullObs` / ``AttackerChannelObs`` with the same clips)
    and the reward terms (``growth`` or ``quadratic`` plus the bonuses).
@@ -23,9 +24,9 @@ each thread has its own scratch space, and every row is checked before any range
 Against the reference core (one :class:`~swq_gym.loop.ClosedLoop` per row, ``core="rows"``)
 the trajectories agree to rounding:
 the budget, the jams and every discrete event are the same, states and ranges agree to about
-1e-12 relative (tests/test_fused.py, tests/test_fused_origin.py). Where the fused core does
-not apply (S4, other budgets, robustness options, rendering), the envs use the batched or the
-row cores.
+1e-12 relative (tests/test_fused.py, tests/test_fused_origin.py, tests/test_fused_s4.py).
+Where the fused core does not apply (other budgets, S4-ET's as-printed decoder, robustness
+options, rendering: :func:`fused_unsupported`), the envs use the batched or the row cores.
 
 Switching plans are drawn per row at reset, with the same draws as the other cores
 (:class:`~swq_gym.envs.schedule.ModePlan`; two-mode ``random`` switching, the default, through

@@ -1,7 +1,8 @@
 """Vector envs: ``num_envs`` rows of the cores the scalar envs use (one row there).
 
-The attacker vector env runs on the fused core (S1, S1-cor, S2, S3: :mod:`swq_gym.envs.fused`),
-the batched core (S4-TT, S4-ET: :mod:`swq_gym.envs.batched`) or reference rows (one
+The attacker vector env runs on the fused core (S1, S1-cor, S2, S3, S4-TT, S4-ET:
+:mod:`swq_gym.envs.fused`), the batched core (where the fused one does not apply, e.g. S4-ET's
+as-printed decoder: :mod:`swq_gym.envs.batched`) or reference rows (one
 :class:`~swq_gym.loop.ClosedLoop` per row); the defender vector env on the batched core
 (:mod:`swq_gym.envs.batched_defender`) or reference rows. The DoS budget is one set of
 batched arrays; observations, masks and rewards are computed for all rows at once.
@@ -255,7 +256,7 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
 
 #: Cores of the attacker vector env: "auto" (without rendering: fused where it applies, else
 #: batched where the strategy has a batched form, else rows), "fused"
-#: (:class:`~swq_gym.envs.fused.FusedAttackerCore`: S1, S1-cor, S2, S3, the scalar env's default),
+#: (:class:`~swq_gym.envs.fused.FusedAttackerCore`: S1-S4, the scalar env's default),
 #: "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerCore`: S1-S4), "rows" (one
 #: reference closed loop per row, the scalar env's ``core="rows"``).
 CORES = ("auto", "fused", "batched", "rows")
@@ -264,7 +265,7 @@ CORES = ("auto", "fused", "batched", "rows")
 class SwqAttackerVectorEnv(_SwqVectorEnv):
     """``num_envs`` attacker envs (:class:`~swq_gym.envs.attacker.SwqAttackerEnv`) in one
     batch; the same keyword arguments, plus ``max_episode_steps``, ``core`` (:data:`CORES`; a
-    row of the default, the fused core for S1, S1-cor, S2 and S3, is bit for bit the scalar env with the
+    row of the default, the fused core for S1-S4, is bit for bit the scalar env with the
     same seed, whose default core is the same) and ``exact`` (``core="batched"`` only: BLAS-exact
     products, default True, trajectories bit for bit those of ``core="rows"`` scalar envs; False:
     grouped products, equal to rounding) and ``threads`` (the fused core only: ``"auto"``, the
@@ -312,7 +313,7 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         self.core_kind = kind
         B = int(num_envs)
         if kind != "fused" and n_threads > 1 and threads != "auto":
-            raise OptionError(f"threads={threads}: only the fused core (S1, S1-cor, S2, S3, without "
+            raise OptionError(f"threads={threads}: only the fused core (S1-S4, without "
                               f"rendering) steps rows on several threads; this env runs the "
                               f"{kind} core, so use threads=1 or 'auto'")
         self._core: Any = FusedAttackerCore(self.cfg, B, self.opts, n_threads) \
