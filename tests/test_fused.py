@@ -300,8 +300,9 @@ def test_threads_option() -> None:
     with pytest.raises(OptionError, match="only the fused core"):
         make(threads=2, core="batched")
     with pytest.raises(OptionError, match="only the fused core"):
-        gym.make_vec("SwqDoS-Strategy4TT-v0", num_envs=3,
-                     vectorization_mode="vector_entry_point", threads=2)
+        gym.make_vec("SwqDoS-Strategy4ET-v0", num_envs=3,
+                     vectorization_mode="vector_entry_point", threads=2,
+                     strategy_options={"et_decoder": "as-printed"})  # not fused: batched
     assert make(core="batched").unwrapped.core_kind == "batched"  # 'auto' fits every core
     assert make(threads=1, core="rows").unwrapped.core_kind == "rows"
 
