@@ -173,7 +173,8 @@ def _given_signal(tau: float) -> SwitchingSignal:
                            np.array([1, 0, 1, 0, 1, 0, 1, 0]))
 
 
-@pytest.mark.parametrize("switching", ["random", "given", "periodic", "random-spread0"])
+@pytest.mark.parametrize("switching", ["random", "given", "periodic", "random-spread0",
+                                       "corollary"])
 def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
     """The fused core's switch events (drawn by draw_random_chunks for random switching, from
     ModePlan otherwise) against the reference walk of ModePlan.current / advance with the same
@@ -186,8 +187,8 @@ def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
     kw: dict[str, object] = {}
     if switching == "given":
         kw["switching"] = _given_signal(0.05)
-    elif switching == "periodic":
-        kw["switching"] = "periodic"
+    elif switching in ("periodic", "corollary"):
+        kw["switching"] = switching
     elif switching == "random-spread0":
         kw["switching_spread"] = 0.0
     cfg, opts = attacker_setup("S1", budget="none", **kw)
@@ -200,6 +201,8 @@ def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
     rngs = [np.random.default_rng(s) for s in seeds]
     fu.reset_rows(rows, rngs)
     assert fu._lean(rngs) == (switching in ("random", "random-spread0"))
+    # a plan that draws nothing: one event list for every row (schedule.draws_nothing)
+    assert (fu._same is not None) == (switching in ("given", "periodic", "corollary"))
     refs = [ModePlan(opts.switching, cfg.tau_d, tau, cfg.horizon, cfg.n_modes,
                      cfg.initial_mode, np.random.default_rng(s), spread=opts.switching_spread)
             for s in seeds]
@@ -208,7 +211,8 @@ def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
     K = fu.chunk + 40  # past the first chunk: the plan is extended on the way
     walks = {i: fu.periods(i, fu.chunk) for i in rows}
     kinds = {(bool(w[k][1]), w[k][2]) for w in walks.values() for k in range(fu.chunk)}
-    assert (True, False) in kinds or switching in ("periodic", "random-spread0")  # inside
+    assert (True, False) in kinds or switching in ("periodic", "random-spread0",
+                                                   "corollary")  # inside
     assert (False, True) in kinds or switching == "random"  # ... or exactly on the grid
     act = np.zeros(B, dtype=np.int64)
     live = set(rows)  # a row that stops (the given signal breaks the dwell time) is left out
@@ -225,7 +229,7 @@ def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
             ref.advance()
         live -= {i for i in live if fu.stopped[i]}
         fu.step(act, rows=sorted(live))
-    assert live or switching in ("given", "periodic")  # random rows run past the chunk
+    assert live or switching in ("given", "periodic", "corollary")  # random: past the chunk
     for i, ref in zip(rows, refs):
         assert fu.modeplan(i).rng.bit_generator.state == ref.rng.bit_generator.state
         assert np.array_equal(fu.switching_signal(i).times,

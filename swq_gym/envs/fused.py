@@ -86,6 +86,7 @@ from .schedule import (
     ModePlan,
     draw_random_chunks,
     drawn_in_one_pass,
+    draws_nothing,
     lean_events,
     plan_events,
     plan_from_first_chunk,
@@ -133,6 +134,9 @@ def budget_parts(b: Budget | None) -> tuple[FrequencyDurationBudget | None,
         return b.parts[0], b.parts[1]
     return None
 
+
+#: a row whose plan draws nothing from its generator (``FusedAttackerCore._same_events``)
+_SAME = "same"
 
 #: ``threads="auto"`` gives each thread at least this many rows (below it one thread steps
 #: them all: handing a range to a thread costs some tens of microseconds)
@@ -332,10 +336,12 @@ class FusedAttackerCore:
         self.EV_MODE = np.zeros((B, 8), dtype=np.int64)
         self.EV_OFFSET = np.zeros((B, 8))
         self.LOST = np.zeros((self.chunk + 2, B), dtype=bool)  # jammed periods, for traces
-        # each row's plan: its ModePlan, or the switch times of its first chunk as
-        # draw_random_chunks drew them (a ModePlan is made from them when one is needed)
-        self._plans: list[ModePlan | list[float] | None] = [None] * B
+        # each row's plan: its ModePlan, the switch times of its first chunk as
+        # draw_random_chunks drew them, or _SAME (a plan that draws nothing: every such row has
+        # the core's one event list, _same); a ModePlan is made from them when one is needed
+        self._plans: list[ModePlan | list[float] | str | None] = [None] * B
         self._rngs: list[np.random.Generator | None] = [None] * B
+        self._same: tuple[np.ndarray, FloatArray, np.ndarray] | None = None
         self.obs = np.zeros((B, self.features.size), dtype=np.float32)
         # what a step reports, one contiguous row each (attacker_step): the reward, its terms
         # and the norm; terminated, blocked, jammed. step() hands out fresh ones each time
@@ -367,6 +373,10 @@ class FusedAttackerCore:
             return plan
         cfg, o, rng = self.cfg, self.opts, self._rngs[i]
         assert rng is not None
+        if isinstance(plan, str):  # _SAME: the plan draws nothing from rng
+            made = self._new_plan(rng)
+            self._plans[i] = made
+            return made
         made = plan_from_first_chunk(plan, o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon,
                                      cfg.n_modes, cfg.initial_mode, rng, o.switching_spread)
         self._plans[i] = made
@@ -379,6 +389,26 @@ class FusedAttackerCore:
 
     #: a ModePlan's switches as ``(key, offset, new mode)`` (the kernel's keys)
     _plan_events = staticmethod(plan_events)
+
+    def _new_plan(self, rng: np.random.Generator) -> ModePlan:
+        cfg, o = self.cfg, self.opts
+        return ModePlan(o.switching, cfg.tau_d, self.tau_s, cfg.horizon, cfg.n_modes,
+                        cfg.initial_mode, rng, spread=o.switching_spread)
+
+    def _same_events(self) -> tuple[np.ndarray, FloatArray, np.ndarray] | None:
+        """The one event list of every row when the switching law draws nothing
+        (:func:`~swq_gym.envs.schedule.draws_nothing`: a given signal, ``periodic``, ``none``,
+        Corollary 1's between two modes - the S1-cor and S4 default), made once, checked on a
+        probe generator (as the batched core's); None otherwise."""
+        if self._same is None and draws_nothing(self.opts.switching, self.cfg.n_modes):
+            probe = np.random.default_rng(0)
+            before = probe.bit_generator.state
+            ev = self._plan_events(self._new_plan(probe))
+            if probe.bit_generator.state == before:  # it drew nothing indeed
+                self._same = (np.array([e[0] for e in ev], dtype=np.int64),
+                              np.array([e[1] for e in ev], dtype=np.float64),
+                              np.array([e[2] for e in ev], dtype=np.int64))
+        return self._same
 
     def _set_events(self, r: np.ndarray, c: np.ndarray, key: np.ndarray, off: FloatArray,
                     mode: np.ndarray, pointer: int = 0) -> None:
@@ -413,6 +443,16 @@ class FusedAttackerCore:
         cfg, o = self.cfg, self.opts
         r = np.asarray(rows, dtype=np.int64)
         tau = self.tau_s
+        same = self._same_events()
+        if same is not None:  # one event list for every row (a ModePlan per row: 0.15 ms)
+            key, off, mode = same
+            R, E = r.size, key.size
+            for i, rng in zip(rows, rngs):
+                self._plans[i] = _SAME
+                self._rngs[i] = rng
+            self._set_events(r, np.repeat(np.arange(R, dtype=np.int64), E), np.tile(key, R),
+                             np.tile(off, R), np.tile(mode, R))
+            return
         if self._lean(rngs):
             per_row, T, c, mode = draw_random_chunks(rngs, cfg.tau_d, self.chunk * tau,
                                                      cfg.initial_mode, o.switching_spread)
@@ -425,8 +465,7 @@ class FusedAttackerCore:
             return
         cs, keys, offs, modes = [], [], [], []
         for ci, (i, rng) in enumerate(zip(rows, rngs)):
-            plan = ModePlan(o.switching, cfg.tau_d, tau, cfg.horizon, cfg.n_modes,
-                            cfg.initial_mode, rng, spread=o.switching_spread)
+            plan = self._new_plan(rng)
             self._plans[i] = plan
             self._rngs[i] = rng
             for kk, ff, mm in self._plan_events(plan):
