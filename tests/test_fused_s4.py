@@ -281,3 +281,28 @@ def test_envs_default_to_the_fused_core(env_id: str) -> None:
     assert tr.n_steps == t + 1
     np.testing.assert_allclose(tr.enc_range[: t + 1], rows.unwrapped.trace().enc_range[: t + 1],
                                rtol=1e-9)
+
+
+def test_s4_et_rebuild_past_the_ring_stops_the_row(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A rebuild reaching back more than the ring holds stops the row, with BatchLoop's reason
+    (both cores made with a ring of 16 instants; long runs of lost packets after a zoom-out)."""
+    import swq_gym.envs.batched as batched_mod
+    import swq_gym.envs.fused as fused_mod
+
+    made = batched_mod.make_batch_loop
+
+    def short_ring(cfg: Any, rows: int, exact: bool) -> Any:
+        from swq_gym.batch import BatchLoop
+
+        loop = made(cfg, rows, exact)
+        return BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=rows, x0=cfg.x0, E0=cfg.E0,
+                         divergence_threshold=cfg.divergence_threshold,
+                         initial_mode=cfg.initial_mode, exact=loop.exact, history=16,
+                         **cfg.strategy_options)
+
+    monkeypatch.setattr(batched_mod, "make_batch_loop", short_ring)
+    monkeypatch.setattr(fused_mod, "make_batch_loop", short_ring)
+    _, fu, seen = _run_pair("S4-ET", B=16, steps=150, close_for=20, budget="none", p_jam=0.9)
+    assert fu.H == 16 and seen["stop"] and seen["rebuild"] > 0
+    assert any(r.startswith("decoder history exhausted") and "S4-ET zoom-out rebuild" in r
+               for r in fu.stop_reason)
