@@ -584,8 +584,9 @@ def test_vector_core_choice() -> None:
     assert gym.make("SwqDoS-Strategy2-v0").unwrapped.engine_kind == "fused"
     assert gym.make("SwqDoS-Strategy3-v0", system="B").unwrapped.engine_kind == "fused"
     assert gym.make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.engine_kind == "rows"
-    with pytest.raises(OptionError, match="engine='fused' cannot run strategy S4-TT"):
-        make("SwqDoS-Strategy4TT-v0", engine="fused")
+    with pytest.raises(OptionError, match="engine='fused' cannot run S4-ET's et_decoder"):
+        make("SwqDoS-Strategy4ET-v0", engine="fused",
+             strategy_options={"et_decoder": "as-printed"})
     with pytest.raises(OptionError, match="engine='fused' cannot run budget CombinedBudget"):
         gym.make("SwqDoS-Strategy1-v0", engine="fused", budget="given", n_min=3, n_max=2,
                  max_length=3)
@@ -595,10 +596,11 @@ def test_vector_core_choice() -> None:
         gym.make("SwqDoS-Strategy1-v0", engine="gpu")
     assert make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.engine_kind == "rows"
     for name in ("S4-TT", "S4-ET"):
-        assert make(ATTACKER_IDS[name]).unwrapped.engine_kind == "batched"
+        assert make(ATTACKER_IDS[name]).unwrapped.engine_kind == "fused"
+        assert make(ATTACKER_IDS[name], engine="batched").unwrapped.engine_kind == "batched"
         assert make(ATTACKER_IDS[name], engine="rows").unwrapped.engine_kind == "rows"
         assert make(ATTACKER_IDS[name], render_mode="rgb_array").unwrapped.engine_kind == "rows"
-    with pytest.raises(OptionError, match="engine"):
+    with pytest.raises(OptionError, match="core"):
         make("SwqDoS-Strategy1-v0", engine="gpu")
     with pytest.raises(OptionError, match="render"):
         make("SwqDoS-Strategy1-v0", engine="batched", render_mode="rgb_array")

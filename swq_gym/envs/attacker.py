@@ -105,7 +105,8 @@ SCALAR_ENGINES = ("auto", "fused", "rows")
 
 def choose_fused(cfg: Any, engine: str, render_mode: str | None) -> str:
     """``"fused"`` or the fallback for ``engine="auto"``; an error for ``engine="fused"`` where it
-    cannot run (S2-S4, budgets other than DoSF/DoSD, rendering)."""
+    cannot run (:func:`~swq_gym.envs.fused.fused_unsupported`: other budgets, S4-ET's
+    as-printed decoder, the robustness options, rendering)."""
     why = fused_unsupported(cfg)
     if engine == "fused":
         if why:
@@ -257,7 +258,8 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       quantizer range), drawn from children of the episode's generator. Any of them on: the
       env runs the reference rows core (``engine="fused"`` is then an error).
     * ``engine``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
-      ``"fused"`` (S1, S1-cor, S2 and S3 with the DoSF/DoSD budget or none, no rendering: budget,
+      ``"fused"`` (S1, S1-cor, S2, S3, S4-TT and S4-ET with the budgets of
+      :func:`~swq_gym.envs.fused.budget_parts` or none, no rendering: budget,
       period, observation and reward in one compiled call, equal to the reference to rounding;
       :mod:`swq_gym.envs.fused`), ``"rows"`` (the reference :class:`~swq_gym.loop.ClosedLoop`,
       bit for bit ``swq-gym simulate``). ``env.unwrapped.engine_kind`` says which one runs.

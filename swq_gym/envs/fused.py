@@ -1,4 +1,4 @@
-"""The fused attacker core: budget, period (S1, S1-cor, S2, S3), observation and reward of every
+"""The fused attacker core: budget, period (S1, S1-cor, S2, S3, S4-TT, S4-ET), observation and reward of every
 row in one compiled call (numba), for the scalar and the vector attacker env alike.
 
 :class:`FusedAttackerRows` has the interface of :class:`~swq_gym.envs.rows.AttackerRows` (and
@@ -11,7 +11,8 @@ one call of :func:`swq_gym.kernels.attacker_step`, which for every row
    combine them; the intermittent DoS of :class:`~swq_gym.timing.IntermittentBudget`; or no
    budget: :func:`budget_parts`),
 2. runs the period (:func:`swq_gym.kernels.s1_period`: Strategy 1 or S1-cor, Lemmas 1-2;
-   :func:`swq_gym.kernels.origin_period`: Strategy 2 or 3, Lemmas lemma4 / lemma5),
+   :func:`swq_gym.kernels.origin_period`: Strategy 2 or 3, Lemmas lemma4 / lemma5;
+   :func:`swq_gym.kernels.s4_period`: Strategy 4-TT or 4-ET, Theorems thm_time / thm1_ET),
 3. computes the observation (``obs="full"`` or ``"channel"``, the features of
    :class:`~swq_gym.envs.rows.AttackerFullObs` / ``AttackerChannelObs`` with the same clips)
    and the reward terms (``growth`` or ``quadratic`` plus the bonuses).
@@ -23,9 +24,9 @@ each thread has its own scratch space, and every row is checked before any range
 Against the reference core (one :class:`~swq_gym.loop.ClosedLoop` per row, ``engine="rows"``)
 the trajectories agree to rounding:
 the budget, the jams and every discrete event are the same, states and ranges agree to about
-1e-12 relative (tests/test_fused.py, tests/test_fused_origin.py). Where the fused core does
-not apply (S4, other budgets, robustness options, rendering), the envs use the batched or the
-row cores.
+1e-12 relative (tests/test_fused.py, tests/test_fused_origin.py, tests/test_fused_s4.py).
+Where the fused core does not apply (other budgets, S4-ET's as-printed decoder, robustness
+options, rendering: :func:`fused_unsupported`), the envs use the batched or the row cores.
 
 Switching plans are drawn per row at reset, with the same draws as the other cores
 (:class:`~swq_gym.envs.schedule.ModePlan`; two-mode ``random`` switching, the default, through
@@ -45,7 +46,7 @@ import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -78,6 +79,7 @@ from ..timing import (
     MaxLengthBudget,
     SwitchingSignal,
 )
+from .batched import make_batch_loop
 from .config import LoopConfig, robustness_unsupported
 from .options import AttackerOptions
 from .rows import AttackerChannelObs, AttackerFullObs, StepOut
@@ -85,14 +87,18 @@ from .schedule import (
     ModePlan,
     draw_random_chunks,
     drawn_in_one_pass,
+    draws_nothing,
     lean_events,
     plan_events,
     plan_from_first_chunk,
 )
 
 #: strategies the fused core runs, and their code in the kernel's int parameters
-FUSED_STRATEGIES = ("S1", "S1-cor", "S2", "S3")
-_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3}
+FUSED_STRATEGIES = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
+_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3,
+         "S4-TT": kn.KIND_S4_TT, "S4-ET": kn.KIND_S4_ET}
+_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables, kn.KIND_S3: kn.origin_tables,
+           kn.KIND_S4_TT: kn.s4_tables, kn.KIND_S4_ET: kn.s4_tables}
 
 
 def fused_unsupported(cfg: LoopConfig) -> str:
@@ -102,6 +108,9 @@ def fused_unsupported(cfg: LoopConfig) -> str:
         return why
     if cfg.strategy not in FUSED_STRATEGIES:
         return f"strategy {cfg.strategy} (fused: {FUSED_STRATEGIES})"
+    if cfg.strategy == "S4-ET" and cfg.strategy_options.get("et_decoder", "replay") != "replay":
+        return ("S4-ET's et_decoder='as-printed' (per row, the C library's powers; fused: the "
+                "default 'replay')")
     b = cfg.budget
     if b is not None and budget_parts(b) is None:
         return (f"budget {type(b).__name__} (fused: FrequencyDurationBudget, MaxLengthBudget, "
@@ -126,6 +135,9 @@ def budget_parts(b: Budget | None) -> tuple[FrequencyDurationBudget | None,
         return b.parts[0], b.parts[1]
     return None
 
+
+#: a row whose plan draws nothing from its generator (``FusedAttackerRows._same_events``)
+_SAME = "same"
 
 #: ``threads="auto"`` gives each thread at least this many rows (below it one thread steps
 #: them all: handing a range to a thread costs some tens of microseconds)
@@ -240,13 +252,12 @@ class FusedAttackerRows:
         self.n_x, self.n_modes = n, _ = cfg.system.n_x, cfg.n_modes
         self.history = opts.channel_history if opts.obs == "channel" else 0
         # the constants, validated and built as the batched core does
-        proto = BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=1, x0=cfg.x0, E0=cfg.E0,
-                          divergence_threshold=cfg.divergence_threshold,
-                          initial_mode=cfg.initial_mode, **cfg.strategy_options)
+        # (and with the ring the batched core keeps: S4-ET's covers an episode)
+        # the constants tables are read off a batched loop's internals (not the Engine interface)
+        proto = cast(BatchLoop, make_batch_loop(cfg, 1, exact=True))
         self.H = proto.H
-        kind = _KIND[cfg.strategy]
-        tables = kn.s1_tables if kind == kn.KIND_S1 else kn.origin_tables
-        self.mats, self.gam, fp, ip, self.GT, self.FT = tables(proto)
+        kind = self.kind = _KIND[cfg.strategy]
+        self.mats, self.gam, fp, ip, self.GT, self.FT = _TABLES[kind](proto)
         self.budget = cfg.budget
         parts = budget_parts(cfg.budget)
         assert parts is not None
@@ -305,6 +316,7 @@ class FusedAttackerRows:
                     kn.DEC_ACK_BEFORE, kn.DEC_FRESH):
             self.I0[col] = 1
         self.I0[LAST_ATT] = -1
+        self.I0[kn.ENC_ZOOM_AT] = self.I0[kn.DEC_LAST_DELIVERY] = -1  # S4-ET: none yet
         if sleep is not None:  # IntermittentBudget.init_state
             self.I0[kn.JAM_SLEEP] = 0 if sleep.initial_sleep else sleep.n_min
         self.I0[kn.CTRL_MODE] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
@@ -315,6 +327,8 @@ class FusedAttackerRows:
         self.H0 = np.full((self.H, 2 * n + 1), np.nan)
         self.H0[0, 0] = proto.E0
         self.H0[0, 1:] = 0.0
+        if kind == kn.KIND_S4_ET:  # the encoder's ring of ranges: E^e_0 (BatchLoop.reset)
+            self.H0[0, kn.H_ENC_RANGE] = proto.E0
         self.F = np.tile(self.F0, (B, 1))
         self.AUX = np.zeros((B, 3 * n))  # Cases 7-8: z-tilde, the open-loop offset
         self.I = np.tile(self.I0, (B, 1))
@@ -324,10 +338,12 @@ class FusedAttackerRows:
         self.EV_MODE = np.zeros((B, 8), dtype=np.int64)
         self.EV_OFFSET = np.zeros((B, 8))
         self.LOST = np.zeros((self.chunk + 2, B), dtype=bool)  # jammed periods, for traces
-        # each row's plan: its ModePlan, or the switch times of its first chunk as
-        # draw_random_chunks drew them (a ModePlan is made from them when one is needed)
-        self._plans: list[ModePlan | list[float] | None] = [None] * B
+        # each row's plan: its ModePlan, the switch times of its first chunk as
+        # draw_random_chunks drew them, or _SAME (a plan that draws nothing: every such row has
+        # the core's one event list, _same); a ModePlan is made from them when one is needed
+        self._plans: list[ModePlan | list[float] | str | None] = [None] * B
         self._rngs: list[np.random.Generator | None] = [None] * B
+        self._same: tuple[np.ndarray, FloatArray, np.ndarray] | None = None
         self.obs = np.zeros((B, self.features.size), dtype=np.float32)
         # what a step reports, one contiguous row each (attacker_step): the reward, its terms
         # and the norm; terminated, blocked, jammed. step() hands out fresh ones each time
@@ -359,6 +375,10 @@ class FusedAttackerRows:
             return plan
         cfg, o, rng = self.cfg, self.opts, self._rngs[i]
         assert rng is not None
+        if isinstance(plan, str):  # _SAME: the plan draws nothing from rng
+            made = self._new_plan(rng)
+            self._plans[i] = made
+            return made
         made = plan_from_first_chunk(plan, o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon,
                                      cfg.n_modes, cfg.initial_mode, rng, o.switching_spread)
         self._plans[i] = made
@@ -371,6 +391,26 @@ class FusedAttackerRows:
 
     #: a ModePlan's switches as ``(key, offset, new mode)`` (the kernel's keys)
     _plan_events = staticmethod(plan_events)
+
+    def _new_plan(self, rng: np.random.Generator) -> ModePlan:
+        cfg, o = self.cfg, self.opts
+        return ModePlan(o.switching, cfg.tau_d, self.tau_s, cfg.horizon, cfg.n_modes,
+                        cfg.initial_mode, rng, spread=o.switching_spread)
+
+    def _same_events(self) -> tuple[np.ndarray, FloatArray, np.ndarray] | None:
+        """The one event list of every row when the switching law draws nothing
+        (:func:`~swq_gym.envs.schedule.draws_nothing`: a given signal, ``periodic``, ``none``,
+        Corollary 1's between two modes - the S1-cor and S4 default), made once, checked on a
+        probe generator (as the batched core's); None otherwise."""
+        if self._same is None and draws_nothing(self.opts.switching, self.cfg.n_modes):
+            probe = np.random.default_rng(0)
+            before = probe.bit_generator.state
+            ev = self._plan_events(self._new_plan(probe))
+            if probe.bit_generator.state == before:  # it drew nothing indeed
+                self._same = (np.array([e[0] for e in ev], dtype=np.int64),
+                              np.array([e[1] for e in ev], dtype=np.float64),
+                              np.array([e[2] for e in ev], dtype=np.int64))
+        return self._same
 
     def _set_events(self, r: np.ndarray, c: np.ndarray, key: np.ndarray, off: FloatArray,
                     mode: np.ndarray, pointer: int = 0) -> None:
@@ -405,6 +445,16 @@ class FusedAttackerRows:
         cfg, o = self.cfg, self.opts
         r = np.asarray(rows, dtype=np.int64)
         tau = self.tau_s
+        same = self._same_events()
+        if same is not None:  # one event list for every row (a ModePlan per row: 0.15 ms)
+            key, off, mode = same
+            R, E = r.size, key.size
+            for i, rng in zip(rows, rngs):
+                self._plans[i] = _SAME
+                self._rngs[i] = rng
+            self._set_events(r, np.repeat(np.arange(R, dtype=np.int64), E), np.tile(key, R),
+                             np.tile(off, R), np.tile(mode, R))
+            return
         if self._lean(rngs):
             per_row, T, c, mode = draw_random_chunks(rngs, cfg.tau_d, self.chunk * tau,
                                                      cfg.initial_mode, o.switching_spread)
@@ -417,8 +467,7 @@ class FusedAttackerRows:
             return
         cs, keys, offs, modes = [], [], [], []
         for ci, (i, rng) in enumerate(zip(rows, rngs)):
-            plan = ModePlan(o.switching, cfg.tau_d, tau, cfg.horizon, cfg.n_modes,
-                            cfg.initial_mode, rng, spread=o.switching_spread)
+            plan = self._new_plan(rng)
             self._plans[i] = plan
             self._rngs[i] = rng
             for kk, ff, mm in self._plan_events(plan):
@@ -592,7 +641,9 @@ class FusedAttackerRows:
         r = self.I[i]
         self.stop_reason[i] = kn.stop_message(
             int(r[kn.STOP]), int(r[kn.STOP_K]), float(self.F[i, self._stop_col]),
-            self.cfg.divergence_threshold, int(r[kn.EXHAUST]), self.H)
+            self.cfg.divergence_threshold, int(r[kn.EXHAUST]), self.H,
+            "an S4-ET zoom-out rebuild (equ_Ekd_ack_et, et_decoder='replay')"
+            if self.kind == kn.KIND_S4_ET else "a Case 8 rebuild")
 
     # ---------------------------------------------------------------- views
     def observe(self) -> np.ndarray:
