@@ -600,7 +600,7 @@ def test_vector_core_choice() -> None:
         assert make(ATTACKER_IDS[name], engine="batched").unwrapped.engine_kind == "batched"
         assert make(ATTACKER_IDS[name], engine="rows").unwrapped.engine_kind == "rows"
         assert make(ATTACKER_IDS[name], render_mode="rgb_array").unwrapped.engine_kind == "rows"
-    with pytest.raises(OptionError, match="core"):
+    with pytest.raises(OptionError, match="engine"):
         make("SwqDoS-Strategy1-v0", engine="gpu")
     with pytest.raises(OptionError, match="render"):
         make("SwqDoS-Strategy1-v0", engine="batched", render_mode="rgb_array")
