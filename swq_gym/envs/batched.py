@@ -48,14 +48,13 @@ from .rows import (
     since_switch_value,
 )
 from .schedule import (
+    SAME_PLAN,
+    LazyPlans,
     ModePlan,
     RowEvents,
     draw_random_chunks,
-    drawn_in_one_pass,
-    draws_nothing,
     lean_events,
     plan_events,
-    plan_from_first_chunk,
 )
 
 
@@ -294,12 +293,9 @@ class BatchedRows(BudgetRows):
                           "render_mode='rgb_array' (or engine='rows') to render or trace rows")
 
 
-#: a row whose plan draws nothing from its generator (:func:`draws_nothing`): every such row
-#: has the core's one event list, and its ModePlan is made when asked for
-_SAME = "same"
 
 
-class BatchedAttackerRows(BatchedRows):
+class BatchedAttackerRows(LazyPlans, BatchedRows):
     """Attacker rows over one :class:`BatchLoop` (see the module docstring); the interface of
     :class:`~swq_gym.envs.rows.AttackerRows` that the vector env and its SB3 adapter use."""
 
@@ -319,12 +315,12 @@ class BatchedAttackerRows(BatchedRows):
         self.features = fn.features
         self.term_names = (opts.reward, "saturation", "desync", "jam_cost", "divergence")
         # each row's plan: its ModePlan, the switch times of its first chunk as
-        # draw_random_chunks drew them, or _SAME (a ModePlan is made from them when needed)
+        # draw_random_chunks drew them, or SAME_PLAN (a ModePlan is made from them when needed)
         self._plans: list[ModePlan | list[float] | str | None] = [None] * B
         self._rngs: list[np.random.Generator | None] = [None] * B
         self.chunk = ModePlan.chunk_periods(cfg.horizon, cfg.tau_d, cfg.tau_s,
                                             opts.switching_spread)
-        self._same: tuple[IntArray, FloatArray, IntArray] | None = None  # _SAME's events
+        self._same: tuple[IntArray, FloatArray, IntArray] | None = None  # SAME_PLAN's events
         #: the rows' switch events and walks (sigma(t_k), a switch at t_k, the last switch)
         self.events = RowEvents(B, cfg.tau_s, cfg.initial_mode)
         self.drawn = np.zeros(B, dtype=np.int64)  # periods of each row's plan drawn so far
@@ -339,54 +335,6 @@ class BatchedAttackerRows(BatchedRows):
         self._onehot = np.eye(self.n_modes, dtype=np.float64)
 
     # ---------------------------------------------------------------- plans
-    def _lean(self, rngs: list[np.random.Generator]) -> bool:
-        """Whether the plans are drawn by :func:`draw_random_chunks` (as the fused core's)."""
-        cfg = self.cfg
-        return drawn_in_one_pass(self.opts.switching, cfg.n_modes, cfg.initial_mode,
-                                 cfg.tau_d, cfg.tau_s, rngs)
-
-    def _new_plan(self, rng: np.random.Generator) -> ModePlan:
-        cfg, o = self.cfg, self.opts
-        return ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
-                        cfg.initial_mode, rng, spread=o.switching_spread)
-
-    def _same_events(self) -> tuple[IntArray, FloatArray, IntArray] | None:
-        """The one event list of every row when the switching law draws nothing
-        (:func:`draws_nothing`), made once; None otherwise."""
-        cfg = self.cfg
-        if self._same is None and draws_nothing(self.opts.switching, cfg.n_modes):
-            probe = np.random.default_rng(0)
-            before = probe.bit_generator.state
-            ev = plan_events(self._new_plan(probe))
-            if probe.bit_generator.state == before:  # it drew nothing indeed
-                self._same = (np.array([e[0] for e in ev], dtype=np.int64),
-                              np.array([e[1] for e in ev], dtype=np.float64),
-                              np.array([e[2] for e in ev], dtype=np.int64))
-        return self._same
-
-    def modeplan(self, i: int) -> ModePlan:
-        """Row ``i``'s :class:`ModePlan` (made from its drawn first chunk if need be)."""
-        plan = self._plans[i]
-        if plan is None:
-            raise RuntimeError("call reset() first")
-        if isinstance(plan, ModePlan):
-            return plan
-        rng = self._rngs[i]
-        assert rng is not None
-        if isinstance(plan, str):  # _SAME: the plan draws nothing from rng
-            made = self._new_plan(rng)
-        else:
-            cfg, o = self.cfg, self.opts
-            made = plan_from_first_chunk(plan, o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon,
-                                         cfg.n_modes, cfg.initial_mode, rng, o.switching_spread)
-        self._plans[i] = made
-        return made
-
-    @property
-    def plans(self) -> list[ModePlan | None]:
-        """Every row's :class:`ModePlan` (None before its first reset)."""
-        return [None if p is None else self.modeplan(i) for i, p in enumerate(self._plans)]
-
     def _store_plans(self, rows: list[int], rngs: list[np.random.Generator]) -> None:
         """Draw the first chunk of the plans of ``rows`` (the draws of ModePlan, row by row,
         each from its own generator) and write their events; the walks start at t_0."""
@@ -396,7 +344,7 @@ class BatchedAttackerRows(BatchedRows):
         if same is not None:
             ev.set_same(r, *same)
             for i, rng in zip(rows, rngs):
-                self._plans[i] = _SAME
+                self._plans[i] = SAME_PLAN
                 self._rngs[i] = rng
         elif self._lean(rngs):
             per_row, T, c, mode = draw_random_chunks(rngs, cfg.tau_d, self.chunk * self.tau_s,

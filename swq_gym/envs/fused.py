@@ -84,13 +84,12 @@ from .config import LoopConfig, robustness_unsupported
 from .options import AttackerOptions
 from .rows import AttackerChannelObs, AttackerFullObs, StepOut
 from .schedule import (
+    SAME_PLAN,
+    LazyPlans,
     ModePlan,
     draw_random_chunks,
-    drawn_in_one_pass,
-    draws_nothing,
     lean_events,
     plan_events,
-    plan_from_first_chunk,
 )
 
 #: strategies the fused core runs, and their code in the kernel's int parameters
@@ -135,9 +134,6 @@ def budget_parts(b: Budget | None) -> tuple[FrequencyDurationBudget | None,
         return b.parts[0], b.parts[1]
     return None
 
-
-#: a row whose plan draws nothing from its generator (``FusedAttackerRows._same_events``)
-_SAME = "same"
 
 #: ``threads="auto"`` gives each thread at least this many rows (below it one thread steps
 #: them all: handing a range to a thread costs some tens of microseconds)
@@ -224,7 +220,7 @@ class _Shares:
             raise self.errors[0]
 
 
-class FusedAttackerRows:
+class FusedAttackerRows(LazyPlans):
     """Attacker rows on the fused kernel (see the module docstring); the interface of
     :class:`~swq_gym.envs.rows.AttackerRows` that the envs and the SB3 adapter use."""
 
@@ -339,7 +335,7 @@ class FusedAttackerRows:
         self.EV_OFFSET = np.zeros((B, 8))
         self.LOST = np.zeros((self.chunk + 2, B), dtype=bool)  # jammed periods, for traces
         # each row's plan: its ModePlan, the switch times of its first chunk as
-        # draw_random_chunks drew them, or _SAME (a plan that draws nothing: every such row has
+        # draw_random_chunks drew them, or SAME_PLAN (a plan that draws nothing: every such row has
         # the core's one event list, _same); a ModePlan is made from them when one is needed
         self._plans: list[ModePlan | list[float] | str | None] = [None] * B
         self._rngs: list[np.random.Generator | None] = [None] * B
@@ -359,58 +355,8 @@ class FusedAttackerRows:
         self._ready_all = False
 
     # ---------------------------------------------------------------- plans
-    def _lean(self, rngs: list[np.random.Generator]) -> bool:
-        """Whether the plans can be drawn by :func:`draw_random_chunks`
-        (:func:`~swq_gym.envs.schedule.drawn_in_one_pass`; tests/test_fused.py)."""
-        cfg = self.cfg
-        return drawn_in_one_pass(self.opts.switching, cfg.n_modes, cfg.initial_mode,
-                                 cfg.tau_d, cfg.tau_s, rngs)
-
-    def modeplan(self, i: int) -> ModePlan:
-        """Row ``i``'s :class:`ModePlan` (made from its drawn first chunk if need be)."""
-        plan = self._plans[i]
-        if plan is None:
-            raise RuntimeError("call reset() first")
-        if isinstance(plan, ModePlan):
-            return plan
-        cfg, o, rng = self.cfg, self.opts, self._rngs[i]
-        assert rng is not None
-        if isinstance(plan, str):  # _SAME: the plan draws nothing from rng
-            made = self._new_plan(rng)
-            self._plans[i] = made
-            return made
-        made = plan_from_first_chunk(plan, o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon,
-                                     cfg.n_modes, cfg.initial_mode, rng, o.switching_spread)
-        self._plans[i] = made
-        return made
-
-    @property
-    def plans(self) -> list[ModePlan | None]:
-        """Every row's :class:`ModePlan` (None before its first reset)."""
-        return [None if p is None else self.modeplan(i) for i, p in enumerate(self._plans)]
-
     #: a ModePlan's switches as ``(key, offset, new mode)`` (the kernel's keys)
     _plan_events = staticmethod(plan_events)
-
-    def _new_plan(self, rng: np.random.Generator) -> ModePlan:
-        cfg, o = self.cfg, self.opts
-        return ModePlan(o.switching, cfg.tau_d, self.tau_s, cfg.horizon, cfg.n_modes,
-                        cfg.initial_mode, rng, spread=o.switching_spread)
-
-    def _same_events(self) -> tuple[np.ndarray, FloatArray, np.ndarray] | None:
-        """The one event list of every row when the switching law draws nothing
-        (:func:`~swq_gym.envs.schedule.draws_nothing`: a given signal, ``periodic``, ``none``,
-        Corollary 1's between two modes - the S1-cor and S4 default), made once, checked on a
-        probe generator (as the batched core's); None otherwise."""
-        if self._same is None and draws_nothing(self.opts.switching, self.cfg.n_modes):
-            probe = np.random.default_rng(0)
-            before = probe.bit_generator.state
-            ev = self._plan_events(self._new_plan(probe))
-            if probe.bit_generator.state == before:  # it drew nothing indeed
-                self._same = (np.array([e[0] for e in ev], dtype=np.int64),
-                              np.array([e[1] for e in ev], dtype=np.float64),
-                              np.array([e[2] for e in ev], dtype=np.int64))
-        return self._same
 
     def _set_events(self, r: np.ndarray, c: np.ndarray, key: np.ndarray, off: FloatArray,
                     mode: np.ndarray, pointer: int = 0) -> None:
@@ -450,7 +396,7 @@ class FusedAttackerRows:
             key, off, mode = same
             R, E = r.size, key.size
             for i, rng in zip(rows, rngs):
-                self._plans[i] = _SAME
+                self._plans[i] = SAME_PLAN
                 self._rngs[i] = rng
             self._set_events(r, np.repeat(np.arange(R, dtype=np.int64), E), np.tile(key, R),
                              np.tile(off, R), np.tile(mode, R))

@@ -18,6 +18,7 @@ boundary is between ``tau_d`` and about ``2 tau_d (1 + spread)``).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -361,3 +362,70 @@ class RowEvents:
                     break  # one switch at an instant
                 hit = np.zeros(self.B, dtype=bool)
                 hit[h] = nk == target[h]
+
+
+#: A row's plan that draws nothing from its generator (:func:`draws_nothing`): every such row
+#: shares the shell's one event list, and its ModePlan is made when asked for.
+SAME_PLAN = "same"
+
+
+class LazyPlans:
+    """The switching plans of the batched and the fused attacker shells, made lazily: each
+    row's entry of ``_plans`` is its :class:`ModePlan`, the switch times of its first chunk as
+    :func:`draw_random_chunks` drew them, or :data:`SAME_PLAN`; the shell sets ``cfg``,
+    ``opts``, ``_plans``, ``_rngs`` and ``_same`` (None)."""
+
+    cfg: Any
+    opts: Any
+    _plans: list[Any]
+    _rngs: list[np.random.Generator | None]
+    _same: tuple[IntArray, FloatArray, IntArray] | None
+
+    def _lean(self, rngs: list[np.random.Generator]) -> bool:
+        """Whether the plans are drawn by :func:`draw_random_chunks` (:func:`drawn_in_one_pass`)."""
+        cfg = self.cfg
+        return drawn_in_one_pass(self.opts.switching, cfg.n_modes, cfg.initial_mode,
+                                 cfg.tau_d, cfg.tau_s, rngs)
+
+    def _new_plan(self, rng: np.random.Generator) -> ModePlan:
+        cfg, o = self.cfg, self.opts
+        return ModePlan(o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon, cfg.n_modes,
+                        cfg.initial_mode, rng, spread=o.switching_spread)
+
+    def _same_events(self) -> tuple[IntArray, FloatArray, IntArray] | None:
+        """The one event list of every row when the switching law draws nothing
+        (:func:`draws_nothing`: a given signal, ``periodic``, ``none``, Corollary 1's between two
+        modes - the S1-cor and S4 default), made once, checked on a probe generator; None
+        otherwise."""
+        if self._same is None and draws_nothing(self.opts.switching, self.cfg.n_modes):
+            probe = np.random.default_rng(0)
+            before = probe.bit_generator.state
+            ev = plan_events(self._new_plan(probe))
+            if probe.bit_generator.state == before:  # it drew nothing indeed
+                self._same = (np.array([e[0] for e in ev], dtype=np.int64),
+                              np.array([e[1] for e in ev], dtype=np.float64),
+                              np.array([e[2] for e in ev], dtype=np.int64))
+        return self._same
+
+    def modeplan(self, i: int) -> ModePlan:
+        """Row ``i``'s :class:`ModePlan` (made from its drawn first chunk if need be)."""
+        plan = self._plans[i]
+        if plan is None:
+            raise RuntimeError("call reset() first")
+        if isinstance(plan, ModePlan):
+            return plan
+        rng = self._rngs[i]
+        assert rng is not None
+        if isinstance(plan, str):  # SAME_PLAN: the plan draws nothing from rng
+            made = self._new_plan(rng)
+        else:
+            cfg, o = self.cfg, self.opts
+            made = plan_from_first_chunk(plan, o.switching, cfg.tau_d, cfg.tau_s, cfg.horizon,
+                                         cfg.n_modes, cfg.initial_mode, rng, o.switching_spread)
+        self._plans[i] = made
+        return made
+
+    @property
+    def plans(self) -> list[ModePlan | None]:
+        """Every row's :class:`ModePlan` (None before its first reset)."""
+        return [None if p is None else self.modeplan(i) for i, p in enumerate(self._plans)]
