@@ -404,17 +404,25 @@ def _pinned(core: str, auto_core: str | None) -> str:
     return auto_core if core == "auto" and auto_core else core
 
 
+#: The engine the defender-env entries were recorded on: the scalar defender env's only one
+#: then, the reference rows. Its default became the compiled fused engine later (#16, 2026-12-17;
+#: equal to the reference to rounding, tests/test_fused_defender.py), so the replay pins it.
+DEFENDER_RECORDED_ENGINE = "rows"
+
+
 def run_defender_env(env_id: str, example: str, seeds: Sequence[int], steps: int,
                      max_episode_steps: int, options: Mapping[str, Any]) -> Arrays:
-    """``gym.make(env_id, system=example, verbose_info=True, **options)``, one run per seed."""
+    """``gym.make(env_id, system=example, verbose_info=True, **options)``, one run per seed, on
+    the rows engine (:data:`DEFENDER_RECORDED_ENGINE`) unless ``options`` names another."""
     import gymnasium as gym
 
     import swq_gym  # noqa: F401 - registers the ids
 
     per: Arrays = {}
+    opts = {"engine": DEFENDER_RECORDED_ENGINE, **dict(options)}
     for seed in seeds:
         env = gym.make(env_id, system=example, verbose_info=True,
-                       max_episode_steps=max_episode_steps, **dict(options))
+                       max_episode_steps=max_episode_steps, **opts)
         per.update({f"seed{seed}.{k}": v for k, v in
                     _scalar_run(env, seed, steps, _defender_policy).items()})
         env.close()

@@ -84,6 +84,34 @@ def since_feature(periods: float, log_horizon: float) -> float:  # pragma: no co
     return clip01(log1p_pos(periods) / log_horizon)
 
 
+@kernel(inline=True)
+def since_switch(k: int, tau_s: float, last_switch_t: float,
+                 tau_d: float) -> float:  # pragma: no cover - compiled
+    """``(t_k - t_s) / tau_d`` clipped to ``[0, SINCE_CLIP]``: the time since the last switch
+    ``t_s`` in dwell times (``t_s = -inf``, no switch to wait for, gives ``SINCE_CLIP``)."""
+    return min(max((k * tau_s - last_switch_t) / tau_d, 0.0), SINCE_CLIP)
+
+
+@kernel(inline=True)
+def dwell_kept(k: int, tau_s: float, last_switch_t: float,
+               dwell: float) -> bool:  # pragma: no cover - compiled
+    """``t_k - t_s >= dwell``: a switch at ``t_k`` keeps the dwell time (``dwell``:
+    :func:`dwell_threshold`; ``t_s = -inf``: always)."""
+    return k * tau_s - last_switch_t >= dwell
+
+
+def dwell_threshold(tau_d: float) -> float:
+    """The dwell time a switch must keep, less a relative 1e-12 (so ``t_k - t_s`` rounded just
+    below ``tau_d`` on the sampling grid still counts; computed once per env)."""
+    return tau_d * (1 - 1e-12)
+
+
+@kernel(inline=True)
+def time_feature(k: int, horizon: float) -> float:  # pragma: no cover - compiled
+    """``t_k / t_end = k / horizon`` clipped to 1 (an env stepped past its horizon)."""
+    return min(k / horizon, 1.0)
+
+
 def log_horizon(horizon: float) -> float:
     """The ``log_horizon`` of :func:`since_feature` for an episode of ``horizon`` periods
     (computed once per env, in Python: libm's ``log1p``)."""
@@ -97,3 +125,6 @@ with compile_notice("observation feature"):
     range_feature_rows = rows("float64(float64)")(range_feature)
     log_norm_rows = rows("float64(float64)")(log_norm)
     since_feature_rows = rows("float64(float64, float64)")(since_feature)
+    since_switch_rows = rows("float64(int64, float64, float64, float64)")(since_switch)
+    dwell_kept_rows = rows("boolean(int64, float64, float64, float64)")(dwell_kept)
+    time_feature_rows = rows("float64(int64, float64)")(time_feature)

@@ -65,12 +65,14 @@ from scipy.linalg import expm
 from ._numba_cache import kernel
 from ._types import FloatArray
 from .features import (  # compiled features, inlined into the kernels below
-    SINCE_CLIP,
     clip01,
+    dwell_kept,
     log_norm,
     log_scaled,
     range_feature,
     since_feature,
+    since_switch,
+    time_feature,
 )
 from .quantizer import FLOOR_STOP
 from .strategies.base import floored
@@ -1044,18 +1046,17 @@ I_BUDGET, I_OBS, I_REWARD, I_HISTORY = range(8, 12)
 
 
 @kernel(inline=True)
-def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
-                 ipar: np.ndarray, obs: np.ndarray) -> None:  # pragma: no cover - compiled
-    """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
-    jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with`` and/or
-    ``MaxLengthBudget.allowed_with``, both for a ``CombinedBudget`` of the two, in that
-    order: the order of the budget features too)."""
-    n, m = ipar[0], ipar[1]
-    base = env_base(n)
+def _budget_left(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
+                 ipar: np.ndarray) -> tuple[bool, float, float, float,
+                                            float]:  # pragma: no cover - compiled
+    """Whether jamming row ``i``'s next period keeps the budget
+    (``FrequencyDurationBudget.allowed_with`` and/or ``MaxLengthBudget.allowed_with``, both for
+    a ``CombinedBudget`` of the two, in that order; ``IntermittentBudget``'s sleep), and the
+    remaining budget as features in [0, 1]: frequency and duration tokens, run and sleep left
+    (0 where the budget has no such part)."""
     tau = fpar[F_TAU]
-    k = I[i, PERIOD]
-    fd = ipar[I_BUDGET] == 1
-    if fd:
+    base = env_base(ipar[0])
+    if ipar[I_BUDGET] == 1:
         tok_f, tok_d = F[i, base + E_TOKF], F[i, base + E_TOKD]
         freq_ok = I[i, JAMMING] == 1 or tok_f >= 1.0 - fpar[F_TOL]
         allowed = freq_ok and tok_d >= tau - tau / fpar[F_T] - fpar[F_TOL]
@@ -1074,8 +1075,25 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
         sleep = I[i, JAM_SLEEP]
         allowed = allowed and (I[i, JAMMING] == 1 or sleep >= sleep_min)
         b4 = clip01(max(sleep_min - sleep, 0) / max(sleep_min, 1))
+    return allowed, b1, b2, b3, b4
+
+
+@kernel(inline=True)
+def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
+                 ipar: np.ndarray, obs: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
+    jamming the next period keeps the budget (``FrequencyDurationBudget.allowed_with`` and/or
+    ``MaxLengthBudget.allowed_with``, both for a ``CombinedBudget`` of the two, in that
+    order: the order of the budget features too)."""
+    n, m = ipar[0], ipar[1]
+    base = env_base(n)
+    tau = fpar[F_TAU]
+    k = I[i, PERIOD]
+    fd = ipar[I_BUDGET] == 1
+    run_max, sleep_min = ipar[I_RUN_MAX], ipar[I_SLEEP_MIN]
+    allowed, b1, b2, b3, b4 = _budget_left(i, F, I, fpar, ipar)
     I[i, ALLOWED] = 1 if allowed else 0
-    time = min(k / fpar[F_HORIZON], 1.0)
+    time = time_feature(k, fpar[F_HORIZON])
     j = 0
     if ipar[I_OBS] == 0:  # full
         scale = fpar[F_SCALE]
@@ -1103,8 +1121,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
         if sleep_min >= 0:
             obs[i, j] = b4
             j += 1
-        since = (k * tau - F[i, base + E_LAST_T]) / fpar[F_DWELL]
-        obs[i, j] = min(max(since, 0.0), SINCE_CLIP)
+        obs[i, j] = since_switch(k, tau, F[i, base + E_LAST_T], fpar[F_DWELL])
         obs[i, j + 1] = float(I[i, JAMMING])
         obs[i, j + 2] = float(I[i, SAT])
         obs[i, j + 3] = float(I[i, DESYNC])
@@ -1158,6 +1175,20 @@ def _inside(EV_KEY: np.ndarray, i: int, p: int, k: int) -> int:  # pragma: no co
 def _next_key(EV_KEY: np.ndarray, i: int, p: int) -> float:  # pragma: no cover - compiled
     """The key of row ``i``'s event ``p`` as a float (:data:`NO_EVENT` past the last)."""
     return float(EV_KEY[i, p]) if p < EV_KEY.shape[1] else float(NO_EVENT)
+
+
+@kernel(inline=True)
+def _quadratic_cost(i: int, F: FloatArray, n: int, par: FloatArray, q0: int,
+                    clip: float) -> float:  # pragma: no cover - compiled
+    """``min(x' Q x, clip)`` of row ``i``'s state (``Q`` row-major in ``par[q0:]``), NaN or huge
+    entries as ``-1e100`` (:func:`swq_gym.envs.rows.quadratic`; the quadratic reward terms)."""
+    qf = 0.0
+    for a in range(n):
+        xa = min(max(F[i, a], -1e100), 1e100) if F[i, a] == F[i, a] else -1e100
+        for b in range(n):
+            xb = min(max(F[i, b], -1e100), 1e100) if F[i, b] == F[i, b] else -1e100
+            qf += xa * par[q0 + a * n + b] * xb
+    return qf if qf <= clip else clip
 
 
 @kernel(inline=True)
@@ -1245,14 +1276,7 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     if growth:
         t_base = F[i, base + E_LOGN] - prev
     else:
-        qf = 0.0
-        for a in range(n):
-            xa = min(max(F[i, a], -1e100), 1e100) if F[i, a] == F[i, a] else -1e100
-            for b in range(n):
-                xb = min(max(F[i, b], -1e100), 1e100) if F[i, b] == F[i, b] else -1e100
-                qf += xa * fpar[F_Q + a * n + b] * xb
-        clip = fpar[F_QCLIP]
-        t_base = tau * (qf if qf <= clip else clip)
+        t_base = tau * _quadratic_cost(i, F, n, fpar, F_Q, fpar[F_QCLIP])
     t_sat = fpar[F_SAT] if I[i, SAT] == 1 else 0.0
     t_des = fpar[F_DES] if desync else 0.0
     t_jam = -fpar[F_JAM] if jam else 0.0
@@ -1342,3 +1366,272 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
 #: numba's own ``parallel=True`` with ``prange`` was slower on this 2-core machine at
 #: B = 4096 (it needs the reference counting that the kernels go without).
 attacker_step = kernel(_attacker_step)
+
+
+# ---------------------------------------------------------------------------------------------
+# The fused defender step: the defender's switch, the opponent's jam, budget, the period of
+# each row and of its attack-free twin, the defender's reward and observation, in one call
+# (the engine of swq_gym.envs.fused_defender.FusedDefenderRows). The rows are those of the fused
+# attacker step (F, I, ... above; rows 0..B-1, their twins B..2B-1) stepped by _step_row; the
+# defender's own per-row state is DF / DI, its parameters dpar / dipar.
+# ---------------------------------------------------------------------------------------------
+
+#: int columns of ``DI``: the demanded mode at t_k, the last lost and the last acknowledged
+#: period (-1: none), a packet arrived since the last switch, the last packet arrived, the next
+#: unused entry of the row's uniform draws ``U``, the plant mode over the last period, the mode
+#: demanded at its start, whether the row switched / had its switch blocked / the twin stepped
+D_DEMAND, D_LAST_LOSS, D_LAST_ACK, D_INFORMED, D_DELIVERED, D_UPTR, D_MODE, D_DEMAND_NOW, \
+    D_SWITCHED, D_BLOCKED, D_TWIN_RAN = range(11)
+N_DEF_INT = 11
+#: float columns of ``DF``: the time of the last switch (-inf: the first switch need not wait)
+D_LAST_SW = 0
+N_DEF_FLOAT = 1
+#: ``dpar``: the dwell threshold (features.dwell_threshold), tau_d, the reward weights, the
+#: random opponent's probabilities, the full observation's state scale, the quadratic reward's
+#: clip, then Q row-major
+(DP_DWELL, DP_TAU_D, DP_STATE_W, DP_LAG_W, DP_SWITCH_COST, DP_SAT_PEN, DP_DIV_PEN, DP_P_START,
+ DP_P_CONT, DP_SCALE, DP_CLIP, DP_Q) = range(12)
+#: ``dipar``: the opponent's code and its integer parameters, the reward's state term, the
+#: observation preset, the ACK (Network i), the ACKs observed, twinned (reward="excess")
+(DI_OPP, DI_PERIOD, DI_DURATION, DI_OFFSET, DI_LEAD, DI_REWARD, DI_OBS, DI_ACK, DI_H,
+ DI_TWINNED) = range(10)
+#: opponent codes (swq_gym.envs.opponents): none, greedy (and max-duration-first), periodic,
+#: random, switch-aware
+OPP_NONE, OPP_GREEDY, OPP_PERIODIC, OPP_RANDOM, OPP_SWITCH_AWARE = range(5)
+#: state terms of the defender's reward (DI_REWARD)
+DR_GROWTH, DR_EXCESS, DR_QUADRATIC = range(3)
+
+
+@kernel(inline=True)
+def _opponent_wants(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
+                    DF: FloatArray, DI: np.ndarray, U: FloatArray, dpar: FloatArray,
+                    dipar: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Whether row ``i``'s scripted opponent wants to jam period ``k`` (before the budget),
+    from the state at ``t_k`` before the defender's switch: ``act`` of
+    :class:`~swq_gym.envs.opponents.NoAttack`, ``GreedyAttack``, ``PeriodicAttack``,
+    ``RandomAttack`` (the row's next uniform draw ``U[i, D_UPTR]``) or ``SwitchAwareAttack``."""
+    code = dipar[DI_OPP]
+    k = I[i, PERIOD]
+    if code == OPP_GREEDY:
+        return I[i, ALLOWED] == 1
+    if code == OPP_PERIODIC:
+        return (k - dipar[DI_OFFSET]) % dipar[DI_PERIOD] < dipar[DI_DURATION]
+    if code == OPP_RANDOM:
+        u = U[i, DI[i, D_UPTR]]
+        DI[i, D_UPTR] += 1
+        return u < (dpar[DP_P_CONT] if I[i, JAMMING] == 1 else dpar[DP_P_START])
+    if code == OPP_SWITCH_AWARE:
+        tau, tau_d = fpar[F_TAU], dpar[DP_TAU_D]
+        since = k * tau - DF[i, D_LAST_SW]
+        return I[i, CTRL_MODE] != I[i, PLANT] or (
+            tau_d - dipar[DI_LEAD] * tau - 1e-9 <= since and since < tau_d + 1e-9)
+    return False
+
+
+@kernel(inline=True)
+def _defender_observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
+                          ipar: np.ndarray, DF: FloatArray, DI: np.ndarray, dpar: FloatArray,
+                          dipar: np.ndarray, dobs: np.ndarray) -> None:  # pragma: no cover
+    """Row ``i``'s defender observation (the layouts of ``DefenderRealisticObs`` and
+    ``DefenderObs``, :mod:`swq_gym.envs.rows`) and its budget mask ``I[i, ALLOWED]``."""
+    n, m = ipar[0], ipar[1]
+    base = env_base(n)
+    tau = fpar[F_TAU]
+    k = I[i, PERIOD]
+    allowed, _b1, _b2, _b3, _b4 = _budget_left(i, F, I, fpar, ipar)
+    I[i, ALLOWED] = 1 if allowed else 0
+    ack = dipar[DI_ACK] == 1
+    plant, demand = I[i, PLANT], DI[i, D_DEMAND]
+    last = DF[i, D_LAST_SW]
+    j = 0
+    if dipar[DI_OBS] == 0:  # realistic
+        if ack:
+            for a in range(dipar[DI_H]):
+                dobs[i, j] = F[i, base + E_HIST + a]
+                j += 1
+            for col in (D_LAST_LOSS, D_LAST_ACK):
+                lk = DI[i, col]
+                dobs[i, j] = 1.0 if lk < 0 else since_feature(float(k - 1 - lk), fpar[F_LOGH])
+                j += 1
+            dobs[i, j] = float(DI[i, D_INFORMED])
+            j += 1
+    else:  # full
+        scale = dpar[DP_SCALE]
+        for a in range(n):
+            dobs[i, j] = log_scaled(F[i, a], scale)
+            j += 1
+    for p in range(m):
+        dobs[i, j] = 1.0 if plant == p else 0.0
+        j += 1
+    for p in range(m):
+        dobs[i, j] = 1.0 if demand == p else 0.0
+        j += 1
+    if dipar[DI_OBS] == 1 and ack:
+        q = I[i, CTRL_MODE]
+        for p in range(m):
+            dobs[i, j] = 1.0 if q == p else 0.0
+            j += 1
+    dobs[i, j] = since_switch(k, tau, last, dpar[DP_TAU_D])
+    dobs[i, j + 1] = 1.0 if dwell_kept(k, tau, last, dpar[DP_DWELL]) else 0.0
+    j += 2
+    if dipar[DI_OBS] == 1:
+        if ack:
+            dobs[i, j] = float(DI[i, D_DELIVERED])
+            j += 1
+        dobs[i, j] = range_feature(F[i, 2 * n])
+        j += 1
+    dobs[i, j] = time_feature(k, fpar[F_HORIZON])
+    for a in range(dobs.shape[1]):  # a safety net: features are clipped to finite bounds
+        if not math.isfinite(dobs[i, a]):
+            raise FloatingPointError("non-finite observation")
+
+
+@kernel
+def defender_observe(F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
+                     ipar: np.ndarray, DF: FloatArray, DI: np.ndarray, dpar: FloatArray,
+                     dipar: np.ndarray, dobs: np.ndarray,
+                     rows: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Defender observations (and budget masks) of ``rows``."""
+    for i in rows:
+        _defender_observe_row(i, F, I, fpar, ipar, DF, DI, dpar, dipar, dobs)
+
+
+@kernel(inline=True)
+def _defender_ready(I: np.ndarray, DI: np.ndarray, U: FloatArray,  # noqa: E741
+                    dipar: np.ndarray, active: np.ndarray, lo: int,
+                    hi: int) -> int:  # pragma: no cover - compiled
+    """Whether the active rows of ``[lo, hi)`` can step: 0, ``i + 1`` if row ``i`` needs instant
+    ``k + 1`` drawn (the mission, the traces) or new uniform draws, ``-(i + 1)`` if it has
+    terminated."""
+    random_opp = dipar[DI_OPP] == OPP_RANDOM
+    M = U.shape[1]
+    for i in range(lo, hi):
+        if active[i] == 0:
+            continue
+        if I[i, PERIOD] + 2 > I[i, WIDTH] or (random_opp and DI[i, D_UPTR] >= M):
+            return i + 1
+        if I[i, STOP] != STOP_NONE:
+            return -(i + 1)
+    return 0
+
+
+@kernel
+def defender_ready(I: np.ndarray, DI: np.ndarray, U: FloatArray,  # noqa: E741
+                   dipar: np.ndarray, active: np.ndarray) -> int:  # pragma: no cover - compiled
+    """The check :func:`defender_step` makes before touching a row, over every row (made once
+    before row ranges step on several threads)."""
+    return _defender_ready(I, DI, U, dipar, active, 0, DI.shape[0])
+
+
+def _defender_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
+                   HIST: FloatArray, EV_KEY: np.ndarray, EV_MODE: np.ndarray,
+                   EV_OFFSET: FloatArray, LOST: np.ndarray, mats: FloatArray, gam: FloatArray,
+                   fpar: FloatArray, ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
+                   act: np.ndarray, outf: FloatArray, outb: np.ndarray, S: FloatArray,
+                   DF: FloatArray, DI: np.ndarray, MODE: np.ndarray, U: FloatArray,
+                   dpar: FloatArray, dipar: np.ndarray, dact: np.ndarray, active: np.ndarray,
+                   dout: FloatArray, doutb: np.ndarray, dobs: np.ndarray, lo: int, hi: int,
+                   check: bool) -> int:  # pragma: no cover - compiled
+    """One defender env step of rows ``[lo, hi)`` and their twins (``B + i``; ``B`` =
+    ``DI.shape[0]``; twins only with ``dipar[DI_TWINNED]``), as
+    :meth:`swq_gym.envs.rows.DefenderRows.step`:
+
+    1. the switch: ``dact[i] == 1`` where the dwell time is kept (features.dwell_kept) and the
+       demanded mode differs from the plant's; else held, and blocked if ``dact`` asked;
+    2. the opponent's wish (:func:`_opponent_wants`, from the state before the switch); the
+       budget and the period are :func:`_step_row`'s (the attacker step's: the switch is one
+       exactly at ``t_k``), the row's twin steps the same period in the same mode with every
+       packet delivered (a stopped twin no more);
+    3. the ACK records, the demand at ``t_{k+1}`` (``MODE[k + 1, i]``), the reward's five
+       terms (``dout`` (6, B): reward, state, lag, switch, saturation, divergence; ``doutb``
+       (4, B): terminated, switch blocked, switched, jammed) and the observation.
+
+    Returns 0, or (``check``) before touching any row: ``i + 1`` if row ``i`` needs instant
+    ``k + 1`` drawn or new uniform draws, ``-(i + 1)`` if it has terminated."""
+    B = DI.shape[0]
+    n = ipar[0]
+    tau = fpar[F_TAU]
+    twinned = dipar[DI_TWINNED] == 1
+    if check:
+        code = _defender_ready(I, DI, U, dipar, active, lo, hi)
+        if code != 0:
+            return code
+    for i in range(lo, hi):  # the switch and the opponent's wish, at t_k
+        if active[i] == 0:
+            continue
+        k = I[i, PERIOD]
+        plant, demand = I[i, PLANT], DI[i, D_DEMAND]
+        ok = dwell_kept(k, tau, DF[i, D_LAST_SW], dpar[DP_DWELL]) and demand != plant
+        want = dact[i] == 1
+        sw = want and ok
+        DI[i, D_SWITCHED] = 1 if sw else 0
+        DI[i, D_BLOCKED] = 1 if want and not sw else 0
+        act[i] = 1 if _opponent_wants(i, F, I, fpar, DF, DI, U, dpar, dipar) else 0
+        DI[i, D_DEMAND_NOW] = demand
+        if sw:
+            I[i, PLANT] = demand
+            DF[i, D_LAST_SW] = k * tau
+            F[i, env_base(n) + E_LAST_T] = k * tau
+            DI[i, D_INFORMED] = 0
+        I[i, AT] = 1 if sw else 0
+        DI[i, D_MODE] = I[i, PLANT]
+        if twinned:
+            t = B + i
+            I[t, PLANT] = I[i, PLANT]
+            I[t, AT] = I[i, AT]
+            act[t] = 0
+            DI[i, D_TWIN_RAN] = 1 if I[t, STOP] == STOP_NONE else 0
+    for i in range(lo, hi):  # the periods: the rows, then their running twins
+        if active[i] == 1:
+            _step_row(i, F, AUX, I, HIST, EV_KEY, EV_MODE, EV_OFFSET, LOST, mats, gam, fpar,
+                      ipar, GT, FT, act, outf, outb, S)
+    if twinned:
+        for i in range(lo, hi):
+            if active[i] == 1 and DI[i, D_TWIN_RAN] == 1:
+                _step_row(B + i, F, AUX, I, HIST, EV_KEY, EV_MODE, EV_OFFSET, LOST, mats, gam,
+                          fpar, ipar, GT, FT, act, outf, outb, S)
+    rw = dipar[DI_REWARD]
+    for i in range(lo, hi):  # the records, the reward, the observation
+        if active[i] == 0:
+            for a in range(6):
+                dout[a, i] = 0.0
+            for a in range(4):
+                doutb[a, i] = False
+            _defender_observe_row(i, F, I, fpar, ipar, DF, DI, dpar, dipar, dobs)
+            continue
+        k0 = I[i, PERIOD] - 1
+        jam = I[i, JAM] == 1
+        if jam:
+            DI[i, D_LAST_LOSS] = k0
+        else:
+            DI[i, D_LAST_ACK] = k0
+            DI[i, D_INFORMED] = 1
+        DI[i, D_DELIVERED] = 0 if jam else 1
+        DI[i, D_DEMAND] = MODE[k0 + 1, i]
+        if rw == DR_QUADRATIC:
+            t_state = -dpar[DP_STATE_W] * tau * _quadratic_cost(i, F, n, dpar, DP_Q,
+                                                                 dpar[DP_CLIP])
+        else:
+            g = outf[1, i]  # the row's log growth (_step_row's growth term)
+            if rw == DR_EXCESS and DI[i, D_TWIN_RAN] == 1:
+                g -= outf[1, B + i]  # its twin's
+            t_state = -dpar[DP_STATE_W] * g
+        t_lag = -dpar[DP_LAG_W] * tau if DI[i, D_MODE] != DI[i, D_DEMAND_NOW] else 0.0
+        t_sw = -dpar[DP_SWITCH_COST] if DI[i, D_SWITCHED] == 1 else 0.0
+        t_sat = -dpar[DP_SAT_PEN] if I[i, SAT] == 1 else 0.0
+        term = I[i, STOP] != STOP_NONE
+        t_div = -dpar[DP_DIV_PEN] if term else 0.0
+        dout[0, i] = t_state + t_lag + t_sw + t_sat + t_div
+        dout[1, i], dout[2, i], dout[3, i] = t_state, t_lag, t_sw
+        dout[4, i], dout[5, i] = t_sat, t_div
+        doutb[0, i] = term
+        doutb[1, i] = DI[i, D_BLOCKED] == 1
+        doutb[2, i] = DI[i, D_SWITCHED] == 1
+        doutb[3, i] = jam
+        _defender_observe_row(i, F, I, fpar, ipar, DF, DI, dpar, dipar, dobs)
+    return 0
+
+
+#: the defender's rows ``[lo, hi)`` with their twins, one after the other (several threads may
+#: step disjoint ranges at once, as :data:`attacker_step`'s)
+defender_step = kernel(_defender_step)

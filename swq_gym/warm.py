@@ -2,8 +2,8 @@
 runs it after installing), so that a fresh install's first env step loads compiled code instead
 of compiling it (issue "One law, every engine", item 5: first env step <= 10 s).
 
-It steps every env id whose default core is compiled (the fused core: S1 and S1-cor), scalar
-via ``gym.make`` and vectorised, once each; numba writes what it compiles into
+It steps an attacker and a defender id on their default engine (the fused kernels, one for
+every strategy), scalar via ``gym.make`` and vectorised, once each; numba writes what it compiles into
 ``swq_gym/__pycache__`` (or ``NUMBA_CACHE_DIR``). Running it again costs only the cache loads.
 """
 
@@ -17,19 +17,25 @@ def warm(verbose: bool = True) -> float:
     import gymnasium as gym
     import numpy as np
 
-    from .envs.registration import ATTACKER_IDS
+    from .envs.registration import ATTACKER_IDS, DEFENDER_IDS
 
     t0 = time.perf_counter()
-    for strategy in ("S1", "S1-cor"):
-        env_id = ATTACKER_IDS[strategy]
+    for env_id in (ATTACKER_IDS["S1"], ATTACKER_IDS["S1-cor"], DEFENDER_IDS["S1"]):
         env = gym.make(env_id)
         env.reset(seed=0)
         env.step(1)
         env.close()
-        envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
-        envs.reset(seed=0)
-        envs.step(np.ones(2, dtype=np.int64))
-        envs.close()
+        for threads in (1, 2):  # one thread, and the check made before threads step
+            envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point",
+                                threads=threads)
+            envs.reset(seed=0)
+            envs.step(np.ones(2, dtype=np.int64))
+            envs.close()
+    # the reference rows call the compiled features on Python numbers
+    env = gym.make(DEFENDER_IDS["S1"], engine="rows")
+    env.reset(seed=0)
+    env.step(1)
+    env.close()
     dt = time.perf_counter() - t0
     if verbose:
         print(f"swq-gym: numba kernels compiled or loaded in {dt:.1f} s (cache warm)")

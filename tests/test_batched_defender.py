@@ -128,14 +128,17 @@ def test_batched_defender_mission_past_its_first_chunk() -> None:
             max_episode_steps=50, obs="full")
 
 
-def test_auto_chooses_batched_where_it_can() -> None:
+def test_auto_chooses_fused_then_batched_where_they_can() -> None:
     def kind(sid: str = DEFENDER_IDS["S1"], **kw) -> str:
         return str(_make(sid, 2, "auto", **kw).unwrapped.engine_kind)
 
     for sid in DEFENDER_IDS.values():
-        assert kind(sid) == "batched"
+        assert kind(sid) == "fused"
     for name in ("none", "greedy", "periodic", "random", "switch-aware", "max-duration-first"):
-        assert kind(attacker=name) == "batched"
+        assert kind(attacker=name) == "fused"
+    # the fused engine does not run S4-ET's as-printed decoder; the batched one does
+    assert kind(DEFENDER_IDS["S4-ET"], strategy_options={"et_decoder": "as-printed"}) == \
+        "batched"
     assert kind(attacker="search", attacker_kwargs={"horizon": 2}) == "rows"
     assert kind(mismatch=0.01) == "rows"
     assert kind(render_mode="rgb_array") == "rows"
@@ -163,8 +166,10 @@ def test_batched_core_names_what_it_cannot_run(kwargs: dict, message: str) -> No
 
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"engine": "gpu"}, "engine must be one of"),
-    ({"engine": "fused"}, "engine must be one of"),
+    ({"engine": "numba"}, "engine must be one of"),
     ({"exact": "yes"}, "exact must be True or False"),
+    ({"threads": 0}, "threads must be"),
+    ({"engine": "batched", "threads": 2}, "only the fused engine"),
 ])
 def test_bad_engine_options(kwargs: dict, message: str) -> None:
     with pytest.raises(OptionError, match=message):

@@ -784,4 +784,7 @@ def test_engine_keyword_replaces_core() -> None:
                      engine="batched", core="rows")
     with pytest.raises(OptionError, match="engine must be one of"):
         gym.make_vec("SwqDoSDefender-Strategy1-v0", num_envs=2,
-                     vectorization_mode="vector_entry_point", engine="fused")
+                     vectorization_mode="vector_entry_point", engine="numba")
+    with pytest.warns(DeprecationWarning):
+        env = gym.make("SwqDoSDefender-Strategy1-v0", core="rows")
+    assert env.unwrapped.engine_kind == "rows"

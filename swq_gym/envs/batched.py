@@ -30,11 +30,12 @@ from .._types import FloatArray, IntArray
 from ..engine import Engine, make_engine
 from ..errors import OptionError
 from ..features import (
-    SINCE_CLIP,
     log_horizon,
     log_norm_rows,
     range_feature_rows,
     since_feature_rows,
+    since_switch_rows,
+    time_feature_rows,
 )
 from ..features import log_scaled_rows as _log_scaled_ufunc
 from ..timing import DoSSchedule, SwitchingSignal
@@ -45,7 +46,6 @@ from .rows import (
     AttackerFullObs,
     BudgetRows,
     StepOut,
-    since_switch_value,
 )
 from .schedule import (
     SAME_PLAN,
@@ -286,7 +286,7 @@ class BatchedRows(BudgetRows):
         return [np.clip(np.asarray(v, dtype=np.float64), 0.0, 1.0) for v in self._bobs]
 
     def _time(self) -> FloatArray:
-        return np.minimum(self.k / self.cfg.horizon, 1.0)
+        return time_feature_rows(self.k, self.cfg.horizon)  # type: ignore[no-any-return]
 
     def trace(self, i: int) -> Any:
         raise OptionError("the batched vector env keeps no per-instant history; make it with "
@@ -493,8 +493,7 @@ class BatchedAttackerRows(LazyPlans, BatchedRows):
             put(range_feature_rows(loop.dec_range))
             for v in self._budget_rows():
                 put(v)
-            since = since_switch_value(self.k, self.tau_s, self.events.last_t, self.cfg.tau_d)
-            put(np.clip(since, 0.0, SINCE_CLIP))
+            put(since_switch_rows(self.k, self.tau_s, self.events.last_t, self.cfg.tau_d))
             put(self.jamming)
             put(self.saturated)
             put(self.desync)

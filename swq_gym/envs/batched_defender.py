@@ -35,10 +35,12 @@ import numpy as np
 from .._types import FloatArray
 from ..errors import OptionError
 from ..features import (
-    SINCE_CLIP,
+    dwell_kept_rows,
+    dwell_threshold,
     log_norm_rows,
     range_feature_rows,
     since_feature_rows,
+    since_switch_rows,
 )
 from ..timing import SwitchingSignal
 from .batched import BatchedRows, Columns, PlanTables, log_scaled_rows, make_batch_loop
@@ -49,10 +51,7 @@ from .rows import (
     DefenderObs,
     DefenderRealisticObs,
     StepOut,
-    dwell_kept,
-    dwell_threshold,
     mission_plan,
-    since_switch_value,
 )
 
 
@@ -167,7 +166,7 @@ class BatchedDefenderRows(BatchedRows):
     # ---------------------------------------------------------------- masks
     def dwell_ok(self) -> np.ndarray:
         """(B,) bool: the dwell time since the last switch has passed."""
-        return np.asarray(dwell_kept(self.k, self.tau_s, self.last_switch_t, self._dwell))
+        return dwell_kept_rows(self.k, self.tau_s, self.last_switch_t, self._dwell)  # type: ignore[no-any-return]
 
     def switch_allowed(self) -> np.ndarray:
         """(B,) bool: switching to the demanded mode now keeps the dwell time and changes mode."""
@@ -251,10 +250,8 @@ class BatchedDefenderRows(BatchedRows):
 
     # ---------------------------------------------------------------- observations
     def _since_switch(self) -> FloatArray:
-        """:meth:`DefenderRows.since_switch` over rows (-inf, no switch to wait for, gives
-        ``SINCE_CLIP`` there too)."""
-        v = since_switch_value(self.k, self.tau_s, self.last_switch_t, self.cfg.tau_d)
-        return np.where(self.last_switch_t == -np.inf, SINCE_CLIP, np.clip(v, 0.0, SINCE_CLIP))
+        """:meth:`DefenderRows.since_switch` over rows."""
+        return since_switch_rows(self.k, self.tau_s, self.last_switch_t, self.cfg.tau_d)  # type: ignore[no-any-return]
 
     def _since(self, last: np.ndarray) -> FloatArray:
         """:meth:`DefenderRealisticObs._since` over rows."""

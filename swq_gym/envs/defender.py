@@ -14,8 +14,9 @@ from ..errors import OptionError, check_kwargs
 from ..model import SwitchedSystem
 from ..timing import Budget
 from ._pickling import PicklableEnvMixin
-from .attacker import RENDER_MODES, check_action, check_render_mode, row_info
-from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
+from .attacker import RENDER_MODES, SCALAR_ENGINES, check_action, check_render_mode, row_info
+from .config import DIVERGENCE_THRESHOLD, LoopConfig, engine_choice, resolve_loop_config
+from .fused_defender import FusedDefenderRows, fused_defender_unsupported
 from .opponents import SCRIPTED_ATTACKERS, Opponent
 from .options import OBS_PRESETS, DefenderOptions, defender_options
 from .render import HumanRenderer, RenderedEnvMixin
@@ -61,7 +62,7 @@ class ModelAttacker:
             algo = getattr(stable_baselines3, self.algo)
         return algo.load(str(self.path), device="cpu")
 
-    def bind(self, core: DefenderRows) -> None:
+    def bind(self, core: Any) -> None:
         """Load the model and check its observation space against this core's features."""
         if self._model is None:
             self._model = self._load()
@@ -178,7 +179,8 @@ def defender_setup(
 
 
 DEFENDER_KWARGS = frozenset(p for p in inspect.signature(defender_setup).parameters
-                            if p != "unknown") | {"render_mode", "render_path", "verbose_info"}
+                            if p != "unknown") | {"render_mode", "render_path", "verbose_info",
+                                                  "engine"}
 
 
 class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np.int64]):
@@ -307,6 +309,13 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       ``state_weight``, ``lag_weight``, ``switch_cost``, ``saturation_penalty``,
       ``divergence_penalty`` (each >= 0), ``Q``, ``cost_clip`` (quadratic only),
       ``state_scale`` (the full observation's state scaling), ``render_mode``, ``render_path``.
+    * ``engine``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
+      ``"fused"`` (switch, opponent, budget, the period of the loop and of its twin, reward and
+      observation in one compiled call, equal to the reference to rounding: every strategy and
+      budget of the attacker env's fused engine, the scripted attackers but ``"search"``, no
+      robustness options, no rendering; :mod:`swq_gym.envs.fused_defender`), ``"rows"`` (the
+      reference :class:`~swq_gym.loop.ClosedLoop` and its twin). ``env.unwrapped.engine_kind``
+      says which one runs.
     * ``verbose_info`` (False): infos hold ``switched``, ``switch_blocked``, ``jammed``,
       ``reward_terms`` (and ``termination_reason``); True adds the loop's state as in the
       attacker env, and ``demanded_mode``.
@@ -336,11 +345,18 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     def __init__(self, strategy: str = "S1", render_mode: str | None = None,
                  render_path: str | None = None, verbose_info: bool = False,
-                 **kwargs: Any) -> None:
+                 engine: str = "auto", core: str | None = None, **kwargs: Any) -> None:
         self.render_mode = check_render_mode(render_mode, RENDER_MODES)
         self.verbose_info = bool(verbose_info)
+        engine = engine_choice(engine, core, SCALAR_ENGINES)
         self.cfg, self.opts, self.opponent = defender_setup(strategy, **kwargs)
-        self._core = DefenderRows(self.cfg, 1, self.opts, self.opponent)
+        why = fused_defender_unsupported(self.cfg, self.opponent, render_mode)
+        if engine == "fused" and why:
+            raise OptionError(f"engine='fused' cannot run {why}; use engine='auto' or 'rows'")
+        self.engine_kind = "fused" if engine in ("auto", "fused") and not why else "rows"
+        self._core: Any = FusedDefenderRows(self.cfg, 1, self.opts, self.opponent) \
+            if self.engine_kind == "fused" else \
+            DefenderRows(self.cfg, 1, self.opts, self.opponent)
         if isinstance(self.opponent, ModelAttacker):
             self.opponent.bind(self._core)
         f = self._core.features
@@ -351,8 +367,9 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         self._human = HumanRenderer(render_path) if render_mode == "human" else None
 
     @property
-    def rows(self) -> DefenderRows:
-        """The env's one row (:class:`~swq_gym.envs.rows.DefenderRows`)."""
+    def rows(self) -> Any:
+        """The env's one row on its engine: :class:`~swq_gym.envs.fused_defender.FusedDefenderRows`
+        (``engine_kind == "fused"``) or :class:`~swq_gym.envs.rows.DefenderRows` (``"rows"``)."""
         return self._core
 
     #: the former name of :attr:`rows`
@@ -381,7 +398,21 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         return info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        self._act[0] = check_action(action)
+        a = check_action(action)
+        if self.engine_kind == "fused":  # the fast path: Python scalars, no arrays
+            c = self._core
+            reward, terms, term, blocked, switched, jam = c.step_one(a)
+            info: dict[str, Any] = {"reward_terms": dict(zip(c.term_names, terms))}
+            if term:
+                info["termination_reason"] = c.stop_reason[0]
+            if self.verbose_info:
+                info.update(row_info(c, None, 0, True))
+                info["demanded_mode"] = int(c.demand[0])
+            info["switched"] = switched
+            info["switch_blocked"] = blocked
+            info["jammed"] = jam
+            return c.obs[0].copy(), reward, term, False, info
+        self._act[0] = a
         out = self._core.step(self._act)
         info = self._info(out)
         if self.render_mode == "human":

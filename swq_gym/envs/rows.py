@@ -41,10 +41,14 @@ from ..features import (
     RANGE_FEATURE_CLIP,
     SINCE_CLIP,
     STATE_LOG_CLIP,
+    dwell_kept,
+    dwell_threshold,
     log_horizon,
     log_norm,
     range_feature,
     since_feature,
+    since_switch,
+    time_feature,
 )
 from ..features import log_scaled as _log_scaled_one
 from ..loop import ClosedLoop
@@ -75,23 +79,6 @@ def quadratic(x: FloatArray, Q: FloatArray, clip: float) -> float:
     xc = np.fmin(np.fmax(x, -1e100), 1e100)  # NaN -> -1e100: finite; x'Qx then hits the clip
     q = float(xc @ Q @ xc)
     return clip if not q <= clip else q
-
-
-def since_switch_value(k: Any, tau_s: float, last_switch_t: Any, tau_d: float) -> Any:
-    """``(t_k - t_s) / tau_d``, unclipped: the time since the last switch in dwell times (Python
-    numbers for one row, arrays for the batched cores: the same operations either way)."""
-    return (k * tau_s - last_switch_t) / tau_d
-
-
-def dwell_kept(k: Any, tau_s: float, last_switch_t: Any, dwell: float) -> Any:
-    """``t_k - t_s >= dwell`` (``dwell``: :func:`dwell_threshold`), for numbers or arrays."""
-    return k * tau_s - last_switch_t >= dwell
-
-
-def dwell_threshold(tau_d: float) -> float:
-    """The dwell time a switch must keep, less a relative 1e-12 (so ``t_k - t_s`` rounded just
-    below ``tau_d`` on the sampling grid still counts)."""
-    return tau_d * (1 - 1e-12)
 
 
 def mission_plan(cfg: LoopConfig, opts: DefenderOptions, rng: np.random.Generator) -> ModePlan:
@@ -326,11 +313,10 @@ class ClosedLoopRows(BudgetRows):
 
     # ---------------------------------------------------------------- per-row features
     def since_switch(self, i: int) -> float:
-        v = since_switch_value(self.k[i], self.tau_s, self.last_switch_t[i], self.cfg.tau_d)
-        return max(0.0, min(v, SINCE_CLIP))
+        return float(since_switch(self.k[i], self.tau_s, self.last_switch_t[i], self.cfg.tau_d))
 
     def time_feature(self, i: int) -> float:
-        return min(self.k[i] / self.cfg.horizon, 1.0)
+        return float(time_feature(self.k[i], self.cfg.horizon))
 
     def since_attack(self, i: int) -> float:
         if self.last_attack_k[i] < 0:
@@ -647,11 +633,6 @@ class DefenderRows(ClosedLoopRows):
 
     def dwell_ok_row(self, i: int) -> bool:
         return bool(dwell_kept(self.k[i], self.tau_s, self.last_switch_t[i], self._dwell))
-
-    def since_switch(self, i: int) -> float:
-        if self.last_switch_t[i] == -math.inf:
-            return SINCE_CLIP
-        return super().since_switch(i)
 
     def switch_allowed(self) -> np.ndarray:
         """(B,) bool: switching to the demanded mode now keeps the dwell time and changes mode."""

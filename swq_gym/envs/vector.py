@@ -36,6 +36,7 @@ from .batched_defender import BatchedDefenderRows, batched_defender_unsupported
 from .config import engine_choice, robustness_unsupported
 from .defender import ModelAttacker, defender_setup
 from .fused import FusedAttackerRows, resolve_threads
+from .fused_defender import FusedDefenderRows, fused_defender_unsupported
 from .render import trace_rgb
 from .rows import AttackerRows, DefenderRows, StepOut
 
@@ -327,30 +328,36 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
 
 
-#: Cores of the defender vector env: "auto" (the batched core where it applies, else rows),
-#: "batched" (:class:`~swq_gym.envs.batched_defender.BatchedDefenderRows`: every strategy, the
-#: scripted attackers but "search", no robustness options, no rendering), "rows" (one
-#: reference closed loop and its twin per row, the scalar env's core).
-DEFENDER_ENGINES = ("auto", "batched", "rows")
+#: Engines of the defender vector env: "auto" (the fused engine where it applies, else the
+#: batched one where it applies, else rows), "fused"
+#: (:class:`~swq_gym.envs.fused_defender.FusedDefenderRows`: every strategy and budget of the
+#: fused attacker, the scripted attackers but "search", no robustness options, no rendering; the
+#: scalar env's default), "batched" (:class:`~swq_gym.envs.batched_defender.BatchedDefenderRows`:
+#: every strategy, the scripted attackers but "search", no robustness options, no rendering),
+#: "rows" (one reference closed loop and its twin per row, the scalar env's ``engine="rows"``).
+DEFENDER_ENGINES = ("auto", "fused", "batched", "rows")
 
 
 class SwqDefenderVectorEnv(_SwqVectorEnv):
     """``num_envs`` defender envs (:class:`~swq_gym.envs.defender.SwqDefenderEnv`) in one
-    batch; the same keyword arguments, plus ``max_episode_steps``, ``core``
-    (:data:`DEFENDER_ENGINES`; the default ``"auto"`` runs the batched core,
+    batch; the same keyword arguments, plus ``max_episode_steps``, ``engine``
+    (:data:`DEFENDER_ENGINES`; the default ``"auto"`` runs the fused engine,
+    :mod:`swq_gym.envs.fused_defender`, and where it does not apply the batched one,
     :mod:`swq_gym.envs.batched_defender`, unless the env has a robustness option, renders, or
     faces the ``"search"`` attacker, a trained model or an opponent object without
-    ``batchable = True``: those run on the rows core; ``engine_kind`` says which) and ``exact``
-    (the batched core: BLAS-exact products, default True, trajectories and observations bit
-    for bit those of the rows core, rewards too but ``reward="quadratic"``'s, to 1e-12; False:
-    grouped products, equal to rounding). Infos: ``switched``, ``switch_blocked``, ``norm``,
+    ``batchable = True``: those run on the rows engine; ``engine_kind`` says which), ``exact``
+    (the batched engine: BLAS-exact products, default True, trajectories and observations bit
+    for bit those of the rows engine, rewards too but ``reward="quadratic"``'s, to 1e-12; False:
+    grouped products, equal to rounding) and ``threads`` (the fused engine only, as the attacker
+    vector env's). A row of the fused engine is bit for bit the scalar env with the same seed,
+    whose default engine is the same. Infos: ``switched``, ``switch_blocked``, ``norm``,
     ``reward_terms``, ``termination_reason``.
 
     >>> import gymnasium as gym, swq_gym
     >>> envs = gym.make_vec("SwqDoSDefender-Strategy1-v0", num_envs=8,
     ...                     vectorization_mode="vector_entry_point")
     >>> envs.unwrapped.engine_kind
-    'batched'
+    'fused'
     """
 
     _applied_key = "switched"
@@ -358,23 +365,36 @@ class SwqDefenderVectorEnv(_SwqVectorEnv):
 
     def __init__(self, num_envs: int = 1, strategy: str = "S1",
                  max_episode_steps: int | None = None, render_mode: str | None = None,
-                 engine: str = "auto", exact: bool = True, core: str | None = None,
-                 **kwargs: Any) -> None:
+                 engine: str = "auto", exact: bool = True, threads: int | str = "auto",
+                 core: str | None = None, **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
         core = engine_choice(engine, core, DEFENDER_ENGINES)
+        n_threads = resolve_threads(threads, int(num_envs))
         if not isinstance(exact, bool):
             raise OptionError(f"exact must be True or False, got {exact!r}")
         kwargs.pop("render_path", None)
         kwargs.pop("verbose_info", None)
         self.cfg, self.opts, self.opponent = defender_setup(strategy, **kwargs)
+        why_fused = fused_defender_unsupported(self.cfg, self.opponent, render_mode)
+        if core == "fused" and why_fused:
+            raise OptionError(f"engine='fused' cannot run {why_fused}; use engine='batched', "
+                              "'rows' or 'auto'")
         why = batched_defender_unsupported(self.cfg, self.opponent, render_mode)
         if core == "batched" and why:
             raise OptionError(f"engine='batched' cannot run {why}; use engine='rows' or 'auto'")
-        self.engine_kind = "rows" if why or core == "rows" else "batched"
-        self._core = BatchedDefenderRows(self.cfg, int(num_envs), self.opts, self.opponent,
-                                         exact=exact) if self.engine_kind == "batched" else \
-            DefenderRows(self.cfg, int(num_envs), self.opts, self.opponent)
+        kind = "fused" if core in ("auto", "fused") and not why_fused else \
+            "batched" if core in ("auto", "batched") and not why else "rows"
+        self.engine_kind = kind
+        B = int(num_envs)
+        if kind != "fused" and n_threads > 1 and threads != "auto":
+            raise OptionError(f"threads={threads}: only the fused engine steps rows on several "
+                              f"threads; this env runs the {kind} engine, so use threads=1 or "
+                              "'auto'")
+        self._core: Any = FusedDefenderRows(self.cfg, B, self.opts, self.opponent, n_threads) \
+            if kind == "fused" else \
+            BatchedDefenderRows(self.cfg, B, self.opts, self.opponent, exact=exact) \
+            if kind == "batched" else DefenderRows(self.cfg, B, self.opts, self.opponent)
         if isinstance(self.opponent, ModelAttacker):
             self.opponent.bind(self._core)
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
