@@ -22,13 +22,16 @@ same trajectories, bit for bit (docs/fidelity.md). One entry (one ``.npz``) per 
   :mod:`swq_gym.kernels` for S1 and S1-cor, the reference rows otherwise), and for S1 and
   S1-cor ``rows.*``. The S2, S3, S4-TT and S4-ET entries were recorded before their envs'
   default became the fused core: their ``auto.*`` arrays are pinned to the core ``"auto"``
-  chose then (:data:`RECORDED_AUTO`, the entry's ``auto_core`` argument: ``rows``), and the
-  S2/S3 ``fused.*`` arrays, added later, are the fused core's (S4 has no ``fused.*`` arrays
-  yet: its fused rows are tested against the batched core in tests/test_fused_s4.py).
+  chose then (:data:`RECORDED_AUTO`, the entry's ``auto_core`` argument: ``rows``), and their
+  ``fused.*`` arrays, added later (S2/S3 first, then S4-TT/S4-ET once ``kernels.s4_period``
+  ran them), are the fused core's. The S4 entries run the envs' default options, so S4-ET's
+  decoder is ``"replay"``: its ``"as-printed"`` decoder is not on the fused core
+  (:func:`swq_gym.envs.fused.fused_unsupported`), and an entry using it would get no
+  ``fused.*`` arrays.
 * ``attacker-vec``: ``gym.make_vec(<attacker id>, num_envs=4, vectorization_mode=
   "vector_entry_point", engine=...)``, rows seeded 0..3, through an autoreset; ``auto.*`` (fused
   for S1/S1-cor; S2, S3 and S4 pinned to ``batched`` by ``auto_core``, as recorded)
-  and for S1 and S1-cor ``batched.*``, for S2 and S3 ``fused.*``.
+  and for S1 and S1-cor ``batched.*``, for S2, S3, S4-TT and S4-ET ``fused.*``.
 * ``defender-env``: ``gym.make(<defender id>, system=<example>, ...)`` with a seeded switching
   policy. Its defaults (``obs``, ``reward``, ``attacker``, ``mission``) are passed explicitly
   as they are today (:data:`DEFENDER_DEFAULTS`): if the defender env's defaults or their
@@ -501,8 +504,12 @@ def plan() -> list[dict[str, Any]]:
         for s in strategies:
             fused = s in ("S1", "S1-cor")
             # S2 and S3 got a fused core after their entries were first saved: its traces were
-            # added beside the pinned ``auto.*`` ones (2026-12-17)
-            late_fused = s in ("S2", "S3")
+            # added beside the pinned ``auto.*`` ones (2026-12-17); S4-TT and S4-ET later still
+            # (kernels.s4_period, branch s4fused). The entries run the envs' default options:
+            # S4-ET's et_decoder="replay", which the fused core runs (its "as-printed" decoder
+            # is not on it, envs.fused.fused_unsupported: an entry with it must get no fused.*;
+            # engine="fused" raises an OptionError there)
+            late_fused = s in ("S2", "S3", "S4-TT", "S4-ET")
             base = {"example": example, "strategy": s, "seeds": seeds}
             env = {"example": example, "seeds": seeds, "steps": ENV_STEPS,
                    "max_episode_steps": ENV_EPISODE}
