@@ -20,8 +20,9 @@ import pytest
 
 import swq_gym  # noqa: F401
 from swq_gym import kernels
+from swq_gym.batch import BatchLoop
 from swq_gym.envs.attacker import attacker_setup
-from swq_gym.envs.batched import BatchedAttackerRows
+from swq_gym.envs.batched import BatchedAttackerRows, make_batch_loop
 from swq_gym.envs.fused import FusedAttackerRows, fused_unsupported
 from swq_gym.timing import SwitchingSignal
 
@@ -229,3 +230,60 @@ def test_maximum_length_budgets(strategy: str, kw: dict) -> None:
     assert ref.budget_keys == fu.budget_keys and "run_left" in fu.budget_keys
     for i in range(fu.B):
         assert fu.budget_row(i) == pytest.approx(ref.budget_row(i), abs=1e-12)
+
+
+@pytest.mark.parametrize("strategy", ["S2", "S3"])
+@pytest.mark.parametrize("ring", [4, 7, 8])
+def test_case8_rebuild_past_the_ring_stops_the_row(strategy: str, ring: int) -> None:
+    """The decoder's ring (``ring`` instants, ``BatchLoop(history=...)``): a switch inside
+    period 5 while packets 3-11 are jammed makes packet 12 reveal it, a Case 8 rebuild from
+    period 5 that reaches back 6 periods. A ring of 4 or 7 does not hold that far (the rebuild
+    needs ``n < H - 1``): the fused row stops at t_12 with BatchLoop's reason (code
+    STOP_HISTORY, the same message, the same instant), run on the same lost packets and
+    switches; a ring of 8 holds it, and both rebuild the same range and run on."""
+    tau, K = 0.05, 30
+    sig = SwitchingSignal(0, np.array([tau * 5 + 0.013]), np.array([1]))
+    cfg, opts = attacker_setup(strategy, switching=sig, budget="none")
+    assert cfg.tau_s == tau
+    fu = FusedAttackerRows(cfg, 1, opts, ring=ring)
+    fu.reset_rows([0], [np.random.default_rng(0)])
+    ref = make_batch_loop(cfg, 1, exact=True, history=ring)
+    assert isinstance(ref, BatchLoop) and ref.exact and fu.H == ref.H == ring
+    dec_cases: list[int] = []
+    dec_law = ref._dec_law
+
+    def noting(case: np.ndarray, *args: Any) -> Any:  # the reference decoder's cases
+        dec_cases.append(int(case[0]))
+        return dec_law(case, *args)
+
+    ref._dec_law = noting  # type: ignore[method-assign, assignment]
+    mode_at, inside = sig.periods(tau, K)
+    at = sig.on_grid(tau, K)
+    jam = np.array([3 <= k < 12 for k in range(K)])
+    stops: dict[str, int] = {}
+    for k in range(K):
+        out = fu.step(jam[k : k + 1].astype(np.int64))
+        ref.step(jam[k : k + 1], mode_at[k : k + 1], at[k : k + 1],
+                 {0: inside[k]} if inside[k] else None)
+        assert bool(out.applied[0]) == jam[k] and not out.blocked[0], k
+        assert fu.I[0, kernels.DELIVERED] == int(not jam[k]), k
+        assert fu.I[0, kernels.CASE] == ref.case[0], k
+        if k == 12:  # the delivery that reveals the switch: Case 8 on the decoder's side
+            assert dec_cases[-1] == 8 and 8 not in dec_cases[:-1]
+        if fu.stopped[0]:
+            stops.setdefault("fused", k)
+        if ref.stopped[0]:
+            stops.setdefault("batch", k)
+        if stops:
+            break
+        np.testing.assert_allclose(fu.dec_range, ref.dec_range, rtol=1e-9)
+        np.testing.assert_allclose(fu.enc_range, ref.enc_range, rtol=1e-9)
+    if ring == 8:
+        assert not stops and fu.stop_reason == [""]
+        return
+    assert stops == {"fused": 12, "batch": 12}
+    assert bool(out.terminated[0]) and fu.I[0, kernels.STOP] == kernels.STOP_HISTORY
+    assert fu.I[0, kernels.STOP_K] == 12 and fu.I[0, kernels.EXHAUST] == 6
+    message = (f"decoder history exhausted at t_12: a Case 8 rebuild reaches back 6 periods, "
+               f"the ring holds {ring} (BatchLoop(history=...))")
+    assert fu.stop_reason == ref.stop_reason == [message]

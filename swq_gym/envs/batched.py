@@ -63,7 +63,8 @@ def log_scaled_rows(x: FloatArray, scale: float) -> FloatArray:
     return np.asarray(_log_scaled_ufunc(x, scale))
 
 
-def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool) -> Engine:
+def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool,
+                    history: int | None = None) -> Engine:
     """``rows`` closed loops of ``cfg`` on the batched engine (:func:`swq_gym.engine.make_engine`,
     ``engine="batched"``: a :class:`~swq_gym.batch.BatchLoop`; an ``OptionError`` for the
     robustness options, which only the reference rows core runs). The shells read it through
@@ -71,11 +72,13 @@ def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool) -> Engine:
 
     The decoder's ring holds 256 instants (a Case 8 rebuild reaching further back stops the row,
     where the reference loop runs on); S4-ET's decoder rebuilds zoom-outs from its ring of
-    ranges, so there it keeps an episode's horizon."""
+    ranges, so there it keeps an episode's horizon. ``history``: another ring size (tests drive
+    a rebuild past a small ring); None, the rule above."""
     why = robustness_unsupported(cfg)
     if why:
         raise OptionError(f"engine='batched' cannot run {why}; use engine='rows' or 'auto'")
-    history = max(256, cfg.horizon + 2) if cfg.strategy == "S4-ET" else 256
+    if history is None:
+        history = max(256, cfg.horizon + 2) if cfg.strategy == "S4-ET" else 256
     return make_engine(cfg.system, cfg.strategy, cfg.N, rows, engine="batched", x0=cfg.x0,
                        E0=cfg.E0, divergence_threshold=cfg.divergence_threshold,
                        initial_mode=cfg.initial_mode, exact=exact, history=history,

@@ -229,7 +229,10 @@ class FusedAttackerRows(LazyPlans):
     fresh_outputs = True
 
     def __init__(self, cfg: LoopConfig, batch: int, opts: AttackerOptions,
-                 threads: int | str = 1) -> None:
+                 threads: int | str = 1, ring: int | None = None) -> None:
+        """``ring``: the instants the decoder's ring holds (``BatchLoop(history=...)``, the
+        prototype's); None, :func:`~swq_gym.envs.batched.make_batch_loop`'s rule. A rebuild
+        reaching back further stops the row (tests set a small one)."""
         why = fused_unsupported(cfg)
         if why:
             raise OptionError(f"engine='fused' cannot run {why}; use engine='batched' or 'rows'")
@@ -250,7 +253,8 @@ class FusedAttackerRows(LazyPlans):
         # the constants, validated and built as the batched core does
         # (and with the ring the batched core keeps: S4-ET's covers an episode)
         # the constants tables are read off a batched loop's internals (not the Engine interface)
-        proto = cast(BatchLoop, make_batch_loop(cfg, 1, exact=True))
+        proto = cast(BatchLoop, make_batch_loop(cfg, 1, exact=True) if ring is None else
+                     make_batch_loop(cfg, 1, exact=True, history=ring))
         self.H = proto.H
         kind = self.kind = _KIND[cfg.strategy]
         self.mats, self.gam, fp, ip, self.GT, self.FT = _TABLES[kind](proto)
