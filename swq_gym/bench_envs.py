@@ -8,6 +8,9 @@ the same process, never an absolute threshold (the machine is shared and noisy).
   numpy thread) and with ``threads=1``, both reported;
 * SB3: PPO frames/s with identical settings on both (and MaskablePPO on ours), with one env
   and with 8 envs (SB3's DummyVecEnv for CartPole, our batched env through the SB3 adapter);
+  S1's one-env figure is the median of five alternating (CartPole, ours) pairs;
+* every id (``ids_table``, or those matching ``--ids``): scalar and vector ratios, and PPO's
+  as the median of ``--ppo-pairs`` alternating (CartPole, id) pair ratios with their range;
 * a cProfile of the scalar step: the top functions by own time, and the share per layer.
 
 ``python -m swq_gym.bench_envs --seconds 3 --out results/bench_envs.json``. BLAS threads
@@ -30,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from .envs.fused import MIN_ROWS_PER_THREAD, resolve_threads, usable_cpus
+from .errors import OptionError
 
 ENV_ID = "SwqDoS-Strategy1-v0"
 
@@ -184,21 +188,76 @@ def profile_step(steps: int = 20000, top: int = 15) -> dict[str, Any]:
     }
 
 
-def ids_table(seconds: float, num_envs: int, cartpole_steps_per_s: float,
-              cartpole_vec_env_steps_per_s: float, ppo_timesteps: int = 0,
-              cartpole_ppo_fps: float = 0.0) -> dict[str, Any]:
-    """Every registered attacker and defender id: ``gym.make`` steps/s and the vector env's
-    env-steps/s at ``num_envs`` (its default core; at least 2 vector steps and ``seconds``, so
-    the slowest cores are timed on fewer steps than an episode), each with its ratio to the
-    CartPole figure measured in the same process; with ``ppo_timesteps``, also SB3 PPO's fps on
-    the id (one run, the settings of :func:`_ppo_fps`) against ``cartpole_ppo_fps``."""
-    import gymnasium as gym
+PPO_ID_PAIRS = 3  # alternating (CartPole, id) PPO runs per id in the table of every id
+
+
+def select_ids(patterns: str | None = None) -> dict[str, dict[str, str]]:
+    """The registered ids by side (``{"attacker": {strategy: id}, "defender": {...}}``), kept
+    only where an id matches one of ``patterns``: a comma list of env ids or shell globs
+    (``"SwqDoS-Strategy*"`` is every attacker id, ``"SwqDoSDefender-*"`` every defender id);
+    ``None`` or empty keeps every id. A pattern matching no registered id is an error."""
+    from fnmatch import fnmatchcase
 
     from .envs.registration import ATTACKER_IDS, DEFENDER_IDS
 
+    sides = {"attacker": dict(ATTACKER_IDS), "defender": dict(DEFENDER_IDS)}
+    pats = [q.strip() for q in (patterns or "").split(",") if q.strip()]
+    if not pats:
+        return sides
+    every = [i for ids in sides.values() for i in ids.values()]
+    for q in pats:
+        if not any(fnmatchcase(i, q) for i in every):
+            raise OptionError(f"--ids: {q!r} matches no registered id (ids: "
+                              f"{', '.join(every)})")
+    return {side: {s: i for s, i in ids.items() if any(fnmatchcase(i, q) for q in pats)}
+            for side, ids in sides.items()}
+
+
+def ppo_pair_ratios(env_id: str, timesteps: int, pairs: int) -> dict[str, Any]:
+    """``pairs`` alternating PPO runs, CartPole-v1 then ``env_id`` (the settings of
+    :func:`_ppo_fps`, this process), and their ratios: the median of the per-pair ratios (the
+    figure), the min and max pair ratio, and the raw fps of every run. PPO's fps moves by about
+    30% between runs on a shared machine; a pair's two runs are close in time, so the pair's
+    ratio cancels the slow drift, and the median drops a pair hit by a burst of load."""
+    if pairs < 1:
+        raise OptionError(f"pairs must be at least 1, got {pairs}")
+    cp: list[float] = []
+    ours: list[float] = []
+    for _ in range(pairs):
+        cp.append(_ppo_fps("CartPole-v1", timesteps))
+        ours.append(_ppo_fps(env_id, timesteps))
+    ratios = [o / c for c, o in zip(cp, ours)]
+    return {
+        "ppo_fps": round(float(np.median(ours)), 1),
+        "ratio_ppo": round(float(np.median(ratios)), 4),
+        "ratio_ppo_min": round(min(ratios), 4),
+        "ratio_ppo_max": round(max(ratios), 4),
+        "ppo_ratio_is": f"median of {pairs} alternating (CartPole-v1, id) pair ratios",
+        "ppo_pairs": pairs,
+        "ppo_pair_ratios": [round(r, 4) for r in ratios],
+        "ppo_fps_runs": [round(f, 1) for f in ours],
+        "cartpole_ppo_fps_runs": [round(f, 1) for f in cp],
+        "cartpole_ppo_fps": round(float(np.median(cp)), 1),
+    }
+
+
+def ids_table(seconds: float, num_envs: int, cartpole_steps_per_s: float,
+              cartpole_vec_env_steps_per_s: float, ppo_timesteps: int = 0,
+              cartpole_ppo_fps: float = 0.0, ppo_pairs: int = PPO_ID_PAIRS,
+              ids: str | None = None) -> dict[str, Any]:
+    """Every registered attacker and defender id (or those matching ``ids``, see
+    :func:`select_ids`): ``gym.make`` steps/s and the vector env's env-steps/s at ``num_envs``
+    (its default core; at least 2 vector steps and ``seconds``, so the slowest cores are timed
+    on fewer steps than an episode), each with its ratio to the CartPole figure measured in the
+    same process. With ``ppo_timesteps``, also SB3 PPO's fps on the id: ``ppo_pairs``
+    alternating (CartPole-v1, id) runs of :func:`_ppo_fps` (see :func:`ppo_pair_ratios`;
+    ``ratio_ppo`` is the median pair ratio, ``ratio_ppo_min`` / ``ratio_ppo_max`` the range);
+    ``ppo_pairs=0`` is the old single run against ``cartpole_ppo_fps``."""
+    import gymnasium as gym
+
     out: dict[str, Any] = {}
-    for side, ids in (("attacker", ATTACKER_IDS), ("defender", DEFENDER_IDS)):
-        for strategy, env_id in ids.items():
+    for side, sel in select_ids(ids).items():
+        for strategy, env_id in sel.items():
             sc = _scalar_rate(env_id, seconds)
             vec = _vector_rate(env_id, num_envs, seconds)
             probe = gym.make_vec(env_id, num_envs=1, vectorization_mode="vector_entry_point")
@@ -214,17 +273,24 @@ def ids_table(seconds: float, num_envs: int, cartpole_steps_per_s: float,
                 "ratio_vector": round(vec["env_steps_per_s"] / cartpole_vec_env_steps_per_s, 5),
                 "target_vector": 0.25, "vector_core": kind,
             }
-            if ppo_timesteps:
+            if ppo_timesteps and ppo_pairs:
+                out[env_id].update(ppo_pair_ratios(env_id, ppo_timesteps, ppo_pairs))
+                out[env_id]["target_ppo"] = 0.9
+            elif ppo_timesteps:
                 fps = _ppo_fps(env_id, ppo_timesteps)
                 out[env_id].update({"ppo_fps": round(fps, 1),
                                     "ratio_ppo": round(fps / cartpole_ppo_fps, 4),
+                                    "ppo_ratio_is": "one run against cartpole_ppo_fps",
                                     "target_ppo": 0.9})
     return out
 
 
 def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int = 4096,
-                  profile_steps: int = 20000, every_id: bool = True) -> dict[str, Any]:
-    """All figures of issue 5, in one process. ``num_envs`` is used for both vector envs."""
+                  profile_steps: int = 20000, every_id: bool = True,
+                  ppo_pairs: int = PPO_ID_PAIRS, ids: str | None = None) -> dict[str, Any]:
+    """All figures of issue 5, in one process. ``num_envs`` is used for both vector envs;
+    ``ppo_pairs`` and ``ids`` go to :func:`ids_table` (the S1 figures above it always use
+    five pairs)."""
     import swq_gym  # noqa: F401  (registers the ids)
 
     # the reference is measured before and after ours and averaged: this shared machine's speed
@@ -244,10 +310,10 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
     cp_vec = {"env_steps_per_s": 0.5 * (cpv1["env_steps_per_s"] + cpv2["env_steps_per_s"])}
     # PPO's fps moves by 30% between runs here (the env's own share of PPO's time is about 4%,
     # ours smaller than CartPole's): alternate five pairs and take medians
-    ppo_pairs = [(_ppo_fps("CartPole-v1", ppo_timesteps), _ppo_fps(ENV_ID, ppo_timesteps))
-                 for _ in range(5)]
-    ppo_cp = float(np.median([c for c, _ in ppo_pairs]))
-    ppo_ours = float(np.median([o for _, o in ppo_pairs]))
+    s1_pairs = [(_ppo_fps("CartPole-v1", ppo_timesteps), _ppo_fps(ENV_ID, ppo_timesteps))
+                for _ in range(5)]
+    ppo_cp = float(np.median([c for c, _ in s1_pairs]))
+    ppo_ours = float(np.median([o for _, o in s1_pairs]))
     mppo_ours = _ppo_fps(ENV_ID, ppo_timesteps, maskable=True)
     vec_cp = _ppo_vec_fps("CartPole-v1", 8, ppo_timesteps)
     vec_ours = _ppo_vec_fps(ENV_ID, 8, ppo_timesteps)
@@ -298,7 +364,7 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "swq_attacker_s1_fps": round(ppo_ours, 1),
             "ratio": round(ppo_ours / ppo_cp, 4),
             "ratio_is": "median of 5 alternating runs each",
-            "pairwise_ratios": [round(o / c, 3) for c, o in ppo_pairs],
+            "pairwise_ratios": [round(o / c, 3) for c, o in s1_pairs],
             "target": 0.9,
             "swq_attacker_s1_maskable_ppo_fps": round(mppo_ours, 1),
             "8_envs_cartpole_dummyvecenv_fps": round(vec_cp, 1),
@@ -307,7 +373,7 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
         },
         "profile": profile_step(profile_steps),
         "ids": ids_table(seconds, num_envs, cp, cp_vec["env_steps_per_s"], ppo_timesteps,
-                         ppo_cp) if every_id else {},
+                         ppo_cp, ppo_pairs=ppo_pairs, ids=ids) if every_id else {},
     }
 
 
@@ -316,9 +382,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=3.0)
     p.add_argument("--num-envs", type=int, default=4096)
     p.add_argument("--ppo-timesteps", type=int, default=4096)
+    p.add_argument("--ppo-pairs", type=int, default=PPO_ID_PAIRS)
+    p.add_argument("--ids", default=None)
     p.add_argument("--out", default="results/bench_envs.json")
     args = p.parse_args(argv)
-    res = run_env_bench(args.seconds, args.num_envs, args.ppo_timesteps)
+    res = run_env_bench(args.seconds, args.num_envs, args.ppo_timesteps,
+                        ppo_pairs=args.ppo_pairs, ids=args.ids)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     from ._io import atomic_write_text

@@ -230,32 +230,61 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def bench_table(res: dict[str, Any]) -> str:
-    """The ratios of a bench result (every leaf named ``ratio*``), one line each."""
-    rows: list[tuple[str, Any]] = []
+    """The ratios of a bench result (every leaf named ``ratio*``), one line each; a ratio with
+    siblings ``<name>_min`` and ``<name>_max`` (the per-id PPO pairs) is one line, its value and
+    ``[min, max]``."""
+    rows: list[tuple[str, str]] = []
+
+    def num(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
 
     def walk(d: Any, path: str) -> None:
-        if isinstance(d, dict):
-            for k, v in d.items():
-                walk(v, f"{path}.{k}" if path else str(k))
-        elif path.rsplit(".", 1)[-1].startswith("ratio") and isinstance(d, (int, float)):
-            rows.append((path, d))
+        for k, v in d.items():
+            at = f"{path}.{k}" if path else str(k)
+            if isinstance(v, dict):
+                walk(v, at)
+            elif not (k.startswith("ratio") and num(v)):
+                continue
+            elif k.endswith(("_min", "_max")) and num(d.get(k[:-4])):
+                continue  # shown with its ratio
+            elif num(d.get(f"{k}_min")) and num(d.get(f"{k}_max")):
+                rows.append((at, f"{v:.3f} [{d[f'{k}_min']:.3f}, {d[f'{k}_max']:.3f}]"))
+            else:
+                rows.append((at, f"{v:.3f}"))
 
-    walk(res, "")
+    if isinstance(res, dict):
+        walk(res, "")
     head = "measure (ratio to CartPole-v1, same process)"
     w = max([len(head), *(len(p) for p, _ in rows)])
-    lines = [f"{head:<{w}}  value", "-" * (w + 8)]
-    lines += [f"{p:<{w}}  {v:.3f}" for p, v in rows]
+    lines = [f"{head:<{w}}  value [min, max of pairs]", "-" * (w + 28)]
+    lines += [f"{p:<{w}}  {v}" for p, v in rows]
     return "\n".join(lines)
+
+
+def _positive_int(s: str) -> int:
+    try:
+        n = int(s)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}")
+    return n
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_core_bench
 
+    if args.envs and args.ids:
+        from .bench_envs import select_ids
+
+        select_ids(args.ids)  # a pattern matching no id fails before the timings
+
     res = run_core_bench(seconds=args.seconds)
     if args.envs:
         from .bench_envs import run_env_bench
 
-        res = {"core": res, "envs": run_env_bench(args.seconds)}
+        res = {"core": res, "envs": run_env_bench(args.seconds, ppo_timesteps=args.ppo_timesteps,
+                                                  ppo_pairs=args.ppo_pairs, ids=args.ids)}
     out = Path(args.out)
     atomic_write_text(out, json.dumps(res, indent=2))
     print(bench_table(res))
@@ -336,6 +365,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/bench.json")
     p.add_argument("--envs", action="store_true",
                    help="also time the envs: gym.make step, vector env, SB3 PPO fps")
+    p.add_argument("--ppo-pairs", type=_positive_int, default=3,
+                   help="with --envs: alternating (CartPole-v1, id) PPO runs per id; the table "
+                        "shows the median pair ratio and its [min, max]")
+    p.add_argument("--ppo-timesteps", type=_positive_int, default=4096,
+                   help="with --envs: timesteps of each PPO run")
+    p.add_argument("--ids", default=None,
+                   help="with --envs: time only the ids matching this comma list of env ids "
+                        "or globs (e.g. 'SwqDoS-Strategy*' for the attacker ids)")
     p.set_defaults(func=cmd_bench)
     return ap
 
