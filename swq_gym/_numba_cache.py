@@ -123,7 +123,7 @@ def _locator(base: type) -> type:
 #: The package's compiled sources: every file with an ``@kernel`` function, and every file such
 #: a function's code depends on. Add a file here when it gets compiled code.
 KERNEL_SOURCES = SourceSet([
-    _PACKAGE / "kernels.py", _PACKAGE / "features.py",
+    _PACKAGE / "kernels.py", _PACKAGE / "features.py", _PACKAGE / "rules.py",
     # the laws the kernels compile (written once, also run by the reference and batched engines)
     _PACKAGE / "strategies" / "s1.py", _PACKAGE / "strategies" / "origin.py",
     _PACKAGE / "strategies" / "s2.py", _PACKAGE / "strategies" / "s4.py",

@@ -75,6 +75,7 @@ from .features import (  # compiled features, inlined into the kernels below
     time_feature,
 )
 from .quantizer import FLOOR_STOP
+from .rules import periodic_wants, random_wants, switch_allowed, switch_aware_wants
 from .strategies.base import floored
 from .strategies.elementwise import compiled_forms
 from .strategies.origin import (  # the S2/S3 case laws, written once; compiled into origin_period
@@ -1046,6 +1047,15 @@ I_BUDGET, I_OBS, I_REWARD, I_HISTORY = range(8, 12)
 
 
 @kernel(inline=True)
+def _onehot(obs: np.ndarray, i: int, j: int, value: int,
+            m: int) -> int:  # pragma: no cover - compiled
+    """Write ``value`` one-hot over ``m`` entries of ``obs[i, j:]``; returns the next column."""
+    for p in range(m):
+        obs[i, j + p] = 1.0 if value == p else 0.0
+    return j + m
+
+
+@kernel(inline=True)
 def _budget_left(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
                  ipar: np.ndarray) -> tuple[bool, float, float, float,
                                             float]:  # pragma: no cover - compiled
@@ -1100,14 +1110,8 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
         for a in range(n):
             obs[i, j] = log_scaled(F[i, a], scale)
             j += 1
-        plant = I[i, PLANT]
-        q = I[i, CTRL_MODE]
-        for p in range(m):
-            obs[i, j] = 1.0 if plant == p else 0.0
-            j += 1
-        for p in range(m):
-            obs[i, j] = 1.0 if q == p else 0.0
-            j += 1
+        j = _onehot(obs, i, j, I[i, PLANT], m)
+        j = _onehot(obs, i, j, I[i, CTRL_MODE], m)
         obs[i, j] = range_feature(F[i, 2 * n])
         obs[i, j + 1] = range_feature(F[i, 3 * n + 1])
         j += 2
@@ -1191,7 +1195,7 @@ def _quadratic_cost(i: int, F: FloatArray, n: int, par: FloatArray, q0: int,
     return qf if qf <= clip else clip
 
 
-@kernel(inline=True)
+@kernel  # not inlined: compiled once, called by the attacker and the defender steps
 def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
               HIST: FloatArray,
               EV_KEY: np.ndarray, EV_MODE: np.ndarray, EV_OFFSET: FloatArray, LOST: np.ndarray, mats: FloatArray,
@@ -1415,16 +1419,15 @@ def _opponent_wants(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # n
     if code == OPP_GREEDY:
         return I[i, ALLOWED] == 1
     if code == OPP_PERIODIC:
-        return (k - dipar[DI_OFFSET]) % dipar[DI_PERIOD] < dipar[DI_DURATION]
+        return periodic_wants(k, dipar[DI_OFFSET], dipar[DI_PERIOD], dipar[DI_DURATION])
     if code == OPP_RANDOM:
         u = U[i, DI[i, D_UPTR]]
         DI[i, D_UPTR] += 1
-        return u < (dpar[DP_P_CONT] if I[i, JAMMING] == 1 else dpar[DP_P_START])
+        return random_wants(u, I[i, JAMMING] == 1, dpar[DP_P_START], dpar[DP_P_CONT])
     if code == OPP_SWITCH_AWARE:
-        tau, tau_d = fpar[F_TAU], dpar[DP_TAU_D]
-        since = k * tau - DF[i, D_LAST_SW]
-        return I[i, CTRL_MODE] != I[i, PLANT] or (
-            tau_d - dipar[DI_LEAD] * tau - 1e-9 <= since and since < tau_d + 1e-9)
+        tau = fpar[F_TAU]
+        return switch_aware_wants(I[i, CTRL_MODE] != I[i, PLANT], k * tau - DF[i, D_LAST_SW],
+                                  dpar[DP_TAU_D], dipar[DI_LEAD], tau)
     return False
 
 
@@ -1460,17 +1463,10 @@ def _defender_observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray
         for a in range(n):
             dobs[i, j] = log_scaled(F[i, a], scale)
             j += 1
-    for p in range(m):
-        dobs[i, j] = 1.0 if plant == p else 0.0
-        j += 1
-    for p in range(m):
-        dobs[i, j] = 1.0 if demand == p else 0.0
-        j += 1
+    j = _onehot(dobs, i, j, plant, m)
+    j = _onehot(dobs, i, j, demand, m)
     if dipar[DI_OBS] == 1 and ack:
-        q = I[i, CTRL_MODE]
-        for p in range(m):
-            dobs[i, j] = 1.0 if q == p else 0.0
-            j += 1
+        j = _onehot(dobs, i, j, I[i, CTRL_MODE], m)
     dobs[i, j] = since_switch(k, tau, last, dpar[DP_TAU_D])
     dobs[i, j + 1] = 1.0 if dwell_kept(k, tau, last, dpar[DP_DWELL]) else 0.0
     j += 2
@@ -1560,8 +1556,8 @@ def _defender_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
         if active[i] == 0:
             continue
         k = I[i, PERIOD]
-        plant, demand = I[i, PLANT], DI[i, D_DEMAND]
-        ok = dwell_kept(k, tau, DF[i, D_LAST_SW], dpar[DP_DWELL]) and demand != plant
+        demand = DI[i, D_DEMAND]
+        ok = switch_allowed(k, tau, DF[i, D_LAST_SW], dpar[DP_DWELL], demand, I[i, PLANT])
         want = dact[i] == 1
         sw = want and ok
         DI[i, D_SWITCHED] = 1 if sw else 0

@@ -32,7 +32,7 @@ def test_every_registered_id_is_timed() -> None:
         assert row["ppo_pair_ratios"] == pytest.approx(ratios, rel=1e-2)
         assert row["ratio_ppo_min"] <= row["ratio_ppo"] <= row["ratio_ppo_max"]
     assert tab[ATTACKER_IDS["S4-TT"]]["vector_core"] == "fused"
-    assert tab[DEFENDER_IDS["S4-TT"]]["vector_core"] == "batched"
+    assert tab[DEFENDER_IDS["S4-TT"]]["vector_core"] == "fused"
 
 
 def test_ppo_pairs_alternate_and_take_the_median(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -16,7 +16,8 @@ PKG = Path(__file__).resolve().parents[1] / "swq_gym"
 LAYERS: list[tuple[str, ...]] = [
     ("_types", "_cache", "_io", "errors", "_numba_cache", "paper"),  # foundations
     ("model", "systems", "robustness"),  # model (robustness: perturbed copies of a model)
-    ("timing", "scenarios", "flows", "matrices", "bounds", "quantizer", "features"),  # time, flows
+    ("timing", "scenarios", "flows", "matrices", "bounds", "quantizer", "features",
+     "rules"),  # time, flows
     ("strategies",),  # laws
     ("loop", "batch", "engine", "kernels", "plotting"),  # engines (and drawing their traces)
     ("analysis",),

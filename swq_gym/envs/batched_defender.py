@@ -42,6 +42,7 @@ from ..features import (
     since_feature_rows,
     since_switch_rows,
 )
+from ..rules import switch_allowed_rows
 from ..timing import SwitchingSignal
 from .batched import BatchedRows, Columns, PlanTables, log_scaled_rows, make_batch_loop
 from .config import LoopConfig, robustness_unsupported
@@ -170,7 +171,8 @@ class BatchedDefenderRows(BatchedRows):
 
     def switch_allowed(self) -> np.ndarray:
         """(B,) bool: switching to the demanded mode now keeps the dwell time and changes mode."""
-        return self.dwell_ok() & (self.demand != self.plant)
+        return switch_allowed_rows(self.k, self.tau_s, self.last_switch_t,  # type: ignore[no-any-return]
+                                   self._dwell, self.demand, self.plant)
 
     # ---------------------------------------------------------------- step
     def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:

@@ -183,6 +183,36 @@ def _pool(workers: int) -> ThreadPoolExecutor:
         return _POOL[1]
 
 
+def check_batch(batch: Any) -> int:
+    """``batch`` as a positive int, or an error naming it."""
+    if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+        raise OptionError(f"batch must be a positive integer, got {batch!r}")
+    return int(batch)
+
+
+def row_ranges(threads: int | str, batch: int) -> tuple[int, list[tuple[int, int]]]:
+    """The threads that step ``batch`` rows (:func:`resolve_threads`) and the contiguous row
+    ranges they take one at a time: one range for one thread, else at least one per thread and
+    at most :data:`RANGE_ROWS` rows each."""
+    n = resolve_threads(threads, batch)
+    pieces = 1 if n == 1 else max(n, -(-batch // RANGE_ROWS))
+    cuts = np.linspace(0, batch, pieces + 1).round().astype(np.int64).tolist()
+    return n, list(zip(cuts[:-1], cuts[1:], strict=True))
+
+
+def run_ranges(n_ranges: int, threads: int, step: Callable[[int, int], object]) -> None:
+    """``step(r, t)`` for every range ``r``, taken one at a time by this thread and ``threads -
+    1`` of the shared pool (``t``: the thread's scratch space; the kernels release the GIL).
+    Returns once every range has stepped, without waiting for a pool thread that took none;
+    the caller has checked the rows, so every range steps. A range's error is raised here."""
+    work = _Shares(n_ranges, step)
+    pool = _pool(threads - 1)
+    for t in range(1, threads):
+        pool.submit(work.run, t)
+    work.run(0)
+    work.wait()
+
+
 class _Shares:
     """The ranges of one threaded step, handed out one at a time to whichever thread asks
     (:meth:`run`); :meth:`wait` returns once all have stepped and raises a thread's error."""
@@ -236,16 +266,11 @@ class FusedAttackerRows(LazyPlans):
         why = fused_unsupported(cfg)
         if why:
             raise OptionError(f"engine='fused' cannot run {why}; use engine='batched' or 'rows'")
-        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-            raise OptionError(f"batch must be a positive integer, got {batch!r}")
-        B = self.B = int(batch)
-        #: threads that step the rows (:func:`resolve_threads`); rows are independent, so the
-        #: trajectories do not depend on it, bit for bit
-        self.threads = resolve_threads(threads, B)
-        #: the contiguous row ranges that threads take one at a time (one range: all rows)
-        pieces = 1 if self.threads == 1 else max(self.threads, -(-B // RANGE_ROWS))
-        cuts = np.linspace(0, B, pieces + 1).round().astype(np.int64).tolist()
-        self._ranges = list(zip(cuts[:-1], cuts[1:], strict=True))
+        B = self.B = check_batch(batch)
+        #: threads that step the rows (:func:`resolve_threads`) and the contiguous row ranges
+        #: they take one at a time (one range: all rows); rows are independent, so the
+        #: trajectories do not depend on them, bit for bit
+        self.threads, self._ranges = row_ranges(threads, B)
         self.cfg, self.opts = cfg, opts
         self.tau_s = cfg.tau_s
         self.n_x, self.n_modes = n, _ = cfg.system.n_x, cfg.n_modes
@@ -575,17 +600,9 @@ class FusedAttackerRows(LazyPlans):
 
     def _threaded(self, act: np.ndarray, active: np.ndarray, outf: FloatArray,
                   outb: np.ndarray) -> None:
-        """Every range, taken one at a time by this thread and ``threads - 1`` of the shared
-        pool (the kernel releases the GIL). Returns once every range has stepped, without
-        waiting for a pool thread that took none; the rows were checked, so every range steps.
-        """
-        work = _Shares(len(self._ranges),
-                       lambda r, t: self._rows(act, active, outf, outb, r, t))
-        pool = _pool(self.threads - 1)
-        for t in range(1, self.threads):
-            pool.submit(work.run, t)
-        work.run(0)
-        work.wait()
+        """Every range on the threads (:func:`run_ranges`; the rows were checked)."""
+        run_ranges(len(self._ranges), self.threads,
+                   lambda r, t: self._rows(act, active, outf, outb, r, t))
 
     def _reason(self, i: int) -> None:
         r = self.I[i]

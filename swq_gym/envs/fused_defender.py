@@ -46,10 +46,11 @@ from .._types import FloatArray
 from ..errors import OptionError
 from ..features import dwell_kept_rows, dwell_threshold, since_switch_rows
 from ..kernels import defender_observe, defender_ready, defender_step
+from ..rules import switch_allowed_rows
 from ..timing import DoSSchedule, SwitchingSignal
 from .batched import PlanTables
 from .config import LoopConfig
-from .fused import FusedAttackerRows, _pool, _Shares, fused_unsupported, resolve_threads
+from .fused import FusedAttackerRows, check_batch, fused_unsupported, row_ranges, run_ranges
 from .opponents import GreedyAttack, NoAttack, PeriodicAttack, RandomAttack, SwitchAwareAttack
 from .options import AttackerOptions, DefenderOptions
 from .rows import DefenderObs, DefenderRealisticObs, StepOut, mission_plan
@@ -107,13 +108,8 @@ class FusedDefenderRows:
         why = fused_defender_unsupported(cfg, opponent)
         if why:
             raise OptionError(f"engine='fused' cannot run {why}; use engine='batched' or 'rows'")
-        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-            raise OptionError(f"batch must be a positive integer, got {batch!r}")
-        B = self.B = int(batch)
-        self.threads = resolve_threads(threads, B)
-        pieces = 1 if self.threads == 1 else max(self.threads, -(-B // 256))
-        cuts = np.linspace(0, B, pieces + 1).round().astype(np.int64).tolist()
-        self._ranges = list(zip(cuts[:-1], cuts[1:], strict=True))
+        B = self.B = check_batch(batch)
+        self.threads, self._ranges = row_ranges(threads, B)
         self.cfg, self.opts, self.opponent = cfg, opts, opponent
         self.tau_s = cfg.tau_s
         n = self.n_x = cfg.system.n_x
@@ -332,13 +328,8 @@ class FusedDefenderRows:
             else:  # check every row first: a range that stops must not leave others stepped
                 code = defender_ready(L.I, self.DI, self.U, self.dipar, active)
                 if code == 0:
-                    work = _Shares(len(self._ranges),
-                                   lambda r, t: self._rows(active, dout, doutb, r, t))
-                    pool = _pool(self.threads - 1)
-                    for t in range(1, self.threads):
-                        pool.submit(work.run, t)
-                    work.run(0)
-                    work.wait()
+                    run_ranges(len(self._ranges), self.threads,
+                               lambda r, t: self._rows(active, dout, doutb, r, t))
             if code == 0:
                 return
             if code > 0:
@@ -382,7 +373,8 @@ class FusedDefenderRows:
 
     def switch_allowed(self) -> np.ndarray:
         """(B,) bool: switching to the demanded mode now keeps the dwell time and changes mode."""
-        return self.dwell_ok() & (self.demand != self.plant)
+        return switch_allowed_rows(self.k, self.tau_s, self.last_switch_t,  # type: ignore[no-any-return]
+                                   self.dpar[kn.DP_DWELL], self.demand, self.plant)
 
     def since_switch(self, i: int) -> float:
         return float(since_switch_rows(self.k[i:i + 1], self.tau_s, self.last_switch_t[i:i + 1],

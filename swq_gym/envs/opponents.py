@@ -13,6 +13,7 @@ import numpy as np
 from numpy.random import PCG64
 
 from ..errors import OptionError
+from ..rules import periodic_wants_rows, random_wants_rows, switch_aware_wants_rows
 
 if TYPE_CHECKING:
     from .rows import DefenderRows
@@ -80,7 +81,8 @@ class PeriodicAttack:
                               f"period={self.period}, duration={self.duration}")
 
     def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
-        return ((np.asarray(core.k) - self.offset) % self.period) < self.duration
+        return periodic_wants_rows(np.asarray(core.k, dtype=np.int64), self.offset,  # type: ignore[no-any-return]
+                                   self.period, self.duration)
 
 
 @dataclass(frozen=True)
@@ -106,8 +108,8 @@ class RandomAttack:
         # one draw per row, from the row's own generator (so each generator stays where the
         # scalar env leaves it): the call per row is most of this opponent's cost
         draws = uniform_draws([rngs[i] for i in r.tolist()])  # type: ignore[misc]
-        p = np.where(np.asarray(core.jamming)[r], self.p_continue, self.p_start)
-        want[r] = draws < p
+        want[r] = random_wants_rows(draws, np.asarray(core.jamming, dtype=bool)[r],
+                                    self.p_start, self.p_continue)
         return want
 
 
@@ -131,8 +133,7 @@ class SwitchAwareAttack:
         r = np.asarray(rows, dtype=np.int64)
         asynchronous = np.asarray(core.ctrl)[r] != np.asarray(core.plant)[r]
         since = np.asarray(core.k)[r] * tau - np.asarray(core.last_switch_t, dtype=float)[r]
-        want[r] = asynchronous | ((tau_d - self.lead * tau - 1e-9 <= since) &
-                                  (since < tau_d + 1e-9))
+        want[r] = switch_aware_wants_rows(asynchronous, since, tau_d, self.lead, tau)
         return want
 
 

@@ -52,6 +52,7 @@ from ..features import (
 )
 from ..features import log_scaled as _log_scaled_one
 from ..loop import ClosedLoop
+from ..rules import switch_allowed_rows
 from ..timing import DoSSchedule, SwitchingSignal
 from .config import LoopConfig
 from .opponents import Opponent
@@ -636,8 +637,10 @@ class DefenderRows(ClosedLoopRows):
 
     def switch_allowed(self) -> np.ndarray:
         """(B,) bool: switching to the demanded mode now keeps the dwell time and changes mode."""
-        return np.array([self.dwell_ok_row(i) and self.demand[i] != self.plant[i]
-                         for i in range(self.B)], dtype=bool)
+        return switch_allowed_rows(np.asarray(self.k, dtype=np.int64), self.tau_s,  # type: ignore[no-any-return]
+                                   np.asarray(self.last_switch_t, dtype=np.float64),
+                                   self._dwell, np.asarray(self.demand, dtype=np.int64),
+                                   np.asarray(self.plant, dtype=np.int64))
 
     def step(self, actions: np.ndarray, rows: np.ndarray | None = None) -> StepOut:
         """Switch where ``actions`` is 1 and allowed, let the opponent jam, step the rows.
