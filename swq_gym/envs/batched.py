@@ -30,7 +30,6 @@ from .._types import FloatArray, IntArray
 from ..engine import Engine, make_engine
 from ..errors import OptionError
 from ..features import (
-    log_horizon,
     log_norm_rows,
     range_feature_rows,
     since_feature_rows,
@@ -242,15 +241,7 @@ class BatchedRows(BudgetRows):
     loop: Engine
 
     def _init_rows(self, cfg: LoopConfig, batch: int, history: int) -> None:
-        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-            raise OptionError(f"batch must be a positive integer, got {batch!r}")
-        B = self.B = int(batch)
-        self.cfg = cfg
-        self.tau_s = cfg.tau_s
-        self.log_horizon = log_horizon(cfg.horizon)  # of the since-features, once per env
-        self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
-        self.history = history
-        self._init_budget(cfg.budget)
+        B = self._init_shell(cfg, batch, history)
         self.ready = np.zeros(B, dtype=bool)
         self.k = np.zeros(B, dtype=np.int64)
         self.hist = np.ones((B, history), dtype=np.float32)

@@ -82,7 +82,7 @@ from ..timing import (
 from .batched import make_batch_loop
 from .config import LoopConfig, robustness_unsupported
 from .options import AttackerOptions
-from .rows import AttackerChannelObs, AttackerFullObs, StepOut
+from .rows import AttackerChannelObs, AttackerFullObs, StepOut, check_batch
 from .schedule import (
     SAME_PLAN,
     LazyPlans,
@@ -181,13 +181,6 @@ def _pool(workers: int) -> ThreadPoolExecutor:
             _POOL = (pid, ThreadPoolExecutor(max_workers=workers,
                                              thread_name_prefix="swq-fused"))
         return _POOL[1]
-
-
-def check_batch(batch: Any) -> int:
-    """``batch`` as a positive int, or an error naming it."""
-    if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-        raise OptionError(f"batch must be a positive integer, got {batch!r}")
-    return int(batch)
 
 
 def row_ranges(threads: int | str, batch: int) -> tuple[int, list[tuple[int, int]]]:

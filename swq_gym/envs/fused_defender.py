@@ -50,10 +50,10 @@ from ..rules import switch_allowed_rows
 from ..timing import DoSSchedule, SwitchingSignal
 from .batched import PlanTables
 from .config import LoopConfig
-from .fused import FusedAttackerRows, check_batch, fused_unsupported, row_ranges, run_ranges
+from .fused import FusedAttackerRows, fused_unsupported, row_ranges, run_ranges
 from .opponents import GreedyAttack, NoAttack, PeriodicAttack, RandomAttack, SwitchAwareAttack
 from .options import AttackerOptions, DefenderOptions
-from .rows import DefenderObs, DefenderRealisticObs, StepOut, mission_plan
+from .rows import DefenderObs, DefenderRealisticObs, StepOut, check_batch, mission_plan
 
 #: uniform draws read ahead per row for the random opponent (given back when unused)
 DRAWS_AHEAD = 256

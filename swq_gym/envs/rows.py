@@ -133,6 +133,13 @@ class StepOut:
     norm: FloatArray | None = None  # (B,) ||x(t_k)|| after the step, where the core has it
 
 
+def check_batch(batch: Any) -> int:
+    """``batch`` as a positive int, or an error naming it."""
+    if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+        raise OptionError(f"batch must be a positive integer, got {batch!r}")
+    return int(batch)
+
+
 # ---------------------------------------------------------------------------------------------
 class BudgetRows:
     """The DoS budget of ``B`` env rows as batched arrays (``Budget.init_state(B)``,
@@ -142,6 +149,19 @@ class BudgetRows:
 
     B: int
     tau_s: float
+
+    def _init_shell(self, cfg: LoopConfig, batch: int, history: int) -> int:
+        """What every row shell sets first: ``B`` (checked), ``cfg``, ``tau_s``, the
+        since-features' ``log_horizon``, ``n_x``, ``n_modes``, the channel ``history`` and the
+        budget; returns ``B``."""
+        B = self.B = check_batch(batch)
+        self.cfg = cfg
+        self.tau_s = cfg.tau_s
+        self.log_horizon = log_horizon(cfg.horizon)  # of the since-features, once per env
+        self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
+        self.history = int(history)
+        self._init_budget(cfg.budget)
+        return B
 
     def _init_budget(self, budget: Any) -> None:
         B = self.B
@@ -224,17 +244,9 @@ class ClosedLoopRows(BudgetRows):
     _obs_fn: Callable[[int], list[float]]
 
     def __init__(self, cfg: LoopConfig, batch: int, history: int = 8) -> None:
-        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-            raise OptionError(f"batch must be a positive integer, got {batch!r}")
-        B = self.B = int(batch)
-        self.cfg = cfg
-        self.tau_s = cfg.tau_s
-        self.log_horizon = log_horizon(cfg.horizon)  # of the since-features, once per env
-        self.n_x, self.n_modes = cfg.system.n_x, cfg.n_modes
-        self.history = int(history)
+        B = self._init_shell(cfg, batch, history)
         self.loops: list[ClosedLoop | None] = [None] * B
         self.rngs: list[np.random.Generator | None] = [None] * B
-        self._init_budget(cfg.budget)
         # per row
         self.x: list[FloatArray] = [np.zeros(self.n_x)] * B
         self.norm = [1.0] * B
