@@ -273,3 +273,35 @@ def test_uniform_draws_equal_random_calls(bit_generator) -> None:
         assert np.array_equal(x.bit_generator.random_raw(4), y.bit_generator.random_raw(4))
         assert x.random() == y.random()
     assert uniform_draws([]).shape == (0,)
+
+
+@pytest.mark.parametrize(("strategy", "kw"), [
+    ("S1", {}), ("S4-TT", {}), ("S2", {"mission_gap": (0.05, 0.05)}),
+    ("S1", {"mission_gap": (0.3, 2.0), "t_end": 3.0}), ("S1", {"initial_mode": 1}),
+])
+def test_missions_drawn_in_one_pass_equal_a_modeplan_per_row(strategy: str, kw: dict) -> None:
+    """PlanTables.store_missions' one-pass draw writes the tables _PlanArrays writes from a
+    ModePlan per row, leaves every generator where mission_plan leaves it, and its lazily made
+    plan draws the same later chunks."""
+    from swq_gym.envs.batched import PlanTables
+    from swq_gym.envs.defender import defender_setup
+    from swq_gym.envs.rows import mission_plan
+
+    cfg, opts, _ = defender_setup(strategy, **kw)
+    B = 64
+    lean, ref = PlanTables(B, cfg.horizon + 2), PlanTables(B, cfg.horizon + 2)
+    ga = [np.random.default_rng(s) for s in range(B)]
+    gb = [np.random.default_rng(s) for s in range(B)]
+    lean.store_missions(list(range(B)), ga, cfg, opts)
+    ref.store(list(range(B)), [mission_plan(cfg, opts, g) for g in gb])
+    for name in ("MODE", "LAST", "GRID", "HAS_IN", "widths"):
+        assert np.array_equal(getattr(lean, name), getattr(ref, name)), name
+    assert lean.GRID.any() or lean.HAS_IN.any()
+    for a, b in zip(ga, gb, strict=True):
+        assert a.bit_generator.state == b.bit_generator.state
+    k = np.full(B, int(lean.widths[0]) - 1)
+    lean.cover_next(k, np.ones(B, dtype=bool))
+    ref.cover_next(k, np.ones(B, dtype=bool))
+    for name in ("MODE", "LAST", "GRID", "HAS_IN", "widths"):
+        assert np.array_equal(getattr(lean, name), getattr(ref, name)), name
+    assert [lean.plan(i).times for i in range(B)] == [ref.plan(i).times for i in range(B)]

@@ -22,6 +22,7 @@ over rows (checked to 1e-12).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -39,12 +40,13 @@ from ..features import (
 from ..features import log_scaled_rows as _log_scaled_ufunc
 from ..timing import DoSSchedule, SwitchingSignal
 from .config import LoopConfig, robustness_unsupported
-from .options import AttackerOptions
+from .options import AttackerOptions, DefenderOptions
 from .rows import (
     AttackerChannelObs,
     AttackerFullObs,
     BudgetRows,
     StepOut,
+    mission_plan,
 )
 from .schedule import (
     SAME_PLAN,
@@ -52,8 +54,10 @@ from .schedule import (
     ModePlan,
     RowEvents,
     draw_random_chunks,
+    drawn_in_one_pass,
     lean_events,
     plan_events,
+    plan_from_first_chunk,
 )
 
 
@@ -112,6 +116,32 @@ class _PlanArrays:
         self.width = W
 
 
+class _LeanPlanArrays:
+    """A row's first chunk as :func:`draw_random_chunks` drew it, its tables written at once by
+    :meth:`PlanTables.store_missions`; its :class:`ModePlan` is made from the chunk's switch
+    times (:func:`plan_from_first_chunk`) only when asked for (a later chunk); then it is
+    :class:`_PlanArrays`."""
+
+    def __init__(self, make: Any, width: int) -> None:
+        self._make = make
+        self._plan: ModePlan | None = None
+        self.width = width
+        self.inside: dict[int, list[tuple[float, int]]] = {}
+
+    @property
+    def plan(self) -> ModePlan:
+        if self._plan is None:
+            plan: ModePlan = self._make()
+            self._plan, self.inside = plan, plan._inside
+            return plan
+        return self._plan
+
+    def build(self) -> None:
+        pa = _PlanArrays(self.plan)
+        self.mode, self.last, self.grid, self.inside = pa.mode, pa.last, pa.grid, pa.inside
+        self.width = pa.width
+
+
 class PlanTables:
     """The :class:`ModePlan` of each of ``B`` rows, materialised per instant (rows on the last
     axis, so one instant of every row is one contiguous read): ``MODE[k, i]`` = sigma_i(t_k),
@@ -122,7 +152,7 @@ class PlanTables:
 
     def __init__(self, B: int, width: int) -> None:
         self.B, self.W = B, width
-        self.plans: list[_PlanArrays | None] = [None] * B
+        self.plans: list[_PlanArrays | _LeanPlanArrays | None] = [None] * B
         self.MODE = np.zeros((width, B), dtype=np.int64)
         self.LAST = np.zeros((width, B))
         self.GRID = np.zeros((width, B), dtype=bool)
@@ -160,6 +190,56 @@ class PlanTables:
             ks = [k for k, ins in pa.inside.items() if ins and k < self.W]
             self.HAS_IN[ks, i] = True
 
+    def store_missions(self, rows: Sequence[int], rngs: Sequence[np.random.Generator],
+                       cfg: LoopConfig, opts: DefenderOptions) -> None:
+        """The defender's missions of ``rows`` (:func:`~swq_gym.envs.rows.mission_plan`), drawn
+        from their generators: two-mode ``random`` missions in one pass
+        (:func:`draw_random_chunks`, the same ``random()`` calls) with their tables written
+        for all rows at once, as :class:`_PlanArrays` would write them (a ModePlan per row
+        costs 0.15 ms; tests/test_batched_defender.py pins the two ways together); others one
+        :class:`ModePlan` per row."""
+        lo, hi = opts.mission_gap
+        spread = hi / lo - 1.0
+        tau = cfg.tau_s
+        if not (isinstance(opts.mission, str) and
+                drawn_in_one_pass(opts.mission, cfg.n_modes, cfg.initial_mode, lo, tau,
+                                  list(rngs))):
+            self.store(rows, [mission_plan(cfg, opts, rng) for rng in rngs])
+            return
+        chunk = ModePlan.chunk_periods(cfg.horizon, lo, tau, spread)
+        per_row, T, c, modes = draw_random_chunks(list(rngs), lo, chunk * tau, cfg.initial_mode,
+                                                  spread)
+        keep, key, off = lean_events(T, tau, chunk)
+        ks = (key - (key % 2)) // 2
+        on = key % 2 == 0
+        first = ks + (~on)  # the first instant in the new mode (ModePlan.switch_events)
+        t_ev = np.where(on, ks * tau, ks * tau + off)
+        W = chunk + 1
+        self._grow(W)
+        R = len(rows)
+        e = keep & (first < W)
+        cnt = np.zeros((W, R), dtype=np.int64)
+        np.add.at(cnt, (first[e], c[e]), 1)
+        parity = np.cumsum(cnt, axis=0) % 2  # two modes, alternating from the initial one
+        mode = parity if cfg.initial_mode == 0 else 1 - parity
+        last = np.zeros((W, R))
+        last[first[e], c[e]] = t_ev[e]
+        last = np.maximum.accumulate(last, axis=0)  # switch times increase along a row
+        r = np.asarray(rows, dtype=np.int64)
+        self.widths[r] = W
+        self.MODE[:W, r], self.MODE[W:, r] = mode, mode[-1]
+        self.LAST[:W, r], self.LAST[W:, r] = last, last[-1]
+        self.GRID[:, r] = False
+        g = e & on
+        self.GRID[first[g], r[c[g]]] = True
+        self.HAS_IN[:, r] = False
+        h = keep & ~on & (ks < self.W)
+        self.HAS_IN[ks[h], r[c[h]]] = True
+        for i, times, rng in zip(rows, per_row, rngs, strict=True):
+            self.plans[i] = _LeanPlanArrays(partial(  # picklable (the envs pickle)
+                plan_from_first_chunk, times, "random", lo, tau, cfg.horizon, cfg.n_modes,
+                cfg.initial_mode, rng, spread), W)
+
     def _grow(self, width: int) -> None:
         """Make the per-instant tables at least ``width`` instants long."""
         if width > self.W:
@@ -170,7 +250,7 @@ class PlanTables:
             self.HAS_IN = np.pad(self.HAS_IN, ((0, grow), (0, 0)))
             self.W = width
 
-    def _store_one(self, i: int, pa: _PlanArrays) -> None:
+    def _store_one(self, i: int, pa: Any) -> None:
         self._grow(pa.width)
         w = self.widths[i] = pa.width
         self.MODE[:w, i], self.MODE[w:, i] = pa.mode, pa.mode[-1]

@@ -52,7 +52,6 @@ from .rows import (
     DefenderObs,
     DefenderRealisticObs,
     StepOut,
-    mission_plan,
 )
 
 
@@ -142,7 +141,7 @@ class BatchedDefenderRows(BatchedRows):
             self.loop.reset(rows=np.concatenate([r, r + B]) if self.twinned else r)
         for i, rng in zip(rows, rngs):
             self.rngs[i] = rng
-        self.missions.store(rows, [mission_plan(cfg, o, rng) for rng in rngs])
+        self.missions.store_missions(rows, rngs, cfg, o)
         self.ready[r] = True
         self.k[r] = 0
         self.plant[r] = cfg.initial_mode

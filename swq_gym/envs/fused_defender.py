@@ -53,7 +53,7 @@ from .config import LoopConfig
 from .fused import FusedAttackerRows, fused_unsupported, row_ranges, run_ranges
 from .opponents import GreedyAttack, NoAttack, PeriodicAttack, RandomAttack, SwitchAwareAttack
 from .options import AttackerOptions, DefenderOptions
-from .rows import DefenderObs, DefenderRealisticObs, StepOut, check_batch, mission_plan
+from .rows import DefenderObs, DefenderRealisticObs, StepOut, check_batch
 
 #: uniform draws read ahead per row for the random opponent (given back when unused)
 DRAWS_AHEAD = 256
@@ -210,7 +210,7 @@ class FusedDefenderRows:
             self.switch_times[i] = []
             self.switch_modes[i] = []
             self.stop_reason[i] = ""
-        self.missions.store(rows, [mission_plan(cfg, o, rng) for rng in rngs])
+        self.missions.store_missions(rows, rngs, cfg, o)
         DI = self.DI
         DI[r] = 0
         DI[r, kn.D_DEMAND] = self.missions.MODE[0, r]
