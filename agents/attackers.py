@@ -213,7 +213,7 @@ class SearchAttacker(ScriptedPolicy):
     the switching plan the env has drawn (beyond it, it assumes the plant holds its mode); in
     ``"episode"`` mode also the outcome of whole episodes. It reads them from the bound env,
     not from the observation: each row runs a shadow loop on the fastest reference engine, fed
-    with the jams the env applied (bit for bit the reference loop; the env's fused core equals
+    with the jams the env applied (bit for bit the reference loop; the env's fused engine equals
     it to rounding). It never breaks the budget (the env enforces it too).
     """
 

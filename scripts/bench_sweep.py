@@ -1,6 +1,6 @@
 """Time the issue's sweep benchmark: a 20x20 (tau_D, T) grid x 3 strategies (S1, S2, S3) x 3
 scripted attackers (periodic, switch-aware, max-duration-first) x 10 seeds at the paper's
-horizons (600 periods each), on the batched core, and a reference (CartPole-v1 steps through
+horizons (600 periods each), on the batched engine, and a reference (CartPole-v1 steps through
 ``gym.make``) in the same process.
 
 Usage: ``python scripts/bench_sweep.py [--size 20] [--seeds 10] [--workers 2]``; writes

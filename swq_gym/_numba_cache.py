@@ -134,7 +134,7 @@ KERNEL_SOURCES = SourceSet([
 #: numba options of every kernel: cached on disk, IEEE division (inf and NaN, as numpy does,
 #: never ZeroDivisionError), and no reference counting: the kernels allocate nothing, and
 #: NRT's incref/decref calls on the array arguments took half of the step's time.
-#: They release the GIL, so the fused core can step disjoint row ranges from several threads.
+#: They release the GIL, so the fused engine can step disjoint row ranges from several threads.
 KERNEL_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False,
                                   "nogil": True}
 

@@ -1,4 +1,4 @@
-"""The batched core: ``B`` closed loops of one system, strategy and ``N``, stepped together.
+"""The batched engine: ``B`` closed loops of one system, strategy and ``N``, stepped together.
 
 :class:`BatchLoop` runs the same period as :meth:`swq_gym.loop.ClosedLoop.step` (DESIGN.md; the
 order of the operations is the scalar core's, law by law) on numpy arrays whose *last* axis is
@@ -271,7 +271,7 @@ class BatchLoop:
                  divergence_threshold: float = 1e8, initial_mode: Any = 0, exact: bool = True,
                  history: int = 256, **options: Any) -> None:
         if strategy not in BATCHED:
-            raise OptionError(f"strategy {strategy!r} has no batched core; batched: {BATCHED} "
+            raise OptionError(f"strategy {strategy!r} has no batched engine; batched: {BATCHED} "
                               "(use swq_gym.loop.ClosedLoop rows)")
         if isinstance(batch, bool) or int(batch) != batch or batch < 1:
             raise OptionError(f"batch must be a positive integer, got {batch!r}")

@@ -4,7 +4,7 @@ the same process, never an absolute threshold (the machine is shared and noisy).
 * scalar: ``gym.make("CartPole-v1")`` steps/s vs ``gym.make("SwqDoS-Strategy1-v0")`` steps/s;
 * vector: CartPole's native vector env (``make_vec(..., vectorization_mode="vector_entry_point")``)
   env-steps/s vs ours, both at ``num_envs`` (4096 by default); ours with its default
-  ``threads="auto"`` (the fused core steps row ranges on the usable CPUs; CartPole's env is one
+  ``threads="auto"`` (the fused engine steps row ranges on the usable CPUs; CartPole's env is one
   numpy thread) and with ``threads=1``, both reported;
 * SB3: PPO frames/s with identical settings on both (and MaskablePPO on ours), with one env
   and with 8 envs (SB3's DummyVecEnv for CartPole, our batched env through the SB3 adapter);

@@ -39,7 +39,7 @@ the case functions of ``strategies/origin.py`` (and S2's lost run, ``strategies/
 compiled, the multipliers of the scalar laws read off with ``E = 1`` (BatchLoop's tables, handed
 over by :func:`origin_tables`), the Case 8 rebuild from the ring of the decoder's ranges, and
 the flows of :func:`_flow_period` shared with S1 (S3's passive ``[x; u]`` zero-padded to the
-active layout). Tested against the exact batched core in tests/test_fused_origin.py.
+active layout). Tested against the exact batched engine in tests/test_fused_origin.py.
 
 :func:`s4_period` is :meth:`swq_gym.batch.BatchLoop._step_s4` (with ``_et_receive`` and
 ``_et_rebuild``) for one row: the range laws of ``strategies/s4.py`` compiled (their constants
@@ -446,7 +446,7 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     """Row ``i``: period ``[t_k, t_{k+1})`` with packet ``k`` jammed if ``lost``, plant mode
     ``mode`` = sigma(t_k), a switch exactly at ``t_k`` if ``at``, and ``nins`` switches strictly
     inside, at the offsets ``EV_OFFSET[i, p + s]`` to the modes ``EV_MODE[i, p + s]`` (the switch events
-    of the fused core), the last to ``mode_end``. ``S`` is scratch space, (N_SCRATCH, 2n). The order of
+    of the fused engine), the last to ``mode_end``. ``S`` is scratch space, (N_SCRATCH, 2n). The order of
     the operations is ``BatchLoop._step_s1``'s, line by line; nothing is allocated. Returns
     ``||x(t_{k+1})||_inf``, which the stop rules use."""
     n, m, H = ipar[0], ipar[1], ipar[2]

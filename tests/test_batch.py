@@ -1,4 +1,4 @@
-"""swq_gym.batch: the batched core against the scalar core, row by row, bit for bit.
+"""swq_gym.batch: the batched engine against the scalar core, row by row, bit for bit.
 
 The scalar :class:`~swq_gym.loop.ClosedLoop` is the reference (its laws are tested against the
 lemmas elsewhere); :class:`~swq_gym.batch.BatchLoop` with ``exact=True`` must reproduce every
@@ -182,7 +182,7 @@ def test_stopped_rows_are_frozen_and_reset() -> None:
 
 
 def test_errors_name_the_culprit() -> None:
-    with pytest.raises(OptionError, match="no batched core"):
+    with pytest.raises(OptionError, match="no batched engine"):
         BatchLoop("B", "S9", 3)
     with pytest.raises(OptionError, match="batch"):
         BatchLoop("A", "S1", 3, batch=0)

@@ -1,9 +1,9 @@
-"""The defender vector env on the batched core (issue 16, swq_gym/envs/batched_defender.py)
-against the rows core (one reference ClosedLoop and its twin per row): every strategy, both
+"""The defender vector env on the batched engine (issue 16, swq_gym/envs/batched_defender.py)
+against the rows engine (one reference ClosedLoop and its twin per row): every strategy, both
 observation presets, each reward, the batchable opponents, several seeds and random actions,
 episodes that end (divergence, truncation) and their autoresets; masks, observations,
 terminations, truncations and infos bit for bit, rewards bit for bit but ``"quadratic"``'s
-(to 1e-12); and the errors for what the batched core does not run."""
+(to 1e-12); and the errors for what the batched engine does not run."""
 
 from __future__ import annotations
 
@@ -187,7 +187,7 @@ def test_batched_defender_order_and_trace_errors() -> None:
 
 
 def test_batched_defender_fast_products_stay_close() -> None:
-    """``exact=False``: grouped products, equal to the rows core to rounding."""
+    """``exact=False``: grouped products, equal to the rows engine to rounding."""
     a = _make(DEFENDER_IDS["S1"], 3, "batched", exact=False, obs="full", max_episode_steps=500)
     b = _make(DEFENDER_IDS["S1"], 3, "rows", obs="full", max_episode_steps=500)
     a.reset(seed=1)

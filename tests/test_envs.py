@@ -222,7 +222,7 @@ def test_fuzz_divergence_terminates_with_reason_and_finite_values() -> None:
 
 @pytest.mark.parametrize("exact", [True, False])
 def test_fuzz_batched_vector_env_finite_budget_kept_divergence_reported(exact: bool) -> None:
-    """The batched core under long random and always-jam actions: observations and rewards stay
+    """The batched engine under long random and always-jam actions: observations and rewards stay
     finite, applied jams keep every row's budget, and unbounded jamming (a second env, no
     budget, low threshold) ends rows with a divergence reason and the bonus in the infos."""
     n = 6
@@ -455,8 +455,8 @@ def test_bad_actions_and_order() -> None:
 
 
 # --------------------------------------------------------------------------- vector env
-#: (vector core, scalar core) pairs whose trajectories are bit for bit equal: the fused core
-#: against itself row by row, the batched core against the reference rows
+#: (vector core, scalar core) pairs whose trajectories are bit for bit equal: the fused engine
+#: against itself row by row, the batched engine against the reference rows
 CORE_PAIRS = [("auto", "auto"), ("batched", "rows")]
 
 
@@ -536,7 +536,7 @@ def test_vector_matches_scalar_with_terminations(name: str) -> None:
 ])
 def test_s4_vector_env_on_the_batched_core_matches_scalar_rows(name: str, kwargs: dict) -> None:
     """S4-TT and S4-ET (no ACK): the batched vector core (the default) against scalar envs on
-    the reference rows core, with the paper's intermittent budget or none (long jams, so
+    the reference rows engine, with the paper's intermittent budget or none (long jams, so
     divergence terminations and S4-ET zoom-outs heard of late)."""
     _parity(ATTACKER_IDS[name], [3, 5, 7, 11, 13], 130, ("batched", "rows"),
             max_episode_steps=50, **kwargs)
@@ -568,8 +568,8 @@ def test_batched_vector_env_pickles_mid_episode() -> None:
 
 
 def test_vector_core_choice() -> None:
-    """The attacker vector env runs on the fused core where it applies (S1, S1-cor, S2, S3),
-    else on the batched core (S4-TT, S4-ET), else on
+    """The attacker vector env runs on the fused engine where it applies (S1, S1-cor, S2, S3),
+    else on the batched engine (S4-TT, S4-ET), else on
     scalar rows; the parity tests above run each against the scalar env."""
     def make(sid: str, **kw):
         return gym.make_vec(sid, num_envs=3, vectorization_mode="vector_entry_point", **kw)
@@ -657,7 +657,7 @@ def test_vector_env_api() -> None:
 
 @pytest.mark.parametrize("core", ["fused", "batched", "rows"])
 def test_vector_step_arrays_belong_to_the_caller(core: str) -> None:
-    """What a step returns is never shared with the env (the fused core's arrays are handed
+    """What a step returns is never shared with the env (the fused engine's arrays are handed
     out uncopied, so they must be fresh): overwriting every returned array changes nothing."""
     kw = dict(num_envs=4, vectorization_mode="vector_entry_point", max_episode_steps=5)
     a, b = (gym.make_vec("SwqDoS-Strategy1-v0", engine=core, **kw) for _ in range(2))

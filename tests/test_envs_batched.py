@@ -38,7 +38,7 @@ def _given_signal(tau: float) -> SwitchingSignal:
 @pytest.mark.parametrize("switching", ["random", "random-spread0", "given", "periodic",
                                        "corollary"])
 def test_batched_plans_walk_as_the_mode_plan(switching: str) -> None:
-    """The batched core's events (one list for every row when the law draws nothing, drawn by
+    """The batched engine's events (one list for every row when the law draws nothing, drawn by
     draw_random_chunks for random switching, from ModePlan otherwise) against ModePlan.current /
     advance with the same generators, per period: sigma(t_k), the switches inside, the switch at
     t_k, the last switch time; past the first drawn chunk, with rows reset together and out of

@@ -1,7 +1,7 @@
 """Fidelity kept (issue 16, item 4): the same commands give the same trajectories, bit for bit.
 
 ``tests/data/fidelity`` holds reference traces of every engine (the reference simulator, the
-``swq-gym simulate`` command, the batched core exact and fast, the attacker envs scalar and
+``swq-gym simulate`` command, the batched engine exact and fast, the attacker envs scalar and
 vector on every core, the defender envs) on the paper's (example, strategy) pairs, seeds 0-2,
 written by ``scripts/save_traces.py`` (docs/fidelity.md). Each manifest entry is replayed here
 with the same function of the same arguments (``save_traces.run_entry``) and every array must

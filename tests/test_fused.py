@@ -1,7 +1,7 @@
 """The fused attacker core (swq_gym/envs/fused.py, swq_gym/kernels.py) against the reference.
 
-The reference is the batched core with exact products, whose rows are bit for bit the scalar
-ClosedLoop (tests/test_batch.py). The fused core uses plain loops and its own split flows (a
+The reference is the batched engine with exact products, whose rows are bit for bit the scalar
+ClosedLoop (tests/test_batch.py). The fused engine uses plain loops and its own split flows (a
 table of scipy's expm times a Taylor series), so states agree to rounding; every discrete event (the budget, jams, blocked jams, the
 encoder's case, terminations) must be the same.
 """
@@ -176,7 +176,7 @@ def _given_signal(tau: float) -> SwitchingSignal:
 @pytest.mark.parametrize("switching", ["random", "given", "periodic", "random-spread0",
                                        "corollary"])
 def test_switch_events_walk_as_the_mode_plan(switching: str) -> None:
-    """The fused core's switch events (drawn by draw_random_chunks for random switching, from
+    """The fused engine's switch events (drawn by draw_random_chunks for random switching, from
     ModePlan otherwise) against the reference walk of ModePlan.current / advance with the same
     generators: what the events give per period (FusedAttackerRows.periods), what the kernel
     keeps per row as it steps (sigma(t_k), the switch at t_k, the last switch time), past the
@@ -301,9 +301,9 @@ def test_threads_option() -> None:
             make(threads=bad)
     with pytest.raises(OptionError, match="threads=4 is more than the 3 rows"):
         make(threads=4)
-    with pytest.raises(OptionError, match="only the fused core"):
+    with pytest.raises(OptionError, match="only the fused engine"):
         make(threads=2, engine="batched")
-    with pytest.raises(OptionError, match="only the fused core"):
+    with pytest.raises(OptionError, match="only the fused engine"):
         gym.make_vec("SwqDoS-Strategy4ET-v0", num_envs=3,
                      vectorization_mode="vector_entry_point", threads=2,
                      strategy_options={"et_decoder": "as-printed"})  # not fused: batched

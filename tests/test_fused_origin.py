@@ -1,6 +1,6 @@
-"""The fused core's Strategies 2 and 3 (swq_gym/kernels.py ``origin_period``) against the reference.
+"""The fused engine's Strategies 2 and 3 (swq_gym/kernels.py ``origin_period``) against the reference.
 
-As tests/test_fused.py does for S1: the reference is the batched core with exact products, whose
+As tests/test_fused.py does for S1: the reference is the batched engine with exact products, whose
 rows are bit for bit the scalar ClosedLoop (tests/test_batch.py). The kernel's products are
 plain loops and its split flows a table of scipy's expm times a Taylor series, so states and
 ranges agree to rounding; every discrete event - the budget, jams, blocked jams, the encoder's
@@ -30,7 +30,7 @@ from swq_gym.timing import SwitchingSignal
 def _run_pair(strategy: str, B: int = 12, steps: int | None = None, seed: int = 1,
               p_jam: float = 0.5, close_for: int | None = None,
               **kw: Any) -> tuple[Any, Any, Counter]:
-    """Step the fused and the reference core with the same seeds and actions (``close_for``:
+    """Step the fused and the reference engine with the same seeds and actions (``close_for``:
     compare the states, rewards and observations over the first that many periods only; the
     discrete events and the ranges always); returns both and
     what the episodes reached: ``enc<case>`` (the encoder's cases), ``dec8`` (decoder Case 8
@@ -179,9 +179,9 @@ def test_rows_do_not_depend_on_the_batch(strategy: str) -> None:
 
 @pytest.mark.parametrize("env_id", ["SwqDoS-Strategy2-v0", "SwqDoS-Strategy3-v0"])
 def test_envs_default_to_the_fused_core(env_id: str) -> None:
-    """Scalar and vector: "auto" is the fused core; "rows" / "batched" still select the others;
+    """Scalar and vector: "auto" is the fused engine; "rows" / "batched" still select the others;
     the scalar fused env follows the reference rows env (same seed and actions) to rounding,
-    and its trace replays the episode on the reference core."""
+    and its trace replays the episode on the reference engine."""
     assert fused_unsupported(attacker_setup("S2")[0]) == ""
     fused, rows = gym.make(env_id), gym.make(env_id, engine="rows")
     assert fused.unwrapped.engine_kind == "fused" and rows.unwrapped.engine_kind == "rows"

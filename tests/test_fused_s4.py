@@ -1,6 +1,6 @@
-"""The fused core's Strategy 4 (swq_gym/kernels.py ``s4_period``) against the reference.
+"""The fused engine's Strategy 4 (swq_gym/kernels.py ``s4_period``) against the reference.
 
-As tests/test_fused_origin.py does for S2 and S3: the reference is the batched core with exact
+As tests/test_fused_origin.py does for S2 and S3: the reference is the batched engine with exact
 products (whose rows are bit for bit the scalar ClosedLoop, tests/test_batch_s4.py). States and
 ranges agree to rounding; every discrete event - the budget, jams, blocked jams, the TT
 Scenario / ET case of each period (the ET zoom-outs), deliveries, saturation, uniformity, the
@@ -40,7 +40,7 @@ from swq_gym.timing import SwitchingSignal
 def _run_pair(strategy: str, B: int = 12, steps: int = 150, seed: int = 1,
               p_jam: float = 0.5, close_for: int | None = None, lockstep: bool = False,
               **kw: Any) -> tuple[Any, Any, Counter]:
-    """Step the fused and the reference core with the same seeds and actions (``close_for``:
+    """Step the fused and the reference engine with the same seeds and actions (``close_for``:
     compare states, rewards and observations free-running over the first that many periods,
     then in lockstep; ``lockstep``: from the start): in lockstep, after each period the states
     are compared and the reference's ``x(t_{k+1})`` handed to the fused rows, so that each
@@ -251,9 +251,9 @@ def test_as_printed_et_decoder_stays_on_the_batched_core() -> None:
 
 @pytest.mark.parametrize("env_id", ["SwqDoS-Strategy4TT-v0", "SwqDoS-Strategy4ET-v0"])
 def test_envs_default_to_the_fused_core(env_id: str) -> None:
-    """Scalar and vector: "auto" is the fused core; "rows" / "batched" still select the others;
+    """Scalar and vector: "auto" is the fused engine; "rows" / "batched" still select the others;
     the scalar fused env follows the reference rows env (same seed and actions) to rounding,
-    and its trace replays the episode on the reference core."""
+    and its trace replays the episode on the reference engine."""
     fused, rows = gym.make(env_id), gym.make(env_id, engine="rows")
     assert fused.unwrapped.engine_kind == "fused" and rows.unwrapped.engine_kind == "rows"
 

@@ -1,4 +1,4 @@
-"""The compiled pieces of :mod:`swq_gym.kernels` and the fused core's feature helpers, against
+"""The compiled pieces of :mod:`swq_gym.kernels` and the fused engine's feature helpers, against
 independent references: the split flows against scipy's ``expm`` through the reference
 :class:`~swq_gym.flows.Flows`, the ``log1p`` identity against libm's ``log1p``."""
 

@@ -118,12 +118,12 @@ def test_first_lost_and_fresh_after_on_scalars_and_arrays() -> None:
 @pytest.mark.parametrize("name", ["synchronous", "encoder_case", "encoder_premise",
                                   "decoder_case", "first_lost", "fresh_after"])
 def test_both_engines_call_the_one_function(name: str) -> None:
-    """The batched core holds the origin module's function itself, not a copy."""
+    """The batched engine holds the origin module's function itself, not a copy."""
     assert getattr(batch, name) is getattr(origin, name)
 
 
 def test_s2_run_length_premise_is_one_function() -> None:
-    """Assumption "Maximum DoS attack interval": the scalar encoder and the batched core use
+    """Assumption "Maximum DoS attack interval": the scalar encoder and the batched engine use
     the same two functions, on Python values and on arrays alike."""
     import numpy as np
 

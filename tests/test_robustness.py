@@ -75,7 +75,7 @@ def test_all_options_off_is_no_option(case):
 
 
 def test_env_defaults_unchanged_and_on_the_fast_core():
-    """Env keywords at 0 keep the fused core and its trajectory."""
+    """Env keywords at 0 keep the fused engine and its trajectory."""
     a = gym.make("SwqDoS-Strategy1-v0")
     b = gym.make("SwqDoS-Strategy1-v0", mismatch=0.0, noise=0.0, disturbance=0.0,
                  range_floor=0.0)

@@ -80,7 +80,7 @@ class AttackSetting:
         return row, st, bool(jamming[0])
 
     def replay(self, jam: np.ndarray) -> Trace:
-        """``simulate`` over ``len(jam)`` periods with this mask (the reference core)."""
+        """``simulate`` over ``len(jam)`` periods with this mask (the reference engine)."""
         K = int(np.asarray(jam).size)
         lost = np.zeros(K + 1, dtype=bool)
         lost[:K] = np.asarray(jam, dtype=bool)

@@ -256,7 +256,7 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       plant's ``A_i``, ``B_i`` that the strategies do not know, a bounded jump of the state
       after each period, bounded noise on what the encoder measures, a floor under every
       quantizer range), drawn from children of the episode's generator. Any of them on: the
-      env runs the reference rows core (``engine="fused"`` is then an error).
+      env runs the reference rows engine (``engine="fused"`` is then an error).
     * ``engine``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
       ``"fused"`` (S1, S1-cor, S2, S3, S4-TT and S4-ET with the budgets of
       :func:`~swq_gym.envs.fused.budget_parts` or none, no rendering: budget,

@@ -1,13 +1,13 @@
-"""The attacker rows of the vector env on the batched core (:class:`~swq_gym.batch.BatchLoop`),
+"""The attacker rows of the vector env on the batched engine (:class:`~swq_gym.batch.BatchLoop`),
 and the shell that the batched attacker and defender cores share.
 
 :class:`BatchedAttackerRows` is :class:`~swq_gym.envs.rows.AttackerRows` with every per-row
 Python step replaced by numpy over rows: the closed loops are one :class:`BatchLoop` (S1, S1-cor,
 S2, S3, S4-TT, S4-ET), the switching plans are each row's switch events walked over rows
 (:class:`~swq_gym.envs.schedule.RowEvents`), and observations, masks and rewards are computed
-for all rows at once. Nothing about the physics is new: the loop is the batched core, the
+for all rows at once. Nothing about the physics is new: the loop is the batched engine, the
 switching signals come from the same :class:`~swq_gym.envs.schedule.ModePlan` draws, the budget
-is the same batched API. The defender's batched core (:mod:`swq_gym.envs.batched_defender`) is
+is the same batched API. The defender's batched engine (:mod:`swq_gym.envs.batched_defender`) is
 built on the shared pieces (:class:`BatchedRows`, :class:`PlanTables`, :func:`make_batch_loop`,
 :class:`Columns`).
 
@@ -70,7 +70,7 @@ def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool,
                     history: int | None = None) -> Engine:
     """``rows`` closed loops of ``cfg`` on the batched engine (:func:`swq_gym.engine.make_engine`,
     ``engine="batched"``: a :class:`~swq_gym.batch.BatchLoop`; an ``OptionError`` for the
-    robustness options, which only the reference rows core runs). The shells read it through
+    robustness options, which only the reference rows engine runs). The shells read it through
     the :class:`~swq_gym.engine.Engine` interface alone.
 
     The decoder's ring holds 256 instants (a Case 8 rebuild reaching further back stops the row,
@@ -264,7 +264,7 @@ class PlanTables:
     def cover_next(self, k: np.ndarray, active: np.ndarray) -> None:
         """``active`` rows at instant ``k_i`` whose plan ends there (instant ``k_i + 1`` not
         drawn yet): draw their next chunk, where and as :meth:`ModePlan.advance` draws it (only
-        rows that step: a row waiting for its reset draws nothing, as in the rows core)."""
+        rows that step: a row waiting for its reset draws nothing, as in the rows engine)."""
         late = (k + 2 > self.widths) & active
         if not late.any():
             return

@@ -1,11 +1,11 @@
-"""The defender rows of the vector env on the batched core (:class:`~swq_gym.batch.BatchLoop`).
+"""The defender rows of the vector env on the batched engine (:class:`~swq_gym.batch.BatchLoop`).
 
 :class:`BatchedDefenderRows` is :class:`~swq_gym.envs.rows.DefenderRows` with the per-row Python
 step replaced by numpy over rows (issue 16). The ``B`` closed loops and, with
 ``reward="excess"``, their ``B`` attack-free twins are the rows of one :class:`BatchLoop` of
 ``2B`` rows (row ``B + i`` is row ``i``'s twin: the same plant modes and switches, every packet
 delivered), so one batched period steps both. The missions are the same
-:class:`~swq_gym.envs.schedule.ModePlan` draws as the rows core's, materialised per instant
+:class:`~swq_gym.envs.schedule.ModePlan` draws as the rows engine's, materialised per instant
 (:class:`~swq_gym.envs.batched.PlanTables`); the defender's switch at ``t_k`` (action 1 where
 the dwell time is kept and another mode is demanded) is a ``switch_at`` of both rows; the
 opponent acts on the core's arrays (the scripted attackers of :mod:`swq_gym.envs.opponents` that
@@ -13,14 +13,14 @@ declare ``batchable``); observations (:class:`~swq_gym.envs.rows.DefenderObs` an
 :class:`~swq_gym.envs.rows.DefenderRealisticObs`' layouts) and rewards are computed over rows.
 Nothing of the physics is new, and no law is touched.
 
-Parity with the rows core (tests/test_batched_defender.py): with ``exact=True`` (the default)
+Parity with the rows engine (tests/test_batched_defender.py): with ``exact=True`` (the default)
 the trajectories - states, ranges, modes, switches, blocked switches, jams, terminations and
 their reasons - and the observations are bit for bit those of :class:`DefenderRows` rows with
 the same seeds and actions, and so are the rewards of ``reward="excess"`` and ``"growth"``
 (the same operations in the same order, elementwise). ``reward="quadratic"``'s ``x' Q x`` is
 one ``einsum`` over rows instead of a product per row: equal to 1e-12 (relative).
 
-Not batched (``engine="auto"`` then runs the rows core; ``engine="batched"`` is an
+Not batched (``engine="auto"`` then runs the rows engine; ``engine="batched"`` is an
 ``OptionError`` naming the reason): the robustness options, rendering, and opponents that read
 a row's :class:`~swq_gym.loop.ClosedLoop` or its attacker observation (``"search"``, a trained
 model) or any opponent object without ``batchable = True``.
@@ -189,7 +189,7 @@ class BatchedDefenderRows(BatchedRows):
                                     active)
         k = self.k
         # the mission's next chunk is drawn after the opponent's draws of this period, as
-        # ModePlan.advance draws it in the rows core
+        # ModePlan.advance draws it in the rows engine
         self.missions.cover_next(k, active)
         demand_now = self.demand
         if switch.any():

@@ -265,11 +265,11 @@ def resolve_loop_config(
 
 
 def robustness_unsupported(cfg: LoopConfig) -> str:
-    """Why an engine without the robustness options (the batched and fused cores) cannot run
-    ``cfg`` ("" if none is on): they run on the reference rows core only."""
+    """Why an engine without the robustness options (the batched and fused engines) cannot run
+    ``cfg`` ("" if none is on): they run on the reference rows engine only."""
     if cfg.robustness is None:
         return ""
-    return (f"robustness options ({cfg.robustness.describe()}; only the reference rows core, "
+    return (f"robustness options ({cfg.robustness.describe()}; only the reference rows engine, "
             "swq_gym.loop.ClosedLoop, runs them)")
 
 

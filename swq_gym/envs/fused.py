@@ -21,11 +21,11 @@ Rows are independent (the same compiled code runs row after row), so row ``i`` o
 is bit for bit a scalar env with the same seed and actions, and a step can run as contiguous
 row ranges on several threads with the same results (``threads``; the kernel releases the GIL,
 each thread has its own scratch space, and every row is checked before any range runs).
-Against the reference core (one :class:`~swq_gym.loop.ClosedLoop` per row, ``engine="rows"``)
+Against the reference engine (one :class:`~swq_gym.loop.ClosedLoop` per row, ``engine="rows"``)
 the trajectories agree to rounding:
 the budget, the jams and every discrete event are the same, states and ranges agree to about
 1e-12 relative (tests/test_fused.py, tests/test_fused_origin.py, tests/test_fused_s4.py).
-Where the fused core does not apply (other budgets, S4-ET's as-printed decoder, robustness
+Where the fused engine does not apply (other budgets, S4-ET's as-printed decoder, robustness
 options, rendering: :func:`fused_unsupported`), the envs use the batched or the row cores.
 
 Switching plans are drawn per row at reset, with the same draws as the other cores
@@ -92,7 +92,7 @@ from .schedule import (
     plan_events,
 )
 
-#: strategies the fused core runs, and their code in the kernel's int parameters
+#: strategies the fused engine runs, and their code in the kernel's int parameters
 FUSED_STRATEGIES = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
 _KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3,
          "S4-TT": kn.KIND_S4_TT, "S4-ET": kn.KIND_S4_ET}
@@ -101,7 +101,7 @@ _TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables, kn.KIND_S3: k
 
 
 def fused_unsupported(cfg: LoopConfig) -> str:
-    """Why the fused core cannot run this configuration ("" if it can)."""
+    """Why the fused engine cannot run this configuration ("" if it can)."""
     why = robustness_unsupported(cfg)
     if why:
         return why
@@ -152,7 +152,7 @@ def usable_cpus() -> int:
 
 
 def resolve_threads(threads: int | str, batch: int) -> int:
-    """How many threads step a fused core of ``batch`` rows: ``"auto"`` (the usable CPUs, with
+    """How many threads step a fused engine of ``batch`` rows: ``"auto"`` (the usable CPUs, with
     at least :data:`MIN_ROWS_PER_THREAD` rows each, at least one thread) or a positive integer
     no larger than ``batch``."""
     if isinstance(threads, str):
@@ -268,8 +268,8 @@ class FusedAttackerRows(LazyPlans):
         self.tau_s = cfg.tau_s
         self.n_x, self.n_modes = n, _ = cfg.system.n_x, cfg.n_modes
         self.history = opts.channel_history if opts.obs == "channel" else 0
-        # the constants, validated and built as the batched core does
-        # (and with the ring the batched core keeps: S4-ET's covers an episode)
+        # the constants, validated and built as the batched engine does
+        # (and with the ring the batched engine keeps: S4-ET's covers an episode)
         # the constants tables are read off a batched loop's internals (not the Engine interface)
         proto = cast(BatchLoop, make_batch_loop(cfg, 1, exact=True) if ring is None else
                      make_batch_loop(cfg, 1, exact=True, history=ring))
@@ -683,8 +683,8 @@ class FusedAttackerRows(LazyPlans):
 
     def trace(self, i: int) -> Any:
         """Row ``i``'s episode so far as a :class:`~swq_gym.loop.Trace`, by replaying its
-        switching plan and its applied jams on the reference core (one
-        :class:`~swq_gym.loop.ClosedLoop`): the fused core keeps no per-instant history, and
+        switching plan and its applied jams on the reference engine (one
+        :class:`~swq_gym.loop.ClosedLoop`): the fused engine keeps no per-instant history, and
         the replay equals its trajectory to rounding (tests/test_fused.py)."""
         K = int(self.I[i, kn.PERIOD])
         if not self.ready[i]:

@@ -473,7 +473,7 @@ class FusedDefenderRows:
 
     def trace(self, i: int) -> Any:
         """Row ``i``'s episode so far as a :class:`~swq_gym.loop.Trace`, by replaying its
-        switches and jams on the reference core (as
+        switches and jams on the reference engine (as
         :meth:`~swq_gym.envs.fused.FusedAttackerRows.trace`)."""
         if not self.ready[i]:
             raise RuntimeError("call reset() first")

@@ -36,11 +36,11 @@ class Opponent(Protocol):
     """A DoS attacker facing the defender: which rows it wants to jam this period.
 
     An opponent with the class attribute ``batchable = True`` reads only fields that both the
-    rows core (:class:`~swq_gym.envs.rows.DefenderRows`: per-row lists) and the batched core
+    rows engine (:class:`~swq_gym.envs.rows.DefenderRows`: per-row lists) and the batched engine
     (:class:`~swq_gym.envs.batched_defender.BatchedDefenderRows`: (B,) arrays) have: ``B``,
     ``k``, ``plant``, ``demand``, ``ctrl``, ``last_switch_t``, ``delivered``, ``jamming``,
     ``rngs``, ``tau_s``, ``cfg``, ``opts``, ``allowed_jam()``, ``switch_allowed()``; the
-    defender vector env then runs it on the batched core. Others run on the rows core.
+    defender vector env then runs it on the batched engine. Others run on the rows engine.
     """
 
     def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray: ...

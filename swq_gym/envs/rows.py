@@ -1,14 +1,14 @@
 """The reference shell: a batch of :class:`~swq_gym.loop.ClosedLoop` rows, under the scalar
 defender env, the S2-S4 scalar attacker envs and every env made with ``engine="rows"`` (and the
-defender vector envs the batched core cannot run: robustness options, rendering, the search or
+defender vector envs the batched engine cannot run: robustness options, rendering, the search or
 a model opponent).
 
 :class:`AttackerRows` and :class:`DefenderRows` hold ``B`` closed loops (one per env row; the
 physics is the core's, never copied) and the DoS budget as batched arrays
 (``Budget.init_state(B)``, ``allowed_with``, ``advance_with``, ``observe``). The scalar envs use
-``B = 1``. By default the S1 / S1-cor attacker envs run on the fused core
+``B = 1``. By default the S1 / S1-cor attacker envs run on the fused engine
 (:mod:`swq_gym.envs.fused`, equal to these rows to rounding; tests/test_fused.py) and the
-S2-S4 attacker vector envs on the batched core (:mod:`swq_gym.envs.batched`, whose rows are
+S2-S4 attacker vector envs on the batched engine (:mod:`swq_gym.envs.batched`, whose rows are
 these rows bit for bit; tests/test_envs.py), and the defender vector envs on the batched
 defender core (:mod:`swq_gym.envs.batched_defender`, bit for bit these rows and their twins;
 tests/test_batched_defender.py).

@@ -1,9 +1,9 @@
 """Vector envs: ``num_envs`` rows of the cores the scalar envs use (one row there).
 
-The attacker vector env runs on the fused core (S1, S1-cor, S2, S3, S4-TT, S4-ET:
-:mod:`swq_gym.envs.fused`), the batched core (where the fused one does not apply, e.g. S4-ET's
+The attacker vector env runs on the fused engine (S1, S1-cor, S2, S3, S4-TT, S4-ET:
+:mod:`swq_gym.envs.fused`), the batched engine (where the fused one does not apply, e.g. S4-ET's
 as-printed decoder: :mod:`swq_gym.envs.batched`) or reference rows (one
-:class:`~swq_gym.loop.ClosedLoop` per row); the defender vector env on the batched core
+:class:`~swq_gym.loop.ClosedLoop` per row); the defender vector env on the batched engine
 (:mod:`swq_gym.envs.batched_defender`) or reference rows. The DoS budget is one set of
 batched arrays; observations, masks and rewards are computed for all rows at once.
 Autoreset is ``AutoresetMode.NEXT_STEP`` (Gymnasium 1.x's default): the step after a row ends
@@ -270,10 +270,10 @@ VECTOR_ENGINES = ("auto", "fused", "batched", "rows")
 class SwqAttackerVectorEnv(_SwqVectorEnv):
     """``num_envs`` attacker envs (:class:`~swq_gym.envs.attacker.SwqAttackerEnv`) in one
     batch; the same keyword arguments, plus ``max_episode_steps``, ``engine`` (:data:`VECTOR_ENGINES`; a
-    row of the default, the fused core for S1-S4, is bit for bit the scalar env with the
+    row of the default, the fused engine for S1-S4, is bit for bit the scalar env with the
     same seed, whose default core is the same) and ``exact`` (``engine="batched"`` only: BLAS-exact
     products, default True, trajectories bit for bit those of ``engine="rows"`` scalar envs; False:
-    grouped products, equal to rounding) and ``threads`` (the fused core only: ``"auto"``, the
+    grouped products, equal to rounding) and ``threads`` (the fused engine only: ``"auto"``, the
     default, steps contiguous row ranges on the usable CPUs, at least
     :data:`~swq_gym.envs.fused.MIN_ROWS_PER_THREAD` rows each, so one thread below 1024 rows;
     or a number; rows are independent, so trajectories do not depend on it, bit for bit).
@@ -311,14 +311,14 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
                               "render; use engine='rows' (or 'auto') with render_mode")
         kind = choose_fused(self.cfg, core, render_mode) if core in ("auto", "fused") \
             else ""
-        if not kind:  # robustness options run on the rows core only (batched: an error)
+        if not kind:  # robustness options run on the rows engine only (batched: an error)
             use_batch = batched and render_mode is None and core != "rows" and \
                 (core == "batched" or not robustness_unsupported(self.cfg))
             kind = "batched" if use_batch else "rows"
         self.engine_kind = kind
         B = int(num_envs)
         if kind != "fused" and n_threads > 1 and threads != "auto":
-            raise OptionError(f"threads={threads}: only the fused core (S1-S4, without "
+            raise OptionError(f"threads={threads}: only the fused engine (S1-S4, without "
                               f"rendering) steps rows on several threads; this env runs the "
                               f"{kind} core, so use threads=1 or 'auto'")
         self._core: Any = FusedAttackerRows(self.cfg, B, self.opts, n_threads) \

@@ -162,7 +162,7 @@ def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
         for res in compares[s]:
             res.pop("evaluations")
         timing[f"evaluate_{s}"] = time.perf_counter() - t1
-    # (d) a sweep on the batched core (8x8 grid, the attack-free baseline and four attackers)
+    # (d) a sweep on the batched engine (8x8 grid, the attack-free baseline and four attackers)
     t1 = time.perf_counter()
     sw = sweep("tauD-T", ["S1", "S2", "S3"],
                ["none", "periodic", "random", "switch-aware", "max-duration-first"],

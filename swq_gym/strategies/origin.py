@@ -116,7 +116,7 @@ def decoder_acks(k: Elementwise, ack_now: Elementwise,
                  delivered: Elementwise) -> tuple[Elementwise, Elementwise]:
     """The decoder's view of the ACKs after receiving at ``t_k``: ``(ACK_{t_{k-1}}, ACK_{t_k})``
     with ``ACK_{t_k}`` = packet ``k`` arrived; at ``k = 0`` the previous one is taken as 1 (no
-    loss before the start). Written once for the scalar decoder and the batched core."""
+    loss before the start). Written once for the scalar decoder and the batched engine."""
     return select(k > 0, ack_now, True), delivered
 
 
