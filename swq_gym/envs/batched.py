@@ -210,8 +210,7 @@ class PlanTables:
         per_row, T, c, modes = draw_random_chunks(list(rngs), lo, chunk * tau, cfg.initial_mode,
                                                   spread)
         keep, key, off = lean_events(T, tau, chunk)
-        ks = (key - (key % 2)) // 2
-        on = key % 2 == 0
+        ks, on = key // 2, key % 2 == 0  # key = 2 ks + (not on)
         first = ks + (~on)  # the first instant in the new mode (ModePlan.switch_events)
         t_ev = np.where(on, ks * tau, ks * tau + off)
         W = chunk + 1

@@ -44,7 +44,7 @@ from .. import kernels as kn
 from .._numba_cache import COMPILED, compile_notice
 from .._types import FloatArray
 from ..errors import OptionError
-from ..features import dwell_kept_rows, dwell_threshold, since_switch_rows
+from ..features import dwell_threshold
 from ..kernels import defender_observe, defender_ready, defender_step
 from ..rules import switch_allowed_rows
 from ..timing import DoSSchedule, SwitchingSignal
@@ -366,19 +366,10 @@ class FusedDefenderRows:
         """(B,) bool: jamming the next period keeps the budget."""
         return self.loops.I[: self.B, kn.ALLOWED] == 1
 
-    def dwell_ok(self) -> np.ndarray:
-        """(B,) bool: the dwell time since the last switch has passed."""
-        return dwell_kept_rows(self.k, self.tau_s, self.last_switch_t,  # type: ignore[no-any-return]
-                               self.dpar[kn.DP_DWELL])
-
     def switch_allowed(self) -> np.ndarray:
         """(B,) bool: switching to the demanded mode now keeps the dwell time and changes mode."""
         return switch_allowed_rows(self.k, self.tau_s, self.last_switch_t,  # type: ignore[no-any-return]
                                    self.dpar[kn.DP_DWELL], self.demand, self.plant)
-
-    def since_switch(self, i: int) -> float:
-        return float(since_switch_rows(self.k[i:i + 1], self.tau_s, self.last_switch_t[i:i + 1],
-                                       self.cfg.tau_d)[0])
 
     def _col(self, c: int) -> np.ndarray:
         return self.loops.I[: self.B, c].astype(np.int64)
