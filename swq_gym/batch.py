@@ -956,19 +956,7 @@ class BatchLoop:
         ring, sw = self.hist_range, self.dec_switch_hist
         oldest = k.copy()  # per row, the oldest instant read from the ring (E_j, j < 0: E_0)
         if self.et_decoder == "replay":
-            def E_at(j: np.ndarray) -> FloatArray:
-                np.minimum(oldest, np.where(j >= 0, j, k), out=oldest)
-                return np.where(j >= 0, ring[j % H, R], E0)
-
-            def set_E(j: np.ndarray, value: FloatArray, where: Any) -> None:
-                w = np.broadcast_to(np.asarray(where, dtype=bool), R.shape)
-                ring[j[w] % H, R[w]] = value[w]
-
-            def switch_at(j: np.ndarray) -> np.ndarray:
-                np.minimum(oldest, j, out=oldest)
-                return sw[j % H, R]
-
-            et_replay(E_at, set_E, switch_at, zR, k, c, fl)
+            oldest = et_replay(ring, sw, R, zR, k, c, E0, fl)
         else:
             for idx, (r, zz, kk) in enumerate(zip(R.tolist(), zR.tolist(), k.tolist())):
                 def E_row(j: int, r: int = r, idx: int = idx) -> float:

@@ -76,7 +76,6 @@ from .features import (  # compiled features, inlined into the kernels below
 )
 from .quantizer import FLOOR_STOP
 from .rules import periodic_wants, random_wants, switch_allowed, switch_aware_wants
-from .strategies.base import floored
 from .strategies.elementwise import compiled_forms
 from .strategies.origin import (  # the S2/S3 case laws, written once; compiled into origin_period
     decoder_acks,
@@ -103,7 +102,7 @@ from .strategies.s2 import lost_run, run_premise
 from .strategies.s4 import (  # the S4 range laws, written once; compiled into s4_period
     et_encoder_range,
     et_quiet_range,
-    et_zoom_out,
+    et_replay,
     tt_range,
 )
 
@@ -868,37 +867,15 @@ def _s4_law(gam: FloatArray) -> Any:  # pragma: no cover - compiled
     return S4Law(int(g[G_S4_N_MIN]), int(g[G_S4_N_MAX]), g[G_S4_TAU_D], v, g[G_S4_PHI])
 
 
-@kernel(inline=True)
-def _ring_E(HIST: FloatArray, i: int, j: int, H: int, E0: float) -> float:  # pragma: no cover
-    """The decoder's ``E_j`` from its ring (``j < 0``: ``E_0``; the replay's ``E_at``)."""
-    return HIST[j % H, i, H_DEC_RANGE] if j >= 0 else E0
-
-
 @kernel
 def _et_rebuild(i: int, HIST: FloatArray, I: np.ndarray, z: int, k: int,  # noqa: E741
                 c: Any, H: int, E0: float, fl: float) -> float:  # pragma: no cover - compiled
-    """``BatchLoop._et_rebuild`` for one row, ``et_decoder="replay"`` (equ_Ekd_ack_et, the
-    reading of :func:`~swq_gym.strategies.s4.et_replay`): the decoder rebuilds the encoder's
-    ranges from its ring: ``E_z`` by the zoom-out law (:func:`~swq_gym.strategies.s4.
-    et_zoom_out`, floored) from ``E_{z-1}`` and ``E_{z-1-n_max}``, then the no-trigger law
-    (:func:`~swq_gym.strategies.s4.et_quiet_range`) for ``i = z .. k-1``: the order of
-    ``et_replay``'s ring reads and writes, with its ``E_at`` / ``set_E`` / ``switch_at`` as ring
-    reads (numba takes no closures). The oldest instant read is noted as BatchLoop's accessors
-    note it: a rebuild reaching back more than ``H - 1`` periods stops the row. Returns
-    ``E^d_k``. A call (not inlined): rare."""
-    oldest = k
-    a, b = z - 1, z - 1 - c.n_max
-    oldest = min(oldest, a if a >= 0 else k)
-    Ea = _ring_E(HIST, i, a, H, E0)
-    oldest = min(oldest, b if b >= 0 else k)
-    Eb = _ring_E(HIST, i, b, H, E0)
-    HIST[z % H, i, H_DEC_RANGE] = floored(et_zoom_out(Ea, Eb, c.varphi, c.phi), fl)
-    for j in range(z, k):
-        oldest = min(oldest, j if j >= 0 else k)
-        Ej = _ring_E(HIST, i, j, H, E0)
-        oldest = min(oldest, j)
-        sw = HIST[j % H, i, H_SWITCH] == 1.0
-        HIST[(j + 1) % H, i, H_DEC_RANGE] = et_quiet_range(Ej, sw, c, fl)
+    """``BatchLoop._et_rebuild`` for one row, ``et_decoder="replay"``: the law
+    :func:`~swq_gym.strategies.s4.et_replay` itself (equ_Ekd_ack_et), compiled, on row ``i``
+    of the decoder's ring of ranges (:data:`H_DEC_RANGE`) and switching instants
+    (:data:`H_SWITCH`). A rebuild reaching back more than ``H - 1`` periods stops the row, as
+    BatchLoop's does. Returns ``E^d_k``. A call (not inlined): rare."""
+    oldest = et_replay(HIST[:, :, H_DEC_RANGE], HIST[:, :, H_SWITCH], i, z, k, c, E0, fl)
     depth = k - oldest
     if depth > H - 1 and I[i, STOP] == STOP_NONE:
         I[i, STOP] = STOP_HISTORY

@@ -58,6 +58,36 @@ def negate(b: Elementwise) -> Elementwise:
     return not b
 
 
+def at_most(v: Elementwise, high: Elementwise) -> Elementwise:
+    """``min(v, high)`` for integers."""
+    if isinstance(v, np.ndarray) or isinstance(high, np.ndarray):
+        return np.minimum(v, high)
+    return min(v, high)
+
+
+def ring_read(ring: Any, j: Elementwise, col: Elementwise, before: float) -> Elementwise:
+    """The entry of instant ``j`` in column ``col`` of ``ring``, an (H, columns) array whose
+    slot ``j % H`` holds instant ``j``; ``before`` for ``j < 0`` (an instant before the start).
+    Per row when ``j`` and ``col`` are integer arrays."""
+    H = ring.shape[0]
+    if isinstance(j, np.ndarray):
+        return np.where(j >= 0, ring[j % H, col], before)
+    return ring[j % H, col] if j >= 0 else before
+
+
+def ring_write(ring: Any, j: Elementwise, col: Elementwise, value: Elementwise,
+               where: Elementwise) -> None:
+    """Write ``value`` as instant ``j``'s entry in column ``col`` of ``ring`` (slot ``j % H``)
+    where ``where`` holds (per row for arrays)."""
+    H = ring.shape[0]
+    if isinstance(j, np.ndarray):
+        w = np.broadcast_to(np.asarray(where, dtype=bool), j.shape)
+        ring[j[w] % H, np.broadcast_to(col, j.shape)[w]] = \
+            np.broadcast_to(value, j.shape)[w]
+    elif where:
+        ring[j % H, col] = value
+
+
 def most(n: Elementwise) -> int:
     """The largest count of a per-row count (itself for one row): how many times a masked
     loop runs."""
@@ -94,8 +124,8 @@ def _register(fn: Any) -> None:
 
 
 def compiled_forms() -> None:
-    """Give :func:`select`, :func:`negate`, :func:`lookup`, :func:`floor_int`, :func:`at_least`
-    and :func:`most` numba forms (their one-row branch) and make every :func:`law` callable
+    """Give :func:`select`, :func:`negate`, :func:`lookup`, :func:`floor_int`, :func:`at_least`,
+    :func:`at_most`, :func:`ring_read`, :func:`ring_write` and :func:`most` numba forms (their one-row branch) and make every :func:`law` callable
     from compiled code (numba's ``register_jitable``; LLVM inlines these small functions), so that the
     fused kernels call the laws themselves (:mod:`swq_gym.kernels` calls this at import, before
     it compiles anything; idempotent). The reference and the batched engine never import numba
@@ -137,6 +167,26 @@ def compiled_forms() -> None:
             return max(v, low)
         return impl
 
+    @overload(at_most)
+    def _at_most(v: Any, high: Any) -> Any:
+        def impl(v: Any, high: Any) -> Any:  # pragma: no cover - compiled
+            return min(v, high)
+        return impl
+
+    @overload(ring_read)
+    def _ring_read(ring: Any, j: Any, col: Any, before: Any) -> Any:
+        def impl(ring: Any, j: Any, col: Any, before: Any) -> Any:  # pragma: no cover
+            return ring[j % ring.shape[0], col] if j >= 0 else before
+        return impl
+
+    @overload(ring_write)
+    def _ring_write(ring: Any, j: Any, col: Any, value: Any, where: Any) -> Any:
+        def impl(ring: Any, j: Any, col: Any, value: Any,
+                 where: Any) -> None:  # pragma: no cover - compiled
+            if where:
+                ring[j % ring.shape[0], col] = value
+        return impl
+
     @overload(most)
     def _most(n: Any) -> Any:
         def impl(n: Any) -> Any:  # pragma: no cover - compiled
@@ -150,5 +200,5 @@ def compiled_forms() -> None:
 
 _COMPILED_FORMS = False
 
-__all__ = ["LAWS", "Elementwise", "at_least", "compiled_forms", "floor_int", "law", "lookup",
-           "most", "negate", "select"]
+__all__ = ["LAWS", "Elementwise", "at_least", "at_most", "compiled_forms", "floor_int", "law",
+           "lookup", "most", "negate", "ring_read", "ring_write", "select"]

@@ -44,7 +44,18 @@ from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, encode
 from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
 from .decay import Decay, decay_constants
-from .elementwise import Elementwise, at_least, floor_int, law, lookup, most, select
+from .elementwise import (
+    Elementwise,
+    at_least,
+    at_most,
+    floor_int,
+    law,
+    lookup,
+    most,
+    ring_read,
+    ring_write,
+    select,
+)
 from .s1 import _norm
 
 
@@ -199,23 +210,36 @@ def et_encoder_range(E: Elementwise, E_back: Elementwise, x_next_norm: Elementwi
     return floored(new, floor), select(zoomed, 2, select(at_switch, 1, 3)), zoomed
 
 
-def et_replay(E_at: Callable[[Elementwise], Elementwise],
-              set_E: Callable[[Elementwise, Elementwise, Elementwise], None],
-              switch_at: Callable[[Elementwise], Elementwise], z: Elementwise, k: Elementwise,
-              c: S4Constants, floor: float = 0.0) -> None:
+@law
+def et_replay(ring: Any, switches: Any, col: Elementwise, z: Elementwise, k: Elementwise,
+              c: S4Constants, E0: float, floor: float = 0.0) -> Elementwise:
     """(equ_Ekd_ack_et), reading ``et_decoder="replay"``: a packet at ``t_k`` reports a zoom-out
     at ``t_z`` the decoder has not heard of; rebuild the encoder's ranges from the decoder's
     history: ``E_z = varphi^1 E_{z-1} + phi E_{z-1-n_max}`` (:func:`et_zoom_out`), then the
     no-trigger law (:func:`et_quiet_range`) for ``i = z .. k-1``, each floored at ``floor``.
 
-    The history is reached through ``E_at(j)`` (the range at ``t_j``; ``j < 0``: ``E_0``),
-    ``set_E(j, value, where)`` (write it where ``where`` holds) and ``switch_at(j)``
-    (``t_j`` is ``k = 0`` or a switching instant)."""
-    set_E(z, floored(et_zoom_out(E_at(z - 1), E_at(z - 1 - c.n_max), c.varphi, c.phi), floor),
-          True)
+    The history is a ring (:func:`~.elementwise.ring_read`, :func:`~.elementwise.ring_write`):
+    ``ring[j % H, col]`` holds the range at ``t_j`` (``j < 0``: ``E0``) and ``switches[j % H,
+    col]`` is 1 where ``t_j`` is ``k = 0`` or a switching instant; ``E_z .. E_k`` are written
+    into ``ring``. Per row when ``col``, ``z`` and ``k`` are integer arrays (the batched engine;
+    rows with a shorter rebuild write nothing past their ``k``). Returns the oldest instant
+    read (``k`` for reads before the start): a caller whose ring holds ``H`` instants stops a
+    row whose rebuild reached back more than ``H - 1`` periods. The one loop of the rebuild:
+    the reference decoder, the batched engine and the compiled kernel all call it."""
+    a, b = z - 1, z - 1 - c.n_max
+    oldest = at_most(k, select(a >= 0, a, k))
+    E_a = ring_read(ring, a, col, E0)
+    oldest = at_most(oldest, select(b >= 0, b, k))
+    E_b = ring_read(ring, b, col, E0)
+    ring_write(ring, z, col, floored(et_zoom_out(E_a, E_b, c.varphi, c.phi), floor), True)
     for j in range(most(k - z)):
         i = z + j
-        set_E(i + 1, et_quiet_range(E_at(i), switch_at(i), c, floor), i < k)
+        oldest = at_most(oldest, select(i >= 0, i, k))
+        E_i = ring_read(ring, i, col, E0)
+        oldest = at_most(oldest, i)
+        at_switch = ring_read(switches, i, col, 0.0) == 1.0
+        ring_write(ring, i + 1, col, et_quiet_range(E_i, at_switch, c, floor), i < k)
+    return oldest
 
 
 def et_as_printed(E_at: Callable[[int], float], z: int, k: int, last_switch: int,
@@ -225,7 +249,7 @@ def et_as_printed(E_at: Callable[[int], float], z: int, k: int, last_switch: int
     last switching instant: ``Phi(n_z, k) = varphi_2^{n_z-1} varphi_1^2 E_{k-n_z} + varphi_1
     varphi_2^{n_z-1} phi E_{k-n_z-n_max}`` when ``n_s <= n_z`` (and ``n_z >= 1``), else
     ``varphi^1 E_k + phi E_{k-n_max}`` (:func:`et_zoom_out`); the paper's ``k`` is ``t_{k-1}``
-    here. ``E_at`` as in :func:`et_replay`. One row, Python numbers (the powers are the C
+    here. ``E_at(j)``: the decoder's range at ``t_j`` (``j < 0``: ``E_0``). One row, Python numbers (the powers are the C
     library's ``pow``)."""
     v1, v2 = c.varphi[0], c.varphi[1]
     n_z, n_s, kk = k - z, k - last_switch, k - 1
@@ -341,12 +365,14 @@ class S4ETDecoder(_S4Side):
             self.switch_steps.add(k)
             self.last_switch = k
 
-    def _set_E(self, j: int, value: float, where: bool) -> None:
-        if where:
-            self.history[j] = value
-
-    def _switch_at(self, i: int) -> bool:
-        return i in self.switch_steps
+    def _replay(self, z: int, k: int) -> None:
+        """:func:`et_replay` on the whole history (a ring of ``k + 1`` instants, so no slot is
+        reused): ``E_z .. E_k`` rewritten."""
+        ring = np.array(self.history[: k + 1], dtype=np.float64)[:, None]
+        switches = np.zeros((k + 1, 1))
+        switches[[j for j in self.switch_steps if j <= k], 0] = 1.0
+        et_replay(ring, switches, 0, z, k, self.c, self.history[0], self.range_floor)
+        self.history[z: k + 1] = ring[z: k + 1, 0].tolist()
 
     def receive(self, k: int, packet: Packet | None) -> Decoded | None:
         c, fl = self.c, self.range_floor
@@ -358,7 +384,7 @@ class S4ETDecoder(_S4Side):
             z = k - int(packet.extras["n_z"])
             if z > self.last_delivery:  # a zoom-out the decoder has not heard of
                 if self.mode_ == "replay":
-                    et_replay(self._E, self._set_E, self._switch_at, z, k, c, fl)
+                    self._replay(z, k)
                 else:
                     self.history[k] = et_as_printed(self._E, z, k, self.last_switch, c, fl)
         self.range = float(self.history[k])
