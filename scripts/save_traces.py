@@ -11,15 +11,15 @@ same trajectories, bit for bit (docs/fidelity.md). One entry (one ``.npz``) per 
   (:func:`swq_gym.scenarios.paper_scenario`: a random DoS schedule within the panel's budget,
   the panel's switching signal): ``simulate.*``, the reference :func:`swq_gym.loop.simulate`
   as ``swq-gym reproduce`` calls it (every array of the :class:`~swq_gym.loop.Trace` and its
-  summary); ``batch-exact.*`` and ``batch-fast.*``, :class:`swq_gym.batch.BatchLoop` with
+  summary); ``batch-exact.*`` and ``batch-fast.*``, :class:`swq_gym.engines.batch.BatchLoop` with
   ``exact=True`` / ``False`` and the three seeds' scenarios as its rows (S1, S1-cor, S2, S3,
-  S4-TT, S4-ET: the strategies with a batched form, :data:`swq_gym.batch.BATCHED`).
+  S4-TT, S4-ET: the strategies with a batched form, :data:`swq_gym.engines.batch.BATCHED`).
 * ``cli``: ``swq-gym simulate --summary --out FILE.npz`` with the paper's defaults (its own
   scenario rule, :func:`swq_gym.cli.default_switching`): the written trace and the JSON line.
 * ``attacker-env``: ``gym.make(<attacker id>, system=<example>, engine=...)`` with a seeded policy
   that respects ``action_masks()`` (and now and then tries a masked jam, so the budget's
   blocking path runs too); ``auto.*``, the default core (the compiled fused core of
-  :mod:`swq_gym.kernels` for S1 and S1-cor, the reference rows otherwise), and for S1 and
+  :mod:`swq_gym.engines.kernels` for S1 and S1-cor, the reference rows otherwise), and for S1 and
   S1-cor ``rows.*``. The S2, S3, S4-TT and S4-ET entries were recorded before their envs'
   default became the fused core: their ``auto.*`` arrays are pinned to the core ``"auto"``
   chose then (:data:`RECORDED_AUTO`, the entry's ``auto_core`` argument: ``rows``), and their
@@ -227,7 +227,7 @@ def _simulate_seed(example: str, strategy: str, seed: int, periods: int) -> Arra
     return out
 
 
-#: What a :class:`~swq_gym.batch.BatchLoop` row records: its state at every instant ``t_0 ..
+#: What a :class:`~swq_gym.engines.batch.BatchLoop` row records: its state at every instant ``t_0 ..
 #: t_K`` (the initial state, then after each step), and the records of each instant ``t_0 ..
 #: t_K`` that a step leaves (the decoder's range and centre after its update at ``t_k``, the
 #: flags and the case), in the layout of a :class:`~swq_gym.loop.Trace`.
@@ -238,7 +238,7 @@ BATCH_RECORDS = ("dec_range", "dec_centre", "saturated", "uniform", "delivered",
 
 def _batch(example: str, strategy: str, seeds: Sequence[int], periods: int,
            exact: bool) -> Arrays:
-    """:class:`swq_gym.batch.BatchLoop` (``exact``) with one row per seed, each row fed its
+    """:class:`swq_gym.engines.batch.BatchLoop` (``exact``) with one row per seed, each row fed its
     seed's ``simulate`` scenario (lost packets, modes, switches at and inside periods).
 
     Arrays are seed-major, as a :class:`~swq_gym.loop.Trace`'s (``x``: (seeds, K + 1, n)). The
@@ -246,7 +246,7 @@ def _batch(example: str, strategy: str, seeds: Sequence[int], periods: int,
     ``simulate`` records at ``t_K`` with ``ClosedLoop.finish``); the state after that step is
     not recorded."""
     from swq_gym import paper, systems
-    from swq_gym.batch import BatchLoop
+    from swq_gym.engines.batch import BatchLoop
     from swq_gym.scenarios import paper_scenario
 
     system = systems.get(example)
@@ -280,7 +280,7 @@ def run_loop(example: str, strategy: str, seeds: Sequence[int], periods: int,
              engines: Sequence[str]) -> Arrays:
     """The closed-loop engines on the panel's seeded scenarios: ``simulate`` (the reference,
     one run per seed) and ``batch-exact`` / ``batch-fast`` (one
-    :class:`~swq_gym.batch.BatchLoop` whose rows are the seeds), keys ``<engine>.<name>``."""
+    :class:`~swq_gym.engines.batch.BatchLoop` whose rows are the seeds), keys ``<engine>.<name>``."""
     out: Arrays = {}
     for engine in engines:
         if engine == "simulate":
@@ -483,13 +483,13 @@ RUNNERS: dict[str, Callable[..., Arrays]] = {
 #: The public code path of each kind, in words (copied into the manifest).
 CODE_PATHS: dict[str, str] = {
     "loop": "simulate: swq_gym.scenarios.paper_scenario + swq_gym.loop.simulate (ClosedLoop); "
-            "batch-exact / batch-fast: swq_gym.batch.BatchLoop(exact=True / False), one row per "
+            "batch-exact / batch-fast: swq_gym.engines.batch.BatchLoop(exact=True / False), one row per "
             "seed fed that seed's simulate scenario",
     "cli": "swq_gym.cli.main(['simulate', ..., '--summary', '--out', FILE]) + "
            "swq_gym.loop.load_trace (the swq-gym simulate command)",
     "attacker-env": "gym.make(attacker id, system=..., engine=..., verbose_info=True), scalar, "
                     "seeded masked policy; core 'auto' is the compiled fused core "
-                    "(swq_gym.kernels) for S1/S1-cor and the reference rows otherwise (S2/S3, "
+                    "(swq_gym.engines.kernels) for S1/S1-cor and the reference rows otherwise (S2/S3, "
                     "S4: pinned by auto_core, recorded before their fused core)",
     "attacker-vec": "gym.make_vec(attacker id, num_envs=4, vectorization_mode="
                     "'vector_entry_point', engine=...), seeded masked policy, through an "
@@ -503,7 +503,7 @@ CODE_PATHS: dict[str, str] = {
 # ----------------------------------------------------------------------------- the plan
 def plan() -> list[dict[str, Any]]:
     """Every entry of the archive: ``{"name", "kind", "example", "strategy", "args"}``."""
-    from swq_gym.batch import BATCHED
+    from swq_gym.engines.batch import BATCHED
     from swq_gym.envs.registration import ATTACKER_IDS, DEFENDER_IDS
 
     entries: list[dict[str, Any]] = []

@@ -10,7 +10,7 @@ files is a digest of the *contents* of all of them, so a change to any file of t
 every cached kernel of the set stale, and numba recompiles it (and overwrites the stale entry).
 The cache stays where numba puts it (``NUMBA_CACHE_DIR`` if set, else the file's
 ``__pycache__``, or the user-wide cache directory when that is not writable). :data:`KERNEL_SOURCES` is the package's set; a kernel
-compiled from a file outside it is refused (``swq_gym.kernels.kernel``), so no file can be
+compiled from a file outside it is refused (``swq_gym.engines.kernels.kernel``), so no file can be
 forgotten.
 
 This plugs into numba's cache locators (``CacheImpl._locator_classes``, the mechanism numba's
@@ -123,7 +123,7 @@ def _locator(base: type) -> type:
 #: The package's compiled sources: every file with an ``@kernel`` function, and every file such
 #: a function's code depends on. Add a file here when it gets compiled code.
 KERNEL_SOURCES = SourceSet([
-    _PACKAGE / "kernels.py", _PACKAGE / "features.py", _PACKAGE / "rules.py",
+    _PACKAGE / "engines" / "kernels.py", _PACKAGE / "features.py", _PACKAGE / "rules.py",
     # the laws the kernels compile (written once, also run by the reference and batched engines)
     _PACKAGE / "strategies" / "s1.py", _PACKAGE / "strategies" / "origin.py",
     _PACKAGE / "strategies" / "s2.py", _PACKAGE / "strategies" / "s4.py",
@@ -202,7 +202,7 @@ def compile_notice(what: str, after: float = 1.5) -> Iterator[None]:
 
     def say() -> None:
         print(f"swq-gym: compiling the {what} kernels with numba (first use on this machine, "
-              "up to a minute; cached in swq_gym/__pycache__ afterwards)...", file=sys.stderr,
+              "up to a minute; cached in the package's __pycache__ folders afterwards)...", file=sys.stderr,
               flush=True)
 
     timer = threading.Timer(after, say)

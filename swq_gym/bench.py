@@ -69,9 +69,9 @@ def s1_periods_per_s(seconds: float, system: str = "A") -> float:
 
 def s1_batch_periods_per_s(seconds: float, batch: int = 4096, exact: bool = True,
                            system: str = "A") -> float:
-    """Row-periods per second of the batched engine (:class:`~swq_gym.batch.BatchLoop`, S1) on
+    """Row-periods per second of the batched engine (:class:`~swq_gym.engines.batch.BatchLoop`, S1) on
     ``batch`` rows, the same pattern as :func:`s1_periods_per_s` in every row."""
-    from .batch import BatchLoop
+    from .engines.batch import BatchLoop
 
     sysm = systems.get(system)
     rng = np.random.default_rng(0)

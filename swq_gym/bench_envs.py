@@ -133,7 +133,7 @@ def _ppo_vec_fps(env_id: str, n_envs: int, timesteps: int) -> float:
 
 def _layer(filename: str) -> str:
     f = filename.replace("\\", "/")
-    for key, name in (("swq_gym/kernels.py", "swq_gym.kernels (the compiled step)"),
+    for key, name in (("swq_gym/engines/kernels.py", "swq_gym.engines.kernels (the compiled step)"),
                       ("swq_gym/envs/fused.py", "swq_gym.envs.fused (the compiled step's shell)"),
                       ("swq_gym/envs/", "swq_gym.envs (env shell)"),
                       ("swq_gym/loop.py", "swq_gym.loop (ClosedLoop)"),

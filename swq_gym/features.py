@@ -1,7 +1,7 @@
 """Observation features of the envs, each written once (issue 16).
 
 Each feature is a function of numbers, compiled by numba (:func:`~swq_gym._numba_cache.kernel`)
-and used three ways: inlined into the fused kernels (:mod:`swq_gym.kernels`), called on one
+and used three ways: inlined into the fused kernels (:mod:`swq_gym.engines.kernels`), called on one
 row's numbers by the reference shell (:mod:`swq_gym.envs.rows`), and as a numpy ufunc over rows
 (the ``*_rows`` forms, :func:`~swq_gym._numba_cache.rows`) by the batched shell
 (:mod:`swq_gym.envs.batched`). All three run the same compiled arithmetic, so the three shells

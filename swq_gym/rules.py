@@ -3,7 +3,7 @@ scripted attackers' wishes (:mod:`swq_gym.envs.opponents`). Not in the paper.
 
 Like :mod:`swq_gym.features`, each rule is a function of numbers compiled by numba
 (:func:`~swq_gym._numba_cache.kernel`) and used by every engine: inlined into the fused defender
-kernel (:func:`swq_gym.kernels.defender_step`), and as a numpy ufunc over rows (the ``*_rows``
+kernel (:func:`swq_gym.engines.kernels.defender_step`), and as a numpy ufunc over rows (the ``*_rows``
 forms) by the opponents and the rows and batched shells, so all engines make the same decisions
 from the same numbers.
 """

@@ -1,7 +1,7 @@
-"""swq_gym.batch: the batched engine against the scalar core, row by row, bit for bit.
+"""swq_gym.engines.batch: the batched engine against the scalar core, row by row, bit for bit.
 
 The scalar :class:`~swq_gym.loop.ClosedLoop` is the reference (its laws are tested against the
-lemmas elsewhere); :class:`~swq_gym.batch.BatchLoop` with ``exact=True`` must reproduce every
+lemmas elsewhere); :class:`~swq_gym.engines.batch.BatchLoop` with ``exact=True`` must reproduce every
 row exactly: state, encoder and decoder ranges and centres, saturation and uniformity flags, the
 case of every period, premise flags and stop reasons. Scenarios mix random switching (switches
 inside periods, so Cases 3-8), bursty packet loss (long outages: Case 8 rebuilds) and grid
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from swq_gym import paper, systems
-from swq_gym.batch import BATCHED, BatchLoop
+from swq_gym.engines.batch import BATCHED, BatchLoop
 from swq_gym.errors import OptionError, ScheduleError
 from swq_gym.loop import ClosedLoop
 from swq_gym.timing import corollary1_switching, random_switching
@@ -211,7 +211,7 @@ def test_fast_split_exponential_matches_scipy() -> None:
     generators the split maps use (every system, offsets over the period, and large norms)."""
     from scipy.linalg import expm
 
-    from swq_gym.batch import _expm_stack
+    from swq_gym.engines.batch import _expm_stack
 
     rng = np.random.default_rng(0)
     for name in "ABC":
@@ -238,7 +238,7 @@ def test_split_maps_are_the_scalar_flows_bit_for_bit(active: bool) -> None:
     up in a cache kept across calls) against the scalar core's Flows.active / Flows.passive per
     row, bit for bit: one, two and three switches in a period, plant and controller modes
     equal or not, offsets repeated across rows and calls, on every system."""
-    from swq_gym.batch import SEGMENT_CACHE, split_maps
+    from swq_gym.engines.batch import SEGMENT_CACHE, split_maps
     from swq_gym.flows import Flows, segments_of
 
     rng = np.random.default_rng(4)

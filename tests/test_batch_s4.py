@@ -1,7 +1,7 @@
-"""swq_gym.batch for Strategy 4 (S4-TT, S4-ET): BatchLoop rows against ClosedLoop, bit for bit.
+"""swq_gym.engines.batch for Strategy 4 (S4-TT, S4-ET): BatchLoop rows against ClosedLoop, bit for bit.
 
 The reference is the scalar :class:`~swq_gym.loop.ClosedLoop` (its S4 laws are pinned against
-the paper elsewhere); with ``exact=True`` every row of :class:`~swq_gym.batch.BatchLoop` must be
+the paper elsewhere); with ``exact=True`` every row of :class:`~swq_gym.engines.batch.BatchLoop` must be
 the scalar loop given the same inputs: state, held input, controller mode, encoder and decoder
 ranges, the records of the instant (saturated, uniform, delivered, case, sent range), the
 premise flag, stop reasons, and for S4-ET the zoom-out instant and the decoder's history of
@@ -20,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swq_gym import systems
-from swq_gym.batch import BATCHED, BatchLoop
+from swq_gym.engines.batch import BATCHED, BatchLoop
 from swq_gym.errors import OptionError
 from swq_gym.loop import ClosedLoop
 from swq_gym.robustness import Robustness

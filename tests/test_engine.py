@@ -1,7 +1,7 @@
-"""swq_gym.engine: the one engine interface, its two engines, bit for bit, and make_engine.
+"""swq_gym.engines: the one engine interface, its two engines, bit for bit, and make_engine.
 
-Both engines (:class:`~swq_gym.batch.BatchLoop`, :class:`~swq_gym.engine.ReferenceRows`)
-satisfy :class:`~swq_gym.engine.Engine`; fed the same per-row inputs (random switching with
+Both engines (:class:`~swq_gym.engines.batch.BatchLoop`, :class:`~swq_gym.engines.ReferenceRows`)
+satisfy :class:`~swq_gym.engines.Engine`; fed the same per-row inputs (random switching with
 switches inside periods or on the grid, bursty or intermittent DoS, resets mid-run) their rows
 are equal bit for bit in every observed array, for every batched strategy; a clone stepped
 equals its source rows stepped, and leaves them alone.
@@ -17,8 +17,7 @@ from test_batch import _scenario
 from test_batch_s4 import _Schedule
 
 from swq_gym import paper, systems
-from swq_gym.batch import BATCHED, BatchLoop
-from swq_gym.engine import (
+from swq_gym.engines import (
     ENGINE_METHODS,
     ENGINE_STATE,
     ENGINES,
@@ -27,6 +26,7 @@ from swq_gym.engine import (
     clone_loop,
     make_engine,
 )
+from swq_gym.engines.batch import BATCHED, BatchLoop
 from swq_gym.errors import OptionError, ScheduleError
 from swq_gym.loop import ClosedLoop
 from swq_gym.robustness import Robustness

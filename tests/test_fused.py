@@ -1,4 +1,4 @@
-"""The fused attacker core (swq_gym/envs/fused.py, swq_gym/kernels.py) against the reference.
+"""The fused attacker core (swq_gym/envs/fused.py, swq_gym/engines/kernels.py) against the reference.
 
 The reference is the batched engine with exact products, whose rows are bit for bit the scalar
 ClosedLoop (tests/test_batch.py). The fused engine uses plain loops and its own split flows (a
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import swq_gym  # noqa: F401
-from swq_gym import kernels
+from swq_gym.engines import kernels
 from swq_gym.envs.attacker import attacker_setup
 from swq_gym.envs.batched import BatchedAttackerRows
 from swq_gym.envs.fused import FusedAttackerRows

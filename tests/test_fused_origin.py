@@ -1,4 +1,4 @@
-"""The fused engine's Strategies 2 and 3 (swq_gym/kernels.py ``origin_period``) against the reference.
+"""The fused engine's Strategies 2 and 3 (swq_gym/engines/kernels.py ``origin_period``) against the reference.
 
 As tests/test_fused.py does for S1: the reference is the batched engine with exact products, whose
 rows are bit for bit the scalar ClosedLoop (tests/test_batch.py). The kernel's products are
@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 import swq_gym  # noqa: F401
-from swq_gym import kernels
-from swq_gym.batch import BatchLoop
+from swq_gym.engines import kernels
+from swq_gym.engines.batch import BatchLoop
 from swq_gym.envs.attacker import attacker_setup
 from swq_gym.envs.batched import BatchedAttackerRows, make_batch_loop
 from swq_gym.envs.fused import FusedAttackerRows, fused_unsupported

@@ -1,4 +1,4 @@
-"""The fused engine's Strategy 4 (swq_gym/kernels.py ``s4_period``) against the reference.
+"""The fused engine's Strategy 4 (swq_gym/engines/kernels.py ``s4_period``) against the reference.
 
 As tests/test_fused_origin.py does for S2 and S3: the reference is the batched engine with exact
 products (whose rows are bit for bit the scalar ClosedLoop, tests/test_batch_s4.py). States and
@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 import swq_gym  # noqa: F401
-from swq_gym import kernels
+from swq_gym.engines import kernels
 from swq_gym.envs.attacker import attacker_setup
 from swq_gym.envs.batched import BatchedAttackerRows
 from swq_gym.envs.fused import FusedAttackerRows, fused_unsupported
@@ -292,7 +292,7 @@ def test_s4_et_rebuild_past_the_ring_stops_the_row(monkeypatch: pytest.MonkeyPat
     made = batched_mod.make_batch_loop
 
     def short_ring(cfg: Any, rows: int, exact: bool) -> Any:
-        from swq_gym.batch import BatchLoop
+        from swq_gym.engines.batch import BatchLoop
 
         loop = made(cfg, rows, exact)
         return BatchLoop(cfg.system, cfg.strategy, cfg.N, batch=rows, x0=cfg.x0, E0=cfg.E0,

@@ -1,4 +1,4 @@
-"""The compiled pieces of :mod:`swq_gym.kernels` and the fused engine's feature helpers, against
+"""The compiled pieces of :mod:`swq_gym.engines.kernels` and the fused engine's feature helpers, against
 independent references: the split flows against scipy's ``expm`` through the reference
 :class:`~swq_gym.flows.Flows`, the ``log1p`` identity against libm's ``log1p``."""
 
@@ -11,7 +11,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from swq_gym import kernels, systems
+from swq_gym import systems
+from swq_gym.engines import kernels
 from swq_gym.flows import Flows, active_generator_xe, segments_of
 
 
@@ -102,7 +103,7 @@ def test_all_compiled_code_lives_in_the_kernel_sources() -> None:
     found = [f for f in found if not f[2].startswith("numba")]
     files = {importlib.import_module(src).__file__ for _, _, src in found}
     assert found and all(f in KERNEL_SOURCES for f in files), (files, KERNEL_SOURCES.files)
-    assert {"swq_gym.kernels", "swq_gym.features"} <= {src for _, _, src in found}
+    assert {"swq_gym.engines.kernels", "swq_gym.features"} <= {src for _, _, src in found}
 
 
 def test_flow_tables_reject_non_finite_generators() -> None:

@@ -19,7 +19,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("timing", "scenarios", "flows", "matrices", "bounds", "quantizer", "features",
      "rules"),  # time, flows
     ("strategies",),  # laws
-    ("loop", "batch", "engine", "kernels", "plotting"),  # engines (and drawing their traces)
+    ("loop", "engines", "plotting"),  # engines (and drawing their traces)
     ("analysis",),
     ("adversary",),
     ("envs", "game"),

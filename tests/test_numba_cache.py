@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from swq_gym import kernels
 from swq_gym._numba_cache import KERNEL_SOURCES, SourceSet
+from swq_gym.engines import kernels
 
 CALLER = """
 import sys

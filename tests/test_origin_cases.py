@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from swq_gym import batch
+from swq_gym.engines import batch
 from swq_gym.strategies import origin
 from swq_gym.strategies.origin import (
     decoder_case,
@@ -127,7 +127,7 @@ def test_s2_run_length_premise_is_one_function() -> None:
     the same two functions, on Python values and on arrays alike."""
     import numpy as np
 
-    from swq_gym import batch
+    from swq_gym.engines import batch
     from swq_gym.strategies import s2
 
     assert batch.lost_run is s2.lost_run and batch.run_premise is s2.run_premise
@@ -143,7 +143,7 @@ def test_s2_run_length_premise_is_one_function() -> None:
 def test_decoder_acks_is_one_function() -> None:
     import numpy as np
 
-    from swq_gym import batch
+    from swq_gym.engines import batch
     from swq_gym.strategies import origin
 
     assert batch.decoder_acks is origin.decoder_acks

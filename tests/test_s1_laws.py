@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from swq_gym import batch, kernels
 from swq_gym._numba_cache import KERNEL_SOURCES
+from swq_gym.engines import batch, kernels
 from swq_gym.strategies import elementwise, origin, s1
 
 LAW_NAMES = ["synchronous_range", "asynchronous_range", "continued_range", "centre_is_predictor",

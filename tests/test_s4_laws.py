@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from swq_gym import batch, kernels
+from swq_gym.engines import batch, kernels
 from swq_gym.strategies import elementwise, s4
 from swq_gym.systems import resolve
 

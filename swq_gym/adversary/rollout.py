@@ -3,17 +3,17 @@
 A search (the exhaustive attacker, the search attacker, the falsifier) starts from one closed
 loop at some instant ``t_k``, copies it into ``B`` rows and steps all of them over the same
 sampling period with a per-row jam flag. :class:`EngineRows` puts any
-:class:`swq_gym.engine.Engine` behind that interface (:class:`Rows`): it turns the shared
+:class:`swq_gym.engines.Engine` behind that interface (:class:`Rows`): it turns the shared
 :class:`Period` into the engine's per-row arrays and reads the :class:`StepRecord` off the
 engine's state. Its two adapters keep the names the searches and the tests use:
 
-* :class:`BatchRows` over :class:`swq_gym.batch.BatchLoop` (every strategy: S1, S1-cor, S2, S3,
+* :class:`BatchRows` over :class:`swq_gym.engines.batch.BatchLoop` (every strategy: S1, S1-cor, S2, S3,
   S4-TT, S4-ET): numpy over rows, ``exact=True``, so row ``i`` is bit for bit the reference
   :class:`~swq_gym.loop.ClosedLoop` given the same inputs (tests/test_batch.py,
   tests/test_batch_s4.py, tests/test_engine.py);
-* :class:`LoopRows` over :class:`swq_gym.engine.ReferenceRows`, a list of
+* :class:`LoopRows` over :class:`swq_gym.engines.ReferenceRows`, a list of
   :class:`~swq_gym.loop.ClosedLoop` (every strategy, and the robustness options). A clone is a
-  copy of a loop that shares its immutable parts (:func:`~swq_gym.engine.clone_loop`).
+  copy of a loop that shares its immutable parts (:func:`~swq_gym.engines.clone_loop`).
 
 Both record, per stepped period ``k`` and row, what an invariant needs: the quantizer's margin
 ``||x(t_k) - x^{e*}_k|| / E^e_k`` (above 1: the quantizer clips), whether the packet was
@@ -33,8 +33,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from .._types import FloatArray
-from ..batch import BatchLoop
-from ..engine import Engine, ReferenceRows, clone_loop, make_engine
+from ..engines import Engine, ReferenceRows, clone_loop, make_engine
+from ..engines.batch import BatchLoop
 from ..errors import OptionError
 from ..loop import ClosedLoop
 from ..timing import SwitchingSignal
@@ -93,7 +93,7 @@ class Rows(Protocol):
 
 # ---------------------------------------------------------------------------------------------
 class EngineRows:
-    """An :class:`~swq_gym.engine.Engine` behind the :class:`Rows` interface."""
+    """An :class:`~swq_gym.engines.Engine` behind the :class:`Rows` interface."""
 
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
@@ -125,8 +125,8 @@ class EngineRows:
 
 
 class BatchRows(EngineRows):
-    """:class:`~swq_gym.batch.BatchLoop` behind the :class:`Rows` interface (the strategies in
-    :data:`~swq_gym.batch.BATCHED`); ``loop`` is the batch."""
+    """:class:`~swq_gym.engines.batch.BatchLoop` behind the :class:`Rows` interface (the strategies in
+    :data:`~swq_gym.engines.batch.BATCHED`); ``loop`` is the batch."""
 
     def __init__(self, loop: BatchLoop) -> None:
         if not loop.exact:
@@ -144,7 +144,7 @@ class BatchRows(EngineRows):
 
 class LoopRows(EngineRows):
     """A list of :class:`~swq_gym.loop.ClosedLoop` behind the :class:`Rows` interface (every
-    strategy), as a :class:`~swq_gym.engine.ReferenceRows` (given, or made over the loops,
+    strategy), as a :class:`~swq_gym.engines.ReferenceRows` (given, or made over the loops,
     which it then steps). Stopped rows (divergence, range overflow) keep their state."""
 
     def __init__(self, loops: Sequence[ClosedLoop] | ReferenceRows) -> None:
@@ -171,8 +171,8 @@ _ENGINE_NAMES = {"auto": "auto", "batch": "batched", "loop": "reference",
 def fresh_rows(system: Any, strategy: str, N: int, initial_mode: int = 0,
                engine: str = "auto", history: int = 64, **kw: Any) -> Rows:
     """One row at ``t_0`` on the fastest engine the strategy has (``engine="auto"``), or on the
-    one named: ``"batch"`` (the strategies in :data:`~swq_gym.batch.BATCHED`) or ``"loop"``
-    (every strategy); :func:`~swq_gym.engine.make_engine`'s names ``"batched"`` and
+    one named: ``"batch"`` (the strategies in :data:`~swq_gym.engines.batch.BATCHED`) or ``"loop"``
+    (every strategy); :func:`~swq_gym.engines.make_engine`'s names ``"batched"`` and
     ``"reference"`` are accepted too. ``history``: the batched decoder's ring of past instants
     (Case 8 rebuilds, S4-ET's zoom-out rebuilds; the loop keeps its whole history).
     A ``robustness`` keyword with an option on (:mod:`swq_gym.robustness`) runs on the loop

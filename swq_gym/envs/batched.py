@@ -1,4 +1,4 @@
-"""The attacker rows of the vector env on the batched engine (:class:`~swq_gym.batch.BatchLoop`),
+"""The attacker rows of the vector env on the batched engine (:class:`~swq_gym.engines.batch.BatchLoop`),
 and the shell that the batched attacker and defender cores share.
 
 :class:`BatchedAttackerRows` is :class:`~swq_gym.envs.rows.AttackerRows` with every per-row
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from .._types import FloatArray, IntArray
-from ..engine import Engine, make_engine
+from ..engines import Engine, make_engine
 from ..errors import OptionError
 from ..features import (
     log_norm_rows,
@@ -68,10 +68,10 @@ def log_scaled_rows(x: FloatArray, scale: float) -> FloatArray:
 
 def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool,
                     history: int | None = None) -> Engine:
-    """``rows`` closed loops of ``cfg`` on the batched engine (:func:`swq_gym.engine.make_engine`,
-    ``engine="batched"``: a :class:`~swq_gym.batch.BatchLoop`; an ``OptionError`` for the
+    """``rows`` closed loops of ``cfg`` on the batched engine (:func:`swq_gym.engines.make_engine`,
+    ``engine="batched"``: a :class:`~swq_gym.engines.batch.BatchLoop`; an ``OptionError`` for the
     robustness options, which only the reference rows engine runs). The shells read it through
-    the :class:`~swq_gym.engine.Engine` interface alone.
+    the :class:`~swq_gym.engines.Engine` interface alone.
 
     The decoder's ring holds 256 instants (a Case 8 rebuild reaching further back stops the row,
     where the reference loop runs on); S4-ET's decoder rebuilds zoom-outs from its ring of

@@ -1,4 +1,4 @@
-"""The defender rows of the vector env on the batched engine (:class:`~swq_gym.batch.BatchLoop`).
+"""The defender rows of the vector env on the batched engine (:class:`~swq_gym.engines.batch.BatchLoop`).
 
 :class:`BatchedDefenderRows` is :class:`~swq_gym.envs.rows.DefenderRows` with the per-row Python
 step replaced by numpy over rows (issue 16). The ``B`` closed loops and, with

@@ -3,16 +3,16 @@ row in one compiled call (numba), for the scalar and the vector attacker env ali
 
 :class:`FusedAttackerRows` has the interface of :class:`~swq_gym.envs.rows.AttackerRows` (and
 of :class:`~swq_gym.envs.batched.BatchedAttackerRows`). Each :meth:`~FusedAttackerRows.step` is
-one call of :func:`swq_gym.kernels.attacker_step`, which for every row
+one call of :func:`swq_gym.engines.kernels.attacker_step`, which for every row
 
 1. enforces the DoS budget (the token buckets of
    :class:`~swq_gym.timing.FrequencyDurationBudget`, Assumptions DoSF/DoSD; a maximum DoS
    length, :class:`~swq_gym.timing.MaxLengthBudget`, alone or after DoSF/DoSD as S2's envs
    combine them; the intermittent DoS of :class:`~swq_gym.timing.IntermittentBudget`; or no
    budget: :func:`budget_parts`),
-2. runs the period (:func:`swq_gym.kernels.s1_period`: Strategy 1 or S1-cor, Lemmas 1-2;
-   :func:`swq_gym.kernels.origin_period`: Strategy 2 or 3, Lemmas lemma4 / lemma5;
-   :func:`swq_gym.kernels.s4_period`: Strategy 4-TT or 4-ET, Theorems thm_time / thm1_ET),
+2. runs the period (:func:`swq_gym.engines.kernels.s1_period`: Strategy 1 or S1-cor, Lemmas 1-2;
+   :func:`swq_gym.engines.kernels.origin_period`: Strategy 2 or 3, Lemmas lemma4 / lemma5;
+   :func:`swq_gym.engines.kernels.s4_period`: Strategy 4-TT or 4-ET, Theorems thm_time / thm1_ET),
 3. computes the observation (``obs="full"`` or ``"channel"``, the features of
    :class:`~swq_gym.envs.rows.AttackerFullObs` / ``AttackerChannelObs`` with the same clips)
    and the reward terms (``growth`` or ``quadratic`` plus the bonuses).
@@ -32,7 +32,7 @@ Switching plans are drawn per row at reset, with the same draws as the other cor
 (:class:`~swq_gym.envs.schedule.ModePlan`; two-mode ``random`` switching, the default, through
 :func:`~swq_gym.envs.schedule.draw_random_chunks`, which makes the same calls for all rows at
 once), and kept as each row's switch events in order: ``EV_KEY[i, e]`` the key (``2 k`` for a
-switch exactly at ``t_k``, ``2 k + 1`` for one inside period ``k``; :data:`~swq_gym.kernels.NO_EVENT`
+switch exactly at ``t_k``, ``2 k + 1`` for one inside period ``k``; :data:`~swq_gym.engines.kernels.NO_EVENT`
 after the last), ``EV_MODE[i, e]`` the new mode and ``EV_OFFSET[i, e]`` the offset from ``t_k``. The kernel
 walks them with a pointer per row as :meth:`ModePlan.advance` walks its plan (the mode at
 ``t_k``, a switch at ``t_k``, the time of the last switch are row columns), so a reset writes a
@@ -50,13 +50,11 @@ from typing import Any, cast
 
 import numpy as np
 
-from .. import kernels as kn
 from .._numba_cache import COMPILED, compile_notice
 from .._types import FloatArray
-from ..batch import BatchLoop
-from ..errors import OptionError, ScheduleError
-from ..features import log_norm
-from ..kernels import (
+from ..engines import kernels as kn
+from ..engines.batch import BatchLoop
+from ..engines.kernels import (
     ALLOWED,
     DESYNC,
     JAM,
@@ -70,6 +68,8 @@ from ..kernels import (
     attacker_ready,
     attacker_step,
 )
+from ..errors import OptionError, ScheduleError
+from ..features import log_norm
 from ..timing import (
     Budget,
     CombinedBudget,
@@ -583,7 +583,7 @@ class FusedAttackerRows(LazyPlans):
 
     def _rows(self, act: np.ndarray, active: np.ndarray, outf: FloatArray, outb: np.ndarray,
               r: int, t: int, check: bool = False) -> int:
-        """:func:`~swq_gym.kernels.attacker_step` on range ``r`` of the rows, with thread
+        """:func:`~swq_gym.engines.kernels.attacker_step` on range ``r`` of the rows, with thread
         ``t``'s scratch space (``check``: check the rows first, else the caller has)."""
         lo, hi = self._ranges[r]
         return attacker_step(self.F, self.AUX, self.I, self.HIST, self.EV_KEY, self.EV_MODE, self.EV_OFFSET,  # type: ignore[no-any-return]

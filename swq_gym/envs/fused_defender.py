@@ -9,9 +9,9 @@ adapter and the scripted opponents use. Its loops are the rows of a
 ``reward="excess"`` (row ``B + i`` is row ``i``'s twin: the same plant modes and switches, every
 packet delivered), ``B`` otherwise; the attacker engine's plans are empty (the defender sets the
 plant's mode), and its channel history is the defender's ``ack_history``. Each :meth:`step` is
-one call of :func:`swq_gym.kernels.defender_step`, which for every row makes the defender's
-switch, the scripted opponent's wish (:func:`~swq_gym.kernels._opponent_wants`), then runs the
-fused attacker's step of the row and its twin (budget, period: :func:`swq_gym.kernels._step_row`)
+one call of :func:`swq_gym.engines.kernels.defender_step`, which for every row makes the defender's
+switch, the scripted opponent's wish (:func:`~swq_gym.engines.kernels._opponent_wants`), then runs the
+fused attacker's step of the row and its twin (budget, period: :func:`swq_gym.engines.kernels._step_row`)
 and computes the reward terms and the observation of :meth:`DefenderRows.step` and its
 observation classes, with the features of :mod:`swq_gym.features`.
 
@@ -40,12 +40,12 @@ from typing import Any
 import numpy as np
 from numpy.random import PCG64, PCG64DXSM
 
-from .. import kernels as kn
 from .._numba_cache import COMPILED, compile_notice
 from .._types import FloatArray
+from ..engines import kernels as kn
+from ..engines.kernels import defender_observe, defender_ready, defender_step
 from ..errors import OptionError
 from ..features import dwell_threshold
-from ..kernels import defender_observe, defender_ready, defender_step
 from ..rules import switch_allowed_rows
 from ..timing import DoSSchedule, SwitchingSignal
 from .batched import PlanTables
@@ -347,7 +347,7 @@ class FusedDefenderRows:
 
     def _rows(self, active: np.ndarray, dout: FloatArray, doutb: np.ndarray, r: int, t: int,
               check: bool = False) -> int:
-        """:func:`~swq_gym.kernels.defender_step` on range ``r`` of the rows, with thread
+        """:func:`~swq_gym.engines.kernels.defender_step` on range ``r`` of the rows, with thread
         ``t``'s scratch space."""
         lo, hi = self._ranges[r]
         L = self.loops

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from .._types import FloatArray, IntArray
-from ..kernels import NO_EVENT  # the key after a row's last event (the kernel's)
+from ..engines.kernels import NO_EVENT  # the key after a row's last event (the kernel's)
 from ..timing import (
     GRID_TOL,
     SwitchingSignal,

@@ -27,7 +27,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..batch import BATCHED
+from ..engines.batch import BATCHED
 from ..errors import OptionError
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused

@@ -1,6 +1,6 @@
 """Resilience sweeps: measured stability over a (tau_D, T) or an (N, tau_d) grid.
 
-Each task runs an engine directly (no gym; :func:`swq_gym.engine.make_engine`: the reference
+Each task runs an engine directly (no gym; :func:`swq_gym.engines.make_engine`: the reference
 engine for :func:`run_task`, the batched engine for :func:`run_batch`'s groups): one
 strategy, one scripted attacker, one seed, one grid point, over the paper's horizon
 (``paper.T_END_DEFAULT``: 30 s = 600 periods for Example A). The attacker wants to jam by its
@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..batch import BATCHED
-from ..engine import make_engine
+from ..engines import make_engine
+from ..engines.batch import BATCHED
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
 from ..loop import FLOOR_STOP
@@ -190,7 +190,7 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
     tau = system.tau_s
     mode_at, inside = sw.periods(tau, K)
     on_grid = sw.on_grid(tau, K)
-    # the reference engine, one row (swq_gym.engine.ReferenceRows: a ClosedLoop)
+    # the reference engine, one row (swq_gym.engines.ReferenceRows: a ClosedLoop)
     loop = make_engine(system, strategy, N, 1, "reference", initial_mode=sw.initial_mode,
                        capacity=K + 1, **opts)
     x0 = float(loop.norm[0])
@@ -271,10 +271,10 @@ def _group_key(task: dict[str, Any]) -> tuple[Any, ...]:
 
 
 def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The tasks on the batched engine (:class:`~swq_gym.batch.BatchLoop`, ``exact=True``), one
+    """The tasks on the batched engine (:class:`~swq_gym.engines.batch.BatchLoop`, ``exact=True``), one
     batch per (strategy, attacker, N); every row is bit for bit :func:`run_task` of its task
     (tests/test_experiments.py), only faster. Strategies without a batched form
-    (:data:`~swq_gym.batch.BATCHED`: all six have one) and attackers outside the core ones run
+    (:data:`~swq_gym.engines.batch.BATCHED`: all six have one) and attackers outside the core ones run
     :func:`run_task` one by one."""
     out: list[dict[str, Any] | None] = [None] * len(tasks)
     groups: dict[tuple[Any, ...], list[int]] = {}

@@ -7,8 +7,8 @@ definitions, decay constants from :mod:`.decay`) and its update laws as function
 :mod:`.s1`, :mod:`.origin`, :mod:`.s2` and :mod:`.s4` do), with encoder and decoder classes that
 call them; register it below (a :class:`StrategySpec`). The reference engine
 (:class:`swq_gym.loop.ClosedLoop`) then runs it; the batched engine
-(:class:`swq_gym.batch.BatchLoop`) runs it once its ``step`` calls the same law functions on
-arrays; a compiled kernel (:mod:`swq_gym.kernels`) calls them too once they are marked
+(:class:`swq_gym.engines.batch.BatchLoop`) runs it once its ``step`` calls the same law functions on
+arrays; a compiled kernel (:mod:`swq_gym.engines.kernels`) calls them too once they are marked
 :func:`.elementwise.law` and their file is in :data:`swq_gym._numba_cache.KERNEL_SOURCES`
 (as :mod:`.s1`'s are). Its theorem's conditions go in
 :mod:`swq_gym.analysis.conditions`, and a trace of it in the fidelity archive

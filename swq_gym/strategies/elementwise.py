@@ -3,7 +3,7 @@
 A law in :mod:`swq_gym.strategies` is a function of numbers that returns numbers (DESIGN.md,
 "Laws once, engines many"). Written with these helpers, the same function runs on Python
 numbers (the reference :class:`~swq_gym.loop.ClosedLoop`, one row) and elementwise on numpy
-arrays over rows (:class:`~swq_gym.batch.BatchLoop`): the arithmetic is the same IEEE
+arrays over rows (:class:`~swq_gym.engines.batch.BatchLoop`): the arithmetic is the same IEEE
 operations in the same order either way, so a row of the batch is bit for bit the scalar law.
 
 ``Elementwise`` marks such an argument or result: a Python ``int``/``float``/``bool`` or a numpy
@@ -127,7 +127,7 @@ def compiled_forms() -> None:
     """Give :func:`select`, :func:`negate`, :func:`lookup`, :func:`floor_int`, :func:`at_least`,
     :func:`at_most`, :func:`ring_read`, :func:`ring_write` and :func:`most` numba forms (their one-row branch) and make every :func:`law` callable
     from compiled code (numba's ``register_jitable``; LLVM inlines these small functions), so that the
-    fused kernels call the laws themselves (:mod:`swq_gym.kernels` calls this at import, before
+    fused kernels call the laws themselves (:mod:`swq_gym.engines.kernels` calls this at import, before
     it compiles anything; idempotent). The reference and the batched engine never import numba
     through here."""
     global _COMPILED_FORMS

@@ -17,7 +17,7 @@ written with :mod:`.elementwise` (DESIGN.md, "Laws once, engines many"): :func:`
 :func:`encoder_case` and :func:`encoder_premise` (the encoder's view), :func:`decoder_case`
 (the decoder's view, with the run length ``n`` of Case 8), :func:`first_lost` (Case 2-a) and
 :func:`fresh_after` (Case 1-a). :class:`OriginEncoder` and :class:`OriginDecoder` call them on
-one row's Python values, :meth:`swq_gym.batch.BatchLoop._step_origin` on numpy arrays over
+one row's Python values, :meth:`swq_gym.engines.batch.BatchLoop._step_origin` on numpy arrays over
 rows; they are the only place the S2/S3 case selection is written.
 
 ``range_floor`` (robustness, not in the paper; :mod:`swq_gym.robustness`) floors every range

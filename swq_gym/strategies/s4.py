@@ -25,7 +25,7 @@ Interpretation choices (docs/paper-mapping.md):
 The range laws are the pure functions below (:func:`tt_range`; :func:`et_encoder_range`,
 :func:`et_quiet_range`, :func:`et_replay`, :func:`et_as_printed`), functions of numbers written
 with :mod:`.elementwise`: the encoder and decoder classes call them on one row's Python numbers,
-:class:`swq_gym.batch.BatchLoop` on numpy arrays over rows (the as-printed decoder per row).
+:class:`swq_gym.engines.batch.BatchLoop` on numpy arrays over rows (the as-printed decoder per row).
 They are the only place each law is written.
 """
 

@@ -1,13 +1,14 @@
-"""The engines' one interface: ``B`` closed loops (rows) of one system, strategy and ``N``.
+"""The engines, one module each in this package, and their one interface: ``B`` closed loops
+(rows) of one system, strategy and ``N``. A new engine goes here.
 
 :class:`Engine` names what the layers above an engine (the searches of
 :mod:`swq_gym.adversary`, the sweeps of :mod:`swq_gym.experiments`) use: put rows back to
 ``t_0`` (``reset``), run one sampling period in every row with given per-row actions (``step``),
 copy rows into a new engine (``clone``) and read the state as arrays over rows (rows on the last
-axis, as :class:`~swq_gym.batch.BatchLoop` keeps them). Two engines implement it:
+axis, as :class:`~swq_gym.engines.batch.BatchLoop` keeps them). Two engines implement it:
 
-* :class:`~swq_gym.batch.BatchLoop`, the numpy engine (the strategies of
-  :data:`~swq_gym.batch.BATCHED`, no robustness option): numpy over rows; with ``exact=True``
+* :class:`~swq_gym.engines.batch.BatchLoop`, the numpy engine (the strategies of
+  :data:`~swq_gym.engines.batch.BATCHED`, no robustness option): numpy over rows; with ``exact=True``
   every row is bit for bit the reference given the same inputs (tests/test_batch.py,
   tests/test_batch_s4.py, tests/test_engine.py);
 * :class:`ReferenceRows`, the readable reference: a list of :class:`~swq_gym.loop.ClosedLoop`,
@@ -27,12 +28,12 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ._types import FloatArray
+from .._types import FloatArray
+from ..errors import OptionError, ScheduleError
+from ..loop import ClosedLoop
+from ..model import SwitchedSystem
+from ..systems import resolve
 from .batch import BATCHED, BatchLoop
-from .errors import OptionError, ScheduleError
-from .loop import ClosedLoop
-from .model import SwitchedSystem
-from .systems import resolve
 
 #: Engine names of :func:`make_engine` (``"auto"`` picks one of the others).
 ENGINES = ("auto", "batched", "reference")
@@ -339,7 +340,7 @@ class ReferenceRows:
     def step(self, lost: Any, mode: Any, switch_at: Any = None,
              inside: Inside | None = None) -> None:
         """Run period ``[t_k, t_{k+1})`` in every row that has not stopped (arguments as
-        :meth:`swq_gym.batch.BatchLoop.step`)."""
+        :meth:`swq_gym.engines.batch.BatchLoop.step`)."""
         B = self.B
         lost = np.asarray(lost, dtype=bool).reshape(-1)
         mode = np.asarray(mode, dtype=np.int64).reshape(-1)
@@ -380,8 +381,8 @@ def make_engine(system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
                 batch: int = 1, engine: str = "auto", **options: Any) -> Engine:
     """``batch`` rows of (``system``, ``strategy``, ``N``) on an engine at ``t_0``.
 
-    ``engine``: ``"batched"`` (:class:`~swq_gym.batch.BatchLoop`: the strategies of
-    :data:`~swq_gym.batch.BATCHED`, no robustness option), ``"reference"``
+    ``engine``: ``"batched"`` (:class:`~swq_gym.engines.batch.BatchLoop`: the strategies of
+    :data:`~swq_gym.engines.batch.BATCHED`, no robustness option), ``"reference"``
     (:class:`ReferenceRows`: every strategy and option) or ``"auto"`` (batched where it
     applies, else the reference). ``options``: ``initial_mode``, ``x0``, ``E0``,
     ``divergence_threshold``, the strategy's options, ``robustness`` and ``seed`` (reference

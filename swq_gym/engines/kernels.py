@@ -8,7 +8,7 @@ may live in several files: numba's on-disk cache is stamped with a digest of eve
 it compiles, so a kernel calling into another file would keep a stale copy of it), and
 :func:`kernel` refuses a function from a file outside that set.
 
-:func:`s1_period` is :meth:`swq_gym.batch.BatchLoop._step_s1` for one row, written as scalar
+:func:`s1_period` is :meth:`swq_gym.engines.batch.BatchLoop._step_s1` for one row, written as scalar
 loops that numba compiles (``cache=True``: compiled once per machine, then loaded from
 ``__pycache__``). It calls the same laws in the same order - the functions of
 ``strategies/s1.py`` themselves, compiled (:func:`~swq_gym.strategies.elementwise.compiled_forms`;
@@ -34,14 +34,14 @@ a row equals :class:`~swq_gym.loop.ClosedLoop` (BLAS products, scipy's ``expm``)
 not bit for bit; every row of a batch runs the same code, so a row's result never depends on the
 batch around it (tests/test_fused.py).
 
-:func:`origin_period` is :meth:`swq_gym.batch.BatchLoop._step_origin` for one row, the same way:
+:func:`origin_period` is :meth:`swq_gym.engines.batch.BatchLoop._step_origin` for one row, the same way:
 the case functions of ``strategies/origin.py`` (and S2's lost run, ``strategies/s2.py``)
 compiled, the multipliers of the scalar laws read off with ``E = 1`` (BatchLoop's tables, handed
 over by :func:`origin_tables`), the Case 8 rebuild from the ring of the decoder's ranges, and
 the flows of :func:`_flow_period` shared with S1 (S3's passive ``[x; u]`` zero-padded to the
 active layout). Tested against the exact batched engine in tests/test_fused_origin.py.
 
-:func:`s4_period` is :meth:`swq_gym.batch.BatchLoop._step_s4` (with ``_et_receive`` and
+:func:`s4_period` is :meth:`swq_gym.engines.batch.BatchLoop._step_s4` (with ``_et_receive`` and
 ``_et_rebuild``) for one row: the range laws of ``strategies/s4.py`` compiled (their constants
 as an :data:`S4Law`, :func:`s4_tables`), S3's passive flows, S4-ET's rings in ``HIST``
 (:data:`H_DEC_RANGE`, :data:`H_ENC_RANGE`, :data:`H_SWITCH`). Tested in tests/test_fused_s4.py.
@@ -62,9 +62,9 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
-from ._numba_cache import kernel
-from ._types import FloatArray
-from .features import (  # compiled features, inlined into the kernels below
+from .._numba_cache import kernel
+from .._types import FloatArray
+from ..features import (  # compiled features, inlined into the kernels below
     clip01,
     dwell_kept,
     log_norm,
@@ -74,10 +74,10 @@ from .features import (  # compiled features, inlined into the kernels below
     since_switch,
     time_feature,
 )
-from .quantizer import FLOOR_STOP
-from .rules import periodic_wants, random_wants, switch_allowed, switch_aware_wants
-from .strategies.elementwise import compiled_forms
-from .strategies.origin import (  # the S2/S3 case laws, written once; compiled into origin_period
+from ..quantizer import FLOOR_STOP
+from ..rules import periodic_wants, random_wants, switch_allowed, switch_aware_wants
+from ..strategies.elementwise import compiled_forms
+from ..strategies.origin import (  # the S2/S3 case laws, written once; compiled into origin_period
     decoder_acks,
     decoder_case,
     encoder_case,
@@ -86,7 +86,7 @@ from .strategies.origin import (  # the S2/S3 case laws, written once; compiled 
     fresh_after,
     synchronous,
 )
-from .strategies.s1 import (  # the S1 laws, written once; compiled into s1_period
+from ..strategies.s1 import (  # the S1 laws, written once; compiled into s1_period
     case8_periods,
     case8_start_range,
     centre_is_predictor,
@@ -98,8 +98,8 @@ from .strategies.s1 import (  # the S1 laws, written once; compiled into s1_peri
     s1_encoder_premise,
     s1_encoder_range,
 )
-from .strategies.s2 import lost_run, run_premise
-from .strategies.s4 import (  # the S4 range laws, written once; compiled into s4_period
+from ..strategies.s2 import lost_run, run_premise
+from ..strategies.s4 import (  # the S4 range laws, written once; compiled into s4_period
     et_encoder_range,
     et_quiet_range,
     et_replay,
@@ -329,7 +329,7 @@ def flow_split(z: FloatArray, mode: int, q: int, offsets: FloatArray, modes: np.
 
 def s1_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray, FloatArray,
                                   FloatArray]:
-    """The constants of an S1 / S1-cor :class:`~swq_gym.batch.BatchLoop` as kernel tables:
+    """The constants of an S1 / S1-cor :class:`~swq_gym.engines.batch.BatchLoop` as kernel tables:
     ``mats`` (P, 2n, 2n) zero-padded transposed matrices (``Phi_cl[q]``, ``Phi-tilde[p, q]``,
     ``Ad_open[p]``, the period maps ``[p, q]``), ``gam`` (4, m, m)
     (``Gamma`` in ``[0, p, 0]``, ``Gamma^1``, ``Gamma^2``, ``Gamma^3``), ``fpar`` (N, tau_s,
@@ -621,7 +621,7 @@ N_ORIGIN_ROWS = 110
 
 def origin_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray,
                                       FloatArray, FloatArray]:
-    """The constants of an S2 / S3 :class:`~swq_gym.batch.BatchLoop` as kernel tables, in the
+    """The constants of an S2 / S3 :class:`~swq_gym.engines.batch.BatchLoop` as kernel tables, in the
     layout of :func:`s1_tables`: ``mats`` (m m + m, 2n, 2n) zero-padded transposed matrices
     (the period maps ``[p, q]``: active ``[x; e]``; passive ``[x; u]`` of mode ``p``, the same
     for every ``q``; then, S3, the gains ``K_q`` padded to (n, n)); ``gam`` (:data:`N_ORIGIN_ROWS`,
@@ -653,7 +653,7 @@ def origin_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.nda
 
 def _origin_flows(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray,
                                       np.ndarray]:
-    """The flow tables of an origin-centred :class:`~swq_gym.batch.BatchLoop` (S2, S3, S4):
+    """The flow tables of an origin-centred :class:`~swq_gym.engines.batch.BatchLoop` (S2, S3, S4):
     ``mats`` (the period maps, then, passive, the gains ``K_q``), ``GT``, ``FT``, ``fpar``,
     ``ipar`` as :func:`origin_tables` describes them."""
     n, m, nu = loop.n, loop.m, loop.nu
@@ -842,7 +842,7 @@ S4Law = namedtuple("S4Law", ["n_min", "n_max", "tau_d", "varphi", "phi"])
 
 def s4_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray,
                                   FloatArray, FloatArray]:
-    """The constants of an S4-TT / S4-ET :class:`~swq_gym.batch.BatchLoop` as kernel tables, in
+    """The constants of an S4-TT / S4-ET :class:`~swq_gym.engines.batch.BatchLoop` as kernel tables, in
     the layout of :func:`origin_tables` (the passive flows of S3: ``[x; u]`` zero-padded, the
     gains ``K_q``); ``gam`` is (1, 1, :data:`N_S4_CONSTANTS`): the scalar encoder's constants
     (``strategies.s4.s4_constants``, Table table124), read by :func:`s4_period` into an
@@ -983,7 +983,7 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
 
 def stop_message(code: int, k1: int, value: float, threshold: float, periods: int,
                  H: int, what: str = "a Case 8 rebuild") -> str:
-    """The stop reason of a row, worded as :class:`~swq_gym.batch.BatchLoop`'s."""
+    """The stop reason of a row, worded as :class:`~swq_gym.engines.batch.BatchLoop`'s."""
     if code == STOP_DIVERGED:
         return f"diverged: ||x(t_{k1})|| = {value:.3g} > {threshold:g}"
     if code == STOP_OVERFLOW:

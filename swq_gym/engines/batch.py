@@ -60,13 +60,13 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from ._types import FloatArray
-from .errors import OptionError, ScheduleError
-from .flows import segments_of
-from .loop import ClosedLoop
-from .model import SwitchedSystem
-from .quantizer import FLOOR_STOP
-from .strategies.origin import (
+from .._types import FloatArray
+from ..errors import OptionError, ScheduleError
+from ..flows import segments_of
+from ..loop import ClosedLoop
+from ..model import SwitchedSystem
+from ..quantizer import FLOOR_STOP
+from ..strategies.origin import (
     StepInfo,
     decoder_acks,
     decoder_case,
@@ -76,7 +76,7 @@ from .strategies.origin import (
     fresh_after,
     synchronous,
 )
-from .strategies.s1 import (
+from ..strategies.s1 import (
     case8_periods,
     case8_start_range,
     centre_is_predictor,
@@ -88,9 +88,9 @@ from .strategies.s1 import (
     s1_encoder_premise,
     s1_encoder_range,
 )
-from .strategies.s2 import lost_run, run_premise
-from .strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
-from .systems import resolve
+from ..strategies.s2 import lost_run, run_premise
+from ..strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
+from ..systems import resolve
 
 #: Strategies with a batched form.
 BATCHED = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
@@ -496,7 +496,7 @@ class BatchLoop:
         return _inf_norm(self.x)
 
     def clone(self, idx: Any) -> BatchLoop:
-        """A batch whose row ``j`` is a copy of row ``idx[j]`` (:class:`swq_gym.engine.Engine`):
+        """A batch whose row ``j`` is a copy of row ``idx[j]`` (:class:`swq_gym.engines.Engine`):
         every state array indexed, the stop reasons and initial modes too; the constants, the
         matrix tables and the segment-map cache are shared (never written per row)."""
         idx = np.asarray(idx, dtype=np.int64).reshape(-1)
