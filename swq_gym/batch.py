@@ -987,6 +987,8 @@ class BatchLoop:
 
     # ---------------------------------------------------------------- stop rules
     def _exhausted(self, i: int, periods: int, what: str = "a Case 8 rebuild") -> None:
+        if self.stop_reason[i]:  # a row that has stopped keeps its first reason (the step
+            return  # computes frozen rows too, then restores their state)
         self.stopped[i] = True
         self.stop_reason[i] = (f"decoder history exhausted at t_{int(self.k[i])}: {what} "
                                f"reaches back {periods} periods, the ring holds "
