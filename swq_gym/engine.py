@@ -4,20 +4,26 @@
 :mod:`swq_gym.adversary`, the sweeps of :mod:`swq_gym.experiments`) use: put rows back to
 ``t_0`` (``reset``), run one sampling period in every row with given per-row actions (``step``),
 copy rows into a new engine (``clone``) and read the state as arrays over rows (rows on the last
-axis, as :class:`~swq_gym.batch.BatchLoop` keeps them). Two engines implement it:
+axis, as :class:`~swq_gym.batch.BatchLoop` keeps them). Three engines implement it:
 
 * :class:`~swq_gym.batch.BatchLoop`, the numpy engine (the strategies of
   :data:`~swq_gym.batch.BATCHED`, no robustness option): numpy over rows; with ``exact=True``
   every row is bit for bit the reference given the same inputs (tests/test_batch.py,
   tests/test_batch_s4.py, tests/test_engine.py);
+* :class:`~swq_gym.compiled.CompiledRows`, the compiled engine (the strategies of
+  :data:`~swq_gym.compiled.COMPILED_STRATEGIES`, S4-ET with its default replay decoder, no
+  robustness option): one numba call per step running the fused kernels' period code
+  (:func:`swq_gym.kernels.engine_step`); equal to the reference to rounding (about 1e-12
+  relative on Example A), every discrete record the same (tests/test_compiled_engine.py);
 * :class:`ReferenceRows`, the readable reference: a list of :class:`~swq_gym.loop.ClosedLoop`,
   one per row, for every strategy and the robustness options (:mod:`swq_gym.robustness`).
 
 :func:`make_engine` picks one (``engine="auto"``: the numpy engine where it applies, else the
-reference) or builds the one named, and refuses an impossible combination by name. A new engine
-(a compiled one, say) implements :class:`Engine` and is added to :data:`ENGINES` and
-:func:`make_engine`; the tests of tests/test_engine.py then hold it to the reference.
-"""
+reference; ``auto`` never picks the compiled engine, whose rows equal the reference only to
+rounding, where auto's choices are bit for bit) or builds the one named, and refuses an
+impossible combination by name. A new engine implements :class:`Engine` and is added to
+:data:`ENGINES` and :func:`make_engine`; tests then hold it to the reference
+(tests/test_engine.py bit for bit, tests/test_compiled_engine.py to rounding)."""
 
 from __future__ import annotations
 
@@ -29,13 +35,14 @@ import numpy as np
 
 from ._types import FloatArray
 from .batch import BATCHED, BatchLoop
+from .compiled import CompiledRows, compiled_unsupported
 from .errors import OptionError, ScheduleError
 from .loop import ClosedLoop
 from .model import SwitchedSystem
 from .systems import resolve
 
 #: Engine names of :func:`make_engine` (``"auto"`` picks one of the others).
-ENGINES = ("auto", "batched", "reference")
+ENGINES = ("auto", "batched", "compiled", "reference")
 
 Inside = Mapping[int, Sequence[tuple[float, int]]]
 
@@ -381,14 +388,19 @@ def make_engine(system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
     """``batch`` rows of (``system``, ``strategy``, ``N``) on an engine at ``t_0``.
 
     ``engine``: ``"batched"`` (:class:`~swq_gym.batch.BatchLoop`: the strategies of
-    :data:`~swq_gym.batch.BATCHED`, no robustness option), ``"reference"``
-    (:class:`ReferenceRows`: every strategy and option) or ``"auto"`` (batched where it
-    applies, else the reference). ``options``: ``initial_mode``, ``x0``, ``E0``,
-    ``divergence_threshold``, the strategy's options, ``robustness`` and ``seed`` (reference
-    only when an option is on), ``exact`` and ``history`` (the batched engine's; the reference
-    is exact and keeps every instant, so it ignores ``history`` and refuses ``exact=False``),
-    ``capacity`` and ``ring`` (the reference's history buffers; the batched engine ignores
-    them). An impossible combination is an :class:`~swq_gym.errors.OptionError` naming it.
+    :data:`~swq_gym.batch.BATCHED`, no robustness option), ``"compiled"``
+    (:class:`~swq_gym.compiled.CompiledRows`: the strategies of
+    :data:`~swq_gym.compiled.COMPILED_STRATEGIES`, no robustness option, S4-ET's replay
+    decoder; equal to the reference to rounding), ``"reference"`` (:class:`ReferenceRows`:
+    every strategy and option) or ``"auto"`` (batched where it applies, else the reference;
+    never the compiled engine: auto's engines are bit for bit the reference).
+    ``options``: ``initial_mode``, ``x0``, ``E0``, ``divergence_threshold``, the strategy's
+    options, ``robustness`` and ``seed`` (reference only when an option is on), ``exact``
+    (the batched engine's; the reference and the compiled engine refuse ``exact=False``) and
+    ``history`` (the decoder's ring of the batched and compiled engines; the reference keeps
+    every instant and ignores it), ``capacity`` and ``ring`` (the reference's history buffers;
+    the other engines ignore them). An impossible combination is an
+    :class:`~swq_gym.errors.OptionError` naming it.
     """
     if engine not in ENGINES:
         raise OptionError(f"engine must be one of {ENGINES}, got {engine!r}")
@@ -411,6 +423,14 @@ def make_engine(system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
         for name in ("capacity", "ring"):
             options.pop(name, None)
         return BatchLoop(system, strategy, N, batch=batch, **options)
+    if engine == "compiled":
+        why = compiled_unsupported(strategy, options)
+        if why:
+            raise OptionError(f"engine='compiled' cannot run {why}; use engine='batched', "
+                              "'reference' or 'auto'")
+        for name in ("capacity", "ring"):
+            options.pop(name, None)
+        return CompiledRows(system, strategy, N, batch=batch, **options)
     if fast:
         raise OptionError("engine='reference' is exact: exact=False is the batched engine's "
                           "fast mode (engine='batched')")

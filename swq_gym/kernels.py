@@ -1631,3 +1631,49 @@ def _defender_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
 #: the defender's rows ``[lo, hi)`` with their twins, one after the other (several threads may
 #: step disjoint ranges at once, as :data:`attacker_step`'s)
 defender_step = kernel(_defender_step)
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled engine's step (swq_gym.compiled.CompiledRows, behind swq_gym.engine.Engine): the
+# period of every running row with the caller's per-row inputs; no budget, no plan, no env
+# ---------------------------------------------------------------------------------------------
+
+@kernel
+def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
+                HIST: FloatArray, lost: np.ndarray, mode: np.ndarray, at: np.ndarray,
+                nins: np.ndarray, INS_OFFSET: FloatArray, INS_MODE: np.ndarray,
+                mats: FloatArray, gam: FloatArray, fpar: FloatArray, ipar: np.ndarray,
+                GT: FloatArray, FT: FloatArray, OFFSET: FloatArray, S: FloatArray,
+                lo: int, hi: int) -> int:  # pragma: no cover - compiled
+    """Period ``[t_k, t_{k+1})`` of every row of ``[lo, hi)`` that has not stopped (the rows of
+    :func:`attacker_step`'s layout, without its env columns): packet ``k`` jammed if
+    ``lost[i]``, plant mode ``mode[i]`` = sigma(t_k), a switch exactly at ``t_k`` if ``at[i]``,
+    and ``nins[i]`` switches strictly inside at the offsets ``INS_OFFSET[i, s]`` to the modes
+    ``INS_MODE[i, s]`` (the caller has checked them: offsets in ``[0, tau_s]`` in order, modes
+    in range). The period is :func:`s1_period`, :func:`origin_period` or :func:`s4_period`
+    (``ipar[I_KIND]``), each row's inputs handed to it as its switch events from entry 0; the
+    offset the encoder quantized at ``t_k`` (scratch row 0 of ``S``, which the period leaves as
+    it quantized it) is written into column ``i`` of ``OFFSET`` (n, B). Stopped rows are left
+    alone. Returns the number of rows stepped."""
+    n = ipar[0]
+    kind = ipar[I_KIND]
+    stepped = 0
+    for i in range(lo, hi):
+        if I[i, STOP] != STOP_NONE:
+            continue
+        ni = nins[i]
+        md = mode[i]
+        mode_end = INS_MODE[i, ni - 1] if ni > 0 else md
+        if kind == KIND_S1:
+            s1_period(i, F, AUX, I, HIST, lost[i], md, at[i], ni, mode_end, INS_OFFSET,
+                      INS_MODE, 0, mats, gam, fpar, ipar, GT, FT, S)
+        elif kind >= KIND_S4_TT:
+            s4_period(i, F, I, HIST, lost[i], md, at[i], ni, INS_OFFSET, INS_MODE, 0, mats,
+                      gam, fpar, ipar, GT, FT, S)
+        else:
+            origin_period(i, F, I, HIST, lost[i], md, at[i], ni, mode_end, INS_OFFSET,
+                          INS_MODE, 0, mats, gam, fpar, ipar, GT, FT, S)
+        for j in range(n):
+            OFFSET[j, i] = S[0, j]
+        stepped += 1
+    return stepped

@@ -1,10 +1,12 @@
-"""swq_gym.engine: the one engine interface, its two engines, bit for bit, and make_engine.
+"""swq_gym.engine: the one engine interface, its engines, bit for bit, and make_engine.
 
-Both engines (:class:`~swq_gym.batch.BatchLoop`, :class:`~swq_gym.engine.ReferenceRows`)
-satisfy :class:`~swq_gym.engine.Engine`; fed the same per-row inputs (random switching with
-switches inside periods or on the grid, bursty or intermittent DoS, resets mid-run) their rows
-are equal bit for bit in every observed array, for every batched strategy; a clone stepped
-equals its source rows stepped, and leaves them alone.
+The engines (:class:`~swq_gym.batch.BatchLoop`, :class:`~swq_gym.compiled.CompiledRows`,
+:class:`~swq_gym.engine.ReferenceRows`) satisfy :class:`~swq_gym.engine.Engine`. The batched
+and the reference engine, fed the same per-row inputs (random switching with switches inside
+periods or on the grid, bursty or intermittent DoS, resets mid-run), are equal bit for bit in
+every observed array, for every batched strategy; a clone stepped equals its source rows
+stepped, and leaves them alone. The compiled engine equals the reference to rounding
+(tests/test_compiled_engine.py).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from test_batch_s4 import _Schedule
 
 from swq_gym import paper, systems
 from swq_gym.batch import BATCHED, BatchLoop
+from swq_gym.compiled import CompiledRows
 from swq_gym.engine import (
     ENGINE_METHODS,
     ENGINE_STATE,
@@ -112,16 +115,17 @@ def _differences(a: Engine, b: Engine, rows_a: Any = None) -> list[str]:
 def test_the_protocol_names_exactly_the_documented_members() -> None:
     members = {n for n in vars(Engine) if not n.startswith("_")}
     assert members == set(ENGINE_STATE) | set(ENGINE_METHODS)
-    assert ENGINES == ("auto", "batched", "reference")
+    assert ENGINES == ("auto", "batched", "compiled", "reference")
 
 
-@pytest.mark.parametrize("engine", ["batched", "reference"])
+@pytest.mark.parametrize("engine", ["batched", "compiled", "reference"])
 @pytest.mark.parametrize("strategy", ["S1", "S2", "S4-ET"])
-def test_both_engines_satisfy_the_protocol(engine: str, strategy: str) -> None:
+def test_every_engine_satisfies_the_protocol(engine: str, strategy: str) -> None:
     system, N, _ = _setup(strategy)
     eng = make_engine(system, strategy, N, 3, engine)
     assert isinstance(eng, Engine)
-    assert isinstance(eng, BatchLoop if engine == "batched" else ReferenceRows)
+    assert isinstance(eng, {"batched": BatchLoop, "compiled": CompiledRows,
+                            "reference": ReferenceRows}[engine])
     n, B = system.n_x, 3
     for name in ENGINE_STATE + ENGINE_METHODS:
         assert hasattr(eng, name), name
@@ -264,7 +268,7 @@ def test_make_engine_errors_name_the_culprit(args: tuple, kw: dict, match: str) 
         make_engine(*args, **kw)
 
 
-@pytest.mark.parametrize("engine", ["batched", "reference"])
+@pytest.mark.parametrize("engine", ["batched", "compiled", "reference"])
 def test_engine_errors_name_the_culprit(engine: str) -> None:
     eng = make_engine("A", "S1", 3, 2, engine)
     with pytest.raises(OptionError, match="shape"):

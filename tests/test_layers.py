@@ -19,7 +19,8 @@ LAYERS: list[tuple[str, ...]] = [
     ("timing", "scenarios", "flows", "matrices", "bounds", "quantizer", "features",
      "rules"),  # time, flows
     ("strategies",),  # laws
-    ("loop", "batch", "engine", "kernels", "plotting"),  # engines (and drawing their traces)
+    # engines (and drawing their traces)
+    ("loop", "batch", "compiled", "engine", "kernels", "plotting"),
     ("analysis",),
     ("adversary",),
     ("envs", "game"),

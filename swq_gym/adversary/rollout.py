@@ -5,7 +5,7 @@ loop at some instant ``t_k``, copies it into ``B`` rows and steps all of them ov
 sampling period with a per-row jam flag. :class:`EngineRows` puts any
 :class:`swq_gym.engine.Engine` behind that interface (:class:`Rows`): it turns the shared
 :class:`Period` into the engine's per-row arrays and reads the :class:`StepRecord` off the
-engine's state. Its two adapters keep the names the searches and the tests use:
+engine's state. Its adapters keep the names the searches and the tests use:
 
 * :class:`BatchRows` over :class:`swq_gym.batch.BatchLoop` (every strategy: S1, S1-cor, S2, S3,
   S4-TT, S4-ET): numpy over rows, ``exact=True``, so row ``i`` is bit for bit the reference
@@ -13,9 +13,13 @@ engine's state. Its two adapters keep the names the searches and the tests use:
   tests/test_batch_s4.py, tests/test_engine.py);
 * :class:`LoopRows` over :class:`swq_gym.engine.ReferenceRows`, a list of
   :class:`~swq_gym.loop.ClosedLoop` (every strategy, and the robustness options). A clone is a
-  copy of a loop that shares its immutable parts (:func:`~swq_gym.engine.clone_loop`).
+  copy of a loop that shares its immutable parts (:func:`~swq_gym.engine.clone_loop`);
+* :class:`CompiledSearchRows` over :class:`swq_gym.compiled.CompiledRows` (the fused kernels'
+  strategies, no robustness option; ``engine="compiled"``, never picked by ``"auto"``): one
+  numba call per period, equal to the reference to rounding only, so a search on it may rank
+  two masks whose objectives tie to rounding differently from the reference.
 
-Both record, per stepped period ``k`` and row, what an invariant needs: the quantizer's margin
+All record, per stepped period ``k`` and row, what an invariant needs: the quantizer's margin
 ``||x(t_k) - x^{e*}_k|| / E^e_k`` (above 1: the quantizer clips), whether the packet was
 delivered and whether encoder and decoder agreed then (uniformity), and the norm
 ``||x(t_{k+1})||`` after the period; a row that had stopped before the period records no
@@ -34,12 +38,13 @@ import numpy as np
 
 from .._types import FloatArray
 from ..batch import BatchLoop
+from ..compiled import CompiledRows
 from ..engine import Engine, ReferenceRows, clone_loop, make_engine
 from ..errors import OptionError
 from ..loop import ClosedLoop
 from ..timing import SwitchingSignal
 
-__all__ = ["BatchRows", "EngineRows", "LoopRows", "Period", "Rows", "StepRecord", "clone_loop",
+__all__ = ["BatchRows", "CompiledSearchRows", "EngineRows", "LoopRows", "Period", "Rows", "StepRecord", "clone_loop",
            "fresh_rows", "periods_of"]
 
 
@@ -163,26 +168,46 @@ class LoopRows(EngineRows):
         return cls(ReferenceRows(system, strategy, N, initial_mode=initial_mode, **kw))
 
 
+class CompiledSearchRows(EngineRows):
+    """:class:`~swq_gym.compiled.CompiledRows` behind the :class:`Rows` interface (the
+    strategies of :data:`~swq_gym.compiled.COMPILED_STRATEGIES`); ``rows`` is the engine."""
+
+    def __init__(self, rows: CompiledRows) -> None:
+        super().__init__(rows)
+        self.rows = rows
+
+    @classmethod
+    def fresh(cls, system: Any, strategy: str, N: int, initial_mode: int = 0,
+              history: int = 64, **kw: Any) -> CompiledSearchRows:
+        return cls(CompiledRows(system, strategy, N, batch=1, initial_mode=initial_mode,
+                                history=history, **kw))
+
+
 #: fresh_rows' engine names (its own, and make_engine's)
 _ENGINE_NAMES = {"auto": "auto", "batch": "batched", "loop": "reference",
-                 "batched": "batched", "reference": "reference"}
+                 "batched": "batched", "reference": "reference", "compiled": "compiled"}
 
 
 def fresh_rows(system: Any, strategy: str, N: int, initial_mode: int = 0,
                engine: str = "auto", history: int = 64, **kw: Any) -> Rows:
-    """One row at ``t_0`` on the fastest engine the strategy has (``engine="auto"``), or on the
-    one named: ``"batch"`` (the strategies in :data:`~swq_gym.batch.BATCHED`) or ``"loop"``
-    (every strategy); :func:`~swq_gym.engine.make_engine`'s names ``"batched"`` and
-    ``"reference"`` are accepted too. ``history``: the batched decoder's ring of past instants
-    (Case 8 rebuilds, S4-ET's zoom-out rebuilds; the loop keeps its whole history).
-    A ``robustness`` keyword with an option on (:mod:`swq_gym.robustness`) runs on the loop
-    only: ``"auto"`` picks it, ``"batch"`` is an error."""
+    """One row at ``t_0`` on the fastest engine bit for bit the reference that the strategy has
+    (``engine="auto"``), or on the one named: ``"batch"`` (the strategies in
+    :data:`~swq_gym.batch.BATCHED`), ``"loop"`` (every strategy) or ``"compiled"`` (the fused
+    kernels' strategies, equal to the reference to rounding); :func:`~swq_gym.engine.
+    make_engine`'s names ``"batched"`` and ``"reference"`` are accepted too. ``history``: the
+    batched and compiled decoders' ring of past instants (Case 8 rebuilds, S4-ET's zoom-out
+    rebuilds; the loop keeps its whole history). A ``robustness`` keyword with an option on
+    (:mod:`swq_gym.robustness`) runs on the loop only: ``"auto"`` picks it, ``"batch"`` and
+    ``"compiled"`` are errors."""
     if engine not in _ENGINE_NAMES:
-        raise OptionError(f"engine must be 'auto', 'batch' or 'loop', got {engine!r}")
+        raise OptionError(f"engine must be 'auto', 'batch', 'loop' or 'compiled', got "
+                          f"{engine!r}")
     kw.setdefault("capacity", 64)  # the reference loop's first history buffers (they grow)
     eng = make_engine(system, strategy, N, 1, _ENGINE_NAMES[engine], initial_mode=initial_mode,
                       history=history, **kw)
     if isinstance(eng, BatchLoop):
         return BatchRows(eng)
+    if isinstance(eng, CompiledRows):
+        return CompiledSearchRows(eng)
     assert isinstance(eng, ReferenceRows)
     return LoopRows(eng)

@@ -1,0 +1,360 @@
+"""The compiled engine: ``B`` closed loops stepped by the fused kernels' period code (numba).
+
+:class:`CompiledRows` implements :class:`swq_gym.engine.Engine` for the strategies the fused
+kernels run (:data:`COMPILED_STRATEGIES`: S1, S1-cor, S2, S3, S4-TT, S4-ET with its default
+``et_decoder="replay"``), no robustness option. Each :meth:`CompiledRows.step` is one call of
+:func:`swq_gym.kernels.engine_step`, which hands every running row's inputs (``lost``, ``mode``,
+``switch_at`` and the switches ``inside`` the period) to the period function of its strategy -
+:func:`~swq_gym.kernels.s1_period`, :func:`~swq_gym.kernels.origin_period` or
+:func:`~swq_gym.kernels.s4_period`, the code the fused envs run; no law is written here. The
+rows are laid out as the fused envs lay them out (``F``, ``I``, ``AUX``, the decoder's ring
+``HIST``; :mod:`swq_gym.kernels`), without the env's columns (budget, plan, observation), and the
+constants are the tables of a one-row :class:`~swq_gym.batch.BatchLoop` prototype
+(:func:`~swq_gym.kernels.s1_tables`, :func:`~swq_gym.kernels.origin_tables`,
+:func:`~swq_gym.kernels.s4_tables`), which also validates every option as the batched engine
+does.
+
+Numerics are the fused engine's: plain loops for the products and the split flows as a table of
+``expm`` times a Taylor series, so a row equals the reference :class:`~swq_gym.loop.ClosedLoop`
+(and the exact :class:`~swq_gym.batch.BatchLoop`) to rounding, not bit for bit; every discrete
+record (deliveries, saturation, uniformity, the encoder's case, the premise flag, the controller
+mode, the period, the stops) is the same (tests/test_compiled_engine.py). Rows are independent:
+a row's result never depends on the batch around it. Like BatchLoop, the decoder keeps a ring
+of ``history`` instants (default 256): a Case 8 rebuild (S1-S3) or an S4-ET zoom-out replay
+reaching back further stops the row with BatchLoop's reason, where the reference runs on.
+
+The first step of a process compiles the kernel or loads it from numba's cache
+(``swq_gym/__pycache__``; a compile takes about a minute, once per machine and source change).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from . import kernels as kn
+from ._numba_cache import compile_notice
+from ._types import FloatArray
+from .batch import BatchLoop, _inf_norm
+from .errors import OptionError, ScheduleError
+from .model import SwitchedSystem
+from .systems import resolve
+
+#: Strategies of the compiled engine (those of the fused kernels).
+COMPILED_STRATEGIES = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
+_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3,
+         "S4-TT": kn.KIND_S4_TT, "S4-ET": kn.KIND_S4_ET}
+_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables, kn.KIND_S3: kn.origin_tables,
+           kn.KIND_S4_TT: kn.s4_tables, kn.KIND_S4_ET: kn.s4_tables}
+
+Inside = Mapping[int, Sequence[tuple[float, int]]]
+
+
+def compiled_unsupported(strategy: str, options: Mapping[str, Any]) -> str:
+    """Why the compiled engine cannot run ``strategy`` with these options ("" if it can):
+    another strategy, a robustness option on, ``exact=False`` (the batched engine's fast mode)
+    or S4-ET's as-printed decoder."""
+    if strategy not in COMPILED_STRATEGIES:
+        return f"strategy {strategy!r} (compiled: {COMPILED_STRATEGIES})"
+    rob = options.get("robustness")
+    if rob is not None and bool(getattr(rob, "on", True)):
+        what = rob.describe() if hasattr(rob, "describe") else repr(rob)
+        return f"robustness options ({what}; they run on the reference engine only)"
+    if options.get("exact", True) is False:
+        return ("exact=False (the batched engine's fast mode; the compiled engine has one "
+                "numerics, equal to the reference to rounding)")
+    if strategy == "S4-ET" and options.get("et_decoder", "replay") != "replay":
+        return (f"S4-ET's et_decoder={options['et_decoder']!r} (per row, the C library's "
+                "powers; compiled: the default 'replay')")
+    return ""
+
+
+class CompiledRows:
+    """``B`` closed loops on the compiled kernels behind the :class:`~swq_gym.engine.Engine`
+    interface (the module docstring).
+
+    Arguments as :class:`~swq_gym.batch.BatchLoop`'s: ``x0``, ``E0``, ``divergence_threshold``,
+    ``initial_mode`` (an int or one per row), ``history`` (the decoder's ring; S4-ET needs more
+    than its ``n_max``) and the strategy's options; ``exact`` is accepted if True (this engine has
+    one numerics) and a robustness option only when it is off. An impossible combination is an
+    :class:`~swq_gym.errors.OptionError` naming it (:func:`compiled_unsupported`).
+
+    The state arrays are copies read off the row tables at each access (writing into them
+    changes nothing). The row tables themselves are ``F`` (B, 6n + 5) float, ``I`` (B,
+    :data:`~swq_gym.kernels.N_INT`) int32, ``AUX`` (B, 3n), ``HIST`` (history, B, 2n + 1) in
+    :mod:`swq_gym.kernels`' layout, and ``OFFSET`` (n, B) the offset each row quantized at its
+    last instant (``enc_offset``).
+    """
+
+    def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
+                 batch: int = 1, initial_mode: Any = 0, history: int = 256,
+                 **options: Any) -> None:
+        why = compiled_unsupported(strategy, options)
+        if why:
+            raise OptionError(f"engine='compiled' cannot run {why}; use engine='batched' or "
+                              "'reference'")
+        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+            raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        options.pop("exact", None)
+        options.pop("robustness", None)  # off (compiled_unsupported)
+        self.system: SwitchedSystem = resolve(system)
+        B = self.B = int(batch)
+        modes0 = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (B,))
+        m = self.system.n_modes
+        if modes0.min() < 0 or modes0.max() >= m:
+            raise OptionError(f"initial_mode outside 0..{m - 1}: {modes0}")
+        # the prototype validates everything (N, options, x0, E0, history) as the batched
+        # engine does, and its tables are the kernels' constants (FusedAttackerRows does the
+        # same)
+        proto = BatchLoop(self.system, strategy, N, batch=1, initial_mode=int(modes0[0]),
+                          exact=True, history=history, **options)
+        self.strategy: str = strategy
+        self.N: int = proto.N
+        self.E0 = proto.E0
+        self.H = proto.H
+        self.divergence_threshold = proto.divergence_threshold
+        self.active = proto.active
+        kind = self.kind = _KIND[strategy]
+        self.mats, self.gam, fp, ip, self.GT, self.FT = _TABLES[kind](proto)
+        self.fpar = np.ascontiguousarray(fp, dtype=np.float64)
+        n_max = int(proto.c.n_max) if kind == kn.KIND_S2 else 0
+        # ipar: the period's entries, the fused env's (unused here: zeros), then the strategy,
+        # S2's n_max and the attacker's (none)
+        self.ipar = np.concatenate([np.asarray(ip, dtype=np.int64),
+                                    np.zeros(kn.I_KIND - ip.size, dtype=np.int64),
+                                    np.array([kind, n_max, 0, -1], dtype=np.int64)])
+        n = self.n = self.system.n_x
+        self.nu = self.system.n_u
+        cols = self._cols = kn.float_columns(n)
+        # the initial row (BatchLoop.reset; FusedAttackerRows' F0, I0, H0 without the env's)
+        F0 = self._F0 = np.zeros(cols["end"].start)
+        F0[cols["x"]] = proto.x0
+        F0[cols["e"]] = proto.x0 if proto.active else 0.0  # S3, S4: the held input u = 0
+        F0[cols["enc_range"]] = proto.E0
+        F0[cols["dec_range"]] = proto.E0
+        F0[cols["sent_range"]] = proto.E0
+        I0 = self._I0 = np.zeros(kn.N_INT, dtype=np.int32)
+        I0[kn.LAST_SWITCH_PERIOD] = -1
+        I0[kn.SYNC_PREV] = I0[kn.UNIFORM] = I0[kn.DELIVERED] = I0[kn.PREMISE] = 1
+        for col in (kn.ENC_ACK_NOW, kn.ENC_ACK_PREV, kn.ENC_FRESH, kn.DEC_ACK_NOW,
+                    kn.DEC_ACK_BEFORE, kn.DEC_FRESH):  # S2, S3: no loss before the start
+            I0[col] = 1
+        I0[kn.ENC_ZOOM_AT] = I0[kn.DEC_LAST_DELIVERY] = -1  # S4-ET: none yet
+        H0 = self._H0 = np.full((self.H, 2 * n + 1), np.nan)
+        H0[0, 0] = proto.E0
+        H0[0, 1:] = 0.0
+        if kind == kn.KIND_S4_ET:  # the encoder's ring of ranges: E^e_0
+            H0[0, kn.H_ENC_RANGE] = proto.E0
+        self._what = ("an S4-ET zoom-out rebuild (equ_Ekd_ack_et, et_decoder='replay')"
+                      if kind == kn.KIND_S4_ET else "a Case 8 rebuild")
+        self.modes0 = modes0.copy()
+        self.F = np.zeros((B, F0.size))
+        self.AUX = np.zeros((B, 3 * n))
+        self.I = np.zeros((B, kn.N_INT), dtype=np.int32)
+        self.HIST = np.zeros((self.H, B, 2 * n + 1))
+        self.OFFSET = np.zeros((n, B))
+        self.S = np.zeros((kn.N_SCRATCH, 2 * n))
+        self.reset()
+
+    # ------------------------------------------------------------------ the interface
+    def reset(self, rows: Any = None, initial_mode: Any = None) -> None:
+        """Put ``rows`` (a (B,) bool mask or indices; default all) back to ``t_0``, optionally
+        with new initial modes (an int or a (B,) array; only ``rows`` are read)."""
+        r = np.arange(self.B) if rows is None else np.arange(self.B)[rows]
+        if initial_mode is not None:
+            modes = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (self.B,))
+            m = self.system.n_modes
+            if modes.min() < 0 or modes.max() >= m:
+                raise OptionError(f"initial_mode outside 0..{m - 1}")
+            self.modes0[r] = modes[r]
+        self.F[r] = self._F0
+        self.AUX[r] = 0.0
+        self.I[r] = self._I0
+        q0 = self.modes0[r].astype(np.int32)
+        self.I[r, kn.CTRL_MODE] = q0
+        self.I[r, kn.ENC_Q] = q0
+        self.I[r, kn.DEC_Q] = q0
+        self.HIST[:, r] = self._H0[:, None, :]
+        self.OFFSET[:, r] = 0.0
+
+    def step(self, lost: Any, mode: Any, switch_at: Any = None,
+             inside: Inside | None = None) -> None:
+        """Run period ``[t_k, t_{k+1})`` in every row that has not stopped (arguments and
+        errors as :meth:`swq_gym.batch.BatchLoop.step`; the switches ``inside`` are checked
+        before any row steps: offsets in ``[0, tau_s]`` in order, modes in range, and none under
+        S1-cor in a running row)."""
+        B = self.B
+        lost = np.ascontiguousarray(np.asarray(lost, dtype=bool).reshape(-1))
+        mode = np.ascontiguousarray(np.asarray(mode, dtype=np.int64).reshape(-1))
+        if lost.shape != (B,) or mode.shape != (B,):
+            raise OptionError(f"lost and mode must have shape ({B},), got {lost.shape} and "
+                              f"{mode.shape}")
+        m = self.system.n_modes
+        if mode.min() < 0 or mode.max() >= m:
+            raise ScheduleError(f"mode outside 0..{m - 1}: {mode[(mode < 0) | (mode >= m)][:5]}")
+        at = np.zeros(B, dtype=bool) if switch_at is None else \
+            np.ascontiguousarray(np.asarray(switch_at, dtype=bool).reshape(-1))
+        if at.shape != (B,):
+            raise OptionError(f"switch_at must have shape ({B},), got {at.shape}")
+        nins, offs, modes = self._inside(inside)
+        with compile_notice("CompiledRows"):
+            kn.engine_step(self.F, self.AUX, self.I, self.HIST, lost, mode, at, nins, offs,
+                           modes, self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
+                           self.OFFSET, self.S, 0, B)
+
+    def _inside(self, inside: Inside | None) -> tuple[np.ndarray, FloatArray, np.ndarray]:
+        """The switches inside the period as the kernel's per-row arrays (count, offsets,
+        modes), checked (the kernel reads them unchecked)."""
+        B = self.B
+        nins = np.zeros(B, dtype=np.int64)
+        rows = {} if not inside else {i: list(v) for i, v in inside.items() if len(v)}
+        W = max((len(v) for v in rows.values()), default=0)
+        offs = np.zeros((B, max(W, 1)))
+        modes = np.zeros((B, max(W, 1)), dtype=np.int64)
+        if not rows:
+            return nins, offs, modes
+        m, tau = self.system.n_modes, self.system.tau_s
+        stopped = self.I[:, kn.STOP] != kn.STOP_NONE
+        for i, ins in rows.items():
+            if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < B:
+                raise OptionError(f"inside: row {i!r} outside 0..{B - 1}")
+            if self.strategy == "S1-cor" and not stopped[i]:
+                raise ScheduleError(
+                    f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, "
+                    f"period {int(self.I[i, kn.PERIOD])} has a switch {float(ins[0][0]):.6g} s "
+                    "after t_k")
+            t0 = 0.0
+            for s, (off, md) in enumerate(ins):
+                off, md = float(off), int(md)
+                if not t0 <= off <= tau:  # also NaN
+                    raise ScheduleError(f"inside: row {i}'s switch offsets must be in order in "
+                                        f"[0, tau_s = {tau:g}], got {[o for o, _ in ins]}")
+                if not 0 <= md < m:
+                    raise ScheduleError(f"inside: row {i} switches to mode {md}, outside "
+                                        f"0..{m - 1}")
+                offs[i, s], modes[i, s] = off, md
+                t0 = off
+            nins[i] = len(ins)
+        return nins, offs, modes
+
+    def clone(self, idx: Any) -> CompiledRows:
+        """Row ``j`` of the result is a copy of row ``idx[j]`` (every row table indexed; the
+        constants' tables are shared: never written)."""
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        if idx.size == 0 or idx.min() < 0 or idx.max() >= self.B:
+            raise OptionError(f"clone needs row indices in 0..{self.B - 1}, got "
+                              f"{idx.tolist()[:8]}")
+        new = copy.copy(self)
+        new.B = int(idx.size)
+        new.F = np.ascontiguousarray(self.F[idx])
+        new.AUX = np.ascontiguousarray(self.AUX[idx])
+        new.I = np.ascontiguousarray(self.I[idx])
+        new.HIST = np.ascontiguousarray(self.HIST[:, idx])
+        new.OFFSET = np.ascontiguousarray(self.OFFSET[:, idx])
+        new.modes0 = self.modes0[idx].copy()
+        new.S = np.zeros_like(self.S)  # scratch: one per engine (steps may run on threads)
+        return new
+
+    # ------------------------------------------------------------------ state, over rows
+    def _fcols(self, name: str) -> FloatArray:
+        """(w, B) copy of the float columns ``name`` (kernels.float_columns)."""
+        return np.ascontiguousarray(self.F[:, self._cols[name]].T)
+
+    @property
+    def x(self) -> FloatArray:
+        """(n, B) x(t_k)."""
+        return self._fcols("x")
+
+    @property
+    def e(self) -> FloatArray:
+        """(n, B) the predictor error (active strategies: S1, S1-cor, S2)."""
+        if not self.active:
+            raise AttributeError(f"{self.strategy} is passive: it holds an input u, no "
+                                 "predictor error e")
+        return self._fcols("e")
+
+    @property
+    def u(self) -> FloatArray:
+        """(n_u, B) the held input (passive strategies: S3, S4-TT, S4-ET)."""
+        if self.active:
+            raise AttributeError(f"{self.strategy} is active: it has a predictor error e, no "
+                                 "held input u")
+        return np.ascontiguousarray(self.F[:, self.n: self.n + self.nu].T)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.I[:, kn.CTRL_MODE].astype(np.int64)
+
+    @property
+    def k(self) -> np.ndarray:
+        return self.I[:, kn.PERIOD].astype(np.int64)
+
+    @property
+    def enc_range(self) -> FloatArray:
+        return self._fcols("enc_range")[0]
+
+    @property
+    def dec_range(self) -> FloatArray:
+        return self._fcols("dec_range")[0]
+
+    @property
+    def enc_centre(self) -> FloatArray:
+        return self._fcols("enc_centre")
+
+    @property
+    def dec_centre(self) -> FloatArray:
+        return self._fcols("dec_centre")
+
+    @property
+    def norm(self) -> FloatArray:
+        """(B,) ``||x(t_k)||_inf`` (NaN-propagating, as BatchLoop's)."""
+        return _inf_norm(self.x)
+
+    @property
+    def stopped(self) -> np.ndarray:
+        return self.I[:, kn.STOP] != kn.STOP_NONE
+
+    @property
+    def stop_reason(self) -> list[str]:
+        """B strings ("" while running), worded as BatchLoop's (:func:`kernels.stop_message`)."""
+        out = [""] * self.B
+        stopc = self._cols["stop_value"].start
+        for i in np.flatnonzero(self.stopped).tolist():
+            r = self.I[i]
+            out[i] = kn.stop_message(int(r[kn.STOP]), int(r[kn.STOP_K]),
+                                     float(self.F[i, stopc]), self.divergence_threshold,
+                                     int(r[kn.EXHAUST]), self.H, self._what)
+        return out
+
+    @property
+    def premise_ok(self) -> np.ndarray:
+        return self.I[:, kn.PREMISE] == 1
+
+    @property
+    def saturated(self) -> np.ndarray:
+        return self.I[:, kn.SAT] == 1
+
+    @property
+    def uniform(self) -> np.ndarray:
+        return self.I[:, kn.UNIFORM] == 1
+
+    @property
+    def delivered(self) -> np.ndarray:
+        return self.I[:, kn.DELIVERED] == 1
+
+    @property
+    def case(self) -> np.ndarray:
+        return self.I[:, kn.CASE].astype(np.int64)
+
+    @property
+    def sent_range(self) -> FloatArray:
+        return self._fcols("sent_range")[0]
+
+    @property
+    def enc_offset(self) -> FloatArray:
+        """(n, B) the offset quantized at the last instant (``x - x^{e*}``: the predictor error
+        or the Case 7-8 open-loop offset for S1, ``x`` itself for S2-S4; 0 after a reset)."""
+        return self.OFFSET.copy()
