@@ -6,8 +6,9 @@ For every (example, strategy) of the paper it searches the window of ``H`` perio
 richer one (n0 = 3 attack starts for DoSF/DoSD; n_min = 2 for the intermittent budget), which
 admits many more masks. Target (issue 14): H = 16 in at most 2 s for every strategy.
 
-Usage: ``python scripts/bench_search.py [--horizons 8 12 16] [--repeat 3]``; writes
-``results/bench_search.json`` and prints a table.
+Usage: ``python scripts/bench_search.py [--horizons 8 12 16] [--repeat 3] [--engine auto]``
+(``--engine``: ``fresh_rows``' name of the engine the search steps, ``auto``, ``batch``,
+``compiled`` or ``loop``); writes ``results/bench_search.json`` and prints a table.
 """
 
 from __future__ import annotations
@@ -63,6 +64,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--horizons", type=int, nargs="+", default=[8, 12, 16])
     ap.add_argument("--repeat", type=int, default=3, help="runs per measurement (best kept)")
+    ap.add_argument("--engine", default="auto", choices=["auto", "batch", "compiled", "loop"],
+                    help="the engine the search steps (fresh_rows' names)")
     ap.add_argument("--out", default="results/bench_search.json")
     a = ap.parse_args()
     ref_before = cartpole_rate()
@@ -74,7 +77,7 @@ def main() -> None:
                 times, res = [], None
                 for _ in range(a.repeat):
                     t0 = time.perf_counter()
-                    res, _ = worst_case(s, H, start=start)
+                    res, _ = worst_case(s, H, start=start, engine=a.engine)
                     times.append(time.perf_counter() - t0)
                 assert res is not None
                 rows.append({"example": ex, "strategy": strat, "budget": "rich" if rich else

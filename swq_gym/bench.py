@@ -68,18 +68,21 @@ def s1_periods_per_s(seconds: float, system: str = "A") -> float:
 
 
 def s1_batch_periods_per_s(seconds: float, batch: int = 4096, exact: bool = True,
-                           system: str = "A") -> float:
+                           system: str = "A", engine: str = "batched") -> float:
     """Row-periods per second of the batched engine (:class:`~swq_gym.batch.BatchLoop`, S1) on
-    ``batch`` rows, the same pattern as :func:`s1_periods_per_s` in every row."""
-    from .batch import BatchLoop
+    ``batch`` rows, the same pattern as :func:`s1_periods_per_s` in every row; ``engine=
+    "compiled"``: the compiled engine (:class:`~swq_gym.compiled.CompiledRows`, ``exact``
+    unused) on the same inputs."""
+    from .engine import make_engine
 
     sysm = systems.get(system)
+    opts = {"exact": exact} if engine == "batched" else {}
     rng = np.random.default_rng(0)
     K = 600
     lost = rng.random((K, batch)) < 0.3
 
     def run() -> int:
-        loop = BatchLoop(sysm, "S1", 3, batch=batch, exact=exact)
+        loop = make_engine(sysm, "S1", 3, batch, engine, **opts)
         mode = np.zeros(batch, dtype=np.int64)
         for k in range(K):
             inside = {i: [(0.37 * sysm.tau_s, 1 - int(mode[0]))] for i in range(batch)} \
@@ -97,6 +100,8 @@ def run_core_bench(seconds: float = 3.0) -> dict[str, Any]:
     s1 = s1_periods_per_s(seconds)
     b_exact = s1_batch_periods_per_s(seconds)
     b_fast = s1_batch_periods_per_s(seconds, exact=False)
+    s1_batch_periods_per_s(0.0, batch=2, engine="compiled")  # compile or load the kernel first
+    b_comp = s1_batch_periods_per_s(seconds, engine="compiled")
     cp2 = cartpole_steps_per_s(seconds)  # before and after: the machine's speed drifts
     ref = 0.5 * (cp + cp2)
     return {
@@ -110,4 +115,7 @@ def run_core_bench(seconds: float = 3.0) -> dict[str, Any]:
         "ratio_batch_exact_over_cartpole": round(b_exact / ref, 3),
         "s1_batch4096_fast_row_periods_per_s": round(b_fast, 1),
         "ratio_batch_fast_over_cartpole": round(b_fast / ref, 3),
+        "s1_compiled4096_row_periods_per_s": round(b_comp, 1),
+        "ratio_compiled_over_cartpole": round(b_comp / ref, 3),
+        "ratio_compiled_over_batch_exact": round(b_comp / b_exact, 3),
     }

@@ -3,7 +3,8 @@ runs it after installing), so that a fresh install's first env step loads compil
 of compiling it (issue "One law, every engine", item 5: first env step <= 10 s).
 
 It steps an attacker and a defender id on their default engine (the fused kernels, one for
-every strategy), scalar via ``gym.make`` and vectorised, once each; numba writes what it compiles into
+every strategy), scalar via ``gym.make`` and vectorised, once each, and the compiled engine
+(:class:`~swq_gym.compiled.CompiledRows`) one step; numba writes what it compiles into
 ``swq_gym/__pycache__`` (or ``NUMBA_CACHE_DIR``). Running it again costs only the cache loads.
 """
 
@@ -31,6 +32,11 @@ def warm(verbose: bool = True) -> float:
             envs.reset(seed=0)
             envs.step(np.ones(2, dtype=np.int64))
             envs.close()
+    # the compiled engine behind swq_gym.engine.Engine (searches with engine="compiled")
+    from .engine import make_engine
+
+    eng = make_engine("A", "S1", 3, 1, "compiled")
+    eng.step(np.zeros(1, dtype=bool), np.zeros(1, dtype=np.int64))
     # the reference rows call the compiled features on Python numbers
     env = gym.make(DEFENDER_IDS["S1"], engine="rows")
     env.reset(seed=0)

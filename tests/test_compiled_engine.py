@@ -459,3 +459,10 @@ def test_the_kernel_layout_is_the_fused_one() -> None:
     assert eng.F.shape == (2, kernels.float_columns(n)["end"].start)
     assert eng.I.shape == (2, kernels.N_INT) and eng.HIST.shape == (256, 2, 2 * n + 1)
     assert eng.I[:, kernels.STOP].tolist() == [kernels.STOP_NONE] * 2
+
+
+def test_bench_compiled_rate_runs() -> None:
+    """The benchmark's compiled-engine rate (a smoke test: speed is never asserted in tests)."""
+    from swq_gym.bench import s1_batch_periods_per_s
+
+    assert s1_batch_periods_per_s(0.0, batch=4, engine="compiled") > 0
