@@ -13,8 +13,9 @@ axis, as :class:`~swq_gym.batch.BatchLoop` keeps them). Three engines implement 
 * :class:`~swq_gym.compiled.CompiledRows`, the compiled engine (the strategies of
   :data:`~swq_gym.compiled.COMPILED_STRATEGIES`, S4-ET with its default replay decoder, no
   robustness option): one numba call per step running the fused kernels' period code
-  (:func:`swq_gym.kernels.engine_step`); equal to the reference to rounding (about 1e-12
-  relative on Example A), every discrete record the same (tests/test_compiled_engine.py);
+  (:func:`swq_gym.kernels.engine_step`); equal to the reference to rounding (about 1e-14 of
+  the state over 60 periods of Example A), every discrete record the same
+  (tests/test_compiled_engine.py);
 * :class:`ReferenceRows`, the readable reference: a list of :class:`~swq_gym.loop.ClosedLoop`,
   one per row, for every strategy and the robustness options (:mod:`swq_gym.robustness`).
 

@@ -435,6 +435,8 @@ def test_fresh_rows_take_the_compiled_engine() -> None:
     row = fresh_rows("A", "S1", 3, engine="compiled")
     assert isinstance(row, CompiledSearchRows) and isinstance(row.rows, CompiledRows)
     assert isinstance(row.clone(np.array([0, 0])), CompiledSearchRows)
+    assert row.rows.H == 64  # fresh_rows' ring
+    assert CompiledSearchRows.fresh("B", "S4-ET", 3, history=32).rows.H == 32
     with pytest.raises(OptionError, match="compiled"):
         fresh_rows("A", "S1", 3, engine="gpu")
     with pytest.raises(OptionError, match="robustness"):
