@@ -540,13 +540,15 @@ class BatchLoop:
 
     # ------------------------------------------------------------------ one period
     def step(self, lost: Any, mode: Any, switch_at: Any = None,
-             inside: Inside | None = None) -> None:
+             inside: Inside | None = None, rows: Any = None) -> None:
         """Run period ``[t_k, t_{k+1})`` in every row that has not stopped.
 
         ``lost`` (B,) bool: packet ``k`` jammed; ``mode`` (B,) int: sigma(t_k); ``switch_at``
         (B,) bool: a switch exactly at ``t_k``; ``inside``: ``{row: [(offset, new mode), ...]}``
         for the rows with plant switches strictly inside the period (as in
-        :meth:`ClosedLoop.step`).
+        :meth:`ClosedLoop.step`). ``rows`` (a (B,) bool mask or indices; default all): only
+        these rows step; the others keep their state as a stopped row does (their entries of
+        the arguments are not read; the step costs what a step of every row costs).
         """
         B = self.B
         lost = np.asarray(lost, dtype=bool).reshape(-1)
@@ -554,6 +556,14 @@ class BatchLoop:
         if lost.shape != (B,) or mode.shape != (B,):
             raise OptionError(f"lost and mode must have shape ({B},), got {lost.shape} and "
                               f"{mode.shape}")
+        held = None  # rows not stepped (rows=): state and stop_reason restored after the step
+        if rows is not None:
+            on = self._row_mask(rows)
+            if not on.all():
+                held = np.flatnonzero(~on)
+                mode = np.where(on, mode, 0)
+                if inside:
+                    inside = {i: v for i, v in inside.items() if on[i]}
         if mode.min() < 0 or mode.max() >= self.m:
             raise ScheduleError(f"mode outside 0..{self.m - 1}: "
                                 f"{mode[(mode < 0) | (mode >= self.m)][:5]}")
@@ -566,6 +576,9 @@ class BatchLoop:
                 f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, period "
                 f"{int(self.k[i])} has a switch {inside[i][0][0]:.6g} s after t_k")
         frozen = np.flatnonzero(self.stopped) if self.stopped.any() else None
+        if held is not None:
+            frozen = held if frozen is None else np.union1d(frozen, held)
+            held_reasons = [self.stop_reason[i] for i in held.tolist()]
         saved = None
         if frozen is not None:
             saved = {a: getattr(self, a)[..., frozen].copy() for a in self._state_names}
@@ -578,8 +591,35 @@ class BatchLoop:
                 self._step_origin(lost, mode, at, inside)
             self._check_stop(frozen)
         if saved is not None:
+            seen: set[int] = set()
             for a, v in saved.items():
-                getattr(self, a)[..., frozen] = v
+                arr = getattr(self, a)
+                if id(arr) in seen:  # the step shares arrays between names (the ACK flags):
+                    arr = arr.copy()  # restore each name's own rows into its own array
+                    setattr(self, a, arr)
+                seen.add(id(arr))
+                arr[..., frozen] = v
+        if held is not None:
+            for i, r in zip(held.tolist(), held_reasons):
+                self.stop_reason[i] = r
+
+    def _row_mask(self, rows: Any) -> np.ndarray:
+        """``rows`` (a (B,) bool mask or indices) as a (B,) bool mask, checked."""
+        r = np.asarray(rows)
+        if r.dtype == np.bool_:
+            if r.shape != (self.B,):
+                raise OptionError(f"step: a rows mask must have shape ({self.B},), got "
+                                  f"{r.shape}")
+            return r
+        if r.size and not np.issubdtype(r.dtype, np.integer):
+            raise OptionError(f"step: rows must be a bool mask or integer indices, got {r.dtype}")
+        r = r.reshape(-1)
+        if r.size and (r.min() < 0 or r.max() >= self.B):
+            raise OptionError(f"step needs row indices in 0..{self.B - 1}, got "
+                              f"{r.tolist()[:8]}")
+        on = np.zeros(self.B, dtype=bool)
+        on[r] = True
+        return on
 
     @staticmethod
     def _remember(adv: np.ndarray, slot: np.ndarray, *pairs: tuple[np.ndarray, np.ndarray]) -> None:

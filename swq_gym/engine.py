@@ -11,7 +11,12 @@ axis, as :class:`~swq_gym.batch.BatchLoop` keeps them). Two engines implement it
   every row is bit for bit the reference given the same inputs (tests/test_batch.py,
   tests/test_batch_s4.py, tests/test_engine.py);
 * :class:`ReferenceRows`, the readable reference: a list of :class:`~swq_gym.loop.ClosedLoop`,
-  one per row, for every strategy and the robustness options (:mod:`swq_gym.robustness`).
+  one per row, for every strategy and the robustness options (:mod:`swq_gym.robustness`); the
+  env shells of :mod:`swq_gym.envs.rows` step their loops on it too (rows built elsewhere and
+  put in: :meth:`ReferenceRows.unfilled`, :meth:`ReferenceRows.put`).
+
+``step(..., rows=)`` steps only some rows (a mask or indices); the others keep their state and
+records, as stopped rows do.
 
 :func:`make_engine` picks one (``engine="auto"``: the numpy engine where it applies, else the
 reference) or builds the one named, and refuses an impossible combination by name. A new engine
@@ -128,11 +133,14 @@ class Engine(Protocol):
         with new initial modes (an int or a (B,) array; only ``rows`` are read)."""
 
     def step(self, lost: Any, mode: Any, switch_at: Any = None,
-             inside: Inside | None = None) -> None:
+             inside: Inside | None = None, rows: Any = None) -> None:
         """Run period ``[t_k, t_{k+1})`` in every row that has not stopped: ``lost`` (B,) bool
         (packet ``k`` jammed), ``mode`` (B,) int (sigma(t_k)), ``switch_at`` (B,) bool (a switch
         exactly at ``t_k``), ``inside`` ``{row: [(offset s, new mode), ...]}`` for the rows
-        with plant switches strictly inside the period."""
+        with plant switches strictly inside the period. ``rows`` (a (B,) bool mask or indices;
+        default all): only these rows step; the others keep their state and records as a
+        stopped row does (their entries of ``lost``, ``mode``, ``switch_at`` and ``inside`` are
+        not read)."""
 
     def clone(self, idx: Any) -> Engine:
         """A new engine whose row ``j`` is a copy of row ``idx[j]``; the two never share
@@ -190,21 +198,29 @@ class ReferenceRows:
     and records; :meth:`reset` gives a row a fresh loop (a copy of one built once per initial
     mode). The state arrays are read off the loops at each access (copies: writing into them
     changes nothing); the records of the last instant are kept here as each row steps.
+
+    Rows whose loops are built elsewhere (the env shells of :mod:`swq_gym.envs.rows` build each
+    row's loop from that row's generator): :meth:`unfilled` makes ``B`` rows without loops,
+    :meth:`put` makes row ``i`` a given loop (kept, not copied; at any instant), and
+    :meth:`step` takes ``rows=`` so that only some rows step. :meth:`from_loops` wraps a list of
+    loops at once. Such rows cannot be :meth:`reset` (the loops' construction arguments are
+    unknown here): their owner puts a new loop instead.
     """
 
     def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
                  batch: int = 1, initial_mode: Any = 0, **options: Any) -> None:
-        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-            raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        batch = _check_batch(batch)
         system = resolve(system)
-        modes0 = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (int(batch),))
+        modes0 = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (batch,))
         if modes0.min() < 0 or modes0.max() >= system.n_modes:
             raise OptionError(f"initial_mode outside 0..{system.n_modes - 1}: {modes0}")
         options.setdefault("capacity", 64)
         self._build: tuple[SwitchedSystem, str, int, dict[str, Any]] | None = (
             system, strategy, N, dict(options))
         self._fresh: dict[int, ClosedLoop] = {}
-        self._init([self._fresh_loop(int(m)) for m in modes0.tolist()], modes0)
+        loops = [self._fresh_loop(int(m)) for m in modes0.tolist()]
+        first = loops[0]
+        self._init(loops, modes0, first.system, first.spec.name, first.N)
 
     @classmethod
     def from_loops(cls, loops: Sequence[ClosedLoop]) -> ReferenceRows:
@@ -213,23 +229,40 @@ class ReferenceRows:
         loops = list(loops)
         if not loops:
             raise OptionError("ReferenceRows needs at least one loop")
+        first = loops[0]
+        new = cls.unfilled(first.system, first.spec.name, first.N, len(loops))
+        for i, lp in enumerate(loops):
+            new.put(i, lp)
+        return new
+
+    @classmethod
+    def unfilled(cls, system: str | SwitchedSystem, strategy: str, N: int,
+                 batch: int) -> ReferenceRows:
+        """``batch`` rows of (``system``, ``strategy``, ``N``) that have no loop yet: fill each
+        with :meth:`put` before it steps or its state is read (until then :meth:`filled` is
+        False, :attr:`loops` holds ``None`` there and a state access or :meth:`step` of the row
+        raises, naming it). Such rows cannot be :meth:`reset`."""
+        batch = _check_batch(batch)
         new = cls.__new__(cls)
         new._build = None
         new._fresh = {}
-        # the initial modes (clone and reset keep them): the controller's at t_0, else the
-        # plant's mode recorded at t_0 (-1 where a ring has overwritten it)
-        new._init(loops, np.array([lp.q if lp.k == 0 else -1 if lp.ring else lp.h_sigma[0]
-                                   for lp in loops], dtype=np.int64))
+        empty: list[Any] = [None] * batch
+        new._init(empty, np.zeros(batch, dtype=np.int64), resolve(system), str(strategy),
+                  int(N))
+        new._unfilled = set(range(batch))
         return new
 
-    def _init(self, loops: list[ClosedLoop], modes0: np.ndarray) -> None:
-        first = loops[0]
+    def _init(self, loops: list[ClosedLoop], modes0: np.ndarray, system: SwitchedSystem,
+              strategy: str, N: int) -> None:
         self.loops = loops
         self.B = len(loops)
-        self.system: SwitchedSystem = first.system
-        self.strategy: str = first.spec.name
-        self.N: int = first.N
+        self.system: SwitchedSystem = system
+        self._n_modes = system.n_modes
+        self.strategy: str = strategy
+        self.N: int = N
         self.modes0 = np.array(modes0, dtype=np.int64)
+        #: rows without a loop yet (:meth:`unfilled`, until :meth:`put`)
+        self._unfilled: set[int] = set()
         n, B = self.system.n_x, self.B
         self.saturated = np.zeros(B, dtype=bool)
         self.uniform = np.ones(B, dtype=bool)
@@ -238,12 +271,14 @@ class ReferenceRows:
         self.sent_range = np.zeros(B)
         self.enc_offset = np.zeros((n, B))
         for i in range(B):
-            self._record(i)
+            if loops[i] is not None:
+                self._record(i)
 
     def _fresh_loop(self, mode: int) -> ClosedLoop:
         if self._build is None:
-            raise OptionError("rows made by ReferenceRows.from_loops cannot be reset (the "
-                              "loops' construction arguments are unknown); build them with "
+            raise OptionError("rows made by ReferenceRows.from_loops or .unfilled cannot be "
+                              "reset (the loops' construction arguments are unknown); put(i, "
+                              "loop) a fresh loop instead, or build them with "
                               "ReferenceRows(system, strategy, N, ...) or make_engine")
         if mode not in self._fresh:
             system, strategy, N, options = self._build
@@ -253,13 +288,14 @@ class ReferenceRows:
     def _record(self, i: int) -> None:
         """Row ``i``'s records of its last instant (reset values at ``t_0``)."""
         lp = self.loops[i]
-        if lp.k == 0:
+        k = lp.k
+        if k == 0:
             self.saturated[i], self.uniform[i], self.delivered[i] = False, True, True
             self.case[i] = 0
             self.sent_range[i] = lp.E0
             self.enc_offset[:, i] = 0.0
             return
-        j = (lp.k - 1) % lp._cap if lp.ring else lp.k - 1
+        j = (k - 1) % lp._cap if lp.ring else k - 1
         self.saturated[i] = lp.h_sat[j]
         self.uniform[i] = lp.h_uni[j]
         self.delivered[i] = lp.h_deliv[j]
@@ -267,60 +303,125 @@ class ReferenceRows:
         self.sent_range[i] = lp.h_encE[j]
         self.enc_offset[:, i] = lp.enc.last_offset
 
+    # ------------------------------------------------------------------ rows filled later
+    def filled(self, i: int) -> bool:
+        """Row ``i`` has a loop (always, except rows of :meth:`unfilled` not yet :meth:`put`)."""
+        return i not in self._unfilled
+
+    def put(self, i: int, loop: ClosedLoop) -> None:
+        """Row ``i`` is now ``loop`` (kept, not copied; at any instant): its state is the
+        loop's and its records are read off the loop's history. Its initial mode (kept by
+        :meth:`clone`) is the controller's at ``t_0``, else the plant's recorded at ``t_0``.
+        ``loop`` must be a :class:`~swq_gym.loop.ClosedLoop` of these rows' system, strategy
+        and ``N``; an error names the row and what differs."""
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.B:
+            raise OptionError(f"put needs a row index in 0..{self.B - 1}, got {i!r}")
+        i = int(i)
+        if not isinstance(loop, ClosedLoop):
+            raise OptionError(f"put(row {i}): a ClosedLoop is needed, got "
+                              f"{type(loop).__name__}")
+        for what, have, want in (("strategy", loop.spec.name, self.strategy),
+                                 ("N", loop.N, self.N)):
+            if have != want:
+                raise OptionError(f"put(row {i}): the loop's {what} is {have!r}, these rows' "
+                                  f"is {want!r}")
+        if loop.system is not self.system and loop.system.name != self.system.name:
+            raise OptionError(f"put(row {i}): the loop's system is {loop.system.name!r}, these "
+                              f"rows' is {self.system.name!r}")
+        self.loops[i] = loop
+        self._unfilled.discard(i)
+        # the controller's mode at t_0, else the plant's recorded at t_0 (-1 where a ring has
+        # overwritten it)
+        self.modes0[i] = loop.q if loop.k == 0 else -1 if loop.ring else loop.h_sigma[0]
+        self._record(i)
+
+    def _need_filled(self, idx: Any) -> None:
+        missing = sorted(self._unfilled.intersection(idx))
+        if missing:
+            raise RuntimeError(f"rows {missing[:8]} have no loop yet (ReferenceRows.unfilled): "
+                               "put(i, loop) them first")
+
+    def _all(self) -> list[ClosedLoop]:
+        """The loops of every row (an error names the rows without one)."""
+        if self._unfilled:
+            self._need_filled(self._unfilled)
+        return self.loops
+
+    def _indices(self, rows: Any, what: str) -> list[int]:
+        """``rows`` (a (B,) bool mask or indices) as a list of row indices, checked."""
+        if type(rows) is list and all(type(i) is int for i in rows):  # the envs' (no numpy)
+            if rows and (min(rows) < 0 or max(rows) >= self.B):
+                raise OptionError(f"{what} needs row indices in 0..{self.B - 1}, got "
+                                  f"{rows[:8]}")
+            return rows
+        r = np.asarray(rows)
+        if r.dtype == np.bool_:
+            if r.shape != (self.B,):
+                raise OptionError(f"{what}: a rows mask must have shape ({self.B},), got "
+                                  f"{r.shape}")
+            return np.flatnonzero(r).tolist()  # type: ignore[no-any-return]
+        if r.size and not np.issubdtype(r.dtype, np.integer):
+            raise OptionError(f"{what}: rows must be a bool mask or integer indices, got "
+                              f"{r.dtype}")
+        idx: list[int] = r.reshape(-1).tolist()
+        if idx and (min(idx) < 0 or max(idx) >= self.B):
+            raise OptionError(f"{what} needs row indices in 0..{self.B - 1}, got {idx[:8]}")
+        return idx
+
     # ------------------------------------------------------------------ state, over rows
     @property
     def x(self) -> FloatArray:
-        return np.stack([lp.x for lp in self.loops], axis=-1)
+        return np.stack([lp.x for lp in self._all()], axis=-1)
 
     @property
     def e(self) -> FloatArray:
         """(n, B) the predictor error of active strategies (x(t_0) - 0 for passive ones)."""
-        return np.stack([lp.e for lp in self.loops], axis=-1)
+        return np.stack([lp.e for lp in self._all()], axis=-1)
 
     @property
     def u(self) -> FloatArray:
         """(n_u, B) the held input of passive strategies."""
-        return np.stack([lp.u for lp in self.loops], axis=-1)
+        return np.stack([lp.u for lp in self._all()], axis=-1)
 
     @property
     def q(self) -> np.ndarray:
-        return np.array([lp.q for lp in self.loops], dtype=np.int64)
+        return np.array([lp.q for lp in self._all()], dtype=np.int64)
 
     @property
     def k(self) -> np.ndarray:
-        return np.array([lp.k for lp in self.loops], dtype=np.int64)
+        return np.array([lp.k for lp in self._all()], dtype=np.int64)
 
     @property
     def enc_range(self) -> FloatArray:
-        return np.array([lp.enc.range for lp in self.loops], dtype=np.float64)
+        return np.array([lp.enc.range for lp in self._all()], dtype=np.float64)
 
     @property
     def dec_range(self) -> FloatArray:
-        return np.array([lp.dec.range for lp in self.loops], dtype=np.float64)
+        return np.array([lp.dec.range for lp in self._all()], dtype=np.float64)
 
     @property
     def enc_centre(self) -> FloatArray:
-        return np.stack([lp.enc.centre for lp in self.loops], axis=-1)
+        return np.stack([lp.enc.centre for lp in self._all()], axis=-1)
 
     @property
     def dec_centre(self) -> FloatArray:
-        return np.stack([lp.dec.centre for lp in self.loops], axis=-1)
+        return np.stack([lp.dec.centre for lp in self._all()], axis=-1)
 
     @property
     def norm(self) -> FloatArray:
-        return np.array([lp.norm for lp in self.loops], dtype=np.float64)
+        return np.array([lp.norm for lp in self._all()], dtype=np.float64)
 
     @property
     def stopped(self) -> np.ndarray:
-        return np.array([bool(lp.stop_reason) for lp in self.loops])
+        return np.array([bool(lp.stop_reason) for lp in self._all()])
 
     @property
     def stop_reason(self) -> list[str]:
-        return [lp.stop_reason for lp in self.loops]
+        return [lp.stop_reason for lp in self._all()]
 
     @property
     def premise_ok(self) -> np.ndarray:
-        return np.array([bool(lp.enc.premise_ok) for lp in self.loops])
+        return np.array([bool(lp.enc.premise_ok) for lp in self._all()])
 
     # ------------------------------------------------------------------ the interface
     def reset(self, rows: Any = None, initial_mode: Any = None) -> None:
@@ -337,27 +438,35 @@ class ReferenceRows:
             self._record(i)
 
     def step(self, lost: Any, mode: Any, switch_at: Any = None,
-             inside: Inside | None = None) -> None:
+             inside: Inside | None = None, rows: Any = None) -> None:
         """Run period ``[t_k, t_{k+1})`` in every row that has not stopped (arguments as
-        :meth:`swq_gym.batch.BatchLoop.step`)."""
+        :meth:`swq_gym.batch.BatchLoop.step`). ``rows`` (a (B,) bool mask or indices; default
+        all): only these rows step, the others keep their state and records (their entries of
+        the arguments are not read; they may be rows of :meth:`unfilled` not yet filled)."""
         B = self.B
-        lost = np.asarray(lost, dtype=bool).reshape(-1)
-        mode = np.asarray(mode, dtype=np.int64).reshape(-1)
-        if lost.shape != (B,) or mode.shape != (B,):
-            raise OptionError(f"lost and mode must have shape ({B},), got {lost.shape} and "
-                              f"{mode.shape}")
-        m = self.system.n_modes
-        if mode.min() < 0 or mode.max() >= m:
-            raise ScheduleError(f"mode outside 0..{m - 1}: {mode[(mode < 0) | (mode >= m)][:5]}")
-        at = np.zeros(B, dtype=bool) if switch_at is None else \
-            np.asarray(switch_at, dtype=bool).reshape(-1)
-        if at.shape != (B,):
-            raise OptionError(f"switch_at must have shape ({B},), got {at.shape}")
+        # per row as Python scalars (a list or a (B,) array as it is; other shapes through
+        # numpy): no tiny-array numpy calls on the one-row path of the scalar envs
+        ll, ml = _per_row(lost, B, bool), _per_row(mode, B, np.int64)
+        if ll is None or ml is None:
+            raise OptionError(f"lost and mode must have shape ({B},), got {_shape(lost)} and "
+                              f"{_shape(mode)}")
+        al = [False] * B if switch_at is None else _per_row(switch_at, B, bool)
+        if al is None:
+            raise OptionError(f"switch_at must have shape ({B},), got {_shape(switch_at)}")
+        idx: Sequence[int] = range(B) if rows is None else self._indices(rows, "step")
+        if self._unfilled:
+            self._need_filled(idx)
+        m = self._n_modes
+        bad = [ml[i] for i in idx if not 0 <= ml[i] < m]
+        if bad:
+            raise ScheduleError(f"mode outside 0..{m - 1}: {bad[:5]}")
         inside = {} if inside is None else inside
-        for i, lp in enumerate(self.loops):
+        loops = self.loops
+        for i in idx:
+            lp = loops[i]
             if lp.stop_reason:
                 continue
-            lp.step(bool(lost[i]), int(mode[i]), list(inside.get(i, ())), bool(at[i]))
+            lp.step(bool(ll[i]), int(ml[i]), list(inside.get(i, ())), bool(al[i]))
             self._record(i)
 
     def clone(self, idx: Any) -> ReferenceRows:
@@ -366,13 +475,38 @@ class ReferenceRows:
         if idx.size == 0 or idx.min() < 0 or idx.max() >= self.B:
             raise OptionError(f"clone needs row indices in 0..{self.B - 1}, got "
                               f"{idx.tolist()[:8]}")
+        if self._unfilled:
+            self._need_filled(idx.tolist())
         new = copy.copy(self)
         new.loops = [clone_loop(self.loops[i]) for i in idx.tolist()]
         new.B = int(idx.size)
         new.modes0 = self.modes0[idx].copy()
+        new._unfilled = set()
         for name in ("saturated", "uniform", "delivered", "case", "sent_range", "enc_offset"):
             setattr(new, name, np.ascontiguousarray(getattr(self, name)[..., idx]))
         return new
+
+
+def _per_row(v: Any, B: int, dtype: Any) -> list[Any] | None:
+    """``v`` as a list of ``B`` per-row values (None if it does not hold ``B``): a list of
+    ``B`` as it is, a (B,) array by ``tolist``, anything else through numpy (``dtype``)."""
+    if type(v) is list:
+        if len(v) == B and not isinstance(v[0], (list, tuple, np.ndarray)):
+            return v
+    elif isinstance(v, np.ndarray) and v.shape == (B,):
+        return v.tolist()  # type: ignore[no-any-return]
+    a = np.asarray(v, dtype=dtype).reshape(-1)
+    return a.tolist() if a.shape == (B,) else None  # type: ignore[no-any-return]
+
+
+def _shape(v: Any) -> tuple[int, ...]:
+    return np.asarray(v).reshape(-1).shape
+
+
+def _check_batch(batch: Any) -> int:
+    if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+        raise OptionError(f"batch must be a positive integer, got {batch!r}")
+    return int(batch)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -287,3 +287,105 @@ def test_rows_over_given_loops_cannot_reset() -> None:
         rows.reset()
     with pytest.raises(OptionError, match="at least one"):
         ReferenceRows.from_loops([])
+
+
+# --------------------------------------------------------------------------- rows= and put
+@pytest.mark.parametrize("engine", ["batched", "reference"])
+@pytest.mark.parametrize("strategy", ["S1", "S2", "S4-ET"])
+def test_step_rows_steps_only_those_rows(engine: str, strategy: str) -> None:
+    """``step(..., rows=)``: the rows named (indices or a mask) step as in a step of every
+    row; the others keep their state and records, bit for bit, whatever their inputs say."""
+    B, K = 5, 60
+    inp = _Inputs(strategy, B, K, 2)
+    kw: dict[str, Any] = {"initial_mode": inp.modes0}
+    a = make_engine(inp.system, strategy, inp.N, B, engine, **kw)
+    full = make_engine(inp.system, strategy, inp.N, B, engine, **kw)
+    rng = np.random.default_rng(0)
+    for j in range(K):
+        on = rng.random(B) < 0.6
+        rows: Any = on if j % 2 else np.flatnonzero(on).tolist()
+        before = a.clone(np.arange(B))
+        lost, mode, at, inside = inp.period()
+        a.step(lost, mode, at, inside, rows=rows)
+        # full: the same rows stepped, the others frozen by a clone taken before
+        full = before.clone(np.arange(B))
+        full.step(lost, mode, at, inside)
+        on_idx, off_idx = np.flatnonzero(on), np.flatnonzero(~on)
+        if on_idx.size:
+            assert not _differences(a, full.clone(on_idx), on_idx), j
+        if off_idx.size:
+            assert not _differences(a, before.clone(off_idx), off_idx), j
+        inp.advance()
+    assert int(a.k.max()) > int(a.k.min())  # rows ran apart
+
+
+@pytest.mark.parametrize("engine", ["batched", "reference"])
+def test_step_rows_errors_name_the_culprit(engine: str) -> None:
+    eng = make_engine("A", "S1", 3, 3, engine)
+    z, m = np.zeros(3, dtype=bool), np.zeros(3, dtype=np.int64)
+    with pytest.raises(OptionError, match=r"row indices in 0\.\.2, got \[3\]"):
+        eng.step(z, m, rows=[3])
+    with pytest.raises(OptionError, match=r"mask must have shape \(3,\)"):
+        eng.step(z, m, rows=np.array([True, False]))
+    with pytest.raises(OptionError, match="bool mask or integer indices"):
+        eng.step(z, m, rows=np.array([0.5]))
+    # a row not stepped may carry any mode; a row stepped may not
+    eng.step(z, np.array([0, 9, 0]), rows=[0, 2])
+    with pytest.raises(ScheduleError, match="mode outside"):
+        eng.step(z, np.array([0, 9, 0]), rows=[1])
+    assert eng.k.tolist() == [1, 0, 1]
+
+
+def test_unfilled_rows_are_filled_by_put() -> None:
+    """``ReferenceRows.unfilled`` then ``put``: the rows are the loops put (kept, not copied),
+    their records read off the loops; stepping them steps the loops, bit for bit a loop
+    stepped alone."""
+    system = SYS["A"]
+    rows = ReferenceRows.unfilled(system, "S2", 3, 3)
+    assert [rows.filled(i) for i in range(3)] == [False] * 3 and rows.loops == [None] * 3
+    loops = [ClosedLoop(system, "S2", 3, initial_mode=m) for m in (0, 1, 0)]
+    alone = [clone_loop(lp) for lp in loops]
+    for i in (2, 0):
+        rows.put(i, loops[i])
+    assert rows.filled(0) and not rows.filled(1) and rows.loops[0] is loops[0]
+    # the unfilled row does not step (rows=), nor may it be read
+    rows.step(np.array([False, False, True]), [1, 0, 1], rows=[0, 2])
+    for i in (0, 2):
+        alone[i].step(i == 2, 1)
+    with pytest.raises(RuntimeError, match=r"rows \[1\] have no loop yet.*put"):
+        _ = rows.x
+    with pytest.raises(RuntimeError, match=r"rows \[1\] have no loop yet"):
+        rows.step(np.zeros(3, dtype=bool), [0, 0, 0])
+    with pytest.raises(RuntimeError, match=r"rows \[1\] have no loop yet"):
+        rows.clone([1])
+    rows.put(1, loops[1])
+    assert rows.k.tolist() == [1, 0, 1] and rows.modes0.tolist() == [0, 1, 0]
+    assert rows.delivered.tolist() == [True, True, False]
+    assert rows.sent_range[1] == loops[1].E0 and rows.sent_range[2] == loops[2].h_encE[0]
+    for i in (0, 2):
+        assert np.array_equal(rows.loops[i].x, alone[i].x)
+    # a loop put mid-run: its records are its last instant's
+    fresh = ReferenceRows.unfilled(system, "S2", 3, 1)
+    fresh.put(0, clone_loop(loops[2]))
+    assert not _differences(rows, fresh, [2])
+    with pytest.raises(OptionError, match="cannot be reset"):
+        rows.reset()
+
+
+def test_put_errors_name_the_culprit() -> None:
+    rows = ReferenceRows.unfilled("A", "S1", 3, 2)
+    with pytest.raises(OptionError, match=r"row index in 0\.\.1, got 2"):
+        rows.put(2, ClosedLoop("A", "S1", 3))
+    with pytest.raises(OptionError, match=r"row index in 0\.\.1, got True"):
+        rows.put(True, ClosedLoop("A", "S1", 3))
+    with pytest.raises(OptionError, match=r"put\(row 1\): a ClosedLoop is needed, got str"):
+        rows.put(1, "loop")  # type: ignore[arg-type]
+    with pytest.raises(OptionError, match=r"put\(row 0\): the loop's strategy is 'S2', these "
+                       r"rows' is 'S1'"):
+        rows.put(0, ClosedLoop("A", "S2", 3))
+    with pytest.raises(OptionError, match=r"put\(row 0\): the loop's N is 5"):
+        rows.put(0, ClosedLoop("A", "S1", 5))
+    with pytest.raises(OptionError, match=r"put\(row 1\): the loop's system is 'B'"):
+        rows.put(1, ClosedLoop("B", "S1", 3))
+    with pytest.raises(OptionError, match="batch must be a positive integer"):
+        ReferenceRows.unfilled("A", "S1", 3, 0)

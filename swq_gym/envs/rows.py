@@ -3,8 +3,13 @@ defender env, the S2-S4 scalar attacker envs and every env made with ``engine="r
 defender vector envs the batched engine cannot run: robustness options, rendering, the search or
 a model opponent).
 
-:class:`AttackerRows` and :class:`DefenderRows` hold ``B`` closed loops (one per env row; the
-physics is the core's, never copied) and the DoS budget as batched arrays
+:class:`AttackerRows` and :class:`DefenderRows` hold ``B`` closed loops on the reference
+engine (:class:`~swq_gym.engine.ReferenceRows`, ``engine``: one
+:class:`~swq_gym.loop.ClosedLoop` per env row, built at reset from the row's generator and
+:meth:`~swq_gym.engine.ReferenceRows.put` in; every period runs through its
+:meth:`~swq_gym.engine.ReferenceRows.step`, with ``rows=`` for the rows that step; the physics is
+the loop's, never copied), the defender's attack-free twins on a second one (``twin_engine``,
+row ``i`` the twin of row ``i``), and the DoS budget as batched arrays
 (``Budget.init_state(B)``, ``allowed_with``, ``advance_with``, ``observe``). The scalar envs use
 ``B = 1``. By default the S1 / S1-cor attacker envs run on the fused engine
 (:mod:`swq_gym.envs.fused`, equal to these rows to rounding; tests/test_fused.py) and the
@@ -14,10 +19,12 @@ defender core (:mod:`swq_gym.envs.batched_defender`, bit for bit these rows and 
 tests/test_batched_defender.py).
 No gymnasium import here.
 
-Each row steps its own loop in a Python loop anyway, so what a row reports afterwards
-(observation features, reward terms) is computed for that row in Python floats right there: the
-same code for a scalar env and for row ``i`` of a vector env (parity by construction), and no
-tiny-array numpy calls on the scalar path. Only the budget is batched.
+The engine steps each row's loop in a Python loop anyway, so what a row reports afterwards
+(observation features, reward terms) is computed for that row in Python floats, reading its loop
+(``engine.loops[i]``) and the engine's records: the same code for a scalar env and for row ``i``
+of a vector env (parity by construction), and no tiny-array numpy calls on the scalar path.
+Only the budget is batched. ``loops`` and ``twins`` are read-only views of the engines' loops
+(traces, rendering, the search opponent read them).
 
 Numerical contract: every observation feature is clipped to the finite range of its Box bound
 (constants below; documented in the env cards) and the observation is checked finite; rewards
@@ -36,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from .._types import FloatArray
+from ..engine import ReferenceRows
 from ..errors import OptionError
 from ..features import (
     RANGE_FEATURE_CLIP,
@@ -230,6 +238,11 @@ class BudgetRows:
 class ClosedLoopRows(BudgetRows):
     """``B`` closed loops with a batched DoS budget; rows are reset and stepped independently.
 
+    The loops are the rows of :attr:`engine` (a :class:`~swq_gym.engine.ReferenceRows` made
+    :meth:`~swq_gym.engine.ReferenceRows.unfilled`): :meth:`reset_row` puts the row's new loop
+    in, the subclasses' ``step`` runs the period of every row it steps in one
+    ``engine.step(..., rows=...)``; :attr:`loops` is a read-only view of the engine's loops.
+
     Per row (Python lists): ``x`` = x(t_k), ``norm`` and ``log_norm`` of it, ``plant`` =
     sigma(t_k), ``ctrl`` = the controller mode sigma-hat, ``enc_range`` = E^e_k, ``dec_range`` =
     E^d as last updated (the decoder updates lazily at the next instant), ``saturated`` /
@@ -245,7 +258,9 @@ class ClosedLoopRows(BudgetRows):
 
     def __init__(self, cfg: LoopConfig, batch: int, history: int = 8) -> None:
         B = self._init_shell(cfg, batch, history)
-        self.loops: list[ClosedLoop | None] = [None] * B
+        #: the rows' loops on the reference engine (one ClosedLoop per row, each built at
+        #: reset from the row's generator and put in; every step goes through engine.step)
+        self.engine = ReferenceRows.unfilled(cfg.system, cfg.strategy, cfg.N, B)
         self.rngs: list[np.random.Generator | None] = [None] * B
         # per row
         self.x: list[FloatArray] = [np.zeros(self.n_x)] * B
@@ -266,10 +281,16 @@ class ClosedLoopRows(BudgetRows):
         self.stopped = [False] * B
         self.stop_reason = [""] * B
 
+    @property
+    def loops(self) -> list[ClosedLoop | None]:
+        """The rows' loops (read-only view of :attr:`engine`'s; ``None`` before a row's first
+        reset). Step them through :attr:`engine`, never directly."""
+        return self.engine.loops  # type: ignore[return-value]
+
     # ---------------------------------------------------------------- rows
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
         loop = self.cfg.new_loop(rng)
-        self.loops[i] = loop
+        self.engine.put(i, loop)
         self.rngs[i] = rng
         x = loop.x
         self.x[i] = x
@@ -289,7 +310,9 @@ class ClosedLoopRows(BudgetRows):
         self._reset_budget(i)
 
     def _record(self, i: int, loop: ClosedLoop, k: int, jam: bool, started: bool) -> float:
-        """Read row ``i``'s loop after it stepped period ``k``; returns log ||x(t_k)||."""
+        """Read row ``i``'s loop (``engine.loops[i]``) and the engine's records after the row
+        stepped period ``k``; returns log ||x(t_k)||."""
+        eng = self.engine
         x = loop.x
         self.x[i] = x
         prev = self.log_norm[i]
@@ -298,9 +321,9 @@ class ClosedLoopRows(BudgetRows):
         self.enc_range[i] = loop.enc.range
         self.dec_range[i] = loop.dec.range
         self.ctrl[i] = loop.q
-        self.saturated[i] = bool(loop.h_sat[k])
+        self.saturated[i] = bool(eng.saturated[i])
         self.delivered[i] = delivered = not jam
-        self.desync[i] = delivered and not loop.h_uni[k]
+        self.desync[i] = delivered and not eng.uniform[i]
         self.hist[i].append(0.0 if jam else 1.0)
         if started:
             self.last_attack_k[i] = k
@@ -312,8 +335,9 @@ class ClosedLoopRows(BudgetRows):
 
     def _rows(self, rows: np.ndarray | None) -> tuple[Sequence[int], np.ndarray | None]:
         idx: Sequence[int] = range(self.B) if rows is None else [int(i) for i in rows]
+        filled = self.engine.filled
         for i in idx:
-            if self.loops[i] is None:
+            if not filled(i):
                 raise RuntimeError("call reset() before step()")
             if self.stopped[i]:
                 raise RuntimeError(f"the episode has terminated ({self.stop_reason[i]}); call "
@@ -475,14 +499,26 @@ class AttackerRows(ClosedLoopRows):
         zero = (0.0, 0.0, 0.0, 0.0, 0.0)
         terms: list[tuple[float, ...]] = [zero] * B
         terminated = [False] * B
+        # the plant's law of each row for this period, then one engine step of the rows
+        plans = self.plans
+        modes, grids = [0] * B, [False] * B
+        inside: dict[int, list[tuple[float, int]]] = {}
         for i in idx:
-            loop = self.loops[i]
-            plan = self.plans[i]
-            assert loop is not None and plan is not None
-            k = loop.k
-            mode, inside, grid = plan.current()
+            plan = plans[i]
+            assert plan is not None
+            mode, ins, grids[i] = plan.current()
+            modes[i] = mode
+            if ins:
+                inside[i] = ins
+        eng = self.engine
+        eng.step(jam, modes, grids, inside, None if rows is None else idx)
+        loops = eng.loops
+        for i in idx:
+            loop = loops[i]
+            plan = plans[i]
+            assert plan is not None
+            k = loop.k - 1  # the period just run (the row had not stopped: _rows)
             j = jl[i]
-            loop.step(j, mode, inside, grid)
             plan.advance()
             self.plant[i] = plan.mode
             self.last_switch_t[i] = plan.last_switch_t
@@ -610,8 +646,11 @@ class DefenderRows(ClosedLoopRows):
         self.last_loss_k = [-1] * self.B  # the last period whose packet was lost
         self.last_ack_k = [-1] * self.B  # the last period whose packet was acknowledged
         self.informed = [True] * self.B  # a packet arrived since the last switch
-        # reward="excess": per row an attack-free twin of the loop, switched like it
-        self.twins: list[ClosedLoop | None] = [None] * self.B
+        # reward="excess": per row an attack-free twin of the loop, switched like it, on a
+        # second reference engine (row i of twin_engine is row i's twin)
+        self.twin_engine: ReferenceRows | None = ReferenceRows.unfilled(
+            cfg.system, cfg.strategy, cfg.N, self.B) if opts.reward == "excess" else None
+        self._no_loss = np.zeros(self.B, dtype=bool)
         self.twin_log_norm = [0.0] * self.B
         fn: DefenderObs | DefenderRealisticObs = (
             DefenderRealisticObs(self) if opts.obs == "realistic" else DefenderObs(self))
@@ -619,10 +658,18 @@ class DefenderRows(ClosedLoopRows):
         self.term_names = ("state", "lag", "switch", "saturation", "divergence")
         self._dwell = dwell_threshold(cfg.tau_d)
 
+    @property
+    def twins(self) -> list[ClosedLoop | None]:
+        """The rows' attack-free twins (read-only view of :attr:`twin_engine`'s loops; ``None``
+        without a twin: ``reward`` other than ``"excess"``, or before a row's first reset)."""
+        if self.twin_engine is None:
+            return [None] * self.B
+        return self.twin_engine.loops  # type: ignore[return-value]
+
     def reset_row(self, i: int, rng: np.random.Generator) -> None:
         # the twin's random parts (robustness options) must be the row's own: spawn them from
         # a copy of the generator as it is before the row's loop spawns its children
-        twin_rng = copy.deepcopy(rng) if self.opts.reward == "excess" else None
+        twin_rng = copy.deepcopy(rng) if self.twin_engine is not None else None
         super().reset_row(i, rng)
         cfg, o = self.cfg, self.opts
         plan = mission_plan(cfg, o, rng)
@@ -636,8 +683,9 @@ class DefenderRows(ClosedLoopRows):
         self.last_ack_k[i] = -1
         self.informed[i] = True
         if twin_rng is not None:
+            assert self.twin_engine is not None
             twin = cfg.new_loop(twin_rng)
-            self.twins[i] = twin
+            self.twin_engine.put(i, twin)
             self.twin_log_norm[i] = log_norm(inf_norm(twin.x.tolist()))
 
     def switching_signal(self, i: int) -> SwitchingSignal:
@@ -687,22 +735,38 @@ class DefenderRows(ClosedLoopRows):
         zero = (0.0, 0.0, 0.0, 0.0, 0.0)
         terms: list[tuple[float, ...]] = [zero] * B
         terminated = [False] * B
+        # the switches, then one step of the rows and one of their twins on the engines
+        eng, twin_eng = self.engine, self.twin_engine
+        loops = eng.loops
+        plant = self.plant
         for i in idx:
-            loop = self.loops[i]
+            if sl[i]:
+                t = loops[i].k * tau
+                plant[i] = d = self.demand[i]
+                self.last_switch_t[i] = t
+                self.switch_times[i].append(t)
+                self.switch_modes[i].append(d)
+                self.informed[i] = False
+        sel = None if rows is None else idx
+        eng.step(jam, plant, switch, None, sel)
+        twin_ran: list[bool] = []
+        if twin_eng is not None:  # a stopped twin stays (growth 0)
+            tl = twin_eng.loops
+            twin_ran = [False] * B
+            for i in idx:
+                twin_ran[i] = not tl[i].stop_reason
+            live = [i for i in idx if twin_ran[i]]
+            twin_eng.step(self._no_loss, plant, switch, None,
+                          sel if len(live) == len(idx) else live)
+        for i in idx:
+            loop = loops[i]
             plan = self.missions[i]
-            assert loop is not None and plan is not None
-            k = loop.k
+            assert plan is not None
+            k = loop.k - 1  # the period just run (the row had not stopped: _rows)
             sw = sl[i]
             demand_now = self.demand[i]
-            if sw:
-                self.plant[i] = demand_now
-                self.last_switch_t[i] = k * tau
-                self.switch_times[i].append(k * tau)
-                self.switch_modes[i].append(demand_now)
-                self.informed[i] = False
-            mode = self.plant[i]
+            mode = plant[i]
             j = jl[i]
-            loop.step(j, mode, (), sw)
             prev = self._record(i, loop, k, j, j and not before[i])
             if j:
                 self.last_loss_k[i] = k
@@ -715,9 +779,8 @@ class DefenderRows(ClosedLoopRows):
                 t_state = -o.state_weight * tau * quadratic(loop.x, o.Q, o.cost_clip)
             else:
                 g = self.log_norm[i] - prev
-                twin = self.twins[i]
-                if twin is not None:
-                    g -= self._twin_growth(i, twin, mode, sw)
+                if twin_ran and twin_ran[i]:
+                    g -= self._twin_growth(i)
                 t_state = -o.state_weight * g
             t_lag = -o.lag_weight * tau if mode != demand_now else 0.0
             t_sw = -o.switch_cost if sw else 0.0
@@ -730,12 +793,10 @@ class DefenderRows(ClosedLoopRows):
             reward[i] = t_state + t_lag + t_sw + t_sat + t_div
         return StepOut(reward, terms, self.term_names, terminated, blocked, switch)
 
-    def _twin_growth(self, i: int, twin: ClosedLoop, mode: int, switched: bool) -> float:
-        """Step row ``i``'s attack-free twin through the period in ``mode`` (switched at
-        ``t_k`` like the row) and return its log growth (0 once the twin has stopped)."""
-        if twin.stop_reason:
-            return 0.0
-        twin.step(False, mode, (), switched)
+    def _twin_growth(self, i: int) -> float:
+        """The log growth of row ``i``'s attack-free twin over the period it has just run on
+        :attr:`twin_engine` (in the row's mode, switched at ``t_k`` like the row)."""
+        assert self.twin_engine is not None
         prev = self.twin_log_norm[i]
-        self.twin_log_norm[i] = new = log_norm(inf_norm(twin.x.tolist()))
+        self.twin_log_norm[i] = new = log_norm(inf_norm(self.twin_engine.loops[i].x.tolist()))
         return new - prev
