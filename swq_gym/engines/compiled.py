@@ -41,7 +41,7 @@ from ..errors import OptionError, ScheduleError
 from ..model import SwitchedSystem
 from ..systems import resolve
 from . import kernels as kn
-from .batch import BatchLoop, _inf_norm
+from .batch import BatchLoop, _inf_norm, row_mask
 
 #: Strategies of the compiled engine (those of the fused kernels).
 COMPILED_STRATEGIES = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
@@ -181,17 +181,25 @@ class CompiledRows:
         self.OFFSET[:, r] = 0.0
 
     def step(self, lost: Any, mode: Any, switch_at: Any = None,
-             inside: Inside | None = None) -> None:
+             inside: Inside | None = None, rows: Any = None) -> None:
         """Run period ``[t_k, t_{k+1})`` in every row that has not stopped (arguments and
         errors as :meth:`swq_gym.engines.batch.BatchLoop.step`; the switches ``inside`` are checked
         before any row steps: offsets in ``[0, tau_s]`` in order, modes in range, and none under
-        S1-cor in a running row)."""
+        S1-cor in a running row). ``rows`` (a (B,) bool mask or indices; default all): only
+        these rows step, the others keep their state and records (their entries of the
+        arguments are not read)."""
         B = self.B
         lost = np.ascontiguousarray(np.asarray(lost, dtype=bool).reshape(-1))
         mode = np.ascontiguousarray(np.asarray(mode, dtype=np.int64).reshape(-1))
         if lost.shape != (B,) or mode.shape != (B,):
             raise OptionError(f"lost and mode must have shape ({B},), got {lost.shape} and "
                               f"{mode.shape}")
+        on = np.ones(B, dtype=bool) if rows is None else row_mask(rows, B)
+        if rows is not None and not on.all():
+            mode = np.where(on, mode, 0)
+            if inside:
+                inside = {i: v for i, v in inside.items()  # a bad row index still errs
+                          if not (isinstance(i, (int, np.integer)) and 0 <= i < B and not on[i])}
         m = self.system.n_modes
         if mode.min() < 0 or mode.max() >= m:
             raise ScheduleError(f"mode outside 0..{m - 1}: {mode[(mode < 0) | (mode >= m)][:5]}")
@@ -203,7 +211,7 @@ class CompiledRows:
         with compile_notice("CompiledRows"):
             kn.engine_step(self.F, self.AUX, self.I, self.HIST, lost, mode, at, nins, offs,
                            modes, self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
-                           self.OFFSET, self.S, 0, B)
+                           self.OFFSET, self.S, on, 0, B)
 
     def _inside(self, inside: Inside | None) -> tuple[np.ndarray, FloatArray, np.ndarray]:
         """The switches inside the period as the kernel's per-row arrays (count, offsets,

@@ -1611,7 +1611,7 @@ defender_step = kernel(_defender_step)
 
 
 # ---------------------------------------------------------------------------------------------
-# The compiled engine's step (swq_gym.compiled.CompiledRows, behind swq_gym.engine.Engine): the
+# The compiled engine's step (swq_gym.engines.compiled.CompiledRows, behind swq_gym.engines.Engine): the
 # period of every running row with the caller's per-row inputs; no budget, no plan, no env
 # ---------------------------------------------------------------------------------------------
 
@@ -1621,7 +1621,7 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
                 nins: np.ndarray, INS_OFFSET: FloatArray, INS_MODE: np.ndarray,
                 mats: FloatArray, gam: FloatArray, fpar: FloatArray, ipar: np.ndarray,
                 GT: FloatArray, FT: FloatArray, OFFSET: FloatArray, S: FloatArray,
-                lo: int, hi: int) -> int:  # pragma: no cover - compiled
+                active: np.ndarray, lo: int, hi: int) -> int:  # pragma: no cover - compiled
     """Period ``[t_k, t_{k+1})`` of every row of ``[lo, hi)`` that has not stopped (the rows of
     :func:`attacker_step`'s layout, without its env columns): packet ``k`` jammed if
     ``lost[i]``, plant mode ``mode[i]`` = sigma(t_k), a switch exactly at ``t_k`` if ``at[i]``,
@@ -1630,13 +1630,13 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
     in range). The period is :func:`s1_period`, :func:`origin_period` or :func:`s4_period`
     (``ipar[I_KIND]``), each row's inputs handed to it as its switch events from entry 0; the
     offset the encoder quantized at ``t_k`` (scratch row 0 of ``S``, which the period leaves as
-    it quantized it) is written into column ``i`` of ``OFFSET`` (n, B). Stopped rows are left
-    alone. Returns the number of rows stepped."""
+    it quantized it) is written into column ``i`` of ``OFFSET`` (n, B). Stopped rows and rows
+    not ``active`` are left alone. Returns the number of rows stepped."""
     n = ipar[0]
     kind = ipar[I_KIND]
     stepped = 0
     for i in range(lo, hi):
-        if I[i, STOP] != STOP_NONE:
+        if I[i, STOP] != STOP_NONE or not active[i]:
             continue
         ni = nins[i]
         md = mode[i]
