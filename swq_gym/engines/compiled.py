@@ -72,6 +72,37 @@ def compiled_unsupported(strategy: str, options: Mapping[str, Any]) -> str:
     return ""
 
 
+def initial_rows(proto: BatchLoop, kind: int, n_float: int,
+                 n_int: int) -> tuple[FloatArray, np.ndarray, FloatArray]:
+    """A row at ``t_0`` in the kernels' layout (``BatchLoop.reset`` of the one-row prototype
+    ``proto``): ``F0`` (``n_float``), ``I0`` (``n_int``, int32) with the period's columns set
+    (the rest zero, for a caller's own columns) and the ring ``H0`` (H, 2n + 1). The compiled
+    engine's rows and the fused env's rows (:class:`~swq_gym.envs.fused.FusedAttackerRows`)
+    start from it."""
+    n = proto.system.n_x
+    cols = kn.float_columns(n)
+    F0 = np.zeros(n_float)
+    F0[cols["x"]] = proto.x0
+    F0[cols["e"]] = proto.x0 if proto.active else 0.0  # S3, S4: the held input u = 0
+    F0[cols["enc_range"]] = proto.E0
+    F0[cols["dec_range"]] = proto.E0
+    F0[cols["sent_range"]] = proto.E0
+    I0 = np.zeros(n_int, dtype=np.int32)
+    I0[kn.LAST_SWITCH_PERIOD] = -1
+    I0[kn.SYNC_PREV] = I0[kn.UNIFORM] = I0[kn.DELIVERED] = I0[kn.PREMISE] = 1
+    for col in (kn.ENC_ACK_NOW, kn.ENC_ACK_PREV, kn.ENC_FRESH, kn.DEC_ACK_NOW,
+                kn.DEC_ACK_BEFORE, kn.DEC_FRESH):  # S2, S3: no loss before the start, Case 1-a
+        I0[col] = 1
+    I0[kn.ENC_ZOOM_AT] = I0[kn.DEC_LAST_DELIVERY] = -1  # S4-ET: none yet
+    I0[kn.CTRL_MODE] = I0[kn.ENC_Q] = I0[kn.DEC_Q] = int(proto.modes0[0])
+    H0 = np.full((proto.H, 2 * n + 1), np.nan)
+    H0[0, 0] = proto.E0
+    H0[0, 1:] = 0.0
+    if kind == kn.KIND_S4_ET:  # the encoder's ring of ranges: E^e_0
+        H0[0, kn.H_ENC_RANGE] = proto.E0
+    return F0, I0, H0
+
+
 class CompiledRows:
     """``B`` closed loops on the compiled kernels behind the :class:`~swq_gym.engines.Engine`
     interface (the module docstring).
@@ -129,29 +160,12 @@ class CompiledRows:
         n = self.n = self.system.n_x
         self.nu = self.system.n_u
         cols = self._cols = kn.float_columns(n)
-        # the initial row (BatchLoop.reset; FusedAttackerRows' F0, I0, H0 without the env's)
-        F0 = self._F0 = np.zeros(cols["end"].start)
-        F0[cols["x"]] = proto.x0
-        F0[cols["e"]] = proto.x0 if proto.active else 0.0  # S3, S4: the held input u = 0
-        F0[cols["enc_range"]] = proto.E0
-        F0[cols["dec_range"]] = proto.E0
-        F0[cols["sent_range"]] = proto.E0
-        I0 = self._I0 = np.zeros(kn.N_INT, dtype=np.int32)
-        I0[kn.LAST_SWITCH_PERIOD] = -1
-        I0[kn.SYNC_PREV] = I0[kn.UNIFORM] = I0[kn.DELIVERED] = I0[kn.PREMISE] = 1
-        for col in (kn.ENC_ACK_NOW, kn.ENC_ACK_PREV, kn.ENC_FRESH, kn.DEC_ACK_NOW,
-                    kn.DEC_ACK_BEFORE, kn.DEC_FRESH):  # S2, S3: no loss before the start
-            I0[col] = 1
-        I0[kn.ENC_ZOOM_AT] = I0[kn.DEC_LAST_DELIVERY] = -1  # S4-ET: none yet
-        H0 = self._H0 = np.full((self.H, 2 * n + 1), np.nan)
-        H0[0, 0] = proto.E0
-        H0[0, 1:] = 0.0
-        if kind == kn.KIND_S4_ET:  # the encoder's ring of ranges: E^e_0
-            H0[0, kn.H_ENC_RANGE] = proto.E0
+        # the initial row (BatchLoop.reset), as the fused env's rows start
+        self._F0, self._I0, self._H0 = initial_rows(proto, kind, cols["end"].start, kn.N_INT)
         self._what = ("an S4-ET zoom-out rebuild (equ_Ekd_ack_et, et_decoder='replay')"
                       if kind == kn.KIND_S4_ET else "a Case 8 rebuild")
         self.modes0 = modes0.copy()
-        self.F = np.zeros((B, F0.size))
+        self.F = np.zeros((B, self._F0.size))
         self.AUX = np.zeros((B, 3 * n))
         self.I = np.zeros((B, kn.N_INT), dtype=np.int32)
         self.HIST = np.zeros((self.H, B, 2 * n + 1))

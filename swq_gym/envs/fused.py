@@ -54,6 +54,7 @@ from .._numba_cache import COMPILED, compile_notice
 from .._types import FloatArray
 from ..engines import kernels as kn
 from ..engines.batch import BatchLoop
+from ..engines.compiled import initial_rows
 from ..engines.kernels import (
     ALLOWED,
     DESYNC,
@@ -310,13 +311,9 @@ class FusedAttackerRows(LazyPlans):
         self._stop_col = cols["stop_value"].start
         assert self._base == kn.env_base(n)
         nf = self._base + kn.E_HIST + self.history
-        # the initial row (BatchLoop.reset, BatchedAttackerRows.reset_rows)
-        self.F0 = np.zeros(nf)
-        self.F0[cols["x"]] = proto.x0
-        self.F0[cols["e"]] = proto.x0 if proto.active else 0.0  # S3: the held input u = 0
-        self.F0[cols["enc_range"]] = proto.E0
-        self.F0[cols["dec_range"]] = proto.E0
-        self.F0[cols["sent_range"]] = proto.E0
+        # the initial row (BatchLoop.reset, BatchedAttackerRows.reset_rows): the period's
+        # columns as the compiled engine's rows start, then the env's
+        self.F0, self.I0, self.H0 = initial_rows(proto, kind, nf, N_INT_ENV)
         x0n = float(np.max(np.abs(proto.x0)))
         base = self._base
         self.F0[base + kn.E_NORM] = x0n
@@ -325,28 +322,13 @@ class FusedAttackerRows(LazyPlans):
             self.F0[base + kn.E_TOKF], self.F0[base + kn.E_TOKD] = fd.n0, fd.kappa
         self.F0[base + kn.E_LAST_T] = 0.0
         self.F0[base + kn.E_HIST:] = 1.0
-        self.I0 = np.zeros(N_INT_ENV, dtype=np.int32)
-        self.I0[kn.LAST_SWITCH_PERIOD] = -1
-        self.I0[kn.SYNC_PREV] = self.I0[kn.UNIFORM] = self.I0[kn.DELIVERED] = 1
-        self.I0[kn.PREMISE] = 1
-        # the origin strategies' flags (BatchLoop.reset: no loss before the start, Case 1-a)
-        for col in (kn.ENC_ACK_NOW, kn.ENC_ACK_PREV, kn.ENC_FRESH, kn.DEC_ACK_NOW,
-                    kn.DEC_ACK_BEFORE, kn.DEC_FRESH):
-            self.I0[col] = 1
         self.I0[LAST_ATT] = -1
-        self.I0[kn.ENC_ZOOM_AT] = self.I0[kn.DEC_LAST_DELIVERY] = -1  # S4-ET: none yet
         if sleep is not None:  # IntermittentBudget.init_state
             self.I0[kn.JAM_SLEEP] = 0 if sleep.initial_sleep else sleep.n_min
-        self.I0[kn.CTRL_MODE] = self.I0[kn.ENC_Q] = self.I0[kn.DEC_Q] = int(proto.modes0[0])
         self.I0[kn.PLANT] = cfg.initial_mode
         self.chunk = ModePlan.chunk_periods(cfg.horizon, cfg.tau_d, cfg.tau_s,
                                             opts.switching_spread)
         self.I0[WIDTH] = self.chunk + 1
-        self.H0 = np.full((self.H, 2 * n + 1), np.nan)
-        self.H0[0, 0] = proto.E0
-        self.H0[0, 1:] = 0.0
-        if kind == kn.KIND_S4_ET:  # the encoder's ring of ranges: E^e_0 (BatchLoop.reset)
-            self.H0[0, kn.H_ENC_RANGE] = proto.E0
         self.F = np.tile(self.F0, (B, 1))
         self.AUX = np.zeros((B, 3 * n))  # Cases 7-8: z-tilde, the open-loop offset
         self.I = np.tile(self.I0, (B, 1))
