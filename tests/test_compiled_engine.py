@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from engine_checks import RowInputs, differences
 
 from swq_gym import paper, systems
 from swq_gym.adversary.attack import AttackSetting, worst_case
@@ -43,7 +44,7 @@ def _N(system: str, strategy: str) -> int:
         return 3
 
 
-class _Inputs:
+class _Inputs(RowInputs):
     """Per-row inputs over ``K`` periods, each row in its own local time (restarted by
     :meth:`redraw`): half the rows switch at random times (switches inside periods; S1-cor:
     on the grid only), the others on the grid (Corollary 1's switching); DoS bursty,
@@ -52,8 +53,7 @@ class _Inputs:
     def __init__(self, system: str, strategy: str, B: int, K: int, seed: int) -> None:
         self.system, self.strategy, self.K = SYS[system], strategy, K
         self.rng = np.random.default_rng(seed)
-        self.rows = [self._draw(i) for i in range(B)]
-        self.t = [0] * B
+        self._start(B)
 
     def _draw(self, i: int) -> tuple[Any, ...]:
         sysm, K, rng = self.system, self.K, self.rng
@@ -80,29 +80,6 @@ class _Inputs:
             lost = np.zeros(K, dtype=bool)
         return np.asarray(mode), list(inside), np.asarray(grid), lost, int(sw.initial_mode)
 
-    @property
-    def modes0(self) -> np.ndarray:
-        return np.array([r[4] for r in self.rows], dtype=np.int64)
-
-    def period(self, rows: list[int] | None = None) -> tuple[Any, ...]:
-        """(lost, mode, switch_at, inside) of the next period of ``rows`` (default all)."""
-        rows = list(range(len(self.rows))) if rows is None else rows
-        ks = [min(self.t[i], self.K - 1) for i in rows]
-        R = [self.rows[i] for i in rows]
-        lost = np.array([r[3][k] for r, k in zip(R, ks)])
-        mode = np.array([r[0][k] for r, k in zip(R, ks)])
-        at = np.array([r[2][k] for r, k in zip(R, ks)])
-        inside = {j: list(r[1][k]) for j, (r, k) in enumerate(zip(R, ks)) if r[1][k]}
-        return lost, mode, at, inside
-
-    def advance(self) -> None:
-        self.t = [t + 1 for t in self.t]
-
-    def redraw(self, rows: list[int]) -> None:
-        for i in rows:
-            self.rows[i] = self._draw(i)
-            self.t[i] = 0
-
 
 def _agree(a: Engine, b: Engine, rtol: float = 1e-9, where: Any = "") -> None:
     """``a`` equals ``b`` to rounding: the discrete records identical, the states within
@@ -123,24 +100,6 @@ def _agree(a: Engine, b: Engine, rtol: float = 1e-9, where: Any = "") -> None:
                                    err_msg=f"{where} {name}")
 
 
-def _bits(a: Engine, b: Engine, rows_a: Any = None) -> list[str]:
-    """Names of the observed arrays in which ``a``'s rows (``rows_a``) and ``b``'s differ in
-    a bit."""
-    ia = np.arange(a.B) if rows_a is None else np.asarray(rows_a)
-    bad = []
-    for name in ENGINE_STATE:
-        if name in ("B", "system", "strategy", "N"):
-            continue
-        va, vb = getattr(a, name), getattr(b, name)
-        if name == "stop_reason":
-            same = [va[i] for i in ia.tolist()] == list(vb)
-        else:
-            va, vb = np.asarray(va)[..., ia], np.asarray(vb)
-            same = va.dtype == vb.dtype and va.shape == vb.shape and \
-                np.ascontiguousarray(va).tobytes() == np.ascontiguousarray(vb).tobytes()
-        if not same:
-            bad.append(name)
-    return bad
 
 
 # --------------------------------------------------------------------------- the protocol
@@ -260,7 +219,7 @@ def test_rows_do_not_depend_on_the_batch() -> None:
         lo, mo, a1, ins = inp.period([4])
         one.step(lo, mo, a1, ins)
         inp.advance()
-        assert not _bits(big, one, [4])
+        assert not differences(big, one, [4])
 
 
 @pytest.mark.parametrize("strategy", ["S1", "S3", "S4-ET"])
@@ -280,15 +239,15 @@ def test_clone_then_step_is_the_source_stepped(strategy: str) -> None:
         inp.advance()
     idx = [2, 0, 2, 3, 1]
     twin = orig.clone(idx)
-    assert twin.B == 5 and not _bits(orig, twin, idx)
+    assert twin.B == 5 and not differences(orig, twin, idx)
     for _ in range(K2):
         twin.step(*inp.period(idx))  # first: the clone must not move its source
         args = inp.period()
         orig.step(*args)
         ctrl.step(*args)
         inp.advance()
-        assert not _bits(orig, twin, idx)
-        assert not _bits(orig, ctrl)
+        assert not differences(orig, twin, idx)
+        assert not differences(orig, ctrl)
 
 
 @pytest.mark.parametrize("strategy", ["S1", "S2", "S4-ET"])
@@ -306,11 +265,11 @@ def test_reset_rows_are_fresh_rows(strategy: str) -> None:
     modes = np.array([1, 0, 1, 0, 1])
     eng.reset(np.array([False, True, False, True, False]), modes)
     fresh = make_engine(system, strategy, N, 5, "compiled", initial_mode=modes)
-    assert not _bits(eng, fresh.clone([1, 3]), [1, 3])
+    assert not differences(eng, fresh.clone([1, 3]), [1, 3])
     assert eng.q[[1, 3]].tolist() == [0, 0] and eng.k[[1, 3]].tolist() == [0, 0]
-    assert not _bits(eng, before.clone([0, 2, 4]), [0, 2, 4])
+    assert not differences(eng, before.clone([0, 2, 4]), [0, 2, 4])
     eng.reset()
-    assert not _bits(eng, make_engine(system, strategy, N, 5, "compiled",
+    assert not differences(eng, make_engine(system, strategy, N, 5, "compiled",
                                       initial_mode=np.where([0, 1, 0, 1, 0], modes,
                                                             inp.modes0)))
 
@@ -331,7 +290,7 @@ def test_stopped_rows_keep_their_state_and_stop_as_the_reference() -> None:
     s = np.flatnonzero(a.stopped)
     snap = a.clone(s)
     a.step(~lost, np.zeros(4, dtype=np.int64))
-    assert not _bits(a, snap, s)
+    assert not differences(a, snap, s)
 
 
 @pytest.mark.parametrize("strategy", ["S1", "S2", "S4-ET"])
@@ -403,7 +362,7 @@ def test_step_errors_name_the_culprit_and_step_no_row() -> None:
         eng.step(z, m0, None, {0: [(0.5 * tau, 3)]})
     with pytest.raises(OptionError, match="row 2"):
         eng.step(z, m0, None, {2: [(0.5 * tau, 1)]})
-    assert not _bits(eng, before)  # nothing stepped
+    assert not differences(eng, before)  # nothing stepped
     with pytest.raises(OptionError, match="row indices"):
         eng.clone([0, 2])
     with pytest.raises(OptionError, match="row indices"):

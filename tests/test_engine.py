@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from engine_checks import RowInputs, differences
 from test_batch import _scenario
 from test_batch_s4 import _Schedule
 
@@ -48,7 +49,7 @@ def _setup(strategy: str) -> tuple[Any, int, float]:
     return SYS["A"], int(st["N"]), min(float(st["tau_d"]), 0.6)
 
 
-class _Inputs:
+class _Inputs(RowInputs):
     """Per-row inputs over ``K`` periods (each row in its own local time, restarted by a
     reset)."""
 
@@ -56,10 +57,9 @@ class _Inputs:
         self.system, self.N, self.tau_d = _setup(strategy)
         self.strategy, self.K = strategy, K
         self.rng = np.random.default_rng(seed)
-        self.rows = [self._draw() for _ in range(B)]
-        self.t = [0] * B
+        self._start(B)
 
-    def _draw(self) -> tuple[np.ndarray, list[Any], np.ndarray, np.ndarray, int]:
+    def _draw(self, i: int) -> tuple[np.ndarray, list[Any], np.ndarray, np.ndarray, int]:
         if self.strategy.startswith("S4"):
             s = _Schedule(self.system, self.K, self.rng)
             return s.mode, list(s.inside), s.grid, s.lost, s.initial_mode
@@ -67,48 +67,7 @@ class _Inputs:
                                              int(self.rng.integers(2**31)), self.K, self.tau_d)
         return mode, list(inside), grid, lost, int(mode[0])
 
-    @property
-    def modes0(self) -> np.ndarray:
-        return np.array([r[4] for r in self.rows], dtype=np.int64)
 
-    def period(self, rows: list[int] | None = None) -> tuple[np.ndarray, ...] | Any:
-        """(lost, mode, switch_at, inside) of the next period of ``rows`` (default all)."""
-        rows = list(range(len(self.rows))) if rows is None else rows
-        ks = [min(self.t[i], self.K - 1) for i in rows]
-        R = [self.rows[i] for i in rows]
-        lost = np.array([r[3][k] for r, k in zip(R, ks)])
-        mode = np.array([r[0][k] for r, k in zip(R, ks)])
-        at = np.array([r[2][k] for r, k in zip(R, ks)])
-        inside = {j: r[1][k] for j, (r, k) in enumerate(zip(R, ks)) if r[1][k]}
-        return lost, mode, at, inside
-
-    def advance(self) -> None:
-        self.t = [t + 1 for t in self.t]
-
-    def redraw(self, rows: list[int]) -> None:
-        for i in rows:
-            self.rows[i] = self._draw()
-            self.t[i] = 0
-
-
-def _differences(a: Engine, b: Engine, rows_a: Any = None) -> list[str]:
-    """Names of the observed arrays in which ``a``'s rows (``rows_a``, default all) and
-    ``b``'s rows differ in a bit."""
-    ia = np.arange(a.B) if rows_a is None else np.asarray(rows_a)
-    bad = []
-    for name in ENGINE_STATE:
-        if name in ("B", "system", "strategy", "N"):
-            continue
-        va, vb = getattr(a, name), getattr(b, name)
-        if name == "stop_reason":
-            same = [va[i] for i in ia.tolist()] == list(vb)
-        else:
-            va, vb = np.asarray(va)[..., ia], np.asarray(vb)
-            same = va.dtype == vb.dtype and va.shape == vb.shape and \
-                np.ascontiguousarray(va).tobytes() == np.ascontiguousarray(vb).tobytes()
-        if not same:
-            bad.append(name)
-    return bad
 
 
 # --------------------------------------------------------------------------- the protocol
@@ -155,14 +114,14 @@ def test_reference_rows_are_the_batched_rows_bit_for_bit(strategy: str, seed: in
     kw: dict[str, Any] = {"initial_mode": inp.modes0}
     a = make_engine(inp.system, strategy, inp.N, B, "batched", **kw)
     b = make_engine(inp.system, strategy, inp.N, B, "reference", **kw)
-    assert not _differences(a, b)
+    assert not differences(a, b)
     cases: set[int] = set()
     for j in range(K):
         lost, mode, at, inside = inp.period()
         a.step(lost, mode, at, inside)
         b.step(lost, mode, at, inside)
         inp.advance()
-        bad = _differences(a, b)
+        bad = differences(a, b)
         assert not bad, (j, bad)
         cases |= set(a.case.tolist())
         if j % 50 == 49:
@@ -170,7 +129,7 @@ def test_reference_rows_are_the_batched_rows_bit_for_bit(strategy: str, seed: in
             inp.redraw(rows)
             a.reset(np.array(rows), inp.modes0)
             b.reset(np.array(rows), inp.modes0)
-            assert not _differences(a, b), ("reset", rows)
+            assert not differences(a, b), ("reset", rows)
     assert len(cases) > 2  # the schedules reach beyond the attack-free cases
 
 
@@ -184,15 +143,15 @@ def test_stopped_reference_rows_keep_their_state() -> None:
     for _ in range(60):
         a.step(lost, np.ones(4, dtype=np.int64))
         b.step(lost, np.ones(4, dtype=np.int64))
-        assert not _differences(a, b)
+        assert not differences(a, b)
     assert b.stopped.any() and all(r.startswith("diverged") for r in np.array(
         b.stop_reason)[b.stopped])
     snap = b.clone(np.arange(4))
     s = b.stopped.copy()
     a.step(~lost, np.zeros(4, dtype=np.int64))
     b.step(~lost, np.zeros(4, dtype=np.int64))
-    assert not _differences(a, b)
-    assert not _differences(b, snap.clone(np.flatnonzero(s)), np.flatnonzero(s))
+    assert not differences(a, b)
+    assert not differences(b, snap.clone(np.flatnonzero(s)), np.flatnonzero(s))
 
 
 # --------------------------------------------------------------------------- clone
@@ -217,15 +176,15 @@ def test_clone_then_step_is_the_source_stepped(engine: str, strategy: str, opts:
         inp.advance()
     idx = [2, 0, 2, 3, 1]
     twin = orig.clone(idx)
-    assert twin.B == len(idx) and not _differences(orig, twin, idx)
+    assert twin.B == len(idx) and not differences(orig, twin, idx)
     for _ in range(K2):
         twin.step(*inp.period(idx))  # first: the clone must not move its source
         args = inp.period()
         orig.step(*args)
         ctrl.step(*args)
         inp.advance()
-        assert not _differences(orig, twin, idx)
-        assert not _differences(orig, ctrl)
+        assert not differences(orig, twin, idx)
+        assert not differences(orig, ctrl)
 
 
 def test_clone_loop_copies_the_random_streams() -> None:
@@ -316,9 +275,9 @@ def test_step_rows_steps_only_those_rows(engine: str, strategy: str) -> None:
         full.step(lost, mode, at, inside)
         on_idx, off_idx = np.flatnonzero(on), np.flatnonzero(~on)
         if on_idx.size:
-            assert not _differences(a, full.clone(on_idx), on_idx), j
+            assert not differences(a, full.clone(on_idx), on_idx), j
         if off_idx.size:
-            assert not _differences(a, before.clone(off_idx), off_idx), j
+            assert not differences(a, before.clone(off_idx), off_idx), j
         inp.advance()
     assert int(a.k.max()) > int(a.k.min())  # rows ran apart
 
@@ -371,7 +330,7 @@ def test_unfilled_rows_are_filled_by_put() -> None:
     # a loop put mid-run: its records are its last instant's
     fresh = ReferenceRows.unfilled(system, "S2", 3, 1)
     fresh.put(0, clone_loop(loops[2]))
-    assert not _differences(rows, fresh, [2])
+    assert not differences(rows, fresh, [2])
     with pytest.raises(OptionError, match="cannot be reset"):
         rows.reset()
 
