@@ -526,25 +526,29 @@ class FrequencyDurationBudget(Budget):
             "duration_tokens": np.full(batch, self.kappa, dtype=np.float64),
         }
 
+    # the per-period laws are swq_gym.rules' (written once; the fused kernels call them too)
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
                      tau_s: float) -> np.ndarray:
-        # continuing an attack needs no frequency token; starting one needs a whole token
-        freq_ok = jamming | (state["frequency_tokens"] >= 1.0 - self.tol)
-        # one more jammed period: the duration bucket (<= kappa) refills by tau_s/T, drains tau_s
-        return freq_ok & (state["duration_tokens"] >= tau_s - tau_s / self.T - self.tol)
+        from .rules import duration_allows_rows, frequency_allows_rows
+
+        return frequency_allows_rows(state["frequency_tokens"], jamming, self.tol) & \
+            duration_allows_rows(state["duration_tokens"], tau_s, self.T, self.tol)
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
-        start = jam & ~jamming  # an attack starts at t_k: it spends one frequency token
-        state["frequency_tokens"] = np.minimum(
-            self.n0, state["frequency_tokens"] + (tau_s / self.tau_D - start))
-        state["duration_tokens"] = np.minimum(
-            self.kappa, state["duration_tokens"] + (tau_s / self.T - tau_s * jam))
+        from .rules import duration_tokens_after_rows, frequency_tokens_after_rows
+
+        state["frequency_tokens"] = frequency_tokens_after_rows(
+            state["frequency_tokens"], jam, jamming, tau_s, self.tau_D, self.n0)
+        state["duration_tokens"] = duration_tokens_after_rows(
+            state["duration_tokens"], jam, tau_s, self.T, self.kappa)
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        from .rules import duration_left_rows, frequency_left_rows
+
         return {
-            "frequency_tokens": state["frequency_tokens"] / np.maximum(self.n0, 1.0),
-            "duration_tokens": state["duration_tokens"] / np.maximum(self.kappa, 1e-12),
+            "frequency_tokens": frequency_left_rows(state["frequency_tokens"], self.n0),
+            "duration_tokens": duration_left_rows(state["duration_tokens"], self.kappa),
         }
 
 
@@ -578,17 +582,24 @@ class IntermittentBudget(Budget):
 
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
                      tau_s: float) -> np.ndarray:
-        return np.where(jamming, state["run"] < self.n_max, state["sleep"] >= self.n_min)
+        from .rules import length_allows_rows, sleep_allows_rows
+
+        return length_allows_rows(state["run"], jamming, _ints(self.n_max)) & \
+            sleep_allows_rows(state["sleep"], jamming, _ints(self.n_min))
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
-        state["run"] = np.where(jam, state["run"] + 1, 0)
-        state["sleep"] = np.where(jam, 0, state["sleep"] + 1)
+        from .rules import run_after_rows, sleep_after_rows
+
+        state["run"] = run_after_rows(state["run"], jam)
+        state["sleep"] = sleep_after_rows(state["sleep"], jam)
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        from .rules import run_left_rows, sleep_left_rows
+
         return {
-            "run_left": (self.n_max - state["run"]) / self.n_max,
-            "sleep_left": np.maximum(self.n_min - state["sleep"], 0) / np.maximum(self.n_min, 1),
+            "run_left": run_left_rows(state["run"], _ints(self.n_max)),
+            "sleep_left": sleep_left_rows(state["sleep"], _ints(self.n_min)),
         }
 
 
@@ -619,14 +630,20 @@ class MaxLengthBudget(Budget):
 
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
                      tau_s: float) -> np.ndarray:
-        return np.where(jamming, state["run"] < self.n_max, True)
+        from .rules import length_allows_rows
+
+        return length_allows_rows(state["run"], jamming, _ints(self.n_max))  # type: ignore[no-any-return]
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
-        state["run"] = np.where(jam, state["run"] + 1, 0)
+        from .rules import run_after_rows
+
+        state["run"] = run_after_rows(state["run"], jam)
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return {"run_left": (self.n_max - state["run"]) / self.n_max}
+        from .rules import run_left_rows
+
+        return {"run_left": run_left_rows(state["run"], _ints(self.n_max))}
 
 
 @dataclass(frozen=True)
@@ -701,6 +718,12 @@ class _StackedBudget(Budget):
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return self._cls.observe(self._p, state)  # type: ignore[arg-type]
+
+
+def _ints(v: Any) -> Any:
+    """An integer budget parameter (a number, or one per row from :func:`stack_budgets`) as the
+    int64 the compiled rules take (a parameter given as a whole float, ``4.0``, included)."""
+    return np.asarray(v, dtype=np.int64) if isinstance(v, np.ndarray) else int(v)
 
 
 def stack_budgets(budgets: Sequence[Budget | None]) -> Budget | None:

@@ -75,7 +75,24 @@ from ..features import (  # compiled features, inlined into the kernels below
     time_feature,
 )
 from ..quantizer import FLOOR_STOP
-from ..rules import periodic_wants, random_wants, switch_allowed, switch_aware_wants
+from ..rules import (  # the budget's laws and the scripted rules, compiled in
+    duration_allows,
+    duration_left,
+    duration_tokens_after,
+    frequency_allows,
+    frequency_left,
+    frequency_tokens_after,
+    length_allows,
+    periodic_wants,
+    random_wants,
+    run_after,
+    run_left,
+    sleep_after,
+    sleep_allows,
+    sleep_left,
+    switch_allowed,
+    switch_aware_wants,
+)
 from ..strategies.elementwise import compiled_forms
 from ..strategies.origin import (  # the S2/S3 case laws, written once; compiled into origin_period
     decoder_acks,
@@ -1043,12 +1060,13 @@ def _budget_left(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
     (0 where the budget has no such part)."""
     tau = fpar[F_TAU]
     base = env_base(ipar[0])
+    jamming = I[i, JAMMING] == 1
     if ipar[I_BUDGET] == 1:
         tok_f, tok_d = F[i, base + E_TOKF], F[i, base + E_TOKD]
-        freq_ok = I[i, JAMMING] == 1 or tok_f >= 1.0 - fpar[F_TOL]
-        allowed = freq_ok and tok_d >= tau - tau / fpar[F_T] - fpar[F_TOL]
-        b1 = clip01(tok_f / max(fpar[F_N0], 1.0))
-        b2 = clip01(tok_d / max(fpar[F_KAPPA], 1e-12))
+        allowed = frequency_allows(tok_f, jamming, fpar[F_TOL]) and \
+            duration_allows(tok_d, tau, fpar[F_T], fpar[F_TOL])
+        b1 = clip01(frequency_left(tok_f, fpar[F_N0]))
+        b2 = clip01(duration_left(tok_d, fpar[F_KAPPA]))
     else:
         allowed = True
         b1 = b2 = 0.0
@@ -1056,12 +1074,12 @@ def _budget_left(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
     b3 = b4 = 0.0
     if run_max > 0:  # a maximum DoS length (MaxLengthBudget, IntermittentBudget): run_left
         run = I[i, JAM_RUN]
-        allowed = allowed and (I[i, JAMMING] == 0 or run < run_max)
-        b3 = clip01((run_max - run) / run_max)
+        allowed = allowed and length_allows(run, jamming, run_max)
+        b3 = clip01(run_left(run, run_max))
     if sleep_min >= 0:  # IntermittentBudget: an attack starts after n_min delivered instants
         sleep = I[i, JAM_SLEEP]
-        allowed = allowed and (I[i, JAMMING] == 1 or sleep >= sleep_min)
-        b4 = clip01(max(sleep_min - sleep, 0) / max(sleep_min, 1))
+        allowed = allowed and sleep_allows(sleep, jamming, sleep_min)
+        b4 = clip01(sleep_left(sleep, sleep_min))
     return allowed, b1, b2, b3, b4
 
 
@@ -1197,15 +1215,14 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     I[i, JAM] = 1 if jam else 0
     outb[1, i], outb[2, i] = blocked, jam
     if fd:
-        start = 1.0 if (jam and not jamming) else 0.0
-        F[i, base + E_TOKF] = min(fpar[F_N0],
-                                  F[i, base + E_TOKF] + (tau / fpar[F_TAU_D] - start))
-        F[i, base + E_TOKD] = min(fpar[F_KAPPA], F[i, base + E_TOKD] +
-                                  (tau / fpar[F_T] - tau * (1.0 if jam else 0.0)))
+        F[i, base + E_TOKF] = frequency_tokens_after(F[i, base + E_TOKF], jam, jamming, tau,
+                                                     fpar[F_TAU_D], fpar[F_N0])
+        F[i, base + E_TOKD] = duration_tokens_after(F[i, base + E_TOKD], jam, tau, fpar[F_T],
+                                                    fpar[F_KAPPA])
     if ipar[I_RUN_MAX] > 0:  # MaxLengthBudget / IntermittentBudget.advance_with
-        I[i, JAM_RUN] = I[i, JAM_RUN] + 1 if jam else 0
+        I[i, JAM_RUN] = run_after(I[i, JAM_RUN], jam)
     if ipar[I_SLEEP_MIN] >= 0:
-        I[i, JAM_SLEEP] = 0 if jam else I[i, JAM_SLEEP] + 1
+        I[i, JAM_SLEEP] = sleep_after(I[i, JAM_SLEEP], jam)
     I[i, JAMMING] = 1 if jam else 0
     # --- the period
     k = I[i, PERIOD]
