@@ -124,6 +124,7 @@ def _locator(base: type) -> type:
 #: a function's code depends on. Add a file here when it gets compiled code.
 KERNEL_SOURCES = SourceSet([
     _PACKAGE / "engines" / "kernels.py", _PACKAGE / "features.py", _PACKAGE / "rules.py",
+    _PACKAGE / "budget_laws.py",
     # the laws the kernels compile (written once, also run by the reference and batched engines)
     _PACKAGE / "strategies" / "s1.py", _PACKAGE / "strategies" / "origin.py",
     _PACKAGE / "strategies" / "s2.py", _PACKAGE / "strategies" / "s4.py",
@@ -184,6 +185,25 @@ def rows(signature: str) -> Callable[[Callable[..., Any]], Any]:
         return call
 
     return wrap
+
+
+#: The plain functions :func:`register_laws` has made callable from compiled code.
+_REGISTERED: set[Callable[..., Any]] = set()
+
+
+def register_laws(fns: Iterable[Callable[..., Any]]) -> None:
+    """Make plain Python functions of numbers (laws written once, run by numpy over rows)
+    callable from compiled code: numba's ``register_jitable``, once each (LLVM inlines them
+    into the kernels). Their files must be in :data:`KERNEL_SOURCES`, so that a change to one
+    recompiles the kernels (checked)."""
+    from numba.extending import register_jitable
+
+    for fn in fns:
+        if fn in _REGISTERED:
+            continue
+        KERNEL_SOURCES.check(fn)
+        register_jitable(fn)
+        _REGISTERED.add(fn)
 
 
 #: The kernel groups whose first call (a compile or a cache load) this process has made.

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from . import budget_laws as bl
 from ._types import FloatArray, IntArray
 from .errors import BudgetViolation, ScheduleError
 
@@ -526,29 +527,23 @@ class FrequencyDurationBudget(Budget):
             "duration_tokens": np.full(batch, self.kappa, dtype=np.float64),
         }
 
-    # the per-period laws are swq_gym.rules' (written once; the fused kernels call them too)
+    # the per-period laws are swq_gym.budget_laws' (written once; the fused kernels compile them)
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
                      tau_s: float) -> np.ndarray:
-        from .rules import duration_allows_rows, frequency_allows_rows
-
-        return frequency_allows_rows(state["frequency_tokens"], jamming, self.tol) & \
-            duration_allows_rows(state["duration_tokens"], tau_s, self.T, self.tol)
+        return bl.frequency_allows(state["frequency_tokens"], jamming, self.tol) & \
+            bl.duration_allows(state["duration_tokens"], tau_s, self.T, self.tol)
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
-        from .rules import duration_tokens_after_rows, frequency_tokens_after_rows
-
-        state["frequency_tokens"] = frequency_tokens_after_rows(
+        state["frequency_tokens"] = bl.frequency_tokens_after(
             state["frequency_tokens"], jam, jamming, tau_s, self.tau_D, self.n0)
-        state["duration_tokens"] = duration_tokens_after_rows(
+        state["duration_tokens"] = bl.duration_tokens_after(
             state["duration_tokens"], jam, tau_s, self.T, self.kappa)
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        from .rules import duration_left_rows, frequency_left_rows
-
         return {
-            "frequency_tokens": frequency_left_rows(state["frequency_tokens"], self.n0),
-            "duration_tokens": duration_left_rows(state["duration_tokens"], self.kappa),
+            "frequency_tokens": bl.frequency_left(state["frequency_tokens"], self.n0),
+            "duration_tokens": bl.duration_left(state["duration_tokens"], self.kappa),
         }
 
 
@@ -582,24 +577,18 @@ class IntermittentBudget(Budget):
 
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
                      tau_s: float) -> np.ndarray:
-        from .rules import length_allows_rows, sleep_allows_rows
-
-        return length_allows_rows(state["run"], jamming, _ints(self.n_max)) & \
-            sleep_allows_rows(state["sleep"], jamming, _ints(self.n_min))
+        return bl.length_allows(state["run"], jamming, self.n_max) & \
+            bl.sleep_allows(state["sleep"], jamming, self.n_min)
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
-        from .rules import run_after_rows, sleep_after_rows
-
-        state["run"] = run_after_rows(state["run"], jam)
-        state["sleep"] = sleep_after_rows(state["sleep"], jam)
+        state["run"] = bl.run_after(state["run"], jam)
+        state["sleep"] = bl.sleep_after(state["sleep"], jam)
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        from .rules import run_left_rows, sleep_left_rows
-
         return {
-            "run_left": run_left_rows(state["run"], _ints(self.n_max)),
-            "sleep_left": sleep_left_rows(state["sleep"], _ints(self.n_min)),
+            "run_left": bl.run_left(state["run"], self.n_max),
+            "sleep_left": bl.sleep_left(state["sleep"], self.n_min),
         }
 
 
@@ -630,20 +619,14 @@ class MaxLengthBudget(Budget):
 
     def allowed_with(self, state: dict[str, np.ndarray], jamming: np.ndarray,
                      tau_s: float) -> np.ndarray:
-        from .rules import length_allows_rows
-
-        return length_allows_rows(state["run"], jamming, _ints(self.n_max))  # type: ignore[no-any-return]
+        return bl.length_allows(state["run"], jamming, self.n_max)  # type: ignore[no-any-return]
 
     def advance_with(self, state: dict[str, np.ndarray], jam: np.ndarray, jamming: np.ndarray,
                      tau_s: float) -> None:
-        from .rules import run_after_rows
-
-        state["run"] = run_after_rows(state["run"], jam)
+        state["run"] = bl.run_after(state["run"], jam)
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        from .rules import run_left_rows
-
-        return {"run_left": run_left_rows(state["run"], _ints(self.n_max))}
+        return {"run_left": bl.run_left(state["run"], self.n_max)}
 
 
 @dataclass(frozen=True)
@@ -718,12 +701,6 @@ class _StackedBudget(Budget):
 
     def observe(self, state: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return self._cls.observe(self._p, state)  # type: ignore[arg-type]
-
-
-def _ints(v: Any) -> Any:
-    """An integer budget parameter (a number, or one per row from :func:`stack_budgets`) as the
-    int64 the compiled rules take (a parameter given as a whole float, ``4.0``, included)."""
-    return np.asarray(v, dtype=np.int64) if isinstance(v, np.ndarray) else int(v)
 
 
 def stack_budgets(budgets: Sequence[Budget | None]) -> Budget | None:

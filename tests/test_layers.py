@@ -17,7 +17,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("_types", "_cache", "_io", "errors", "_numba_cache", "paper"),  # foundations
     ("model", "systems", "robustness"),  # model (robustness: perturbed copies of a model)
     ("timing", "scenarios", "flows", "matrices", "bounds", "quantizer", "features",
-     "rules"),  # time, flows
+     "rules", "budget_laws"),  # time, flows
     ("strategies",),  # laws
     ("loop", "engines", "plotting"),  # engines (and drawing their traces)
     ("analysis",),

@@ -62,8 +62,23 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
-from .._numba_cache import kernel
+from .._numba_cache import kernel, register_laws
 from .._types import FloatArray
+from ..budget_laws import LAWS as BUDGET_LAWS  # the DoS budget's laws, compiled in below
+from ..budget_laws import (
+    duration_allows,
+    duration_left,
+    duration_tokens_after,
+    frequency_allows,
+    frequency_left,
+    frequency_tokens_after,
+    length_allows,
+    run_after,
+    run_left,
+    sleep_after,
+    sleep_allows,
+    sleep_left,
+)
 from ..features import (  # compiled features, inlined into the kernels below
     clip01,
     dwell_kept,
@@ -75,24 +90,7 @@ from ..features import (  # compiled features, inlined into the kernels below
     time_feature,
 )
 from ..quantizer import FLOOR_STOP
-from ..rules import (  # the budget's laws and the scripted rules, compiled in
-    duration_allows,
-    duration_left,
-    duration_tokens_after,
-    frequency_allows,
-    frequency_left,
-    frequency_tokens_after,
-    length_allows,
-    periodic_wants,
-    random_wants,
-    run_after,
-    run_left,
-    sleep_after,
-    sleep_allows,
-    sleep_left,
-    switch_allowed,
-    switch_aware_wants,
-)
+from ..rules import periodic_wants, random_wants, switch_allowed, switch_aware_wants
 from ..strategies.elementwise import compiled_forms
 from ..strategies.origin import (  # the S2/S3 case laws, written once; compiled into origin_period
     decoder_acks,
@@ -124,6 +122,7 @@ from ..strategies.s4 import (  # the S4 range laws, written once; compiled into 
 )
 
 compiled_forms()  # the laws above become callable from the kernels (before any compile)
+register_laws(BUDGET_LAWS)  # and the budget's (plain numpy functions of numbers)
 
 # ---- int columns of I (flags are 0/1): the controller mode sigma-hat, the period index k, the
 # period of the last switch, the encoder's and decoder's modes, the stop code, whether the

@@ -115,12 +115,9 @@ def law(fn: _L) -> _L:
 
 
 def _register(fn: Any) -> None:
-    from numba.extending import register_jitable
+    from .._numba_cache import register_laws
 
-    from .._numba_cache import KERNEL_SOURCES
-
-    KERNEL_SOURCES.check(fn)
-    register_jitable(fn)
+    register_laws((fn,))
 
 
 def compiled_forms() -> None:
