@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .envs.fused import MIN_ROWS_PER_THREAD, resolve_threads, usable_cpus
+from .engines.threads import MIN_ROWS_PER_THREAD, resolve_threads, usable_cpus
 from .errors import OptionError
 
 ENV_ID = "SwqDoS-Strategy1-v0"

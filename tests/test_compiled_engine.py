@@ -427,3 +427,32 @@ def test_bench_compiled_rate_runs() -> None:
     from swq_gym.bench import s1_batch_periods_per_s
 
     assert s1_batch_periods_per_s(0.0, batch=4, engine="compiled") > 0
+
+
+@pytest.mark.parametrize("strategy", ["S1", "S2", "S4-ET"])
+def test_threads_give_the_same_rows_bit_for_bit(strategy: str) -> None:
+    """``threads=2`` (and a clone of such rows) steps every row exactly as one thread does;
+    bad values are errors that name them."""
+    system = "B" if strategy.startswith("S4") else "A"
+    B, K = 1100, 40
+    one = make_engine(system, strategy, _N(system, strategy), B, "compiled")
+    two = make_engine(system, strategy, _N(system, strategy), B, "compiled", threads=2)
+    assert two.threads == 2 and len(two._ranges) > 2
+    rng = np.random.default_rng(5)
+    for _ in range(K):
+        lost, mode = rng.random(B) < 0.3, rng.integers(0, 2, B)
+        at = rng.random(B) < 0.1
+        one.step(lost, mode, at)
+        two.step(lost, mode, at)
+    assert not differences(one, two)
+    idx = np.arange(0, B, 3)
+    c1, c2 = one.clone(idx), two.clone(idx)
+    assert c2.threads == 2
+    lost, mode = rng.random(idx.size) < 0.3, rng.integers(0, 2, idx.size)
+    c1.step(lost, mode)
+    c2.step(lost, mode)
+    assert not differences(c1, c2)
+    with pytest.raises(OptionError, match="threads must be 'auto' or a positive integer"):
+        make_engine("A", "S1", 3, 4, "compiled", threads=0)
+    with pytest.raises(OptionError, match="more than the 4 rows"):
+        make_engine("A", "S1", 3, 4, "compiled", threads=8)

@@ -284,7 +284,7 @@ def test_threads_do_not_change_a_trajectory(obs: str) -> None:
 def test_threads_option() -> None:
     """``threads``: 'auto' gives each thread MIN_ROWS_PER_THREAD rows at least; bad values and
     threads on a core that has none are errors that name them."""
-    from swq_gym.envs import fused
+    from swq_gym.engines import threads as fused
 
     usable = fused.usable_cpus()
     assert fused.resolve_threads("auto", 1) == 1

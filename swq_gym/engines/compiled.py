@@ -42,6 +42,7 @@ from ..model import SwitchedSystem
 from ..systems import resolve
 from . import kernels as kn
 from .batch import BatchLoop, _inf_norm, row_mask
+from .threads import row_ranges, run_ranges
 
 #: Strategies of the compiled engine (those of the fused kernels).
 COMPILED_STRATEGIES = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
@@ -110,7 +111,9 @@ class CompiledRows:
     Arguments as :class:`~swq_gym.engines.batch.BatchLoop`'s: ``x0``, ``E0``, ``divergence_threshold``,
     ``initial_mode`` (an int or one per row), ``history`` (the decoder's ring; S4-ET needs more
     than its ``n_max``) and the strategy's options; ``exact`` is accepted if True (this engine has
-    one numerics) and a robustness option only when it is off. An impossible combination is an
+    one numerics) and a robustness option only when it is off. ``threads`` (1, a positive
+    integer or ``"auto"``, :func:`~swq_gym.engines.threads.resolve_threads`): the threads that
+    step the rows; every row's result is the same on any number of them, bit for bit. An impossible combination is an
     :class:`~swq_gym.errors.OptionError` naming it (:func:`compiled_unsupported`).
 
     The state arrays are copies read off the row tables at each access (writing into them
@@ -122,7 +125,7 @@ class CompiledRows:
 
     def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
                  batch: int = 1, initial_mode: Any = 0, history: int = 256,
-                 **options: Any) -> None:
+                 threads: int | str = 1, **options: Any) -> None:
         why = compiled_unsupported(strategy, options)
         if why:
             raise OptionError(f"engine='compiled' cannot run {why}; use engine='batched' or "
@@ -170,7 +173,11 @@ class CompiledRows:
         self.I = np.zeros((B, kn.N_INT), dtype=np.int32)
         self.HIST = np.zeros((self.H, B, 2 * n + 1))
         self.OFFSET = np.zeros((n, B))
-        self.S = np.zeros((kn.N_SCRATCH, 2 * n))
+        #: threads that step the rows (1, a positive int or "auto": :mod:`.threads`) and the
+        #: row ranges they take; rows are independent, so results do not depend on them
+        self._threads_option = threads
+        self.threads, self._ranges = row_ranges(threads, B)
+        self.S = np.zeros((self.threads, kn.N_SCRATCH, 2 * n))  # scratch, one per thread
         self.reset()
 
     # ------------------------------------------------------------------ the interface
@@ -222,10 +229,17 @@ class CompiledRows:
         if at.shape != (B,):
             raise OptionError(f"switch_at must have shape ({B},), got {at.shape}")
         nins, offs, modes = self._inside(inside)
-        with compile_notice("CompiledRows"):
+        def run(r: int, t: int) -> None:
+            lo, hi = self._ranges[r]
             kn.engine_step(self.F, self.AUX, self.I, self.HIST, lost, mode, at, nins, offs,
                            modes, self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
-                           self.OFFSET, self.S, on, 0, B)
+                           self.OFFSET, self.S[t], on, lo, hi)
+
+        with compile_notice("CompiledRows"):
+            if self.threads == 1:
+                run(0, 0)
+            else:
+                run_ranges(len(self._ranges), self.threads, run)
 
     def _inside(self, inside: Inside | None) -> tuple[np.ndarray, FloatArray, np.ndarray]:
         """The switches inside the period as the kernel's per-row arrays (count, offsets,
@@ -277,7 +291,10 @@ class CompiledRows:
         new.HIST = np.ascontiguousarray(self.HIST[:, idx])
         new.OFFSET = np.ascontiguousarray(self.OFFSET[:, idx])
         new.modes0 = self.modes0[idx].copy()
-        new.S = np.zeros_like(self.S)  # scratch: one per engine (steps may run on threads)
+        th = self._threads_option
+        new.threads, new._ranges = row_ranges(th if isinstance(th, str) else min(th, new.B),
+                                              new.B)
+        new.S = np.zeros((new.threads,) + self.S.shape[1:])  # its own scratch, per thread
         return new
 
     # ------------------------------------------------------------------ state, over rows

@@ -44,13 +44,14 @@ from .._numba_cache import COMPILED, compile_notice
 from .._types import FloatArray
 from ..engines import kernels as kn
 from ..engines.kernels import defender_observe, defender_ready, defender_step
+from ..engines.threads import row_ranges, run_ranges
 from ..errors import OptionError
 from ..features import dwell_threshold
 from ..rules import switch_allowed_rows
 from ..timing import DoSSchedule, SwitchingSignal
 from .batched import PlanTables
 from .config import LoopConfig
-from .fused import FusedAttackerRows, fused_unsupported, row_ranges, run_ranges
+from .fused import FusedAttackerRows, fused_unsupported
 from .opponents import GreedyAttack, NoAttack, PeriodicAttack, RandomAttack, SwitchAwareAttack
 from .options import AttackerOptions, DefenderOptions
 from .rows import DefenderObs, DefenderRealisticObs, StepOut, check_batch

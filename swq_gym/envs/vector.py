@@ -28,6 +28,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..engines.batch import BATCHED
+from ..engines.threads import resolve_threads
 from ..errors import OptionError
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
@@ -35,7 +36,7 @@ from .batched import BatchedAttackerRows
 from .batched_defender import BatchedDefenderRows, batched_defender_unsupported
 from .config import engine_choice, robustness_unsupported
 from .defender import ModelAttacker, defender_setup
-from .fused import FusedAttackerRows, resolve_threads
+from .fused import FusedAttackerRows
 from .fused_defender import FusedDefenderRows, fused_defender_unsupported
 from .render import trace_rgb
 from .rows import AttackerRows, DefenderRows, StepOut
@@ -275,7 +276,7 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
     products, default True, trajectories bit for bit those of ``engine="rows"`` scalar envs; False:
     grouped products, equal to rounding) and ``threads`` (the fused engine only: ``"auto"``, the
     default, steps contiguous row ranges on the usable CPUs, at least
-    :data:`~swq_gym.envs.fused.MIN_ROWS_PER_THREAD` rows each, so one thread below 1024 rows;
+    :data:`~swq_gym.engines.threads.MIN_ROWS_PER_THREAD` rows each, so one thread below 1024 rows;
     or a number; rows are independent, so trajectories do not depend on it, bit for bit).
     Infos are Gymnasium vector
     infos (arrays with ``_key`` masks): ``jammed``, ``budget_violation_blocked``, ``norm``,
