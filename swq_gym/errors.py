@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class SwqError(ValueError):
     """Base class of swq-gym's validation errors (a ``ValueError``)."""
@@ -37,6 +39,14 @@ def check_choice(name: str, value: object, allowed: tuple[object, ...]) -> objec
     if value not in allowed:
         raise OptionError(f"{name} must be one of {allowed}, got {value!r}")
     return value
+
+
+def check_batch(batch: Any) -> int:
+    """``batch`` (a number of rows) as a positive int, or an :class:`OptionError` naming it
+    (every engine and env shell checks its rows with this)."""
+    if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+        raise OptionError(f"batch must be a positive integer, got {batch!r}")
+    return int(batch)
 
 
 def check_positive(name: str, value: object, unit: str = "") -> float:

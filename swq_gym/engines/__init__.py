@@ -35,23 +35,22 @@ impossible combination by name. A new engine is a module of this package that im
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from .._types import FloatArray
-from ..errors import OptionError, ScheduleError
+from ..errors import OptionError, ScheduleError, check_batch
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..systems import resolve
-from .batch import BATCHED, BatchLoop
+from .batch import BATCHED, BatchLoop, Inside, clone_indices, initial_modes, row_mask
 from .compiled import CompiledRows, compiled_unsupported
 
 #: Engine names of :func:`make_engine` (``"auto"`` picks one of the others).
 ENGINES = ("auto", "batched", "compiled", "reference")
 
-Inside = Mapping[int, Sequence[tuple[float, int]]]
 
 
 @runtime_checkable
@@ -218,11 +217,9 @@ class ReferenceRows:
 
     def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
                  batch: int = 1, initial_mode: Any = 0, **options: Any) -> None:
-        batch = _check_batch(batch)
+        batch = check_batch(batch)
         system = resolve(system)
-        modes0 = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (batch,))
-        if modes0.min() < 0 or modes0.max() >= system.n_modes:
-            raise OptionError(f"initial_mode outside 0..{system.n_modes - 1}: {modes0}")
+        modes0 = initial_modes(initial_mode, batch, system.n_modes)
         options.setdefault("capacity", 64)
         self._build: tuple[SwitchedSystem, str, int, dict[str, Any]] | None = (
             system, strategy, N, dict(options))
@@ -251,7 +248,7 @@ class ReferenceRows:
         with :meth:`put` before it steps or its state is read (until then :meth:`filled` is
         False, :attr:`loops` holds ``None`` there and a state access or :meth:`step` of the row
         raises, naming it). Such rows cannot be :meth:`reset`."""
-        batch = _check_batch(batch)
+        batch = check_batch(batch)
         new = cls.__new__(cls)
         new._build = None
         new._fresh = {}
@@ -356,26 +353,14 @@ class ReferenceRows:
             self._need_filled(self._unfilled)
         return self.loops
 
-    def _indices(self, rows: Any, what: str) -> list[int]:
-        """``rows`` (a (B,) bool mask or indices) as a list of row indices, checked."""
-        if type(rows) is list and all(type(i) is int for i in rows):  # the envs' (no numpy)
-            if rows and (min(rows) < 0 or max(rows) >= self.B):
-                raise OptionError(f"{what} needs row indices in 0..{self.B - 1}, got "
-                                  f"{rows[:8]}")
+    def _indices(self, rows: Any) -> list[int]:
+        """``rows`` (a (B,) bool mask or indices) as a list of row indices, checked
+        (:func:`~swq_gym.engines.batch.row_mask`; a list of in-range ints, what the env
+        shells pass, as it is: no numpy on their one-row path)."""
+        if type(rows) is list and all(type(i) is int for i in rows) and \
+                (not rows or (min(rows) >= 0 and max(rows) < self.B)):
             return rows
-        r = np.asarray(rows)
-        if r.dtype == np.bool_:
-            if r.shape != (self.B,):
-                raise OptionError(f"{what}: a rows mask must have shape ({self.B},), got "
-                                  f"{r.shape}")
-            return np.flatnonzero(r).tolist()  # type: ignore[no-any-return]
-        if r.size and not np.issubdtype(r.dtype, np.integer):
-            raise OptionError(f"{what}: rows must be a bool mask or integer indices, got "
-                              f"{r.dtype}")
-        idx: list[int] = r.reshape(-1).tolist()
-        if idx and (min(idx) < 0 or max(idx) >= self.B):
-            raise OptionError(f"{what} needs row indices in 0..{self.B - 1}, got {idx[:8]}")
-        return idx
+        return np.flatnonzero(row_mask(rows, self.B)).tolist()  # type: ignore[no-any-return]
 
     # ------------------------------------------------------------------ state, over rows
     @property
@@ -438,10 +423,7 @@ class ReferenceRows:
         with new initial modes (an int or a (B,) array; only ``rows`` are read)."""
         r = slice(None) if rows is None else rows
         if initial_mode is not None:
-            modes = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (self.B,))
-            if modes.min() < 0 or modes.max() >= self.system.n_modes:
-                raise OptionError(f"initial_mode outside 0..{self.system.n_modes - 1}")
-            self.modes0[r] = modes[r]
+            self.modes0[r] = initial_modes(initial_mode, self.B, self.system.n_modes)[r]
         for i in np.arange(self.B)[r].tolist():
             self.loops[i] = self._fresh_loop(int(self.modes0[i]))
             self._record(i)
@@ -463,7 +445,7 @@ class ReferenceRows:
         al = [False] * B if switch_at is None else _per_row(switch_at, B, bool)
         if al is None:
             raise OptionError(f"switch_at must have shape ({B},), got {_shape(switch_at)}")
-        idx: Sequence[int] = range(B) if rows is None else self._indices(rows, "step")
+        idx: Sequence[int] = range(B) if rows is None else self._indices(rows)
         if self._unfilled:
             self._need_filled(idx)
         m = self._n_modes
@@ -481,10 +463,7 @@ class ReferenceRows:
 
     def clone(self, idx: Any) -> ReferenceRows:
         """Row ``j`` of the result is a copy of row ``idx[j]`` (:func:`clone_loop`)."""
-        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
-        if idx.size == 0 or idx.min() < 0 or idx.max() >= self.B:
-            raise OptionError(f"clone needs row indices in 0..{self.B - 1}, got "
-                              f"{idx.tolist()[:8]}")
+        idx = clone_indices(idx, self.B)
         if self._unfilled:
             self._need_filled(idx.tolist())
         new = copy.copy(self)
@@ -511,12 +490,6 @@ def _per_row(v: Any, B: int, dtype: Any) -> list[Any] | None:
 
 def _shape(v: Any) -> tuple[int, ...]:
     return np.asarray(v).reshape(-1).shape
-
-
-def _check_batch(batch: Any) -> int:
-    if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-        raise OptionError(f"batch must be a positive integer, got {batch!r}")
-    return int(batch)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -61,7 +61,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .._types import FloatArray
-from ..errors import OptionError, ScheduleError
+from ..errors import OptionError, ScheduleError, check_batch
 from ..flows import segments_of
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
@@ -97,6 +97,26 @@ BATCHED = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
 
 Inside = Mapping[int, Sequence[tuple[float, int]]]
 _EMPTY: dict[int, Sequence[tuple[float, int]]] = {}
+
+
+def initial_modes(initial_mode: Any, B: int, n_modes: int) -> np.ndarray:
+    """``initial_mode`` (an int or one per row) as a (B,) int64 array of modes in
+    ``0..n_modes - 1``, or an :class:`~swq_gym.errors.OptionError` naming it (every engine's
+    constructor and ``reset``)."""
+    modes = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (B,))
+    if modes.min() < 0 or modes.max() >= n_modes:
+        raise OptionError(f"initial_mode outside 0..{n_modes - 1}: {modes}")
+    return modes
+
+
+def clone_indices(idx: Any, B: int) -> np.ndarray:
+    """``idx`` (the rows a clone copies, in order) as a non-empty int64 array of rows in
+    ``0..B - 1``, or an :class:`~swq_gym.errors.OptionError` naming them (every engine's
+    ``clone``)."""
+    idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+    if idx.size == 0 or idx.min() < 0 or idx.max() >= B:
+        raise OptionError(f"clone needs row indices in 0..{B - 1}, got {idx.tolist()[:8]}")
+    return idx
 
 
 def _inf_norm(v: FloatArray) -> FloatArray:
@@ -273,8 +293,7 @@ class BatchLoop:
         if strategy not in BATCHED:
             raise OptionError(f"strategy {strategy!r} has no batched engine; batched: {BATCHED} "
                               "(use swq_gym.loop.ClosedLoop rows)")
-        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-            raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        check_batch(batch)
         if isinstance(history, bool) or int(history) != history or history < 2:
             raise OptionError(f"history must be an integer >= 2, got {history!r}")
         rob = options.pop("robustness", None)
@@ -292,8 +311,7 @@ class BatchLoop:
         proto = ClosedLoop(system, strategy, N, x0=x0, E0=E0,
                            divergence_threshold=divergence_threshold,
                            initial_mode=int(modes0[0]), capacity=2, **options)
-        if modes0.min() < 0 or modes0.max() >= system.n_modes:
-            raise OptionError(f"initial_mode outside 0..{system.n_modes - 1}: {modes0}")
+        initial_modes(modes0, B, system.n_modes)
         self.strategy, self.spec, self.N = strategy, proto.spec, proto.N
         self.E0, self.options = proto.E0, dict(options)
         self.constants = proto.constants
@@ -423,10 +441,7 @@ class BatchLoop:
                 setattr(self, a, v.copy())
             seen.add(id(getattr(self, a)))
         if initial_mode is not None:
-            modes = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (self.B,))
-            if modes.min() < 0 or modes.max() >= self.m:
-                raise OptionError(f"initial_mode outside 0..{self.m - 1}")
-            self.modes0[r] = modes[r]
+            self.modes0[r] = initial_modes(initial_mode, self.B, self.m)[r]
         x0 = self.x0[:, None]
         self.x[:, r] = x0
         self.e[:, r] = x0
@@ -499,10 +514,7 @@ class BatchLoop:
         """A batch whose row ``j`` is a copy of row ``idx[j]`` (:class:`swq_gym.engines.Engine`):
         every state array indexed, the stop reasons and initial modes too; the constants, the
         matrix tables and the segment-map cache are shared (never written per row)."""
-        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
-        if idx.size == 0 or idx.min() < 0 or idx.max() >= self.B:
-            raise OptionError(f"clone needs row indices in 0..{self.B - 1}, got "
-                              f"{idx.tolist()[:8]}")
+        idx = clone_indices(idx, self.B)
         new = copy.copy(self)
         for name in self._state_names:
             setattr(new, name, np.ascontiguousarray(getattr(self, name)[..., idx]))

@@ -30,28 +30,29 @@ The first step of a process compiles the kernel or loads it from numba's cache
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from .._numba_cache import compile_notice
 from .._types import FloatArray
-from ..errors import OptionError, ScheduleError
+from ..errors import OptionError, ScheduleError, check_batch
 from ..model import SwitchedSystem
 from ..systems import resolve
 from . import kernels as kn
-from .batch import BatchLoop, _inf_norm, row_mask
+from .batch import BatchLoop, Inside, _inf_norm, clone_indices, initial_modes, row_mask
 from .threads import row_ranges, run_ranges
 
-#: Strategies of the compiled engine (those of the fused kernels).
+#: Strategies of the compiled engine (those of the fused kernels), their code in the kernels'
+#: int parameters and the function that makes their constants' tables (the fused envs use these
+#: too)
 COMPILED_STRATEGIES = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
-_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3,
-         "S4-TT": kn.KIND_S4_TT, "S4-ET": kn.KIND_S4_ET}
-_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables, kn.KIND_S3: kn.origin_tables,
-           kn.KIND_S4_TT: kn.s4_tables, kn.KIND_S4_ET: kn.s4_tables}
-
-Inside = Mapping[int, Sequence[tuple[float, int]]]
+STRATEGY_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3,
+                 "S4-TT": kn.KIND_S4_TT, "S4-ET": kn.KIND_S4_ET}
+STRATEGY_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables,
+                   kn.KIND_S3: kn.origin_tables, kn.KIND_S4_TT: kn.s4_tables,
+                   kn.KIND_S4_ET: kn.s4_tables}
 
 
 def compiled_unsupported(strategy: str, options: Mapping[str, Any]) -> str:
@@ -130,16 +131,11 @@ class CompiledRows:
         if why:
             raise OptionError(f"engine='compiled' cannot run {why}; use engine='batched' or "
                               "'reference'")
-        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-            raise OptionError(f"batch must be a positive integer, got {batch!r}")
+        B = self.B = check_batch(batch)
         options.pop("exact", None)
         options.pop("robustness", None)  # off (compiled_unsupported)
         self.system: SwitchedSystem = resolve(system)
-        B = self.B = int(batch)
-        modes0 = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (B,))
-        m = self.system.n_modes
-        if modes0.min() < 0 or modes0.max() >= m:
-            raise OptionError(f"initial_mode outside 0..{m - 1}: {modes0}")
+        modes0 = initial_modes(initial_mode, B, self.system.n_modes)
         # the prototype validates everything (N, options, x0, E0, history) as the batched
         # engine does, and its tables are the kernels' constants (FusedAttackerRows does the
         # same)
@@ -151,8 +147,8 @@ class CompiledRows:
         self.H = proto.H
         self.divergence_threshold = proto.divergence_threshold
         self.active = proto.active
-        kind = self.kind = _KIND[strategy]
-        self.mats, self.gam, fp, ip, self.GT, self.FT = _TABLES[kind](proto)
+        kind = self.kind = STRATEGY_KIND[strategy]
+        self.mats, self.gam, fp, ip, self.GT, self.FT = STRATEGY_TABLES[kind](proto)
         self.fpar = np.ascontiguousarray(fp, dtype=np.float64)
         n_max = int(proto.c.n_max) if kind == kn.KIND_S2 else 0
         # ipar: the period's entries, the fused env's (unused here: zeros), then the strategy,
@@ -186,11 +182,7 @@ class CompiledRows:
         with new initial modes (an int or a (B,) array; only ``rows`` are read)."""
         r = np.arange(self.B) if rows is None else np.arange(self.B)[rows]
         if initial_mode is not None:
-            modes = np.broadcast_to(np.asarray(initial_mode, dtype=np.int64), (self.B,))
-            m = self.system.n_modes
-            if modes.min() < 0 or modes.max() >= m:
-                raise OptionError(f"initial_mode outside 0..{m - 1}")
-            self.modes0[r] = modes[r]
+            self.modes0[r] = initial_modes(initial_mode, self.B, self.system.n_modes)[r]
         self.F[r] = self._F0
         self.AUX[r] = 0.0
         self.I[r] = self._I0
@@ -279,10 +271,7 @@ class CompiledRows:
     def clone(self, idx: Any) -> CompiledRows:
         """Row ``j`` of the result is a copy of row ``idx[j]`` (every row table indexed; the
         constants' tables are shared: never written)."""
-        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
-        if idx.size == 0 or idx.min() < 0 or idx.max() >= self.B:
-            raise OptionError(f"clone needs row indices in 0..{self.B - 1}, got "
-                              f"{idx.tolist()[:8]}")
+        idx = clone_indices(idx, self.B)
         new = copy.copy(self)
         new.B = int(idx.size)
         new.F = np.ascontiguousarray(self.F[idx])

@@ -50,7 +50,12 @@ from .._numba_cache import COMPILED, compile_notice
 from .._types import FloatArray
 from ..engines import kernels as kn
 from ..engines.batch import BatchLoop
-from ..engines.compiled import initial_rows
+from ..engines.compiled import (
+    COMPILED_STRATEGIES,
+    STRATEGY_KIND,
+    STRATEGY_TABLES,
+    initial_rows,
+)
 from ..engines.kernels import (
     ALLOWED,
     DESYNC,
@@ -66,7 +71,7 @@ from ..engines.kernels import (
     attacker_step,
 )
 from ..engines.threads import row_ranges, run_ranges
-from ..errors import OptionError, ScheduleError
+from ..errors import OptionError, ScheduleError, check_batch
 from ..features import log_norm
 from ..timing import (
     Budget,
@@ -80,7 +85,7 @@ from ..timing import (
 from .batched import make_batch_loop
 from .config import LoopConfig, robustness_unsupported
 from .options import AttackerOptions
-from .rows import AttackerChannelObs, AttackerFullObs, StepOut, check_batch
+from .rows import AttackerChannelObs, AttackerFullObs, StepOut
 from .schedule import (
     SAME_PLAN,
     LazyPlans,
@@ -90,12 +95,8 @@ from .schedule import (
     plan_events,
 )
 
-#: strategies the fused engine runs, and their code in the kernel's int parameters
-FUSED_STRATEGIES = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
-_KIND = {"S1": kn.KIND_S1, "S1-cor": kn.KIND_S1, "S2": kn.KIND_S2, "S3": kn.KIND_S3,
-         "S4-TT": kn.KIND_S4_TT, "S4-ET": kn.KIND_S4_ET}
-_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables, kn.KIND_S3: kn.origin_tables,
-           kn.KIND_S4_TT: kn.s4_tables, kn.KIND_S4_ET: kn.s4_tables}
+#: strategies the fused engine runs (the compiled engine's: the same period code)
+FUSED_STRATEGIES = COMPILED_STRATEGIES
 
 
 def fused_unsupported(cfg: LoopConfig) -> str:
@@ -164,8 +165,8 @@ class FusedAttackerRows(LazyPlans):
         proto = cast(BatchLoop, make_batch_loop(cfg, 1, exact=True) if ring is None else
                      make_batch_loop(cfg, 1, exact=True, history=ring))
         self.H = proto.H
-        kind = self.kind = _KIND[cfg.strategy]
-        self.mats, self.gam, fp, ip, self.GT, self.FT = _TABLES[kind](proto)
+        kind = self.kind = STRATEGY_KIND[cfg.strategy]
+        self.mats, self.gam, fp, ip, self.GT, self.FT = STRATEGY_TABLES[kind](proto)
         self.budget = cfg.budget
         parts = budget_parts(cfg.budget)
         assert parts is not None

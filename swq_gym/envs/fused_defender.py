@@ -45,7 +45,7 @@ from .._types import FloatArray
 from ..engines import kernels as kn
 from ..engines.kernels import defender_observe, defender_ready, defender_step
 from ..engines.threads import row_ranges, run_ranges
-from ..errors import OptionError
+from ..errors import OptionError, check_batch
 from ..features import dwell_threshold
 from ..rules import switch_allowed_rows
 from ..timing import DoSSchedule, SwitchingSignal
@@ -54,7 +54,7 @@ from .config import LoopConfig
 from .fused import FusedAttackerRows, fused_unsupported
 from .opponents import GreedyAttack, NoAttack, PeriodicAttack, RandomAttack, SwitchAwareAttack
 from .options import AttackerOptions, DefenderOptions
-from .rows import DefenderObs, DefenderRealisticObs, StepOut, check_batch
+from .rows import DefenderObs, DefenderRealisticObs, StepOut
 
 #: uniform draws read ahead per row for the random opponent (given back when unused)
 DRAWS_AHEAD = 256

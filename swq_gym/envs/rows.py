@@ -44,7 +44,7 @@ import numpy as np
 
 from .._types import FloatArray
 from ..engines import ReferenceRows
-from ..errors import OptionError
+from ..errors import OptionError, check_batch
 from ..features import (
     RANGE_FEATURE_CLIP,
     SINCE_CLIP,
@@ -139,13 +139,6 @@ class StepOut:
     blocked: np.ndarray
     applied: np.ndarray  # attacker: jams applied; defender: switches applied
     norm: FloatArray | None = None  # (B,) ||x(t_k)|| after the step, where the core has it
-
-
-def check_batch(batch: Any) -> int:
-    """``batch`` as a positive int, or an error naming it."""
-    if isinstance(batch, bool) or int(batch) != batch or batch < 1:
-        raise OptionError(f"batch must be a positive integer, got {batch!r}")
-    return int(batch)
 
 
 # ---------------------------------------------------------------------------------------------
