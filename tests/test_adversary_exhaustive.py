@@ -58,8 +58,10 @@ def _setting(name: str) -> AttackSetting:
 
 
 def _enumerate(s: AttackSetting, objective: str) -> tuple[list[int], float, int]:
-    """Best mask, its value and the number of admissible masks, by brute force."""
-    best: tuple[list[int], float] | None = None
+    """Best mask, its value and the number of admissible masks, by brute force: the largest
+    objective, ties to the largest growth, then to fewer jams, then to the first mask of
+    ``itertools.product`` (exhaustive.rank)."""
+    best: tuple[list[int], tuple[float, float, int]] | None = None
     count = 0
     t_end = (START + H) * s.tau_s
     for bits in itertools.product((0, 1), repeat=H):
@@ -69,11 +71,12 @@ def _enumerate(s: AttackSetting, objective: str) -> tuple[list[int], float, int]
                 DoSSchedule.from_mask(full, s.tau_s), t_end, s.tau_s).ok:
             continue
         count += 1
-        v = trace_objectives(s.replay(full), START, H)[objective]
-        if best is None or v > best[1]:
-            best = (list(bits), v)
+        obj = trace_objectives(s.replay(full), START, H)
+        key = (obj[objective], obj["growth"], -sum(bits))
+        if best is None or key > best[1]:
+            best = (list(bits), key)
     assert best is not None
-    return best[0], best[1], count
+    return best[0], best[1][0], count
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -181,3 +184,29 @@ def test_beam_never_beats_the_exact_search() -> None:
         assert b.value <= exact.value and b.extras["exact"] is False
     wide, _ = worst_case(s, H, start=START, beam=10 ** 6)
     assert wide.value == exact.value and wide.extras["exact"] is True
+
+
+@pytest.mark.parametrize("name", ["A-S1", "C-S3", "B-S4-ET"])
+def test_margin_scores_only_what_the_window_changes(name: str) -> None:
+    """Issue 29: the margin at t_{k0} is fixed before the window's first jam; scored, it tied
+    every mask (with E0 = ||x0|| it is exactly 1 at t_0). From t_0 the two first actions now
+    score differently, and the best mask's margin is the largest over t_1 .. t_H alone."""
+    system, strategy, N, opts, _, budget = CASES[name]
+    s = AttackSetting.make(system, strategy, N, None, budget, options=opts)
+    res, tr = worst_case(s, 12, objective="margin")
+    v0, v1 = res.extras["best_by_first_action"]
+    assert v0 != v1
+    margins = [float(np.max(np.abs(tr.x[k] - tr.enc_centre[k])) / tr.enc_range[k])
+               for k in range(13)]
+    assert res.value == pytest.approx(max(margins[1:]), rel=1e-12)
+    g0, g1 = res.extras["growth_by_first_action"]
+    assert math.isfinite(g0) and (math.isfinite(g1) or v1 == -math.inf)
+
+
+def test_rank_breaks_ties_by_growth_then_fewer_jams() -> None:
+    from swq_gym.adversary.exhaustive import rank
+
+    values = np.array([1.0, 1.0, 1.0, 0.5, np.nan])
+    growth = np.array([0.1, 0.3, 0.3, 9.0, 0.0])
+    jams = np.array([0, 2, 1, 0, 5])
+    assert rank(values, growth, jams).tolist() == [4, 2, 1, 0, 3]

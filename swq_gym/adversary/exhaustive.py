@@ -8,14 +8,21 @@ exactly the masks the budget admits over ``H`` periods; the result is the one wi
 objective, ties going to the lexicographically first mask (``0`` before ``1``, the earliest
 period first), which is what an enumeration of ``itertools.product((0, 1), repeat=H)`` finds.
 
-Objectives (``OBJECTIVES``), over instants ``t_{k0} .. t_{k0+H}``:
+Objectives (``OBJECTIVES``) score only the instants the window's jams can change,
+``t_{k0+1} .. t_{k0+H}`` (issue 29): the state, ranges and centres at ``t_{k0}`` are fixed before
+the first jam, so an objective that included them would tie every mask whenever ``t_{k0}`` is
+the window's worst instant (with ``E0 = ||x0||`` the margin at ``t_0`` is exactly 1).
 
 * ``"growth"`` (default): ``log(||x(t_{k0+H})||_inf / ||x(t_{k0})||_inf)``, the damage;
 * ``"margin"``: ``max_k ||x(t_k) - x^{e*}_k||_inf / E^e_k`` (above 1 the quantizer saturates,
-  equ_bound), ``k = k0 .. k0+H`` (the last instant is encoded by a period the horizon does not
-  jam);
-* ``"desync"``: the number of instants ``k0 .. k0+H-1`` whose delivered packet found encoder and
-  decoder out of step (``E^e != E^d`` or different centres: Lemma 2's uniformity broken).
+  equ_bound), ``k = k0+1 .. k0+H`` (the last instant is encoded by a period the horizon does
+  not jam);
+* ``"desync"``: the number of instants ``k0+1 .. k0+H`` whose delivered packet found encoder
+  and decoder out of step (``E^e != E^d`` or different centres: Lemma 2's uniformity broken).
+
+Masks are ranked by the objective, ties by the growth (a secondary score that still measures
+the attack), then by fewer jams, then by the lexicographically first mask (:func:`rank`); the
+beam keeps its prefixes by the same order on what it has scored so far.
 
 A period jammed means its packet (sent at ``t_k``) is lost: the attack covers ``[t_k,
 t_{k+1})``, which is how the attacker envs and :meth:`DoSSchedule.from_mask` read a mask.
@@ -90,17 +97,37 @@ class _Level:
     jamming: np.ndarray
     margin: FloatArray
     desyncs: np.ndarray
+    #: the frontier's row ``i`` is ``rows``' row ``sel[i]`` (None: every row, in order): the
+    #: beam selects without cloning, and the next level clones once from ``rows``
+    sel: np.ndarray | None = None
+
+    def _at(self, v: np.ndarray) -> np.ndarray:
+        return v if self.sel is None else v[self.sel]
+
+    @property
+    def stopped(self) -> np.ndarray:
+        return self._at(np.asarray(self.rows.stopped, dtype=bool))
+
+    @property
+    def norm(self) -> FloatArray:
+        return self._at(np.asarray(self.rows.norm))
+
+    def parents(self, idx: np.ndarray) -> np.ndarray:
+        """``rows``' indices of the frontier's rows ``idx``."""
+        return idx if self.sel is None else self.sel[idx]
 
 
 def expand(level: _Level, budget: Budget | None, tau_s: float, period: Period,
-           branch: bool) -> _Level:
+           branch: bool, score: bool = True) -> _Level:
     """Children of every row of ``level`` over ``period`` (both actions where ``branch`` and
-    the budget allow a jam, else no jam), stepped."""
-    B = level.rows.B
+    the budget allow a jam, else no jam), stepped. ``score``: fold the period's instant
+    ``t_k`` into the margin and desync counts (False for the window's first instant, which no
+    jam of the window changes)."""
+    B = level.masks.shape[0]
     if branch:
         can = np.ones(B, dtype=bool) if budget is None else \
             budget.allowed_with(level.budget, level.jamming, tau_s)
-        can &= ~level.rows.stopped
+        can &= ~level.stopped
         counts = 1 + can.astype(np.int64)
         parent = np.repeat(np.arange(B), counts)
         # child order: no jam first, then jam (lexicographic order of the masks)
@@ -109,30 +136,48 @@ def expand(level: _Level, budget: Budget | None, tau_s: float, period: Period,
         act[first[can] + 1] = True
     else:
         parent, act = np.arange(B), np.zeros(B, dtype=bool)
-    rows = level.rows.clone(parent) if branch else level.rows
+    if branch or level.sel is not None:
+        rows = level.rows.clone(level.parents(parent))
+    else:
+        rows = level.rows
     st = _take(level.budget, parent) if level.budget else {}
     jamming = level.jamming[parent]
     rec: StepRecord = rows.step(act, period)
     if budget is not None and branch:
         budget.advance_with(st, act, jamming, tau_s)
-    margin = np.fmax(level.margin[parent], rec.margin)
-    desyncs = level.desyncs[parent] + (rec.delivered & ~rec.uniform)
+    margin = np.fmax(level.margin[parent], rec.margin) if score else level.margin[parent]
+    desyncs = level.desyncs[parent] + (rec.delivered & ~rec.uniform) if score else \
+        level.desyncs[parent]
     masks = np.concatenate([level.masks[parent], act[:, None]], axis=1) if branch else \
         level.masks
     return _Level(rows, masks, st, act if branch else jamming, margin, desyncs)
 
 
-def _keep(lvl: _Level, objective: str, width: int) -> _Level:
-    """The ``width`` rows of a level that score best on the objective so far (the beam; ties
-    to the earlier mask), in their original order."""
+def rank(values: FloatArray, growth: FloatArray, jams: np.ndarray) -> np.ndarray:
+    """Row indices, best first: the largest ``values`` (NaN counts as the worst case, +inf),
+    ties to the largest ``growth`` (NaN: +inf), then to fewer ``jams``, then to the earlier
+    row (in an exact search the lexicographically first mask)."""
+    v = np.where(np.isnan(values), math.inf, values)
+    g = np.where(np.isnan(growth), math.inf, growth)
+    return np.lexsort((np.arange(v.size), jams, -g, -v))
+
+
+def _level_scores(lvl: _Level, objective: str) -> tuple[FloatArray, FloatArray]:
+    """The objective so far and the log-norm (the growth's numerator) of every row."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        lognorm = np.nan_to_num(np.log(lvl.rows.norm), nan=np.inf)
-    score = {"growth": lognorm, "margin": lvl.margin,
-             "desync": lvl.desyncs + 1e-3 * np.tanh(lognorm)}[objective]
-    order = np.argsort(-score, kind="stable")[:width]
+        lognorm = np.log(lvl.norm)
+    return {"growth": lognorm, "margin": lvl.margin,
+            "desync": lvl.desyncs.astype(np.float64)}[objective], lognorm
+
+
+def _keep(lvl: _Level, objective: str, width: int) -> _Level:
+    """The ``width`` rows of a level that rank best (:func:`rank`) on what they have scored so
+    far (the beam), in their original order."""
+    score, lognorm = _level_scores(lvl, objective)
+    order = rank(score, lognorm, lvl.masks.sum(axis=1))[:width]
     idx = np.sort(order)
-    return _Level(lvl.rows.clone(idx), lvl.masks[idx], _take(lvl.budget, idx),
-                  lvl.jamming[idx], lvl.margin[idx], lvl.desyncs[idx])
+    return _Level(lvl.rows, lvl.masks[idx], _take(lvl.budget, idx), lvl.jamming[idx],
+                  lvl.margin[idx], lvl.desyncs[idx], sel=lvl.parents(idx))
 
 
 def exhaustive(root: Rows, periods: list[Period], budget: Budget | None, tau_s: float,
@@ -163,28 +208,35 @@ def exhaustive(root: Rows, periods: list[Period], budget: Budget | None, tau_s: 
                  np.zeros(1), np.zeros(1, dtype=np.int64))
     exact = True
     for d in range(H):
-        lvl = expand(lvl, budget, tau_s, periods[d], branch=True)
-        if beam is not None and lvl.rows.B > beam:
+        lvl = expand(lvl, budget, tau_s, periods[d], branch=True, score=d > 0)
+        if beam is not None and lvl.masks.shape[0] > beam:
             lvl = _keep(lvl, objective, int(beam))
             exact = False
-        if lvl.rows.B > max_leaves:
+        if lvl.masks.shape[0] > max_leaves:
             raise OptionError(f"the exhaustive search passed {max_leaves} admissible prefixes "
                               f"at period {d + 1} of {H}: shorten the horizon or use a beam")
     with np.errstate(divide="ignore"):
-        growth = np.log(lvl.rows.norm / n0)
+        growth = np.log(lvl.norm / n0)
     # encode x(t_{k0+H}) as well (its margin): one more period, never jammed
     lvl = expand(lvl, budget, tau_s, periods[H], branch=False)
     values = {"growth": growth, "margin": lvl.margin,
               "desync": lvl.desyncs.astype(np.float64)}[objective]
     # NaN (a row that blew up to NaN) counts as the worst case
     values = np.where(np.isnan(values), math.inf, values)
-    best = int(np.argmax(values))
+    order = rank(values, growth, lvl.masks.sum(axis=1))
+    best = int(order[0])
     first = lvl.masks[:, 0]
-    by_first = [float(values[first == a].max()) if (first == a).any() else -math.inf
-                for a in (False, True)]
+    # per first action, its best mask by the same ranking (-inf: that action is not admissible)
+    ranked_first = first[order]
+    best_of = [int(order[np.argmax(ranked_first == a)]) if (ranked_first == a).any() else -1
+               for a in (False, True)]
+    by_first = [float(values[i]) if i >= 0 else -math.inf for i in best_of]
+    growth_by_first = [float(np.nan_to_num(growth[i], nan=math.inf)) if i >= 0 else -math.inf
+                       for i in best_of]
     return SearchResult(
         jam=[int(v) for v in lvl.masks[best]], value=float(values[best]), objective=objective,
         schedules_evaluated=int(lvl.masks.shape[0]), seconds=time.perf_counter() - t0,
         k0=periods[0].k, horizon=H, growth=float(growth[best]),
         margin=float(lvl.margin[best]), desyncs=int(lvl.desyncs[best]),
-        saturated=bool(lvl.margin[best] > 1.0), extras={"exact": exact, "best_by_first_action": by_first})
+        saturated=bool(lvl.margin[best] > 1.0), extras={"exact": exact, "best_by_first_action": by_first,
+                "growth_by_first_action": growth_by_first})

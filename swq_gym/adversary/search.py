@@ -57,8 +57,10 @@ class SearchPolicy:
     :data:`~swq_gym.adversary.exhaustive.OBJECTIVES`; ``beam``: prefixes kept a level).
 
     It jams now only if the best mask that jams now beats the best one that does not by more
-    than ``tol`` (in the objective's units): an attacker indifferent over its look-ahead keeps
-    its budget for later, instead of spending it on differences of rounding size."""
+    than ``tol`` (in the objective's units); where the objective ties within ``tol`` (a margin
+    or desync count the jam does not move), the growth of the two best masks decides, with
+    the same ``tol``: an attacker indifferent over its look-ahead keeps its budget for later,
+    instead of spending it on differences of rounding size."""
 
     def __init__(self, horizon: int = 8, objective: str = "growth", beam: int | None = None,
                  max_leaves: int | None = None, tol: float = 1e-3) -> None:
@@ -84,7 +86,10 @@ class SearchPolicy:
                          {k: v.copy() for k, v in shadow.state.items()},
                          bool(shadow.jamming[0]), beam=self.beam, **kw)
         v0, v1 = res.extras["best_by_first_action"]
-        return int(v1 > v0 + self.tol)
+        if abs(v1 - v0) > self.tol or self.objective == "growth":
+            return int(v1 > v0 + self.tol)
+        g0, g1 = res.extras["growth_by_first_action"]
+        return int(g1 > g0 + self.tol)
 
 
 def search_episode(setting: Any, periods: int, policy: SearchPolicy,

@@ -517,7 +517,9 @@ class BatchLoop:
         idx = clone_indices(idx, self.B)
         new = copy.copy(self)
         for name in self._state_names:
-            setattr(new, name, np.ascontiguousarray(getattr(self, name)[..., idx]))
+            # np.take along the row axis: the same copy as fancy indexing, several times faster
+            # on the history rings (the searches clone every period)
+            setattr(new, name, np.ascontiguousarray(np.take(getattr(self, name), idx, axis=-1)))
         new.stop_reason = [self.stop_reason[i] for i in idx.tolist()]
         new.modes0 = self.modes0[idx].copy()
         new.B = int(idx.size)

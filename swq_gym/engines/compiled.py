@@ -277,8 +277,10 @@ class CompiledRows:
         new.F = np.ascontiguousarray(self.F[idx])
         new.AUX = np.ascontiguousarray(self.AUX[idx])
         new.I = np.ascontiguousarray(self.I[idx])
-        new.HIST = np.ascontiguousarray(self.HIST[:, idx])
-        new.OFFSET = np.ascontiguousarray(self.OFFSET[:, idx])
+        # np.take along the row axis: the same copy as fancy indexing, several times faster on
+        # the history ring (the searches clone every period)
+        new.HIST = np.ascontiguousarray(np.take(self.HIST, idx, axis=1))
+        new.OFFSET = np.ascontiguousarray(np.take(self.OFFSET, idx, axis=1))
         new.modes0 = self.modes0[idx].copy()
         th = self._threads_option
         new.threads, new._ranges = row_ranges(th if isinstance(th, str) else min(th, new.B),
