@@ -194,39 +194,49 @@ class SwitchAware(ScriptedPolicy):
 
 
 class SearchAttacker(ScriptedPolicy):
-    """The omniscient search attacker, in two modes (``plan``):
+    """The yardstick: the strongest attack the project computes (``search``), in three plans:
 
+    * ``"episode"`` (default, for a scalar env reset with a seed): before the first step it
+      plays the episode of that seed in a private copy of the env (same id, keywords and
+      seed, so the same switching plan) once with each scripted attacker of ``candidates``,
+      then runs :func:`swq_gym.adversary.yardstick.strongest` over the whole episode (beams
+      of every width of the ``effort``, seeded with the scripted attackers' schedules, then
+      local refinement), plays its schedule in the private env too, and keeps whichever of
+      all these did the most damage, log(||x(t_K)|| / ||x(t_0)||), measured in the env
+      itself. On the same seed it therefore does at least as much damage as each scripted
+      attacker and as every beam of the effort, by construction. ``seeds`` (a dict of name ->
+      jam mask, or a callable ``seed -> dict``) adds schedules of the caller's, e.g. a trained
+      attacker's on the same seed: where one beats the search, it becomes a seed of it.
+      :attr:`last_plan` says what was searched, the damage of every candidate and which was
+      played.
+    * ``"portfolio"``: the former yardstick, kept for comparison: the best of the receding
+      search and the scripted candidates (no whole-episode search).
     * ``"receding"``: at each instant it searches every admissible jam mask over the next
       ``horizon`` periods (exactly; ``beam`` keeps that many prefixes a period instead) from
-      the env's current closed-loop state, with ``objective`` (``growth``, default: log
-      ||x(t_{k+H})|| / ||x(t_k)||; ``margin``; ``desync``), and jams the first period if the
-      best mask that does beats the best one that does not
-      (:class:`swq_gym.adversary.search.SearchPolicy`).
-    * ``"episode"`` (default, for a scalar env reset with a seed): before the first step it
-      plays the whole episode in a private copy of the env (same id, keywords and seed, so the
-      same switching plan) once with the receding search and once with each scripted attacker
-      of ``candidates``, and then plays the schedule that did the most damage, log(||x(t_K)||
-      / ||x(t_0)||). On the same seed it therefore does at least as much damage as each of
-      them, by construction. Without a seed, or in a vector env, it plays ``"receding"``.
+      the env's current closed-loop state, with ``objective``, and jams the first period if
+      the best mask that does beats the best one that does not
+      (:class:`swq_gym.adversary.search.SearchPolicy`). Without a seed, or in a vector env,
+      ``"episode"`` and ``"portfolio"`` play this.
 
     What it knows: the plant state, both quantizer ranges and centres, the budget state and
-    the switching plan the env has drawn (beyond it, it assumes the plant holds its mode); in
-    ``"episode"`` mode also the outcome of whole episodes. It reads them from the bound env,
-    not from the observation: each row runs a shadow loop on the fastest reference engine, fed
-    with the jams the env applied (bit for bit the reference loop; the env's fused engine equals
-    it to rounding). It never breaks the budget (the env enforces it too).
+    the switching plan the env has drawn (in ``"episode"`` mode the whole episode's); it
+    reads them from the bound env, not from the observation. It never breaks the budget (the
+    env enforces it too).
     """
 
     name = "search"
     CANDIDATES = ("periodic", "random", "switch-aware", "max-duration-first")
+    PLANS = ("episode", "portfolio", "receding")
 
     def __init__(self, horizon: int = 8, objective: str = "growth", beam: int | None = None,
-                 plan: str = "episode", candidates: tuple[str, ...] | None = None) -> None:
+                 plan: str = "episode", candidates: tuple[str, ...] | None = None,
+                 effort: Any = "default", seeds: Any = None) -> None:
         super().__init__()
         from swq_gym.adversary.search import SearchPolicy
+        from swq_gym.adversary.yardstick import resolve_effort
 
-        if plan not in ("episode", "receding"):
-            raise ValueError(f"search attacker: plan must be 'episode' or 'receding', got "
+        if plan not in self.PLANS:
+            raise ValueError(f"search attacker: plan must be one of {self.PLANS}, got "
                              f"{plan!r}")
         cands = self.CANDIDATES if candidates is None else tuple(candidates)
         for c in cands:
@@ -235,17 +245,29 @@ class SearchAttacker(ScriptedPolicy):
                                  f"{self.CANDIDATES}")
         self.policy = SearchPolicy(horizon, objective, beam)
         self.plan, self.candidates = plan, cands
+        self.effort = resolve_effort(effort)
+        self.seeds = seeds
         self._env: Any = None
         self._spec: Any = None
         self._shadows: dict[int, Any] = {}
         self._plan: list[int] | None = None
-        #: per episode: the damage of every candidate and the one played
+        #: per episode: what was searched, the damage of every candidate and the one played
         self.last_plan: dict[str, Any] = {}
+
+    def describe(self) -> str:
+        """What this attacker searches, for reports."""
+        if self.plan == "episode":
+            return ("the yardstick: " + self.effort.describe() + ", and the best of it and "
+                    f"the scripted attackers ({', '.join(self.candidates)}) in the env")
+        if self.plan == "portfolio":
+            return (f"the best of the receding search (horizon {self.policy.horizon}) and "
+                    f"the scripted attackers ({', '.join(self.candidates)})")
+        return f"receding search, horizon {self.policy.horizon}, {self.policy.objective}"
 
     def bind(self, env: Any) -> SearchAttacker:
         super().bind(env)
         u = getattr(env, "unwrapped", env)
-        if not hasattr(u, "core") or not hasattr(u, "cfg"):
+        if not hasattr(u, "rows") or not hasattr(u, "cfg"):
             raise ValueError("the search attacker needs a swq-gym attacker env (it reads the "
                              f"closed loop's state from env.unwrapped.rows); got {type(u)}")
         self._env = u
@@ -270,7 +292,7 @@ class SearchAttacker(ScriptedPolicy):
                                "closed loop from the env")
         u, i = self._env, int(st["row"])
         k = int(np.asarray(u.rows.k)[i])
-        if self.plan == "episode" and self._seed is not None and u.rows.B == 1:
+        if self.plan != "receding" and self._seed is not None and u.rows.B == 1:
             if self._plan is None or k == 0:
                 self._plan = self._plan_episode(u, self._seed)
             return int(self._plan[k]) if k < len(self._plan) and mask[1] else 0
@@ -299,40 +321,93 @@ class SearchAttacker(ScriptedPolicy):
                 sh.step(bool(lost[p.k]), p)
         return self.policy.act(sh, pers[k - sh.k:])
 
-    def _plan_episode(self, u: Any, seed: int) -> list[int]:
-        """Play the episode of ``seed`` in a private env with every candidate; keep the best."""
+    def _private_env(self) -> Any:
         import gymnasium as gym
 
         spec = self._spec
         if spec is None:
             raise ValueError("the search attacker's episode plan needs an env made by "
                              "gym.make (its spec); use plan='receding'")
-        env = gym.make(spec.id, max_episode_steps=spec.max_episode_steps, **dict(spec.kwargs))
+        return gym.make(spec.id, max_episode_steps=spec.max_episode_steps, **dict(spec.kwargs))
+
+    def _plan_episode(self, u: Any, seed: int) -> list[int]:
+        """Play the episode of ``seed`` in a private env with every candidate (and, in the
+        ``episode`` plan, the whole-episode search seeded with them); keep the best."""
+        from . import make_attacker
+
+        env = self._private_env()
         try:
             results: dict[str, tuple[float, list[int]]] = {}
-            names: list[str] = ["receding", *self.candidates]
+            names: list[str] = list(self.candidates)
+            if self.plan == "portfolio":
+                names.insert(0, "receding")
             for name in names:
                 pol: Any
                 if name == "receding":
                     pol = SearchAttacker(self.policy.horizon, self.policy.objective,
                                          self.policy.beam, plan="receding")
                 else:
-                    from . import make_attacker
-
                     pol = make_attacker(name)
                 pol.bind(env)
                 results[name] = _rollout(env, pol, seed)
+            extra = self.seeds(seed) if callable(self.seeds) else (self.seeds or {})
+            for name, jam in dict(extra).items():
+                results[f"seed:{name}"] = _rollout(env, ScheduleAttacker(jam).bind(env), seed)
+            info: dict[str, Any] = {}
+            if self.plan == "episode":
+                y = self._yardstick(env, seed, {n: r[1] for n, r in results.items()})
+                results["yardstick"] = _rollout(env, ScheduleAttacker(y.jam).bind(env), seed)
+                names.insert(0, "yardstick")
+                info = {"searched": y.effort.describe(), "search_seconds": y.seconds,
+                        "search_value": y.value, "search_start": y.start,
+                        "refinement_rounds": len(y.refinement) - 1}
+            names += [n for n in results if n.startswith("seed:")]
         finally:
             env.close()
         best = max(names, key=lambda n: results[n][0])  # ties: the first in `names`
-        self.last_plan = {"seed": seed, "played": best,
-                          "damage": {n: results[n][0] for n in names}}
+        self.last_plan = {"seed": seed, "played": best, "plan": self.plan,
+                          "damage": {n: results[n][0] for n in names}, **info}
         return results[best][1]
+
+    def _yardstick(self, env: Any, seed: int, seeds: dict[str, list[int]]) -> Any:
+        """:func:`~swq_gym.adversary.yardstick.strongest` on the episode of ``seed`` (the
+        private env has played it: its switching plan is drawn for the whole episode)."""
+        from swq_gym.adversary.attack import AttackSetting
+        from swq_gym.adversary.yardstick import strongest
+
+        pu = env.unwrapped
+        cfg = pu.cfg
+        K = max(len(j) for j in seeds.values()) if seeds else int(self._spec.max_episode_steps)
+        sw = drawn_switching(pu.rows, 0, cfg.initial_mode)
+        opts = dict(cfg.strategy_options)
+        opts["divergence_threshold"] = cfg.divergence_threshold
+        setting = AttackSetting.make(cfg.system, cfg.strategy, cfg.N, sw, cfg.budget,
+                                     options=opts, x0=cfg.x0, E0=cfg.E0)
+        return strongest(setting, K, seeds=seeds, effort=self.effort,
+                         objective=self.policy.objective)
 
     def __repr__(self) -> str:
         p = self.policy
-        return (f"SearchAttacker(horizon={p.horizon}, objective={p.objective!r}, beam={p.beam}, "
-                f"plan={self.plan!r})")
+        return (f"SearchAttacker(plan={self.plan!r}, effort={self.effort!r}, "
+                f"horizon={p.horizon}, objective={p.objective!r}, beam={p.beam})")
+
+
+class ScheduleAttacker(ScriptedPolicy):
+    """Plays a given jam mask (period ``k`` jammed where ``jam[k]``; beyond it, no jam), within
+    the env's mask: what the yardstick's schedule and a replayed counterexample are."""
+
+    name = "schedule"
+
+    def __init__(self, jam: Any) -> None:
+        super().__init__()
+        self.jam = np.asarray(jam, dtype=bool).reshape(-1)
+
+    def new_row(self, i: int) -> dict[str, Any]:
+        return {"k": 0}
+
+    def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
+        k = st["k"]
+        return int(k < self.jam.size and bool(self.jam[k]) and bool(mask[1]))
 
 
 def _rollout(env: Any, policy: Any, seed: int) -> tuple[float, list[int]]:

@@ -100,6 +100,8 @@ class _Level:
     #: the frontier's row ``i`` is ``rows``' row ``sel[i]`` (None: every row, in order): the
     #: beam selects without cloning, and the next level clones once from ``rows``
     sel: np.ndarray | None = None
+    #: which beam each row belongs to (:func:`beams`: several widths in one batch)
+    group: np.ndarray | None = None
 
     def _at(self, v: np.ndarray) -> np.ndarray:
         return v if self.sel is None else v[self.sel]
@@ -150,7 +152,8 @@ def expand(level: _Level, budget: Budget | None, tau_s: float, period: Period,
         level.desyncs[parent]
     masks = np.concatenate([level.masks[parent], act[:, None]], axis=1) if branch else \
         level.masks
-    return _Level(rows, masks, st, act if branch else jamming, margin, desyncs)
+    group = level.group[parent] if level.group is not None else None
+    return _Level(rows, masks, st, act if branch else jamming, margin, desyncs, group=group)
 
 
 def rank(values: FloatArray, growth: FloatArray, jams: np.ndarray) -> np.ndarray:
@@ -170,14 +173,73 @@ def _level_scores(lvl: _Level, objective: str) -> tuple[FloatArray, FloatArray]:
             "desync": lvl.desyncs.astype(np.float64)}[objective], lognorm
 
 
-def _keep(lvl: _Level, objective: str, width: int) -> _Level:
-    """The ``width`` rows of a level that rank best (:func:`rank`) on what they have scored so
-    far (the beam), in their original order."""
+def _keep(lvl: _Level, objective: str, widths: np.ndarray) -> _Level:
+    """Per beam (``lvl.group``; one beam if None), the ``widths[g]`` rows that rank best
+    (:func:`rank`) on what they have scored so far, in their original order. Rows of one beam
+    never meet another's: each beam keeps what it would keep alone."""
     score, lognorm = _level_scores(lvl, objective)
-    order = rank(score, lognorm, lvl.masks.sum(axis=1))[:width]
-    idx = np.sort(order)
+    order = rank(score, lognorm, lvl.masks.sum(axis=1))
+    g = lvl.group if lvl.group is not None else np.zeros(order.size, dtype=np.int64)
+    order = order[np.argsort(g[order], kind="stable")]  # by beam, each in rank order
+    gs = g[order]
+    pos = np.arange(order.size) - np.searchsorted(gs, gs, side="left")
+    idx = np.sort(order[pos < widths[gs]])
     return _Level(lvl.rows, lvl.masks[idx], _take(lvl.budget, idx), lvl.jamming[idx],
-                  lvl.margin[idx], lvl.desyncs[idx], sel=lvl.parents(idx))
+                  lvl.margin[idx], lvl.desyncs[idx], sel=lvl.parents(idx),
+                  group=None if lvl.group is None else lvl.group[idx])
+
+
+def _check_width(beam: Any) -> int:
+    if isinstance(beam, bool) or int(beam) != beam or beam < 1:
+        raise OptionError(f"beam must be a positive integer (prefixes kept), got {beam!r}")
+    return int(beam)
+
+
+def _search(root: Rows, periods: list[Period], budget: Budget | None, tau_s: float,
+            objective: str, budget_state: dict[str, np.ndarray] | None, jamming: bool,
+            max_leaves: int, widths: list[int] | None) -> tuple[_Level, FloatArray, FloatArray,
+                                                                   bool]:
+    """The tree walk of :func:`exhaustive` (``widths`` None: exact) and :func:`beams` (one
+    beam per width, in one batch): the final level, every leaf's objective and growth, and
+    whether the walk was exact."""
+    check_objective(objective)
+    if root.B != 1:
+        raise OptionError(f"the search starts from one row, got {root.B}")
+    H = len(periods) - 1
+    if H < 1:
+        raise OptionError(f"the horizon must be at least one period, got {H}")
+    st = budget.init_state(1) if (budget is not None and budget_state is None) else \
+        dict(budget_state or {})
+    n0 = float(root.norm[0])
+    lvl = _Level(root, np.zeros((1, 0), dtype=bool), st, np.array([bool(jamming)]),
+                 np.zeros(1), np.zeros(1, dtype=np.int64))
+    w = None if widths is None else np.asarray(widths, dtype=np.int64)
+    if w is not None and w.size > 1:  # one copy of the root per beam
+        G = w.size
+        lvl = _Level(root, np.zeros((G, 0), dtype=bool), _take(st, np.zeros(G, np.int64)),
+                     np.full(G, bool(jamming)), np.zeros(G), np.zeros(G, dtype=np.int64),
+                     sel=np.zeros(G, dtype=np.int64), group=np.arange(G, dtype=np.int64))
+    exact = True
+    for d in range(H):
+        lvl = expand(lvl, budget, tau_s, periods[d], branch=True, score=d > 0)
+        if w is not None:
+            counts = np.bincount(lvl.group, minlength=w.size) if lvl.group is not None \
+                else np.array([lvl.masks.shape[0]])
+            if np.any(counts > w):
+                lvl = _keep(lvl, objective, w)
+                exact = False
+        if lvl.masks.shape[0] > max_leaves:
+            raise OptionError(f"the exhaustive search passed {max_leaves} admissible prefixes "
+                              f"at period {d + 1} of {H}: shorten the horizon or use a beam")
+    with np.errstate(divide="ignore"):
+        growth = np.log(lvl.norm / n0)
+    # encode x(t_{k0+H}) as well (its margin): one more period, never jammed
+    lvl = expand(lvl, budget, tau_s, periods[H], branch=False)
+    values = {"growth": growth, "margin": lvl.margin,
+              "desync": lvl.desyncs.astype(np.float64)}[objective]
+    # NaN (a row that blew up to NaN) counts as the worst case
+    values = np.where(np.isnan(values), math.inf, values)
+    return lvl, values, growth, exact
 
 
 def exhaustive(root: Rows, periods: list[Period], budget: Budget | None, tau_s: float,
@@ -192,37 +254,11 @@ def exhaustive(root: Rows, periods: list[Period], budget: Budget | None, tau_s: 
     With ``beam`` (an integer) only that many prefixes survive each level, those that score
     best so far (the largest norm for ``growth``): no longer exact (``extras["exact"]`` is
     False), but linear in the horizon."""
-    if beam is not None and (isinstance(beam, bool) or int(beam) != beam or beam < 1):
-        raise OptionError(f"beam must be a positive integer (prefixes kept), got {beam!r}")
-    check_objective(objective)
-    if root.B != 1:
-        raise OptionError(f"the search starts from one row, got {root.B}")
-    H = len(periods) - 1
-    if H < 1:
-        raise OptionError(f"the horizon must be at least one period, got {H}")
     t0 = time.perf_counter()
-    st = budget.init_state(1) if (budget is not None and budget_state is None) else \
-        dict(budget_state or {})
-    n0 = float(root.norm[0])
-    lvl = _Level(root, np.zeros((1, 0), dtype=bool), st, np.array([bool(jamming)]),
-                 np.zeros(1), np.zeros(1, dtype=np.int64))
-    exact = True
-    for d in range(H):
-        lvl = expand(lvl, budget, tau_s, periods[d], branch=True, score=d > 0)
-        if beam is not None and lvl.masks.shape[0] > beam:
-            lvl = _keep(lvl, objective, int(beam))
-            exact = False
-        if lvl.masks.shape[0] > max_leaves:
-            raise OptionError(f"the exhaustive search passed {max_leaves} admissible prefixes "
-                              f"at period {d + 1} of {H}: shorten the horizon or use a beam")
-    with np.errstate(divide="ignore"):
-        growth = np.log(lvl.norm / n0)
-    # encode x(t_{k0+H}) as well (its margin): one more period, never jammed
-    lvl = expand(lvl, budget, tau_s, periods[H], branch=False)
-    values = {"growth": growth, "margin": lvl.margin,
-              "desync": lvl.desyncs.astype(np.float64)}[objective]
-    # NaN (a row that blew up to NaN) counts as the worst case
-    values = np.where(np.isnan(values), math.inf, values)
+    widths = None if beam is None else [_check_width(beam)]
+    lvl, values, growth, exact = _search(root, periods, budget, tau_s, objective, budget_state,
+                                         jamming, max_leaves, widths)
+    H = len(periods) - 1
     order = rank(values, growth, lvl.masks.sum(axis=1))
     best = int(order[0])
     first = lvl.masks[:, 0]
@@ -240,3 +276,32 @@ def exhaustive(root: Rows, periods: list[Period], budget: Budget | None, tau_s: 
         margin=float(lvl.margin[best]), desyncs=int(lvl.desyncs[best]),
         saturated=bool(lvl.margin[best] > 1.0), extras={"exact": exact, "best_by_first_action": by_first,
                 "growth_by_first_action": growth_by_first})
+
+
+def beams(root: Rows, periods: list[Period], budget: Budget | None, tau_s: float,
+          widths: Any, objective: str = "growth",
+          budget_state: dict[str, np.ndarray] | None = None,
+          jamming: bool = False) -> dict[int, SearchResult]:
+    """One beam search per width of ``widths``, all in one batch (a row of one beam never meets
+    another's, so each result is the one :func:`exhaustive` with ``beam=w`` finds), keyed by
+    width. Running them together costs one pass over the periods instead of one per width."""
+    ws = sorted({_check_width(b) for b in widths})
+    if not ws:
+        raise OptionError("beams needs at least one width")
+    t0 = time.perf_counter()
+    lvl, values, growth, _ = _search(root, periods, budget, tau_s, objective, budget_state,
+                                     jamming, MAX_LEAVES, ws)
+    secs = time.perf_counter() - t0
+    g = lvl.group if lvl.group is not None else np.zeros(values.size, dtype=np.int64)
+    order = rank(values, growth, lvl.masks.sum(axis=1))
+    out: dict[int, SearchResult] = {}
+    for gi, w in enumerate(ws):
+        mine = order[g[order] == gi]
+        b = int(mine[0])
+        out[w] = SearchResult(
+            jam=[int(v) for v in lvl.masks[b]], value=float(values[b]), objective=objective,
+            schedules_evaluated=int(mine.size), seconds=secs, k0=periods[0].k,
+            horizon=len(periods) - 1, growth=float(growth[b]), margin=float(lvl.margin[b]),
+            desyncs=int(lvl.desyncs[b]), saturated=bool(lvl.margin[b] > 1.0),
+            extras={"exact": False, "beam": w})
+    return out
