@@ -57,11 +57,14 @@ class Effort:
     of local refinement; ``moves``: the candidate moves scored a round (a random subset of the
     structured moves when there are more, seeded by ``seed``); ``engine``: the engine of every
     stage (``compiled``: equal to the reference to rounding; ``batched``: bit for bit);
-    ``history``: the decoders' ring of past instants (Case 8 rebuilds)."""
+    ``history``: the decoders' ring of past instants (Case 8 rebuilds); ``patience``: the
+    refinement stops after that many rounds in a row without an improvement (each round draws
+    a new subset of moves)."""
 
     beams: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128, 256)
-    refine_rounds: int = 30
+    refine_rounds: int = 20
     moves: int = 256
+    patience: int = 2
     seed: int = 0
     engine: str = "compiled"
     history: int = 64
@@ -70,7 +73,7 @@ class Effort:
         if not self.beams or any(isinstance(b, bool) or int(b) != b or b < 1
                                  for b in self.beams):
             raise OptionError(f"effort: beams must be positive integers, got {self.beams!r}")
-        for nm in ("refine_rounds", "moves", "history"):
+        for nm in ("refine_rounds", "moves", "history", "patience"):
             v = getattr(self, nm)
             if isinstance(v, bool) or int(v) != v or v < (0 if nm == "refine_rounds" else 1):
                 raise OptionError(f"effort: {nm} must be an integer >= "
@@ -83,14 +86,15 @@ class Effort:
         b = self.beams
         widths = f"{b[0]}" if len(b) == 1 else f"{b[0]}..{b[-1]} ({len(b)} widths)"
         return (f"whole-episode beams of width {widths}, then up to {self.refine_rounds} rounds "
-                f"of {self.moves} local moves, seeded with the scripted attacks; "
+                f"of {self.moves} local moves (patience {self.patience}), seeded with the scripted "
+                f"attacks; "
                 f"{self.engine} engine")
 
 
 #: Named efforts (``--effort``): ``default`` meets the benchmark's target (one 600-period S1
 #: episode in at most 10 s on two cores); ``high`` is for convergence checks.
 EFFORTS: dict[str, Effort] = {
-    "quick": Effort(beams=(1, 4, 16, 64), refine_rounds=8, moves=128),
+    "quick": Effort(beams=(1, 4, 16, 64), refine_rounds=8, moves=128, patience=1),
     "default": Effort(),
     "high": Effort(beams=(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024), refine_rounds=100,
                    moves=512),
@@ -361,8 +365,8 @@ def strongest(setting: Any, periods: int, seeds: dict[str, Any] | None = None,
     inc_key = (float(vals[best]), float(sc.growth[best]))
     start = names[best]
     rng = np.random.default_rng([eff.seed, K])
-    trajectory = [inc_key[0]]
-    scored = 0
+    trajectory = [inc_key[0]]  # the incumbent's objective after each improving round
+    scored, misses = 0, 0
     extra: list[np.ndarray] = []
     from tqdm import tqdm
 
@@ -378,7 +382,12 @@ def strongest(setting: Any, periods: int, seeds: dict[str, Any] | None = None,
         order = rank(v, g, cand.sum(axis=1))
         top = int(order[0])
         if not (c.admissible[top] and _better((float(v[top]), float(g[top])), inc_key)):
-            break
+            misses += 1
+            if misses >= eff.patience:
+                break
+            extra = []
+            continue
+        misses = 0
         # combinations: the accepted move with each of the next improving ones
         improving = [int(i) for i in order[1:9]
                      if c.admissible[i] and _better((float(v[i]), float(g[i])), inc_key)]
