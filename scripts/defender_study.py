@@ -32,7 +32,7 @@ from swq_gym._io import atomic_write_text
 from swq_gym.experiments._common import agents_module, write_json
 from swq_gym.experiments.compare import compare_defenders, defender_table
 from swq_gym.experiments.evaluate import evaluate, make_policy
-from swq_gym.experiments.stats import fmt_ci, mean_ci, separated
+from swq_gym.experiments.stats import fmt_ci, mean_ci, point, separated
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL_DIR = ROOT / "docs" / "defender" / "S1_max-duration-first"
@@ -283,14 +283,14 @@ def claims(main: dict[str, Any], trained: str) -> list[str]:
     out = []
     for n in SCRIPTED:
         d = negate(rows[n]["return_vs_first"])  # trained - n, per seed
-        paired = separated(d, {"low": 0.0, "high": 0.0})
+        paired = separated(d, point(0.0))
         unpaired = separated(rows[trained]["return"], rows[n]["return"])
         verdict = {1: "beats", -1: "loses to", 0: "does not separate from"}[paired]
         out.append(f"- {trained} {verdict} **{n}**: paired return difference {trained} - {n} "
                    f"= {fmt_ci(d)}; the unpaired return intervals "
                    f"{'separate' if unpaired else 'overlap'}.")
     beaten = [n for n in SCRIPTED
-              if separated(negate(rows[n]["return_vs_first"]), {"low": 0.0, "high": 0.0}) == 1]
+              if separated(negate(rows[n]["return_vs_first"]), point(0.0)) == 1]
     out.append("")
     out.append(f"So the trained defender beats {len(beaten)} of the {len(SCRIPTED)} scripted "
                "defenders on paired intervals" + (f" (all but {', '.join(sorted(set(SCRIPTED) - set(beaten)))})"
@@ -302,7 +302,7 @@ def rule_claim(main: dict[str, Any], trained: str, rule: str) -> str:
     """The trained defender against the rule read off its own play (paired)."""
     d = negate(main["rows"][rule]["return_vs_first"])
     v = {1: "beats", -1: "loses to", 0: "does not separate from"}[
-        separated(d, {"low": 0.0, "high": 0.0})]
+        separated(d, point(0.0))]
     return (f"Against the rule read off its play (last row; written after training, not a "
             f"baseline) the trained defender {v} it: paired difference {trained} - rule = "
             f"{fmt_ci(d)}.")

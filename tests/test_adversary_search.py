@@ -145,7 +145,7 @@ def test_too_few_episodes_give_no_interval():
     from swq_gym.experiments.stats import fmt_ci
 
     d = mean_ci([1.0, 2.0])
-    assert math.isnan(d["low"]) and d["mean"] == 1.5 and "no interval" in fmt_ci(d)
+    assert math.isnan(d["low"]) and d["mean"] == 1.5 and "not enough episodes" in fmt_ci(d)
     assert separated(d, mean_ci([5.0, 6.0, 7.0, 8.0])) == 0
 
 

@@ -141,7 +141,12 @@ def test_duel_alternates_and_logs_exploitability(tmp_path):
     diffs = e["exploitability"]
     assert diffs["mean"] == pytest.approx(e["attacker_return_best_response"]["mean"]
                                           - e["attacker_return_previous_attacker"]["mean"])
-    assert diffs["low"] <= diffs["mean"] <= diffs["high"]
+    # 3 episodes give an interval only from 3 distinct differences (else none: a claim
+    # cannot rest on it, issue 26)
+    if "reason" in diffs:
+        assert math.isnan(diffs["low"]) and "not enough episodes" in diffs["reason"]
+    else:
+        assert diffs["low"] <= diffs["mean"] <= diffs["high"]
     for k in ("damage_best_response", "damage_previous_attacker", "damage_search"):
         assert math.isfinite(e[k]["mean"])
     assert Path(e["attacker"]).is_file() and Path(e["defender"]).is_file()

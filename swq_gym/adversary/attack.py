@@ -140,6 +140,18 @@ def write_counterexample(out: Path, setting: AttackSetting, jam: np.ndarray, tr:
     and ``trace.png`` into ``out``."""
     from ..plotting import save_panels
 
+    write_schedule(out, setting, jam, meta)
+    tr.save(out / "trace.npz")
+    save_panels(tr, out / "trace.png", title=title, note=setting.description)
+    return {"schedule": str(out / "schedule.json"), "trace": str(out / "trace.npz"),
+            "plot": str(out / "trace.png")}
+
+
+def write_schedule(out: Path, setting: AttackSetting, jam: np.ndarray,
+                   meta: dict[str, Any]) -> Path:
+    """``out/schedule.json``: the mask, its DoS intervals, the switching signal and the
+    setting, enough for ``swq-gym falsify --replay`` (``meta`` added as it is)."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sched = DoSSchedule.from_mask(np.asarray(jam, dtype=bool), setting.tau_s)
     body = {
@@ -153,7 +165,4 @@ def write_counterexample(out: Path, setting: AttackSetting, jam: np.ndarray, tr:
     from .._io import atomic_write_text
 
     atomic_write_text(out / "schedule.json", json.dumps(body, indent=2, default=float))
-    tr.save(out / "trace.npz")
-    save_panels(tr, out / "trace.png", title=title, note=setting.description)
-    return {"schedule": str(out / "schedule.json"), "trace": str(out / "trace.npz"),
-            "plot": str(out / "trace.png")}
+    return out / "schedule.json"

@@ -181,6 +181,10 @@ def cmd_falsify(args: Any) -> int:
           f"{res.rejected}; runs violating: {res.violations}")
     for n in res.notes:
         print(f"  note: {n}")
+    for what, c in res.closest.items():
+        print(f"  closest approach, {what}: {c['value']:.6g} ({c['method']} under "
+              f"{c['switching']}, {c['jams']} jams)"
+              + (f"; replay: {c['replay']}" if "replay" in c else ""))
     if res.counterexample:
         c = res.counterexample
         print(f"  counterexample: {c['invariant']} at t_{c['instant']} ({c['t']:.3g} s), "

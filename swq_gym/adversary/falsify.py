@@ -25,11 +25,18 @@ constants, used by the conditions and by the strategy's laws alike)
    and no divergence stop).
 4. **Search methods**: structured schedules (the periodic attack at the budget's limit at every
    phase, attacks opening 0..4 periods before each switch and lasting as long as allowed, the
-   greedy attack), randomised schedules (per-period random within the budget, seeded), and
-   the search attacker (receding exact search with the margin and growth objectives), each over
-   several switching signals (periodic at the dwell time at several phases, and random ones
-   with the dwell time: the theorems quantify over every such signal).
-5. A violation is **minimised** (cut at the first violating instant, then jams removed while the
+   greedy attack), randomised schedules (per-period random within the budget, seeded), the
+   yardstick (:func:`swq_gym.adversary.yardstick.strongest`: the whole-episode search, seeded
+   with the structured schedules) with each objective (growth, margin, desync) at every
+   switching signal, and the receding search attacker (exact search with the margin and
+   growth objectives) on the first signals; the signals are periodic at the dwell time at
+   several phases, and random ones with the dwell time: the theorems quantify over every such
+   signal.
+5. **How close it came**: over every run inside the premises, the largest quantizer margin
+   ``max_k ||x(t_k) - x^{e*}_k|| / E^e_k`` (above 1: saturation) and the largest growth
+   ``log(||x(t_K)|| / ||x(t_0)||)`` any run reached, and the run that reached each
+   (:attr:`FalsifyResult.closest`; written as a replayable ``schedule.json`` with ``out``).
+6. A violation is **minimised** (cut at the first violating instant, then jams removed while the
    violation and the premises persist) and written as ``schedule.json``, ``trace.npz``,
    ``trace.png`` and ``conditions.json``; ``swq-gym falsify --replay DIR/schedule.json``
    replays it.
@@ -66,20 +73,29 @@ from ..timing import (
     random_switching,
     sample_index,
 )
-from .attack import AttackSetting, write_counterexample
+from .attack import AttackSetting, write_counterexample, write_schedule
 from .search import SearchPolicy, search_episode
+from .yardstick import Effort, automaton_mask, strongest
 
 INVARIANTS = ("saturation", "desync", "growth")
 GRID_STRATEGIES = ("S1-cor", "S4-TT", "S4-ET")
 #: Theorems whose premises include the maximal asynchronous interval N_max.
 ASYNC_THEOREMS = ("thm1", "coro1", "thm1_ori")
 EFFORTS = {
-    # switching signals (periodic phases, random), random masks per signal, search signals
+    # switching signals (periodic phases, random), random masks per signal, receding-search
+    # signals and horizon, the yardstick's effort at every signal (adversary.yardstick.Effort:
+    # on the batched engine, bit for bit the reference, so the report regenerates exactly)
     "quick": {"phases": 3, "random_signals": 2, "random_masks": 8, "search_signals": 1,
-              "search_horizon": 6},
+              "search_horizon": 6,
+              "yardstick": {"beams": (4, 16), "refine_rounds": 2, "moves": 96, "patience": 1,
+                            "engine": "batched"}},
     "full": {"phases": 6, "random_signals": 6, "random_masks": 30, "search_signals": 3,
-             "search_horizon": 8},
+             "search_horizon": 8,
+             "yardstick": {"beams": (1, 4, 16, 64, 256), "refine_rounds": 10, "moves": 256,
+                           "engine": "batched"}},
 }
+#: The objectives the yardstick searches with at every signal.
+YARDSTICK_OBJECTIVES = ("growth", "margin", "desync")
 
 
 # ------------------------------------------------------------------------------ premises
@@ -296,6 +312,25 @@ def violations(tr: Trace, final_norm: float) -> dict[str, int]:
     return out
 
 
+def max_margin(tr: Trace) -> float:
+    """The largest quantizer margin ``||x(t_k) - x^{e*}_k|| / E^e_k`` at ``t_1 .. t_K`` (the
+    instants an attack can change; above 1 the quantizer saturates, equ_bound)."""
+    K = tr.n_steps
+    off = np.max(np.abs(tr.x[1: K + 1] - tr.enc_centre[1: K + 1]), axis=1)
+    with np.errstate(all="ignore"):
+        m = off / tr.enc_range[1: K + 1]
+    m = m[~np.isnan(m)]
+    return float(m.max()) if m.size else math.nan
+
+
+def run_growth(tr: Trace, final_norm: float) -> float:
+    """``log(||x(t_K)|| / ||x(t_0)||)`` of a run (``inf`` for a run that blew up)."""
+    x0 = inf_norm(tr.x[0])
+    if not (final_norm > 0 and math.isfinite(final_norm)):
+        return math.inf if not final_norm == 0 else -math.inf
+    return math.log(final_norm / x0)
+
+
 @dataclass
 class Run:
     method: str
@@ -313,22 +348,6 @@ def _simulate(setting: AttackSetting, lost: np.ndarray) -> tuple[Trace, float]:
     return tr, float(final)
 
 
-def _automaton_mask(budget: Budget | None, tau_s: float, K: int, want: Any) -> np.ndarray:
-    """A mask over ``K`` periods: jam where ``want(k, jamming)`` and the budget allows."""
-    st = budget.init_state(1) if budget is not None else {}
-    jamming = np.zeros(1, dtype=bool)
-    lost = np.zeros(K, dtype=bool)
-    for k in range(K):
-        w = bool(want(k, bool(jamming[0])))
-        ok = True if budget is None else bool(budget.allowed_with(st, jamming, tau_s)[0])
-        j = np.array([w and ok])
-        if budget is not None:
-            budget.advance_with(st, j, jamming, tau_s)
-        jamming = j
-        lost[k] = j[0]
-    return lost
-
-
 def _cycle(premises: Premises, tau_s: float) -> tuple[int, int]:
     from agents.attackers import budget_cycle  # the scripted periodic attacker's rule
 
@@ -339,12 +358,12 @@ def _cycle(premises: Premises, tau_s: float) -> tuple[int, int]:
 def structured_masks(premises: Premises, budget: Budget | None, sw: SwitchingSignal,
                      tau_s: float, K: int, phases: int) -> list[tuple[str, np.ndarray]]:
     out: list[tuple[str, np.ndarray]] = []
-    out.append(("greedy", _automaton_mask(budget, tau_s, K, lambda k, j: True)))
+    out.append(("greedy", automaton_mask(budget, tau_s, K, lambda k, j: True)))
     period, duration = _cycle(premises, tau_s)
     step = max(1, period // max(phases * 4, 1))
     for ph in range(0, period, step):
         out.append((f"periodic(period={period}, duration={duration}, phase={ph})",
-                    _automaton_mask(budget, tau_s, K,
+                    automaton_mask(budget, tau_s, K,
                                     lambda k, j, ph=ph: (k - ph) % period < duration)))
     ks = [sample_index(t, tau_s) for t in sw.times.tolist()]
     for lead in range(5):
@@ -352,7 +371,7 @@ def structured_masks(premises: Premises, budget: Budget | None, sw: SwitchingSig
 
         def want(k: int, jamming: bool, starts: set[int] = starts) -> bool:
             return k in starts or jamming
-        out.append((f"around-switches(lead={lead})", _automaton_mask(budget, tau_s, K, want)))
+        out.append((f"around-switches(lead={lead})", automaton_mask(budget, tau_s, K, want)))
     return out
 
 
@@ -365,7 +384,7 @@ def random_masks(budget: Budget | None, tau_s: float, K: int, n: int,
         draws = rng.random(K)
         out.append((f"random(seed={seed}, i={i}, p_start={p_start:.2f}, "
                     f"p_continue={p_cont:.2f})",
-                    _automaton_mask(budget, tau_s, K, lambda k, j, d=draws, a=p_start,
+                    automaton_mask(budget, tau_s, K, lambda k, j, d=draws, a=p_start,
                                     b=p_cont: d[k] < (b if j else a))))
     return out
 
@@ -416,6 +435,9 @@ class FalsifyResult:
     notes: list[str] = field(default_factory=list)
     #: printed decay pairs the strategy's laws use that are not valid bounds (constants=paper)
     invalid_constants: list[str] = field(default_factory=list)
+    #: how close the search came: the largest margin and growth any run inside the premises
+    #: reached, and the run (``{"margin": {"value", "method", "switching", "replay"?}, ...}``)
+    closest: dict[str, Any] = field(default_factory=dict)
 
     @property
     def verdict(self) -> str:
@@ -438,6 +460,7 @@ class FalsifyResult:
             "rejected_outside_premises": self.rejected, "runs_violating": self.violations,
             "counterexample": self.counterexample, "seconds": self.seconds,
             "notes": self.notes, "invalid_constants": self.invalid_constants,
+            "closest": self.closest,
             "conditions": self.conditions,
         }
 
@@ -514,6 +537,7 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
     floor_stops = 0
     rejected, runs = 0, 0
     first: Run | None = None
+    closest: dict[str, tuple[float, Run] | None] = {"margin": None, "growth": None}
     from tqdm import tqdm
 
     for si, (sname, sw) in enumerate(tqdm(signals, desc=f"falsify {strategy} on {sysm.name}",
@@ -522,12 +546,18 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
         budget = prem.budget_for(sw, tau)
         cands = structured_masks(prem, budget, sw, tau, K, eff["phases"])
         cands += random_masks(budget, tau, K, eff["random_masks"], seed + si)
+        srch = AttackSetting.make(sysm, strategy, int(p["N"]), sw, budget, options=opts)
         if si < eff["search_signals"]:
-            srch = AttackSetting.make(sysm, strategy, int(p["N"]), sw, budget, options=opts)
             for obj in ("margin", "growth"):
                 pol = SearchPolicy(eff["search_horizon"], obj)
                 cands.append((f"search(objective={obj}, horizon={pol.horizon})",
                               search_episode(srch, K, pol)))
+        # the yardstick with each objective, seeded with every schedule above
+        yeff = Effort(**eff["yardstick"], seed=seed + si)
+        seeds = dict(cands)
+        for obj in YARDSTICK_OBJECTIVES:
+            y = strongest(srch, K, seeds=seeds, effort=yeff, objective=obj, builtin=False)
+            cands.append((f"yardstick(objective={obj})", y.jam))
         for method, lost in cands:
             kind = method.split("(")[0]
             searched[kind] = searched.get(kind, 0) + 1
@@ -543,12 +573,30 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
                 counts[k] += 1
             if found and first is None:
                 first = Run(method, sname, sw, lost, found, final)
+            for what, v in (("margin", max_margin(tr)), ("growth", run_growth(tr, final))):
+                if closest[what] is None or v > closest[what][0]:
+                    closest[what] = (v, Run(method, sname, sw, lost, found, final))
     cex = None
     if first is not None:
         cex = _minimise(first, sysm, strategy, int(p["N"]), opts, prem, tau)
         if out is not None:
             cex["files"] = _write(Path(out), cex, sysm, strategy, int(p["N"]), opts, res,
                                   constants)
+    approach: dict[str, Any] = {}
+    for what, got in closest.items():
+        if got is None:
+            continue
+        v, run = got
+        approach[what] = {"value": v, "method": run.method, "switching": run.switching_name,
+                          "jams": int(run.lost.sum()), "periods": int(run.lost.size)}
+        if out is not None:
+            d = Path(out) / f"closest-{what}"
+            approach[what]["replay"] = f"swq-gym falsify --replay {d / 'schedule.json'}"
+            setting = AttackSetting.make(sysm, strategy, int(p["N"]), run.switching, None,
+                                         options=opts)
+            write_schedule(d, setting, run.lost, {"closest": what, "value": v,
+                                                  "method": run.method, "constants": constants,
+                                                  "theorem": res.theorem})
     invalid = invalid_printed(sysm, strategy) if constants == "paper" else []
     notes = []
     if invalid:
@@ -568,7 +616,7 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
     return FalsifyResult(sysm.name, strategy, res.theorem, constants,
                          {k: v for k, v in p.items()}, res.passed, res.as_dict(),
                          prem.description, searched, rejected, runs, counts, cex,
-                         time.perf_counter() - t0, notes, invalid)
+                         time.perf_counter() - t0, notes, invalid, approach)
 
 
 #: The decay-bound families each strategy's update laws use (bounds.FAMILIES).
@@ -674,6 +722,12 @@ def replay(path: str | Path) -> dict[str, Any]:
                                  options=dict(d.get("options", {})))
     tr, final = _simulate(setting, lost)
     found = violations(tr, final)
-    return {"file": str(p), "system": d["system"], "strategy": d["strategy"],
-            "violations": found, "expected": d.get("invariant"),
-            "reproduced": d.get("invariant") in found, "final_norm": final}
+    out = {"file": str(p), "system": d["system"], "strategy": d["strategy"],
+           "violations": found, "expected": d.get("invariant"),
+           "reproduced": d.get("invariant") in found, "final_norm": final,
+           "max_margin": max_margin(tr), "growth": run_growth(tr, final)}
+    if "closest" in d:  # a closest approach (no violation): its value is what replays
+        got = out["max_margin" if d["closest"] == "margin" else "growth"]
+        out["expected"] = f"closest {d['closest']} {d['value']}"
+        out["reproduced"] = bool(abs(got - float(d["value"])) <= 1e-9 * max(1.0, abs(got)))
+    return out

@@ -57,7 +57,23 @@ def _settings() -> list[tuple[str, str]]:
     return list(paper.SETTINGS)
 
 
-def _row(r: Any, replay: str | None) -> str:
+def _approach(r: Any, name: str) -> str:
+    """The closest-approach cell: the largest margin and growth any run reached, each with the
+    command that replays its run (written under docs/counterexamples/<name>/closest-*)."""
+    parts = []
+    for what, label in (("margin", "margin"), ("growth", "growth")):
+        c = r.closest.get(what)
+        if c is None:
+            continue
+        v = c["value"]
+        txt = "counterexample " if what == "margin" and v > 1.0 else (
+            "closest approach " if what == "margin" else "")
+        parts.append(f"{txt}{label} {v:.4f} ({c['method']}; `swq-gym falsify --replay "
+                     f"{CEX_DIR}/{name}/closest-{what}/schedule.json`)")
+    return "; ".join(parts)
+
+
+def _row(r: Any, replay: str | None, name: str) -> str:
     c = r.counterexample
     what = "none" if c is None else (
         f"{c['invariant']} at t_{c['instant']} ({c['t']:.3g} s), {c['jams']} jams in "
@@ -66,7 +82,7 @@ def _row(r: Any, replay: str | None) -> str:
     return (f"| {r.system} | {r.strategy} | {r.constants} | {r.theorem} | "
             f"{'yes' if r.conditions_hold else 'no (' + ', '.join(r.conditions['failed']) + ')'}"
             f" | {r.runs} | {runs_v} | {r.verdict} | {what} | "
-            f"{'`' + replay + '`' if replay else ''} |")
+            f"{'`' + replay + '`' if replay else ''} | {_approach(r, name)} |")
 
 
 def render(cex_root: str | Path = CEX_DIR, progress: bool = False) -> tuple[str, list[Any]]:
@@ -83,9 +99,16 @@ def render(cex_root: str | Path = CEX_DIR, progress: bool = False) -> tuple[str,
          "encoder/decoder desync at a delivered instant, no growth of ||x|| over the horizon "
          "(the paper's horizon for the example). A violation is a **counterexample** only "
          "where the conditions hold and the constants are valid bounds.", "",
+         "The searches include the yardstick (`swq_gym.adversary.yardstick`: the "
+         "whole-episode beam search with local refinement, seeded with the structured "
+         "schedules) with each objective (growth, margin, desync) at every switching signal. "
+         "**How close** gives, over every run inside the premises, the largest quantizer "
+         "margin max_k ||x(t_k) - x^{e*}_k|| / E^e_k at t_1..t_K (above 1 the quantizer "
+         "saturates) and the largest growth log(||x(t_K)|| / ||x(t_0)||) any run reached, with "
+         "the command that replays that run.", "",
          "| example | strategy | constants | theorem | conditions hold | runs | runs violating "
-         "| verdict | minimal violation | replay |",
-         "|---|---|---|---|---|---|---|---|---|---|"]
+         "| verdict | minimal violation | replay | how close (largest margin, growth) |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
     results = []
     for ex, st in _settings():
         for const in ("computed", "paper"):
@@ -95,14 +118,16 @@ def render(cex_root: str | Path = CEX_DIR, progress: bool = False) -> tuple[str,
             replay = f"swq-gym falsify --replay {CEX_DIR}/{name}/schedule.json" \
                 if res.counterexample else None
             results.append(res)
-            L.append(_row(res, replay))
+            L.append(_row(res, replay, name))
     L += ["", "## Extra premises", ""]
     for const in ("computed", "paper"):
-        res = falsify("B", "S4-TT", constants=const, extra_premise="aligned", progress=progress)
+        name = f"B_S4-TT_{const}_aligned"
+        res = falsify("B", "S4-TT", constants=const, extra_premise="aligned", progress=progress,
+                      out=Path(cex_root) / name)
         results.append(res)
         L.append(f"- B, S4-TT, {const} constants, attacks only inside the virtual attack "
                  f"windows: {res.verdict} ({res.runs} runs; violating: "
-                 f"{json.dumps(res.violations)}).")
+                 f"{json.dumps(res.violations)}); {_approach(res, name)}.")
     L += ["", "## The rows of docs/invariants.md where an invariant breaks", "",
           "docs/invariants.md runs 10 seeded schedules per row (random DoS within the budget, "
           "attacks around switches). Every row with a broken invariant, explained:", ""]
@@ -137,13 +162,13 @@ def render(cex_root: str | Path = CEX_DIR, progress: bool = False) -> tuple[str,
           f"(`{DESIGN_DIR}/<example>/constants.json`), which the conditions and the strategy's "
           "laws share; the horizon covers three dwell times.", "",
           "| example | strategy | constants | theorem | conditions hold | runs | runs violating "
-          "| verdict | minimal violation | replay |",
-          "|---|---|---|---|---|---|---|---|---|---|"]
+          "| verdict | minimal violation | replay | how close (largest margin, growth) |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     designed_notes: list[str] = []
     for ex in ("A", "B", "C"):
         sd = study_design(ex, Path(cex_root).parent / "designs" / ex)
         if sd["strategy"] is None:
-            L.append(f"| {ex} | none | | | | | | {sd['why']} | | |")
+            L.append(f"| {ex} | none | | | | | | {sd['why']} | | | |")
             continue
         d = sd["design"]
         budget = {k: d[k] for k in ("tau_D", "T", "n_min", "n_max") if k in d}
@@ -155,7 +180,7 @@ def render(cex_root: str | Path = CEX_DIR, progress: bool = False) -> tuple[str,
         results.append(res)
         replay = f"swq-gym falsify --replay {CEX_DIR}/{name}/schedule.json" \
             if res.counterexample else None
-        L.append(_row(res, replay))
+        L.append(_row(res, replay, name))
         designed_notes += [f"- {ex}, {sd['strategy']}: {n}." for n in res.notes]
     L += ["", *designed_notes, ""] if designed_notes else [""]
     return "\n".join(L), results

@@ -79,7 +79,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     name = Path(str(policy)).name.replace(".zip", "")
     out = Path(args.out or f"results/eval_{res['strategy']}_{name}_s{args.seed}")
     paths = write_eval(res, out)
-    keys: tuple[str, ...] = ("stabilised_fraction", "damage", "damage_mean", "final_norm",
+    keys: tuple[str, ...] = ("stabilised_fraction", "stabilised_share", "damage_median",
+                             "damage_mean", "final_norm",
                              "peak_norm",
             "convergence_rate",
             "saturations", "desyncs", "packets_lost", "bits_sent", "budget_ok_fraction")
@@ -134,11 +135,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     write_json(out / "compare.json", body)
     md = table(res)
     claims = [f"- {c['stronger']} > {c['weaker']}" for c in res["claims"]] or \
-        ["- none: every pair of intervals overlaps"]
+        ["- none: no pair of intervals separates (overlapping, or not enough episodes)"]
+    if res.get("strongest"):
+        claims.append(f"- strongest attacker (search and none aside): "
+                      f"{res['strongest']['text']}")
     from .._io import atomic_write_text
 
     atomic_write_text(out / "compare.md",
         f"# {res['strategy']}: attackers on seeds {res['seeds'][0]}..{res['seeds'][1]}\n\n"
+        + f"The yardstick `search`: {res.get('yardstick') or 'the search attacker'}.\n\n"
         + md + "\n\nClaims (95% intervals of the mean damage separate):\n\n"
         + "\n".join(claims) + "\n")
     print(md)

@@ -2,10 +2,13 @@
 
 :func:`compare_attackers` evaluates every attacker (scripted names, run directories or model
 files) and also ``none`` (the attack-free baseline) and ``search`` (the yardstick,
-:class:`agents.SearchAttacker`) on the seeds ``seed .. seed + episodes - 1``, and reports per
-attacker the mean damage with its 95 % bootstrap interval and the fraction of the search
-attacker's excess damage (:mod:`swq_gym.experiments.stats`). :func:`claims` lists the pairs
-whose intervals separate: only those may be called stronger or weaker.
+:class:`agents.SearchAttacker`: the whole-episode search of :mod:`swq_gym.adversary.yardstick`,
+seeded on each seed with every other attacker's schedule, so that none of them beats it) on
+the seeds ``seed .. seed + episodes - 1``, and reports per attacker the mean damage with its
+95 % bootstrap interval and the fraction of the search attacker's excess damage
+(:mod:`swq_gym.experiments.stats`). :func:`claims` lists the pairs whose intervals separate:
+only those may be called stronger or weaker; ``strongest`` names the strongest attacker only
+where it separates from the runner-up, and attackers with identical episodes are flagged.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from .evaluate import evaluate
-from .stats import fmt_ci, mean_ci, ratio_ci, separated
+from .stats import fmt_ci, identical_groups, mean_ci, point, ratio_ci, separated
 
 BASELINE, YARDSTICK = "none", "search"
 
@@ -39,9 +42,15 @@ def compare_attackers(strategy: str, attackers: list[Any], episodes: int = 30, s
     todo.append((YARDSTICK, YARDSTICK, search_kwargs))
     evals: dict[str, dict[str, Any]] = {}
     for name, att, kw in todo:
+        if name == YARDSTICK:
+            # every other attacker's schedule on the same seed seeds the yardstick's search:
+            # where one would beat the search, the search starts from it (issue 26)
+            jams = {n: ev["jams"] for n, ev in evals.items()}
+            kw = {"seeds": lambda s, jams=jams: {n: j[s - seed] for n, j in jams.items()},
+                  **(kw or {})}
         evals[name] = evaluate(strategy, att, episodes=episodes, seed=seed,
                                env_kwargs=env_kwargs, attacker_kwargs=kw, progress=progress,
-                               keep_norms=True)
+                               keep_norms=True, keep_jams=True)
     growth = {n: [e["log_growth"] for e in ev["per_episode"]] for n, ev in evals.items()}
     base, yard = growth[BASELINE], growth[YARDSTICK]
     excess_yard = [s - b for s, b in zip(yard, base)]
@@ -49,7 +58,7 @@ def compare_attackers(strategy: str, attackers: list[Any], episodes: int = 30, s
     for n, g in growth.items():
         rows[n] = {
             "damage": mean_ci(g),
-            "damage_median": evals[n]["damage"],
+            "damage_median": evals[n]["damage_median"],
             "fraction_of_search": ratio_ci([x - b for x, b in zip(g, base)], excess_yard),
             "stabilised_fraction": evals[n]["stabilised_fraction"],
             "saturations": evals[n]["saturations"]["total"],
@@ -60,9 +69,33 @@ def compare_attackers(strategy: str, attackers: list[Any], episodes: int = 30, s
         p = e.get("search_played")
         if p:
             search_played[p] = search_played.get(p, 0) + 1
+    identical = identical_groups(growth)
+    for grp in identical:
+        for n in grp:
+            others = [m for m in grp if m != n]
+            rows[n]["identical_to"] = others
+            rows[n]["identical_reason"] = _identical_reason(n, others, search_played,
+                                                            episodes)
+    from ..experiments.stats import strongest
+
+    attackers = {n: r["damage"] for n, r in rows.items() if n not in (BASELINE, YARDSTICK)}
     return {"strategy": strategy, "episodes": episodes, "seeds": [seed, seed + episodes - 1],
             "rows": rows, "evaluations": evals, "search_played": search_played,
+            "yardstick": evals[YARDSTICK].get("attacker_description", ""),
+            "identical": identical, "strongest": strongest(attackers) if attackers else None,
             "claims": claims(rows)}
+
+
+def _identical_reason(name: str, others: list[str], search_played: dict[str, int],
+                      episodes: int) -> str:
+    """Why ``name``'s episodes equal ``others``' (as far as the project knows)."""
+    if name == YARDSTICK:
+        played = [p for p, c in search_played.items() if c == episodes]
+        if played and played[0] in others:
+            return f"the yardstick played {played[0]}'s schedule on every seed"
+        return "the same damage on every seed"
+    return f"the same damage as {', '.join(others)} on every seed (the same schedule, or " \
+           "schedules the loop cannot tell apart)"
 
 
 def claims(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
@@ -79,13 +112,14 @@ def claims(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def table(res: dict[str, Any]) -> str:
-    """Markdown table of :func:`compare_attackers`."""
+    """Markdown table of :func:`compare_attackers` (identical rows flagged)."""
     L = ["| attacker | mean damage [95% CI] | fraction of search [95% CI] | stabilised | "
-         "saturations | budget ok |", "|---|---|---|---|---|---|"]
+         "saturations | budget ok | note |", "|---|---|---|---|---|---|---|"]
     for n, r in res["rows"].items():
+        note = r.get("identical_reason", "")
         L.append(f"| {n} | {fmt_ci(r['damage'])} | {fmt_ci(r['fraction_of_search'], 'value')} "
                  f"| {r['stabilised_fraction']:.0%} | {r['saturations']} | "
-                 f"{r['budget_ok_fraction']:.0%} |")
+                 f"{r['budget_ok_fraction']:.0%} | {note} |")
     return "\n".join(L)
 
 
@@ -121,7 +155,7 @@ def compare_defenders(strategy: str, defenders: list[Any], opponent: str = "rand
     paired = []
     for n in names:
         rows[n]["return_vs_first"] = mean_ci([a - b for a, b in zip(returns[n], returns[first])])
-        s = separated(rows[n]["return_vs_first"], {"low": 0.0, "high": 0.0})
+        s = separated(rows[n]["return_vs_first"], point(0.0))
         if n != first and s != 0:
             paired.append({"better": first if s < 0 else n, "worse": n if s < 0 else first})
     out = []

@@ -16,8 +16,9 @@ from .. import paper, systems
 SCRIPTED = ("none", "periodic", "random", "switch-aware", "max-duration-first")
 #: Two disjoint sets of evaluation seeds: a claim is made only where it holds on both.
 EVAL_SEEDS = (1000, 2000)
-#: The look-ahead of the search attacker in the demo (periods).
-SEARCH_HORIZON = 4
+#: The yardstick's effort in the demo (swq_gym.adversary.yardstick.EFFORTS; `make study` and
+#: `evaluate --vs-search` use "default").
+SEARCH_EFFORT = "quick"
 
 
 def _zoom_in_factors() -> str:
@@ -151,16 +152,19 @@ def run_demo(out: str | Path = "results", budget_minutes: float = 8.0,
         for base in EVAL_SEEDS:
             res = compare_attackers(s, [*SCRIPTED[1:], str(run)], episodes=episodes,
                                     seed=base + seed, labels=[*SCRIPTED[1:], "trained"],
-                                    search_kwargs={"horizon": SEARCH_HORIZON})
+                                    search_kwargs={"effort": SEARCH_EFFORT})
             compares[s].append(res)
         evals[s] = {}
         for key, res in compares[s][0]["evaluations"].items():
             write_eval(res, out / "demo_eval" / f"{s}_{key}")
-            evals[s][key] = {k: res[k] for k in ("stabilised_fraction", "damage", "final_norm",
+            evals[s][key] = {k: res[k] for k in ("stabilised_fraction", "damage_median",
+                                                  "final_norm",
                                                   "saturations", "desyncs", "jams",
                                                   "budget_ok_fraction", "per_episode")}
         for res in compares[s]:
-            res.pop("evaluations")
+            # per-seed damage of every attacker (the yardstick is checked seed by seed)
+            res["evaluations_damage"] = {k: [e["log_growth"] for e in ev["per_episode"]]
+                                         for k, ev in res.pop("evaluations").items()}
         timing[f"evaluate_{s}"] = time.perf_counter() - t1
     # (d) a sweep on the batched engine (8x8 grid, the attack-free baseline and four attackers)
     t1 = time.perf_counter()
@@ -197,6 +201,7 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
             timing: dict[str, float], budget_minutes: float, episodes: int,
             timesteps: int, certified: dict[str, Any] | None = None) -> str:
     from .compare import table
+    from .stats import fmt_share
 
     L: list[str] = ["# swq-gym demo report", ""]
     L.append(f"Total wall time {timing['total']:.0f} s (budget {budget_minutes:.0f} min); "
@@ -211,10 +216,12 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
           "log(||x(t_K)|| / ||x0||) (higher = worse for the loop): mean with its 95% bootstrap "
           "interval (BCa, scipy.stats.bootstrap). Fraction of search = the attacker's mean "
           "excess damage over the attack-free run on the same seeds, divided by the search "
-          "attacker's (none = 0, search = 1; paired bootstrap interval). The search attacker "
-          "(agents.SearchAttacker) is omniscient: it plays each episode in a private copy of "
-          f"the env with the receding exact search (horizon {SEARCH_HORIZON}) and with every "
-          "scripted attacker, and plays the most damaging schedule. Trained attackers: "
+          "attacker's (none = 0, search = 1; paired bootstrap interval; no interval from "
+          "fewer than three distinct values). The search attacker is the yardstick "
+          "(agents.SearchAttacker, swq_gym.adversary.yardstick), omniscient: "
+          + (next(iter(compares.values()))[0].get("yardstick") or "") + f" (effort "
+          f"'{SEARCH_EFFORT}'), each other attacker's schedule on the seed being one of its "
+          "seeds. Trained attackers: "
           f"{timesteps} timesteps each (obs='full', reward='growth').", ""]
     finding1 = []
     for s, rs in compares.items():
@@ -239,11 +246,15 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
           "![heatmaps](demo_sweep/heatmaps.png)", ""]
     summ = sw["summary"]
     for s, d in summ["strategies"].items():
-        L.append(f"- {s}: stable share by attacker {json.dumps(d['stable_share_by_attacker'])}; "
-                 f"strongest {d['strongest_attacker']}; grid share tolerated by every seed "
-                 f"{d['tolerated_share_under_strongest']:.0%}; certified share "
-                 f"{d['certified_share']}.")
-    L += ["", "## Findings (measured)", ""]
+        shares = d.get("stable_share_ci_by_attacker") or {}
+        txt = "; ".join(f"{a} {fmt_share(v)}" for a, v in shares.items()) or \
+            json.dumps(d["stable_share_by_attacker"])
+        L.append(f"- {s}: stable share of runs by attacker (95% Wilson interval) {txt}; "
+                 f"strongest: {d.get('strongest_text', d['strongest_attacker'])}; grid share "
+                 f"tolerated by every seed {d['tolerated_share_under_strongest']:.0%}; "
+                 f"certified share {d['certified_share']}.")
+    L += ["", "## Findings (measured)", "",
+          "1. Trained against scripted attackers and the yardstick, per strategy:"]
     for s, stable, unstable, rs in finding1:
         scripted = [a for a in SCRIPTED[1:]]
         beats = [b for b in scripted if ("trained", b) in stable]
@@ -252,7 +263,7 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
         def names(v: list[str]) -> str:
             return ", ".join(v) if v else "no scripted attacker"
 
-        L.append(f"1. {s}: claims that hold on both seed sets (intervals separate on each): "
+        L.append(f"   - {s}: claims that hold on both seed sets (intervals separate on each): "
                  f"the trained attacker is stronger than {names(beats)}, weaker than "
                  f"{names(loses)}; no claim (the intervals overlap on at least one seed set) "
                  f"against {names(ties)}. Trained stronger than the attack-free run: "
@@ -265,15 +276,20 @@ def _report(out: Path, figs: list[str], trained: dict[str, Any], evals: dict[str
         if unstable:
             L.append(f"   Claims that held on one seed set only (not made): "
                      f"{sorted(f'{a} > {b}' for a, b in unstable)}.")
-        worse = [n for r in rs for n, row in r["rows"].items()
-                 if n != "search" and row["damage"]["mean"] > r["rows"]["search"]["damage"][
-                     "mean"]]
-        L.append("   The search attacker's mean damage is at least every other attacker's on "
+        worse = sorted({n for r in rs for n, ev in r["evaluations_damage"].items()
+                        if n != "search" and any(d > y for d, y in
+                                                 zip(ev, r["evaluations_damage"]["search"]))}) \
+            if all("evaluations_damage" in r for r in rs) else []
+        L.append("   The yardstick's damage is at least every other attacker's on every seed of "
                  f"both seed sets: **{not worse}**" + (f" (exceeded by {worse})" if worse else "")
                  + ".")
+        same = sorted({" = ".join(g) for r in rs for g in r.get("identical", [])})
+        if same:
+            L.append("   Identical on every seed (the same damage episode by episode): "
+                     + "; ".join(same) + ".")
     beat_all = [s for s, stable, _, _ in finding1
                 if all(("trained", b) in stable for b in SCRIPTED[1:])]
-    L.append(f"   So a trained attacker beats every scripted one, with separated intervals on "
+    L.append(f"   - So a trained attacker beats every scripted one, with separated intervals on "
              f"both seed sets, for: **{beat_all or 'no strategy'}** (at this training "
              "budget; `make study` runs longer training and more episodes).")
     L.append(f"2. Ordering of tolerated budgets under each strategy's strongest attacker "

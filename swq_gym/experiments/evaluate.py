@@ -9,8 +9,8 @@ Metrics (per episode, then aggregated; ``||.||`` is the infinity norm, ``x0`` th
 * ``convergence_rate``: slope of ``log ||x(t_k)||`` against time (1/s), least squares over the
   second half of the episode (``Trace.convergence_rate``); negative = converging.
 * ``log_growth`` = ``log(||x(t_K)|| / ||x0||)``: the attacker's damage (the env's ``growth``
-  return); ``damage`` is its median, ``damage_mean`` its mean with a 95 % bootstrap interval
-  over episodes (:mod:`swq_gym.experiments.stats`).
+  return); ``damage_median`` is its median, ``damage_mean`` its mean with a 95 % bootstrap
+  interval over episodes (:mod:`swq_gym.experiments.stats`).
 * ``saturations`` and ``desyncs`` (uniformity violations at delivered instants), ``jams``,
   ``packets_lost``, ``bits_sent``, ``budget_ok`` (the applied schedule passes ``Budget.check``).
 
@@ -40,13 +40,13 @@ from ._common import (
     strategy_name,
     write_json,
 )
-from .stats import mean_ci
+from .stats import mean_ci, share_ci
 
 STABLE_FRACTION = 0.1
 ALGOS = ("MaskablePPO", "PPO", "DQN")
 METRIC_KEYS = (
     "episodes", "stabilised_fraction", "final_norm", "peak_norm", "convergence_rate",
-    "log_growth", "damage", "saturations", "desyncs", "jams", "packets_lost", "bits_sent",
+    "log_growth", "damage_median", "damage_mean", "saturations", "desyncs", "jams", "packets_lost", "bits_sent",
     "budget_ok_fraction", "stopped", "mean_return",
 )  # fmt: skip
 
@@ -202,7 +202,7 @@ def aggregate(eps: list[dict[str, Any]]) -> dict[str, Any]:
         "final_norm": _stat(col("final_norm")), "peak_norm": _stat(col("peak_norm")),
         "convergence_rate": _stat(col("convergence_rate")),
         "log_growth": _stat(col("log_growth")),
-        "damage": float(np.median(col("log_growth"))),
+        "damage_median": float(np.median(col("log_growth"))),
         "damage_mean": mean_ci(col("log_growth")),
         "saturations": {"total": int(sum(col("saturations"))),
                         "episodes_with": int(sum(e["saturations"] > 0 for e in eps))},
@@ -211,6 +211,8 @@ def aggregate(eps: list[dict[str, Any]]) -> dict[str, Any]:
         "jams": _stat(col("jams")),
         "packets_lost": _stat(col("packets_lost")), "bits_sent": _stat(col("bits_sent")),
         "budget_ok_fraction": sum(col("budget_ok")) / n,
+        "stabilised_share": share_ci(int(sum(col("stabilised"))), n),
+        "saturated_share": share_ci(int(sum(e["saturations"] > 0 for e in eps)), n),
         "stopped": int(sum(bool(e["stop_reason"]) for e in eps)),
     }
 
@@ -219,13 +221,15 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
              env_kwargs: dict[str, Any] | None = None,
              attacker_kwargs: dict[str, Any] | None = None,
              stable_fraction: float = STABLE_FRACTION, progress: bool | None = False,
-             keep_norms: bool = False, side: str = "attacker") -> dict[str, Any]:
+             keep_norms: bool = False, side: str = "attacker",
+             keep_jams: bool = False) -> dict[str, Any]:
     """Run ``episodes`` episodes of the attacker env of ``strategy`` and return the metrics
     (keys :data:`METRIC_KEYS`, plus ``per_episode`` and the resolved settings). ``attacker``:
     a scripted name (``agents.ATTACKERS``; with ``side="defender"`` a defender
     policy, ``agents.DEFENDERS``, on the defender env), a policy object with ``predict``, or a run
     directory / ``.zip`` of a trained model (whose run ``env_kwargs`` are used, overridden by
-    the given ones)."""
+    the given ones). ``keep_norms`` / ``keep_jams``: also return every episode's norms
+    (``norms``) and applied jam masks (``jams``, lists of 0/1)."""
     if episodes < 1:
         raise OptionError(f"episodes must be >= 1, got {episodes}")
     policy, run_cfg = make_policy(attacker, side, attacker_kwargs)
@@ -240,12 +244,14 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
 
     eps: list[dict[str, Any]] = []
     norms: list[list[float]] = []
+    all_jams: list[list[int]] = []
     it = tqdm(range(episodes), desc=f"evaluate {strategy} vs {getattr(policy, 'name', '?')}",
               unit="ep", disable=progress_default(progress))
     for e in it:
         obs, _ = env.reset(seed=seed + e)
         policy.reset(seed + e)
         jams, ret, switches, lag_periods = 0, 0.0, 0, 0
+        jam_mask: list[int] = []
         terms: dict[str, float] = {}
         while True:
             masks = env.unwrapped.action_masks()
@@ -253,6 +259,7 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
             obs, r, term, trunc, info = env.step(int(np.asarray(a).reshape(-1)[0]))
             ret += float(r)
             jams += bool(info.get("jammed"))
+            jam_mask.append(int(bool(info.get("jammed"))))
             switches += bool(info.get("switched"))
             lag_periods += bool(info.get("reward_terms", {}).get("lag", 0.0) != 0.0)
             for name, v in info.get("reward_terms", {}).items():
@@ -274,6 +281,7 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
             m["search_played"] = plan["played"]
         eps.append(m)
         norms.append(nrm.tolist())
+        all_jams.append(jam_mask)
     env.close()
     out = aggregate(eps)
     out["mean_return"] = float(np.mean([e["return"] for e in eps]))
@@ -285,13 +293,16 @@ def evaluate(strategy: str, attacker: Any = "periodic", episodes: int = 100, see
         "strategy": strategy_name(strategy), "env_id": eid,
         side: _label(attacker, policy),
         f"{side}_policy": repr(policy) if not isinstance(policy, ModelPolicy) else
-        f"{policy.algo} model", "side": side, "seed": seed, "env_kwargs": kw,
+        f"{policy.algo} model", "side": side,
+        **({"attacker_description": policy.describe()} if hasattr(policy, "describe") else {}), "seed": seed, "env_kwargs": kw,
         **({"opponent": str(kw.get("attacker", "random"))} if side == "defender" else {}),
         "stable_fraction": stable_fraction, "tau_s": float(env.unwrapped.cfg.tau_s),
         "per_episode": eps,
     })
     if keep_norms:
         out["norms"] = norms
+    if keep_jams:
+        out["jams"] = all_jams
     return out
 
 
@@ -350,5 +361,5 @@ def write_eval(res: dict[str, Any], out: Path) -> dict[str, Path]:
     """``out/metrics.json`` and ``out/eval.png``."""
     out.mkdir(parents=True, exist_ok=True)
     png = plot_eval(res, out / "eval.png")
-    body = {k: v for k, v in res.items() if k != "norms"}
+    body = {k: v for k, v in res.items() if k not in ("norms", "jams")}
     return {"json": write_json(out / "metrics.json", body), "plot": png}

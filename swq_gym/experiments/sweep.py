@@ -58,9 +58,8 @@ BATCH_ROWS = 2048
 CORE_ATTACKERS = ("none", "periodic", "random", "switch-aware", "max-duration-first")
 #: Every attacker a sweep takes: the core's scripted rules and the search attacker.
 SWEEP_ATTACKERS = (*CORE_ATTACKERS, "search")
-#: What the sweep's search attacker weighs against the receding search (see run_task).
+#: The scripted attackers whose schedules seed the sweep's search attacker (see run_task).
 SEARCH_CANDIDATES = ("periodic", "random", "switch-aware", "max-duration-first")
-SEARCH_HORIZON = 8
 
 
 # ------------------------------------------------------------------------------ one task
@@ -124,11 +123,11 @@ def check_custom_base(strategy: str, grid: str, base: dict[str, Any]) -> None:
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
     """One closed-loop run; ``task``: strategy, attacker, seed, and any of N, tau_d, tau_D, T.
 
-    ``attacker="search"`` (the omniscient search attacker of :mod:`swq_gym.adversary.search`):
-    the run of this seed is played with the receding search (horizon
-    :data:`SEARCH_HORIZON`, growth objective, knowing the switching signal) and with each
-    attacker of :data:`SEARCH_CANDIDATES`; the row is the one with the largest
-    ``log10_final_over_x0`` (``search_played`` names it; ties go to the receding search)."""
+    ``attacker="search"`` (the yardstick, :func:`swq_gym.adversary.yardstick.strongest`,
+    knowing the switching signal): each attacker of :data:`SEARCH_CANDIDATES` plays the run,
+    their schedules seed the whole-episode search, and the row is the one with the largest
+    ``log10_final_over_x0`` among the search's schedule and the candidates' (``search_played``
+    names it; ties go to the search), so no scripted attacker beats it on the same seed."""
     if task["attacker"] == "search":
         return _run_search(task)
     return _run_task(task)[0]
@@ -136,17 +135,21 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
 
 def _run_search(task: dict[str, Any]) -> dict[str, Any]:
     from ..adversary.attack import AttackSetting
-    from ..adversary.search import SearchPolicy, search_episode
+    from ..adversary.yardstick import strongest
 
     sc = _task_setup(task)
+    rows: dict[str, dict[str, Any]] = {}
+    seeds: dict[str, np.ndarray] = {}
+    for cand in SEARCH_CANDIDATES:
+        rows[cand], seeds[cand] = _run_task({**task, "attacker": cand})
     setting = AttackSetting.make(sc["system"], task["strategy"], sc["N"], sc["sw"],
                                  sc["budget"], options=sc["opts"])
-    mask = search_episode(setting, sc["K"], SearchPolicy(SEARCH_HORIZON))
-    rows = {"receding": _run_task(task, mask)[0]}
-    for cand in SEARCH_CANDIDATES:
-        rows[cand] = _run_task({**task, "attacker": cand})[0]
-    best = max(rows, key=lambda n: rows[n]["log10_final_over_x0"])
-    return {**rows[best], "attacker": "search", "search_played": best}
+    y = strongest(setting, sc["K"], seeds={n: m[: sc["K"]] for n, m in seeds.items()},
+                  effort=task.get("search_effort", "default"))
+    rows = {"yardstick": _run_task(task, y.jam)[0], **rows}
+    best = max(rows, key=lambda n: rows[n]["log10_final_over_x0"])  # ties: the first
+    return {**rows[best], "attacker": "search", "search_played": best,
+            "search_seconds": y.seconds}
 
 
 def _strategy_options(strategy: str, st: dict[str, Any], tau_d: float,
@@ -601,12 +604,22 @@ def summarise(rows: list[dict[str, Any]], grid: str, size: int,
     maps = stability_maps(rows, grid, size)
     strategies = sorted({k[0] for k in maps})
     out: dict[str, Any] = {"strategies": {}}
+    from .stats import share_ci, strongest as strongest_of
+
     for s in strategies:
         per = {a: float(m.mean()) for (ss, a), m in maps.items() if ss == s}
+        shares = {a: share_ci(sum(bool(r["stabilised"]) for r in rows
+                                  if r["strategy"] == s and r["attacker"] == a),
+                              sum(1 for r in rows if r["strategy"] == s and r["attacker"] == a))
+                  for a in per}
         attacks = [a for a in per if a != "none"] or list(per)  # "none" is the baseline
-        strongest = min(attacks, key=lambda a: per[a])
-        m = maps[(s, strongest)]
-        tolerated = float((m >= 1.0).mean())  # cells where every seed stabilised
+        # the strongest: the lowest stable share, named only where its binomial interval
+        # separates from the runner-up's; otherwise every tied attacker counts
+        pick = strongest_of({a: shares[a] for a in attacks}, key="share", higher=False)
+        tied = pick["tied"] or [pick["name"]]
+        strongest = pick["name"]
+        m = np.min(np.stack([maps[(s, a)] for a in tied]), axis=0)
+        tolerated = float((m >= 1.0).mean())  # cells where every seed of each stabilised
         broken = []
         cm = certified.get(s)
         if cm is not None:
@@ -615,7 +628,9 @@ def summarise(rows: list[dict[str, Any]], grid: str, size: int,
                     broken.append({k: r[k] for k in ("attacker", "seed", "tau_D", "T", "N",
                                                      "tau_d", "final_norm", "saturations")})
         out["strategies"][s] = {
-            "stable_share_by_attacker": per, "strongest_attacker": strongest,
+            "stable_share_by_attacker": per, "stable_share_ci_by_attacker": shares,
+            "strongest_attacker": strongest, "strongest_text": pick["text"],
+            "strongest_tied": pick["tied"],
             "tolerated_share_under_strongest": tolerated,
             "certified_share": None if cm is None else float(cm.mean()),
             "certified_but_unstable": broken[:20], "n_certified_but_unstable": len(broken),
