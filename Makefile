@@ -50,6 +50,7 @@ bench: $(STAMP)
 	$(BIN)/swq-gym bench --envs --out results/bench.json
 	$(BIN)/python scripts/bench_sweep.py --out results/bench_sweep.json
 	$(BIN)/python scripts/bench_search.py --out results/bench_search.json
+	$(BIN)/python scripts/bench_yardstick.py --out results/bench_yardstick.json
 	$(BIN)/python scripts/bench_cold_start.py --out results/bench_cold_start.json
 
 clean:

@@ -347,7 +347,12 @@ def plot_eval(res: dict[str, Any], path: Path) -> Path:
                color="k", ls="--", label="stability threshold")
     a2.set_xlabel("log10 ||x(t_K)||")
     a2.legend()
-    who = res.get("attacker") or f"defender {res.get('defender')} vs {res.get('opponent')}"
+    def short(v: Any) -> str:  # a run directory or model file by its name, not its path
+        t = str(v)
+        return Path(t).name.replace(".zip", "") if ("/" in t or t.endswith(".zip")) else t
+
+    who = short(res["attacker"]) if res.get("attacker") else \
+        f"defender {short(res.get('defender'))} vs {res.get('opponent')}"
     fig.suptitle(f"{res['strategy']}: {who}: stabilised "
                  f"{res['stabilised_fraction']:.0%} of {res['episodes']} episodes")
     fig.tight_layout()
