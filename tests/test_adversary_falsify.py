@@ -88,7 +88,8 @@ def test_falsify_cli_json_and_errors(capsys, tmp_path):
     assert main(["falsify", "--system", "C", "--strategy", "S3", "--json"]) == 0
     d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert d["verdict"] == "no violation found" and d["conditions_hold"] is True
-    assert set(d["searched"]) == {"greedy", "periodic", "around-switches", "random", "search"}
+    assert set(d["searched"]) == {"greedy", "periodic", "around-switches", "random", "search",
+                                 "yardstick"}
     with pytest.raises(OptionError, match="effort"):
         falsify("B", "S4-TT", effort="huge")
     with pytest.raises(OptionError, match="repairs thm_time"):

@@ -148,8 +148,7 @@ def _run_search(task: dict[str, Any]) -> dict[str, Any]:
                   effort=task.get("search_effort", "default"))
     rows = {"yardstick": _run_task(task, y.jam)[0], **rows}
     best = max(rows, key=lambda n: rows[n]["log10_final_over_x0"])  # ties: the first
-    return {**rows[best], "attacker": "search", "search_played": best,
-            "search_seconds": y.seconds}
+    return {**rows[best], "attacker": "search", "search_played": best}
 
 
 def _strategy_options(strategy: str, st: dict[str, Any], tau_d: float,
