@@ -31,7 +31,7 @@ from .strategies.base import PeriodFacts, inf_norm, packet_bits
 from .systems import resolve
 from .timing import MAX_PERIODS, DoSSchedule, SwitchingSignal
 
-#: Keys of a saved trace (``Trace.save``); documented in the README.
+#: Keys of a saved trace (``Trace.save``); documented in docs/guide/trace.md.
 TRACE_KEYS = (
     "t", "x", "sigma", "sigma_hat", "delivered", "decoded", "u", "switch_times",
     "switch_modes", "dos_start", "dos_end", "enc_range", "dec_range", "enc_centre",
