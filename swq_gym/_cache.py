@@ -1,4 +1,4 @@
-"""Per-system caches of derived matrices (computed once in a factory, DESIGN.md style 2)."""
+"""Per-system caches of derived matrices (computed once in a factory, docs/architecture.md style 2)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Shared type aliases (one module, as DESIGN.md asks)."""
+"""Shared type aliases (one module: docs/architecture.md, style 11)."""
 
 from __future__ import annotations
 

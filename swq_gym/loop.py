@@ -1,6 +1,6 @@
 """The closed-loop simulator: plant + encoder + channel + decoder + controller over a horizon.
 
-One period ``[t_k, t_{k+1})`` (DESIGN.md): the encoder quantizes ``x(t_k)``; the channel drops
+One period ``[t_k, t_{k+1})`` (docs/architecture.md): the encoder quantizes ``x(t_k)``; the channel drops
 the packet if ``t_k`` lies in a DoS interval; the decoder updates (lazily) and decodes; the
 controller resets its predictor (active) or holds ``u = K c_k`` / ``u = 0`` (passive); the plant
 flows exactly, split at every switch inside the period; the encoder then updates its range and

@@ -1,6 +1,6 @@
 """Seeded scenarios: a switching signal and a DoS schedule from design parameters.
 
-One generator, injected (DESIGN.md style 4): every stochastic part draws from the
+One generator, injected (docs/architecture.md style 4): every stochastic part draws from the
 ``numpy.random.Generator`` built from the seed; the same seed gives the same scenario.
 """
 

@@ -1,4 +1,4 @@
-"""Layers import only downward (DESIGN.md, "Layers"): every import in the package, lazy ones
+"""Layers import only downward (docs/architecture.md, "Layers"): every import in the package, lazy ones
 inside functions included, goes to the same layer or a lower one, and no two modules import each
 other at import time."""
 
@@ -11,7 +11,7 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "swq_gym"
 
-#: Layer of each top-level module or subpackage (DESIGN.md's table, lowest first). A module
+#: Layer of each top-level module or subpackage (docs/architecture.md's table, lowest first). A module
 #: named ``cli`` anywhere is the command-line layer.
 LAYERS: list[tuple[str, ...]] = [
     ("_types", "_cache", "_io", "errors", "_numba_cache", "paper"),  # foundations

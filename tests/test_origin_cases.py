@@ -1,4 +1,4 @@
-"""The S2/S3 case selection is written once (issue 16; DESIGN.md, "Laws once, engines many").
+"""The S2/S3 case selection is written once (issue 16; docs/architecture.md, "Laws once, engines many").
 
 ``strategies/origin.py``'s case functions (``synchronous``, ``encoder_case``,
 ``encoder_premise``, ``decoder_case``, ``first_lost``, ``fresh_after``) are what

@@ -1,5 +1,5 @@
 """Adversaries that serve as yardsticks: the exact worst case over short horizons, the search
-attacker for long episodes, and the falsifier of the theorems (DESIGN.md layer "adversary":
+attacker for long episodes, and the falsifier of the theorems (docs/architecture.md, layer "adversary":
 it imports the engines and the analysis, and the envs import it)."""
 
 from .exhaustive import OBJECTIVES, SearchResult, exhaustive

@@ -1,6 +1,6 @@
 """The batched engine: ``B`` closed loops of one system, strategy and ``N``, stepped together.
 
-:class:`BatchLoop` runs the same period as :meth:`swq_gym.loop.ClosedLoop.step` (DESIGN.md; the
+:class:`BatchLoop` runs the same period as :meth:`swq_gym.loop.ClosedLoop.step` (docs/architecture.md; the
 order of the operations is the scalar core's, law by law) on numpy arrays whose *last* axis is
 the row (``x`` has shape ``(n, B)``: long contiguous inner loops, which is what makes numpy fast
 here), for every strategy (:data:`BATCHED`): S1 and S1-cor (Lemmas 1-2, Corollary 1), S2

@@ -1,6 +1,6 @@
 """Env parameters: the paper's defaults per (system, strategy), resolved and validated once.
 
-Plain numpy (DESIGN.md style 1: no gymnasium import below the env shells). Every env keyword that
+Plain numpy (docs/architecture.md style 1: no gymnasium import below the env shells). Every env keyword that
 is not given falls back to the paper's setting for the env's system and strategy
 (``swq_gym.paper.SETTINGS``: Example A with Table "Allowable DoS" for S1-S3, Example B for S4);
 an unknown keyword is an :class:`~swq_gym.errors.OptionError` naming it.

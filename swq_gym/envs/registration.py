@@ -1,4 +1,4 @@
-"""Every Gymnasium registration of swq-gym, as data (DESIGN.md style 6).
+"""Every Gymnasium registration of swq-gym, as data (docs/architecture.md style 6).
 
 An id is registered only if its strategy exists in :func:`swq_gym.strategies.names` when this
 module runs (so ids appear as strategies land); :func:`register_envs` may be called again after
@@ -26,7 +26,7 @@ class EnvEntry:
     defender_id: str
 
 
-#: (strategy, attacker id, defender id): the DESIGN.md contract, plus the Corollary 1 pair.
+#: (strategy, attacker id, defender id): the stable names of docs/architecture.md, plus the Corollary 1 pair.
 ENTRIES: tuple[EnvEntry, ...] = (
     EnvEntry("S1", "SwqDoS-Strategy1-v0", "SwqDoSDefender-Strategy1-v0"),
     EnvEntry("S1-cor", "SwqDoS-Strategy1Cor-v0", "SwqDoSDefender-Strategy1Cor-v0"),

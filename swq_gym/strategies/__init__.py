@@ -1,4 +1,4 @@
-"""Strategy registry: names, loop kinds and factories (DESIGN.md contract: S1, S1-cor, S2, S3,
+"""Strategy registry: names, loop kinds and factories (docs/architecture.md, "Stable names": S1, S1-cor, S2, S3,
 S4-TT, S4-ET).
 
 Adding a strategy: its module here holds its constants table (computed once, from the paper's

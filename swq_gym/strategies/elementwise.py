@@ -1,6 +1,6 @@
 """The few operations a law needs to be written once for one row and for ``B`` rows.
 
-A law in :mod:`swq_gym.strategies` is a function of numbers that returns numbers (DESIGN.md,
+A law in :mod:`swq_gym.strategies` is a function of numbers that returns numbers (docs/architecture.md,
 "Laws once, engines many"). Written with these helpers, the same function runs on Python
 numbers (the reference :class:`~swq_gym.loop.ClosedLoop`, one row) and elementwise on numpy
 arrays over rows (:class:`~swq_gym.engines.batch.BatchLoop`): the arithmetic is the same IEEE

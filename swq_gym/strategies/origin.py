@@ -13,7 +13,7 @@ switch period) which case period ``k`` was, and applies that case's law, rebuild
 history in Case 8.
 
 Which case period ``k`` was is decided by the pure functions below, functions of numbers
-written with :mod:`.elementwise` (DESIGN.md, "Laws once, engines many"): :func:`synchronous`,
+written with :mod:`.elementwise` (docs/architecture.md, "Laws once, engines many"): :func:`synchronous`,
 :func:`encoder_case` and :func:`encoder_premise` (the encoder's view), :func:`decoder_case`
 (the decoder's view, with the run length ``n`` of Case 8), :func:`first_lost` (Case 2-a) and
 :func:`fresh_after` (Case 1-a). :class:`OriginEncoder` and :class:`OriginDecoder` call them on

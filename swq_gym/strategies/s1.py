@@ -144,7 +144,7 @@ def s1_constants(system: SwitchedSystem, N: int, gamma1_factor: str = "lemma") -
 
 
 # ------------------------------------------------------------------ the laws, each written once
-# Functions of numbers (DESIGN.md, "Laws once, engines many"). Each runs on one row's Python
+# Functions of numbers (docs/architecture.md, "Laws once, engines many"). Each runs on one row's Python
 # numbers (S1Encoder / S1Decoder), elementwise on numpy arrays over rows (BatchLoop._step_s1) and
 # compiled into the fused kernel (kernels.s1_period, through .elementwise's numba forms). The
 # engines keep only the linear algebra (the predictor and z-tilde maps, the quantizer's digits)
