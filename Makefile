@@ -7,7 +7,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 STAMP := $(VENV)/.installed
 
-.PHONY: demo study test test-slow test-ray lint venv clean bench
+.PHONY: demo study test test-slow test-ray lint docs venv clean bench
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -27,7 +27,11 @@ lint: $(STAMP)
 	$(BIN)/ruff check swq_gym tests $(wildcard agents scripts examples)
 	$(BIN)/mypy
 
-test: $(STAMP) lint
+# the docs site (mkdocs.yml), built outside the tree; --strict fails on any broken link
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict -d $(VENV)/site
+
+test: $(STAMP) lint docs
 	MPLBACKEND=Agg $(BIN)/pytest -q
 
 test-slow: $(STAMP)
