@@ -68,3 +68,4 @@ def test_quick_command_runs(command: str, tmp_path: Path) -> None:
     if argv[1] == "check":  # the README explains this verdict: it must still be the verdict
         assert "verdict: FAIL (rho||B^d||+b<1, equ_con2)" in res.stdout
         assert "some nu_p >= 1" in res.stdout
+        assert "meaning: the theorem does not certify this setting" in res.stdout

@@ -398,6 +398,10 @@ class ConditionResult:
             out.append("verdict: PASS (every condition holds)")
         else:
             out.append("verdict: FAIL (" + ", ".join(self.failed) + ")")
+            out.append("meaning: the theorem does not certify this setting; its conditions are "
+                       "sufficient, not necessary, so the loop may still converge. `swq-gym "
+                       "design --free N` (or `--free tau_d`) with the same flags searches for a "
+                       "setting it certifies (docs/guide/design.md).")
         for n in self.notes:
             out.append(f"note: {n}")
         return "\n".join(out)
