@@ -316,8 +316,12 @@ def test_report_generator_on_a_tiny_grid(tmp_path):
     summ = rep.generate_report(tmp_path / "r.md", tmp_path / "fig", grid, workers=1,
                                progress=False)
     text = summ.path.read_text()
-    assert "## How much each strategy tolerates" in text and "## noise: per scenario" in text
-    assert "(fig/robustness_mismatch.png)" in text
+    assert "## How much each strategy tolerates" in text and "## noise: per scenario" not in text
+    assert "(fig/robustness_mismatch.png)" in text and "(r-levels.md)" in text
+    assert summ.details == tmp_path / "r-levels.md"
+    details = summ.details.read_text()
+    assert "## noise: per scenario" in details and "### mismatch, floor 0.01" in details
+    assert "(r.md)" in details
     assert summ.figures["mismatch"].stat().st_size > 10_000
     # 2 panels x 2 scenarios x (mismatch 2 levels x 2 floors + noise 2 levels)
     assert summ.runs == 2 * 2 * (4 + 2)
