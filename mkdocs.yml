@@ -2,9 +2,6 @@ site_name: swq-gym
 site_description: A Gymnasium suite for DoS attack and defence studies on networked switched systems with quantized feedback
 docs_dir: docs
 strict: true
-# linked from robustness.md (swq-gym robustness writes both), not a nav entry of its own
-not_in_nav: |
-  /robustness-levels.md
 
 theme:
   name: material
@@ -55,6 +52,7 @@ nav:
       - Falsification: falsification.md
       - Invariants: invariants.md
       - Robustness: robustness.md
+      - Robustness, per level: robustness-levels.md
       - Defender study: defender.md
       - Fidelity archive: fidelity.md
   - API reference:
