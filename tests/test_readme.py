@@ -1,7 +1,7 @@
 """README.md is true as written: every ```python block runs (in a subprocess, in a temporary
 working directory), and every ``swq-gym`` line of a ```bash block parses with the real
 command-line parser; the quick ones run, and the ``check`` example prints the verdict the README
-explains."""
+explains. The ```python blocks of the guides (docs/guide/*.md) run too."""
 
 from __future__ import annotations
 
@@ -20,11 +20,14 @@ ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 
 
-def _blocks(lang: str) -> list[str]:
-    return re.findall(rf"^```{lang}\n(.*?)^```", README, flags=re.S | re.M)
+def _blocks(lang: str, text: str = README) -> list[str]:
+    return re.findall(rf"^```{lang}\n(.*?)^```", text, flags=re.S | re.M)
 
 
 PYTHON = _blocks("python")
+GUIDES = [pytest.param(code, id=f"{path.stem}-{i}")
+          for path in sorted((ROOT / "docs" / "guide").glob("*.md"))
+          for i, code in enumerate(_blocks("python", path.read_text()))]
 COMMANDS = [line.split("#", 1)[0].strip() for block in _blocks("bash")
             for line in block.splitlines() if line.strip().startswith("swq-gym ")]
 #: commands quick enough to run in the default suite (a few seconds each)
@@ -39,10 +42,11 @@ def _env(tmp_path: Path) -> dict[str, str]:
 
 def test_readme_has_the_snippets() -> None:
     assert len(PYTHON) >= 2, "README.md lost its Python snippets"
+    assert GUIDES, "docs/guide/*.md lost their Python snippets"
     assert {c.split()[1] for c in COMMANDS} >= {"attack", "evaluate", "check"}
 
 
-@pytest.mark.parametrize("code", PYTHON, ids=lambda c: c.splitlines()[0][:40])
+@pytest.mark.parametrize("code", PYTHON + GUIDES, ids=lambda c: c.splitlines()[0][:40])
 def test_python_snippet_runs(code: str, tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=_env(tmp_path),
                          capture_output=True, text=True, timeout=600)
