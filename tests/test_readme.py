@@ -1,7 +1,8 @@
 """README.md is true as written: every ```python block runs (in a subprocess, in a temporary
 working directory), and every ``swq-gym`` line of a ```bash block parses with the real
 command-line parser; the quick ones run, and the ``check`` example prints the verdict the README
-explains. The ```python blocks of the guides (docs/guide/*.md) run too."""
+explains. The ```python blocks of the guides (docs/guide/*.md) run too, and their
+``swq-gym`` lines parse."""
 
 from __future__ import annotations
 
@@ -28,8 +29,16 @@ PYTHON = _blocks("python")
 GUIDES = [pytest.param(code, id=f"{path.stem}-{i}")
           for path in sorted((ROOT / "docs" / "guide").glob("*.md"))
           for i, code in enumerate(_blocks("python", path.read_text()))]
-COMMANDS = [line.split("#", 1)[0].strip() for block in _blocks("bash")
+
+
+def _commands(text: str) -> list[str]:
+    return [line.split("#", 1)[0].strip() for block in _blocks("bash", text)
             for line in block.splitlines() if line.strip().startswith("swq-gym ")]
+
+
+COMMANDS = _commands(README)
+GUIDE_COMMANDS = [c for path in sorted((ROOT / "docs" / "guide").glob("*.md"))
+                  for c in _commands(path.read_text())]
 #: commands quick enough to run in the default suite (a few seconds each)
 RUN = ("simulate", "attack", "check")
 
@@ -53,8 +62,9 @@ def test_python_snippet_runs(code: str, tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr[-3000:]
 
 
-@pytest.mark.parametrize("command", COMMANDS)
-def test_command_parses(command: str) -> None:
+@pytest.mark.parametrize("command", COMMANDS + GUIDE_COMMANDS)
+def test_command_parses(command: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(ROOT)  # the snippets' relative paths are from the repository's top folder
     argv = shlex.split(command)[1:]
     args = build_parser().parse_args(argv)  # argparse exits on an unknown flag or a bad value
     assert args.cmd == argv[0]
