@@ -7,7 +7,9 @@
 >>> action, _ = att.predict(obs, action_masks=env.unwrapped.action_masks())
 
 Attackers (``make_attacker``): ``none``, ``periodic``, ``random``, ``switch-aware``,
-``max-duration-first``, ``search`` (omniscient look-ahead, swq_gym.adversary.search).
+``max-duration-first`` (the rules and defaults of :data:`swq_gym.attackers.SCRIPTED`, shared
+with the defender env and the sweeps), ``search`` (omniscient look-ahead,
+swq_gym.adversary.search).
 Defenders (``make_defender``): ``never`` (never switch), ``corollary1`` (switch as soon as
 allowed), ``hold-while-jammed`` (switch when allowed and the last packet was acknowledged;
 reads only the ACKs), ``attack-aware`` (hold while any of the last 3 packets was lost, at most
@@ -76,6 +78,7 @@ def make_defender(name: str, **kw: Any) -> ScriptedPolicy:
 
 __all__ = [
     "ATTACKERS", "DEFENDERS", "AttackAwareDeferral", "Corollary1Aligned", "FixedDwell",
-    "HoldWhileJammed", "MaxDurationFirst", "NeverSwitch", "NoAttack", "PeriodicAtLimit", "RandomWithinBudget", "ScriptedPolicy",
+    "HoldWhileJammed", "MaxDurationFirst", "NeverSwitch", "NoAttack", "PeriodicAtLimit",
+    "RandomWithinBudget", "ScriptedPolicy",
     "SearchAttacker", "SwitchAware", "budget_cycle", "make_attacker", "make_defender",
 ]

@@ -1,8 +1,11 @@
 """Scripted DoS attackers for the attacker env (``SwqAttackerEnv``; action 1 = jam period k).
 
-Every attacker returns 0 where ``action_masks`` forbids a jam, so what it applies always keeps
-the budget (the env also enforces it). The cycle of :class:`PeriodicAtLimit` is derived from the
-bound env's budget by :func:`budget_cycle`.
+The scripted ones are adapters of the one table :data:`swq_gym.attackers.SCRIPTED` (the rules
+and their defaults, shared with the defender env's opponents and the sweeps): they read the
+rules' inputs from the observation and the bound env. Every attacker returns 0 where
+``action_masks`` forbids a jam, so what it applies always keeps the budget (the env also
+enforces it). The cycle of :class:`PeriodicAtLimit` is derived from the bound env's budget by
+:func:`~swq_gym.attackers.budget_cycle`.
 """
 
 from __future__ import annotations
@@ -12,99 +15,57 @@ from typing import Any
 
 import numpy as np
 
-from swq_gym.timing import (
-    CombinedBudget,
-    FrequencyDurationBudget,
-    IntermittentBudget,
-    MaxLengthBudget,
-)
+from swq_gym.attackers import SCRIPTED, Periodic, Random, budget_cycle
+from swq_gym.attackers import SwitchAware as SwitchAware_
 
 from .base import ScriptedPolicy
 
-
-def budget_cycle(budget: Any, tau_s: float) -> tuple[int, int, int]:
-    """``(period, duration, offset)`` in sampling periods of the attack "at the budget's limit".
-
-    * DoSF/DoSD (``tau_D``, ``T``): one attack every ``tau_D`` seconds lasting ``tau_D / T``
-      seconds (the budget's average rates: ``1/tau_D`` starts and a ``1/T`` share of the time).
-    * intermittent (``n_min``, ``n_max``): ``n_max`` jammed periods then ``n_min`` sleeping
-      ones, starting after the initial sleep of ``n_min`` periods.
-    * maximum length ``n_max`` alone: ``n_max`` on, ``n_max`` off; with DoSF/DoSD it caps the
-      duration.
-    * no budget: 20 periods, 10 jammed.
-    """
-    parts = budget.parts if isinstance(budget, CombinedBudget) else (budget,)
-    period, duration, offset = 0, 0, 0
-    cap = math.inf
-    for b in parts:
-        if isinstance(b, FrequencyDurationBudget):
-            period = max(period, max(1, round(b.tau_D / tau_s)))
-            duration = max(duration, max(1, math.floor(b.tau_D / b.T / tau_s + 1e-9)))
-        elif isinstance(b, IntermittentBudget):
-            period = max(period, b.n_max + b.n_min)
-            duration = max(duration, b.n_max)
-            cap = min(cap, b.n_max)
-            offset = b.n_min if b.initial_sleep else 0
-        elif isinstance(b, MaxLengthBudget):
-            cap = min(cap, b.n_max)
-    if period == 0:
-        if cap < math.inf:
-            return 2 * int(cap), int(cap), 0
-        return 20, 10, 0
-    duration = int(min(duration, cap, period))
-    return period, duration, offset
+__all__ = ["MaxDurationFirst", "NoAttack", "PeriodicAtLimit", "RandomWithinBudget",
+           "SearchAttacker", "SwitchAware", "budget_cycle", "drawn_switching"]
 
 
 class NoAttack(ScriptedPolicy):
-    """Never jams (the attack-free reference)."""
+    """``none`` (:class:`swq_gym.attackers.NoJam`): never jams (the attack-free reference)."""
 
     name = "none"
+    rule = SCRIPTED["none"]
 
     def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
         return 0
 
 
 class MaxDurationFirst(ScriptedPolicy):
-    """Jams whenever the mask allows: every attack lasts as long as the budget lets it and a new
-    one starts as soon as a token is back (greedy; the strongest attack in duration)."""
+    """``max-duration-first`` (:class:`swq_gym.attackers.JamAlways`): jams whenever the mask
+    allows: every attack lasts as long as the budget lets it and a new one starts as soon as a
+    token is back (greedy; the strongest attack in duration)."""
 
     name = "max-duration-first"
+    rule = SCRIPTED["max-duration-first"]
 
     def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
         return 1
 
 
 class PeriodicAtLimit(ScriptedPolicy):
-    """Jams periods ``k`` with ``(k - offset) mod period < duration``; by default the cycle of
-    the bound env's budget (:func:`budget_cycle`). Explicit ``period``, ``duration`` and
-    ``offset`` (in sampling periods) override it. Counts periods itself (``reset`` restarts)."""
+    """``periodic`` (:class:`swq_gym.attackers.Periodic`): jams periods ``k >= offset`` with
+    ``(k - offset) mod period < duration``; by default the cycle of the bound env's budget
+    (:func:`budget_cycle`). Explicit ``period``, ``duration`` and ``offset`` (in sampling
+    periods) override it. Counts periods itself (``reset`` restarts)."""
 
     name = "periodic"
 
-    def __init__(self, period: int | None = None, duration: int | None = None,
-                 offset: int | None = None) -> None:
+    def __init__(self, **params: Any) -> None:
         super().__init__()
-        for nm, v in (("period", period), ("duration", duration), ("offset", offset)):
-            if v is not None and (int(v) != v or v < 0):
-                raise ValueError(f"periodic attacker: {nm} must be an integer >= 0, got {v}")
-        self._given = (period, duration, offset)
-        self.period, self.duration, self.offset = period or 20, duration or 10, offset or 0
+        self.rule = Periodic.make(**params)
+        self.period, self.duration, self.offset = self.rule.cycle(None, self.tau_s)
 
     def bind(self, env: Any) -> PeriodicAtLimit:
         super().bind(env)
-        p, d, o = budget_cycle(self.budget, self.tau_s)
-        gp, gd, go = self._given
-        self.period = gp if gp is not None else p
-        self.duration = gd if gd is not None else d
-        self.offset = go if go is not None else o
-        if not 0 < self.duration <= self.period:
-            raise ValueError(f"periodic attacker needs 0 < duration <= period, got "
-                             f"period={self.period}, duration={self.duration}")
+        self.period, self.duration, self.offset = self.rule.cycle(self.budget, self.tau_s)
         return self
 
     def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
-        k = st["k"] - self.offset
-        return int(k >= 0 and k % self.period < self.duration)
+        return int(self.rule.wants(st["k"], (self.period, self.duration, self.offset)))
 
     def __repr__(self) -> str:
         return f"PeriodicAtLimit(period={self.period}, duration={self.duration}, " \
@@ -112,19 +73,18 @@ class PeriodicAtLimit(ScriptedPolicy):
 
 
 class RandomWithinBudget(ScriptedPolicy):
-    """Starts an attack with probability ``p_start`` and goes on with ``p_continue`` each
-    period, within the mask. Row ``i`` draws from ``default_rng([seed, i])`` (``seed`` from
-    :meth:`reset`, else the constructor's), so the same seed gives the same attack."""
+    """``random`` (:class:`swq_gym.attackers.Random`; ``p_start``, ``p_continue``): starts an
+    attack with probability ``p_start`` and goes on with ``p_continue`` each period, within the
+    mask. Row ``i`` draws one uniform a period (allowed or not) from ``default_rng([seed, i])``
+    (``seed`` from :meth:`reset`, else the constructor's), so the same seed gives the same
+    attack."""
 
     name = "random"
 
-    def __init__(self, p_start: float = 0.15, p_continue: float = 0.85,
-                 seed: int | None = None) -> None:
+    def __init__(self, seed: int | None = None, **params: Any) -> None:
         super().__init__()
-        for nm, v in (("p_start", p_start), ("p_continue", p_continue)):
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"random attacker: {nm} must be in [0, 1], got {v}")
-        self.p_start, self.p_continue, self._seed = p_start, p_continue, seed
+        self.rule = Random.make(**params)
+        self._seed = seed
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(self._seed if seed is None else seed)
@@ -134,14 +94,15 @@ class RandomWithinBudget(ScriptedPolicy):
         return {"k": 0, "rng": np.random.default_rng(seq), "jamming": False}
 
     def act_row(self, obs: np.ndarray, mask: np.ndarray, st: dict[str, Any]) -> int:
-        p = self.p_continue if st["jamming"] else self.p_start
-        a = int(st["rng"].random() < p) if mask[1] else 0
+        want = bool(self.rule.wants(st["rng"].random(), st["jamming"]))
+        a = int(want and bool(mask[1]))
         st["jamming"] = a == 1
         return a
 
 
 class SwitchAware(ScriptedPolicy):
-    """The worst case the theorems fear: keep plant and controller modes apart.
+    """``switch-aware`` (:class:`swq_gym.attackers.SwitchAware`; ``lead``): the worst case the
+    theorems fear, keeping plant and controller modes apart.
 
     Reads from the **full** observation (``obs="full"``, by feature name):
 
@@ -160,11 +121,10 @@ class SwitchAware(ScriptedPolicy):
 
     name = "switch-aware"
 
-    def __init__(self, lead: int = 2) -> None:
+    def __init__(self, **params: Any) -> None:
         super().__init__()
-        if int(lead) != lead or lead < 0:
-            raise ValueError(f"switch-aware attacker: lead must be an integer >= 0, got {lead}")
-        self.lead = int(lead)
+        self.rule = SwitchAware_.make(**params)
+        self.lead = int(self.rule.lead)
         self._plant: list[int] = []
         self._ctrl: list[int] = []
         self._since = -1
@@ -184,13 +144,9 @@ class SwitchAware(ScriptedPolicy):
         if not self._plant:
             raise RuntimeError("call bind(env) before predict (the switch-aware attacker reads "
                                "the observation by feature name)")
-        p = int(np.argmax(obs[self._plant]))
-        q = int(np.argmax(obs[self._ctrl]))
-        if p != q:
-            return 1
+        asynchronous = int(np.argmax(obs[self._plant])) != int(np.argmax(obs[self._ctrl]))
         since = float(obs[self._since]) * self.tau_d  # seconds since the last switch
-        lead_s = self.lead * self.tau_s
-        return int(self.tau_d - lead_s - 1e-9 <= since < self.tau_d + 1e-9)
+        return int(self.rule.wants(asynchronous, since, self.tau_d, self.tau_s))
 
 
 class SearchAttacker(ScriptedPolicy):

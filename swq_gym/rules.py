@@ -1,5 +1,6 @@
 """The envs' scripted rules, each written once (issue 16): the defender's switch mask and the
-scripted attackers' wishes (:mod:`swq_gym.envs.opponents`). Not in the paper.
+scripted attackers' wishes (the attackers and their defaults: :mod:`swq_gym.attackers`). Not in
+the paper.
 
 Like :mod:`swq_gym.features`, each rule is a function of numbers compiled by numba
 (:func:`~swq_gym._numba_cache.kernel`) and used by every engine: inlined into the fused defender
@@ -25,15 +26,15 @@ def switch_allowed(k: int, tau_s: float, last_switch_t: float, dwell: float, dem
 @kernel(inline=True)
 def periodic_wants(k: int, offset: int, period: int,
                    duration: int) -> bool:  # pragma: no cover - compiled
-    """:class:`~swq_gym.envs.opponents.PeriodicAttack`: jam periods with ``(k - offset) mod
-    period < duration`` (the modulo of Python's integers: never negative)."""
-    return (k - offset) % period < duration
+    """:class:`~swq_gym.attackers.Periodic`: jam periods ``k >= offset`` with ``(k - offset)
+    mod period < duration``."""
+    return k >= offset and (k - offset) % period < duration
 
 
 @kernel(inline=True)
 def random_wants(u: float, jamming: bool, p_start: float,
                  p_continue: float) -> bool:  # pragma: no cover - compiled
-    """:class:`~swq_gym.envs.opponents.RandomAttack`: with the row's uniform draw ``u``, go on
+    """:class:`~swq_gym.attackers.Random`: with the row's uniform draw ``u``, go on
     jamming with probability ``p_continue``, start with ``p_start``."""
     return u < (p_continue if jamming else p_start)
 
@@ -41,7 +42,7 @@ def random_wants(u: float, jamming: bool, p_start: float,
 @kernel(inline=True)
 def switch_aware_wants(asynchronous: bool, since: float, tau_d: float, lead: int,
                        tau_s: float) -> bool:  # pragma: no cover - compiled
-    """:class:`~swq_gym.envs.opponents.SwitchAwareAttack`: jam while the controller's mode
+    """:class:`~swq_gym.attackers.SwitchAware`: jam while the controller's mode
     differs from the plant's, and in the ``lead`` periods before the earliest next switch
     (``since`` = ``t_k - t_s``, the last switch plus ``tau_d``)."""
     return asynchronous or (tau_d - lead * tau_s - 1e-9 <= since and since < tau_d + 1e-9)

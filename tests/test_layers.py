@@ -17,7 +17,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("_types", "_cache", "_io", "errors", "_numba_cache", "paper"),  # foundations
     ("model", "systems", "robustness"),  # model (robustness: perturbed copies of a model)
     ("timing", "scenarios", "flows", "matrices", "bounds", "quantizer", "features",
-     "rules", "budget_laws"),  # time, flows
+     "rules", "attackers", "budget_laws"),  # time, flows (attackers: the scripted rules, once)
     ("strategies",),  # laws
     ("loop", "engines", "plotting"),  # engines (and drawing their traces)
     ("analysis",),

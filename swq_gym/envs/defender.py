@@ -103,7 +103,7 @@ def make_opponent(attacker: str | Path | Opponent, attacker_kwargs: dict[str, An
     if isinstance(attacker, str) and attacker in SCRIPTED_ATTACKERS:
         try:
             return SCRIPTED_ATTACKERS[attacker](**kw)  # type: ignore[no-any-return]
-        except TypeError as e:
+        except (TypeError, OptionError) as e:
             raise OptionError(f"attacker {attacker!r}: bad attacker_kwargs {kw}: {e}") from None
     if isinstance(attacker, (str, Path)):
         if kw:
@@ -293,10 +293,11 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       default ``(0.5 tau_d, 2 tau_d)`` seconds, to a random other mode), a ``SwitchingSignal``
       of demanded modes, or a per-instant integer sequence (held after its end).
     * ``dwell_from_start`` (True): the first switch also waits ``tau_d``.
-    * ``attacker``: ``"random"`` (default; ``attacker_kwargs`` ``p_start``, ``p_continue``,
-      drawn from the env's ``np_random``), ``"periodic"`` (``period``, ``duration``,
-      ``offset`` in periods), ``"greedy"`` or ``"max-duration-first"`` (jam whenever
-      allowed), ``"switch-aware"`` (``lead``: jam during asynchrony and the ``lead`` periods
+    * ``attacker``: a scripted attacker of :data:`swq_gym.attackers.SCRIPTED`, with its
+      defaults there (``attacker_kwargs`` override them): ``"random"`` (default; ``p_start``
+      0.1, ``p_continue`` 0.8, drawn from the env's ``np_random``), ``"periodic"``
+      (``period``, ``duration``, ``offset`` in periods; by default the budget's cycle),
+      ``"max-duration-first"`` (alias ``"greedy"``: jam whenever allowed), ``"switch-aware"`` (``lead``: jam during asynchrony and the ``lead`` periods
       before the earliest next switch), ``"none"``, ``"search"``
       (the omniscient receding-horizon search, ``horizon`` (6), ``objective``, ``beam``:
       :class:`~swq_gym.envs.opponents.SearchAttack`; slow: it clones the loop at every

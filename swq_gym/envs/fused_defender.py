@@ -62,9 +62,11 @@ DRAWS_AHEAD = 256
 REWINDABLE = (PCG64, PCG64DXSM)
 
 
-def opponent_code(opponent: Any) -> tuple[int, tuple[int, int, int, int], tuple[float, float]]:
+def opponent_code(opponent: Any, cfg: LoopConfig) -> tuple[int, tuple[int, int, int, int],
+                                                           tuple[float, float]]:
     """The kernel's code of a scripted opponent, its integer parameters (period, duration,
-    offset, lead) and its probabilities (p_start, p_continue); code -1 if the kernel does not
+    offset, lead; the periodic cycle against ``cfg``'s budget) and its probabilities (p_start,
+    p_continue), all from its rule (:mod:`swq_gym.attackers`); code -1 if the kernel does not
     know it (an exact type check: a subclass may act otherwise)."""
     t = type(opponent)
     if t is NoAttack:
@@ -72,13 +74,13 @@ def opponent_code(opponent: Any) -> tuple[int, tuple[int, int, int, int], tuple[
     if t is GreedyAttack:
         return kn.OPP_GREEDY, (1, 0, 0, 0), (0.0, 0.0)
     if t is PeriodicAttack:
-        return kn.OPP_PERIODIC, (int(opponent.period), int(opponent.duration),
-                                 int(opponent.offset), 0), (0.0, 0.0)
+        period, duration, offset = opponent.cycle(cfg)
+        return kn.OPP_PERIODIC, (period, duration, offset, 0), (0.0, 0.0)
     if t is RandomAttack:
-        return kn.OPP_RANDOM, (1, 0, 0, 0), (float(opponent.p_start),
-                                             float(opponent.p_continue))
+        return kn.OPP_RANDOM, (1, 0, 0, 0), (float(opponent.rule.p_start),
+                                             float(opponent.rule.p_continue))
     if t is SwitchAwareAttack:
-        return kn.OPP_SWITCH_AWARE, (1, 0, 0, int(opponent.lead)), (0.0, 0.0)
+        return kn.OPP_SWITCH_AWARE, (1, 0, 0, int(opponent.rule.lead)), (0.0, 0.0)
     return -1, (1, 0, 0, 0), (0.0, 0.0)
 
 
@@ -91,7 +93,7 @@ def fused_defender_unsupported(cfg: LoopConfig, opponent: Any,
     if render_mode is not None:
         return (f"render_mode={render_mode!r} (it keeps no per-instant history, so it cannot "
                 "render)")
-    if opponent_code(opponent)[0] < 0:
+    if opponent_code(opponent, cfg)[0] < 0:
         return (f"the attacker {type(opponent).__name__} (fused: none, greedy, "
                 "max-duration-first, periodic, random, switch-aware)")
     return ""
@@ -130,7 +132,7 @@ class FusedDefenderRows:
         fn = DefenderRealisticObs(me) if opts.obs == "realistic" else DefenderObs(me)
         self.features = fn.features
         self.term_names = ("state", "lag", "switch", "saturation", "divergence")
-        code, (period, duration, offset, lead), (p_start, p_cont) = opponent_code(opponent)
+        code, (period, duration, offset, lead), (p_start, p_cont) = opponent_code(opponent, cfg)
         self._random = code == kn.OPP_RANDOM
         self.dpar = np.concatenate([np.array(
             [dwell_threshold(cfg.tau_d), cfg.tau_d, opts.state_weight, opts.lag_weight,

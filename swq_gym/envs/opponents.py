@@ -6,14 +6,12 @@ the row's generator (the env's ``np_random``). Trained SB3 models: see
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.random import PCG64
 
-from ..errors import OptionError
-from ..rules import periodic_wants_rows, random_wants_rows, switch_aware_wants_rows
+from ..attackers import ALIASES, SCRIPTED, Periodic, Random, SwitchAware
 
 if TYPE_CHECKING:
     from .rows import DefenderRows
@@ -47,59 +45,58 @@ class Opponent(Protocol):
 
 
 class NoAttack:
-    """Never jams."""
+    """``none`` (:class:`swq_gym.attackers.NoJam`): never jams."""
 
     batchable = True
+    rule = SCRIPTED["none"]
 
     def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         return np.zeros(core.B, dtype=bool)
 
 
 class GreedyAttack:
-    """Jams whenever the budget allows (the most aggressive attacker within the budget)."""
+    """``max-duration-first`` (alias ``greedy``; :class:`swq_gym.attackers.JamAlways`): jams
+    whenever the budget allows (the most aggressive attacker within the budget)."""
 
     batchable = True
+    rule = SCRIPTED["max-duration-first"]
 
     def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         return core.allowed_jam().copy()
 
 
-@dataclass(frozen=True)
 class PeriodicAttack:
-    """Wants to jam periods ``k`` with ``(k - offset) mod period < duration`` (in periods); the
-    budget cuts what it does not allow."""
+    """``periodic`` (:class:`swq_gym.attackers.Periodic`; ``period``, ``duration``,
+    ``offset`` in periods, by default the cycle of the env's budget): wants to jam periods
+    ``k >= offset`` with ``(k - offset) mod period < duration``; the budget cuts what it does
+    not allow."""
 
     batchable = True
-    period: int = 40
-    duration: int = 10
-    offset: int = 0
 
-    def __post_init__(self) -> None:
-        if not (int(self.period) == self.period and int(self.duration) == self.duration and
-                0 < self.duration <= self.period):
-            raise OptionError(f"periodic attacker needs integers 0 < duration <= period, got "
-                              f"period={self.period}, duration={self.duration}")
+    def __init__(self, **params: Any) -> None:
+        self.rule = Periodic.make(**params)
+        self._cycle: tuple[Any, tuple[int, int, int]] | None = None
+
+    def cycle(self, cfg: Any) -> tuple[int, int, int]:
+        """``(period, duration, offset)`` against the env's budget (``cfg.budget``)."""
+        if self._cycle is None or self._cycle[0] is not cfg:
+            self._cycle = (cfg, self.rule.cycle(cfg.budget, cfg.tau_s))
+        return self._cycle[1]
 
     def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
-        return periodic_wants_rows(np.asarray(core.k, dtype=np.int64), self.offset,  # type: ignore[no-any-return]
-                                   self.period, self.duration)
+        return self.rule.wants(core.k, self.cycle(core.cfg))
 
 
-@dataclass(frozen=True)
 class RandomAttack:
-    """Wants to start an attack with probability ``p_start`` and to go on with ``p_continue``
-    each period, drawn from the row's generator (the env's ``np_random``); the budget cuts what
-    it does not allow."""
+    """``random`` (:class:`swq_gym.attackers.Random`; ``p_start``, ``p_continue``): wants to
+    start an attack with probability ``p_start`` and to go on with ``p_continue`` each period,
+    drawn from the row's generator (the env's ``np_random``); the budget cuts what it does not
+    allow."""
 
     batchable = True
-    p_start: float = 0.1
-    p_continue: float = 0.8
 
-    def __post_init__(self) -> None:
-        for name in ("p_start", "p_continue"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise OptionError(f"random attacker: {name} must be in [0, 1], got {v}")
+    def __init__(self, **params: Any) -> None:
+        self.rule = Random.make(**params)
 
     def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         want = np.zeros(core.B, dtype=bool)
@@ -108,32 +105,28 @@ class RandomAttack:
         # one draw per row, from the row's own generator (so each generator stays where the
         # scalar env leaves it): the call per row is most of this opponent's cost
         draws = uniform_draws([rngs[i] for i in r.tolist()])  # type: ignore[misc]
-        want[r] = random_wants_rows(draws, np.asarray(core.jamming, dtype=bool)[r],
-                                    self.p_start, self.p_continue)
+        want[r] = self.rule.wants(draws, np.asarray(core.jamming, dtype=bool)[r])
         return want
 
 
-@dataclass(frozen=True)
 class SwitchAwareAttack:
-    """The switch-aware rule of :class:`agents.SwitchAware`, read from the core: jam while the
-    controller mode differs from the plant's (asynchrony), and in the ``lead`` periods before
-    the earliest next switch (the last switch plus the dwell time ``tau_d``)."""
+    """``switch-aware`` (:class:`swq_gym.attackers.SwitchAware`; ``lead``), read from the
+    core: jam while the controller mode differs from the plant's (asynchrony), and in the
+    ``lead`` periods before the earliest next switch (the last switch plus the dwell time
+    ``tau_d``)."""
 
     batchable = True
-    lead: int = 2
 
-    def __post_init__(self) -> None:
-        if int(self.lead) != self.lead or self.lead < 0:
-            raise OptionError(f"switch-aware attacker: lead must be an integer >= 0, got "
-                              f"{self.lead}")
+    def __init__(self, **params: Any) -> None:
+        self.rule = SwitchAware.make(**params)
 
     def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         want = np.zeros(core.B, dtype=bool)
-        tau, tau_d = core.tau_s, core.cfg.tau_d
+        tau = core.tau_s
         r = np.asarray(rows, dtype=np.int64)
         asynchronous = np.asarray(core.ctrl)[r] != np.asarray(core.plant)[r]
         since = np.asarray(core.k)[r] * tau - np.asarray(core.last_switch_t, dtype=float)[r]
-        want[r] = switch_aware_wants_rows(asynchronous, since, tau_d, self.lead, tau)
+        want[r] = self.rule.wants(asynchronous, since, core.cfg.tau_d, tau)
         return want
 
 
@@ -173,10 +166,11 @@ class SearchAttack:
         return want
 
 
-#: Scripted attacker policies for the defender env, by name (kwargs go to the constructor).
+#: Scripted attacker policies for the defender env, by name (kwargs go to the constructor): every
+#: name of :data:`swq_gym.attackers.ATTACKER_NAMES` and the alias ``greedy``; the scripted ones
+#: are the rules (and defaults) of :data:`swq_gym.attackers.SCRIPTED`.
 SCRIPTED_ATTACKERS: dict[str, Callable[..., Any]] = {
-    "none": NoAttack, "greedy": GreedyAttack, "periodic": PeriodicAttack, "random": RandomAttack,
-    "search": SearchAttack, "switch-aware": SwitchAwareAttack,
-    # jam whenever the budget allows: the attacker env's max-duration-first is the greedy rule
-    "max-duration-first": GreedyAttack,
+    "none": NoAttack, "periodic": PeriodicAttack, "random": RandomAttack,
+    "switch-aware": SwitchAwareAttack, "max-duration-first": GreedyAttack, "search": SearchAttack,
+    **{alias: GreedyAttack for alias, name in ALIASES.items() if name == "max-duration-first"},
 }

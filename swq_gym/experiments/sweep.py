@@ -7,11 +7,12 @@ strategy, one scripted attacker, one seed, one grid point, over the paper's hori
 rule and the budget's batched API (``allowed_with`` / ``advance_with``) cuts what it does not
 allow, exactly as in the envs; the applied schedule is checked with ``Budget.check``.
 
-Scripted attackers on the core (the same rules as :mod:`agents`, read from the loop instead of
-an observation): ``none``; ``periodic`` (:func:`agents.budget_cycle`); ``random`` (starts with
-probability 0.15, continues with 0.85; ``default_rng([seed, 1])``); ``switch-aware`` (jams
-while the controller mode differs from the plant's, and the 2 periods before the earliest next
-switch ``t_s + tau_d``); ``max-duration-first`` (jams whenever allowed).
+Scripted attackers on the core: the rules and defaults of :data:`swq_gym.attackers.SCRIPTED`
+(the same as :mod:`agents` and the defender env's, read from the loop and the switching signal
+instead of an observation): ``none``; ``periodic`` (the budget's cycle,
+:func:`~swq_gym.attackers.budget_cycle`); ``random`` (one draw a period from
+``default_rng([seed, 1])``); ``switch-aware`` (the controller mode from the loop, the time since
+the last switch from the switching signal); ``max-duration-first`` (jams whenever allowed).
 
 Seeds: seed ``s`` draws the switching signal from ``default_rng([s, 0])`` (the same signal at
 every grid point: common random numbers) and the random attacker from ``default_rng([s, 1])``;
@@ -35,6 +36,14 @@ from typing import Any
 import numpy as np
 
 from .. import paper
+from ..attackers import (
+    ATTACKER_NAMES,
+    SCRIPTED,
+    SEARCH_CANDIDATES,
+    Periodic,
+    Random,
+    SwitchAware,
+)
 from ..engines import make_engine
 from ..engines.batch import BATCHED
 from ..envs.config import default_system, derived_strategy_options
@@ -49,17 +58,16 @@ from ..timing import (
     random_switching,
     stack_budgets,
 )
-from ._common import agents_module, jsonable, strategy_name, write_json
+from ._common import jsonable, strategy_name, write_json
 from .evaluate import STABLE_FRACTION
 
 GRIDS = ("tauD-T", "N-taud")
 #: Rows per batched chunk of a sweep (a chunk is one task of the pool or of Ray).
 BATCH_ROWS = 2048
-CORE_ATTACKERS = ("none", "periodic", "random", "switch-aware", "max-duration-first")
+#: The scripted attackers, run on the core (:data:`swq_gym.attackers.SCRIPTED`).
+CORE_ATTACKERS = tuple(SCRIPTED)
 #: Every attacker a sweep takes: the core's scripted rules and the search attacker.
-SWEEP_ATTACKERS = (*CORE_ATTACKERS, "search")
-#: What the sweep's search attacker weighs against the receding search (see run_task).
-SEARCH_CANDIDATES = ("periodic", "random", "switch-aware", "max-duration-first")
+SWEEP_ATTACKERS = ATTACKER_NAMES
 SEARCH_HORIZON = 8
 
 
@@ -197,10 +205,12 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
     bstate = budget.init_state(1) if budget is not None else {}
     jamming = np.zeros(1, dtype=bool)
     rng_att = np.random.default_rng([seed, 1])
-    period, duration, offset = agents_module().budget_cycle(budget, tau)
+    if mask is None and attacker not in CORE_ATTACKERS:
+        raise OptionError(f"attacker must be one of {CORE_ATTACKERS}, got {attacker!r}")
+    rule = SCRIPTED.get(attacker)
+    cycle = rule.cycle(budget, tau) if isinstance(rule, Periodic) else (1, 0, 0)
     lost = np.zeros(K + 1, dtype=bool)
     switch_t = np.asarray(sw.times, dtype=float)
-    lead = 2
     k_done = 0
     sat = 0
     for k in range(K):
@@ -209,24 +219,17 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
             want = bool(mask[k])
         elif attacker == "none":
             want = False
-        elif attacker == "periodic":
-            kk = k - offset
-            want = kk >= 0 and kk % period < duration
-        elif attacker == "random":
-            want = bool(rng_att.random() < (0.85 if jamming[0] else 0.15))
-        elif attacker == "switch-aware":
-            if int(loop.q[0]) != mode:
-                want = True
-            else:
-                tk = k * tau
-                j = int(np.searchsorted(switch_t, tk + 1e-9 * tau, side="right"))
-                last = float(switch_t[j - 1]) if j > 0 else 0.0
-                since = tk - last
-                want = tau_d - lead * tau - 1e-9 <= since < tau_d + 1e-9
-        elif attacker == "max-duration-first":
+        elif isinstance(rule, Periodic):
+            want = bool(rule.wants(k, cycle))
+        elif isinstance(rule, Random):
+            want = bool(rule.wants(rng_att.random(), jamming[0]))
+        elif isinstance(rule, SwitchAware):
+            tk = k * tau
+            j = int(np.searchsorted(switch_t, tk + 1e-9 * tau, side="right"))
+            last = float(switch_t[j - 1]) if j > 0 else 0.0
+            want = bool(rule.wants(int(loop.q[0]) != mode, tk - last, tau_d, tau))
+        else:  # max-duration-first
             want = True
-        else:
-            raise OptionError(f"attacker must be one of {CORE_ATTACKERS}, got {attacker!r}")
         if budget is not None:
             allowed = bool(budget.allowed_with(bstate, jamming, tau)[0])
             jam = bool(want and allowed)
@@ -340,12 +343,12 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     budget = stack_budgets(budgets)
     bstate = budget.init_state(B) if budget is not None else {}
     jamming = np.zeros(B, dtype=bool)
-    if attacker == "periodic":
-        cyc = np.array([agents_module().budget_cycle(b, tau) for b in budgets])
-        period, duration, offset = cyc[:, 0], cyc[:, 1], cyc[:, 2]
-    if attacker == "random":
+    rule = SCRIPTED[attacker]
+    if isinstance(rule, Periodic):
+        cyc = np.array([rule.cycle(b, tau) for b in budgets], dtype=np.int64)
+        cycle = (cyc[:, 0], cyc[:, 1], cyc[:, 2])
+    if isinstance(rule, Random):
         U = np.stack([np.random.default_rng([int(t["seed"]), 1]).random(K) for t in tasks])
-    lead = 2
     lost = np.zeros((B, K + 1), dtype=bool)
     sat = np.zeros(B, dtype=np.int64)
     k_done = np.full(B, K, dtype=np.int64)
@@ -353,15 +356,12 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
         mode = MODE[:, k]
         if attacker == "none":
             want = np.zeros(B, dtype=bool)
-        elif attacker == "periodic":
-            kk = k - offset
-            want = (kk >= 0) & (kk % period < duration)
-        elif attacker == "random":
-            want = U[:, k] < np.where(jamming, 0.85, 0.15)
-        elif attacker == "switch-aware":
-            since = SINCE[:, k]
-            want = (loop.q != mode) | ((tau_ds - lead * tau - 1e-9 <= since) &
-                                       (since < tau_ds + 1e-9))
+        elif isinstance(rule, Periodic):
+            want = rule.wants(np.full(B, k), cycle)
+        elif isinstance(rule, Random):
+            want = rule.wants(U[:, k], jamming)
+        elif isinstance(rule, SwitchAware):
+            want = rule.wants(loop.q != mode, SINCE[:, k], tau_ds, tau)
         else:  # max-duration-first
             want = np.ones(B, dtype=bool)
         if budget is not None:
