@@ -36,7 +36,7 @@ EXTRA: dict[str, Any] = {}
 
 
 def _kw(core: str) -> dict[str, Any]:
-    return {**EXTRA, **({} if core == "default" else {"core": core})}
+    return {**EXTRA, **({} if core == "default" else {"engine": core})}
 
 
 def profile(env_id: str, num_envs: int, steps: int, core: str, top: int = 25) -> list[str]:
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=2.0)
     p.add_argument("--num-envs", type=int, default=4096)
     p.add_argument("--min-steps", type=int, default=2)
-    p.add_argument("--cores", nargs="+", default=["rows", "default"])
+    p.add_argument("--cores", nargs="+", default=["reference", "default"])
     p.add_argument("--ids", nargs="*", default=None, help="strategies (default: all)")
     p.add_argument("--profile", default=None, help="strategy to profile (cProfile)")
     p.add_argument("--profile-steps", type=int, default=50)
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
                                  **_kw(core))
             row[core] = {"env_steps_per_s": round(v["env_steps_per_s"], 1),
                          "vector_steps": v["vector_steps"], "setup_s": round(v["setup_s"], 2),
-                         "engine_kind": getattr(probe.unwrapped, "engine_kind", "rows")}
+                         "engine_kind": getattr(probe.unwrapped, "engine_kind", "reference")}
             probe.close()
             print(env_id, core, row[core], flush=True)
         res["ids"][env_id] = row

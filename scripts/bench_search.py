@@ -7,8 +7,8 @@ richer one (n0 = 3 attack starts for DoSF/DoSD; n_min = 2 for the intermittent b
 admits many more masks. Target (issue 14): H = 16 in at most 2 s for every strategy.
 
 Usage: ``python scripts/bench_search.py [--horizons 8 12 16] [--repeat 3] [--engine auto]``
-(``--engine``: ``fresh_rows``' name of the engine the search steps, ``auto``, ``batch``,
-``compiled`` or ``loop``); writes ``results/bench_search.json`` and prints a table.
+(``--engine``: the engine the search steps, ``auto``, ``batched``, ``compiled`` or
+``reference``); writes ``results/bench_search.json`` and prints a table.
 """
 
 from __future__ import annotations
@@ -64,7 +64,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--horizons", type=int, nargs="+", default=[8, 12, 16])
     ap.add_argument("--repeat", type=int, default=3, help="runs per measurement (best kept)")
-    ap.add_argument("--engine", default="auto", choices=["auto", "batch", "compiled", "loop"],
+    ap.add_argument("--engine", default="auto",
+                    choices=["auto", "batched", "compiled", "reference"],
                     help="the engine the search steps (fresh_rows' names)")
     ap.add_argument("--out", default="results/bench_search.json")
     a = ap.parse_args()

@@ -402,9 +402,19 @@ RECORDED_AUTO: dict[tuple[str, str], str] = {
 }
 
 
+#: The archive's engine labels (the manifest's ``cores``, ``auto_core`` and the defender's
+#: ``engine``, and the prefixes of the arrays) are the envs' engine names when it was recorded,
+#: before issue 28 renamed them (``rows`` is now ``reference``, ``fused`` is ``compiled``): the
+#: replay runs each label's engine by today's name, and the labels stay as recorded (the manifest
+#: is the plan). tests/test_fidelity.py compares the recorded ``core_kind`` through the same map.
+ARCHIVE_ENGINE_NAMES: dict[str, str] = {"rows": "reference", "fused": "compiled"}
+
+
 def _pinned(core: str, auto_core: str | None) -> str:
-    """The core to run for the label ``core`` (``auto_core`` pins ``"auto"``)."""
-    return auto_core if core == "auto" and auto_core else core
+    """The engine to run for the label ``core`` (``auto_core`` pins ``"auto"``), by today's
+    name (:data:`ARCHIVE_ENGINE_NAMES`)."""
+    label = auto_core if core == "auto" and auto_core else core
+    return ARCHIVE_ENGINE_NAMES.get(label, label)
 
 
 #: The engine the defender-env entries were recorded on: the scalar defender env's only one
@@ -423,6 +433,7 @@ def run_defender_env(env_id: str, example: str, seeds: Sequence[int], steps: int
 
     per: Arrays = {}
     opts = {"engine": DEFENDER_RECORDED_ENGINE, **dict(options)}
+    opts["engine"] = ARCHIVE_ENGINE_NAMES.get(opts["engine"], opts["engine"])
     for seed in seeds:
         env = gym.make(env_id, system=example, verbose_info=True,
                        max_episode_steps=max_episode_steps, **opts)

@@ -261,7 +261,7 @@ def ids_table(seconds: float, num_envs: int, cartpole_steps_per_s: float,
             sc = _scalar_rate(env_id, seconds)
             vec = _vector_rate(env_id, num_envs, seconds)
             probe = gym.make_vec(env_id, num_envs=1, vectorization_mode="vector_entry_point")
-            kind = getattr(probe, "engine_kind", "rows")
+            kind = getattr(probe, "engine_kind", "reference")
             probe.close()
             out[env_id] = {
                 "side": side, "strategy": strategy,
@@ -297,7 +297,7 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
     # drifts within a run, and a ratio against one side alone moved by 30%
     cp1 = _scalar_rate("CartPole-v1", seconds)
     ours = _scalar_rate(ENV_ID, seconds)
-    ours_rows = _scalar_rate(ENV_ID, seconds, engine="rows")
+    ours_rows = _scalar_rate(ENV_ID, seconds, engine="reference")
     cp = 0.5 * (cp1 + _scalar_rate("CartPole-v1", seconds))
     cpv1 = _vector_rate("CartPole-v1", num_envs, seconds)
     episode = 650  # > the 600-period horizon of Example A: one episode and its autoreset
@@ -327,7 +327,7 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "swq_attacker_s1_gym_make_steps_per_s": round(ours, 1),
             "ratio": round(ours / cp, 4),
             "target": 0.5,
-            "core": "fused (swq_gym.envs.fused), the default",
+            "core": "compiled (swq_gym.envs.fused), the default",
             "swq_core_rows_steps_per_s": round(ours_rows, 1),
             "ratio_core_rows": round(ours_rows / cp, 4),
         },
@@ -341,7 +341,7 @@ def run_env_bench(seconds: float = 3.0, num_envs: int = 4096, ppo_timesteps: int
             "swq_setup_and_reset_s": round(our_vec["setup_s"], 2),
             "ratio": round(our_vec["env_steps_per_s"] / cp_vec["env_steps_per_s"], 5),
             "target": 0.25,
-            "core": "fused (swq_gym.envs.fused), the default; one episode + autoreset",
+            "core": "compiled (swq_gym.envs.fused), the default; one episode + autoreset",
             "threads": resolve_threads("auto", num_envs),
             "threads_are": "the default threads='auto': the usable CPUs, at least "
                            f"{MIN_ROWS_PER_THREAD} rows each (CartPole's env is one thread)",

@@ -25,9 +25,18 @@ class OptionError(SwqError):
     """An unknown option, keyword argument or strategy name."""
 
 
+#: Keywords that were renamed: an unknown one names its new name.
+RENAMED_KEYWORDS = {"core": "engine"}
+
+
 def check_kwargs(where: str, given: dict[str, object], allowed: set[str]) -> None:
-    """Raise :class:`OptionError` naming every keyword in ``given`` not in ``allowed``."""
+    """Raise :class:`OptionError` naming every keyword in ``given`` not in ``allowed`` (a
+    former name, :data:`RENAMED_KEYWORDS`, with the name it now has)."""
     unknown = sorted(set(given) - allowed)
+    renamed = [k for k in unknown if RENAMED_KEYWORDS.get(k) in allowed]
+    if renamed:
+        raise OptionError(f"{where}: " + "; ".join(
+            f"{k}= is gone, pass {RENAMED_KEYWORDS[k]}= ({k}={given[k]!r})" for k in renamed))
     if unknown:
         raise OptionError(
             f"{where}: unknown keyword argument(s) {unknown}; allowed: {sorted(allowed)}"

@@ -38,7 +38,7 @@ def warm(verbose: bool = True) -> float:
     eng = make_engine("A", "S1", 3, 1, "compiled")
     eng.step(np.zeros(1, dtype=bool), np.zeros(1, dtype=np.int64))
     # the reference rows call the compiled features on Python numbers
-    env = gym.make(DEFENDER_IDS["S1"], engine="rows")
+    env = gym.make(DEFENDER_IDS["S1"], engine="reference")
     env.reset(seed=0)
     env.step(1)
     env.close()

@@ -102,8 +102,8 @@ def test_exhaustive_other_objectives(name: str, objective: str) -> None:
 @pytest.mark.parametrize("name", ["A-S1", "A-S2", "B-S3", "B-S4-TT", "B-S4-ET"])
 def test_batch_and_loop_engines_agree(name: str) -> None:
     s = _setting(name)
-    a, _ = worst_case(s, H, start=START, engine="batch")
-    b, _ = worst_case(s, H, start=START, engine="loop")
+    a, _ = worst_case(s, H, start=START, engine="batched")
+    b, _ = worst_case(s, H, start=START, engine="reference")
     assert a.extras["engine"] == "BatchRows" and b.extras["engine"] == "LoopRows"
     assert (a.jam, a.value, a.schedules_evaluated) == (b.jam, b.value, b.schedules_evaluated)
 
@@ -115,7 +115,7 @@ def test_no_budget_enumerates_every_mask() -> None:
 
 
 def test_clones_are_independent() -> None:
-    for rows in (fresh_rows("A", "S1", 3, engine="batch"), fresh_rows("B", "S4-ET", 3,
+    for rows in (fresh_rows("A", "S1", 3, engine="batched"), fresh_rows("B", "S4-ET", 3,
                                                                      n_min=1, n_max=3,
                                                                      tau_d=2.0)):
         pers = periods_of(SwitchingSignal(0, np.empty(0), np.empty(0, dtype=np.int64)),
@@ -181,3 +181,16 @@ def test_beam_never_beats_the_exact_search() -> None:
         assert b.value <= exact.value and b.extras["exact"] is False
     wide, _ = worst_case(s, H, start=START, beam=10 ** 6)
     assert wide.value == exact.value and wide.extras["exact"] is True
+
+
+@pytest.mark.parametrize(("engine", "message"), [
+    ("loop", "engine='loop' is now engine='reference'"),
+    ("batch", "engine='batch' is now engine='batched'"),
+    ("fused", "engine='fused' is now engine='compiled'"),
+    ("numba", "engine must be one of"),
+])
+def test_fresh_rows_takes_the_engine_names(engine: str, message: str) -> None:
+    """The searches' rows take make_engine's names; the former ones name the new one."""
+    with pytest.raises(OptionError, match=message):
+        fresh_rows("A", "S1", 3, engine=engine)
+    assert isinstance(fresh_rows("A", "S1", 3, engine="reference"), LoopRows)

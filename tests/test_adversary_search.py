@@ -60,7 +60,7 @@ def test_receding_search_is_deterministic_and_keeps_the_budget():
 
 
 def test_shadow_follows_the_env_bit_for_bit_on_the_rows_core():
-    env = gym.make("SwqDoS-Strategy1-v0", engine="rows")
+    env = gym.make("SwqDoS-Strategy1-v0", engine="reference")
     att = agents.make_attacker("search", horizon=2, plan="receding").bind(env)
     obs, _ = env.reset(seed=4)
     att.reset(4)

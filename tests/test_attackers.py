@@ -21,7 +21,7 @@ from swq_gym.scenarios import make_budget
 sweep = importlib.import_module("swq_gym.experiments.sweep")  # the package exports sweep()
 STEPS = 60
 #: the defender env's engines: the reference rows and the compiled kernel
-ENGINES = ("rows", "fused")
+ENGINES = ("reference", "compiled")
 
 
 def test_every_name_everywhere() -> None:

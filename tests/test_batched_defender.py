@@ -40,8 +40,8 @@ def _parity(env_id: str, seeds: list[int], steps: int, action_seed: int = 1, **k
     """Step the batched and the rows vector env with the same seeds and random actions;
     returns the number of episode ends seen."""
     n = len(seeds)
-    a, b = _make(env_id, n, "batched", **kw), _make(env_id, n, "rows", **kw)
-    assert a.unwrapped.engine_kind == "batched" and b.unwrapped.engine_kind == "rows"
+    a, b = _make(env_id, n, "batched", **kw), _make(env_id, n, "reference", **kw)
+    assert a.unwrapped.engine_kind == "batched" and b.unwrapped.engine_kind == "reference"
     quad = kw.get("reward") == "quadratic"
     oa, _ = a.reset(seed=seeds)
     ob, _ = b.reset(seed=seeds)
@@ -133,24 +133,24 @@ def test_auto_chooses_fused_then_batched_where_they_can() -> None:
         return str(_make(sid, 2, "auto", **kw).unwrapped.engine_kind)
 
     for sid in DEFENDER_IDS.values():
-        assert kind(sid) == "fused"
+        assert kind(sid) == "compiled"
     for name in ("none", "greedy", "periodic", "random", "switch-aware", "max-duration-first"):
-        assert kind(attacker=name) == "fused"
+        assert kind(attacker=name) == "compiled"
     # the fused engine does not run S4-ET's as-printed decoder; the batched one does
     assert kind(DEFENDER_IDS["S4-ET"], strategy_options={"et_decoder": "as-printed"}) == \
         "batched"
-    assert kind(attacker="search", attacker_kwargs={"horizon": 2}) == "rows"
-    assert kind(mismatch=0.01) == "rows"
-    assert kind(render_mode="rgb_array") == "rows"
+    assert kind(attacker="search", attacker_kwargs={"horizon": 2}) == "reference"
+    assert kind(mismatch=0.01) == "reference"
+    assert kind(render_mode="rgb_array") == "reference"
 
     class Custom:
         def act(self, core, rows):
             return np.zeros(core.B, dtype=bool)
 
-    assert kind(attacker=Custom()) == "rows"
+    assert kind(attacker=Custom()) == "reference"
     Custom.batchable = True  # type: ignore[attr-defined]
     assert kind(attacker=Custom()) == "batched"
-    assert _make(DEFENDER_IDS["S1"], 2, "rows").unwrapped.engine_kind == "rows"
+    assert _make(DEFENDER_IDS["S1"], 2, "reference").unwrapped.engine_kind == "reference"
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [
@@ -189,7 +189,7 @@ def test_batched_defender_order_and_trace_errors() -> None:
 def test_batched_defender_fast_products_stay_close() -> None:
     """``exact=False``: grouped products, equal to the rows engine to rounding."""
     a = _make(DEFENDER_IDS["S1"], 3, "batched", exact=False, obs="full", max_episode_steps=500)
-    b = _make(DEFENDER_IDS["S1"], 3, "rows", obs="full", max_episode_steps=500)
+    b = _make(DEFENDER_IDS["S1"], 3, "reference", obs="full", max_episode_steps=500)
     a.reset(seed=1)
     b.reset(seed=1)
     acts = np.random.default_rng(3).integers(0, 2, size=(80, 3))
@@ -245,12 +245,12 @@ class _PerRowRandom:
 
 @pytest.mark.parametrize(("name", "oracle"), [("switch-aware", _PerRowSwitchAware),
                                               ("random", _PerRowRandom)])
-@pytest.mark.parametrize("core", ["batched", "rows"])
+@pytest.mark.parametrize("core", ["batched", "reference"])
 def test_array_opponents_equal_their_per_row_rules(name: str, oracle: type, core: str) -> None:
     env_id = DEFENDER_IDS["S1"]
     kw = {"obs": "full", "max_episode_steps": 45}
     a = _make(env_id, 3, core, attacker=name, **kw)
-    b = _make(env_id, 3, "rows", attacker=oracle(), **kw)
+    b = _make(env_id, 3, "reference", attacker=oracle(), **kw)
     oa, _ = a.reset(seed=5)
     ob, _ = b.reset(seed=5)
     acts = np.random.default_rng(4).integers(0, 2, size=(100, 3))

@@ -31,8 +31,8 @@ def test_every_registered_id_is_timed() -> None:
         ratios = [o / c for c, o in zip(row["cartpole_ppo_fps_runs"], row["ppo_fps_runs"])]
         assert row["ppo_pair_ratios"] == pytest.approx(ratios, rel=1e-2)
         assert row["ratio_ppo_min"] <= row["ratio_ppo"] <= row["ratio_ppo_max"]
-    assert tab[ATTACKER_IDS["S4-TT"]]["vector_core"] == "fused"
-    assert tab[DEFENDER_IDS["S4-TT"]]["vector_core"] == "fused"
+    assert tab[ATTACKER_IDS["S4-TT"]]["vector_core"] == "compiled"
+    assert tab[DEFENDER_IDS["S4-TT"]]["vector_core"] == "compiled"
 
 
 def test_ppo_pairs_alternate_and_take_the_median(monkeypatch: pytest.MonkeyPatch) -> None:

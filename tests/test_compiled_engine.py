@@ -406,7 +406,7 @@ def test_the_worst_case_search_on_the_compiled_engine_finds_the_batched_one() ->
     """The exact search (exhaustive over a short horizon) on the compiled engine: the same
     mask and, to rounding, the same objective as on the batched engine."""
     setting = AttackSetting.make("A", "S1", 3, None, None)
-    res_b, _ = worst_case(setting, 8, start=4, engine="batch")
+    res_b, _ = worst_case(setting, 8, start=4, engine="batched")
     res_c, _ = worst_case(setting, 8, start=4, engine="compiled")
     assert res_c.extras["engine"] == "CompiledSearchRows"
     assert np.array_equal(np.asarray(res_b.jam), np.asarray(res_c.jam))

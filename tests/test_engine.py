@@ -212,7 +212,10 @@ def test_auto_picks_the_batched_engine_unless_a_robustness_option_is_on() -> Non
 
 @pytest.mark.parametrize(("args", "kw", "match"), [
     (("A", "S1", 3, 1, "numba"), {}, "engine must be one of"),
-    (("A", "S1", 3, 1, "batch"), {}, "'batch'"),
+    (("A", "S1", 3, 1, "batch"), {}, "engine='batch' is now engine='batched'"),
+    (("A", "S1", 3, 1, "rows"), {}, "engine='rows' is now engine='reference'"),
+    (("A", "S1", 3, 1, "loop"), {}, "engine='loop' is now engine='reference'"),
+    (("A", "S1", 3, 1, "fused"), {}, "engine='fused' is now engine='compiled'"),
     (("A", "S1", 3, 1, "batched"), {"robustness": Robustness(noise=1e-3)}, "robustness"),
     (("A", "S9", 3, 1, "batched"), {}, "S9"),
     (("A", "S1", 3, 1, "reference"), {"exact": False}, "exact=False"),

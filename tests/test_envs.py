@@ -457,7 +457,7 @@ def test_bad_actions_and_order() -> None:
 # --------------------------------------------------------------------------- vector env
 #: (vector core, scalar core) pairs whose trajectories are bit for bit equal: the fused engine
 #: against itself row by row, the batched engine against the reference rows
-CORE_PAIRS = [("auto", "auto"), ("batched", "rows")]
+CORE_PAIRS = [("auto", "auto"), ("batched", "reference")]
 
 
 def _parity(env_id: str, seeds: list[int], steps: int, cores: tuple[str, str] = ("auto", "auto"),
@@ -538,7 +538,7 @@ def test_s4_vector_env_on_the_batched_core_matches_scalar_rows(name: str, kwargs
     """S4-TT and S4-ET (no ACK): the batched vector core (the default) against scalar envs on
     the reference rows engine, with the paper's intermittent budget or none (long jams, so
     divergence terminations and S4-ET zoom-outs heard of late)."""
-    _parity(ATTACKER_IDS[name], [3, 5, 7, 11, 13], 130, ("batched", "rows"),
+    _parity(ATTACKER_IDS[name], [3, 5, 7, 11, 13], 130, ("batched", "reference"),
             max_episode_steps=50, **kwargs)
 
 
@@ -574,39 +574,41 @@ def test_vector_core_choice() -> None:
     def make(sid: str, **kw):
         return gym.make_vec(sid, num_envs=3, vectorization_mode="vector_entry_point", **kw)
 
-    assert make("SwqDoS-Strategy1-v0").unwrapped.engine_kind == "fused"
-    assert make("SwqDoS-Strategy2-v0").unwrapped.engine_kind == "fused"
+    assert make("SwqDoS-Strategy1-v0").unwrapped.engine_kind == "compiled"
+    assert make("SwqDoS-Strategy2-v0").unwrapped.engine_kind == "compiled"
     assert make("SwqDoS-Strategy2-v0", engine="batched").unwrapped.engine_kind == "batched"
-    assert make("SwqDoS-Strategy3-v0", system="B").unwrapped.engine_kind == "fused"
+    assert make("SwqDoS-Strategy3-v0", system="B").unwrapped.engine_kind == "compiled"
     assert make("SwqDoS-Strategy1-v0", engine="batched").unwrapped.engine_kind == "batched"
-    assert make("SwqDoS-Strategy1-v0", engine="rows").unwrapped.engine_kind == "rows"
-    assert gym.make("SwqDoS-Strategy1-v0").unwrapped.engine_kind == "fused"
-    assert gym.make("SwqDoS-Strategy2-v0").unwrapped.engine_kind == "fused"
-    assert gym.make("SwqDoS-Strategy3-v0", system="B").unwrapped.engine_kind == "fused"
-    assert gym.make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.engine_kind == "rows"
-    with pytest.raises(OptionError, match="engine='fused' cannot run S4-ET's et_decoder"):
-        make("SwqDoS-Strategy4ET-v0", engine="fused",
+    assert make("SwqDoS-Strategy1-v0", engine="reference").unwrapped.engine_kind == "reference"
+    assert gym.make("SwqDoS-Strategy1-v0").unwrapped.engine_kind == "compiled"
+    assert gym.make("SwqDoS-Strategy2-v0").unwrapped.engine_kind == "compiled"
+    assert gym.make("SwqDoS-Strategy3-v0", system="B").unwrapped.engine_kind == "compiled"
+    assert gym.make("SwqDoS-Strategy1-v0",
+                    render_mode="rgb_array").unwrapped.engine_kind == "reference"
+    with pytest.raises(OptionError, match="engine='compiled' cannot run S4-ET's et_decoder"):
+        make("SwqDoS-Strategy4ET-v0", engine="compiled",
              strategy_options={"et_decoder": "as-printed"})
-    with pytest.raises(OptionError, match="engine='fused' cannot run budget CombinedBudget"):
-        gym.make("SwqDoS-Strategy1-v0", engine="fused", budget="given", n_min=3, n_max=2,
+    with pytest.raises(OptionError, match="engine='compiled' cannot run budget CombinedBudget"):
+        gym.make("SwqDoS-Strategy1-v0", engine="compiled", budget="given", n_min=3, n_max=2,
                  max_length=3)
     with pytest.raises(OptionError, match="render"):
-        gym.make("SwqDoS-Strategy1-v0", engine="fused", render_mode="rgb_array")
+        gym.make("SwqDoS-Strategy1-v0", engine="compiled", render_mode="rgb_array")
     with pytest.raises(OptionError, match="engine"):
         gym.make("SwqDoS-Strategy1-v0", engine="gpu")
-    assert make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.engine_kind == "rows"
+    assert make("SwqDoS-Strategy1-v0", render_mode="rgb_array").unwrapped.engine_kind == "reference"
     for name in ("S4-TT", "S4-ET"):
-        assert make(ATTACKER_IDS[name]).unwrapped.engine_kind == "fused"
+        assert make(ATTACKER_IDS[name]).unwrapped.engine_kind == "compiled"
         assert make(ATTACKER_IDS[name], engine="batched").unwrapped.engine_kind == "batched"
-        assert make(ATTACKER_IDS[name], engine="rows").unwrapped.engine_kind == "rows"
-        assert make(ATTACKER_IDS[name], render_mode="rgb_array").unwrapped.engine_kind == "rows"
+        assert make(ATTACKER_IDS[name], engine="reference").unwrapped.engine_kind == "reference"
+        assert make(ATTACKER_IDS[name],
+                    render_mode="rgb_array").unwrapped.engine_kind == "reference"
     with pytest.raises(OptionError, match="engine"):
         make("SwqDoS-Strategy1-v0", engine="gpu")
     with pytest.raises(OptionError, match="render"):
         make("SwqDoS-Strategy1-v0", engine="batched", render_mode="rgb_array")
     with pytest.raises(OptionError, match="exact"):
         make("SwqDoS-Strategy1-v0", exact="yes")
-    a, b = make("SwqDoS-Strategy2-v0"), make("SwqDoS-Strategy2-v0", engine="rows")
+    a, b = make("SwqDoS-Strategy2-v0"), make("SwqDoS-Strategy2-v0", engine="reference")
     acts = np.random.default_rng(0).integers(0, 2, size=(80, 3))
     oa, _ = a.reset(seed=9)
     ob, _ = b.reset(seed=9)
@@ -622,7 +624,7 @@ def test_vector_fast_products_stay_close_to_scalar() -> None:
     n, steps = 3, 120
     venv = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=n, vectorization_mode="vector_entry_point",
                         engine="batched", exact=False, max_episode_steps=500)
-    envs = [gym.make("SwqDoS-Strategy1-v0", max_episode_steps=500, engine="rows")
+    envs = [gym.make("SwqDoS-Strategy1-v0", max_episode_steps=500, engine="reference")
             for _ in range(n)]
     acts = np.random.default_rng(2).integers(0, 2, size=(steps, n))
     vobs, _ = venv.reset(seed=[1, 2, 3])
@@ -655,7 +657,7 @@ def test_vector_env_api() -> None:
                      bogus=1)
 
 
-@pytest.mark.parametrize("core", ["fused", "batched", "rows"])
+@pytest.mark.parametrize("core", ["compiled", "batched", "reference"])
 def test_vector_step_arrays_belong_to_the_caller(core: str) -> None:
     """What a step returns is never shared with the env (the fused engine's arrays are handed
     out uncopied, so they must be fresh): overwriting every returned array changes nothing."""
@@ -769,22 +771,25 @@ def test_env_card_examples_run(module: str) -> None:
     assert result.failed == 0 and (result.attempted > 0 or module == "__init__")
 
 
-def test_engine_keyword_replaces_core() -> None:
-    """``engine=`` selects an env's engine; ``core=``, its former name, still works with a
-    DeprecationWarning, and both at once is an error naming them (issue 16, names)."""
-    with pytest.warns(DeprecationWarning, match="core= is now engine="):
-        env = gym.make("SwqDoS-Strategy1-v0", core="rows")
-    assert env.unwrapped.engine_kind == "rows" and env.unwrapped.rows is env.unwrapped.core
-    with pytest.warns(DeprecationWarning):
-        venv = gym.make_vec("SwqDoS-Strategy4TT-v0", num_envs=2,
-                            vectorization_mode="vector_entry_point", core="rows")
-    assert venv.engine_kind == "rows"
-    with pytest.raises(OptionError, match="engine='batched' and core='rows'"):
-        gym.make_vec("SwqDoS-Strategy4TT-v0", num_envs=2, vectorization_mode="vector_entry_point",
-                     engine="batched", core="rows")
-    with pytest.raises(OptionError, match="engine must be one of"):
-        gym.make_vec("SwqDoSDefender-Strategy1-v0", num_envs=2,
-                     vectorization_mode="vector_entry_point", engine="numba")
-    with pytest.warns(DeprecationWarning):
-        env = gym.make("SwqDoSDefender-Strategy1-v0", core="rows")
-    assert env.unwrapped.engine_kind == "rows"
+@pytest.mark.parametrize(("make", "kw", "message"), [
+    ("scalar", {"core": "rows"}, "core= is gone, pass engine="),
+    ("vector", {"core": "batched"}, "core= is gone, pass engine="),
+    ("defender", {"core": "rows"}, "core= is gone, pass engine="),
+    ("scalar", {"engine": "rows"}, "engine='rows' is now engine='reference'"),
+    ("scalar", {"engine": "fused"}, "engine='fused' is now engine='compiled'"),
+    ("vector", {"engine": "rows"}, "engine='rows' is now engine='reference'"),
+    ("defender", {"engine": "fused"}, "engine='fused' is now engine='compiled'"),
+    ("defender-vector", {"engine": "rows"}, "engine='rows' is now engine='reference'"),
+    ("defender-vector", {"engine": "numba"}, "engine must be one of"),
+])
+def test_engine_names_and_no_core_keyword(make: str, kw: dict, message: str) -> None:
+    """Engines are reference / batched / compiled / auto in every env (issue 28, item 5); the
+    former names and the former keyword ``core=`` are errors that name the new ones."""
+    with pytest.raises(OptionError, match=message):
+        if make == "scalar":
+            gym.make("SwqDoS-Strategy1-v0", **kw)
+        elif make == "defender":
+            gym.make("SwqDoSDefender-Strategy1-v0", **kw)
+        else:
+            sid = "SwqDoS-Strategy4TT-v0" if make == "vector" else "SwqDoSDefender-Strategy1-v0"
+            gym.make_vec(sid, num_envs=2, vectorization_mode="vector_entry_point", **kw)

@@ -177,5 +177,5 @@ def test_batched_rows_being_reset_keep_their_generators() -> None:
     loop, but their plans are not extended past the drawn chunk: extending a random plan draws
     from the row's generator, which the reset then continues (the scalar env never draws it).
     t_end = 5 s (100 periods) = the chunk, episodes of 100 steps, terminations out of phase."""
-    _parity("SwqDoS-Strategy2-v0", [0, 1, 2, 3], 400, ("batched", "rows"), tau_d=0.5,
+    _parity("SwqDoS-Strategy2-v0", [0, 1, 2, 3], 400, ("batched", "reference"), tau_d=0.5,
             t_end=5.0, max_episode_steps=100, budget="none", divergence_threshold=1.05)

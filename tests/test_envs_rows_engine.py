@@ -46,7 +46,7 @@ def engine_calls(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
 def _make(env_id: str, **kw: Any) -> Any:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return gym.make(env_id, engine="rows", **kw)
+        return gym.make(env_id, engine="reference", **kw)
 
 
 @pytest.mark.parametrize("env_id", ["SwqDoS-Strategy2-v0", "SwqDoS-Strategy4ET-v0"])
@@ -88,7 +88,7 @@ def test_vector_rows_not_stepped_stay_on_the_engine(engine_calls: dict[str, int]
     """A vector env on the rows engine: all rows step on the engines; when only some rows step
     (the vector env's autoreset step), the others stay put on both engines (``rows=``)."""
     env = gym.make_vec("SwqDoSDefender-Strategy1-v0", num_envs=3,
-                       vectorization_mode="vector_entry_point", engine="rows",
+                       vectorization_mode="vector_entry_point", engine="reference",
                        reward="excess")
     core = env.unwrapped.rows
     assert isinstance(core, DefenderRows)

@@ -163,6 +163,32 @@ def test_batched_sweep_rows_are_run_task_rows(grid):
     assert run_batch(tasks) == [run_task(t) for t in tasks]
 
 
+def test_sweep_engines():
+    """The sweep's ``engine=``: "reference" and "batched" rows are bit for bit "auto"'s; the
+    compiled engine's agree to rounding (the same jams, saturations and verdicts); former names
+    are errors naming the new one."""
+    from swq_gym.errors import OptionError
+
+    tasks = make_tasks("tauD-T", ["S1", "S3"], ["periodic", "switch-aware"], 1, 2)
+    auto = run_batch(tasks)
+    assert run_batch(tasks, "reference") == auto == run_batch(tasks, "batched")
+    comp = run_batch(tasks, "compiled")
+    for a, c in zip(auto, comp):
+        assert {k: c[k] for k in ("jams", "saturations", "stabilised", "periods")} == \
+            {k: a[k] for k in ("jams", "saturations", "stabilised", "periods")}
+        # rounding grows over the 600 periods: measured up to 1.1e-7 relative (S1, periodic)
+        assert math.isclose(c["final_norm"], a["final_norm"], rel_tol=1e-6)
+    with pytest.raises(OptionError, match="engine='batch' is now engine='batched'"):
+        run_batch(tasks, "batch")
+    res = sweep("tauD-T", ["S1"], ["periodic"], seeds=1, size=2, workers=1, overlay=False,
+                engine="reference")
+    assert res["engine"] == "reference"
+    args = argparse.ArgumentParser().add_subparsers()
+    add_subcommands(args)
+    with pytest.raises(SystemExit):
+        args.choices["sweep"].parse_args(["--engine", "rows"])
+
+
 def test_training_logs_episode_returns_to_tensorboard(tmp_path):
     """VecMonitor gives SB3 the episode returns: rollout/ep_rew_mean is in the TensorBoard log."""
     pytest.importorskip("tensorboard")

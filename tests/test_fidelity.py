@@ -206,6 +206,15 @@ def test_replays_bit_for_bit(entry: dict[str, Any]) -> None:
     if not changed:
         return
     stored = st.load_entry(ARCHIVE, entry)
+    # ``core_kind`` (env.unwrapped.engine_kind) was recorded under the engine names before issue
+    # 28 (rows, fused); today's are reference and compiled: compare through the renaming
+    # (save_traces.ARCHIVE_ENGINE_NAMES) rather than re-save the archive
+    changed = [k for k in changed if not (
+        k.endswith("core_kind") and k in stored and np.array_equal(
+            np.vectorize(lambda v: st.ARCHIVE_ENGINE_NAMES.get(v, v), otypes=[str])(stored[k]),
+            now[k]))]
+    if not changed:
+        return
     tol = entry.get("tolerance")
     if tol is not None:
         changed = [k for k in changed

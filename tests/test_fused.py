@@ -119,7 +119,7 @@ def test_rows_do_not_depend_on_the_batch() -> None:
 
 def test_trace_replays_the_episode_on_the_reference_core() -> None:
     env = gym.make("SwqDoS-Strategy1-v0")
-    assert env.unwrapped.engine_kind == "fused"
+    assert env.unwrapped.engine_kind == "compiled"
     env.reset(seed=3)
     rng = np.random.default_rng(0)
     norms = []
@@ -135,7 +135,7 @@ def test_trace_replays_the_episode_on_the_reference_core() -> None:
 
 def test_fused_errors_name_the_culprit() -> None:
     cfg, opts = attacker_setup("S4-ET", strategy_options={"et_decoder": "as-printed"})
-    with pytest.raises(OptionError, match="engine='fused' cannot run S4-ET's et_decoder"):
+    with pytest.raises(OptionError, match="engine='compiled' cannot run S4-ET's et_decoder"):
         FusedAttackerRows(cfg, 2, opts)
     cfg, opts = attacker_setup("S1")
     with pytest.raises(OptionError, match="batch must be a positive integer"):
@@ -308,7 +308,7 @@ def test_threads_option() -> None:
                      vectorization_mode="vector_entry_point", threads=2,
                      strategy_options={"et_decoder": "as-printed"})  # not fused: batched
     assert make(engine="batched").unwrapped.engine_kind == "batched"  # 'auto' fits every core
-    assert make(threads=1, engine="rows").unwrapped.engine_kind == "rows"
+    assert make(threads=1, engine="reference").unwrapped.engine_kind == "reference"
 
 
 def test_threaded_errors_leave_every_row_unstepped() -> None:

@@ -119,8 +119,8 @@ def test_read_ahead_is_given_back_before_the_next_episode_draws() -> None:
     their generators: every episode's mission and draws equal the rows engine's, across more
     than DRAWS_AHEAD draws per row."""
     kw = {"num_envs": 3, "vectorization_mode": "vector_entry_point", "max_episode_steps": 37}
-    ef = gym.make_vec(DEFENDER_IDS["S1"], engine="fused", **kw)
-    er = gym.make_vec(DEFENDER_IDS["S1"], engine="rows", **kw)
+    ef = gym.make_vec(DEFENDER_IDS["S1"], engine="compiled", **kw)
+    er = gym.make_vec(DEFENDER_IDS["S1"], engine="reference", **kw)
     of, _ = ef.reset(seed=3)
     orr, _ = er.reset(seed=3)
     acts = np.random.default_rng(1).integers(0, 2, size=(2 * DRAWS_AHEAD, 3))
@@ -142,8 +142,8 @@ def test_mission_past_its_first_chunk() -> None:
     the random opponent's draw of the period (the read-ahead goes back first, then is redrawn)."""
     kw = {"num_envs": 2, "vectorization_mode": "vector_entry_point", "max_episode_steps": 100,
           "t_end": 2.0}
-    ef = gym.make_vec(DEFENDER_IDS["S1"], engine="fused", **kw)
-    er = gym.make_vec(DEFENDER_IDS["S1"], engine="rows", **kw)
+    ef = gym.make_vec(DEFENDER_IDS["S1"], engine="compiled", **kw)
+    er = gym.make_vec(DEFENDER_IDS["S1"], engine="reference", **kw)
     ef.reset(seed=5)
     er.reset(seed=5)
     for a in np.random.default_rng(2).integers(0, 2, size=(130, 2)):
@@ -164,7 +164,7 @@ def test_scalar_env_is_a_row_of_the_vector_env_bit_for_bit_on_any_threads() -> N
     for threads in (1, 2):
         env = gym.make_vec(sid, num_envs=4, vectorization_mode="vector_entry_point",
                            threads=threads)
-        assert env.unwrapped.engine_kind == "fused"
+        assert env.unwrapped.engine_kind == "compiled"
         obs, _ = env.reset(seed=11)
         rec = [obs]
         for a in acts:
@@ -174,7 +174,7 @@ def test_scalar_env_is_a_row_of_the_vector_env_bit_for_bit_on_any_threads() -> N
     for x, y in zip(*runs, strict=True):
         assert np.array_equal(x, y)
     scalar = gym.make(sid)
-    assert scalar.unwrapped.engine_kind == "fused"
+    assert scalar.unwrapped.engine_kind == "compiled"
     obs, _ = scalar.reset(seed=12)  # row 1 of the vector env (seed 11 + 1)
     assert np.array_equal(obs, runs[0][0][1])
     for t, a in enumerate(acts[:, 1]):
@@ -189,7 +189,7 @@ def test_the_fused_scalar_env_passes_gymnasiums_checker() -> None:
 
     for sid in DEFENDER_IDS.values():
         env = gym.make(sid)
-        assert env.unwrapped.engine_kind == "fused"
+        assert env.unwrapped.engine_kind == "compiled"
         check_env(env.unwrapped, skip_render_check=True)
 
 
@@ -212,12 +212,12 @@ def test_trace_replays_the_rows_engines_trajectory() -> None:
 ])
 def test_the_fused_engine_names_what_it_cannot_run(kwargs: dict, message: str) -> None:
     sid = DEFENDER_IDS["S4-ET"]
-    with pytest.raises(OptionError, match=f"engine='fused' cannot run .*{message}"):
-        gym.make(sid, engine="fused", **kwargs)
-    with pytest.raises(OptionError, match=f"engine='fused' cannot run .*{message}"):
-        gym.make_vec(sid, num_envs=2, vectorization_mode="vector_entry_point", engine="fused",
+    with pytest.raises(OptionError, match=f"engine='compiled' cannot run .*{message}"):
+        gym.make(sid, engine="compiled", **kwargs)
+    with pytest.raises(OptionError, match=f"engine='compiled' cannot run .*{message}"):
+        gym.make_vec(sid, num_envs=2, vectorization_mode="vector_entry_point", engine="compiled",
                      **kwargs)
-    assert gym.make(sid, **kwargs).unwrapped.engine_kind == "rows"  # auto falls back
+    assert gym.make(sid, **kwargs).unwrapped.engine_kind == "reference"  # auto falls back
 
 
 def test_a_subclass_of_a_scripted_opponent_is_not_taken_for_it() -> None:
@@ -227,7 +227,7 @@ def test_a_subclass_of_a_scripted_opponent_is_not_taken_for_it() -> None:
         def act(self, core, rows):
             return np.zeros(core.B, dtype=bool)
 
-    assert gym.make(DEFENDER_IDS["S1"], attacker=Shy()).unwrapped.engine_kind == "rows"
+    assert gym.make(DEFENDER_IDS["S1"], attacker=Shy()).unwrapped.engine_kind == "reference"
 
 
 def test_stepping_a_terminated_row_is_an_error() -> None:

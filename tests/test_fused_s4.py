@@ -237,32 +237,33 @@ def test_rows_do_not_depend_on_the_batch(strategy: str) -> None:
 
 def test_as_printed_et_decoder_stays_on_the_batched_core() -> None:
     """et_decoder='as-printed' (per row, the C library's powers) is not fused: named by
-    fused_unsupported, an error for engine='fused', and 'auto' falls back."""
+    fused_unsupported, an error for engine='compiled', and 'auto' falls back."""
     cfg, _ = attacker_setup("S4-ET", strategy_options={"et_decoder": "as-printed"})
     assert "as-printed" in fused_unsupported(cfg)
     env_id = "SwqDoS-Strategy4ET-v0"
     kw = {"strategy_options": {"et_decoder": "as-printed"}}
-    assert gym.make(env_id, **kw).unwrapped.engine_kind == "rows"
+    assert gym.make(env_id, **kw).unwrapped.engine_kind == "reference"
     vec = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", **kw)
     assert vec.unwrapped.engine_kind == "batched"
     with pytest.raises(OptionError, match="as-printed"):
-        gym.make(env_id, engine="fused", **kw)
+        gym.make(env_id, engine="compiled", **kw)
 
 
 @pytest.mark.parametrize("env_id", ["SwqDoS-Strategy4TT-v0", "SwqDoS-Strategy4ET-v0"])
 def test_envs_default_to_the_fused_core(env_id: str) -> None:
-    """Scalar and vector: "auto" is the fused engine; "rows" / "batched" still select the others;
+    """Scalar and vector: "auto" is the compiled engine; "reference" / "batched" still select the
+    others;
     the scalar fused env follows the reference rows env (same seed and actions) to rounding,
     and its trace replays the episode on the reference engine."""
-    fused, rows = gym.make(env_id), gym.make(env_id, engine="rows")
-    assert fused.unwrapped.engine_kind == "fused" and rows.unwrapped.engine_kind == "rows"
+    fused, rows = gym.make(env_id), gym.make(env_id, engine="reference")
+    assert fused.unwrapped.engine_kind == "compiled" and rows.unwrapped.engine_kind == "reference"
 
     def vec(**kw: Any) -> Any:
         return gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point", **kw)
 
-    assert vec().unwrapped.engine_kind == "fused"
+    assert vec().unwrapped.engine_kind == "compiled"
     assert vec(engine="batched").unwrapped.engine_kind == "batched"
-    assert vec(engine="rows").unwrapped.engine_kind == "rows"
+    assert vec(engine="reference").unwrapped.engine_kind == "reference"
     o1, _ = fused.reset(seed=3)
     o2, _ = rows.reset(seed=3)
     np.testing.assert_allclose(o1, o2, rtol=1e-5, atol=1e-5)

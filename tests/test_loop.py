@@ -450,7 +450,7 @@ def test_flows_cache_is_per_system_object():
     assert loop.flows_for(SYS["A"]) is not loop.flows_for(SYS["C"])
 
 
-@pytest.mark.parametrize("core", ["fused", "rows"])
+@pytest.mark.parametrize("core", ["compiled", "reference"])
 def test_a_finished_episode_trace_ends_in_its_final_state(core):
     """The last instant of an env's trace (never encoded: the episode ended) holds x(t_K)."""
     import gymnasium as gym

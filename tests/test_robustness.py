@@ -79,7 +79,7 @@ def test_env_defaults_unchanged_and_on_the_fast_core():
     a = gym.make("SwqDoS-Strategy1-v0")
     b = gym.make("SwqDoS-Strategy1-v0", mismatch=0.0, noise=0.0, disturbance=0.0,
                  range_floor=0.0)
-    assert a.unwrapped.engine_kind == b.unwrapped.engine_kind == "fused"
+    assert a.unwrapped.engine_kind == b.unwrapped.engine_kind == "compiled"
     oa, _ = a.reset(seed=4)
     ob, _ = b.reset(seed=4)
     for _ in range(30):
@@ -278,17 +278,17 @@ def test_fast_cores_refuse_or_fall_back():
     cfg, _ = attacker_setup("S1", mismatch=1e-3)
     assert "robustness" in fused_unsupported(cfg)
     assert fused_unsupported(attacker_setup("S1")[0]) == ""
-    assert gym.make("SwqDoS-Strategy1-v0", noise=1e-3).unwrapped.engine_kind == "rows"
+    assert gym.make("SwqDoS-Strategy1-v0", noise=1e-3).unwrapped.engine_kind == "reference"
     with pytest.raises(OptionError, match="robustness"):
-        gym.make("SwqDoS-Strategy1-v0", noise=1e-3, engine="fused")
+        gym.make("SwqDoS-Strategy1-v0", noise=1e-3, engine="compiled")
     v = gym.make_vec("SwqDoS-Strategy3-v0", num_envs=2, vectorization_mode="vector_entry_point",
                      system="B", range_floor=1e-3)
-    assert v.unwrapped.engine_kind == "rows"
+    assert v.unwrapped.engine_kind == "reference"
     with pytest.raises(OptionError, match="robustness"):
         gym.make_vec("SwqDoS-Strategy3-v0", num_envs=2, system="B",
                      vectorization_mode="vector_entry_point", range_floor=1e-3, engine="batched")
     with pytest.raises(OptionError, match="robustness"):
-        fresh_rows("A", "S1", 3, engine="batch", robustness=Robustness(noise=1e-3))
+        fresh_rows("A", "S1", 3, engine="batched", robustness=Robustness(noise=1e-3))
     rows = fresh_rows("A", "S1", 3, robustness=Robustness(noise=1e-3), seed=0)
     assert isinstance(rows, LoopRows)
 

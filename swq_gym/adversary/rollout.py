@@ -37,10 +37,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from .._types import FloatArray
-from ..engines import Engine, ReferenceRows, clone_loop, make_engine
+from ..engines import Engine, ReferenceRows, clone_loop, engine_name, make_engine
 from ..engines.batch import BatchLoop
 from ..engines.compiled import CompiledRows
-from ..errors import OptionError
 from ..loop import ClosedLoop
 from ..timing import SwitchingSignal
 
@@ -183,27 +182,20 @@ class CompiledSearchRows(EngineRows):
                                 history=history, **kw))
 
 
-#: fresh_rows' engine names (its own, and make_engine's)
-_ENGINE_NAMES = {"auto": "auto", "batch": "batched", "loop": "reference",
-                 "batched": "batched", "reference": "reference", "compiled": "compiled"}
-
-
 def fresh_rows(system: Any, strategy: str, N: int, initial_mode: int = 0,
                engine: str = "auto", history: int = 64, **kw: Any) -> Rows:
     """One row at ``t_0`` on the fastest engine bit for bit the reference that the strategy has
-    (``engine="auto"``), or on the one named: ``"batch"`` (the strategies in
-    :data:`~swq_gym.engines.batch.BATCHED`), ``"loop"`` (every strategy) or ``"compiled"`` (the fused
-    kernels' strategies, equal to the reference to rounding); :func:`~swq_gym.engines.
-    make_engine`'s names ``"batched"`` and ``"reference"`` are accepted too. ``history``: the
-    batched and compiled decoders' ring of past instants (Case 8 rebuilds, S4-ET's zoom-out
-    rebuilds; the loop keeps its whole history). A ``robustness`` keyword with an option on
-    (:mod:`swq_gym.robustness`) runs on the loop only: ``"auto"`` picks it, ``"batch"`` and
-    ``"compiled"`` are errors."""
-    if engine not in _ENGINE_NAMES:
-        raise OptionError(f"engine must be 'auto', 'batch', 'loop' or 'compiled', got "
-                          f"{engine!r}")
+    (``engine="auto"``), or on the one named (:func:`~swq_gym.engines.make_engine`'s names):
+    ``"batched"`` (the strategies in :data:`~swq_gym.engines.batch.BATCHED`), ``"reference"``
+    (every strategy) or ``"compiled"`` (the fused kernels' strategies, equal to the reference
+    to rounding); a former name (``"batch"``, ``"loop"``) is an error naming the new one.
+    ``history``: the batched and compiled decoders' ring of past instants (Case 8 rebuilds,
+    S4-ET's zoom-out rebuilds; the reference keeps its whole history). A ``robustness`` keyword
+    with an option on (:mod:`swq_gym.robustness`) runs on the reference only: ``"auto"`` picks
+    it, ``"batched"`` and ``"compiled"`` are errors."""
+    engine = engine_name(engine)
     kw.setdefault("capacity", 64)  # the reference loop's first history buffers (they grow)
-    eng = make_engine(system, strategy, N, 1, _ENGINE_NAMES[engine], initial_mode=initial_mode,
+    eng = make_engine(system, strategy, N, 1, engine, initial_mode=initial_mode,
                       history=history, **kw)
     if isinstance(eng, BatchLoop):
         return BatchRows(eng)

@@ -48,8 +48,24 @@ from ..systems import resolve
 from .batch import BATCHED, BatchLoop, Inside, clone_indices, initial_modes, row_mask
 from .compiled import CompiledRows, compiled_unsupported
 
-#: Engine names of :func:`make_engine` (``"auto"`` picks one of the others).
+#: Engine names of :func:`make_engine` (``"auto"`` picks one of the others); the same names in
+#: every API (the envs, the searches' ``fresh_rows``, the sweep).
 ENGINES = ("auto", "batched", "compiled", "reference")
+#: Former engine names (the envs' ``rows``/``fused``, ``fresh_rows``' ``loop``/``batch``), refused
+#: with the new name (issue 28: one vocabulary).
+FORMER_ENGINE_NAMES = {"rows": "reference", "loop": "reference", "fused": "compiled",
+                       "batch": "batched"}
+
+
+def engine_name(engine: Any, choices: Sequence[str] = ENGINES, what: str = "engine") -> str:
+    """``engine`` if it is one of ``choices``; otherwise an :class:`OptionError` naming it, and
+    for a former name (:data:`FORMER_ENGINE_NAMES`) the name it now has."""
+    if isinstance(engine, str) and engine in choices:
+        return engine
+    if isinstance(engine, str) and engine in FORMER_ENGINE_NAMES:
+        raise OptionError(f"{what}={engine!r} is now {what}={FORMER_ENGINE_NAMES[engine]!r} "
+                          f"(engines: {', '.join(choices)})")
+    raise OptionError(f"{what} must be one of {tuple(choices)}, got {engine!r}")
 
 
 
@@ -512,8 +528,7 @@ def make_engine(system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
     the other engines ignore them). An impossible combination is an
     :class:`~swq_gym.errors.OptionError` naming it.
     """
-    if engine not in ENGINES:
-        raise OptionError(f"engine must be one of {ENGINES}, got {engine!r}")
+    engine = engine_name(engine)
     rob = options.get("robustness")
     robust = rob is not None and bool(getattr(rob, "on", True))
     fast = options.get("exact", True) is False

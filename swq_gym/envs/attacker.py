@@ -9,11 +9,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..engines import engine_name
 from ..errors import OptionError, check_kwargs
 from ..model import SwitchedSystem
 from ..timing import Budget, SwitchingSignal
 from ._pickling import PicklableEnvMixin
-from .config import DIVERGENCE_THRESHOLD, LoopConfig, engine_choice, resolve_loop_config
+from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
 from .fused import FusedAttackerRows, fused_unsupported
 from .options import AttackerOptions, attacker_options
 from .render import HumanRenderer, RenderedEnvMixin
@@ -75,8 +76,8 @@ def attacker_setup(
 
 
 ATTACKER_KWARGS = frozenset(p for p in inspect.signature(attacker_setup).parameters
-                            if p != "unknown") | {"render_mode", "render_path", "verbose_info", "engine",
-                                                       "core"}
+                            if p != "unknown") | {"render_mode", "render_path", "verbose_info",
+                                                  "engine"}
 
 
 def check_action(action: Any) -> int:
@@ -97,26 +98,29 @@ def check_render_mode(render_mode: str | None, modes: list[str]) -> str | None:
     return render_mode
 
 
-#: Cores of the scalar attacker env: "auto" (fused where it applies, else rows), "fused"
-#: (:class:`~swq_gym.envs.fused.FusedAttackerRows`), "rows" (the reference
+#: Engines of the scalar attacker env: "auto" (compiled where it applies, else the reference),
+#: "compiled"
+#: (:class:`~swq_gym.envs.fused.FusedAttackerRows`), "reference" (the reference
 #: :class:`~swq_gym.loop.ClosedLoop`, bit for bit ``swq-gym simulate``).
-SCALAR_ENGINES = ("auto", "fused", "rows")
+SCALAR_ENGINES = ("auto", "compiled", "reference")
 
 
 def choose_fused(cfg: Any, engine: str, render_mode: str | None) -> str:
-    """``"fused"`` or the fallback for ``engine="auto"``; an error for ``engine="fused"`` where it
+    """``"compiled"`` or the fallback for ``engine="auto"``; an error for ``engine="compiled"``
+    where it
     cannot run (:func:`~swq_gym.envs.fused.fused_unsupported`: other budgets, S4-ET's
     as-printed decoder, the robustness options, rendering)."""
     why = fused_unsupported(cfg)
-    if engine == "fused":
+    if engine == "compiled":
         if why:
-            raise OptionError(f"engine='fused' cannot run {why}; use engine='auto'")
+            raise OptionError(f"engine='compiled' cannot run {why}; use engine='auto'")
         if render_mode is not None:
-            raise OptionError("engine='fused' keeps no per-instant history, so it cannot render; "
-                              "use engine='rows' (or 'auto') with render_mode")
-        return "fused"
+            raise OptionError("engine='compiled' keeps no per-instant history, so it cannot "
+                              "render; "
+                              "use engine='reference' (or 'auto') with render_mode")
+        return "compiled"
     if engine == "auto" and not why and render_mode is None:
-        return "fused"
+        return "compiled"
     return ""
 
 
@@ -256,12 +260,12 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       plant's ``A_i``, ``B_i`` that the strategies do not know, a bounded jump of the state
       after each period, bounded noise on what the encoder measures, a floor under every
       quantizer range), drawn from children of the episode's generator. Any of them on: the
-      env runs the reference rows engine (``engine="fused"`` is then an error).
-    * ``engine``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
-      ``"fused"`` (S1, S1-cor, S2, S3, S4-TT and S4-ET with the budgets of
+      env runs the reference rows engine (``engine="compiled"`` is then an error).
+    * ``engine``: ``"auto"`` (default: ``"compiled"`` where it applies, else ``"reference"``),
+      ``"compiled"`` (S1, S1-cor, S2, S3, S4-TT and S4-ET with the budgets of
       :func:`~swq_gym.envs.fused.budget_parts` or none, no rendering: budget,
       period, observation and reward in one compiled call, equal to the reference to rounding;
-      :mod:`swq_gym.envs.fused`), ``"rows"`` (the reference :class:`~swq_gym.loop.ClosedLoop`,
+      :mod:`swq_gym.envs.fused`), ``"reference"`` (the reference :class:`~swq_gym.loop.ClosedLoop`,
       bit for bit ``swq-gym simulate``). ``env.unwrapped.engine_kind`` says which one runs.
     * ``verbose_info`` (False): infos hold ``jammed``, ``budget_violation_blocked``,
       ``reward_terms`` (and ``termination_reason``); True adds ``k``, ``t``, ``norm``, the
@@ -292,14 +296,14 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     def __init__(self, strategy: str = "S1", render_mode: str | None = None,
                  render_path: str | None = None, verbose_info: bool = False,
-                 engine: str = "auto", core: str | None = None, **kwargs: Any) -> None:
+                 engine: str = "auto", **kwargs: Any) -> None:
         self.render_mode = check_render_mode(render_mode, RENDER_MODES)
         self.verbose_info = bool(verbose_info)
-        engine = engine_choice(engine, core, SCALAR_ENGINES)
+        engine = engine_name(engine, SCALAR_ENGINES)
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
-        self.engine_kind = choose_fused(self.cfg, engine, render_mode) or "rows"
+        self.engine_kind = choose_fused(self.cfg, engine, render_mode) or "reference"
         self._core: Any = FusedAttackerRows(self.cfg, 1, self.opts) \
-            if self.engine_kind == "fused" else AttackerRows(self.cfg, 1, self.opts)
+            if self.engine_kind == "compiled" else AttackerRows(self.cfg, 1, self.opts)
         f = self._core.features
         self.feature_names: tuple[str, ...] = f.names
         self.observation_space = spaces.Box(f.low, f.high, dtype=np.float32)
@@ -310,7 +314,8 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
     @property
     def rows(self) -> Any:
         """The env's one row on its engine: :class:`~swq_gym.envs.fused.FusedAttackerRows`
-        (``engine_kind == "fused"``) or :class:`~swq_gym.envs.rows.AttackerRows` (``"rows"``;
+        (``engine_kind == "compiled"``) or :class:`~swq_gym.envs.rows.AttackerRows`
+        (``"reference"``;
         its ``loops[0]`` is the :class:`ClosedLoop`)."""
         return self._core
 
@@ -330,7 +335,7 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = check_action(action)
-        if self.engine_kind == "fused":  # the fast path: Python scalars, no arrays
+        if self.engine_kind == "compiled":  # the fast path: Python scalars, no arrays
             core = self._core
             reward, terms, term, blocked, jam = core.step_one(a)
             info: dict[str, Any] = {"reward_terms": dict(zip(core.term_names, terms))}

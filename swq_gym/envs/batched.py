@@ -79,7 +79,8 @@ def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool,
     a rebuild past a small ring); None, the rule above."""
     why = robustness_unsupported(cfg)
     if why:
-        raise OptionError(f"engine='batched' cannot run {why}; use engine='rows' or 'auto'")
+        raise OptionError(f"engine='batched' cannot run {why}; use engine='reference' or "
+                          "'auto'")
     if history is None:
         history = max(256, cfg.horizon + 2) if cfg.strategy == "S4-ET" else 256
     return make_engine(cfg.system, cfg.strategy, cfg.N, rows, engine="batched", x0=cfg.x0,
@@ -363,7 +364,7 @@ class BatchedRows(BudgetRows):
 
     def trace(self, i: int) -> Any:
         raise OptionError("the batched vector env keeps no per-instant history; make it with "
-                          "render_mode='rgb_array' (or engine='rows') to render or trace rows")
+                          "render_mode='rgb_array' (or engine='reference') to render or trace rows")
 
 
 

@@ -84,7 +84,8 @@ class BatchedDefenderRows(BatchedRows):
                  opponent: Opponent, exact: bool = True) -> None:
         why = batched_defender_unsupported(cfg, opponent)
         if why:
-            raise OptionError(f"engine='batched' cannot run {why}; use engine='rows' or 'auto'")
+            raise OptionError(f"engine='batched' cannot run {why}; use engine='reference' or "
+                              "'auto'")
         self._init_rows(cfg, batch, opts.ack_history)
         B = self.B
         self.opts, self.opponent = opts, opponent

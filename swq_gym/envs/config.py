@@ -41,23 +41,6 @@ DIVERGENCE_THRESHOLD = 1e8
 _PRESETS: dict[str, SwitchedSystem] = {}
 
 
-def engine_choice(engine: str, core: str | None, choices: tuple[str, ...]) -> str:
-    """The env's ``engine=`` keyword, checked against ``choices``; ``core=`` is its former name,
-    still accepted with a ``DeprecationWarning`` (both given: an error naming them)."""
-    if core is not None:
-        import warnings
-
-        if engine != "auto":
-            raise OptionError(f"engine={engine!r} and core={core!r} given: core= is the former "
-                              "name of engine=, pass engine= only")
-        warnings.warn("the keyword core= is now engine= (same values); core= will go",
-                      DeprecationWarning, stacklevel=3)
-        engine = core
-    if engine not in choices:
-        raise OptionError(f"engine must be one of {choices}, got {engine!r}")
-    return engine
-
-
 def preset(name: str) -> SwitchedSystem:
     """The preset system object shared by every env of this process.
 

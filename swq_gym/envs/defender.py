@@ -10,12 +10,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..engines import engine_name
 from ..errors import OptionError, check_kwargs
 from ..model import SwitchedSystem
 from ..timing import Budget
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, SCALAR_ENGINES, check_action, check_render_mode, row_info
-from .config import DIVERGENCE_THRESHOLD, LoopConfig, engine_choice, resolve_loop_config
+from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
 from .fused_defender import FusedDefenderRows, fused_defender_unsupported
 from .opponents import SCRIPTED_ATTACKERS, Opponent
 from .options import OBS_PRESETS, DefenderOptions, defender_options
@@ -310,11 +311,11 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
       ``state_weight``, ``lag_weight``, ``switch_cost``, ``saturation_penalty``,
       ``divergence_penalty`` (each >= 0), ``Q``, ``cost_clip`` (quadratic only),
       ``state_scale`` (the full observation's state scaling), ``render_mode``, ``render_path``.
-    * ``engine``: ``"auto"`` (default: ``"fused"`` where it applies, else ``"rows"``),
-      ``"fused"`` (switch, opponent, budget, the period of the loop and of its twin, reward and
+    * ``engine``: ``"auto"`` (default: ``"compiled"`` where it applies, else ``"reference"``),
+      ``"compiled"`` (switch, opponent, budget, the period of the loop and of its twin, reward and
       observation in one compiled call, equal to the reference to rounding: every strategy and
       budget of the attacker env's fused engine, the scripted attackers but ``"search"``, no
-      robustness options, no rendering; :mod:`swq_gym.envs.fused_defender`), ``"rows"`` (the
+      robustness options, no rendering; :mod:`swq_gym.envs.fused_defender`), ``"reference"`` (the
       reference :class:`~swq_gym.loop.ClosedLoop` and its twin). ``env.unwrapped.engine_kind``
       says which one runs.
     * ``verbose_info`` (False): infos hold ``switched``, ``switch_blocked``, ``jammed``,
@@ -346,17 +347,18 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     def __init__(self, strategy: str = "S1", render_mode: str | None = None,
                  render_path: str | None = None, verbose_info: bool = False,
-                 engine: str = "auto", core: str | None = None, **kwargs: Any) -> None:
+                 engine: str = "auto", **kwargs: Any) -> None:
         self.render_mode = check_render_mode(render_mode, RENDER_MODES)
         self.verbose_info = bool(verbose_info)
-        engine = engine_choice(engine, core, SCALAR_ENGINES)
+        engine = engine_name(engine, SCALAR_ENGINES)
         self.cfg, self.opts, self.opponent = defender_setup(strategy, **kwargs)
         why = fused_defender_unsupported(self.cfg, self.opponent, render_mode)
-        if engine == "fused" and why:
-            raise OptionError(f"engine='fused' cannot run {why}; use engine='auto' or 'rows'")
-        self.engine_kind = "fused" if engine in ("auto", "fused") and not why else "rows"
+        if engine == "compiled" and why:
+            raise OptionError(f"engine='compiled' cannot run {why}; use engine='auto' or "
+                              "'reference'")
+        self.engine_kind = "compiled" if engine in ("auto", "compiled") and not why else "reference"
         self._core: Any = FusedDefenderRows(self.cfg, 1, self.opts, self.opponent) \
-            if self.engine_kind == "fused" else \
+            if self.engine_kind == "compiled" else \
             DefenderRows(self.cfg, 1, self.opts, self.opponent)
         if isinstance(self.opponent, ModelAttacker):
             self.opponent.bind(self._core)
@@ -370,7 +372,8 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
     @property
     def rows(self) -> Any:
         """The env's one row on its engine: :class:`~swq_gym.envs.fused_defender.FusedDefenderRows`
-        (``engine_kind == "fused"``) or :class:`~swq_gym.envs.rows.DefenderRows` (``"rows"``)."""
+        (``engine_kind == "compiled"``) or :class:`~swq_gym.envs.rows.DefenderRows`
+        (``"reference"``)."""
         return self._core
 
     #: the former name of :attr:`rows`
@@ -400,7 +403,7 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = check_action(action)
-        if self.engine_kind == "fused":  # the fast path: Python scalars, no arrays
+        if self.engine_kind == "compiled":  # the fast path: Python scalars, no arrays
             c = self._core
             reward, terms, term, blocked, switched, jam = c.step_one(a)
             info: dict[str, Any] = {"reward_terms": dict(zip(c.term_names, terms))}

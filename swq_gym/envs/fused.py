@@ -21,7 +21,7 @@ Rows are independent (the same compiled code runs row after row), so row ``i`` o
 is bit for bit a scalar env with the same seed and actions, and a step can run as contiguous
 row ranges on several threads with the same results (``threads``; the kernel releases the GIL,
 each thread has its own scratch space, and every row is checked before any range runs).
-Against the reference engine (one :class:`~swq_gym.loop.ClosedLoop` per row, ``engine="rows"``)
+Against the reference engine (one :class:`~swq_gym.loop.ClosedLoop` per row, ``engine="reference"``)
 the trajectories agree to rounding:
 the budget, the jams and every discrete event are the same, states and ranges agree to about
 1e-12 relative (tests/test_fused.py, tests/test_fused_origin.py, tests/test_fused_s4.py).
@@ -149,7 +149,8 @@ class FusedAttackerRows(LazyPlans):
         reaching back further stops the row (tests set a small one)."""
         why = fused_unsupported(cfg)
         if why:
-            raise OptionError(f"engine='fused' cannot run {why}; use engine='batched' or 'rows'")
+            raise OptionError(f"engine='compiled' cannot run {why}; use engine='batched' or "
+                              "'reference'")
         B = self.B = check_batch(batch)
         #: threads that step the rows (:func:`resolve_threads`) and the contiguous row ranges
         #: they take one at a time (one range: all rows); rows are independent, so the

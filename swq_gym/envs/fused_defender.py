@@ -110,7 +110,8 @@ class FusedDefenderRows:
                  threads: int | str = 1) -> None:
         why = fused_defender_unsupported(cfg, opponent)
         if why:
-            raise OptionError(f"engine='fused' cannot run {why}; use engine='batched' or 'rows'")
+            raise OptionError(f"engine='compiled' cannot run {why}; use engine='batched' or "
+                              "'reference'")
         B = self.B = check_batch(batch)
         self.threads, self._ranges = row_ranges(threads, B)
         self.cfg, self.opts, self.opponent = cfg, opts, opponent

@@ -1,5 +1,5 @@
 """The reference shell: a batch of :class:`~swq_gym.loop.ClosedLoop` rows, under the scalar
-defender env, the S2-S4 scalar attacker envs and every env made with ``engine="rows"`` (and the
+defender env, the S2-S4 scalar attacker envs and every env made with ``engine="reference"`` (and the
 defender vector envs the batched engine cannot run: robustness options, rendering, the search or
 a model opponent).
 

@@ -27,6 +27,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ..engines import engine_name
 from ..engines.batch import BATCHED
 from ..engines.threads import resolve_threads
 from ..errors import OptionError
@@ -34,7 +35,7 @@ from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
 from .batched import BatchedAttackerRows
 from .batched_defender import BatchedDefenderRows, batched_defender_unsupported
-from .config import engine_choice, robustness_unsupported
+from .config import robustness_unsupported
 from .defender import ModelAttacker, defender_setup
 from .fused import FusedAttackerRows
 from .fused_defender import FusedDefenderRows, fused_defender_unsupported
@@ -260,12 +261,12 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
     core = rows
 
 
-#: Cores of the attacker vector env: "auto" (without rendering: fused where it applies, else
-#: batched where the strategy has a batched form, else rows), "fused"
+#: Engines of the attacker vector env: "auto" (without rendering: compiled where it applies,
+#: else batched where the strategy has a batched form, else the reference), "compiled"
 #: (:class:`~swq_gym.envs.fused.FusedAttackerRows`: S1-S4, the scalar env's default),
-#: "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerRows`: S1-S4), "rows" (one
-#: reference closed loop per row, the scalar env's ``engine="rows"``).
-VECTOR_ENGINES = ("auto", "fused", "batched", "rows")
+#: "batched" (:class:`~swq_gym.envs.batched.BatchedAttackerRows`: S1-S4), "reference" (one
+#: reference closed loop per row, the scalar env's ``engine="reference"``).
+VECTOR_ENGINES = ("auto", "compiled", "batched", "reference")
 
 
 class SwqAttackerVectorEnv(_SwqVectorEnv):
@@ -273,7 +274,8 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
     batch; the same keyword arguments, plus ``max_episode_steps``, ``engine`` (:data:`VECTOR_ENGINES`; a
     row of the default, the fused engine for S1-S4, is bit for bit the scalar env with the
     same seed, whose default core is the same) and ``exact`` (``engine="batched"`` only: BLAS-exact
-    products, default True, trajectories bit for bit those of ``engine="rows"`` scalar envs; False:
+    products, default True, trajectories bit for bit those of ``engine="reference"`` scalar envs;
+    False:
     grouped products, equal to rounding) and ``threads`` (the fused engine only: ``"auto"``, the
     default, steps contiguous row ranges on the usable CPUs, at least
     :data:`~swq_gym.engines.threads.MIN_ROWS_PER_THREAD` rows each, so one thread below 1024 rows;
@@ -293,10 +295,10 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
     def __init__(self, num_envs: int = 1, strategy: str = "S1",
                  max_episode_steps: int | None = None, render_mode: str | None = None,
                  engine: str = "auto", exact: bool = True, threads: int | str = "auto",
-                 core: str | None = None, **kwargs: Any) -> None:
+                 **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
-        core = engine_choice(engine, core, VECTOR_ENGINES)
+        core = engine_name(engine, VECTOR_ENGINES)
         n_threads = resolve_threads(threads, int(num_envs))
         if not isinstance(exact, bool):
             raise OptionError(f"exact must be True or False, got {exact!r}")
@@ -306,37 +308,38 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         batched = self.cfg.strategy in BATCHED
         if core == "batched" and not batched:
             raise OptionError(f"engine='batched': strategy {self.cfg.strategy} has no batched "
-                              f"core (batched: {BATCHED}); use engine='rows' or 'auto'")
+                              f"core (batched: {BATCHED}); use engine='reference' or 'auto'")
         if core == "batched" and render_mode is not None:
             raise OptionError("engine='batched' keeps no per-instant history, so it cannot "
-                              "render; use engine='rows' (or 'auto') with render_mode")
-        kind = choose_fused(self.cfg, core, render_mode) if core in ("auto", "fused") \
+                              "render; use engine='reference' (or 'auto') with render_mode")
+        kind = choose_fused(self.cfg, core, render_mode) if core in ("auto", "compiled") \
             else ""
         if not kind:  # robustness options run on the rows engine only (batched: an error)
-            use_batch = batched and render_mode is None and core != "rows" and \
+            use_batch = batched and render_mode is None and core != "reference" and \
                 (core == "batched" or not robustness_unsupported(self.cfg))
-            kind = "batched" if use_batch else "rows"
+            kind = "batched" if use_batch else "reference"
         self.engine_kind = kind
         B = int(num_envs)
-        if kind != "fused" and n_threads > 1 and threads != "auto":
+        if kind != "compiled" and n_threads > 1 and threads != "auto":
             raise OptionError(f"threads={threads}: only the fused engine (S1-S4, without "
                               f"rendering) steps rows on several threads; this env runs the "
                               f"{kind} core, so use threads=1 or 'auto'")
         self._core: Any = FusedAttackerRows(self.cfg, B, self.opts, n_threads) \
-            if kind == "fused" else \
+            if kind == "compiled" else \
             BatchedAttackerRows(self.cfg, B, self.opts, exact=exact) if kind == "batched" else \
             AttackerRows(self.cfg, B, self.opts)
         self._setup(self._core, int(num_envs), max_episode_steps, render_mode)
 
 
-#: Engines of the defender vector env: "auto" (the fused engine where it applies, else the
-#: batched one where it applies, else rows), "fused"
+#: Engines of the defender vector env: "auto" (the compiled engine where it applies, else the
+#: batched one where it applies, else the reference), "compiled"
 #: (:class:`~swq_gym.envs.fused_defender.FusedDefenderRows`: every strategy and budget of the
 #: fused attacker, the scripted attackers but "search", no robustness options, no rendering; the
 #: scalar env's default), "batched" (:class:`~swq_gym.envs.batched_defender.BatchedDefenderRows`:
 #: every strategy, the scripted attackers but "search", no robustness options, no rendering),
-#: "rows" (one reference closed loop and its twin per row, the scalar env's ``engine="rows"``).
-DEFENDER_ENGINES = ("auto", "fused", "batched", "rows")
+#: "reference" (one reference closed loop and its twin per row, the scalar env's
+#: ``engine="reference"``).
+DEFENDER_ENGINES = ("auto", "compiled", "batched", "reference")
 
 
 class SwqDefenderVectorEnv(_SwqVectorEnv):
@@ -358,7 +361,7 @@ class SwqDefenderVectorEnv(_SwqVectorEnv):
     >>> envs = gym.make_vec("SwqDoSDefender-Strategy1-v0", num_envs=8,
     ...                     vectorization_mode="vector_entry_point")
     >>> envs.unwrapped.engine_kind
-    'fused'
+    'compiled'
     """
 
     _applied_key = "switched"
@@ -367,10 +370,10 @@ class SwqDefenderVectorEnv(_SwqVectorEnv):
     def __init__(self, num_envs: int = 1, strategy: str = "S1",
                  max_episode_steps: int | None = None, render_mode: str | None = None,
                  engine: str = "auto", exact: bool = True, threads: int | str = "auto",
-                 core: str | None = None, **kwargs: Any) -> None:
+                 **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise OptionError(f"num_envs must be a positive integer, got {num_envs!r}")
-        core = engine_choice(engine, core, DEFENDER_ENGINES)
+        core = engine_name(engine, DEFENDER_ENGINES)
         n_threads = resolve_threads(threads, int(num_envs))
         if not isinstance(exact, bool):
             raise OptionError(f"exact must be True or False, got {exact!r}")
@@ -378,22 +381,23 @@ class SwqDefenderVectorEnv(_SwqVectorEnv):
         kwargs.pop("verbose_info", None)
         self.cfg, self.opts, self.opponent = defender_setup(strategy, **kwargs)
         why_fused = fused_defender_unsupported(self.cfg, self.opponent, render_mode)
-        if core == "fused" and why_fused:
-            raise OptionError(f"engine='fused' cannot run {why_fused}; use engine='batched', "
-                              "'rows' or 'auto'")
+        if core == "compiled" and why_fused:
+            raise OptionError(f"engine='compiled' cannot run {why_fused}; use engine='batched', "
+                              "'reference' or 'auto'")
         why = batched_defender_unsupported(self.cfg, self.opponent, render_mode)
         if core == "batched" and why:
-            raise OptionError(f"engine='batched' cannot run {why}; use engine='rows' or 'auto'")
-        kind = "fused" if core in ("auto", "fused") and not why_fused else \
-            "batched" if core in ("auto", "batched") and not why else "rows"
+            raise OptionError(f"engine='batched' cannot run {why}; use engine='reference' or "
+                              "'auto'")
+        kind = "compiled" if core in ("auto", "compiled") and not why_fused else \
+            "batched" if core in ("auto", "batched") and not why else "reference"
         self.engine_kind = kind
         B = int(num_envs)
-        if kind != "fused" and n_threads > 1 and threads != "auto":
+        if kind != "compiled" and n_threads > 1 and threads != "auto":
             raise OptionError(f"threads={threads}: only the fused engine steps rows on several "
                               f"threads; this env runs the {kind} engine, so use threads=1 or "
                               "'auto'")
         self._core: Any = FusedDefenderRows(self.cfg, B, self.opts, self.opponent, n_threads) \
-            if kind == "fused" else \
+            if kind == "compiled" else \
             BatchedDefenderRows(self.cfg, B, self.opts, self.opponent, exact=exact) \
             if kind == "batched" else DefenderRows(self.cfg, B, self.opts, self.opponent)
         if isinstance(self.opponent, ModelAttacker):

@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from ..engines import ENGINES
+
 
 def _kv(items: list[str] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
@@ -35,7 +37,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                    eval_episodes=args.eval_episodes, env_kwargs=_kv(args.env),
                    progress=_progress(args), baseline=args.baseline, algo=args.algo,
                    n_envs=args.n_envs, checkpoint_every=args.checkpoint_every,
-                   resume=args.resume is not None)
+                   resume=args.resume is not None, engine=args.engine)
         print(json.dumps(res["log"], indent=2))
         return 0
     res = train(args.side, args.strategy, args.algo, args.timesteps, args.seed, args.n_envs,
@@ -167,7 +169,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 system=args.system, base=base,
                 workers=args.workers, backend=args.backend, address=args.address,
                 out=args.resume or args.out, progress=_progress(args),
-                resume=args.resume is not None)
+                resume=args.resume is not None, engine=args.engine)
     print(json.dumps(res["summary"], indent=2))
     print(f"{res['runs']} runs, {res['periods']} periods in {res['seconds']:.1f} s "
           f"({res['periods_per_second']:.0f} periods/s); written to {args.out}")
@@ -236,6 +238,8 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--size", type=int, default=5)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--backend", default="local", choices=["local", "ray"])
+    p.add_argument("--engine", default="auto", choices=list(ENGINES),
+                   help="the engine the runs step (auto: batched, bit for bit the reference)")
     p.add_argument("--address", default=None, help="Ray cluster address")
     p.add_argument("--out", default="results/sweep")
     p.add_argument("--resume", default=None, metavar="DIR",

@@ -44,7 +44,7 @@ from ..attackers import (
     Random,
     SwitchAware,
 )
-from ..engines import make_engine
+from ..engines import engine_name, make_engine
 from ..engines.batch import BATCHED
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
@@ -273,12 +273,18 @@ def _group_key(task: dict[str, Any]) -> tuple[Any, ...]:
             tuple(sorted(opts.items())))
 
 
-def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The tasks on the batched engine (:class:`~swq_gym.engines.batch.BatchLoop`, ``exact=True``), one
-    batch per (strategy, attacker, N); every row is bit for bit :func:`run_task` of its task
-    (tests/test_experiments.py), only faster. Strategies without a batched form
-    (:data:`~swq_gym.engines.batch.BATCHED`: all six have one) and attackers outside the core ones run
-    :func:`run_task` one by one."""
+def run_batch(tasks: list[dict[str, Any]], engine: str = "auto") -> list[dict[str, Any]]:
+    """The tasks on ``engine``, one batch per (strategy, attacker, N).
+
+    ``"auto"`` and ``"batched"``: the batched engine (:class:`~swq_gym.engines.batch.BatchLoop`,
+    ``exact=True``); every row is bit for bit :func:`run_task` of its task
+    (tests/test_experiments.py), only faster. ``"compiled"``: the compiled engine
+    (:class:`~swq_gym.engines.compiled.CompiledRows`; equal to the reference to rounding).
+    ``"reference"``: :func:`run_task` one by one (the reference engine). Strategies without a
+    batched form (:data:`~swq_gym.engines.batch.BATCHED`: all six have one) under ``"auto"``, and
+    the search attacker under every engine, run :func:`run_task` one by one (its candidates and
+    its receding search step the reference engine)."""
+    engine = engine_name(engine)
     out: list[dict[str, Any] | None] = [None] * len(tasks)
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, t in enumerate(tasks):
@@ -288,15 +294,18 @@ def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
         groups.setdefault(_group_key(t), []).append(i)
     for (strategy, attacker, *_), idx in groups.items():
         sub = [tasks[i] for i in idx]
-        batched = strategy in BATCHED and attacker in CORE_ATTACKERS
-        rows = _run_group(sub) if batched else [run_task(t) for t in sub]
+        grouped = attacker in CORE_ATTACKERS and (
+            engine in ("batched", "compiled") or (engine == "auto" and strategy in BATCHED))
+        rows = _run_group(sub, "compiled" if engine == "compiled" else "batched") if grouped \
+            else [run_task(t) for t in sub]
         for i, r in zip(idx, rows):
             out[i] = r
     return out  # type: ignore[return-value]
 
 
-def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One strategy, attacker and N; per-row seeds, budgets (tau_D, T) and dwell times."""
+def _run_group(tasks: list[dict[str, Any]], engine: str = "batched") -> list[dict[str, Any]]:
+    """One strategy, attacker and N; per-row seeds, budgets (tau_D, T) and dwell times; on the
+    batched or the compiled engine."""
     strategy, attacker = tasks[0]["strategy"], tasks[0]["attacker"]
     system, st, t_end = base_setting(strategy, tasks[0].get("system"), tasks[0].get("base"))
     N = int(tasks[0].get("N") or st["N"])
@@ -337,7 +346,7 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
             SINCE[i] = tk - last
     # the whole horizon in the history ring: a Case 8 rebuild may reach back to the last
     # synchronised period, as far as the reference loop (which keeps every period) allows
-    loop = make_engine(system, strategy, N, B, "batched", initial_mode=modes0, exact=True,
+    loop = make_engine(system, strategy, N, B, engine, initial_mode=modes0, exact=True,
                        history=max(256, K + 1), **opts)
     x0 = float(loop.norm[0])
     budget = stack_budgets(budgets)
@@ -401,8 +410,8 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def _run_chunk(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    return run_batch(tasks)
+def _run_chunk(tasks: list[dict[str, Any]], engine: str = "auto") -> list[dict[str, Any]]:
+    return run_batch(tasks, engine)
 
 
 # ------------------------------------------------------------------------------ grids
@@ -465,21 +474,22 @@ def chunk_plan(tasks: list[dict[str, Any]], workers: int) -> list[list[int]]:
 FAULT_ENV = "SWQ_GYM_SWEEP_FAULT_ONCE"
 
 
-def _run_chunk_safe(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def _run_chunk_safe(tasks: list[dict[str, Any]], engine: str = "auto") -> list[dict[str, Any]]:
     import os
 
     marker = os.environ.get(FAULT_ENV)
     if marker and not Path(marker).exists():
         Path(marker).write_text("killed once\n")
         os._exit(17)
-    return run_batch(tasks)
+    return run_batch(tasks, engine)
 
 
 def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "local",
               address: str | None = None, progress: bool | None = False,
-              chunk_dir: Path | None = None) -> list[dict[str, Any]]:
-    """Run the tasks (in order) locally (``ProcessPoolExecutor``; 1 worker = in-process) or on
-    Ray; the result list is in task order whatever the backend.
+              chunk_dir: Path | None = None, engine: str = "auto") -> list[dict[str, Any]]:
+    """Run the tasks (in order) on ``engine`` (:func:`run_batch`) locally
+    (``ProcessPoolExecutor``; 1 worker = in-process) or on Ray; the result list is in task order
+    whatever the backend.
 
     With ``chunk_dir`` every finished chunk is written there at once, atomically
     (``chunk_<i>.json``), and chunks already there are read instead of run: a sweep killed at
@@ -488,6 +498,7 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
     is retried (``max_retries``)."""
     from ._common import progress_default, write_json
 
+    engine = engine_name(engine)
     idx_chunks = chunk_plan(tasks, workers)
     done: dict[int, list[dict[str, Any]]] = {}
     if chunk_dir is not None:
@@ -530,7 +541,7 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
             ray.init(address=address, num_cpus=None if address else workers,
                      include_dashboard=False, log_to_driver=False)
         remote = ray.remote(max_retries=3)(_run_chunk_safe)
-        refs = {remote.remote(chunks[c]): c for c in todo}
+        refs = {remote.remote(chunks[c], engine): c for c in todo}
         pending = list(refs)
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
@@ -541,12 +552,12 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
     elif backend == "local":
         if workers <= 1:
             for c in todo:
-                finished(c, _run_chunk(chunks[c]))
+                finished(c, _run_chunk(chunks[c], engine))
         else:
             from concurrent.futures import as_completed
 
             with ProcessPoolExecutor(max_workers=workers) as ex:
-                futs = {ex.submit(_run_chunk, chunks[c]): c for c in todo}
+                futs = {ex.submit(_run_chunk, chunks[c], engine): c for c in todo}
                 for fut in as_completed(futs):
                     finished(futs[fut], fut.result())
     else:
@@ -678,7 +689,7 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
           workers: int = 2, backend: str = "local", address: str | None = None,
           out: str | Path | None = None, progress: bool | None = False,
           overlay: bool = True, resume: bool = False, system: str | None = None,
-          base: dict[str, Any] | None = None) -> dict[str, Any]:
+          base: dict[str, Any] | None = None, engine: str = "auto") -> dict[str, Any]:
     """Run a sweep; with ``out`` write ``sweep.csv``, ``sweep.json`` and ``heatmaps.png``
     (atomically) and every finished chunk as it finishes (``out/chunks``).
 
@@ -688,7 +699,8 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
 
     ``system``: a custom system file (.json/.toml) instead of the strategy's example; ``base``
     then gives what the paper's setting would (:func:`base_setting`: N, tau_d, t_end and the
-    budget the grid does not set)."""
+    budget the grid does not set). ``engine``: :func:`run_batch`'s (``"auto"``: the batched
+    engine, bit for bit the reference)."""
     chunk_dir = Path(out) / "chunks" if out is not None else None
     if resume:
         if chunk_dir is None or not (chunk_dir / "settings.json").is_file():
@@ -698,6 +710,8 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
         grid, strategies, attackers = st["grid"], st["strategies"], st["attackers"]
         seeds, size = int(st["seeds"]), int(st["size"])
         system, base = st.get("system"), st.get("base")
+        engine = st.get("engine", "auto")  # a sweep saved before engine= was the batched one
+    engine = engine_name(engine)
     if seeds < 1 or size < 1:
         raise OptionError(f"seeds and size must be >= 1, got {seeds}, {size}")
     tasks = make_tasks(grid, strategies, attackers, seeds, size, system, base)
@@ -706,14 +720,16 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
 
         settings = {"grid": grid, "strategies": [strategy_name(s) for s in strategies],
                     "attackers": list(attackers), "seeds": seeds, "size": size,
-                    "system": None if system is None else str(system), "base": base}
+                    "system": None if system is None else str(system), "base": base,
+                    "engine": engine}
         sp = chunk_dir / "settings.json"
         if sp.is_file() and not resume and json.loads(sp.read_text()) != settings:
             raise OptionError(f"{str(out)!r} holds another sweep ({sp}); use --resume "
                               f"{str(out)!r} to finish it, or another --out")
         _wj(sp, settings)
     t0 = time.perf_counter()
-    rows = run_tasks(tasks, workers, backend, address, progress, chunk_dir=chunk_dir)
+    rows = run_tasks(tasks, workers, backend, address, progress, chunk_dir=chunk_dir,
+                     engine=engine)
     dt = time.perf_counter() - t0
     certified: dict[str, Any] = {}
     if overlay:
@@ -723,7 +739,8 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
     periods = int(sum(r["periods"] for r in rows))
     res = {"grid": grid, "strategies": [strategy_name(s) for s in strategies],
            "attackers": list(attackers), "seeds": seeds, "size": size, "workers": workers,
-           "backend": backend, "runs": len(rows), "periods": periods, "seconds": dt,
+           "backend": backend, "engine": engine, "runs": len(rows), "periods": periods,
+           "seconds": dt,
            "periods_per_second": periods / max(dt, 1e-9),
            "summary": summarise(rows, grid, size, certified), "rows": rows}
     if out is not None:
