@@ -105,8 +105,8 @@ def test_exhaustive_other_objectives(name: str, objective: str) -> None:
 @pytest.mark.parametrize("name", ["A-S1", "A-S2", "B-S3", "B-S4-TT", "B-S4-ET"])
 def test_batch_and_loop_engines_agree(name: str) -> None:
     s = _setting(name)
-    a, _ = worst_case(s, H, start=START, engine="batch")
-    b, _ = worst_case(s, H, start=START, engine="loop")
+    a, _ = worst_case(s, H, start=START, engine="batched")
+    b, _ = worst_case(s, H, start=START, engine="reference")
     assert a.extras["engine"] == "BatchRows" and b.extras["engine"] == "LoopRows"
     assert (a.jam, a.value, a.schedules_evaluated) == (b.jam, b.value, b.schedules_evaluated)
 
@@ -118,7 +118,7 @@ def test_no_budget_enumerates_every_mask() -> None:
 
 
 def test_clones_are_independent() -> None:
-    for rows in (fresh_rows("A", "S1", 3, engine="batch"), fresh_rows("B", "S4-ET", 3,
+    for rows in (fresh_rows("A", "S1", 3, engine="batched"), fresh_rows("B", "S4-ET", 3,
                                                                      n_min=1, n_max=3,
                                                                      tau_d=2.0)):
         pers = periods_of(SwitchingSignal(0, np.empty(0), np.empty(0, dtype=np.int64)),
@@ -210,3 +210,16 @@ def test_rank_breaks_ties_by_growth_then_fewer_jams() -> None:
     growth = np.array([0.1, 0.3, 0.3, 9.0, 0.0])
     jams = np.array([0, 2, 1, 0, 5])
     assert rank(values, growth, jams).tolist() == [4, 2, 1, 0, 3]
+
+
+@pytest.mark.parametrize(("engine", "message"), [
+    ("loop", "engine='loop' is now engine='reference'"),
+    ("batch", "engine='batch' is now engine='batched'"),
+    ("fused", "engine='fused' is now engine='compiled'"),
+    ("numba", "engine must be one of"),
+])
+def test_fresh_rows_takes_the_engine_names(engine: str, message: str) -> None:
+    """The searches' rows take make_engine's names; the former ones name the new one."""
+    with pytest.raises(OptionError, match=message):
+        fresh_rows("A", "S1", 3, engine=engine)
+    assert isinstance(fresh_rows("A", "S1", 3, engine="reference"), LoopRows)

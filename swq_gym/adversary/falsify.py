@@ -349,7 +349,7 @@ def _simulate(setting: AttackSetting, lost: np.ndarray) -> tuple[Trace, float]:
 
 
 def _cycle(premises: Premises, tau_s: float) -> tuple[int, int]:
-    from agents.attackers import budget_cycle  # the scripted periodic attacker's rule
+    from ..attackers import budget_cycle  # the scripted periodic attacker's rule
 
     period, duration, _ = budget_cycle(premises.budget, tau_s)
     return max(period, 1), max(duration, 1)

@@ -169,9 +169,9 @@ def automaton_mask(budget: Budget | None, tau_s: float, K: int, want: Any) -> np
 def builtin_seeds(budget: Budget | None, tau_s: float, K: int,
                   phases: int = 4) -> dict[str, np.ndarray]:
     """The greedy attack (jam whenever the budget allows: ``max-duration-first``) and the
-    periodic attack at the budget's limit (:func:`agents.attackers.budget_cycle`'s cycle) at
+    periodic attack at the budget's limit (:func:`swq_gym.attackers.budget_cycle`'s cycle) at
     ``phases`` phases."""
-    from agents.attackers import budget_cycle  # the scripted periodic attacker's cycle
+    from ..attackers import budget_cycle  # the scripted periodic attacker's cycle
 
     out = {"greedy": automaton_mask(budget, tau_s, K, lambda k, j: True)}
     if budget is not None:

@@ -7,11 +7,12 @@ strategy, one scripted attacker, one seed, one grid point, over the paper's hori
 rule and the budget's batched API (``allowed_with`` / ``advance_with``) cuts what it does not
 allow, exactly as in the envs; the applied schedule is checked with ``Budget.check``.
 
-Scripted attackers on the core (the same rules as :mod:`agents`, read from the loop instead of
-an observation): ``none``; ``periodic`` (:func:`agents.budget_cycle`); ``random`` (starts with
-probability 0.15, continues with 0.85; ``default_rng([seed, 1])``); ``switch-aware`` (jams
-while the controller mode differs from the plant's, and the 2 periods before the earliest next
-switch ``t_s + tau_d``); ``max-duration-first`` (jams whenever allowed).
+Scripted attackers on the core: the rules and defaults of :data:`swq_gym.attackers.SCRIPTED`
+(the same as :mod:`agents` and the defender env's, read from the loop and the switching signal
+instead of an observation): ``none``; ``periodic`` (the budget's cycle,
+:func:`~swq_gym.attackers.budget_cycle`); ``random`` (one draw a period from
+``default_rng([seed, 1])``); ``switch-aware`` (the controller mode from the loop, the time since
+the last switch from the switching signal); ``max-duration-first`` (jams whenever allowed).
 
 Seeds: seed ``s`` draws the switching signal from ``default_rng([s, 0])`` (the same signal at
 every grid point: common random numbers) and the random attacker from ``default_rng([s, 1])``;
@@ -35,7 +36,15 @@ from typing import Any
 import numpy as np
 
 from .. import paper
-from ..engines import make_engine
+from ..attackers import (
+    ATTACKER_NAMES,
+    SCRIPTED,
+    SEARCH_CANDIDATES,
+    Periodic,
+    Random,
+    SwitchAware,
+)
+from ..engines import engine_name, make_engine
 from ..engines.batch import BATCHED
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
@@ -49,17 +58,16 @@ from ..timing import (
     random_switching,
     stack_budgets,
 )
-from ._common import agents_module, jsonable, strategy_name, write_json
+from ._common import jsonable, strategy_name, write_json
 from .evaluate import STABLE_FRACTION
 
 GRIDS = ("tauD-T", "N-taud")
 #: Rows per batched chunk of a sweep (a chunk is one task of the pool or of Ray).
 BATCH_ROWS = 2048
-CORE_ATTACKERS = ("none", "periodic", "random", "switch-aware", "max-duration-first")
+#: The scripted attackers, run on the core (:data:`swq_gym.attackers.SCRIPTED`).
+CORE_ATTACKERS = tuple(SCRIPTED)
 #: Every attacker a sweep takes: the core's scripted rules and the search attacker.
-SWEEP_ATTACKERS = (*CORE_ATTACKERS, "search")
-#: The scripted attackers whose schedules seed the sweep's search attacker (see run_task).
-SEARCH_CANDIDATES = ("periodic", "random", "switch-aware", "max-duration-first")
+SWEEP_ATTACKERS = ATTACKER_NAMES
 
 
 # ------------------------------------------------------------------------------ one task
@@ -199,10 +207,12 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
     bstate = budget.init_state(1) if budget is not None else {}
     jamming = np.zeros(1, dtype=bool)
     rng_att = np.random.default_rng([seed, 1])
-    period, duration, offset = agents_module().budget_cycle(budget, tau)
+    if mask is None and attacker not in CORE_ATTACKERS:
+        raise OptionError(f"attacker must be one of {CORE_ATTACKERS}, got {attacker!r}")
+    rule = SCRIPTED.get(attacker)
+    cycle = rule.cycle(budget, tau) if isinstance(rule, Periodic) else (1, 0, 0)
     lost = np.zeros(K + 1, dtype=bool)
     switch_t = np.asarray(sw.times, dtype=float)
-    lead = 2
     k_done = 0
     sat = 0
     for k in range(K):
@@ -211,24 +221,17 @@ def _run_task(task: dict[str, Any], mask: np.ndarray | None = None
             want = bool(mask[k])
         elif attacker == "none":
             want = False
-        elif attacker == "periodic":
-            kk = k - offset
-            want = kk >= 0 and kk % period < duration
-        elif attacker == "random":
-            want = bool(rng_att.random() < (0.85 if jamming[0] else 0.15))
-        elif attacker == "switch-aware":
-            if int(loop.q[0]) != mode:
-                want = True
-            else:
-                tk = k * tau
-                j = int(np.searchsorted(switch_t, tk + 1e-9 * tau, side="right"))
-                last = float(switch_t[j - 1]) if j > 0 else 0.0
-                since = tk - last
-                want = tau_d - lead * tau - 1e-9 <= since < tau_d + 1e-9
-        elif attacker == "max-duration-first":
+        elif isinstance(rule, Periodic):
+            want = bool(rule.wants(k, cycle))
+        elif isinstance(rule, Random):
+            want = bool(rule.wants(rng_att.random(), jamming[0]))
+        elif isinstance(rule, SwitchAware):
+            tk = k * tau
+            j = int(np.searchsorted(switch_t, tk + 1e-9 * tau, side="right"))
+            last = float(switch_t[j - 1]) if j > 0 else 0.0
+            want = bool(rule.wants(int(loop.q[0]) != mode, tk - last, tau_d, tau))
+        else:  # max-duration-first
             want = True
-        else:
-            raise OptionError(f"attacker must be one of {CORE_ATTACKERS}, got {attacker!r}")
         if budget is not None:
             allowed = bool(budget.allowed_with(bstate, jamming, tau)[0])
             jam = bool(want and allowed)
@@ -272,12 +275,18 @@ def _group_key(task: dict[str, Any]) -> tuple[Any, ...]:
             tuple(sorted(opts.items())))
 
 
-def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The tasks on the batched engine (:class:`~swq_gym.engines.batch.BatchLoop`, ``exact=True``), one
-    batch per (strategy, attacker, N); every row is bit for bit :func:`run_task` of its task
-    (tests/test_experiments.py), only faster. Strategies without a batched form
-    (:data:`~swq_gym.engines.batch.BATCHED`: all six have one) and attackers outside the core ones run
-    :func:`run_task` one by one."""
+def run_batch(tasks: list[dict[str, Any]], engine: str = "auto") -> list[dict[str, Any]]:
+    """The tasks on ``engine``, one batch per (strategy, attacker, N).
+
+    ``"auto"`` and ``"batched"``: the batched engine (:class:`~swq_gym.engines.batch.BatchLoop`,
+    ``exact=True``); every row is bit for bit :func:`run_task` of its task
+    (tests/test_experiments.py), only faster. ``"compiled"``: the compiled engine
+    (:class:`~swq_gym.engines.compiled.CompiledRows`; equal to the reference to rounding).
+    ``"reference"``: :func:`run_task` one by one (the reference engine). Strategies without a
+    batched form (:data:`~swq_gym.engines.batch.BATCHED`: all six have one) under ``"auto"``, and
+    the search attacker under every engine, run :func:`run_task` one by one (its candidates and
+    its receding search step the reference engine)."""
+    engine = engine_name(engine)
     out: list[dict[str, Any] | None] = [None] * len(tasks)
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, t in enumerate(tasks):
@@ -287,15 +296,18 @@ def run_batch(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
         groups.setdefault(_group_key(t), []).append(i)
     for (strategy, attacker, *_), idx in groups.items():
         sub = [tasks[i] for i in idx]
-        batched = strategy in BATCHED and attacker in CORE_ATTACKERS
-        rows = _run_group(sub) if batched else [run_task(t) for t in sub]
+        grouped = attacker in CORE_ATTACKERS and (
+            engine in ("batched", "compiled") or (engine == "auto" and strategy in BATCHED))
+        rows = _run_group(sub, "compiled" if engine == "compiled" else "batched") if grouped \
+            else [run_task(t) for t in sub]
         for i, r in zip(idx, rows):
             out[i] = r
     return out  # type: ignore[return-value]
 
 
-def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One strategy, attacker and N; per-row seeds, budgets (tau_D, T) and dwell times."""
+def _run_group(tasks: list[dict[str, Any]], engine: str = "batched") -> list[dict[str, Any]]:
+    """One strategy, attacker and N; per-row seeds, budgets (tau_D, T) and dwell times; on the
+    batched or the compiled engine."""
     strategy, attacker = tasks[0]["strategy"], tasks[0]["attacker"]
     system, st, t_end = base_setting(strategy, tasks[0].get("system"), tasks[0].get("base"))
     N = int(tasks[0].get("N") or st["N"])
@@ -336,18 +348,18 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
             SINCE[i] = tk - last
     # the whole horizon in the history ring: a Case 8 rebuild may reach back to the last
     # synchronised period, as far as the reference loop (which keeps every period) allows
-    loop = make_engine(system, strategy, N, B, "batched", initial_mode=modes0, exact=True,
+    loop = make_engine(system, strategy, N, B, engine, initial_mode=modes0, exact=True,
                        history=max(256, K + 1), **opts)
     x0 = float(loop.norm[0])
     budget = stack_budgets(budgets)
     bstate = budget.init_state(B) if budget is not None else {}
     jamming = np.zeros(B, dtype=bool)
-    if attacker == "periodic":
-        cyc = np.array([agents_module().budget_cycle(b, tau) for b in budgets])
-        period, duration, offset = cyc[:, 0], cyc[:, 1], cyc[:, 2]
-    if attacker == "random":
+    rule = SCRIPTED[attacker]
+    if isinstance(rule, Periodic):
+        cyc = np.array([rule.cycle(b, tau) for b in budgets], dtype=np.int64)
+        cycle = (cyc[:, 0], cyc[:, 1], cyc[:, 2])
+    if isinstance(rule, Random):
         U = np.stack([np.random.default_rng([int(t["seed"]), 1]).random(K) for t in tasks])
-    lead = 2
     lost = np.zeros((B, K + 1), dtype=bool)
     sat = np.zeros(B, dtype=np.int64)
     k_done = np.full(B, K, dtype=np.int64)
@@ -355,15 +367,12 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
         mode = MODE[:, k]
         if attacker == "none":
             want = np.zeros(B, dtype=bool)
-        elif attacker == "periodic":
-            kk = k - offset
-            want = (kk >= 0) & (kk % period < duration)
-        elif attacker == "random":
-            want = U[:, k] < np.where(jamming, 0.85, 0.15)
-        elif attacker == "switch-aware":
-            since = SINCE[:, k]
-            want = (loop.q != mode) | ((tau_ds - lead * tau - 1e-9 <= since) &
-                                       (since < tau_ds + 1e-9))
+        elif isinstance(rule, Periodic):
+            want = rule.wants(np.full(B, k), cycle)
+        elif isinstance(rule, Random):
+            want = rule.wants(U[:, k], jamming)
+        elif isinstance(rule, SwitchAware):
+            want = rule.wants(loop.q != mode, SINCE[:, k], tau_ds, tau)
         else:  # max-duration-first
             want = np.ones(B, dtype=bool)
         if budget is not None:
@@ -403,8 +412,8 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def _run_chunk(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    return run_batch(tasks)
+def _run_chunk(tasks: list[dict[str, Any]], engine: str = "auto") -> list[dict[str, Any]]:
+    return run_batch(tasks, engine)
 
 
 # ------------------------------------------------------------------------------ grids
@@ -467,21 +476,22 @@ def chunk_plan(tasks: list[dict[str, Any]], workers: int) -> list[list[int]]:
 FAULT_ENV = "SWQ_GYM_SWEEP_FAULT_ONCE"
 
 
-def _run_chunk_safe(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def _run_chunk_safe(tasks: list[dict[str, Any]], engine: str = "auto") -> list[dict[str, Any]]:
     import os
 
     marker = os.environ.get(FAULT_ENV)
     if marker and not Path(marker).exists():
         Path(marker).write_text("killed once\n")
         os._exit(17)
-    return run_batch(tasks)
+    return run_batch(tasks, engine)
 
 
 def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "local",
               address: str | None = None, progress: bool | None = False,
-              chunk_dir: Path | None = None) -> list[dict[str, Any]]:
-    """Run the tasks (in order) locally (``ProcessPoolExecutor``; 1 worker = in-process) or on
-    Ray; the result list is in task order whatever the backend.
+              chunk_dir: Path | None = None, engine: str = "auto") -> list[dict[str, Any]]:
+    """Run the tasks (in order) on ``engine`` (:func:`run_batch`) locally
+    (``ProcessPoolExecutor``; 1 worker = in-process) or on Ray; the result list is in task order
+    whatever the backend.
 
     With ``chunk_dir`` every finished chunk is written there at once, atomically
     (``chunk_<i>.json``), and chunks already there are read instead of run: a sweep killed at
@@ -490,6 +500,7 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
     is retried (``max_retries``)."""
     from ._common import progress_default, write_json
 
+    engine = engine_name(engine)
     idx_chunks = chunk_plan(tasks, workers)
     done: dict[int, list[dict[str, Any]]] = {}
     if chunk_dir is not None:
@@ -532,7 +543,7 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
             ray.init(address=address, num_cpus=None if address else workers,
                      include_dashboard=False, log_to_driver=False)
         remote = ray.remote(max_retries=3)(_run_chunk_safe)
-        refs = {remote.remote(chunks[c]): c for c in todo}
+        refs = {remote.remote(chunks[c], engine): c for c in todo}
         pending = list(refs)
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
@@ -543,12 +554,12 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
     elif backend == "local":
         if workers <= 1:
             for c in todo:
-                finished(c, _run_chunk(chunks[c]))
+                finished(c, _run_chunk(chunks[c], engine))
         else:
             from concurrent.futures import as_completed
 
             with ProcessPoolExecutor(max_workers=workers) as ex:
-                futs = {ex.submit(_run_chunk, chunks[c]): c for c in todo}
+                futs = {ex.submit(_run_chunk, chunks[c], engine): c for c in todo}
                 for fut in as_completed(futs):
                     finished(futs[fut], fut.result())
     else:
@@ -692,7 +703,7 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
           workers: int = 2, backend: str = "local", address: str | None = None,
           out: str | Path | None = None, progress: bool | None = False,
           overlay: bool = True, resume: bool = False, system: str | None = None,
-          base: dict[str, Any] | None = None) -> dict[str, Any]:
+          base: dict[str, Any] | None = None, engine: str = "auto") -> dict[str, Any]:
     """Run a sweep; with ``out`` write ``sweep.csv``, ``sweep.json`` and ``heatmaps.png``
     (atomically) and every finished chunk as it finishes (``out/chunks``).
 
@@ -702,7 +713,8 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
 
     ``system``: a custom system file (.json/.toml) instead of the strategy's example; ``base``
     then gives what the paper's setting would (:func:`base_setting`: N, tau_d, t_end and the
-    budget the grid does not set)."""
+    budget the grid does not set). ``engine``: :func:`run_batch`'s (``"auto"``: the batched
+    engine, bit for bit the reference)."""
     chunk_dir = Path(out) / "chunks" if out is not None else None
     if resume:
         if chunk_dir is None or not (chunk_dir / "settings.json").is_file():
@@ -712,6 +724,8 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
         grid, strategies, attackers = st["grid"], st["strategies"], st["attackers"]
         seeds, size = int(st["seeds"]), int(st["size"])
         system, base = st.get("system"), st.get("base")
+        engine = st.get("engine", "auto")  # a sweep saved before engine= was the batched one
+    engine = engine_name(engine)
     if seeds < 1 or size < 1:
         raise OptionError(f"seeds and size must be >= 1, got {seeds}, {size}")
     tasks = make_tasks(grid, strategies, attackers, seeds, size, system, base)
@@ -720,14 +734,16 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
 
         settings = {"grid": grid, "strategies": [strategy_name(s) for s in strategies],
                     "attackers": list(attackers), "seeds": seeds, "size": size,
-                    "system": None if system is None else str(system), "base": base}
+                    "system": None if system is None else str(system), "base": base,
+                    "engine": engine}
         sp = chunk_dir / "settings.json"
         if sp.is_file() and not resume and json.loads(sp.read_text()) != settings:
             raise OptionError(f"{str(out)!r} holds another sweep ({sp}); use --resume "
                               f"{str(out)!r} to finish it, or another --out")
         _wj(sp, settings)
     t0 = time.perf_counter()
-    rows = run_tasks(tasks, workers, backend, address, progress, chunk_dir=chunk_dir)
+    rows = run_tasks(tasks, workers, backend, address, progress, chunk_dir=chunk_dir,
+                     engine=engine)
     dt = time.perf_counter() - t0
     certified: dict[str, Any] = {}
     if overlay:
@@ -737,7 +753,8 @@ def sweep(grid: str = "tauD-T", strategies: Sequence[str] = ("S1", "S3"),
     periods = int(sum(r["periods"] for r in rows))
     res = {"grid": grid, "strategies": [strategy_name(s) for s in strategies],
            "attackers": list(attackers), "seeds": seeds, "size": size, "workers": workers,
-           "backend": backend, "runs": len(rows), "periods": periods, "seconds": dt,
+           "backend": backend, "engine": engine, "runs": len(rows), "periods": periods,
+           "seconds": dt,
            "periods_per_second": periods / max(dt, 1e-9),
            "summary": summarise(rows, grid, size, certified), "rows": rows}
     if out is not None:
