@@ -380,11 +380,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """The ``swq-gym`` entry point: bad input exits with status 2 and a message naming the
     culprit; no traceback reaches the user unless ``SWQ_GYM_DEBUG=1`` (an unexpected error
-    exits with status 1 and says so)."""
+    exits with status 1 and says so). It limits the BLAS/OpenMP threads
+    (:mod:`swq_gym._blas`; ``SWQ_GYM_BLAS_THREADS`` overrides)."""
     import os
 
     args = build_parser().parse_args(argv)
     try:
+        from ._blas import limit_blas_threads
+
+        limit_blas_threads()  # after the command's imports: its libraries are loaded
         return int(args.func(args))
     except SwqError as exc:
         print(f"swq-gym: error: {exc}", file=sys.stderr)

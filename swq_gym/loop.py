@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from . import strategies
+from ._blas import limit_blas_threads
 from ._cache import per_system
 from ._types import FloatArray, JSONDict
 from .errors import OptionError, ScheduleError, check_kwargs
@@ -197,7 +198,10 @@ def simulate(
     ``robustness`` (not in the paper; :mod:`swq_gym.robustness`): plant mismatch, disturbance,
     measurement noise, range floor, their random parts drawn from children of ``seed`` (pass
     the scenario's seed). None or all options off: the paper's loop, bit for bit.
+
+    An entry point: it limits the BLAS/OpenMP threads first (:mod:`swq_gym._blas`).
     """
+    limit_blas_threads()
     system = resolve(system)
     if not (np.isfinite(t_end) and t_end > 0):
         raise OptionError(f"t_end must be a positive number of seconds, got {t_end}")

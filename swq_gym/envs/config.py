@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from .. import paper, strategies, systems
+from .._blas import limit_blas_threads
 from .._types import FloatArray
 from ..errors import OptionError, check_positive
 from ..loop import ClosedLoop
@@ -188,7 +189,9 @@ def resolve_loop_config(
     """Fill what is not given from the paper's setting and validate, naming any culprit.
 
     ``mismatch``, ``disturbance``, ``noise``, ``range_floor``: the robustness options (not in
-    the paper; :mod:`swq_gym.robustness`), all off by default."""
+    the paper; :mod:`swq_gym.robustness`), all off by default. Every env is built through
+    here, so this is where an env limits the BLAS/OpenMP threads (:mod:`swq_gym._blas`)."""
+    limit_blas_threads()
     robust = robustness_from(mismatch, disturbance, noise, range_floor)
     spec = strategies.spec(strategy)  # unknown strategy: OptionError listing the known ones
     if system is None:
