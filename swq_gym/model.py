@@ -44,6 +44,14 @@ def _matrix(value: Any, name: str, shape: tuple[int, int] | None = None) -> Floa
     return arr
 
 
+def _rebuild(modes: tuple[Mode, ...], tau_s: float, x0: FloatArray, name: str,
+             paper_constants: dict[str, Any], notes: str) -> SwitchedSystem:
+    """An unpickled :class:`SwitchedSystem`: the same fields, arrays read-only."""
+    for a in (x0, *(m for mode in modes for m in (mode.A, mode.B, mode.K))):
+        a.setflags(write=False)
+    return SwitchedSystem(modes, tau_s, x0, name, MappingProxyType(paper_constants), notes)
+
+
 class UnstableModeWarning(UserWarning):
     """A mode's closed loop ``A_p + B_p K_p`` (``u = K x``) is not Hurwitz."""
 
@@ -73,6 +81,17 @@ class SwitchedSystem:
     name: str = "custom"
     paper_constants: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
     notes: str = ""
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> SwitchedSystem:
+        """The system itself: it is frozen and its arrays are read-only (so ``gym.make``'s
+        copy of an env spec holding a system works, issue 27)."""
+        return self
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickle through :func:`_rebuild` (``paper_constants`` is a read-only mapping, which
+        pickle does not take; the rebuilt arrays are read-only again)."""
+        return _rebuild, (self.modes, self.tau_s, self.x0, self.name,
+                          dict(self.paper_constants), self.notes)
 
     @property
     def n_modes(self) -> int:
