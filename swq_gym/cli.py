@@ -8,18 +8,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from . import paper, strategies, systems
-from ._io import atomic_write_text
-from .analysis.cli import add_check_parser, add_design_parser, add_report_arguments
+from . import paper
 from .errors import OptionError, SwqError, check_positive
-from .experiments.reproduce import reproduce_example_b, reproduce_panel
-from .loop import simulate
-from .scenarios import (
-    DOS_KINDS,
-    SWITCHING_KINDS,
-    make_budget,
-    make_scenario,
-)
+
+# The command modules (numpy, numba, gymnasium, torch behind them) are imported inside the
+# functions that need them: `swq-gym --help` imports none of them (issue 27).
 
 
 def _opt_value(s: str) -> Any:
@@ -64,6 +57,8 @@ def _scenario_from_args(args: argparse.Namespace, system: Any, defaults: dict[st
     def get(name: str) -> Any:
         v = getattr(args, name, None)
         return defaults.get(name) if v is None else v
+
+    from .scenarios import make_budget, make_scenario
 
     switching = args.switching or default_switching(args.strategy)
     n_min, n_max = get("n_min"), get("n_max")
@@ -114,6 +109,8 @@ def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, 
     (:func:`add_scenario_args`); unset parameters take the paper's settings for the example
     and strategy unless ``--no-paper-defaults``; ``defaults used`` names each value the user
     did not give and where it came from (``simulate --summary`` prints it)."""
+    from . import systems
+
     system = systems.resolve(args.system)
     key = (system.name, args.strategy)
     defaults = paper.SETTINGS.get(key, {}) if args.paper_defaults else {}
@@ -153,6 +150,8 @@ def robustness_from_args(args: argparse.Namespace) -> Any:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``swq-gym simulate``: one run of the flags' scenario (a summary, a trace, a plot)."""
+    from .loop import simulate
+
     system, N, sc, opts, used = resolve_setting(args)
     rob = robustness_from_args(args)  # beyond the paper; the scenario's seed seeds its draws
     if args.summary and not args.out and not args.plot:  # stream: O(1) memory in the loop
@@ -195,6 +194,8 @@ def _line(name: str, s: dict[str, Any]) -> str:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .experiments.reproduce import reproduce_example_b, reproduce_panel
+
     if args.report:
         from .analysis.cli import run_report
 
@@ -272,6 +273,7 @@ def _positive_int(s: str) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    from ._io import atomic_write_text
     from .bench import run_core_bench
 
     if args.envs and args.ids:
@@ -294,6 +296,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def add_scenario_args(p: argparse.ArgumentParser, t_end: float | None = 30.0) -> None:
     """The scenario flags of ``simulate`` (also taken by ``attack`` and ``falsify``)."""
+    from . import strategies
+    from .scenarios import DOS_KINDS, SWITCHING_KINDS
+
     p.add_argument("--system", default="A", help="preset A|B|C or a .json/.toml file")
     p.add_argument("--strategy", default="S1", choices=strategies.names())
     _add_design_args(p)
@@ -312,11 +317,8 @@ def add_scenario_args(p: argparse.ArgumentParser, t_end: float | None = 30.0) ->
                    help="strategy option (interpretation choice), e.g. gamma1_factor=proof")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="swq-gym", description=__doc__)
-    sub = ap.add_subparsers(dest="cmd", required=True)
-
-    p = sub.add_parser("simulate", help="run one closed loop")
+def _add_simulate(sub: Any) -> None:
+    p = sub.add_parser("simulate")
     add_scenario_args(p)
     p.add_argument("--summary", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="write the trace to FILE.npz")
@@ -335,7 +337,12 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="EMIN", help="no quantizer range (encoder or decoder) below EMIN")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("reproduce", help="draw the paper's panels with its settings")
+
+def _add_reproduce(sub: Any) -> None:
+    from . import strategies, systems
+    from .analysis.cli import add_report_arguments
+
+    p = sub.add_parser("reproduce")
     p.add_argument("--example", default="A", choices=systems.names())
     p.add_argument("--strategy", default="S1", choices=strategies.names())
     p.add_argument("--seed", type=int, default=0)
@@ -345,22 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_report_arguments(p)
     p.set_defaults(func=cmd_reproduce)
 
-    add_check_parser(sub)
-    add_design_parser(sub)
 
-    from .adversary.cli import add_adversary_commands
-
-    add_adversary_commands(sub)
-
-    from .experiments.cli import add_subcommands
-
-    add_subcommands(sub)
-
-    from .experiments.robustness import add_robustness_parser
-
-    add_robustness_parser(sub)
-
-    p = sub.add_parser("bench", help="time the closed loop against Gymnasium's CartPole")
+def _add_bench(sub: Any) -> None:
+    p = sub.add_parser("bench")
     p.add_argument("--seconds", type=float, default=3.0, help="time budget per measurement")
     p.add_argument("--out", default="results/bench.json")
     p.add_argument("--envs", action="store_true",
@@ -374,7 +368,112 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --envs: time only the ids matching this comma list of env ids "
                         "or globs (e.g. 'SwqDoS-Strategy*' for the attacker ids)")
     p.set_defaults(func=cmd_bench)
+
+
+#: Every sub-command: its line in ``swq-gym --help`` and the function that adds its parser
+#: (``module:function``, given the sub-parsers object; one function may add several). The help
+#: line is given here only, so ``swq-gym --help`` lists the commands without importing them.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("run one closed loop", "swq_gym.cli:_add_simulate"),
+    "reproduce": ("draw the paper's panels with its settings", "swq_gym.cli:_add_reproduce"),
+    "check": ("evaluate the theorem conditions of a strategy for a design",
+              "swq_gym.analysis.cli:add_check_parser"),
+    "design": ("find settings (and decay constants) the strategy's theorem certifies",
+               "swq_gym.analysis.cli:add_design_parser"),
+    "attack": ("the worst-case DoS over a short horizon (exact search)",
+               "swq_gym.adversary.cli:add_adversary_commands"),
+    "falsify": ("search for a run that breaks a theorem inside its premises",
+                "swq_gym.adversary.cli:add_adversary_commands"),
+    "train": ("train an attacker or defender (or a duel) with SB3",
+              "swq_gym.experiments.cli:add_subcommands"),
+    "evaluate": ("evaluate an attacker against a strategy",
+                 "swq_gym.experiments.cli:add_subcommands"),
+    "sweep": ("measured stability over a (tau_D, T) or (N, tau_d) grid",
+              "swq_gym.experiments.cli:add_subcommands"),
+    "robustness": ("the robustness report: model mismatch, noise, disturbance, range floor "
+                   "(beyond the paper)", "swq_gym.experiments.robustness:add_robustness_parser"),
+    "bench": ("time the closed loop against Gymnasium's CartPole", "swq_gym.cli:_add_bench"),
+}
+
+
+class _Commands:
+    """The sub-parsers object the command modules add their parsers to: each gets its help
+    line from :data:`COMMANDS`; only the commands asked for are kept (the others' parsers are
+    built and dropped, so the caller can leave them as stubs)."""
+
+    def __init__(self, sub: Any, wanted: set[str]) -> None:
+        self.sub, self.wanted = sub, wanted
+
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        if name not in COMMANDS:
+            raise AssertionError(f"sub-command {name!r} is not in swq_gym.cli.COMMANDS")
+        if name not in self.wanted:
+            return argparse.ArgumentParser(prog=name, add_help=False)
+        p: argparse.ArgumentParser = self.sub.add_parser(name, help=COMMANDS[name][0], **kwargs)
+        return p
+
+
+def build_parser(commands: Any = None) -> argparse.ArgumentParser:
+    """The ``swq-gym`` parser with the full parsers of ``commands`` (default: every command);
+    the others are stubs that only list them (:data:`COMMANDS`)."""
+    import importlib
+
+    wanted = set(COMMANDS if commands is None else commands)
+    ap = argparse.ArgumentParser(prog="swq-gym", description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    done: set[str] = set()
+    for name, (help_line, where) in COMMANDS.items():
+        if name in wanted and where not in done:
+            module, func = where.split(":")
+            getattr(importlib.import_module(module), func)(_Commands(sub, wanted))
+            done.add(where)
+        if name not in sub.choices:
+            sub.add_parser(name, help=help_line, add_help=False)  # a stub: never parsed
     return ap
+
+
+def _command_of(argv: list[str]) -> str | None:
+    """The sub-command named in ``argv`` (its first word that is one), if any."""
+    return next((a for a in argv if a in COMMANDS), None)
+
+
+def _did_you_mean(parser: argparse.ArgumentParser, words: list[str]) -> str:
+    """`` (did you mean --system?)`` for the unknown flags among ``words`` close to one of
+    ``parser``'s flags (difflib), else ""."""
+    import difflib
+
+    flags = [o for o in parser._option_string_actions if o.startswith("--")]
+    hints = []
+    for w in words:
+        if w.startswith("--"):
+            best = difflib.get_close_matches(w.split("=", 1)[0], flags, n=1, cutoff=0.6)
+            if best:
+                hints.append(f"{w.split('=', 1)[0]}: did you mean {best[0]}?")
+    return f" ({'; '.join(hints)})" if hints else ""
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Parse ``swq-gym``'s arguments, building only the named command's parser; an unknown
+    flag is an error that suggests the closest one (``--sytem``: did you mean ``--system``?),
+    an unknown command too."""
+    import difflib
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    cmd = _command_of(argv)
+    ap = build_parser([cmd] if cmd else [])
+    if cmd is None:
+        words = [a for a in argv if not a.startswith("-")]
+        if words and not any(a in ("-h", "--help") for a in argv):
+            best = difflib.get_close_matches(words[0], list(COMMANDS), n=1, cutoff=0.6)
+            if best:
+                ap.error(f"unknown command {words[0]!r} (did you mean {best[0]}?)")
+        return ap.parse_args(argv)
+    args, extra = ap.parse_known_args(argv)
+    if extra:
+        sub = next(a for a in ap._actions
+                   if isinstance(a, argparse._SubParsersAction)).choices[cmd]
+        sub.error(f"unrecognized arguments: {' '.join(extra)}{_did_you_mean(sub, extra)}")
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -384,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
     (:mod:`swq_gym._blas`; ``SWQ_GYM_BLAS_THREADS`` overrides)."""
     import os
 
-    args = build_parser().parse_args(argv)
+    args = parse_args(argv)
     try:
         from ._blas import limit_blas_threads
 

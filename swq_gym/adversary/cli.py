@@ -88,8 +88,8 @@ def add_adversary_commands(sub: Any) -> None:
     """Register ``attack`` (and ``falsify``) on an argparse sub-parsers object."""
     from ..cli import add_scenario_args
 
-    p = sub.add_parser("attack", help="the worst-case DoS over a short horizon (exact search)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("attack", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scenario_args(p, t_end=None)
     p.add_argument("--search", choices=("exhaustive", "beam"), default="exhaustive",
                    help="exhaustive: every admissible mask (exact); beam: keep --beam prefixes")
@@ -120,8 +120,7 @@ def add_falsify_parser(sub: Any) -> None:
 
     from ..analysis.cli import add_design_flags
 
-    p = sub.add_parser("falsify", help="search for a run that breaks a theorem inside its "
-                                       "premises", description=_falsify_doc(),
+    p = sub.add_parser("falsify", description=_falsify_doc(),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_design_flags(p)
     p.add_argument("--effort", choices=sorted(EFFORTS), default="quick",

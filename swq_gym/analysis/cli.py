@@ -91,8 +91,7 @@ DESIGN_PARAMS = ("N", "tau_d", "tau_D", "T", "kappa", "n0", "N_max", "n_max", "n
 def add_check_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register the ``check`` sub-command on an ``add_subparsers()`` object."""
     p = subparsers.add_parser(
-        "check", help="evaluate the theorem conditions of a strategy for a design",
-        description="Evaluate every condition of the strategy's theorem (S1: thm1, S1-cor: "
+        "check", description="Evaluate every condition of the strategy's theorem (S1: thm1, S1-cor: "
                     "coro1, S2: thm1_ori, S3: thm1_zero, S4-TT: thm_time, S4-ET: thm1_ET). "
                     "Unset parameters take the paper's settings for the example.")
     add_design_flags(p)
@@ -160,8 +159,7 @@ def run_report(args: argparse.Namespace) -> int:
 def add_design_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register the ``design`` sub-command on an ``add_subparsers()`` object."""
     p = subparsers.add_parser(
-        "design", help="find settings (and decay constants) the strategy's theorem certifies",
-        description="The reverse of `check`: search N, the dwell time or the DoS budget for "
+        "design", description="The reverse of `check`: search N, the dwell time or the DoS budget for "
                     "settings that the strategy's theorem certifies, choosing the decay "
                     "constants that minimise the condition margins (swq_gym.analysis.design). "
                     "Unset parameters take the paper's settings for the example.")

@@ -176,7 +176,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def add_subcommands(sub: Any) -> None:
     """Register ``train``, ``evaluate`` and ``sweep`` on an argparse sub-parsers object."""
-    p = sub.add_parser("train", help="train an attacker or defender (or a duel) with SB3")
+    p = sub.add_parser("train")
     p.add_argument("side", choices=["attacker", "defender", "duel"])
     p.add_argument("--strategy", default="S1")
     p.add_argument("--algo", default="maskable-ppo", choices=["ppo", "maskable-ppo", "dqn"])
@@ -198,7 +198,7 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("evaluate", help="evaluate an attacker against a strategy")
+    p = sub.add_parser("evaluate")
     p.add_argument("--strategy", default="S1")
     p.add_argument("--attacker", nargs="+", default=None,
                    help="none|periodic|random|switch-aware|max-duration-first|search or a "
@@ -227,7 +227,7 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--no-progress", dest="no_progress", action="store_true")
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("sweep", help="measured stability over a (tau_D, T) or (N, tau_d) grid")
+    p = sub.add_parser("sweep")
     p.add_argument("--grid", default="tauD-T", choices=["tauD-T", "N-taud"])
     p.add_argument("--strategies", nargs="+", default=["S1", "S3"])
     p.add_argument("--attackers", nargs="+", default=["periodic", "random"],

@@ -678,10 +678,8 @@ def generate_report(path: str | Path = DEFAULT_PATH, figures: str | Path | None 
 # ------------------------------------------------------------------------------ CLI
 def add_robustness_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``swq-gym robustness`` on an argparse sub-parsers object."""
-    p = sub.add_parser("robustness",
-                       help="the robustness report: model mismatch, noise, disturbance, range "
-                            "floor (beyond the paper)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("robustness", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default=DEFAULT_PATH, help=f"report path (default {DEFAULT_PATH})")
     p.add_argument("--figures", default=DEFAULT_FIGURES,
                    help=f"figure directory (default {DEFAULT_FIGURES})")
