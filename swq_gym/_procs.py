@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+from typing import Any
 
 #: ``PR_SET_PDEATHSIG`` of ``<linux/prctl.h>``.
 PR_SET_PDEATHSIG = 1
@@ -33,3 +34,14 @@ def die_with_parent(parent_pid: int | None = None) -> bool:
     if os.getppid() != expected:  # the parent died before the prctl: we were reparented
         os._exit(1)
     return True
+
+
+def process_pool(workers: int) -> Any:
+    """A ``ProcessPoolExecutor`` of ``workers`` processes that each :func:`die_with_parent`
+    (this process) first: a pool never outlives the command that started it, even killed by
+    SIGKILL. Start it from the main thread (the kernel's parent-death signal follows the
+    thread that forked the worker)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent,
+                               initargs=(os.getpid(),))

@@ -199,9 +199,11 @@ def run_grid(grid: Grid, workers: int = 2, progress: bool | None = None) -> list
             results[i] = _task(job)
             bar.update(1)
     else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(max_workers=workers) as ex:
+        from .._procs import process_pool
+
+        with process_pool(workers) as ex:  # the workers die with this process
             futs = {ex.submit(_task, job): i for i, job in enumerate(jobs)}
             for fut in as_completed(futs):
                 results[futs[fut]] = fut.result()

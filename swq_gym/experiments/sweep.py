@@ -28,7 +28,6 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -527,8 +526,10 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
                               "pip install ray)") from None
         started = not ray.is_initialized()
         if started:
+            local = {} if address else {"runtime_env": {  # local workers die with the raylet
+                "worker_process_setup_hook": "swq_gym._procs.die_with_parent"}}
             ray.init(address=address, num_cpus=None if address else workers,
-                     include_dashboard=False, log_to_driver=False)
+                     include_dashboard=False, log_to_driver=False, **local)
         remote = ray.remote(max_retries=3)(_run_chunk_safe)
         refs = {remote.remote(chunks[c]): c for c in todo}
         pending = list(refs)
@@ -545,7 +546,9 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
         else:
             from concurrent.futures import as_completed
 
-            with ProcessPoolExecutor(max_workers=workers) as ex:
+            from .._procs import process_pool
+
+            with process_pool(workers) as ex:  # the workers die with this process
                 futs = {ex.submit(_run_chunk, chunks[c]): c for c in todo}
                 for fut in as_completed(futs):
                     finished(futs[fut], fut.result())
