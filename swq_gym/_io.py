@@ -52,3 +52,29 @@ def atomic_savefig(fig: Any, path: Path, **kw: Any) -> Path:
     return Path(path)
 
 
+
+
+def show_progress(progress: bool | None, file: Any = None) -> bool:
+    """Whether a progress bar is drawn: ``True`` always, ``False`` never, ``None`` (every
+    command's default) only when ``file`` (default ``sys.stderr``, where the bars go) is a
+    terminal, so a redirected log holds no bars (issue 27)."""
+    if progress is not None:
+        return bool(progress)
+    import sys
+
+    stream = sys.stderr if file is None else file
+    isatty = getattr(stream, "isatty", None)
+    try:
+        return bool(isatty()) if isatty is not None else False
+    except ValueError:  # a closed stream
+        return False
+
+
+def progress_bar(iterable: Any = None, *, progress: bool | None = None, file: Any = None,
+                 **kwargs: Any) -> Any:
+    """The one way swq-gym draws a progress bar: a ``tqdm`` bar on ``file`` (default
+    ``sys.stderr``) shown as :func:`show_progress` says (``kwargs``: tqdm's, e.g. ``desc``,
+    ``total``, ``unit``)."""
+    from tqdm import tqdm
+
+    return tqdm(iterable, file=file, disable=not show_progress(progress, file), **kwargs)

@@ -202,10 +202,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         return int(run_report(args))
     out = Path(args.out)
     if args.all:
-        from tqdm import tqdm
+        from ._io import progress_bar
 
         figures = []
-        for example, strats in tqdm(paper.FIGURES, desc="paper figures", unit="figure"):
+        for example, strats in progress_bar(paper.FIGURES, desc="paper figures", unit="figure"):
             if example == "B":
                 s = reproduce_example_b(out, seed=args.seed)
                 for k in strats:

@@ -149,7 +149,7 @@ def cmd_falsify(args: Any) -> int:
     if args.report:
         from .report import generate
 
-        path = generate(args.report_path, progress=not args.no_progress)
+        path = generate(args.report_path, progress=False if args.no_progress else None)
         print(f"report: {path}")
         return 0
     if args.replay:
@@ -163,7 +163,7 @@ def cmd_falsify(args: Any) -> int:
     params = {k: getattr(args, k) for k in DESIGN_PARAMS}
     res = falsify(args.system, args.strategy, constants=args.constants, effort=args.effort,
                   t_end=args.t_end, seed=args.seed, out=args.out,
-                  progress=not args.no_progress and not args.json,
+                  progress=False if args.no_progress or args.json else None,
                   extra_premise=args.extra_premise, **params)
     d = res.as_dict()
     if args.json:

@@ -471,7 +471,7 @@ def premises_of(system: SwitchedSystem, strategy: str, params: dict[str, Any]) -
 
 def falsify(system: Any, strategy: str, constants: str = "computed", effort: str = "quick",
             t_end: float | None = None, seed: int = 0, out: str | Path | None = None,
-            options: dict[str, Any] | None = None, progress: bool = False,
+            options: dict[str, Any] | None = None, progress: bool | None = False,
             extra_premise: str | None = None, **params: Any) -> FalsifyResult:
     """Search for a violation inside the premises (module docstring); ``params``: ``N``,
     ``tau_d``, ``tau_D``, ``T``, ``kappa``, ``n0``, ``N_max``, ``n_max``, ``n_min`` (unset:
@@ -514,10 +514,11 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
     floor_stops = 0
     rejected, runs = 0, 0
     first: Run | None = None
-    from tqdm import tqdm
+    from .._io import progress_bar
 
-    for si, (sname, sw) in enumerate(tqdm(signals, desc=f"falsify {strategy} on {sysm.name}",
-                                          unit="signal", disable=not progress)):
+    for si, (sname, sw) in enumerate(progress_bar(signals, progress=progress,
+                                                  desc=f"falsify {strategy} on {sysm.name}",
+                                                  unit="signal")):
         setting = AttackSetting.make(sysm, strategy, int(p["N"]), sw, None, options=opts)
         budget = prem.budget_for(sw, tau)
         cands = structured_masks(prem, budget, sw, tau, K, eff["phases"])

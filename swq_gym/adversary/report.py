@@ -69,7 +69,8 @@ def _row(r: Any, replay: str | None) -> str:
             f"{'`' + replay + '`' if replay else ''} |")
 
 
-def render(cex_root: str | Path = CEX_DIR, progress: bool = False) -> tuple[str, list[Any]]:
+def render(cex_root: str | Path = CEX_DIR,
+           progress: bool | None = False) -> tuple[str, list[Any]]:
     """The report's text and the falsifier results; counterexamples are written under
     ``cex_root`` (the text always names them under :data:`CEX_DIR`)."""
     L = ["# Falsification report", "", HEADER, "",
@@ -161,7 +162,8 @@ def render(cex_root: str | Path = CEX_DIR, progress: bool = False) -> tuple[str,
     return "\n".join(L), results
 
 
-def generate(path: str | Path = "docs/falsification.md", progress: bool = False) -> Path:
+def generate(path: str | Path = "docs/falsification.md",
+             progress: bool | None = False) -> Path:
     p = Path(path)
     root = p.parent / "counterexamples" if p.parent != Path("docs") else Path(CEX_DIR)
     text, _ = render(root, progress=progress)

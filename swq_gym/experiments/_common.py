@@ -81,12 +81,13 @@ def write_json(path: Path, obj: Any) -> Path:
     return atomic_write_text(Path(path), json.dumps(jsonable(obj), indent=2))
 
 
-def progress_default(progress: bool | None) -> bool | None:
-    """tqdm's ``disable`` for a ``progress`` flag: True shows bars, False hides them, None
-    (the default of the commands) shows them only on a terminal."""
-    if progress is None:
-        return None
-    return not progress
+def progress_default(progress: bool | None) -> bool:
+    """tqdm's ``disable`` for a ``progress`` flag (:func:`swq_gym._io.show_progress`: True
+    shows bars, False hides them, None, the commands' default, shows them only on a terminal);
+    new code calls :func:`swq_gym._io.progress_bar`."""
+    from .._io import show_progress
+
+    return not show_progress(progress)
 
 
 def pickle_warning(path: Path) -> None:

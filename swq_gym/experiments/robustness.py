@@ -185,14 +185,11 @@ def _task(job: tuple[str, str, str, int, float, tuple[Sweep, ...]]) -> list[Reco
 def run_grid(grid: Grid, workers: int = 2, progress: bool | None = None) -> list[Record]:
     """Run every job of ``grid`` (one per panel, scenario and seed), on ``workers``
     processes (1: in this process); the records come in job order whatever the workers."""
-    from tqdm import tqdm
-
-    from ._common import progress_default
+    from .._io import progress_bar
 
     jobs = [(e, s, sc, seed, grid.horizon(e), grid.sweeps)
             for e, s in grid.cases for sc in SCENARIOS for seed in grid.seeds]
-    bar = tqdm(total=len(jobs), desc="robustness", unit="job",
-               disable=progress_default(progress))
+    bar = progress_bar(total=len(jobs), progress=progress, desc="robustness", unit="job")
     results: list[list[Record]] = [[] for _ in jobs]
     if workers <= 1:
         for i, job in enumerate(jobs):

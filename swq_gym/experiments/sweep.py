@@ -485,7 +485,8 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
     any point resumes where it stopped. ``chunk_dir/plan.json`` fixes the chunks (and the
     tasks) of the sweep; a resume with other tasks is refused. On Ray a task whose worker dies
     is retried (``max_retries``)."""
-    from ._common import progress_default, write_json
+    from .._io import progress_bar
+    from ._common import write_json
 
     idx_chunks = chunk_plan(tasks, workers)
     done: dict[int, list[dict[str, Any]]] = {}
@@ -505,11 +506,9 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
             f = chunk_dir / f"chunk_{c:05d}.json"
             if f.is_file():
                 done[c] = json.loads(f.read_text())
-    from tqdm import tqdm
-
     todo = [c for c in range(len(idx_chunks)) if c not in done]
     chunks = {c: [tasks[i] for i in idx_chunks[c]] for c in todo}
-    bar = tqdm(total=len(tasks), desc="sweep", unit="run", disable=progress_default(progress))
+    bar = progress_bar(total=len(tasks), progress=progress, desc="sweep", unit="run")
     bar.update(sum(len(v) for v in done.values()))
 
     def finished(c: int, res: list[dict[str, Any]]) -> None:

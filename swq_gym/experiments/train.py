@@ -21,7 +21,6 @@ from ._common import (
     env_id,
     latest_checkpoint,
     pickle_warning,
-    progress_default,
     strategy_name,
     write_json,
 )
@@ -53,10 +52,9 @@ def _callbacks(run: Path, checkpoint_every: int, n_envs: int, total: int,
         """A tqdm progress bar (SB3's own needs ``rich``)."""
 
         def _on_training_start(self) -> None:
-            from tqdm import tqdm
+            from .._io import progress_bar
 
-            self.bar = tqdm(total=total, desc="train", unit="step",
-                            disable=progress_default(progress))
+            self.bar = progress_bar(total=total, progress=progress, desc="train", unit="step")
             self.start = self.num_timesteps
 
         def _on_step(self) -> bool:
