@@ -193,12 +193,12 @@ def main(argv: list[str] | None = None) -> int:
     strategies = ["S1", "S4-ET"] if a.quick else a.strategies
     res: dict[str, Any] = {"seeds": seeds, "searched": EFFORTS["default"].describe(),
                            "ids": {}}
-    from tqdm import tqdm
+    from swq_gym._io import progress_bar
 
     for strat in strategies:
         env = gym.make(IDS[strat])
-        res["ids"][strat] = [one_seed(env, s) for s in tqdm(
-            seeds, desc=f"yardstick {strat}", disable=not os.isatty(2))]
+        res["ids"][strat] = [one_seed(env, s) for s in progress_bar(
+            seeds, desc=f"yardstick {strat}")]
         env.close()
     env = gym.make(IDS["S1"])
     res["convergence"] = convergence(

@@ -88,8 +88,8 @@ def add_adversary_commands(sub: Any) -> None:
     """Register ``attack`` (and ``falsify``) on an argparse sub-parsers object."""
     from ..cli import add_scenario_args
 
-    p = sub.add_parser("attack", help="the worst-case DoS over a short horizon (exact search)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("attack", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scenario_args(p, t_end=None)
     p.add_argument("--search", choices=("exhaustive", "beam"), default="exhaustive",
                    help="exhaustive: every admissible mask (exact); beam: keep --beam prefixes")
@@ -120,8 +120,7 @@ def add_falsify_parser(sub: Any) -> None:
 
     from ..analysis.cli import add_design_flags
 
-    p = sub.add_parser("falsify", help="search for a run that breaks a theorem inside its "
-                                       "premises", description=_falsify_doc(),
+    p = sub.add_parser("falsify", description=_falsify_doc(),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_design_flags(p)
     p.add_argument("--effort", choices=sorted(EFFORTS), default="quick",
@@ -150,7 +149,7 @@ def cmd_falsify(args: Any) -> int:
     if args.report:
         from .report import generate
 
-        path = generate(args.report_path, progress=not args.no_progress)
+        path = generate(args.report_path, progress=False if args.no_progress else None)
         print(f"report: {path}")
         return 0
     if args.replay:
@@ -164,7 +163,7 @@ def cmd_falsify(args: Any) -> int:
     params = {k: getattr(args, k) for k in DESIGN_PARAMS}
     res = falsify(args.system, args.strategy, constants=args.constants, effort=args.effort,
                   t_end=args.t_end, seed=args.seed, out=args.out,
-                  progress=not args.no_progress and not args.json,
+                  progress=False if args.no_progress or args.json else None,
                   extra_premise=args.extra_premise, **params)
     d = res.as_dict()
     if args.json:

@@ -319,7 +319,7 @@ def moves(mask: np.ndarray, rng: np.random.Generator, n: int,
 # ------------------------------------------------------------------------------ the search
 def strongest(setting: Any, periods: int, seeds: dict[str, Any] | None = None,
               effort: Effort | str | None = None, objective: str = "growth",
-              builtin: bool = True, progress: bool = False) -> Yardstick:
+              builtin: bool = True, progress: bool | None = False) -> Yardstick:
     """The strongest admissible attack on ``setting`` (an
     :class:`~swq_gym.adversary.attack.AttackSetting`: plant, strategy, the whole switching
     signal and the budget) over ``periods`` periods from ``t_0`` (module docstring).
@@ -368,10 +368,10 @@ def strongest(setting: Any, periods: int, seeds: dict[str, Any] | None = None,
     trajectory = [inc_key[0]]  # the incumbent's objective after each improving round
     scored, misses = 0, 0
     extra: list[np.ndarray] = []
-    from tqdm import tqdm
+    from .._io import progress_bar
 
-    for _ in tqdm(range(eff.refine_rounds), desc="yardstick refinement", unit="round",
-                  disable=not progress):
+    for _ in progress_bar(range(eff.refine_rounds), progress=progress,
+                          desc="yardstick refinement", unit="round"):
         cand = moves(inc, rng, eff.moves, extra)
         if cand.shape[0] == 0:
             break

@@ -186,23 +186,22 @@ def _task(job: tuple[str, str, str, int, float, tuple[Sweep, ...]]) -> list[Reco
 def run_grid(grid: Grid, workers: int = 2, progress: bool | None = None) -> list[Record]:
     """Run every job of ``grid`` (one per panel, scenario and seed), on ``workers``
     processes (1: in this process); the records come in job order whatever the workers."""
-    from tqdm import tqdm
-
-    from ._common import progress_default
+    from .._io import progress_bar
 
     jobs = [(e, s, sc, seed, grid.horizon(e), grid.sweeps)
             for e, s in grid.cases for sc in SCENARIOS for seed in grid.seeds]
-    bar = tqdm(total=len(jobs), desc="robustness", unit="job",
-               disable=progress_default(progress))
+    bar = progress_bar(total=len(jobs), progress=progress, desc="robustness", unit="job")
     results: list[list[Record]] = [[] for _ in jobs]
     if workers <= 1:
         for i, job in enumerate(jobs):
             results[i] = _task(job)
             bar.update(1)
     else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(max_workers=workers) as ex:
+        from .._procs import process_pool
+
+        with process_pool(workers) as ex:  # the workers die with this process
             futs = {ex.submit(_task, job): i for i, job in enumerate(jobs)}
             for fut in as_completed(futs):
                 results[futs[fut]] = fut.result()
@@ -705,10 +704,8 @@ def generate_report(path: str | Path = DEFAULT_PATH, figures: str | Path | None 
 # ------------------------------------------------------------------------------ CLI
 def add_robustness_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``swq-gym robustness`` on an argparse sub-parsers object."""
-    p = sub.add_parser("robustness",
-                       help="the robustness report: model mismatch, noise, disturbance, range "
-                            "floor (beyond the paper)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("robustness", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default=DEFAULT_PATH, help=f"report path (default {DEFAULT_PATH})")
     p.add_argument("--figures", default=DEFAULT_FIGURES,
                    help=f"figure directory (default {DEFAULT_FIGURES})")

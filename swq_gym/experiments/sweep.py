@@ -29,7 +29,6 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -498,7 +497,8 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
     any point resumes where it stopped. ``chunk_dir/plan.json`` fixes the chunks (and the
     tasks) of the sweep; a resume with other tasks is refused. On Ray a task whose worker dies
     is retried (``max_retries``)."""
-    from ._common import progress_default, write_json
+    from .._io import progress_bar
+    from ._common import write_json
 
     engine = engine_name(engine)
     idx_chunks = chunk_plan(tasks, workers)
@@ -519,11 +519,9 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
             f = chunk_dir / f"chunk_{c:05d}.json"
             if f.is_file():
                 done[c] = json.loads(f.read_text())
-    from tqdm import tqdm
-
     todo = [c for c in range(len(idx_chunks)) if c not in done]
     chunks = {c: [tasks[i] for i in idx_chunks[c]] for c in todo}
-    bar = tqdm(total=len(tasks), desc="sweep", unit="run", disable=progress_default(progress))
+    bar = progress_bar(total=len(tasks), progress=progress, desc="sweep", unit="run")
     bar.update(sum(len(v) for v in done.values()))
 
     def finished(c: int, res: list[dict[str, Any]]) -> None:
@@ -540,8 +538,10 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
                               "pip install ray)") from None
         started = not ray.is_initialized()
         if started:
+            local = {} if address else {"runtime_env": {  # local workers die with the raylet
+                "worker_process_setup_hook": "swq_gym._procs.die_with_parent"}}
             ray.init(address=address, num_cpus=None if address else workers,
-                     include_dashboard=False, log_to_driver=False)
+                     include_dashboard=False, log_to_driver=False, **local)
         remote = ray.remote(max_retries=3)(_run_chunk_safe)
         refs = {remote.remote(chunks[c], engine): c for c in todo}
         pending = list(refs)
@@ -558,7 +558,9 @@ def run_tasks(tasks: list[dict[str, Any]], workers: int = 2, backend: str = "loc
         else:
             from concurrent.futures import as_completed
 
-            with ProcessPoolExecutor(max_workers=workers) as ex:
+            from .._procs import process_pool
+
+            with process_pool(workers) as ex:  # the workers die with this process
                 futs = {ex.submit(_run_chunk, chunks[c], engine): c for c in todo}
                 for fut in as_completed(futs):
                     finished(futs[fut], fut.result())
@@ -614,7 +616,8 @@ def summarise(rows: list[dict[str, Any]], grid: str, size: int,
     maps = stability_maps(rows, grid, size)
     strategies = sorted({k[0] for k in maps})
     out: dict[str, Any] = {"strategies": {}}
-    from .stats import share_ci, strongest as strongest_of
+    from .stats import share_ci
+    from .stats import strongest as strongest_of
 
     for s in strategies:
         per = {a: float(m.mean()) for (ss, a), m in maps.items() if ss == s}
