@@ -13,3 +13,6 @@ from .model import SwitchedSystem
 __all__ = ["ClosedLoop", "SwitchedSystem", "Trace", "simulate", "systems"]
 __version__ = "0.1.0"
 from . import envs  # noqa: E402, F401  (registers the Gymnasium ids)
+from .strategies import plugins as _plugins  # noqa: E402
+
+_plugins.discover()  # entry points and SWQ_GYM_PLUGINS (docs/plugins.md); their ids too

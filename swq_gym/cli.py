@@ -105,7 +105,8 @@ RANDOM_DOS_PERIODS = 50_000
 
 def default_switching(strategy: str) -> str:
     """Corollary 1 and Strategy 4 assume switches at sampling instants."""
-    return "corollary" if strategy in ("S1-cor", "S4-TT", "S4-ET") else "random"
+    name = strategies.settings_name(strategy)  # a plug-in's settings_of
+    return "corollary" if name in ("S1-cor", "S4-TT", "S4-ET") else "random"
 
 
 def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, Any],
@@ -115,7 +116,7 @@ def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, 
     and strategy unless ``--no-paper-defaults``; ``defaults used`` names each value the user
     did not give and where it came from (``simulate --summary`` prints it)."""
     system = systems.resolve(args.system)
-    key = (system.name, args.strategy)
+    key = (system.name, strategies.settings_name(args.strategy))
     defaults = paper.SETTINGS.get(key, {}) if args.paper_defaults else {}
     N = args.N if args.N is not None else defaults.get("N", 3)
     sc = _scenario_from_args(args, system, defaults)
@@ -123,7 +124,7 @@ def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, 
         k: getattr(args, k) for k in ("n_min", "n_max", "tau_d") if getattr(args, k) is not None}})
     opts.update(_parse_options(args.option))
     used: dict[str, Any] = {}
-    src = f"paper setting {system.name}/{args.strategy}"
+    src = f"paper setting {system.name}/{key[1]}"
     if args.N is None:
         used["N"] = f"{N} ({src})" if "N" in defaults else f"{N} (default)"
     for k in ("tau_d", "tau_D", "T", "n_min", "n_max"):
@@ -374,7 +375,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --envs: time only the ids matching this comma list of env ids "
                         "or globs (e.g. 'SwqDoS-Strategy*' for the attacker ids)")
     p.set_defaults(func=cmd_bench)
+    for parser in (ap, *sub.choices.values()):  # --plugin before or after the subcommand
+        add_plugin_arg(parser)
     return ap
+
+
+def add_plugin_arg(p: argparse.ArgumentParser) -> None:
+    """``--plugin MODULE_OR_FILE`` (repeatable): a strategy plug-in to load (docs/plugins.md);
+    :func:`main` loads them before it builds the parser, so ``--strategy`` accepts theirs."""
+    p.add_argument("--plugin", action="append", metavar="MODULE_OR_FILE",
+                   help="load a strategy plug-in (a module or a .py file) first; repeatable")
+
+
+def plugin_refs(argv: list[str]) -> list[str]:
+    """The ``--plugin`` values of ``argv``, wherever they stand (``--plugin X``,
+    ``--plugin=X``); a ``--plugin`` without a value is left to the parser's error."""
+    out = []
+    for i, a in enumerate(argv):
+        if a == "--":
+            break
+        if a == "--plugin" and i + 1 < len(argv):
+            out.append(argv[i + 1])
+        elif a.startswith("--plugin="):
+            out.append(a.split("=", 1)[1])
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -383,6 +407,14 @@ def main(argv: list[str] | None = None) -> int:
     exits with status 1 and says so)."""
     import os
 
+    from .strategies import plugins
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        plugins.load_exported(plugin_refs(argv), "--plugin")
+    except SwqError as exc:
+        print(f"swq-gym: error: {exc}", file=sys.stderr)
+        return 2
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

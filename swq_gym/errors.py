@@ -25,6 +25,16 @@ class OptionError(SwqError):
     """An unknown option, keyword argument or strategy name."""
 
 
+class EngineFallback(UserWarning):
+    """A configuration runs on the reference engine because a faster one cannot run it (the
+    message names why: a plug-in strategy, ...)."""
+
+
+class PluginError(SwqError):
+    """A strategy plug-in failed to load or to register (the message names the plug-in and
+    why: :mod:`swq_gym.strategies.plugins`)."""
+
+
 def check_kwargs(where: str, given: dict[str, object], allowed: set[str]) -> None:
     """Raise :class:`OptionError` naming every keyword in ``given`` not in ``allowed``."""
     unknown = sorted(set(given) - allowed)

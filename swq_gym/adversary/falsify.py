@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import paper
+from .. import paper, strategies
 from ..analysis.conditions import check, theorem_of
 from ..errors import OptionError
 from ..loop import FLOOR_STOP, Trace
@@ -375,7 +375,7 @@ def switching_signals(system: SwitchedSystem, strategy: str, tau_d: float, t_end
     """Signals with dwell ``tau_d``: periodic at several phases and random ones (on the grid
     for S1-cor and S4)."""
     tau, m = system.tau_s, system.n_modes
-    grid = strategy in GRID_STRATEGIES
+    grid = strategies.settings_name(strategy) in GRID_STRATEGIES
     out: list[tuple[str, SwitchingSignal]] = []
     for i in range(phases):
         # the first switch after at least tau_d, then every tau_d; on the grid, or at offsets
@@ -444,7 +444,7 @@ class FalsifyResult:
 
 def premises_of(system: SwitchedSystem, strategy: str, params: dict[str, Any]) -> Premises:
     theorem = theorem_of(strategy)
-    st = paper.SETTINGS.get((system.name, strategy), {})
+    st = paper.SETTINGS.get((system.name, strategies.settings_name(strategy)), {})
     if theorem in ("thm_time", "thm1_ET") or (theorem == "thm1_zero" and "n_min" in st and
                                               "tau_D" not in st and params.get("n_min")):
         budget = make_budget(n_min=params["n_min"], n_max=params["n_max"])
@@ -460,7 +460,7 @@ def premises_of(system: SwitchedSystem, strategy: str, params: dict[str, Any]) -
                 + (f" and DoS length <= n_max = {params['n_max']} periods"
                    if theorem == "thm1_ori" else ""))
     N_max = int(params["N_max"]) if theorem in ASYNC_THEOREMS and params.get("N_max") else None
-    grid = strategy in GRID_STRATEGIES
+    grid = strategies.settings_name(strategy) in GRID_STRATEGIES
     desc += f"; dwell >= tau_d = {params['tau_d']} s"
     if grid:
         desc += ", switches at sampling instants"

@@ -17,6 +17,7 @@ import argparse
 import json
 from typing import Any
 
+from .. import strategies
 from ..errors import SwqError
 from .conditions import OPTIONS, THEOREMS, check, theorem_of
 
@@ -49,7 +50,8 @@ def add_design_flags(p: argparse.ArgumentParser) -> None:
     """The system, strategy, design and budget flags of ``check`` (also taken by
     ``falsify``); unset values take the paper's settings for the example."""
     p.add_argument("--system", default="A", help="preset A|B|C or a .json/.toml file")
-    p.add_argument("--strategy", default="S1", choices=list(THEOREMS))
+    p.add_argument("--strategy", default="S1", choices=strategies.names(),
+                   help="a strategy with a theorem (a plug-in's: docs/plugins.md)")
     p.add_argument("--N", type=int, default=None, help="quantization levels (odd)")
     p.add_argument("--tau-d", dest="tau_d", type=float, default=None, help="dwell time (s)")
     p.add_argument("--tau-D", dest="tau_D", type=float, default=None,

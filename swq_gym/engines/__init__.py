@@ -44,6 +44,7 @@ from .._types import FloatArray
 from ..errors import OptionError, ScheduleError, check_batch
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
+from ..strategies import reference_only
 from ..systems import resolve
 from .batch import BATCHED, BatchLoop, Inside, clone_indices, initial_modes, row_mask
 from .compiled import CompiledRows, compiled_unsupported
@@ -525,8 +526,9 @@ def make_engine(system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
         engine = "batched" if strategy in BATCHED and not robust else "reference"
     if engine == "batched":
         if strategy not in BATCHED:
-            raise OptionError(f"engine='batched': strategy {strategy!r} has no batched form "
-                              f"(batched: {BATCHED}); use engine='reference' or 'auto'")
+            why = reference_only(strategy) or f"strategy {strategy!r} has no batched form"
+            raise OptionError(f"engine='batched': {why} (batched: {BATCHED}); use "
+                              "engine='reference' or 'auto'")
         if robust:
             raise OptionError(f"engine='batched' cannot run robustness options "
                               f"({_describe(rob)}); use engine='reference' or 'auto'")

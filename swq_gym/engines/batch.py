@@ -66,6 +66,7 @@ from ..flows import segments_of
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..quantizer import FLOOR_STOP
+from ..strategies import reference_only
 from ..strategies.origin import (
     StepInfo,
     decoder_acks,
@@ -291,8 +292,8 @@ class BatchLoop:
                  divergence_threshold: float = 1e8, initial_mode: Any = 0, exact: bool = True,
                  history: int = 256, **options: Any) -> None:
         if strategy not in BATCHED:
-            raise OptionError(f"strategy {strategy!r} has no batched engine; batched: {BATCHED} "
-                              "(use swq_gym.loop.ClosedLoop rows)")
+            why = reference_only(strategy) or f"strategy {strategy!r} has no batched engine"
+            raise OptionError(f"{why}; batched: {BATCHED} (use swq_gym.loop.ClosedLoop rows)")
         check_batch(batch)
         if isinstance(history, bool) or int(history) != history or history < 2:
             raise OptionError(f"history must be an integer >= 2, got {history!r}")

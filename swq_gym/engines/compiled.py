@@ -39,6 +39,7 @@ from .._numba_cache import compile_notice
 from .._types import FloatArray
 from ..errors import OptionError, ScheduleError, check_batch
 from ..model import SwitchedSystem
+from ..strategies import reference_only
 from ..systems import resolve
 from . import kernels as kn
 from .batch import BatchLoop, Inside, _inf_norm, clone_indices, initial_modes, row_mask
@@ -59,6 +60,9 @@ def compiled_unsupported(strategy: str, options: Mapping[str, Any]) -> str:
     """Why the compiled engine cannot run ``strategy`` with these options ("" if it can):
     another strategy, a robustness option on, ``exact=False`` (the batched engine's fast mode)
     or S4-ET's as-printed decoder."""
+    plugin = reference_only(strategy)
+    if plugin:
+        return plugin
     if strategy not in COMPILED_STRATEGIES:
         return f"strategy {strategy!r} (compiled: {COMPILED_STRATEGIES})"
     rob = options.get("robustness")

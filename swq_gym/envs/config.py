@@ -9,6 +9,7 @@ an unknown keyword is an :class:`~swq_gym.errors.OptionError` naming it.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from .. import paper, strategies, systems
 from .._types import FloatArray
-from ..errors import OptionError, check_positive
+from ..errors import EngineFallback, OptionError, check_positive
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
@@ -77,7 +78,7 @@ def is_preset(system: SwitchedSystem) -> bool:
 
 
 def default_system(strategy: str) -> str:
-    return DEFAULT_SYSTEM.get(strategy, "A")
+    return DEFAULT_SYSTEM.get(strategies.settings_name(strategy), "A")
 
 
 def derived_strategy_options(strategy: str, tau_d: float,
@@ -100,7 +101,7 @@ def paper_defaults(system_name: str, strategy: str) -> dict[str, Any] | None:
     In ``SETTINGS`` an ``n_max`` next to ``n_min`` is the intermittent budget of Strategy 4
     (Assumption ass_attacknum); alone (Strategy 2) it is the maximum DoS length.
     """
-    st = paper.SETTINGS.get((system_name, strategy))
+    st = paper.SETTINGS.get((system_name, strategies.settings_name(strategy)))
     if st is None:
         return None
     budget: dict[str, Any] = {}
@@ -261,6 +262,10 @@ def resolve_loop_config(
         robustness=robust,
     )
     cfg.new_loop()  # validates x0, E0, initial_mode and the strategy options (core messages)
+    fallback = strategies.reference_only(spec.name)
+    if fallback:  # once per strategy (the warnings registry keys on the message)
+        warnings.warn(f"{fallback} (docs/plugins.md, 'What runs where')", EngineFallback,
+                      stacklevel=3)
     return cfg
 
 

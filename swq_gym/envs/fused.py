@@ -54,6 +54,7 @@ from ..engines.compiled import (
     COMPILED_STRATEGIES,
     STRATEGY_KIND,
     STRATEGY_TABLES,
+    compiled_unsupported,
     initial_rows,
 )
 from ..engines.kernels import (
@@ -104,8 +105,9 @@ def fused_unsupported(cfg: LoopConfig) -> str:
     why = robustness_unsupported(cfg)
     if why:
         return why
-    if cfg.strategy not in FUSED_STRATEGIES:
-        return f"strategy {cfg.strategy} (fused: {FUSED_STRATEGIES})"
+    why = compiled_unsupported(cfg.strategy, {})  # a plug-in: the reason it names
+    if why:
+        return why
     if cfg.strategy == "S4-ET" and cfg.strategy_options.get("et_decoder", "replay") != "replay":
         return ("S4-ET's et_decoder='as-printed' (per row, the C library's powers; fused: the "
                 "default 'replay')")

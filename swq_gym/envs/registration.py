@@ -1,8 +1,9 @@
 """Every Gymnasium registration of swq-gym, as data (DESIGN.md style 6).
 
 An id is registered only if its strategy exists in :func:`swq_gym.strategies.names` when this
-module runs (so ids appear as strategies land); :func:`register_envs` may be called again after
-registering more strategies. Each id's ``kwargs`` name the strategy and its paper example; the
+module runs (so ids appear as strategies land); a strategy registered later (a plug-in,
+docs/plugins.md) gets its ids at once, ``SwqDoS-<name>-v0`` and ``SwqDoSDefender-<name>-v0``
+(:func:`plugin_entry`), and :func:`register_envs` may be called again at any time. Each id's ``kwargs`` name the strategy and its paper example; the
 env fills every other parameter from the paper's setting (``swq_gym.paper.SETTINGS``), and any
 keyword given to ``gym.make`` overrides it. ``max_episode_steps = t_end / tau_s`` of that example
 (the TimeLimit); ``vector_entry_point`` gives the batched env for ``gym.make_vec``.
@@ -39,8 +40,22 @@ ATTACKER_ENTRY_POINT = "swq_gym.envs.attacker:SwqAttackerEnv"
 ATTACKER_VECTOR_ENTRY_POINT = "swq_gym.envs.vector:SwqAttackerVectorEnv"
 DEFENDER_ENTRY_POINT = "swq_gym.envs.defender:SwqDefenderEnv"
 DEFENDER_VECTOR_ENTRY_POINT = "swq_gym.envs.vector:SwqDefenderVectorEnv"
+#: strategy -> id, the built-in ones' and every plug-in's registered so far
 ATTACKER_IDS = {e.strategy: e.attacker_id for e in ENTRIES}
 DEFENDER_IDS = {e.strategy: e.defender_id for e in ENTRIES}
+
+
+def plugin_entry(strategy: str) -> EnvEntry:
+    """The ids of a plug-in strategy: ``SwqDoS-<name>-v0``, ``SwqDoSDefender-<name>-v0``."""
+    return EnvEntry(strategy, f"SwqDoS-{strategy}-v0", f"SwqDoSDefender-{strategy}-v0")
+
+
+def entries() -> list[EnvEntry]:
+    """The entries of every registered strategy: :data:`ENTRIES`, then the plug-ins'."""
+    have = strategies.names()
+    builtin = {e.strategy for e in ENTRIES}
+    return [e for e in ENTRIES if e.strategy in have] + \
+        [plugin_entry(s) for s in have if s not in builtin]
 
 
 def episode_steps(system_name: str) -> int:
@@ -51,11 +66,9 @@ def episode_steps(system_name: str) -> int:
 
 def register_envs() -> list[str]:
     """Register the ids of every strategy present now; returns the ids newly registered."""
-    have = set(strategies.names())
     new: list[str] = []
-    for e in ENTRIES:
-        if e.strategy not in have:
-            continue
+    for e in entries():
+        ATTACKER_IDS[e.strategy], DEFENDER_IDS[e.strategy] = e.attacker_id, e.defender_id
         system = default_system(e.strategy)
         steps = episode_steps(system)
         for env_id, entry, vec in (
@@ -78,8 +91,16 @@ def register_envs() -> list[str]:
 
 def registered_ids() -> list[str]:
     """Our ids currently in Gymnasium's registry (attacker ids first)."""
-    ids = [e.attacker_id for e in ENTRIES] + [e.defender_id for e in ENTRIES]
+    es = entries()
+    ids = [e.attacker_id for e in es] + [e.defender_id for e in es]
     return [i for i in ids if i in gym.registry]
 
 
 register_envs()
+
+
+def _on_register(spec: strategies.StrategySpec) -> None:
+    register_envs()
+
+
+strategies.on_register(_on_register)

@@ -30,6 +30,7 @@ from gymnasium.vector.utils import batch_space
 from ..engines.batch import BATCHED
 from ..engines.threads import resolve_threads
 from ..errors import OptionError
+from ..strategies import reference_only
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
 from .batched import BatchedAttackerRows
@@ -305,8 +306,10 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
         batched = self.cfg.strategy in BATCHED
         if core == "batched" and not batched:
-            raise OptionError(f"engine='batched': strategy {self.cfg.strategy} has no batched "
-                              f"core (batched: {BATCHED}); use engine='rows' or 'auto'")
+            why = reference_only(self.cfg.strategy) or \
+                f"strategy {self.cfg.strategy} has no batched core"
+            raise OptionError(f"engine='batched': {why} (batched: {BATCHED}); use "
+                              "engine='rows' or 'auto'")
         if core == "batched" and render_mode is not None:
             raise OptionError("engine='batched' keeps no per-instant history, so it cannot "
                               "render; use engine='rows' (or 'auto') with render_mode")

@@ -13,7 +13,6 @@ import numpy as np
 
 from .._io import atomic_write_text
 from ..envs.registration import ATTACKER_IDS, DEFENDER_IDS
-from ..errors import OptionError
 
 #: Short strategy names accepted on the command line (S1 == "S1", "S4TT" == "S4-TT", ...).
 ALIASES = {"S1COR": "S1-cor", "S4TT": "S4-TT", "S4ET": "S4-ET"}
@@ -28,10 +27,15 @@ def strategy_name(s: str) -> str:
     key = s.upper().replace("-", "").replace("_", "")
     if key in ALIASES:
         return ALIASES[key]
-    for k in ATTACKER_IDS:
-        if k.upper().replace("-", "") == key:
+    from .. import strategies
+
+    if s in strategies.names():
+        return s
+    for k in strategies.names():
+        if k.upper().replace("-", "").replace("_", "") == key:
             return k
-    raise OptionError(f"unknown strategy {s!r}; choose from {sorted(ATTACKER_IDS)}")
+    strategies.spec(s)  # raises: an unknown strategy, named with the registered ones
+    raise AssertionError(s)  # pragma: no cover
 
 
 def env_id(strategy: str, side: str = "attacker") -> str:

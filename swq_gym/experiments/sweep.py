@@ -39,6 +39,7 @@ from ..engines import make_engine
 from ..engines.batch import BATCHED
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
+from ..strategies import settings_name, spec
 from ..loop import FLOOR_STOP
 from ..model import SwitchedSystem
 from ..scenarios import make_budget
@@ -69,7 +70,7 @@ def _budget_params(strategy: str, st: dict[str, Any], tau_D: float | None,
     bp: dict[str, Any] = {}
     # an intermittent budget (n_min, n_max) is S4's, or the paper's budget of B/S3 when the
     # grid gives no (tau_D, T); a (tau_D, T) grid point always wins for S1-S3
-    if "n_min" in st and (strategy in ("S4-TT", "S4-ET") or (tau_D is None and T is None)):
+    if "n_min" in st and (settings_name(strategy) in ("S4-TT", "S4-ET") or (tau_D is None and T is None)):
         bp.update(n_min=st["n_min"], n_max=st["n_max"])
     else:
         bp.update(tau_D=tau_D if tau_D is not None else st.get("tau_D"),
@@ -96,7 +97,7 @@ def base_setting(strategy: str, system: str | None = None,
     n_min and n_max; S2 also n_max as its maximum DoS length) that the grid does not set."""
     if system is None or system in PRESETS:
         sysname = system or default_system(strategy)
-        st = {**paper.settings(sysname, strategy),
+        st = {**paper.settings(sysname, settings_name(strategy)),
               **{k: v for k, v in (base or {}).items() if v is not None}}
         return get_system(sysname), st, float(st.get("t_end", paper.T_END_DEFAULT[sysname]))
     if system not in _LOADED:
@@ -110,7 +111,7 @@ def base_setting(strategy: str, system: str | None = None,
 def check_custom_base(strategy: str, grid: str, base: dict[str, Any]) -> None:
     """Name every parameter a custom system's sweep lacks, in one message."""
     missing = [k for k in CUSTOM_KEYS if base.get(k) is None]
-    intermittent = strategy in ("S4-TT", "S4-ET")
+    intermittent = settings_name(strategy) in ("S4-TT", "S4-ET")
     if intermittent:
         missing += [k for k in ("n_min", "n_max") if base.get(k) is None]
     elif grid == "N-taud":
@@ -154,7 +155,7 @@ def _strategy_options(strategy: str, st: dict[str, Any], tau_d: float,
     """The strategy options of a task: those its budget and dwell time imply, and the
     setting's ``constants`` for the strategies whose laws read them."""
     opts = derived_strategy_options(strategy, tau_d, bp)
-    if st.get("constants") is not None and strategy in ("S2", "S3", "S4-TT", "S4-ET"):
+    if st.get("constants") is not None and "constants" in spec(strategy).options:
         opts["constants"] = st["constants"]  # the design's constants: laws and region share them
     return opts
 
@@ -171,7 +172,7 @@ def _task_setup(task: dict[str, Any]) -> dict[str, Any]:
     tau = system.tau_s
     K = int(math.floor(t_end / tau + 1e-9))
     rng_sw = np.random.default_rng([seed, 0])
-    if strategy in ("S1-cor", "S4-TT", "S4-ET"):
+    if settings_name(strategy) in ("S1-cor", "S4-TT", "S4-ET"):
         sw = corollary1_switching(tau_d, t_end, tau, n_modes=system.n_modes)
     else:
         sw = random_switching(tau_d, t_end, rng_sw, n_modes=system.n_modes)
@@ -316,7 +317,7 @@ def _run_group(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
     modes0 = np.zeros(B, dtype=np.int64)
     for i, t in enumerate(tasks):
         rng_sw = np.random.default_rng([int(t["seed"]), 0])
-        if strategy in ("S1-cor", "S4-TT", "S4-ET"):
+        if settings_name(strategy) in ("S1-cor", "S4-TT", "S4-ET"):
             sw = corollary1_switching(tau_ds[i], t_end, tau, n_modes=system.n_modes)
         else:
             sw = random_switching(tau_ds[i], t_end, rng_sw, n_modes=system.n_modes)
@@ -432,7 +433,7 @@ def make_tasks(grid: str, strategies: Sequence[str], attackers: Sequence[str], s
         extra = {"system": None if system is None else str(system), "base": dict(base or {})}
     for s in strategies:
         s = strategy_name(s)
-        if grid == "tauD-T" and s in ("S4-TT", "S4-ET"):
+        if grid == "tauD-T" and settings_name(s) in ("S4-TT", "S4-ET"):
             raise OptionError(f"{s} has an intermittent budget (n_min, n_max), not (tau_D, T)")
         if system is not None and system not in PRESETS:
             check_custom_base(s, grid, extra["base"])

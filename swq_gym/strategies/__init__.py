@@ -1,39 +1,92 @@
 """Strategy registry: names, loop kinds and factories (DESIGN.md contract: S1, S1-cor, S2, S3,
-S4-TT, S4-ET).
+S4-TT, S4-ET), and the public door for new ones: :func:`register` a :class:`StrategySpec`.
 
-Adding a strategy: its module here holds its constants table (computed once, from the paper's
-definitions, decay constants from :mod:`.decay`) and its update laws as functions of numbers
-(written with :mod:`.elementwise` so that one function serves one row and rows, as
-:mod:`.s1`, :mod:`.origin`, :mod:`.s2` and :mod:`.s4` do), with encoder and decoder classes that
-call them; register it below (a :class:`StrategySpec`). The reference engine
-(:class:`swq_gym.loop.ClosedLoop`) then runs it; the batched engine
-(:class:`swq_gym.engines.batch.BatchLoop`) runs it once its ``step`` calls the same law functions on
-arrays; a compiled kernel (:mod:`swq_gym.engines.kernels`) calls them too once they are marked
-:func:`.elementwise.law` and their file is in :data:`swq_gym._numba_cache.KERNEL_SOURCES`
-(as :mod:`.s1`'s are). Its theorem's conditions go in
-:mod:`swq_gym.analysis.conditions`, and a trace of it in the fidelity archive
+A strategy is one module (docs/plugins.md has a worked example). It declares its state
+(:class:`StateVar`: the encoder's and the decoder's variables, with shapes), its laws as
+functions of numbers marked :func:`.elementwise.law`, its constants (computed in ``build``, once,
+from the paper's definitions or the user's), and optionally its theorem (:class:`Theorem`, for
+``check``, ``design`` and ``falsify``). ``build(system, N, E0, **options)`` returns the encoder
+and decoder objects that call those laws, and the constants as a dict. The built-in strategies
+below go through the same :class:`StrategySpec`. A module outside the package is found by
+:mod:`.plugins` (the entry-point group ``swq_gym.strategies``, ``swq-gym --plugin``,
+``SWQ_GYM_PLUGINS``). The reference engine (:class:`swq_gym.loop.ClosedLoop`) runs every
+registered strategy; the batched and compiled engines run the built-in ones
+(:func:`reference_only` says why a plug-in falls back). A built-in's theorem's conditions are
+in :mod:`swq_gym.analysis.conditions`, and a trace of it in the fidelity archive
 (``scripts/save_traces.py``)."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .._cache import per_system
-from ..errors import OptionError, check_kwargs
+from ..errors import OptionError, PluginError, check_kwargs
 from ..model import SwitchedSystem
+
+#: The symbolic sizes a :class:`StateVar` shape may use (besides ints).
+SIZES = ("n_x", "n_u", "n_modes")
+
+
+@dataclass(frozen=True)
+class StateVar:
+    """One variable of an encoder's or a decoder's state: the attribute ``name`` of the object
+    ``build`` returns, and its ``shape`` (``()`` a number; ints and the sizes of :data:`SIZES`,
+    e.g. ``("n_x",)`` a state-sized vector). :func:`build` checks the objects against it."""
+
+    name: str
+    shape: tuple[int | str, ...] = ()
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Theorem:
+    """A plug-in's stability theorem, for ``check``, ``design`` and ``falsify``.
+
+    ``like``: the label of the built-in theorem (:data:`swq_gym.analysis.conditions.THEOREMS`'s
+    values: ``thm1``, ``coro1``, ``thm1_ori``, ``thm1_zero``, ``thm_time``, ``thm1_ET``) whose
+    design parameters and premises (the DoS budget, the switching signal) this one shares: the
+    falsifier draws attacks inside those premises. ``conditions(system, *, constants, **params)``
+    returns a :class:`~swq_gym.analysis.conditions.ConditionResult` (the inequalities and the
+    verdict) for the design parameters of ``like``; ``doc`` cites where it comes from."""
+
+    like: str
+    conditions: Callable[..., Any]
+    doc: str = ""
 
 
 @dataclass(frozen=True)
 class StrategySpec:
+    """A strategy, as :func:`register` takes it.
+
+    ``name`` (letters, digits, ``.``, ``_``, ``-``; it names the Gym ids
+    ``SwqDoS-<name>-v0``), ``loop`` (``"active"``: a predictor, z = [x; e]; ``"passive"``:
+    ZOH, z = [x; u]), ``ack`` (Network i with an ACK, or ii), ``options`` (the keyword options
+    ``build`` takes), ``build(system, N, E0, **options) -> (encoder, decoder, constants dict)``,
+    ``description`` (one line), ``extra_bits`` (payload bits beyond the label and the mode).
+    Declarations: ``encoder_state``, ``decoder_state`` (:class:`StateVar`), ``laws`` (the
+    functions marked :func:`.elementwise.law` the encoder and decoder call), ``theorem``
+    (:class:`Theorem` or None), ``settings_of`` (a built-in strategy whose paper settings,
+    :data:`swq_gym.paper.SETTINGS`, fill unset parameters: N, dwell time, DoS budget,
+    default switching), ``source`` (set by :mod:`.plugins`: the plug-in it came from)."""
+
     name: str
-    loop: str  # "active" (predictor, z = [x; e]) or "passive" (ZOH, z = [x; u])
-    ack: bool  # Network i (True) or ii (False)
+    loop: str
+    ack: bool
     options: frozenset[str]
     build: Callable[..., tuple[Any, Any, dict[str, Any]]]
     description: str
     extra_bits: int
+    encoder_state: tuple[StateVar, ...] = ()
+    decoder_state: tuple[StateVar, ...] = ()
+    laws: tuple[Callable[..., Any], ...] = ()
+    theorem: Theorem | None = None
+    settings_of: str | None = None
+    source: str = field(default="swq_gym", compare=False)
 
 
 def _build_s1(system: SwitchedSystem, N: int, E0: float, corollary: bool, **opts: Any):
@@ -76,7 +129,7 @@ def _build_s4(system: SwitchedSystem, N: int, E0: float, et: bool, **opts: Any):
     return S4TTEncoder(system, consts, E0), S4TTDecoder(system, consts, E0), consts.as_dict()
 
 
-_REGISTRY: dict[str, StrategySpec] = {
+_BUILTINS: dict[str, StrategySpec] = {
     "S1": StrategySpec(
         "S1", "active", True, frozenset({"gamma1_factor", "decoder_centre"}),
         lambda s, N, E0, **o: _build_s1(s, N, E0, False, **o),
@@ -111,19 +164,140 @@ _REGISTRY: dict[str, StrategySpec] = {
 }
 
 
+#: The built-in strategies (the paper's); every other registered name is a plug-in.
+BUILTIN: tuple[str, ...] = tuple(_BUILTINS)
+_REGISTRY: dict[str, StrategySpec] = {}
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9._-]*\Z")
+_THEOREM_LABELS = ("thm1", "coro1", "thm1_ori", "thm1_zero", "thm_time", "thm1_ET")
+_LISTENERS: list[Callable[[StrategySpec], None]] = []
+#: The plug-in being loaded (:mod:`.plugins` sets it), recorded as the ``source`` of what it
+#: registers.
+_LOADING: list[str] = []
+
+
 def names() -> list[str]:
+    """Every registered strategy, built-in ones first."""
     return list(_REGISTRY)
 
 
-def register(spec: StrategySpec) -> None:
+def _check_spec(sp: Any) -> None:
+    """Every field of a spec :func:`register` is given, or a :class:`PluginError` naming it."""
+    if not isinstance(sp, StrategySpec):
+        raise PluginError(f"register takes a StrategySpec, got {type(sp).__name__}")
+    where = f"strategy {sp.name!r}"
+    if not isinstance(sp.name, str) or not _NAME.match(sp.name):
+        raise PluginError(f"strategy name {sp.name!r}: letters, digits, '.', '_' and '-', "
+                          "starting with a letter (it names the Gym ids SwqDoS-<name>-v0)")
+    if sp.loop not in ("active", "passive"):
+        raise PluginError(f"{where}: loop must be 'active' or 'passive', got {sp.loop!r}")
+    if not isinstance(sp.ack, bool):
+        raise PluginError(f"{where}: ack must be True (Network i) or False, got {sp.ack!r}")
+    if not isinstance(sp.options, frozenset) or not all(isinstance(o, str) for o in sp.options):
+        raise PluginError(f"{where}: options must be a frozenset of names, got {sp.options!r}")
+    if not callable(sp.build):
+        raise PluginError(f"{where}: build must be callable, got {sp.build!r}")
+    if isinstance(sp.extra_bits, bool) or not isinstance(sp.extra_bits, int) \
+            or sp.extra_bits < 0:
+        raise PluginError(f"{where}: extra_bits must be an int >= 0, got {sp.extra_bits!r}")
+    for side in ("encoder_state", "decoder_state"):
+        for v in getattr(sp, side):
+            if not isinstance(v, StateVar) or not all(
+                    (isinstance(d, int) and d >= 0) or d in SIZES for d in v.shape):
+                raise PluginError(f"{where}: {side} holds StateVar(name, shape) with shape "
+                                  f"entries ints or {SIZES}, got {v!r}")
+    for fn in sp.laws:
+        if not callable(fn):
+            raise PluginError(f"{where}: laws must be functions (marked @law), got {fn!r}")
+    if sp.theorem is not None:
+        if not isinstance(sp.theorem, Theorem) or not callable(sp.theorem.conditions):
+            raise PluginError(f"{where}: theorem must be a Theorem(like, conditions), got "
+                              f"{sp.theorem!r}")
+        if sp.theorem.like not in _THEOREM_LABELS:
+            raise PluginError(f"{where}: Theorem.like must be one of {_THEOREM_LABELS}, got "
+                              f"{sp.theorem.like!r}")
+    if sp.settings_of is not None and sp.settings_of not in BUILTIN:
+        raise PluginError(f"{where}: settings_of must be a built-in strategy {BUILTIN}, got "
+                          f"{sp.settings_of!r}")
+
+
+def register(spec: StrategySpec) -> StrategySpec:
+    """Add a strategy (the public door; docs/plugins.md). Registering the same spec again is a
+    no-op (a plug-in loaded twice); another spec under a registered name is a
+    :class:`PluginError` naming both sources. Returns the spec as registered (its ``source``
+    the plug-in being loaded, if any); the Gym ids of a new strategy are registered at once
+    once :mod:`swq_gym.envs` is imported."""
+    _check_spec(spec)
+    if _LOADING and spec.source == "swq_gym":
+        from dataclasses import replace
+
+        spec = replace(spec, source=_LOADING[-1])
+    have = _REGISTRY.get(spec.name)
+    if have is not None:
+        if have == spec:
+            return have
+        raise PluginError(f"strategy {spec.name!r} from {spec.source} is already registered "
+                          f"(from {have.source}); choose another name")
     _REGISTRY[spec.name] = spec
+    for fn in _LISTENERS:
+        fn(spec)
+    return spec
+
+
+def on_register(fn: Callable[[StrategySpec], None]) -> None:
+    """Call ``fn(spec)`` for every strategy registered from now on (the Gym ids use this)."""
+    _LISTENERS.append(fn)
 
 
 def spec(name: str) -> StrategySpec:
     try:
         return _REGISTRY[name]
     except KeyError:
-        raise OptionError(f"unknown strategy {name!r}; choose one of {names()}") from None
+        raise OptionError(f"unknown strategy {name!r}; choose one of {names()} (a plug-in "
+                          "is registered by --plugin, SWQ_GYM_PLUGINS or an entry point: "
+                          "docs/plugins.md)") from None
+
+
+def is_plugin(name: str) -> bool:
+    """Whether ``name`` is registered and not one of the :data:`BUILTIN` strategies."""
+    return name in _REGISTRY and name not in BUILTIN
+
+
+def reference_only(name: str) -> str:
+    """Why ``name`` runs on the reference engine only ("" for a built-in strategy): the
+    batched and compiled engines are hand-written for the built-in strategies until they are
+    generated from the laws (issue 28), so a plug-in falls back to the reference engine."""
+    if not is_plugin(name):
+        return ""
+    return (f"strategy {name!r} is a plug-in (from {_REGISTRY[name].source}): the batched and "
+            "compiled engines run the built-in strategies only, so it runs on the reference "
+            "engine")
+
+
+def settings_name(name: str) -> str:
+    """The strategy whose paper settings (:data:`swq_gym.paper.SETTINGS`) ``name`` takes: its
+    ``settings_of``, else itself."""
+    sp = _REGISTRY.get(name)
+    return sp.settings_of if sp is not None and sp.settings_of else name
+
+
+def _size(system: SwitchedSystem, d: int | str) -> int:
+    if isinstance(d, int):
+        return d
+    return {"n_x": system.n_x, "n_u": system.n_u, "n_modes": system.n_modes}[d]
+
+
+def _check_state(name: str, side: str, obj: Any, state: tuple[StateVar, ...],
+                 system: SwitchedSystem) -> None:
+    """The declared state of ``obj`` is there, with its shape, or a :class:`PluginError`."""
+    for v in state:
+        if not hasattr(obj, v.name):
+            raise PluginError(f"strategy {name!r}: its {side} has no attribute {v.name!r} "
+                              f"(declared in {side}_state)")
+        want = tuple(_size(system, d) for d in v.shape)
+        got = np.shape(getattr(obj, v.name))
+        if got != want:
+            raise PluginError(f"strategy {name!r}: {side}.{v.name} has shape {got}, "
+                              f"declared {v.shape} = {want}")
 
 
 def build(name: str, system: SwitchedSystem, N: int, E0: float, range_floor: float = 0.0,
@@ -135,6 +309,15 @@ def build(name: str, system: SwitchedSystem, N: int, E0: float, range_floor: flo
     sp = spec(name)
     check_kwargs(f"strategy {name}", options, set(sp.options))
     enc, dec, consts = sp.build(system, N, E0, **options)
+    _check_state(name, "encoder", enc, sp.encoder_state, system)
+    _check_state(name, "decoder", dec, sp.decoder_state, system)
     if range_floor:
         enc.range_floor = dec.range_floor = float(range_floor)
     return enc, dec, consts
+
+
+for _sp in _BUILTINS.values():  # the built-in strategies go through the same door
+    register(_sp)
+
+__all__ = ["BUILTIN", "SIZES", "StateVar", "StrategySpec", "Theorem", "build", "is_plugin",
+           "names", "on_register", "reference_only", "register", "settings_name", "spec"]

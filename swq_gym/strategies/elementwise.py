@@ -13,6 +13,7 @@ array over rows (all array arguments of one call share a shape).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -107,7 +108,8 @@ def law(fn: _L) -> _L:
     (the reference and batched engines call it), and :func:`compiled_forms` makes it callable
     from numba-compiled code too (the fused kernels inline it). Its file must be in
     :data:`swq_gym._numba_cache.KERNEL_SOURCES`, so that a change to it recompiles the kernels
-    (:func:`compiled_forms` checks)."""
+    (:func:`compiled_forms` checks); a law of a plug-in (a file outside the package) stays
+    plain Python (:func:`is_package_law`)."""
     LAWS.append(fn)
     if _COMPILED_FORMS:  # defined after compiled_forms ran: register it at once
         _register(fn)
@@ -117,7 +119,17 @@ def law(fn: _L) -> _L:
 def _register(fn: Any) -> None:
     from .._numba_cache import register_laws
 
+    if not is_package_law(fn):
+        return  # a plug-in's law: the compiled kernels do not call it (docs/plugins.md)
     register_laws((fn,))
+
+
+def is_package_law(fn: Any) -> bool:
+    """Whether ``fn`` is defined in the swq_gym package (a plug-in's laws are not: the
+    reference engine calls them as plain Python, and the compiled kernels, written for the
+    built-in strategies, do not call them)."""
+    pkg = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
+    return os.path.realpath(fn.__code__.co_filename).startswith(pkg + os.sep)
 
 
 def compiled_forms() -> None:
@@ -197,5 +209,6 @@ def compiled_forms() -> None:
 
 _COMPILED_FORMS = False
 
-__all__ = ["LAWS", "Elementwise", "at_least", "at_most", "compiled_forms", "floor_int", "law",
+__all__ = ["LAWS", "Elementwise", "at_least", "at_most", "compiled_forms", "floor_int",
+           "is_package_law", "law",
            "lookup", "most", "negate", "ring_read", "ring_write", "select"]

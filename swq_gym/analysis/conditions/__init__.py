@@ -42,6 +42,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from ... import strategies
 from ...errors import OptionError
 from ...model import SwitchedSystem
 from .base import (
@@ -64,6 +65,7 @@ __all__ = [
     "s3_values",
     "s4_values",
     "theorem_of",
+    "conditions_of",
     "ALL_PARAMS",
     "TOL",
     "THEOREMS",
@@ -104,13 +106,26 @@ _FUNCS: dict[str, Callable[..., ConditionResult]] = {
 
 
 def theorem_of(strategy: str) -> str:
-    """The theorem label of a strategy name (``"S1"`` -> ``"thm1"``)."""
-    try:
+    """The theorem label of a strategy name (``"S1"`` -> ``"thm1"``); a plug-in's is the
+    ``like`` of its declared :class:`~swq_gym.strategies.Theorem` (whose parameters and premises
+    it shares); a plug-in that declares none is an ``OptionError`` saying so."""
+    if strategy in THEOREMS:
         return THEOREMS[strategy]
-    except KeyError:
-        raise OptionError(
-            f"unknown strategy {strategy!r}; choose one of {list(THEOREMS)}"
-        ) from None
+    sp = strategies.spec(strategy)  # an unknown name: its own error
+    if sp.theorem is None:
+        raise OptionError(f"strategy {strategy!r} (from {sp.source}) declares no theorem, so "
+                          "check, design and falsify have no conditions to test; a plug-in "
+                          "declares one with StrategySpec(theorem=Theorem(like, conditions)) "
+                          "(docs/plugins.md)")
+    return sp.theorem.like
+
+
+def conditions_of(strategy: str) -> Callable[..., ConditionResult]:
+    """The function computing ``strategy``'s theorem's conditions (:func:`theorem_of`)."""
+    theorem = theorem_of(strategy)
+    if strategy in THEOREMS:
+        return _FUNCS[theorem]
+    return strategies.spec(strategy).theorem.conditions  # type: ignore[union-attr]
 
 
 def default_params(system: SwitchedSystem, strategy: str) -> dict[str, Any]:
@@ -126,7 +141,7 @@ def default_params(system: SwitchedSystem, strategy: str) -> dict[str, Any]:
     from ... import paper
 
     theorem = theorem_of(strategy)
-    st = dict(paper.SETTINGS.get((system.name, strategy), {}))
+    st = dict(paper.SETTINGS.get((system.name, strategies.settings_name(strategy)), {}))
     out: dict[str, Any] = {
         "kappa": paper.KAPPA_DEFAULT,
         "n0": paper.N0_DEFAULT,
@@ -180,4 +195,4 @@ def check(
             f"{theorem} ({strategy}) on system {sys_.name!r}: parameter(s) "
             f"{', '.join(missing)} required (the paper has no setting for them here)"
         )
-    return _FUNCS[theorem](sys_, constants=constants, **use, **dict(options or {}))
+    return conditions_of(strategy)(sys_, constants=constants, **use, **dict(options or {}))
