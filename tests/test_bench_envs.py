@@ -59,8 +59,9 @@ def test_ppo_pairs_alternate_and_take_the_median(monkeypatch: pytest.MonkeyPatch
 
 
 def test_ids_filter() -> None:
-    attackers = select_ids("SwqDoS-Strategy*")
-    assert attackers["attacker"] == ATTACKER_IDS and attackers["defender"] == {}
+    attackers = select_ids("SwqDoS-Strategy*")  # the built-in ids (a plug-in's: SwqDoS-<name>)
+    builtin = {s: i for s, i in ATTACKER_IDS.items() if i.startswith("SwqDoS-Strategy")}
+    assert attackers["attacker"] == builtin and attackers["defender"] == {}
     two = select_ids("SwqDoS-Strategy4TT-v0, SwqDoSDefender-Strategy1-v0")
     assert two == {"attacker": {"S4-TT": "SwqDoS-Strategy4TT-v0"},
                    "defender": {"S1": "SwqDoSDefender-Strategy1-v0"}}

@@ -263,10 +263,15 @@ def resolve_loop_config(
     )
     cfg.new_loop()  # validates x0, E0, initial_mode and the strategy options (core messages)
     fallback = strategies.reference_only(spec.name)
-    if fallback:  # once per strategy (the warnings registry keys on the message)
+    if fallback and spec.name not in _WARNED:  # once per strategy and process
+        _WARNED.add(spec.name)
         warnings.warn(f"{fallback} (docs/plugins.md, 'What runs where')", EngineFallback,
                       stacklevel=3)
     return cfg
+
+
+#: The plug-ins whose reference-engine fallback has been announced (:class:`EngineFallback`).
+_WARNED: set[str] = set()
 
 
 def robustness_unsupported(cfg: LoopConfig) -> str:

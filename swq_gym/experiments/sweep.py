@@ -39,10 +39,10 @@ from ..engines import make_engine
 from ..engines.batch import BATCHED
 from ..envs.config import default_system, derived_strategy_options
 from ..errors import OptionError
-from ..strategies import settings_name, spec
 from ..loop import FLOOR_STOP
 from ..model import SwitchedSystem
 from ..scenarios import make_budget
+from ..strategies import settings_name, spec
 from ..systems import get as get_system
 from ..timing import (
     DoSSchedule,

@@ -1,0 +1,332 @@
+"""Strategy plug-ins (swq_gym.strategies.register, .plugins; docs/plugins.md): the two examples
+of examples/plugins through the CLI, gym.make, the vector envs, the game and the worst-case
+search, and the three discovery routes."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import os
+import subprocess
+import sys
+import textwrap
+import uuid
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from swq_gym import simulate, strategies
+from swq_gym.cli import main
+from swq_gym.errors import EngineFallback, OptionError, PluginError
+from swq_gym.strategies import StateVar, StrategySpec, Theorem, plugins
+
+ROOT = Path(__file__).resolve().parents[1]
+STATIC = str(ROOT / "examples" / "plugins" / "static_range.py")
+ZOOM = str(ROOT / "examples" / "plugins" / "s3_zoom.py")
+#: (plug-in file, strategy name, declares a theorem)
+EXAMPLES = [(STATIC, "Static", False), (ZOOM, "S3-zoom", True)]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _examples() -> None:
+    warnings.simplefilter("ignore", EngineFallback)
+    plugins.load_all([STATIC, ZOOM])
+
+
+def _json(capsys: pytest.CaptureFixture[str]) -> dict:
+    out = capsys.readouterr().out
+    return json.loads(out[out.index("{"):])
+
+
+# ------------------------------------------------------------------------------ the CLI
+@pytest.mark.parametrize("path,name,_", EXAMPLES)
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_simulate_takes_the_plugin_before_or_after_the_subcommand(capsys, path, name, _, where):
+    args = ["simulate", "--strategy", name, "--t-end", "2", "--summary"]
+    argv = ["--plugin", path, *args] if where == "before" else [*args, f"--plugin={path}"]
+    assert main(argv) == 0
+    d = _json(capsys)
+    assert d["strategy"] == name and d["steps"] == 40
+    assert "paper setting A/S3" in d["defaults_used"]["N"]  # settings_of="S3"
+
+
+@pytest.mark.parametrize("path,name,_", EXAMPLES)
+def test_attack_finds_and_replays_a_worst_case(capsys, path, name, _):
+    assert main(["--plugin", path, "attack", "--strategy", name, "--horizon", "6",
+                 "--json"]) == 0
+    d = _json(capsys)
+    assert d["strategy"] == name and len(d["jam"]) == 6 and d["exact"] is True
+    assert d["engine"] == "LoopRows"  # the reference engine
+    assert d["replayed"]["growth"] == pytest.approx(d["growth"], rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("path,name,_", EXAMPLES)
+def test_evaluate_at_a_tiny_size(capsys, tmp_path, path, name, _):
+    assert main(["--plugin", path, "evaluate", "--strategy", name, "--attacker", "random",
+                 "--episodes", "2", "--no-progress", "--out", str(tmp_path)]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["strategy"] == name and m["episodes"] == 2
+
+
+@pytest.mark.parametrize("path,name,_", EXAMPLES)
+def test_sweep_at_a_tiny_size(capsys, tmp_path, path, name, _):
+    assert main(["--plugin", path, "sweep", "--strategies", name, "--attackers", "random",
+                 "--seeds", "1", "--size", "2", "--no-progress", "--out", str(tmp_path)]) == 0
+    rows = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert len(rows) == 1 + 4 and all(name in r for r in rows[1:])
+
+
+@pytest.mark.parametrize("side", ["attacker", "defender"])
+def test_train_at_a_tiny_step_count(capsys, tmp_path, side):
+    assert main(["--plugin", STATIC, "train", side, "--strategy", "Static", "--timesteps",
+                 "128", "--n-envs", "1", "--eval-episodes", "1", "--no-progress",
+                 "--run-dir", str(tmp_path)]) == 0
+    assert (tmp_path / "model.zip").is_file()
+
+
+def test_check_and_design_use_a_declared_theorem(capsys):
+    assert main(["--plugin", ZOOM, "check", "--strategy", "S3-zoom", "--json"]) in (0, 1)
+    zoom = _json(capsys)
+    assert main(["check", "--strategy", "S3", "--json"]) in (0, 1)
+    s3 = _json(capsys)
+    assert zoom["theorem"] == s3["theorem"] == "thm1_zero"
+    lhs = {r["label"]: r["lhs"] for r in zoom["inequalities"]}
+    lhs3 = {r["label"]: r["lhs"] for r in s3["inequalities"]}
+    # eta-hat x 1.5 enters equ_con1_zero's (1/(T tau_s) + 1/tau_D) log(eta_bar / U~2) term
+    assert lhs["equ_con1_zero"] > lhs3["equ_con1_zero"]
+    assert main(["--plugin", ZOOM, "design", "--strategy", "S3-zoom"]) in (0, 1)
+
+
+@pytest.mark.parametrize("cmd", ["check", "design", "falsify"])
+def test_a_plugin_without_a_theorem_says_so(capsys, cmd):
+    assert main(["--plugin", STATIC, cmd, "--strategy", "Static"]) == 2
+    err = capsys.readouterr().err
+    assert "'Static'" in err and "declares no theorem" in err
+    assert "unknown strategy" not in err
+
+
+# ------------------------------------------------------------------------------ the envs
+@pytest.mark.parametrize("name", ["Static", "S3-zoom"])
+@pytest.mark.parametrize("side", ["SwqDoS", "SwqDoSDefender"])
+def test_registered_ids_pass_check_env_on_the_reference_engine(side, name):
+    env = gym.make(f"{side}-{name}-v0")
+    assert env.spec.kwargs["strategy"] == name and env.spec.max_episode_steps == 600
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.unwrapped.engine_kind == "rows"
+    env.close()
+
+
+@pytest.mark.parametrize("name", ["Static", "S3-zoom"])
+@pytest.mark.parametrize("side", ["SwqDoS", "SwqDoSDefender"])
+def test_vector_envs_match_the_scalar_env_row_by_row(side, name):
+    env_id = f"{side}-{name}-v0"
+    venv = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
+    env = gym.make(env_id)
+    obs_v, _ = venv.reset(seed=[3, 4])
+    obs, _ = env.reset(seed=3)
+    np.testing.assert_array_equal(obs_v[0], obs)
+    for _ in range(5):
+        a = env.action_space.sample()
+        obs_v, r_v, *_ = venv.step(np.array([a, a]))
+        obs, r, *_ = env.step(a)
+        np.testing.assert_array_equal(obs_v[0], obs)
+        assert r_v[0] == pytest.approx(r, rel=1e-12)
+    assert venv.unwrapped.engine_kind == "rows"
+
+
+def test_the_fallback_is_announced_with_its_reason():
+    from swq_gym.envs import config
+
+    config._WARNED.discard("Static")
+    with pytest.warns(EngineFallback, match="'Static' is a plug-in .*reference engine"):
+        gym.make("SwqDoS-Static-v0")
+
+
+def test_the_game_runs_a_plugin():
+    from swq_gym import game
+
+    g = game.parallel_env(strategy="S3-zoom")
+    g.reset(seed=0)
+    for _ in range(3):
+        _, rewards, *_ = g.step({a: g.action_space(a).sample() for a in g.agents})
+    assert set(rewards) == {"attacker", "defender"}
+
+
+# ------------------------------------------------------------------------------ the laws
+def _lost(K: int) -> np.ndarray:
+    """Packets lost at instants 10-15 and 30-35 of ``K + 1``."""
+    m = np.zeros(K + 1, dtype=bool)
+    m[10:16] = m[30:36] = True
+    return m
+
+
+def test_the_static_quantizer_never_zooms():
+    tr = simulate("A", "Static", 175, 3.0, dos=_lost(60))
+    E0 = tr.E0
+    assert np.all(tr.enc_range == 2.0 * E0) and np.all(tr.dec_range == 2.0 * E0)
+    assert not tr.delivered.all()
+
+
+def test_s3_zoom_zooms_out_by_one_and_a_half_times_s3():
+    s3 = simulate("A", "S3", 175, 3.0, dos=_lost(60))
+    zm = simulate("A", "S3-zoom", 175, 3.0, dos=_lost(60))
+    lost = ~s3.delivered[:-1] & ~s3.delivered[1:]  # Case 2-b: a lost period after a loss
+    assert lost.any()
+    r3 = s3.enc_range[1:][lost] / s3.enc_range[:-1][lost]
+    rz = zm.enc_range[1:][lost] / zm.enc_range[:-1][lost]
+    np.testing.assert_allclose(rz, 1.5 * r3, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["Static", "S3-zoom"])
+def test_worst_case_with_a_beam(name):
+    from swq_gym.adversary.attack import AttackSetting, worst_case
+    from swq_gym.scenarios import make_budget, make_scenario
+    from swq_gym.systems import get
+
+    system = get("A")
+    sc = make_scenario(system, 2.0, 0, tau_d=12.0, switching="none", dos="none",
+                       budget=make_budget(tau_D=20.0, T=20.0, n0=1.0, kappa=0.5))
+    setting = AttackSetting.make(system, name, 175, sc.switching, sc.budget)
+    res, tr = worst_case(setting, 20, beam=8)
+    assert res.extras["engine"] == "LoopRows" and tr.strategy == name
+    assert res.extras["replayed"]["growth"] == pytest.approx(res.value, rel=1e-9, abs=1e-12)
+
+
+# ------------------------------------------------------------------------------ discovery
+def _plugin_file(tmp_path: Path, body: str = "") -> tuple[Path, str]:
+    name = f"Tmp{uuid.uuid4().hex[:8]}"
+    src = textwrap.dedent(f"""
+        from dataclasses import replace
+        from swq_gym import strategies
+        strategies.register(replace(strategies.spec("Static"), name={name!r}, source="swq_gym"))
+        {body}
+    """)
+    path = tmp_path / f"{name.lower()}.py"
+    path.write_text(src)
+    return path, name
+
+
+def test_swq_gym_plugins_loads_files_and_modules_once(tmp_path, monkeypatch):
+    a, name_a = _plugin_file(tmp_path)
+    b, name_b = _plugin_file(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv(plugins.ENV_VAR, f"{a}{os.pathsep}{b.stem}")
+    mods = plugins.load_env()
+    assert len(mods) == 2 and {name_a, name_b} <= set(strategies.names())
+    assert strategies.spec(name_a).source == str(a)
+    assert f"SwqDoS-{name_a}-v0" in gym.registry and f"SwqDoSDefender-{name_b}-v0" in gym.registry
+    assert plugins.load_env() == mods  # idempotent: the same modules, nothing re-run
+
+
+def test_an_entry_point_is_discovered(tmp_path, monkeypatch):
+    path, name = _plugin_file(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    ep = importlib.metadata.EntryPoint(name="tmp", value=path.stem, group=plugins.GROUP)
+
+    def entry_points(**kw: str) -> list:
+        assert kw == {"group": plugins.GROUP}
+        return [ep]
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", entry_points)
+    monkeypatch.setattr(plugins, "_SCANNED", False)
+    assert [m.__name__ for m in plugins.load_entry_points()] == [path.stem]
+    assert name in strategies.names() and f"SwqDoS-{name}-v0" in gym.registry
+    assert plugins.load_entry_points() == []  # scanned once
+
+
+def test_import_swq_gym_reads_swq_gym_plugins_for_rl_zoo():
+    code = ("import gymnasium as gym, swq_gym; env = gym.make('SwqDoS-S3-zoom-v0'); "
+            "print(env.spec.kwargs['strategy'], sorted(swq_gym.strategies.names())[-2:])")
+    env = {**os.environ, plugins.ENV_VAR: f"{STATIC},{ZOOM}", "PYTHONWARNINGS": "ignore"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=600, check=True).stdout
+    assert out.split()[0] == "S3-zoom" and "Static" in out
+
+
+def test_cli_plugins_reach_child_processes(monkeypatch):
+    monkeypatch.delenv(plugins.ENV_VAR, raising=False)
+    plugins.load_exported([STATIC], "--plugin")
+    assert plugins.split(os.environ[plugins.ENV_VAR]) == [str(Path(STATIC).resolve())]
+
+
+# ------------------------------------------------------------------------------ errors
+def _never_built(*args: object, **kw: object) -> None:
+    raise AssertionError("register must refuse this spec before anything builds it")
+
+
+def _spec(**kw: object) -> StrategySpec:
+    base = dict(name="Bad", loop="passive", ack=False, options=frozenset(),
+                build=_never_built, description="", extra_bits=0)
+    return StrategySpec(**{**base, **kw})  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("spec,message", [
+    (_spec(name="2bad"), "strategy name '2bad'"),
+    (_spec(name="S 3"), "strategy name 'S 3'"),
+    (_spec(loop="zoh"), "loop must be 'active' or 'passive'"),
+    (_spec(ack=1), "ack must be True"),
+    (_spec(options={"a"}), "options must be a frozenset"),
+    (_spec(build=None), "build must be callable"),
+    (_spec(extra_bits=-1), "extra_bits must be an int >= 0"),
+    (_spec(encoder_state=(StateVar("range", ("n_y",)),)), "encoder_state holds StateVar"),
+    (_spec(laws=(1,)), "laws must be functions"),
+    (_spec(theorem=Theorem("thm9", lambda s, **k: None)), "Theorem.like must be one of"),
+    (_spec(settings_of="S9"), "settings_of must be a built-in strategy"),
+    (_spec(name="Static"), "strategy 'Static' from swq_gym is already registered (from "),
+    ("Static", "register takes a StrategySpec, got str"),
+])
+def test_register_names_the_bad_field(spec, message):
+    with pytest.raises(PluginError, match=message.replace("(", r"\(")):
+        strategies.register(spec)  # type: ignore[arg-type]
+    assert "Bad" not in strategies.names()
+
+
+def test_a_declared_state_is_checked_when_built():
+    sp = strategies.register(_spec(name=f"Bad{uuid.uuid4().hex[:6]}",
+                                   build=strategies.spec("Static").build,
+                                   decoder_state=(StateVar("centre", (3,)),)))
+    with pytest.raises(PluginError, match=r"decoder.centre has shape \(4,\), declared \(3,\)"):
+        simulate("A", sp.name, 3, 1.0)
+
+
+@pytest.mark.parametrize("body,ref,message", [
+    (None, "no/such/plugin.py", "plug-in 'no/such/plugin.py': no such file"),
+    (None, "no_such_plugin_module", "plug-in 'no_such_plugin_module' failed to load: "
+                                    "ModuleNotFoundError"),
+    ("1 / 0", "FILE", "failed to load: ZeroDivisionError: division by zero"),
+    ("", " ", "expected a module name or a .py file"),
+])
+def test_a_plugin_that_fails_to_load_is_named(tmp_path, body, ref, message):
+    if ref == "FILE":
+        path, _ = _plugin_file(tmp_path, body)
+        ref, message = str(path), f"plug-in '{path}' failed to load: ZeroDivisionError"
+    with pytest.raises(PluginError, match=message):
+        plugins.load(ref)
+
+
+def test_the_cli_names_a_plugin_that_fails(capsys):
+    assert main(["simulate", "--plugin", "no/such.py"]) == 2
+    assert "plug-in 'no/such.py' (--plugin): no such file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("call,message", [
+    (lambda: strategies.spec("Nope"), "unknown strategy 'Nope'.*docs/plugins.md"),
+    (lambda: __import__("swq_gym.engines", fromlist=["x"]).make_engine(
+        "A", "Static", 3, engine="batched"), "engine='batched': strategy 'Static' is a plug-in"),
+    (lambda: __import__("swq_gym.engines", fromlist=["x"]).make_engine(
+        "A", "Static", 3, engine="compiled"), "cannot run strategy 'Static' is a plug-in"),
+    (lambda: gym.make("SwqDoS-Static-v0", engine="fused"), "'Static' is a plug-in"),
+])
+def test_engine_errors_name_the_plugin_reason(call, message):
+    with pytest.raises(OptionError, match=message):
+        call()
+
+
+def test_register_again_is_a_no_op():
+    sp = strategies.spec("Static")
+    assert strategies.register(sp) is sp
+    assert strategies.names().count("Static") == 1
