@@ -504,7 +504,7 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
     t_end = float(t_end if t_end is not None else paper.T_END_DEFAULT.get(sysm.name, 20.0))
     K = int(math.floor(t_end / tau + 1e-9))
     opts = paper.strategy_options(strategy, p)
-    if strategy in ("S2", "S3", "S4-TT", "S4-ET"):
+    if "constants" in strategies.spec(strategy).options:  # the laws read the same constants
         opts["constants"] = constants
     opts.update(options or {})
     signals = switching_signals(sysm, strategy, prem.tau_d, t_end, eff["phases"],

@@ -292,7 +292,7 @@ def check_switching(kind: str | SwitchingSignal, cfg: LoopConfig, what: str = "s
                 f"{kind.initial_mode}; system {cfg.system.name} has {cfg.n_modes} modes and the "
                 f"loop starts in initial_mode = {cfg.initial_mode}"
             )
-        if cfg.strategy in GRID_SWITCHING:
+        if strategies.settings_name(cfg.strategy) in GRID_SWITCHING:
             off = np.abs(kind.times / cfg.tau_s - np.round(kind.times / cfg.tau_s))
             if np.any(off > GRID_TOL):
                 i = int(np.argmax(off > GRID_TOL))
@@ -306,7 +306,7 @@ def check_switching(kind: str | SwitchingSignal, cfg: LoopConfig, what: str = "s
                           f"{kind!r}")
     ratio = cfg.tau_d / cfg.tau_s
     on_grid = abs(ratio - round(ratio)) <= GRID_TOL * max(1.0, ratio)
-    if cfg.strategy in GRID_SWITCHING and (kind == "random" or (kind == "periodic" and
+    if strategies.settings_name(cfg.strategy) in GRID_SWITCHING and (kind == "random" or (kind == "periodic" and
                                                                 not on_grid)):
         raise OptionError(
             f"{what}={kind!r} puts switches between sampling instants, which strategy "

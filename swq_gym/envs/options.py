@@ -11,6 +11,7 @@ import numpy as np
 
 from .._types import FloatArray
 from ..errors import OptionError
+from ..strategies import settings_name
 from ..timing import SwitchingSignal
 from .config import GRID_SWITCHING, LoopConfig, check_switching, finite
 
@@ -66,7 +67,7 @@ def attacker_options(cfg: LoopConfig, switching: str | SwitchingSignal | None,
                      quadratic_clip: float, state_scale: float,
                      channel_history: int) -> AttackerOptions:
     if switching is None:
-        switching = "corollary" if cfg.strategy in GRID_SWITCHING else "random"
+        switching = "corollary" if settings_name(cfg.strategy) in GRID_SWITCHING else "random"
     check_switching(switching, cfg)
     if obs not in OBS_PRESETS:
         raise OptionError(f"obs must be one of {OBS_PRESETS}, got {obs!r}")
