@@ -330,3 +330,15 @@ def test_register_again_is_a_no_op():
     sp = strategies.spec("Static")
     assert strategies.register(sp) is sp
     assert strategies.names().count("Static") == 1
+
+
+def test_the_cli_names_a_bad_swq_gym_plugins_entry_without_a_traceback():
+    script = Path(sys.executable).parent / "swq-gym"
+    if not script.is_file():
+        pytest.skip("no swq-gym console script next to this Python")
+    env = {**os.environ, plugins.ENV_VAR: "/no/such/plugin.py", "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([str(script), "simulate", "--summary"], env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert ("swq-gym: error: plug-in '/no/such/plugin.py' (SWQ_GYM_PLUGINS): no such file"
+            in r.stderr)
