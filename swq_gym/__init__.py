@@ -35,7 +35,7 @@ _LAZY = {"ClosedLoop": "loop", "Trace": "loop", "simulate": "loop", "SwitchedSys
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
         return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-    if name in ("systems", "envs"):
+    if name in ("systems", "envs", "strategies"):
         return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 

@@ -100,7 +100,10 @@ RANDOM_DOS_PERIODS = 50_000
 
 def default_switching(strategy: str) -> str:
     """Corollary 1 and Strategy 4 assume switches at sampling instants."""
-    return "corollary" if strategy in ("S1-cor", "S4-TT", "S4-ET") else "random"
+    from . import strategies
+
+    name = strategies.settings_name(strategy)  # a plug-in's settings_of
+    return "corollary" if name in ("S1-cor", "S4-TT", "S4-ET") else "random"
 
 
 def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, Any],
@@ -109,10 +112,10 @@ def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, 
     (:func:`add_scenario_args`); unset parameters take the paper's settings for the example
     and strategy unless ``--no-paper-defaults``; ``defaults used`` names each value the user
     did not give and where it came from (``simulate --summary`` prints it)."""
-    from . import systems
+    from . import strategies, systems
 
     system = systems.resolve(args.system)
-    key = (system.name, args.strategy)
+    key = (system.name, strategies.settings_name(args.strategy))
     defaults = paper.SETTINGS.get(key, {}) if args.paper_defaults else {}
     N = args.N if args.N is not None else defaults.get("N", 3)
     sc = _scenario_from_args(args, system, defaults)
@@ -120,7 +123,7 @@ def resolve_setting(args: argparse.Namespace) -> tuple[Any, int, Any, dict[str, 
         k: getattr(args, k) for k in ("n_min", "n_max", "tau_d") if getattr(args, k) is not None}})
     opts.update(_parse_options(args.option))
     used: dict[str, Any] = {}
-    src = f"paper setting {system.name}/{args.strategy}"
+    src = f"paper setting {system.name}/{key[1]}"
     if args.N is None:
         used["N"] = f"{N} ({src})" if "N" in defaults else f"{N} (default)"
     for k in ("tau_d", "tau_D", "T", "n_min", "n_max"):
@@ -429,6 +432,8 @@ def build_parser(commands: Any = None) -> argparse.ArgumentParser:
             done.add(where)
         if name not in sub.choices:
             sub.add_parser(name, help=help_line, add_help=False)  # a stub: never parsed
+    for parser in (ap, *(sub.choices[c] for c in wanted if c in sub.choices)):
+        add_plugin_arg(parser)  # --plugin before or after the subcommand
     return ap
 
 
@@ -476,6 +481,27 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def add_plugin_arg(p: argparse.ArgumentParser) -> None:
+    """``--plugin MODULE_OR_FILE`` (repeatable): a strategy plug-in to load (docs/plugins.md);
+    :func:`main` loads them before it builds the parser, so ``--strategy`` accepts theirs."""
+    p.add_argument("--plugin", action="append", metavar="MODULE_OR_FILE",
+                   help="load a strategy plug-in (a module or a .py file) first; repeatable")
+
+
+def plugin_refs(argv: list[str]) -> list[str]:
+    """The ``--plugin`` values of ``argv``, wherever they stand (``--plugin X``,
+    ``--plugin=X``); a ``--plugin`` without a value is left to the parser's error."""
+    out = []
+    for i, a in enumerate(argv):
+        if a == "--":
+            break
+        if a == "--plugin" and i + 1 < len(argv):
+            out.append(argv[i + 1])
+        elif a.startswith("--plugin="):
+            out.append(a.split("=", 1)[1])
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """The ``swq-gym`` entry point: bad input exits with status 2 and a message naming the
     culprit; no traceback reaches the user unless ``SWQ_GYM_DEBUG=1`` (an unexpected error
@@ -483,7 +509,17 @@ def main(argv: list[str] | None = None) -> int:
     (:mod:`swq_gym._blas`; ``SWQ_GYM_BLAS_THREADS`` overrides)."""
     import os
 
-    args = parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    refs = plugin_refs(argv)
+    try:
+        if refs:  # before the parser is built, so --strategy accepts the plug-ins' names
+            from .strategies import plugins
+
+            plugins.load_exported(refs, "--plugin")
+        args = parse_args(argv)  # a command's parser may load the registry (and plug-ins)
+    except SwqError as exc:
+        print(f"swq-gym: error: {exc}", file=sys.stderr)
+        return 2
     try:
         from ._blas import limit_blas_threads
 

@@ -152,8 +152,6 @@ def test_nothing_beats_the_yardstick_on_the_same_seed(env_id: str, kw: dict) -> 
         u = env.unwrapped
         cfg = u.cfg
         sw = agents.attackers.drawn_switching(u.rows, 0, cfg.initial_mode)
-        s = AttackSetting.make(cfg.system, cfg.strategy, cfg.N, sw, cfg.budget,
-                               options=dict(cfg.strategy_options), x0=cfg.x0, E0=cfg.E0)
         for w in EFFORTS["quick"].beams:
             r = exhaustive(fresh_rows(cfg.system, cfg.strategy, cfg.N, cfg.initial_mode,
                                       engine="batched", **cfg.strategy_options),

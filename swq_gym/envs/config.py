@@ -9,6 +9,7 @@ an unknown keyword is an :class:`~swq_gym.errors.OptionError` naming it.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,7 +18,7 @@ import numpy as np
 from .. import paper, strategies, systems
 from .._blas import limit_blas_threads
 from .._types import FloatArray
-from ..errors import OptionError, check_positive
+from ..errors import EngineFallback, OptionError, check_positive
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
@@ -61,7 +62,7 @@ def is_preset(system: SwitchedSystem) -> bool:
 
 
 def default_system(strategy: str) -> str:
-    return DEFAULT_SYSTEM.get(strategy, "A")
+    return DEFAULT_SYSTEM.get(strategies.settings_name(strategy), "A")
 
 
 def derived_strategy_options(strategy: str, tau_d: float,
@@ -84,7 +85,7 @@ def paper_defaults(system_name: str, strategy: str) -> dict[str, Any] | None:
     In ``SETTINGS`` an ``n_max`` next to ``n_min`` is the intermittent budget of Strategy 4
     (Assumption ass_attacknum); alone (Strategy 2) it is the maximum DoS length.
     """
-    st = paper.SETTINGS.get((system_name, strategy))
+    st = paper.SETTINGS.get((system_name, strategies.settings_name(strategy)))
     if st is None:
         return None
     budget: dict[str, Any] = {}
@@ -247,7 +248,16 @@ def resolve_loop_config(
         robustness=robust,
     )
     cfg.new_loop()  # validates x0, E0, initial_mode and the strategy options (core messages)
+    fallback = strategies.reference_only(spec.name)
+    if fallback and spec.name not in _WARNED:  # once per strategy and process
+        _WARNED.add(spec.name)
+        warnings.warn(f"{fallback} (docs/plugins.md, 'What runs where')", EngineFallback,
+                      stacklevel=3)
     return cfg
+
+
+#: The plug-ins whose reference-engine fallback has been announced (:class:`EngineFallback`).
+_WARNED: set[str] = set()
 
 
 def robustness_unsupported(cfg: LoopConfig) -> str:
@@ -268,7 +278,7 @@ def check_switching(kind: str | SwitchingSignal, cfg: LoopConfig, what: str = "s
                 f"{kind.initial_mode}; system {cfg.system.name} has {cfg.n_modes} modes and the "
                 f"loop starts in initial_mode = {cfg.initial_mode}"
             )
-        if cfg.strategy in GRID_SWITCHING:
+        if strategies.settings_name(cfg.strategy) in GRID_SWITCHING:
             off = np.abs(kind.times / cfg.tau_s - np.round(kind.times / cfg.tau_s))
             if np.any(off > GRID_TOL):
                 i = int(np.argmax(off > GRID_TOL))
@@ -282,7 +292,7 @@ def check_switching(kind: str | SwitchingSignal, cfg: LoopConfig, what: str = "s
                           f"{kind!r}")
     ratio = cfg.tau_d / cfg.tau_s
     on_grid = abs(ratio - round(ratio)) <= GRID_TOL * max(1.0, ratio)
-    if cfg.strategy in GRID_SWITCHING and (kind == "random" or (kind == "periodic" and
+    if strategies.settings_name(cfg.strategy) in GRID_SWITCHING and (kind == "random" or (kind == "periodic" and
                                                                 not on_grid)):
         raise OptionError(
             f"{what}={kind!r} puts switches between sampling instants, which strategy "
