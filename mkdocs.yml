@@ -42,6 +42,7 @@ nav:
       - Robustness: guide/robustness.md
       - Command line: guide/cli.md
       - Trace files: guide/trace.md
+      - Strategy plug-ins: plugins.md
   - Architecture: architecture.md
   - Performance: performance.md
   - Paper mapping: paper-mapping.md
