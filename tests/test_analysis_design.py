@@ -204,3 +204,30 @@ def test_study_design_is_certified_and_its_file_checks(tmp_path: object) -> None
     res = check("B", "S3", constants=sd["constants"], fill_defaults=False,
                 **{k: d[k] for k in ("N", "tau_d", "tau_D", "T")})
     assert res.passed
+
+
+@pytest.mark.parametrize("argv, suggests", [
+    (["--system", "C", "--strategy", "S3", "--free", "N"], "--strict"),  # certified
+    (["--system", "A", "--strategy", "S1"], "check"),  # not certified: check shows why
+    (["--system", "A", "--strategy", "S1", "--free", "N", "--N-limit", "5"], None),  # N = inf
+])
+def test_design_suggests_only_commands_that_succeed(argv: list[str], suggests: str | None,
+                                                    tmp_path: object,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    """`design --out DIR` prints a `swq-gym check` command that exits 0, or none (issue 27:
+    it used to suggest `check --N inf`, which check rejects, and `--strict` on a failing
+    setting)."""
+    import re
+    import shlex
+
+    out = tmp_path / "d"  # type: ignore[operator]
+    assert main(["design", *argv, "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    m = re.search(r"check with `(swq-gym check [^`]*)`", text)
+    if suggests is None:
+        assert m is None and "no setting to check" in text and "N = inf" in text
+        return
+    assert m is not None, text
+    cmd = shlex.split(m.group(1))
+    assert ("--strict" in cmd) == (suggests == "--strict")
+    assert main(cmd[1:]) == 0

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from typing import Any
 
 from ..errors import SwqError
@@ -201,6 +202,17 @@ def _flag_line(d: Any) -> str:
                     for k, v in d.setting.items() if k in flags)
 
 
+def check_command(d: Any, system: str, constants: str) -> str | None:
+    """The ``swq-gym check`` command that replays design result ``d`` with its constants file:
+    with ``--strict`` (it exits 0) when ``d`` is certified, without it (it prints the failing
+    conditions) when not; None when the setting has an infinite value (none found certified:
+    ``check`` would reject it)."""
+    if any(isinstance(v, float) and not math.isfinite(v) for v in d.setting.values()):
+        return None
+    return (f"swq-gym check --system {system} --strategy {d.strategy} {_flag_line(d)} "
+            f"--constants {constants}" + (" --strict" if d.certified else ""))
+
+
 def cmd_design(args: argparse.Namespace) -> int:
     """Run ``design`` from parsed arguments; print a summary (or JSON); write ``--out``."""
     from pathlib import Path
@@ -261,8 +273,11 @@ def cmd_design(args: argparse.Namespace) -> int:
         print(f"blocking: {b['label']} (margin {b['margin']}): {b['why']}")
     print("margins: " + ", ".join(f"{k} {v:.4g}" for k, v in d.margins.items()))
     if args.out is not None:
-        print(f"wrote {Path(args.out) / 'constants.json'}: check with `swq-gym check --system "
-              f"{args.system} --strategy {d.strategy} {_flag_line(d)} --constants "
-              f"{Path(args.out) / 'constants.json'} --strict`")
+        constants = Path(args.out) / "constants.json"
+        cmd = check_command(d, args.system, str(constants))
+        print(f"wrote {constants}: " + (f"check with `{cmd}`" if cmd else
+              "no setting to check (the search found none certified: "
+              + ", ".join(k for k, v in d.setting.items()
+                          if isinstance(v, float) and not math.isfinite(v)) + " = inf)"))
     print(f"method: {d.method}; {d.evaluations} condition evaluations")
     return 0
