@@ -123,12 +123,16 @@ def _locator(base: type) -> type:
 #: The package's compiled sources: every file with an ``@kernel`` function, and every file such
 #: a function's code depends on. Add a file here when it gets compiled code.
 KERNEL_SOURCES = SourceSet([
-    _PACKAGE / "engines" / "kernels.py", _PACKAGE / "features.py", _PACKAGE / "rules.py",
+    # the kernels, by what they hold (engines/kernels.py gathers their names)
+    _PACKAGE / "engines" / "kernels.py", _PACKAGE / "engines" / "layout.py",
+    _PACKAGE / "engines" / "kernel_flows.py", _PACKAGE / "engines" / "periods.py",
+    _PACKAGE / "engines" / "env_steps.py",
+    _PACKAGE / "features.py", _PACKAGE / "rules.py",
     _PACKAGE / "budget_laws.py",
     # the laws the kernels compile (written once, also run by the reference and batched engines)
     _PACKAGE / "strategies" / "s1.py", _PACKAGE / "strategies" / "origin.py",
     _PACKAGE / "strategies" / "s2.py", _PACKAGE / "strategies" / "s4.py",
-    _PACKAGE / "strategies" / "base.py", _PACKAGE / "strategies" / "elementwise.py",
+    _PACKAGE / "strategies" / "base.py", _PACKAGE / "elementwise.py", _PACKAGE / "quantizer.py",
 ])
 
 

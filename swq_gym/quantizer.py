@@ -10,6 +10,11 @@ Decoding returns the box centre offset ``delta_j = E (2 i_j + 1 - N) / N``, so
 ``||d - delta|| <= E/N`` whenever ``||d|| <= E`` (equ_error_bound). Outside the box a real
 quantizer clips the index to the nearest edge box; :func:`encode` does so and reports it as a
 saturation, it never hides it.
+
+The laws of one axis, :func:`quantize` (equ_bound), :func:`box_centre` (equ_error_bound) and
+:func:`saturated`, are written once (``@law``, :mod:`swq_gym.elementwise`): :func:`encode` and
+:func:`decode_digits` call them on one row's numbers, the batched engine on arrays over rows and
+the compiled kernels compiled (tests/test_quantizer.py runs them all three ways).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from functools import lru_cache
 import numpy as np
 
 from ._types import FloatArray, IntArray
+from .elementwise import Elementwise, at_most, clip, floor, law
 from .errors import OptionError
 
 #: How a run's stop at the numerical floor of the quantizer range begins (``E < 1e-290``; every
@@ -40,6 +46,30 @@ def check_levels(N: int) -> int:
     return N
 
 
+@law
+def quantize(d: Elementwise, E: Elementwise, N: Elementwise) -> Elementwise:
+    """(equ_bound) on one axis: the segment index ``i = floor((clip(d) + E) N / (2E))`` of the
+    offset ``d = x_j - x^*_j``, with ``clip(d)`` into ``[-E, E]`` and ``i`` capped at ``N - 1``
+    (a real quantizer's edge boxes: outside the range the index is the nearest edge box's;
+    :func:`saturated` reports it). An int for one row, a float array (integer values) over
+    rows."""
+    return at_most(floor((clip(d, -E, E) + E) * (N / (2.0 * E))), N - 1)
+
+
+@law
+def box_centre(i: Elementwise, E: Elementwise, N: Elementwise) -> Elementwise:
+    """(equ_error_bound) on one axis: the centre offset of box ``i``, ``E (2 i + 1 - N) / N``
+    (within ``E / N`` of every offset of the box)."""
+    return E * (2.0 * i + 1.0 - N) / N
+
+
+@law
+def saturated(offset_norm: Elementwise, E: Elementwise) -> Elementwise:
+    """Whether the offset left the quantizer's range: ``||d||_inf > E`` (the box of
+    (equ_bound) does not hold it; :func:`quantize` clipped it)."""
+    return offset_norm > E
+
+
 @dataclass(frozen=True)
 class Encoded:
     digits: IntArray  # i_j, one per axis, in 0..N-1
@@ -55,15 +85,12 @@ def _powers(N: int, n: int) -> IntArray:
 
 
 def encode(offset: FloatArray, E: float, N: int) -> Encoded:
-    """Quantize ``offset = x - centre`` with range ``E``; clip and flag outside the box.
-
-    Plain-float arithmetic per axis (state vectors are short; numpy's per-call overhead would
-    dominate), the same operations as the vectorised formula in the module docstring.
-    """
+    """Quantize ``offset = x - centre`` with range ``E``: :func:`quantize` per axis (clipped
+    outside the box), the label, and :func:`saturated`. Plain-float arithmetic per axis (state
+    vectors are short; numpy's per-call overhead would dominate)."""
     if not (E > 0.0 and E < math.inf):
         raise OptionError(f"quantizer range E must be a positive finite number, got {E}")
     vals = offset.tolist() if isinstance(offset, np.ndarray) else [float(v) for v in offset]
-    scale = N / (2.0 * E)
     digits = []
     label, power, dmax = 1, 1, 0.0
     for v in vals:
@@ -72,22 +99,18 @@ def encode(offset: FloatArray, E: float, N: int) -> Encoded:
             raise OptionError(f"quantizer input has a non-finite entry: {vals}")
         if a > dmax:
             dmax = a
-        # clip to the box first (a real quantizer's edge boxes; no overflow far outside)
-        c = E if v > E else (-E if v < -E else v)
-        i = math.floor((c + E) * scale)
-        if i > N - 1:
-            i = N - 1
+        i = quantize(v, E, N)
         digits.append(i)
         label += i * power
         power *= N
-    return Encoded(np.array(digits, dtype=np.int64), label, dmax > E)
+    return Encoded(np.array(digits, dtype=np.int64), label, bool(saturated(dmax, E)))
 
 
 def decode_digits(digits: IntArray, E: float, N: int) -> FloatArray:
-    """Box-centre offset for the digits: ``E (2 i + 1 - N) / N``."""
-    return np.array([E * (2.0 * i + 1.0 - N) / N for i in digits.tolist()]) \
-        if isinstance(digits, np.ndarray) else \
-        E * (2.0 * np.asarray(digits, dtype=np.float64) + 1.0 - N) / N
+    """Box-centre offset for the digits: :func:`box_centre` per axis."""
+    if isinstance(digits, np.ndarray):
+        return np.array([box_centre(i, E, N) for i in digits.tolist()])
+    return box_centre(np.asarray(digits, dtype=np.float64), E, N)
 
 
 def label_to_digits(label: int, N: int, n: int) -> IntArray:

@@ -14,7 +14,7 @@ PKG = Path(__file__).resolve().parents[1] / "swq_gym"
 #: Layer of each top-level module or subpackage (DESIGN.md's table, lowest first). A module
 #: named ``cli`` anywhere is the command-line layer.
 LAYERS: list[tuple[str, ...]] = [
-    ("_types", "_cache", "_io", "errors", "_numba_cache", "paper"),  # foundations
+    ("_types", "_cache", "_io", "errors", "_numba_cache", "paper", "elementwise"),  # foundations
     ("model", "systems", "robustness"),  # model (robustness: perturbed copies of a model)
     ("timing", "scenarios", "flows", "matrices", "bounds", "quantizer", "features",
      "rules", "budget_laws"),  # time, flows

@@ -13,13 +13,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
+from swq_gym import elementwise
 from swq_gym._numba_cache import KERNEL_SOURCES
-from swq_gym.engines import batch, kernels
-from swq_gym.strategies import elementwise, origin, s1
+from swq_gym.engines import batch, periods
+from swq_gym.strategies import origin, s1
 
 LAW_NAMES = ["synchronous_range", "asynchronous_range", "continued_range", "centre_is_predictor",
              "s1_encoder_case", "s1_encoder_range", "s1_encoder_premise", "s1_decoder_case",
-             "s1_decoder_range", "case8_periods", "case8_start_range", "centre_modes"]
+             "s1_decoder_range", "case8_periods", "case8_start_range", "centre_modes",
+             "reset_predictor", "encoder_z_tilde", "case8_rebuild"]
 
 _COMPILED: dict[str, object] = {}
 
@@ -69,11 +71,11 @@ def test_every_law_is_marked_and_compiles_from_a_kernel_source() -> None:
 def test_the_engines_call_the_laws_themselves() -> None:
     """One definition: the batched engine and the kernels import the functions of s1.py."""
     for name in LAW_NAMES:
-        if name in ("synchronous_range", "asynchronous_range"):
-            continue  # reached through s1_encoder_range / s1_decoder_range / case8_start_range
+        if name in ("synchronous_range", "asynchronous_range", "continued_range"):
+            continue  # reached through s1_encoder_range / s1_decoder_range / case8_rebuild
         assert getattr(batch, name) is getattr(s1, name), name
-        assert getattr(kernels, name) is getattr(s1, name), name
-    src = open(kernels.__file__).read()
+        assert getattr(periods, name) is getattr(s1, name), name
+    src = open(periods.__file__).read()
     assert "g / N * E" not in src and "gam[3, mode, q] * eE" not in src  # no copy left
 
 

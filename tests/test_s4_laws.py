@@ -12,8 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
+from swq_gym import elementwise
 from swq_gym.engines import batch, kernels
-from swq_gym.strategies import elementwise, s4
+from swq_gym.strategies import s4
 from swq_gym.systems import resolve
 
 C = s4.s4_constants(resolve("A"), 5)

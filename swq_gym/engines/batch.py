@@ -61,13 +61,15 @@ import numpy as np
 from scipy.linalg import expm
 
 from .._types import FloatArray
+from ..elementwise import apply_map, stack_twice
 from ..errors import OptionError, ScheduleError, check_batch
 from ..flows import segments_of
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
-from ..quantizer import FLOOR_STOP
+from ..quantizer import FLOOR_STOP, box_centre, quantize, saturated
 from ..strategies.origin import (
     StepInfo,
+    case8_range,
     decoder_acks,
     decoder_case,
     encoder_case,
@@ -78,10 +80,12 @@ from ..strategies.origin import (
 )
 from ..strategies.s1 import (
     case8_periods,
+    case8_rebuild,
     case8_start_range,
     centre_is_predictor,
     centre_modes,
-    continued_range,
+    encoder_z_tilde,
+    reset_predictor,
     s1_decoder_case,
     s1_decoder_range,
     s1_encoder_case,
@@ -357,6 +361,8 @@ class BatchLoop:
                                   "encoder reads E_{k-n_max} from its ring (equ_Eke_ack_et)")
         else:
             self._law_tables(proto)
+            #: the Case 8 rebuild's factors (the scalar decoder's; origin.case8_range)
+            self.case8_factors = proto.dec.case8_factors
         self.modes0 = modes0.copy()
         self._alloc()
         self.reset()
@@ -526,15 +532,10 @@ class BatchLoop:
 
     # ------------------------------------------------------------------ quantizer
     def _quantize(self, off: FloatArray, E: FloatArray) -> tuple[FloatArray, np.ndarray]:
-        """(equ_bound): digits ``floor((clip(d) + E) N / 2E)`` capped at N-1; saturation flag.
-        The same operations as :func:`swq_gym.quantizer.encode`, per row."""
-        N = self.N
-        scale = N / (2.0 * E)
-        sat = _inf_norm(off) > E
-        c = np.minimum(np.maximum(off, -E), E)
-        digits = np.floor((c + E) * scale)
-        np.minimum(digits, N - 1, out=digits)
-        return digits, sat
+        """(equ_bound): the digits and the saturation flags, by the quantizer's laws
+        (:func:`~swq_gym.quantizer.quantize`, :func:`~swq_gym.quantizer.saturated`) on arrays
+        over rows."""
+        return quantize(off, E, self.N), saturated(_inf_norm(off), E)
 
     def _transmit(self, off: FloatArray, lost: np.ndarray) -> tuple[FloatArray, np.ndarray]:
         """Quantize ``off`` with E^e_k and send it: records ``sent_range``, ``enc_offset``,
@@ -546,9 +547,9 @@ class BatchLoop:
         return digits, self.delivered
 
     def _decode(self, digits: FloatArray, E: FloatArray) -> FloatArray:
-        """Box-centre offset ``E (2 i + 1 - N) / N`` (:func:`swq_gym.quantizer.decode_digits`)."""
-        N = self.N
-        return E * (2.0 * digits + 1.0 - N) / N
+        """Box-centre offset ``E (2 i + 1 - N) / N``: the law
+        :func:`~swq_gym.quantizer.box_centre` (equ_error_bound) on arrays over rows."""
+        return box_centre(digits, E, self.N)
 
     # ------------------------------------------------------------------ one period
     def step(self, lost: Any, mode: Any, switch_at: Any = None,
@@ -715,7 +716,7 @@ class BatchLoop:
                        (self.hist_pred, dpred))
         d_off = self._decode(digits, dE)
         self.dec_range, self.dec_centre = dE, dC
-        self.dec_pred = np.where(delivered, dC + d_off, dpred)
+        self.dec_pred = np.where(delivered, reset_predictor(dC, d_off), dpred)
         self.dec_q = np.where(delivered, mode, dq)
         self.dec_ack_prev = delivered
         # --- uniformity (bit-for-bit ranges and centres), controller reset
@@ -724,7 +725,8 @@ class BatchLoop:
         self.e = np.where(delivered, off + (eC - dC) - d_off, self.e)
         # --- ACK (S1Encoder.acknowledge)
         self.enc_ack = delivered
-        self.enc_pred = np.where(delivered, eC + self._decode(digits, eE), self.enc_pred)
+        self.enc_pred = np.where(delivered, reset_predictor(eC, self._decode(digits, eE)),
+                                 self.enc_pred)
         self.enc_q = np.where(delivered, mode, self.enc_q)
         # --- plant and predictor over the period
         n_inside, mode_end = self._inside_arrays(mode, inside)
@@ -744,14 +746,15 @@ class BatchLoop:
         new_C = xhat_e
         has_aux = np.zeros(self.B, dtype=bool)
         r7 = np.flatnonzero(~centre_is_predictor(case))
-        if r7.size:  # Cases 7-8: centre [I 0] z-tilde
+        if r7.size:  # Cases 7-8: centre [I 0] z-tilde (the law encoder_z_tilde over the rows)
             p7, q7 = mode[r7], q[r7]
-            pred7 = self.enc_pred[:, r7]
-            aux = np.where(self.enc_has_aux[r7], self.enc_aux[:, r7],
-                           np.concatenate([pred7, pred7]))
-            aux = self.T_cal.exact_rows(p7 * m + q7, aux)
+            aux = self.enc_aux[:, r7]
+            encoder_z_tilde(self.T_cal.T, p7 * m + q7, self.enc_has_aux[r7], aux,
+                            self.enc_pred[:, r7], np.empty_like(aux))
             self.enc_aux[:, r7] = aux
-            self.enc_aux_off[:, r7] = self.T_open.exact_rows(p7, off[:, r7])
+            aux_off = np.empty((n, r7.size))  # x - x-tilde evolves by e^{A_p tau_s}
+            apply_map(self.T_open.T, p7, off[:, r7], aux_off, True)
+            self.enc_aux_off[:, r7] = aux_off
             new_C = new_C.copy()
             new_C[:, r7] = aux[:n]
             has_aux[r7] = True
@@ -771,8 +774,8 @@ class BatchLoop:
                k_prev: np.ndarray, rebuilt: FloatArray, new_C: FloatArray) -> None:
         """Lemma 2 Case 8 (or Corollary 1's decoder Case 8) for rows ``r8`` from the ring
         history, as :meth:`S1Decoder._case8`: the laws :func:`~.strategies.s1.case8_periods`,
-        :func:`~.strategies.s1.case8_start_range`, :func:`~.strategies.s1.continued_range`,
-        :func:`~.strategies.s1.centre_modes` over the rows."""
+        :func:`~.strategies.s1.case8_start_range`, :func:`~.strategies.s1.centre_modes`,
+        :func:`~.strategies.s1.case8_rebuild` over the rows."""
         c, H = self.c, self.H
         p, q, s, kp = p_all[r8], dq[r8], ks[r8], k_prev[r8]
         nn, start_slot = case8_periods(kp, s, self.corollary, self.cor_n == "consistent")
@@ -783,15 +786,11 @@ class BatchLoop:
             Ev = case8_start_range(self.hist_range[hs, r8],
                                    _inf_norm(self.hist_centre[hs, :, r8].T),
                                    c.Gamma1[p, q], c.Gamma2[p, q], self.corollary)
-        start = self.hist_pred[start_slot % H, :, r8].T
-        z = np.concatenate([start, start])
+        z = np.empty((2 * self.n, r8.size))
+        stack_twice(self.hist_pred[start_slot % H, :, r8].T, z)
         a, b = centre_modes(p, q, self.dec_centre_mode == "consistent")
-        idx = a * self.m + b
-        G3 = c.Gamma3[p, q]
-        for j in range(int(nn.max())):
-            more = j < nn
-            Ev = np.where(more, continued_range(Ev, G3), Ev)
-            z = np.where(more, self.T_cal.exact_rows(idx, z), z)
+        Ev = case8_rebuild(Ev, c.Gamma3[p, q], nn, 0.0, self.T_cal.T, a * self.m + b, z,
+                           np.empty_like(z))
         rebuilt[r8] = Ev
         new_C[:, r8] = z[: self.n]
 
@@ -829,23 +828,19 @@ class BatchLoop:
     def _dec_law(self, case: np.ndarray, fs: np.ndarray, fl: np.ndarray, p: np.ndarray,
                  q: np.ndarray, E: FloatArray, nn: np.ndarray, ks: np.ndarray) -> FloatArray:
         """S2Decoder.law / S3Decoder.law; Case 8 from the ring history."""
-        c, m = self.c, self.m
+        m = self.m
         idx = (((case * 2 + fs) * 2 + fl) * m + p) * m + q
         out = self.dec_tab.reshape(-1)[idx] * E  # Cases 1, 2, 3, 6 by table (equ_Ekd_origin,
         # equ_Ekd_zero); Case 8 below, from the history
         r8 = np.flatnonzero(case == 8)
-        if r8.size:
+        if r8.size:  # the law case8_range (S2: Lambda^5 (Lambda^6)^n E_{k-n}; S3: Upsilon-hat
+            # xi-tilde etahat^n E_{k-n}) over the rows, from the ring of ranges
             p8, q8, n8 = p[r8], q[r8], nn[r8]
             for j in np.flatnonzero(n8 >= self.H - 1).tolist():
                 self._exhausted(int(r8[j]), int(n8[j]))
-            h = self.hist_range[ks[r8] % self.H, r8]
-            if self.kind == "s2":  # Lambda^5 (Lambda^6)^n E_{k-n}
-                v, mult = c.L5[p8, q8] * h, c.L6[p8, q8]
-            else:  # Upsilon-hat xi-tilde etahat^n E_{k-n}
-                v, mult = c.switch_lost[p8, q8] * h, c.decay.eta_hat[p8]
-            for j in range(int(n8.max())):
-                v = np.where(j < n8, mult * v, v)
-            out[r8] = v
+            first, step = self.case8_factors
+            out[r8] = case8_range(self.hist_range[ks[r8] % self.H, r8], first[p8, q8],
+                                  step[p8, q8], n8, 0.0)
         return out
 
     def _step_origin(self, lost: np.ndarray, mode: np.ndarray, at: np.ndarray,

@@ -97,9 +97,10 @@ def initial_rows(proto: BatchLoop, kind: int, n_float: int,
         I0[col] = 1
     I0[kn.ENC_ZOOM_AT] = I0[kn.DEC_LAST_DELIVERY] = -1  # S4-ET: none yet
     I0[kn.CTRL_MODE] = I0[kn.ENC_Q] = I0[kn.DEC_Q] = int(proto.modes0[0])
-    H0 = np.full((proto.H, 2 * n + 1), np.nan)
-    H0[0, 0] = proto.E0
-    H0[0, 1:] = 0.0
+    hist = kn.columns(kn.HIST_LAYOUT, n)
+    H0 = np.full((proto.H, hist["end"].start), np.nan)
+    H0[0, hist["range"]] = proto.E0
+    H0[0, hist["centre"]] = H0[0, hist["pred"]] = 0.0
     if kind == kn.KIND_S4_ET:  # the encoder's ring of ranges: E^e_0
         H0[0, kn.H_ENC_RANGE] = proto.E0
     return F0, I0, H0
@@ -165,9 +166,9 @@ class CompiledRows:
                       if kind == kn.KIND_S4_ET else "a Case 8 rebuild")
         self.modes0 = modes0.copy()
         self.F = np.zeros((B, self._F0.size))
-        self.AUX = np.zeros((B, 3 * n))
+        self.AUX = np.zeros((B, kn.columns(kn.AUX_LAYOUT, n)["end"].start))
         self.I = np.zeros((B, kn.N_INT), dtype=np.int32)
-        self.HIST = np.zeros((self.H, B, 2 * n + 1))
+        self.HIST = np.zeros((self.H, B, self._H0.shape[1]))
         self.OFFSET = np.zeros((n, B))
         #: threads that step the rows (1, a positive int or "auto": :mod:`.threads`) and the
         #: row ranges they take; rows are independent, so results do not depend on them

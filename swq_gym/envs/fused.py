@@ -220,7 +220,8 @@ class FusedAttackerRows(LazyPlans):
                                             opts.switching_spread)
         self.I0[WIDTH] = self.chunk + 1
         self.F = np.tile(self.F0, (B, 1))
-        self.AUX = np.zeros((B, 3 * n))  # Cases 7-8: z-tilde, the open-loop offset
+        # Cases 7-8: z-tilde, the open-loop offset
+        self.AUX = np.zeros((B, kn.columns(kn.AUX_LAYOUT, n)["end"].start))
         self.I = np.tile(self.I0, (B, 1))
         self.HIST = np.tile(self.H0[:, None, :], (1, B, 1))
         # the rows' switch events (see the module docstring), a few columns, grown as needed
@@ -501,11 +502,11 @@ class FusedAttackerRows(LazyPlans):
 
     @property
     def enc_range(self) -> FloatArray:
-        return self.F[:, 2 * self.n_x].copy()
+        return self.F[:, kn.float_columns(self.n_x)["enc_range"]][:, 0].copy()
 
     @property
     def dec_range(self) -> FloatArray:
-        return self.F[:, 3 * self.n_x + 1].copy()
+        return self.F[:, kn.float_columns(self.n_x)["dec_range"]][:, 0].copy()
 
     @property
     def k(self) -> np.ndarray:

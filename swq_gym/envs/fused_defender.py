@@ -440,11 +440,11 @@ class FusedDefenderRows:
 
     @property
     def enc_range(self) -> FloatArray:
-        return self.loops.F[: self.B, 2 * self.n_x].copy()
+        return self.loops.F[: self.B, kn.float_columns(self.n_x)["enc_range"]][:, 0].copy()
 
     @property
     def dec_range(self) -> FloatArray:
-        return self.loops.F[: self.B, 3 * self.n_x + 1].copy()
+        return self.loops.F[: self.B, kn.float_columns(self.n_x)["dec_range"]][:, 0].copy()
 
     @property
     def hist(self) -> FloatArray:

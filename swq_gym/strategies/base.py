@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .._types import FloatArray
+from ..elementwise import law, select
 from ..quantizer import label_bits
-from .elementwise import law, select
 
 
 @dataclass(frozen=True)

@@ -33,10 +33,10 @@ from typing import Any
 import numpy as np
 
 from .._types import FloatArray
+from ..elementwise import Elementwise, law, most, negate, select
 from ..model import SwitchedSystem
 from ..quantizer import decode, encode
 from .base import Decoded, Packet, PeriodFacts, floored
-from .elementwise import Elementwise, law, negate, select
 
 # ------------------------------------------------------------------ case selection (Table:case)
 # Truth values are combined with ``&`` and ``|`` (Python bools or boolean arrays, never ints),
@@ -118,6 +118,22 @@ def decoder_acks(k: Elementwise, ack_now: Elementwise,
     with ``ACK_{t_k}`` = packet ``k`` arrived; at ``k = 0`` the previous one is taken as 1 (no
     loss before the start). Written once for the scalar decoder and the batched engine."""
     return select(k > 0, ack_now, True), delivered
+
+
+@law
+def case8_range(E_switch: Elementwise, first: Elementwise, step: Elementwise, n: Elementwise,
+                floor: Elementwise) -> Elementwise:
+    """The lazy decoder's Case 8 range, rebuilt from its history: ``first * E^d_{k-n}`` (the
+    range at the switch's period), then ``n`` times ``step * v``, each floored (``range_floor``;
+    0: the paper's laws), in the encoder's order. Strategy 2: Lemma ``lemma4``, (equ_Ekd_origin)
+    Case 8, ``Lambda^5_pq (Lambda^6_pq)^n E^d_{k-n}``; Strategy 3: Lemma ``lemma5``,
+    (equ_Ekd_zero) Case 8, ``Upsilon-hat_pq xi-tilde_p etahat_p^n E^d_{k-n}`` (the factors:
+    ``S2Decoder.case8_factors``, ``S3Decoder.case8_factors``). Over rows, a row with a
+    shorter ``n`` keeps its value."""
+    v = floored(first * E_switch, floor)
+    for j in range(most(n)):
+        v = select(j < n, floored(step * v, floor), v)
+    return v
 
 
 @dataclass(frozen=True)
@@ -202,7 +218,11 @@ class OriginEncoder:
 
 
 class OriginDecoder:
-    """Base lazy decoder with the origin as its centre. Subclasses give ``law(info, hist)``."""
+    """Base lazy decoder with the origin as its centre. Subclasses give ``law(info)`` and
+    ``case8_factors``: the ``(first, step)`` factors of :func:`case8_range`, each (m, m) over
+    ``[p, q]``."""
+
+    case8_factors: tuple[FloatArray, FloatArray]
 
     range_floor = 0.0
 

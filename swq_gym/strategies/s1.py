@@ -30,18 +30,28 @@ Interpretation choices (docs/paper-mapping.md):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import minimize_scalar
 
 from .._types import FloatArray
+from ..elementwise import (
+    Elementwise,
+    apply_map,
+    copy_where,
+    law,
+    most,
+    negate,
+    select,
+    stack_twice,
+)
 from ..errors import OptionError, ScheduleError, check_choice
 from ..flows import abar, cal_A, cal_A_hat
 from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, decode_digits, encode
 from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
-from .elementwise import Elementwise, law, negate, select
 from .origin import decoder_case, encoder_case, synchronous
 
 GRID_POINTS = 401  # t-bar grid on the closed interval [0, tau_s]; refined by bounded Brent
@@ -278,6 +288,45 @@ def centre_modes(p: Elementwise, q: Elementwise,
     return select(consistent, p, q), select(consistent, q, p)
 
 
+@law
+def reset_predictor(centre: Elementwise, offset: Elementwise) -> Elementwise:
+    """(equ_pre_state) with (equ_xkd): at a delivered instant the controller's predictor is reset
+    to ``c_k = x^*_k + delta``, the side's centre plus the decoded box-centre offset (per axis;
+    the encoder's replica with its own centre and range, the decoder's with its own)."""
+    return centre + offset
+
+
+@law
+def encoder_z_tilde(maps: Any, index: Elementwise, had_aux: Elementwise, aux: Any,
+                    predictor: Any, scratch: Any) -> None:
+    """Lemma 1 (equ_xke), Cases 7-8, the auxiliary state of the proof: ``z-tilde(t_{k+1}) =
+    e^{calA_pq tau_s} z-tilde(t_k)``, from ``z-tilde = [I; I] xhat`` at the first asynchronous
+    instant (``had_aux`` false); the centre is ``[I 0] z-tilde(t_{k+1})``. Writes the new
+    ``z-tilde`` into ``aux`` (``scratch``: as wide, scratch space); ``maps[index]`` is
+    ``e^{calA_pq tau_s}`` (:func:`~swq_gym.elementwise.apply_map`'s table)."""
+    stack_twice(predictor, scratch)
+    copy_where(aux, scratch, had_aux)
+    apply_map(maps, index, scratch, aux, True)
+
+
+@law
+def case8_rebuild(E: Elementwise, gamma3: Elementwise, n: Elementwise, floor: Elementwise,
+                  maps: Any, index: Elementwise, z: Any, scratch: Any) -> Elementwise:
+    """Lemma 2 (equ_Ekd), (equ_xkd), Case 8 (Corollary 1's decoder Case 8 for S1-cor): from
+    the start range ``E`` (:func:`case8_start_range`) and ``z = [I; I] xhat(t_j)`` (the
+    predictor of :func:`case8_periods`' instant ``j``), ``n`` steps of :func:`continued_range`
+    (each floored: ``range_floor``, 0 for the paper's laws) and of ``z <- e^{calA_ab tau_s} z``
+    (:func:`centre_modes`, ``maps[index]``), in the encoder's order. Returns the range; the
+    centre is ``[I 0] z``, left in ``z``. Over rows, a row with a shorter ``n`` keeps its
+    values."""
+    for j in range(most(n)):
+        more = j < n
+        E = select(more, floored(continued_range(E, gamma3), floor), E)
+        apply_map(maps, index, z, scratch, more)
+        copy_where(scratch, z, True)
+    return E
+
+
 class S1Encoder:
     """Lemma 1's encoder: range ``E^e`` (``range``) and centre ``x^{e*}`` (``centre``).
 
@@ -312,6 +361,9 @@ class S1Encoder:
         self.last_offset: FloatArray = np.zeros(system.n_x)
         self.offset: FloatArray | None = None
         self.Ad_open = tuple(expm(mode.A * system.tau_s) for mode in system.modes)
+        #: the tables apply_map reads: e^{calA_pq tau_s} at p m + q, e^{A_p tau_s} at p
+        self.cal_maps = cal_maps(consts)
+        self.open_maps = np.array(self.Ad_open)
         self.last_delivered = False
         self.last_case = 0
         self.premise_ok = True
@@ -342,7 +394,8 @@ class S1Encoder:
         self.last_delivered = delivered
         if delivered:
             assert self.last_digits is not None
-            self.predictor = self.centre + decode_offset(self.last_digits, self.range, self.N)
+            self.predictor = reset_predictor(
+                self.centre, decode_offset(self.last_digits, self.range, self.N))
             self.controller_mode = mode
 
     # --- after the period -----------------------------------------------------------------
@@ -371,17 +424,27 @@ class S1Encoder:
         else:
             # Cases 7-8 (Corollary 1: also the first period after a switch at t_k with the
             # packet lost): centre = [I 0] z-tilde(t_{k+1}).
-            if self.aux is None:  # z-tilde(corner t_s) = [xhat; xhat] at the first async instant
-                self.aux = np.concatenate([self.predictor, self.predictor])
-            self.aux = c.Phi_cal[p_start][q] @ self.aux
-            self.offset = self.Ad_open[p_start] @ self.last_offset
-            new_centre, on_pred = self.aux[: self.system.n_x].copy(), False
+            n, m = self.system.n_x, self.system.n_modes
+            had = self.aux is not None
+            aux = self.aux.copy() if self.aux is not None else np.empty(2 * n)
+            encoder_z_tilde(self.cal_maps, p_start * m + q, had, aux, self.predictor,
+                            np.empty(2 * n))
+            self.aux = aux
+            self.offset = np.empty(n)  # x - x-tilde evolves by e^{A_p tau_s}
+            apply_map(self.open_maps, p_start, self.last_offset, self.offset, True)
+            new_centre, on_pred = self.aux[:n].copy(), False
         self.last_case = case
         self.range = floored(float(new_E), self.range_floor)
         self.centre = new_centre
         self.centre_is_predictor = on_pred
         self.predictor = xhat_next
         self.sync_prev = sync_next
+
+
+def cal_maps(consts: S1Constants) -> FloatArray:
+    """``e^{calA_pq tau_s}`` stacked at ``p m + q`` (the table of :func:`encoder_z_tilde` and
+    :func:`case8_rebuild`)."""
+    return np.array([M for row in consts.Phi_cal for M in row])
 
 
 def decode_offset(digits: np.ndarray, E: float, N: int) -> FloatArray:
@@ -426,6 +489,7 @@ class S1Decoder:
         self.hist_centre: dict[int, FloatArray] = {0: self.centre.copy()}
         self.hist_pred: dict[int, FloatArray] = {0: self.predictor.copy()}
         self.last_case = 0
+        self.cal_maps = cal_maps(consts)  # e^{calA_ab tau_s} at a m + b
 
     def _remember(self) -> None:
         k = self.k
@@ -447,7 +511,7 @@ class S1Decoder:
             self.delivered_prev = False
             return None
         offset = decode(packet.label, self.range, self.N, self.system.n_x)
-        c = self.centre + offset
+        c = reset_predictor(self.centre, offset)
         out = Decoded(c, packet.mode, offset)
         self.predictor = c  # xhat(t_k^+) = c_k (equ_pre_state)
         self.controller_mode = packet.mode
@@ -487,19 +551,18 @@ class S1Decoder:
     def _case8(self, k_prev: int, p: int, q: int, ks: int) -> tuple[float, FloatArray]:
         """The range and centre of Lemma 2's Case 8 (Corollary 1's decoder Case 8 for S1-cor),
         rebuilt from the history: :func:`case8_start_range` at the switch's period, then
-        :func:`continued_range` ``n`` times (:func:`case8_periods`; floored at each step like
-        the encoder), the centre ``[I 0] e^{calA_ab tau_s}^n [I; I] xhat(t_j)`` (equ_xkd,
+        :func:`case8_rebuild` (``n`` of :func:`case8_periods`; floored at each step like the
+        encoder), the centre ``[I 0] e^{calA_ab tau_s}^n [I; I] xhat(t_j)`` (equ_xkd,
         :func:`centre_modes`)."""
         corollary, fl = self.corollary, self.range_floor
         n, j = case8_periods(k_prev, ks, corollary, self.cor_n == "consistent")
         c = self.c
+        nx = self.system.n_x
         E = floored(case8_start_range(self.hist_range[ks], inf_norm(self.hist_centre[ks]),
                                       c.Gamma1[p, q], c.Gamma2[p, q], corollary), fl)
-        for _ in range(n):
-            E = floored(continued_range(E, c.Gamma3[p, q]), fl)
         a, b = centre_modes(p, q, self.decoder_centre == "consistent")
-        start = self.hist_pred[j]
-        z = np.concatenate([start, start])
-        for _ in range(n):
-            z = c.Phi_cal[a][b] @ z
-        return float(E), z[: self.system.n_x].copy()
+        z = np.empty(2 * nx)
+        stack_twice(self.hist_pred[j], z)
+        E = case8_rebuild(E, c.Gamma3[p, q], n, fl, self.cal_maps, a * self.system.n_modes + b,
+                          z, np.empty(2 * nx))
+        return float(E), z[:nx].copy()

@@ -32,14 +32,13 @@ from scipy.linalg import expm
 from .. import matrices as mx
 from .._cache import per_system
 from .._types import FloatArray
+from ..elementwise import Elementwise, law, select
 from ..errors import OptionError, check_choice
 from ..flows import cal_A
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
-from .base import floored
 from .decay import Decay, decay_constants
-from .elementwise import Elementwise, law, select
-from .origin import OriginDecoder, OriginEncoder, StepInfo
+from .origin import OriginDecoder, OriginEncoder, StepInfo, case8_range
 from .s1 import _max_over_tbar, _norm
 
 
@@ -207,6 +206,8 @@ class S2Decoder(OriginDecoder):
     def __init__(self, system: SwitchedSystem, consts: S2Constants, E0: float) -> None:
         super().__init__(system, consts.N, E0)
         self.c = consts
+        #: Case 8's factors (equ_Ekd_origin): Lambda^5_pq, then Lambda^6_pq per period
+        self.case8_factors = (consts.L5, consts.L6)
 
     def law(self, info: StepInfo) -> float:
         c, E, p, q = self.c, self.range, info.p, info.q
@@ -219,8 +220,6 @@ class S2Decoder(OriginDecoder):
         if info.case == 6:
             return float(c.L5[p, q] * E)
         # Case 8: Lambda^5 (Lambda^6)^n E_{k-n} (each step floored as the encoder's ranges)
-        fl = self.range_floor
-        v = floored(c.L5[p, q] * self.history[info.k - info.n], fl)
-        for _ in range(info.n):
-            v = floored(c.L6[p, q] * v, fl)
-        return float(v)
+        first, step = self.case8_factors
+        return float(case8_range(self.history[info.k - info.n], first[p, q], step[p, q], info.n,
+                                 self.range_floor))

@@ -30,9 +30,8 @@ from .._types import FloatArray
 from ..errors import check_choice
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
-from .base import floored
 from .decay import Decay, decay_constants
-from .origin import OriginDecoder, OriginEncoder, StepInfo
+from .origin import OriginDecoder, OriginEncoder, StepInfo, case8_range
 from .s1 import GRID_POINTS, _max_over_tbar, _norm
 
 
@@ -178,6 +177,10 @@ class S3Decoder(OriginDecoder):
     def __init__(self, system: SwitchedSystem, consts: S3Constants, E0: float) -> None:
         super().__init__(system, consts.N, E0)
         self.c = consts
+        m = system.n_modes
+        #: Case 8's factors (equ_Ekd_zero): Upsilon-hat_pq xi-tilde_p, then etahat_p per period
+        self.case8_factors = (consts.switch_lost, np.ascontiguousarray(np.broadcast_to(
+            np.asarray(consts.decay.eta_hat, dtype=np.float64)[:, None], (m, m))))
 
     def law(self, info: StepInfo) -> float:
         c, E, p, q = self.c, self.range, info.p, info.q
@@ -191,8 +194,6 @@ class S3Decoder(OriginDecoder):
             return float(c.U4[p, q] * E)
         # Case 8: Upsilon-hat_pq xi-tilde_p etahat_p^n E^d_{k-n}, in the encoder's order (each
         # step floored as the encoder's ranges)
-        fl = self.range_floor
-        v = floored(c.switch_lost[p, q] * self.history[info.k - info.n], fl)
-        for _ in range(info.n):
-            v = floored(c.decay.eta_hat[p] * v, fl)
-        return float(v)
+        first, step = self.case8_factors
+        return float(case8_range(self.history[info.k - info.n], first[p, q], step[p, q], info.n,
+                                 self.range_floor))

@@ -39,12 +39,7 @@ import numpy as np
 
 from .. import matrices as mx
 from .._types import FloatArray
-from ..errors import OptionError, check_choice
-from ..model import SwitchedSystem
-from ..quantizer import check_levels, decode, encode
-from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
-from .decay import Decay, decay_constants
-from .elementwise import (
+from ..elementwise import (
     Elementwise,
     at_least,
     at_most,
@@ -56,6 +51,11 @@ from .elementwise import (
     ring_write,
     select,
 )
+from ..errors import OptionError, check_choice
+from ..model import SwitchedSystem
+from ..quantizer import check_levels, decode, encode
+from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
+from .decay import Decay, decay_constants
 from .s1 import _norm
 
 

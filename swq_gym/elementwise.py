@@ -1,6 +1,6 @@
 """The few operations a law needs to be written once for one row and for ``B`` rows.
 
-A law in :mod:`swq_gym.strategies` is a function of numbers that returns numbers (DESIGN.md,
+A law (:mod:`swq_gym.strategies`, :mod:`swq_gym.quantizer`) is a function of numbers that returns numbers (DESIGN.md,
 "Laws once, engines many"). Written with these helpers, the same function runs on Python
 numbers (the reference :class:`~swq_gym.loop.ClosedLoop`, one row) and elementwise on numpy
 arrays over rows (:class:`~swq_gym.engines.batch.BatchLoop`): the arithmetic is the same IEEE
@@ -42,6 +42,22 @@ def floor_int(v: Elementwise) -> Elementwise:
     if isinstance(v, np.ndarray):
         return np.floor(v).astype(np.int64)
     return math.floor(v)
+
+
+def floor(v: Elementwise) -> Elementwise:
+    """``math.floor(v)``: an int for one row, a float array (``np.floor``) for rows, a float
+    compiled (``np.floor``); the same integer value every way."""
+    if isinstance(v, np.ndarray):
+        return np.floor(v)
+    return math.floor(v)
+
+
+def clip(v: Elementwise, low: Elementwise, high: Elementwise) -> Elementwise:
+    """``min(max(v, low), high)`` (``np.minimum(np.maximum(v, low), high)`` for arrays; NaN
+    stays NaN every way)."""
+    if isinstance(v, np.ndarray) or isinstance(low, np.ndarray):
+        return np.minimum(np.maximum(v, low), high)
+    return min(max(v, low), high)
 
 
 def at_least(v: Elementwise, low: int) -> Elementwise:
@@ -88,6 +104,40 @@ def ring_write(ring: Any, j: Elementwise, col: Elementwise, value: Elementwise,
         ring[j % H, col] = value
 
 
+def apply_map(maps: Any, index: Elementwise, src: Any, dst: Any, where: Elementwise) -> None:
+    """``dst = maps[index] @ src`` where ``where`` holds (else ``dst = src``): a matrix of a
+    stacked table ``maps`` (P, r, r) applied to a vector. One row: ``src`` and ``dst`` are (r,)
+    and ``@`` is the scalar core's BLAS call; rows: they are (r, R), ``index`` and ``where``
+    (R,), one BLAS call per row (``np.matmul`` over the stack: bit for bit the one-row call).
+    Compiled, ``maps`` is the kernels' transposed table (``maps[index, v, u] = M[u, v]``,
+    :func:`swq_gym.engines.kernels.s1_tables`), each output summed over ``v = 0, 1, ...`` in
+    order; ``src`` and ``dst`` must not overlap there."""
+    if src.ndim == 1:
+        if where:
+            dst[:] = maps[index] @ src
+        elif dst is not src:
+            dst[:] = src
+        return
+    y = np.matmul(maps[index], np.ascontiguousarray(src.T)[:, :, None])[:, :, 0].T
+    dst[:] = np.where(where, y, src)
+
+
+def copy_where(src: Any, dst: Any, where: Elementwise) -> None:
+    """``dst = src`` where ``where`` holds (per row, the last axis, for arrays over rows)."""
+    if src.ndim == 1 and not isinstance(where, np.ndarray):
+        if where:
+            dst[:] = src
+        return
+    np.copyto(dst, src, where=where)
+
+
+def stack_twice(v: Any, dst: Any) -> None:
+    """``dst = [v; v]`` (``v`` (n,) or (n, R), ``dst`` (2n,) or (2n, R))."""
+    n = v.shape[0]
+    dst[:n] = v
+    dst[n:] = v
+
+
 def most(n: Elementwise) -> int:
     """The largest count of a per-row count (itself for one row): how many times a masked
     loop runs."""
@@ -115,13 +165,14 @@ def law(fn: _L) -> _L:
 
 
 def _register(fn: Any) -> None:
-    from .._numba_cache import register_laws
+    from ._numba_cache import register_laws
 
     register_laws((fn,))
 
 
 def compiled_forms() -> None:
-    """Give :func:`select`, :func:`negate`, :func:`lookup`, :func:`floor_int`, :func:`at_least`,
+    """Give :func:`select`, :func:`negate`, :func:`lookup`, :func:`floor_int`, :func:`floor`,
+    :func:`clip`, :func:`apply_map`, :func:`copy_where`, :func:`stack_twice`, :func:`at_least`,
     :func:`at_most`, :func:`ring_read`, :func:`ring_write` and :func:`most` numba forms (their one-row branch) and make every :func:`law` callable
     from compiled code (numba's ``register_jitable``; LLVM inlines these small functions), so that the
     fused kernels call the laws themselves (:mod:`swq_gym.engines.kernels` calls this at import, before
@@ -158,6 +209,18 @@ def compiled_forms() -> None:
             return math.floor(v)
         return impl
 
+    @overload(floor)
+    def _floor(v: Any) -> Any:
+        def impl(v: Any) -> Any:  # pragma: no cover - compiled
+            return np.floor(v)
+        return impl
+
+    @overload(clip)
+    def _clip(v: Any, low: Any, high: Any) -> Any:
+        def impl(v: Any, low: Any, high: Any) -> Any:  # pragma: no cover - compiled
+            return min(max(v, low), high)
+        return impl
+
     @overload(at_least)
     def _at_least(v: Any, low: Any) -> Any:
         def impl(v: Any, low: Any) -> Any:  # pragma: no cover - compiled
@@ -184,6 +247,39 @@ def compiled_forms() -> None:
                 ring[j % ring.shape[0], col] = value
         return impl
 
+    @overload(apply_map)
+    def _apply_map(maps: Any, index: Any, src: Any, dst: Any, where: Any) -> Any:
+        def impl(maps: Any, index: Any, src: Any, dst: Any,
+                 where: Any) -> None:  # pragma: no cover - compiled
+            size = src.shape[0]
+            if where:
+                for u in range(size):
+                    acc = 0.0
+                    for v in range(size):
+                        acc += maps[index, v, u] * src[v]
+                    dst[u] = acc
+            else:
+                for u in range(size):
+                    dst[u] = src[u]
+        return impl
+
+    @overload(copy_where)
+    def _copy_where(src: Any, dst: Any, where: Any) -> Any:
+        def impl(src: Any, dst: Any, where: Any) -> None:  # pragma: no cover - compiled
+            if where:
+                for u in range(src.shape[0]):
+                    dst[u] = src[u]
+        return impl
+
+    @overload(stack_twice)
+    def _stack_twice(v: Any, dst: Any) -> Any:
+        def impl(v: Any, dst: Any) -> None:  # pragma: no cover - compiled
+            n = v.shape[0]
+            for u in range(n):
+                dst[u] = v[u]
+                dst[n + u] = v[u]
+        return impl
+
     @overload(most)
     def _most(n: Any) -> Any:
         def impl(n: Any) -> Any:  # pragma: no cover - compiled
@@ -197,5 +293,6 @@ def compiled_forms() -> None:
 
 _COMPILED_FORMS = False
 
-__all__ = ["LAWS", "Elementwise", "at_least", "at_most", "compiled_forms", "floor_int", "law",
-           "lookup", "most", "negate", "ring_read", "ring_write", "select"]
+__all__ = ["LAWS", "Elementwise", "apply_map", "at_least", "at_most", "clip", "compiled_forms",
+           "copy_where", "floor", "floor_int", "law", "lookup", "most", "negate", "ring_read",
+           "ring_write", "select", "stack_twice"]
