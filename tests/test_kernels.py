@@ -103,7 +103,8 @@ def test_all_compiled_code_lives_in_the_kernel_sources() -> None:
     found = [f for f in found if not f[2].startswith("numba")]
     files = {importlib.import_module(src).__file__ for _, _, src in found}
     assert found and all(f in KERNEL_SOURCES for f in files), (files, KERNEL_SOURCES.files)
-    assert {"swq_gym.engines.kernels", "swq_gym.features"} <= {src for _, _, src in found}
+    assert {"swq_gym.engines.periods", "swq_gym.engines.env_steps", "swq_gym.engines.layout",
+            "swq_gym.engines.kernel_flows", "swq_gym.features"} <= {src for _, _, src in found}
 
 
 def test_flow_tables_reject_non_finite_generators() -> None:

@@ -47,6 +47,7 @@ from .layout import (
     BLOCKED,
     C_DEC_RANGE,
     C_ENC_RANGE,
+    C_X,
     CTRL_MODE,
     D_BLOCKED,
     D_DELIVERED,
@@ -196,6 +197,25 @@ def _budget_left(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
 
 
 @kernel(inline=True)
+def _budget_features(obs: np.ndarray, i: int, j: int, fd: bool, run_max: int, sleep_min: int,
+                     b1: float, b2: float, b3: float, b4: float) -> int:  # pragma: no cover
+    """The budget features of :func:`_budget_left` that the budget has into ``obs[i, j:]``:
+    frequency and duration tokens (``fd``), run left (``run_max > 0``), sleep left
+    (``sleep_min >= 0``), in that order; returns the next column."""
+    if fd:
+        obs[i, j] = b1
+        obs[i, j + 1] = b2
+        j += 2
+    if run_max > 0:
+        obs[i, j] = b3
+        j += 1
+    if sleep_min >= 0:
+        obs[i, j] = b4
+        j += 1
+    return j
+
+
+@kernel(inline=True)
 def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa: E741
                  ipar: np.ndarray, obs: np.ndarray) -> None:  # pragma: no cover - compiled
     """Row ``i``'s observation (``AttackerFullObs`` / ``AttackerChannelObs``) and whether
@@ -215,23 +235,14 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
     if ipar[I_OBS] == 0:  # full
         scale = fpar[F_SCALE]
         for a in range(n):
-            obs[i, j] = log_scaled(F[i, a], scale)
+            obs[i, j] = log_scaled(F[i, column(n, C_X) + a], scale)
             j += 1
         j = _onehot(obs, i, j, I[i, PLANT], m)
         j = _onehot(obs, i, j, I[i, CTRL_MODE], m)
         obs[i, j] = range_feature(F[i, column(n, C_ENC_RANGE)])
         obs[i, j + 1] = range_feature(F[i, column(n, C_DEC_RANGE)])
         j += 2
-        if fd:
-            obs[i, j] = b1
-            obs[i, j + 1] = b2
-            j += 2
-        if run_max > 0:
-            obs[i, j] = b3
-            j += 1
-        if sleep_min >= 0:
-            obs[i, j] = b4
-            j += 1
+        j = _budget_features(obs, i, j, fd, run_max, sleep_min, b1, b2, b3, b4)
         obs[i, j] = since_switch(k, tau, F[i, base + E_LAST_T], fpar[F_DWELL])
         obs[i, j + 1] = float(I[i, JAMMING])
         obs[i, j + 2] = float(I[i, SAT])
@@ -249,16 +260,7 @@ def _observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray,  # noqa
         else:
             obs[i, j] = since_feature(float(k - la), fpar[F_LOGH])
         j += 1
-        if fd:
-            obs[i, j] = b1
-            obs[i, j + 1] = b2
-            j += 2
-        if run_max > 0:
-            obs[i, j] = b3
-            j += 1
-        if sleep_min >= 0:
-            obs[i, j] = b4
-            j += 1
+        j = _budget_features(obs, i, j, fd, run_max, sleep_min, b1, b2, b3, b4)
         obs[i, j] = time
         j += 1
 
@@ -294,10 +296,13 @@ def _quadratic_cost(i: int, F: FloatArray, n: int, par: FloatArray, q0: int,
     """``min(x' Q x, clip)`` of row ``i``'s state (``Q`` row-major in ``par[q0:]``), NaN or huge
     entries as ``-1e100`` (:func:`swq_gym.envs.rows.quadratic`; the quadratic reward terms)."""
     qf = 0.0
+    cx = column(n, C_X)
     for a in range(n):
-        xa = min(max(F[i, a], -1e100), 1e100) if F[i, a] == F[i, a] else -1e100
+        va = F[i, cx + a]
+        xa = min(max(va, -1e100), 1e100) if va == va else -1e100
         for b in range(n):
-            xb = min(max(F[i, b], -1e100), 1e100) if F[i, b] == F[i, b] else -1e100
+            vb = F[i, cx + b]
+            xb = min(max(vb, -1e100), 1e100) if vb == vb else -1e100
             qf += xa * par[q0 + a * n + b] * xb
     return qf if qf <= clip else clip
 
@@ -533,7 +538,7 @@ def _defender_observe_row(i: int, F: FloatArray, I: np.ndarray, fpar: FloatArray
     else:  # full
         scale = dpar[DP_SCALE]
         for a in range(n):
-            dobs[i, j] = log_scaled(F[i, a], scale)
+            dobs[i, j] = log_scaled(F[i, column(n, C_X) + a], scale)
             j += 1
     j = _onehot(dobs, i, j, plant, m)
     j = _onehot(dobs, i, j, demand, m)

@@ -15,12 +15,15 @@ from scipy.linalg import expm
 from .._numba_cache import kernel
 from .._types import FloatArray
 from .layout import (
+    C_E,
+    C_X,
     FP_H,
     FP_TAU,
     IP_DEGREE,
     IP_L,
     IP_M,
     IP_N,
+    column,
 )
 
 
@@ -198,9 +201,10 @@ def _flow_period(i: int, F: FloatArray, S: FloatArray, q: int, mode: int, nins: 
     back: it is held). Scratch rows 6, 7, 9, 10 of ``S``."""
     n, m = ipar[IP_N], ipar[IP_M]
     n2 = 2 * n
-    for j in range(n):
-        S[6, j] = F[i, j]
-        S[6, n + j] = F[i, n + j]
+    cx, ce = column(n, C_X), column(n, C_E)
+    for j in range(n):  # [x; e] (or [x; u])
+        S[6, j] = F[i, cx + j]
+        S[6, n + j] = F[i, ce + j]
     if nins == 0:  # the tabulated period map
         _matvec(mats, o_flow + mode * m + q, n2, S, 6, 0, S, 7, 0)
     else:  # a switch inside: the segments (zero-length ones skipped), in order
@@ -217,7 +221,7 @@ def _flow_period(i: int, F: FloatArray, S: FloatArray, q: int, mode: int, nins: 
         for u in range(n2):
             S[7, u] = S[6, u]
     for j in range(n):
-        F[i, j] = S[7, j]
+        F[i, cx + j] = S[7, j]
     if write_e:
         for j in range(n):
-            F[i, n + j] = S[7, n + j]
+            F[i, ce + j] = S[7, n + j]

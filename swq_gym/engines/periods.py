@@ -240,13 +240,28 @@ def _quantize(i: int, F: FloatArray, I: np.ndarray, S: FloatArray,  # noqa: E741
 
 
 @kernel(inline=True)
+def _encode_state(i: int, F: FloatArray, I: np.ndarray, S: FloatArray,  # noqa: E741
+                  eE: float, N: float, n: int, lost: bool) -> bool:  # pragma: no cover
+    """The origin-centred encoder at ``t_k`` (S2-S4, ``x^{e*} = 0``): the offset is ``x(t_k)``
+    itself, into ``S[0]``, quantized (:func:`_quantize`); records whether packet ``k`` is
+    delivered and returns it."""
+    cx = column(n, C_X)
+    for j in range(n):
+        S[0, j] = F[i, cx + j]
+    _quantize(i, F, I, S, eE, N, n, column(n, C_SENT_RANGE))
+    delivered = not lost
+    I[i, DELIVERED] = 1 if delivered else 0
+    return delivered
+
+
+@kernel(inline=True)
 def _stop_rules(i: int, F: FloatArray, I: np.ndarray, n: int,  # noqa: E741
                 new_E: float, thr: float, k: int,
                 cStopv: int) -> float:  # pragma: no cover - compiled
     """The stop rules of :meth:`swq_gym.loop.ClosedLoop.step` at ``t_{k+1}`` (divergence,
     range overflow, range underflow of the encoder's new range), unless the row has stopped
     already; returns ``||x(t_{k+1})||_inf``."""
-    xn = _inf2(F, i, 0, n)
+    xn = _inf2(F, i, column(n, C_X), n)
     if I[i, STOP] == STOP_NONE:
         if not xn <= thr:
             I[i, STOP] = STOP_DIVERGED
@@ -504,20 +519,15 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
     kind = ipar[I_KIND]
     N, thr = fpar[FP_N], fpar[FP_THRESHOLD]
     # the columns (FLOAT_LAYOUT): x, e (S3: u), the ranges, sent, stop value, pending
-    cx, ce = column(n, C_X), column(n, C_E)
+    ce = column(n, C_E)
     cEe, cEd = column(n, C_ENC_RANGE), column(n, C_DEC_RANGE)
-    cSent, cStopv = column(n, C_SENT_RANGE), column(n, C_STOP_VALUE)
-    cPend = column(n, C_ENC_PENDING)
+    cStopv, cPend = column(n, C_STOP_VALUE), column(n, C_ENC_PENDING)
     k = I[i, PERIOD]
     if at:
         I[i, LAST_SWITCH_PERIOD] = k
     eE = F[i, cEe]
     # --- encoder at t_k: quantize x itself (OriginEncoder.encode)
-    for j in range(n):
-        S[0, j] = F[i, cx + j]
-    _quantize(i, F, I, S, eE, N, n, cSent)
-    delivered = not lost
-    I[i, DELIVERED] = 1 if delivered else 0
+    delivered = _encode_state(i, F, I, S, eE, N, n, lost)
     # --- decoder (OriginDecoder.receive / _advance)
     adv = k > 0
     q = I[i, DEC_Q]
@@ -683,15 +693,11 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
     E0, fl = gam[0, 0, G_S4_E0], gam[0, 0, G_S4_FLOOR]
     cx, ce = column(n, C_X), column(n, C_E)
     cEe, cEd = column(n, C_ENC_RANGE), column(n, C_DEC_RANGE)
-    cSent, cStopv = column(n, C_SENT_RANGE), column(n, C_STOP_VALUE)
+    cStopv = column(n, C_STOP_VALUE)
     k = I[i, PERIOD]
     eE = F[i, cEe]
     # --- encoder at t_k: quantize x itself (S4*Encoder.encode)
-    for j in range(n):
-        S[0, j] = F[i, cx + j]
-    _quantize(i, F, I, S, eE, N, n, cSent)
-    delivered = not lost
-    I[i, DELIVERED] = 1 if delivered else 0
+    delivered = _encode_state(i, F, I, S, eE, N, n, lost)
     # --- decoder (S4TTDecoder.receive / S4ETDecoder.observe_mode, .receive)
     E = F[i, cEd]
     if et:  # BatchLoop._et_receive

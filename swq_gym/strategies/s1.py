@@ -156,9 +156,12 @@ def s1_constants(system: SwitchedSystem, N: int, gamma1_factor: str = "lemma") -
 # ------------------------------------------------------------------ the laws, each written once
 # Functions of numbers (DESIGN.md, "Laws once, engines many"). Each runs on one row's Python
 # numbers (S1Encoder / S1Decoder), elementwise on numpy arrays over rows (BatchLoop._step_s1) and
-# compiled into the fused kernel (kernels.s1_period, through .elementwise's numba forms). The
-# engines keep only the linear algebra (the predictor and z-tilde maps, the quantizer's digits)
-# and the choice of which rows to evaluate; tests/test_s1_laws.py runs each law all three ways.
+# compiled into the fused kernel (engines.periods.s1_period, through swq_gym.elementwise's numba
+# forms). The centre updates (reset_predictor, encoder_z_tilde, case8_rebuild) apply their maps
+# through elementwise.apply_map, whose three forms are each engine's product (BLAS per row; the
+# kernels' in-order loop); the engines keep the predictor step, the period map and the choice
+# of which rows to evaluate. tests/test_s1_laws.py and tests/test_laws_once.py run each law all
+# three ways.
 
 
 @law
