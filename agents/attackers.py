@@ -184,13 +184,15 @@ class SearchAttacker(ScriptedPolicy):
     CANDIDATES = SEARCH_CANDIDATES
     PLANS = ("episode", "portfolio", "receding")
 
-    def __init__(self, horizon: int = 8, objective: str = "growth", beam: int | None = None,
+    def __init__(self, horizon: int | None = None, objective: str = "growth",
+                 beam: int | None = None,
                  plan: str = "episode", candidates: tuple[str, ...] | None = None,
                  effort: Any = "default", seeds: Any = None) -> None:
         super().__init__()
-        from swq_gym.adversary.search import SearchPolicy
+        from swq_gym.adversary.search import RECEDING_HORIZON, SearchPolicy
         from swq_gym.adversary.yardstick import resolve_effort
 
+        horizon = RECEDING_HORIZON if horizon is None else horizon
         if plan not in self.PLANS:
             raise ValueError(f"search attacker: plan must be one of {self.PLANS}, got "
                              f"{plan!r}")

@@ -24,6 +24,10 @@ from ..timing import Budget, SwitchingSignal
 from .exhaustive import check_objective, exhaustive
 from .rollout import Period, Rows, fresh_rows, periods_of
 
+#: The receding search's look-ahead (periods), one default for every user of it: the defender
+#: env's and the duel's ``search`` opponent, ``agents``' ``plan="receding"``/``"portfolio"``.
+RECEDING_HORIZON = 6
+
 
 class Shadow:
     """One closed loop, its budget state and its period counter, stepped with given jams."""
@@ -62,7 +66,8 @@ class SearchPolicy:
     the same ``tol``: an attacker indifferent over its look-ahead keeps its budget for later,
     instead of spending it on differences of rounding size."""
 
-    def __init__(self, horizon: int = 8, objective: str = "growth", beam: int | None = None,
+    def __init__(self, horizon: int = RECEDING_HORIZON, objective: str = "growth",
+                 beam: int | None = None,
                  max_leaves: int | None = None, tol: float = 1e-3) -> None:
         if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
             raise OptionError(f"search attacker: horizon must be a positive integer, got "

@@ -139,11 +139,12 @@ class SearchAttack:
     that jams now beats the best that does not. Runs the reference loop per row (about
     ``2**horizon`` loop steps per decision at most): keep ``horizon`` small."""
 
-    def __init__(self, horizon: int = 6, objective: str = "growth",
+    def __init__(self, horizon: int | None = None, objective: str = "growth",
                  beam: int | None = None) -> None:
-        from ..adversary.search import SearchPolicy
+        from ..adversary.search import RECEDING_HORIZON, SearchPolicy
 
-        self.policy = SearchPolicy(horizon, objective, beam)
+        self.policy = SearchPolicy(RECEDING_HORIZON if horizon is None else horizon, objective,
+                                   beam)
 
     def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
         from ..adversary.rollout import LoopRows, clone_loop, periods_of

@@ -41,7 +41,7 @@ class SearchOpponent:
 
     name = "search"
 
-    def __init__(self, horizon: int = 4) -> None:
+    def __init__(self, horizon: int | None = None) -> None:
         from ..envs.opponents import SearchAttack
 
         self.opponent = SearchAttack(horizon=horizon)
