@@ -72,8 +72,8 @@ from ..strategies.origin import (
     StepInfo,
     encoder_case,
     encoder_premise,
-    fresh_after,
     first_lost,
+    fresh_after,
     synchronous,
 )
 from ..systems import resolve
@@ -160,7 +160,7 @@ def _merge(rows: dict[str, np.ndarray], st: dict[str, np.ndarray]
     same set of admissible continuations and the same factors); a float budget state is taken
     at its largest member (they differ only by rounding; the larger is the more permissive)."""
     bits = ("q", "ack_now", "ack_prev", "sync_prev", "fresh")
-    cols = [rows[b].astype(np.float64) for b in bits]
+    cols: list[np.ndarray] = [rows[b].astype(np.float64) for b in bits]
     gap = rows["v_l"] - rows["v_d"]
     cols.append(np.round(np.nan_to_num(gap, nan=-1e300, posinf=1e300, neginf=-1e300), 9))
     names = sorted(st)
@@ -215,12 +215,12 @@ def _s3_dp(system: SwitchedSystem, N: int, K: int, switching: SwitchingSignal,
         mode_end = int(inside[k][-1][1]) if n_in else mode_start
         # branch: packet k delivered (jam False) or lost (jam True)
         R = rows["v_d"].size
-        jam = np.repeat(np.array(choices), R)
+        jam: np.ndarray = np.repeat(np.array(choices, dtype=bool), R)
         idx = np.tile(np.arange(R), len(choices))
         r = {k2: v[idx] for k2, v in rows.items()}
         s = {k2: v[idx] for k2, v in st.items()}
         # period k-1 jammed (packet k-1 lost); nothing is jammed before t_0
-        jamming = ~r["ack_now"] if k > 0 else np.zeros(idx.size, dtype=bool)
+        jamming = np.logical_not(r["ack_now"]) if k > 0 else np.zeros(idx.size, dtype=bool)
         if budget is not None:
             keep = np.flatnonzero(budget.allowed_with(s, jamming, tau) | ~jam)
             r = {k2: v[keep] for k2, v in r.items()}
