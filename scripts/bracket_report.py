@@ -109,11 +109,14 @@ def bracket_rows(cfg: dict[str, Any], n_signals: int, effort: str) -> list[dict[
         tb = time.perf_counter() - t0
         free = simulate(sysm, cfg["strategy"], cfg["N"], t_end=K * tau, switching=sw,
                         **cfg["options"])
-        free_damage = math.log(inf_norm(free.x[K]) / inf_norm(free.x[0]))
+        # a run stopped early (the range underflowed) is judged where it stopped, as the
+        # falsifier does
+        k_end = free.n_steps if free.stop_reason else K
+        free_damage = math.log(inf_norm(free.x[k_end]) / inf_norm(free.x[0]))
         rows.append({"signal": name, "K": K, "best": y.value, "best_start": y.start,
                      "best_jams": y.jams, "yardstick_seconds": ty, "bound": b.value,
                      "gap": None if b.value is None else b.value - y.value,
-                     "attack_free_damage": free_damage, "attack_free_bound": b.attack_free,
+                     "attack_free_damage": free_damage, "attack_free_stop": free.stop_reason, "attack_free_bound": b.attack_free,
                      "closed_form": b.closed_form, "bound_seconds": tb, "states": b.states,
                      "why": b.derivation if b.value is None else "", "notes": b.notes,
                      "derivation": b.derivation})
@@ -170,7 +173,10 @@ def render(results: list[dict[str, Any]], effort: str, seconds: float) -> str:
         L.append("")
         for w in sorted(whys):
             L += [f"No bound: {w}.", ""]
-        notes = sorted({n for r in res["rows"] for n in r["notes"]})
+        notes = sorted({n for r in res["rows"] for n in r["notes"]}
+                       | {f"the attack-free run stopped early ({r['attack_free_stop']}); its "
+                          "damage is taken where it stopped" for r in res["rows"]
+                          if r["attack_free_stop"]})
         for n in notes:
             L += [f"- {n}"]
         if notes:
