@@ -202,7 +202,7 @@ def main() -> None:
     ap.add_argument("--examples", default="BCA")
     a = ap.parse_args()
     t0 = time.perf_counter()
-    results = []
+    results: list[dict[str, Any]] = []
     for ex in a.examples:
         for cfg in settings(ex, Path(a.designs)):
             if "why" in cfg:

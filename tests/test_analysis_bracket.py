@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -26,7 +27,7 @@ from swq_gym.timing import SwitchingSignal
 
 DESIGNS = Path(__file__).resolve().parents[1] / "docs" / "designs"
 #: the certified settings of docs/design.md (study_design), on a shorter horizon
-CERTIFIED = {
+CERTIFIED: dict[str, dict[str, Any]] = {
     "B": {"N": 5, "tau_d": 2.0, "budget": make_budget(tau_D=1.4, T=3.5, n0=1.0, kappa=0.5),
           "K": 90},
     "B-intermittent": {"N": 5, "tau_d": 2.0, "budget": make_budget(n_min=10, n_max=4),
@@ -56,6 +57,11 @@ def test_bound_is_above_every_schedule_we_can_try(name: str) -> None:
         masks.append(automaton_mask(budget, tau, K, lambda k, j: True))  # greedy
         y = strongest(setting, K, effort="quick")
         masks.append(y.jam)
+        arg = b.extras["range_maximiser"]
+        masks.append(arg)  # the DP's own maximiser: admissible, and it attains the bound
+        tr = simulate(sysm, "S3", cfg["N"], t_end=K * tau, switching=sw,
+                      dos=np.concatenate([arg, [False]]), **_opts(ex))
+        assert math.log(tr.enc_range[K] / tr.enc_range[0]) == pytest.approx(b.value, abs=1e-9)
         sc = score_masks(setting, np.array(masks), engine="batched")
         assert sc.admissible.all()
         assert np.all(sc.growth <= b.value + 1e-9), (sname, float(sc.growth.max()), b.value)
@@ -81,7 +87,8 @@ def test_attack_free_bound_is_the_range_the_simulator_reaches(name: str) -> None
 
 def test_bound_is_the_exact_maximum_of_the_range_over_every_admissible_mask() -> None:
     """Brute force over all 2^K masks of a short horizon with a switch inside a period and a
-    permissive budget: the DP's maximum equals the largest simulated range at t_K."""
+    permissive budget: the DP's maximum equals the largest simulated range at t_K, and the DP's
+    maximiser is admissible and reaches it."""
     sysm = get("B")
     K, N = 11, 5
     sw = SwitchingSignal(0, np.array([0.43]), np.array([1]))
@@ -98,6 +105,11 @@ def test_bound_is_the_exact_maximum_of_the_range_over_every_admissible_mask() ->
         tr = simulate(sysm, "S3", N, t_end=K * sysm.tau_s, switching=sw, dos=lost, **opts)
         best = max(best, math.log(tr.enc_range[K] / tr.enc_range[0]))
     assert b.value == pytest.approx(best, abs=1e-9)
+    arg = b.extras["range_maximiser"]
+    assert score_masks(setting, arg[None, :], engine="batched").admissible[0]
+    tr = simulate(sysm, "S3", N, t_end=K * sysm.tau_s, switching=sw,
+                  dos=np.concatenate([arg, [False]]), **opts)
+    assert math.log(tr.enc_range[K] / tr.enc_range[0]) == pytest.approx(best, abs=1e-9)
 
 
 def test_unrestricted_budget_bounds_more_and_e0_shifts_the_bound() -> None:

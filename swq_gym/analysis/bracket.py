@@ -115,7 +115,9 @@ class Bound:
     ``method``: ``"dp"`` (exact maximum of the range law by dynamic programming) or ``None``;
     ``closed_form``: the theorem's own estimate (the proof of ``thm1_zero``), for comparison;
     ``attack_free``: the same bound for the schedule with no jam (its range law's value);
-    ``states``: the largest number of DP states at one period; ``notes``: findings."""
+    ``states``: the largest number of DP states at one period; ``notes``: findings;
+    ``extras["range_maximiser"]``: a schedule (per-period jams) whose range at ``t_K`` attains
+    the bound (an attack in its own right: its damage is a lower bound on the worst case)."""
 
     value: float | None
     derivation: str
@@ -128,10 +130,12 @@ class Bound:
     extras: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
+        extras = {k: (v.astype(int).tolist() if isinstance(v, np.ndarray) else v)
+                  for k, v in self.extras.items()}
         return {"value": self.value, "derivation": self.derivation,
                 "premises": list(self.premises), "method": self.method,
                 "closed_form": self.closed_form, "attack_free": self.attack_free,
-                "states": self.states, "notes": list(self.notes), **self.extras}
+                "states": self.states, "notes": list(self.notes), **extras}
 
 
 def _factor_table(enc: Any, m: int) -> tuple[np.ndarray, np.ndarray]:
@@ -154,11 +158,12 @@ def _factor_table(enc: Any, m: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _merge(rows: dict[str, np.ndarray], st: dict[str, np.ndarray]
-           ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+           ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
     """Rows with the same future (automaton bits, budget state to 1e-9, and the pending
     lost/delivered difference) merged: the largest ``log E`` kept (exact: such rows have the
     same set of admissible continuations and the same factors); a float budget state is taken
-    at its largest member (they differ only by rounding; the larger is the more permissive)."""
+    at its largest member (they differ only by rounding; the larger is the more permissive).
+    Also returns the row kept for each group (the best: its path attains the group's value)."""
     bits = ("q", "ack_now", "ack_prev", "sync_prev", "fresh")
     cols: list[np.ndarray] = [rows[b].astype(np.float64) for b in bits]
     gap = rows["v_l"] - rows["v_d"]
@@ -170,9 +175,8 @@ def _merge(rows: dict[str, np.ndarray], st: dict[str, np.ndarray]
     uniq, inv = np.unique(key, axis=0, return_inverse=True)
     inv = inv.reshape(-1)
     n = uniq.shape[0]
-    order = np.argsort(-rows["v_d"], kind="stable")
-    first = np.full(n, -1, dtype=np.int64)
-    first[inv[order[::-1]]] = order[::-1]  # the best row of each group (last write wins)
+    o = np.lexsort((-rows["v_d"], inv))  # by group, the best first
+    first = o[np.concatenate(([0], np.flatnonzero(np.diff(inv[o])) + 1))]
     out = {b: rows[b][first] for b in bits}
     vd = np.full(n, -np.inf)
     np.maximum.at(vd, inv, rows["v_d"])
@@ -187,15 +191,16 @@ def _merge(rows: dict[str, np.ndarray], st: dict[str, np.ndarray]
             st2[nm] = b
         else:
             st2[nm] = a[first]
-    return out, st2
+    return out, st2, first
 
 
 def _s3_dp(system: SwitchedSystem, N: int, K: int, switching: SwitchingSignal,
            budget: Budget | None, options: dict[str, Any], max_states: int, attack: bool = True
-           ) -> tuple[float, int, int, Any]:
+           ) -> tuple[float, int, int, Any, np.ndarray]:
     """``(max log E_K / E_0, largest state count, branches dropped outside Lemma 5's
-    premises, the encoder)``: the DP of the module docstring (``attack=False``: every packet
-    delivered, the attack-free run through the same functions)."""
+    premises, the encoder, a schedule attaining the maximum)``: the DP of the module
+    docstring (``attack=False``: every packet delivered, the attack-free run through the same
+    functions)."""
     enc, _, _ = build_strategy("S3", system, N, 1.0, **options)
     m, tau = system.n_modes, system.tau_s
     fd, fl = _factor_table(enc, m)
@@ -209,6 +214,8 @@ def _s3_dp(system: SwitchedSystem, N: int, K: int, switching: SwitchingSignal,
     st = budget.init_state(1) if budget is not None else {}
     peak, dropped = 1, 0
     choices = (False, True) if attack else (False,)
+    parents: list[np.ndarray] = []  # per period: each kept row's parent row and its jam
+    jams: list[np.ndarray] = []
     for k in range(K):
         n_in = len(inside[k])
         mode_start = int(mode_at[k])
@@ -219,13 +226,14 @@ def _s3_dp(system: SwitchedSystem, N: int, K: int, switching: SwitchingSignal,
         idx = np.tile(np.arange(R), len(choices))
         r = {k2: v[idx] for k2, v in rows.items()}
         s = {k2: v[idx] for k2, v in st.items()}
+        parent = idx
         # period k-1 jammed (packet k-1 lost); nothing is jammed before t_0
         jamming = np.logical_not(r["ack_now"]) if k > 0 else np.zeros(idx.size, dtype=bool)
         if budget is not None:
             keep = np.flatnonzero(budget.allowed_with(s, jamming, tau) | ~jam)
             r = {k2: v[keep] for k2, v in r.items()}
             s = {k2: v[keep] for k2, v in s.items()}
-            jam, jamming = jam[keep], jamming[keep]
+            jam, jamming, parent = jam[keep], jamming[keep], parent[keep]
         B = jam.size
         full = np.ones(B, dtype=bool)
         value = np.where(jam, r["v_l"], r["v_d"])
@@ -252,12 +260,19 @@ def _s3_dp(system: SwitchedSystem, N: int, K: int, switching: SwitchingSignal,
                 "sync_prev": sync_next[sel], "fresh": fresh[sel],
                 "v_d": value[sel] + d[sel], "v_l": value[sel] + lo[sel]}
         st = {k2: v[sel] for k2, v in s.items()}
-        rows, st = _merge(rows, st)
+        rows, st, first = _merge(rows, st)
+        parents.append(parent[sel][first])
+        jams.append(jam[sel][first])
         peak = max(peak, int(rows["v_d"].size))
         if peak > max_states:
             raise OptionError(f"the DP exceeds max_states = {max_states} states at period {k} "
                               f"({peak}); raise max_states")
-    return float(np.max(rows["v_d"])), peak, dropped, enc
+    i = int(np.argmax(rows["v_d"]))
+    mask = np.zeros(K, dtype=bool)
+    for k in range(K - 1, -1, -1):  # back along the kept rows' parents
+        mask[k] = bool(jams[k][i])
+        i = int(parents[k][i])
+    return float(np.max(rows["v_d"])), peak, dropped, enc, mask
 
 
 def _s3_closed_form(system: SwitchedSystem, N: int, K: int, switching: SwitchingSignal,
@@ -353,7 +368,7 @@ def damage_bound(system: Any, strategy: str, K: int, switching: SwitchingSignal 
     premises.append("Lemma lemma5's premises per period (at most one switch inside a period; "
                     "none in an asynchronous stretch that started earlier); valid decay "
                     "constants")
-    best, peak, dropped, enc = _s3_dp(sysm, N, K, sw, budget, options, max_states)
+    best, peak, dropped, enc, argmax = _s3_dp(sysm, N, K, sw, budget, options, max_states)
     free = _s3_dp(sysm, N, K, sw, None, options, max_states, attack=False)[0]
     off = math.log(E0 / x0n)
     value = off + best
@@ -376,4 +391,5 @@ def damage_bound(system: Any, strategy: str, K: int, switching: SwitchingSignal 
         f"state): log(E_0/||x0||) = {off:.6g}, max log(E^e_K/E_0) = {best:.6g} "
         f"(attack-free {free:.6g}); up to {peak} DP states a period. " + cf_txt)
     return Bound(value, derivation, tuple(premises), "dp", closed, attack_free, peak, notes,
-                 {"log_E0_over_x0": off, "max_log_range_growth": best})
+                 {"log_E0_over_x0": off, "max_log_range_growth": best,
+                  "range_maximiser": argmax})
