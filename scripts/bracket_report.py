@@ -37,6 +37,8 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import numpy as np  # noqa: E402
+
 from swq_gym import paper  # noqa: E402
 from swq_gym._io import atomic_write_text  # noqa: E402
 from swq_gym.adversary.attack import AttackSetting  # noqa: E402
@@ -107,19 +109,36 @@ def bracket_rows(cfg: dict[str, Any], n_signals: int, effort: str) -> list[dict[
         b = damage_bound(sysm, cfg["strategy"], K, sw, budget, N=cfg["N"], tau_d=prem.tau_d,
                          options=cfg["options"])
         tb = time.perf_counter() - t0
-        free = simulate(sysm, cfg["strategy"], cfg["N"], t_end=K * tau, switching=sw,
-                        **cfg["options"])
-        # a run stopped early (the range underflowed) is judged where it stopped, as the
-        # falsifier does
-        k_end = free.n_steps if free.stop_reason else K
-        free_damage = math.log(inf_norm(free.x[k_end]) / inf_norm(free.x[0]))
+
+        def run(mask: np.ndarray | None, sw: Any = sw) -> Any:
+            dos = None if mask is None else np.concatenate([mask, [False]])
+            return simulate(sysm, cfg["strategy"], cfg["N"], t_end=K * tau, switching=sw,
+                            dos=dos, **cfg["options"])
+
+        def damage(tr: Any) -> float:
+            # a run stopped early (the range underflowed) is judged where it stopped, as the
+            # falsifier does
+            k_end = tr.n_steps if tr.stop_reason else K
+            return math.log(inf_norm(tr.x[k_end]) / inf_norm(tr.x[0]))
+
+        free = run(None)
+        best_tr = run(y.jam)
+        best_range = math.log(best_tr.enc_range[K] / inf_norm(best_tr.x[0])) \
+            if not best_tr.stop_reason else None
+        arg_damage = None
+        if b.value is not None:
+            arg_damage = damage(run(np.asarray(b.extras["range_maximiser"], dtype=bool)))
+        found = max(y.value, arg_damage) if arg_damage is not None else y.value
         rows.append({"signal": name, "K": K, "best": y.value, "best_start": y.start,
                      "best_jams": y.jams, "yardstick_seconds": ty, "bound": b.value,
-                     "gap": None if b.value is None else b.value - y.value,
-                     "attack_free_damage": free_damage, "attack_free_stop": free.stop_reason, "attack_free_bound": b.attack_free,
+                     "maximiser_damage": arg_damage, "best_log_range": best_range,
+                     "gap": None if b.value is None else b.value - found,
+                     "attack_free_damage": damage(free), "attack_free_stop": free.stop_reason,
+                     "attack_free_bound": b.attack_free,
                      "closed_form": b.closed_form, "bound_seconds": tb, "states": b.states,
                      "why": b.derivation if b.value is None else "", "notes": b.notes,
-                     "derivation": b.derivation})
+                     "derivation": b.derivation,
+                     "best_schedule": [int(v) for v in y.jam]})
         print(f"{cfg['example']} {cfg['strategy']} {cfg['budget_name']} {name}: best "
               f"{y.value:.4f} bound {b.value} ({ty:.0f} s + {tb:.0f} s)", flush=True)
     return rows
@@ -133,8 +152,13 @@ def render(results: list[dict[str, Any]], effort: str, seconds: float) -> str:
          f"(`swq_gym.adversary.yardstick.strongest`, effort `{effort}`, batched engine). "
          "*Bound*: `swq_gym.analysis.bracket.damage_bound`, an upper bound on the damage of "
          "every attack the theorem's premises admit (its DoS budget period by period, the "
-         "dwell time, the switching signal of the row). *Gap* = bound - best found: what "
-         "remains unknown (the true worst case lies in [best found, bound]).", "",
+         "dwell time, the switching signal of the row). *Range maximiser*: the admissible schedule "
+         "the bound's DP finds to maximise the range E^e_K, played on the plant: another attack "
+         "found. *Gap* = bound - the larger damage found: what remains unknown (the true worst "
+         "case lies in [largest damage found, bound]). *Best found's log(E^e_K/||x0||)*: the "
+         "range the lemma allows after the yardstick's schedule; the bound minus it is the "
+         "range some other schedule reaches, it minus the damage is the lemma's slack "
+         "(||x(t_K)|| against E^e_K) on that schedule.", "",
          "How the bound is derived (Strategy 3): Lemma lemma5 gives ||x(t_k)|| <= E^e_k (the "
          "quantizer is centred at the origin and does not saturate), so damage <= "
          "log(E_0/||x0||) + log(E^e_K/E_0); the range evolves by (equ_Eke_zero), one factor a "
@@ -157,16 +181,19 @@ def render(results: list[dict[str, Any]], effort: str, seconds: float) -> str:
               f"N = {cfg['N']}, tau_d = {cfg['tau_d']} s, horizon {cfg['t_end']} s; constants "
               f"`{cfg['constants']}`; conditions hold: {'yes' if cfg['certified'] else 'NO'}. "
               f"Premises: {cfg['premises_text']}.", "",
-              "| switching signal | K | best found | bound | gap | attack-free damage | "
+              "| switching signal | K | best found (yardstick) | range maximiser's damage | "
+              "bound | gap | best found's log(E^e_K/||x0||) | attack-free damage | "
               "attack-free bound | closed form | yardstick s | bound s | DP states |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         whys = set()
         for r in res["rows"]:
             bound = _fmt(r["bound"]) if r["bound"] is not None else "no bound"
             if r["bound"] is None:
                 whys.add(r["why"])
-            L.append(f"| {r['signal']} | {r['K']} | {r['best']:.3f} | {bound} | "
-                     f"{_fmt(r['gap'])} | {r['attack_free_damage']:.3f} | "
+            L.append(f"| {r['signal']} | {r['K']} | {r['best']:.3f} | "
+                     f"{_fmt(r['maximiser_damage'])} | {bound} | "
+                     f"{_fmt(r['gap'])} | {_fmt(r['best_log_range'])} | "
+                     f"{r['attack_free_damage']:.3f} | "
                      f"{_fmt(r['attack_free_bound'])} | {_fmt(r['closed_form'])} | "
                      f"{r['yardstick_seconds']:.0f} | {r['bound_seconds']:.1f} | "
                      f"{r['states'] or ''} |")
@@ -183,10 +210,15 @@ def render(results: list[dict[str, Any]], effort: str, seconds: float) -> str:
             L.append("")
         ok = [r for r in res["rows"] if r["bound"] is not None]
         if ok:
-            bad = [r for r in ok if r["best"] > r["bound"] + 1e-9]
-            L += [("Every best-found damage is below its bound." if not bad else
-                   f"**{len(bad)} best-found damages exceed the bound: a bug or a broken "
+            bad = [r for r in ok if max(r["best"], r["maximiser_damage"]) > r["bound"] + 1e-9]
+            L += [("Every damage found is below its bound." if not bad else
+                   f"**{len(bad)} damages found exceed the bound: a bug or a broken "
                    "premise (investigate).**"), ""]
+            beat = [r for r in ok if r["maximiser_damage"] > r["best"] + 1e-9]
+            if beat:
+                L += [f"On {len(beat)} of {len(ok)} signals the DP's range maximiser does more "
+                      "damage than the yardstick: the yardstick is not the strongest attack "
+                      "there (its schedule should seed the yardstick's search).", ""]
     L += [f"Generated in {seconds:.0f} s.", ""]
     return "\n".join(L)
 
