@@ -168,9 +168,11 @@ def render(results: list[dict[str, Any]], effort: str, seconds: float) -> str:
          "own state, with the strategy's case functions, its law and the budget's laws. "
          "*Closed form*: the estimate E_k <= c d^(t_k - t_0) E_0 of the proof of Theorem "
          "thm1_zero with the counts at their budget maxima (the signal's own number of "
-         "switches), for comparison. The bound is on the range, not on the state: the gap is "
-         "mostly the distance between ||x(t_K)|| and E^e_K that the lemma leaves, which even "
-         "the attack-free run shows (its damage against its bound).", ""]
+         "switches), for comparison. The bound is on the range, not on the state, so the gap has "
+         "two parts the table shows: the lemma's slack on the best schedule (its log range "
+         "minus its damage; the attack-free run has such a slack too: its damage against its "
+         "bound), and range that another schedule reaches (the bound minus the best "
+         "schedule's log range).", ""]
     for res in results:
         cfg = res["setting"]
         if "why" in cfg:
