@@ -59,12 +59,15 @@ class Effort:
     stage (``compiled``: equal to the reference to rounding; ``batched``: bit for bit);
     ``history``: the decoders' ring of past instants (Case 8 rebuilds); ``patience``: the
     refinement stops after that many rounds in a row without an improvement (each round draws
-    a new subset of moves)."""
+    a new subset of moves); ``bound_seed``: where the theorem's damage bound is computed by
+    dynamic programming (:func:`swq_gym.analysis.bracket.damage_bound`, Strategy 3), its
+    schedule that maximises the quantizer range is a seed too."""
 
     beams: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128, 256)
     refine_rounds: int = 20
     moves: int = 256
     patience: int = 2
+    bound_seed: bool = True
     seed: int = 0
     engine: str = "compiled"
     history: int = 64
@@ -94,7 +97,8 @@ class Effort:
 #: Named efforts (``--effort``): ``default`` meets the benchmark's target (one 600-period S1
 #: episode in at most 10 s on two cores); ``high`` is for convergence checks.
 EFFORTS: dict[str, Effort] = {
-    "quick": Effort(beams=(1, 4, 16, 64), refine_rounds=8, moves=128, patience=1),
+    "quick": Effort(beams=(1, 4, 16, 64), refine_rounds=8, moves=128, patience=1,
+                    bound_seed=False),
     "default": Effort(),
     "high": Effort(beams=(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024), refine_rounds=100,
                    moves=512),
@@ -173,7 +177,7 @@ def builtin_seeds(budget: Budget | None, tau_s: float, K: int,
     ``phases`` phases."""
     from ..attackers import budget_cycle  # the scripted periodic attacker's cycle
 
-    out = {"greedy": automaton_mask(budget, tau_s, K, lambda k, j: True)}
+    out = {"greedy": automaton_mask(budget, tau_s, K, lambda k, j: True)}  # max-duration-first
     if budget is not None:
         period, duration, offset = budget_cycle(budget, tau_s)
         period, duration = max(period, 1), max(duration, 1)
@@ -182,6 +186,26 @@ def builtin_seeds(budget: Budget | None, tau_s: float, K: int,
             out[f"periodic(phase={ph})"] = automaton_mask(
                 budget, tau_s, K, lambda k, j, ph=ph: k >= ph and (k - ph) % period < duration)
     return out
+
+
+def range_maximiser(setting: Any, K: int) -> np.ndarray | None:
+    """The admissible schedule that maximises the encoder's range at ``t_K``
+    (:func:`swq_gym.analysis.bracket.damage_bound`'s dynamic programme; for an origin-centred
+    quantizer ``||x|| <= E^e`` without saturation, so it aims at the largest state the range
+    allows), or None where the bound has no such schedule (a strategy it does not cover, a
+    signal outside its premises, too many states)."""
+    from ..analysis.bracket import damage_bound
+    from ..errors import SwqError
+
+    try:
+        b = damage_bound(setting.system, setting.strategy, K, setting.switching, setting.budget,
+                         N=setting.N, x0=setting.x0, E0=setting.E0,
+                         options={k: v for k, v in setting.options.items()
+                                  if k != "divergence_threshold"})
+    except SwqError:
+        return None
+    m = b.extras.get("range_maximiser")
+    return None if m is None else np.asarray(m, dtype=bool).reshape(-1)[:K]
 
 
 # ------------------------------------------------------------------------------ scoring
@@ -343,6 +367,10 @@ def strongest(setting: Any, periods: int, seeds: dict[str, Any] | None = None,
     if builtin:
         for name, m in builtin_seeds(budget, tau, K).items():
             named.setdefault(f"seed:{name}", m)
+        if eff.bound_seed:
+            m = range_maximiser(setting, K)
+            if m is not None:
+                named.setdefault("seed:range-maximiser", m)
     pers = periods_of(setting.switching, tau, 0, K)
     t0 = time.perf_counter()
     root = fresh_rows(setting.system, setting.strategy, setting.N,
