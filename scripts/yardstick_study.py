@@ -183,9 +183,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="docs")
     ap.add_argument("--render-only", action="store_true",
                     help="rewrite the page from the results file")
+    ap.add_argument("--no-convergence", action="store_true",
+                    help="skip the convergence table (e.g. to split the ids over processes)")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="RESULTS_JSON",
+                    help="combine results files of split runs into one (ids, convergence)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     data = out / "yardstick" / "results.json"
+    if a.merge:
+        parts = [json.loads(Path(f).read_text()) for f in a.merge]
+        res = {**parts[0], "ids": {}}
+        for p in parts:
+            res["ids"].update(p["ids"])
+            if p.get("convergence"):
+                res["convergence"] = p["convergence"]
+        res["ids"] = {k: res["ids"][k] for k in IDS if k in res["ids"]}
+        data.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(data, json.dumps(res, indent=1, default=float))
+        a.render_only = True
     if a.render_only:
         atomic_write_text(out / "yardstick.md", render(json.loads(data.read_text())))
         return 0
@@ -195,11 +210,26 @@ def main(argv: list[str] | None = None) -> int:
                            "ids": {}}
     from swq_gym._io import progress_bar
 
+    partial = data.with_suffix(".partial.json")  # a crash or kill resumes per strategy
+    if partial.is_file():
+        old = json.loads(partial.read_text())
+        if old.get("seeds") == seeds and old.get("searched") == res["searched"]:
+            res["ids"] = {k: v for k, v in old["ids"].items() if k in strategies}
     for strat in strategies:
+        if strat in res["ids"]:
+            continue
         env = gym.make(IDS[strat])
         res["ids"][strat] = [one_seed(env, s) for s in progress_bar(
             seeds, desc=f"yardstick {strat}")]
         env.close()
+        partial.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(partial, json.dumps(res, indent=1, default=float))
+        print(f"{strat} done", flush=True)
+    if a.no_convergence:
+        data.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(data, json.dumps(res, indent=1, default=float))
+        partial.unlink(missing_ok=True)
+        return 0
     env = gym.make(IDS["S1"])
     res["convergence"] = convergence(
         env, seeds[:2] if a.quick else seeds[:4], [16, 64] if a.quick else [16, 64, 256, 1024],
@@ -207,6 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     env.close()
     data.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(data, json.dumps(res, indent=1, default=float))
+    partial.unlink(missing_ok=True)
     atomic_write_text(out / "yardstick.md", render(json.loads(data.read_text())))
     print((out / "yardstick.md").read_text())
     return 0

@@ -101,10 +101,13 @@ def trace_objectives(tr: Trace, k0: int, H: int) -> dict[str, float]:
     t_{k0+H}`` and the desynchronised deliveries at ``t_{k0+1} .. t_{k0+H}`` (the instants the
     window's jams can change; :mod:`~swq_gym.adversary.exhaustive`)."""
     x = tr.x
-    n0, nH = inf_norm(x[k0]), inf_norm(x[k0 + H])
-    margin = max(inf_norm(x[k] - tr.enc_centre[k]) / tr.enc_range[k]
-                 for k in range(k0 + 1, k0 + H + 1))
-    sl = slice(k0 + 1, k0 + H + 1)
+    # a run that stopped early (divergence, range overflow) ends at its last instant, where
+    # the searches' stopped rows keep their state too
+    last = min(k0 + H, tr.n_steps)
+    n0, nH = inf_norm(x[k0]), inf_norm(x[last])
+    margin = max((inf_norm(x[k] - tr.enc_centre[k]) / tr.enc_range[k]
+                  for k in range(k0 + 1, last + 1)), default=math.nan)
+    sl = slice(k0 + 1, last + 1)
     desync = int(np.sum(tr.delivered[sl] & ~tr.uniform[sl]))
     growth = math.log(nH / n0) if nH > 0 else -math.inf
     return {"growth": growth, "margin": float(margin), "desync": float(desync)}
