@@ -198,3 +198,16 @@ def test_sweep_takes_a_custom_system(tmp_path):
     with pytest.raises(OptionError, match="--tau-D, --T"):
         sweep("N-taud", ["S1"], ["periodic"], seeds=1, size=2, system=path,
               base={"N": 3, "tau_d": 4.0, "t_end": 5.0})
+
+
+def test_pickle_notice_once_per_model_file(tmp_path, capsys) -> None:
+    """The demo loads each trained model twice (two seed sets): the notice that an SB3 zip
+    holds pickles is printed once per file and process (issue 27)."""
+    from swq_gym.experiments import _common
+
+    a, b = tmp_path / "a.zip", tmp_path / "b.zip"
+    for p in (a, b, tmp_path / "." / "a.zip", a):
+        _common.pickle_warning(p)
+    err = capsys.readouterr().err
+    assert err.count("SB3 .zip files contain pickles") == 2
+    assert err.count(str(a)) == 1 and err.count(str(b)) == 1

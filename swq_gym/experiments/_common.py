@@ -90,7 +90,17 @@ def progress_default(progress: bool | None) -> bool:
     return not show_progress(progress)
 
 
+#: The model files :func:`pickle_warning` has warned about in this process.
+_WARNED: set[str] = set()
+
+
 def pickle_warning(path: Path) -> None:
+    """Say once per process and file that an SB3 zip holds pickles (a demo that evaluates one
+    model on two seed sets loads it twice and says it once)."""
+    key = str(Path(path).resolve())
+    if key in _WARNED:
+        return
+    _WARNED.add(key)
     print(f"note: loading {path}: SB3 .zip files contain pickles, and loading one can run code "
           "from it. Only the path you named is loaded; load only files you trust.",
           file=sys.stderr)
