@@ -70,6 +70,7 @@ def range_panel(ax: Any, trace: Trace) -> None:
                    label=f"saturation ({int(sat.sum())})")
     shade_dos(ax, trace, label=False)
     ax.set_xlabel("t (s)")
+    ax.set_ylabel("range, state norm (log)")
     ax.legend(loc="upper right", fontsize=8)
 
 
@@ -100,6 +101,8 @@ def save_example_b(traces: dict[str, Trace], path: str | Path, note: str = "") -
             ax.plot(tr.t, tr.x[:, i], lw=1.2, label=f"$x_{i + 1}$")
         shade_dos(ax, tr, label=False)
         ax.set_title(f"{name}: state trajectories")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(r"state $x_i(t)$")
         ax.legend(fontsize=8)
         range_panel(fig.add_subplot(gs[1, j + 1]), tr)
     if note:
@@ -135,6 +138,7 @@ def panels(trace: Trace, title: str = "", note: str = "", zoom: tuple[float, flo
         ax.plot(t, trace.x[:, j], lw=1.2, label=f"$x_{j + 1}$")
     shade_dos(ax, trace, label=False)
     ax.set_xlabel("t (s)")
+    ax.set_ylabel(r"state $x_i(t)$")
     ax.set_title("state trajectories")
     ax.legend(loc="upper right", fontsize=8, ncol=2)
     ax = axes[2]

@@ -211,3 +211,40 @@ def test_pickle_notice_once_per_model_file(tmp_path, capsys) -> None:
     err = capsys.readouterr().err
     assert err.count("SB3 .zip files contain pickles") == 2
     assert err.count(str(a)) == 1 and err.count(str(b)) == 1
+
+
+def _heatmap_texts(monkeypatch, certified) -> list[str]:
+    """The suptitle and panel titles plot_heatmaps draws for a 2x2 S1 grid."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from swq_gym import _io
+    from swq_gym.experiments.sweep import plot_heatmaps
+
+    seen = []
+    monkeypatch.setattr(_io, "atomic_savefig", lambda fig, path, **kw: seen.append(fig))
+    rows = [{"strategy": "S1", "attacker": "periodic", "i": i, "j": j, "stabilised": 1}
+            for i in range(2) for j in range(2)]
+    plot_heatmaps(rows, "tauD-T", 2, {k: np.asarray(v) for k, v in certified.items()},
+                  Path("unused.png"))
+    fig = seen[0]
+    return [fig._suptitle.get_text()] + [ax.get_title() for ax in fig.axes]
+
+
+def test_heatmap_names_the_certified_region_only_where_drawn(monkeypatch) -> None:
+    empty = _heatmap_texts(monkeypatch, {"S1": [[False, False], [False, False]]})
+    assert "certified" not in empty[0] and "(no cell certified)" in empty[1]
+    none = _heatmap_texts(monkeypatch, {})
+    assert "certified" not in none[0] and "no certified region computed" in none[1]
+    some = _heatmap_texts(monkeypatch, {"S1": [[False, True], [False, True]]})
+    assert "hatched: certified" in some[0] and some[1] == "S1 vs periodic"
+
+
+def test_state_panels_have_y_labels() -> None:
+    import swq_gym
+    from swq_gym.plotting import panels
+
+    fig = panels(swq_gym.simulate("A", "S1", 3, t_end=1.0))
+    assert [ax.get_ylabel() for ax in fig.axes[:3]] == ["mode", r"state $x_i(t)$",
+                                                        "range, state norm (log)"]

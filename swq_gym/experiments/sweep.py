@@ -632,6 +632,14 @@ def summarise(rows: list[dict[str, Any]], grid: str, size: int,
     return out
 
 
+def certified_note(cm: np.ndarray | None) -> str:
+    """What a heatmap panel says of its certified region: nothing when it is drawn (the
+    hatching shows it), that it is empty or that there is none."""
+    if cm is None:
+        return "no certified region computed"
+    return "" if cm.any() else "no cell certified"
+
+
 def plot_heatmaps(rows: list[dict[str, Any]], grid: str, size: int,
                   certified: dict[str, Any], path: Path) -> Path:
     import matplotlib
@@ -642,6 +650,7 @@ def plot_heatmaps(rows: list[dict[str, Any]], grid: str, size: int,
     maps = stability_maps(rows, grid, size)
     strategies = sorted({k[0] for k in maps})
     attackers = sorted({k[1] for k in maps})
+    drawn = False  # a certified region drawn in some panel
     fig, axes = plt.subplots(len(strategies), len(attackers),
                              figsize=(3.4 * len(attackers) + 1.0, 3.1 * len(strategies) + 0.6),
                              squeeze=False, layout="constrained")
@@ -659,13 +668,16 @@ def plot_heatmaps(rows: list[dict[str, Any]], grid: str, size: int,
             ax.set_xticks(range(0, len(xs), sx), [f"{v:.3g}" for v in xs[::sx]], fontsize=6)
             ax.set_yticks(range(0, len(ys), sy), [f"{v:.3g}" for v in ys[::sy]], fontsize=6)
             cm = certified.get(s)
-            if cm is not None and cm.any():
+            note = certified_note(cm)
+            if cm is not None and cm.any():  # the boundary, and the certified side hatched
                 ax.contour(cm.astype(float), levels=[0.5], colors="k", linewidths=1.5)
-            ax.set_title(f"{s} vs {a}", fontsize=8)
+                ax.contourf(cm.astype(float), levels=[0.5, 1.5], colors="none", hatches=["//"])
+                drawn = True
+            ax.set_title(f"{s} vs {a}" + (f"\n({note})" if note else ""), fontsize=8)
             ax.set_xlabel(xn, fontsize=7)
             ax.set_ylabel(yn, fontsize=7)
     fig.colorbar(im, ax=axes, shrink=0.6, label="share of seeds stabilised")
-    fig.suptitle("measured stability (black contour: certified region, where available)",
+    fig.suptitle("measured stability" + ("; hatched: certified by the theorem" if drawn else ""),
                  fontsize=9)
     path.parent.mkdir(parents=True, exist_ok=True)
     from .._io import atomic_savefig
