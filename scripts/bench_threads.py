@@ -12,7 +12,8 @@ Each command runs in a fresh subprocess whose environment has no ``OMP_NUM_THREA
 The hog is a separate process spinning on the last usable CPU for the whole benchmark. The
 commands: ``swq-gym check`` (its default setting), ``swq-gym reproduce --all`` (``--quick``: one
 panel, ``reproduce``'s default) and the README's Gymnasium snippet (MaskablePPO on
-SwqDoS-Strategy1-v0) at 5000 steps (``--steps``). The three modes of a command run one after
+SwqDoS-Strategy1-v0) at 5000 steps (``--steps``). The numba kernels are compiled (or loaded)
+once before the timings (``python -m swq_gym.warm``, untimed). The three modes of a command run one after
 the other, so a drift of the machine's load touches them alike. Writes ``--out`` (JSON: wall
 seconds of every run, and each mode's median over ``--repeats`` as a ratio to the pinned run)
 and prints a table.
@@ -94,11 +95,15 @@ def table(res: dict[str, Any]) -> str:
     head = f"{'command':<42} {'default':>9} {'disabled':>9} {'pinned':>9} {'def/pin':>8} " \
            f"{'dis/pin':>8}"
     lines = [head, "-" * len(head)]
+    def cell(v: float | None, fmt: str) -> str:
+        return f"{'-':>9}" if v is None else format(v, fmt)
+
     for name, r in res["commands"].items():
         m = r["median_seconds"]
-        lines.append(f"{name:<42} {m['default']:>8.1f}s {m['disabled']:>8.1f}s "
-                     f"{m['pinned']:>8.1f}s {r['ratio_default_to_pinned']:>8.2f} "
-                     f"{r['ratio_disabled_to_pinned']:>8.2f}")
+        lines.append(f"{name:<42}" + "".join(cell(m.get(k), ">8.1f") + ("s" if k in m else "")
+                                             for k in ("default", "disabled", "pinned"))
+                     + " " + cell(r.get("ratio_default_to_pinned"), ">8.2f")
+                     + " " + cell(r.get("ratio_disabled_to_pinned"), ">8.2f"))
     return "\n".join(lines)
 
 
@@ -110,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--no-hog", dest="hog", action="store_false",
                     help="without the CPU hog (a quiet machine)")
+    ap.add_argument("--only", default=None, metavar="TEXT",
+                    help="run only the commands whose name contains TEXT (e.g. snippet)")
+    ap.add_argument("--modes", nargs="+", choices=list(MODES), default=list(MODES),
+                    help="the modes to run (default: all three)")
     ap.add_argument("--out", default=str(ROOT / "results" / "bench_threads.json"))
     args = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run the clean-up below
@@ -121,18 +130,24 @@ def main(argv: list[str] | None = None) -> int:
     res: dict[str, Any] = {"cpus": len(cpus), "hog": bool(args.hog), "quick": args.quick,
                            "steps": args.steps, "repeats": args.repeats, "commands": {}}
     try:
+        # compile (or load) the numba kernels first, untimed: a fresh checkout's first run
+        # would otherwise count minutes of compiling against whichever mode runs first
+        print(f"  warm-up (python -m swq_gym.warm): {run([sys.executable, '-m', 'swq_gym.warm'], 'pinned'):.1f} s", flush=True)
         with tempfile.TemporaryDirectory() as tmp:
             for name, cmd in commands(args.quick, args.steps, Path(tmp)).items():
-                runs: dict[str, list[float]] = {m: [] for m in MODES}
+                if args.only is not None and args.only not in name:
+                    continue
+                runs: dict[str, list[float]] = {m: [] for m in args.modes}
                 for _ in range(args.repeats):
-                    for mode in MODES:
+                    for mode in args.modes:
                         runs[mode].append(run(cmd, mode))
                         print(f"  {name} [{mode}]: {runs[mode][-1]:.1f} s", flush=True)
                 med = {m: statistics.median(v) for m, v in runs.items()}
-                res["commands"][name] = {
-                    "argv": cmd[1:], "seconds": runs, "median_seconds": med,
-                    "ratio_default_to_pinned": med["default"] / med["pinned"],
-                    "ratio_disabled_to_pinned": med["disabled"] / med["pinned"]}
+                res["commands"][name] = {"argv": cmd[1:], "seconds": runs,
+                                         "median_seconds": med}
+                for m in ("default", "disabled"):
+                    if m in med and "pinned" in med:
+                        res["commands"][name][f"ratio_{m}_to_pinned"] = med[m] / med["pinned"]
     finally:
         if hog is not None:
             hog.terminate()
