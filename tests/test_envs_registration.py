@@ -1,5 +1,5 @@
-"""gym.make's TimeLimit follows the env's own t_end and system (envs.registration.episode_limit),
-and env.spec survives a SwitchedSystem object (issue 27: no silent surprises)."""
+"""env.spec survives a SwitchedSystem object (issue 27: no silent surprises), and the ids keep
+working with gym.make_vec's vector entry point."""
 
 from __future__ import annotations
 
@@ -21,35 +21,14 @@ SLOW = SwitchedSystem(A.modes, 0.1, A.x0, "slow")
 SETTING = {"N": 3, "tau_d": 5.9, "tau_D": 1.2, "T": 1.5}
 
 
-def _steps(env: gym.Env) -> int:
-    env.reset(seed=0)
-    for n in range(1, 10_000):
-        _, _, terminated, truncated, _ = env.step(0)
-        if terminated or truncated:
-            assert truncated and not terminated
-            return n
-    raise AssertionError("no truncation in 10000 steps")
-
-
-@pytest.mark.parametrize("env_id, kwargs, steps", [
-    ("SwqDoS-Strategy1-v0", {"system": SLOW, "t_end": 20.0, **SETTING}, 200),
-    ("SwqDoS-Strategy1-v0", {"t_end": 5.0}, 100),  # Example A: tau_s = 0.05 s
-    ("SwqDoS-Strategy1-v0", {"system": "B", **SETTING}, 200),  # Example B: 20 s of 0.1 s
-    ("SwqDoS-Strategy1-v0", {"t_end": 3.0, "max_episode_steps": 40}, 40),  # given: it wins
-    ("SwqDoSDefender-Strategy1-v0", {"t_end": 4.0}, 80),
-])
-def test_time_limit_follows_t_end_and_system(env_id: str, kwargs: dict, steps: int) -> None:
-    env = gym.make(env_id, **kwargs)
-    assert env.spec is not None and env.spec.max_episode_steps == steps
-    assert _steps(env) == steps
-
-
-def test_default_limit_and_no_limit() -> None:
-    assert gym.spec("SwqDoS-Strategy1-v0").max_episode_steps == 600
-    assert gym.make("SwqDoS-Strategy1-v0").spec.max_episode_steps == 600  # type: ignore[union-attr]
-    env = gym.make("SwqDoS-Strategy1-v0", t_end=1.0, max_episode_steps=-1)
-    assert not isinstance(env, gym.wrappers.TimeLimit)
-    assert env.spec is not None and env.spec.max_episode_steps is None
+def test_vector_entry_point_still_works() -> None:
+    """gym.make_vec(..., vectorization_mode="vector_entry_point") refuses a spec with
+    additional wrappers: the ids must have none."""
+    assert gym.spec("SwqDoS-Strategy1-v0").additional_wrappers == ()
+    envs = gym.make_vec("SwqDoS-Strategy1-v0", num_envs=2,
+                        vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    envs.close()
 
 
 def test_spec_survives_a_system_object() -> None:
@@ -60,7 +39,7 @@ def test_spec_survives_a_system_object() -> None:
     assert spec is not None and spec.kwargs["system"] is SLOW
     again = gym.make(spec)  # the spec makes the same env
     assert again.unwrapped.cfg.system.tau_s == 0.1  # type: ignore[attr-defined]
-    assert again.spec is not None and again.spec.max_episode_steps == 20
+    assert again.spec is not None
 
 
 def test_system_copies_and_pickles() -> None:

@@ -226,11 +226,9 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
     ``divergence_threshold`` (default 1e8) or non-finite, or the quantizer range over- or
     underflowing (``E > 1e300`` or ``E < 1e-290``, a numerical floor); the reason is in
     ``info["termination_reason"]``. Truncated only by the registered ``TimeLimit``:
-    ``max_episode_steps = t_end / tau_s`` (600 for Example A, 200 for Example B), of the
-    ``t_end`` and ``system`` given to ``gym.make`` (``episode_limit`` in
-    :mod:`swq_gym.envs.registration`; a ``max_episode_steps`` given to it wins). Stepped past
-    ``t_end`` (``max_episode_steps`` larger, or -1), the switching signal goes on chunk by
-    chunk.
+    ``max_episode_steps = t_end / tau_s`` (600 for Example A, 200 for Example B). With
+    ``gym.make(..., system=...)`` or ``t_end=...`` pass ``max_episode_steps`` as well. Stepped
+    past ``t_end`` (no TimeLimit), the switching signal goes on chunk by chunk.
 
     ## Arguments
 

@@ -5,8 +5,7 @@ module runs (so ids appear as strategies land); :func:`register_envs` may be cal
 registering more strategies. Each id's ``kwargs`` name the strategy and its paper example; the
 env fills every other parameter from the paper's setting (``swq_gym.paper.SETTINGS``), and any
 keyword given to ``gym.make`` overrides it. ``max_episode_steps = t_end / tau_s`` of that example
-(the TimeLimit; :func:`episode_limit` sets it to the horizon of the ``t_end`` and ``system``
-given to ``gym.make``); ``vector_entry_point`` gives the batched env for ``gym.make_vec``.
+(the TimeLimit); ``vector_entry_point`` gives the batched env for ``gym.make_vec``.
 """
 
 from __future__ import annotations
@@ -50,27 +49,6 @@ def episode_steps(system_name: str) -> int:
     return int(math.floor(paper.T_END_DEFAULT[system_name] / tau_s + 1e-9))
 
 
-#: The wrapper every id's spec adds after gym.make's TimeLimit (:func:`episode_limit`).
-EPISODE_LIMIT_ENTRY_POINT = "swq_gym.envs.registration:episode_limit"
-
-
-def episode_limit(env: gym.Env, default_steps: int) -> gym.Env:
-    """gym.make's last step for our ids: the TimeLimit is the env's own horizon (``t_end /
-    tau_s`` of the ``t_end`` and ``system`` it was made with), so ``gym.make(id, t_end=20)`` on a
-    0.1 s system runs 200 steps and its ``env.spec.max_episode_steps`` says so.
-
-    gym.make has wrapped ``env`` in a TimeLimit of the id's ``default_steps`` (the registered
-    ``max_episode_steps``) or of the ``max_episode_steps`` given to it; the latter wins, unless
-    it equals ``default_steps`` (the two cannot be told apart). No TimeLimit
-    (``max_episode_steps=-1``): none is added."""
-    if not isinstance(env, gym.wrappers.TimeLimit) or env.spec is None:
-        return env
-    steps = int(env.unwrapped.cfg.horizon)  # type: ignore[attr-defined]
-    if env.spec.max_episode_steps != default_steps or steps == default_steps:
-        return env
-    return gym.wrappers.TimeLimit(env.env, steps)
-
-
 def register_envs() -> list[str]:
     """Register the ids of every strategy present now; returns the ids newly registered."""
     have = set(strategies.names())
@@ -92,8 +70,6 @@ def register_envs() -> list[str]:
                 vector_entry_point=vec,
                 max_episode_steps=steps,
                 kwargs={"strategy": e.strategy, "system": system},
-                additional_wrappers=(gym.envs.registration.WrapperSpec(
-                    "EpisodeLimit", EPISODE_LIMIT_ENTRY_POINT, {"default_steps": steps}),),
                 nondeterministic=False,
             )
             new.append(env_id)
