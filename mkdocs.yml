@@ -51,6 +51,7 @@ nav:
       - Reproduction: reproduction.md
       - Design synthesis: design.md
       - Falsification: falsification.md
+      - The bracket (bound and best attack): bracket.md
       - Invariants: invariants.md
       - Robustness: robustness.md
       - Robustness, per level: robustness-levels.md
