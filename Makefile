@@ -28,7 +28,7 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 test: $(STAMP) lint
-	MPLBACKEND=Agg $(BIN)/pytest -q
+	MPLBACKEND=Agg $(BIN)/pytest -q -n auto --dist loadgroup --durations=20
 
 test-slow: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/pytest -q -m slow

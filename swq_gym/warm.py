@@ -6,6 +6,14 @@ It steps an attacker and a defender id on their default engine (the fused kernel
 every strategy), scalar via ``gym.make`` and vectorised, once each, and the compiled engine
 (:class:`~swq_gym.engines.compiled.CompiledRows`) one step; numba writes what it compiles into
 ``swq_gym/__pycache__`` (or ``NUMBA_CACHE_DIR``). Running it again costs only the cache loads.
+
+It compiles in one process, on purpose. numba's cache index is not safe when two processes save
+entries of one function at once (``IndexDataCacheFile.save`` reads the index, takes the first
+free data-file number and writes both back, with no lock), and the kernel groups share compiled
+helpers with several signatures (``_flow_segment``, ``_matvec_call``): two processes compiling
+the groups side by side could leave an index entry pointing at another signature's code. For the
+same reason the test suite runs this before its pytest-xdist workers start (tests/conftest.py),
+so that the workers only read the cache (docs/testing.md).
 """
 
 from __future__ import annotations
@@ -37,11 +45,13 @@ def warm(verbose: bool = True) -> float:
 
     eng = make_engine("A", "S1", 3, 1, "compiled")
     eng.step(np.zeros(1, dtype=bool), np.zeros(1, dtype=np.int64))
-    # the reference rows call the compiled features on Python numbers
-    env = gym.make(DEFENDER_IDS["S1"], engine="rows")
-    env.reset(seed=0)
-    env.step(1)
-    env.close()
+    # the reference rows call the compiled features on Python numbers (the attacker's and the
+    # defender's: each compiles its own features' signatures)
+    for env_id in (ATTACKER_IDS["S1"], DEFENDER_IDS["S1"]):
+        env = gym.make(env_id, engine="rows")
+        env.reset(seed=0)
+        env.step(1)
+        env.close()
     dt = time.perf_counter() - t0
     if verbose:
         print(f"swq-gym: numba kernels compiled or loaded in {dt:.1f} s (cache warm)")

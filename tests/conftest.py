@@ -5,7 +5,13 @@
   of 0.25 s.
 * One hypothesis profile: modest example counts, no deadline, derandomized so that every run
   explores the same examples (strict-xfail bug reports stay reproducible). Override with
-  ``HYPOTHESIS_PROFILE=explore`` for a randomized, longer search.
+  ``HYPOTHESIS_PROFILE=explore`` for a randomized, longer search. The default profile keeps no
+  example database, so parallel workers share nothing; ``explore``'s directory database writes
+  each example to its own file by an atomic rename, which is safe across processes.
+* Under pytest-xdist (``make test`` runs ``-n auto``) the controller loads or compiles the numba
+  kernels (``swq_gym.warm``) before the workers start, so that the workers only read numba's
+  on-disk cache: its index is not safe when two processes save entries of one function at once
+  (swq_gym/warm.py; docs/testing.md).
 """
 
 from __future__ import annotations
@@ -32,3 +38,11 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "swq"))
+
+
+def pytest_configure(config) -> None:  # type: ignore[no-untyped-def]
+    """The controller of an xdist run warms the numba cache before its workers start."""
+    if getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput"):
+        from swq_gym.warm import warm
+
+        warm(verbose=False)

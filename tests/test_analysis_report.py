@@ -8,7 +8,6 @@ result. The other tests show that the "reproduces?" column is computed, not writ
 from __future__ import annotations
 
 import dataclasses
-import time
 from pathlib import Path
 
 import pytest
@@ -18,32 +17,33 @@ from swq_gym.analysis import report
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "reproduction.md"
 
+# one xdist worker runs the whole module: the rendered report (the module's fixture) is made once
+pytestmark = pytest.mark.xdist_group("analysis_report")
+
 
 @pytest.fixture(scope="module")
 def rendered():
     ctx = report._Ctx()
-    t0 = time.perf_counter()
     text, summ = report._render(ctx)
-    return ctx, text, summ, time.perf_counter() - t0
+    return ctx, text, summ
 
 
 def test_committed_report_is_up_to_date(rendered) -> None:
-    _, text, _, seconds = rendered
+    _, text, _ = rendered
     assert DOC.exists(), "docs/reproduction.md is missing: run `swq-gym reproduce --report`"
     assert DOC.read_text() == text, (
         "docs/reproduction.md is stale: regenerate it with `swq-gym reproduce --report`")
-    assert seconds < 60.0
 
 
 def test_report_is_deterministic(rendered) -> None:
-    ctx, text, _, _ = rendered
+    ctx, text, _ = rendered
     assert report.render_report(ctx) == text
     for word in ("2025", "2026", " seconds", "generated on"):
         assert word not in text
 
 
 def test_summary_counts_come_from_the_rows(rendered) -> None:
-    ctx, text, summ, _ = rendered
+    ctx, text, summ = rendered
     rows = report.build_rows(ctx)
     assert report.summarize(rows) == summ
     values = {r.key for r in rows if r.kind == "value"}

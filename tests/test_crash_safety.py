@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -41,6 +42,35 @@ def _kill_when(proc: subprocess.Popen, ready, timeout: float = 240.0) -> None:
     proc.wait()
 
 
+def test_sweep_resumes_from_the_chunks_a_killed_run_leaves(tmp_path):
+    """What a kill leaves (the settings, the plan and the first chunk, no results) resumes to
+    the uninterrupted result, reading the finished chunk instead of running it again: the
+    fast, in-process half of the SIGKILL test below."""
+    ref = sweep(**{**SWEEP, "attackers": ["periodic"]}, workers=1, out=tmp_path / "ref")
+    out = tmp_path / "cut"
+    shutil.copytree(tmp_path / "ref" / "chunks", out / "chunks")
+    chunks = sorted((out / "chunks").glob("chunk_*.json"))
+    assert len(chunks) >= 2, "one chunk: nothing left to resume"
+    for f in chunks[1:]:
+        f.unlink()
+    res = sweep(out=out, resume=True, workers=2)
+    assert res["rows"] == ref["rows"]
+    assert (out / "sweep.csv").read_text() == (tmp_path / "ref" / "sweep.csv").read_text()
+    # a marked row in the kept chunk comes back marked: the chunk was read, not run again
+    first = json.loads(chunks[0].read_text())
+    first[0]["final_norm"] = -1.0
+    chunks[0].write_text(json.dumps(first))
+    for f in chunks[1:]:
+        f.unlink()
+    (out / "sweep.csv").unlink()
+    i = json.loads((out / "chunks" / "plan.json").read_text())["chunks"][0][0]
+    again = sweep(out=out, resume=True, workers=1)["rows"]
+    assert again[i]["final_norm"] == -1.0
+    assert [r for j, r in enumerate(again) if j != i] == [
+        r for j, r in enumerate(ref["rows"]) if j != i]
+
+
+@pytest.mark.slow  # a CLI subprocess killed mid-sweep; fast twin: the test above
 def test_sweep_killed_mid_run_resumes_to_the_uninterrupted_result(tmp_path):
     ref = sweep(**SWEEP, workers=1, out=tmp_path / "ref")
     out = tmp_path / "killed"
@@ -67,6 +97,7 @@ def test_sweep_resume_refuses_another_sweep(tmp_path):
         sweep(out=tmp_path / "empty", resume=True)
 
 
+@pytest.mark.slow  # a training subprocess killed; fast: test_experiments' resume, atomic writes
 def test_training_killed_mid_run_resumes_to_the_requested_total(tmp_path):
     from swq_gym.experiments.train import latest_checkpoint, train
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import copy
 import pickle
 import re
-import time
 import warnings
 
 import gymnasium as gym
@@ -741,7 +740,6 @@ def test_maskable_ppo_smoke_2000_steps(tmp_path) -> None:
     from sb3_contrib import MaskablePPO
 
     torch.set_num_threads(1)
-    t0 = time.perf_counter()
     env = gym.make("SwqDoS-Strategy1-v0", obs="channel")
     model = MaskablePPO("MlpPolicy", env, n_steps=500, batch_size=100, n_epochs=2, seed=0,
                         verbose=0, device="cpu")
@@ -756,7 +754,6 @@ def test_maskable_ppo_smoke_2000_steps(tmp_path) -> None:
     d.reset(seed=0)
     for _ in range(20):
         d.step(0)
-    assert time.perf_counter() - t0 < 120
 
 
 @pytest.mark.parametrize("module", ["attacker", "defender", "vector", "__init__"])

@@ -21,10 +21,17 @@ EXPECT = {
 
 
 def test_every_example_is_listed():
-    assert {p.name for p in EXAMPLES} == set(EXPECT)
+    assert {p.name for p in EXAMPLES} == set(EXPECT) and TRAINING <= set(EXPECT)
 
 
-@pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
+#: Examples that train: slow (make test-slow); the training and evaluation they call are
+#: tested fast in tests/test_experiments.py (train, resume, evaluate a trained model).
+TRAINING = {"train_and_evaluate_attacker.py", "train_defender.py"}
+
+
+@pytest.mark.parametrize("path", [
+    pytest.param(p, id=p.name, marks=[pytest.mark.slow] if p.name in TRAINING else [])
+    for p in EXAMPLES])
 def test_example_runs(path):
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
     r = subprocess.run([sys.executable, str(path), "--quick"], cwd=ROOT, env=env,

@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "swq_gym" / "hyperparams" / "ppo.yml"
 
 
+@pytest.mark.slow  # trains in a subprocess; fast: the ids' hyperparameters (below), SB3 training
 @pytest.mark.parametrize("env_id", ["SwqDoS-Strategy1-v0", "SwqDoSDefender-Strategy1-v0"])
 def test_rl_zoo_trains(env_id, tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg"}
