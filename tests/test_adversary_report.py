@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
+
+import pytest
 
 from swq_gym.adversary.report import render
 
 ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "falsification.md"
 
 
+@pytest.mark.slow  # the whole report regenerated (37 min on a busy 2-core machine); fast: below
 def test_committed_falsification_report_is_up_to_date(tmp_path) -> None:
     text, results = render(tmp_path / "cex")
-    committed = (ROOT / "docs" / "falsification.md").read_text()
+    committed = DOC.read_text()
     assert text == committed, ("docs/falsification.md is stale: regenerate it with "
                                "`swq-gym falsify --report`")
     assert "UNEXPLAINED" not in text
@@ -23,3 +28,17 @@ def test_committed_falsification_report_is_up_to_date(tmp_path) -> None:
             name = Path(r.counterexample["files"]["schedule"]).parent.name
             assert replay(ROOT / "docs" / "counterexamples" / name / "schedule.json")[
                 "reproduced"], name
+
+
+def test_every_counterexample_the_committed_report_names_replays() -> None:
+    """The fast half of the test above: each counterexample docs/falsification.md names is
+    committed and still breaks its claim under today's code."""
+    from swq_gym.adversary.falsify import replay
+
+    text = DOC.read_text()
+    assert "UNEXPLAINED" not in text
+    names = sorted(set(re.findall(r"counterexamples/([A-Za-z0-9_.-]+)", text)))
+    assert names, "the report names no counterexample"
+    for name in names:
+        assert replay(ROOT / "docs" / "counterexamples" / name / "schedule.json")[
+            "reproduced"], name
