@@ -32,7 +32,7 @@ docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict -d $(VENV)/site
 
 test: $(STAMP) lint docs
-	MPLBACKEND=Agg $(BIN)/pytest -q
+	MPLBACKEND=Agg $(BIN)/pytest -q -n auto --dist loadgroup --durations=20
 
 test-slow: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/pytest -q -m slow

@@ -45,6 +45,7 @@ nav:
       - Strategy plug-ins: plugins.md
   - Architecture: architecture.md
   - Performance: performance.md
+  - Testing: testing.md
   - Paper mapping: paper-mapping.md
   - Hyperparameters: hyperparams.md
   - Generated reports:
