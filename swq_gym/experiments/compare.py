@@ -6,7 +6,9 @@ files) and also ``none`` (the attack-free baseline) and ``search`` (the yardstic
 seeded on each seed with every other attacker's schedule, so that none of them beats it) on
 the seeds ``seed .. seed + episodes - 1``, and reports per attacker the mean damage with its
 95 % bootstrap interval and the fraction of the search attacker's excess damage
-(:mod:`swq_gym.experiments.stats`). :func:`claims` lists the pairs whose intervals separate:
+(:mod:`swq_gym.experiments.stats`), and the compute each attacker's evaluation cost
+(``compute``: wall and CPU seconds of this process, the yardstick's including its search).
+:func:`claims` lists the pairs whose intervals separate:
 only those may be called stronger or weaker; ``strongest`` names the strongest attacker only
 where it separates from the runner-up, and attackers with identical episodes are flagged.
 """
@@ -14,6 +16,7 @@ where it separates from the runner-up, and attackers with identical episodes are
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -48,9 +51,12 @@ def compare_attackers(strategy: str, attackers: list[Any], episodes: int = 30, s
             jams = {n: ev["jams"] for n, ev in evals.items()}
             kw = {"seeds": lambda s, jams=jams: {n: j[s - seed] for n, j in jams.items()},
                   **(kw or {})}
+        wall, cpu = time.perf_counter(), time.process_time()
         evals[name] = evaluate(strategy, att, episodes=episodes, seed=seed,
                                env_kwargs=env_kwargs, attacker_kwargs=kw, progress=progress,
                                keep_norms=True, keep_jams=True)
+        evals[name]["compute"] = {"wall_s": time.perf_counter() - wall,
+                                  "cpu_s": time.process_time() - cpu}
     growth = {n: [e["log_growth"] for e in ev["per_episode"]] for n, ev in evals.items()}
     base, yard = growth[BASELINE], growth[YARDSTICK]
     excess_yard = [s - b for s, b in zip(yard, base)]
@@ -63,6 +69,7 @@ def compare_attackers(strategy: str, attackers: list[Any], episodes: int = 30, s
             "stabilised_fraction": evals[n]["stabilised_fraction"],
             "saturations": evals[n]["saturations"]["total"],
             "budget_ok_fraction": evals[n]["budget_ok_fraction"],
+            "compute": evals[n]["compute"],
         }
     search_played: dict[str, int] = {}
     for e in evals[YARDSTICK]["per_episode"]:
