@@ -22,7 +22,7 @@ within each id, scipy.stats.bootstrap, percentile, 95 %).
 
 Writes ``<out>/baselines/results.json``, ``<out>/baselines/curve_<id>.png``,
 ``<out>/baselines/train.log`` (the training's tqdm bars, one final line per bar) and
-``<out>/baselines.md``; ``--render`` only regenerates the page from the results JSON (what
+``<out>/baselines.md``; ``--render`` only regenerates the page and the figure from the results JSON (what
 ``tests/test_baselines_doc.py`` checks). Run directories go to ``--runs`` (not committed); a run
 whose ``model.zip`` and ``compute.json`` are there is reused, not trained again.
 
@@ -174,7 +174,7 @@ def condense_log(log: Path) -> str:
     if not log.is_file():
         return ""
     out = []
-    for line in log.read_text(errors="replace").split("\n"):
+    for line in log.read_bytes().decode(errors="replace").split("\n"):
         last = [p for p in line.split("\r") if p.strip()]
         if last:
             out.append(last[-1].rstrip())
@@ -347,6 +347,16 @@ def _secs(c: dict[str, float]) -> str:
     return f"{c['wall_s']:.0f} s / {c['cpu_s']:.0f} s"
 
 
+def _vs_yardstick(d: dict[str, Any]) -> str:
+    """Whether a fraction's interval reaches the yardstick (1)."""
+    hi = _num(d.get("high"))
+    if not math.isfinite(hi):
+        return "no interval, so no claim about the yardstick"
+    if hi < 1.0:
+        return "its interval lies **below 1**: it does not reach the yardstick"
+    return "its interval reaches 1: not distinguishable from the yardstick"
+
+
 def plot_curve(res: dict[str, Any], path: Path) -> None:
     import matplotlib
 
@@ -354,7 +364,7 @@ def plot_curve(res: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     an = res["analysis"]
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
     seeds = sorted({p["seed"] for p in an["curve"]})
     for k in seeds:
         pts = sorted((p for p in an["curve"] if p["seed"] == k), key=lambda p: p["steps"])
@@ -371,7 +381,7 @@ def plot_curve(res: dict[str, Any], path: Path) -> None:
     ax.set_xlabel("training steps")
     ax.set_ylabel("fraction of the yardstick's excess damage")
     ax.set_title(f"{IDS[res['curve_id']]}: learning curve ({res['episodes']} evaluation seeds)")
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -408,7 +418,9 @@ def render(res: dict[str, Any]) -> str:
          f"{res['curve_every']} steps of the {res['budgets'][-1]}-step runs on "
          f"`{IDS[res['curve_id']]}`.",
          f"- machine: {res['machine']}. Compute is wall seconds / CPU seconds of the process "
-         "(the CPU was shared with other jobs, so wall > CPU).", ""]
+         "(the CPU was shared with other jobs, so wall > CPU; the first run of a process also "
+         "loads the libraries and the cached numba kernels).",
+         f"- command: `{res['command']}`", ""]
     full = res["full_study"]
     if res["not_run"]:
         L += ["**Not run** (out of reach of this machine in the time given): "
@@ -469,7 +481,8 @@ def render(res: dict[str, Any]) -> str:
             L.append(f"- {s}, {b} steps: the pooled fraction "
                      f"{_frac(cell['fraction_pooled'])} is **{word}** the best scripted "
                      f"attacker's (`{v['name']}`, "
-                     f"{_frac(res['per_id'][s]['rows'][v['name']]['fraction'])}).")
+                     f"{_frac(res['per_id'][s]['rows'][v['name']]['fraction'])}); "
+                     + _vs_yardstick(cell["fraction_pooled"]) + ".")
     L += ["", "A trained attacker is called stronger or weaker only where the intervals "
           "separate; the pooled interval treats the (training seed, evaluation seed) pairs as "
           "independent, which understates the spread between training seeds (the per-run rows "
@@ -491,8 +504,9 @@ def render(res: dict[str, Any]) -> str:
     tw = sum(t["wall_s"] for t in res["train"].values())
     tc = sum(t["cpu_s"] for t in res["train"].values())
     L += ["", f"Training, all {len(res['train'])} runs: {tw:.0f} s wall / {tc:.0f} s CPU "
-          "(per run in the table above); the training's tqdm bars are in "
-          "[baselines/train.log](baselines/train.log).", ""]
+          "(per run in the table above); the training's tqdm bars, final state, are in "
+          "[baselines/train.log](baselines/train.log) (appended to by every invocation: a run "
+          "listed twice was interrupted or retrained, its last entry is the run used).", ""]
     return "\n".join(L)
 
 
@@ -510,7 +524,9 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     jpath = out / RESULTS
     if a.render:
-        print(write_page(json.loads(jpath.read_text()), out))
+        res = json.loads(jpath.read_text())
+        plot_curve(res, out / res["figure"])
+        print(write_page(res, out))
         return 0
     import swq_gym  # noqa: F401
     from swq_gym.adversary.yardstick import resolve_effort
@@ -521,6 +537,7 @@ def main(argv: list[str] | None = None) -> int:
     Path(a.runs).mkdir(parents=True, exist_ok=True)
     log = Path(a.runs) / "train.log"
     cells = train_all(a, log)
+    # runs reused from an earlier invocation were logged by it (train.log is appended to)
     (out / "baselines" / "train.log").write_text(condense_log(log))
     curve = curve_points(cells, a)
     per_id = {s: evaluate_id(s, a, cells, curve) for s in a.ids}

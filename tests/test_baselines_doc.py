@@ -51,6 +51,11 @@ def test_page_covers_every_id_attacker_and_budget(res: dict[str, Any]) -> None:
         assert f"| {n} |" in doc
         for s in res["ids"]:
             assert n in res["per_id"][s]["rows"]
+    for s in res["ids"]:  # every cell's compute was measured (compare_attackers' compute)
+        for n, row in res["per_id"][s]["rows"].items():
+            assert row["compute"]["wall_s"] > 0 and row["compute"]["cpu_s"] > 0, (s, n)
+    for t in res["train"].values():
+        assert t["wall_s"] > 0 and t["cpu_s"] > 0 and t["num_timesteps"] in res["budgets"]
     for b in res["budgets"]:
         assert f"| MaskablePPO {b} steps |" in doc
     assert len(res["budgets"]) == 3 and res["train_seeds"] == 3
