@@ -523,6 +523,7 @@ def main(argv: list[str] | None = None) -> int:
     a = parse(argv)
     out = Path(a.out)
     jpath = out / RESULTS
+    res: dict[str, Any]
     if a.render:
         res = json.loads(jpath.read_text())
         plot_curve(res, out / res["figure"])
@@ -554,7 +555,7 @@ def main(argv: list[str] | None = None) -> int:
         not_run.append(f"the yardstick at effort 'default' (run: {a.effort!r})")
     if a.episodes < 30:
         not_run.append(f"30 evaluation seeds (run: {a.episodes})")
-    res: dict[str, Any] = {
+    res = {
         "ids": a.ids, "train_ids": a.train_ids, "budgets": a.budgets,
         "train_seeds": a.train_seeds, "episodes": a.episodes, "seed0": a.seed0,
         "effort": a.effort, "curve_id": a.curve_id, "curve_every": a.curve_every,
