@@ -344,7 +344,10 @@ def _frac(d: dict[str, Any], key: str = "value") -> str:
 
 
 def _secs(c: dict[str, float]) -> str:
-    return f"{c['wall_s']:.0f} s / {c['cpu_s']:.0f} s"
+    def one(v: float) -> str:
+        return f"{v:.1f}" if v < 10 else f"{v:.0f}"
+
+    return f"{one(c['wall_s'])} s / {one(c['cpu_s'])} s"
 
 
 def _vs_yardstick(d: dict[str, Any]) -> str:
