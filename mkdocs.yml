@@ -53,6 +53,7 @@ nav:
       - Design synthesis: design.md
       - Falsification: falsification.md
       - The bracket (bound and best attack): bracket.md
+      - "Baselines: can learning reach the worst case?": baselines.md
       - Invariants: invariants.md
       - Robustness: robustness.md
       - Robustness, per level: robustness-levels.md
