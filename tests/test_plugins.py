@@ -116,7 +116,7 @@ def test_registered_ids_pass_check_env_on_the_reference_engine(side, name):
     env = gym.make(f"{side}-{name}-v0")
     assert env.spec.kwargs["strategy"] == name and env.spec.max_episode_steps == 600
     check_env(env.unwrapped, skip_render_check=True)
-    assert env.unwrapped.engine_kind == "rows"
+    assert env.unwrapped.engine_kind == "reference"
     env.close()
 
 
@@ -135,7 +135,7 @@ def test_vector_envs_match_the_scalar_env_row_by_row(side, name):
         obs, r, *_ = env.step(a)
         np.testing.assert_array_equal(obs_v[0], obs)
         assert r_v[0] == pytest.approx(r, rel=1e-12)
-    assert venv.unwrapped.engine_kind == "rows"
+    assert venv.unwrapped.engine_kind == "reference"
 
 
 def test_the_fallback_is_announced_with_its_reason():
@@ -319,7 +319,7 @@ def test_the_cli_names_a_plugin_that_fails(capsys):
         "A", "Static", 3, engine="batched"), "engine='batched': strategy 'Static' is a plug-in"),
     (lambda: __import__("swq_gym.engines", fromlist=["x"]).make_engine(
         "A", "Static", 3, engine="compiled"), "cannot run strategy 'Static' is a plug-in"),
-    (lambda: gym.make("SwqDoS-Static-v0", engine="fused"), "'Static' is a plug-in"),
+    (lambda: gym.make("SwqDoS-Static-v0", engine="compiled"), "'Static' is a plug-in"),
 ])
 def test_engine_errors_name_the_plugin_reason(call, message):
     with pytest.raises(OptionError, match=message):

@@ -327,6 +327,9 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         super().reset(seed=seed)
         if options:
             raise OptionError(f"reset options are not supported, got {sorted(options)}")
+        # the episode ends at the env's own horizon t_end / tau_s (truncated), or earlier at
+        # gym.make's TimeLimit: a t_end longer than the id's needs max_episode_steps too
+        self._steps, self._horizon = 0, int(self.cfg.horizon)
         self._core.reset_row(0, self.np_random)
         info = row_info(self._core, None, 0, self.verbose_info)
         if self.render_mode == "human":
@@ -345,7 +348,9 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
                 info.update(row_info(core, None, 0, True))
             info["jammed"] = jam
             info["budget_violation_blocked"] = blocked
-            return core.obs[0].copy(), reward, term, False, info
+            self._steps += 1
+            return core.obs[0].copy(), reward, term, not term and self._steps >= self._horizon, \
+                info
         self._act[0] = a == 1
         out = self._core.step(self._act)
         info = row_info(self._core, out, 0, self.verbose_info)
@@ -353,8 +358,10 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         info["budget_violation_blocked"] = bool(out.blocked[0])
         if self.render_mode == "human":
             self.render()
-        return (self._core.observe()[0], float(out.reward[0]), bool(out.terminated[0]), False,
-                info)
+        self._steps += 1
+        term = bool(out.terminated[0])
+        return (self._core.observe()[0], float(out.reward[0]), term,
+                not term and self._steps >= self._horizon, info)
 
     def action_masks(self) -> np.ndarray:
         """``[True, jam_allowed]``: which actions keep the DoS budget (sb3-contrib convention)."""

@@ -301,3 +301,4 @@ def check_switching(kind: str | SwitchingSignal, cfg: LoopConfig, what: str = "s
     if kind != "none" and cfg.n_modes < 2:
         raise OptionError(f"{what}={kind!r} needs at least two modes; system "
                           f"{cfg.system.name} has {cfg.n_modes}")
+

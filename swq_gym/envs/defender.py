@@ -384,6 +384,9 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         super().reset(seed=seed)
         if options:
             raise OptionError(f"reset options are not supported, got {sorted(options)}")
+        # the episode ends at the env's own horizon t_end / tau_s (truncated), or earlier at
+        # gym.make's TimeLimit: a t_end longer than the id's needs max_episode_steps too
+        self._steps, self._horizon = 0, int(self.cfg.horizon)
         self._core.reset_row(0, self.np_random)
         info = self._info(None)
         if self.render_mode == "human":
@@ -415,13 +418,17 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
             info["switched"] = switched
             info["switch_blocked"] = blocked
             info["jammed"] = jam
-            return c.obs[0].copy(), reward, term, False, info
+            self._steps += 1
+            return c.obs[0].copy(), reward, term, not term and self._steps >= self._horizon, info
         self._act[0] = a
         out = self._core.step(self._act)
         info = self._info(out)
         if self.render_mode == "human":
             self.render()
-        return self._core.observe()[0], out.reward[0], out.terminated[0], False, info
+        self._steps += 1
+        term = bool(out.terminated[0])
+        return self._core.observe()[0], out.reward[0], term, \
+            not term and self._steps >= self._horizon, info
 
     def action_masks(self) -> np.ndarray:
         """``[True, switch_allowed]`` (dwell time kept and a different mode demanded)."""

@@ -62,7 +62,9 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         steps = core.cfg.horizon if max_episode_steps is None else max_episode_steps
         if isinstance(steps, bool) or int(steps) != steps or steps < 1:
             raise OptionError(f"max_episode_steps must be a positive integer, got {steps!r}")
-        self.max_episode_steps = int(steps)
+        # episodes end at the env's horizon t_end / tau_s at the latest (gym.make_vec passes
+        # the id's registered steps, which a shorter t_end must not outlast)
+        self.max_episode_steps = min(int(steps), int(core.cfg.horizon))
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
         self._autoreset = np.zeros(num_envs, dtype=bool)
