@@ -25,9 +25,9 @@ from dataclasses import replace
 from typing import Any
 
 from swq_gym.analysis.conditions import resolve_decay, thm1_zero
+from swq_gym.elementwise import law
 from swq_gym.strategies import StateVar, StrategySpec, Theorem, register
 from swq_gym.strategies.decay import Decay, decay_constants
-from swq_gym.elementwise import law
 from swq_gym.strategies.origin import decoder_case, encoder_case, first_lost, fresh_after
 from swq_gym.strategies.s3 import S3Decoder, S3Encoder, s3_constants
 

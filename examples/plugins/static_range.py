@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
+from swq_gym.elementwise import law
 from swq_gym.errors import OptionError
 from swq_gym.quantizer import decode, encode
 from swq_gym.strategies import StateVar, StrategySpec, register
 from swq_gym.strategies.base import Decoded, Packet, PeriodFacts, floored
-from swq_gym.elementwise import law
 
 NAME = "Static"
 

@@ -81,7 +81,7 @@ INVARIANTS = ("saturation", "desync", "growth")
 GRID_STRATEGIES = ("S1-cor", "S4-TT", "S4-ET")
 #: Theorems whose premises include the maximal asynchronous interval N_max.
 ASYNC_THEOREMS = ("thm1", "coro1", "thm1_ori")
-EFFORTS = {
+EFFORTS: dict[str, dict[str, Any]] = {
     # switching signals (periodic phases, random), random masks per signal, receding-search
     # signals and horizon, the yardstick's effort at every signal (adversary.yardstick.Effort:
     # on the batched engine, bit for bit the reference, so the report regenerates exactly)
@@ -575,7 +575,8 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
             if found and first is None:
                 first = Run(method, sname, sw, lost, found, final)
             for what, v in (("margin", max_margin(tr)), ("growth", run_growth(tr, final))):
-                if closest[what] is None or v > closest[what][0]:
+                cur = closest[what]
+                if not math.isnan(v) and (cur is None or v > cur[0]):
                     closest[what] = (v, Run(method, sname, sw, lost, found, final))
     cex = None
     if first is not None:
@@ -587,7 +588,7 @@ def falsify(system: Any, strategy: str, constants: str = "computed", effort: str
     for what, got in closest.items():
         if got is None:
             continue
-        v, run = got
+        v, run = got[0], got[1]
         approach[what] = {"value": v, "method": run.method, "switching": run.switching_name,
                           "jams": int(run.lost.sum()), "periods": int(run.lost.size)}
         if out is not None:

@@ -85,11 +85,11 @@ def compare_attackers(strategy: str, attackers: list[Any], episodes: int = 30, s
                                                             episodes)
     from ..experiments.stats import strongest
 
-    attackers = {n: r["damage"] for n, r in rows.items() if n not in (BASELINE, YARDSTICK)}
+    scored = {n: r["damage"] for n, r in rows.items() if n not in (BASELINE, YARDSTICK)}
     return {"strategy": strategy, "episodes": episodes, "seeds": [seed, seed + episodes - 1],
             "rows": rows, "evaluations": evals, "search_played": search_played,
             "yardstick": evals[YARDSTICK].get("attacker_description", ""),
-            "identical": identical, "strongest": strongest(attackers) if attackers else None,
+            "identical": identical, "strongest": strongest(scored) if scored else None,
             "claims": claims(rows)}
 
 

@@ -25,7 +25,7 @@ What the data can carry (issue 26):
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -186,7 +186,7 @@ def strongest(cis: dict[str, dict[str, Any]], key: str = "mean",
             "text": f"no single strongest: {', '.join([best, *tied])} ({how})"}
 
 
-def identical_groups(per_seed: dict[str, Sequence[Any]]) -> list[list[str]]:
+def identical_groups(per_seed: Mapping[str, Sequence[Any]]) -> list[list[str]]:
     """Groups (of two or more) of names whose per-seed values are identical, in order."""
     groups: dict[tuple[Any, ...], list[str]] = {}
     for n, v in per_seed.items():
