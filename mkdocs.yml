@@ -52,6 +52,7 @@ nav:
       - Reproduction: reproduction.md
       - Design synthesis: design.md
       - Falsification: falsification.md
+      - The yardstick against everything else: yardstick.md
       - The bracket (bound and best attack): bracket.md
       - "Baselines: can learning reach the worst case?": baselines.md
       - Invariants: invariants.md

@@ -4,7 +4,8 @@ with a reference (CartPole-v1 steps through ``gym.make``) measured in the same p
 For each id (its default setting: 600 periods, the paper's budget) and seed it plays the
 episode once attack-free to draw its switching plan, then runs the whole-episode search at the
 effort given (``default``) and reports its seconds, split into the beams and the rest, and the
-damage found. Target (issue 26): one 600-period episode of S1 at the default effort in at most
+damage found; wall and CPU seconds (the process's, a steadier figure on a shared machine).
+Target (issue 26): one 600-period episode of S1 at the default effort in at most
 10 s on this 2-core machine.
 
 Usage: ``python scripts/bench_yardstick.py [--effort default] [--seeds 1000 1001] [--out
@@ -59,10 +60,11 @@ def main(argv: list[str] | None = None) -> int:
             sw = drawn_switching(u.rows, 0, cfg.initial_mode)
             s = AttackSetting.make(cfg.system, cfg.strategy, cfg.N, sw, cfg.budget,
                                    options=dict(cfg.strategy_options), x0=cfg.x0, E0=cfg.E0)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             y = strongest(s, K, effort=eff)
-            secs = time.perf_counter() - t0
+            secs, cpu = time.perf_counter() - t0, time.process_time() - c0
             rows.append({"strategy": strat, "seed": seed, "periods": K, "seconds": secs,
+                         "cpu_seconds": cpu,
                          "beam_seconds": y.extras["beam_seconds"], "damage": y.value,
                          "refinement_rounds": len(y.refinement) - 1,
                          "moves_scored": y.moves_scored})
@@ -75,11 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, json.dumps(res, indent=1))
     print(f"CartPole reference: {cart:.0f} / {cart_after:.0f} steps/s (before / after)")
-    print("| strategy | seed | seconds | beams s | rounds | damage | CartPole steps in the "
-          "same time |")
-    print("|---|---|---|---|---|---|---|")
+    print("| strategy | seed | seconds | CPU seconds | beams s | rounds | damage | CartPole "
+          "steps in the same time |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['strategy']} | {r['seed']} | {r['seconds']:.2f} | "
+        print(f"| {r['strategy']} | {r['seed']} | {r['seconds']:.2f} | {r['cpu_seconds']:.2f} | "
               f"{r['beam_seconds']:.2f} | {r['refinement_rounds']} | {r['damage']:+.3f} | "
               f"{r['seconds'] * (cart + cart_after) / 2:.0f} |")
     print(f"written: {out}")

@@ -152,9 +152,11 @@ def test_duel_alternates_and_logs_exploitability(tmp_path):
     assert Path(e["attacker"]).is_file() and Path(e["defender"]).is_file()
     again = duel("S1", rounds=2, run_dir=tmp_path / "duel", resume=True, progress=False)
     assert [e["round"] for e in again["log"]] == [1, 2]
-    # (json: a missing interval is NaN, which == never matches)
-    assert json.dumps(again["log"][0], sort_keys=True) == json.dumps(out["log"][0],
-                                                                     sort_keys=True)
+    # as JSON: a missing interval is NaN in memory (never ==) and null once written to disk
+    def norm(d: dict) -> str:
+        return json.dumps(d, sort_keys=True).replace("NaN", "null")
+
+    assert norm(again["log"][0]) == norm(out["log"][0])
 
 
 

@@ -38,6 +38,9 @@ def test_every_id_has_tuned_hyperparameters():
     from swq_gym.envs.registration import ATTACKER_IDS, DEFENDER_IDS
     from swq_gym.experiments.train import tuned_ppo
 
-    for eid in [*ATTACKER_IDS.values(), *DEFENDER_IDS.values()]:
+    from swq_gym.strategies import BUILTIN
+
+    # the built-in strategies' ids (a plug-in loaded by another test has no tuned entry)
+    for eid in [*(ATTACKER_IDS[s] for s in BUILTIN), *(DEFENDER_IDS[s] for s in BUILTIN)]:
         hp = tuned_ppo(eid)
         assert {"n_steps", "learning_rate", "gamma"} <= set(hp), eid

@@ -316,9 +316,15 @@ def max_margin(tr: Trace) -> float:
     """The largest quantizer margin ``||x(t_k) - x^{e*}_k|| / E^e_k`` at ``t_1 .. t_K`` (the
     instants an attack can change; above 1 the quantizer saturates, equ_bound)."""
     K = tr.n_steps
-    off = np.max(np.abs(tr.x[1: K + 1] - tr.enc_centre[1: K + 1]), axis=1)
+    x, c, E = tr.x[1: K + 1], tr.enc_centre[1: K + 1], tr.enc_range[1: K + 1]
+    off = np.max(np.abs(x - c), axis=1)
+    # where the range is below the rounding of the state (a range shrinking to the numerical
+    # floor), the trace's x - centre is rounding noise: the encoder's own offset decides
+    # saturation there (Trace.saturated), and the ratio says nothing
+    scale = np.maximum(np.max(np.abs(x), axis=1), np.max(np.abs(c), axis=1))
+    resolved = E > 64 * np.finfo(float).eps * np.maximum(scale, 1.0)
     with np.errstate(all="ignore"):
-        m = off / tr.enc_range[1: K + 1]
+        m = np.where(resolved, off / E, np.nan)
     m = m[~np.isnan(m)]
     return float(m.max()) if m.size else math.nan
 

@@ -16,7 +16,7 @@ from ..model import SwitchedSystem
 from ..timing import Budget
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, SCALAR_ENGINES, check_action, check_render_mode, row_info
-from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
+from .config import DIVERGENCE_THRESHOLD, LoopConfig, own_limit, resolve_loop_config
 from .fused_defender import FusedDefenderRows, fused_defender_unsupported
 from .opponents import SCRIPTED_ATTACKERS, Opponent
 from .options import OBS_PRESETS, DefenderOptions, defender_options
@@ -384,9 +384,9 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         super().reset(seed=seed)
         if options:
             raise OptionError(f"reset options are not supported, got {sorted(options)}")
-        # the episode ends at the env's own horizon t_end / tau_s (truncated), or earlier at
-        # gym.make's TimeLimit: a t_end longer than the id's needs max_episode_steps too
-        self._steps, self._horizon = 0, int(self.cfg.horizon)
+        # a t_end shorter than the id's ends the episode at t_end / tau_s (envs.config.own_limit)
+        lim = own_limit(self.cfg)
+        self._steps, self._horizon = 0, (lim if lim is not None else 2 ** 62)
         self._core.reset_row(0, self.np_random)
         info = self._info(None)
         if self.render_mode == "human":
