@@ -32,13 +32,17 @@ def test_committed_falsification_report_is_up_to_date(tmp_path) -> None:
 
 def test_every_counterexample_the_committed_report_names_replays() -> None:
     """The fast half of the test above: each counterexample docs/falsification.md names is
-    committed and still breaks its claim under today's code."""
+    committed and still breaks its claim under today's code, and each closest approach still
+    reaches its value."""
     from swq_gym.adversary.falsify import replay
 
     text = DOC.read_text()
     assert "UNEXPLAINED" not in text
-    names = sorted(set(re.findall(r"counterexamples/([A-Za-z0-9_.-]+)", text)))
+    # every schedule it names: the counterexamples and the closest approaches (which replay
+    # to the margin or growth the report gives)
+    names = sorted(set(re.findall(r"counterexamples/([A-Za-z0-9_./-]+?)/schedule\.json", text)))
     assert names, "the report names no counterexample"
+    assert any("closest-margin" in n for n in names)
     for name in names:
         assert replay(ROOT / "docs" / "counterexamples" / name / "schedule.json")[
             "reproduced"], name

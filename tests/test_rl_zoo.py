@@ -37,7 +37,6 @@ def test_rl_zoo_trains(env_id, tmp_path):
 def test_every_id_has_tuned_hyperparameters():
     from swq_gym.envs.registration import ATTACKER_IDS, DEFENDER_IDS
     from swq_gym.experiments.train import tuned_ppo
-
     from swq_gym.strategies import BUILTIN
 
     # the built-in strategies' ids (a plug-in loaded by another test has no tuned entry)

@@ -73,6 +73,8 @@ def certified_sweeps(out: Path, size: int = 5, seeds: int = 2,
 
 def _certified_finding(certified: dict[str, Any] | None) -> list[str]:
     """Finding 3's lines: per example, the certified share and the runs that broke it."""
+    from .stats import fmt_share
+
     if not certified:
         return []
     L = ["   Inside certified regions (one strategy per example at a setting the design tool "
@@ -92,7 +94,10 @@ def _certified_finding(certified: dict[str, Any] | None) -> list[str]:
                  f"{share:.0%}; certified runs that did not stabilise: **{broken}** of "
                  f"{r['runs']} runs in all"
                  + (f", e.g. {sm['certified_but_unstable'][0]}" if broken else "")
-                 + f"; stable share by attacker {json.dumps(sm['stable_share_by_attacker'])}.")
+                 + "; stable share of runs by attacker (95% Wilson interval) "
+                 + ("; ".join(f"{a} {fmt_share(v)}" for a, v in
+                              (sm.get("stable_share_ci_by_attacker") or {}).items())
+                    or json.dumps(sm["stable_share_by_attacker"])) + ".")
     return L
 
 
