@@ -51,9 +51,11 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np  # noqa: E402
 
-IDS = {"S1": "SwqDoS-Strategy1-v0", "S1-cor": "SwqDoS-Strategy1Cor-v0",
-       "S2": "SwqDoS-Strategy2-v0", "S3": "SwqDoS-Strategy3-v0",
-       "S4-TT": "SwqDoS-Strategy4TT-v0", "S4-ET": "SwqDoS-Strategy4ET-v0"}
+from swq_gym.envs.registration import ATTACKER_IDS  # noqa: E402
+from swq_gym.strategies import BUILTIN  # noqa: E402
+
+#: The attacker id of every built-in strategy (the registry's table).
+IDS = {s: ATTACKER_IDS[s] for s in BUILTIN}
 SCRIPTED = ("random", "periodic", "switch-aware", "max-duration-first")
 ENV_KWARGS = {"obs": "full", "reward": "growth"}
 N_ENVS = 4

@@ -32,10 +32,11 @@ from agents.attackers import _rollout, drawn_switching  # noqa: E402
 from swq_gym._io import atomic_write_text  # noqa: E402
 from swq_gym.adversary.attack import AttackSetting  # noqa: E402
 from swq_gym.adversary.yardstick import resolve_effort, strongest  # noqa: E402
+from swq_gym.envs.registration import ATTACKER_IDS  # noqa: E402
+from swq_gym.strategies import BUILTIN  # noqa: E402
 
-IDS = {"S1": "SwqDoS-Strategy1-v0", "S1-cor": "SwqDoS-Strategy1Cor-v0",
-       "S2": "SwqDoS-Strategy2-v0", "S3": "SwqDoS-Strategy3-v0",
-       "S4-TT": "SwqDoS-Strategy4TT-v0", "S4-ET": "SwqDoS-Strategy4ET-v0"}
+#: The attacker id of every built-in strategy (the registry's table).
+IDS = {s: ATTACKER_IDS[s] for s in BUILTIN}
 TARGET_SECONDS = 10.0
 
 
