@@ -14,7 +14,7 @@ from ..errors import OptionError, check_kwargs
 from ..model import SwitchedSystem
 from ..timing import Budget, SwitchingSignal
 from ._pickling import PicklableEnvMixin
-from .config import DIVERGENCE_THRESHOLD, LoopConfig, own_limit, resolve_loop_config
+from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
 from .fused import FusedAttackerRows, fused_unsupported
 from .options import AttackerOptions, attacker_options
 from .render import HumanRenderer, RenderedEnvMixin
@@ -327,9 +327,6 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         super().reset(seed=seed)
         if options:
             raise OptionError(f"reset options are not supported, got {sorted(options)}")
-        # a t_end shorter than the id's ends the episode at t_end / tau_s (envs.config.own_limit)
-        lim = own_limit(self.cfg)
-        self._steps, self._horizon = 0, (lim if lim is not None else 2 ** 62)
         self._core.reset_row(0, self.np_random)
         info = row_info(self._core, None, 0, self.verbose_info)
         if self.render_mode == "human":
@@ -348,9 +345,7 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
                 info.update(row_info(core, None, 0, True))
             info["jammed"] = jam
             info["budget_violation_blocked"] = blocked
-            self._steps += 1
-            return core.obs[0].copy(), reward, term, not term and self._steps >= self._horizon, \
-                info
+            return core.obs[0].copy(), reward, term, False, info
         self._act[0] = a == 1
         out = self._core.step(self._act)
         info = row_info(self._core, out, 0, self.verbose_info)
@@ -358,10 +353,8 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         info["budget_violation_blocked"] = bool(out.blocked[0])
         if self.render_mode == "human":
             self.render()
-        self._steps += 1
-        term = bool(out.terminated[0])
-        return (self._core.observe()[0], float(out.reward[0]), term,
-                not term and self._steps >= self._horizon, info)
+        return (self._core.observe()[0], float(out.reward[0]), bool(out.terminated[0]), False,
+                info)
 
     def action_masks(self) -> np.ndarray:
         """``[True, jam_allowed]``: which actions keep the DoS budget (sb3-contrib convention)."""

@@ -301,24 +301,3 @@ def check_switching(kind: str | SwitchingSignal, cfg: LoopConfig, what: str = "s
     if kind != "none" and cfg.n_modes < 2:
         raise OptionError(f"{what}={kind!r} needs at least two modes; system "
                           f"{cfg.system.name} has {cfg.n_modes}")
-
-
-def own_limit(cfg: LoopConfig) -> int | None:
-    """The step at which an env ends its episode itself (``truncated``): its horizon ``t_end /
-    tau_s`` where that is shorter than the id's registered TimeLimit (``gym.make(...,
-    system="C", t_end=20)`` runs 200 steps, not 600), else None (gym.make's TimeLimit ends it;
-    a ``t_end`` longer than the id's needs ``max_episode_steps`` too)."""
-    registered = registered_steps(cfg)
-    if registered is None:
-        return None
-    return int(cfg.horizon) if int(cfg.horizon) < registered else None
-
-
-def registered_steps(cfg: LoopConfig) -> int | None:
-    """The TimeLimit the env's id registers (its example's horizon), None for none."""
-    from .registration import episode_steps
-
-    try:
-        return episode_steps(default_system(cfg.strategy))
-    except (KeyError, OptionError):
-        return None

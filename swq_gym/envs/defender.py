@@ -16,7 +16,7 @@ from ..model import SwitchedSystem
 from ..timing import Budget
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, SCALAR_ENGINES, check_action, check_render_mode, row_info
-from .config import DIVERGENCE_THRESHOLD, LoopConfig, own_limit, resolve_loop_config
+from .config import DIVERGENCE_THRESHOLD, LoopConfig, resolve_loop_config
 from .fused_defender import FusedDefenderRows, fused_defender_unsupported
 from .opponents import SCRIPTED_ATTACKERS, Opponent
 from .options import OBS_PRESETS, DefenderOptions, defender_options
@@ -384,9 +384,6 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         super().reset(seed=seed)
         if options:
             raise OptionError(f"reset options are not supported, got {sorted(options)}")
-        # a t_end shorter than the id's ends the episode at t_end / tau_s (envs.config.own_limit)
-        lim = own_limit(self.cfg)
-        self._steps, self._horizon = 0, (lim if lim is not None else 2 ** 62)
         self._core.reset_row(0, self.np_random)
         info = self._info(None)
         if self.render_mode == "human":
@@ -418,17 +415,13 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
             info["switched"] = switched
             info["switch_blocked"] = blocked
             info["jammed"] = jam
-            self._steps += 1
-            return c.obs[0].copy(), reward, term, not term and self._steps >= self._horizon, info
+            return c.obs[0].copy(), reward, term, False, info
         self._act[0] = a
         out = self._core.step(self._act)
         info = self._info(out)
         if self.render_mode == "human":
             self.render()
-        self._steps += 1
-        term = bool(out.terminated[0])
-        return self._core.observe()[0], out.reward[0], term, \
-            not term and self._steps >= self._horizon, info
+        return self._core.observe()[0], out.reward[0], out.terminated[0], False, info
 
     def action_masks(self) -> np.ndarray:
         """``[True, switch_allowed]`` (dwell time kept and a different mode demanded)."""

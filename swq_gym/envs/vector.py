@@ -36,7 +36,7 @@ from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
 from .batched import BatchedAttackerRows
 from .batched_defender import BatchedDefenderRows, batched_defender_unsupported
-from .config import own_limit, registered_steps, robustness_unsupported
+from .config import robustness_unsupported
 from .defender import ModelAttacker, defender_setup
 from .fused import FusedAttackerRows
 from .fused_defender import FusedDefenderRows, fused_defender_unsupported
@@ -62,11 +62,7 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         steps = core.cfg.horizon if max_episode_steps is None else max_episode_steps
         if isinstance(steps, bool) or int(steps) != steps or steps < 1:
             raise OptionError(f"max_episode_steps must be a positive integer, got {steps!r}")
-        # gym.make_vec passes the id's registered steps: a shorter t_end ends the episode at
-        # t_end / tau_s instead (envs.config.own_limit), as in the scalar env
-        lim = own_limit(core.cfg)
-        self.max_episode_steps = lim if lim is not None and max_episode_steps is not None and \
-            int(steps) > lim and int(steps) == registered_steps(core.cfg) else int(steps)
+        self.max_episode_steps = int(steps)
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
         self._autoreset = np.zeros(num_envs, dtype=bool)
