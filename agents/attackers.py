@@ -21,7 +21,7 @@ from swq_gym.attackers import SwitchAware as SwitchAware_
 from .base import ScriptedPolicy
 
 __all__ = ["MaxDurationFirst", "NoAttack", "PeriodicAtLimit", "RandomWithinBudget",
-           "SearchAttacker", "SwitchAware", "budget_cycle", "drawn_switching"]
+           "SearchAttacker", "SwitchAware", "budget_cycle", "drawn_switching", "episode_setting"]
 
 
 class NoAttack(ScriptedPolicy):
@@ -330,18 +330,10 @@ class SearchAttacker(ScriptedPolicy):
     def _yardstick(self, env: Any, seed: int, seeds: dict[str, list[int]]) -> Any:
         """:func:`~swq_gym.adversary.yardstick.strongest` on the episode of ``seed`` (the
         private env has played it: its switching plan is drawn for the whole episode)."""
-        from swq_gym.adversary.attack import AttackSetting
         from swq_gym.adversary.yardstick import strongest
 
-        pu = env.unwrapped
-        cfg = pu.cfg
         K = max(len(j) for j in seeds.values()) if seeds else int(self._spec.max_episode_steps)
-        sw = drawn_switching(pu.rows, 0, cfg.initial_mode)
-        opts = dict(cfg.strategy_options)
-        opts["divergence_threshold"] = cfg.divergence_threshold
-        setting = AttackSetting.make(cfg.system, cfg.strategy, cfg.N, sw, cfg.budget,
-                                     options=opts, x0=cfg.x0, E0=cfg.E0)
-        return strongest(setting, K, seeds=seeds, effort=self.effort,
+        return strongest(episode_setting(env), K, seeds=seeds, effort=self.effort,
                          objective=self.policy.objective)
 
     def __repr__(self) -> str:
@@ -384,6 +376,21 @@ def _rollout(env: Any, policy: Any, seed: int) -> tuple[float, list[int]]:
     final = float(np.asarray(env.unwrapped.rows.norm)[0])
     damage = math.log(final / x0) if final > 0 and math.isfinite(final) else math.inf
     return damage, jams
+
+
+def episode_setting(env: Any) -> Any:
+    """The episode a scalar attacker env has played, as an
+    :class:`~swq_gym.adversary.attack.AttackSetting`: its plant, strategy, options, budget and
+    the switching plan drawn so far (after a whole episode, the episode's), for the searches."""
+    from swq_gym.adversary.attack import AttackSetting
+
+    u = getattr(env, "unwrapped", env)
+    cfg = u.cfg
+    opts = dict(cfg.strategy_options)
+    opts["divergence_threshold"] = cfg.divergence_threshold
+    return AttackSetting.make(cfg.system, cfg.strategy, cfg.N,
+                              drawn_switching(u.rows, 0, cfg.initial_mode), cfg.budget,
+                              options=opts, x0=cfg.x0, E0=cfg.E0)
 
 
 def drawn_switching(core: Any, i: int, initial_mode: int) -> Any:

@@ -28,9 +28,8 @@ import gymnasium as gym  # noqa: E402
 
 import agents  # noqa: E402
 import swq_gym  # noqa: E402,F401
-from agents.attackers import _rollout, drawn_switching  # noqa: E402
+from agents.attackers import _rollout, episode_setting  # noqa: E402
 from swq_gym._io import atomic_write_text  # noqa: E402
-from swq_gym.adversary.attack import AttackSetting  # noqa: E402
 from swq_gym.adversary.yardstick import resolve_effort, strongest  # noqa: E402
 from swq_gym.envs.registration import ATTACKER_IDS  # noqa: E402
 from swq_gym.strategies import BUILTIN  # noqa: E402
@@ -56,11 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         K = int(env.spec.max_episode_steps)
         for seed in a.seeds:
             _rollout(env, agents.make_attacker("none").bind(env), seed)
-            u = env.unwrapped
-            cfg = u.cfg
-            sw = drawn_switching(u.rows, 0, cfg.initial_mode)
-            s = AttackSetting.make(cfg.system, cfg.strategy, cfg.N, sw, cfg.budget,
-                                   options=dict(cfg.strategy_options), x0=cfg.x0, E0=cfg.E0)
+            s = episode_setting(env)
             t0, c0 = time.perf_counter(), time.process_time()
             y = strongest(s, K, effort=eff)
             secs, cpu = time.perf_counter() - t0, time.process_time() - c0

@@ -38,9 +38,9 @@ import numpy as np  # noqa: E402
 
 import agents  # noqa: E402
 import swq_gym  # noqa: E402,F401
-from agents.attackers import ScheduleAttacker, _rollout, drawn_switching  # noqa: E402
+from agents.attackers import ScheduleAttacker, _rollout, episode_setting  # noqa: E402
 from swq_gym._io import atomic_write_text  # noqa: E402
-from swq_gym.adversary.attack import AttackSetting, worst_case  # noqa: E402
+from swq_gym.adversary.attack import worst_case  # noqa: E402
 from swq_gym.adversary.yardstick import EFFORTS, Effort, strongest  # noqa: E402
 from swq_gym.attackers import SEARCH_CANDIDATES  # noqa: E402
 from swq_gym.envs.registration import ATTACKER_IDS  # noqa: E402
@@ -50,17 +50,6 @@ from swq_gym.strategies import BUILTIN  # noqa: E402
 IDS = {s: ATTACKER_IDS[s] for s in BUILTIN}
 SCRIPTED = SEARCH_CANDIDATES
 OLD_HORIZON = 4
-
-
-def _setting(env: Any) -> AttackSetting:
-    """The episode the env has just played, as an AttackSetting (its whole switching plan)."""
-    u = env.unwrapped
-    cfg = u.cfg
-    sw = drawn_switching(u.rows, 0, cfg.initial_mode)
-    opts = dict(cfg.strategy_options)
-    opts["divergence_threshold"] = cfg.divergence_threshold
-    return AttackSetting.make(cfg.system, cfg.strategy, cfg.N, sw, cfg.budget, options=opts,
-                              x0=cfg.x0, E0=cfg.E0)
 
 
 def one_seed(env: Any, seed: int) -> dict[str, Any]:
@@ -80,7 +69,7 @@ def one_seed(env: Any, seed: int) -> dict[str, Any]:
     row["old_seconds"] = time.perf_counter() - t0
     row["receding"] = old.last_plan["damage"]["receding"]
     row["none"] = _rollout(env, agents.make_attacker("none").bind(env), seed)[0]
-    s = _setting(env)
+    s = episode_setting(env)
     K = int(env.spec.max_episode_steps)
     t0 = time.perf_counter()
     res, _ = worst_case(s, K, beam=256)
@@ -98,7 +87,7 @@ def convergence(env: Any, seeds: list[int], widths: list[int],
     out: dict[str, Any] = {"widths": widths, "rounds": rounds, "beam": {}, "refine": {}}
     for seed in seeds:
         _rollout(env, agents.make_attacker("none").bind(env), seed)
-        s = _setting(env)
+        s = episode_setting(env)
         K = int(env.spec.max_episode_steps)
         out["beam"][seed] = {}
         for w in widths:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .evaluate import evaluate
-from .stats import fmt_ci, identical_groups, mean_ci, point, ratio_ci, separated
+from .stats import fmt_ci, identical_groups, mean_ci, point, ratio_ci, separated, strongest
 
 BASELINE, YARDSTICK = "none", "search"
 
@@ -83,8 +83,6 @@ def compare_attackers(strategy: str, attackers: list[Any], episodes: int = 30, s
             rows[n]["identical_to"] = others
             rows[n]["identical_reason"] = _identical_reason(n, others, search_played,
                                                             episodes)
-    from ..experiments.stats import strongest
-
     scored = {n: r["damage"] for n, r in rows.items() if n not in (BASELINE, YARDSTICK)}
     return {"strategy": strategy, "episodes": episodes, "seeds": [seed, seed + episodes - 1],
             "rows": rows, "evaluations": evals, "search_played": search_played,
