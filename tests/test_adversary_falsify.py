@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from swq_gym.adversary.attack import AttackSetting
 from swq_gym.adversary.falsify import (
     AsynchronyBudget,
     WindowBudget,
@@ -17,6 +19,8 @@ from swq_gym.adversary.falsify import (
 from swq_gym.cli import main
 from swq_gym.errors import OptionError
 from swq_gym.timing import DoSSchedule, IntermittentBudget, SwitchingSignal
+
+ROOT = Path(__file__).resolve().parents[1]
 
 TAU = 0.05
 
@@ -118,3 +122,23 @@ def test_a_stop_at_the_range_floor_is_not_growth() -> None:
     assert violations(diverged, 1e9) == {"growth": K}
     grew = SimpleNamespace(**base, stop_reason=FLOOR_STOP)
     assert violations(grew, 2.0) == {"growth": K}
+
+
+def test_closest_margin_ignores_a_range_below_the_states_rounding():
+    """On a range shrinking to the numerical floor (A, S1-cor) the trace's x - centre is rounding
+    noise: the raw ratio is astronomically large though the encoder never saturated; max_margin
+    counts only instants where the range is above the state's rounding."""
+    from swq_gym.adversary.falsify import _simulate, max_margin
+
+    d = json.loads((ROOT / "docs" / "counterexamples" / "A_S1-cor_computed" / "closest-margin" /
+                    "schedule.json").read_text())
+    sw = SwitchingSignal(int(d["initial_mode"]), np.asarray(d["switch_times"], float),
+                         np.asarray(d["switch_modes"], dtype=np.int64))
+    s = AttackSetting.make(d["system"], d["strategy"], int(d["N"]), sw, None,
+                           options=dict(d["options"]))
+    tr, _ = _simulate(s, np.asarray(d["jam"], dtype=bool))
+    K = tr.n_steps
+    with np.errstate(all="ignore"):
+        raw = np.max(np.abs(tr.x[1:K + 1] - tr.enc_centre[1:K + 1]), axis=1) / tr.enc_range[1:K + 1]
+    assert np.nanmax(raw) > 1e100 and not tr.saturated.any()
+    assert max_margin(tr) == pytest.approx(d["value"]) and max_margin(tr) < 1.0
