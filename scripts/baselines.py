@@ -93,6 +93,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--train-seeds", type=int, default=3)
     ap.add_argument("--train-ids", default="all", help="strategies trained on ('all' or a list)")
     ap.add_argument("--ids", default="all", help="strategies evaluated ('all' or a list)")
+    ap.add_argument("--largest-ids", default="all",
+                    help="strategies trained at the largest budget ('all' or a list of "
+                         "--train-ids; the others stop at the budget below it)")
     ap.add_argument("--episodes", type=int, default=30, help="evaluation seeds per id")
     ap.add_argument("--seed0", type=int, default=1000)
     ap.add_argument("--effort", default="default", help="the yardstick's effort (EFFORTS)")
@@ -107,6 +110,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     a.budgets = sorted(set(_ints(a.budgets, "budgets")))
     a.train_ids = _ids(a.train_ids, "train-ids")
     a.ids = _ids(a.ids, "ids")
+    a.largest_ids = (list(a.train_ids) if a.largest_ids == "all"
+                     else _ids(a.largest_ids, "largest-ids"))
     if a.curve_id not in IDS:
         raise SystemExit(f"--curve-id: unknown strategy {a.curve_id!r}; choose from {sorted(IDS)}")
     for nm in ("train_seeds", "episodes", "curve_every"):
@@ -115,6 +120,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     bad = [s for s in a.train_ids if s not in a.ids]
     if bad:
         raise SystemExit(f"--train-ids {bad} are not among --ids {a.ids}")
+    bad = [s for s in a.largest_ids if s not in a.train_ids]
+    if bad:
+        raise SystemExit(f"--largest-ids {bad} are not among --train-ids {a.train_ids}")
     return a
 
 
@@ -135,6 +143,12 @@ class Clock:
 
 
 # ------------------------------------------------------------------------------ training
+def budgets_of(sid: str, budgets: list[int], largest_ids: list[str]) -> list[int]:
+    """The budgets ``sid`` is trained at: all of them, or all but the largest when ``sid`` is
+    not among ``largest_ids``."""
+    return budgets if sid in largest_ids else budgets[:-1]
+
+
 def _run_dir(runs: Path, sid: str, budget: int, seed: int) -> Path:
     return runs / f"{sid}_{budget}_s{seed}"
 
@@ -146,7 +160,7 @@ def train_all(a: argparse.Namespace, log: Path) -> list[dict[str, Any]]:
     cells = []
     runs = Path(a.runs)
     for sid in a.train_ids:
-        for budget in a.budgets:
+        for budget in budgets_of(sid, a.budgets, a.largest_ids):
             for seed in range(a.train_seeds):
                 run = _run_dir(runs, sid, budget, seed)
                 cp = run / "compute.json"
@@ -298,7 +312,7 @@ def analyse(res: dict[str, Any]) -> dict[str, Any]:
     for sid in res["train_ids"]:
         rows = res["per_id"][sid]["rows"]
         base, yard = rows["none"]["per_seed_damage"], rows["search"]["per_seed_damage"]
-        for b in res["budgets"]:
+        for b in budgets_of(sid, res["budgets"], res.get("largest_ids", res["train_ids"])):
             names = [f"ppo_{b}_s{k}" for k in range(res["train_seeds"])]
             num = [x - z for n in names for x, z in zip(rows[n]["per_seed_damage"], base)]
             den = [y - z for _ in names for y, z in zip(yard, base)]
@@ -418,7 +432,11 @@ def render(res: dict[str, Any]) -> str:
          f"- MaskablePPO (`train('attacker', id, 'maskable-ppo', budget, seed)`, "
          f"{res['n_envs']} envs, the tuned hyperparameters of swq_gym/hyperparams/ppo.yml) on "
          f"{', '.join(f'`{IDS[s]}`' for s in res['train_ids'])} at budgets "
-         f"{', '.join(str(b) for b in res['budgets'])} steps, training seeds "
+         f"{', '.join(str(b) for b in res['budgets'])} steps"
+         + ("" if res.get("largest_ids", res["train_ids"]) == res["train_ids"] else
+            f" (the {res['budgets'][-1]}-step budget on "
+            f"{', '.join(f'`{IDS[s]}`' for s in res['largest_ids'])} only)")
+         + ", training seeds "
          f"0..{res['train_seeds'] - 1}; the learning curve from the checkpoints every "
          f"{res['curve_every']} steps of the {res['budgets'][-1]}-step runs on "
          f"`{IDS[res['curve_id']]}`.",
@@ -551,6 +569,10 @@ def main(argv: list[str] | None = None) -> int:
     if a.budgets != [16384, 100000, 500000]:
         not_run.append(f"the issue's budgets 16384, 100000 and 500000 steps (run: "
                        f"{', '.join(map(str, a.budgets))})")
+    short = [s for s in a.train_ids if s not in a.largest_ids]
+    if short:
+        not_run.append(f"the {a.budgets[-1]}-step budget on "
+                       + ", ".join(IDS[s] for s in short))
     missing = [s for s in IDS if s not in a.train_ids]
     if missing:
         not_run.append("MaskablePPO on " + ", ".join(IDS[s] for s in missing))
@@ -562,6 +584,7 @@ def main(argv: list[str] | None = None) -> int:
         not_run.append(f"30 evaluation seeds (run: {a.episodes})")
     res = {
         "ids": a.ids, "train_ids": a.train_ids, "budgets": a.budgets,
+        "largest_ids": a.largest_ids,
         "train_seeds": a.train_seeds, "episodes": a.episodes, "seed0": a.seed0,
         "effort": a.effort, "curve_id": a.curve_id, "curve_every": a.curve_every,
         "n_envs": N_ENVS, "env_kwargs": ENV_KWARGS,

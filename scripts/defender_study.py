@@ -39,7 +39,13 @@ MODEL_DIR = ROOT / "docs" / "defender" / "S1_max-duration-first"
 STRATEGY = "S1"
 OPPONENT = "max-duration-first"
 SCRIPTED = ["never", "corollary1", "hold-while-jammed", "attack-aware", "fixed-dwell"]
-ATTACKERS = ["none", "periodic", "random", "switch-aware", "max-duration-first", "search"]
+#: the strength table's columns: the defender env's attackers ("receding": its ``attacker="search"``,
+#: the online receding search) and "search", the yardstick against a frozen defender
+#: (swq_gym.adversary.best_response), per seed
+ATTACKERS = ["none", "periodic", "random", "switch-aware", "max-duration-first", "receding",
+             "search"]
+#: the yardstick's effort in the strength table
+YARDSTICK_EFFORT = "default"
 STRENGTH_SEED = 3_000
 TEST_SEED = 1_000_000
 TRAIN_SEED = 4
@@ -128,8 +134,32 @@ def train_model(out: Path, timesteps: int, seed: int, env_kwargs: dict[str, Any]
 
 
 # ------------------------------------------------------------------------------ tables
+def yardstick_returns(defender: Any, episodes: int, seed: int) -> dict[str, Any]:
+    """The yardstick against a frozen defender (the best response of
+    :mod:`swq_gym.adversary.best_response`) on each seed: the defender's return, excess damage
+    and lag against it, and what it played."""
+    from swq_gym.adversary.best_response import best_response
+
+    pol, _ = make_policy(defender, side="defender")
+    rets, exc, lag, played, secs = [], [], [], [], []
+    for e in range(episodes):
+        br = best_response(STRATEGY, pol, seed + e, effort=YARDSTICK_EFFORT)
+        b = br.best
+        rets.append(b.defender_return)
+        exc.append(b.excess_damage)
+        lag.append(b.lag_s)
+        played.append(b.attacker)
+        secs.append(br.seconds)
+    return {"return": mean_ci(rets), "per_episode": rets, "excess_damage": mean_ci(exc),
+            "lag_s": mean_ci(lag), "played": played, "seconds": secs}
+
+
 def returns(defender: Any, attacker: str, episodes: int, seed: int,
             env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    if attacker == "search" and not env_kwargs:
+        return yardstick_returns(defender, episodes, seed)
+    if attacker == "receding":
+        attacker = "search"  # the defender env's own name of its online search
     ev = evaluate(STRATEGY, defender, episodes=episodes, seed=seed, side="defender",
                   env_kwargs={**(env_kwargs or {}), "attacker": attacker})
     eps = ev["per_episode"]
@@ -370,6 +400,38 @@ def trivial_verdict(res: dict[str, Any]) -> str:
             f"`{best}`.")
 
 
+def yardstick_paragraph(res: dict[str, Any], att: list[str]) -> str:
+    """What the yardstick column is, and how far it is from the strongest other attacker
+    (paired, same seeds)."""
+    st = res["strength"]
+    others = [a for a in att if a not in ("search", "none")]
+    parts = []
+    for n, row in st["table"].items():
+        y = row["search"]["per_episode"]
+        best = min(others, key=lambda a: row[a]["return"]["mean"])
+        d = mean_ci([b - a for a, b in zip(y, row[best]["per_episode"])])
+        parts.append(f"{n}: {fmt_ci(d, digits=2)} over `{best}`")
+    played: dict[str, int] = {}
+    for row in st["table"].values():
+        for p in row["search"].get("played", []):
+            k = "a yardstick round" if p.startswith("yardstick") else p
+            played[k] = played.get(k, 0) + 1
+    secs = [x for row in st["table"].values() for x in row["search"].get("seconds", [])]
+    return (
+        "`search` is the yardstick against each frozen defender "
+        "(`swq_gym.adversary.best_response`, effort `" + YARDSTICK_EFFORT + "`): on each seed "
+        "it plays every other attacker of the table against the defender, then searches the "
+        "whole episode on the switching the defender produced in the best of them "
+        "(`adversary.yardstick.strongest`) and replays that schedule against the defender, "
+        "round after round while the replayed return improves. Every figure is a replayed "
+        "episode, and on each seed it is at least as strong as every other column by "
+        "construction. How much stronger, as the paired (same seed) return difference from "
+        "the strongest other attacker of each row: " + "; ".join(parts) + ". What it played: "
+        + ", ".join(f"{k} ({v})" for k, v in sorted(played.items())) + " (seed-defender "
+        f"pairs); {float(np.mean(secs)):.1f} s a seed on average." if secs else
+        "`search` is the yardstick against each frozen defender.")
+
+
 def strongest_caveat(st: dict[str, Any], attackers: list[str]) -> str:
     """Whether each defender's strongest attacker (lowest mean) is separated from the runner-up
     by their (unpaired) intervals: with few seeds it often is not."""
@@ -466,27 +528,22 @@ def render(res: dict[str, Any]) -> str:
         + ", ".join(f"{a}: {n}" for a, n in st["best_scripted_reply"].items()) + ".",
         "",
     ]
-    if "search" in att:
+    if "receding" in att:
         lines += [
-            "The search attacker (omniscient receding-horizon search, horizon 6, objective "
-            "growth) spends its budget on the initial transient: on the seeds checked its last "
+            "`receding` is the defender env's `attacker=\"search\"`: the omniscient "
+            "receding-horizon search (horizon 6, objective growth) that plays online, assuming "
+            "the plant holds its mode (the defender's future switches are unknown to it). It "
+            "spends its budget on the initial transient: on the seeds checked its last "
             f"jam ends by t = {last_jam_s:.2f} s, before the first switch the dwell time "
             f"allows (t >= {first_sw_s:.2f} s). Its damage therefore does not depend on when "
             "the operator switches"
             + (" (corollary1, hold-while-jammed and attack-aware have equal returns against "
                "it on every seed)" if res["search_identical"] else "")
-            + ": no jam comes after the first instant a switch is allowed, so holding a switch "
-            "cannot avoid any of its damage and only adds lag; switching as soon as allowed is "
-            "the best reply to it"
-            + (" (the trained defender's mean return against it equals corollary1's: "
-               f"{st['table'][trained]['search']['return']['mean']:.3f})"
-               if st["table"].get(trained, {}).get("search", {}).get("return", {}).get("mean")
-               == st["table"]["corollary1"]["search"]["return"]["mean"] else "")
-            + ". It is the strongest attacker (by mean) against: "
-            + (", ".join(f"`{n}`" for n, a in st["strongest"].items() if a == "search")
-               or "no defender") + ".",
+            + ".",
             "",
         ]
+    if "search" in att:
+        lines += [yardstick_paragraph(res, att), ""]
     lines += [
         f"{OPPONENT} (jam whenever the budget allows) repeats a {cyc['period']}-period cycle "
         f"({', '.join(cyc['runs'])}; {cyc['jammed_share']:.0%} of periods jammed) whatever "
@@ -557,14 +614,14 @@ def main() -> None:
     ap.add_argument("--old-episodes", type=int, default=100,
                     help="episodes per defender under the old reward")
     ap.add_argument("--strength-episodes", type=int, default=10,
-                    help="episodes per (defender, attacker) in the strength table (the search "
-                         "attacker takes about 8 s an episode)")
+                    help="episodes per (defender, attacker) in the strength table (the receding "
+                         "search takes about 8 s an episode, the yardstick about 15 s a seed)")
     ap.add_argument("--model", default=str(MODEL_DIR), help="run directory or model .zip")
     ap.add_argument("--out", default=str(ROOT / "docs"), help="where defender.md goes")
     ap.add_argument("--render", action="store_true",
                     help="write defender.md again from the stored results.json (no runs)")
     ap.add_argument("--quick", action="store_true",
-                    help="tiny episode counts, no search attacker, no training")
+                    help="tiny episode counts, no search attackers, no training")
     args = ap.parse_args()
     out = Path(args.out)
     model = Path(args.model)
@@ -582,7 +639,7 @@ def main() -> None:
     attackers = ATTACKERS
     if args.quick:
         episodes, strength_eps, old_eps = 4, 3, 4
-        attackers = [a for a in ATTACKERS if a != "search"]
+        attackers = [a for a in ATTACKERS if a not in ("receding", "search")]
     trained = "trained"
     defenders: dict[str, Any] = {trained: str(model), **{n: n for n in SCRIPTED}}
     rule = "read-off rule"
@@ -596,10 +653,10 @@ def main() -> None:
                          "rows": {n: {"return": r["return"]} for n, r in old.items()}}
     res["strength"] = strength(defenders, strength_eps, attackers)
     tab = res["strength"]["table"]
-    res["search_identical"] = "search" in attackers and all(
-        tab[n]["search"]["per_episode"] == tab["corollary1"]["search"]["per_episode"]
+    res["search_identical"] = "receding" in attackers and all(
+        tab[n]["receding"]["per_episode"] == tab["corollary1"]["receding"]["per_episode"]
         for n in ("hold-while-jammed", "attack-aware"))
-    res["search_timing"] = search_timing(2 if args.quick else 5) if "search" in attackers \
+    res["search_timing"] = search_timing(2 if args.quick else 5) if "receding" in attackers \
         else {"last_jam_period": [0], "first_switch_period": [0], "tau_s": 0.05, "tau_d": 5.9}
     log(f"main table: {episodes} held-out episodes per defender")
     res["main"] = compare_defenders(STRATEGY, [*defenders.values(), read_off_rule()], OPPONENT,

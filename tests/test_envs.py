@@ -68,7 +68,10 @@ def test_registry_covers_every_available_strategy() -> None:
     for env_id in IDS:
         spec = gym.spec(env_id)
         assert isinstance(spec.entry_point, str) and isinstance(spec.vector_entry_point, str)
-        assert spec.max_episode_steps == round(
+        # the TimeLimit is the entry point's, from the env's own horizon t_end / tau_s
+        assert spec.max_episode_steps is None
+        made = gym.make(env_id).spec
+        assert made is not None and made.max_episode_steps == round(
             swq_gym.paper.T_END_DEFAULT[spec.kwargs["system"]] /
             swq_gym.systems.get(spec.kwargs["system"]).tau_s)
     assert swq_gym.envs.register_envs() == []  # idempotent

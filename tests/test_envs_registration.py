@@ -52,3 +52,33 @@ def test_system_copies_and_pickles() -> None:
     assert not b.x0.flags.writeable
     with pytest.raises(TypeError):
         b.paper_constants["lambda_1"] = 0.0  # type: ignore[index]
+
+
+def _episode_length(env: gym.Env) -> tuple[int, bool]:
+    env.reset(seed=0)
+    n = 0
+    while True:
+        n += 1
+        _, _, term, trunc, _ = env.step(0)
+        if term or trunc:
+            return n, bool(trunc)
+
+
+@pytest.mark.parametrize(("env_id", "kw", "steps"), [
+    ("SwqDoS-Strategy1-v0", {}, 600),
+    ("SwqDoS-Strategy1-v0", {"t_end": 20.0}, 400),        # Example A: tau_s = 0.05 s
+    ("SwqDoS-Strategy1-v0", {"system": "C", "t_end": 20.0}, 200),  # Example C: tau_s = 0.1 s
+    ("SwqDoSDefender-Strategy3-v0", {"t_end": 5.0}, 100),
+])
+def test_t_end_and_system_set_the_time_limit(env_id: str, kw: dict, steps: int) -> None:
+    """Issue 27: gym.make(..., t_end=...) (and system=...) set the episode's TimeLimit."""
+    env = gym.make(env_id, budget="none", **kw)
+    assert env.spec is not None and env.spec.max_episode_steps == steps
+    assert _episode_length(env) == (steps, True)
+
+
+def test_max_episode_steps_only_shortens() -> None:
+    env = gym.make("SwqDoS-Strategy1-v0", t_end=2.0, max_episode_steps=15)
+    assert _episode_length(env) == (15, True)
+    env = gym.make("SwqDoS-Strategy1-v0", t_end=2.0, max_episode_steps=100)
+    assert _episode_length(env) == (40, True)  # the env's horizon t_end / tau_s comes first

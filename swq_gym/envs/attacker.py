@@ -229,10 +229,11 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
     Terminated when the closed loop stops (``ClosedLoop.stop_reason``): ``||x(t_k)||`` beyond
     ``divergence_threshold`` (default 1e8) or non-finite, or the quantizer range over- or
     underflowing (``E > 1e300`` or ``E < 1e-290``, a numerical floor); the reason is in
-    ``info["termination_reason"]``. Truncated only by the registered ``TimeLimit``:
-    ``max_episode_steps = t_end / tau_s`` (600 for Example A, 200 for Example B). With
-    ``gym.make(..., system=...)`` or ``t_end=...`` pass ``max_episode_steps`` as well. Stepped
-    past ``t_end`` (no TimeLimit), the switching signal goes on chunk by chunk.
+    ``info["termination_reason"]``. Truncated by the ids' ``TimeLimit`` of ``t_end / tau_s``
+    steps (600 for Example A, 200 for Example B), which the entry point sets from the env's own
+    horizon: ``gym.make(..., t_end=20)`` or ``system=...`` set it; a ``max_episode_steps`` given
+    to ``gym.make`` can only shorten it. The class itself has no limit: stepped past ``t_end``,
+    the switching signal goes on chunk by chunk.
 
     ## Arguments
 

@@ -280,7 +280,8 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
 
     Terminated when the closed loop stops (divergence past ``divergence_threshold``, default
     1e8, or a quantizer range over/underflow), with ``info["termination_reason"]``; truncated by
-    the registered TimeLimit (``t_end / tau_s`` steps).
+    the ids' TimeLimit of ``t_end / tau_s`` steps (the entry point's, so ``t_end`` and ``system``
+    set it; docs/guide/envs.md).
 
     ## Arguments
 

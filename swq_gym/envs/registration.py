@@ -5,18 +5,23 @@ module runs (so ids appear as strategies land); a strategy registered later (a p
 docs/plugins.md) gets its ids at once, ``SwqDoS-<name>-v0`` and ``SwqDoSDefender-<name>-v0``
 (:func:`plugin_entry`), and :func:`register_envs` may be called again at any time. Each id's ``kwargs`` name the strategy and its paper example; the
 env fills every other parameter from the paper's setting (``swq_gym.paper.SETTINGS``), and any
-keyword given to ``gym.make`` overrides it. ``max_episode_steps = t_end / tau_s`` of that example
-(the TimeLimit); ``vector_entry_point`` gives the batched env for ``gym.make_vec``.
+keyword given to ``gym.make`` overrides it. The episode's length is the env's own horizon
+``t_end / tau_s``: the entry points (:func:`make_attacker_env`, :func:`make_defender_env`) wrap
+the env in a ``TimeLimit`` of that many steps, so ``gym.make(..., t_end=20)`` and
+``gym.make(..., system=...)`` set it (the ids register no ``max_episode_steps`` of their own; a
+``max_episode_steps`` given to ``gym.make`` adds Gymnasium's TimeLimit outside and can only
+shorten the episode: set ``t_end`` to lengthen it). ``vector_entry_point`` gives the batched env
+for ``gym.make_vec`` (its ``max_episode_steps`` defaults to the same horizon).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 
-from .. import paper, strategies, systems
+from .. import strategies
 from .config import default_system
 
 
@@ -36,13 +41,36 @@ ENTRIES: tuple[EnvEntry, ...] = (
     EnvEntry("S4-TT", "SwqDoS-Strategy4TT-v0", "SwqDoSDefender-Strategy4TT-v0"),
     EnvEntry("S4-ET", "SwqDoS-Strategy4ET-v0", "SwqDoSDefender-Strategy4ET-v0"),
 )
-ATTACKER_ENTRY_POINT = "swq_gym.envs.attacker:SwqAttackerEnv"
+ATTACKER_ENTRY_POINT = "swq_gym.envs.registration:make_attacker_env"
 ATTACKER_VECTOR_ENTRY_POINT = "swq_gym.envs.vector:SwqAttackerVectorEnv"
-DEFENDER_ENTRY_POINT = "swq_gym.envs.defender:SwqDefenderEnv"
+DEFENDER_ENTRY_POINT = "swq_gym.envs.registration:make_defender_env"
 DEFENDER_VECTOR_ENTRY_POINT = "swq_gym.envs.vector:SwqDefenderVectorEnv"
 #: strategy -> id, the built-in ones' and every plug-in's registered so far
 ATTACKER_IDS = {e.strategy: e.attacker_id for e in ENTRIES}
 DEFENDER_IDS = {e.strategy: e.defender_id for e in ENTRIES}
+
+
+def make_attacker_env(**kwargs: Any) -> gym.Env[Any, Any]:
+    """The entry point of the attacker ids: :class:`~swq_gym.envs.attacker.SwqAttackerEnv`
+    in a ``TimeLimit`` of its horizon ``t_end / tau_s`` (so ``t_end`` and ``system`` set the
+    episode's length)."""
+    from gymnasium.wrappers import TimeLimit
+
+    from .attacker import SwqAttackerEnv
+
+    env = SwqAttackerEnv(**kwargs)
+    return TimeLimit(env, env.cfg.horizon)
+
+
+def make_defender_env(**kwargs: Any) -> gym.Env[Any, Any]:
+    """The entry point of the defender ids: :class:`~swq_gym.envs.defender.SwqDefenderEnv` in a
+    ``TimeLimit`` of its horizon ``t_end / tau_s``."""
+    from gymnasium.wrappers import TimeLimit
+
+    from .defender import SwqDefenderEnv
+
+    env = SwqDefenderEnv(**kwargs)
+    return TimeLimit(env, env.cfg.horizon)
 
 
 def plugin_entry(strategy: str) -> EnvEntry:
@@ -58,19 +86,12 @@ def entries() -> list[EnvEntry]:
         [plugin_entry(s) for s in have if s not in builtin]
 
 
-def episode_steps(system_name: str) -> int:
-    """``t_end / tau_s`` for a preset (t_end from ``paper.T_END_DEFAULT``)."""
-    tau_s = systems.get(system_name).tau_s
-    return int(math.floor(paper.T_END_DEFAULT[system_name] / tau_s + 1e-9))
-
-
 def register_envs() -> list[str]:
     """Register the ids of every strategy present now; returns the ids newly registered."""
     new: list[str] = []
     for e in entries():
         ATTACKER_IDS[e.strategy], DEFENDER_IDS[e.strategy] = e.attacker_id, e.defender_id
         system = default_system(e.strategy)
-        steps = episode_steps(system)
         for env_id, entry, vec in (
             (e.attacker_id, ATTACKER_ENTRY_POINT, ATTACKER_VECTOR_ENTRY_POINT),
             (e.defender_id, DEFENDER_ENTRY_POINT, DEFENDER_VECTOR_ENTRY_POINT),
@@ -81,7 +102,6 @@ def register_envs() -> list[str]:
                 id=env_id,
                 entry_point=entry,
                 vector_entry_point=vec,
-                max_episode_steps=steps,
                 kwargs={"strategy": e.strategy, "system": system},
                 nondeterministic=False,
             )

@@ -37,7 +37,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                    eval_episodes=args.eval_episodes, env_kwargs=_kv(args.env),
                    progress=_progress(args), baseline=args.baseline, algo=args.algo,
                    n_envs=args.n_envs, checkpoint_every=args.checkpoint_every,
-                   resume=args.resume is not None, engine=args.engine)
+                   resume=args.resume is not None, effort=args.effort)
         print(json.dumps(res["log"], indent=2))
         return 0
     res = train(args.side, args.strategy, args.algo, args.timesteps, args.seed, args.n_envs,
@@ -200,6 +200,9 @@ def add_subcommands(sub: Any) -> None:
     p.add_argument("--rounds", type=int, default=2, help="duel: attacker/defender rounds")
     p.add_argument("--baseline", default="max-duration-first",
                    help="duel: the first attacker A_0 (a scripted name or search)")
+    p.add_argument("--effort", default="default",
+                   help="duel: the yardstick's effort against each round's defender "
+                        "(quick|default|high)")
     p.add_argument("--env", action="append", metavar="KEY=VALUE",
                    help="env keyword (JSON value), e.g. --env obs=\"channel\"")
     p.add_argument("--no-progress", dest="no_progress", action="store_true")

@@ -12,8 +12,13 @@ What each round reports, on the same evaluation seeds:
   (mean over episodes);
 * ``exploitability``: ``attacker_return(BR_r vs D_{r-1}) - attacker_return(A_{r-1} vs D_{r-1})``
   with a 95 % paired bootstrap interval (A_0: the ``baseline`` attacker);
-* ``damage_search``: the search attacker against D_{r-1}, the yardstick a best response should
-  reach.
+* ``damage_search`` / ``attacker_return_search``: the yardstick against the frozen D_{r-1}
+  (:func:`swq_gym.adversary.best_response.best_response`: every scripted attacker, the receding
+  search and BR_r's own schedule on each seed as candidates, then whole-episode searches on the
+  defender's switching, each replayed), so it is at least as strong as BR_r on every seed;
+* ``yardstick_gap``: ``attacker_return(yardstick) - attacker_return(BR_r)`` against D_{r-1},
+  paired, with its interval: what the trained best response left on the table;
+* ``yardstick``: what it searched, at what effort (``--effort``, ``yardstick_effort``).
 """
 
 from __future__ import annotations
@@ -124,11 +129,12 @@ class GameSide(gym.Env[np.ndarray, np.int64]):
                 bool(term[self.side]), bool(trunc[self.side]), info[self.side])
 
 
-def _episodes(env: GameSide, player: Any, episodes: int, seed: int) -> dict[str, list[float]]:
-    """``player`` (on ``env.side``) over ``episodes`` episodes: its returns and the damages."""
+def _episodes(env: GameSide, player: Any, episodes: int, seed: int) -> dict[str, list[Any]]:
+    """``player`` (on ``env.side``) over ``episodes`` episodes: its returns, the damages and
+    the jams applied (one 0/1 list an episode)."""
     if hasattr(player, "bind") and not hasattr(player, "model"):
         player.bind(env)
-    rets, dmg = [], []
+    rets, dmg, jams = [], [], []
     for e in range(episodes):
         obs, _ = env.reset(seed=seed + e)
         if hasattr(player, "reset"):
@@ -145,7 +151,26 @@ def _episodes(env: GameSide, player: Any, episodes: int, seed: int) -> dict[str,
         final = float(core.norm[0])
         rets.append(total)
         dmg.append(math.log(final / x0) if final > 0 and math.isfinite(final) else math.inf)
-    return {"returns": rets, "damage": dmg}
+        k = int(core.k[0])
+        jams.append([int(b) for b in core.dos_schedule(0).lost_mask(core.tau_s, k)])
+    return {"returns": rets, "damage": dmg, "jams": jams}
+
+
+def _yardstick(strategy: str, defender: Any, kw: dict[str, Any], episodes: int, seed: int,
+               effort: str, br_jams: list[list[int]]) -> dict[str, list[Any]]:
+    """The yardstick against the frozen ``defender`` on the seeds of :func:`_episodes`, seeded
+    on each with the trained best response's schedule: the attacker's returns (minus the
+    defender's), the damages and what it played."""
+    from ..adversary.best_response import best_response
+
+    rets, dmg, played = [], [], []
+    for e in range(episodes):
+        r = best_response(strategy, defender, seed + e, env_kwargs=kw, effort=effort,
+                          seeds={"best-response": br_jams[e]})
+        rets.append(-r.best.defender_return)
+        dmg.append(r.best.damage)
+        played.append(r.best.attacker)
+    return {"returns": rets, "damage": dmg, "played": played}
 
 
 def _paired(a: list[float], b: list[float]) -> dict[str, Any]:
@@ -156,7 +181,8 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
          run_dir: str | Path | None = None, eval_episodes: int = 5,
          env_kwargs: dict[str, Any] | None = None, progress: bool | None = None,
          baseline: str = "max-duration-first", algo: str = "maskable-ppo", n_envs: int = 1,
-         checkpoint_every: int | None = None, resume: bool = False) -> dict[str, Any]:
+         checkpoint_every: int | None = None, resume: bool = False,
+         effort: str = "default") -> dict[str, Any]:
     """The RARL alternation of the module docstring; ``duel.json`` in ``run_dir`` after every
     round (atomically), the round's models beside it. ``resume=True`` continues the duel in
     ``run_dir`` after its last finished round (the settings are the run's own)."""
@@ -172,6 +198,9 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
     strategy = strategy_name(strategy)
     if algo not in ALGOS:
         raise OptionError(f"duel: algo must be one of {sorted(ALGOS)}, got {algo!r}")
+    from ..adversary.yardstick import resolve_effort
+
+    resolve_effort(effort)  # a bad effort fails before any training
     for name, v in (("rounds", rounds), ("timesteps", timesteps), ("n_envs", n_envs),
                     ("eval_episodes", eval_episodes)):
         if isinstance(v, bool) or int(v) != v or v < 1:
@@ -225,7 +254,7 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
         s0 = 500 + seed
         e_br = _episodes(eval_env, br, eval_episodes, s0)
         e_prev = _episodes(eval_env, prev_att, eval_episodes, s0)
-        e_search = _episodes(eval_env, SearchOpponent(), eval_episodes, s0)
+        e_search = _yardstick(strategy, defender, kw, eval_episodes, s0, effort, e_br["jams"])
         hp_d = _hyper(ALGOS[algo], timesteps, n_envs, env_id(strategy, "defender"))
         dvenv = make("defender", br)
         dmodel = cls("MlpPolicy", dvenv, seed=seed + 100 + r, device="cpu", verbose=0, **hp_d)
@@ -242,6 +271,8 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
             "damage_previous_attacker": mean_ci(e_prev["damage"]),
             "damage_search": mean_ci(e_search["damage"]),
             "attacker_return_search": mean_ci(e_search["returns"]),
+            "yardstick_gap": _paired(e_search["returns"], e_br["returns"]),
+            "yardstick_played": e_search["played"], "yardstick_effort": effort,
             "attacker": str(apath), "defender": str(dpath),
             "seconds": time.perf_counter() - t0,
         }

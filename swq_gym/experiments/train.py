@@ -58,8 +58,9 @@ def _callbacks(run: Path, checkpoint_every: int, n_envs: int, total: int,
             self.start = self.num_timesteps
 
         def _on_step(self) -> bool:
-            self.bar.n = self.num_timesteps - self.start
-            self.bar.refresh()
+            # update() honours tqdm's mininterval; a refresh() every step would redraw the bar
+            # thousands of times a second (and flood a redirected log)
+            self.bar.update(self.num_timesteps - self.start - self.bar.n)
             return True
 
         def _on_training_end(self) -> None:
