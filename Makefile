@@ -7,21 +7,24 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 STAMP := $(VENV)/.installed
 
-.PHONY: demo study test test-slow test-ray lint docs venv clean bench
+.PHONY: demo study test test-slow test-ray lint docs venv warm clean bench
 
+# the venv's own pip (Python 3.11's) installs editable projects; no upgrade round-trip
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install --upgrade pip
 
 # torch 2.13.0 first: a CPU wheel lies on this machine's disk; a bare `torch` would pull a CUDA build.
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/pip install torch==2.13.0
 	$(BIN)/pip install -e '.[dev]'
-	# compile the numba kernels once, so the first env step loads them (swq_gym/warm.py)
-	MPLBACKEND=Agg $(BIN)/python -m swq_gym.warm
 	touch $(STAMP)
 
-venv: $(STAMP)
+# compile the numba kernels once, so the first env step loads them (swq_gym/warm.py; a few
+# seconds when the cache is warm)
+warm: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m swq_gym.warm
+
+venv: $(STAMP) warm
 
 lint: $(STAMP)
 	$(BIN)/ruff check swq_gym tests $(wildcard agents scripts examples)
@@ -31,7 +34,10 @@ lint: $(STAMP)
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict -d $(VENV)/site
 
-test: $(STAMP) lint docs
+# lint, the docs site and the kernels' warm-up side by side (each one process: they share no
+# files), then the tests on every core
+test: $(STAMP)
+	$(MAKE) --no-print-directory -j3 --output-sync=target lint docs warm
 	MPLBACKEND=Agg $(BIN)/pytest -q -n auto --dist loadgroup --durations=20
 
 test-slow: $(STAMP)
@@ -42,15 +48,15 @@ test-ray: $(STAMP)
 	$(BIN)/pip install -e '.[dev,ray]'
 	MPLBACKEND=Agg $(BIN)/pytest -q -m ray
 
-demo: $(STAMP)
+demo: $(STAMP) warm
 	MPLBACKEND=Agg $(BIN)/python -m swq_gym.experiments.demo --out results
 
 # the demo at full size: longer training, more evaluation episodes (tens of minutes)
-study: $(STAMP)
+study: $(STAMP) warm
 	MPLBACKEND=Agg $(BIN)/python -m swq_gym.experiments.demo --out results/study \
 		--timesteps 100000 --episodes 60
 
-bench: $(STAMP)
+bench: $(STAMP) warm
 	$(BIN)/swq-gym bench --envs --out results/bench.json
 	$(BIN)/python scripts/bench_sweep.py --out results/bench_sweep.json
 	$(BIN)/python scripts/bench_search.py --out results/bench_search.json
