@@ -60,7 +60,8 @@ def test_attack_finds_and_replays_a_worst_case(capsys, path, name, _):
                  "--json"]) == 0
     d = _json(capsys)
     assert d["strategy"] == name and len(d["jam"]) == 6 and d["exact"] is True
-    assert d["engine"] == "LoopRows"  # the reference engine
+    # the reference engine for laws of its own, the batched one for S3's laws (laws_of)
+    assert d["engine"] == {"Static": "LoopRows", "S3-zoom": "BatchRows"}[name]
     assert d["replayed"]["growth"] == pytest.approx(d["growth"], rel=1e-9, abs=1e-12)
 
 
@@ -110,14 +111,76 @@ def test_a_plugin_without_a_theorem_says_so(capsys, cmd):
 
 
 # ------------------------------------------------------------------------------ the envs
+#: the engine each example's envs run on by default: Static has laws of its own (the
+#: reference engine); S3-zoom is Lemma 5's laws on its own constants (laws_of="S3": compiled)
+ENGINE_KIND = {"Static": "reference", "S3-zoom": "compiled"}
+
+
 @pytest.mark.parametrize("name", ["Static", "S3-zoom"])
 @pytest.mark.parametrize("side", ["SwqDoS", "SwqDoSDefender"])
-def test_registered_ids_pass_check_env_on_the_reference_engine(side, name):
+def test_registered_ids_pass_check_env(side, name):
     env = gym.make(f"{side}-{name}-v0")
     assert env.spec.kwargs["strategy"] == name and env.spec.max_episode_steps == 600
     check_env(env.unwrapped, skip_render_check=True)
-    assert env.unwrapped.engine_kind == "reference"
+    assert env.unwrapped.engine_kind == ENGINE_KIND[name]
     env.close()
+
+
+def _run(engine: str, B: int = 3, K: int = 120) -> dict[str, np.ndarray]:
+    from swq_gym.engines import make_engine
+
+    e = make_engine("A", "S3-zoom", 3, B, engine)
+    rng = np.random.default_rng(0)
+    lost = rng.random((K, B)) < 0.4
+    mode = np.zeros(B, dtype=np.int64)
+    out: dict[str, list[np.ndarray]] = {"x": [], "enc_range": [], "dec_range": []}
+    for k in range(K):
+        mode = np.where(k % 40 == 39, 1 - mode, mode)
+        e.step(lost[k], mode)
+        for f in out:
+            out[f].append(np.array(getattr(e, f), dtype=float).copy())
+    return {f: np.array(v) for f, v in out.items()}
+
+
+def test_a_plugin_of_builtin_laws_runs_on_every_engine():
+    """laws_of="S3": the batched engine equals the reference bit for bit, the compiled engine
+    to rounding; and the constants are the plug-in's, not S3's."""
+    ref, bat, com = _run("reference"), _run("batched"), _run("compiled")
+    for f in ref:
+        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
+        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
+    from swq_gym.engines import make_engine
+
+    assert make_engine("A", "S3-zoom", 3, 1, "batched").constants != \
+        make_engine("A", "S3", 3, 1, "batched").constants
+
+
+def test_laws_of_is_checked_on_the_built_objects():
+    from swq_gym.engines import make_engine
+    from swq_gym.strategies.s3 import S3Encoder
+
+    zoom = strategies.spec("S3-zoom")
+
+    class Mine(S3Encoder):  # a subclass may override a law: it is not S3's laws
+        pass
+
+    def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
+        enc, dec, c = zoom.build(system, N, E0, **opts)
+        return Mine(system, enc.c, E0), dec, c
+
+    from dataclasses import replace
+
+    sp = strategies.register(replace(zoom, name=f"Sub{uuid.uuid4().hex[:6]}", build=build,
+                                     source="swq_gym"))
+    with pytest.raises(OptionError, match="declares laws_of='S3', but its build made a Mine "
+                                          "encoder"):
+        make_engine("A", sp.name, 3, 1, "batched")
+    make_engine("A", sp.name, 3, 1, "reference")  # the reference engine runs any laws
+
+
+def test_static_names_why_it_has_no_compiled_engine():
+    with pytest.raises(OptionError, match="laws of its own"):
+        gym.make("SwqDoS-Static-v0", engine="compiled")
 
 
 @pytest.mark.parametrize("name", ["Static", "S3-zoom"])
@@ -135,7 +198,7 @@ def test_vector_envs_match_the_scalar_env_row_by_row(side, name):
         obs, r, *_ = env.step(a)
         np.testing.assert_array_equal(obs_v[0], obs)
         assert r_v[0] == pytest.approx(r, rel=1e-12)
-    assert venv.unwrapped.engine_kind == "reference"
+    assert venv.unwrapped.engine_kind == ENGINE_KIND[name]
 
 
 def test_the_fallback_is_announced_with_its_reason():
@@ -192,7 +255,8 @@ def test_worst_case_with_a_beam(name):
                        budget=make_budget(tau_D=20.0, T=20.0, n0=1.0, kappa=0.5))
     setting = AttackSetting.make(system, name, 175, sc.switching, sc.budget)
     res, tr = worst_case(setting, 20, beam=8)
-    assert res.extras["engine"] == "LoopRows" and tr.strategy == name
+    assert res.extras["engine"] == {"Static": "LoopRows", "S3-zoom": "BatchRows"}[name]
+    assert tr.strategy == name
     assert res.extras["replayed"]["growth"] == pytest.approx(res.value, rel=1e-9, abs=1e-12)
 
 
@@ -276,6 +340,8 @@ def _spec(**kw: object) -> StrategySpec:
     (_spec(laws=(1,)), "laws must be functions"),
     (_spec(theorem=Theorem("thm9", lambda s, **k: None)), "Theorem.like must be one of"),
     (_spec(settings_of="S9"), "settings_of must be a built-in strategy"),
+    (_spec(laws_of="S9"), "laws_of must be a built-in strategy"),
+    (_spec(laws_of="S1"), "laws_of='S1' is a active loop with ack=True"),
     (_spec(name="Static"), "strategy 'Static' from swq_gym is already registered (from "),
     ("Static", "register takes a StrategySpec, got str"),
 ])

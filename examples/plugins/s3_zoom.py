@@ -17,6 +17,11 @@ and ``falsify`` test them::
 
     swq-gym --plugin examples/plugins/s3_zoom.py check --strategy S3-zoom
     swq-gym --plugin examples/plugins/s3_zoom.py attack --strategy S3-zoom --horizon 8
+
+Its laws are Lemma 5's classes (:class:`~swq_gym.strategies.s3.S3Encoder`,
+:class:`~swq_gym.strategies.s3.S3Decoder`) on its own constants, so it declares
+``laws_of="S3"``: the batched and compiled engines run it (``gym.make("SwqDoS-S3-zoom-v0")``
+steps the compiled kernel).
 """
 
 from __future__ import annotations
@@ -73,4 +78,7 @@ SPEC = register(StrategySpec(
     theorem=Theorem("thm1_zero", conditions,
                     "Theorem thm1_zero (equ_con1_zero) on eta-hat scaled by 1.5"),
     settings_of="S3",
+    # its encoder and decoder are Lemma 5's classes on its own constants: the batched and
+    # compiled engines run it (the env's default engine is then the compiled one)
+    laws_of="S3",
 ))

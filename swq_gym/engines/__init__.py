@@ -44,7 +44,7 @@ from .._types import FloatArray
 from ..errors import OptionError, ScheduleError, check_batch
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
-from ..strategies import reference_only
+from ..strategies import law_family, reference_only
 from ..systems import resolve
 from .batch import BATCHED, BatchLoop, Inside, clone_indices, initial_modes, row_mask
 from .compiled import CompiledRows, compiled_unsupported
@@ -538,9 +538,9 @@ def make_engine(system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
             raise OptionError(f"exact=False is the batched engine's fast mode, and the "
                               f"robustness options ({_describe(rob)}) run on the reference "
                               "engine only")
-        engine = "batched" if strategy in BATCHED and not robust else "reference"
+        engine = "batched" if law_family(strategy) in BATCHED and not robust else "reference"
     if engine == "batched":
-        if strategy not in BATCHED:
+        if law_family(strategy) not in BATCHED:
             why = reference_only(strategy) or f"strategy {strategy!r} has no batched form"
             raise OptionError(f"engine='batched': {why} (batched: {BATCHED}); use "
                               "engine='reference' or 'auto'")

@@ -67,7 +67,7 @@ from ..flows import segments_of
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..quantizer import FLOOR_STOP, box_centre, quantize, saturated
-from ..strategies import reference_only
+from ..strategies import check_family, law_family, reference_only
 from ..strategies.origin import (
     StepInfo,
     case8_range,
@@ -295,7 +295,8 @@ class BatchLoop:
                  batch: int = 1, x0: Any = None, E0: float | None = None,
                  divergence_threshold: float = 1e8, initial_mode: Any = 0, exact: bool = True,
                  history: int = 256, **options: Any) -> None:
-        if strategy not in BATCHED:
+        fam = law_family(strategy)  # the built-in laws it is made of
+        if fam not in BATCHED:
             why = reference_only(strategy) or f"strategy {strategy!r} has no batched engine"
             raise OptionError(f"{why}; batched: {BATCHED} (use swq_gym.loop.ClosedLoop rows)")
         check_batch(batch)
@@ -317,7 +318,9 @@ class BatchLoop:
                            divergence_threshold=divergence_threshold,
                            initial_mode=int(modes0[0]), capacity=2, **options)
         initial_modes(modes0, B, system.n_modes)
+        check_family(strategy, proto.enc, proto.dec)
         self.strategy, self.spec, self.N = strategy, proto.spec, proto.N
+        self.family = fam
         self.E0, self.options = proto.E0, dict(options)
         self.constants = proto.constants
         self.bits_per_packet = proto.bits_per_packet
@@ -327,10 +330,10 @@ class BatchLoop:
         #: split_maps' segment maps {(p, q, dt): map}, kept across steps
         self._segment_maps: dict[tuple[int, int, float], FloatArray] = {}
         self.H = int(history)
-        self.kind = "s1" if strategy.startswith("S1") else \
-            "s4" if strategy.startswith("S4") else strategy.lower()
-        self.et = strategy == "S4-ET"
-        self.corollary = strategy == "S1-cor"
+        self.kind = "s1" if fam.startswith("S1") else \
+            "s4" if fam.startswith("S4") else fam.lower()
+        self.et = fam == "S4-ET"
+        self.corollary = fam == "S1-cor"
         n, nu, m = system.n_x, system.n_u, system.n_modes
         self.n, self.nu, self.m, self.tau = n, nu, m, system.tau_s
         self.x0 = proto.x.copy()

@@ -39,7 +39,7 @@ from .._numba_cache import compile_notice
 from .._types import FloatArray
 from ..errors import OptionError, ScheduleError, check_batch
 from ..model import SwitchedSystem
-from ..strategies import reference_only
+from ..strategies import law_family, reference_only
 from ..systems import resolve
 from . import kernels as kn
 from .batch import BatchLoop, Inside, _inf_norm, clone_indices, initial_modes, row_mask
@@ -63,7 +63,8 @@ def compiled_unsupported(strategy: str, options: Mapping[str, Any]) -> str:
     plugin = reference_only(strategy)
     if plugin:
         return plugin
-    if strategy not in COMPILED_STRATEGIES:
+    fam = law_family(strategy)
+    if fam not in COMPILED_STRATEGIES:
         return f"strategy {strategy!r} (compiled: {COMPILED_STRATEGIES})"
     rob = options.get("robustness")
     if rob is not None and bool(getattr(rob, "on", True)):
@@ -72,7 +73,7 @@ def compiled_unsupported(strategy: str, options: Mapping[str, Any]) -> str:
     if options.get("exact", True) is False:
         return ("exact=False (the batched engine's fast mode; the compiled engine has one "
                 "numerics, equal to the reference to rounding)")
-    if strategy == "S4-ET" and options.get("et_decoder", "replay") != "replay":
+    if fam == "S4-ET" and options.get("et_decoder", "replay") != "replay":
         return (f"S4-ET's et_decoder={options['et_decoder']!r} (per row, the C library's "
                 "powers; compiled: the default 'replay')")
     return ""
@@ -152,7 +153,7 @@ class CompiledRows:
         self.H = proto.H
         self.divergence_threshold = proto.divergence_threshold
         self.active = proto.active
-        kind = self.kind = STRATEGY_KIND[strategy]
+        kind = self.kind = STRATEGY_KIND[law_family(strategy)]
         self.mats, self.gam, fp, ip, self.GT, self.FT = STRATEGY_TABLES[kind](proto)
         self.fpar = np.ascontiguousarray(fp, dtype=np.float64)
         n_max = int(proto.c.n_max) if kind == kn.KIND_S2 else 0
@@ -254,7 +255,7 @@ class CompiledRows:
         for i, ins in rows.items():
             if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < B:
                 raise OptionError(f"inside: row {i!r} outside 0..{B - 1}")
-            if self.strategy == "S1-cor" and not stopped[i]:
+            if law_family(self.strategy) == "S1-cor" and not stopped[i]:
                 raise ScheduleError(
                     f"S1-cor (Corollary 1) needs switches at sampling instants; row {i}, "
                     f"period {int(self.I[i, kn.PERIOD])} has a switch {float(ins[0][0]):.6g} s "

@@ -38,6 +38,7 @@ from ..features import (
     time_feature_rows,
 )
 from ..features import log_scaled_rows as _log_scaled_ufunc
+from ..strategies import law_family
 from ..timing import DoSSchedule, SwitchingSignal
 from .config import LoopConfig, robustness_unsupported
 from .options import AttackerOptions, DefenderOptions
@@ -82,7 +83,7 @@ def make_batch_loop(cfg: LoopConfig, rows: int, exact: bool,
         raise OptionError(f"engine='batched' cannot run {why}; use engine='reference' or "
                           "'auto'")
     if history is None:
-        history = max(256, cfg.horizon + 2) if cfg.strategy == "S4-ET" else 256
+        history = max(256, cfg.horizon + 2) if law_family(cfg.strategy) == "S4-ET" else 256
     return make_engine(cfg.system, cfg.strategy, cfg.N, rows, engine="batched", x0=cfg.x0,
                        E0=cfg.E0, divergence_threshold=cfg.divergence_threshold,
                        initial_mode=cfg.initial_mode, exact=exact, history=history,

@@ -74,6 +74,7 @@ from ..engines.kernels import (
 from ..engines.threads import row_ranges, run_ranges
 from ..errors import OptionError, ScheduleError, check_batch
 from ..features import log_norm
+from ..strategies import law_family
 from ..timing import (
     Budget,
     CombinedBudget,
@@ -108,7 +109,8 @@ def fused_unsupported(cfg: LoopConfig) -> str:
     why = compiled_unsupported(cfg.strategy, {})  # a plug-in: the reason it names
     if why:
         return why
-    if cfg.strategy == "S4-ET" and cfg.strategy_options.get("et_decoder", "replay") != "replay":
+    if law_family(cfg.strategy) == "S4-ET" and \
+            cfg.strategy_options.get("et_decoder", "replay") != "replay":
         return ("S4-ET's et_decoder='as-printed' (per row, the C library's powers; fused: the "
                 "default 'replay')")
     b = cfg.budget
@@ -168,7 +170,7 @@ class FusedAttackerRows(LazyPlans):
         proto = cast(BatchLoop, make_batch_loop(cfg, 1, exact=True) if ring is None else
                      make_batch_loop(cfg, 1, exact=True, history=ring))
         self.H = proto.H
-        kind = self.kind = STRATEGY_KIND[cfg.strategy]
+        kind = self.kind = STRATEGY_KIND[law_family(cfg.strategy)]
         self.mats, self.gam, fp, ip, self.GT, self.FT = STRATEGY_TABLES[kind](proto)
         self.budget = cfg.budget
         parts = budget_parts(cfg.budget)

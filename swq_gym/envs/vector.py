@@ -31,7 +31,7 @@ from ..engines import engine_name
 from ..engines.batch import BATCHED
 from ..engines.threads import resolve_threads
 from ..errors import OptionError
-from ..strategies import reference_only
+from ..strategies import law_family, reference_only
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
 from .batched import BatchedAttackerRows
@@ -306,7 +306,7 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         kwargs.pop("render_path", None)
         kwargs.pop("verbose_info", None)
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
-        batched = self.cfg.strategy in BATCHED
+        batched = law_family(self.cfg.strategy) in BATCHED
         if core == "batched" and not batched:
             why = reference_only(self.cfg.strategy) or \
                 f"strategy {self.cfg.strategy} has no batched core"

@@ -50,7 +50,7 @@ from ..errors import OptionError
 from ..loop import FLOOR_STOP
 from ..model import SwitchedSystem
 from ..scenarios import make_budget
-from ..strategies import settings_name, spec
+from ..strategies import law_family, settings_name, spec
 from ..systems import get as get_system
 from ..timing import (
     DoSSchedule,
@@ -297,7 +297,7 @@ def run_batch(tasks: list[dict[str, Any]], engine: str = "auto") -> list[dict[st
     for (strategy, attacker, *_), idx in groups.items():
         sub = [tasks[i] for i in idx]
         grouped = attacker in CORE_ATTACKERS and (
-            engine in ("batched", "compiled") or (engine == "auto" and strategy in BATCHED))
+            engine in ("batched", "compiled") or (engine == "auto" and law_family(strategy) in BATCHED))
         rows = _run_group(sub, "compiled" if engine == "compiled" else "batched") if grouped \
             else [run_task(t) for t in sub]
         for i, r in zip(idx, rows):

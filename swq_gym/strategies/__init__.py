@@ -72,7 +72,10 @@ class StrategySpec:
     functions marked :func:`.elementwise.law` the encoder and decoder call), ``theorem``
     (:class:`Theorem` or None), ``settings_of`` (a built-in strategy whose paper settings,
     :data:`swq_gym.paper.SETTINGS`, fill unset parameters: N, dwell time, DoS budget,
-    default switching), ``source`` (set by :mod:`.plugins`: the plug-in it came from)."""
+    default switching), ``laws_of`` (a built-in strategy whose encoder and decoder classes
+    ``build`` returns, on constants of its own: the batched and compiled engines then run this
+    strategy as those laws on its constants, :func:`law_family`; checked on the built objects
+    when an engine is made), ``source`` (set by :mod:`.plugins`: the plug-in it came from)."""
 
     name: str
     loop: str
@@ -86,6 +89,7 @@ class StrategySpec:
     laws: tuple[Callable[..., Any], ...] = ()
     theorem: Theorem | None = None
     settings_of: str | None = None
+    laws_of: str | None = None
     source: str = field(default="swq_gym", compare=False)
 
 
@@ -205,6 +209,14 @@ def _check_spec(sp: Any) -> None:
                     (isinstance(d, int) and d >= 0) or d in SIZES for d in v.shape):
                 raise PluginError(f"{where}: {side} holds StateVar(name, shape) with shape "
                                   f"entries ints or {SIZES}, got {v!r}")
+    if sp.laws_of is not None:
+        if sp.laws_of not in BUILTIN:
+            raise PluginError(f"{where}: laws_of must be a built-in strategy {BUILTIN}, got "
+                              f"{sp.laws_of!r}")
+        fam = _REGISTRY.get(sp.laws_of)
+        if fam is not None and (fam.loop, fam.ack) != (sp.loop, sp.ack):
+            raise PluginError(f"{where}: laws_of={sp.laws_of!r} is a {fam.loop} loop with "
+                              f"ack={fam.ack}, this spec says {sp.loop} with ack={sp.ack}")
     for fn in sp.laws:
         if not callable(fn):
             raise PluginError(f"{where}: laws must be functions (marked @law), got {fn!r}")
@@ -262,15 +274,58 @@ def is_plugin(name: str) -> bool:
     return name in _REGISTRY and name not in BUILTIN
 
 
+def law_family(name: str) -> str:
+    """The built-in strategy whose engine forms (batched, compiled) run ``name``'s laws: a
+    built-in strategy is its own; a plug-in has its ``laws_of`` (its build returns that
+    strategy's encoder and decoder on its own constants), or "" (its laws are new: the
+    reference engine runs it)."""
+    if name in BUILTIN:
+        return name
+    sp = _REGISTRY.get(name)
+    return (sp.laws_of or "") if sp is not None else ""
+
+
+#: The encoder and decoder classes of each built-in law family (module, encoder, decoder).
+_FAMILY_CLASSES = {
+    "S1": ("s1", "S1Encoder", "S1Decoder"), "S1-cor": ("s1", "S1Encoder", "S1Decoder"),
+    "S2": ("s2", "S2Encoder", "S2Decoder"), "S3": ("s3", "S3Encoder", "S3Decoder"),
+    "S4-TT": ("s4", "S4TTEncoder", "S4TTDecoder"), "S4-ET": ("s4", "S4ETEncoder", "S4ETDecoder"),
+}
+
+
+def check_family(name: str, enc: Any, dec: Any) -> None:
+    """That the encoder and decoder ``name``'s build made are exactly its law family's classes
+    (:func:`law_family`; a subclass may override a law, so it does not count), or an
+    :class:`OptionError` naming the difference. The engines call it on their prototype loop."""
+    fam = law_family(name)
+    if not fam or name in BUILTIN:
+        return
+    import importlib
+
+    mod, e_cls, d_cls = _FAMILY_CLASSES[fam]
+    m = importlib.import_module(f"{__name__}.{mod}")
+    for what, obj, cls in (("encoder", enc, e_cls), ("decoder", dec, d_cls)):
+        if type(obj) is not getattr(m, cls):
+            raise OptionError(f"strategy {name!r} declares laws_of={fam!r}, but its build made "
+                              f"a {type(obj).__name__} {what}, not {fam}'s {cls}: the batched "
+                              "and compiled engines run the built-in laws only; use "
+                              "engine='reference'")
+    if fam.startswith("S1") and bool(getattr(enc, "corollary", False)) != (fam == "S1-cor"):
+        raise OptionError(f"strategy {name!r}: laws_of={fam!r} but its encoder has "
+                          f"corollary={getattr(enc, 'corollary', None)!r}")
+
+
 def reference_only(name: str) -> str:
-    """Why ``name`` runs on the reference engine only ("" for a built-in strategy): the
-    batched and compiled engines are hand-written for the built-in strategies until they are
-    generated from the laws (issue 28), so a plug-in falls back to the reference engine."""
-    if not is_plugin(name):
+    """Why ``name`` runs on the reference engine only ("" where the batched and compiled
+    engines run it: a built-in strategy, or a plug-in whose ``laws_of`` names the built-in
+    laws it is made of). A plug-in with laws of its own falls back to the reference engine:
+    the engines' period code is written for the built-in laws, not generated from a plug-in's
+    (issue 28)."""
+    if not is_plugin(name) or law_family(name):
         return ""
-    return (f"strategy {name!r} is a plug-in (from {_REGISTRY[name].source}): the batched and "
-            "compiled engines run the built-in strategies only, so it runs on the reference "
-            "engine")
+    return (f"strategy {name!r} is a plug-in (from {_REGISTRY[name].source}) with laws of its "
+            "own (no laws_of): the batched and compiled engines run the built-in laws only, so "
+            "it runs on the reference engine")
 
 
 def settings_name(name: str) -> str:
