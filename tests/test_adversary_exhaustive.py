@@ -13,7 +13,9 @@ import pytest
 
 from swq_gym.adversary.attack import AttackSetting, trace_objectives, worst_case
 from swq_gym.adversary.exhaustive import exhaustive
-from swq_gym.adversary.rollout import BatchRows, LoopRows, fresh_rows, periods_of
+from swq_gym.adversary.rollout import fresh_rows, periods_of
+from swq_gym.engines import ReferenceRows
+from swq_gym.engines.batch import BatchLoop
 from swq_gym.errors import BudgetViolation, OptionError
 from swq_gym.timing import (
     CombinedBudget,
@@ -107,7 +109,7 @@ def test_batch_and_loop_engines_agree(name: str) -> None:
     s = _setting(name)
     a, _ = worst_case(s, H, start=START, engine="batched")
     b, _ = worst_case(s, H, start=START, engine="reference")
-    assert a.extras["engine"] == "BatchRows" and b.extras["engine"] == "LoopRows"
+    assert a.extras["engine"] == "batched" and b.extras["engine"] == "reference"
     assert (a.jam, a.value, a.schedules_evaluated) == (b.jam, b.value, b.schedules_evaluated)
 
 
@@ -124,11 +126,11 @@ def test_clones_are_independent() -> None:
         pers = periods_of(SwitchingSignal(0, np.empty(0), np.empty(0, dtype=np.int64)),
                           0.05, 0, 3)
         two = rows.clone(np.array([0, 0]))
-        two.step(np.array([True, False]), pers[0])
+        two.step_period(np.array([True, False]), pers[0])
         again = rows.clone(np.array([0]))
-        again.step(np.array([False]), pers[0])
+        again.step_period(np.array([False]), pers[0])
         assert two.norm[1] == again.norm[0]
-        assert isinstance(rows, (BatchRows, LoopRows))
+        assert isinstance(rows, (BatchLoop, ReferenceRows))
 
 
 def test_bad_arguments_are_named() -> None:
@@ -222,4 +224,4 @@ def test_fresh_rows_takes_the_engine_names(engine: str, message: str) -> None:
     """The searches' rows take make_engine's names; the former ones name the new one."""
     with pytest.raises(OptionError, match=message):
         fresh_rows("A", "S1", 3, engine=engine)
-    assert isinstance(fresh_rows("A", "S1", 3, engine="reference"), LoopRows)
+    assert isinstance(fresh_rows("A", "S1", 3, engine="reference"), ReferenceRows)

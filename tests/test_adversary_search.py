@@ -71,7 +71,7 @@ def test_shadow_follows_the_env_bit_for_bit_on_the_rows_core():
     sh = att._shadows[0]
     loop = env.unwrapped.rows.loops[0]
     assert sh.k == loop.k
-    assert np.array_equal(sh.row.loop.x[:, 0], loop.x)  # BatchLoop row = ClosedLoop
+    assert np.array_equal(sh.row.x[:, 0], loop.x)  # BatchLoop row = ClosedLoop
 
 
 def test_search_policy_keeps_its_budget_when_indifferent():

@@ -21,7 +21,7 @@ from engine_checks import RowInputs, differences
 
 from swq_gym import paper, systems
 from swq_gym.adversary.attack import AttackSetting, worst_case
-from swq_gym.adversary.rollout import CompiledSearchRows, fresh_rows
+from swq_gym.adversary.rollout import fresh_rows
 from swq_gym.engines import ENGINE_METHODS, ENGINE_STATE, ENGINES, Engine, kernels, make_engine
 from swq_gym.engines.batch import BatchLoop
 from swq_gym.engines.compiled import COMPILED_STRATEGIES, CompiledRows
@@ -392,10 +392,10 @@ def test_s1_cor_refuses_a_switch_inside_a_period_by_row() -> None:
 # --------------------------------------------------------------------------- the searches
 def test_fresh_rows_take_the_compiled_engine() -> None:
     row = fresh_rows("A", "S1", 3, engine="compiled")
-    assert isinstance(row, CompiledSearchRows) and isinstance(row.rows, CompiledRows)
-    assert isinstance(row.clone(np.array([0, 0])), CompiledSearchRows)
-    assert row.rows.H == 64  # fresh_rows' ring
-    assert CompiledSearchRows.fresh("B", "S4-ET", 3, history=32).rows.H == 32
+    assert isinstance(row, CompiledRows) and row.name == "compiled"
+    assert isinstance(row.clone(np.array([0, 0])), CompiledRows)
+    assert row.H == 64  # fresh_rows' ring
+    assert fresh_rows("B", "S4-ET", 3, engine="compiled", history=32).H == 32
     with pytest.raises(OptionError, match="compiled"):
         fresh_rows("A", "S1", 3, engine="gpu")
     with pytest.raises(OptionError, match="robustness"):
@@ -408,7 +408,7 @@ def test_the_worst_case_search_on_the_compiled_engine_finds_the_batched_one() ->
     setting = AttackSetting.make("A", "S1", 3, None, None)
     res_b, _ = worst_case(setting, 8, start=4, engine="batched")
     res_c, _ = worst_case(setting, 8, start=4, engine="compiled")
-    assert res_c.extras["engine"] == "CompiledSearchRows"
+    assert res_c.extras["engine"] == "compiled"
     assert np.array_equal(np.asarray(res_b.jam), np.asarray(res_c.jam))
     assert res_c.value == pytest.approx(res_b.value, rel=1e-9)
 

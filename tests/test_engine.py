@@ -73,7 +73,7 @@ class _Inputs(RowInputs):
 # --------------------------------------------------------------------------- the protocol
 def test_the_protocol_names_exactly_the_documented_members() -> None:
     members = {n for n in vars(Engine) if not n.startswith("_")}
-    assert members == set(ENGINE_STATE) | set(ENGINE_METHODS)
+    assert members == set(ENGINE_STATE) | set(ENGINE_METHODS) | {"name"}
     assert ENGINES == ("auto", "batched", "compiled", "reference")
 
 
@@ -355,3 +355,22 @@ def test_put_errors_name_the_culprit() -> None:
         rows.put(1, ClosedLoop("B", "S1", 3))
     with pytest.raises(OptionError, match="batch must be a positive integer"):
         ReferenceRows.unfilled("A", "S1", 3, 0)
+
+
+@pytest.mark.parametrize("engine", ["batched", "compiled", "reference"])
+def test_every_engine_steps_a_shared_period_and_knows_its_name(engine: str) -> None:
+    """step_period is written once (engines.period_step) and every engine has it: the searches
+    run on the engines themselves (issue 28: the search adapters folded into the interface)."""
+    from swq_gym.engines.period_step import PeriodStep, periods_of
+    from swq_gym.timing import SwitchingSignal
+
+    eng = make_engine("A", "S1", 3, 2, engine)
+    assert eng.name == engine and isinstance(eng, PeriodStep)
+    sw = SwitchingSignal(0, np.array([0.12]), np.array([1]))
+    ref = make_engine("A", "S1", 3, 2, "reference")
+    for p in periods_of(sw, 0.05, 0, 6):
+        lost = np.array([p.k % 2 == 0, p.k == 3])
+        a, b = eng.step_period(lost, p), ref.step_period(lost, p)
+        np.testing.assert_allclose(a.norm, b.norm, rtol=1e-12)
+        np.testing.assert_array_equal(a.delivered, b.delivered)
+        np.testing.assert_allclose(a.margin, b.margin, rtol=1e-9)

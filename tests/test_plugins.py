@@ -61,7 +61,7 @@ def test_attack_finds_and_replays_a_worst_case(capsys, path, name, _):
     d = _json(capsys)
     assert d["strategy"] == name and len(d["jam"]) == 6 and d["exact"] is True
     # the reference engine for laws of its own, the batched one for S3's laws (laws_of)
-    assert d["engine"] == {"Static": "LoopRows", "S3-zoom": "BatchRows"}[name]
+    assert d["engine"] == {"Static": "reference", "S3-zoom": "batched"}[name]
     assert d["replayed"]["growth"] == pytest.approx(d["growth"], rel=1e-9, abs=1e-12)
 
 
@@ -255,7 +255,7 @@ def test_worst_case_with_a_beam(name):
                        budget=make_budget(tau_D=20.0, T=20.0, n0=1.0, kappa=0.5))
     setting = AttackSetting.make(system, name, 175, sc.switching, sc.budget)
     res, tr = worst_case(setting, 20, beam=8)
-    assert res.extras["engine"] == {"Static": "LoopRows", "S3-zoom": "BatchRows"}[name]
+    assert res.extras["engine"] == {"Static": "reference", "S3-zoom": "batched"}[name]
     assert tr.strategy == name
     assert res.extras["replayed"]["growth"] == pytest.approx(res.value, rel=1e-9, abs=1e-12)
 

@@ -271,7 +271,8 @@ def test_cli_flags(capsys):
 # --------------------------------------------------------------------------- fast paths
 def test_fast_cores_refuse_or_fall_back():
     """Fused, batched and batch-row engines refuse the options; auto falls back."""
-    from swq_gym.adversary.rollout import LoopRows, fresh_rows
+    from swq_gym.adversary.rollout import fresh_rows
+    from swq_gym.engines import ReferenceRows
     from swq_gym.envs.attacker import attacker_setup
     from swq_gym.envs.fused import fused_unsupported
 
@@ -290,7 +291,7 @@ def test_fast_cores_refuse_or_fall_back():
     with pytest.raises(OptionError, match="robustness"):
         fresh_rows("A", "S1", 3, engine="batched", robustness=Robustness(noise=1e-3))
     rows = fresh_rows("A", "S1", 3, robustness=Robustness(noise=1e-3), seed=0)
-    assert isinstance(rows, LoopRows)
+    assert isinstance(rows, ReferenceRows)
 
 
 def test_no_nan_or_inf_leaves_an_env():

@@ -3,7 +3,7 @@ attacker for long episodes, and the falsifier of the theorems (docs/architecture
 it imports the engines and the analysis, and the envs import it)."""
 
 from .exhaustive import OBJECTIVES, SearchResult, exhaustive
-from .rollout import BatchRows, LoopRows, Period, Rows, fresh_rows, periods_of
+from .rollout import Period, Rows, fresh_rows, periods_of
 
-__all__ = ["OBJECTIVES", "BatchRows", "LoopRows", "Period", "Rows", "SearchResult",
+__all__ = ["OBJECTIVES", "Period", "Rows", "SearchResult",
            "exhaustive", "fresh_rows", "periods_of"]

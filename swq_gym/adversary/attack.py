@@ -75,7 +75,7 @@ class AttackSetting:
                 if not self.budget.allowed_with(st, jamming, self.tau_s)[0] and jam[0]:
                     raise OptionError(f"the prefix jams period {p.k}, which the budget forbids")
                 self.budget.advance_with(st, jam, jamming, self.tau_s)
-            row.step(jam, p)
+            row.step_period(jam, p)
             jamming = jam
         return row, st, bool(jamming[0])
 
@@ -132,7 +132,7 @@ def worst_case(setting: AttackSetting, horizon: int, start: int = 0,
     full[int(start):] = np.asarray(res.jam, dtype=bool)
     setting.check_budget(full)
     tr = setting.replay(full)
-    res.extras["engine"] = type(row).__name__
+    res.extras["engine"] = row.name
     res.extras["replayed"] = trace_objectives(tr, int(start), int(horizon))
     return res, tr
 

@@ -144,7 +144,7 @@ def expand(level: _Level, budget: Budget | None, tau_s: float, period: Period,
         rows = level.rows
     st = _take(level.budget, parent) if level.budget else {}
     jamming = level.jamming[parent]
-    rec: StepRecord = rows.step(act, period)
+    rec: StepRecord = rows.step_period(act, period)
     if budget is not None and branch:
         budget.advance_with(st, act, jamming, tau_s)
     margin = np.fmax(level.margin[parent], rec.margin) if score else level.margin[parent]

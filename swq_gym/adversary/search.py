@@ -50,7 +50,7 @@ class Shadow:
         j = np.array([bool(jam)])
         if self.budget is not None:
             self.budget.advance_with(self.state, j, self.jamming, self.tau_s)
-        self.row.step(j, period)
+        self.row.step_period(j, period)
         self.jamming = j
         self.k += 1
 

@@ -255,7 +255,7 @@ def score_masks(setting: Any, masks: np.ndarray, engine: str = "compiled",
         if k == K:
             with np.errstate(divide="ignore", invalid="ignore"):
                 growth = np.log(np.asarray(rows.norm) / n0)
-        rec = rows.step(act, pers[k])
+        rec = rows.step_period(act, pers[k])
         if k > 0:
             margin = np.fmax(margin, rec.margin)
             desyncs += rec.delivered & ~rec.uniform

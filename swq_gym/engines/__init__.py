@@ -48,6 +48,7 @@ from ..strategies import law_family, reference_only
 from ..systems import resolve
 from .batch import BATCHED, BatchLoop, Inside, clone_indices, initial_modes, row_mask
 from .compiled import CompiledRows, compiled_unsupported
+from .period_step import Period, PeriodStep, StepRecord, periods_of  # noqa: F401 (the API)
 
 #: Engine names of :func:`make_engine` (``"auto"`` picks one of the others); the same names in
 #: every API (the envs, the searches' ``fresh_rows``, the sweep).
@@ -171,12 +172,21 @@ class Engine(Protocol):
         """A new engine whose row ``j`` is a copy of row ``idx[j]``; the two never share
         mutable state."""
 
+    @property
+    def name(self) -> str:
+        """The engine's name in :data:`ENGINES` (reference, batched, compiled)."""
+
+    def step_period(self, lost: np.ndarray, period: Period) -> StepRecord:
+        """Every row over one shared :class:`~swq_gym.engines.period_step.Period` with the
+        jams ``lost``, and what the searches read after it
+        (:class:`~swq_gym.engines.period_step.PeriodStep`, written once for every engine)."""
+
 
 #: The attributes :class:`Engine` names (tests/test_engine.py checks each engine has them).
 ENGINE_STATE = ("B", "system", "strategy", "N", "x", "q", "k", "enc_range", "dec_range",
                 "enc_centre", "dec_centre", "norm", "stopped", "stop_reason", "premise_ok",
                 "saturated", "uniform", "delivered", "case", "sent_range", "enc_offset")
-ENGINE_METHODS = ("reset", "step", "clone")
+ENGINE_METHODS = ("reset", "step", "clone", "step_period")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -212,7 +222,7 @@ def clone_loop(loop: ClosedLoop) -> ClosedLoop:
 
 
 # ---------------------------------------------------------------------------------------------
-class ReferenceRows:
+class ReferenceRows(PeriodStep):
     """The reference engine: one :class:`~swq_gym.loop.ClosedLoop` per row behind the
     :class:`Engine` interface (every strategy and the robustness options).
 
@@ -231,6 +241,9 @@ class ReferenceRows:
     loops at once. Such rows cannot be :meth:`reset` (the loops' construction arguments are
     unknown here): their owner puts a new loop instead.
     """
+
+    #: the engine's name (:data:`ENGINES`)
+    name = "reference"
 
     def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
                  batch: int = 1, initial_mode: Any = 0, **options: Any) -> None:

@@ -96,6 +96,7 @@ from ..strategies.s1 import (
 from ..strategies.s2 import lost_run, run_premise
 from ..strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
 from ..systems import resolve
+from .period_step import PeriodStep
 
 #: Strategies with a batched form.
 BATCHED = ("S1", "S1-cor", "S2", "S3", "S4-TT", "S4-ET")
@@ -276,7 +277,7 @@ class _Table:
         return np.ascontiguousarray(out) if contiguous else out
 
 
-class BatchLoop:
+class BatchLoop(PeriodStep):
     """``B`` closed loops (see the module docstring). State arrays, rows on the last axis:
 
     ``x`` (n, B) = x(t_k); ``e`` (n, B) predictor error (active) or ``u`` (n_u, B) held input
@@ -290,6 +291,9 @@ class BatchLoop:
     carries ``Flag`` and ``n_z = k - enc_zoom_at``) and its rings (``enc_hist``,
     ``hist_range``, ``dec_switch_hist``).
     """
+
+    #: the engine's name (:data:`ENGINES`)
+    name = "batched"
 
     def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
                  batch: int = 1, x0: Any = None, E0: float | None = None,

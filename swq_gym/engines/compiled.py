@@ -43,6 +43,7 @@ from ..strategies import law_family, reference_only
 from ..systems import resolve
 from . import kernels as kn
 from .batch import BatchLoop, Inside, _inf_norm, clone_indices, initial_modes, row_mask
+from .period_step import PeriodStep
 from .threads import row_ranges, run_ranges
 
 #: Strategies of the compiled engine (those of the fused kernels), their code in the kernels'
@@ -111,7 +112,7 @@ def initial_rows(proto: BatchLoop, kind: int, n_float: int,
     return F0, I0, H0
 
 
-class CompiledRows:
+class CompiledRows(PeriodStep):
     """``B`` closed loops on the compiled kernels behind the :class:`~swq_gym.engines.Engine`
     interface (the module docstring).
 
@@ -129,6 +130,9 @@ class CompiledRows:
     :mod:`swq_gym.engines.kernels`' layout, and ``OFFSET`` (n, B) the offset each row quantized at its
     last instant (``enc_offset``).
     """
+
+    #: the engine's name (:data:`ENGINES`)
+    name = "compiled"
 
     def __init__(self, system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
                  batch: int = 1, initial_mode: Any = 0, history: int = 256,

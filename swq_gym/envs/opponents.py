@@ -147,8 +147,9 @@ class SearchAttack:
                                    beam)
 
     def act(self, core: DefenderRows, rows: np.ndarray) -> np.ndarray:
-        from ..adversary.rollout import LoopRows, clone_loop, periods_of
+        from ..adversary.rollout import clone_loop, periods_of
         from ..adversary.search import Shadow
+        from ..engines import ReferenceRows
         from ..timing import SwitchingSignal
 
         want = np.zeros(core.B, dtype=bool)
@@ -158,7 +159,7 @@ class SearchAttack:
             loop = core.loops[i]
             if not allowed[i] or loop is None or loop.stop_reason:
                 continue
-            sh = Shadow(LoopRows([clone_loop(loop)]), core.budget, core.tau_s)
+            sh = Shadow(ReferenceRows.from_loops([clone_loop(loop)]), core.budget, core.tau_s)
             sh.state = {k: v[i:i + 1].copy() for k, v in core.bstate.items()}
             sh.jamming = core.jamming[i:i + 1].copy()
             sh.k = loop.k
