@@ -29,6 +29,7 @@ from .model import SwitchedSystem
 from .quantizer import FLOOR_STOP, check_levels
 from .robustness import Perturbations, Robustness, Seed, streams
 from .strategies.base import PeriodFacts, inf_norm, packet_bits
+from .strategies.s1 import controller_error
 from .systems import resolve
 from .timing import MAX_PERIODS, DoSSchedule, SwitchingSignal
 
@@ -526,7 +527,7 @@ class ClosedLoop:
                 # xhat(t_k^+) = c_k, so e(t_k^+) = x - c_k = (x - x^{e*}) + (x^{e*} - x^{d*}) -
                 # delta: exact when the centres agree bit for bit (the uniform case).
                 off = enc.last_offset if v is None else enc.last_offset - v
-                self.e = off + (encC - decC) - out.delta
+                self.e = controller_error(off, encC, decC, out.delta)
             else:
                 self.u = self.system.modes[self.q].K @ out.c
         elif not self.active:

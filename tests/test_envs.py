@@ -7,6 +7,7 @@ import copy
 import pickle
 import re
 import warnings
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -462,13 +463,26 @@ def test_bad_actions_and_order() -> None:
 CORE_PAIRS = [("auto", "auto"), ("batched", "reference")]
 
 
+def _scalar(env_id: str, engine: str, max_episode_steps: int | None = None,
+            **kwargs: Any) -> gym.Env:
+    """The scalar env of the parity tests: the id's own (its TimeLimit is t_end / tau_s), or
+    with ``max_episode_steps`` the env class itself under a TimeLimit of that many steps (it may
+    run past t_end, as the vector env's own limit does)."""
+    env = gym.make(env_id, engine=engine, **kwargs)
+    if max_episode_steps is None:
+        return env
+    from gymnasium.wrappers import TimeLimit
+
+    return TimeLimit(env.unwrapped, max_episode_steps)
+
+
 def _parity(env_id: str, seeds: list[int], steps: int, cores: tuple[str, str] = ("auto", "auto"),
             **kwargs) -> None:
     n = len(seeds)
     venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
                         engine=cores[0], **kwargs)
     assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
-    envs = [gym.make(env_id, engine=cores[1], **kwargs) for _ in range(n)]
+    envs = [_scalar(env_id, cores[1], **kwargs) for _ in range(n)]
     actions = np.random.default_rng(1).integers(0, 2, size=(steps, n))
     vobs, _ = venv.reset(seed=seeds)
     for i, e in enumerate(envs):

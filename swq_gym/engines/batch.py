@@ -85,6 +85,7 @@ from ..strategies.s1 import (
     case8_start_range,
     centre_is_predictor,
     centre_modes,
+    controller_error,
     encoder_z_tilde,
     reset_predictor,
     s1_decoder_case,
@@ -732,7 +733,7 @@ class BatchLoop(PeriodStep):
         # --- uniformity (bit-for-bit ranges and centres), controller reset
         self.uniform = (eE == dE) & (eC.view(np.int64) == dC.view(np.int64)).all(axis=0)
         self.q = np.where(delivered, mode, self.q)
-        self.e = np.where(delivered, off + (eC - dC) - d_off, self.e)
+        self.e = np.where(delivered, controller_error(off, eC, dC, d_off), self.e)
         # --- ACK (S1Encoder.acknowledge)
         self.enc_ack = delivered
         self.enc_pred = np.where(delivered, reset_predictor(eC, self._decode(digits, eE)),
@@ -886,8 +887,8 @@ class BatchLoop(PeriodStep):
         self.uniform = eE == dE  # both centres are the origin (x^{e*} = x^{d*} = 0)
         self.q = np.where(delivered, mode, self.q)
         if self.active:
-            self.e = np.where(delivered, off + (self.enc_centre - self.dec_centre) - delta,
-                              self.e)
+            self.e = np.where(delivered, controller_error(off, self.enc_centre,
+                                                          self.dec_centre, delta), self.e)
         else:
             self.u = np.where(delivered, self.T_K(self.q, delta), 0.0)
         # --- ACK (OriginEncoder.acknowledge, S2's run counter)

@@ -67,6 +67,7 @@ from ..strategies.s1 import (  # the S1 laws, written once; compiled into s1_per
     case8_start_range,
     centre_is_predictor,
     centre_modes,
+    controller_error,
     encoder_z_tilde,
     reset_predictor,
     s1_decoder_case,
@@ -382,7 +383,7 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     if delivered:
         I[i, CTRL_MODE] = mode
         for j in range(n):
-            F[i, ce + j] = S[0, j] + (S[1, j] - F[i, cCd + j]) - S[3, j]
+            F[i, ce + j] = controller_error(S[0, j], S[1, j], F[i, cCd + j], S[3, j])
     ack = delivered
     I[i, ACK] = 1 if ack else 0
     if delivered:
@@ -563,10 +564,10 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
     I[i, UNIFORM] = 1 if eE == dE else 0
     if delivered:
         I[i, CTRL_MODE] = mode
-    if kind == KIND_S2:  # the predictor error e = x - c_k at a delivery
+    if kind == KIND_S2:  # the predictor error e = x - c_k at a delivery (centres: the origin)
         if delivered:
             for j in range(n):
-                F[i, ce + j] = S[0, j] - S[3, j]
+                F[i, ce + j] = controller_error(S[0, j], 0.0, 0.0, S[3, j])
     elif delivered:  # S3: u = K_q c_k held (ZOH)
         _matvec(mats, m * m + I[i, CTRL_MODE], n, S, 3, 0, S, 4, 0)
         for j in range(n):

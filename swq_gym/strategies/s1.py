@@ -292,6 +292,18 @@ def centre_modes(p: Elementwise, q: Elementwise,
 
 
 @law
+def controller_error(offset: Elementwise, enc_centre: Elementwise, dec_centre: Elementwise,
+                     delta: Elementwise) -> Elementwise:
+    """The controller's predictor error at a delivered instant, ``e(t_k^+) = x(t_k) - c_k``
+    ((equ_pre_state): the predictor jumps to ``c_k = x^{d*}_k + delta``), as
+    ``(x - x^{e*}_k) + (x^{e*}_k - x^{d*}_k) - delta``: the encoder's quantized offset, the
+    centres' difference and the decoded box-centre offset, so no cancellation of ``x`` against
+    ``c_k`` (exact when the centres agree bit for bit, Lemma 2's uniformity). Every active
+    strategy's controller (S1, S1-cor; S2 with both centres the origin) on every engine."""
+    return offset + (enc_centre - dec_centre) - delta
+
+
+@law
 def reset_predictor(centre: Elementwise, offset: Elementwise) -> Elementwise:
     """(equ_pre_state) with (equ_xkd): at a delivered instant the controller's predictor is reset
     to ``c_k = x^*_k + delta``, the side's centre plus the decoded box-centre offset (per axis;
