@@ -531,6 +531,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("swq-gym: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `swq-gym ... | head`: the reader left; exit quietly, as cat does
+        # Python's recipe (docs: signal, "Note on SIGPIPE"): point stdout at devnull so the
+        # interpreter's final flush does not raise again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except Exception as exc:  # noqa: BLE001 - the last line of defence of the CLI
         if os.environ.get("SWQ_GYM_DEBUG"):
             raise

@@ -148,3 +148,28 @@ def test_defenders_side_by_side(tmp_path, capsys):
     for r in d["rows"].values():
         assert 0.0 <= r["lag_fraction"]["mean"] <= 1.0
     assert "lag fraction" in (out / "defenders.md").read_text()
+
+
+def test_a_closed_pipe_ends_the_command_quietly(monkeypatch, capfd) -> None:  # type: ignore[no-untyped-def]
+    """`swq-gym ... | head`: the reader closing the pipe is no internal error (exit 141, as a
+    process killed by SIGPIPE reports in a shell, and nothing on stderr)."""
+    import io
+    import os
+    import sys
+
+    from swq_gym.cli import main
+
+    r, w = os.pipe()
+
+    class Closed(io.TextIOWrapper):
+        def write(self, s: str) -> int:
+            raise BrokenPipeError(32, "Broken pipe")
+
+    out = Closed(os.fdopen(w, "wb"))
+    monkeypatch.setattr(sys, "stdout", out)
+    try:
+        assert main(["simulate", "--system", "A", "--summary"]) == 141
+    finally:
+        monkeypatch.undo()
+        os.close(r)
+    assert "internal error" not in capfd.readouterr().err
