@@ -45,3 +45,18 @@ def test_simulate_writes_the_trace_and_the_plot(tmp_path, capsys):
 def test_bad_input_exits_2_and_names_the_culprit(capsys, argv, message):
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_train_duel_runs_from_the_command_line(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """`swq-gym train duel` end to end at a tiny size (it once passed a flag the parser did not
+    define); the round reports the yardstick against the frozen defender."""
+    run = tmp_path / "duel"
+    assert main(["train", "duel", "--rounds", "1", "--timesteps", "64", "--eval-episodes", "1",
+                 "--effort", "quick", "--n-envs", "1", "--run-dir", str(run),
+                 "--no-progress"]) == 0
+    entry = json.loads((run / "duel.json").read_text())["log"][0]
+    assert entry["yardstick_effort"] == "quick"
+    # at least as strong as the trained best response on the seed (it is one of its seeds)
+    assert entry["attacker_return_search"]["mean"] >= entry["attacker_return_best_response"][
+        "mean"] - 1e-12
+    capsys.readouterr()
