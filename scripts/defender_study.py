@@ -41,7 +41,7 @@ OPPONENT = "max-duration-first"
 SCRIPTED = ["never", "corollary1", "hold-while-jammed", "attack-aware", "fixed-dwell"]
 #: the strength table's columns: the defender env's attackers ("receding": its ``attacker="search"``,
 #: the online receding search) and "search", the yardstick against a frozen defender
-#: (swq_gym.adversary.best_response), per seed
+#: (swq_gym.experiments.best_response), per seed
 ATTACKERS = ["none", "periodic", "random", "switch-aware", "max-duration-first", "receding",
              "search"]
 #: the yardstick's effort in the strength table
@@ -136,9 +136,9 @@ def train_model(out: Path, timesteps: int, seed: int, env_kwargs: dict[str, Any]
 # ------------------------------------------------------------------------------ tables
 def yardstick_returns(defender: Any, episodes: int, seed: int) -> dict[str, Any]:
     """The yardstick against a frozen defender (the best response of
-    :mod:`swq_gym.adversary.best_response`) on each seed: the defender's return, excess damage
+    :mod:`swq_gym.experiments.best_response`) on each seed: the defender's return, excess damage
     and lag against it, and what it played."""
-    from swq_gym.adversary.best_response import best_response
+    from swq_gym.experiments.best_response import best_response
 
     pol, _ = make_policy(defender, side="defender")
     rets, exc, lag, played, secs = [], [], [], [], []
@@ -419,7 +419,7 @@ def yardstick_paragraph(res: dict[str, Any], att: list[str]) -> str:
     secs = [x for row in st["table"].values() for x in row["search"].get("seconds", [])]
     return (
         "`search` is the yardstick against each frozen defender "
-        "(`swq_gym.adversary.best_response`, effort `" + YARDSTICK_EFFORT + "`): on each seed "
+        "(`swq_gym.experiments.best_response`, effort `" + YARDSTICK_EFFORT + "`): on each seed "
         "it plays every other attacker of the table against the defender, then searches the "
         "whole episode on the switching the defender produced in the best of them "
         "(`adversary.yardstick.strongest`) and replays that schedule against the defender, "

@@ -13,7 +13,7 @@ What each round reports, on the same evaluation seeds:
 * ``exploitability``: ``attacker_return(BR_r vs D_{r-1}) - attacker_return(A_{r-1} vs D_{r-1})``
   with a 95 % paired bootstrap interval (A_0: the ``baseline`` attacker);
 * ``damage_search`` / ``attacker_return_search``: the yardstick against the frozen D_{r-1}
-  (:func:`swq_gym.adversary.best_response.best_response`: every scripted attacker, the receding
+  (:func:`swq_gym.experiments.best_response.best_response`: every scripted attacker, the receding
   search and BR_r's own schedule on each seed as candidates, then whole-episode searches on the
   defender's switching, each replayed), so it is at least as strong as BR_r on every seed;
 * ``yardstick_gap``: ``attacker_return(yardstick) - attacker_return(BR_r)`` against D_{r-1},
@@ -161,7 +161,7 @@ def _yardstick(strategy: str, defender: Any, kw: dict[str, Any], episodes: int, 
     """The yardstick against the frozen ``defender`` on the seeds of :func:`_episodes`, seeded
     on each with the trained best response's schedule: the attacker's returns (minus the
     defender's), the damages and what it played."""
-    from ..adversary.best_response import best_response
+    from .best_response import best_response
 
     rets, dmg, played = [], [], []
     for e in range(episodes):

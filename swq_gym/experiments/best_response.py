@@ -159,7 +159,7 @@ def best_response(strategy: str, defender: Any, seed: int,
     too (e.g. a trained attacker's schedule)."""
     from ..adversary.yardstick import resolve_effort, strongest
     from ..envs.registration import DEFENDER_IDS
-    from ..experiments._common import strategy_name
+    from ._common import strategy_name
 
     if rank not in RANKS:
         raise OptionError(f"rank must be one of {RANKS}, got {rank!r}")

@@ -1,12 +1,12 @@
-"""The yardstick against a frozen defender (swq_gym.adversary.best_response): every figure is a
+"""The yardstick against a frozen defender (swq_gym.experiments.best_response): every figure is a
 replayed episode, and it is at least as strong as every candidate on the seed."""
 
 from __future__ import annotations
 
 import pytest
 
-from swq_gym.adversary.best_response import CANDIDATES, ScheduleAttack, best_response, play
 from swq_gym.errors import OptionError
+from swq_gym.experiments.best_response import CANDIDATES, ScheduleAttack, best_response, play
 from swq_gym.experiments.evaluate import make_policy
 
 KW = {"t_end": 10.0}  # 200 periods of Example A: the test stays short
