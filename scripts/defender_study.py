@@ -668,10 +668,9 @@ def main() -> None:
                         for n in (trained, "corollary1", "hold-while-jammed")}
     res["jam_cycle"] = jam_cycle()
     out.mkdir(parents=True, exist_ok=True)
-    body = {k: v for k, v in res.items() if k != "strength"}
-    body["strength"] = {**res["strength"], "table": {
-        n: {a: {k: v for k, v in c.items() if k != "per_episode"} for a, c in row.items()}
-        for n, row in tab.items()}}
+    # the per-episode returns stay in the JSON: --render needs them (the yardstick's paired
+    # differences) and they are a few hundred numbers
+    body = dict(res)
     (out / "defender").mkdir(parents=True, exist_ok=True)
     write_json(out / "defender" / "results.json", body)
     atomic_write_text(out / "defender.md", render(res))
