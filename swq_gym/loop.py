@@ -204,6 +204,13 @@ def simulate(
     """
     limit_blas_threads()
     system = resolve(system)
+    if switching is not None and not isinstance(switching, SwitchingSignal):
+        raise OptionError(f"switching must be a SwitchingSignal or None (no switching), got "
+                          f"{switching!r}; swq_gym.scenarios.make_scenario and swq_gym.timing "
+                          "build one")
+    if isinstance(dos, (str, bytes)):
+        raise OptionError(f"dos must be a DoSSchedule, a boolean mask of lost packets per "
+                          f"sampling instant or None (no attack), got {dos!r}")
     if not (np.isfinite(t_end) and t_end > 0):
         raise OptionError(f"t_end must be a positive number of seconds, got {t_end}")
     K = int(math.floor(t_end / system.tau_s + 1e-9))

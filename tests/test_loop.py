@@ -527,3 +527,14 @@ def test_horizons_beyond_the_limits_are_refused_up_front():
         simulate("A", "S1", 3, 1e6)
     with pytest.raises(RuntimeError, match="ring"):
         ClosedLoop("A", "S1", 3, ring=True).trace(None, None)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("kw", "message"), [
+    ({"switching": "none"}, "switching must be a SwitchingSignal or None"),
+    ({"dos": "none"}, "dos must be a DoSSchedule, a boolean mask"),
+])
+def test_simulate_names_a_wrong_switching_or_dos(kw: dict, message: str) -> None:
+    from swq_gym.errors import OptionError
+
+    with pytest.raises(OptionError, match=message):
+        simulate("A", "S1", 3, 1.0, **kw)
