@@ -283,3 +283,29 @@ def test_state_panels_have_y_labels() -> None:
     fig = panels(swq_gym.simulate("A", "S1", 3, t_end=1.0))
     assert [ax.get_ylabel() for ax in fig.axes[:3]] == ["mode", r"state $x_i(t)$",
                                                         "range, state norm (log)"]
+
+
+def test_quiet_logger_leaves_no_empty_sb3_folder_in_the_temp_directory(tmp_path, monkeypatch):
+    """SB3's default logger (no tensorboard) makes an empty SB3-<date> folder at every
+    learn(); the duel's models (and train's without tensorboard) get a logger with no output."""
+    import tempfile
+
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    from swq_gym.experiments.train import quiet_logger
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+
+    def learn(quiet: bool) -> None:
+        m = PPO("MlpPolicy", gym.make("CartPole-v1"), n_steps=32, batch_size=32, n_epochs=1,
+                device="cpu", verbose=0)
+        (quiet_logger(m) if quiet else m).learn(32)
+
+    learn(quiet=True)
+    assert not list(tmp.glob("SB3-*"))
+    learn(quiet=False)  # the control: SB3's own logger does make one
+    assert len(list(tmp.glob("SB3-*"))) == 1

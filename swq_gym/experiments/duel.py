@@ -192,7 +192,7 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
     from tqdm import tqdm
 
     from .evaluate import ModelPolicy
-    from .train import _atomic_save, _callbacks, _hyper, env_id
+    from .train import _atomic_save, _callbacks, _hyper, env_id, quiet_logger
 
     ag = agents_module()
     strategy = strategy_name(strategy)
@@ -244,7 +244,7 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
 
         hp = _hyper(ALGOS[algo], timesteps, n_envs, env_id(strategy, "attacker"))
         venv = make("attacker", defender)
-        att = cls("MlpPolicy", venv, seed=seed + r, device="cpu", verbose=0, **hp)
+        att = quiet_logger(cls("MlpPolicy", venv, seed=seed + r, device="cpu", verbose=0, **hp))
         att.learn(timesteps, callback=_callbacks(run / f"attacker_round{r}", every, n_envs,
                                                  timesteps, False), progress_bar=False)
         apath = run / f"attacker_round{r}.zip"
@@ -257,7 +257,8 @@ def duel(strategy: str = "S1", rounds: int = 2, timesteps: int = 2048, seed: int
         e_search = _yardstick(strategy, defender, kw, eval_episodes, s0, effort, e_br["jams"])
         hp_d = _hyper(ALGOS[algo], timesteps, n_envs, env_id(strategy, "defender"))
         dvenv = make("defender", br)
-        dmodel = cls("MlpPolicy", dvenv, seed=seed + 100 + r, device="cpu", verbose=0, **hp_d)
+        dmodel = quiet_logger(cls("MlpPolicy", dvenv, seed=seed + 100 + r, device="cpu",
+                                  verbose=0, **hp_d))
         dmodel.learn(timesteps, callback=_callbacks(run / f"defender_round{r}", every, n_envs,
                                                     timesteps, False), progress_bar=False)
         dpath = run / f"defender_round{r}.zip"

@@ -90,6 +90,16 @@ def _callbacks(run: Path, checkpoint_every: int, n_envs: int, total: int,
     return [AtomicCheckpoint(max(checkpoint_every // n_envs, 1)), Tqdm()]
 
 
+def quiet_logger(model: Any) -> Any:
+    """Give ``model`` SB3's logger with no output. Without tensorboard SB3's own logger writes
+    nothing either, but makes an empty ``SB3-<date>`` folder in the temp directory at every
+    ``learn`` (``stable_baselines3.common.logger.configure`` with ``folder=None``)."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
 def tuned_ppo(env_id: str) -> dict[str, Any]:
     """The PPO hyperparameters of ``swq_gym/hyperparams/ppo.yml`` for ``env_id`` (tuned by
     scripts/tune_hyperparams.py; RL Zoo's format), or {} if it has none."""
@@ -194,6 +204,8 @@ def train(side: str = "attacker", strategy: str = "S1", algo: str = "maskable-pp
     else:
         model = cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, tensorboard_log=tb,
                     **cfg["hyperparameters"])
+    if tb is None:
+        quiet_logger(model)
     cfg["tensorboard"] = tb
     write_json(run / "config.json", cfg)
     t0 = time.perf_counter()
