@@ -320,9 +320,6 @@ class SwqAttackerEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         its ``loops[0]`` is the :class:`ClosedLoop`)."""
         return self._core
 
-    #: the former name of :attr:`rows`
-    core = rows
-
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)

@@ -377,9 +377,6 @@ class SwqDefenderEnv(PicklableEnvMixin, RenderedEnvMixin, gym.Env[np.ndarray, np
         (``"reference"``)."""
         return self._core
 
-    #: the former name of :attr:`rows`
-    core = rows
-
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)

@@ -258,9 +258,6 @@ class _SwqVectorEnv(PicklableEnvMixin, VectorEnv[np.ndarray, np.ndarray, np.ndar
         """The env's rows on their engine (``engine_kind`` says which)."""
         return self._core
 
-    #: the former name of :attr:`rows`
-    core = rows
-
 
 #: Engines of the attacker vector env: "auto" (without rendering: compiled where it applies,
 #: else batched where the strategy has a batched form, else the reference), "compiled"
