@@ -337,6 +337,15 @@ def analyse(res: dict[str, Any]) -> dict[str, Any]:
     return {"aggregate_iqm": agg, "trained": trained, "curve": curve}
 
 
+def steps_run(res: dict[str, Any]) -> dict[int, int]:
+    """Budget -> the steps SB3 ran (the largest over the runs of that budget)."""
+    out: dict[int, int] = {}
+    for key, t in res["train"].items():
+        b = int(key.split("_")[-2])
+        out[b] = max(out.get(b, 0), int(t["num_timesteps"]))
+    return out
+
+
 def _as_mean(d: dict[str, Any]) -> dict[str, Any]:
     """A fraction as an interval for stats.separated (null ends as NaN)."""
     return {**d, "mean": _num(d.get("value")), "low": _num(d.get("low")),
@@ -440,6 +449,8 @@ def render(res: dict[str, Any]) -> str:
          f"0..{res['train_seeds'] - 1}; the learning curve from the checkpoints every "
          f"{res['curve_every']} steps of the {res['budgets'][-1]}-step runs on "
          f"`{IDS[res['curve_id']]}`.",
+         "- steps run per budget (SB3 ends a run on a whole rollout of n_steps x 4 envs): "
+         + ", ".join(f"{b}: {n}" for b, n in sorted(steps_run(res).items())) + ".",
          f"- machine: {res['machine']}. Compute is wall seconds / CPU seconds of the process "
          "(the CPU was shared with other jobs, so wall > CPU; the first run of a process also "
          "loads the libraries and the cached numba kernels).",

@@ -54,8 +54,10 @@ def test_page_covers_every_id_attacker_and_budget(res: dict[str, Any]) -> None:
     for s in res["ids"]:  # every cell's compute was measured (compare_attackers' compute)
         for n, row in res["per_id"][s]["rows"].items():
             assert row["compute"]["wall_s"] > 0 and row["compute"]["cpu_s"] > 0, (s, n)
-    for t in res["train"].values():
-        assert t["wall_s"] > 0 and t["cpu_s"] > 0 and t["num_timesteps"] in res["budgets"]
+    for key, t in res["train"].items():  # SB3 ends a run on a whole rollout
+        budget = int(key.split("_")[-2])
+        assert budget in res["budgets"] and budget <= t["num_timesteps"] < budget + 8192, key
+        assert t["wall_s"] > 0 and t["cpu_s"] > 0
     for b in res["budgets"]:
         assert f"| MaskablePPO {b} steps |" in doc
     assert len(res["budgets"]) == 3 and res["train_seeds"] == 3
