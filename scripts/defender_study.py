@@ -410,7 +410,7 @@ def yardstick_paragraph(res: dict[str, Any], att: list[str]) -> str:
         y = row["search"]["per_episode"]
         best = min(others, key=lambda a: row[a]["return"]["mean"])
         d = mean_ci([b - a for a, b in zip(y, row[best]["per_episode"])])
-        parts.append(f"{n}: {fmt_ci(d, digits=2)} over `{best}`")
+        parts.append(f"{n}: {fmt_ci(d, digits=3)} over `{best}`")
     played: dict[str, int] = {}
     for row in st["table"].values():
         for p in row["search"].get("played", []):
@@ -433,17 +433,31 @@ def yardstick_paragraph(res: dict[str, Any], att: list[str]) -> str:
 
 
 def strongest_caveat(st: dict[str, Any], attackers: list[str]) -> str:
-    """Whether each defender's strongest attacker (lowest mean) is separated from the runner-up
-    by their (unpaired) intervals: with few seeds it often is not."""
-    loose = []
+    """Whether each defender's strongest attacker (lowest mean) is separated from the runner-up:
+    by the paired (same seed) difference of returns where both columns kept their episodes,
+    else by their unpaired intervals (with few seeds those often overlap)."""
+    loose, paired = [], []
     for n, row in st["table"].items():
         order = sorted(attackers, key=lambda a: row[a]["return"]["mean"])
-        if len(order) > 1 and not separated(row[order[1]]["return"], row[order[0]]["return"]):
-            loose.append(f"{n} ({order[0]} vs {order[1]})")
-    if not loose:
-        return "Every strongest attacker's interval is separated from the runner-up's."
-    return ("The strongest attacker's interval overlaps the runner-up's for " +
-            ", ".join(loose) + ": there the ranking is by mean only.")
+        if len(order) < 2:
+            continue
+        a, b = row[order[0]], row[order[1]]
+        if a.get("per_episode") and b.get("per_episode"):
+            d = mean_ci([y - x for x, y in zip(a["per_episode"], b["per_episode"])])
+            if separated(d, point(0.0)) > 0:
+                paired.append(n)
+                continue
+        elif separated(b["return"], a["return"]) > 0:
+            continue
+        loose.append(f"{n} ({order[0]} vs {order[1]})")
+    out = []
+    if paired:
+        out.append("The strongest attacker's paired (same seed) return difference from the "
+                   "runner-up excludes 0 for " + ", ".join(paired) + ".")
+    if loose:
+        out.append("It does not separate from the runner-up for " + ", ".join(loose)
+                   + ": there the ranking is by mean only.")
+    return " ".join(out) or "Every strongest attacker is separated from the runner-up."
 
 
 def render(res: dict[str, Any]) -> str:

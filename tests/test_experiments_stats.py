@@ -83,3 +83,16 @@ def test_identical_rows_are_found() -> None:
     g = identical_groups({"trained": [1.0, 2.0], "periodic": [1.0, 2.0], "mdf": [1.0, 2.0],
                           "random": [0.5, 2.0]})
     assert g == [["trained", "periodic", "mdf"]]
+
+
+def test_fmt_ci_reads_an_interval_back_from_json() -> None:
+    """A JSON file stores NaN as null: an interval read back from one prints as it did."""
+    import json
+
+    from swq_gym.experiments._common import jsonable
+    from swq_gym.experiments.stats import NOT_ENOUGH, fmt_ci, mean_ci
+
+    for d in (mean_ci([1.0, 1.0, 1.0]), mean_ci([1.0, 2.0, 4.0, 8.0])):
+        back = json.loads(json.dumps(jsonable(d)))
+        assert fmt_ci(back) == fmt_ci(d)
+    assert NOT_ENOUGH in fmt_ci(json.loads(json.dumps(jsonable(mean_ci([1.0, 1.0, 1.0])))))

@@ -134,12 +134,17 @@ def separated(a: dict[str, Any], b: dict[str, Any]) -> int:
 
 
 def fmt_ci(d: dict[str, Any], key: str = "mean", digits: int = 2) -> str:
-    v = d.get(key, math.nan)
+    """``+v [+low, +high]``; a missing end (NaN, or None as a JSON file stores NaN) is "not
+    enough episodes"."""
+    def num(x: Any) -> float:
+        return math.nan if x is None else float(x)
+
+    v, lo, hi = num(d.get(key)), num(d.get("low")), num(d.get("high"))
     if not math.isfinite(v):
         return "n/a"
-    if not (math.isfinite(d["low"]) and math.isfinite(d["high"])):
+    if not (math.isfinite(lo) and math.isfinite(hi)):
         return f"{v:+.{digits}f} [{NOT_ENOUGH}]"
-    return f"{v:+.{digits}f} [{d['low']:+.{digits}f}, {d['high']:+.{digits}f}]"
+    return f"{v:+.{digits}f} [{lo:+.{digits}f}, {hi:+.{digits}f}]"
 
 
 def share_ci(k: int, n: int) -> dict[str, Any]:
