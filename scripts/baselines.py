@@ -403,7 +403,7 @@ def plot_curve(res: dict[str, Any], path: Path) -> None:
         line = ax.plot(x, y, marker="o", label=f"MaskablePPO, training seed {k}")[0]
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15)
     rows = res["per_id"][res["curve_id"]]["rows"]
-    for n, ls in zip(SCRIPTED, (":", "--", "-.", (0, (1, 3)))):
+    for n, ls in zip(SCRIPTED, (":", "--", "-.", (0, (6, 2, 1, 2, 1, 2)))):  # dash-dot-dot
         ax.axhline(_num(rows[n]["fraction"]["value"]), color="grey", ls=ls, lw=1, label=n)
     ax.axhline(1.0, color="black", lw=1, label="yardstick (search)")
     ax.set_xlabel("training steps")
