@@ -50,27 +50,28 @@ ATTACKER_IDS = {e.strategy: e.attacker_id for e in ENTRIES}
 DEFENDER_IDS = {e.strategy: e.defender_id for e in ENTRIES}
 
 
-def make_attacker_env(**kwargs: Any) -> gym.Env[Any, Any]:
-    """The entry point of the attacker ids: :class:`~swq_gym.envs.attacker.SwqAttackerEnv`
-    in a ``TimeLimit`` of its horizon ``t_end / tau_s`` (so ``t_end`` and ``system`` set the
-    episode's length)."""
+def _in_its_horizon(env: Any) -> gym.Env[Any, Any]:
+    """``env`` in a ``TimeLimit`` of its own horizon ``t_end / tau_s`` (so ``t_end`` and
+    ``system`` set the episode's length)."""
     from gymnasium.wrappers import TimeLimit
 
+    return TimeLimit(env, env.cfg.horizon)
+
+
+def make_attacker_env(**kwargs: Any) -> gym.Env[Any, Any]:
+    """The entry point of the attacker ids: :class:`~swq_gym.envs.attacker.SwqAttackerEnv`
+    in a ``TimeLimit`` of its horizon."""
     from .attacker import SwqAttackerEnv
 
-    env = SwqAttackerEnv(**kwargs)
-    return TimeLimit(env, env.cfg.horizon)
+    return _in_its_horizon(SwqAttackerEnv(**kwargs))
 
 
 def make_defender_env(**kwargs: Any) -> gym.Env[Any, Any]:
     """The entry point of the defender ids: :class:`~swq_gym.envs.defender.SwqDefenderEnv` in a
-    ``TimeLimit`` of its horizon ``t_end / tau_s``."""
-    from gymnasium.wrappers import TimeLimit
-
+    ``TimeLimit`` of its horizon."""
     from .defender import SwqDefenderEnv
 
-    env = SwqDefenderEnv(**kwargs)
-    return TimeLimit(env, env.cfg.horizon)
+    return _in_its_horizon(SwqDefenderEnv(**kwargs))
 
 
 def plugin_entry(strategy: str) -> EnvEntry:

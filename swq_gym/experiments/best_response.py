@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import OptionError
+from ._common import agents_module
 
 #: The defender env's attackers played as candidates (``attacker=`` names).
 CANDIDATES = ("periodic", "random", "switch-aware", "max-duration-first", "search")
@@ -111,8 +112,6 @@ def play(env_id: str, env_kwargs: dict[str, Any], defender: Any, attacker: Any, 
     ``act``) on ``seed``."""
     import gymnasium as gym
 
-    from ..adversary.attack import AttackSetting
-
     env: Any = gym.make(env_id, **{**env_kwargs, "attacker": attacker})
     try:
         if hasattr(defender, "bind"):
@@ -139,11 +138,10 @@ def play(env_id: str, env_kwargs: dict[str, Any], defender: Any, attacker: Any, 
         w = float(u.opts.state_weight)
         excess = -terms.get("state", 0.0) / w if u.opts.reward == "excess" and w > 0 \
             else math.nan
-        sw = u.rows.switching_signal(0)
-        opts = dict(cfg.strategy_options)
-        opts["divergence_threshold"] = cfg.divergence_threshold
-        setting = AttackSetting.make(cfg.system, cfg.strategy, cfg.N, sw, cfg.budget,
-                                     options=opts, x0=cfg.x0, E0=cfg.E0)
+        # the episode as the searches take it: the env's conversion, written once (its
+        # switching here: the switches the defender made)
+        setting = agents_module().attackers.episode_setting(env)
+        sw = setting.switching
     finally:
         env.close()
     dmg = math.log(final / x0) if final > 0 and math.isfinite(final) else math.inf
