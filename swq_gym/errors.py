@@ -29,6 +29,12 @@ class OptionError(SwqError):
 RENAMED_KEYWORDS = {"core": "engine"}
 
 
+class EngineMismatch(OptionError):
+    """A plug-in's encoder and decoder are not what its ``laws_of`` says the batched and
+    compiled engines run (:func:`swq_gym.strategies.family_mismatch`): ``engine="auto"`` falls
+    back to the reference engine on it, an engine asked for by name raises it."""
+
+
 class EngineFallback(UserWarning):
     """A configuration runs on the reference engine because a faster one cannot run it (the
     message names why: a plug-in strategy, ...)."""

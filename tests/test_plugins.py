@@ -27,14 +27,20 @@ from swq_gym.strategies import StateVar, StrategySpec, Theorem, plugins
 ROOT = Path(__file__).resolve().parents[1]
 STATIC = str(ROOT / "examples" / "plugins" / "static_range.py")
 ZOOM = str(ROOT / "examples" / "plugins" / "s3_zoom.py")
+FREE = str(ROOT / "examples" / "plugins" / "s3_mode_free.py")
 #: (plug-in file, strategy name, declares a theorem)
-EXAMPLES = [(STATIC, "Static", False), (ZOOM, "S3-zoom", True)]
+EXAMPLES = [(STATIC, "Static", False), (ZOOM, "S3-zoom", True),
+            (FREE, "S3-mode-free", False)]
+#: the engine each example's searches run on: Static has laws of its own off any template
+#: (reference); S3-zoom is Lemma 5's laws on its own constants and S3-mode-free its own laws on
+#: the origin template (laws_of="S3": batched)
+SEARCH_ENGINE = {"Static": "reference", "S3-zoom": "batched", "S3-mode-free": "batched"}
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _examples() -> None:
     warnings.simplefilter("ignore", EngineFallback)
-    plugins.load_all([STATIC, ZOOM])
+    plugins.load_all([STATIC, ZOOM, FREE])
 
 
 def _json(capsys: pytest.CaptureFixture[str]) -> dict:
@@ -60,8 +66,7 @@ def test_attack_finds_and_replays_a_worst_case(capsys, path, name, _):
                  "--json"]) == 0
     d = _json(capsys)
     assert d["strategy"] == name and len(d["jam"]) == 6 and d["exact"] is True
-    # the reference engine for laws of its own, the batched one for S3's laws (laws_of)
-    assert d["engine"] == {"Static": "reference", "S3-zoom": "batched"}[name]
+    assert d["engine"] == SEARCH_ENGINE[name]
     assert d["replayed"]["growth"] == pytest.approx(d["growth"], rel=1e-9, abs=1e-12)
 
 
@@ -111,12 +116,11 @@ def test_a_plugin_without_a_theorem_says_so(capsys, cmd):
 
 
 # ------------------------------------------------------------------------------ the envs
-#: the engine each example's envs run on by default: Static has laws of its own (the
-#: reference engine); S3-zoom is Lemma 5's laws on its own constants (laws_of="S3": compiled)
-ENGINE_KIND = {"Static": "reference", "S3-zoom": "compiled"}
+#: the engine each example's envs run on by default (as SEARCH_ENGINE: compiled for laws_of)
+ENGINE_KIND = {"Static": "reference", "S3-zoom": "compiled", "S3-mode-free": "compiled"}
 
 
-@pytest.mark.parametrize("name", ["Static", "S3-zoom"])
+@pytest.mark.parametrize("name", list(ENGINE_KIND))
 @pytest.mark.parametrize("side", ["SwqDoS", "SwqDoSDefender"])
 def test_registered_ids_pass_check_env(side, name):
     env = gym.make(f"{side}-{name}-v0")
@@ -126,10 +130,11 @@ def test_registered_ids_pass_check_env(side, name):
     env.close()
 
 
-def _run(engine: str, B: int = 3, K: int = 120) -> dict[str, np.ndarray]:
+def _run(engine: str, B: int = 3, K: int = 120, name: str = "S3-zoom",
+         system: str = "A") -> dict[str, np.ndarray]:
     from swq_gym.engines import make_engine
 
-    e = make_engine("A", "S3-zoom", 3, B, engine)
+    e = make_engine(system, name, 3, B, engine)
     rng = np.random.default_rng(0)
     lost = rng.random((K, B)) < 0.4
     mode = np.zeros(B, dtype=np.int64)
@@ -142,40 +147,99 @@ def _run(engine: str, B: int = 3, K: int = 120) -> dict[str, np.ndarray]:
     return {f: np.array(v) for f, v in out.items()}
 
 
-def test_a_plugin_of_builtin_laws_runs_on_every_engine():
-    """laws_of="S3": the batched engine equals the reference bit for bit, the compiled engine
-    to rounding; and the constants are the plug-in's, not S3's."""
-    ref, bat, com = _run("reference"), _run("batched"), _run("compiled")
+@pytest.mark.parametrize("name,system", [("S3-zoom", "A"), ("S3-mode-free", "A"),
+                                         ("S3-mode-free", "C")])
+def test_a_plugin_with_laws_of_runs_on_every_engine(name, system):
+    """laws_of="S3" (Lemma 5's classes on other constants, or laws of its own on the origin
+    template): the batched engine equals the reference bit for bit, the compiled engine to
+    rounding; and the constants are the plug-in's, not S3's."""
+    ref, bat, com = (_run(e, name=name, system=system)
+                     for e in ("reference", "batched", "compiled"))
     for f in ref:
         np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
         np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
+    # the run left the attack-free stretch: Case 8 and the zoom-outs were exercised
+    assert np.ptp(np.log(ref["enc_range"])) > 1.0
     from swq_gym.engines import make_engine
 
-    assert make_engine("A", "S3-zoom", 3, 1, "batched").constants != \
-        make_engine("A", "S3", 3, 1, "batched").constants
+    assert make_engine(system, name, 3, 1, "batched").constants != \
+        make_engine(system, "S3", 3, 1, "batched").constants
+
+
+def test_the_mode_free_ranges_bound_lemma_5s():
+    """S3-mode-free's factors are the largest of Lemma 5's, so under one attack its encoder's
+    range is never below S3's (the same packets are lost: the range does not steer the DoS)."""
+    s3 = simulate("A", "S3", 175, 3.0, dos=_lost(60))
+    mf = simulate("A", "S3-mode-free", 175, 3.0, dos=_lost(60))
+    assert np.all(mf.enc_range >= s3.enc_range * (1 - 1e-12))
+    assert np.any(mf.enc_range > s3.enc_range * 1.01)
+
+
+def _registered(base: str, **changes) -> str:  # type: ignore[no-untyped-def]
+    from dataclasses import replace
+
+    sp = strategies.register(replace(strategies.spec(base), name=f"Sub{uuid.uuid4().hex[:6]}",
+                                     source="swq_gym", **changes))
+    return sp.name
 
 
 def test_laws_of_is_checked_on_the_built_objects():
+    """On the origin template a subclass may define its constants and laws only; its laws must
+    be multiplier * E; other families take their classes exactly."""
     from swq_gym.engines import make_engine
+    from swq_gym.errors import EngineMismatch
     from swq_gym.strategies.s3 import S3Encoder
 
     zoom = strategies.spec("S3-zoom")
 
-    class Mine(S3Encoder):  # a subclass may override a law: it is not S3's laws
+    def with_encoder(cls):  # type: ignore[no-untyped-def]
+        def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
+            enc, dec, c = zoom.build(system, N, E0, **opts)
+            return cls(system, enc.c, E0), dec, c
+        return _registered("S3-zoom", build=build)
+
+    class Same(S3Encoder):  # nothing of its own: Lemma 5's laws
         pass
 
+    class Encodes(S3Encoder):  # its own encode: not the engines' period code
+        def encode(self, *a):  # type: ignore[no-untyped-def]
+            return super().encode(*a)
+
+    class Affine(S3Encoder):  # a law that is not multiplier * E
+        def law(self, info):  # type: ignore[no-untyped-def]
+            d, lo = super().law(info)
+            return d + 1e-3, lo + 1e-3
+
+    make_engine("A", with_encoder(Same), 3, 1, "compiled")
+    with pytest.raises(EngineMismatch, match="its encoder Encodes redefines encode"):
+        make_engine("A", with_encoder(Encodes), 3, 1, "batched")
+    affine = with_encoder(Affine)
+    with pytest.raises(EngineMismatch, match=r"Affine.law is not multiplier \* E in Case 1"):
+        make_engine("A", affine, 3, 1, "compiled")
+    make_engine("A", affine, 3, 1, "reference")  # the reference engine runs any laws
+    with pytest.warns(EngineFallback, match="Affine.law is not multiplier"):  # auto falls back
+        assert make_engine("A", affine, 3, 1).name == "reference"
+    with pytest.warns(EngineFallback, match="Affine.law is not multiplier"):
+        assert gym.make(f"SwqDoS-{affine}-v0").unwrapped.engine_kind == "reference"
+
+
+def test_other_families_take_their_classes_exactly():
+    from swq_gym.engines import make_engine
+    from swq_gym.errors import EngineMismatch
+    from swq_gym.strategies.s4 import S4TTEncoder
+
+    class Mine(S4TTEncoder):
+        pass
+
+    s4 = strategies.spec("S4-TT")
+
     def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
-        enc, dec, c = zoom.build(system, N, E0, **opts)
+        enc, dec, c = s4.build(system, N, E0, **opts)
         return Mine(system, enc.c, E0), dec, c
 
-    from dataclasses import replace
-
-    sp = strategies.register(replace(zoom, name=f"Sub{uuid.uuid4().hex[:6]}", build=build,
-                                     source="swq_gym"))
-    with pytest.raises(OptionError, match="declares laws_of='S3', but its build made a Mine "
-                                          "encoder"):
-        make_engine("A", sp.name, 3, 1, "batched")
-    make_engine("A", sp.name, 3, 1, "reference")  # the reference engine runs any laws
+    name = _registered("S4-TT", build=build, laws_of="S4-TT")
+    with pytest.raises(EngineMismatch, match="made a Mine encoder, not S4-TT's S4TTEncoder"):
+        make_engine("A", name, 3, 1, "batched")
 
 
 def test_static_names_why_it_has_no_compiled_engine():
@@ -183,7 +247,7 @@ def test_static_names_why_it_has_no_compiled_engine():
         gym.make("SwqDoS-Static-v0", engine="compiled")
 
 
-@pytest.mark.parametrize("name", ["Static", "S3-zoom"])
+@pytest.mark.parametrize("name", list(ENGINE_KIND))
 @pytest.mark.parametrize("side", ["SwqDoS", "SwqDoSDefender"])
 def test_vector_envs_match_the_scalar_env_row_by_row(side, name):
     env_id = f"{side}-{name}-v0"
@@ -244,7 +308,7 @@ def test_s3_zoom_zooms_out_by_one_and_a_half_times_s3():
     np.testing.assert_allclose(rz, 1.5 * r3, rtol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["Static", "S3-zoom"])
+@pytest.mark.parametrize("name", list(SEARCH_ENGINE))
 def test_worst_case_with_a_beam(name):
     from swq_gym.adversary.attack import AttackSetting, worst_case
     from swq_gym.scenarios import make_budget, make_scenario
@@ -255,7 +319,7 @@ def test_worst_case_with_a_beam(name):
                        budget=make_budget(tau_D=20.0, T=20.0, n0=1.0, kappa=0.5))
     setting = AttackSetting.make(system, name, 175, sc.switching, sc.budget)
     res, tr = worst_case(setting, 20, beam=8)
-    assert res.extras["engine"] == {"Static": "reference", "S3-zoom": "batched"}[name]
+    assert res.extras["engine"] == SEARCH_ENGINE[name]
     assert tr.strategy == name
     assert res.extras["replayed"]["growth"] == pytest.approx(res.value, rel=1e-9, abs=1e-12)
 

@@ -35,13 +35,14 @@ impossible combination by name. A new engine is a module of this package that im
 from __future__ import annotations
 
 import copy
+import warnings
 from collections.abc import Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from .._types import FloatArray
-from ..errors import OptionError, ScheduleError, check_batch
+from ..errors import EngineFallback, EngineMismatch, OptionError, ScheduleError, check_batch
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..strategies import law_family, reference_only
@@ -546,6 +547,7 @@ def make_engine(system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
     rob = options.get("robustness")
     robust = rob is not None and bool(getattr(rob, "on", True))
     fast = options.get("exact", True) is False
+    auto = engine == "auto"
     if engine == "auto":
         if robust and fast:
             raise OptionError(f"exact=False is the batched engine's fast mode, and the "
@@ -560,9 +562,16 @@ def make_engine(system: str | SwitchedSystem, strategy: str = "S1", N: int = 3,
         if robust:
             raise OptionError(f"engine='batched' cannot run robustness options "
                               f"({_describe(rob)}); use engine='reference' or 'auto'")
-        for name in ("capacity", "ring"):
-            options.pop(name, None)
-        return BatchLoop(system, strategy, N, batch=batch, **options)
+        kept: dict[str, Any] = {k: options.pop(k) for k in ("capacity", "ring") if k in options}
+        try:
+            return BatchLoop(system, strategy, N, batch=batch, **options)
+        except EngineMismatch as err:  # a plug-in's laws off the template: say so, run it
+            if not auto:
+                raise
+            warnings.warn(f"{err} (engine='auto': the reference engine runs it)",
+                          EngineFallback, stacklevel=2)
+        options.update(kept)
+        engine = "reference"
     if engine == "compiled":
         why = compiled_unsupported(strategy, options)
         if why:

@@ -55,21 +55,21 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from scipy.linalg import expm
 
 from .._types import FloatArray
 from ..elementwise import apply_map, stack_twice
-from ..errors import OptionError, ScheduleError, check_batch
+from ..errors import EngineMismatch, OptionError, ScheduleError, check_batch
 from ..flows import segments_of
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..quantizer import FLOOR_STOP, box_centre, quantize, saturated
 from ..strategies import check_family, law_family, reference_only
 from ..strategies.origin import (
-    StepInfo,
+    NotOnTemplate,
     case8_range,
     decoder_acks,
     decoder_case,
@@ -77,6 +77,7 @@ from ..strategies.origin import (
     encoder_premise,
     first_lost,
     fresh_after,
+    law_tables,
     synchronous,
 )
 from ..strategies.s1 import (
@@ -352,7 +353,8 @@ class BatchLoop(PeriodStep):
             self.T_flow = _Table(np.array([flows.passive_period[p] for p in range(m)]),
                                  self.exact)
             self.T_K = _Table(np.array([mode.K for mode in system.modes]), self.exact)
-        c = self.c = proto.enc.c
+        # the scalar encoder's constants (an origin-template plug-in may keep its own elsewhere)
+        c = self.c = cast(Any, getattr(proto.enc, "c", None))
         if self.kind == "s1":
             self.T_cl = _Table(np.array(c.Phi_cl), self.exact)
             self.T_cal = _Table(np.array([c.Phi_cal[p][q] for p in range(m) for q in range(m)]),
@@ -808,24 +810,17 @@ class BatchLoop(PeriodStep):
     # ---------------------------------------------------------------- Strategies 2 and 3
     def _law_tables(self, proto: ClosedLoop) -> None:
         """Multipliers of the origin strategies' laws, read off the scalar laws themselves
-        (``S2Encoder.law`` / ``S3Encoder.law``, ``S2Decoder.law`` / ``S3Decoder.law``) with
-        ``E = 1``: ``law(E) = multiplier * E`` exactly, so ``table[...] * E`` is the scalar
-        law's value bit for bit. Index ``[case, first_sync, first_lost, p, q]``."""
-        m = self.m
-        enc, dec = proto.enc, proto.dec
-        enc.range = dec.range = 1.0
-        self.enc_tab = np.ones((2, 9, 2, 2, m, m))  # [delivered / lost, case, fs, fl, p, q]
-        self.dec_tab = np.ones((9, 2, 2, m, m))
-        for fs in (0, 1):
-            for fl in (0, 1):
-                for p in range(m):
-                    for q in range(m):
-                        for case in (1, 2, 3, 5, 7):
-                            d, lo = enc.law(StepInfo(0, case, p, q, bool(fs), bool(fl)))
-                            self.enc_tab[:, case, fs, fl, p, q] = d, lo
-                        for case in (1, 2, 3, 6):
-                            self.dec_tab[case, fs, fl, p, q] = dec.law(
-                                StepInfo(0, case, p, q, bool(fs), bool(fl)))
+        (``S2Encoder.law`` / ``S3Encoder.law``, ``S2Decoder.law`` / ``S3Decoder.law``, or a
+        plug-in's own on the origin template) with ``E = 1`` and checked to be
+        ``multiplier * E`` (:func:`swq_gym.strategies.origin.law_tables`): so ``table[...] *
+        E`` is the scalar law's value bit for bit. Index ``[case, first_sync, first_lost, p,
+        q]``."""
+        try:
+            self.enc_tab, self.dec_tab = law_tables(proto.enc, proto.dec, self.m)
+        except NotOnTemplate as err:
+            raise EngineMismatch(f"strategy {self.strategy!r}: {err}; the batched and compiled "
+                              "engines compute multiplier * E, so it runs on engine="
+                              "'reference'") from None
 
     def _enc_law(self, case: np.ndarray, fs: np.ndarray, fl: np.ndarray, p: np.ndarray,
                  q: np.ndarray, E: FloatArray) -> tuple[FloatArray, FloatArray]:

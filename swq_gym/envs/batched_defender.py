@@ -59,7 +59,7 @@ from .rows import (
 def batched_defender_unsupported(cfg: LoopConfig, opponent: Any,
                                  render_mode: str | None = None) -> str:
     """Why :class:`BatchedDefenderRows` cannot run this env ("" if it can)."""
-    why = reference_only(cfg.strategy) or robustness_unsupported(cfg)
+    why = reference_only(cfg.strategy) or cfg.engine_fallback or robustness_unsupported(cfg)
     if why:
         return why
     if render_mode is not None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -117,6 +117,10 @@ class LoopConfig:
     strategy_options: dict[str, Any] = field(default_factory=dict)
     #: robustness options (not in the paper; :mod:`swq_gym.robustness`), None when all are off
     robustness: Robustness | None = None
+    #: why the batched and compiled engines cannot run this strategy's encoder and decoder
+    #: ("" if they can; :func:`swq_gym.strategies.family_mismatch`): the envs' ``engine="auto"``
+    #: falls back to the reference engine for it, and says so
+    engine_fallback: str = ""
 
     @property
     def tau_s(self) -> float:
@@ -247,8 +251,11 @@ def resolve_loop_config(
                           **dict(strategy_options or {})},
         robustness=robust,
     )
-    cfg.new_loop()  # validates x0, E0, initial_mode and the strategy options (core messages)
-    fallback = strategies.reference_only(spec.name)
+    loop = cfg.new_loop()  # validates x0, E0, initial_mode and the strategy options
+    fallback = strategies.family_mismatch(spec.name, loop.enc, loop.dec) \
+        if strategies.is_plugin(spec.name) else ""
+    if fallback:
+        cfg = replace(cfg, engine_fallback=fallback)
     if fallback and spec.name not in _WARNED:  # once per strategy and process
         _WARNED.add(spec.name)
         warnings.warn(f"{fallback} (docs/plugins.md, 'What runs where')", EngineFallback,

@@ -106,7 +106,7 @@ def fused_unsupported(cfg: LoopConfig) -> str:
     why = robustness_unsupported(cfg)
     if why:
         return why
-    why = compiled_unsupported(cfg.strategy, {})  # a plug-in: the reason it names
+    why = compiled_unsupported(cfg.strategy, {}) or cfg.engine_fallback  # a plug-in's reason
     if why:
         return why
     if law_family(cfg.strategy) == "S4-ET" and \

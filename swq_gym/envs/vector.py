@@ -303,9 +303,9 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         kwargs.pop("render_path", None)
         kwargs.pop("verbose_info", None)
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
-        batched = law_family(self.cfg.strategy) in BATCHED
+        batched = law_family(self.cfg.strategy) in BATCHED and not self.cfg.engine_fallback
         if core == "batched" and not batched:
-            why = reference_only(self.cfg.strategy) or \
+            why = reference_only(self.cfg.strategy) or self.cfg.engine_fallback or \
                 f"strategy {self.cfg.strategy} has no batched core"
             raise OptionError(f"engine='batched': {why} (batched: {BATCHED}); use "
                               "engine='reference' or 'auto'")

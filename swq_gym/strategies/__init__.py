@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from .._cache import per_system
-from ..errors import OptionError, PluginError, check_kwargs
+from ..errors import EngineMismatch, OptionError, PluginError, check_kwargs
 from ..model import SwitchedSystem
 
 #: The symbolic sizes a :class:`StateVar` shape may use (besides ints).
@@ -293,26 +293,87 @@ _FAMILY_CLASSES = {
 }
 
 
-def check_family(name: str, enc: Any, dec: Any) -> None:
-    """That the encoder and decoder ``name``'s build made are exactly its law family's classes
-    (:func:`law_family`; a subclass may override a law, so it does not count), or an
-    :class:`OptionError` naming the difference. The engines call it on their prototype loop."""
+#: The origin template (Strategies 2 and 3): a plug-in with ``laws_of`` one of these may
+#: return its own subclasses of the bases (module, encoder base, decoder base), overriding only
+#: :data:`TEMPLATE_METHODS`; the engines read its laws off the objects
+#: (:func:`swq_gym.strategies.origin.law_tables`).
+_TEMPLATES = {"S2": ("s2", "S2Encoder", "OriginDecoder"),
+              "S3": ("origin", "OriginEncoder", "OriginDecoder")}
+#: What a plug-in's encoder and decoder on the origin template may define: its constants
+#: (``__init__``; the decoder's ``case8_factors``) and its laws (``law``).
+TEMPLATE_METHODS = frozenset({"__init__", "law"})
+
+
+def _overrides(obj: Any, base: type) -> list[str]:
+    """The methods of ``base`` that ``obj``'s class redefines, other than
+    :data:`TEMPLATE_METHODS`."""
+    out: list[str] = []
+    for cls in type(obj).__mro__:
+        if cls is base or not issubclass(cls, base):
+            break
+        out += [k for k, v in vars(cls).items() if k not in TEMPLATE_METHODS
+                and callable(getattr(base, k, None)) and callable(v) and k not in out]
+    return out
+
+
+def family_mismatch(name: str, enc: Any, dec: Any) -> str:
+    """Why the batched and compiled engines cannot run ``name``'s encoder and decoder as its
+    law family's (:func:`law_family`), "" if they can. A built-in strategy runs; a plug-in
+    without ``laws_of`` does not (:func:`reference_only`); with ``laws_of`` S2 or S3 (the
+    origin template) its objects are subclasses of the template's bases redefining only
+    ``__init__`` and ``law``, and each law gives ``multiplier * E``
+    (:func:`swq_gym.strategies.origin.law_tables`); with another ``laws_of`` they are exactly
+    that strategy's classes (a subclass may override a law the period code has compiled in)."""
     fam = law_family(name)
-    if not fam or name in BUILTIN:
-        return
+    if name in BUILTIN:
+        return ""
+    if not fam:
+        return reference_only(name)
     import importlib
 
+    if fam in _TEMPLATES:
+        mod, e_base, d_base = _TEMPLATES[fam]
+        eb = getattr(importlib.import_module(f"{__name__}.{mod}"), e_base)
+        db = getattr(importlib.import_module(f"{__name__}.origin"), d_base)
+        for what, obj, base in (("encoder", enc, eb), ("decoder", dec, db)):
+            if not isinstance(obj, base):
+                return (f"strategy {name!r} declares laws_of={fam!r}, but its build made a "
+                        f"{type(obj).__name__} {what}, not a subclass of {base.__name__} (the "
+                        "origin template the engines run)")
+            extra = _overrides(obj, base)
+            if extra:
+                return (f"strategy {name!r} declares laws_of={fam!r}, but its {what} "
+                        f"{type(obj).__name__} redefines {', '.join(extra)}: on the origin "
+                        f"template only {', '.join(sorted(TEMPLATE_METHODS))} (its constants "
+                        "and laws) are its own, the rest is the engines' period code")
+        from .origin import NotOnTemplate, law_tables
+
+        try:
+            law_tables(enc, dec, enc.system.n_modes)
+        except NotOnTemplate as err:
+            return (f"strategy {name!r}: {err} (the batched and compiled engines compute "
+                    "multiplier * E)")
+        return ""
     mod, e_cls, d_cls = _FAMILY_CLASSES[fam]
     m = importlib.import_module(f"{__name__}.{mod}")
     for what, obj, cls in (("encoder", enc, e_cls), ("decoder", dec, d_cls)):
         if type(obj) is not getattr(m, cls):
-            raise OptionError(f"strategy {name!r} declares laws_of={fam!r}, but its build made "
-                              f"a {type(obj).__name__} {what}, not {fam}'s {cls}: the batched "
-                              "and compiled engines run the built-in laws only; use "
-                              "engine='reference'")
+            return (f"strategy {name!r} declares laws_of={fam!r}, but its build made a "
+                    f"{type(obj).__name__} {what}, not {fam}'s {cls}: the batched and compiled "
+                    f"engines run {fam}'s laws as compiled")
     if fam.startswith("S1") and bool(getattr(enc, "corollary", False)) != (fam == "S1-cor"):
-        raise OptionError(f"strategy {name!r}: laws_of={fam!r} but its encoder has "
-                          f"corollary={getattr(enc, 'corollary', None)!r}")
+        return (f"strategy {name!r}: laws_of={fam!r} but its encoder has "
+                f"corollary={getattr(enc, 'corollary', None)!r}")
+    return ""
+
+
+def check_family(name: str, enc: Any, dec: Any) -> None:
+    """That the batched and compiled engines can run the encoder and decoder ``name``'s build
+    made (:func:`family_mismatch`), or an :class:`OptionError` naming why (and
+    ``engine='reference'``). The engines call it on their prototype loop."""
+    why = family_mismatch(name, enc, dec)
+    if why:
+        raise EngineMismatch(f"{why}; use engine='reference'")
 
 
 def reference_only(name: str) -> str:
@@ -374,7 +435,8 @@ def build(name: str, system: SwitchedSystem, N: int, E0: float, range_floor: flo
 for _sp in _BUILTINS.values():  # the built-in strategies go through the same door
     register(_sp)
 
-__all__ = ["BUILTIN", "SIZES", "StateVar", "StrategySpec", "Theorem", "build", "is_plugin",
+__all__ = ["BUILTIN", "SIZES", "StateVar", "StrategySpec", "Theorem", "build", "family_mismatch",
+           "is_plugin",
            "names", "on_register", "reference_only", "register", "settings_name", "spec"]
 
 

@@ -28,7 +28,7 @@ a law gives, on both sides and at each step of a Case 8 rebuild (the subclasses'
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -272,3 +272,102 @@ class OriginDecoder:
 
     def law(self, info: StepInfo) -> float:
         raise NotImplementedError
+
+
+# ------------------------------------------------------------ the origin template's law tables
+#: Where the batched and compiled engines read an origin-centred strategy's laws: at these
+#: ranges, besides ``E = 1`` (the multiplier), each law must give ``multiplier * E`` bit for
+#: bit (:func:`law_tables`).
+PROBE_RANGES = (0.375, 3.0, 1.0e6)
+#: The encoder's cases (3 for 3/4, 5 for 5/6, 7 for 7/8) and the decoder's (8 is rebuilt by
+#: ``case8_factors``, :func:`case8_range`), as :func:`encoder_case` and :func:`decoder_case`
+#: give them.
+ENCODER_CASES = (1, 2, 3, 5, 7)
+DECODER_CASES = (1, 2, 3, 6)
+
+
+class NotOnTemplate(ValueError):
+    """An origin-centred encoder or decoder whose laws the batched and compiled engines cannot
+    run (:func:`law_tables`); the message names the law, the case and the values."""
+
+
+def law_tables(enc: OriginEncoder, dec: OriginDecoder, m: int
+               ) -> tuple[FloatArray, FloatArray]:
+    """The multipliers of an origin-centred strategy's laws: ``enc.law`` and ``dec.law``
+    (Strategy 2: (equ_Eke_origin), (equ_Ekd_origin); Strategy 3: (equ_Eke_zero),
+    (equ_Ekd_zero); a plug-in's own, on :class:`OriginEncoder` / :class:`OriginDecoder`) read
+    off with ``E = 1``, as ``enc_tab[delivered / lost, case, first_sync, first_lost, p, q]``
+    and ``dec_tab[case, first_sync, first_lost, p, q]``. The engines compute
+    ``multiplier * E``, so each law is checked to give exactly that at :data:`PROBE_RANGES`,
+    and the decoder's Case 8 to be :func:`case8_range` of its ``case8_factors``; otherwise a
+    :class:`NotOnTemplate` names the law, the case and the two values. The objects' ranges
+    and histories are left changed (call it on a prototype)."""
+    enc_tab = np.ones((2, 9, 2, 2, m, m))
+    dec_tab = np.ones((9, 2, 2, m, m))
+    e_floor, d_floor = enc.range_floor, dec.range_floor
+    enc.range_floor = dec.range_floor = 0.0
+    try:
+        for fs in (0, 1):
+            for fl in (0, 1):
+                for p in range(m):
+                    for q in range(m):
+                        for case in ENCODER_CASES:
+                            info = StepInfo(0, case, p, q, bool(fs), bool(fl))
+                            enc.range = 1.0
+                            g = tuple(float(v) for v in enc.law(info))
+                            enc_tab[:, case, fs, fl, p, q] = g
+                            for E in PROBE_RANGES:
+                                enc.range = E
+                                got = tuple(float(v) for v in enc.law(info))
+                                if got != (g[0] * E, g[1] * E):
+                                    raise NotOnTemplate(
+                                        f"{type(enc).__name__}.law is not multiplier * E in "
+                                        f"Case {case} (p={p}, q={q}, first_sync={bool(fs)}, "
+                                        f"first_lost={bool(fl)}): at E = {E:g} it gives "
+                                        f"{got}, the multipliers at E = 1 times E give "
+                                        f"{(g[0] * E, g[1] * E)}")
+                        for case in DECODER_CASES:
+                            info = StepInfo(0, case, p, q, bool(fs), bool(fl))
+                            dec.range = 1.0
+                            gd = float(dec.law(info))
+                            dec_tab[case, fs, fl, p, q] = gd
+                            for E in PROBE_RANGES:
+                                dec.range = E
+                                got_d = float(dec.law(info))
+                                if got_d != gd * E:
+                                    raise NotOnTemplate(
+                                        f"{type(dec).__name__}.law is not multiplier * E in "
+                                        f"Case {case} (p={p}, q={q}, first_sync={bool(fs)}, "
+                                        f"first_lost={bool(fl)}): at E = {E:g} it gives "
+                                        f"{got_d}, the multiplier at E = 1 times E gives "
+                                        f"{gd * E}")
+        _check_case8(dec, m)
+    finally:
+        enc.range_floor, dec.range_floor = e_floor, d_floor
+    return enc_tab, dec_tab
+
+
+def _check_case8(dec: OriginDecoder, m: int) -> None:
+    """The decoder's Case 8 law is :func:`case8_range` of its ``case8_factors`` (the engines
+    rebuild Case 8 from their ring of ranges with those factors)."""
+    first, step = cast(Any, getattr(dec, "case8_factors", (None, None)))
+    if np.shape(first) != (m, m) or np.shape(step) != (m, m):
+        raise NotOnTemplate(f"{type(dec).__name__}.case8_factors must be two (n_modes, n_modes) "
+                            f"arrays (the (first, step) factors of origin.case8_range), got "
+                            f"shapes {np.shape(first)} and {np.shape(step)}")
+    hist = [0.5, 2.0, 7.0, 1.0e3]
+    for p in range(m):
+        for q in range(m):
+            if p == q:
+                continue
+            for n in (0, 1, 3):
+                k = len(hist) - 1
+                dec.history = list(hist)
+                info = StepInfo(k, 8, p, q, False, False, n)
+                got = float(dec.law(info))
+                want = float(case8_range(hist[k - n], first[p, q], step[p, q], n, 0.0))
+                if got != want:
+                    raise NotOnTemplate(
+                        f"{type(dec).__name__}.law in Case 8 (p={p}, q={q}, n={n}) gives {got}, "
+                        f"case8_range of its case8_factors gives {want}: the engines rebuild "
+                        "Case 8 with those factors")
