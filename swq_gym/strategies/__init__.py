@@ -10,8 +10,10 @@ and decoder objects that call those laws, and the constants as a dict. The built
 below go through the same :class:`StrategySpec`. A module outside the package is found by
 :mod:`.plugins` (the entry-point group ``swq_gym.strategies``, ``swq-gym --plugin``,
 ``SWQ_GYM_PLUGINS``). The reference engine (:class:`swq_gym.loop.ClosedLoop`) runs every
-registered strategy; the batched and compiled engines run the built-in ones
-(:func:`reference_only` says why a plug-in falls back). A built-in's theorem's conditions are
+registered strategy; the batched and compiled engines run the built-in ones and the plug-ins
+whose ``laws_of`` names the period code they fit (on the origin template, S2 and S3, laws of
+their own: :func:`family_mismatch`; :func:`reference_only` says why a plug-in without it falls
+back). A built-in's theorem's conditions are
 in :mod:`swq_gym.analysis.conditions`, and a trace of it in the fidelity archive
 (``scripts/save_traces.py``)."""
 
@@ -72,10 +74,11 @@ class StrategySpec:
     functions marked :func:`.elementwise.law` the encoder and decoder call), ``theorem``
     (:class:`Theorem` or None), ``settings_of`` (a built-in strategy whose paper settings,
     :data:`swq_gym.paper.SETTINGS`, fill unset parameters: N, dwell time, DoS budget,
-    default switching), ``laws_of`` (a built-in strategy whose encoder and decoder classes
-    ``build`` returns, on constants of its own: the batched and compiled engines then run this
-    strategy as those laws on its constants, :func:`law_family`; checked on the built objects
-    when an engine is made), ``source`` (set by :mod:`.plugins`: the plug-in it came from)."""
+    default switching), ``laws_of`` (the built-in strategy whose period code the batched and
+    compiled engines run this strategy with, :func:`law_family`: for S2 and S3, the origin
+    template, ``build`` may return its own subclasses of the origin bases with laws of its
+    own; for the others, that strategy's classes on constants of its own; checked on the built
+    objects, :func:`family_mismatch`), ``source`` (set by :mod:`.plugins`: the plug-in it came from)."""
 
     name: str
     loop: str
@@ -377,11 +380,10 @@ def check_family(name: str, enc: Any, dec: Any) -> None:
 
 
 def reference_only(name: str) -> str:
-    """Why ``name`` runs on the reference engine only ("" where the batched and compiled
-    engines run it: a built-in strategy, or a plug-in whose ``laws_of`` names the built-in
-    laws it is made of). A plug-in with laws of its own falls back to the reference engine:
-    the engines' period code is written for the built-in laws, not generated from a plug-in's
-    (issue 28)."""
+    """Why ``name`` runs on the reference engine only, from its name alone ("" for a built-in
+    strategy or a plug-in with ``laws_of``, whose built objects :func:`family_mismatch` then
+    checks). A plug-in without ``laws_of`` falls back to the reference engine: the engines'
+    period code is written per law family, not generated from any plug-in's laws (issue 28)."""
     if not is_plugin(name) or law_family(name):
         return ""
     return (f"strategy {name!r} is a plug-in (from {_REGISTRY[name].source}) with laws of its "
