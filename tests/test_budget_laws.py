@@ -12,26 +12,18 @@ from typing import Any
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from numba import njit
+from law_checks import compiled
 
 from swq_gym import budget_laws as bl
 from swq_gym import timing
 from swq_gym.engines import kernels
 
 TOKENS = st.floats(min_value=-2.0, max_value=5.0, allow_nan=False)
-_COMPILED: dict[str, Any] = {}
-
-
 def _compiled(name: str) -> Any:
-    """An njit wrapper calling the law from compiled code, as the kernels do (importing
-    :mod:`swq_gym.engines.kernels` registered the laws)."""
+    """The law called from compiled code, as the kernels do (importing
+    :mod:`swq_gym.engines.kernels` registered the laws; tests/law_checks.py)."""
     assert getattr(bl, name) in bl.LAWS and kernels.BUDGET_LAWS is bl.LAWS
-    if name not in _COMPILED:
-        ns = {"fn": getattr(bl, name)}
-        args = ", ".join(f"a{i}" for i in range(getattr(bl, name).__code__.co_argcount))
-        exec(f"def call({args}):\n    return fn({args})", ns)
-        _COMPILED[name] = njit(ns["call"])
-    return _COMPILED[name]
+    return compiled(getattr(bl, name))
 
 
 def _calls(f: Any, d: Any, jam: Any, jamming: Any, run: Any, sleep: Any,

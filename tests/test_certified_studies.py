@@ -99,10 +99,13 @@ def test_batched_sweep_keeps_the_whole_history() -> None:
 
     base = {"N": 3, "tau_d": 34.6, "t_end": 103.8}
     tasks = make_tasks("tauD-T", ["S1-cor"], ["max-duration-first"], 2, 5, "A", base)
-    rows = run_batch(tasks)
-    for i in (6, 10, 12):  # the rows the 256-period ring stopped
-        assert rows[i] == run_task(tasks[i])
-        assert not rows[i]["stopped"]
+    # the rows the 256-period ring stopped, batched on their own (a row does not depend on the
+    # batch around it; all 50 rows batched took 28 s, these three 0.5 s)
+    long = [tasks[i] for i in (6, 10, 12)]
+    assert all(t["base"]["t_end"] == 103.8 for t in long)  # the horizon (the history) of all 50
+    for row, task in zip(run_batch(long), long):
+        assert row == run_task(task)
+        assert not row["stopped"]
 
 
 def test_batched_sweep_rows_read_the_constants_file(tmp_path) -> None:

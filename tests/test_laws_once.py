@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from numba import njit
+from law_checks import compiled
 
 from swq_gym import elementwise, quantizer
 from swq_gym._numba_cache import KERNEL_SOURCES
@@ -24,12 +24,7 @@ from swq_gym.systems import resolve
 elementwise.compiled_forms()
 
 
-def _compiled(fn):  # type: ignore[no-untyped-def]
-    """An njit wrapper that calls ``fn`` from compiled code, as the kernels do."""
-    ns = {"fn": fn}
-    args = ", ".join(f"a{i}" for i in range(fn.__code__.co_argcount))
-    exec(f"def call({args}):\n    return fn({args})", ns)
-    return njit(ns["call"])
+_compiled = compiled  # one njit wrapper per law (tests/law_checks.py)
 
 
 def _bits(v) -> bytes:  # type: ignore[no-untyped-def]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from numba import njit
+from law_checks import compiled
 
 from swq_gym import elementwise
 from swq_gym._numba_cache import KERNEL_SOURCES
@@ -23,18 +23,9 @@ LAW_NAMES = ["synchronous_range", "asynchronous_range", "continued_range", "cent
              "s1_decoder_range", "case8_periods", "case8_start_range", "centre_modes",
              "reset_predictor", "encoder_z_tilde", "case8_rebuild"]
 
-_COMPILED: dict[str, object] = {}
-
-
-def _compiled(name: str):
-    """An njit wrapper that calls the law from compiled code, as the kernel does."""
-    if name not in _COMPILED:
-        fn = getattr(s1, name)
-        ns = {"fn": fn}
-        args = ", ".join(f"a{i}" for i in range(fn.__code__.co_argcount))
-        exec(f"def call({args}):\n    return fn({args})", ns)
-        _COMPILED[name] = njit(ns["call"])
-    return _COMPILED[name]
+def _compiled(name: str):  # type: ignore[no-untyped-def]
+    """The law called from compiled code, as the kernel does (tests/law_checks.py)."""
+    return compiled(getattr(s1, name))
 
 
 def _three_ways(name: str, rows: list[tuple], flags: tuple = ()) -> None:
