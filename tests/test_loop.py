@@ -491,9 +491,12 @@ def _streamed_peak(K: int) -> tuple[float, dict]:
 
 
 def test_streamed_summary_memory_does_not_grow_with_the_horizon():
-    small, _ = _streamed_peak(10_000)
-    large, _ = _streamed_peak(100_000)
-    assert large < small + 1.0, (small, large)  # MB; the schedule's own arrays aside
+    # the peak settles by 25k periods (0.91 MB at 2.5k, 2.47 at 10k, 2.92 at 25k and at 100k,
+    # measured 2026-12-23), so 25k against 75k sees any growth of 10 bytes a period or more
+    # (10k against 100k with a 1 MB margin saw 11; this runs in 4/5 of the time)
+    small, _ = _streamed_peak(25_000)
+    large, _ = _streamed_peak(75_000)
+    assert large < small + 0.5, (small, large)  # MB; the schedule's own arrays aside
 
 
 @pytest.mark.slow
