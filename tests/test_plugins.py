@@ -210,9 +210,26 @@ def test_laws_of_is_checked_on_the_built_objects():
             d, lo = super().law(info)
             return d + 1e-3, lo + 1e-3
 
+    class Mixin:
+        def acknowledge(self, delivered, mode):  # type: ignore[no-untyped-def]
+            pass
+
+    class Mixed(Mixin, S3Encoder):  # a mixin before the base redefines acknowledge
+        pass
+
+    class Raises(S3Encoder):  # a law that fails in some case
+        def law(self, info):  # type: ignore[no-untyped-def]
+            if info.case == 7:
+                raise KeyError("no Case 7")
+            return super().law(info)
+
     make_engine("A", with_encoder(Same), 3, 1, "compiled")
     with pytest.raises(EngineMismatch, match="its encoder Encodes redefines encode"):
         make_engine("A", with_encoder(Encodes), 3, 1, "batched")
+    with pytest.raises(EngineMismatch, match="its encoder Mixed redefines acknowledge"):
+        make_engine("A", with_encoder(Mixed), 3, 1, "batched")
+    with pytest.raises(EngineMismatch, match="Raises.law raised KeyError: 'no Case 7' in Case 7"):
+        make_engine("A", with_encoder(Raises), 3, 1, "batched")
     affine = with_encoder(Affine)
     with pytest.raises(EngineMismatch, match=r"Affine.law is not multiplier \* E in Case 1"):
         make_engine("A", affine, 3, 1, "compiled")

@@ -311,9 +311,8 @@ def _overrides(obj: Any, base: type) -> list[str]:
     """The methods of ``base`` that ``obj``'s class redefines, other than
     :data:`TEMPLATE_METHODS`."""
     out: list[str] = []
-    for cls in type(obj).__mro__:
-        if cls is base or not issubclass(cls, base):
-            break
+    mro = type(obj).__mro__
+    for cls in mro[: mro.index(base)]:  # the classes (mixins too) that come before the base
         out += [k for k, v in vars(cls).items() if k not in TEMPLATE_METHODS
                 and callable(getattr(base, k, None)) and callable(v) and k not in out]
     return out

@@ -314,11 +314,11 @@ def law_tables(enc: OriginEncoder, dec: OriginDecoder, m: int
                         for case in ENCODER_CASES:
                             info = StepInfo(0, case, p, q, bool(fs), bool(fl))
                             enc.range = 1.0
-                            g = tuple(float(v) for v in enc.law(info))
+                            g = _called(enc, info)
                             enc_tab[:, case, fs, fl, p, q] = g
                             for E in PROBE_RANGES:
                                 enc.range = E
-                                got = tuple(float(v) for v in enc.law(info))
+                                got = _called(enc, info)
                                 if got != (g[0] * E, g[1] * E):
                                     raise NotOnTemplate(
                                         f"{type(enc).__name__}.law is not multiplier * E in "
@@ -329,11 +329,11 @@ def law_tables(enc: OriginEncoder, dec: OriginDecoder, m: int
                         for case in DECODER_CASES:
                             info = StepInfo(0, case, p, q, bool(fs), bool(fl))
                             dec.range = 1.0
-                            gd = float(dec.law(info))
+                            gd = _called(dec, info)[0]
                             dec_tab[case, fs, fl, p, q] = gd
                             for E in PROBE_RANGES:
                                 dec.range = E
-                                got_d = float(dec.law(info))
+                                got_d = _called(dec, info)[0]
                                 if got_d != gd * E:
                                     raise NotOnTemplate(
                                         f"{type(dec).__name__}.law is not multiplier * E in "
@@ -345,6 +345,19 @@ def law_tables(enc: OriginEncoder, dec: OriginDecoder, m: int
     finally:
         enc.range_floor, dec.range_floor = e_floor, d_floor
     return enc_tab, dec_tab
+
+
+def _called(side: Any, info: StepInfo) -> tuple[float, ...]:
+    """``side.law(info)`` as floats (a tuple: the encoder's two values, the decoder's one), or
+    a :class:`NotOnTemplate` naming the case and the exception the law raised."""
+    try:
+        v = side.law(info)
+        return tuple(float(a) for a in v) if isinstance(v, (tuple, list)) else (float(v),)
+    except Exception as err:  # a law the engines cannot read off
+        raise NotOnTemplate(f"{type(side).__name__}.law raised {type(err).__name__}: {err} in "
+                            f"Case {info.case} (p={info.p}, q={info.q}, first_sync="
+                            f"{info.first_sync}, first_lost={info.first_lost}, n={info.n})"
+                            ) from err
 
 
 def _check_case8(dec: OriginDecoder, m: int) -> None:
@@ -364,7 +377,7 @@ def _check_case8(dec: OriginDecoder, m: int) -> None:
                 k = len(hist) - 1
                 dec.history = list(hist)
                 info = StepInfo(k, 8, p, q, False, False, n)
-                got = float(dec.law(info))
+                got = _called(dec, info)[0]
                 want = float(case8_range(hist[k - n], first[p, q], step[p, q], n, 0.0))
                 if got != want:
                     raise NotOnTemplate(
