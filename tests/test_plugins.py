@@ -326,6 +326,31 @@ def test_s3_zoom_zooms_out_by_one_and_a_half_times_s3():
 
 
 @pytest.mark.parametrize("name", list(SEARCH_ENGINE))
+def test_the_yardstick_runs_a_plugin(name):
+    """The whole-episode yardstick (strongest) on each example: its effort's compiled engine
+    where the plug-in runs there, else engine='auto' with the reason (Static: the reference)."""
+    from swq_gym.adversary.attack import AttackSetting
+    from swq_gym.adversary.yardstick import EFFORTS, score_masks, strongest
+    from swq_gym.scenarios import make_budget, make_scenario
+    from swq_gym.systems import get
+
+    system = get("A")
+    sc = make_scenario(system, 2.0, 0, tau_d=12.0, switching="random", dos="none",
+                       budget=make_budget(tau_D=20.0, T=20.0, n0=1.0, kappa=0.5))
+    setting = AttackSetting.make(system, name, 175, sc.switching, sc.budget)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        y = strongest(setting, 30, effort=EFFORTS["quick"])
+    fell_back = [w for w in caught if issubclass(w.category, EngineFallback)
+                 and "yardstick's compiled engine cannot run" in str(w.message)]
+    assert y.extras["engine"] == {"Static": "reference"}.get(name, "compiled")
+    assert bool(fell_back) == (name == "Static")
+    # the schedule it reports replays to its value on the reference engine
+    ref = score_masks(setting, y.jam[None, :], "reference")
+    assert ref.growth[0] == pytest.approx(y.growth, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", list(SEARCH_ENGINE))
 def test_worst_case_with_a_beam(name):
     from swq_gym.adversary.attack import AttackSetting, worst_case
     from swq_gym.scenarios import make_budget, make_scenario

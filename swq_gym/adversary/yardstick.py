@@ -34,13 +34,14 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from .._types import FloatArray, JSONDict
-from ..errors import BudgetViolation, OptionError
+from ..errors import BudgetViolation, EngineFallback, EngineMismatch, OptionError
 from ..timing import Budget
 from .exhaustive import beams, check_objective, rank
 from .rollout import fresh_rows, periods_of
@@ -373,15 +374,13 @@ def strongest(setting: Any, periods: int, seeds: dict[str, Any] | None = None,
                 named.setdefault("seed:range-maximiser", m)
     pers = periods_of(setting.switching, tau, 0, K)
     t0 = time.perf_counter()
-    root = fresh_rows(setting.system, setting.strategy, setting.N,
-                      setting.switching.initial_mode, engine=eff.engine, history=eff.history,
-                      **setting.loop_kwargs())
+    root, engine = _root(setting, eff)
     for w, res in beams(root, pers, budget, tau, eff.beams, objective).items():
         named[f"beam={w}"] = np.asarray(res.jam, dtype=bool)
     beam_seconds = time.perf_counter() - t0
     names = list(named)
     allm = np.stack([named[n] for n in names])
-    sc = score_masks(setting, allm, eff.engine, eff.history)
+    sc = score_masks(setting, allm, engine, eff.history)
     bad = [n for n, ok in zip(names, sc.admissible.tolist()) if not ok]
     if bad:
         raise BudgetViolation(f"the seed schedule(s) {bad} break the budget {budget!r}")
@@ -403,7 +402,7 @@ def strongest(setting: Any, periods: int, seeds: dict[str, Any] | None = None,
         cand = moves(inc, rng, eff.moves, extra)
         if cand.shape[0] == 0:
             break
-        c = score_masks(setting, cand, eff.engine, eff.history)
+        c = score_masks(setting, cand, engine, eff.history)
         scored += cand.shape[0]
         v = np.where(c.admissible, c.values(objective), -math.inf)
         g = np.where(c.admissible, c.growth, -math.inf)
@@ -428,11 +427,36 @@ def strongest(setting: Any, periods: int, seeds: dict[str, Any] | None = None,
         from ..timing import DoSSchedule
 
         budget.validate(DoSSchedule.from_mask(inc, tau), K * tau, tau)
-    final = score_masks(setting, inc[None, :], eff.engine, eff.history)
+    final = score_masks(setting, inc[None, :], engine, eff.history)
     return Yardstick(
         jam=inc, objective=objective, value=float(final.values(objective)[0]),
         growth=float(final.growth[0]), margin=float(final.margin[0]),
         desyncs=int(final.desyncs[0]), start=start, by_method=by_method,
         refinement=trajectory, moves_scored=scored,
         seconds=time.perf_counter() - t_start, effort=eff,
-        extras={"beam_seconds": beam_seconds})
+        extras={"beam_seconds": beam_seconds, "engine": root.name})
+
+
+def _root(setting: Any, eff: Effort) -> tuple[Any, str]:
+    """The search's fresh rows and the engine that runs them: the effort's, or, where that is
+    the compiled engine and it cannot run the setting's strategy (a plug-in with laws of its
+    own, one off its template), ``engine="auto"`` (batched or reference), with an
+    :class:`~swq_gym.errors.EngineFallback` warning that names why."""
+    def rows(engine: str) -> Any:
+        return fresh_rows(setting.system, setting.strategy, setting.N,
+                          setting.switching.initial_mode, engine=engine, history=eff.history,
+                          **setting.loop_kwargs())
+
+    if eff.engine != "compiled":
+        return rows(eff.engine), eff.engine
+    from ..engines.compiled import compiled_unsupported
+
+    why = compiled_unsupported(setting.strategy, setting.loop_kwargs())
+    if not why:
+        try:
+            return rows("compiled"), "compiled"
+        except EngineMismatch as err:
+            why = str(err)
+    warnings.warn(f"the yardstick's compiled engine cannot run {why}; engine='auto' runs it",
+                  EngineFallback, stacklevel=3)
+    return rows("auto"), "auto"
