@@ -112,7 +112,6 @@ from .layout import (
     F_TOL,
     I_BUDGET,
     I_HISTORY,
-    I_KIND,
     I_OBS,
     I_REWARD,
     I_RUN_MAX,
@@ -124,8 +123,6 @@ from .layout import (
     JAM_RUN,
     JAM_SLEEP,
     JAMMING,
-    KIND_S1,
-    KIND_S4_TT,
     LAST_ATT,
     NO_EVENT,
     OPP_GREEDY,
@@ -145,11 +142,7 @@ from .layout import (
     column,
     env_base,
 )
-from .periods import (
-    origin_period,
-    s1_period,
-    s4_period,
-)
+from .periods import period_row
 
 register_laws(BUDGET_LAWS)  # the budget's laws (plain numpy functions of numbers)
 
@@ -348,15 +341,9 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     nins = _inside(EV_KEY, i, p, k) if nxt == 2 * k + 1 else 0
     mode = I[i, PLANT]
     mode_end = EV_MODE[i, p + nins - 1] if nins > 0 else mode
-    if ipar[I_KIND] == KIND_S1:
-        xn = s1_period(i, F, AUX, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EV_OFFSET,
-                       EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S)
-    elif ipar[I_KIND] >= KIND_S4_TT:
-        xn = s4_period(i, F, I, HIST, jam, mode, I[i, AT] == 1, nins, EV_OFFSET, EV_MODE, p,
-                       mats, gam, fpar, ipar, GT, FT, S)
-    else:
-        xn = origin_period(i, F, I, HIST, jam, mode, I[i, AT] == 1, nins, mode_end, EV_OFFSET,
-                           EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S)
+    xn = period_row(i, F, AUX, I, HIST, jam, np.int64(mode), I[i, AT] == 1, np.int64(nins),
+                    np.int64(mode_end), EV_OFFSET, EV_MODE, np.int64(p), mats, gam, fpar, ipar,
+                    GT, FT, S)
     # --- the plan moves to t_{k+1} (ModePlan.advance): the switches inside, then one exactly
     # at t_{k+1}
     if nins > 0:

@@ -1,7 +1,9 @@
 """The compiled strategy periods: one Strategy 1 period row by row (:func:`s1_period`), one
 Strategy 2 or 3 period (:func:`origin_period`), one Strategy 4-TT or 4-ET period
-(:func:`s4_period`), the kernel tables each reads (:func:`s1_tables`, :func:`origin_tables`,
-:func:`s4_tables`) and the compiled engine's step over them (:func:`engine_step`). The laws are
+(:func:`s4_period`), the one dispatch to them by strategy (:func:`period_row`, which the env
+steps and the compiled engine call: the period code is compiled once, not inlined into each),
+the kernel tables each reads (:func:`s1_tables`, :func:`origin_tables`, :func:`s4_tables`) and
+the compiled engine's step over them (:func:`engine_step`). The laws are
 the strategy modules' and the quantizer's, compiled (``@law``,
 :func:`~swq_gym.elementwise.compiled_forms`); a period keeps only the row layout
 (:mod:`.layout`), the flows (:mod:`.kernel_flows`) and the order of the operations, which is
@@ -754,6 +756,26 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
     return _stop_rules(i, F, I, n, new, thr, k, cStopv)
 
 
+@kernel
+def period_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
+               HIST: FloatArray, lost: bool, mode: int, at: bool, nins: int, mode_end: int,
+               EV_OFFSET: FloatArray, EV_MODE: np.ndarray, p: int, mats: FloatArray,
+               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
+               FT: FloatArray, S: FloatArray) -> float:  # pragma: no cover - compiled
+    """Row ``i``'s period by its strategy's period code (``ipar[I_KIND]``): :func:`s1_period`,
+    :func:`origin_period` or :func:`s4_period`. Written once for the env steps and the compiled
+    engine, and compiled once (not inlined: each caller calls this one function)."""
+    kind = ipar[I_KIND]
+    if kind == KIND_S1:
+        return s1_period(i, F, AUX, I, HIST, lost, mode, at, nins, mode_end, EV_OFFSET,
+                         EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S)
+    if kind >= KIND_S4_TT:
+        return s4_period(i, F, I, HIST, lost, mode, at, nins, EV_OFFSET, EV_MODE, p, mats,
+                         gam, fpar, ipar, GT, FT, S)
+    return origin_period(i, F, I, HIST, lost, mode, at, nins, mode_end, EV_OFFSET, EV_MODE, p,
+                         mats, gam, fpar, ipar, GT, FT, S)
+
+
 def stop_message(code: int, k1: int, value: float, threshold: float, periods: int,
                  H: int, what: str = "a Case 8 rebuild") -> str:
     """The stop reason of a row, worded as :class:`~swq_gym.engines.batch.BatchLoop`'s."""
@@ -786,13 +808,12 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
     ``lost[i]``, plant mode ``mode[i]`` = sigma(t_k), a switch exactly at ``t_k`` if ``at[i]``,
     and ``nins[i]`` switches strictly inside at the offsets ``INS_OFFSET[i, s]`` to the modes
     ``INS_MODE[i, s]`` (the caller has checked them: offsets in ``[0, tau_s]`` in order, modes
-    in range). The period is :func:`s1_period`, :func:`origin_period` or :func:`s4_period`
-    (``ipar[I_KIND]``), each row's inputs handed to it as its switch events from entry 0; the
+    in range). The period is :func:`period_row` (:func:`s1_period`, :func:`origin_period` or
+    :func:`s4_period` by ``ipar[I_KIND]``), each row's inputs handed to it as its switch events from entry 0; the
     offset the encoder quantized at ``t_k`` (scratch row 0 of ``S``, which the period leaves as
     it quantized it) is written into column ``i`` of ``OFFSET`` (n, B). Stopped rows and rows
     not ``active`` are left alone. Returns the number of rows stepped."""
     n = ipar[IP_N]
-    kind = ipar[I_KIND]
     stepped = 0
     for i in range(lo, hi):
         if I[i, STOP] != STOP_NONE or not active[i]:
@@ -800,15 +821,9 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
         ni = nins[i]
         md = mode[i]
         mode_end = INS_MODE[i, ni - 1] if ni > 0 else md
-        if kind == KIND_S1:
-            s1_period(i, F, AUX, I, HIST, lost[i], md, at[i], ni, mode_end, INS_OFFSET,
-                      INS_MODE, 0, mats, gam, fpar, ipar, GT, FT, S)
-        elif kind >= KIND_S4_TT:
-            s4_period(i, F, I, HIST, lost[i], md, at[i], ni, INS_OFFSET, INS_MODE, 0, mats,
-                      gam, fpar, ipar, GT, FT, S)
-        else:
-            origin_period(i, F, I, HIST, lost[i], md, at[i], ni, mode_end, INS_OFFSET,
-                          INS_MODE, 0, mats, gam, fpar, ipar, GT, FT, S)
+        period_row(i, F, AUX, I, HIST, lost[i], np.int64(md), at[i], np.int64(ni),
+                   np.int64(mode_end), INS_OFFSET, INS_MODE, np.int64(0), mats, gam, fpar,
+                   ipar, GT, FT, S)
         for j in range(n):
             OFFSET[j, i] = S[0, j]
         stepped += 1
