@@ -13,15 +13,18 @@ STAMP := $(VENV)/.installed
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
-# torch 2.13.0 first, by pip: a CPU wheel lies on this machine's disk (pip's config finds it; uv
-# does not look there) and a bare `torch` would pull a CUDA build. Then the project by uv, which
-# installs in parallel (about 10 s against pip's 2 minutes on a fresh machine, docs/testing.md);
-# pip does it if uv cannot (no PyPI, say). UV_VERSION pins the installer.
+# torch 2.13.0 first: its CPU wheel lies on this machine's disk (TORCH_WHEELS; pip's config
+# finds it too), and a bare `torch` would pull a CUDA build. Then the project. Both by uv, which
+# installs in parallel and does not byte-compile (torch 4 s against pip's 30 s, the project 11 s
+# against about 2 minutes: docs/testing.md); each falls back to pip if uv cannot (no PyPI, no
+# wheel on disk). UV_VERSION pins the installer.
 UV_VERSION ?= 0.13.15
+TORCH_WHEELS ?= /opt/wheels
+UV := $(BIN)/uv pip install --python $(BIN)/python
 $(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/pip install torch==2.13.0
-	$(BIN)/pip install -q uv==$(UV_VERSION) && $(BIN)/uv pip install --python $(BIN)/python -e '.[dev]' \
-		|| $(BIN)/pip install -e '.[dev]'
+	$(BIN)/pip install -q uv==$(UV_VERSION) || true
+	$(UV) --find-links $(TORCH_WHEELS) 'torch==2.13.0+cpu' || $(BIN)/pip install torch==2.13.0
+	$(UV) -e '.[dev]' || $(BIN)/pip install -e '.[dev]'
 	touch $(STAMP)
 
 # compile the numba kernels once, so the first env step loads them (swq_gym/warm.py; a few
