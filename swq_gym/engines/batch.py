@@ -62,14 +62,13 @@ from scipy.linalg import expm
 
 from .._types import FloatArray
 from ..elementwise import apply_map, stack_twice
-from ..errors import EngineMismatch, OptionError, ScheduleError, check_batch
+from ..errors import OptionError, ScheduleError, check_batch
 from ..flows import segments_of
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..quantizer import FLOOR_STOP, box_centre, quantize, saturated
 from ..strategies import check_family, law_family, reference_only
 from ..strategies.origin import (
-    NotOnTemplate,
     case8_range,
     decoder_acks,
     decoder_case,
@@ -814,13 +813,8 @@ class BatchLoop(PeriodStep):
         plug-in's own on the origin template) with ``E = 1`` and checked to be
         ``multiplier * E`` (:func:`swq_gym.strategies.origin.law_tables`): so ``table[...] *
         E`` is the scalar law's value bit for bit. Index ``[case, first_sync, first_lost, p,
-        q]``."""
-        try:
-            self.enc_tab, self.dec_tab = law_tables(proto.enc, proto.dec, self.m)
-        except NotOnTemplate as err:
-            raise EngineMismatch(f"strategy {self.strategy!r}: {err}; the batched and compiled "
-                              "engines compute multiplier * E, so it runs on engine="
-                              "'reference'") from None
+        q]``. A plug-in's laws off the template were refused before, by ``check_family``."""
+        self.enc_tab, self.dec_tab = law_tables(proto.enc, proto.dec, self.m)
 
     def _enc_law(self, case: np.ndarray, fs: np.ndarray, fl: np.ndarray, p: np.ndarray,
                  q: np.ndarray, E: FloatArray) -> tuple[FloatArray, FloatArray]:

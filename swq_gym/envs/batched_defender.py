@@ -43,7 +43,6 @@ from ..features import (
     since_switch_rows,
 )
 from ..rules import switch_allowed_rows
-from ..strategies import reference_only
 from ..timing import SwitchingSignal
 from .batched import BatchedRows, Columns, PlanTables, log_scaled_rows, make_batch_loop
 from .config import LoopConfig, robustness_unsupported
@@ -59,7 +58,7 @@ from .rows import (
 def batched_defender_unsupported(cfg: LoopConfig, opponent: Any,
                                  render_mode: str | None = None) -> str:
     """Why :class:`BatchedDefenderRows` cannot run this env ("" if it can)."""
-    why = reference_only(cfg.strategy) or cfg.engine_fallback or robustness_unsupported(cfg)
+    why = cfg.engine_fallback or robustness_unsupported(cfg)  # a plug-in's reason first
     if why:
         return why
     if render_mode is not None:

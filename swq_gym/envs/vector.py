@@ -31,7 +31,7 @@ from ..engines import engine_name
 from ..engines.batch import BATCHED
 from ..engines.threads import resolve_threads
 from ..errors import OptionError
-from ..strategies import law_family, reference_only
+from ..strategies import law_family
 from ._pickling import PicklableEnvMixin
 from .attacker import RENDER_MODES, attacker_setup, check_render_mode, choose_fused
 from .batched import BatchedAttackerRows
@@ -305,7 +305,7 @@ class SwqAttackerVectorEnv(_SwqVectorEnv):
         self.cfg, self.opts = attacker_setup(strategy, **kwargs)
         batched = law_family(self.cfg.strategy) in BATCHED and not self.cfg.engine_fallback
         if core == "batched" and not batched:
-            why = reference_only(self.cfg.strategy) or self.cfg.engine_fallback or \
+            why = self.cfg.engine_fallback or \
                 f"strategy {self.cfg.strategy} has no batched core"
             raise OptionError(f"engine='batched': {why} (batched: {BATCHED}); use "
                               "engine='reference' or 'auto'")
