@@ -131,7 +131,8 @@ KERNEL_SOURCES = SourceSet([
     _PACKAGE / "budget_laws.py",
     # the laws the kernels compile (written once, also run by the reference and batched engines)
     _PACKAGE / "strategies" / "s1.py", _PACKAGE / "strategies" / "origin.py",
-    _PACKAGE / "strategies" / "s2.py", _PACKAGE / "strategies" / "s4.py",
+    _PACKAGE / "strategies" / "s2.py", _PACKAGE / "strategies" / "s3.py",
+    _PACKAGE / "strategies" / "s4.py",
     _PACKAGE / "strategies" / "base.py", _PACKAGE / "elementwise.py", _PACKAGE / "quantizer.py",
 ])
 

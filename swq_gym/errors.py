@@ -31,7 +31,7 @@ RENAMED_KEYWORDS = {"core": "engine"}
 
 class EngineMismatch(OptionError):
     """A plug-in's encoder and decoder are not what its ``laws_of`` says the batched and
-    compiled engines run (:func:`swq_gym.strategies.family_mismatch`): ``engine="auto"`` falls
+    compiled engines run (:func:`swq_gym.engines.law_slots.family_mismatch`): ``engine="auto"`` falls
     back to the reference engine on it, an engine asked for by name raises it."""
 
 

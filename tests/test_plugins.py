@@ -12,6 +12,7 @@ import sys
 import textwrap
 import uuid
 import warnings
+from fractions import Fraction
 from pathlib import Path
 
 import gymnasium as gym
@@ -21,8 +22,10 @@ from gymnasium.utils.env_checker import check_env
 
 from swq_gym import simulate, strategies
 from swq_gym.cli import main
+from swq_gym.elementwise import law
 from swq_gym.errors import EngineFallback, OptionError, PluginError
 from swq_gym.strategies import StateVar, StrategySpec, Theorem, plugins
+from swq_gym.strategies.s3 import s3_encoder_ranges
 
 ROOT = Path(__file__).resolve().parents[1]
 STATIC = str(ROOT / "examples" / "plugins" / "static_range.py")
@@ -183,20 +186,34 @@ def _registered(base: str, **changes) -> str:  # type: ignore[no-untyped-def]
     return sp.name
 
 
+@law
+def _affine_ranges(case, first_sync, first_lost, E, *c):  # type: ignore[no-untyped-def]
+    """Lemma 5's encoder law plus 1e-3: not multiplier * E (a law of a test plug-in)."""
+    d, lo = s3_encoder_ranges(case, first_sync, first_lost, E, *c)
+    return d + 1e-3, lo + 1e-3
+
+
+def _opaque_range(case, first_sync, first_lost, E, *c):  # type: ignore[no-untyped-def]
+    """A law numba cannot compile (a Fraction): the reference engine runs it."""
+    return float(Fraction(E) * 2) if case == 1 else 2.0 * E
+
+
+def _with_encoder(cls):  # type: ignore[no-untyped-def]
+    zoom = strategies.spec("S3-zoom")
+
+    def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
+        enc, dec, c = zoom.build(system, N, E0, **opts)
+        return cls(system, enc.c, E0), dec, c
+    return _registered("S3-zoom", build=build)
+
+
 def test_laws_of_is_checked_on_the_built_objects():
-    """On the origin template a subclass may define its constants and laws only; its laws must
-    be multiplier * E; other families take their classes exactly."""
+    """On the origin template a subclass defines its constants and range laws only; any law
+    numba compiles runs on every engine (a law that is not multiplier * E too), one it cannot
+    compile on the reference engine, with the reason."""
     from swq_gym.engines import make_engine
     from swq_gym.errors import EngineMismatch
     from swq_gym.strategies.s3 import S3Encoder
-
-    zoom = strategies.spec("S3-zoom")
-
-    def with_encoder(cls):  # type: ignore[no-untyped-def]
-        def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
-            enc, dec, c = zoom.build(system, N, E0, **opts)
-            return cls(system, enc.c, E0), dec, c
-        return _registered("S3-zoom", build=build)
 
     class Same(S3Encoder):  # nothing of its own: Lemma 5's laws
         pass
@@ -205,10 +222,9 @@ def test_laws_of_is_checked_on_the_built_objects():
         def encode(self, *a):  # type: ignore[no-untyped-def]
             return super().encode(*a)
 
-    class Affine(S3Encoder):  # a law that is not multiplier * E
+    class OwnLaw(S3Encoder):  # a law method, not a range law the engines can call
         def law(self, info):  # type: ignore[no-untyped-def]
-            d, lo = super().law(info)
-            return d + 1e-3, lo + 1e-3
+            return super().law(info)
 
     class Mixin:
         def acknowledge(self, delivered, mode):  # type: ignore[no-untyped-def]
@@ -217,27 +233,50 @@ def test_laws_of_is_checked_on_the_built_objects():
     class Mixed(Mixin, S3Encoder):  # a mixin before the base redefines acknowledge
         pass
 
-    class Raises(S3Encoder):  # a law that fails in some case
-        def law(self, info):  # type: ignore[no-untyped-def]
-            if info.case == 7:
-                raise KeyError("no Case 7")
-            return super().law(info)
+    class Ragged(S3Encoder):  # constants of another count in one mode pair
+        def law_constants(self, p, q):  # type: ignore[no-untyped-def]
+            return super().law_constants(p, q)[: 7 - p - q]
 
-    make_engine("A", with_encoder(Same), 3, 1, "compiled")
+    class Opaque(S3Encoder):
+        range_law = staticmethod(_opaque_range)
+
+    make_engine("A", _with_encoder(Same), 3, 1, "compiled")
     with pytest.raises(EngineMismatch, match="its encoder Encodes redefines encode"):
-        make_engine("A", with_encoder(Encodes), 3, 1, "batched")
+        make_engine("A", _with_encoder(Encodes), 3, 1, "batched")
+    with pytest.raises(EngineMismatch, match="its encoder OwnLaw redefines law"):
+        make_engine("A", _with_encoder(OwnLaw), 3, 1, "batched")
     with pytest.raises(EngineMismatch, match="its encoder Mixed redefines acknowledge"):
-        make_engine("A", with_encoder(Mixed), 3, 1, "batched")
-    with pytest.raises(EngineMismatch, match="Raises.law raised KeyError: 'no Case 7' in Case 7"):
-        make_engine("A", with_encoder(Raises), 3, 1, "batched")
-    affine = with_encoder(Affine)
-    with pytest.raises(EngineMismatch, match=r"Affine.law is not multiplier \* E in Case 1"):
-        make_engine("A", affine, 3, 1, "compiled")
-    make_engine("A", affine, 3, 1, "reference")  # the reference engine runs any laws
-    with pytest.warns(EngineFallback, match="Affine.law is not multiplier"):  # auto falls back
-        assert make_engine("A", affine, 3, 1).name == "reference"
-    with pytest.warns(EngineFallback, match="Affine.law is not multiplier"):
-        assert gym.make(f"SwqDoS-{affine}-v0").unwrapped.engine_kind == "reference"
+        make_engine("A", _with_encoder(Mixed), 3, 1, "batched")
+    with pytest.raises(EngineMismatch, match=r"Ragged.law_constants\(0, 1\) gives 6 constants, "
+                                             r"law_constants\(0, 0\) 7"):
+        make_engine("A", _with_encoder(Ragged), 3, 1, "batched")
+    opaque = _with_encoder(Opaque)
+    with pytest.raises(EngineMismatch, match="range law .*_opaque_range does not compile with "
+                                             "numba"):
+        make_engine("A", opaque, 3, 1, "compiled")
+    make_engine("A", opaque, 3, 1, "reference")  # the reference engine runs any laws
+    with pytest.warns(EngineFallback, match="_opaque_range does not compile"):  # auto falls back
+        assert make_engine("A", opaque, 3, 1).name == "reference"
+    with pytest.warns(EngineFallback, match="_opaque_range does not compile"):
+        assert gym.make(f"SwqDoS-{opaque}-v0").unwrapped.engine_kind == "reference"
+
+
+def test_a_law_that_is_not_multiplier_times_e_runs_compiled():
+    """The engines call the range law itself (no table read off it): a law with an offset runs
+    batched bit for bit and compiled to rounding, and its ranges are the law's."""
+    from swq_gym.strategies.s3 import S3Encoder
+
+    class Affine(S3Encoder):
+        range_law = staticmethod(_affine_ranges)
+
+    name = _with_encoder(Affine)
+    ref, bat, com = (_run(e, name=name) for e in ("reference", "batched", "compiled"))
+    for f in ref:
+        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
+        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
+    zoom = _run("reference", name="S3-zoom")
+    assert not np.array_equal(ref["enc_range"], zoom["enc_range"])  # the offset is applied
+    assert gym.make(f"SwqDoS-{name}-v0").unwrapped.engine_kind == "compiled"
 
 
 def test_other_families_take_their_classes_exactly():
@@ -348,6 +387,12 @@ def test_the_yardstick_runs_a_plugin(name):
     # the schedule it reports replays to its value on the reference engine
     ref = score_masks(setting, y.jam[None, :], "reference")
     assert ref.growth[0] == pytest.approx(y.growth, rel=1e-9, abs=1e-12)
+    # score_masks' default (the compiled engine) falls back the same way
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        again = score_masks(setting, y.jam[None, :])
+    assert any(issubclass(w.category, EngineFallback) for w in caught) == (name == "Static")
+    assert again.growth[0] == pytest.approx(y.growth, rel=1e-9, abs=1e-12)
 
 
 @pytest.mark.parametrize("name", list(SEARCH_ENGINE))

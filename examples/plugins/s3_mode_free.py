@@ -11,11 +11,12 @@ same premises); they zoom in more slowly and out faster. The case selection of T
 
 Its laws are its own (:func:`encoder_ranges`, :func:`decoder_range`), on the origin template:
 its encoder and decoder subclass :class:`~swq_gym.strategies.origin.OriginEncoder` and
-:class:`~swq_gym.strategies.origin.OriginDecoder` and define only ``__init__`` (the constants)
-and ``law``, each law ``multiplier * E`` and the decoder's Case 8 ``origin.case8_range`` of its
-``case8_factors``. So it declares ``laws_of="S3"``, and the batched and compiled engines run it:
-they read its multipliers off its laws (``swq_gym.strategies.origin.law_tables``, which checks
-them at several ranges) and run Strategy 3's period code on them::
+:class:`~swq_gym.strategies.origin.OriginDecoder` and define only ``__init__``, ``range_law``
+(the law) and ``law_constants`` (its constants for a mode pair); the decoder's Case 8 is
+``origin.case8_range`` of its ``case8_factors``. So it declares ``laws_of="S3"``, and every
+engine runs its laws: the reference engine on numbers, the batched engine on arrays over rows,
+and the compiled engine compiled by numba and called from Strategy 3's period code
+(``swq_gym.engines.law_slots``)::
 
     swq-gym --plugin examples/plugins/s3_mode_free.py attack --strategy S3-mode-free --horizon 8
     SWQ_GYM_PLUGINS=examples/plugins/s3_mode_free.py python -c \\
@@ -32,7 +33,7 @@ import numpy as np
 
 from swq_gym.elementwise import law, select
 from swq_gym.strategies import StateVar, StrategySpec, register
-from swq_gym.strategies.origin import OriginDecoder, OriginEncoder, StepInfo, case8_range
+from swq_gym.strategies.origin import OriginDecoder, OriginEncoder, case8_range
 from swq_gym.strategies.s3 import s3_constants
 
 NAME = "S3-mode-free"
@@ -86,20 +87,23 @@ def decoder_range(case: Any, first_sync: Any, first_lost: Any, E: Any, U1: Any, 
 
 # --------------------------------------------------------------------------- the state
 class ModeFreeEncoder(OriginEncoder):
-    """Lemma 5's encoder with :func:`encoder_ranges` as its law."""
+    """Lemma 5's encoder with :func:`encoder_ranges` as its range law."""
+
+    range_law = staticmethod(encoder_ranges)
 
     def __init__(self, system: Any, N: int, E0: float, f: Factors) -> None:
         super().__init__(system, N, E0)
         self.f = f
 
-    def law(self, info: StepInfo) -> tuple[float, float]:
-        d, lo = encoder_ranges(info.case, info.first_sync, info.first_lost, self.range, *self.f)
-        return float(d), float(lo)
+    def law_constants(self, p: int, q: int) -> tuple[float, ...]:
+        return tuple(self.f)  # the same factors in every mode pair
 
 
 class ModeFreeDecoder(OriginDecoder):
-    """Lemma 5's lazy decoder with :func:`decoder_range` as its law, Case 8 rebuilt by
-    ``origin.case8_range``: ``switch_lost``, then ``eta`` per period."""
+    """Lemma 5's lazy decoder with :func:`decoder_range` as its range law, Case 8 rebuilt by
+    ``origin.case8_range`` from ``case8_factors``: ``switch_lost``, then ``eta`` per period."""
+
+    range_law = staticmethod(decoder_range)
 
     def __init__(self, system: Any, N: int, E0: float, f: Factors) -> None:
         super().__init__(system, N, E0)
@@ -107,13 +111,8 @@ class ModeFreeDecoder(OriginDecoder):
         m = system.n_modes
         self.case8_factors = (np.full((m, m), f.switch_lost), np.full((m, m), f.eta))
 
-    def law(self, info: StepInfo) -> float:
-        if info.case == 8:
-            first, step = self.case8_factors
-            return float(case8_range(self.history[info.k - info.n], first[info.p, info.q],
-                                     step[info.p, info.q], info.n, self.range_floor))
-        return float(decoder_range(info.case, info.first_sync, info.first_lost, self.range,
-                                   *self.f))
+    def law_constants(self, p: int, q: int) -> tuple[float, ...]:
+        return tuple(self.f)
 
 
 def build(system: Any, N: int, E0: float, **options: Any

@@ -230,15 +230,15 @@ def score_masks(setting: Any, masks: np.ndarray, engine: str = "compiled",
     :class:`~swq_gym.adversary.attack.AttackSetting`) as one batch of ``M`` rows: growth over
     ``[t_0, t_K]``, the largest margin at ``t_1 .. t_K`` and the desynchronised deliveries at
     ``t_1 .. t_K`` (the last instant encoded by one more, unjammed, period), and whether the
-    budget admits the mask (checked before every jam, as the envs do)."""
+    budget admits the mask (checked before every jam, as the envs do). The compiled engine
+    falls back to ``engine="auto"``, with a warning, where it cannot run the strategy
+    (:func:`_fresh`)."""
     masks = np.asarray(masks, dtype=bool)
     if masks.ndim != 2 or masks.shape[0] < 1 or masks.shape[1] < 1:
         raise OptionError(f"masks must be a non-empty (M, K) array, got shape {masks.shape}")
     M, K = masks.shape
     tau = setting.tau_s
-    root = fresh_rows(setting.system, setting.strategy, setting.N,
-                      setting.switching.initial_mode, engine=engine, history=history,
-                      **setting.loop_kwargs())
+    root, _ = _fresh(setting, engine, history)
     n0 = float(root.norm[0])
     rows = root.clone(np.zeros(M, dtype=np.int64))
     pers = periods_of(setting.switching, tau, 0, K)
@@ -438,17 +438,22 @@ def strongest(setting: Any, periods: int, seeds: dict[str, Any] | None = None,
 
 
 def _root(setting: Any, eff: Effort) -> tuple[Any, str]:
-    """The search's fresh rows and the engine that runs them: the effort's, or, where that is
-    the compiled engine and it cannot run the setting's strategy (a plug-in with laws of its
-    own, one off its template), ``engine="auto"`` (batched or reference), with an
+    """The search's fresh rows and the engine that runs them (:func:`_fresh`)."""
+    return _fresh(setting, eff.engine, eff.history)
+
+
+def _fresh(setting: Any, engine: str, history: int) -> tuple[Any, str]:
+    """Fresh rows of ``setting`` at ``t_0`` and the engine that runs them: ``engine``, or,
+    where that is the compiled engine and it cannot run the setting's strategy (a plug-in with
+    laws of its own, one off its template), ``engine="auto"`` (batched or reference), with an
     :class:`~swq_gym.errors.EngineFallback` warning that names why."""
     def rows(engine: str) -> Any:
         return fresh_rows(setting.system, setting.strategy, setting.N,
-                          setting.switching.initial_mode, engine=engine, history=eff.history,
+                          setting.switching.initial_mode, engine=engine, history=history,
                           **setting.loop_kwargs())
 
-    if eff.engine != "compiled":
-        return rows(eff.engine), eff.engine
+    if engine != "compiled":
+        return rows(engine), engine
     from ..engines.compiled import compiled_unsupported
 
     why = compiled_unsupported(setting.strategy, setting.loop_kwargs())

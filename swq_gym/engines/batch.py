@@ -13,8 +13,9 @@ constants come from the scalar encoder that :func:`swq_gym.strategies.build` mak
   ``s1_decoder_range``, ``case8_periods``, ...) that the scalar encoder and decoder call and the
   fused kernel compiles, applied to arrays over rows; Case 7 auxiliaries and Case 8 rebuilds loop
   over their (few) rows' outage lengths with masks.
-* S2-S3 (with ACK): every case's multiplier is selected per row (read off the scalar laws with
-  E = 1, :meth:`BatchLoop._law_tables`); the case of each row is chosen by the very functions
+* S2-S3 (with ACK): the range laws are the scalar encoder's and decoder's own (``range_law``,
+  on each row's constants, :meth:`BatchLoop._range_laws`); the case of each row is chosen by
+  the very functions
   the scalar encoder and decoder call (``strategies/origin.py``: ``encoder_case``,
   ``decoder_case``, ``first_lost``, ...).
 * S4 (no ACK): the range laws are pure functions of numbers (``strategies/s4.py``: ``tt_range``,
@@ -67,16 +68,17 @@ from ..flows import segments_of
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
 from ..quantizer import FLOOR_STOP, box_centre, quantize, saturated
-from ..strategies import check_family, law_family, reference_only
+from ..strategies import law_family, reference_only
 from ..strategies.origin import (
     case8_range,
+    constant_tables,
     decoder_acks,
     decoder_case,
     encoder_case,
     encoder_premise,
     first_lost,
     fresh_after,
-    law_tables,
+    range_law_of,
     synchronous,
 )
 from ..strategies.s1 import (
@@ -97,6 +99,7 @@ from ..strategies.s1 import (
 from ..strategies.s2 import lost_run, run_premise
 from ..strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
 from ..systems import resolve
+from .law_slots import check_family
 from .period_step import PeriodStep
 
 #: Strategies with a batched form.
@@ -370,7 +373,7 @@ class BatchLoop(PeriodStep):
                 raise OptionError(f"history = {self.H} must exceed n_max = {c.n_max}: the S4-ET "
                                   "encoder reads E_{k-n_max} from its ring (equ_Eke_ack_et)")
         else:
-            self._law_tables(proto)
+            self._range_laws(proto)
             #: the Case 8 rebuild's factors (the scalar decoder's; origin.case8_range)
             self.case8_factors = proto.dec.case8_factors
         self.modes0 = modes0.copy()
@@ -807,31 +810,32 @@ class BatchLoop(PeriodStep):
         new_C[:, r8] = z[: self.n]
 
     # ---------------------------------------------------------------- Strategies 2 and 3
-    def _law_tables(self, proto: ClosedLoop) -> None:
-        """Multipliers of the origin strategies' laws, read off the scalar laws themselves
-        (``S2Encoder.law`` / ``S3Encoder.law``, ``S2Decoder.law`` / ``S3Decoder.law``, or a
-        plug-in's own on the origin template) with ``E = 1`` and checked to be
-        ``multiplier * E`` (:func:`swq_gym.strategies.origin.law_tables`): so ``table[...] *
-        E`` is the scalar law's value bit for bit. Index ``[case, first_sync, first_lost, p,
-        q]``. A plug-in's laws off the template were refused before, by ``check_family``."""
-        self.enc_tab, self.dec_tab = law_tables(proto.enc, proto.dec, self.m)
+    def _range_laws(self, proto: ClosedLoop) -> None:
+        """The origin strategies' range laws, the scalar objects' own (``range_law`` of
+        ``S2Encoder`` / ``S3Encoder``, ``S2Decoder`` / ``S3Decoder``, or a plug-in's on the
+        origin template), and their constants per mode pair (``law_constants(p, q)``,
+        :func:`swq_gym.strategies.origin.constant_tables`): the laws run on arrays over rows,
+        each row's constants gathered by its ``(p, q)``, so a row is the scalar law's value
+        bit for bit. The compiled engine calls the same laws, compiled (:mod:`.law_slots`)."""
+        self.enc_law, self.dec_law = range_law_of(proto.enc), range_law_of(proto.dec)
+        self.enc_const = constant_tables(proto.enc, self.m)
+        self.dec_const = constant_tables(proto.dec, self.m)
 
     def _enc_law(self, case: np.ndarray, fs: np.ndarray, fl: np.ndarray, p: np.ndarray,
                  q: np.ndarray, E: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(E if packet k+1 is delivered, E if it is lost)`` of S2Encoder.law / S3Encoder.law
-        ((equ_Eke_origin) / (equ_Eke_zero)), by table."""
-        m = self.m
-        idx = (((case * 2 + fs) * 2 + fl) * m + p) * m + q
-        tab = self.enc_tab.reshape(2, -1)
-        return tab[0][idx] * E, tab[1][idx] * E
+        """``(E if packet k+1 is delivered, E if it is lost)``: the encoder's range law
+        ((equ_Eke_origin) / (equ_Eke_zero)) on the rows' constants."""
+        d, lo = self.enc_law(case, fs, fl, E, *np.moveaxis(self.enc_const[p, q], -1, 0))
+        return (np.broadcast_to(np.asarray(d, dtype=np.float64), E.shape).copy(),
+                np.broadcast_to(np.asarray(lo, dtype=np.float64), E.shape).copy())
 
     def _dec_law(self, case: np.ndarray, fs: np.ndarray, fl: np.ndarray, p: np.ndarray,
                  q: np.ndarray, E: FloatArray, nn: np.ndarray, ks: np.ndarray) -> FloatArray:
-        """S2Decoder.law / S3Decoder.law; Case 8 from the ring history."""
-        m = self.m
-        idx = (((case * 2 + fs) * 2 + fl) * m + p) * m + q
-        out = self.dec_tab.reshape(-1)[idx] * E  # Cases 1, 2, 3, 6 by table (equ_Ekd_origin,
-        # equ_Ekd_zero); Case 8 below, from the history
+        """The decoder's range law ((equ_Ekd_origin) / (equ_Ekd_zero)) on the rows' constants
+        (Cases 1, 2, 3, 6); Case 8 from the ring history."""
+        out = np.broadcast_to(np.asarray(
+            self.dec_law(case, fs, fl, E, *np.moveaxis(self.dec_const[p, q], -1, 0)),
+            dtype=np.float64), E.shape).copy()
         r8 = np.flatnonzero(case == 8)
         if r8.size:  # the law case8_range (S2: Lambda^5 (Lambda^6)^n E_{k-n}; S3: Upsilon-hat
             # xi-tilde etahat^n E_{k-n}) over the rows, from the ring of ranges

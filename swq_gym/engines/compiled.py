@@ -57,6 +57,18 @@ STRATEGY_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables,
                    kn.KIND_S4_ET: kn.s4_tables}
 
 
+def strategy_slots(kind: int, proto: BatchLoop) -> tuple[Any, Any, Any]:
+    """The range-law slots the period code calls (:mod:`.law_slots`): an origin-centred
+    strategy's own laws (S2, S3 or a plug-in on their template), compiled; none for the
+    others."""
+    from .law_slots import null_slots, origin_slots
+
+    if kind in (kn.KIND_S2, kn.KIND_S3):
+        return origin_slots(proto.enc_law, proto.dec_law, proto.enc_const.shape[2],
+                            proto.dec_const.shape[2])
+    return null_slots()
+
+
 def compiled_unsupported(strategy: str, options: Mapping[str, Any]) -> str:
     """Why the compiled engine cannot run ``strategy`` with these options ("" if it can):
     another strategy, a robustness option on, ``exact=False`` (the batched engine's fast mode)
@@ -159,6 +171,7 @@ class CompiledRows(PeriodStep):
         self.active = proto.active
         kind = self.kind = STRATEGY_KIND[law_family(strategy)]
         self.mats, self.gam, fp, ip, self.GT, self.FT = STRATEGY_TABLES[kind](proto)
+        self.laws = strategy_slots(kind, proto)
         self.fpar = np.ascontiguousarray(fp, dtype=np.float64)
         n_max = int(proto.c.n_max) if kind == kn.KIND_S2 else 0
         # ipar: the period's entries, the fused env's (unused here: zeros), then the strategy,
@@ -235,7 +248,7 @@ class CompiledRows(PeriodStep):
             lo, hi = self._ranges[r]
             kn.engine_step(self.F, self.AUX, self.I, self.HIST, lost, mode, at, nins, offs,
                            modes, self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
-                           self.OFFSET, self.S[t], on, lo, hi)
+                           self.OFFSET, self.S[t], on, lo, hi, *self.laws)
 
         with compile_notice("CompiledRows"):
             if self.threads == 1:

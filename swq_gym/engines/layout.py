@@ -15,6 +15,7 @@ every row is one contiguous write). ``fpar`` / ``ipar`` hold the period's parame
 from __future__ import annotations
 
 from .._numba_cache import kernel
+from ..strategies.origin import MAX_LAW_CONSTANTS
 
 # ---- int columns of I (flags are 0/1): the controller mode sigma-hat, the period index k, the
 # period of the last switch, the encoder's and decoder's modes, the stop code, whether the
@@ -124,14 +125,15 @@ def env_base(n: int) -> int:  # pragma: no cover - compiled
 #: rows of the scratch space of :func:`s1_period` and :func:`~swq_gym.engines.periods.origin_period`
 N_SCRATCH = 11
 
-# ---- the origin strategies' law tables (periods.origin_period)
+# ---- the origin strategies' law constants (periods.origin_period)
 #: rows of the origin strategies' ``gam`` table (:func:`origin_tables`), each (m, m) over
-#: ``[p, q]``, for the law row ``r = (case * 2 + first_sync) * 2 + first_lost`` of
-#: :func:`_law_row`: the encoder's multiplier if packet k+1 is delivered / lost (36 rows each),
-#: the decoder's (36 rows), and the Case 8 rebuild's first factor and repeated factor
-G_ENC_DELIVERED, G_ENC_LOST, G_DEC, G_CASE8_FIRST, G_CASE8_STEP = 0, 36, 72, 108, 109
+#: ``[p, q]``: the encoder's law constants (``law_constants(p, q)``, :data:`MAX_LAW_CONSTANTS`
+#: rows, the unused ones 0), the decoder's, and the Case 8 rebuild's first factor and repeated
+#: factor (``case8_factors``)
+G_ENC, G_DEC = 0, MAX_LAW_CONSTANTS
+G_CASE8_FIRST, G_CASE8_STEP = 2 * MAX_LAW_CONSTANTS, 2 * MAX_LAW_CONSTANTS + 1
 #: rows of the origin strategies' ``gam``
-N_ORIGIN_ROWS = 110
+N_ORIGIN_ROWS = 2 * MAX_LAW_CONSTANTS + 2
 
 
 # ---- S4's constants (periods.s4_period) and rings

@@ -35,7 +35,8 @@ around it (tests/test_fused.py).
 
 :func:`origin_period` is :meth:`~swq_gym.engines.batch.BatchLoop._step_origin` for one row: the
 case functions of ``strategies/origin.py`` (and S2's lost run, ``strategies/s2.py``) compiled,
-the multipliers of the scalar laws read off with ``E = 1`` (BatchLoop's tables), the Case 8
+the strategy's own range laws called through their slots (:mod:`.law_slots`: S2's, S3's or a
+plug-in's ``range_law``, compiled by numba), the Case 8
 rebuild ``origin.case8_range`` from the ring of the decoder's ranges (tests/test_fused_origin.py).
 :func:`s4_period` is :meth:`~swq_gym.engines.batch.BatchLoop._step_s4` for one row: the range laws
 of ``strategies/s4.py`` compiled (their constants as an :data:`S4Law`), S3's passive flows,
@@ -133,8 +134,7 @@ from .layout import (
     G_CASE8_FIRST,
     G_CASE8_STEP,
     G_DEC,
-    G_ENC_DELIVERED,
-    G_ENC_LOST,
+    G_ENC,
     G_S4_E0,
     G_S4_FLOOR,
     G_S4_N_MAX,
@@ -434,23 +434,20 @@ def origin_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.nda
     layout of :func:`s1_tables`: ``mats`` (m m + m, 2n, 2n) zero-padded transposed matrices
     (the period maps ``[p, q]``: active ``[x; e]``; passive ``[x; u]`` of mode ``p``, the same
     for every ``q``; then, S3, the gains ``K_q`` padded to (n, n)); ``gam`` (:data:`N_ORIGIN_ROWS`,
-    m, m): the multipliers of BatchLoop's law tables (``enc_tab``, ``dec_tab``: read off the
-    scalar laws ``S2Encoder.law`` / ``S3Encoder.law`` and the decoders' with ``E = 1``, so a
-    multiplier times ``E`` is the scalar law's value bit for bit) and the Case 8 rebuild's
-    factors (S2: ``Lambda^5_pq``, ``Lambda^6_pq`` of (equ_Ekd_origin); S3: ``Upsilon-hat_pq
-    xi-tilde_p``, ``etahat_p`` of (equ_Ekd_zero), as ``BatchLoop._dec_law``); ``fpar`` (N,
-    tau_s, divergence threshold, h); ``ipar`` (n, m, H, 0, 0, 0, L, Taylor degree); the
-    split-flow tables ``GT`` (the generators, passive ones zero-padded to 2n) and ``FT``."""
+    m, m): the constants of the encoder's and the decoder's range laws for each mode pair
+    (BatchLoop's ``enc_const``, ``dec_const``: ``law_constants(p, q)`` of the scalar
+    objects; the laws themselves are compiled into slots, :mod:`.law_slots`) and the Case 8
+    rebuild's factors (S2: ``Lambda^5_pq``, ``Lambda^6_pq`` of (equ_Ekd_origin); S3:
+    ``Upsilon-hat_pq xi-tilde_p``, ``etahat_p`` of (equ_Ekd_zero), as ``BatchLoop._dec_law``);
+    ``fpar`` (N, tau_s, divergence threshold, h); ``ipar`` (n, m, H, 0, 0, 0, L, Taylor
+    degree); the split-flow tables ``GT`` (the generators, passive ones zero-padded to 2n) and
+    ``FT``."""
     mats, GT, FT, fpar, ipar = _origin_flows(loop)
     m = loop.m
-    gam = np.ones((N_ORIGIN_ROWS, m, m))
-    for case in range(9):
-        for fs in (0, 1):
-            for fl in (0, 1):
-                r = (case * 2 + fs) * 2 + fl
-                gam[G_ENC_DELIVERED + r] = loop.enc_tab[0, case, fs, fl]
-                gam[G_ENC_LOST + r] = loop.enc_tab[1, case, fs, fl]
-                gam[G_DEC + r] = loop.dec_tab[case, fs, fl]
+    gam = np.zeros((N_ORIGIN_ROWS, m, m))
+    ke, kd = loop.enc_const.shape[2], loop.dec_const.shape[2]
+    gam[G_ENC:G_ENC + ke] = np.moveaxis(loop.enc_const, 2, 0)
+    gam[G_DEC:G_DEC + kd] = np.moveaxis(loop.dec_const, 2, 0)
     gam[G_CASE8_FIRST], gam[G_CASE8_STEP] = loop.case8_factors  # origin.case8_range's
     return mats, gam, fpar, ipar, GT, FT
 
@@ -485,9 +482,12 @@ def _origin_flows(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatA
 
 
 @kernel(inline=True)
-def _law_row(case: int, first_sync: bool, first_lost: bool) -> int:  # pragma: no cover
-    """The row of a law in the origin ``gam`` table (BatchLoop's ``[case, fs, fl]`` index)."""
-    return (case * 2 + (1 if first_sync else 0)) * 2 + (1 if first_lost else 0)
+def _call_law(slot: Any, case: int, first_sync: bool, first_lost: bool, E: float,
+              gam: FloatArray, r: int, p: int, q: int) -> float:  # pragma: no cover - compiled
+    """A law slot (:mod:`.law_slots`) of period ``case`` at range ``E``, with the constants of
+    the mode pair ``(p, q)`` from rows ``r, r + 1, ...`` of ``gam`` (:func:`origin_tables`)."""
+    return slot(case, 1 if first_sync else 0, 1 if first_lost else 0, E,
+                gam[r + 0, p, q], gam[r + 1, p, q], gam[r + 2, p, q], gam[r + 3, p, q], gam[r + 4, p, q], gam[r + 5, p, q], gam[r + 6, p, q], gam[r + 7, p, q], gam[r + 8, p, q], gam[r + 9, p, q], gam[r + 10, p, q], gam[r + 11, p, q])
 
 
 @kernel(inline=True)
@@ -495,7 +495,8 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
                   HIST: FloatArray, lost: bool, mode: int, at: bool, nins: int, mode_end: int,
                   EV_OFFSET: FloatArray, EV_MODE: np.ndarray, p: int, mats: FloatArray,
                   gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
-                  FT: FloatArray, S: FloatArray) -> float:  # pragma: no cover - compiled
+                  FT: FloatArray, S: FloatArray, law_del: Any, law_lost: Any,
+                  law_dec: Any) -> float:  # pragma: no cover - compiled
     """Row ``i``: one period of Strategy 2 (Lemma ``lemma4``: active, (equ_Eke_origin),
     (equ_Ekd_origin)) or Strategy 3 (Lemma ``lemma5``: passive ZOH, (equ_Eke_zero),
     (equ_Ekd_zero)), ``ipar[I_KIND]``; the arguments as :func:`s1_period`'s. The order of the
@@ -506,7 +507,8 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
 
     * the encoder quantizes ``x(t_k)`` itself (``x^{e*} = 0``, (equ_bound));
     * the lazy decoder learns from packet ``k`` which case period ``k - 1`` was and applies its
-      law: Cases 1, 2, 3, 6 by the multipliers of the scalar laws (:func:`origin_tables`), Case 8
+      law: Cases 1, 2, 3, 6 by the decoder's range law (the slot ``law_dec``, :mod:`.law_slots`,
+      on its constants of :func:`origin_tables`), Case 8
       rebuilt from the ring of its ranges (S2: ``Lambda^5 (Lambda^6)^n E_{k-n}``; S3:
       ``Upsilon-hat xi-tilde etahat^n E_{k-n}``); a rebuild reaching back ``H - 1`` periods
       stops the row, as BatchLoop's ring does;
@@ -516,7 +518,8 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
       correction of ``OriginEncoder.acknowledge``); S2 counts the lost run (``n_max``);
     * the plant over the period (:func:`_flow_period`);
     * the encoder's case and range for ``t_{k+1}`` (the value if packet ``k + 1`` is delivered,
-      and the pending one if it is lost).
+      and the pending one if it is lost: the slots ``law_del`` and ``law_lost`` of the
+      encoder's range law).
     Returns ``||x(t_{k+1})||_inf``."""
     n, m, H = ipar[IP_N], ipar[IP_M], ipar[IP_H]
     kind = ipar[I_KIND]
@@ -549,7 +552,7 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
         new_E = case8_range(HIST[ks % H, i, column(n, HIST_RANGE)], gam[G_CASE8_FIRST, pd, q],
                             gam[G_CASE8_STEP, pd, q], nn, 0.0)
     else:  # Cases 1, 2, 3, 6 (equ_Ekd_origin, equ_Ekd_zero)
-        new_E = gam[G_DEC + _law_row(case, I[i, DEC_FRESH] == 1, fl), pd, q] * E
+        new_E = _call_law(law_dec, case, I[i, DEC_FRESH] == 1, fl, E, gam, G_DEC, pd, q)
     dE = new_E if adv else E
     if adv:
         I[i, DEC_FRESH] = 1 if fresh_after(ack, case) else 0
@@ -599,9 +602,9 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
     if not encoder_premise(case, nins, at):
         I[i, PREMISE] = 0
     fl = first_lost(case, I[i, ENC_ACK_PREV] == 1, k)
-    r = _law_row(case, I[i, ENC_FRESH] == 1, fl)
-    if_del = gam[G_ENC_DELIVERED + r, mode_end, q] * eE
-    if_lost = gam[G_ENC_LOST + r, mode_end, q] * eE
+    fs = I[i, ENC_FRESH] == 1
+    if_del = _call_law(law_del, case, fs, fl, eE, gam, G_ENC, mode_end, q)
+    if_lost = _call_law(law_lost, case, fs, fl, eE, gam, G_ENC, mode_end, q)
     I[i, SYNC_PREV] = 1 if sync_next else 0
     I[i, ENC_FRESH] = 1 if fresh_after(delivered, case) else 0
     I[i, CASE] = case
@@ -761,7 +764,8 @@ def period_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E
                HIST: FloatArray, lost: bool, mode: int, at: bool, nins: int, mode_end: int,
                EV_OFFSET: FloatArray, EV_MODE: np.ndarray, p: int, mats: FloatArray,
                gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
-               FT: FloatArray, S: FloatArray) -> float:  # pragma: no cover - compiled
+               FT: FloatArray, S: FloatArray, law_del: Any, law_lost: Any,
+               law_dec: Any) -> float:  # pragma: no cover - compiled
     """Row ``i``'s period by its strategy's period code (``ipar[I_KIND]``): :func:`s1_period`,
     :func:`origin_period` or :func:`s4_period`. Written once for the env steps and the compiled
     engine, and compiled once (not inlined: each caller calls this one function)."""
@@ -773,7 +777,7 @@ def period_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E
         return s4_period(i, F, I, HIST, lost, mode, at, nins, EV_OFFSET, EV_MODE, p, mats,
                          gam, fpar, ipar, GT, FT, S)
     return origin_period(i, F, I, HIST, lost, mode, at, nins, mode_end, EV_OFFSET, EV_MODE, p,
-                         mats, gam, fpar, ipar, GT, FT, S)
+                         mats, gam, fpar, ipar, GT, FT, S, law_del, law_lost, law_dec)
 
 
 def stop_message(code: int, k1: int, value: float, threshold: float, periods: int,
@@ -802,7 +806,8 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
                 nins: np.ndarray, INS_OFFSET: FloatArray, INS_MODE: np.ndarray,
                 mats: FloatArray, gam: FloatArray, fpar: FloatArray, ipar: np.ndarray,
                 GT: FloatArray, FT: FloatArray, OFFSET: FloatArray, S: FloatArray,
-                active: np.ndarray, lo: int, hi: int) -> int:  # pragma: no cover - compiled
+                active: np.ndarray, lo: int, hi: int, law_del: Any, law_lost: Any,
+                law_dec: Any) -> int:  # pragma: no cover - compiled
     """Period ``[t_k, t_{k+1})`` of every row of ``[lo, hi)`` that has not stopped (the rows of
     :func:`attacker_step`'s layout, without its env columns): packet ``k`` jammed if
     ``lost[i]``, plant mode ``mode[i]`` = sigma(t_k), a switch exactly at ``t_k`` if ``at[i]``,
@@ -812,7 +817,8 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
     :func:`s4_period` by ``ipar[I_KIND]``), each row's inputs handed to it as its switch events from entry 0; the
     offset the encoder quantized at ``t_k`` (scratch row 0 of ``S``, which the period leaves as
     it quantized it) is written into column ``i`` of ``OFFSET`` (n, B). Stopped rows and rows
-    not ``active`` are left alone. Returns the number of rows stepped."""
+    not ``active`` are left alone. ``law_*``: the range-law slots (:func:`period_row`). Returns
+    the number of rows stepped."""
     n = ipar[IP_N]
     stepped = 0
     for i in range(lo, hi):
@@ -823,7 +829,7 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
         mode_end = INS_MODE[i, ni - 1] if ni > 0 else md
         period_row(i, F, AUX, I, HIST, lost[i], np.int64(md), at[i], np.int64(ni),
                    np.int64(mode_end), INS_OFFSET, INS_MODE, np.int64(0), mats, gam, fpar,
-                   ipar, GT, FT, S)
+                   ipar, GT, FT, S, law_del, law_lost, law_dec)
         for j in range(n):
             OFFSET[j, i] = S[0, j]
         stepped += 1

@@ -18,6 +18,7 @@ import numpy as np
 from .. import paper, strategies, systems
 from .._blas import limit_blas_threads
 from .._types import FloatArray
+from ..engines.law_slots import family_mismatch
 from ..errors import EngineFallback, OptionError, check_positive
 from ..loop import ClosedLoop
 from ..model import SwitchedSystem
@@ -118,7 +119,7 @@ class LoopConfig:
     #: robustness options (not in the paper; :mod:`swq_gym.robustness`), None when all are off
     robustness: Robustness | None = None
     #: why the batched and compiled engines cannot run this strategy's encoder and decoder
-    #: ("" if they can; :func:`swq_gym.strategies.family_mismatch`): the envs' ``engine="auto"``
+    #: ("" if they can; :func:`swq_gym.engines.law_slots.family_mismatch`): the envs' ``engine="auto"``
     #: falls back to the reference engine for it, and says so
     engine_fallback: str = ""
 
@@ -252,7 +253,7 @@ def resolve_loop_config(
         robustness=robust,
     )
     loop = cfg.new_loop()  # validates x0, E0, initial_mode and the strategy options
-    fallback = strategies.family_mismatch(spec.name, loop.enc, loop.dec) \
+    fallback = family_mismatch(spec.name, loop.enc, loop.dec) \
         if strategies.is_plugin(spec.name) else ""
     if fallback:
         cfg = replace(cfg, engine_fallback=fallback)

@@ -56,6 +56,7 @@ from ..engines.compiled import (
     STRATEGY_TABLES,
     compiled_unsupported,
     initial_rows,
+    strategy_slots,
 )
 from ..engines.kernels import (
     ALLOWED,
@@ -172,6 +173,7 @@ class FusedAttackerRows(LazyPlans):
         self.H = proto.H
         kind = self.kind = STRATEGY_KIND[law_family(cfg.strategy)]
         self.mats, self.gam, fp, ip, self.GT, self.FT = STRATEGY_TABLES[kind](proto)
+        self.laws = strategy_slots(kind, proto)  # the range laws the period code calls
         self.budget = cfg.budget
         parts = budget_parts(cfg.budget)
         assert parts is not None
@@ -467,7 +469,7 @@ class FusedAttackerRows(LazyPlans):
         return attacker_step(self.F, self.AUX, self.I, self.HIST, self.EV_KEY, self.EV_MODE, self.EV_OFFSET,  # type: ignore[no-any-return]
                              self.LOST, self.mats, self.gam, self.fpar, self.ipar, self.GT,
                              self.FT, act, active, outf, outb, self.obs, self.S[t], lo, hi,
-                             check)
+                             check, *self.laws)
 
     def _threaded(self, act: np.ndarray, active: np.ndarray, outf: FloatArray,
                   outb: np.ndarray) -> None:

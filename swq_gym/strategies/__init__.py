@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from .._cache import per_system
-from ..errors import EngineMismatch, OptionError, PluginError, check_kwargs
+from ..errors import OptionError, PluginError, check_kwargs
 from ..model import SwitchedSystem
 
 #: The symbolic sizes a :class:`StateVar` shape may use (besides ints).
@@ -297,14 +297,15 @@ _FAMILY_CLASSES = {
 
 
 #: The origin template (Strategies 2 and 3): a plug-in with ``laws_of`` one of these may
-#: return its own subclasses of the bases (module, encoder base, decoder base), overriding only
-#: :data:`TEMPLATE_METHODS`; the engines read its laws off the objects
-#: (:func:`swq_gym.strategies.origin.law_tables`).
+#: return its own subclasses of the bases (module, encoder base, decoder base), defining only
+#: :data:`TEMPLATE_METHODS`; the engines call its range laws (the batched engine on arrays,
+#: the compiled one compiled: :mod:`swq_gym.engines.law_slots`).
 _TEMPLATES = {"S2": ("s2", "S2Encoder", "OriginDecoder"),
               "S3": ("origin", "OriginEncoder", "OriginDecoder")}
 #: What a plug-in's encoder and decoder on the origin template may define: its constants
-#: (``__init__``; the decoder's ``case8_factors``) and its laws (``law``).
-TEMPLATE_METHODS = frozenset({"__init__", "law"})
+#: (``__init__``, ``law_constants``; the decoder's ``case8_factors``) and its laws
+#: (``range_law``).
+TEMPLATE_METHODS = frozenset({"__init__", "law_constants", "range_law"})
 
 
 def _overrides(obj: Any, base: type) -> list[str]:
@@ -322,9 +323,9 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
     """Why the batched and compiled engines cannot run ``name``'s encoder and decoder as its
     law family's (:func:`law_family`), "" if they can. A built-in strategy runs; a plug-in
     without ``laws_of`` does not (:func:`reference_only`); with ``laws_of`` S2 or S3 (the
-    origin template) its objects are subclasses of the template's bases redefining only
-    ``__init__`` and ``law``, and each law gives ``multiplier * E``
-    (:func:`swq_gym.strategies.origin.law_tables`); with another ``laws_of`` they are exactly
+    origin template) its objects are subclasses of the template's bases defining only
+    :data:`TEMPLATE_METHODS`, with range laws numba compiles (:func:`_template_laws`); with
+    another ``laws_of`` they are exactly
     that strategy's classes (a subclass may override a law the period code has compiled in)."""
     fam = law_family(name)
     if name in BUILTIN:
@@ -348,14 +349,7 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
                         f"{type(obj).__name__} redefines {', '.join(extra)}: on the origin "
                         f"template only {', '.join(sorted(TEMPLATE_METHODS))} (its constants "
                         "and laws) are its own, the rest is the engines' period code")
-        from .origin import NotOnTemplate, law_tables
-
-        try:
-            law_tables(enc, dec, enc.system.n_modes)
-        except NotOnTemplate as err:
-            return (f"strategy {name!r}: {err} (the batched and compiled engines compute "
-                    "multiplier * E)")
-        return ""
+        return _template_laws(name, enc, dec)
     mod, e_cls, d_cls = _FAMILY_CLASSES[fam]
     m = importlib.import_module(f"{__name__}.{mod}")
     for what, obj, cls in (("encoder", enc, e_cls), ("decoder", dec, d_cls)):
@@ -369,13 +363,24 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
     return ""
 
 
-def check_family(name: str, enc: Any, dec: Any) -> None:
-    """That the batched and compiled engines can run the encoder and decoder ``name``'s build
-    made (:func:`family_mismatch`), or an :class:`OptionError` naming why (and
-    ``engine='reference'``). The engines call it on their prototype loop."""
-    why = family_mismatch(name, enc, dec)
-    if why:
-        raise EngineMismatch(f"{why}; use engine='reference'")
+def _template_laws(name: str, enc: Any, dec: Any) -> str:
+    """Why the engines cannot run the range laws of a plug-in on the origin template ("" if
+    they can): each side declares ``range_law`` and ``law_constants`` (the same count of
+    finite constants for every mode pair). That numba compiles both laws the engines check
+    (:func:`swq_gym.engines.law_slots.family_mismatch`)."""
+    from .origin import constant_tables, range_law_of
+
+    counts = []
+    for what, obj in (("encoder", enc), ("decoder", dec)):
+        if range_law_of(obj) is None:
+            return (f"strategy {name!r}: its {what} {type(obj).__name__} declares no range_law "
+                    "(the origin template's engines call range_law(case, first_sync, "
+                    "first_lost, E, *law_constants(p, q)))")
+        try:
+            counts.append(constant_tables(obj, obj.system.n_modes).shape[2])
+        except ValueError as err:
+            return f"strategy {name!r}: {err}"
+    return ""
 
 
 def reference_only(name: str) -> str:

@@ -149,11 +149,39 @@ class StepInfo:
     n: int = 0  # Case 8: periods since the switch's period
 
 
+def range_law_of(obj: Any) -> Any:
+    """The ``range_law`` an encoder's or decoder's class declares (a plain function, unwrapped
+    from a ``staticmethod``), or ``None``."""
+    cls = type(obj)
+    fn = _RANGE_LAWS.get(cls, _MISSING)
+    if fn is _MISSING:
+        fn = None
+        for c in cls.__mro__:
+            if "range_law" in vars(c):
+                v = vars(c)["range_law"]
+                fn = v.__func__ if isinstance(v, staticmethod) else v
+                break
+        _RANGE_LAWS[cls] = fn
+    return fn
+
+
+_MISSING = object()
+_RANGE_LAWS: dict[type, Any] = {}
+
+
 class OriginEncoder:
-    """Base encoder with the origin as its centre. Subclasses give ``law(info) -> (E if packet
-    k+1 is delivered, E if it is lost)``."""
+    """Base encoder with the origin as its centre. A subclass declares its range law: the
+    class attribute ``range_law``, an :func:`~swq_gym.elementwise.law`
+    ``range_law(case, first_sync, first_lost, E, *constants) -> (E if packet k+1 is delivered,
+    E if it is lost)`` for the encoder's case of period ``k`` (1, 2, 3 for 3/4, 5 for 5/6, 7 for
+    7/8), and ``law_constants(p, q)``, the constants it takes for the plant mode ``p`` after the
+    period and the controller mode ``q``. :meth:`law` calls the one on the other; the batched
+    engine calls the same law on arrays over rows and the compiled engine compiles it
+    (:mod:`swq_gym.engines.law_slots`)."""
 
     range_floor = 0.0
+    #: the encoder's range law (an ``@law`` function; set by the subclass)
+    range_law: Any = None
 
     def __init__(self, system: SwitchedSystem, N: int, E0: float) -> None:
         self.system, self.N = system, N
@@ -204,8 +232,17 @@ class OriginEncoder:
         self.fresh = fresh_after(ack, case)
         return info
 
+    def law_constants(self, p: int, q: int) -> tuple[float, ...]:
+        """The constants :attr:`range_law` takes after a period ending in plant mode ``p``
+        with controller mode ``q``."""
+        raise NotImplementedError(f"{type(self).__name__} declares no law_constants")
+
     def law(self, info: StepInfo) -> tuple[float, float]:
-        raise NotImplementedError
+        """``(E if packet k+1 is delivered, E if it is lost)``: :attr:`range_law` on
+        :meth:`law_constants` of ``(info.p, info.q)``."""
+        return cast(tuple[float, float], range_law_of(self)(
+            info.case, info.first_sync, info.first_lost, self.range,
+            *self.law_constants(info.p, info.q)))
 
     def advance(self, facts: PeriodFacts) -> None:
         info = self.classify(facts)
@@ -218,13 +255,17 @@ class OriginEncoder:
 
 
 class OriginDecoder:
-    """Base lazy decoder with the origin as its centre. Subclasses give ``law(info)`` and
-    ``case8_factors``: the ``(first, step)`` factors of :func:`case8_range`, each (m, m) over
-    ``[p, q]``."""
+    """Base lazy decoder with the origin as its centre. A subclass declares, as
+    :class:`OriginEncoder` does, ``range_law(case, first_sync, first_lost, E, *constants) ->
+    E`` for the decoder's Cases 1, 2, 3 and 6 and ``law_constants(p, q)``, and
+    ``case8_factors``: the ``(first, step)`` factors of :func:`case8_range` (Case 8, rebuilt
+    from the history), each (m, m) over ``[p, q]``."""
 
     case8_factors: tuple[FloatArray, FloatArray]
 
     range_floor = 0.0
+    #: the decoder's range law (an ``@law`` function; set by the subclass)
+    range_law: Any = None
 
     def __init__(self, system: SwitchedSystem, N: int, E0: float) -> None:
         self.system, self.N = system, N
@@ -270,117 +311,48 @@ class OriginDecoder:
         self.k = k_prev + 1
         self.history.append(self.range)
 
+    def law_constants(self, p: int, q: int) -> tuple[float, ...]:
+        """The constants :attr:`range_law` takes for the plant mode ``p`` after the period and
+        the controller mode ``q``."""
+        raise NotImplementedError(f"{type(self).__name__} declares no law_constants")
+
     def law(self, info: StepInfo) -> float:
-        raise NotImplementedError
+        """The range after period ``info.k``: Case 8 :func:`case8_range` of
+        ``case8_factors[p, q]`` from the history (each step floored as the encoder's ranges),
+        the other cases :attr:`range_law` on :meth:`law_constants` of ``(info.p, info.q)``."""
+        if info.case == 8:
+            first, step = self.case8_factors
+            return float(case8_range(self.history[info.k - info.n], first[info.p, info.q],
+                                     step[info.p, info.q], info.n, self.range_floor))
+        return float(range_law_of(self)(info.case, info.first_sync, info.first_lost,
+                                        self.range, *self.law_constants(info.p, info.q)))
 
 
-# ------------------------------------------------------------ the origin template's law tables
-#: Where the batched and compiled engines read an origin-centred strategy's laws: at these
-#: ranges, besides ``E = 1`` (the multiplier), each law must give ``multiplier * E`` bit for
-#: bit (:func:`law_tables`).
-PROBE_RANGES = (0.375, 3.0, 1.0e6)
-#: The encoder's cases (3 for 3/4, 5 for 5/6, 7 for 7/8) and the decoder's (8 is rebuilt by
-#: ``case8_factors``, :func:`case8_range`), as :func:`encoder_case` and :func:`decoder_case`
-#: give them.
-ENCODER_CASES = (1, 2, 3, 5, 7)
-DECODER_CASES = (1, 2, 3, 6)
+# ------------------------------------------------------------ the constants the engines hand over
+#: The most constants a range law may take per mode pair on the compiled engine (its law slots
+#: pass them as scalars: :mod:`swq_gym.engines.law_slots`).
+MAX_LAW_CONSTANTS = 12
 
 
-class NotOnTemplate(ValueError):
-    """An origin-centred encoder or decoder whose laws the batched and compiled engines cannot
-    run (:func:`law_tables`); the message names the law, the case and the values."""
-
-
-def law_tables(enc: OriginEncoder, dec: OriginDecoder, m: int
-               ) -> tuple[FloatArray, FloatArray]:
-    """The multipliers of an origin-centred strategy's laws: ``enc.law`` and ``dec.law``
-    (Strategy 2: (equ_Eke_origin), (equ_Ekd_origin); Strategy 3: (equ_Eke_zero),
-    (equ_Ekd_zero); a plug-in's own, on :class:`OriginEncoder` / :class:`OriginDecoder`) read
-    off with ``E = 1``, as ``enc_tab[delivered / lost, case, first_sync, first_lost, p, q]``
-    and ``dec_tab[case, first_sync, first_lost, p, q]``. The engines compute
-    ``multiplier * E``, so each law is checked to give exactly that at :data:`PROBE_RANGES`,
-    and the decoder's Case 8 to be :func:`case8_range` of its ``case8_factors``; otherwise a
-    :class:`NotOnTemplate` names the law, the case and the two values. The objects' ranges
-    and histories are left changed (call it on a prototype)."""
-    enc_tab = np.ones((2, 9, 2, 2, m, m))
-    dec_tab = np.ones((9, 2, 2, m, m))
-    e_floor, d_floor = enc.range_floor, dec.range_floor
-    enc.range_floor = dec.range_floor = 0.0
-    try:
-        for fs in (0, 1):
-            for fl in (0, 1):
-                for p in range(m):
-                    for q in range(m):
-                        for case in ENCODER_CASES:
-                            info = StepInfo(0, case, p, q, bool(fs), bool(fl))
-                            enc.range = 1.0
-                            g = _called(enc, info)
-                            enc_tab[:, case, fs, fl, p, q] = g
-                            for E in PROBE_RANGES:
-                                enc.range = E
-                                got = _called(enc, info)
-                                if got != (g[0] * E, g[1] * E):
-                                    raise NotOnTemplate(
-                                        f"{type(enc).__name__}.law is not multiplier * E in "
-                                        f"Case {case} (p={p}, q={q}, first_sync={bool(fs)}, "
-                                        f"first_lost={bool(fl)}): at E = {E:g} it gives "
-                                        f"{got}, the multipliers at E = 1 times E give "
-                                        f"{(g[0] * E, g[1] * E)}")
-                        for case in DECODER_CASES:
-                            info = StepInfo(0, case, p, q, bool(fs), bool(fl))
-                            dec.range = 1.0
-                            gd = _called(dec, info)[0]
-                            dec_tab[case, fs, fl, p, q] = gd
-                            for E in PROBE_RANGES:
-                                dec.range = E
-                                got_d = _called(dec, info)[0]
-                                if got_d != gd * E:
-                                    raise NotOnTemplate(
-                                        f"{type(dec).__name__}.law is not multiplier * E in "
-                                        f"Case {case} (p={p}, q={q}, first_sync={bool(fs)}, "
-                                        f"first_lost={bool(fl)}): at E = {E:g} it gives "
-                                        f"{got_d}, the multiplier at E = 1 times E gives "
-                                        f"{gd * E}")
-        _check_case8(dec, m)
-    finally:
-        enc.range_floor, dec.range_floor = e_floor, d_floor
-    return enc_tab, dec_tab
-
-
-def _called(side: Any, info: StepInfo) -> tuple[float, ...]:
-    """``side.law(info)`` as floats (a tuple: the encoder's two values, the decoder's one), or
-    a :class:`NotOnTemplate` naming the case and the exception the law raised."""
-    try:
-        v = side.law(info)
-        return tuple(float(a) for a in v) if isinstance(v, (tuple, list)) else (float(v),)
-    except Exception as err:  # a law the engines cannot read off
-        raise NotOnTemplate(f"{type(side).__name__}.law raised {type(err).__name__}: {err} in "
-                            f"Case {info.case} (p={info.p}, q={info.q}, first_sync="
-                            f"{info.first_sync}, first_lost={info.first_lost}, n={info.n})"
-                            ) from err
-
-
-def _check_case8(dec: OriginDecoder, m: int) -> None:
-    """The decoder's Case 8 law is :func:`case8_range` of its ``case8_factors`` (the engines
-    rebuild Case 8 from their ring of ranges with those factors)."""
-    first, step = cast(Any, getattr(dec, "case8_factors", (None, None)))
-    if np.shape(first) != (m, m) or np.shape(step) != (m, m):
-        raise NotOnTemplate(f"{type(dec).__name__}.case8_factors must be two (n_modes, n_modes) "
-                            f"arrays (the (first, step) factors of origin.case8_range), got "
-                            f"shapes {np.shape(first)} and {np.shape(step)}")
-    hist = [0.5, 2.0, 7.0, 1.0e3]
+def constant_tables(side: Any, m: int) -> FloatArray:
+    """``side.law_constants(p, q)`` for every mode pair, as an (m, m, K) table (what the batched
+    engine gathers per row and the compiled engine passes to the compiled law), or a
+    ``ValueError`` naming the class and the pair (not the same count of finite numbers
+    everywhere)."""
+    rows: list[list[tuple[float, ...]]] = []
     for p in range(m):
+        rows.append([])
         for q in range(m):
-            if p == q:
-                continue
-            for n in (0, 1, 3):
-                k = len(hist) - 1
-                dec.history = list(hist)
-                info = StepInfo(k, 8, p, q, False, False, n)
-                got = _called(dec, info)[0]
-                want = float(case8_range(hist[k - n], first[p, q], step[p, q], n, 0.0))
-                if got != want:
-                    raise NotOnTemplate(
-                        f"{type(dec).__name__}.law in Case 8 (p={p}, q={q}, n={n}) gives {got}, "
-                        f"case8_range of its case8_factors gives {want}: the engines rebuild "
-                        "Case 8 with those factors")
+            try:
+                c = tuple(float(v) for v in side.law_constants(p, q))
+            except Exception as err:
+                raise ValueError(f"{type(side).__name__}.law_constants({p}, {q}) raised "
+                                 f"{type(err).__name__}: {err}") from err
+            if rows[0] and len(c) != len(rows[0][0]):
+                raise ValueError(f"{type(side).__name__}.law_constants({p}, {q}) gives "
+                                 f"{len(c)} constants, law_constants(0, 0) {len(rows[0][0])}")
+            if not all(np.isfinite(c)):
+                raise ValueError(f"{type(side).__name__}.law_constants({p}, {q}) is not "
+                                 f"finite: {c}")
+            rows[-1].append(c)
+    return np.array(rows, dtype=np.float64).reshape(m, m, len(rows[0][0]))

@@ -23,6 +23,7 @@ import importlib.metadata
 import importlib.util
 import os
 import sys
+import zlib
 from collections.abc import Iterable
 from pathlib import Path
 from types import ModuleType
@@ -66,7 +67,9 @@ def load(ref: str, origin: str = "") -> ModuleType:
             path = Path(key)
             if not path.is_file():
                 raise PluginError(f"{where}: no such file {path}")
-            name = f"swq_gym_plugin_{path.stem}_{abs(hash(key)) % 10**8}"
+            # a name stable across processes (str hashes are salted per process), so that
+            # the plug-in's objects pickled in one process load in another
+            name = f"swq_gym_plugin_{path.stem}_{zlib.crc32(key.encode()):08x}"
             spec = importlib.util.spec_from_file_location(name, path)
             if spec is None or spec.loader is None:
                 raise PluginError(f"{where}: {path} is not a Python module")

@@ -38,7 +38,7 @@ from ..flows import cal_A
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
 from .decay import Decay, decay_constants
-from .origin import OriginDecoder, OriginEncoder, StepInfo, case8_range
+from .origin import OriginDecoder, OriginEncoder
 from .s1 import _max_over_tbar, _norm
 
 
@@ -169,6 +169,37 @@ def run_premise(run: Elementwise, n_max: int) -> Elementwise:
     return run <= n_max
 
 
+@law
+def s2_encoder_ranges(case: Elementwise, first_sync: Elementwise, first_lost: Elementwise,
+                      E: Elementwise, L1: Elementwise, L2: Elementwise, L3: Elementwise,
+                      L4: Elementwise, L5: Elementwise, L6: Elementwise
+                      ) -> tuple[Elementwise, Elementwise]:
+    """Lemma ``lemma4``, (equ_Eke_origin): ``(E^e_{k+1} if packet k+1 is delivered, if it is
+    lost)`` after period ``k`` of the encoder's ``case``: Case 1-a ``Lambda^1_p E`` / 1-b
+    ``Lambda^2_p E``, Case 2 ``Lambda^3_p E``, Cases 3 / 4 ``Lambda^4_pq E`` / ``Lambda^5_pq
+    E``, Cases 5, 6 ``Lambda^5_pq E``, Cases 7, 8 ``Lambda^6_pq E``. Strategy 2 does not split
+    Case 2 (``first_lost`` is not read)."""
+    g1 = select(first_sync, L1, L2)
+    if_delivered = select(case == 1, g1, select(case == 2, L3, select(
+        case == 3, L4, select(case == 5, L5, L6))))
+    if_lost = select(case == 1, g1, select(case == 2, L3, select(
+        (case == 3) | (case == 5), L5, L6)))
+    return if_delivered * E, if_lost * E
+
+
+@law
+def s2_decoder_range(case: Elementwise, first_sync: Elementwise, first_lost: Elementwise,
+                     E: Elementwise, L1: Elementwise, L2: Elementwise, L3: Elementwise,
+                     L4: Elementwise, L5: Elementwise) -> Elementwise:
+    """Lemma ``lemma4``, (equ_Ekd_origin): the lazy decoder's range after period ``k`` of its
+    ``case`` (1, 2, 3, 6; Case 8 is :func:`~swq_gym.strategies.origin.case8_range`): Case 1-a
+    ``Lambda^1_q E`` / 1-b ``Lambda^2_q E``, Case 2 ``Lambda^3_q E``, Case 3 ``Lambda^4_pq E``,
+    Case 6 ``Lambda^5_pq E``."""
+    g = select(case == 1, select(first_sync, L1, L2), select(case == 2, L3, select(
+        case == 3, L4, L5)))
+    return g * E
+
+
 class S2Encoder(OriginEncoder):
     """Lemma 4's encoder (equ_Eke_origin)."""
 
@@ -183,21 +214,13 @@ class S2Encoder(OriginEncoder):
         if not run_premise(self.run, self.c.n_max):
             self.premise_ok = False  # Assumption "Maximum DoS attack interval" broken
 
-    def law(self, info: StepInfo) -> tuple[float, float]:
-        c, E, p, q = self.c, self.range, info.p, info.q
-        if info.case == 1:
-            v = (c.L1[p] if info.first_sync else c.L2[p]) * E
-            return v, v
-        if info.case == 2:
-            v = c.L3[p] * E
-            return v, v
-        if info.case == 3:  # Case 3 if packet k+1 arrives, Case 4 if not
-            return c.L4[p, q] * E, c.L5[p, q] * E
-        if info.case == 5:  # Cases 5, 6
-            v = c.L5[p, q] * E
-            return v, v
-        v = c.L6[p, q] * E  # Cases 7, 8
-        return v, v
+    range_law = staticmethod(s2_encoder_ranges)
+
+    def law_constants(self, p: int, q: int) -> tuple[float, ...]:
+        """Table ``table5``'s ``(Lambda^1_p, Lambda^2_p, Lambda^3_p, Lambda^4_pq, Lambda^5_pq,
+        Lambda^6_pq)`` for :func:`s2_encoder_ranges`."""
+        c = self.c
+        return c.L1[p], c.L2[p], c.L3[p], c.L4[p, q], c.L5[p, q], c.L6[p, q]
 
 
 class S2Decoder(OriginDecoder):
@@ -209,17 +232,10 @@ class S2Decoder(OriginDecoder):
         #: Case 8's factors (equ_Ekd_origin): Lambda^5_pq, then Lambda^6_pq per period
         self.case8_factors = (consts.L5, consts.L6)
 
-    def law(self, info: StepInfo) -> float:
-        c, E, p, q = self.c, self.range, info.p, info.q
-        if info.case == 1:
-            return float((c.L1[q] if info.first_sync else c.L2[q]) * E)
-        if info.case == 2:
-            return float(c.L3[q] * E)
-        if info.case == 3:
-            return float(c.L4[p, q] * E)
-        if info.case == 6:
-            return float(c.L5[p, q] * E)
-        # Case 8: Lambda^5 (Lambda^6)^n E_{k-n} (each step floored as the encoder's ranges)
-        first, step = self.case8_factors
-        return float(case8_range(self.history[info.k - info.n], first[p, q], step[p, q], info.n,
-                                 self.range_floor))
+    range_law = staticmethod(s2_decoder_range)
+
+    def law_constants(self, p: int, q: int) -> tuple[float, ...]:
+        """``(Lambda^1_q, Lambda^2_q, Lambda^3_q, Lambda^4_pq, Lambda^5_pq)`` for
+        :func:`s2_decoder_range` (Cases 1 and 2 run in the controller's mode ``q``)."""
+        c = self.c
+        return c.L1[q], c.L2[q], c.L3[q], c.L4[p, q], c.L5[p, q]

@@ -27,11 +27,12 @@ import numpy as np
 from .. import matrices as mx
 from .._cache import per_system
 from .._types import FloatArray
+from ..elementwise import Elementwise, law, select
 from ..errors import check_choice
 from ..model import SwitchedSystem
 from ..quantizer import check_levels
 from .decay import Decay, decay_constants
-from .origin import OriginDecoder, OriginEncoder, StepInfo, case8_range
+from .origin import OriginDecoder, OriginEncoder
 from .s1 import GRID_POINTS, _max_over_tbar, _norm
 
 
@@ -148,6 +149,35 @@ def s3_constants(system: SwitchedSystem, N: int, constants: str | Decay = "compu
                        U_hat * xi_t[:, None], opts)
 
 
+@law
+def s3_encoder_ranges(case: Elementwise, first_sync: Elementwise, first_lost: Elementwise,
+                      E: Elementwise, U1: Elementwise, U2: Elementwise, lost_first: Elementwise,
+                      eta: Elementwise, U3: Elementwise, U4: Elementwise,
+                      switch_lost: Elementwise) -> tuple[Elementwise, Elementwise]:
+    """Lemma ``lemma5``, (equ_Eke_zero): ``(E^e_{k+1} if packet k+1 is delivered, if it is
+    lost)`` after period ``k`` of the encoder's ``case``: Case 1-a ``Upsilon^1_p E`` / 1-b
+    ``Upsilon^2_p E``, Case 2-a ``xi-hat_p eta-hat_p E`` / 2-b ``eta-hat_p E``, Cases 3 / 4
+    ``Upsilon^3_pq E`` / ``Upsilon-hat_pq xi-tilde_p E``, Cases 6 / 5 ``Upsilon^4_pq E`` /
+    ``Upsilon-hat_pq xi-tilde_p E``, Cases 7, 8 ``eta-hat_p E``."""
+    g12 = select(case == 1, select(first_sync, U1, U2), select(first_lost, lost_first, eta))
+    if_delivered = select(case <= 2, g12, select(case == 3, U3, select(case == 5, U4, eta)))
+    if_lost = select(case <= 2, g12, select((case == 3) | (case == 5), switch_lost, eta))
+    return if_delivered * E, if_lost * E
+
+
+@law
+def s3_decoder_range(case: Elementwise, first_sync: Elementwise, first_lost: Elementwise,
+                     E: Elementwise, U1: Elementwise, U2: Elementwise, lost_first: Elementwise,
+                     eta: Elementwise, U3: Elementwise, U4: Elementwise) -> Elementwise:
+    """Lemma ``lemma5``, (equ_Ekd_zero): the lazy decoder's range after period ``k`` of its
+    ``case`` (1, 2, 3, 6; Case 8 is :func:`~swq_gym.strategies.origin.case8_range`): Case 1-a
+    ``Upsilon^1_q E`` / 1-b ``Upsilon^2_q E``, Case 2-a ``xi-hat_q eta-hat_q E`` / 2-b
+    ``eta-hat_q E``, Case 3 ``Upsilon^3_pq E``, Case 6 ``Upsilon^4_pq E``."""
+    g = select(case == 1, select(first_sync, U1, U2), select(case == 2, select(
+        first_lost, lost_first, eta), select(case == 3, U3, U4)))
+    return g * E
+
+
 class S3Encoder(OriginEncoder):
     """Lemma 5's encoder (equ_Eke_zero)."""
 
@@ -155,20 +185,15 @@ class S3Encoder(OriginEncoder):
         super().__init__(system, consts.N, E0)
         self.c = consts
 
-    def law(self, info: StepInfo) -> tuple[float, float]:
-        c, E, p, q = self.c, self.range, info.p, info.q
-        if info.case == 1:  # Cases 1-a / 1-b
-            v = (c.U1[p] if info.first_sync else c.U2[p]) * E
-            return v, v
-        if info.case == 2:  # Case 2-a: xihat etahat; Case 2-b: etahat
-            v = (c.lost_first[p] if info.first_lost else c.decay.eta_hat[p]) * E
-            return v, v
-        if info.case == 3:  # Case 3 if packet k+1 arrives, Case 4 if not
-            return c.U3[p, q] * E, c.switch_lost[p, q] * E
-        if info.case == 5:  # Case 6 if packet k+1 arrives, Case 5 if not
-            return c.U4[p, q] * E, c.switch_lost[p, q] * E
-        v = c.decay.eta_hat[p] * E  # Cases 7, 8
-        return v, v
+    range_law = staticmethod(s3_encoder_ranges)
+
+    def law_constants(self, p: int, q: int) -> tuple[float, ...]:
+        """Table ``table122``'s ``(Upsilon^1_p, Upsilon^2_p, xi-hat_p eta-hat_p, eta-hat_p,
+        Upsilon^3_pq, Upsilon^4_pq, Upsilon-hat_pq xi-tilde_p)`` for
+        :func:`s3_encoder_ranges`."""
+        c = self.c
+        return (c.U1[p], c.U2[p], c.lost_first[p], c.decay.eta_hat[p], c.U3[p, q], c.U4[p, q],
+                c.switch_lost[p, q])
 
 
 class S3Decoder(OriginDecoder):
@@ -182,18 +207,11 @@ class S3Decoder(OriginDecoder):
         self.case8_factors = (consts.switch_lost, np.ascontiguousarray(np.broadcast_to(
             np.asarray(consts.decay.eta_hat, dtype=np.float64)[:, None], (m, m))))
 
-    def law(self, info: StepInfo) -> float:
-        c, E, p, q = self.c, self.range, info.p, info.q
-        if info.case == 1:
-            return float((c.U1[q] if info.first_sync else c.U2[q]) * E)
-        if info.case == 2:
-            return float((c.lost_first[q] if info.first_lost else c.decay.eta_hat[q]) * E)
-        if info.case == 3:
-            return float(c.U3[p, q] * E)
-        if info.case == 6:
-            return float(c.U4[p, q] * E)
-        # Case 8: Upsilon-hat_pq xi-tilde_p etahat_p^n E^d_{k-n}, in the encoder's order (each
-        # step floored as the encoder's ranges)
-        first, step = self.case8_factors
-        return float(case8_range(self.history[info.k - info.n], first[p, q], step[p, q], info.n,
-                                 self.range_floor))
+    range_law = staticmethod(s3_decoder_range)
+
+    def law_constants(self, p: int, q: int) -> tuple[float, ...]:
+        """``(Upsilon^1_q, Upsilon^2_q, xi-hat_q eta-hat_q, eta-hat_q, Upsilon^3_pq,
+        Upsilon^4_pq)`` for :func:`s3_decoder_range` (Cases 1 and 2 run in the controller's
+        mode ``q``)."""
+        c = self.c
+        return (c.U1[q], c.U2[q], c.lost_first[q], c.decay.eta_hat[q], c.U3[p, q], c.U4[p, q])
