@@ -126,7 +126,7 @@ KERNEL_SOURCES = SourceSet([
     # the kernels, by what they hold (engines/kernels.py gathers their names)
     _PACKAGE / "engines" / "kernels.py", _PACKAGE / "engines" / "layout.py",
     _PACKAGE / "engines" / "kernel_flows.py", _PACKAGE / "engines" / "periods.py",
-    _PACKAGE / "engines" / "env_steps.py",
+    _PACKAGE / "engines" / "env_steps.py", _PACKAGE / "engines" / "slot_call.py",
     _PACKAGE / "features.py", _PACKAGE / "rules.py",
     _PACKAGE / "budget_laws.py",
     # the laws the kernels compile (written once, also run by the reference and batched engines)

@@ -57,7 +57,7 @@ STRATEGY_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables,
                    kn.KIND_S4_ET: kn.s4_tables}
 
 
-def strategy_slots(kind: int, proto: BatchLoop) -> tuple[Any, Any, Any]:
+def strategy_slots(kind: int, proto: BatchLoop) -> Any:
     """The range-law slots the period code calls (:mod:`.law_slots`): an origin-centred
     strategy's own laws (S2, S3 or a plug-in on their template), compiled; none for the
     others."""
@@ -248,7 +248,7 @@ class CompiledRows(PeriodStep):
             lo, hi = self._ranges[r]
             kn.engine_step(self.F, self.AUX, self.I, self.HIST, lost, mode, at, nins, offs,
                            modes, self.mats, self.gam, self.fpar, self.ipar, self.GT, self.FT,
-                           self.OFFSET, self.S[t], on, lo, hi, *self.laws)
+                           self.OFFSET, self.S[t], on, lo, hi, self.laws.addresses)
 
         with compile_notice("CompiledRows"):
             if self.threads == 1:

@@ -10,7 +10,6 @@ in; the rows' columns are :mod:`.layout`'s."""
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
@@ -307,11 +306,10 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
               EV_KEY: np.ndarray, EV_MODE: np.ndarray, EV_OFFSET: FloatArray, LOST: np.ndarray, mats: FloatArray,
               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
               FT: FloatArray, act: np.ndarray, outf: FloatArray, outb: np.ndarray,
-              S: FloatArray, law_del: Any, law_lost: Any,
-              law_dec: Any) -> None:  # pragma: no cover
+              S: FloatArray, laws: np.ndarray) -> None:  # pragma: no cover
     """One active row: budget, period, what it reports (the observation follows in
     :func:`_attacker_step`'s second loop); ``law_*``: the range-law slots
-    (:func:`~.periods.period_row`)."""
+    (their addresses, :func:`~.periods.period_row`)."""
     n = ipar[IP_N]
     base = env_base(n)
     tau = fpar[F_TAU]
@@ -346,7 +344,7 @@ def _step_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     mode_end = EV_MODE[i, p + nins - 1] if nins > 0 else mode
     xn = period_row(i, F, AUX, I, HIST, jam, np.int64(mode), I[i, AT] == 1, np.int64(nins),
                     np.int64(mode_end), EV_OFFSET, EV_MODE, np.int64(p), mats, gam, fpar, ipar,
-                    GT, FT, S, law_del, law_lost, law_dec)
+                    GT, FT, S, laws)
     # --- the plan moves to t_{k+1} (ModePlan.advance): the switches inside, then one exactly
     # at t_{k+1}
     if nins > 0:
@@ -431,8 +429,7 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
                    ipar: np.ndarray, GT: FloatArray, FT: FloatArray, act: np.ndarray,
                    active: np.ndarray, outf: FloatArray, outb: np.ndarray,
                    obs: np.ndarray, S: FloatArray, lo: int, hi: int,
-                   check: bool, law_del: Any, law_lost: Any,
-                   law_dec: Any) -> int:  # pragma: no cover - compiled
+                   check: bool, laws: np.ndarray) -> int:  # pragma: no cover - compiled
     """One env step of the rows ``[lo, hi)`` (see the module docstring), reported term-major
     (one contiguous row per quantity): ``outf`` (7, B) the reward, its five terms and
     ``||x(t_{k+1})||``; ``outb`` (3, B) bool: terminated, jam blocked, jam applied (rows not
@@ -458,7 +455,7 @@ def _attacker_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
             outb[0, i] = outb[1, i] = outb[2, i] = False
         else:
             _step_row(i, F, AUX, I, HIST, EV_KEY, EV_MODE, EV_OFFSET, LOST, mats, gam, fpar, ipar, GT, FT, act,
-                      outf, outb, S, law_del, law_lost, law_dec)
+                      outf, outb, S, laws)
     for i in range(lo, hi):  # the observations, in a loop of their own (smaller code, faster)
         _observe_row(i, F, I, fpar, ipar, obs)
         for a in range(obs.shape[1]):  # a safety net: features are clipped to finite bounds
@@ -595,8 +592,7 @@ def _defender_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
                    DF: FloatArray, DI: np.ndarray, MODE: np.ndarray, U: FloatArray,
                    dpar: FloatArray, dipar: np.ndarray, dact: np.ndarray, active: np.ndarray,
                    dout: FloatArray, doutb: np.ndarray, dobs: np.ndarray, lo: int, hi: int,
-                   check: bool, law_del: Any, law_lost: Any,
-                   law_dec: Any) -> int:  # pragma: no cover - compiled
+                   check: bool, laws: np.ndarray) -> int:  # pragma: no cover - compiled
     """One defender env step of rows ``[lo, hi)`` and their twins (``B + i``; ``B`` =
     ``DI.shape[0]``; twins only with ``dipar[DI_TWINNED]``), as
     :meth:`swq_gym.envs.rows.DefenderRows.step`:
@@ -649,12 +645,12 @@ def _defender_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
     for i in range(lo, hi):  # the periods: the rows, then their running twins
         if active[i] == 1:
             _step_row(i, F, AUX, I, HIST, EV_KEY, EV_MODE, EV_OFFSET, LOST, mats, gam, fpar,
-                      ipar, GT, FT, act, outf, outb, S, law_del, law_lost, law_dec)
+                      ipar, GT, FT, act, outf, outb, S, laws)
     if twinned:
         for i in range(lo, hi):
             if active[i] == 1 and DI[i, D_TWIN_RAN] == 1:
                 _step_row(B + i, F, AUX, I, HIST, EV_KEY, EV_MODE, EV_OFFSET, LOST, mats, gam,
-                          fpar, ipar, GT, FT, act, outf, outb, S, law_del, law_lost, law_dec)
+                          fpar, ipar, GT, FT, act, outf, outb, S, laws)
     rw = dipar[DI_REWARD]
     for i in range(lo, hi):  # the records, the reward, the observation
         if active[i] == 0:

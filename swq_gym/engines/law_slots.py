@@ -6,14 +6,15 @@ An origin-centred strategy (Strategies 2, 3 and a plug-in on their template) dec
 laws as ``@law`` functions of numbers on its encoder and decoder classes (``range_law``,
 :class:`~swq_gym.strategies.origin.OriginEncoder`) and their constants per mode pair
 (``law_constants(p, q)``). :func:`origin_slots` compiles each law once per process into a C
-callback of one signature, :data:`SLOT`: ``(case, first_sync, first_lost, E, c_0, ...,
-c_{K-1}) -> float64`` with :data:`~swq_gym.strategies.origin.MAX_LAW_CONSTANTS` constants (the
+callback of one signature, ``(case, first_sync, first_lost, E, c_0, ..., c_{K-1}) ->
+float64`` (three int64, then float64s) with :data:`~swq_gym.strategies.origin.MAX_LAW_CONSTANTS` constants (the
 unused ones 0). The encoder's law gives two slots (the range if packet ``k + 1`` is delivered,
 and if it is lost), the decoder's one. :func:`~swq_gym.engines.periods.origin_period` calls the
-slots it is handed; because every slot has the same numba type (a first-class function type),
-the period code and the steps around it are compiled once, cached on disk, for the built-in
-strategies and any plug-in alike, and a new strategy costs only its own laws' compile (about
-0.2 s each). The built-in S2 and S3 laws go through the same door (no private path).
+slots it is handed, by their C addresses (:class:`Slots`, an int64 array; the call is
+:func:`~.slot_call.call_slot`): so the period code and the steps around it are compiled once,
+cached on disk, for the built-in strategies and any plug-in alike, and a new strategy costs only
+its own laws' compile (about 0.2 s each). The built-in S2 and S3 laws go through the same door (no private
+path).
 
 A law numba cannot compile is an :class:`~swq_gym.errors.EngineMismatch` naming it and numba's
 reason, so ``engine="auto"`` runs the reference engine and says why."""
@@ -28,8 +29,6 @@ from ..errors import EngineMismatch
 from ..strategies.origin import MAX_LAW_CONSTANTS, constant_tables, range_law_of
 
 _CACHE: dict[tuple[Any, int, int], Any] = {}
-#: the key of each slot :func:`compiled_law` made, by ``id`` (a slot pickles as its key)
-_KEYS: dict[int, tuple[Any, int, int]] = {}
 
 
 def _signature() -> Any:
@@ -41,7 +40,7 @@ def _signature() -> Any:
 
 def compiled_law(fn: Callable[..., Any], n_constants: int, index: int) -> Any:
     """``fn`` (an ``@law`` function ``(case, first_sync, first_lost, E, *constants)``) as a
-    :data:`SLOT` callback that passes its first ``n_constants`` constants; ``index`` 0 or 1
+    C callback of the slots' signature that passes its first ``n_constants`` constants; ``index`` 0 or 1
     takes that entry of the pair ``fn`` returns (an encoder's), -1 its one value (a
     decoder's). Compiled once per process and law; an :class:`EngineMismatch` names ``fn``
     and numba's reason when it does not compile."""
@@ -75,39 +74,34 @@ def compiled_law(fn: Callable[..., Any], n_constants: int, index: int) -> Any:
         raise EngineMismatch(f"range law {name} does not compile with numba "
                              f"({type(err).__name__}: {why.strip()})") from err
     _CACHE[key] = slot
-    _KEYS[id(slot)] = key
-    _pickle_slots()
     return slot
 
 
-def _reduce_slot(slot: Any) -> tuple[Any, tuple[Any, int, int]]:
-    """A slot pickles (and deep-copies) as the law it compiles: :func:`compiled_law` of its
-    key, compiled again in the process that loads it."""
-    import pickle
+class Slots:
+    """The three range-law slots the period code calls (the encoder's law if packet k+1 is
+    delivered, if it is lost, the decoder's), and :attr:`addresses`, the int64 array of their
+    C addresses that the kernels take (typing an array is fast, a callback object is not:
+    :mod:`.slot_call`). Pickles as its laws, compiled again where it is loaded (an address
+    is only valid in its own process)."""
 
-    key = _KEYS.get(id(slot))
-    if key is None:
-        raise pickle.PicklingError(f"{slot!r} is not a law slot of swq_gym.engines.law_slots")
-    return compiled_law, key
+    def __init__(self, keys: tuple[tuple[Any, int, int], ...]) -> None:
+        import numpy as np
 
+        self.keys = keys
+        self.slots = tuple(compiled_law(*k) for k in keys)
+        self.addresses = np.array([sl.address for sl in self.slots], dtype=np.int64)
 
-def _pickle_slots() -> None:
-    import copyreg
-
-    from numba.core.ccallback import CFunc
-
-    if copyreg.dispatch_table.get(CFunc) is not _reduce_slot:
-        copyreg.pickle(CFunc, _reduce_slot)
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        return Slots, (self.keys,)
 
 
 def origin_slots(enc_law: Callable[..., Any], dec_law: Callable[..., Any], n_enc: int,
-                 n_dec: int) -> tuple[Any, Any, Any]:
-    """The three slots of an origin-centred strategy: its encoder's range law (if delivered,
-    if lost) and its decoder's (``range_law`` of each side's class,
+                 n_dec: int) -> Slots:
+    """The slots of an origin-centred strategy: its encoder's range law (if delivered, if
+    lost) and its decoder's (``range_law`` of each side's class,
     :func:`~swq_gym.strategies.origin.range_law_of`), taking ``n_enc`` and ``n_dec``
     constants."""
-    return (compiled_law(enc_law, n_enc, 0), compiled_law(enc_law, n_enc, 1),
-            compiled_law(dec_law, n_dec, -1))
+    return Slots(((enc_law, n_enc, 0), (enc_law, n_enc, 1), (dec_law, n_dec, -1)))
 
 
 def family_mismatch(name: str, enc: Any, dec: Any) -> str:
@@ -139,7 +133,6 @@ def _zero(case: Any, first_sync: Any, first_lost: Any, E: Any) -> float:
     return 0.0
 
 
-def null_slots() -> tuple[Any, Any, Any]:
-    """Slots for the strategies whose period code calls no slot (S1, S4): one law giving 0."""
-    s = compiled_law(_zero, 0, -1)
-    return s, s, s
+def null_slots() -> Slots:
+    """Slots for the strategies whose period code calls none (S1, S4): one law giving 0."""
+    return Slots(((_zero, 0, -1),) * 3)

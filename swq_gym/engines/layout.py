@@ -134,6 +134,10 @@ G_ENC, G_DEC = 0, MAX_LAW_CONSTANTS
 G_CASE8_FIRST, G_CASE8_STEP = 2 * MAX_LAW_CONSTANTS, 2 * MAX_LAW_CONSTANTS + 1
 #: rows of the origin strategies' ``gam``
 N_ORIGIN_ROWS = 2 * MAX_LAW_CONSTANTS + 2
+#: entries of the kernels' ``laws`` array (the addresses of the range-law slots,
+#: :class:`~swq_gym.engines.law_slots.Slots`): the encoder's law if packet k+1 is delivered, if
+#: it is lost, the decoder's
+SLOT_DELIVERED, SLOT_LOST, SLOT_DEC = 0, 1, 2
 
 
 # ---- S4's constants (periods.s4_period) and rings

@@ -171,6 +171,9 @@ from .layout import (
     PERIOD,
     PREMISE,
     SAT,
+    SLOT_DEC,
+    SLOT_DELIVERED,
+    SLOT_LOST,
     STOP,
     STOP_DIVERGED,
     STOP_HISTORY,
@@ -182,6 +185,7 @@ from .layout import (
     UNIFORM,
     column,
 )
+from .slot_call import call_slot
 
 compiled_forms()  # the laws above become callable from the kernels (before any compile)
 
@@ -482,12 +486,16 @@ def _origin_flows(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatA
 
 
 @kernel(inline=True)
-def _call_law(slot: Any, case: int, first_sync: bool, first_lost: bool, E: float,
-              gam: FloatArray, r: int, p: int, q: int) -> float:  # pragma: no cover - compiled
-    """A law slot (:mod:`.law_slots`) of period ``case`` at range ``E``, with the constants of
-    the mode pair ``(p, q)`` from rows ``r, r + 1, ...`` of ``gam`` (:func:`origin_tables`)."""
-    return slot(case, 1 if first_sync else 0, 1 if first_lost else 0, E,
-                gam[r + 0, p, q], gam[r + 1, p, q], gam[r + 2, p, q], gam[r + 3, p, q], gam[r + 4, p, q], gam[r + 5, p, q], gam[r + 6, p, q], gam[r + 7, p, q], gam[r + 8, p, q], gam[r + 9, p, q], gam[r + 10, p, q], gam[r + 11, p, q])
+def _call_law(laws: np.ndarray, j: int, case: int, first_sync: bool, first_lost: bool,
+              E: float, gam: FloatArray, r: int, p: int,
+              q: int) -> float:  # pragma: no cover - compiled
+    """Law slot ``j`` (:mod:`.law_slots`; ``laws`` holds the slots' addresses) of period
+    ``case`` at range ``E``, with the constants of the mode pair ``(p, q)`` from rows ``r,
+    r + 1, ...`` of ``gam`` (:func:`origin_tables`)."""
+    return call_slot(laws[j], case, 1 if first_sync else 0, 1 if first_lost else 0, E,  # type: ignore[call-arg]
+                     gam[r, p, q], gam[r + 1, p, q], gam[r + 2, p, q], gam[r + 3, p, q],
+                     gam[r + 4, p, q], gam[r + 5, p, q], gam[r + 6, p, q], gam[r + 7, p, q],
+                     gam[r + 8, p, q], gam[r + 9, p, q], gam[r + 10, p, q], gam[r + 11, p, q])
 
 
 @kernel(inline=True)
@@ -495,8 +503,8 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
                   HIST: FloatArray, lost: bool, mode: int, at: bool, nins: int, mode_end: int,
                   EV_OFFSET: FloatArray, EV_MODE: np.ndarray, p: int, mats: FloatArray,
                   gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
-                  FT: FloatArray, S: FloatArray, law_del: Any, law_lost: Any,
-                  law_dec: Any) -> float:  # pragma: no cover - compiled
+                  FT: FloatArray, S: FloatArray,
+                  laws: np.ndarray) -> float:  # pragma: no cover - compiled
     """Row ``i``: one period of Strategy 2 (Lemma ``lemma4``: active, (equ_Eke_origin),
     (equ_Ekd_origin)) or Strategy 3 (Lemma ``lemma5``: passive ZOH, (equ_Eke_zero),
     (equ_Ekd_zero)), ``ipar[I_KIND]``; the arguments as :func:`s1_period`'s. The order of the
@@ -507,7 +515,7 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
 
     * the encoder quantizes ``x(t_k)`` itself (``x^{e*} = 0``, (equ_bound));
     * the lazy decoder learns from packet ``k`` which case period ``k - 1`` was and applies its
-      law: Cases 1, 2, 3, 6 by the decoder's range law (the slot ``law_dec``, :mod:`.law_slots`,
+      law: Cases 1, 2, 3, 6 by the decoder's range law (slot ``SLOT_DEC`` of ``laws``, :mod:`.law_slots`,
       on its constants of :func:`origin_tables`), Case 8
       rebuilt from the ring of its ranges (S2: ``Lambda^5 (Lambda^6)^n E_{k-n}``; S3:
       ``Upsilon-hat xi-tilde etahat^n E_{k-n}``); a rebuild reaching back ``H - 1`` periods
@@ -518,7 +526,7 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
       correction of ``OriginEncoder.acknowledge``); S2 counts the lost run (``n_max``);
     * the plant over the period (:func:`_flow_period`);
     * the encoder's case and range for ``t_{k+1}`` (the value if packet ``k + 1`` is delivered,
-      and the pending one if it is lost: the slots ``law_del`` and ``law_lost`` of the
+      and the pending one if it is lost: slots ``SLOT_DELIVERED`` and ``SLOT_LOST``, the
       encoder's range law).
     Returns ``||x(t_{k+1})||_inf``."""
     n, m, H = ipar[IP_N], ipar[IP_M], ipar[IP_H]
@@ -552,7 +560,7 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
         new_E = case8_range(HIST[ks % H, i, column(n, HIST_RANGE)], gam[G_CASE8_FIRST, pd, q],
                             gam[G_CASE8_STEP, pd, q], nn, 0.0)
     else:  # Cases 1, 2, 3, 6 (equ_Ekd_origin, equ_Ekd_zero)
-        new_E = _call_law(law_dec, case, I[i, DEC_FRESH] == 1, fl, E, gam, G_DEC, pd, q)
+        new_E = _call_law(laws, SLOT_DEC, case, I[i, DEC_FRESH] == 1, fl, E, gam, G_DEC, pd, q)
     dE = new_E if adv else E
     if adv:
         I[i, DEC_FRESH] = 1 if fresh_after(ack, case) else 0
@@ -603,8 +611,8 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
         I[i, PREMISE] = 0
     fl = first_lost(case, I[i, ENC_ACK_PREV] == 1, k)
     fs = I[i, ENC_FRESH] == 1
-    if_del = _call_law(law_del, case, fs, fl, eE, gam, G_ENC, mode_end, q)
-    if_lost = _call_law(law_lost, case, fs, fl, eE, gam, G_ENC, mode_end, q)
+    if_del = _call_law(laws, SLOT_DELIVERED, case, fs, fl, eE, gam, G_ENC, mode_end, q)
+    if_lost = _call_law(laws, SLOT_LOST, case, fs, fl, eE, gam, G_ENC, mode_end, q)
     I[i, SYNC_PREV] = 1 if sync_next else 0
     I[i, ENC_FRESH] = 1 if fresh_after(delivered, case) else 0
     I[i, CASE] = case
@@ -764,8 +772,8 @@ def period_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E
                HIST: FloatArray, lost: bool, mode: int, at: bool, nins: int, mode_end: int,
                EV_OFFSET: FloatArray, EV_MODE: np.ndarray, p: int, mats: FloatArray,
                gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
-               FT: FloatArray, S: FloatArray, law_del: Any, law_lost: Any,
-               law_dec: Any) -> float:  # pragma: no cover - compiled
+               FT: FloatArray, S: FloatArray,
+               laws: np.ndarray) -> float:  # pragma: no cover - compiled
     """Row ``i``'s period by its strategy's period code (``ipar[I_KIND]``): :func:`s1_period`,
     :func:`origin_period` or :func:`s4_period`. Written once for the env steps and the compiled
     engine, and compiled once (not inlined: each caller calls this one function)."""
@@ -777,7 +785,7 @@ def period_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E
         return s4_period(i, F, I, HIST, lost, mode, at, nins, EV_OFFSET, EV_MODE, p, mats,
                          gam, fpar, ipar, GT, FT, S)
     return origin_period(i, F, I, HIST, lost, mode, at, nins, mode_end, EV_OFFSET, EV_MODE, p,
-                         mats, gam, fpar, ipar, GT, FT, S, law_del, law_lost, law_dec)
+                         mats, gam, fpar, ipar, GT, FT, S, laws)
 
 
 def stop_message(code: int, k1: int, value: float, threshold: float, periods: int,
@@ -806,8 +814,8 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
                 nins: np.ndarray, INS_OFFSET: FloatArray, INS_MODE: np.ndarray,
                 mats: FloatArray, gam: FloatArray, fpar: FloatArray, ipar: np.ndarray,
                 GT: FloatArray, FT: FloatArray, OFFSET: FloatArray, S: FloatArray,
-                active: np.ndarray, lo: int, hi: int, law_del: Any, law_lost: Any,
-                law_dec: Any) -> int:  # pragma: no cover - compiled
+                active: np.ndarray, lo: int, hi: int,
+                laws: np.ndarray) -> int:  # pragma: no cover - compiled
     """Period ``[t_k, t_{k+1})`` of every row of ``[lo, hi)`` that has not stopped (the rows of
     :func:`attacker_step`'s layout, without its env columns): packet ``k`` jammed if
     ``lost[i]``, plant mode ``mode[i]`` = sigma(t_k), a switch exactly at ``t_k`` if ``at[i]``,
@@ -817,7 +825,7 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
     :func:`s4_period` by ``ipar[I_KIND]``), each row's inputs handed to it as its switch events from entry 0; the
     offset the encoder quantized at ``t_k`` (scratch row 0 of ``S``, which the period leaves as
     it quantized it) is written into column ``i`` of ``OFFSET`` (n, B). Stopped rows and rows
-    not ``active`` are left alone. ``law_*``: the range-law slots (:func:`period_row`). Returns
+    not ``active`` are left alone. ``laws``: the range-law slots (:func:`period_row`). Returns
     the number of rows stepped."""
     n = ipar[IP_N]
     stepped = 0
@@ -829,7 +837,7 @@ def engine_step(F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
         mode_end = INS_MODE[i, ni - 1] if ni > 0 else md
         period_row(i, F, AUX, I, HIST, lost[i], np.int64(md), at[i], np.int64(ni),
                    np.int64(mode_end), INS_OFFSET, INS_MODE, np.int64(0), mats, gam, fpar,
-                   ipar, GT, FT, S, law_del, law_lost, law_dec)
+                   ipar, GT, FT, S, laws)
         for j in range(n):
             OFFSET[j, i] = S[0, j]
         stepped += 1

@@ -469,7 +469,7 @@ class FusedAttackerRows(LazyPlans):
         return attacker_step(self.F, self.AUX, self.I, self.HIST, self.EV_KEY, self.EV_MODE, self.EV_OFFSET,  # type: ignore[no-any-return]
                              self.LOST, self.mats, self.gam, self.fpar, self.ipar, self.GT,
                              self.FT, act, active, outf, outb, self.obs, self.S[t], lo, hi,
-                             check, *self.laws)
+                             check, self.laws.addresses)
 
     def _threaded(self, act: np.ndarray, active: np.ndarray, outf: FloatArray,
                   outb: np.ndarray) -> None:

@@ -359,7 +359,7 @@ class FusedDefenderRows:
             L.F, L.AUX, L.I, L.HIST, L.EV_KEY, L.EV_MODE, L.EV_OFFSET, L.LOST, L.mats, L.gam,
             L.fpar, L.ipar, L.GT, L.FT, self._act, self._outf, self._outb, self.S[t], self.DF,
             self.DI, self.missions.MODE, self.U, self.dpar, self.dipar, self._dact, active,
-            dout, doutb, self.obs, lo, hi, check, *L.laws)
+            dout, doutb, self.obs, lo, hi, check, L.laws.addresses)
 
     # ---------------------------------------------------------------- views
     def observe(self) -> np.ndarray:
