@@ -131,6 +131,6 @@ SPEC = register(StrategySpec(
     extra_bits=16, encoder_state=_STATE, decoder_state=_STATE,
     laws=(encoder_ranges, decoder_range, case8_range),
     settings_of="S3",
-    # its own laws on the origin template: the engines read them off (multiplier * E)
+    # its own range laws on the origin template: every engine calls them (compiled by numba)
     laws_of="S3",
 ))

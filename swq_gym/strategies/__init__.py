@@ -391,7 +391,8 @@ def reference_only(name: str) -> str:
     if not is_plugin(name) or law_family(name):
         return ""
     return (f"strategy {name!r} is a plug-in (from {_REGISTRY[name].source}) with laws of its "
-            "own (no laws_of): the batched and compiled engines run the built-in laws only, so "
+            "own (no laws_of): the batched and compiled engines run a plug-in only on a built-in "
+            "family's period code (laws_of), so "
             "it runs on the reference engine")
 
 
