@@ -7,14 +7,14 @@ laws as ``@law`` functions of numbers on its encoder and decoder classes (``rang
 :class:`~swq_gym.strategies.origin.OriginEncoder`) and their constants per mode pair
 (``law_constants(p, q)``). :func:`origin_slots` compiles each law once per process into a C
 callback of one signature, ``(case, first_sync, first_lost, E, c_0, ..., c_{K-1}) ->
-float64`` (three int64, then float64s) with :data:`~swq_gym.strategies.origin.MAX_LAW_CONSTANTS` constants (the
-unused ones 0). The encoder's law gives two slots (the range if packet ``k + 1`` is delivered,
+float64`` (three int64, then float64s) with
+:data:`~swq_gym.strategies.origin.MAX_LAW_CONSTANTS` constants (the unused ones 0). The encoder's law gives two slots (the range if packet ``k + 1`` is delivered,
 and if it is lost), the decoder's one. :func:`~swq_gym.engines.periods.origin_period` calls the
 slots it is handed, by their C addresses (:class:`Slots`, an int64 array; the call is
 :func:`~.slot_call.call_slot`): so the period code and the steps around it are compiled once,
 cached on disk, for the built-in strategies and any plug-in alike, and a new strategy costs only
-its own laws' compile (about 0.2 s each). The built-in S2 and S3 laws go through the same door (no private
-path).
+its own laws' compile (about 0.2 s each). The built-in S2 and S3 laws go through the same door
+(no private path).
 
 A law numba cannot compile is an :class:`~swq_gym.errors.EngineMismatch` naming it and numba's
 reason, so ``engine="auto"`` runs the reference engine and says why."""
@@ -29,6 +29,8 @@ from ..errors import EngineMismatch
 from ..strategies.origin import MAX_LAW_CONSTANTS, constant_tables, range_law_of
 
 _CACHE: dict[tuple[Any, int, int], Any] = {}
+#: each law compiled once for its slots (an encoder's law feeds two)
+_JITTED: dict[Any, Any] = {}
 
 
 def _signature() -> Any:
@@ -40,8 +42,8 @@ def _signature() -> Any:
 
 def compiled_law(fn: Callable[..., Any], n_constants: int, index: int) -> Any:
     """``fn`` (an ``@law`` function ``(case, first_sync, first_lost, E, *constants)``) as a
-    C callback of the slots' signature that passes its first ``n_constants`` constants; ``index`` 0 or 1
-    takes that entry of the pair ``fn`` returns (an encoder's), -1 its one value (a
+    C callback of the slots' signature that passes its first ``n_constants`` constants;
+    ``index`` 0 or 1 takes that entry of the pair ``fn`` returns (an encoder's), -1 its one value (a
     decoder's). Compiled once per process and law; an :class:`EngineMismatch` names ``fn``
     and numba's reason when it does not compile."""
     key = (fn, n_constants, index)
@@ -65,7 +67,9 @@ def compiled_law(fn: Callable[..., Any], n_constants: int, index: int) -> Any:
            f"    return law(case, first_sync != 0, first_lost != 0, E{used}){pick}\n")
     scope: dict[str, Any] = {}
     try:
-        scope["law"] = numba.njit(error_model="numpy")(fn)
+        if fn not in _JITTED:
+            _JITTED[fn] = numba.njit(error_model="numpy")(fn)
+        scope["law"] = _JITTED[fn]
         exec(src, scope)  # noqa: S102 - a fixed wrapper around the law
         slot = cfunc(_signature(), error_model="numpy")(scope["slot"])
     except Exception as err:  # numba's typing and lowering errors

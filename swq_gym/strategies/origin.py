@@ -149,6 +149,11 @@ class StepInfo:
     n: int = 0  # Case 8: periods since the switch's period
 
 
+_MISSING = object()
+#: the ``range_law`` of each class :func:`range_law_of` has looked at
+_RANGE_LAWS: dict[type, Any] = {}
+
+
 def range_law_of(obj: Any) -> Any:
     """The ``range_law`` an encoder's or decoder's class declares (a plain function, unwrapped
     from a ``staticmethod``), or ``None``."""
@@ -163,10 +168,6 @@ def range_law_of(obj: Any) -> Any:
                 break
         _RANGE_LAWS[cls] = fn
     return fn
-
-
-_MISSING = object()
-_RANGE_LAWS: dict[type, Any] = {}
 
 
 class OriginEncoder:
