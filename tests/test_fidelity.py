@@ -176,7 +176,7 @@ def test_manifest_is_the_plan() -> None:
 def test_every_engine_and_id_is_covered() -> None:
     """Every paper pair has its loop, CLI, attacker (scalar, vector) and defender entries, and
     every registered env id (and every core the envs offer for it) is replayed."""
-    from swq_gym.envs.registration import registered_ids
+    from swq_gym.envs.registration import ENTRIES as ID_ENTRIES
 
     kinds = {(e["example"], e["strategy"], e["kind"]) for e in ENTRIES}
     for example, strategies in st.PAIRS.items():
@@ -184,7 +184,10 @@ def test_every_engine_and_id_is_covered() -> None:
             for kind in st.RUNNERS:
                 assert (example, s, kind) in kinds, f"no {kind} entry for {example}/{s}"
     ids = {e["args"].get("env_id") for e in ENTRIES}
-    missing = sorted(set(registered_ids()) - ids)
+    # the built-in ids (a plug-in registered by another test in this process has its own
+    # tests, tests/test_plugins.py, and no trace here)
+    builtin = {i for e in ID_ENTRIES for i in (e.attacker_id, e.defender_id)}
+    missing = sorted(builtin - ids)
     assert not missing, f"registered ids without fidelity traces: {missing}"
     cores = {(e["kind"], c) for e in ENTRIES for c in e["args"].get("cores", [])}
     assert {("attacker-env", "auto"), ("attacker-env", "rows"), ("attacker-vec", "auto"),
