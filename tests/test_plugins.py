@@ -22,10 +22,11 @@ from gymnasium.utils.env_checker import check_env
 
 from swq_gym import simulate, strategies
 from swq_gym.cli import main
-from swq_gym.elementwise import law
+from swq_gym.elementwise import law, select
 from swq_gym.errors import EngineFallback, OptionError, PluginError
 from swq_gym.strategies import StateVar, StrategySpec, Theorem, plugins
-from swq_gym.strategies.s3 import s3_encoder_ranges
+from swq_gym.strategies.s1 import s1_decoder_range, s1_encoder_range
+from swq_gym.strategies.s3 import S3Decoder, s3_encoder_ranges
 
 ROOT = Path(__file__).resolve().parents[1]
 STATIC = str(ROOT / "examples" / "plugins" / "static_range.py")
@@ -277,6 +278,122 @@ def test_a_law_that_is_not_multiplier_times_e_runs_compiled():
     zoom = _run("reference", name="S3-zoom")
     assert not np.array_equal(ref["enc_range"], zoom["enc_range"])  # the offset is applied
     assert gym.make(f"SwqDoS-{name}-v0").unwrapped.engine_kind == "compiled"
+
+
+# ------------------------------------------------------------------- Strategy 1's template
+@law
+def _s1_zoom_encoder(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, gamma3):  # type: ignore[no-untyped-def]
+    """Lemma 1's encoder law with a 1.5x zoom-out in Case 2 (a law of a test plug-in)."""
+    base = s1_encoder_range(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, gamma3)
+    return select(case == 2, 1.5 * base, base)
+
+
+@law
+def _s1_zoom_decoder(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, rebuilt):  # type: ignore[no-untyped-def]
+    """Lemma 2's decoder law with the same 1.5x zoom-out in Case 2."""
+    base = s1_decoder_range(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, rebuilt)
+    return select(case == 2, 1.5 * base, base)
+
+
+def _s1_opaque(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, last):  # type: ignore[no-untyped-def]
+    """A law numba cannot compile (a Fraction)."""
+    return float(Fraction(E) * 2) if case == 2 else float(E)
+
+
+def _on_s1(enc_cls, dec_cls, family: str = "S1") -> str:  # type: ignore[no-untyped-def]
+    """A plug-in on Strategy 1's template: Lemma 1-2's constants, these classes."""
+    from swq_gym.strategies.s1 import S1Decoder, S1Encoder
+
+    base = strategies.spec(family)
+
+    def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
+        enc, dec, c = base.build(system, N, E0, **opts)
+        return ((enc_cls or S1Encoder)(system, enc.c, E0, corollary=enc.corollary),
+                (dec_cls or S1Decoder)(system, dec.c, E0, corollary=dec.corollary,
+                                       decoder_centre=dec.decoder_centre, cor_n=dec.cor_n), c)
+    return _registered(family, build=build, laws_of=family, settings_of=family)
+
+
+def _s1_run(engine: str, name: str, system: str = "A", B: int = 3,
+            K: int = 160) -> dict[str, np.ndarray]:
+    from swq_gym.engines import make_engine
+
+    e = make_engine(system, name, 3, B, engine)
+    rng = np.random.default_rng(1)
+    lost = rng.random((K, B)) < 0.4
+    mode = np.zeros(B, dtype=np.int64)
+    out: dict[str, list[np.ndarray]] = {"x": [], "enc_range": [], "dec_range": []}
+    for k in range(K):
+        if strategies.law_family(name) == "S1":  # S1-cor: switches at sampling instants only
+            mode = np.where(k % 40 == 39, 1 - mode, mode)
+        e.step(lost[k], mode)
+        for f in out:
+            out[f].append(np.array(getattr(e, f), dtype=float).copy())
+    return {f: np.array(v) for f, v in out.items()}
+
+
+@pytest.mark.parametrize("family", ["S1", "S1-cor"])
+def test_a_plugin_on_the_s1_template_runs_its_laws_on_every_engine(family):
+    """On Strategy 1's template a subclass declares its own range laws: the batched engine runs
+    them bit for bit, the compiled engine compiled (to rounding), its Gym id on the compiled
+    engine; and its ranges are its laws' (a 1.5x Case 2 zoom-out), not Lemma 1's."""
+    from swq_gym.strategies.s1 import S1Decoder, S1Encoder
+
+    class ZoomEnc(S1Encoder):
+        range_law = staticmethod(_s1_zoom_encoder)
+
+    class ZoomDec(S1Decoder):
+        range_law = staticmethod(_s1_zoom_decoder)
+
+    name = _on_s1(ZoomEnc, ZoomDec, family)
+    ref, bat, com = (_s1_run(e, name) for e in ("reference", "batched", "compiled"))
+    for f in ref:
+        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
+        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
+    plain = _s1_run("reference", family)["enc_range"]
+    k, row = np.argwhere(ref["enc_range"] != plain)[0]  # the first lost packet's zoom-out
+    assert ref["enc_range"][k, row] / plain[k, row] == pytest.approx(1.5, rel=1e-12)
+    env = gym.make(f"SwqDoS-{name}-v0")
+    assert env.unwrapped.engine_kind == "compiled"
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    env.close()
+
+
+def test_the_s1_template_is_checked_on_the_built_objects():
+    """Only ``__init__`` and ``range_law`` are a plug-in's own on Strategy 1's template; a law
+    numba cannot compile runs on the reference engine, with the reason."""
+    from swq_gym.engines import make_engine
+    from swq_gym.errors import EngineMismatch
+    from swq_gym.strategies.s1 import S1Decoder, S1Encoder
+
+    class Advances(S1Encoder):  # its own advance: not the engines' period code
+        def advance(self, facts):  # type: ignore[no-untyped-def]
+            return super().advance(facts)
+
+    class Opaque(S1Decoder):
+        range_law = staticmethod(_s1_opaque)
+
+    class Other(S3Decoder):
+        pass
+
+    with pytest.raises(EngineMismatch, match="its encoder Advances redefines advance: on the S1 "
+                                             "template only __init__, range_law"):
+        make_engine("A", _on_s1(Advances, None), 3, 1, "batched")
+    opaque = _on_s1(None, Opaque)
+    with pytest.raises(EngineMismatch, match="range law .*_s1_opaque does not compile"):
+        make_engine("A", opaque, 3, 1, "compiled")
+    make_engine("A", opaque, 3, 1, "reference")  # the reference engine runs any laws
+    with pytest.warns(EngineFallback, match="_s1_opaque does not compile"):
+        assert gym.make(f"SwqDoS-{opaque}-v0").unwrapped.engine_kind == "reference"
+    s1 = strategies.spec("S1")
+
+    def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
+        enc, _, c = s1.build(system, N, E0, **opts)
+        return enc, Other(system, strategies.spec("S3").build(system, N, E0)[1].c, E0), c
+    with pytest.raises(EngineMismatch, match="made a Other decoder, not a subclass of "
+                                             "S1Decoder"):
+        make_engine("A", _registered("S1", build=build, laws_of="S1"), 3, 1, "batched")
 
 
 def test_other_families_take_their_classes_exactly():

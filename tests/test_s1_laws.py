@@ -60,12 +60,30 @@ def test_every_law_is_marked_and_compiles_from_a_kernel_source() -> None:
 
 
 def test_the_engines_call_the_laws_themselves() -> None:
-    """One definition: the batched engine and the kernels import the functions of s1.py."""
+    """One definition: the batched engine and the kernels import the functions of s1.py; the
+    two range laws they call as the encoder's and decoder's ``range_law`` (the batched engine
+    on arrays, the compiled one through its slots), not by import."""
+    from swq_gym.engines.batch import BatchLoop
+    from swq_gym.engines.compiled import strategy_slots
+    from swq_gym.engines.layout import KIND_S1, SLOT_DEC, SLOT_S1_ENC
+
+    own = {"s1_encoder_range", "s1_decoder_range"}
     for name in LAW_NAMES:
         if name in ("synchronous_range", "asynchronous_range", "continued_range"):
             continue  # reached through s1_encoder_range / s1_decoder_range / case8_rebuild
+        if name in own:
+            assert not hasattr(batch, name) and not hasattr(periods, name), name
+            continue
         assert getattr(batch, name) is getattr(s1, name), name
         assert getattr(periods, name) is getattr(s1, name), name
+    assert s1.S1Encoder.range_law is s1.s1_encoder_range
+    assert s1.S1Decoder.range_law is s1.s1_decoder_range
+    for strategy in ("S1", "S1-cor"):
+        loop = BatchLoop("A", strategy, 3, batch=1)
+        assert (loop.enc_law, loop.dec_law) == (s1.s1_encoder_range, s1.s1_decoder_range)
+        keys = strategy_slots(KIND_S1, loop).keys
+        assert keys[SLOT_S1_ENC][0] is s1.s1_encoder_range and keys[SLOT_DEC][0] is \
+            s1.s1_decoder_range
     src = open(periods.__file__).read()
     assert "g / N * E" not in src and "gam[3, mode, q] * eE" not in src  # no copy left
 

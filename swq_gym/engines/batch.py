@@ -8,10 +8,11 @@ here), for every strategy (:data:`BATCHED`): S1 and S1-cor (Lemmas 1-2, Corollar
 strategy modules' (``strategies/s1.py``, ``s2.py``, ``s3.py``, ``origin.py``, ``s4.py``); their
 constants come from the scalar encoder that :func:`swq_gym.strategies.build` makes.
 
-* S1 (with ACK): the case selection, range laws and premise checks are the functions of
-  ``strategies/s1.py`` (``s1_encoder_case``, ``s1_encoder_range``, ``s1_decoder_case``,
-  ``s1_decoder_range``, ``case8_periods``, ...) that the scalar encoder and decoder call and the
-  fused kernel compiles, applied to arrays over rows; Case 7 auxiliaries and Case 8 rebuilds loop
+* S1 (with ACK): the case selection and premise checks are the functions of
+  ``strategies/s1.py`` (``s1_encoder_case``, ``s1_decoder_case``, ``case8_periods``, ...) that
+  the scalar encoder and decoder call and the fused kernel compiles, applied to arrays over
+  rows; the range laws are the scalar encoder's and decoder's own (``range_law``:
+  ``s1_encoder_range``, ``s1_decoder_range``, or a plug-in's on the S1 template); Case 7 auxiliaries and Case 8 rebuilds loop
   over their (few) rows' outage lengths with masks.
 * S2-S3 (with ACK): the range laws are the scalar encoder's and decoder's own (``range_law``,
   on each row's constants, :meth:`BatchLoop._range_laws`); the case of each row is chosen by
@@ -91,10 +92,8 @@ from ..strategies.s1 import (
     encoder_z_tilde,
     reset_predictor,
     s1_decoder_case,
-    s1_decoder_range,
     s1_encoder_case,
     s1_encoder_premise,
-    s1_encoder_range,
 )
 from ..strategies.s2 import lost_run, run_premise
 from ..strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
@@ -364,6 +363,9 @@ class BatchLoop(PeriodStep):
             self.T_open = _Table(np.array(proto.enc.Ad_open), self.exact)
             self.dec_centre_mode = proto.dec.decoder_centre
             self.cor_n = proto.dec.cor_n
+            # the range laws, the scalar objects' own (s1_encoder_range, s1_decoder_range, or
+            # a plug-in's on the S1 template), called on arrays over rows
+            self.enc_law, self.dec_law = range_law_of(proto.enc), range_law_of(proto.dec)
         elif self.kind == "s4":
             # the laws are strategies/s4.py's functions, called on arrays over rows; the
             # constants (varphi_1..5, phi, n_min, n_max, tau_d) are the scalar encoder's
@@ -721,9 +723,8 @@ class BatchLoop(PeriodStep):
             new_C = new_C.copy()
             self._case8(r8, p, dq, ks, k_prev, rebuilt, new_C)
         with np.errstate(all="ignore"):  # every case's value is computed, the case picks one
-            new_E = s1_decoder_range(case, self.dec_ack_prev, E, N, c.Gamma[dq],
-                                     c.Gamma1[p, dq], c.Gamma2[p, dq],
-                                     _inf_norm(self.dec_centre), rebuilt)
+            new_E = self.dec_law(case, self.dec_ack_prev, E, N, c.Gamma[dq], c.Gamma1[p, dq],
+                                 c.Gamma2[p, dq], _inf_norm(self.dec_centre), rebuilt)
         dE = np.where(adv, new_E, E)
         dC = np.where(adv, new_C, self.dec_centre)
         dpred = np.where(adv, xhat_d, self.dec_pred)
@@ -756,8 +757,8 @@ class BatchLoop(PeriodStep):
         xhat_e = self.T_cl(q, self.enc_pred)
         self.memo_q, self.memo_in, self.memo_out = q.copy(), self.enc_pred, xhat_e
         with np.errstate(all="ignore"):  # every case's value is computed, the case picks one
-            new_E = s1_encoder_range(case, ack, eE, N, c.Gamma[mode], c.Gamma1[mode_end, q],
-                                     c.Gamma2[mode_end, q], _inf_norm(eC), c.Gamma3[mode, q])
+            new_E = self.enc_law(case, ack, eE, N, c.Gamma[mode], c.Gamma1[mode_end, q],
+                                 c.Gamma2[mode_end, q], _inf_norm(eC), c.Gamma3[mode, q])
         new_C = xhat_e
         has_aux = np.zeros(self.B, dtype=bool)
         r7 = np.flatnonzero(~centre_is_predictor(case))

@@ -1,19 +1,28 @@
-"""The origin family's law slots: a strategy's range laws, compiled by numba, called by the
-compiled period code through a function pointer (docs/architecture.md, "Laws once, engines
-many"; docs/plugins.md).
+"""The law slots: a strategy's range laws, compiled by numba, called by the compiled period code
+through a function pointer (docs/architecture.md, "Laws once, engines many"; docs/plugins.md).
 
-An origin-centred strategy (Strategies 2, 3 and a plug-in on their template) declares its range
-laws as ``@law`` functions of numbers on its encoder and decoder classes (``range_law``,
-:class:`~swq_gym.strategies.origin.OriginEncoder`) and their constants per mode pair
-(``law_constants(p, q)``). :func:`origin_slots` compiles each law once per process into a C
-callback of one signature, ``(case, first_sync, first_lost, E, c_0, ..., c_{K-1}) ->
-float64`` (three int64, then float64s) with
-:data:`~swq_gym.strategies.origin.MAX_LAW_CONSTANTS` constants (the unused ones 0). The encoder's law gives two slots (the range if packet ``k + 1`` is delivered,
-and if it is lost), the decoder's one. :func:`~swq_gym.engines.periods.origin_period` calls the
-slots it is handed, by their C addresses (:class:`Slots`, an int64 array; the call is
-:func:`~.slot_call.call_slot`): so the period code and the steps around it are compiled once,
-cached on disk, for the built-in strategies and any plug-in alike, and a new strategy costs only
-its own laws' compile (about 0.2 s each). The built-in S2 and S3 laws go through the same door
+Two families declare their range laws as ``@law`` functions of numbers on their encoder and
+decoder classes (``range_law``): the origin-centred one (Strategies 2, 3 and a plug-in on their
+template, :class:`~swq_gym.strategies.origin.OriginEncoder`, with their constants per mode pair,
+``law_constants(p, q)``) and Strategy 1's (S1, S1-cor and a plug-in on their template,
+:class:`~swq_gym.strategies.s1.S1Encoder`, on Lemma 1's constants). :func:`origin_slots` and
+:func:`s1_slots` compile each law once per process into a C callback of one signature,
+``(case, flag_a, flag_b, E, c_0, ..., c_{K-1}) -> float64`` (three int64, then float64s) with
+:data:`~swq_gym.strategies.origin.MAX_LAW_CONSTANTS` constants (the unused ones 0); a family's
+form (:data:`FORMS`) says how the slot hands them to the law:
+
+* ``"origin"``: ``law(case, first_sync, first_lost, E, c_0, ..., c_{K-1})``; the encoder's law
+  gives two slots (the range if packet ``k + 1`` is delivered, and if it is lost), the
+  decoder's one;
+* ``"s1"``: ``law(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, last)`` from ``flag_a
+  = ack`` and ``c_0 .. c_5`` (``last``: the encoder's ``Gamma^3``, the decoder's Case 8 range
+  rebuilt); one slot per side.
+
+:func:`~swq_gym.engines.periods.origin_period` and :func:`~swq_gym.engines.periods.s1_period`
+call the slots they are handed, by their C addresses (:class:`Slots`, an int64 array; the call
+is :func:`~.slot_call.call_slot`): so the period code and the steps around it are compiled
+once, cached on disk, for the built-in strategies and any plug-in alike, and a new strategy
+costs only its own laws' compile (about 0.2 s each). The built-in laws go through the same door
 (no private path).
 
 A law numba cannot compile is an :class:`~swq_gym.errors.EngineMismatch` naming it and numba's
@@ -28,7 +37,7 @@ from .. import strategies
 from ..errors import EngineMismatch
 from ..strategies.origin import MAX_LAW_CONSTANTS, constant_tables, range_law_of
 
-_CACHE: dict[tuple[Any, int, int], Any] = {}
+_CACHE: dict[tuple[Any, int, int, str], Any] = {}
 #: each law compiled once for its slots (an encoder's law feeds two)
 _JITTED: dict[Any, Any] = {}
 
@@ -40,13 +49,23 @@ def _signature() -> Any:
                          *([types.float64] * MAX_LAW_CONSTANTS))
 
 
-def compiled_law(fn: Callable[..., Any], n_constants: int, index: int) -> Any:
-    """``fn`` (an ``@law`` function ``(case, first_sync, first_lost, E, *constants)``) as a
-    C callback of the slots' signature that passes its first ``n_constants`` constants;
-    ``index`` 0 or 1 takes that entry of the pair ``fn`` returns (an encoder's), -1 its one value (a
-    decoder's). Compiled once per process and law; an :class:`EngineMismatch` names ``fn``
-    and numba's reason when it does not compile."""
-    key = (fn, n_constants, index)
+#: how a slot of each family's form calls its law (:func:`compiled_law`; ``{used}``: the
+#: constants it passes, ``{pick}``: the entry of a pair it returns)
+FORMS = {
+    "origin": "law(case, flag_a != 0, flag_b != 0, E{used}){pick}",
+    "s1": "law(case, flag_a != 0, E, c0, c1, c2, c3, c4, c5){pick}",
+}
+
+
+def compiled_law(fn: Callable[..., Any], n_constants: int, index: int,
+                 form: str = "origin") -> Any:
+    """``fn`` (an ``@law`` function called as :data:`FORMS` ``[form]`` says: for the origin
+    family ``(case, first_sync, first_lost, E, *constants)``) as a C callback of the slots'
+    signature that passes its first ``n_constants`` constants (the origin form's; S1's passes
+    six); ``index`` 0 or 1 takes that entry of the pair ``fn`` returns (an origin encoder's),
+    -1 its one value. Compiled once per process and law; an :class:`EngineMismatch` names
+    ``fn`` and numba's reason when it does not compile."""
+    key = (fn, n_constants, index, form)
     if key in _CACHE:
         return _CACHE[key]
     import numba
@@ -63,8 +82,8 @@ def compiled_law(fn: Callable[..., Any], n_constants: int, index: int) -> Any:
     every = ", ".join(f"c{j}" for j in range(MAX_LAW_CONSTANTS))
     used = "".join(f", c{j}" for j in range(n_constants))
     pick = "" if index < 0 else f"[{index}]"
-    src = (f"def slot(case, first_sync, first_lost, E, {every}):\n"
-           f"    return law(case, first_sync != 0, first_lost != 0, E{used}){pick}\n")
+    src = (f"def slot(case, flag_a, flag_b, E, {every}):\n"
+           f"    return {FORMS[form].format(used=used, pick=pick)}\n")
     scope: dict[str, Any] = {}
     try:
         if fn not in _JITTED:
@@ -88,7 +107,7 @@ class Slots:
     :mod:`.slot_call`). Pickles as its laws, compiled again where it is loaded (an address
     is only valid in its own process)."""
 
-    def __init__(self, keys: tuple[tuple[Any, int, int], ...]) -> None:
+    def __init__(self, keys: tuple[tuple[Any, int, int, str], ...]) -> None:
         import numpy as np
 
         self.keys = keys
@@ -105,20 +124,38 @@ def origin_slots(enc_law: Callable[..., Any], dec_law: Callable[..., Any], n_enc
     lost) and its decoder's (``range_law`` of each side's class,
     :func:`~swq_gym.strategies.origin.range_law_of`), taking ``n_enc`` and ``n_dec``
     constants."""
-    return Slots(((enc_law, n_enc, 0), (enc_law, n_enc, 1), (dec_law, n_dec, -1)))
+    return Slots(((enc_law, n_enc, 0, "origin"), (enc_law, n_enc, 1, "origin"),
+                  (dec_law, n_dec, -1, "origin")))
+
+
+#: the constants an S1 slot passes (:data:`FORMS`)
+N_S1_CONSTANTS = 6
+
+
+def s1_slots(enc_law: Callable[..., Any], dec_law: Callable[..., Any]) -> Slots:
+    """The slots of Strategy 1's family: its encoder's range law (Lemma 1, (equ_Eke):
+    ``s1_encoder_range`` or a plug-in's) at :data:`~.layout.SLOT_S1_ENC` and its decoder's
+    (Lemma 2, (equ_Ekd): ``s1_decoder_range``) at :data:`~.layout.SLOT_DEC`; the middle slot
+    repeats the encoder's."""
+    enc = (enc_law, N_S1_CONSTANTS, -1, "s1")
+    return Slots((enc, enc, (dec_law, N_S1_CONSTANTS, -1, "s1")))
 
 
 def family_mismatch(name: str, enc: Any, dec: Any) -> str:
     """Why the batched and compiled engines cannot run ``name``'s encoder and decoder ("" if
-    they can): :func:`swq_gym.strategies.family_mismatch`, and for a plug-in on the origin
-    template, that numba compiles its range laws (the built-in ones do)."""
+    they can): :func:`swq_gym.strategies.family_mismatch`, and for a plug-in on the origin or
+    the S1 template, that numba compiles its range laws (the built-in ones do)."""
     why = strategies.family_mismatch(name, enc, dec)
-    if why or not strategies.is_plugin(name) or strategies.law_family(name) not in ("S2", "S3"):
+    fam = strategies.law_family(name)
+    if why or not strategies.is_plugin(name) or fam not in ("S1", "S1-cor", "S2", "S3"):
         return why
-    m = enc.system.n_modes
     try:
-        origin_slots(range_law_of(enc), range_law_of(dec), constant_tables(enc, m).shape[2],
-                     constant_tables(dec, m).shape[2])
+        if fam.startswith("S1"):
+            s1_slots(range_law_of(enc), range_law_of(dec))
+        else:
+            m = enc.system.n_modes
+            origin_slots(range_law_of(enc), range_law_of(dec),
+                         constant_tables(enc, m).shape[2], constant_tables(dec, m).shape[2])
     except EngineMismatch as err:
         return f"strategy {name!r}: {err}"
     return ""
@@ -138,5 +175,5 @@ def _zero(case: Any, first_sync: Any, first_lost: Any, E: Any) -> float:
 
 
 def null_slots() -> Slots:
-    """Slots for the strategies whose period code calls none (S1, S4): one law giving 0."""
-    return Slots(((_zero, 0, -1),) * 3)
+    """Slots for the strategies whose period code calls none (S4): one law giving 0."""
+    return Slots(((_zero, 0, -1, "origin"),) * 3)

@@ -135,9 +135,11 @@ G_CASE8_FIRST, G_CASE8_STEP = 2 * MAX_LAW_CONSTANTS, 2 * MAX_LAW_CONSTANTS + 1
 #: rows of the origin strategies' ``gam``
 N_ORIGIN_ROWS = 2 * MAX_LAW_CONSTANTS + 2
 #: entries of the kernels' ``laws`` array (the addresses of the range-law slots,
-#: :class:`~swq_gym.engines.law_slots.Slots`): the encoder's law if packet k+1 is delivered, if
-#: it is lost, the decoder's
+#: :class:`~swq_gym.engines.law_slots.Slots`): the origin family's encoder law if packet k+1 is
+#: delivered, if it is lost, the decoder's; S1's encoder law (one, whatever packet k+1's fate)
+#: is the first, its decoder's the third
 SLOT_DELIVERED, SLOT_LOST, SLOT_DEC = 0, 1, 2
+SLOT_S1_ENC = SLOT_DELIVERED
 
 
 # ---- S4's constants (periods.s4_period) and rings

@@ -27,6 +27,10 @@ them:
 * the encoder's update (Lemma 1, (equ_Eke), (equ_xke)): Cases 1-2, Cases 3-6 (equ_Eke3_asy),
   Cases 7-8 (``Gamma^3 E``, centre ``[I 0] z-tilde``: ``s1.encoder_z_tilde``).
 
+The two range laws (the encoder's ``s1_encoder_range``, the decoder's ``s1_decoder_range``, or
+a plug-in's on the S1 template) are called through their slots (:mod:`.law_slots`), as the
+origin family's are.
+
 The constants are the scalar core's (``strategies.build``), handed over as tables. Numerics: the
 products are plain loops and the split flows a table times a Taylor series, so a row equals
 :class:`~swq_gym.loop.ClosedLoop` (BLAS products, scipy's ``expm``) to rounding, not bit for
@@ -74,10 +78,8 @@ from ..strategies.s1 import (  # the S1 laws, written once; compiled into s1_per
     encoder_z_tilde,
     reset_predictor,
     s1_decoder_case,
-    s1_decoder_range,
     s1_encoder_case,
     s1_encoder_premise,
-    s1_encoder_range,
 )
 from ..strategies.s2 import lost_run, run_premise
 from ..strategies.s4 import (  # the S4 range laws, written once; compiled into s4_period
@@ -174,6 +176,7 @@ from .layout import (
     SLOT_DEC,
     SLOT_DELIVERED,
     SLOT_LOST,
+    SLOT_S1_ENC,
     STOP,
     STOP_DIVERGED,
     STOP_HISTORY,
@@ -285,17 +288,30 @@ def _stop_rules(i: int, F: FloatArray, I: np.ndarray, n: int,  # noqa: E741
 
 
 @kernel(inline=True)
+def _call_s1_law(laws: np.ndarray, j: int, case: int, ack: bool, E: float, N: float, gamma: float,
+                 gamma1: float, gamma2: float, centre_norm: float,
+                 last: float) -> float:  # pragma: no cover - compiled
+    """S1's law slot ``j`` (:func:`~.law_slots.s1_slots`: ``SLOT_S1_ENC`` the encoder's range
+    law, ``SLOT_DEC`` the decoder's), ``law(case, ack, E, N, gamma, gamma1, gamma2,
+    centre_norm, last)``."""
+    return call_slot(laws[j], case, 1 if ack else 0, 0, E, N, gamma, gamma1,  # type: ignore[call-arg]
+                     gamma2, centre_norm, last, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@kernel(inline=True)
 def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E741
               HIST: FloatArray, lost: bool,
               mode: int, at: bool, nins: int, mode_end: int, EV_OFFSET: FloatArray,
               EV_MODE: np.ndarray, p: int, mats: FloatArray, gam: FloatArray, fpar: FloatArray,
               ipar: np.ndarray, GT: FloatArray, FT: FloatArray,
-              S: FloatArray) -> float:  # pragma: no cover - compiled
+              S: FloatArray, laws: np.ndarray) -> float:  # pragma: no cover - compiled
     """Row ``i``: period ``[t_k, t_{k+1})`` with packet ``k`` jammed if ``lost``, plant mode
     ``mode`` = sigma(t_k), a switch exactly at ``t_k`` if ``at``, and ``nins`` switches strictly
     inside, at the offsets ``EV_OFFSET[i, p + s]`` to the modes ``EV_MODE[i, p + s]`` (the switch events
     of the fused engine), the last to ``mode_end``. ``S`` is scratch space, (N_SCRATCH, 2n). The order of
-    the operations is ``BatchLoop._step_s1``'s, line by line; nothing is allocated. Returns
+    the operations is ``BatchLoop._step_s1``'s, line by line; nothing is allocated. The range
+    laws are the strategy's own, called through their slots (``laws``, :func:`_call_s1_law`:
+    ``s1_encoder_range``, ``s1_decoder_range`` or a plug-in's). Returns
     ``||x(t_{k+1})||_inf``, which the stop rules use."""
     n, m, H = ipar[IP_N], ipar[IP_M], ipar[IP_H]
     n2 = 2 * n
@@ -362,8 +378,8 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
                                     S[6, :n2], S[7, :n2])
             for j in range(n):
                 S[8, j] = S[6, j]
-        dE = s1_decoder_range(case, ack_prev, E, N, gam[0, dq, 0], gam[1, pd, dq], gam[2, pd, dq],
-                              _inf2(F, i, cCd, n), rebuilt)
+        dE = _call_s1_law(laws, SLOT_DEC, case, ack_prev, E, N, gam[0, dq, 0], gam[1, pd, dq],
+                          gam[2, pd, dq], _inf2(F, i, cCd, n), rebuilt)
         slot = k % H
         HIST[slot, i, hR] = dE
         for j in range(n):
@@ -406,8 +422,9 @@ def s1_period(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E7
     if not s1_encoder_premise(case, ack, nins, at, I[i, HAS_AUX] == 1, corollary):
         I[i, PREMISE] = 0
     _matvec(mats, o_cl + q, n, F, i, cPe, S, 5, 0)  # xhat^e
-    new_E = s1_encoder_range(case, ack, eE, N, gam[0, mode, 0], gam[1, mode_end, q],
-                             gam[2, mode_end, q], _inf2(S, 1, 0, n), gam[3, mode, q])
+    new_E = _call_s1_law(laws, SLOT_S1_ENC, case, ack, eE, N, gam[0, mode, 0],
+                         gam[1, mode_end, q], gam[2, mode_end, q], _inf2(S, 1, 0, n),
+                         gam[3, mode, q])
     has_aux = not centre_is_predictor(case)
     if has_aux:  # Cases 7-8: centre [I 0] z-tilde; x - x-tilde evolves by e^{A_p tau_s}
         encoder_z_tilde(mats, o_cal + mode * m + q, I[i, HAS_AUX] == 1,
@@ -780,7 +797,7 @@ def period_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E
     kind = ipar[I_KIND]
     if kind == KIND_S1:
         return s1_period(i, F, AUX, I, HIST, lost, mode, at, nins, mode_end, EV_OFFSET,
-                         EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S)
+                         EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S, laws)
     if kind >= KIND_S4_TT:
         return s4_period(i, F, I, HIST, lost, mode, at, nins, EV_OFFSET, EV_MODE, p, mats,
                          gam, fpar, ipar, GT, FT, S)

@@ -52,7 +52,7 @@ from ..flows import abar, cal_A, cal_A_hat
 from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, decode_digits, encode
 from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
-from .origin import decoder_case, encoder_case, synchronous
+from .origin import decoder_case, encoder_case, range_law_of, synchronous
 
 GRID_POINTS = 401  # t-bar grid on the closed interval [0, tau_s]; refined by bounded Brent
 
@@ -353,10 +353,17 @@ class S1Encoder:
     range the laws give from below; ``measured_offsets`` makes Cases 7/8 quantize the measured
     ``x(t_k) - x^{e*}_k`` instead of the model-propagated offset (which is exact only when the
     plant is the model and the measurement is exact).
+
+    Its range law is the class attribute ``range_law`` (:func:`s1_encoder_range`), an
+    ``@law`` function ``(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, gamma3)``: a
+    subclass on the S1 template (docs/plugins.md) may declare its own, which every engine calls
+    (the compiled one compiled, :mod:`swq_gym.engines.law_slots`).
     """
 
     range_floor = 0.0
     measured_offsets = False
+    #: Lemma 1 (equ_Eke): the range law every engine calls
+    range_law: Any = staticmethod(s1_encoder_range)
 
     def __init__(self, system: SwitchedSystem, consts: S1Constants, E0: float,
                  corollary: bool = False) -> None:
@@ -431,9 +438,9 @@ class S1Encoder:
             case, ack, n_inside, facts.switched_at_start, self.aux is not None, self.corollary))
         xhat_next = self.c.Phi_cl[q] @ self.predictor  # predictor at t_{k+1}^-, mode q
         c = self.c
-        new_E = s1_encoder_range(case, ack, self.range, self.N, c.Gamma[p_start],
-                                 c.Gamma1[p_end, q], c.Gamma2[p_end, q], inf_norm(self.centre),
-                                 c.Gamma3[p_start, q])
+        new_E = range_law_of(self)(case, ack, self.range, self.N, c.Gamma[p_start],
+                                   c.Gamma1[p_end, q], c.Gamma2[p_end, q],
+                                   inf_norm(self.centre), c.Gamma3[p_start, q])
         if centre_is_predictor(case):  # Cases 1-6: the centre is the predictor
             new_centre, on_pred, self.aux = xhat_next, True, None
         else:
@@ -478,10 +485,15 @@ class S1Decoder:
     rebuild it from history at the next delivery (docs/paper-mapping.md, Cases 4, 5, 7).
     ``range_floor`` (robustness, not in the paper) floors every range as the encoder does, also
     at each step of a Case 8 rebuild, so the two sides stay in sync.
+
+    Its range law is ``range_law`` (:func:`s1_decoder_range`, ``(case, ack, E, N, gamma,
+    gamma1, gamma2, centre_norm, rebuilt)``), as the encoder's.
     """
 
     HISTORY = 4096
     range_floor = 0.0
+    #: Lemma 2 (equ_Ekd): the range law every engine calls
+    range_law: Any = staticmethod(s1_decoder_range)
 
     def __init__(self, system: SwitchedSystem, consts: S1Constants, E0: float,
                  corollary: bool = False, decoder_centre: str = "consistent",
@@ -551,8 +563,8 @@ class S1Decoder:
         rebuilt, centre8 = 0.0, xhat_next
         if case == 8:
             rebuilt, centre8 = self._case8(k_prev, p, q, ks)
-        new_E = s1_decoder_range(case, ack, self.range, self.N, c.Gamma[q], c.Gamma1[p, q],
-                                 c.Gamma2[p, q], inf_norm(self.centre), rebuilt)
+        new_E = range_law_of(self)(case, ack, self.range, self.N, c.Gamma[q], c.Gamma1[p, q],
+                                   c.Gamma2[p, q], inf_norm(self.centre), rebuilt)
         on_pred = bool(centre_is_predictor(case))
         new_centre = xhat_next if on_pred else centre8
         self.last_case = case
