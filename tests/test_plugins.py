@@ -27,6 +27,7 @@ from swq_gym.errors import EngineFallback, OptionError, PluginError
 from swq_gym.strategies import StateVar, StrategySpec, Theorem, plugins
 from swq_gym.strategies.s1 import s1_decoder_range, s1_encoder_range
 from swq_gym.strategies.s3 import S3Decoder, s3_encoder_ranges
+from swq_gym.strategies.s4 import tt_range
 
 ROOT = Path(__file__).resolve().parents[1]
 STATIC = str(ROOT / "examples" / "plugins" / "static_range.py")
@@ -396,22 +397,92 @@ def test_the_s1_template_is_checked_on_the_built_objects():
         make_engine("A", _registered("S1", build=build, laws_of="S1"), 3, 1, "batched")
 
 
-def test_other_families_take_their_classes_exactly():
+# ------------------------------------------------------------------- Strategy 4-TT's template
+@law
+def _tt_faster(E, k, c, tau_s, floor):  # type: ignore[no-untyped-def]
+    """Theorem thm_time's clock with a 1.5x zoom-out in Scenario 4 (a law of a test plug-in)."""
+    E1, scenario = tt_range(E, k, c, tau_s, floor)
+    return select(scenario == 4, 1.5 * E1, E1), scenario
+
+
+def _tt_opaque(E, k, c, tau_s, floor):  # type: ignore[no-untyped-def]
+    """A law numba cannot compile (a Fraction)."""
+    return float(Fraction(E) * 2), 1
+
+
+def _on_tt(enc_cls, dec_cls) -> str:  # type: ignore[no-untyped-def]
+    from swq_gym.strategies.s4 import S4TTDecoder, S4TTEncoder
+
+    base = strategies.spec("S4-TT")
+
+    def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
+        enc, dec, c = base.build(system, N, E0, **opts)
+        return (enc_cls or S4TTEncoder)(system, enc.c, E0), \
+            (dec_cls or S4TTDecoder)(system, dec.c, E0), c
+    return _registered("S4-TT", build=build, laws_of="S4-TT", settings_of="S4-TT")
+
+
+def test_a_plugin_on_the_s4_tt_template_runs_its_laws_on_every_engine():
+    """On Strategy 4-TT's template a subclass declares its own clock law: the batched engine
+    runs it bit for bit, the compiled engine compiled (to rounding), its Gym id compiled; its
+    ranges are its law's (1.5x in Scenario 4), not Theorem thm_time's."""
+    from swq_gym.strategies.s4 import S4TTDecoder, S4TTEncoder
+
+    class FastEnc(S4TTEncoder):
+        range_law = staticmethod(_tt_faster)
+
+    class FastDec(S4TTDecoder):
+        range_law = staticmethod(_tt_faster)
+
+    name = _on_tt(FastEnc, FastDec)
+    ref, bat, com = (_run(e, name=name) for e in ("reference", "batched", "compiled"))
+    for f in ref:
+        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
+        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
+    plain = _run("reference", name="S4-TT")["enc_range"]
+    k, row = np.argwhere(ref["enc_range"] != plain)[0]  # the first Scenario 4 period
+    assert ref["enc_range"][k, row] / plain[k, row] == pytest.approx(1.5, rel=1e-12)
+    env = gym.make(f"SwqDoS-{name}-v0")
+    assert env.unwrapped.engine_kind == "compiled"
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    env.close()
+
+
+def test_the_s4_templates_are_checked_on_the_built_objects():
+    """S4-TT: only ``__init__`` and ``range_law`` are a plug-in's own, a law numba cannot
+    compile runs on the reference engine; S4-ET (no template) takes its classes exactly."""
     from swq_gym.engines import make_engine
     from swq_gym.errors import EngineMismatch
-    from swq_gym.strategies.s4 import S4TTEncoder
+    from swq_gym.strategies.s4 import S4ETEncoder, S4TTDecoder, S4TTEncoder
 
-    class Mine(S4TTEncoder):
+    class Advances(S4TTEncoder):
+        def advance(self, facts):  # type: ignore[no-untyped-def]
+            return super().advance(facts)
+
+    class Opaque(S4TTDecoder):
+        range_law = staticmethod(_tt_opaque)
+
+    with pytest.raises(EngineMismatch, match="its encoder Advances redefines advance: on the "
+                                             "S4-TT template only __init__, range_law"):
+        make_engine("A", _on_tt(Advances, None), 3, 1, "batched")
+    opaque = _on_tt(None, Opaque)
+    with pytest.raises(EngineMismatch, match="range law .*_tt_opaque does not compile"):
+        make_engine("A", opaque, 3, 1, "compiled")
+    with pytest.warns(EngineFallback, match="_tt_opaque does not compile"):
+        assert make_engine("A", opaque, 3, 1).name == "reference"
+
+    class Mine(S4ETEncoder):
         pass
 
-    s4 = strategies.spec("S4-TT")
+    s4 = strategies.spec("S4-ET")
 
     def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
         enc, dec, c = s4.build(system, N, E0, **opts)
         return Mine(system, enc.c, E0), dec, c
 
-    name = _registered("S4-TT", build=build, laws_of="S4-TT")
-    with pytest.raises(EngineMismatch, match="made a Mine encoder, not S4-TT's S4TTEncoder"):
+    name = _registered("S4-ET", build=build, laws_of="S4-ET")
+    with pytest.raises(EngineMismatch, match="made a Mine encoder, not S4-ET's S4ETEncoder"):
         make_engine("A", name, 3, 1, "batched")
 
 

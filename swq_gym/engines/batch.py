@@ -22,7 +22,8 @@ constants come from the scalar encoder that :func:`swq_gym.strategies.build` mak
 * S4 (no ACK): the range laws are pure functions of numbers (``strategies/s4.py``: ``tt_range``,
   ``et_encoder_range``, ``et_quiet_range``, ``et_replay``, ``et_as_printed``) written with
   :mod:`swq_gym.elementwise`, so :meth:`BatchLoop._step_s4` calls the very functions
-  the scalar encoder and decoder call, on arrays over rows (the TT clock's Scenario and varphi_5
+  the scalar encoder and decoder call (S4-TT's: each side's ``range_law``, ``tt_range`` or a
+  plug-in's), on arrays over rows (the TT clock's Scenario and varphi_5
   jumps per row from ``k``; the ET trigger, zoom-out and replay elementwise); the as-printed ET
   decoder (``et_decoder="as-printed"``, C library powers) runs per row on Python numbers. S4-ET
   keeps the encoder's ranges, the decoder's ranges and its switching instants in rings of
@@ -96,7 +97,7 @@ from ..strategies.s1 import (
     s1_encoder_premise,
 )
 from ..strategies.s2 import lost_run, run_premise
-from ..strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay, tt_range
+from ..strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay
 from ..systems import resolve
 from .law_slots import check_family
 from .period_step import PeriodStep
@@ -371,6 +372,8 @@ class BatchLoop(PeriodStep):
             # constants (varphi_1..5, phi, n_min, n_max, tau_d) are the scalar encoder's
             self.range_floor = float(proto.enc.range_floor)
             self.et_decoder = proto.dec.mode_ if self.et else ""
+            # S4-TT's range law: each side's own (tt_range, or a plug-in's), on arrays
+            self.enc_law, self.dec_law = range_law_of(proto.enc), range_law_of(proto.dec)
             if self.et and self.H <= c.n_max:
                 raise OptionError(f"history = {self.H} must exceed n_max = {c.n_max}: the S4-ET "
                                   "encoder reads E_{k-n_max} from its ring (equ_Eke_ack_et)")
@@ -936,7 +939,8 @@ class BatchLoop(PeriodStep):
         if self.et:
             dE = self._et_receive(k, at, delivered, self.enc_zoom_at >= 0, k - self.enc_zoom_at)
         else:  # S4TTDecoder.receive: the clock's law of period k - 1 (thm_time, tt_range)
-            dE = np.where(k > 0, tt_range(self.dec_range, k - 1, c, tau, fl)[0], self.dec_range)
+            dE = np.where(k > 0, self.dec_law(self.dec_range, k - 1, c, tau, fl)[0],
+                          self.dec_range)
         self.dec_range = dE
         delta = self._decode(digits, dE)
         # --- uniformity (both centres are the origin); passive controller u = K c_k or 0
@@ -955,8 +959,8 @@ class BatchLoop(PeriodStep):
                                                  c, fl)
             self.enc_zoom_at = np.where(zoomed, k + 1, self.enc_zoom_at)
             self._remember(np.ones(self.B, dtype=bool), (k + 1) % H, (self.enc_hist, new))
-        else:
-            new, case = tt_range(eE, k, c, tau, fl)
+        else:  # the encoder's range_law (tt_range or a plug-in's on the S4-TT template)
+            new, case = self.enc_law(eE, k, c, tau, fl)
         self.enc_range = new
         self.case = case
         self.k = k + 1

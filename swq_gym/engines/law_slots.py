@@ -1,12 +1,14 @@
 """The law slots: a strategy's range laws, compiled by numba, called by the compiled period code
 through a function pointer (docs/architecture.md, "Laws once, engines many"; docs/plugins.md).
 
-Two families declare their range laws as ``@law`` functions of numbers on their encoder and
+Three families declare their range laws as ``@law`` functions of numbers on their encoder and
 decoder classes (``range_law``): the origin-centred one (Strategies 2, 3 and a plug-in on their
 template, :class:`~swq_gym.strategies.origin.OriginEncoder`, with their constants per mode pair,
-``law_constants(p, q)``) and Strategy 1's (S1, S1-cor and a plug-in on their template,
-:class:`~swq_gym.strategies.s1.S1Encoder`, on Lemma 1's constants). :func:`origin_slots` and
-:func:`s1_slots` compile each law once per process into a C callback of one signature,
+``law_constants(p, q)``), Strategy 1's (S1, S1-cor and a plug-in on their template,
+:class:`~swq_gym.strategies.s1.S1Encoder`, on Lemma 1's constants) and Strategy 4-TT's (a
+plug-in on its template, :class:`~swq_gym.strategies.s4.TTClock`, on Table table124's
+constants). :func:`origin_slots`, :func:`s1_slots` and :func:`tt_slots` compile each law once
+per process into a C callback of one signature,
 ``(case, flag_a, flag_b, E, c_0, ..., c_{K-1}) -> float64`` (three int64, then float64s) with
 :data:`~swq_gym.strategies.origin.MAX_LAW_CONSTANTS` constants (the unused ones 0); a family's
 form (:data:`FORMS`) says how the slot hands them to the law:
@@ -16,10 +18,14 @@ form (:data:`FORMS`) says how the slot hands them to the law:
   decoder's one;
 * ``"s1"``: ``law(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, last)`` from ``flag_a
   = ack`` and ``c_0 .. c_5`` (``last``: the encoder's ``Gamma^3``, the decoder's Case 8 range
-  rebuilt); one slot per side.
+  rebuilt); one slot per side;
+* ``"s4tt"``: ``law(E, k, c, tau_s, floor)`` with ``k`` in ``case`` and ``c`` rebuilt from
+  ``c_0 .. c_10`` (:data:`~.layout.S4Law`); the encoder's law gives two slots (the range and
+  the Scenario), the decoder's one (the range). S4-ET's laws stay compiled into its period
+  code (its replay runs the quiet law in a loop).
 
-:func:`~swq_gym.engines.periods.origin_period` and :func:`~swq_gym.engines.periods.s1_period`
-call the slots they are handed, by their C addresses (:class:`Slots`, an int64 array; the call
+:func:`~swq_gym.engines.periods.origin_period`, :func:`~swq_gym.engines.periods.s1_period`
+and :func:`~swq_gym.engines.periods.s4_period` call the slots they are handed, by their C addresses (:class:`Slots`, an int64 array; the call
 is :func:`~.slot_call.call_slot`): so the period code and the steps around it are compiled
 once, cached on disk, for the built-in strategies and any plug-in alike, and a new strategy
 costs only its own laws' compile (about 0.2 s each). The built-in laws go through the same door
@@ -36,6 +42,7 @@ from typing import Any
 from .. import strategies
 from ..errors import EngineMismatch
 from ..strategies.origin import MAX_LAW_CONSTANTS, constant_tables, range_law_of
+from .layout import G_S4_FLOOR, G_S4_N_MAX, G_S4_N_MIN, G_S4_PHI, G_S4_TAU_D, G_S4_VARPHI, S4Law
 
 _CACHE: dict[tuple[Any, int, int, str], Any] = {}
 #: each law compiled once for its slots (an encoder's law feeds two)
@@ -50,10 +57,15 @@ def _signature() -> Any:
 
 
 #: how a slot of each family's form calls its law (:func:`compiled_law`; ``{used}``: the
-#: constants it passes, ``{pick}``: the entry of a pair it returns)
+#: constants it passes, ``{pick}``: the entry of a pair it returns). S4-TT's rebuilds its
+#: constants (:data:`~.layout.S4Law`) from the row of :func:`~.periods.s4_tables` (entries
+#: :data:`~.layout.G_S4_VARPHI`, ...) and ``c11 = tau_s``
 FORMS = {
     "origin": "law(case, flag_a != 0, flag_b != 0, E{used}){pick}",
     "s1": "law(case, flag_a != 0, E, c0, c1, c2, c3, c4, c5){pick}",
+    "s4tt": (f"law(E, case, S4Law(int(c{G_S4_N_MIN}), int(c{G_S4_N_MAX}), c{G_S4_TAU_D}, "
+             f"({', '.join(f'c{G_S4_VARPHI + j}' for j in range(5))}), c{G_S4_PHI}), c11, "
+             f"c{G_S4_FLOOR}){{pick}}"),
 }
 
 
@@ -84,7 +96,7 @@ def compiled_law(fn: Callable[..., Any], n_constants: int, index: int,
     pick = "" if index < 0 else f"[{index}]"
     src = (f"def slot(case, flag_a, flag_b, E, {every}):\n"
            f"    return {FORMS[form].format(used=used, pick=pick)}\n")
-    scope: dict[str, Any] = {}
+    scope: dict[str, Any] = {"S4Law": S4Law}
     try:
         if fn not in _JITTED:
             _JITTED[fn] = numba.njit(error_model="numpy")(fn)
@@ -141,21 +153,37 @@ def s1_slots(enc_law: Callable[..., Any], dec_law: Callable[..., Any]) -> Slots:
     return Slots((enc, enc, (dec_law, N_S1_CONSTANTS, -1, "s1")))
 
 
+def tt_slots(enc_law: Callable[..., Any], dec_law: Callable[..., Any]) -> Slots:
+    """The slots of Strategy 4-TT: its encoder's range law (Theorem thm_time, (equ_Eke_ack):
+    ``tt_range`` or a plug-in's) giving the range (:data:`~.layout.SLOT_TT_RANGE`) and the
+    Scenario (:data:`~.layout.SLOT_TT_CASE`), and its decoder's range
+    (:data:`~.layout.SLOT_DEC`)."""
+    return Slots(((enc_law, 0, 0, "s4tt"), (enc_law, 0, 1, "s4tt"), (dec_law, 0, 0, "s4tt")))
+
+
+def slots_for(family: str, enc: Any, dec: Any) -> Slots | None:
+    """The slots of ``family``'s period code for the built encoder and decoder (their
+    ``range_law``), or ``None`` for a family whose laws the period code compiles in (S4-ET)."""
+    if family in ("S2", "S3"):
+        m = enc.system.n_modes
+        return origin_slots(range_law_of(enc), range_law_of(dec),
+                            constant_tables(enc, m).shape[2], constant_tables(dec, m).shape[2])
+    if family in ("S1", "S1-cor"):
+        return s1_slots(range_law_of(enc), range_law_of(dec))
+    if family == "S4-TT":
+        return tt_slots(range_law_of(enc), range_law_of(dec))
+    return None
+
+
 def family_mismatch(name: str, enc: Any, dec: Any) -> str:
     """Why the batched and compiled engines cannot run ``name``'s encoder and decoder ("" if
-    they can): :func:`swq_gym.strategies.family_mismatch`, and for a plug-in on the origin or
-    the S1 template, that numba compiles its range laws (the built-in ones do)."""
+    they can): :func:`swq_gym.strategies.family_mismatch`, and for a plug-in on a template
+    (origin, S1, S4-TT), that numba compiles its range laws (the built-in ones do)."""
     why = strategies.family_mismatch(name, enc, dec)
-    fam = strategies.law_family(name)
-    if why or not strategies.is_plugin(name) or fam not in ("S1", "S1-cor", "S2", "S3"):
+    if why or not strategies.is_plugin(name):
         return why
     try:
-        if fam.startswith("S1"):
-            s1_slots(range_law_of(enc), range_law_of(dec))
-        else:
-            m = enc.system.n_modes
-            origin_slots(range_law_of(enc), range_law_of(dec),
-                         constant_tables(enc, m).shape[2], constant_tables(dec, m).shape[2])
+        slots_for(strategies.law_family(name), enc, dec)
     except EngineMismatch as err:
         return f"strategy {name!r}: {err}"
     return ""
@@ -175,5 +203,5 @@ def _zero(case: Any, first_sync: Any, first_lost: Any, E: Any) -> float:
 
 
 def null_slots() -> Slots:
-    """Slots for the strategies whose period code calls none (S4): one law giving 0."""
+    """Slots for the strategy whose period code calls none (S4-ET): one law giving 0."""
     return Slots(((_zero, 0, -1, "origin"),) * 3)

@@ -14,6 +14,8 @@ every row is one contiguous write). ``fpar`` / ``ipar`` hold the period's parame
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 from .._numba_cache import kernel
 from ..strategies.origin import MAX_LAW_CONSTANTS
 
@@ -140,6 +142,8 @@ N_ORIGIN_ROWS = 2 * MAX_LAW_CONSTANTS + 2
 #: is the first, its decoder's the third
 SLOT_DELIVERED, SLOT_LOST, SLOT_DEC = 0, 1, 2
 SLOT_S1_ENC = SLOT_DELIVERED
+#: S4-TT's: the encoder's law's range, its Scenario, the decoder's law's range
+SLOT_TT_RANGE, SLOT_TT_CASE = SLOT_DELIVERED, SLOT_LOST
 
 
 # ---- S4's constants (periods.s4_period) and rings
@@ -150,6 +154,10 @@ G_S4_VARPHI, G_S4_PHI, G_S4_TAU_D, G_S4_N_MIN, G_S4_N_MAX, G_S4_E0, G_S4_FLOOR =
     0, 5, 6, 7, 8, 9, 10
 #: entries of ``gam[0, 0]`` of an S4 loop
 N_S4_CONSTANTS = 11
+#: the constants of the S4 laws as the compiled code hands them over: the fields of
+#: :class:`~swq_gym.strategies.s4.S4Constants` that the laws read (a named tuple is what numba
+#: compiles attribute access on; the laws are the same functions)
+S4Law = namedtuple("S4Law", ["n_min", "n_max", "tau_d", "varphi", "phi"])
 #: columns of the S4-ET rings in ``HIST`` (slot ``k % H`` holds instant ``k``): the decoder's
 #: ranges (BatchLoop's ``hist_range``), the encoder's (``enc_hist``) and whether ``t_k`` is
 #: ``k = 0`` or a switching instant (``dec_switch_hist``, 1.0 / 0.0)

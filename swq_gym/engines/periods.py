@@ -43,13 +43,13 @@ the strategy's own range laws called through their slots (:mod:`.law_slots`: S2'
 plug-in's ``range_law``, compiled by numba), the Case 8
 rebuild ``origin.case8_range`` from the ring of the decoder's ranges (tests/test_fused_origin.py).
 :func:`s4_period` is :meth:`~swq_gym.engines.batch.BatchLoop._step_s4` for one row: the range laws
-of ``strategies/s4.py`` compiled (their constants as an :data:`S4Law`), S3's passive flows,
+of ``strategies/s4.py`` compiled (their constants as an :data:`S4Law`; S4-TT's range law through
+its slots, as the origin family's), S3's passive flows,
 S4-ET's rings in ``HIST`` (tests/test_fused_s4.py)."""
 
 
 from __future__ import annotations
 
-from collections import namedtuple
 from typing import Any
 
 import numpy as np
@@ -86,7 +86,6 @@ from ..strategies.s4 import (  # the S4 range laws, written once; compiled into 
     et_encoder_range,
     et_quiet_range,
     et_replay,
-    tt_range,
 )
 from .kernel_flows import (
     _flow_period,
@@ -177,6 +176,8 @@ from .layout import (
     SLOT_DELIVERED,
     SLOT_LOST,
     SLOT_S1_ENC,
+    SLOT_TT_CASE,
+    SLOT_TT_RANGE,
     STOP,
     STOP_DIVERGED,
     STOP_HISTORY,
@@ -186,6 +187,7 @@ from .layout import (
     STOP_UNDERFLOW,
     SYNC_PREV,
     UNIFORM,
+    S4Law,
     column,
 )
 from .slot_call import call_slot
@@ -641,11 +643,6 @@ def origin_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
     I[i, PERIOD] = k + 1
     return _stop_rules(i, F, I, n, if_del, thr, k, cStopv)
 
-#: the constants of the S4 laws as the compiled code hands them over: the fields of
-#: :class:`~swq_gym.strategies.s4.S4Constants` that the laws read (a named tuple is what numba
-#: compiles attribute access on; the laws are the same functions)
-S4Law = namedtuple("S4Law", ["n_min", "n_max", "tau_d", "varphi", "phi"])
-
 
 def s4_tables(loop: Any) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray,
                                   FloatArray, FloatArray]:
@@ -674,6 +671,17 @@ def _s4_law(gam: FloatArray) -> Any:  # pragma: no cover - compiled
     return S4Law(int(g[G_S4_N_MIN]), int(g[G_S4_N_MAX]), g[G_S4_TAU_D], v, g[G_S4_PHI])
 
 
+@kernel(inline=True)
+def _call_tt_law(laws: np.ndarray, j: int, E: float, k: int, gam: FloatArray,
+                 tau: float) -> float:  # pragma: no cover - compiled
+    """S4-TT's law slot ``j`` (:func:`~.law_slots.tt_slots`: ``SLOT_TT_RANGE`` the encoder's
+    range, ``SLOT_TT_CASE`` its Scenario, ``SLOT_DEC`` the decoder's range),
+    ``law(E, k, c, tau_s, floor)`` on the constants of :func:`s4_tables`."""
+    g = gam[0, 0]
+    return call_slot(laws[j], k, 0, 0, E, g[0], g[1], g[2], g[3], g[4],  # type: ignore[call-arg]
+                     g[5], g[6], g[7], g[8], g[9], g[10], tau)
+
+
 @kernel
 def _et_rebuild(i: int, HIST: FloatArray, I: np.ndarray, z: int, k: int,  # noqa: E741
                 c: Any, H: int, E0: float, fl: float) -> float:  # pragma: no cover - compiled
@@ -696,7 +704,8 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
               HIST: FloatArray, lost: bool, mode: int, at: bool, nins: int,
               EV_OFFSET: FloatArray, EV_MODE: np.ndarray, p: int, mats: FloatArray,
               gam: FloatArray, fpar: FloatArray, ipar: np.ndarray, GT: FloatArray,
-              FT: FloatArray, S: FloatArray) -> float:  # pragma: no cover - compiled
+              FT: FloatArray, S: FloatArray,
+              laws: np.ndarray) -> float:  # pragma: no cover - compiled
     """Row ``i``: one period of Strategy 4-TT (Theorem ``thm_time``, (equ_Eke_ack)) or 4-ET
     (Theorem ``thm1_ET``, (equ_Eke_ack_et), (equ_Ekd_ack_et)), ``ipar[I_KIND]``; the arguments
     as :func:`origin_period`'s. The order of the operations is ``BatchLoop._step_s4``'s (and
@@ -705,15 +714,16 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
 
     * the encoder quantizes ``x(t_k)`` itself (``x^{e*} = 0``, (equ_bound)); S4-ET's packet
       carries ``Flag`` (a zoom-out happened: ``ENC_ZOOM_AT >= 0``) and ``n_z``;
-    * the decoder: S4-TT runs the clock's law of period ``k - 1``
-      (:func:`~swq_gym.strategies.s4.tt_range`: the virtual DoS's Scenarios 1-4 and the virtual
+    * the decoder: S4-TT runs the clock's law of period ``k - 1`` (its ``range_law``,
+      :func:`~swq_gym.strategies.s4.tt_range` or a plug-in's, through its slot,
+      :func:`_call_tt_law`: the virtual DoS's Scenarios 1-4 and the virtual
       switching's ``varphi_5`` jumps); S4-ET notes ``t_k``'s switch in its ring, applies the
       no-trigger law of period ``k - 1`` (:func:`~swq_gym.strategies.s4.et_quiet_range`) and,
       for a packet reporting a zoom-out it has not heard of, the replay (:func:`_et_rebuild`);
     * the passive controller holds ``u = K_q c_k`` (ZOH), ``u = 0`` when the packet is lost;
     * the plant over the period (:func:`_flow_period`, S3's passive flows); a switch inside
       the period breaks the premise (Assumption "Switching instants constraint");
-    * the encoder's range for ``t_{k+1}``: :func:`~swq_gym.strategies.s4.tt_range` (TT) or
+    * the encoder's range for ``t_{k+1}``: its ``range_law`` through its slots (TT) or
       :func:`~swq_gym.strategies.s4.et_encoder_range` with ``E_{k-n_max}`` from its ring (ET:
       the zoom-out when ``||x(t_{k+1})|| > varphi^2 E_k``).
     Returns ``||x(t_{k+1})||_inf``."""
@@ -745,8 +755,8 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
             dE = _et_rebuild(i, HIST, I, z, k, c, H, E0, fl)
         if delivered:
             I[i, DEC_LAST_DELIVERY] = k
-    elif k > 0:  # the clock's law of period k - 1 (thm_time)
-        dE = tt_range(E, k - 1, c, tau, fl)[0]
+    elif k > 0:  # the clock's law of period k - 1 (thm_time): the decoder's range_law
+        dE = _call_tt_law(laws, SLOT_DEC, E, k - 1, gam, tau)
     else:
         dE = E
     F[i, cEd] = dE
@@ -776,8 +786,9 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
         if zoomed:
             I[i, ENC_ZOOM_AT] = k + 1
         HIST[(k + 1) % H, i, H_ENC_RANGE] = new
-    else:
-        new, case = tt_range(eE, k, c, tau, fl)
+    else:  # the encoder's range_law: the range and the Scenario
+        new = _call_tt_law(laws, SLOT_TT_RANGE, eE, k, gam, tau)
+        case = int(_call_tt_law(laws, SLOT_TT_CASE, eE, k, gam, tau))
     F[i, cEe] = new
     I[i, CASE] = case
     I[i, PERIOD] = k + 1
@@ -800,7 +811,7 @@ def period_row(i: int, F: FloatArray, AUX: FloatArray, I: np.ndarray,  # noqa: E
                          EV_MODE, p, mats, gam, fpar, ipar, GT, FT, S, laws)
     if kind >= KIND_S4_TT:
         return s4_period(i, F, I, HIST, lost, mode, at, nins, EV_OFFSET, EV_MODE, p, mats,
-                         gam, fpar, ipar, GT, FT, S)
+                         gam, fpar, ipar, GT, FT, S, laws)
     return origin_period(i, F, I, HIST, lost, mode, at, nins, mode_end, EV_OFFSET, EV_MODE, p,
                          mats, gam, fpar, ipar, GT, FT, S, laws)
 

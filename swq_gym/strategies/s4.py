@@ -56,6 +56,7 @@ from ..model import SwitchedSystem
 from ..quantizer import check_levels, decode, encode
 from .base import Decoded, Packet, PeriodFacts, floored, inf_norm
 from .decay import Decay, decay_constants
+from .origin import range_law_of
 from .s1 import _norm
 
 
@@ -282,11 +283,19 @@ class _S4Side:
 
 
 class TTClock(_S4Side):
-    """Theorem thm_time: the range law both sides run (:func:`tt_range`)."""
+    """Theorem thm_time: the range law both sides run, the class attribute ``range_law``
+    (:func:`tt_range`, an ``@law`` ``(E, k, c, tau_s, floor) -> (E_{k+1}, scenario)`` with
+    ``c`` the constants: ``n_min``, ``n_max``, ``tau_d``, ``varphi`` (five), ``phi``). A
+    subclass on the S4-TT template (docs/plugins.md) may declare its own, which every engine
+    calls (the compiled one compiled, :mod:`swq_gym.engines.law_slots`)."""
+
+    #: Theorem thm_time (equ_Eke_ack): the range law every engine calls
+    range_law: Any = staticmethod(tt_range)
 
     def next_range(self, k: int) -> float:
-        E, self.last_case = tt_range(self.range, k, self.c, self.system.tau_s, self.range_floor)
-        return E
+        E, case = range_law_of(self)(self.range, k, self.c, self.system.tau_s, self.range_floor)
+        self.last_case = int(case)
+        return float(E)
 
 
 class S4TTEncoder(TTClock):
