@@ -27,7 +27,7 @@ from swq_gym.errors import EngineFallback, OptionError, PluginError
 from swq_gym.strategies import StateVar, StrategySpec, Theorem, plugins
 from swq_gym.strategies.s1 import s1_decoder_range, s1_encoder_range
 from swq_gym.strategies.s3 import S3Decoder, s3_encoder_ranges
-from swq_gym.strategies.s4 import tt_range
+from swq_gym.strategies.s4 import et_encoder_range, et_zoom_range, tt_range
 
 ROOT = Path(__file__).resolve().parents[1]
 STATIC = str(ROOT / "examples" / "plugins" / "static_range.py")
@@ -410,16 +410,22 @@ def _tt_opaque(E, k, c, tau_s, floor):  # type: ignore[no-untyped-def]
     return float(Fraction(E) * 2), 1
 
 
-def _on_tt(enc_cls, dec_cls) -> str:  # type: ignore[no-untyped-def]
-    from swq_gym.strategies.s4 import S4TTDecoder, S4TTEncoder
-
-    base = strategies.spec("S4-TT")
+def _on_s4(enc_cls, dec_cls, family: str = "S4-TT",  # type: ignore[no-untyped-def]
+           dec_of: str = "") -> str:
+    """A plug-in on Strategy 4's template (``family``): Table table124's constants, these
+    classes (``None``: the family's own; ``dec_of``: that strategy's decoder instead)."""
+    base = strategies.spec(family)
 
     def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
         enc, dec, c = base.build(system, N, E0, **opts)
-        return (enc_cls or S4TTEncoder)(system, enc.c, E0), \
-            (dec_cls or S4TTDecoder)(system, dec.c, E0), c
-    return _registered("S4-TT", build=build, laws_of="S4-TT", settings_of="S4-TT")
+        if enc_cls is not None:
+            enc = enc_cls(system, enc.c, E0)
+        if dec_of:
+            dec = strategies.spec(dec_of).build(system, N, E0)[1]
+        elif dec_cls is not None:
+            dec = dec_cls(system, dec.c, E0)
+        return enc, dec, c
+    return _registered(family, build=build, laws_of=family, settings_of=family)
 
 
 def test_a_plugin_on_the_s4_tt_template_runs_its_laws_on_every_engine():
@@ -434,7 +440,7 @@ def test_a_plugin_on_the_s4_tt_template_runs_its_laws_on_every_engine():
     class FastDec(S4TTDecoder):
         range_law = staticmethod(_tt_faster)
 
-    name = _on_tt(FastEnc, FastDec)
+    name = _on_s4(FastEnc, FastDec)
     ref, bat, com = (_run(e, name=name) for e in ("reference", "batched", "compiled"))
     for f in ref:
         np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
@@ -451,10 +457,11 @@ def test_a_plugin_on_the_s4_tt_template_runs_its_laws_on_every_engine():
 
 def test_the_s4_templates_are_checked_on_the_built_objects():
     """S4-TT: only ``__init__`` and ``range_law`` are a plug-in's own, a law numba cannot
-    compile runs on the reference engine; S4-ET (no template) takes its classes exactly."""
+    compile runs on the reference engine; S4-ET's decoder needs its zoom law too, and the
+    template's classes."""
     from swq_gym.engines import make_engine
     from swq_gym.errors import EngineMismatch
-    from swq_gym.strategies.s4 import S4ETEncoder, S4TTDecoder, S4TTEncoder
+    from swq_gym.strategies.s4 import S4ETDecoder, S4ETEncoder, S4TTDecoder, S4TTEncoder
 
     class Advances(S4TTEncoder):
         def advance(self, facts):  # type: ignore[no-untyped-def]
@@ -465,25 +472,73 @@ def test_the_s4_templates_are_checked_on_the_built_objects():
 
     with pytest.raises(EngineMismatch, match="its encoder Advances redefines advance: on the "
                                              "S4-TT template only __init__, range_law"):
-        make_engine("A", _on_tt(Advances, None), 3, 1, "batched")
-    opaque = _on_tt(None, Opaque)
+        make_engine("A", _on_s4(Advances, None), 3, 1, "batched")
+    opaque = _on_s4(None, Opaque)
     with pytest.raises(EngineMismatch, match="range law .*_tt_opaque does not compile"):
         make_engine("A", opaque, 3, 1, "compiled")
     with pytest.warns(EngineFallback, match="_tt_opaque does not compile"):
         assert make_engine("A", opaque, 3, 1).name == "reference"
 
-    class Mine(S4ETEncoder):
-        pass
+    class NoZoom(S4ETDecoder):
+        zoom_law = None
 
-    s4 = strategies.spec("S4-ET")
+    with pytest.raises(EngineMismatch, match="its decoder NoZoom's zoom_law is not a function "
+                                             r"\(the S4-ET template calls range_law\(E, "
+                                             r"at_switch, c, floor\) and zoom_law"):
+        make_engine("A", _on_s4(None, NoZoom, "S4-ET"), 3, 1, "batched")
+    with pytest.raises(EngineMismatch, match="made a S3Decoder decoder, not a subclass of "
+                                             "S4ETDecoder"):
+        make_engine("A", _on_s4(S4ETEncoder, None, "S4-ET", dec_of="S3"), 3, 1, "batched")
 
-    def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
-        enc, dec, c = s4.build(system, N, E0, **opts)
-        return Mine(system, enc.c, E0), dec, c
 
-    name = _registered("S4-ET", build=build, laws_of="S4-ET")
-    with pytest.raises(EngineMismatch, match="made a Mine encoder, not S4-ET's S4ETEncoder"):
-        make_engine("A", name, 3, 1, "batched")
+@law
+def _et_wider_encoder(E, E_back, x_next_norm, at_switch, c, floor):  # type: ignore[no-untyped-def]
+    """Theorem thm1_ET's encoder law with a 1.5x zoom-out (a law of a test plug-in)."""
+    new, case, zoomed = et_encoder_range(E, E_back, x_next_norm, at_switch, c, floor)
+    return select(zoomed, 1.5 * new, new), case, zoomed
+
+
+@law
+def _et_wider_zoom(E, E_back, c, floor):  # type: ignore[no-untyped-def]
+    """The decoder's replayed zoom-out to match: 1.5x Theorem thm1_ET's."""
+    return 1.5 * et_zoom_range(E, E_back, c, floor)
+
+
+def test_a_plugin_on_the_s4_et_template_runs_its_laws_on_every_engine():
+    """On Strategy 4-ET's template the encoder's law and the decoder's zoom law are the
+    plug-in's (a 1.5x zoom-out): the batched engine runs them bit for bit, the compiled engine
+    compiled (the replay calling the decoder's slots), to rounding; its Gym id compiled."""
+    from swq_gym.strategies.s4 import S4ETDecoder, S4ETEncoder
+
+    class WideEnc(S4ETEncoder):
+        range_law = staticmethod(_et_wider_encoder)
+
+    class WideDec(S4ETDecoder):
+        zoom_law = staticmethod(_et_wider_zoom)
+
+    name = _on_s4(WideEnc, WideDec, "S4-ET")
+    # on system B a 40% loss triggers zoom-outs (on A it does not). 20 periods: the engines
+    # agree to rounding until a quantizer digit flips on a rounding-level difference, which on
+    # this schedule happens after period 23 for the built-in S4-ET too
+    ref, bat, com = (_run(e, name=name, system="B", K=20)
+                     for e in ("reference", "batched", "compiled"))
+    for f in ref:
+        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
+    scale = np.abs(ref["x"]).max(axis=1, keepdims=True)  # the state against its row's scale
+    assert np.max(np.abs(com["x"] - ref["x"]) / scale) < 1e-9
+    for f in ("enc_range", "dec_range"):
+        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, err_msg=f)
+    # the decoder's zoom law is exercised (a replay happened): without it the ranges differ
+    lone = _run("reference", name=_on_s4(WideEnc, None, "S4-ET"), system="B", K=20)
+    assert not np.array_equal(lone["dec_range"], ref["dec_range"])
+    plain = _run("reference", name="S4-ET", system="B", K=20)["enc_range"]
+    k, row = np.argwhere(ref["enc_range"] != plain)[0]  # the first zoom-out
+    assert ref["enc_range"][k, row] / plain[k, row] == pytest.approx(1.5, rel=1e-12)
+    env = gym.make(f"SwqDoS-{name}-v0")
+    assert env.unwrapped.engine_kind == "compiled"
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    env.close()
 
 
 def test_static_names_why_it_has_no_compiled_engine():

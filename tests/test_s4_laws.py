@@ -19,6 +19,8 @@ from swq_gym.systems import resolve
 
 C = s4.s4_constants(resolve("A"), 5)
 E0 = 1.5
+#: the decoder's laws the replay calls (its zoom_law, its range_law)
+LAWS = (s4.et_zoom_range, s4.et_quiet_range)
 
 
 def _history(H: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -50,7 +52,7 @@ def test_replay_is_the_recurrence(z: int, extra: int, seed: int, floor: float) -
     H = k + 1  # a ring that reuses no slot: instant j in slot j
     ring, switches = _history(H, seed)
     expect = _recurrence(ring[:, 1].tolist(), (switches[:, 1] == 1.0).tolist(), z, k, floor)
-    oldest = s4.et_replay(ring, switches, 1, z, k, C, E0, floor)
+    oldest = s4.et_replay(ring, switches, 1, z, k, C, E0, floor, *LAWS)
     assert ring[:, 1].tolist() == pytest.approx(expect, rel=1e-15)
     back = z - 1 - C.n_max
     assert oldest == (back if back >= 0 else max(z - 1, 0))
@@ -64,30 +66,41 @@ def test_rows_of_the_batched_call_are_the_one_row_calls_bit_for_bit() -> None:
     z = np.array([5, 12, 2])
     k = np.array([7, 14, 2])
     rows = ring.copy()
-    oldest = s4.et_replay(rows, switches, np.arange(3), z, k, C, E0, 0.0)
+    oldest = s4.et_replay(rows, switches, np.arange(3), z, k, C, E0, 0.0, *LAWS)
     for r in range(3):
         one = ring.copy()
-        o = s4.et_replay(one, switches, r, int(z[r]), int(k[r]), C, E0, 0.0)
+        o = s4.et_replay(one, switches, r, int(z[r]), int(k[r]), C, E0, 0.0, *LAWS)
         assert rows[:, r].tobytes() == one[:, r].tobytes()
         assert int(oldest[r]) == o
 
 
 def test_compiled_law_is_the_python_law_bit_for_bit() -> None:
+    """The replay compiled as the kernel runs it (its laws the decoder's slots, its constants
+    an S4Row of the kernel's table) against the Python replay with the Python laws."""
+    from swq_gym.engines.law_slots import et_slots
+    from swq_gym.engines.layout import G_S4_N_MAX, N_S4_CONSTANTS, S4Row
+    from swq_gym.engines.periods import s4_tables
+
     elementwise.compiled_forms()
 
     @njit
-    def call(ring, switches, col, z, k, c, e0, floor):  # type: ignore[no-untyped-def]
-        return s4.et_replay(ring, switches, col, z, k, c, e0, floor)
+    def call(ring, switches, col, z, k, c, e0, floor, zoom, quiet):  # type: ignore[no-untyped-def]
+        return s4.et_replay(ring, switches, col, z, k, c, e0, floor, zoom, quiet)
 
     H = 8
     ring, switches = _history(H, 11)
     hist = np.stack([ring, switches], axis=-1)  # the kernel's layout: (H, B, columns)
-    c = kernels.S4Law(C.n_min, C.n_max, C.tau_d, C.varphi, C.phi)
+    loop = batch.BatchLoop("A", "S4-ET", 5, batch=1)
+    table = s4_tables(loop)[1][0, 0]
+    assert table.shape == (N_S4_CONSTANTS,) and table[G_S4_N_MAX] == C.n_max
+    addresses = et_slots(s4.et_encoder_range, s4.et_quiet_range, s4.et_zoom_range).addresses
+    c = S4Row(C.n_max, table)
     for col, z, k in [(0, 3, 9), (2, 0, 4), (1, 6, 6)]:
         py = ring.copy()
-        o_py = s4.et_replay(py, switches, col, z, k, C, E0, 0.5)
+        o_py = s4.et_replay(py, switches, col, z, k, C, E0, 0.5, *LAWS)
         compiled = hist.copy()
-        o_c = call(compiled[:, :, 0], compiled[:, :, 1], col, z, k, c, E0, 0.5)
+        o_c = call(compiled[:, :, 0], compiled[:, :, 1], col, z, k, c, E0, 0.5,
+                   addresses[4], addresses[3])
         assert compiled[:, :, 0].tobytes() == py.tobytes()
         assert o_c == o_py
 

@@ -22,8 +22,9 @@ constants come from the scalar encoder that :func:`swq_gym.strategies.build` mak
 * S4 (no ACK): the range laws are pure functions of numbers (``strategies/s4.py``: ``tt_range``,
   ``et_encoder_range``, ``et_quiet_range``, ``et_replay``, ``et_as_printed``) written with
   :mod:`swq_gym.elementwise`, so :meth:`BatchLoop._step_s4` calls the very functions
-  the scalar encoder and decoder call (S4-TT's: each side's ``range_law``, ``tt_range`` or a
-  plug-in's), on arrays over rows (the TT clock's Scenario and varphi_5
+  the scalar encoder and decoder call (each side's ``range_law``: ``tt_range``,
+  ``et_encoder_range``, ``et_quiet_range``, the ET decoder's ``zoom_law``, or a plug-in's), on
+  arrays over rows (the TT clock's Scenario and varphi_5
   jumps per row from ``k``; the ET trigger, zoom-out and replay elementwise); the as-printed ET
   decoder (``et_decoder="as-printed"``, C library powers) runs per row on Python numbers. S4-ET
   keeps the encoder's ranges, the decoder's ranges and its switching instants in rings of
@@ -97,7 +98,7 @@ from ..strategies.s1 import (
     s1_encoder_premise,
 )
 from ..strategies.s2 import lost_run, run_premise
-from ..strategies.s4 import et_as_printed, et_encoder_range, et_quiet_range, et_replay
+from ..strategies.s4 import et_as_printed, et_replay
 from ..systems import resolve
 from .law_slots import check_family
 from .period_step import PeriodStep
@@ -372,8 +373,10 @@ class BatchLoop(PeriodStep):
             # constants (varphi_1..5, phi, n_min, n_max, tau_d) are the scalar encoder's
             self.range_floor = float(proto.enc.range_floor)
             self.et_decoder = proto.dec.mode_ if self.et else ""
-            # S4-TT's range law: each side's own (tt_range, or a plug-in's), on arrays
+            # the range laws: each side's own (tt_range; et_encoder_range, et_quiet_range and
+            # et_zoom_range; or a plug-in's on the template), on arrays over rows
             self.enc_law, self.dec_law = range_law_of(proto.enc), range_law_of(proto.dec)
+            self.dec_zoom_law = range_law_of(proto.dec, "zoom_law")
             if self.et and self.H <= c.n_max:
                 raise OptionError(f"history = {self.H} must exceed n_max = {c.n_max}: the S4-ET "
                                   "encoder reads E_{k-n_max} from its ring (equ_Eke_ack_et)")
@@ -955,8 +958,8 @@ class BatchLoop(PeriodStep):
         if self.et:
             back = k - c.n_max  # E_{k-n_max}; before the start: E_0
             E_back = np.where(back >= 0, self._ring_at(self.enc_hist, back % H), self.E0)
-            new, case, zoomed = et_encoder_range(eE, E_back, _inf_norm(self.x), (k == 0) | at,
-                                                 c, fl)
+            new, case, zoomed = self.enc_law(eE, E_back, _inf_norm(self.x), (k == 0) | at, c,
+                                             fl)
             self.enc_zoom_at = np.where(zoomed, k + 1, self.enc_zoom_at)
             self._remember(np.ones(self.B, dtype=bool), (k + 1) % H, (self.enc_hist, new))
         else:  # the encoder's range_law (tt_range or a plug-in's on the S4-TT template)
@@ -976,8 +979,8 @@ class BatchLoop(PeriodStep):
         self._remember(everyone, slot, (self.dec_switch_hist, at | (k == 0)))
         self.dec_last_switch = np.where(at, k, self.dec_last_switch)
         adv = k > 0
-        quiet = et_quiet_range(self.dec_range, self._ring_at(self.dec_switch_hist, (k - 1) % H),
-                               c, fl)
+        quiet = self.dec_law(self.dec_range, self._ring_at(self.dec_switch_hist, (k - 1) % H),
+                             c, fl)
         dE = np.where(adv, quiet, self.dec_range)
         self._remember(adv, slot, (self.hist_range, dE))
         z = k - n_z
@@ -997,7 +1000,7 @@ class BatchLoop(PeriodStep):
         ring, sw = self.hist_range, self.dec_switch_hist
         oldest = k.copy()  # per row, the oldest instant read from the ring (E_j, j < 0: E_0)
         if self.et_decoder == "replay":
-            oldest = et_replay(ring, sw, R, zR, k, c, E0, fl)
+            oldest = et_replay(ring, sw, R, zR, k, c, E0, fl, self.dec_zoom_law, self.dec_law)
         else:
             for idx, (r, zz, kk) in enumerate(zip(R.tolist(), zR.tolist(), k.tolist())):
                 def E_row(j: int, r: int = r, idx: int = idx) -> float:

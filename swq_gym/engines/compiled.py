@@ -60,8 +60,9 @@ STRATEGY_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables,
 def strategy_slots(kind: int, proto: BatchLoop) -> Any:
     """The range-law slots the period code calls (:mod:`.law_slots`): an origin-centred
     strategy's own laws (S2, S3 or a plug-in on their template), Strategy 1's (S1, S1-cor or
-    a plug-in on their template) or Strategy 4-TT's, compiled; none for S4-ET."""
-    from .law_slots import null_slots, origin_slots, s1_slots, tt_slots
+    a plug-in on their template) or Strategy 4's (S4-TT, S4-ET, or a plug-in on theirs),
+    compiled."""
+    from .law_slots import et_slots, origin_slots, s1_slots, tt_slots
 
     if kind in (kn.KIND_S2, kn.KIND_S3):
         return origin_slots(proto.enc_law, proto.dec_law, proto.enc_const.shape[2],
@@ -70,7 +71,7 @@ def strategy_slots(kind: int, proto: BatchLoop) -> Any:
         return s1_slots(proto.enc_law, proto.dec_law)
     if kind == kn.KIND_S4_TT:
         return tt_slots(proto.enc_law, proto.dec_law)
-    return null_slots()
+    return et_slots(proto.enc_law, proto.dec_law, proto.dec_zoom_law)
 
 
 def compiled_unsupported(strategy: str, options: Mapping[str, Any]) -> str:

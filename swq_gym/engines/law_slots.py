@@ -1,14 +1,15 @@
 """The law slots: a strategy's range laws, compiled by numba, called by the compiled period code
 through a function pointer (docs/architecture.md, "Laws once, engines many"; docs/plugins.md).
 
-Three families declare their range laws as ``@law`` functions of numbers on their encoder and
-decoder classes (``range_law``): the origin-centred one (Strategies 2, 3 and a plug-in on their
-template, :class:`~swq_gym.strategies.origin.OriginEncoder`, with their constants per mode pair,
-``law_constants(p, q)``), Strategy 1's (S1, S1-cor and a plug-in on their template,
-:class:`~swq_gym.strategies.s1.S1Encoder`, on Lemma 1's constants) and Strategy 4-TT's (a
-plug-in on its template, :class:`~swq_gym.strategies.s4.TTClock`, on Table table124's
-constants). :func:`origin_slots`, :func:`s1_slots` and :func:`tt_slots` compile each law once
-per process into a C callback of one signature,
+Every strategy family declares its range laws as ``@law`` functions of numbers on its encoder
+and decoder classes (``range_law``; S4-ET's decoder also ``zoom_law``): the origin-centred one
+(Strategies 2, 3 and a plug-in on their template,
+:class:`~swq_gym.strategies.origin.OriginEncoder`, with their constants per mode pair,
+``law_constants(p, q)``), Strategy 1's (S1, S1-cor, :class:`~swq_gym.strategies.s1.S1Encoder`,
+on Lemma 1's constants) and Strategy 4's (S4-TT, :class:`~swq_gym.strategies.s4.TTClock`;
+S4-ET, :class:`~swq_gym.strategies.s4.S4ETEncoder`, ``S4ETDecoder``; on Table table124's
+constants). :func:`origin_slots`, :func:`s1_slots`, :func:`tt_slots` and :func:`et_slots`
+compile each law once per process into a C callback of one signature,
 ``(case, flag_a, flag_b, E, c_0, ..., c_{K-1}) -> float64`` (three int64, then float64s) with
 :data:`~swq_gym.strategies.origin.MAX_LAW_CONSTANTS` constants (the unused ones 0); a family's
 form (:data:`FORMS`) says how the slot hands them to the law:
@@ -19,17 +20,21 @@ form (:data:`FORMS`) says how the slot hands them to the law:
 * ``"s1"``: ``law(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, last)`` from ``flag_a
   = ack`` and ``c_0 .. c_5`` (``last``: the encoder's ``Gamma^3``, the decoder's Case 8 range
   rebuilt); one slot per side;
-* ``"s4tt"``: ``law(E, k, c, tau_s, floor)`` with ``k`` in ``case`` and ``c`` rebuilt from
-  ``c_0 .. c_10`` (:data:`~.layout.S4Law`); the encoder's law gives two slots (the range and
-  the Scenario), the decoder's one (the range). S4-ET's laws stay compiled into its period
-  code (its replay runs the quiet law in a loop).
+* ``"s4tt"``, ``"s4et_*"``: the S4 laws with ``c`` rebuilt from the constants' row
+  (:data:`~.layout.S4Law`, from ``c_0 .. c_8`` and the floor ``c_10``) and the law's own
+  arguments in ``case`` (S4-TT's ``k``), ``flag_a`` (S4-ET's ``at_switch``), ``c_9`` and
+  ``c_11``: ``tt_range(E, k, c, tau_s = c_11, floor)`` gives two slots (the range and the
+  Scenario); ``et_encoder_range(E, E_back = c_9, x_next_norm = c_11, at_switch, c, floor)``
+  three (the range, the case, the zoom-out flag); the ET decoder's quiet law ``(E,
+  at_switch, c, floor)`` and zoom law ``(E, E_back = c_9, c, floor)`` one each.
 
 :func:`~swq_gym.engines.periods.origin_period`, :func:`~swq_gym.engines.periods.s1_period`
-and :func:`~swq_gym.engines.periods.s4_period` call the slots they are handed, by their C addresses (:class:`Slots`, an int64 array; the call
-is :func:`~.slot_call.call_slot`): so the period code and the steps around it are compiled
-once, cached on disk, for the built-in strategies and any plug-in alike, and a new strategy
-costs only its own laws' compile (about 0.2 s each). The built-in laws go through the same door
-(no private path).
+and :func:`~swq_gym.engines.periods.s4_period` (and the ET replay,
+:func:`~swq_gym.strategies.s4.et_replay` compiled) call the slots they are handed, by their C
+addresses (:class:`Slots`, an int64 array; the call is :func:`~.slot_call.call_slot`): so the
+period code and the steps around it are compiled once, cached on disk, for the built-in
+strategies and any plug-in alike, and a new strategy costs only its own laws' compile (about
+0.2 s each). The built-in laws go through the same door (no private path).
 
 A law numba cannot compile is an :class:`~swq_gym.errors.EngineMismatch` naming it and numba's
 reason, so ``engine="auto"`` runs the reference engine and says why."""
@@ -60,13 +65,48 @@ def _signature() -> Any:
 #: constants it passes, ``{pick}``: the entry of a pair it returns). S4-TT's rebuilds its
 #: constants (:data:`~.layout.S4Law`) from the row of :func:`~.periods.s4_tables` (entries
 #: :data:`~.layout.G_S4_VARPHI`, ...) and ``c11 = tau_s``
+_S4 = (f"S4Law(int(c{G_S4_N_MIN}), int(c{G_S4_N_MAX}), c{G_S4_TAU_D}, "
+       f"({', '.join(f'c{G_S4_VARPHI + j}' for j in range(5))}), c{G_S4_PHI})")
+_FL = f"c{G_S4_FLOOR}"
 FORMS = {
     "origin": "law(case, flag_a != 0, flag_b != 0, E{used}){pick}",
     "s1": "law(case, flag_a != 0, E, c0, c1, c2, c3, c4, c5){pick}",
-    "s4tt": (f"law(E, case, S4Law(int(c{G_S4_N_MIN}), int(c{G_S4_N_MAX}), c{G_S4_TAU_D}, "
-             f"({', '.join(f'c{G_S4_VARPHI + j}' for j in range(5))}), c{G_S4_PHI}), c11, "
-             f"c{G_S4_FLOOR}){{pick}}"),
+    # the S4 laws' own arguments come in c9 (x) and c11 (y): periods._call_s4_slot
+    "s4tt": f"as_float(law(E, case, {_S4}, c11, {_FL}){{pick}})",
+    "s4et_enc": f"as_float(law(E, c9, c11, flag_a != 0, {_S4}, {_FL}){{pick}})",
+    "s4et_quiet": f"as_float(law(E, flag_a != 0, {_S4}, {_FL}){{pick}})",
+    "s4et_zoom": f"as_float(law(E, c9, {_S4}, {_FL}){{pick}})",
 }
+
+
+def as_float(v: Any) -> float:
+    """``v`` as a float64, a bool as 1.0 or 0.0: how an S4 slot returns its law's value
+    (numba's ``float()`` refuses bools; S4-ET's zoom-out flag is one). Its compiled form is
+    registered by :func:`_compiled_as_float`."""
+    return float(v)
+
+
+_AS_FLOAT: list[bool] = []
+
+
+def _compiled_as_float() -> None:
+    """Give :func:`as_float` its numba form (once per process)."""
+    if _AS_FLOAT:
+        return
+    from numba import types
+    from numba.extending import overload
+
+    @overload(as_float)
+    def _impl(v: Any) -> Any:
+        if isinstance(v, types.Boolean):
+            def flag(v: Any) -> Any:  # pragma: no cover - compiled
+                return 1.0 if v else 0.0
+            return flag
+
+        def number(v: Any) -> Any:  # pragma: no cover - compiled
+            return float(v)
+        return number
+    _AS_FLOAT.append(True)
 
 
 def compiled_law(fn: Callable[..., Any], n_constants: int, index: int,
@@ -96,7 +136,8 @@ def compiled_law(fn: Callable[..., Any], n_constants: int, index: int,
     pick = "" if index < 0 else f"[{index}]"
     src = (f"def slot(case, flag_a, flag_b, E, {every}):\n"
            f"    return {FORMS[form].format(used=used, pick=pick)}\n")
-    scope: dict[str, Any] = {"S4Law": S4Law}
+    _compiled_as_float()
+    scope: dict[str, Any] = {"S4Law": S4Law, "as_float": as_float}
     try:
         if fn not in _JITTED:
             _JITTED[fn] = numba.njit(error_model="numpy")(fn)
@@ -161,9 +202,20 @@ def tt_slots(enc_law: Callable[..., Any], dec_law: Callable[..., Any]) -> Slots:
     return Slots(((enc_law, 0, 0, "s4tt"), (enc_law, 0, 1, "s4tt"), (dec_law, 0, 0, "s4tt")))
 
 
+def et_slots(enc_law: Callable[..., Any], dec_law: Callable[..., Any],
+             zoom_law: Callable[..., Any]) -> Slots:
+    """The slots of Strategy 4-ET: its encoder's range law (Theorem thm1_ET,
+    (equ_Eke_ack_et): ``et_encoder_range`` or a plug-in's) giving the range, the case and the
+    zoom-out flag (:data:`~.layout.SLOT_ET_RANGE`, ...), its decoder's quiet law
+    (``et_quiet_range``, :data:`~.layout.SLOT_ET_QUIET`) and zoom law (``et_zoom_range``,
+    :data:`~.layout.SLOT_ET_ZOOM`; (equ_Ekd_ack_et))."""
+    return Slots(tuple((enc_law, 0, j, "s4et_enc") for j in range(3))
+                 + ((dec_law, 0, -1, "s4et_quiet"), (zoom_law, 0, -1, "s4et_zoom")))
+
+
 def slots_for(family: str, enc: Any, dec: Any) -> Slots | None:
     """The slots of ``family``'s period code for the built encoder and decoder (their
-    ``range_law``), or ``None`` for a family whose laws the period code compiles in (S4-ET)."""
+    ``range_law``; S4-ET's decoder's ``zoom_law`` too), or ``None`` for another name."""
     if family in ("S2", "S3"):
         m = enc.system.n_modes
         return origin_slots(range_law_of(enc), range_law_of(dec),
@@ -172,6 +224,8 @@ def slots_for(family: str, enc: Any, dec: Any) -> Slots | None:
         return s1_slots(range_law_of(enc), range_law_of(dec))
     if family == "S4-TT":
         return tt_slots(range_law_of(enc), range_law_of(dec))
+    if family == "S4-ET":
+        return et_slots(range_law_of(enc), range_law_of(dec), range_law_of(dec, "zoom_law"))
     return None
 
 
@@ -196,12 +250,3 @@ def check_family(name: str, enc: Any, dec: Any) -> None:
     why = family_mismatch(name, enc, dec)
     if why:
         raise EngineMismatch(f"{why}; use engine='reference'")
-
-
-def _zero(case: Any, first_sync: Any, first_lost: Any, E: Any) -> float:
-    return 0.0
-
-
-def null_slots() -> Slots:
-    """Slots for the strategy whose period code calls none (S4-ET): one law giving 0."""
-    return Slots(((_zero, 0, -1, "origin"),) * 3)

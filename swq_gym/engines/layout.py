@@ -144,6 +144,9 @@ SLOT_DELIVERED, SLOT_LOST, SLOT_DEC = 0, 1, 2
 SLOT_S1_ENC = SLOT_DELIVERED
 #: S4-TT's: the encoder's law's range, its Scenario, the decoder's law's range
 SLOT_TT_RANGE, SLOT_TT_CASE = SLOT_DELIVERED, SLOT_LOST
+#: S4-ET's: the encoder's law's range, case and zoom-out flag; the decoder's quiet law and
+#: its zoom law
+SLOT_ET_RANGE, SLOT_ET_CASE, SLOT_ET_ZOOMED, SLOT_ET_QUIET, SLOT_ET_ZOOM = 0, 1, 2, 3, 4
 
 
 # ---- S4's constants (periods.s4_period) and rings
@@ -158,6 +161,10 @@ N_S4_CONSTANTS = 11
 #: :class:`~swq_gym.strategies.s4.S4Constants` that the laws read (a named tuple is what numba
 #: compiles attribute access on; the laws are the same functions)
 S4Law = namedtuple("S4Law", ["n_min", "n_max", "tau_d", "varphi", "phi"])
+#: what the compiled ET replay hands its laws as ``c`` (``strategies.s4.et_replay``): ``n_max``
+#: and the row ``gam[0, 0]`` of :func:`~.periods.s4_tables`, which the slots' call
+#: (``s4_law_call``'s compiled form) passes on whole
+S4Row = namedtuple("S4Row", ["n_max", "table"])
 #: columns of the S4-ET rings in ``HIST`` (slot ``k % H`` holds instant ``k``): the decoder's
 #: ranges (BatchLoop's ``hist_range``), the encoder's (``enc_hist``) and whether ``t_k`` is
 #: ``k = 0`` or a switching instant (``dec_switch_hist``, 1.0 / 0.0)

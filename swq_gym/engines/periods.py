@@ -43,8 +43,8 @@ the strategy's own range laws called through their slots (:mod:`.law_slots`: S2'
 plug-in's ``range_law``, compiled by numba), the Case 8
 rebuild ``origin.case8_range`` from the ring of the decoder's ranges (tests/test_fused_origin.py).
 :func:`s4_period` is :meth:`~swq_gym.engines.batch.BatchLoop._step_s4` for one row: the range laws
-of ``strategies/s4.py`` compiled (their constants as an :data:`S4Law`; S4-TT's range law through
-its slots, as the origin family's), S3's passive flows,
+of ``strategies/s4.py`` through their slots (:mod:`.law_slots`, as the origin family's; the
+ET replay compiled, calling the decoder's slots), S3's passive flows,
 S4-ET's rings in ``HIST`` (tests/test_fused_s4.py)."""
 
 
@@ -53,6 +53,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba.extending import overload
 
 from .._numba_cache import kernel
 from .._types import FloatArray
@@ -82,10 +83,9 @@ from ..strategies.s1 import (  # the S1 laws, written once; compiled into s1_per
     s1_encoder_premise,
 )
 from ..strategies.s2 import lost_run, run_premise
-from ..strategies.s4 import (  # the S4 range laws, written once; compiled into s4_period
-    et_encoder_range,
-    et_quiet_range,
+from ..strategies.s4 import (  # the ET replay, written once; compiled into s4_period
     et_replay,
+    s4_law_call,
 )
 from .kernel_flows import (
     _flow_period,
@@ -174,6 +174,11 @@ from .layout import (
     SAT,
     SLOT_DEC,
     SLOT_DELIVERED,
+    SLOT_ET_CASE,
+    SLOT_ET_QUIET,
+    SLOT_ET_RANGE,
+    SLOT_ET_ZOOM,
+    SLOT_ET_ZOOMED,
     SLOT_LOST,
     SLOT_S1_ENC,
     SLOT_TT_CASE,
@@ -188,6 +193,7 @@ from .layout import (
     SYNC_PREV,
     UNIFORM,
     S4Law,
+    S4Row,
     column,
 )
 from .slot_call import call_slot
@@ -672,25 +678,47 @@ def _s4_law(gam: FloatArray) -> Any:  # pragma: no cover - compiled
 
 
 @kernel(inline=True)
-def _call_tt_law(laws: np.ndarray, j: int, E: float, k: int, gam: FloatArray,
-                 tau: float) -> float:  # pragma: no cover - compiled
-    """S4-TT's law slot ``j`` (:func:`~.law_slots.tt_slots`: ``SLOT_TT_RANGE`` the encoder's
-    range, ``SLOT_TT_CASE`` its Scenario, ``SLOT_DEC`` the decoder's range),
-    ``law(E, k, c, tau_s, floor)`` on the constants of :func:`s4_tables`."""
-    g = gam[0, 0]
-    return call_slot(laws[j], k, 0, 0, E, g[0], g[1], g[2], g[3], g[4],  # type: ignore[call-arg]
-                     g[5], g[6], g[7], g[8], g[9], g[10], tau)
+def _call_s4_slot(address: int, k: int, flag: bool, E: float, x: float, y: float,
+                  g: FloatArray, floor: float) -> float:  # pragma: no cover - compiled
+    """An S4 law slot (:mod:`.law_slots`, the ``"s4tt"`` and ``"s4et_*"`` forms): ``case =
+    k``, ``flag_a = flag``, the range ``E`` and the row ``g`` of :func:`s4_tables` as the
+    constants, with the law's own arguments ``x`` in entry 9 (the laws do not read
+    :data:`G_S4_E0`) and ``y`` in entry 11, and ``floor`` in entry :data:`G_S4_FLOOR`."""
+    return call_slot(address, k, 1 if flag else 0, 0, E, g[0], g[1], g[2], g[3],  # type: ignore[call-arg]
+                     g[4], g[5], g[6], g[7], g[8], x, floor, y)
+
+
+@overload(s4_law_call)
+def _s4_law_call(fn: Any, E: Any, x: Any, c: Any, floor: Any) -> Any:
+    """The compiled form of :func:`~swq_gym.strategies.s4.s4_law_call`, which
+    :func:`~swq_gym.strategies.s4.et_replay` calls its laws by: ``fn`` is a slot's address and
+    ``c`` an :data:`S4Row`, so the call is :func:`_call_s4_slot` (the quiet law reads ``x`` as
+    its flag, the zoom law as ``E_back``)."""
+    from numba import types
+
+    if isinstance(x, types.Boolean):  # the quiet law's at_switch
+        def flag(fn: Any, E: Any, x: Any, c: Any, floor: Any) -> Any:  # pragma: no cover - compiled
+            return _call_s4_slot(fn, 0, x, E, 1.0 if x else 0.0, 0.0, c.table, floor)
+        return flag
+
+    def number(fn: Any, E: Any, x: Any, c: Any, floor: Any) -> Any:  # pragma: no cover - compiled
+        return _call_s4_slot(fn, 0, x != 0, E, float(x), 0.0, c.table, floor)
+    return number
 
 
 @kernel
 def _et_rebuild(i: int, HIST: FloatArray, I: np.ndarray, z: int, k: int,  # noqa: E741
-                c: Any, H: int, E0: float, fl: float) -> float:  # pragma: no cover - compiled
+                c: Any, H: int, E0: float, fl: float,
+                laws: np.ndarray) -> float:  # pragma: no cover - compiled
     """``BatchLoop._et_rebuild`` for one row, ``et_decoder="replay"``: the law
     :func:`~swq_gym.strategies.s4.et_replay` itself (equ_Ekd_ack_et), compiled, on row ``i``
     of the decoder's ring of ranges (:data:`H_DEC_RANGE`) and switching instants
     (:data:`H_SWITCH`). A rebuild reaching back more than ``H - 1`` periods stops the row, as
-    BatchLoop's does. Returns ``E^d_k``. A call (not inlined): rare."""
-    oldest = et_replay(HIST[:, :, H_DEC_RANGE], HIST[:, :, H_SWITCH], i, z, k, c, E0, fl)
+    BatchLoop's does. Returns ``E^d_k``. A call (not inlined): rare. The decoder's laws are
+    its slots (``SLOT_ET_ZOOM``, ``SLOT_ET_QUIET`` of ``laws``), the replay's ``c`` an
+    :data:`S4Row` of ``c``'s ``n_max`` and the constants' row."""
+    oldest = et_replay(HIST[:, :, H_DEC_RANGE], HIST[:, :, H_SWITCH], i, z, k, c, E0, fl,
+                       laws[SLOT_ET_ZOOM], laws[SLOT_ET_QUIET])
     depth = k - oldest
     if depth > H - 1 and I[i, STOP] == STOP_NONE:
         I[i, STOP] = STOP_HISTORY
@@ -709,23 +737,26 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
     """Row ``i``: one period of Strategy 4-TT (Theorem ``thm_time``, (equ_Eke_ack)) or 4-ET
     (Theorem ``thm1_ET``, (equ_Eke_ack_et), (equ_Ekd_ack_et)), ``ipar[I_KIND]``; the arguments
     as :func:`origin_period`'s. The order of the operations is ``BatchLoop._step_s4``'s (and
-    ``_et_receive``'s, ``_et_rebuild``'s), line by line, calling the range laws of
-    ``strategies/s4.py`` compiled (the constants as an :data:`S4Law`):
+    ``_et_receive``'s, ``_et_rebuild``'s), line by line, calling the range laws
+    through their slots (:mod:`.law_slots`; the constants the row of :func:`s4_tables`):
 
     * the encoder quantizes ``x(t_k)`` itself (``x^{e*} = 0``, (equ_bound)); S4-ET's packet
       carries ``Flag`` (a zoom-out happened: ``ENC_ZOOM_AT >= 0``) and ``n_z``;
     * the decoder: S4-TT runs the clock's law of period ``k - 1`` (its ``range_law``,
       :func:`~swq_gym.strategies.s4.tt_range` or a plug-in's, through its slot,
-      :func:`_call_tt_law`: the virtual DoS's Scenarios 1-4 and the virtual
+      :func:`_call_s4_slot`: the virtual DoS's Scenarios 1-4 and the virtual
       switching's ``varphi_5`` jumps); S4-ET notes ``t_k``'s switch in its ring, applies the
-      no-trigger law of period ``k - 1`` (:func:`~swq_gym.strategies.s4.et_quiet_range`) and,
-      for a packet reporting a zoom-out it has not heard of, the replay (:func:`_et_rebuild`);
+      no-trigger law of period ``k - 1`` (its ``range_law``,
+      :func:`~swq_gym.strategies.s4.et_quiet_range`, through its slot) and, for a packet
+      reporting a zoom-out it has not heard of, the replay (:func:`_et_rebuild`, with its
+      ``zoom_law`` and ``range_law``);
     * the passive controller holds ``u = K_q c_k`` (ZOH), ``u = 0`` when the packet is lost;
     * the plant over the period (:func:`_flow_period`, S3's passive flows); a switch inside
       the period breaks the premise (Assumption "Switching instants constraint");
-    * the encoder's range for ``t_{k+1}``: its ``range_law`` through its slots (TT) or
-      :func:`~swq_gym.strategies.s4.et_encoder_range` with ``E_{k-n_max}`` from its ring (ET:
-      the zoom-out when ``||x(t_{k+1})|| > varphi^2 E_k``).
+    * the encoder's range for ``t_{k+1}``: its ``range_law`` through its slots
+      (:func:`~swq_gym.strategies.s4.tt_range`, or
+      :func:`~swq_gym.strategies.s4.et_encoder_range` with ``E_{k-n_max}`` from its ring, the
+      zoom-out when ``||x(t_{k+1})|| > varphi^2 E_k``).
     Returns ``||x(t_{k+1})||_inf``."""
     n, m, H = ipar[IP_N], ipar[IP_M], ipar[IP_H]
     et = ipar[I_KIND] == KIND_S4_ET
@@ -748,15 +779,16 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
             I[i, DEC_LAST_SWITCH] = k
         dE = E
         if k > 0:
-            dE = et_quiet_range(E, HIST[(k - 1) % H, i, H_SWITCH] == 1.0, c, fl)
+            dE = _call_s4_slot(laws[SLOT_ET_QUIET], 0, HIST[(k - 1) % H, i, H_SWITCH] == 1.0, E,
+                               0.0, 0.0, gam[0, 0], fl)
             HIST[slot, i, H_DEC_RANGE] = dE
         z = I[i, ENC_ZOOM_AT]  # k - n_z
         if delivered and z >= 0 and z > I[i, DEC_LAST_DELIVERY]:
-            dE = _et_rebuild(i, HIST, I, z, k, c, H, E0, fl)
+            dE = _et_rebuild(i, HIST, I, z, k, S4Row(c.n_max, gam[0, 0]), H, E0, fl, laws)
         if delivered:
             I[i, DEC_LAST_DELIVERY] = k
     elif k > 0:  # the clock's law of period k - 1 (thm_time): the decoder's range_law
-        dE = _call_tt_law(laws, SLOT_DEC, E, k - 1, gam, tau)
+        dE = _call_s4_slot(laws[SLOT_DEC], k - 1, False, E, 0.0, tau, gam[0, 0], fl)
     else:
         dE = E
     F[i, cEd] = dE
@@ -781,14 +813,17 @@ def s4_period(i: int, F: FloatArray, I: np.ndarray,  # noqa: E741
     if et:
         back = k - c.n_max  # E_{k-n_max}; before the start: E_0
         E_back = HIST[back % H, i, H_ENC_RANGE] if back >= 0 else E0
-        new, case, zoomed = et_encoder_range(eE, E_back, _inf2(F, i, cx, n), k == 0 or at, c,
-                                             fl)
+        xn, first = _inf2(F, i, cx, n), k == 0 or at  # the encoder's range_law, 3 slots
+        g = gam[0, 0]
+        new = _call_s4_slot(laws[SLOT_ET_RANGE], 0, first, eE, E_back, xn, g, fl)
+        case = int(_call_s4_slot(laws[SLOT_ET_CASE], 0, first, eE, E_back, xn, g, fl))
+        zoomed = _call_s4_slot(laws[SLOT_ET_ZOOMED], 0, first, eE, E_back, xn, g, fl) != 0.0
         if zoomed:
             I[i, ENC_ZOOM_AT] = k + 1
         HIST[(k + 1) % H, i, H_ENC_RANGE] = new
     else:  # the encoder's range_law: the range and the Scenario
-        new = _call_tt_law(laws, SLOT_TT_RANGE, eE, k, gam, tau)
-        case = int(_call_tt_law(laws, SLOT_TT_CASE, eE, k, gam, tau))
+        new = _call_s4_slot(laws[SLOT_TT_RANGE], k, False, eE, 0.0, tau, gam[0, 0], fl)
+        case = int(_call_s4_slot(laws[SLOT_TT_CASE], k, False, eE, 0.0, tau, gam[0, 0], fl))
     F[i, cEe] = new
     I[i, CASE] = case
     I[i, PERIOD] = k + 1

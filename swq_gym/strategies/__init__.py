@@ -11,8 +11,8 @@ below go through the same :class:`StrategySpec`. A module outside the package is
 :mod:`.plugins` (the entry-point group ``swq_gym.strategies``, ``swq-gym --plugin``,
 ``SWQ_GYM_PLUGINS``). The reference engine (:class:`swq_gym.loop.ClosedLoop`) runs every
 registered strategy; the batched and compiled engines run the built-in ones and the plug-ins
-whose ``laws_of`` names the period code they fit (on the templates of S1, of S2 and S3 and of
-S4-TT, laws of their own: :func:`family_mismatch`; :func:`reference_only` says why a plug-in without it falls
+whose ``laws_of`` names the period code they fit (on its family's template, laws of their
+own: :func:`family_mismatch`; :func:`reference_only` says why a plug-in without it falls
 back). A built-in's theorem's conditions are
 in :mod:`swq_gym.analysis.conditions`, and a trace of it in the fidelity archive
 (``scripts/save_traces.py``)."""
@@ -288,33 +288,33 @@ def law_family(name: str) -> str:
     return (sp.laws_of or "") if sp is not None else ""
 
 
-#: The encoder and decoder classes of the law family without a template (module, encoder,
-#: decoder): a plug-in with ``laws_of`` S4-ET returns exactly those classes.
-_FAMILY_CLASSES = {"S4-ET": ("s4", "S4ETEncoder", "S4ETDecoder")}
-
-
-#: The templates: a plug-in with ``laws_of`` one of these may return its own subclasses of the
-#: bases (encoder module and base, decoder module and base), defining only
-#: :data:`TEMPLATE_METHODS` of the family; the engines call its range laws (the batched engine
-#: on arrays, the compiled one compiled: :mod:`swq_gym.engines.law_slots`). The origin template
-#: (Strategies 2 and 3), Strategy 1's (S1, S1-cor) and Strategy 4-TT's.
+#: The templates, one per law family: a plug-in with ``laws_of`` one of these may return its
+#: own subclasses of the bases (encoder module and base, decoder module and base), defining
+#: only the family's template methods (:data:`TEMPLATE_METHODS`, ...); the engines call its
+#: range laws (the batched engine on arrays, the compiled one compiled:
+#: :mod:`swq_gym.engines.law_slots`). The built-in strategies are these classes themselves.
 _TEMPLATES = {"S2": ("s2", "S2Encoder", "origin", "OriginDecoder"),
               "S3": ("origin", "OriginEncoder", "origin", "OriginDecoder"),
               "S1": ("s1", "S1Encoder", "s1", "S1Decoder"),
               "S1-cor": ("s1", "S1Encoder", "s1", "S1Decoder"),
-              "S4-TT": ("s4", "S4TTEncoder", "s4", "S4TTDecoder")}
+              "S4-TT": ("s4", "S4TTEncoder", "s4", "S4TTDecoder"),
+              "S4-ET": ("s4", "S4ETEncoder", "s4", "S4ETDecoder")}
 #: What a plug-in's encoder and decoder on the origin template may define: its constants
 #: (``__init__``, ``law_constants``; the decoder's ``case8_factors``) and its laws
 #: (``range_law``).
 TEMPLATE_METHODS = frozenset({"__init__", "law_constants", "range_law"})
-#: On Strategy 1's and Strategy 4-TT's templates: its constants (``__init__``: the
+#: On Strategy 1's and Strategy 4's templates: its constants (``__init__``: the
 #: :class:`~.s1.S1Constants` / :class:`~.s4.S4Constants` it keeps as ``c``) and its laws
-#: (``range_law``, called on those constants).
+#: (``range_law``; S4-ET's decoder's ``zoom_law`` too), called on those constants.
 S1_TEMPLATE_METHODS = frozenset({"__init__", "range_law"})
-#: the range law's arguments on each template with a fixed call (the error messages' words)
+S4_TEMPLATE_METHODS = frozenset({"__init__", "range_law", "zoom_law"})
+#: the laws' calls on each template with a fixed call (the error messages' words)
 _S1_CALL = "range_law(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, last)"
-_LAW_CALLS = {"S1": _S1_CALL, "S1-cor": _S1_CALL,
-              "S4-TT": "range_law(E, k, c, tau_s, floor) -> (E, scenario)"}
+_LAW_CALLS = {"S1": (_S1_CALL, _S1_CALL), "S1-cor": (_S1_CALL, _S1_CALL),
+              "S4-TT": ("range_law(E, k, c, tau_s, floor) -> (E, scenario)",) * 2,
+              "S4-ET": ("range_law(E, E_back, x_next_norm, at_switch, c, floor) -> (E, case, "
+                        "zoomed)", "range_law(E, at_switch, c, floor) and zoom_law(E, E_back, "
+                        "c, floor)")}
 
 
 def _overrides(obj: Any, base: type, allowed: frozenset[str] = TEMPLATE_METHODS) -> list[str]:
@@ -333,10 +333,9 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
     without ``laws_of`` does not (:func:`reference_only`); with ``laws_of`` S2 or S3 (the
     origin template) its objects are subclasses of the template's bases defining only
     :data:`TEMPLATE_METHODS`, with range laws numba compiles (:func:`_template_laws`); with
-    ``laws_of`` S1 or S1-cor (Strategy 1's template) or S4-TT, subclasses of ``S1Encoder`` and
-    ``S1Decoder`` (``S4TTEncoder``, ``S4TTDecoder``) defining only :data:`S1_TEMPLATE_METHODS`
-    (:func:`_fixed_template`); with S4-ET they are exactly
-    that strategy's classes (a subclass may override a law the period code has compiled in)."""
+    ``laws_of`` S1 or S1-cor (Strategy 1's template), S4-TT or S4-ET, subclasses of that
+    strategy's classes (``S1Encoder``, ``S1Decoder``, ...) defining only
+    :data:`S1_TEMPLATE_METHODS` (S4: :data:`S4_TEMPLATE_METHODS`; :func:`_fixed_template`)."""
     fam = law_family(name)
     if name in BUILTIN:
         return ""
@@ -344,51 +343,46 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
         return reference_only(name)
     import importlib
 
-    if fam in _TEMPLATES:
-        e_mod, e_base, d_mod, d_base = _TEMPLATES[fam]
-        eb = getattr(importlib.import_module(f"{__name__}.{e_mod}"), e_base)
-        db = getattr(importlib.import_module(f"{__name__}.{d_mod}"), d_base)
-        fixed = fam.startswith("S1") or fam == "S4-TT"  # range laws of a fixed call
-        where = fam[:2] if fam.startswith("S1") else fam if fixed else "origin"
-        allowed = S1_TEMPLATE_METHODS if fixed else TEMPLATE_METHODS
-        for what, obj, base in (("encoder", enc, eb), ("decoder", dec, db)):
-            if not isinstance(obj, base):
-                return (f"strategy {name!r} declares laws_of={fam!r}, but its build made a "
-                        f"{type(obj).__name__} {what}, not a subclass of {base.__name__} (the "
-                        f"{where} template the engines run)")
-            extra = _overrides(obj, base, allowed)
-            if extra:
-                return (f"strategy {name!r} declares laws_of={fam!r}, but its {what} "
-                        f"{type(obj).__name__} redefines {', '.join(extra)}: on the {where} "
-                        f"template only {', '.join(sorted(allowed))} (its constants "
-                        "and laws) are its own, the rest is the engines' period code")
-        if fixed:
-            return _fixed_template(name, fam, enc, dec)
-        return _template_laws(name, enc, dec)
-    mod, e_cls, d_cls = _FAMILY_CLASSES[fam]
-    m = importlib.import_module(f"{__name__}.{mod}")
-    for what, obj, cls in (("encoder", enc, e_cls), ("decoder", dec, d_cls)):
-        if type(obj) is not getattr(m, cls):
+    e_mod, e_base, d_mod, d_base = _TEMPLATES[fam]
+    eb = getattr(importlib.import_module(f"{__name__}.{e_mod}"), e_base)
+    db = getattr(importlib.import_module(f"{__name__}.{d_mod}"), d_base)
+    fixed = fam in _LAW_CALLS  # range laws of a fixed call
+    where = "S1" if fam.startswith("S1") else fam if fixed else "origin"
+    allowed = (S4_TEMPLATE_METHODS if fam.startswith("S4") else S1_TEMPLATE_METHODS) if fixed \
+        else TEMPLATE_METHODS
+    for what, obj, base in (("encoder", enc, eb), ("decoder", dec, db)):
+        if not isinstance(obj, base):
             return (f"strategy {name!r} declares laws_of={fam!r}, but its build made a "
-                    f"{type(obj).__name__} {what}, not {fam}'s {cls}: the batched and compiled "
-                    f"engines run {fam}'s laws as compiled")
-    return ""
+                    f"{type(obj).__name__} {what}, not a subclass of {base.__name__} (the "
+                    f"{where} template the engines run)")
+        extra = _overrides(obj, base, allowed)
+        if extra:
+            return (f"strategy {name!r} declares laws_of={fam!r}, but its {what} "
+                    f"{type(obj).__name__} redefines {', '.join(extra)}: on the {where} "
+                    f"template only {', '.join(sorted(allowed))} (its constants "
+                    "and laws) are its own, the rest is the engines' period code")
+    if fixed:
+        return _fixed_template(name, fam, enc, dec)
+    return _template_laws(name, enc, dec)
 
 
 def _fixed_template(name: str, fam: str, enc: Any, dec: Any) -> str:
-    """Why the engines cannot run a plug-in on Strategy 1's or 4-TT's template ("" if they
-    can): S1's encoder's Corollary 1 flag is its family's, and each side has a ``range_law``
-    (numba compiling them the engines check:
+    """Why the engines cannot run a plug-in on Strategy 1's or 4's template ("" if they
+    can): S1's encoder's Corollary 1 flag is its family's, and each side has its laws as
+    functions (numba compiling them the engines check:
     :func:`swq_gym.engines.law_slots.family_mismatch`)."""
     from .origin import range_law_of
 
     if fam.startswith("S1") and bool(getattr(enc, "corollary", False)) != (fam == "S1-cor"):
         return (f"strategy {name!r}: laws_of={fam!r} but its encoder has "
                 f"corollary={getattr(enc, 'corollary', None)!r}")
-    for what, obj in (("encoder", enc), ("decoder", dec)):
-        if not callable(range_law_of(obj)):
-            return (f"strategy {name!r}: its {what} {type(obj).__name__}'s range_law is not a "
-                    f"function (the {fam} template calls {_LAW_CALLS[fam]})")
+    sides = [("encoder", enc, "range_law", 0), ("decoder", dec, "range_law", 1)]
+    if fam == "S4-ET":
+        sides.append(("decoder", dec, "zoom_law", 1))
+    for what, obj, attr, j in sides:
+        if not callable(range_law_of(obj, attr)):
+            return (f"strategy {name!r}: its {what} {type(obj).__name__}'s {attr} is not a "
+                    f"function (the {fam} template calls {_LAW_CALLS[fam][j]})")
     return ""
 
 

@@ -151,22 +151,23 @@ class StepInfo:
 
 _MISSING = object()
 #: the ``range_law`` of each class :func:`range_law_of` has looked at
-_RANGE_LAWS: dict[type, Any] = {}
+_RANGE_LAWS: dict[tuple[type, str], Any] = {}
 
 
-def range_law_of(obj: Any) -> Any:
-    """The ``range_law`` an encoder's or decoder's class declares (a plain function, unwrapped
-    from a ``staticmethod``), or ``None``."""
+def range_law_of(obj: Any, name: str = "range_law") -> Any:
+    """The ``range_law`` (or the law ``name``: S4-ET's decoder's ``zoom_law``) an encoder's or
+    decoder's class declares (a plain function, unwrapped from a ``staticmethod``), or
+    ``None``."""
     cls = type(obj)
-    fn = _RANGE_LAWS.get(cls, _MISSING)
+    fn = _RANGE_LAWS.get((cls, name), _MISSING)
     if fn is _MISSING:
         fn = None
         for c in cls.__mro__:
-            if "range_law" in vars(c):
-                v = vars(c)["range_law"]
+            if name in vars(c):
+                v = vars(c)[name]
                 fn = v.__func__ if isinstance(v, staticmethod) else v
                 break
-        _RANGE_LAWS[cls] = fn
+        _RANGE_LAWS[(cls, name)] = fn
     return fn
 
 

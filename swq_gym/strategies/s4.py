@@ -23,7 +23,7 @@ Interpretation choices (docs/paper-mapping.md):
 * ``E_j`` with ``j < 0`` (history before the start) is ``E_0``.
 
 The range laws are the pure functions below (:func:`tt_range`; :func:`et_encoder_range`,
-:func:`et_quiet_range`, :func:`et_replay`, :func:`et_as_printed`), functions of numbers written
+:func:`et_quiet_range`, :func:`et_zoom_range`, :func:`et_replay`, :func:`et_as_printed`), functions of numbers written
 with :mod:`.elementwise`: the encoder and decoder classes call them on one row's Python numbers,
 :class:`swq_gym.engines.batch.BatchLoop` on numpy arrays over rows (the as-printed decoder per row).
 They are the only place each law is written.
@@ -198,6 +198,23 @@ def et_quiet_range(E: Elementwise, at_switch: Elementwise, c: S4Constants,
 
 
 @law
+def et_zoom_range(E: Elementwise, E_back: Elementwise, c: S4Constants,
+                  floor: float = 0.0) -> Elementwise:
+    """The decoder's replayed zoom-out (equ_Ekd_ack_et, second line: the encoder's
+    :func:`et_zoom_out` at the instant the packet reports), floored at ``floor``."""
+    return floored(et_zoom_out(E, E_back, c.varphi, c.phi), floor)
+
+
+def s4_law_call(fn: Callable[..., Any], E: Elementwise, x: Elementwise, c: Any,
+                floor: float) -> Elementwise:
+    """``fn(E, x, c, floor)``: how :func:`et_replay` calls the decoder's laws it is handed (its
+    quiet law ``(E, at_switch, c, floor)`` and its zoom law ``(E, E_back, c, floor)``). The
+    reference and batched engines hand the functions; the compiled kernel hands their slots'
+    addresses, and this call's compiled form (``engines/periods.py``) calls the slot."""
+    return fn(E, x, c, floor)
+
+
+@law
 def et_encoder_range(E: Elementwise, E_back: Elementwise, x_next_norm: Elementwise,
                      at_switch: Elementwise, c: S4Constants,
                      floor: float = 0.0) -> tuple[Elementwise, Elementwise, Elementwise]:
@@ -213,11 +230,13 @@ def et_encoder_range(E: Elementwise, E_back: Elementwise, x_next_norm: Elementwi
 
 @law
 def et_replay(ring: Any, switches: Any, col: Elementwise, z: Elementwise, k: Elementwise,
-              c: S4Constants, E0: float, floor: float = 0.0) -> Elementwise:
+              c: S4Constants, E0: float, floor: float, zoom: Any, quiet: Any) -> Elementwise:
     """(equ_Ekd_ack_et), reading ``et_decoder="replay"``: a packet at ``t_k`` reports a zoom-out
     at ``t_z`` the decoder has not heard of; rebuild the encoder's ranges from the decoder's
-    history: ``E_z = varphi^1 E_{z-1} + phi E_{z-1-n_max}`` (:func:`et_zoom_out`), then the
-    no-trigger law (:func:`et_quiet_range`) for ``i = z .. k-1``, each floored at ``floor``.
+    history: ``E_z = varphi^1 E_{z-1} + phi E_{z-1-n_max}`` (the decoder's ``zoom`` law,
+    :func:`et_zoom_range`), then the no-trigger law (its ``quiet`` law, :func:`et_quiet_range`)
+    for ``i = z .. k-1``, each floored at ``floor``. The laws are the decoder's own
+    (``zoom_law``, ``range_law``), called by :func:`s4_law_call`.
 
     The history is a ring (:func:`~.elementwise.ring_read`, :func:`~.elementwise.ring_write`):
     ``ring[j % H, col]`` holds the range at ``t_j`` (``j < 0``: ``E0``) and ``switches[j % H,
@@ -232,14 +251,14 @@ def et_replay(ring: Any, switches: Any, col: Elementwise, z: Elementwise, k: Ele
     E_a = ring_read(ring, a, col, E0)
     oldest = at_most(oldest, select(b >= 0, b, k))
     E_b = ring_read(ring, b, col, E0)
-    ring_write(ring, z, col, floored(et_zoom_out(E_a, E_b, c.varphi, c.phi), floor), True)
+    ring_write(ring, z, col, s4_law_call(zoom, E_a, E_b, c, floor), True)
     for j in range(most(k - z)):
         i = z + j
         oldest = at_most(oldest, select(i >= 0, i, k))
         E_i = ring_read(ring, i, col, E0)
         oldest = at_most(oldest, i)
         at_switch = ring_read(switches, i, col, 0.0) == 1.0
-        ring_write(ring, i + 1, col, et_quiet_range(E_i, at_switch, c, floor), i < k)
+        ring_write(ring, i + 1, col, s4_law_call(quiet, E_i, at_switch, c, floor), i < k)
     return oldest
 
 
@@ -329,7 +348,12 @@ class S4TTDecoder(TTClock):
 
 
 class S4ETEncoder(_S4Side):
-    """equ_Eke_ack_et (:func:`et_encoder_range`)."""
+    """equ_Eke_ack_et: its ``range_law`` (:func:`et_encoder_range`, an ``@law`` ``(E, E_back,
+    x_next_norm, at_switch, c, floor) -> (E_{k+1}, case, zoomed)``), which a subclass on the
+    S4-ET template may replace; every engine calls it."""
+
+    #: Theorem thm1_ET (equ_Eke_ack_et): the range law every engine calls
+    range_law: Any = staticmethod(et_encoder_range)
 
     def __init__(self, system: SwitchedSystem, consts: S4Constants, E0: float) -> None:
         super().__init__(system, consts, E0)
@@ -347,7 +371,7 @@ class S4ETEncoder(_S4Side):
         c, k = self.c, facts.k
         if facts.switch_offsets:
             self.premise_ok = False
-        new, self.last_case, zoomed = et_encoder_range(
+        new, self.last_case, zoomed = range_law_of(self)(
             self.range, self._E(k - c.n_max), inf_norm(facts.x_next),
             k == 0 or facts.switched_at_start, c, self.range_floor)
         if zoomed:
@@ -358,7 +382,17 @@ class S4ETEncoder(_S4Side):
 
 class S4ETDecoder(_S4Side):
     """equ_Ekd_ack_et (:func:`et_quiet_range`, :func:`et_replay`, :func:`et_as_printed`).
-    Knows the switching signal (``observe_mode``)."""
+    Knows the switching signal (``observe_mode``). Its laws are ``range_law`` (the no-trigger
+    law, :func:`et_quiet_range`, ``(E, at_switch, c, floor)``) and ``zoom_law`` (the replayed
+    zoom-out, :func:`et_zoom_range`, ``(E, E_back, c, floor)``), which a subclass on the S4-ET
+    template may replace; every engine calls them (the replay through :func:`et_replay`). The
+    as-printed reading (:func:`et_as_printed`) is the paper's formula in the built-in
+    constants, whatever the laws."""
+
+    #: Theorem thm1_ET (equ_Ekd_ack_et), first and third lines
+    range_law: Any = staticmethod(et_quiet_range)
+    #: Theorem thm1_ET (equ_Ekd_ack_et), second line (the replay's first step)
+    zoom_law: Any = staticmethod(et_zoom_range)
 
     def __init__(self, system: SwitchedSystem, consts: S4Constants, E0: float,
                  et_decoder: str = "replay") -> None:
@@ -380,14 +414,15 @@ class S4ETDecoder(_S4Side):
         ring = np.array(self.history[: k + 1], dtype=np.float64)[:, None]
         switches = np.zeros((k + 1, 1))
         switches[[j for j in self.switch_steps if j <= k], 0] = 1.0
-        et_replay(ring, switches, 0, z, k, self.c, self.history[0], self.range_floor)
+        et_replay(ring, switches, 0, z, k, self.c, self.history[0], self.range_floor,
+                  range_law_of(self, "zoom_law"), range_law_of(self))
         self.history[z: k + 1] = ring[z: k + 1, 0].tolist()
 
     def receive(self, k: int, packet: Packet | None) -> Decoded | None:
         c, fl = self.c, self.range_floor
         if k > 0:
-            self.history.append(et_quiet_range(self.history[k - 1], (k - 1) in self.switch_steps,
-                                               c, fl))
+            self.history.append(range_law_of(self)(self.history[k - 1],
+                                                   (k - 1) in self.switch_steps, c, fl))
             self.k = k
         if packet is not None and packet.extras.get("Flag"):
             z = k - int(packet.extras["n_z"])
