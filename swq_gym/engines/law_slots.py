@@ -21,12 +21,12 @@ form (:data:`FORMS`) says how the slot hands them to the law:
   = ack`` and ``c_0 .. c_5`` (``last``: the encoder's ``Gamma^3``, the decoder's Case 8 range
   rebuilt); one slot per side;
 * ``"s4tt"``, ``"s4et_*"``: the S4 laws with ``c`` rebuilt from the constants' row
-  (:data:`~.layout.S4Law`, from ``c_0 .. c_8`` and the floor ``c_10``) and the law's own
-  arguments in ``case`` (S4-TT's ``k``), ``flag_a`` (S4-ET's ``at_switch``), ``c_9`` and
-  ``c_11``: ``tt_range(E, k, c, tau_s = c_11, floor)`` gives two slots (the range and the
-  Scenario); ``et_encoder_range(E, E_back = c_9, x_next_norm = c_11, at_switch, c, floor)``
+  (:data:`~.layout.S4Law`) and the law's own arguments in ``case`` (S4-TT's ``k``),
+  ``flag_a`` (S4-ET's ``at_switch``), ``x`` and ``y`` (:data:`FORMS`):
+  ``tt_range(E, k, c, tau_s = y, floor)`` gives two slots (the range and the
+  Scenario); ``et_encoder_range(E, E_back = x, x_next_norm = y, at_switch, c, floor)``
   three (the range, the case, the zoom-out flag); the ET decoder's quiet law ``(E,
-  at_switch, c, floor)`` and zoom law ``(E, E_back = c_9, c, floor)`` one each.
+  at_switch, c, floor)`` and zoom law ``(E, E_back = x, c, floor)`` one each.
 
 :func:`~swq_gym.engines.periods.origin_period`, :func:`~swq_gym.engines.periods.s1_period`
 and :func:`~swq_gym.engines.periods.s4_period` (and the ET replay,
@@ -47,7 +47,17 @@ from typing import Any
 from .. import strategies
 from ..errors import EngineMismatch
 from ..strategies.origin import MAX_LAW_CONSTANTS, constant_tables, range_law_of
-from .layout import G_S4_FLOOR, G_S4_N_MAX, G_S4_N_MIN, G_S4_PHI, G_S4_TAU_D, G_S4_VARPHI, S4Law
+from .layout import (
+    G_S4_E0,
+    G_S4_FLOOR,
+    G_S4_N_MAX,
+    G_S4_N_MIN,
+    G_S4_PHI,
+    G_S4_TAU_D,
+    G_S4_VARPHI,
+    N_S4_CONSTANTS,
+    S4Law,
+)
 
 _CACHE: dict[tuple[Any, int, int, str], Any] = {}
 #: each law compiled once for its slots (an encoder's law feeds two)
@@ -62,20 +72,21 @@ def _signature() -> Any:
 
 
 #: how a slot of each family's form calls its law (:func:`compiled_law`; ``{used}``: the
-#: constants it passes, ``{pick}``: the entry of a pair it returns). S4-TT's rebuilds its
+#: constants it passes, ``{pick}``: the entry of a pair it returns). The S4 forms rebuild the
 #: constants (:data:`~.layout.S4Law`) from the row of :func:`~.periods.s4_tables` (entries
-#: :data:`~.layout.G_S4_VARPHI`, ...) and ``c11 = tau_s``
+#: :data:`~.layout.G_S4_VARPHI`, ...); the law's own arguments come in the entry of
+#: :data:`~.layout.G_S4_E0` (``x``, which no law reads as ``E_0``) and the one after the row
+#: (``y``), as :func:`~.periods._call_s4_slot` passes them
 _S4 = (f"S4Law(int(c{G_S4_N_MIN}), int(c{G_S4_N_MAX}), c{G_S4_TAU_D}, "
        f"({', '.join(f'c{G_S4_VARPHI + j}' for j in range(5))}), c{G_S4_PHI})")
-_FL = f"c{G_S4_FLOOR}"
+_FL, _X, _Y = f"c{G_S4_FLOOR}", f"c{G_S4_E0}", f"c{N_S4_CONSTANTS}"
 FORMS = {
     "origin": "law(case, flag_a != 0, flag_b != 0, E{used}){pick}",
     "s1": "law(case, flag_a != 0, E, c0, c1, c2, c3, c4, c5){pick}",
-    # the S4 laws' own arguments come in c9 (x) and c11 (y): periods._call_s4_slot
-    "s4tt": f"as_float(law(E, case, {_S4}, c11, {_FL}){{pick}})",
-    "s4et_enc": f"as_float(law(E, c9, c11, flag_a != 0, {_S4}, {_FL}){{pick}})",
+    "s4tt": f"as_float(law(E, case, {_S4}, {_Y}, {_FL}){{pick}})",
+    "s4et_enc": f"as_float(law(E, {_X}, {_Y}, flag_a != 0, {_S4}, {_FL}){{pick}})",
     "s4et_quiet": f"as_float(law(E, flag_a != 0, {_S4}, {_FL}){{pick}})",
-    "s4et_zoom": f"as_float(law(E, c9, {_S4}, {_FL}){{pick}})",
+    "s4et_zoom": f"as_float(law(E, {_X}, {_S4}, {_FL}){{pick}})",
 }
 
 

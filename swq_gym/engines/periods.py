@@ -688,6 +688,11 @@ def _call_s4_slot(address: int, k: int, flag: bool, E: float, x: float, y: float
                      g[4], g[5], g[6], g[7], g[8], x, floor, y)
 
 
+# _call_s4_slot hands the row of s4_tables on in order, x in place of E_0, the floor, then y
+if (G_S4_E0, G_S4_FLOOR, N_S4_CONSTANTS) != (9, 10, 11):
+    raise ImportError("periods._call_s4_slot: the S4 row (layout.G_S4_*) has moved; update it")
+
+
 @overload(s4_law_call)
 def _s4_law_call(fn: Any, E: Any, x: Any, c: Any, floor: Any) -> Any:
     """The compiled form of :func:`~swq_gym.strategies.s4.s4_law_call`, which

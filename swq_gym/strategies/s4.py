@@ -23,10 +23,13 @@ Interpretation choices (docs/paper-mapping.md):
 * ``E_j`` with ``j < 0`` (history before the start) is ``E_0``.
 
 The range laws are the pure functions below (:func:`tt_range`; :func:`et_encoder_range`,
-:func:`et_quiet_range`, :func:`et_zoom_range`, :func:`et_replay`, :func:`et_as_printed`), functions of numbers written
-with :mod:`.elementwise`: the encoder and decoder classes call them on one row's Python numbers,
-:class:`swq_gym.engines.batch.BatchLoop` on numpy arrays over rows (the as-printed decoder per row).
-They are the only place each law is written.
+:func:`et_quiet_range`, :func:`et_zoom_range`, :func:`et_replay`, :func:`et_as_printed`),
+functions of numbers written with :mod:`.elementwise`: the encoder and decoder classes call
+them on one row's Python numbers, :class:`swq_gym.engines.batch.BatchLoop` on numpy arrays over
+rows (the as-printed decoder per row), the compiled kernels through their slots
+(:mod:`swq_gym.engines.law_slots`). They are the only place each law is written; the classes
+declare theirs as ``range_law`` (and the ET decoder's ``zoom_law``), so a plug-in on a
+template may declare its own (docs/plugins.md).
 """
 
 from __future__ import annotations
