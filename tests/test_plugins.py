@@ -516,6 +516,12 @@ def test_a_plugin_on_the_s4_et_template_runs_its_laws_on_every_engine():
     class WideDec(S4ETDecoder):
         zoom_law = staticmethod(_et_wider_zoom)
 
+    from swq_gym.systems import resolve
+
+    plain_dec = strategies.spec("S4-ET").build(resolve("B"), 3, 1.0)[1]
+    with pytest.raises(OptionError, match="et_decoder='as-printed' is the paper's formula .* "
+                                          "WideDec declares laws of its own"):
+        WideDec(plain_dec.system, plain_dec.c, 1.0, et_decoder="as-printed")
     name = _on_s4(WideEnc, WideDec, "S4-ET")
     # on system B a 40% loss triggers zoom-outs (on A it does not). 20 periods: the engines
     # agree to rounding until a quantizer digit flips on a rounding-level difference, which on

@@ -303,11 +303,16 @@ _TEMPLATES = {"S2": ("s2", "S2Encoder", "origin", "OriginDecoder"),
 #: (``__init__``, ``law_constants``; the decoder's ``case8_factors``) and its laws
 #: (``range_law``).
 TEMPLATE_METHODS = frozenset({"__init__", "law_constants", "range_law"})
-#: On Strategy 1's and Strategy 4's templates: its constants (``__init__``: the
-#: :class:`~.s1.S1Constants` / :class:`~.s4.S4Constants` it keeps as ``c``) and its laws
-#: (``range_law``; S4-ET's decoder's ``zoom_law`` too), called on those constants.
-S1_TEMPLATE_METHODS = frozenset({"__init__", "range_law"})
-S4_TEMPLATE_METHODS = frozenset({"__init__", "range_law", "zoom_law"})
+#: What they may define on each template (:data:`TEMPLATE_METHODS` on the origin one). On
+#: Strategy 1's and Strategy 4's: its constants (``__init__``: the :class:`~.s1.S1Constants`
+#: / :class:`~.s4.S4Constants` it keeps as ``c``) and its laws (``range_law``; S4-ET's
+#: decoder's ``zoom_law`` too), called on those constants.
+TEMPLATE_METHODS_OF = {
+    "S2": TEMPLATE_METHODS, "S3": TEMPLATE_METHODS,
+    "S1": frozenset({"__init__", "range_law"}), "S1-cor": frozenset({"__init__", "range_law"}),
+    "S4-TT": frozenset({"__init__", "range_law"}),
+    "S4-ET": frozenset({"__init__", "range_law", "zoom_law"}),
+}
 #: the laws' calls on each template with a fixed call (the error messages' words)
 _S1_CALL = "range_law(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, last)"
 _LAW_CALLS = {"S1": (_S1_CALL, _S1_CALL), "S1-cor": (_S1_CALL, _S1_CALL),
@@ -335,7 +340,7 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
     :data:`TEMPLATE_METHODS`, with range laws numba compiles (:func:`_template_laws`); with
     ``laws_of`` S1 or S1-cor (Strategy 1's template), S4-TT or S4-ET, subclasses of that
     strategy's classes (``S1Encoder``, ``S1Decoder``, ...) defining only
-    :data:`S1_TEMPLATE_METHODS` (S4: :data:`S4_TEMPLATE_METHODS`; :func:`_fixed_template`)."""
+    :data:`TEMPLATE_METHODS_OF` its family (:func:`_fixed_template`)."""
     fam = law_family(name)
     if name in BUILTIN:
         return ""
@@ -348,8 +353,7 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
     db = getattr(importlib.import_module(f"{__name__}.{d_mod}"), d_base)
     fixed = fam in _LAW_CALLS  # range laws of a fixed call
     where = "S1" if fam.startswith("S1") else fam if fixed else "origin"
-    allowed = (S4_TEMPLATE_METHODS if fam.startswith("S4") else S1_TEMPLATE_METHODS) if fixed \
-        else TEMPLATE_METHODS
+    allowed = TEMPLATE_METHODS_OF[fam]
     for what, obj, base in (("encoder", enc, eb), ("decoder", dec, db)):
         if not isinstance(obj, base):
             return (f"strategy {name!r} declares laws_of={fam!r}, but its build made a "

@@ -389,8 +389,8 @@ class S4ETDecoder(_S4Side):
     law, :func:`et_quiet_range`, ``(E, at_switch, c, floor)``) and ``zoom_law`` (the replayed
     zoom-out, :func:`et_zoom_range`, ``(E, E_back, c, floor)``), which a subclass on the S4-ET
     template may replace; every engine calls them (the replay through :func:`et_replay`). The
-    as-printed reading (:func:`et_as_printed`) is the paper's formula in the built-in
-    constants, whatever the laws."""
+    as-printed reading (:func:`et_as_printed`) is the paper's formula for these laws, so a
+    subclass with laws of its own refuses it."""
 
     #: Theorem thm1_ET (equ_Ekd_ack_et), first and third lines
     range_law: Any = staticmethod(et_quiet_range)
@@ -401,6 +401,11 @@ class S4ETDecoder(_S4Side):
                  et_decoder: str = "replay") -> None:
         super().__init__(system, consts, E0)
         self.mode_ = check_choice("et_decoder", et_decoder, ("replay", "as-printed"))
+        if self.mode_ == "as-printed" and (range_law_of(self) is not et_quiet_range or
+                                           range_law_of(self, "zoom_law") is not et_zoom_range):
+            raise OptionError(f"et_decoder='as-printed' is the paper's formula Phi(n_z, k) for "
+                              f"Theorem thm1_ET's own laws; {type(self).__name__} declares "
+                              "laws of its own, which only et_decoder='replay' runs")
         self.switch_steps: set[int] = {0}
         self.last_switch = 0
         self.last_delivery = -1
