@@ -75,10 +75,9 @@ class StrategySpec:
     (:class:`Theorem` or None), ``settings_of`` (a built-in strategy whose paper settings,
     :data:`swq_gym.paper.SETTINGS`, fill unset parameters: N, dwell time, DoS budget,
     default switching), ``laws_of`` (the built-in strategy whose period code the batched and
-    compiled engines run this strategy with, :func:`law_family`: for S2 and S3, the origin
-    template, ``build`` may return its own subclasses of the origin bases with laws of its
-    own; for the others, that strategy's classes on constants of its own; checked on the built
-    objects, :func:`family_mismatch`), ``source`` (set by :mod:`.plugins`: the plug-in it came from)."""
+    compiled engines run this strategy with, :func:`law_family`: ``build`` may return its own
+    subclasses of that family's template classes with laws of its own, or those classes on
+    constants of its own; checked on the built objects, :func:`family_mismatch`), ``source`` (set by :mod:`.plugins`: the plug-in it came from)."""
 
     name: str
     loop: str
