@@ -4,7 +4,8 @@ of compiling it (issue "One law, every engine", item 5: first env step <= 10 s).
 
 It steps an attacker and a defender id on their default engine (the fused kernels, one for
 every strategy), scalar via ``gym.make`` and vectorised, once each, and the compiled engine
-(:class:`~swq_gym.engines.compiled.CompiledRows`) one step; numba writes what it compiles into
+(:class:`~swq_gym.engines.compiled.CompiledRows`) one step, and compiles every built-in
+strategy's range laws for their slots (:mod:`swq_gym.engines.law_slots`); numba writes what it compiles into
 ``swq_gym/__pycache__`` (or ``NUMBA_CACHE_DIR``). Running it again costs only the cache loads.
 
 It compiles in one process, on purpose. numba's cache index is not safe when two processes save
@@ -45,6 +46,15 @@ def warm(verbose: bool = True) -> float:
 
     eng = make_engine("A", "S1", 3, 1, "compiled")
     eng.step(np.zeros(1, dtype=bool), np.zeros(1, dtype=np.int64))
+    # every built-in strategy's range laws, compiled for their slots (law_slots._jitted caches
+    # them on disk; the slots' wrappers are compiled in each process)
+    from . import strategies
+    from .engines.law_slots import slots_for
+    from .systems import resolve
+
+    for name in strategies.BUILTIN:
+        enc, dec, _ = strategies.build(name, resolve("B"), 3, 1.0)
+        slots_for(strategies.law_family(name), enc, dec)
     # the reference rows call the compiled features on Python numbers (the attacker's and the
     # defender's: each compiles its own features' signatures)
     for env_id in (ATTACKER_IDS["S1"], DEFENDER_IDS["S1"]):

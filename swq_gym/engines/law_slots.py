@@ -120,6 +120,22 @@ def _compiled_as_float() -> None:
     _AS_FLOAT.append(True)
 
 
+def _jitted(fn: Callable[..., Any]) -> Any:
+    """The law ``fn`` compiled for its slots: a law from a file of the kernels' sources with
+    their options, cached on disk like them (:func:`swq_gym._numba_cache.kernel`: its stamp is
+    the digest of every kernel source, so a change to any recompiles it; ``python -m
+    swq_gym.warm`` fills the cache); any other law (a plug-in's) in this process only (its
+    dependencies have no such stamp)."""
+    import numba
+
+    from .._numba_cache import KERNEL_SOURCES, kernel
+
+    code = getattr(fn, "__code__", None)
+    if code is not None and code.co_filename in KERNEL_SOURCES:
+        return kernel(fn)
+    return numba.njit(error_model="numpy")(fn)
+
+
 def compiled_law(fn: Callable[..., Any], n_constants: int, index: int,
                  form: str = "origin") -> Any:
     """``fn`` (an ``@law`` function called as :data:`FORMS` ``[form]`` says: for the origin
@@ -131,7 +147,6 @@ def compiled_law(fn: Callable[..., Any], n_constants: int, index: int,
     key = (fn, n_constants, index, form)
     if key in _CACHE:
         return _CACHE[key]
-    import numba
     from numba import cfunc
 
     from ..elementwise import compiled_forms
@@ -151,7 +166,7 @@ def compiled_law(fn: Callable[..., Any], n_constants: int, index: int,
     scope: dict[str, Any] = {"S4Law": S4Law, "as_float": as_float}
     try:
         if fn not in _JITTED:
-            _JITTED[fn] = numba.njit(error_model="numpy")(fn)
+            _JITTED[fn] = _jitted(fn)
         scope["law"] = _JITTED[fn]
         exec(src, scope)  # noqa: S102 - a fixed wrapper around the law
         slot = cfunc(_signature(), error_model="numpy")(scope["slot"])
