@@ -394,7 +394,8 @@ def test_the_s1_template_is_checked_on_the_built_objects():
         return enc, Other(system, strategies.spec("S3").build(system, N, E0)[1].c, E0), c
     with pytest.raises(EngineMismatch, match="made a Other decoder, not a subclass of "
                                              "S1Decoder"):
-        make_engine("A", _registered("S1", build=build, laws_of="S1"), 3, 1, "batched")
+        make_engine("A", _registered("S1", build=build, laws_of="S1", decoder_state=()), 3, 1,
+                    "batched")
 
 
 # ------------------------------------------------------------------- Strategy 4-TT's template
@@ -757,6 +758,23 @@ def test_a_declared_state_is_checked_when_built():
                                    decoder_state=(StateVar("centre", (3,)),)))
     with pytest.raises(PluginError, match=r"decoder.centre has shape \(4,\), declared \(3,\)"):
         simulate("A", sp.name, 3, 1.0)
+
+
+@pytest.mark.parametrize("name", strategies.BUILTIN)
+def test_the_builtins_declare_their_state_as_a_plugin_does(name):
+    """A built-in spec declares its encoder's and decoder's state (StateVar), and build checks
+    it: a copy whose build loses the decoder's centre is refused by name."""
+    sp = strategies.spec(name)
+    for state in (sp.encoder_state, sp.decoder_state):
+        assert {"range", "centre"} <= {v.name for v in state}
+
+    def build(system, N, E0, **opts):  # type: ignore[no-untyped-def]
+        enc, dec, c = sp.build(system, N, E0, **opts)
+        del dec.centre
+        return enc, dec, c
+    with pytest.raises(PluginError, match="its decoder has no attribute 'centre' \\(declared in "
+                                          "decoder_state\\)"):
+        simulate("A", _registered(name, build=build, settings_of=name), 3, 1.0)
 
 
 @pytest.mark.parametrize("body,ref,message", [

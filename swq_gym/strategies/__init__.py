@@ -135,37 +135,49 @@ def _build_s4(system: SwitchedSystem, N: int, E0: float, et: bool, **opts: Any):
     return S4TTEncoder(system, consts, E0), S4TTDecoder(system, consts, E0), consts.as_dict()
 
 
+#: the state every built-in side keeps (the range law's range, the quantizer's centre), and
+#: Strategy 1's predictor replica (encoder) / controller predictor (decoder): declared as a
+#: plug-in declares its own (:class:`StateVar`), checked by :func:`build`
+_RANGE_CENTRE = (StateVar("range", (), "E_k"), StateVar("centre", ("n_x",), "x*_k"))
+_S1_STATE = _RANGE_CENTRE + (StateVar("predictor", ("n_x",), "xhat(t_k^-)"),)
+
 _BUILTINS: dict[str, StrategySpec] = {
     "S1": StrategySpec(
         "S1", "active", True, frozenset({"gamma1_factor", "decoder_centre"}),
         lambda s, N, E0, **o: _build_s1(s, N, E0, False, **o),
         "active controller + quantizer centred on the prediction + ACK (Lemmas 1-2, Thm 1)", 16,
+        encoder_state=_S1_STATE, decoder_state=_S1_STATE,
     ),
     "S1-cor": StrategySpec(
         "S1-cor", "active", True, frozenset({"gamma1_factor", "decoder_centre", "cor_n"}),
         lambda s, N, E0, **o: _build_s1(s, N, E0, True, **o),
         "Strategy 1 with switches only at sampling instants (Corollary 1)", 16,
+        encoder_state=_S1_STATE, decoder_state=_S1_STATE,
     ),
     "S2": StrategySpec(
         "S2", "active", True,
         frozenset({"constants", "n_max", "psi_l_min", "lambda4", "lambda5_mode",
                    "lambda6_reading"}),
         _build_s2, "active controller + origin-centred quantizer + ACK (Lemma 4, Thm 3)", 16,
+        encoder_state=_RANGE_CENTRE, decoder_state=_RANGE_CENTRE,
     ),
     "S3": StrategySpec(
         "S3", "passive", True, frozenset({"constants", "hat_A_pq", "upsilon3", "upsilon4"}),
         _build_s3, "passive ZOH controller + origin-centred quantizer + ACK (Lemma 5, Thm 4)", 16,
+        encoder_state=_RANGE_CENTRE, decoder_state=_RANGE_CENTRE,
     ),
     "S4-TT": StrategySpec(
         "S4-TT", "passive", False, frozenset({"constants", "n_min", "n_max", "tau_d"}),
         lambda s, N, E0, **o: _build_s4(s, N, E0, False, **o),
         "passive, origin-centred, no ACK, time-triggered zoom-out (Thm thm_time)", 0,
+        encoder_state=_RANGE_CENTRE, decoder_state=_RANGE_CENTRE,
     ),
     "S4-ET": StrategySpec(
         "S4-ET", "passive", False,
         frozenset({"constants", "n_min", "n_max", "tau_d", "et_decoder"}),
         lambda s, N, E0, **o: _build_s4(s, N, E0, True, **o),
         "passive, origin-centred, no ACK, event-triggered zoom-out (Thm thm1_ET)", 16,
+        encoder_state=_RANGE_CENTRE, decoder_state=_RANGE_CENTRE,
     ),
 }
 
