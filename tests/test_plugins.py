@@ -136,20 +136,45 @@ def test_registered_ids_pass_check_env(side, name):
 
 
 def _run(engine: str, B: int = 3, K: int = 120, name: str = "S3-zoom",
-         system: str = "A") -> dict[str, np.ndarray]:
+         system: str = "A", seed: int = 0, switching: bool = True) -> dict[str, np.ndarray]:
+    """``K`` periods of ``B`` rows on ``engine``: 40% of the packets lost at random (``seed``),
+    and (``switching``) the mode flipped every 40 periods."""
     from swq_gym.engines import make_engine
 
     e = make_engine(system, name, 3, B, engine)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     lost = rng.random((K, B)) < 0.4
     mode = np.zeros(B, dtype=np.int64)
     out: dict[str, list[np.ndarray]] = {"x": [], "enc_range": [], "dec_range": []}
     for k in range(K):
-        mode = np.where(k % 40 == 39, 1 - mode, mode)
+        if switching:
+            mode = np.where(k % 40 == 39, 1 - mode, mode)
         e.step(lost[k], mode)
         for f in out:
             out[f].append(np.array(getattr(e, f), dtype=float).copy())
     return {f: np.array(v) for f, v in out.items()}
+
+
+def _agree(ref: dict, bat: dict, com: dict) -> None:
+    """The batched run equals the reference bit for bit, the compiled one to rounding."""
+    for f in ref:
+        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
+        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
+
+
+def _first_difference_ratio(ranges: np.ndarray, plain: np.ndarray) -> float:
+    """The ratio of a plug-in's range to its family's where they first differ."""
+    k, row = np.argwhere(ranges != plain)[0]
+    return float(ranges[k, row] / plain[k, row])
+
+
+def _steps_compiled(name: str) -> None:
+    """The plug-in's attacker id runs on the compiled engine, and steps."""
+    env = gym.make(f"SwqDoS-{name}-v0")
+    assert env.unwrapped.engine_kind == "compiled"
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    env.close()
 
 
 @pytest.mark.parametrize("name,system", [("S3-zoom", "A"), ("S3-mode-free", "A"),
@@ -160,9 +185,7 @@ def test_a_plugin_with_laws_of_runs_on_every_engine(name, system):
     rounding; and the constants are the plug-in's, not S3's."""
     ref, bat, com = (_run(e, name=name, system=system)
                      for e in ("reference", "batched", "compiled"))
-    for f in ref:
-        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
-        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
+    _agree(ref, bat, com)
     # the run left the attack-free stretch: Case 8 and the zoom-outs were exercised
     assert np.ptp(np.log(ref["enc_range"])) > 1.0
     from swq_gym.engines import make_engine
@@ -273,9 +296,7 @@ def test_a_law_that_is_not_multiplier_times_e_runs_compiled():
 
     name = _with_encoder(Affine)
     ref, bat, com = (_run(e, name=name) for e in ("reference", "batched", "compiled"))
-    for f in ref:
-        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
-        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
+    _agree(ref, bat, com)
     zoom = _run("reference", name="S3-zoom")
     assert not np.array_equal(ref["enc_range"], zoom["enc_range"])  # the offset is applied
     assert gym.make(f"SwqDoS-{name}-v0").unwrapped.engine_kind == "compiled"
@@ -315,22 +336,10 @@ def _on_s1(enc_cls, dec_cls, family: str = "S1") -> str:  # type: ignore[no-unty
     return _registered(family, build=build, laws_of=family, settings_of=family)
 
 
-def _s1_run(engine: str, name: str, system: str = "A", B: int = 3,
-            K: int = 160) -> dict[str, np.ndarray]:
-    from swq_gym.engines import make_engine
-
-    e = make_engine(system, name, 3, B, engine)
-    rng = np.random.default_rng(1)
-    lost = rng.random((K, B)) < 0.4
-    mode = np.zeros(B, dtype=np.int64)
-    out: dict[str, list[np.ndarray]] = {"x": [], "enc_range": [], "dec_range": []}
-    for k in range(K):
-        if strategies.law_family(name) == "S1":  # S1-cor: switches at sampling instants only
-            mode = np.where(k % 40 == 39, 1 - mode, mode)
-        e.step(lost[k], mode)
-        for f in out:
-            out[f].append(np.array(getattr(e, f), dtype=float).copy())
-    return {f: np.array(v) for f, v in out.items()}
+def _s1_run(engine: str, name: str) -> dict[str, np.ndarray]:
+    """:func:`_run` of 160 periods (seed 1); S1-cor's without the mode flips."""
+    return _run(engine, K=160, name=name, seed=1,
+                switching=strategies.law_family(name) == "S1")
 
 
 @pytest.mark.parametrize("family", ["S1", "S1-cor"])
@@ -348,17 +357,10 @@ def test_a_plugin_on_the_s1_template_runs_its_laws_on_every_engine(family):
 
     name = _on_s1(ZoomEnc, ZoomDec, family)
     ref, bat, com = (_s1_run(e, name) for e in ("reference", "batched", "compiled"))
-    for f in ref:
-        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
-        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
-    plain = _s1_run("reference", family)["enc_range"]
-    k, row = np.argwhere(ref["enc_range"] != plain)[0]  # the first lost packet's zoom-out
-    assert ref["enc_range"][k, row] / plain[k, row] == pytest.approx(1.5, rel=1e-12)
-    env = gym.make(f"SwqDoS-{name}-v0")
-    assert env.unwrapped.engine_kind == "compiled"
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
-    env.close()
+    _agree(ref, bat, com)
+    plain = _s1_run("reference", family)["enc_range"]  # the first lost packet's zoom-out:
+    assert _first_difference_ratio(ref["enc_range"], plain) == pytest.approx(1.5, rel=1e-12)
+    _steps_compiled(name)
 
 
 def test_the_s1_template_is_checked_on_the_built_objects():
@@ -443,17 +445,10 @@ def test_a_plugin_on_the_s4_tt_template_runs_its_laws_on_every_engine():
 
     name = _on_s4(FastEnc, FastDec)
     ref, bat, com = (_run(e, name=name) for e in ("reference", "batched", "compiled"))
-    for f in ref:
-        np.testing.assert_array_equal(bat[f], ref[f], err_msg=f)
-        np.testing.assert_allclose(com[f], ref[f], rtol=1e-9, atol=1e-12, err_msg=f)
-    plain = _run("reference", name="S4-TT")["enc_range"]
-    k, row = np.argwhere(ref["enc_range"] != plain)[0]  # the first Scenario 4 period
-    assert ref["enc_range"][k, row] / plain[k, row] == pytest.approx(1.5, rel=1e-12)
-    env = gym.make(f"SwqDoS-{name}-v0")
-    assert env.unwrapped.engine_kind == "compiled"
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
-    env.close()
+    _agree(ref, bat, com)
+    plain = _run("reference", name="S4-TT")["enc_range"]  # the first Scenario 4 period:
+    assert _first_difference_ratio(ref["enc_range"], plain) == pytest.approx(1.5, rel=1e-12)
+    _steps_compiled(name)
 
 
 def test_the_s4_templates_are_checked_on_the_built_objects():
@@ -538,14 +533,9 @@ def test_a_plugin_on_the_s4_et_template_runs_its_laws_on_every_engine():
     # the decoder's zoom law is exercised (a replay happened): without it the ranges differ
     lone = _run("reference", name=_on_s4(WideEnc, None, "S4-ET"), system="B", K=20)
     assert not np.array_equal(lone["dec_range"], ref["dec_range"])
-    plain = _run("reference", name="S4-ET", system="B", K=20)["enc_range"]
-    k, row = np.argwhere(ref["enc_range"] != plain)[0]  # the first zoom-out
-    assert ref["enc_range"][k, row] / plain[k, row] == pytest.approx(1.5, rel=1e-12)
-    env = gym.make(f"SwqDoS-{name}-v0")
-    assert env.unwrapped.engine_kind == "compiled"
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
-    env.close()
+    plain = _run("reference", name="S4-ET", system="B", K=20)["enc_range"]  # the first zoom-out:
+    assert _first_difference_ratio(ref["enc_range"], plain) == pytest.approx(1.5, rel=1e-12)
+    _steps_compiled(name)
 
 
 def test_static_names_why_it_has_no_compiled_engine():

@@ -65,7 +65,7 @@ def test_the_engines_call_the_laws_themselves() -> None:
     on arrays, the compiled one through its slots), not by import."""
     from swq_gym.engines.batch import BatchLoop
     from swq_gym.engines.compiled import strategy_slots
-    from swq_gym.engines.layout import KIND_S1, SLOT_DEC, SLOT_S1_ENC
+    from swq_gym.engines.layout import SLOT_DEC, SLOT_S1_ENC
 
     own = {"s1_encoder_range", "s1_decoder_range"}
     for name in LAW_NAMES:
@@ -81,7 +81,7 @@ def test_the_engines_call_the_laws_themselves() -> None:
     for strategy in ("S1", "S1-cor"):
         loop = BatchLoop("A", strategy, 3, batch=1)
         assert (loop.enc_law, loop.dec_law) == (s1.s1_encoder_range, s1.s1_decoder_range)
-        keys = strategy_slots(KIND_S1, loop).keys
+        keys = strategy_slots(loop).keys
         assert keys[SLOT_S1_ENC][0] is s1.s1_encoder_range and keys[SLOT_DEC][0] is \
             s1.s1_decoder_range
     src = open(periods.__file__).read()

@@ -328,6 +328,9 @@ class BatchLoop(PeriodStep):
                            initial_mode=int(modes0[0]), capacity=2, **options)
         initial_modes(modes0, B, system.n_modes)
         check_family(strategy, proto.enc, proto.dec)
+        #: the scalar encoder and decoder the laws and constants come from (the compiled
+        #: engine's law slots are made from them: law_slots.slots_for)
+        self.sides = (proto.enc, proto.dec)
         self.strategy, self.spec, self.N = strategy, proto.spec, proto.N
         self.family = fam
         self.E0, self.options = proto.E0, dict(options)

@@ -57,21 +57,13 @@ STRATEGY_TABLES = {kn.KIND_S1: kn.s1_tables, kn.KIND_S2: kn.origin_tables,
                    kn.KIND_S4_ET: kn.s4_tables}
 
 
-def strategy_slots(kind: int, proto: BatchLoop) -> Any:
-    """The range-law slots the period code calls (:mod:`.law_slots`): an origin-centred
-    strategy's own laws (S2, S3 or a plug-in on their template), Strategy 1's (S1, S1-cor or
-    a plug-in on their template) or Strategy 4's (S4-TT, S4-ET, or a plug-in on theirs),
-    compiled."""
-    from .law_slots import et_slots, origin_slots, s1_slots, tt_slots
+def strategy_slots(proto: BatchLoop) -> Any:
+    """The range-law slots the period code calls (:mod:`.law_slots`): the laws of the
+    prototype's encoder and decoder (a built-in strategy's or a plug-in's on its family's
+    template), compiled (:func:`~.law_slots.slots_for`)."""
+    from .law_slots import slots_for
 
-    if kind in (kn.KIND_S2, kn.KIND_S3):
-        return origin_slots(proto.enc_law, proto.dec_law, proto.enc_const.shape[2],
-                            proto.dec_const.shape[2])
-    if kind == kn.KIND_S1:
-        return s1_slots(proto.enc_law, proto.dec_law)
-    if kind == kn.KIND_S4_TT:
-        return tt_slots(proto.enc_law, proto.dec_law)
-    return et_slots(proto.enc_law, proto.dec_law, proto.dec_zoom_law)
+    return slots_for(law_family(proto.strategy), *proto.sides)
 
 
 def compiled_unsupported(strategy: str, options: Mapping[str, Any]) -> str:
@@ -176,7 +168,7 @@ class CompiledRows(PeriodStep):
         self.active = proto.active
         kind = self.kind = STRATEGY_KIND[law_family(strategy)]
         self.mats, self.gam, fp, ip, self.GT, self.FT = STRATEGY_TABLES[kind](proto)
-        self.laws = strategy_slots(kind, proto)
+        self.laws = strategy_slots(proto)
         self.fpar = np.ascontiguousarray(fp, dtype=np.float64)
         n_max = int(proto.c.n_max) if kind == kn.KIND_S2 else 0
         # ipar: the period's entries, the fused env's (unused here: zeros), then the strategy,

@@ -239,9 +239,11 @@ def et_slots(enc_law: Callable[..., Any], dec_law: Callable[..., Any],
                  + ((dec_law, 0, -1, "s4et_quiet"), (zoom_law, 0, -1, "s4et_zoom")))
 
 
-def slots_for(family: str, enc: Any, dec: Any) -> Slots | None:
+def slots_for(family: str, enc: Any, dec: Any) -> Slots:
     """The slots of ``family``'s period code for the built encoder and decoder (their
-    ``range_law``; S4-ET's decoder's ``zoom_law`` too), or ``None`` for another name."""
+    ``range_law``; S4-ET's decoder's ``zoom_law`` too): what the compiled engines run
+    (:func:`~.compiled.strategy_slots`), what :func:`family_mismatch` checks compiles, and what
+    ``python -m swq_gym.warm`` compiles for every built-in strategy."""
     if family in ("S2", "S3"):
         m = enc.system.n_modes
         return origin_slots(range_law_of(enc), range_law_of(dec),
@@ -252,7 +254,7 @@ def slots_for(family: str, enc: Any, dec: Any) -> Slots | None:
         return tt_slots(range_law_of(enc), range_law_of(dec))
     if family == "S4-ET":
         return et_slots(range_law_of(enc), range_law_of(dec), range_law_of(dec, "zoom_law"))
-    return None
+    raise ValueError(f"slots_for: no law family {family!r}")
 
 
 def family_mismatch(name: str, enc: Any, dec: Any) -> str:

@@ -173,7 +173,7 @@ class FusedAttackerRows(LazyPlans):
         self.H = proto.H
         kind = self.kind = STRATEGY_KIND[law_family(cfg.strategy)]
         self.mats, self.gam, fp, ip, self.GT, self.FT = STRATEGY_TABLES[kind](proto)
-        self.laws = strategy_slots(kind, proto)  # the range laws the period code calls
+        self.laws = strategy_slots(proto)  # the range laws the period code calls
         self.budget = cfg.budget
         parts = budget_parts(cfg.budget)
         assert parts is not None

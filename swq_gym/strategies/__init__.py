@@ -299,38 +299,50 @@ def law_family(name: str) -> str:
     return (sp.laws_of or "") if sp is not None else ""
 
 
-#: The templates, one per law family: a plug-in with ``laws_of`` one of these may return its
-#: own subclasses of the bases (encoder module and base, decoder module and base), defining
-#: only the family's template methods (:data:`TEMPLATE_METHODS`, ...); the engines call its
-#: range laws (the batched engine on arrays, the compiled one compiled:
-#: :mod:`swq_gym.engines.law_slots`). The built-in strategies are these classes themselves.
-_TEMPLATES = {"S2": ("s2", "S2Encoder", "origin", "OriginDecoder"),
-              "S3": ("origin", "OriginEncoder", "origin", "OriginDecoder"),
-              "S1": ("s1", "S1Encoder", "s1", "S1Decoder"),
-              "S1-cor": ("s1", "S1Encoder", "s1", "S1Decoder"),
-              "S4-TT": ("s4", "S4TTEncoder", "s4", "S4TTDecoder"),
-              "S4-ET": ("s4", "S4ETEncoder", "s4", "S4ETDecoder")}
 #: What a plug-in's encoder and decoder on the origin template may define: its constants
 #: (``__init__``, ``law_constants``; the decoder's ``case8_factors``) and its laws
 #: (``range_law``).
 TEMPLATE_METHODS = frozenset({"__init__", "law_constants", "range_law"})
-#: What they may define on each template (:data:`TEMPLATE_METHODS` on the origin one). On
-#: Strategy 1's and Strategy 4's: its constants (``__init__``: the :class:`~.s1.S1Constants`
-#: / :class:`~.s4.S4Constants` it keeps as ``c``) and its laws (``range_law``; S4-ET's
-#: decoder's ``zoom_law`` too), called on those constants.
-TEMPLATE_METHODS_OF = {
-    "S2": TEMPLATE_METHODS, "S3": TEMPLATE_METHODS,
-    "S1": frozenset({"__init__", "range_law"}), "S1-cor": frozenset({"__init__", "range_law"}),
-    "S4-TT": frozenset({"__init__", "range_law"}),
-    "S4-ET": frozenset({"__init__", "range_law", "zoom_law"}),
-}
-#: the laws' calls on each template with a fixed call (the error messages' words)
+
+
+@dataclass(frozen=True)
+class _Template:
+    """A law family's template: its encoder's and decoder's classes (module, class), the
+    methods a plug-in's subclasses may define (on Strategy 1's and Strategy 4's: its constants,
+    ``__init__``, keeping the :class:`~.s1.S1Constants` / :class:`~.s4.S4Constants` as ``c``,
+    and its laws, called on those constants), the name the errors give it, and the calls of its
+    laws of a fixed form (encoder's, decoder's; none on the origin template, whose laws take
+    ``law_constants``)."""
+
+    encoder: tuple[str, str]
+    decoder: tuple[str, str]
+    methods: frozenset[str] = TEMPLATE_METHODS
+    where: str = "origin"
+    calls: tuple[str, ...] = ()
+    decoder_laws: tuple[str, ...] = ("range_law",)
+
+
+_S1_METHODS = frozenset({"__init__", "range_law"})
 _S1_CALL = "range_law(case, ack, E, N, gamma, gamma1, gamma2, centre_norm, last)"
-_LAW_CALLS = {"S1": (_S1_CALL, _S1_CALL), "S1-cor": (_S1_CALL, _S1_CALL),
-              "S4-TT": ("range_law(E, k, c, tau_s, floor) -> (E, scenario)",) * 2,
-              "S4-ET": ("range_law(E, E_back, x_next_norm, at_switch, c, floor) -> (E, case, "
-                        "zoomed)", "range_law(E, at_switch, c, floor) and zoom_law(E, E_back, "
-                        "c, floor)")}
+_TT_CALL = "range_law(E, k, c, tau_s, floor) -> (E, scenario)"
+#: The templates, one per law family: a plug-in with ``laws_of`` one of these may return its
+#: own subclasses of the template's classes, defining only its methods; the engines call its
+#: range laws (the batched engine on arrays, the compiled one compiled:
+#: :mod:`swq_gym.engines.law_slots`). The built-in strategies are these classes themselves.
+_TEMPLATES = {
+    "S2": _Template(("s2", "S2Encoder"), ("origin", "OriginDecoder")),
+    "S3": _Template(("origin", "OriginEncoder"), ("origin", "OriginDecoder")),
+    "S1": _Template(("s1", "S1Encoder"), ("s1", "S1Decoder"), _S1_METHODS, "S1",
+                    (_S1_CALL, _S1_CALL)),
+    "S1-cor": _Template(("s1", "S1Encoder"), ("s1", "S1Decoder"), _S1_METHODS, "S1",
+                        (_S1_CALL, _S1_CALL)),
+    "S4-TT": _Template(("s4", "S4TTEncoder"), ("s4", "S4TTDecoder"), _S1_METHODS, "S4-TT",
+                       (_TT_CALL, _TT_CALL)),
+    "S4-ET": _Template(("s4", "S4ETEncoder"), ("s4", "S4ETDecoder"), _S1_METHODS | {"zoom_law"},
+                       "S4-ET", ("range_law(E, E_back, x_next_norm, at_switch, c, floor) -> "
+                                 "(E, case, zoomed)", "range_law(E, at_switch, c, floor) and "
+                                 "zoom_law(E, E_back, c, floor)"), ("range_law", "zoom_law")),
+}
 
 
 def _overrides(obj: Any, base: type, allowed: frozenset[str] = TEMPLATE_METHODS) -> list[str]:
@@ -350,8 +362,8 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
     origin template) its objects are subclasses of the template's bases defining only
     :data:`TEMPLATE_METHODS`, with range laws numba compiles (:func:`_template_laws`); with
     ``laws_of`` S1 or S1-cor (Strategy 1's template), S4-TT or S4-ET, subclasses of that
-    strategy's classes (``S1Encoder``, ``S1Decoder``, ...) defining only
-    :data:`TEMPLATE_METHODS_OF` its family (:func:`_fixed_template`)."""
+    strategy's classes (``S1Encoder``, ``S1Decoder``, ...) defining only its template's
+    methods (:data:`_TEMPLATES`, :func:`_fixed_template`)."""
     fam = law_family(name)
     if name in BUILTIN:
         return ""
@@ -359,12 +371,10 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
         return reference_only(name)
     import importlib
 
-    e_mod, e_base, d_mod, d_base = _TEMPLATES[fam]
-    eb = getattr(importlib.import_module(f"{__name__}.{e_mod}"), e_base)
-    db = getattr(importlib.import_module(f"{__name__}.{d_mod}"), d_base)
-    fixed = fam in _LAW_CALLS  # range laws of a fixed call
-    where = "S1" if fam.startswith("S1") else fam if fixed else "origin"
-    allowed = TEMPLATE_METHODS_OF[fam]
+    t = _TEMPLATES[fam]
+    eb, db = (getattr(importlib.import_module(f"{__name__}.{mod}"), cls)
+              for mod, cls in (t.encoder, t.decoder))
+    where, allowed = t.where, t.methods
     for what, obj, base in (("encoder", enc, eb), ("decoder", dec, db)):
         if not isinstance(obj, base):
             return (f"strategy {name!r} declares laws_of={fam!r}, but its build made a "
@@ -376,7 +386,7 @@ def family_mismatch(name: str, enc: Any, dec: Any) -> str:
                     f"{type(obj).__name__} redefines {', '.join(extra)}: on the {where} "
                     f"template only {', '.join(sorted(allowed))} (its constants "
                     "and laws) are its own, the rest is the engines' period code")
-    if fixed:
+    if t.calls:
         return _fixed_template(name, fam, enc, dec)
     return _template_laws(name, enc, dec)
 
@@ -391,13 +401,13 @@ def _fixed_template(name: str, fam: str, enc: Any, dec: Any) -> str:
     if fam.startswith("S1") and bool(getattr(enc, "corollary", False)) != (fam == "S1-cor"):
         return (f"strategy {name!r}: laws_of={fam!r} but its encoder has "
                 f"corollary={getattr(enc, 'corollary', None)!r}")
-    sides = [("encoder", enc, "range_law", 0), ("decoder", dec, "range_law", 1)]
-    if fam == "S4-ET":
-        sides.append(("decoder", dec, "zoom_law", 1))
+    t = _TEMPLATES[fam]
+    sides = [("encoder", enc, "range_law", 0)]
+    sides += [("decoder", dec, attr, 1) for attr in t.decoder_laws]
     for what, obj, attr, j in sides:
         if not callable(range_law_of(obj, attr)):
             return (f"strategy {name!r}: its {what} {type(obj).__name__}'s {attr} is not a "
-                    f"function (the {fam} template calls {_LAW_CALLS[fam][j]})")
+                    f"function (the {fam} template calls {t.calls[j]})")
     return ""
 
 
